@@ -1,0 +1,188 @@
+"""Cameras: perspective, orthographic, or raw view/projection matrices (Blender's form).
+
+Matrices follow OpenGL: the view matrix maps world to eye space (the camera looks down -Z),
+the projection maps eye space to clip space. Row 0 of every image is its top.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from .errors import SettingsError
+
+PERSPECTIVE_NEAR = 1e-3
+FAR = 1e3
+
+
+def look_at(eye: np.ndarray, target: np.ndarray, up: np.ndarray) -> np.ndarray:
+    eye, target, up = (np.asarray(v, dtype=np.float64) for v in (eye, target, up))
+    f = target - eye
+    if np.linalg.norm(f) < 1e-12:
+        raise SettingsError("camera: eye and target coincide")
+    f /= np.linalg.norm(f)
+    s = np.cross(f, up)
+    if np.linalg.norm(s) < 1e-9 * max(np.linalg.norm(up), 1e-30):
+        raise SettingsError("camera: up is parallel to the view direction (or zero)")
+    s /= np.linalg.norm(s)
+    u = np.cross(s, f)
+    view = np.eye(4)
+    view[0, :3], view[1, :3], view[2, :3] = s, u, -f
+    view[:3, 3] = -view[:3, :3] @ eye
+    return view
+
+
+def perspective(fov_y: float, aspect: float, near: float, far: float) -> np.ndarray:
+    f = 1.0 / np.tan(np.radians(fov_y) / 2.0)
+    p = np.zeros((4, 4))
+    p[0, 0], p[1, 1] = f / aspect, f
+    p[2, 2], p[2, 3] = (far + near) / (near - far), 2.0 * far * near / (near - far)
+    p[3, 2] = -1.0
+    return p
+
+
+def orthographic(height: float, aspect: float, near: float, far: float) -> np.ndarray:
+    p = np.eye(4)
+    p[0, 0], p[1, 1] = 2.0 / (height * aspect), 2.0 / height
+    p[2, 2], p[2, 3] = -2.0 / (far - near), -(far + near) / (far - near)
+    return p
+
+
+def _vec3(d: dict, key: str, name: str) -> np.ndarray:
+    try:
+        v = np.array(d[key], dtype=np.float64)
+    except (KeyError, TypeError, ValueError):
+        raise SettingsError(f"{name}: {key!r} must be three numbers") from None
+    if v.shape != (3,) or not np.all(np.isfinite(v)):
+        raise SettingsError(f"{name}: {key!r} must be three finite numbers, got {d.get(key)!r}")
+    return v
+
+
+def _matrix(d: dict, key: str, name: str) -> np.ndarray:
+    try:
+        m = np.array(d[key], dtype=np.float64)
+    except (KeyError, TypeError, ValueError):
+        raise SettingsError(f"{name}: {key!r} must be a 4x4 matrix (list of 4 rows)") from None
+    if m.shape != (4, 4) or not np.all(np.isfinite(m)):
+        raise SettingsError(f"{name}: {key!r} must be a finite 4x4 matrix (list of 4 rows)")
+    return m
+
+
+@dataclass
+class Camera:
+    """A camera; ``projection(aspect)`` gives the projection for an image of aspect W / H."""
+
+    view: np.ndarray
+    kind: str = "perspective"
+    fov_y: float = 30.0
+    height: float = 1.0
+    fixed_projection: np.ndarray | None = None
+    eye: np.ndarray | None = None
+    target: np.ndarray | None = None
+    up: np.ndarray | None = None
+
+    @classmethod
+    def perspective(cls, eye, target, up=(0.0, 0.0, 1.0), fov_y: float = 30.0) -> Camera:
+        if not (0.0 < float(fov_y) < 180.0):
+            raise SettingsError(f"camera: fov_y must lie in (0, 180) degrees, got {fov_y}")
+        return cls(look_at(eye, target, up), "perspective", fov_y=float(fov_y),
+                   eye=np.asarray(eye, float), target=np.asarray(target, float), up=np.asarray(up, float))
+
+    @classmethod
+    def orthographic(cls, eye, target, up=(0.0, 0.0, 1.0), height: float = 1.0) -> Camera:
+        if not (np.isfinite(height) and float(height) > 0.0):
+            raise SettingsError(f"camera: orthographic height must be positive, got {height}")
+        return cls(look_at(eye, target, up), "orthographic", height=float(height),
+                   eye=np.asarray(eye, float), target=np.asarray(target, float), up=np.asarray(up, float))
+
+    @classmethod
+    def from_matrices(cls, view, projection) -> Camera:
+        view, projection = np.asarray(view, np.float64), np.asarray(projection, np.float64)
+        if view.shape != (4, 4) or projection.shape != (4, 4):
+            raise SettingsError("camera: view and projection must be 4x4 matrices")
+        if abs(np.linalg.det(projection @ view)) < 1e-300:
+            raise SettingsError("camera: the view-projection matrix is singular")
+        return cls(view, "matrices", fixed_projection=projection)
+
+    def projection(self, aspect: float) -> np.ndarray:
+        if self.fixed_projection is not None:
+            return self.fixed_projection
+        if self.kind == "orthographic":
+            return orthographic(self.height, aspect, 0.0, FAR)
+        return perspective(self.fov_y, aspect, PERSPECTIVE_NEAR, FAR)
+
+    def inverse_view_projection(self, width: int, height: int) -> np.ndarray:
+        return np.linalg.inv(self.projection(width / height) @ self.view)
+
+    def pixel_rays(self, width: int, height: int, offset: tuple[float, float] = (0.0, 0.0)):
+        """Ray origins on the near plane and unit directions through pixel centres (+ offset in
+        pixels), shape (height, width, 3) each, row 0 at the top: the shader's rays."""
+        inv = self.inverse_view_projection(width, height)
+        x = (2.0 * (np.arange(width) + 0.5 + offset[0]) / width) - 1.0
+        y = 1.0 - (2.0 * (np.arange(height) + 0.5 - offset[1]) / height)
+        nx, ny = np.meshgrid(x, y)
+        ones = np.ones_like(nx)
+
+        def unproject(z: float) -> np.ndarray:
+            return np.stack([nx, ny, z * ones, ones], axis=-1) @ inv.T
+
+        near, far = unproject(-1.0), unproject(1.0)
+        origin = near[..., :3] / near[..., 3:4]
+        # homogeneous difference: stays exact for a far plane at infinity (w = 0)
+        direction = far[..., :3] - far[..., 3:4] * origin
+        return origin, direction / np.linalg.norm(direction, axis=-1, keepdims=True)
+
+    # -- files -----------------------------------------------------------------------------
+    def to_dict(self) -> dict:
+        if self.kind == "matrices":
+            return {"view": self.view.tolist(), "projection": self.fixed_projection.tolist()}
+        d = {"type": self.kind, "eye": self.eye.tolist(), "target": self.target.tolist(),
+             "up": self.up.tolist()}
+        d.update({"fov_y": self.fov_y} if self.kind == "perspective" else {"height": self.height})
+        return d
+
+    @classmethod
+    def from_dict(cls, d: object, name: str = "camera") -> Camera:
+        if not isinstance(d, dict):
+            raise SettingsError(f"{name}: expected a JSON object")
+        if "view" in d or "projection" in d:
+            return cls.from_matrices(_matrix(d, "view", name), _matrix(d, "projection", name))
+        kind = d.get("type", "perspective")
+        eye, target = _vec3(d, "eye", name), _vec3(d, "target", name)
+        up = _vec3(d, "up", name) if "up" in d else np.array([0.0, 0.0, 1.0])
+        try:
+            if kind == "perspective":
+                return cls.perspective(eye, target, up, float(d.get("fov_y", 30.0)))
+            if kind == "orthographic":
+                return cls.orthographic(eye, target, up, float(d.get("height", 1.0)))
+        except (TypeError, ValueError):
+            raise SettingsError(f"{name}: fov_y / height must be numbers") from None
+        except SettingsError as e:
+            raise SettingsError(f"{name}: {e}") from None
+        raise SettingsError(f"{name}: type must be 'perspective' or 'orthographic', got {kind!r}")
+
+    @classmethod
+    def load(cls, path: str | os.PathLike) -> Camera:
+        path = Path(path)
+        try:
+            d = json.loads(path.read_text())
+        except FileNotFoundError:
+            raise SettingsError(f"{path}: no such camera file") from None
+        except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
+            raise SettingsError(f"{path}: not a readable JSON camera ({e})") from None
+        return cls.from_dict(d, name=str(path))
+
+
+def default_camera(extent: np.ndarray, fov_y: float = 30.0) -> Camera:
+    """A three-quarter view from above that frames the whole box with a small margin."""
+    extent = np.asarray(extent, np.float64)
+    centre = extent / 2.0
+    direction = np.array([0.55, -1.0, 0.45])
+    direction /= np.linalg.norm(direction)
+    radius = np.linalg.norm(extent) / 2.0
+    distance = radius / np.sin(np.radians(fov_y) / 2.0) * 1.02
+    return Camera.perspective(centre + direction * distance, centre, (0.0, 0.0, 1.0), fov_y)

@@ -1,0 +1,135 @@
+"""Transfer functions: piecewise-linear (s, RGB, alpha) points, sampled into float tables.
+
+alpha is the opacity over the reference length ``unit`` (box units), so an image does not
+change with the sample count: extinction tau(s) = -ln(1 - alpha(s)) / unit, emission L(s) = RGB.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from .errors import SettingsError
+
+MAX_TABLE_SIZE = 4096
+# alpha = 1 would mean infinite extinction; this caps tau at ln(1e6) per unit.
+MAX_ALPHA = 1.0 - 1e-6
+
+
+@dataclass(frozen=True)
+class ControlPoint:
+    s: float
+    color: tuple[float, float, float]
+    alpha: float
+
+
+class TransferFunction:
+    """Piecewise-linear in RGB and alpha between control points, clamped at the ends."""
+
+    def __init__(self, points: list[ControlPoint] | list[dict], unit: float | None = None,
+                 name: str = "transfer function") -> None:
+        pts = [p if isinstance(p, ControlPoint) else _point_from_dict(p, name) for p in points]
+        if not pts:
+            raise SettingsError(f"{name}: a transfer function needs at least one point")
+        for p in pts:
+            if not (0.0 <= p.s <= 1.0) or not (0.0 <= p.alpha <= 1.0):
+                raise SettingsError(f"{name}: point s={p.s} alpha={p.alpha}: s and alpha must lie in [0, 1]")
+            if len(p.color) != 3 or min(p.color) < 0 or not all(np.isfinite(p.color)):
+                raise SettingsError(f"{name}: point s={p.s}: color must be three non-negative numbers")
+        if unit is not None and not (np.isfinite(unit) and unit > 0):
+            raise SettingsError(f"{name}: unit must be a positive length, got {unit}")
+        self.points = sorted(pts, key=lambda p: p.s)
+        self.unit = unit
+        self.name = name
+
+    # -- evaluation ------------------------------------------------------------------------
+    def rgba(self, s: np.ndarray) -> np.ndarray:
+        """Colour and alpha (per unit) at s, float64, shape s.shape + (4,)."""
+        s = np.clip(np.asarray(s, dtype=np.float64), 0.0, 1.0)
+        xs = np.array([p.s for p in self.points])
+        cols = np.array([(*p.color, p.alpha) for p in self.points], dtype=np.float64)
+        return np.stack([np.interp(s, xs, cols[:, c]) for c in range(4)], axis=-1)
+
+    def emission_extinction(self, s: np.ndarray, unit: float) -> np.ndarray:
+        """L (RGB) and tau (per box unit) at s, float64, shape s.shape + (4,)."""
+        out = self.rgba(s)
+        out[..., 3] = -np.log1p(-np.minimum(out[..., 3], MAX_ALPHA)) / unit
+        return out
+
+    def table(self, size: int, unit: float) -> np.ndarray:
+        """(size, 4) float32: L and tau sampled at s_i = i / (size - 1), the table the GPU
+        filters linearly (texel centres hit the nodes exactly)."""
+        check_table_size(size)
+        return self.emission_extinction(np.linspace(0.0, 1.0, size), unit).astype(np.float32)
+
+    def resolve_unit(self, default_unit: float) -> float:
+        return self.unit if self.unit is not None else default_unit
+
+    # -- files -----------------------------------------------------------------------------
+    def to_dict(self) -> dict:
+        d: dict = {"points": [{"s": p.s, "color": list(p.color), "alpha": p.alpha} for p in self.points]}
+        if self.unit is not None:
+            d["unit"] = self.unit
+        return d
+
+    @classmethod
+    def from_dict(cls, d: object, name: str = "transfer function") -> TransferFunction:
+        if not isinstance(d, dict) or not isinstance(d.get("points"), list):
+            raise SettingsError(f"{name}: expected {{\"points\": [{{\"s\", \"color\", \"alpha\"}}, ...]}}")
+        unit = d.get("unit")
+        if unit is not None and not isinstance(unit, (int, float)):
+            raise SettingsError(f"{name}: unit must be a number")
+        return cls(d["points"], unit=unit, name=name)
+
+    @classmethod
+    def load(cls, path: str | os.PathLike) -> TransferFunction:
+        path = Path(path)
+        try:
+            d = json.loads(path.read_text())
+        except FileNotFoundError:
+            raise SettingsError(f"{path}: no such transfer function file") from None
+        except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
+            raise SettingsError(f"{path}: not a readable JSON transfer function ({e})") from None
+        return cls.from_dict(d, name=str(path))
+
+    def __eq__(self, other: object) -> bool:
+        return isinstance(other, TransferFunction) and self.to_dict() == other.to_dict()
+
+    def __repr__(self) -> str:
+        return f"TransferFunction({self.to_dict()!r})"
+
+
+def _point_from_dict(d: object, name: str) -> ControlPoint:
+    try:
+        color = tuple(float(c) for c in d["color"])  # type: ignore[index]
+        return ControlPoint(float(d["s"]), color, float(d["alpha"]))  # type: ignore[index]
+    except (TypeError, KeyError, ValueError):
+        raise SettingsError(f"{name}: each point needs numeric s, color [r, g, b] and alpha; got {d!r}") from None
+
+
+def check_table_size(size: int) -> None:
+    if not isinstance(size, (int, np.integer)) or not (2 <= size <= MAX_TABLE_SIZE):
+        raise SettingsError(f"table size must be an integer in 2..{MAX_TABLE_SIZE}, got {size!r}")
+
+
+def peak(center: float, width: float, color: tuple[float, float, float], alpha: float) -> list[ControlPoint]:
+    """A triangular opacity peak: the sharp transfer function slab artefacts come from."""
+    return [ControlPoint(max(center - width, 0.0), color, 0.0), ControlPoint(center, color, alpha),
+            ControlPoint(min(center + width, 1.0), color, 0.0)]
+
+
+def default_transfer_function() -> TransferFunction:
+    """A haze plus a sharp bright shell: shows both smooth and sharp classification."""
+    return TransferFunction([
+        ControlPoint(0.0, (0.0, 0.0, 0.0), 0.0),
+        ControlPoint(0.30, (0.10, 0.25, 0.80), 0.0),
+        ControlPoint(0.40, (0.20, 0.45, 0.95), 0.03),
+        ControlPoint(0.52, (0.30, 0.60, 1.00), 0.03),
+        ControlPoint(0.56, (1.00, 0.75, 0.30), 0.90),
+        ControlPoint(0.60, (1.00, 0.45, 0.15), 0.0),
+        ControlPoint(1.0, (1.00, 0.45, 0.15), 0.0),
+    ], name="default")

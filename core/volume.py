@@ -1,0 +1,103 @@
+"""The volume model: voxels, spacing, value window, and the world box they span."""
+
+from __future__ import annotations
+
+import itertools
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from .errors import VolumeFormatError
+
+SUPPORTED_DTYPES = (np.dtype(np.uint8), np.dtype(np.uint16), np.dtype(np.float32))
+_versions = itertools.count(1)
+
+
+@dataclass(eq=False)
+class Volume:
+    """A 3D scalar field on a regular grid.
+
+    ``data`` has shape (nz, ny, nx), x fastest, as raw files store it; dtype uint8, uint16 or
+    float32. ``spacing`` is (sx, sy, sz). ``window`` (lo, hi) in data units maps to s in [0, 1].
+    The GPU texture is keyed on ``version``: call :meth:`mark_changed` after editing ``data``
+    in place, so the next render re-uploads it.
+    """
+
+    data: np.ndarray
+    spacing: tuple[float, float, float] = (1.0, 1.0, 1.0)
+    window: tuple[float, float] | None = None
+    name: str = "volume"
+    metadata: dict[str, Any] = field(default_factory=dict)
+    version: int = field(default_factory=lambda: next(_versions), init=False)
+
+    def __post_init__(self) -> None:
+        data = self.data
+        if not isinstance(data, np.ndarray):
+            data = np.asarray(data)
+        if data.ndim != 3:
+            raise VolumeFormatError(self.name, f"expected a 3D array (nz, ny, nx), got shape {data.shape}")
+        if min(data.shape) < 1:
+            raise VolumeFormatError(self.name, f"empty volume of shape {data.shape}")
+        if data.dtype.newbyteorder("=") not in SUPPORTED_DTYPES:
+            if data.dtype == np.float64:
+                data = data.astype(np.float32)
+            else:
+                raise VolumeFormatError(
+                    self.name, f"unsupported dtype {data.dtype}; use uint8, uint16 or float32"
+                )
+        self.data = data
+        spacing = tuple(float(v) for v in self.spacing)
+        if len(spacing) != 3 or not all(np.isfinite(spacing)) or min(spacing) <= 0:
+            raise VolumeFormatError(self.name, f"spacing must be three positive numbers, got {self.spacing}")
+        self.spacing = spacing  # type: ignore[assignment]
+        if self.window is None:
+            self.window = self.default_window()
+        lo, hi = (float(v) for v in self.window)
+        if not (np.isfinite(lo) and np.isfinite(hi)) or hi <= lo:
+            raise VolumeFormatError(self.name, f"value window must have lo < hi, got {self.window}")
+        self.window = (lo, hi)
+
+    @property
+    def dims(self) -> tuple[int, int, int]:
+        """(W, H, D) = (nx, ny, nz)."""
+        nz, ny, nx = self.data.shape
+        return nx, ny, nz
+
+    @property
+    def extent(self) -> np.ndarray:
+        """World box size e = (nx sx, ny sy, nz sz) / max(...): the longest side is 1."""
+        size = np.array(self.dims, dtype=np.float64) * np.array(self.spacing)
+        return size / size.max()
+
+    @property
+    def diagonal(self) -> float:
+        return float(np.linalg.norm(self.extent))
+
+    @property
+    def default_unit(self) -> float:
+        """One voxel of the longest axis, in box units: the TF opacity reference length."""
+        size = np.array(self.dims, dtype=np.float64) * np.array(self.spacing)
+        return float(1.0 / self.dims[int(np.argmax(size))])
+
+    def default_window(self) -> tuple[float, float]:
+        if self.data.dtype == np.uint8:
+            return (0.0, 255.0)
+        finite = self.data[np.isfinite(self.data)] if self.data.dtype.kind == "f" else self.data
+        if finite.size == 0:
+            raise VolumeFormatError(self.name, "volume holds no finite value")
+        lo, hi = float(finite.min()), float(finite.max())
+        if hi <= lo:  # a constant volume: centre it in a unit window
+            return (lo - 0.5, lo + 0.5)
+        return (lo, hi)
+
+    def value_range(self) -> tuple[float, float]:
+        return float(np.nanmin(self.data)), float(np.nanmax(self.data))
+
+    def normalized(self, values: np.ndarray) -> np.ndarray:
+        """Data values to s in [0, 1] through the window (clamped)."""
+        lo, hi = self.window
+        return np.clip((np.asarray(values, dtype=np.float64) - lo) / (hi - lo), 0.0, 1.0)
+
+    def mark_changed(self) -> None:
+        self.version = next(_versions)
