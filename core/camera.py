@@ -118,23 +118,34 @@ class Camera:
     def inverse_view_projection(self, width: int, height: int) -> np.ndarray:
         return np.linalg.inv(self.projection(width / height) @ self.view)
 
+    def ray_coefficients(self, width: int, height: int) -> dict[str, np.ndarray]:
+        """Rays as functions of NDC (x, y), linear in x and y, from float64 maths.
+
+        The near-plane point is N = near_x x + near_y y + near_0 (homogeneous) and the clip-space
+        z axis maps to ``delta``, so the direction N.w delta.xyz - delta.w N.xyz is linear too:
+        dir_x x + dir_y y + dir_0. Unprojecting two points in float32 instead loses the
+        direction to cancellation when far / near is large (as in Blender's viewports).
+        """
+        inv = self.inverse_view_projection(width, height)
+        near = {"near_x": inv[:, 0], "near_y": inv[:, 1], "near_0": inv[:, 3] - inv[:, 2]}
+        delta = inv[:, 2]
+
+        def direction(n: np.ndarray) -> np.ndarray:
+            return n[3] * delta[:3] - delta[3] * n[:3]
+
+        return {**near, "delta": delta, "dir_x": direction(near["near_x"]),
+                "dir_y": direction(near["near_y"]), "dir_0": direction(near["near_0"])}
+
     def pixel_rays(self, width: int, height: int, offset: tuple[float, float] = (0.0, 0.0)):
         """Ray origins on the near plane and unit directions through pixel centres (+ offset in
         pixels), shape (height, width, 3) each, row 0 at the top: the shader's rays."""
-        inv = self.inverse_view_projection(width, height)
+        c = self.ray_coefficients(width, height)
         x = (2.0 * (np.arange(width) + 0.5 + offset[0]) / width) - 1.0
         y = 1.0 - (2.0 * (np.arange(height) + 0.5 - offset[1]) / height)
-        nx, ny = np.meshgrid(x, y)
-        ones = np.ones_like(nx)
-
-        def unproject(z: float) -> np.ndarray:
-            return np.stack([nx, ny, z * ones, ones], axis=-1) @ inv.T
-
-        near, far = unproject(-1.0), unproject(1.0)
-        origin = near[..., :3] / near[..., 3:4]
-        # homogeneous difference: stays exact for a far plane at infinity (w = 0)
-        direction = far[..., :3] - far[..., 3:4] * origin
-        return origin, direction / np.linalg.norm(direction, axis=-1, keepdims=True)
+        nx, ny = (v[..., None] for v in np.meshgrid(x, y))
+        near = nx * c["near_x"] + ny * c["near_y"] + c["near_0"]
+        direction = nx * c["dir_x"] + ny * c["dir_y"] + c["dir_0"]
+        return near[..., :3] / near[..., 3:4], direction / np.linalg.norm(direction, axis=-1, keepdims=True)
 
     # -- files -----------------------------------------------------------------------------
     def to_dict(self) -> dict:
@@ -154,16 +165,18 @@ class Camera:
         kind = d.get("type", "perspective")
         eye, target = _vec3(d, "eye", name), _vec3(d, "target", name)
         up = _vec3(d, "up", name) if "up" in d else np.array([0.0, 0.0, 1.0])
+        if kind not in ("perspective", "orthographic"):
+            raise SettingsError(f"{name}: type must be 'perspective' or 'orthographic', got {kind!r}")
+        key, default = ("fov_y", 30.0) if kind == "perspective" else ("height", 1.0)
         try:
-            if kind == "perspective":
-                return cls.perspective(eye, target, up, float(d.get("fov_y", 30.0)))
-            if kind == "orthographic":
-                return cls.orthographic(eye, target, up, float(d.get("height", 1.0)))
+            value = float(d.get(key, default))
         except (TypeError, ValueError):
-            raise SettingsError(f"{name}: fov_y / height must be numbers") from None
+            raise SettingsError(f"{name}: {key} must be a number, got {d.get(key)!r}") from None
+        make = cls.perspective if kind == "perspective" else cls.orthographic
+        try:
+            return make(eye, target, up, value)
         except SettingsError as e:
-            raise SettingsError(f"{name}: {e}") from None
-        raise SettingsError(f"{name}: type must be 'perspective' or 'orthographic', got {kind!r}")
+            raise SettingsError(f"{name}: {str(e).removeprefix('camera: ')}") from None
 
     @classmethod
     def load(cls, path: str | os.PathLike) -> Camera:

@@ -20,9 +20,9 @@ void main() {
     vec2 ij = floor(gl_FragCoord.xy);
     float sf = ij.x / (u_table_size - 1.0), sb = ij.y / (u_table_size - 1.0);
     float ds = sb - sf;
-    // Two sub-steps per TF cell crossed: within one, L and tau are close to constant, and each
+    // Four sub-steps per TF cell crossed: within one, L and tau are close to constant, and each
     // is composited with its exact exp, so attenuation inside the segment is integrated too.
-    int m = int(clamp(ceil(abs(ds) * (u_tf_size - 1.0) * 2.0), 1.0, 2.0 * u_tf_size));
+    int m = int(clamp(ceil(abs(ds) * (u_tf_size - 1.0) * 4.0), 1.0, 4.0 * u_tf_size));
     float h = u_step / float(m);
     vec3 colour = vec3(0.0);
     float transmittance = 1.0, depth = 0.0;

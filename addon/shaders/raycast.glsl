@@ -18,7 +18,10 @@ uniform sampler2D u_table;     // preint: (s_f, s_b) -> premultiplied rgb, alpha
                                // preint-approx: tf_size x 1, rgb = K(s), a = T(s)
 uniform sampler2D u_depth;     // window depth of opaque geometry, read when u_use_depth
 uniform bool u_use_depth;
-uniform mat4 u_inv_view_proj;  // clip space -> box space
+// Rays as linear functions of NDC (x, y), from float64 maths (Camera.ray_coefficients):
+// near-plane point N = u_near_x x + u_near_y y + u_near_0, clip z axis -> u_delta
+uniform vec4 u_near_x, u_near_y, u_near_0, u_delta;
+uniform vec3 u_dir_x, u_dir_y, u_dir_0;
 uniform vec3 u_extent;
 uniform vec2 u_window;         // s = (texel value - x) * y, clamped to [0, 1]
 uniform vec2 u_viewport;
@@ -98,10 +101,9 @@ struct Ray { vec3 o; vec3 d; float t0; float t1; };
 
 bool make_ray(vec2 frag, vec2 offset, out Ray r) {
     vec2 ndc = (frag + offset) / u_viewport * 2.0 - 1.0;
-    vec4 n = u_inv_view_proj * vec4(ndc, -1.0, 1.0);
-    vec4 f = u_inv_view_proj * vec4(ndc, 1.0, 1.0);
+    vec4 n = u_near_x * ndc.x + u_near_y * ndc.y + u_near_0;
     r.o = n.xyz / n.w;
-    r.d = normalize(f.xyz - f.w * r.o);  // exact also for a far plane at infinity
+    r.d = normalize(u_dir_x * ndc.x + u_dir_y * ndc.y + u_dir_0);
     vec3 safe = vec3(abs(r.d.x) < 1e-20 ? 1e-20 : r.d.x, abs(r.d.y) < 1e-20 ? 1e-20 : r.d.y,
                      abs(r.d.z) < 1e-20 ? 1e-20 : r.d.z);
     vec3 ta = -r.o / safe, tb = (u_extent - r.o) / safe;
@@ -110,7 +112,7 @@ bool make_ray(vec2 frag, vec2 offset, out Ray r) {
     r.t1 = min(min(tmax.x, tmax.y), tmax.z);
     if (u_use_depth) {
         float z = texelFetch(u_depth, ivec2(frag), 0).r * 2.0 - 1.0;
-        vec4 p = u_inv_view_proj * vec4(ndc, z, 1.0);
+        vec4 p = n + (z + 1.0) * u_delta;
         r.t1 = min(r.t1, dot(p.xyz / p.w - r.o, r.d));
     }
     return r.t1 > r.t0;

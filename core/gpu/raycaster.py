@@ -71,6 +71,8 @@ class _LRU(OrderedDict):
 
 def _release(obj) -> None:
     for o in obj if isinstance(obj, tuple) else (obj,):
+        for attachment in getattr(o, "color_attachments", ()):
+            attachment.release()
         if hasattr(o, "release"):
             o.release()
 
@@ -109,8 +111,8 @@ class Raycaster:
         depth: optional (H, W) window-space depth in [0, 1] of opaque geometry (row 0 at the
         top, as OpenGL's depth buffer read top-down); rays stop there.
         """
-        width, height = _check_size(size)
-        fbo = self._targets.get_or_make((width, height), lambda: self._make_target(width, height))
+        fbo = self.target(size)
+        width, height = fbo.size
         self.render_to(fbo, volume, tf, camera, settings, depth)
         pixels = np.frombuffer(fbo.read(components=4, dtype="f4"), dtype=np.float32)
         return pixels.reshape(height, width, 4)[::-1].copy()
@@ -138,7 +140,6 @@ class Raycaster:
             self._depth_texture(depth, width, height).use(3)
 
         vlo, vhi = volume.window
-        inv_vp = camera.inverse_view_projection(width, height)
         uniforms = {
             "u_volume": 0, "u_tf": 1, "u_table": 2, "u_depth": 3, "u_use_depth": depth is not None,
             "u_extent": tuple(volume.extent), "u_window": (vlo / scale, scale / (vhi - vlo)),
@@ -149,13 +150,19 @@ class Raycaster:
             "u_jitter": settings.jitter, "u_coherence": settings.coherence,
         }
         _set_uniforms(program, uniforms)
-        _write_uniform(program, "u_inv_view_proj", inv_vp.T.astype("f4"))
+        for name, value in camera.ray_coefficients(width, height).items():
+            _write_uniform(program, "u_" + name, value)
         _write_uniform(program, "u_subpixel", subpixel_offsets(settings.rays, settings.jitter))
         fbo.use()
         self.ctx.disable(self._mgl.BLEND | self._mgl.DEPTH_TEST)
         self.last_frame_ms = self._timed_draw(program)
         self.stats["frames"] += 1
         return self.last_frame_ms
+
+    def target(self, size: tuple[int, int]):
+        """The ray caster's own RGBA32F framebuffer of ``size`` (W, H), cached."""
+        width, height = _check_size(size)
+        return self._targets.get_or_make((width, height), lambda: self._make_target(width, height))
 
     def preint_table(self, tf: TransferFunction, unit: float, step: float,
                      settings: RenderSettings) -> np.ndarray:
@@ -222,7 +229,8 @@ class Raycaster:
         return self._vao_cache[key]
 
     def _make_target(self, width: int, height: int):
-        return self.ctx.framebuffer(color_attachments=[self.ctx.texture((width, height), 4, dtype="f4")])
+        tex = self.ctx.texture((width, height), 4, dtype="f4")
+        return self.ctx.framebuffer(color_attachments=[tex])
 
     def _volume_texture(self, volume: Volume):
         for key, (ref, _, tex) in list(self._volumes.items()):  # drop textures of dead volumes
@@ -273,17 +281,17 @@ class Raycaster:
             program = self._program("preintegrate", defines)
             tex = self.ctx.texture((n, n), 4, dtype="f4")
             _clamp_linear(self._mgl, tex)
+            # kept with its texture: releasing a bound framebuffer leaves moderngl a stale binding
             fbo = self.ctx.framebuffer(color_attachments=[tex])
             _set_uniforms(program, {"u_tf": 1, "u_tf_size": float(settings.table_size),
                                     "u_table_size": float(n), "u_step": float(step)})
             tf_texture.use(1)
             fbo.use()
             self.last_table_ms = self._timed_draw(program)
-            fbo.release()
             self.stats["preint_builds"] += 1
-            return tex
+            return tex, fbo
 
-        return self._preint_tables.get_or_make(key, make)
+        return self._preint_tables.get_or_make(key, make)[0]
 
     def _integral_texture(self, tf, table: np.ndarray, unit: float, size: int):
         def make():

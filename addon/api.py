@@ -1,0 +1,157 @@
+"""The add-on's Python API: what the operators, the overlay, the engine and scripts call.
+
+    from bl_ext.user_default.volray.addon import api
+    obj = api.import_volume("/data/head.raw", dims=(256, 256, 113), dtype="uint16")
+    image = api.render(obj, view_matrix, projection_matrix, (512, 512))
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Sequence
+
+import bpy
+import numpy as np
+from mathutils import Matrix, Vector
+
+from ..core import Camera, RenderSettings, SettingsError, TransferFunction, Volume, VolRayError
+from . import cache, objects, presets, worker
+
+transfer_function = objects.transfer_function
+set_transfer_function = objects.set_transfer_function
+DEFAULT_PRESET = "default"
+# real size: Blender units per spacing unit (spacing is usually in millimetres, scenes in metres)
+DEFAULT_SPACING_UNIT = 0.001
+
+
+def _stored_path(path: str) -> str:
+    """What the object keeps: relative to the .blend where Blender's preferences want that."""
+    if path.startswith(cache.BUILTIN_PREFIX) or not bpy.data.is_saved:
+        return path  # an unsaved file is made relative when it is saved (handlers.py)
+    if bpy.context.preferences.filepaths.use_relative_paths:
+        try:
+            return bpy.path.relpath(path)
+        except ValueError:  # another drive (Windows): stays absolute
+            pass
+    return path
+
+
+def import_volumes(paths: Sequence[str | os.PathLike], *, dims: Sequence[int] | None = None,
+                   dtype: str | None = None, byte_order: str | None = None,
+                   spacing: Sequence[float] | None = None, real_size: bool = False,
+                   spacing_unit: float = DEFAULT_SPACING_UNIT, collection: bpy.types.Collection | None = None,
+                   location: Vector | None = None) -> list[bpy.types.Object]:
+    """One volume object per path; all or nothing: every file is read before any object is made.
+
+    dims (W, H, D), dtype and byte_order are for raw files; spacing overrides the file's. The
+    box's longest side is 1 unit, or with ``real_size`` the volume's size (dims x spacing) times
+    ``spacing_unit``. Raises VolRayError naming the file and what is wrong.
+    """
+    hints = cache.Hints.make(dims, dtype, byte_order, spacing)
+    sources = [os.fspath(p) for p in paths]
+    loaded = [(src, cache.load(cache.resolve(src), hints)) for src in sources]
+    context = bpy.context
+    collection = collection or context.collection or context.scene.collection
+    location = context.scene.cursor.location.copy() if location is None else location
+    made: list[bpy.types.Object] = []
+    try:
+        for src, volume in loaded:
+            longest = _real_longest(volume, spacing_unit) if real_size else 1.0
+            name = src[len(cache.BUILTIN_PREFIX):] if src.startswith(cache.BUILTIN_PREFIX) \
+                else os.path.splitext(os.path.basename(src))[0]
+            made.append(objects.create(volume, _stored_path(cache.resolve(src)), hints,
+                                       presets.preset(DEFAULT_PRESET), name=name, longest=longest,
+                                       collection=collection, location=location))
+    except BaseException:
+        for obj in made:
+            objects.remove(obj)
+        raise
+    _select(made)
+    return made
+
+
+def import_volume(path: str | os.PathLike, **options) -> bpy.types.Object:
+    """A volume object for ``path``: see :func:`import_volumes` for the options."""
+    return import_volumes([path], **options)[0]
+
+
+def add_builtin(name: str, **options) -> bpy.types.Object:
+    """A volume object of a built-in volume ('marschner-lobb', 'sphere', 'tori')."""
+    return import_volume(cache.BUILTIN_PREFIX + name, **options)
+
+
+def _real_longest(volume: Volume, spacing_unit: float) -> float:
+    if not spacing_unit > 0:
+        raise SettingsError(f"spacing unit must be positive, got {spacing_unit}")
+    return float(max(np.array(volume.dims) * np.array(volume.spacing))) * spacing_unit
+
+
+def _select(made: list[bpy.types.Object]) -> None:
+    view_layer = bpy.context.view_layer
+    if view_layer is None or not made:
+        return
+    for obj in view_layer.objects.selected:
+        obj.select_set(False)
+    for obj in made:
+        if obj.name in view_layer.objects:
+            obj.select_set(True)
+    view_layer.objects.active = made[-1]
+
+
+def problem(obj: bpy.types.Object) -> str | None:
+    """What keeps ``obj`` from rendering (a missing or unreadable file), or None."""
+    return cache.lookup(obj)[1]
+
+
+def volume_of(obj: bpy.types.Object) -> Volume:
+    volume, error = cache.lookup(obj)
+    if volume is None:
+        raise VolRayError(error)
+    return volume
+
+
+def reload(obj: bpy.types.Object) -> None:
+    """Reads the file again (after it changed in place) and refits the box."""
+    cache.forget([cache.key_of(obj)])
+    objects.refresh(obj)
+
+
+def default_window(obj: bpy.types.Object) -> None:
+    """Sets the value window to the data's own (the full range for uint8, min .. max else)."""
+    obj.volray.window = volume_of(obj).default_window()
+
+
+def render_settings(obj: bpy.types.Object) -> RenderSettings:
+    """The object's settings as the core's (raises SettingsError for impossible combinations)."""
+    s = obj.volray
+    return RenderSettings(classification=s.classification, compositing=s.compositing, rays=s.rays,
+                          samples=s.samples, jitter=s.jitter, coherence=s.coherence, opacity=s.opacity,
+                          termination=s.termination, table_size=s.table_size)
+
+
+def window(obj: bpy.types.Object) -> tuple[float, float]:
+    lo, hi = obj.volray.window
+    if not lo < hi:
+        raise SettingsError(f"{obj.name}: the value window must have low < high, got {lo:g} .. {hi:g}")
+    return float(lo), float(hi)
+
+
+def camera(obj: bpy.types.Object, volume: Volume, view: Matrix, projection: Matrix,
+           matrix_world: Matrix | None = None) -> Camera:
+    """The core camera of a Blender view: box space -> object -> world -> eye -> clip."""
+    world = obj.matrix_world if matrix_world is None else matrix_world
+    return Camera.from_matrices(np.array(view @ world @ objects.box_to_local(obj, volume)), np.array(projection))
+
+
+def render(obj: bpy.types.Object, view: Matrix, projection: Matrix, size: tuple[int, int], *,
+           matrix_world: Matrix | None = None, depth: np.ndarray | None = None,
+           settings: RenderSettings | None = None, tf: TransferFunction | None = None) -> np.ndarray:
+    """Ray-casts ``obj`` as seen through Blender's view and projection matrices.
+
+    Returns premultiplied RGBA float32 (H, W, 4), row 0 at the top. matrix_world: an instance's
+    (default the object's own); depth: (H, W) window depth of opaque geometry, row 0 at the top.
+    """
+    volume = volume_of(obj)
+    return worker.render(volume, window(obj), tf or transfer_function(obj),
+                         camera(obj, volume, view, projection, matrix_world), size,
+                         settings or render_settings(obj), depth)

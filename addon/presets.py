@@ -1,0 +1,85 @@
+"""Transfer function presets, written into a volume's Color Ramp.
+
+Positions are s in the value window. The CT presets assume a window over the full CT range,
+Hounsfield units -1024 .. 3071 (s = (HU + 1024) / 4095); alphas are opacities per one voxel.
+"""
+
+from __future__ import annotations
+
+import bpy
+
+from ..core import ControlPoint, TransferFunction, default_transfer_function
+from . import objects
+
+
+def _tf(name: str, points: list[tuple[float, tuple[float, float, float], float]]) -> TransferFunction:
+    return TransferFunction([ControlPoint(s, c, a) for s, c, a in points], name=name)
+
+
+def _ct_bone() -> TransferFunction:
+    # nothing below ~ 150 HU, then bone from cancellous (~ 300 HU) to cortical (~ 1500 HU)
+    return _tf("CT bone", [(0.0, (0.0, 0.0, 0.0), 0.0), (0.286, (0.55, 0.25, 0.15), 0.0),
+                           (0.33, (0.90, 0.75, 0.60), 0.15), (0.45, (1.0, 0.95, 0.85), 0.6),
+                           (1.0, (1.0, 1.0, 1.0), 0.9)])
+
+
+def _ct_soft_tissue() -> TransferFunction:
+    # air and fat transparent, soft tissue (~ 0 .. 100 HU) faint red, bone opaque white
+    return _tf("CT soft tissue", [(0.0, (0.0, 0.0, 0.0), 0.0), (0.235, (0.45, 0.15, 0.10), 0.0),
+                                  (0.255, (0.85, 0.40, 0.30), 0.02), (0.28, (0.95, 0.60, 0.50), 0.04),
+                                  (0.31, (1.0, 0.90, 0.80), 0.3), (1.0, (1.0, 1.0, 1.0), 0.6)])
+
+
+def _mri() -> TransferFunction:
+    # MRI intensities have no absolute scale: a soft, monotone ramp from dark to bright
+    return _tf("MRI", [(0.0, (0.0, 0.0, 0.0), 0.0), (0.12, (0.15, 0.12, 0.20), 0.0),
+                       (0.35, (0.70, 0.55, 0.45), 0.03), (0.7, (1.0, 0.90, 0.80), 0.15),
+                       (1.0, (1.0, 1.0, 1.0), 0.3)])
+
+
+def _neutral() -> TransferFunction:
+    return _tf("neutral", [(0.0, (0.0, 0.0, 0.0), 0.0), (1.0, (1.0, 1.0, 1.0), 0.1)])
+
+
+# identifier -> (label, description, make)
+PRESETS = {
+    "default": ("Default", "The core's default: a blue haze and a sharp orange shell", default_transfer_function),
+    "ct_bone": ("CT Bone", "Bone of a CT windowed over -1024 .. 3071 HU", _ct_bone),
+    "ct_soft_tissue": ("CT Soft Tissue", "Soft tissue and bone of a CT windowed over -1024 .. 3071 HU",
+                       _ct_soft_tissue),
+    "mri": ("MRI", "A soft ramp from dark to bright", _mri),
+    "neutral": ("Neutral", "Black to white, opacity rising linearly", _neutral),
+}
+
+
+def preset(name: str) -> TransferFunction:
+    return PRESETS[name][2]()
+
+
+class VOLRAY_OT_apply_preset(bpy.types.Operator):
+    """Replace the transfer function of the active volume with a preset"""
+
+    bl_idname = "volray.apply_preset"
+    bl_label = "Apply Transfer Function Preset"
+    bl_options = {"REGISTER", "UNDO"}
+
+    preset: bpy.props.EnumProperty(name="Preset", items=[(k, v[0], v[1]) for k, v in PRESETS.items()])
+
+    @classmethod
+    def poll(cls, context: bpy.types.Context) -> bool:
+        return objects.is_volume(context.object) and context.object.library is None
+
+    def execute(self, context: bpy.types.Context) -> set[str]:
+        objects.set_transfer_function(context.object, preset(self.preset))
+        return {"FINISHED"}
+
+
+class VOLRAY_MT_transfer_presets(bpy.types.Menu):
+    bl_label = "Transfer Function Presets"
+
+    def draw(self, _context: bpy.types.Context) -> None:
+        for key, (label, _, _) in PRESETS.items():
+            self.layout.operator(VOLRAY_OT_apply_preset.bl_idname, text=label).preset = key
+
+
+CLASSES = (VOLRAY_OT_apply_preset, VOLRAY_MT_transfer_presets)

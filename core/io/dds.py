@@ -1,0 +1,319 @@
+"""The DDS bit stream of The Volume Library (PVM "DDS v3d" / "DDS v3e"): a fast decoder.
+
+The stream (../shared/docs/PVM.md, section 2) is a sequence of runs, each a 10-bit header
+(7-bit count n, 3-bit width code) followed by n deltas of b bits. Decoding has four stages:
+
+1. Find where every run header sits. Each header's position depends on the previous header,
+   so this walk is sequential; it is one tight Python loop per *run* (not per byte) over
+   precomputed 32-bit windows, about 0.2 us a run. (A speculative parallel walk was tried:
+   walks started at arbitrary bits do not reliably fall into step with the true one -- in
+   the long constant stretches of real volumes the headers repeat with period 10 and
+   misaligned walks never meet it -- so it was slower than this loop on real files.)
+2. Extract all deltas at once, vectorised, from 32-bit windows of the stream: a b <= 8 bit
+   field starting at any bit lies within one window; flipping its top bit and shifting it
+   down arithmetically gives value - 2^(b-1) directly.
+3. Undo the prediction with two cumulative sums (uint8 arithmetic wraps mod 256 for free).
+4. De-interleave the bytes (PVM.md, section 3).
+
+:func:`encode` is a small, simple encoder (fixed or greedy runs) for tests and the benchmark.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+
+import numpy as np
+
+from ..errors import VolumeFormatError
+
+MAGIC_V3D = b"DDS v3d\n"
+MAGIC_V3E = b"DDS v3e\n"
+INTERLEAVE = 1 << 24  # v3e de-interleaves in chunks of skip * INTERLEAVE bytes
+MAX_OUTPUT = 1 << 34  # refuse to decode more than 16 GiB (a corrupt stream could claim that)
+
+_WIDTH = np.array([0, 2, 3, 4, 5, 6, 7, 8], dtype=np.int64)  # width code c -> bits per delta
+_HEADERS = np.arange(1024)
+# The distance from one run header to the next, for each 10-bit header value; 0: n == 0,
+# the end of the stream.
+_JUMP_LIST = [int(10 + (h >> 3) * _WIDTH[h & 7]) if h >= 8 else 0 for h in range(1024)]
+_PAD = 160  # zero bytes after the stream: a header read past the end must yield zeros (n = 0)
+_BATCH = 1 << 17  # deltas are extracted this many at a time, so temporaries stay in cache
+_COL_BLOCK = 32  # rows per block in the blocked column cumulative sum
+
+
+def _windows(stream: np.ndarray) -> np.ndarray:
+    """Big-endian 32-bit windows starting at every byte of the zero-padded stream.
+
+    The last window is 0xFFFFFFFF: width-0 deltas are pointed at it (see :func:`_deltas`).
+    """
+    buf = np.zeros(stream.size + _PAD + 4, dtype=np.uint8)
+    buf[: stream.size] = stream
+    buf[-4:] = 0xFF
+    win = buf[:-3].astype(np.uint32) << 24
+    win |= buf[1:-2].astype(np.uint32) << 16
+    win |= buf[2:-1].astype(np.uint32) << 8
+    win |= buf[3:]
+    return win
+
+
+def _walk(win: np.ndarray, start: int = 18) -> np.ndarray:
+    """Bit positions of all run headers, from ``start`` to the end-of-stream header."""
+    view = memoryview(win)  # indexing a memoryview yields Python ints: far cheaper than ndarray
+    jump = _JUMP_LIST
+    out: list[int] = []
+    add = out.append
+    p = start
+    while True:
+        step = jump[(view[p >> 3] >> (22 - (p & 7))) & 1023]
+        if not step:
+            return np.array(out, dtype=np.int64)
+        add(p)
+        p += step
+
+
+def _deltas(win: np.ndarray, runs: np.ndarray, path: object, pad_to: int = 1,
+            scatter: bool | None = None) -> tuple[np.ndarray, int]:
+    """The delta of every output byte (uint8, mod 256), from the run header positions.
+
+    Returns a zeroed array padded to a multiple of ``pad_to`` and the true length. Streams
+    that are mostly width-0 runs (constant regions) decode only their coded runs and scatter
+    them (``scatter``); others decode all runs in order, which needs no scatter.
+    """
+    head = ((win[runs >> 3] >> (22 - (runs & 7)).astype(np.uint32)) & 1023).astype(np.int64)
+    count = head >> 3
+    width = _WIDTH[head & 7]
+    cum = np.cumsum(count)
+    total = int(cum[-1]) if cum.size else 0
+    if total > MAX_OUTPUT:
+        raise VolumeFormatError(path, f"corrupt DDS stream: it claims {total} bytes")
+    out = np.zeros(-(-total // pad_to) * pad_to, dtype=np.uint8)
+    coded = width > 0
+    if scatter is None:
+        scatter = int(count[coded].sum()) < total // 2
+    if scatter:
+        sel = np.flatnonzero(coded)
+        runs, count, width, o_start = runs[sel], count[sel], width[sel], (cum - count)[sel]
+        cum = np.cumsum(count)
+    else:
+        o_start = cum - count
+    if not runs.size:
+        return out, total
+    itype = np.uint32 if win.size < (1 << 28) else np.uint64
+    ffbit = (win.size - 1) * 8  # window 0xFFFFFFFF: decodes to 0 for a width of 0
+    cuts = np.searchsorted(cum, np.arange(_BATCH, int(cum[-1]), _BATCH))
+    bounds = np.unique(np.concatenate([[0], cuts, [runs.size]])).tolist()
+    ramp = np.arange(1, dtype=itype)
+    for lo, hi in zip(bounds[:-1], bounds[1:]):
+        n, b = count[lo:hi], width[lo:hi]
+        first = cum[lo:hi] - n - (cum[lo - 1] if lo else 0)  # each run's first value, in batch
+        m = int(first[-1] + n[-1])
+        if m > ramp.size:
+            ramp = np.arange(max(m, _BATCH), dtype=itype)
+        # value i (in batch) of run r starts at bit runs[r] + 10 + (i - first[r]) * b[r]
+        base = np.where(b > 0, runs[lo:hi] + 10 - first * b, ffbit).astype(itype)
+        bw = np.repeat(b.astype(np.uint8), n)
+        bit = np.repeat(base, n)
+        bit += ramp[:m] * bw
+        x = win[bit >> 3]
+        x <<= (bit & 7).astype(np.uint32)
+        x ^= 0x80000000  # value - 2^(b-1) == the field with its top bit flipped, sign-extended
+        np.subtract(32, bw, out=bw)
+        vals = x.view(np.int32) >> bw  # shifts >= 32 give 0 (NumPy defines them)
+        if scatter:
+            out[np.repeat(o_start[lo:hi] - first, n) + ramp[:m]] = vals
+        else:
+            o0 = int(o_start[lo])
+            out[o0:o0 + m] = vals
+    return out, total
+
+
+def _unpredict(deltas: np.ndarray, total: int, strip: int) -> np.ndarray:
+    """Undo the prediction in place (``deltas`` padded to a multiple of strip * _COL_BLOCK).
+
+    With D[i] = out[i] - out[i-1], the predictor reads D[i] = D[i-strip] + d[i] for i > strip
+    and D[i] = d[i] for i <= strip. So D is a cumulative sum down the columns of d laid out in
+    rows of ``strip`` bytes -- except that column 0's sums start at row 1 (i = strip), not at
+    i = 0 -- and out is the flat cumulative sum of D. (So out is *not* the 2D prefix sum of d:
+    the flat predictor's out[i-1] runs on from the end of one row to the start of the next.)
+    """
+    if strip > 1 and total > strip:
+        d0 = deltas[0]
+        _cumsum_columns(deltas.reshape(-1, strip))
+        deltas.reshape(-1, strip)[1:, 0] -= d0
+    out = deltas[:total]
+    return np.cumsum(out, dtype=np.uint8, out=out)
+
+
+def _cumsum_columns(grid: np.ndarray) -> None:
+    """In-place cumulative sum down the columns of a (rows, strip) uint8 array.
+
+    np.cumsum(axis=0) walks each column with a large stride and is slow; instead, within
+    blocks of _COL_BLOCK rows add row r-1 to row r for all blocks at once, then carry.
+    """
+    rows, strip = grid.shape
+    if rows % _COL_BLOCK:
+        np.cumsum(grid, axis=0, dtype=np.uint8, out=grid)
+        return
+    blocks = grid.reshape(rows // _COL_BLOCK, _COL_BLOCK, strip)
+    for r in range(1, _COL_BLOCK):
+        blocks[:, r] += blocks[:, r - 1]
+    if blocks.shape[0] > 1:
+        carry = np.cumsum(blocks[:-1, -1], axis=0, dtype=np.uint8)
+        blocks[1:] += carry[:, None, :]
+
+
+def deinterleave(data: np.ndarray, skip: int, block: int = 0) -> np.ndarray:
+    """Undo the byte interleave (PVM.md section 3), in chunks of skip * block bytes if block."""
+    if skip == 1:
+        return data
+    out = np.empty_like(data)
+    chunk = skip * block if block else data.size
+    for base in range(0, data.size, chunk):
+        part = data[base:base + chunk]
+        dst = out[base:base + chunk]
+        o = 0
+        for k in range(skip):
+            cnt = len(range(k, part.size, skip))
+            dst[k::skip] = part[o:o + cnt]
+            o += cnt
+    return out
+
+
+def interleave(data: np.ndarray, skip: int, block: int = 0) -> np.ndarray:
+    """The writer's side of :func:`deinterleave`."""
+    if skip == 1:
+        return data
+    chunk = skip * block if block else data.size
+    return np.concatenate([data[base + k:base + chunk:skip]
+                           for base in range(0, data.size, chunk) for k in range(skip)])
+
+
+def decode_stream(stream: bytes | np.ndarray, path: object = "<dds>",
+                  scatter: bool | None = None) -> tuple[np.ndarray, int, int]:
+    """Decode a DDS bit stream (without the 8-byte magic) to its still interleaved bytes.
+
+    Returns (bytes, skip, strip). ``scatter`` forces one of the two delta extraction paths
+    (tests compare them).
+    """
+    raw = stream if isinstance(stream, np.ndarray) else np.frombuffer(stream, dtype=np.uint8)
+    if raw.size < 3:
+        raise VolumeFormatError(path, "corrupt DDS stream: too short to hold its header")
+    win = _windows(raw)
+    head = int(win[0]) >> 14
+    skip, strip = (head >> 16) + 1, (head & 0xFFFF) + 1
+    runs = _walk(win)
+    if not runs.size:
+        raise VolumeFormatError(path, "corrupt DDS stream: it holds no data")
+    deltas, total = _deltas(win, runs, path, strip * _COL_BLOCK, scatter)
+    return _unpredict(deltas, total, strip), skip, strip
+
+
+def decode(blob: bytes | np.ndarray, path: object = "<dds>") -> np.ndarray:
+    """Decode a whole DDS file (magic included) to its payload bytes, de-interleaved."""
+    raw = blob if isinstance(blob, np.ndarray) else np.frombuffer(blob, dtype=np.uint8)
+    head = raw[:8].tobytes()
+    if head not in (MAGIC_V3D, MAGIC_V3E):
+        raise VolumeFormatError(path, "not a DDS file (no 'DDS v3d' or 'DDS v3e' magic)")
+    data, skip, _ = decode_stream(raw[8:], path)
+    return deinterleave(data, skip, INTERLEAVE if head == MAGIC_V3E else 0)
+
+
+# --------------------------------------------------------------------------- the encoder
+
+_BITLEN = np.array([int(v).bit_length() for v in range(256)], dtype=np.uint8)
+
+
+def _pack(size: int, bit: np.ndarray, val: np.ndarray, width: np.ndarray) -> np.ndarray:
+    """Write fields of at most 8 bits (MSB first) at the given bit positions into bytes."""
+    x = val.astype(np.uint32) << (16 - (bit & 7) - width).astype(np.uint32)
+    q = bit >> 3
+    acc = np.zeros(size + 2, dtype=np.uint32)
+    np.add.at(acc, q, x >> 8)  # fields never overlap, so adding them is OR-ing them
+    np.add.at(acc, q + 1, x & 255)
+    return acc[:size].astype(np.uint8)
+
+
+def encode(payload: bytes | np.ndarray, skip: int = 1, strip: int = 1,
+           run_length: int | None = 32, v3e: bool | None = None) -> bytes:
+    """A simple DDS writer: runs of ``run_length`` deltas, each coded at its widest delta's
+    width, or with ``run_length=None`` greedy runs that break wherever the width changes.
+
+    It compresses worse than The Volume Library's encoder but writes a valid stream that
+    :func:`decode` (and the reference decoder) read back exactly. v3e (chunked interleave)
+    is chosen for payloads over 2^24 bytes, as the reference writer does.
+    """
+    if not 1 <= skip <= 4 or not 1 <= strip <= 65536:
+        raise ValueError("skip must be 1..4 and strip 1..65536")
+    if run_length is not None and not 1 <= run_length <= 127:
+        raise ValueError("run_length must be 1..127")
+    data = np.frombuffer(payload, dtype=np.uint8) if not isinstance(payload, np.ndarray) \
+        else np.ascontiguousarray(payload).view(np.uint8).reshape(-1)
+    if v3e is None:
+        v3e = data.size > INTERLEAVE
+    stream = interleave(data, skip, INTERLEAVE if v3e else 0)
+    diff = np.diff(stream, prepend=np.uint8(0))  # D[i] = out[i] - out[i-1], mod 256
+    d = diff.copy()
+    if strip > 1:
+        d[strip + 1:] -= diff[1:-strip]  # d[i] = D[i] - D[i-strip] for i > strip
+    s = d.view(np.int8)
+    need = _BITLEN[np.where(s < 0, ~s, s).view(np.uint8)] + np.uint8(1)
+    need[need < 2] = 2
+    need[s == 0] = 0
+    total = d.size
+    if run_length is None:  # a new run wherever the width changes, and every 127 values
+        seg = np.concatenate([[0], np.flatnonzero(need[1:] != need[:-1]) + 1])
+        seg_len = np.diff(np.append(seg, total))
+        pieces = -(-seg_len // 127)
+        first = np.repeat(np.cumsum(pieces) - pieces, pieces)
+        starts = np.repeat(seg, pieces) + 127 * (np.arange(first.size) - first)
+    else:
+        starts = np.arange(0, total, run_length)
+    n = np.diff(np.append(starts, total))
+    b = np.maximum.reduceat(need, starts).astype(np.int64) if total else n
+    head_bit = 18 + np.concatenate([[0], np.cumsum(10 + n * b)[:-1]]).astype(np.int64)
+    end_bit = int(head_bit[-1] + 10 + n[-1] * b[-1]) if n.size else 18
+    bw = np.repeat(b, n)
+    keep = np.flatnonzero(bw)
+    run_of = np.repeat(np.arange(n.size), n)[keep]
+    vbit = head_bit[run_of] + 10 + (keep - starts[run_of]) * bw[keep]
+    val = s[keep].astype(np.int64) + (1 << (bw[keep] - 1))
+    fields = [
+        (np.array([0, 2, 10]), np.array([skip - 1, (strip - 1) >> 8, (strip - 1) & 255]),
+         np.array([2, 8, 8])),
+        (head_bit, n, np.full(n.size, 7)),
+        (head_bit + 7, np.where(b == 0, 0, b - 1), np.full(n.size, 3)),
+        (vbit, val, bw[keep]),
+    ]
+    size = (end_bit + 7) // 8 + 2  # then the end-of-stream header: zeros
+    body = _pack(size, *(np.concatenate([f[i] for f in fields]).astype(np.int64)
+                         for i in range(3)))
+    return (MAGIC_V3E if v3e else MAGIC_V3D) + body.tobytes()
+
+
+def benchmark_decode(nbytes: int = 1 << 24, repeat: int = 3, run_length: int | None = 12,
+                     seed: int = 0) -> float:
+    """Seconds (best of ``repeat``) to decode a DDS stream of an ``nbytes`` payload.
+
+    The payload is a smooth 8-bit field plus noise (about 3-bit deltas), rows of 256 bytes,
+    coded in runs of 12 deltas: about what The Volume Library writes for noisy data (Bucky.pvm
+    averages 12 a run), so the decoder has many run headers to find (1.4 million here).
+    """
+    rng = np.random.default_rng(seed)
+    x = np.arange(nbytes, dtype=np.float64)
+    smooth = 100 + 60 * np.sin(x / 5000.0) * np.cos((x % 256) / 40.0)
+    payload = (smooth + rng.normal(0, 3, nbytes)).clip(0, 255).astype(np.uint8)
+    blob = encode(payload, skip=1, strip=256, run_length=run_length)
+    best = float("inf")
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        out = decode(blob)
+        best = min(best, time.perf_counter() - t0)
+    if not np.array_equal(out, payload):
+        raise AssertionError("DDS round trip failed")
+    return best
+
+
+if __name__ == "__main__":  # python -m core.io.dds: print the decode time
+    size = int(os.environ.get("DDS_BENCH_BYTES", 1 << 24))
+    print(f"{size} bytes: {benchmark_decode(size):.3f} s")

@@ -1,0 +1,70 @@
+"""Small test scenes shared by the GL tests, with their float64 references cached per run."""
+
+from __future__ import annotations
+
+from functools import lru_cache
+
+import numpy as np
+
+from core import Camera, ControlPoint, RenderSettings, TransferFunction, Volume
+from core.builtin import builtin_volume
+from core.reference import render_reference
+from core.transfer import peak
+
+SIZE = (40, 40)
+EXACT = dict(rays=1, jitter=False, coherence=False, termination=1.0)  # what the reference models
+
+
+def settings(**kw) -> RenderSettings:
+    return RenderSettings(**{**EXACT, **kw})
+
+
+def sharp_tf() -> TransferFunction:
+    """A thin, nearly opaque shell: the case that shows slab artefacts in post-classification."""
+    return TransferFunction([ControlPoint(0.0, (0, 0, 0), 0.0), *peak(0.5, 0.02, (1.0, 0.6, 0.2), 0.8),
+                             ControlPoint(1.0, (0, 0, 0), 0.0)], name="sharp")
+
+
+def smooth_tf() -> TransferFunction:
+    return TransferFunction([ControlPoint(0.0, (0.1, 0.2, 0.9), 0.0), ControlPoint(0.5, (0.3, 0.8, 0.4), 0.05),
+                             ControlPoint(1.0, (1.0, 0.5, 0.1), 0.3)], name="smooth")
+
+
+@lru_cache(maxsize=None)
+def sphere() -> Volume:
+    return builtin_volume("sphere", dims=(32, 32, 32))
+
+
+@lru_cache(maxsize=None)
+def marschner_lobb() -> Volume:
+    return builtin_volume("marschner-lobb")
+
+
+def ortho_top() -> Camera:
+    """Looks down -z with +y up: +x is to the right of the image, +y at its top."""
+    return Camera.orthographic((0.5, 0.5, 3.0), (0.5, 0.5, 0.5), (0.0, 1.0, 0.0), 1.2)
+
+
+def perspective_oblique() -> Camera:
+    return Camera.perspective((1.9, -1.2, 1.5), (0.5, 0.5, 0.5), (0.0, 0.0, 1.0), 35.0)
+
+
+SCENES = {
+    "sphere-sharp-ortho": (sphere, sharp_tf, ortho_top),
+    "ml-smooth-perspective": (marschner_lobb, smooth_tf, perspective_oblique),
+}
+
+
+def scene(name: str):
+    volume, tf, camera = SCENES[name]
+    return volume(), tf(), camera()
+
+
+@lru_cache(maxsize=None)
+def reference(name: str, compositing: str = "ftb") -> np.ndarray:
+    volume, tf, camera = scene(name)
+    return render_reference(volume, tf, camera, SIZE, compositing=compositing)
+
+
+def rmse(a: np.ndarray, b: np.ndarray) -> float:
+    return float(np.sqrt(np.mean((np.asarray(a, np.float64) - b) ** 2)))
