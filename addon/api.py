@@ -99,8 +99,18 @@ def _select(made: list[bpy.types.Object]) -> None:
 
 
 def problem(obj: bpy.types.Object) -> str | None:
-    """What keeps ``obj`` from rendering (a missing or unreadable file), or None."""
-    return cache.lookup(obj)[1]
+    """What keeps ``obj`` from rendering (a missing or unreadable file, an impossible setting),
+    or None."""
+    error = cache.lookup(obj)[1]
+    if error is not None:
+        return error
+    try:
+        window(obj)
+        render_settings(obj)
+        transfer_function(obj)
+    except VolRayError as e:
+        return str(e)
+    return None
 
 
 def volume_of(obj: bpy.types.Object) -> Volume:

@@ -4,8 +4,6 @@ Positions are s in the value window. The CT presets assume a window over the ful
 Hounsfield units -1024 .. 3071 (s = (HU + 1024) / 4095); alphas are opacities per one voxel.
 """
 
-from __future__ import annotations
-
 import bpy
 
 from ..core import ControlPoint, TransferFunction, default_transfer_function

@@ -4,8 +4,6 @@ The render settings carry the CLI's names, meanings and defaults (read from core
 repeated here). The voxels themselves are never stored: only the path and the read hints.
 """
 
-from __future__ import annotations
-
 import bpy
 from bpy.props import (BoolProperty, EnumProperty, FloatProperty, FloatVectorProperty, IntProperty,
                        IntVectorProperty, PointerProperty, StringProperty)
@@ -40,7 +38,28 @@ assert [i[0] for i in COMPOSITING_ITEMS] == list(COMPOSITINGS)
 assert [i[0] for i in OPACITY_ITEMS] == list(OPACITIES)
 
 
-def _refresh(self: VolRaySettings, _context: bpy.types.Context) -> None:
+# The raw-file hints are object settings and import options alike: one definition for both.
+def dims_property(**options):
+    return IntVectorProperty(name="Dimensions", size=3, min=0, default=(0, 0, 0), **options,
+                             description="W H D of a raw file; 0 0 0 for formats with a header")
+
+
+def dtype_property(**options):
+    return EnumProperty(name="Data Type", items=DTYPE_ITEMS, default=RAW_DEFAULTS["dtype"], **options,
+                        description="Voxel type of a raw file")
+
+
+def byte_order_property(**options):
+    return EnumProperty(name="Byte Order", items=BYTE_ORDER_ITEMS, default=RAW_DEFAULTS["byte_order"],
+                        **options, description="Byte order of a raw file")
+
+
+def spacing_property(**options):
+    return FloatVectorProperty(name="Spacing", size=3, min=0.0, default=(0.0, 0.0, 0.0), **options,
+                               description="Voxel spacing; 0 0 0 keeps what the file states (1 1 1 for raw)")
+
+
+def _refresh(self: "VolRaySettings", _context: bpy.types.Context) -> None:
     # a new source or new hints may change the box's proportions
     from . import objects
 
@@ -53,16 +72,10 @@ class VolRaySettings(bpy.types.PropertyGroup):
         name="Source", subtype="FILE_PATH", update=_refresh,
         description="Volume file (relative to the .blend where possible) or builtin:NAME; "
                     "the voxels are read from it, never stored in the .blend")
-    dims: IntVectorProperty(
-        name="Dimensions", size=3, min=0, default=(0, 0, 0), update=_refresh,
-        description="W H D of a raw file; 0 0 0 for formats with a header")
-    dtype: EnumProperty(name="Data Type", items=DTYPE_ITEMS, default=RAW_DEFAULTS["dtype"], update=_refresh,
-                        description="Voxel type of a raw file")
-    byte_order: EnumProperty(name="Byte Order", items=BYTE_ORDER_ITEMS, default=RAW_DEFAULTS["byte_order"], update=_refresh,
-                             description="Byte order of a raw file")
-    spacing: FloatVectorProperty(
-        name="Spacing", size=3, min=0.0, default=(0.0, 0.0, 0.0), update=_refresh,
-        description="Voxel spacing; 0 0 0 keeps what the file states (1 1 1 for raw files)")
+    dims: dims_property(update=_refresh)
+    dtype: dtype_property(update=_refresh)
+    byte_order: byte_order_property(update=_refresh)
+    spacing: spacing_property(update=_refresh)
     box_size: FloatProperty(
         name="Box Size", min=1e-6, default=1.0, subtype="DISTANCE", update=_refresh,
         description="Length of the box's longest side in object space")

@@ -194,7 +194,7 @@ def default_camera(extent: np.ndarray, fov_y: float = 30.0) -> Camera:
     """A three-quarter view from above that frames the whole box with a small margin."""
     extent = np.asarray(extent, np.float64)
     centre = extent / 2.0
-    direction = np.array([0.55, -1.0, 0.45])
+    direction = np.array([0.5, -1.0, 0.85])
     direction /= np.linalg.norm(direction)
     radius = np.linalg.norm(extent) / 2.0
     distance = radius / np.sin(np.radians(fov_y) / 2.0) * 1.02

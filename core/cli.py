@@ -51,6 +51,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="shift the rays inside the pixel (anti-aliasing) and dither their starts")
     r.add_argument("--coherence", action=argparse.BooleanOptionalAction, default=d.coherence,
                    help="start rays 2..R where ray 1 met the first non-empty sample")
+    r.add_argument("--empty-skipping", action=argparse.BooleanOptionalAction, default=d.empty_skipping,
+                   help="jump over bricks the transfer function makes invisible (exact)")
     r.add_argument("--termination", type=float, default=d.termination,
                    help="early ray termination opacity (1 disables)")
     r.add_argument("--table-size", type=int, default=d.table_size, help="transfer function table entries")
@@ -95,7 +97,8 @@ def cmd_render(args: argparse.Namespace) -> int:
     settings = RenderSettings(classification=args.classification, compositing=args.compositing,
                               rays=args.rays, samples=args.samples, jitter=args.jitter,
                               coherence=args.coherence, opacity=args.opacity,
-                              termination=args.termination, table_size=args.table_size)
+                              termination=args.termination, table_size=args.table_size,
+                              empty_skipping=args.empty_skipping)
     with Raycaster() as raycaster:
         image = raycaster.render(volume, tf, camera, tuple(args.size), settings)
         times = []

@@ -15,8 +15,9 @@ def integral_functions(table: np.ndarray) -> np.ndarray:
     t = np.asarray(table, dtype=np.float64)
     n = t.shape[0]
     h = 1.0 / (n - 1)
-    L, tau = t[:, :3], t[:, 3:4]
-    cell_k = h * (2 * L[:-1] * tau[:-1] + L[:-1] * tau[1:] + L[1:] * tau[:-1] + 2 * L[1:] * tau[1:]) / 6.0
+    emission, tau = t[:, :3], t[:, 3:4]
+    cell_k = h * (2 * emission[:-1] * tau[:-1] + emission[:-1] * tau[1:] + emission[1:] * tau[:-1]
+              + 2 * emission[1:] * tau[1:]) / 6.0
     cell_t = h * (tau[:-1] + tau[1:]) / 2.0
     out = np.zeros((n, 4))
     out[1:, :3] = np.cumsum(cell_k, axis=0)
@@ -38,14 +39,14 @@ def preintegrated_table(table: np.ndarray, step: float, size: int, substeps: int
     depth = np.zeros(sf.shape)
     for i in range(substeps):
         x = sf + (sb - sf) * (i + 0.5) / substeps
-        L = np.stack([np.interp(x, nodes, t[:, c]) for c in range(3)], axis=-1)
+        emission = np.stack([np.interp(x, nodes, t[:, c]) for c in range(3)], axis=-1)
         tau = np.interp(x, nodes, t[:, 3])
         if taylor:
-            colour += L * (tau * h)[..., None]
+            colour += emission * (tau * h)[..., None]
             depth += tau * h
         else:
             a = -np.expm1(-tau * h)
-            colour += (transmittance * a)[..., None] * L
+            colour += (transmittance * a)[..., None] * emission
             transmittance *= 1.0 - a
     if taylor:
         k = np.where(depth > 1.0, 1.0 / np.maximum(depth, 1e-300), 1.0)

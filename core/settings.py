@@ -24,6 +24,8 @@ class RenderSettings:
     so one ray steps d = rays * diagonal / samples. termination: front-to-back stops once the
     accumulated opacity reaches it (1 disables early termination). table_size: entries of the
     1D transfer-function table; the 2D pre-integration table uses min(table_size, 1024)^2.
+    empty_skipping: rays jump over bricks of voxels the transfer function makes invisible
+    (exact: those segments contribute nothing).
     """
 
     classification: str = "preint"
@@ -35,6 +37,7 @@ class RenderSettings:
     opacity: str = "exp"
     termination: float = 0.99
     table_size: int = 256
+    empty_skipping: bool = True
 
     def __post_init__(self) -> None:
         for name, value, allowed in (("classification", self.classification, CLASSIFICATIONS),

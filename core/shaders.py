@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from functools import lru_cache
+from functools import cache
 from pathlib import Path
 
 from .errors import SettingsError
@@ -13,7 +13,7 @@ GLSL_VERSION = "#version 330 core"
 STAGES = ("vertex", "fragment")
 
 
-@lru_cache(maxsize=None)
+@cache
 def _read(name: str) -> str:
     path = SHADER_DIR / f"{name}.glsl"
     if not path.is_file():
@@ -21,7 +21,7 @@ def _read(name: str) -> str:
     return path.read_text()
 
 
-@lru_cache(maxsize=None)
+@cache
 def shader_source(name: str, stage: str, defines: tuple[str, ...] = ()) -> str:
     """The complete source of one stage of program ``name`` with ``defines`` switched on."""
     if stage not in STAGES:

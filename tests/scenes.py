@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from functools import lru_cache
+from functools import cache
 
 import numpy as np
 
@@ -30,12 +30,12 @@ def smooth_tf() -> TransferFunction:
                              ControlPoint(1.0, (1.0, 0.5, 0.1), 0.3)], name="smooth")
 
 
-@lru_cache(maxsize=None)
+@cache
 def sphere() -> Volume:
     return builtin_volume("sphere", dims=(32, 32, 32))
 
 
-@lru_cache(maxsize=None)
+@cache
 def marschner_lobb() -> Volume:
     return builtin_volume("marschner-lobb")
 
@@ -60,7 +60,7 @@ def scene(name: str):
     return volume(), tf(), camera()
 
 
-@lru_cache(maxsize=None)
+@cache
 def reference(name: str, compositing: str = "ftb") -> np.ndarray:
     volume, tf, camera = scene(name)
     return render_reference(volume, tf, camera, SIZE, compositing=compositing)

@@ -11,7 +11,15 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from core import Camera, ControlPoint, RenderSettings, SettingsError, TransferFunction, Volume, VolumeFormatError
+from core import (
+    Camera,
+    ControlPoint,
+    RenderSettings,
+    SettingsError,
+    TransferFunction,
+    Volume,
+    VolumeFormatError,
+)
 from core.camera import default_camera
 from core.io import read_raw
 from core.preintegration import integral_functions

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from scenes import SIZE, rmse, reference, scene, settings, sharp_tf
+from scenes import SIZE, reference, rmse, scene, settings, sharp_tf
 
 from core import Camera, ControlPoint, RenderSettings, TransferFunction, Volume
 from core.preintegration import preintegrated_table
@@ -283,3 +283,42 @@ def test_uint16_and_float_volumes_use_their_window(gl):
     ref = render_reference(Volume(base.astype(np.float32), window=(0, 1)), tf, camera, (12, 12))
     for img in images:
         assert rmse(img, ref) < 3e-3
+
+
+# -- empty-space skipping -----------------------------------------------------------------------
+@pytest.mark.parametrize("classification", ["post", "preint", "preint-approx"])
+@pytest.mark.parametrize("compositing", ["ftb", "btf"])
+def test_empty_space_skipping_changes_no_pixel(gl, classification, compositing):
+    for name in SCENE_NAMES:
+        for kw in ({"rays": 1}, {"rays": 4, "jitter": True, "coherence": True}):
+            off = render(gl, name, classification=classification, compositing=compositing, samples=256,
+                         empty_skipping=False, **kw)
+            on = render(gl, name, classification=classification, compositing=compositing, samples=256,
+                        empty_skipping=True, **kw)
+            assert np.abs(off - on).max() < 1e-5
+
+
+def test_occupancy_marks_only_bricks_the_tf_can_see():
+    from core.occupancy import brick_ranges, occupancy
+
+    data = np.zeros((16, 16, 24), np.uint8)
+    data[2, 3, 20] = 200  # one bright voxel inside brick (0, 0, 2), beyond the apron of brick 1
+    lo, hi = brick_ranges(data, 8)
+    assert lo.shape == (2, 2, 3) and hi[0, 0, 2] == 200 and hi[0, 0, 1] == 0
+    data[2, 3, 16] = 100  # first voxel of brick 2 is in brick 1's apron
+    lo, hi = brick_ranges(data, 8)
+    assert hi[0, 0, 1] == 100
+    tf = TransferFunction([ControlPoint(0.0, (1, 1, 1), 0.0), ControlPoint(0.5, (1, 1, 1), 0.0),
+                           ControlPoint(0.7, (1, 1, 1), 0.5)])
+    grid = occupancy(lo, hi, (0, 255), tf.table(256, 0.01)[:, 3])
+    assert grid[0, 0, 2] == 255 and grid[0, 0, 1] == 0 and grid.sum() == 255
+
+
+def test_camera_inside_and_depth_agree_with_skipping(gl):
+    volume, tf, _ = scene("sphere-sharp-ortho")
+    camera = Camera.perspective((0.5, 0.5, 0.5), (0.9, 0.7, 0.4), (0, 0, 1), 80)
+    depth = np.full((20, 20), 0.999, np.float32)
+    for d in (None, depth):
+        a, b = (gl.render(volume, tf, camera, (20, 20), RenderSettings(samples=300, empty_skipping=skip), depth=d)
+                for skip in (False, True))
+        assert np.abs(a - b).max() < 1e-5 and a[..., 3].max() > 0.1

@@ -34,6 +34,10 @@ uniform float u_table_size;
 uniform float u_unit;
 uniform bool u_jitter;
 uniform bool u_coherence;
+uniform sampler3D u_occupancy; // per brick: > 0 where the TF may see something (core/occupancy.py)
+uniform bool u_skip_empty;
+uniform vec3 u_brick_scale;    // box space -> brick index: floor(p * u_brick_scale)
+uniform vec3 u_brick_count;
 uniform vec2 u_subpixel[16];   // pixel offset of each ray; ray 0 goes through the centre
 
 out vec4 frag_color;
@@ -118,8 +122,22 @@ bool make_ray(vec2 frag, vec2 offset, out Ray r) {
     return r.t1 > r.t0;
 }
 
-// Integrates [ta, tb] over segments with boundaries ta, ta + phase + j d (j = 0, 1, ...), tb;
-// phase in (0, d]. hit collects the extent of the segments that were not empty.
+// Empty-space skipping: whether the point at t lies in a brick the TF leaves invisible, and
+// where the ray enters and leaves that brick.
+bool empty_brick(Ray r, float t, out float t_in, out float t_out) {
+    vec3 q = clamp(floor((r.o + r.d * t) * u_brick_scale), vec3(0.0), u_brick_count - 1.0);
+    if (texelFetch(u_occupancy, ivec3(q), 0).r > 0.0) return false;
+    vec3 safe = vec3(abs(r.d.x) < 1e-20 ? 1e-20 : r.d.x, abs(r.d.y) < 1e-20 ? 1e-20 : r.d.y,
+                     abs(r.d.z) < 1e-20 ? 1e-20 : r.d.z);
+    vec3 ta = (q / u_brick_scale - r.o) / safe, tb = ((q + 1.0) / u_brick_scale - r.o) / safe;
+    vec3 tmin = min(ta, tb), tmax = max(ta, tb);
+    t_in = max(max(tmin.x, tmin.y), tmin.z);
+    t_out = min(min(tmax.x, tmax.y), tmax.z);
+    return true;
+}
+
+// Integrates [ta, tb] over segments with boundaries b_0 = ta, b_j = ta + phase + (j - 1) d,
+// b_n = tb; phase in (0, d]. hit collects the extent of the segments that were not empty.
 vec4 march(Ray r, float ta, float tb, float phase, inout vec2 hit) {
     float d = u_step;
     int n = min(1 + max(int(ceil((tb - ta - phase) / d)), 0), u_max_segments);
@@ -133,11 +151,25 @@ vec4 march(Ray r, float ta, float tb, float phase, inout vec2 hit) {
     vec4 acc = vec4(0.0);
     float t = ta;
     float sf = scalar(r.o + r.d * t);
+    bool was_empty = true;
     for (int j = 0; j < n; ++j) {
+        float t_in, t_out;
+        if (u_skip_empty && was_empty && empty_brick(r, t, t_in, t_out)) {
+            // segments with both ends in an empty brick add nothing: go on from the last
+            // boundary b_k <= t_out inside it
+            if (t_out >= tb) break;
+            int k = min(int(floor((t_out - ta - phase) / d)) + 1, n - 1);
+            if (k > j) {
+                j = k;
+                t = ta + phase + float(j - 1) * d;
+                sf = scalar(r.o + r.d * t);
+            }
+        }
         float tn = j == n - 1 ? tb : ta + phase + float(j) * d;
         float sb = scalar(r.o + r.d * tn);
         vec4 c = segment(sf, sb, tn - t);
-        if (c.a > 0.0) hit = vec2(min(hit.x, t), max(hit.y, tn));
+        was_empty = c.a <= 0.0;
+        if (!was_empty) hit = vec2(min(hit.x, t), max(hit.y, tn));
         acc += (1.0 - acc.a) * c;
         if (acc.a >= u_termination) { hit.y = 1e30; break; }  // early ray termination
         sf = sb;
@@ -148,11 +180,24 @@ vec4 march(Ray r, float ta, float tb, float phase, inout vec2 hit) {
     vec4 acc = vec4(0.0);
     float tn = tb;
     float sb = scalar(r.o + r.d * tn);
+    bool was_empty = true;
     for (int j = n - 1; j >= 0; --j) {
+        float t_in, t_out;
+        if (u_skip_empty && was_empty && empty_brick(r, tn, t_in, t_out)) {
+            // back to front: go on from the first boundary b_k >= t_in inside the brick
+            if (t_in <= ta) break;
+            int k = max(int(ceil((t_in - ta - phase) / d)) + 1, 1);
+            if (k < j + 1) {
+                j = k - 1;
+                tn = ta + phase + float(k - 1) * d;
+                sb = scalar(r.o + r.d * tn);
+            }
+        }
         float t = j == 0 ? ta : ta + phase + float(j - 1) * d;
         float sf = scalar(r.o + r.d * t);
         vec4 c = segment(sf, sb, tn - t);
-        if (c.a > 0.0) hit = vec2(min(hit.x, t), max(hit.y, tn));
+        was_empty = c.a <= 0.0;
+        if (!was_empty) hit = vec2(min(hit.x, t), max(hit.y, tn));
         acc = c + (1.0 - c.a) * acc;
         sb = sf;
         tn = t;

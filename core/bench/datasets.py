@@ -256,3 +256,16 @@ def make_standin(key: str) -> Volume:
     window = (0.0, 255.0) if spec.bits == 8 else (0.0, top)
     return Volume(data, window=window, name=f"standin:{key}",
                   metadata={"format": "synthetic", "seed": _SEEDS[key]})
+
+
+def blobs(dims: tuple[int, int, int] = (64, 64, 64)) -> Volume:
+    """A smooth float field of three overlapping Gaussian blobs, values in [0, 1]: the test bed
+    of the stability sweeps (no noise, so every error is the method's, not the data's)."""
+    w, h, d = dims
+    x, y, z = _coords((d, h, w))
+    field_ = np.zeros((d, h, w), dtype=np.float32)
+    for (cx, cy, cz), r, a in (((-0.25, -0.1, -0.1), 0.45, 1.0), ((0.3, 0.2, 0.1), 0.35, 0.8),
+                               ((0.0, 0.3, -0.35), 0.3, 0.6)):
+        field_ += a * np.exp(-((x - cx) ** 2 + (y - cy) ** 2 + (z - cz) ** 2) / (2 * r * r))
+    field_ /= field_.max()
+    return Volume(field_, window=(0.0, 1.0), name=f"blobs{w}x{h}x{d}", metadata={"format": "synthetic"})

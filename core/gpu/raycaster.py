@@ -15,6 +15,7 @@ import numpy as np
 
 from ..camera import Camera
 from ..errors import SettingsError, VolRayError, VolumeFormatError
+from ..occupancy import BRICK, brick_ranges, occupancy
 from ..preintegration import integral_functions
 from ..settings import MAX_RAYS, MAX_SAMPLES, RenderSettings
 from ..shaders import preintegrate_defines, raycast_defines, shader_source
@@ -90,6 +91,8 @@ class Raycaster:
         self.last_frame_ms: float | None = None
         self._programs: dict = {}
         self._volumes: dict[int, tuple] = {}  # id -> (weakref, version, texture)
+        self._brick_ranges: dict[int, tuple] = {}  # id -> (version, lo, hi)
+        self._occupancy = _LRU(8)
         self._tf_tables = _LRU(8)
         self._preint_tables = _LRU(8)
         self._targets = _LRU(2)
@@ -138,6 +141,9 @@ class Raycaster:
             self._integral_texture(tf, tf_table, unit, settings.table_size).use(2)
         if depth is not None:
             self._depth_texture(depth, width, height).use(3)
+        skip = settings.empty_skipping and settings.compositing != "mip"
+        if skip:
+            self._occupancy_texture(volume, tf, tf_table, unit, settings.table_size).use(4)
 
         vlo, vhi = volume.window
         uniforms = {
@@ -148,6 +154,9 @@ class Raycaster:
             "u_termination": float(settings.termination), "u_tf_size": float(settings.table_size),
             "u_table_size": float(settings.preint_table_size), "u_unit": unit,
             "u_jitter": settings.jitter, "u_coherence": settings.coherence,
+            "u_occupancy": 4, "u_skip_empty": skip,
+            "u_brick_scale": tuple(np.array(volume.dims) / BRICK / volume.extent),
+            "u_brick_count": tuple(float(-(-n // BRICK)) for n in volume.dims),
         }
         _set_uniforms(program, uniforms)
         for name, value in camera.ray_coefficients(width, height).items():
@@ -176,7 +185,8 @@ class Raycaster:
         for _, _, tex in self._volumes.values():
             tex.release()
         self._volumes.clear()
-        for cache in (self._tf_tables, self._preint_tables, self._targets):
+        self._brick_ranges.clear()
+        for cache in (self._tf_tables, self._preint_tables, self._targets, self._occupancy):
             cache.clear()
         if self._depth is not None:
             self._depth[1].release()
@@ -259,6 +269,28 @@ class Raycaster:
         self._volumes[id(volume)] = (weakref.ref(volume), volume.version, tex)
         self.stats["volume_uploads"] += 1
         return tex, scale
+
+    def _occupancy_texture(self, volume: Volume, tf: TransferFunction, table: np.ndarray, unit: float,
+                           size: int):
+        cached = self._brick_ranges.get(id(volume))
+        if cached is None or cached[0] != volume.version or cached[1]() is not volume:
+            for key, (_, ref, *_) in list(self._brick_ranges.items()):
+                if ref() is None:
+                    del self._brick_ranges[key]
+            cached = (volume.version, weakref.ref(volume), *brick_ranges(volume.data, BRICK))
+            self._brick_ranges[id(volume)] = cached
+        _, _, lo, hi = cached
+        key = (id(volume), volume.version, volume.window, _tf_key(tf), unit, size)
+
+        def make():
+            grid = occupancy(lo, hi, volume.window, table[:, 3])
+            nz, ny, nx = grid.shape
+            tex = self.ctx.texture3d((nx, ny, nz), 1, np.ascontiguousarray(grid), dtype="f1", alignment=1)
+            tex.filter = (self._mgl.NEAREST, self._mgl.NEAREST)
+            self.stats["occupancy_builds"] += 1
+            return tex
+
+        return self._occupancy.get_or_make(key, make)
 
     def _tf_texture(self, tf: TransferFunction, unit: float, size: int):
         key = (_tf_key(tf), unit, size)

@@ -34,9 +34,9 @@ MAX_OUTPUT = 1 << 34  # refuse to decode more than 16 GiB (a corrupt stream coul
 
 _WIDTH = np.array([0, 2, 3, 4, 5, 6, 7, 8], dtype=np.int64)  # width code c -> bits per delta
 _HEADERS = np.arange(1024)
-# The distance from one run header to the next, for each 10-bit header value; 0: n == 0,
-# the end of the stream.
-_JUMP_LIST = [int(10 + (h >> 3) * _WIDTH[h & 7]) if h >= 8 else 0 for h in range(1024)]
+# The distance from one run header to the next, for each 10-bit header value; None for n == 0,
+# the end of the stream (adding None raises TypeError, which ends the walk without a test).
+_JUMP_LIST = [int(10 + (h >> 3) * _WIDTH[h & 7]) if h >= 8 else None for h in range(1024)]
 _PAD = 160  # zero bytes after the stream: a header read past the end must yield zeros (n = 0)
 _BATCH = 1 << 17  # deltas are extracted this many at a time, so temporaries stay in cache
 _COL_BLOCK = 32  # rows per block in the blocked column cumulative sum
@@ -50,10 +50,10 @@ def _windows(stream: np.ndarray) -> np.ndarray:
     buf = np.zeros(stream.size + _PAD + 4, dtype=np.uint8)
     buf[: stream.size] = stream
     buf[-4:] = 0xFF
-    win = buf[:-3].astype(np.uint32) << 24
-    win |= buf[1:-2].astype(np.uint32) << 16
-    win |= buf[2:-1].astype(np.uint32) << 8
-    win |= buf[3:]
+    win = np.empty(buf.size - 3, dtype=np.uint32)
+    for k in range(4):  # the windows at 4j + k are buf[k:] read as big-endian words
+        words = (buf.size - k) // 4
+        win[k::4] = buf[k:k + 4 * words].view(">u4")
     return win
 
 
@@ -64,12 +64,13 @@ def _walk(win: np.ndarray, start: int = 18) -> np.ndarray:
     out: list[int] = []
     add = out.append
     p = start
-    while True:
-        step = jump[(view[p >> 3] >> (22 - (p & 7))) & 1023]
-        if not step:
-            return np.array(out, dtype=np.int64)
-        add(p)
-        p += step
+    try:
+        while True:
+            add(p)
+            p += jump[(view[p >> 3] >> (22 - (p & 7))) & 1023]
+    except TypeError:  # the end-of-stream header (n == 0)
+        out.pop()
+    return np.array(out, dtype=np.int64)
 
 
 def _deltas(win: np.ndarray, runs: np.ndarray, path: object, pad_to: int = 1,

@@ -1,0 +1,44 @@
+"""The Blender side of VolRay, kept thin: it maps Blender's scene onto core, which makes every pixel.
+
+Each module has one job, a CLASSES tuple and, where it adds more than classes (properties on
+Object, handlers, menus, the draw handler), register() and unregister(). Registration goes in
+the order below and is undone in reverse, so nothing is left behind.
+"""
+
+from collections.abc import Callable
+from functools import partial
+
+import bpy
+
+from . import cache, engine, handlers, operators, overlay, panels, presets, properties, worker
+
+_MODULES = (properties, presets, operators, panels, engine, handlers, overlay)
+
+
+def _steps() -> list[tuple[Callable[[], None], Callable[[], None]]]:
+    steps = []
+    for module in _MODULES:
+        steps += [(partial(bpy.utils.register_class, cls), partial(bpy.utils.unregister_class, cls))
+                  for cls in module.CLASSES]
+        if hasattr(module, "register"):
+            steps.append((module.register, module.unregister))
+    return steps
+
+
+def register() -> None:
+    undo = []
+    try:
+        for do, undo_step in _steps():
+            do()
+            undo.append(undo_step)
+    except BaseException:
+        for step in reversed(undo):  # leave Blender as it was, then let the error show
+            step()
+        raise
+
+
+def unregister() -> None:
+    for _, undo_step in reversed(_steps()):
+        undo_step()
+    worker.shutdown()  # the GL context and its thread
+    cache.forget()     # the volumes (memory maps) themselves

@@ -1,0 +1,73 @@
+"""Application handlers: file paths on save, missing files on load, redraws on ramp edits."""
+
+from __future__ import annotations
+
+import os
+
+import bpy
+from bpy.app.handlers import persistent
+
+from . import cache, objects
+
+
+@persistent
+def _save_pre(filepath: str = "", *_args) -> None:
+    """Re-bases relative sources on the file's new folder (and makes them relative once the
+    .blend has one): Blender remaps its own paths on save, but not an add-on's."""
+    if not filepath or not bpy.context.preferences.filepaths.use_relative_paths:
+        return
+    start = os.path.dirname(filepath)
+    for obj in objects.volumes():
+        s = obj.volray
+        if obj.library is not None or s.source.startswith(cache.BUILTIN_PREFIX) or not s.source:
+            continue
+        path = cache.resolve(s.source)  # against the old location, still bpy.data.filepath
+        try:
+            relative = bpy.path.relpath(path, start=start)
+        except ValueError:  # another drive: stays absolute
+            continue
+        if relative != s.source:
+            s["source"] = relative  # the same file: no update callback, no refit
+
+
+@persistent
+def _load_post(*_args) -> None:
+    """Says which volumes of the opened file cannot be read, and lets go of the others."""
+    volumes = objects.volumes()
+    cache.prune(cache.key_of(obj) for obj in volumes)
+    for obj in volumes:
+        problem = cache.lookup(obj)[1]
+        if problem is not None:
+            print(f"VolRay: volume object {obj.name!r} cannot be shown: {problem}")
+
+
+@persistent
+def _depsgraph_update_post(_scene: bpy.types.Scene, depsgraph: bpy.types.Depsgraph) -> None:
+    """Ramp edits change a material, which 3D views do not always redraw for in solid mode."""
+    changed = {u.id.original for u in depsgraph.updates if isinstance(u.id, bpy.types.Material)}
+    if changed and any(obj.volray.transfer_material in changed for obj in objects.volumes()):
+        tag_view3d_redraw()
+
+
+def tag_view3d_redraw() -> None:
+    wm = bpy.context.window_manager
+    for window in wm.windows if wm is not None else ():
+        for area in window.screen.areas:
+            if area.type == "VIEW_3D":
+                area.tag_redraw()
+
+
+_HANDLERS = ((bpy.app.handlers.save_pre, _save_pre), (bpy.app.handlers.load_post, _load_post),
+             (bpy.app.handlers.depsgraph_update_post, _depsgraph_update_post))
+CLASSES = ()
+
+
+def register() -> None:
+    for handlers, fn in _HANDLERS:
+        handlers.append(fn)
+
+
+def unregister() -> None:
+    for handlers, fn in _HANDLERS:
+        while fn in handlers:
+            handlers.remove(fn)

@@ -1,0 +1,174 @@
+"""Thin operators over addon.api: File > Import, Add > VolRay Volume, drag and drop, reload."""
+
+import os
+
+import bpy
+from bpy.props import BoolProperty, CollectionProperty, EnumProperty, FloatProperty, StringProperty
+from bpy_extras.io_utils import ImportHelper
+
+from ..core import VolRayError
+from ..core.builtin import BUILTINS
+from . import api, objects
+from .properties import byte_order_property, dims_property, dtype_property, spacing_property
+
+# What the file browser and drag and drop offer; any other file can still be opened by path.
+SUFFIXES = (".raw", ".pvm", ".nrrd", ".nhdr", ".mhd", ".mha", ".dat", ".vol")
+BUILTIN_ITEMS = [(k, k.replace("-", " ").title(), f"The {k} test volume") for k in BUILTINS]
+
+
+class VOLRAY_OT_import_volume(bpy.types.Operator, ImportHelper):
+    """Import a volume file as a VolRay volume object (the voxels stay in the file)"""
+
+    bl_idname = "volray.import_volume"
+    bl_label = "Import Volume (VolRay)"
+    bl_options = {"REGISTER", "UNDO", "PRESET"}
+
+    filter_glob: StringProperty(default=";".join("*" + s for s in SUFFIXES), options={"HIDDEN"})
+    files: CollectionProperty(type=bpy.types.OperatorFileListElement, options={"HIDDEN", "SKIP_SAVE"})
+    directory: StringProperty(subtype="DIR_PATH", options={"HIDDEN", "SKIP_SAVE"})
+    dims: dims_property()
+    dtype: dtype_property()
+    byte_order: byte_order_property()
+    spacing: spacing_property()
+    real_size: BoolProperty(
+        name="Real Size", default=False,
+        description="Size the box from dims x spacing instead of a longest side of 1 unit")
+    spacing_unit: FloatProperty(
+        name="Spacing Unit", default=api.DEFAULT_SPACING_UNIT, min=1e-9, precision=4,
+        description="Blender units per spacing unit (0.001: spacing in millimetres, scene in metres)")
+
+    def invoke(self, context: bpy.types.Context, event: bpy.types.Event) -> set[str]:
+        # dropped files arrive with a path: ask for the options, else open the file browser
+        return self.invoke_popup(context)
+
+    def execute(self, context: bpy.types.Context) -> set[str]:
+        paths = [os.path.join(self.directory, f.name) for f in self.files if f.name] or [self.filepath]
+        try:
+            made = api.import_volumes(paths, dims=tuple(self.dims), dtype=self.dtype, byte_order=self.byte_order,
+                                      spacing=tuple(self.spacing), real_size=self.real_size,
+                                      spacing_unit=self.spacing_unit)
+        except VolRayError as e:
+            self.report({"ERROR"}, str(e))
+            return {"CANCELLED"}
+        self.report({"INFO"}, f"imported {', '.join(o.name for o in made)}")
+        return {"FINISHED"}
+
+    def draw(self, _context: bpy.types.Context) -> None:
+        layout = self.layout
+        layout.use_property_split, layout.use_property_decorate = True, False
+        header, body = layout.panel("VOLRAY_import_raw", default_closed=False)
+        header.label(text="Raw Files")
+        if body:
+            body.prop(self, "dims")
+            body.prop(self, "dtype")
+            body.prop(self, "byte_order")
+        header, body = layout.panel("VOLRAY_import_size", default_closed=False)
+        header.label(text="Size")
+        if body:
+            body.prop(self, "spacing")
+            body.prop(self, "real_size")
+            row = body.row()
+            row.active = self.real_size
+            row.prop(self, "spacing_unit")
+
+
+class VOLRAY_OT_add_builtin(bpy.types.Operator):
+    """Add one of VolRay's built-in analytic volumes"""
+
+    bl_idname = "volray.add_builtin"
+    bl_label = "Add Built-in Volume (VolRay)"
+    bl_options = {"REGISTER", "UNDO"}
+
+    name: EnumProperty(name="Volume", items=BUILTIN_ITEMS)
+
+    def execute(self, context: bpy.types.Context) -> set[str]:
+        try:
+            api.add_builtin(self.name)
+        except VolRayError as e:
+            self.report({"ERROR"}, str(e))
+            return {"CANCELLED"}
+        return {"FINISHED"}
+
+
+class _ActiveVolume:
+    @classmethod
+    def poll(cls, context: bpy.types.Context) -> bool:
+        return objects.is_volume(context.object)
+
+
+class VOLRAY_OT_reload(_ActiveVolume, bpy.types.Operator):
+    """Read the volume file again (after it changed or reappeared) and refit the box"""
+
+    bl_idname = "volray.reload"
+    bl_label = "Reload Volume"
+    bl_options = {"REGISTER", "UNDO"}
+
+    def execute(self, context: bpy.types.Context) -> set[str]:
+        api.reload(context.object)
+        if (problem := api.problem(context.object)) is not None:
+            self.report({"ERROR"}, problem)
+            return {"CANCELLED"}
+        return {"FINISHED"}
+
+
+class VOLRAY_OT_default_window(_ActiveVolume, bpy.types.Operator):
+    """Set the value window to the data's range"""
+
+    bl_idname = "volray.default_window"
+    bl_label = "Window from Data"
+    bl_options = {"REGISTER", "UNDO"}
+
+    def execute(self, context: bpy.types.Context) -> set[str]:
+        try:
+            api.default_window(context.object)
+        except VolRayError as e:
+            self.report({"ERROR"}, str(e))
+            return {"CANCELLED"}
+        return {"FINISHED"}
+
+
+class VOLRAY_MT_add(bpy.types.Menu):
+    bl_idname = "VOLRAY_MT_add"
+    bl_label = "VolRay Volume"
+
+    def draw(self, _context: bpy.types.Context) -> None:
+        layout = self.layout
+        layout.operator_context = "INVOKE_REGION_WIN"
+        layout.operator(VOLRAY_OT_import_volume.bl_idname, text="From File...", icon="FILE_VOLUME")
+        layout.separator()
+        for key, label, _ in BUILTIN_ITEMS:
+            layout.operator(VOLRAY_OT_add_builtin.bl_idname, text=label).name = key
+
+
+class VOLRAY_FH_volume(bpy.types.FileHandler):
+    bl_idname = "VOLRAY_FH_volume"
+    bl_label = "VolRay volume"
+    bl_import_operator = VOLRAY_OT_import_volume.bl_idname
+    bl_file_extensions = ";".join(SUFFIXES)
+
+    @classmethod
+    def poll_drop(cls, context: bpy.types.Context) -> bool:
+        return context.area is not None and context.area.type == "VIEW_3D"
+
+
+def _menu_import(self: bpy.types.Menu, _context: bpy.types.Context) -> None:
+    self.layout.operator(VOLRAY_OT_import_volume.bl_idname, text="Volume (VolRay)")
+
+
+def _menu_add(self: bpy.types.Menu, _context: bpy.types.Context) -> None:
+    self.layout.menu(VOLRAY_MT_add.bl_idname, icon="OUTLINER_OB_VOLUME")
+
+
+CLASSES = (VOLRAY_OT_import_volume, VOLRAY_OT_add_builtin, VOLRAY_OT_reload, VOLRAY_OT_default_window,
+           VOLRAY_MT_add, VOLRAY_FH_volume)
+_MENUS = ((bpy.types.TOPBAR_MT_file_import, _menu_import), (bpy.types.VIEW3D_MT_add, _menu_add))
+
+
+def register() -> None:
+    for menu, fn in _MENUS:
+        menu.append(fn)
+
+
+def unregister() -> None:
+    for menu, fn in _MENUS:
+        menu.remove(fn)

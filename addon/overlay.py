@@ -1,0 +1,215 @@
+"""The viewport: a SpaceView3D draw handler ray-casts each visible volume and draws the image.
+
+Rays stop at the scene's opaque surfaces (the viewport's depth buffer goes to the core), the
+image goes over the scene with premultiplied alpha. While the view or a volume changes, frames
+are cast at a lower resolution and sample count; a timer asks for a full frame once it rests.
+"""
+
+import time
+import zlib
+from dataclasses import dataclass, field
+
+import bpy
+import gpu
+import numpy as np
+from gpu_extras.batch import batch_for_shader
+from mathutils import Matrix
+
+from ..core import RenderSettings, VolRayError
+from . import api, cache, objects
+
+REST_SECONDS = 0.3      # no change for this long: cast the full frame
+COARSE_SCALE = 0.5      # resolution while moving
+COARSE_SAMPLES = 0.25   # fraction of the samples while moving
+FORGET_SECONDS = 60.0   # a region not drawn for this long has closed: free its textures
+
+
+@dataclass
+class _Region:
+    key: tuple = ()
+    changed_at: float = 0.0
+    seen_at: float = 0.0
+    coarse: bool = False
+    textures: dict = field(default_factory=dict)  # object name -> (content key, GPUTexture)
+
+
+_regions: dict[int, _Region] = {}
+_reported: set[str] = set()
+_handle = None
+
+
+def interactive(settings: RenderSettings) -> RenderSettings:
+    """The cheaper settings of a frame cast while the view moves."""
+    rays = max(1, settings.rays // 2)
+    return settings.replace(rays=rays, samples=max(rays, round(settings.samples * COARSE_SAMPLES)))
+
+
+def _matrix_key(m: Matrix) -> tuple:
+    return tuple(tuple(row) for row in m)
+
+
+def _resample(depth: np.ndarray, size: tuple[int, int]) -> np.ndarray:
+    """Nearest-neighbour depth at the pixel centres of a smaller image."""
+    h, w = depth.shape
+    ys = ((np.arange(size[1]) + 0.5) * h / size[1]).astype(int)
+    xs = ((np.arange(size[0]) + 0.5) * w / size[0]).astype(int)
+    return depth[np.ix_(ys, xs)]
+
+
+def _texture(image: np.ndarray) -> gpu.types.GPUTexture:
+    h, w = image.shape[:2]
+    # filling a Buffer through numpy is ~6x faster than handing the array to Buffer()
+    buffer = gpu.types.Buffer("FLOAT", (h, w * 4))
+    np.asarray(buffer)[...] = image[::-1].reshape(h, w * 4)  # GL textures start at the bottom row
+    return gpu.types.GPUTexture((w, h), format="RGBA32F", data=buffer)
+
+
+_shader = None
+_batch = None
+
+
+def _draw_texture(texture: gpu.types.GPUTexture) -> None:
+    """Draws ``texture`` over the whole framebuffer with premultiplied alpha."""
+    global _shader, _batch
+    if _batch is None:
+        _shader = gpu.shader.from_builtin("IMAGE")
+        _batch = batch_for_shader(_shader, "TRIS", {"pos": ((-1, -1), (1, -1), (1, 1), (-1, 1)),
+                                                     "texCoord": ((0, 0), (1, 0), (1, 1), (0, 1))},
+                                  indices=((0, 1, 2), (0, 2, 3)))
+    with gpu.matrix.push_pop(), gpu.matrix.push_pop_projection():
+        gpu.matrix.load_identity()
+        gpu.matrix.load_projection_matrix(Matrix.Identity(4))
+        _shader.uniform_sampler("image", texture)
+        _batch.draw(_shader)
+
+
+def _content_key(obj: bpy.types.Object, matrix_world: Matrix) -> tuple:
+    """Everything an object's image depends on besides the view (for change detection)."""
+    s = obj.volray
+    volume = cache.lookup(obj)[0]
+    try:
+        tf = objects.transfer_function(obj)
+        looks = (tuple(tf.points), tf.unit, api.render_settings(obj))
+    except VolRayError as e:  # drawn as a problem later; still a valid key
+        looks = str(e)
+    return (obj.name, _matrix_key(matrix_world), cache.key_of(obj), None if volume is None else id(volume),
+            None if volume is None else volume.version, tuple(s.window), s.box_size, looks)
+
+
+def draw_volumes(items: list[tuple[bpy.types.Object, Matrix]], view: Matrix, projection: Matrix,
+                 size: tuple[int, int], depth: np.ndarray | None = None, *, coarse: bool = False,
+                 textures: dict | None = None) -> list[str]:
+    """Ray-casts ``items`` (object, world matrix) and draws them into the bound framebuffer.
+
+    depth: the framebuffer's (H, W) window depth, row 0 at the top. coarse: the cheaper
+    interactive frame. textures: a cache of last frames (reused when nothing changed).
+    Returns what kept volumes from being drawn.
+    """
+    textures = {} if textures is None else textures
+    view_key = (_matrix_key(view), _matrix_key(projection), tuple(size), coarse,
+                None if depth is None else zlib.crc32(np.ascontiguousarray(depth)))
+    cast_size = tuple(max(1, round(v * COARSE_SCALE)) for v in size) if coarse else tuple(size)
+    cast_depth = None if depth is None else (_resample(depth, cast_size) if coarse else depth)
+    # far volumes first, so nearer ones go over them
+    items = sorted(items, key=lambda item: (view @ item[1].translation).z)
+    problems, drawn = [], set()
+    blend, depth_test, depth_mask = gpu.state.blend_get(), gpu.state.depth_test_get(), gpu.state.depth_mask_get()
+    gpu.state.blend_set("ALPHA_PREMULT")
+    gpu.state.depth_test_set("NONE")  # occlusion already happened in the rays
+    gpu.state.depth_mask_set(False)
+    try:
+        for obj, matrix_world in items:
+            try:
+                key = (view_key, _content_key(obj, matrix_world))
+                cached = textures.get(obj.name)
+                if cached is None or cached[0] != key:
+                    settings = api.render_settings(obj)
+                    image = api.render(obj, view, projection, cast_size, matrix_world=matrix_world,
+                                       depth=cast_depth, settings=interactive(settings) if coarse else settings)
+                    cached = textures[obj.name] = (key, _texture(image))
+            except VolRayError as e:
+                problems.append(str(e))
+                continue
+            drawn.add(obj.name)
+            _draw_texture(cached[1])
+    finally:
+        gpu.state.blend_set(blend)
+        gpu.state.depth_test_set(depth_test)
+        gpu.state.depth_mask_set(depth_mask)
+    for name in set(textures) - drawn:
+        del textures[name]
+    return problems
+
+
+def _visible_volumes(context: bpy.types.Context) -> list[tuple[bpy.types.Object, Matrix]]:
+    view_layer, space = context.view_layer, context.space_data
+    # visible_get(viewport=...) honours hidden objects, collections and local view
+    return [(o, o.matrix_world) for o in objects.volumes(view_layer.objects)
+            if o.visible_get(view_layer=view_layer, viewport=space)]
+
+
+def _draw() -> None:
+    context = bpy.context
+    region, rv3d = context.region, context.region_data
+    if rv3d is None or region is None:
+        return
+    items = _visible_volumes(context)
+    if not items:
+        return
+    now = time.monotonic()
+    state = _regions.setdefault(region.as_pointer(), _Region())
+    state.seen_at = now
+    size = (region.width, region.height)
+    key = (_matrix_key(rv3d.view_matrix), _matrix_key(rv3d.window_matrix), size,
+           tuple(_content_key(o, m) for o, m in items))
+    if key != state.key:
+        state.key, state.changed_at = key, now
+    state.coarse = now - state.changed_at < REST_SECONDS
+    if state.coarse and not bpy.app.timers.is_registered(_refine):
+        bpy.app.timers.register(_refine, first_interval=REST_SECONDS)
+    depth = np.asarray(gpu.state.active_framebuffer_get().read_depth(0, 0, *size))[::-1]
+    problems = draw_volumes(items, rv3d.view_matrix, rv3d.window_matrix, size, depth,
+                            coarse=state.coarse, textures=state.textures)
+    for problem in set(problems) - _reported:  # once each, not every frame
+        print(f"VolRay: {problem}")
+        _reported.add(problem)
+    for pointer in [p for p, r in _regions.items() if now - r.seen_at > FORGET_SECONDS]:
+        del _regions[pointer]
+
+
+def _refine() -> float | None:
+    """Timer: redraws views whose last frame was coarse once they have rested."""
+    now = time.monotonic()
+    waiting = [r for r in _regions.values() if r.coarse]
+    if not waiting:
+        return None
+    if any(now - r.changed_at < REST_SECONDS for r in waiting):
+        return REST_SECONDS  # still moving somewhere: look again later
+    wm = bpy.context.window_manager
+    for window in wm.windows if wm is not None else ():
+        for area in window.screen.areas:
+            if area.type == "VIEW_3D":
+                for region in area.regions:
+                    if region.type == "WINDOW" and region.as_pointer() in _regions:
+                        region.tag_redraw()
+    return None
+
+
+CLASSES = ()
+
+
+def register() -> None:
+    global _handle
+    _handle = bpy.types.SpaceView3D.draw_handler_add(_draw, (), "WINDOW", "POST_VIEW")
+
+
+def unregister() -> None:
+    global _handle, _shader, _batch
+    if _handle is not None:
+        bpy.types.SpaceView3D.draw_handler_remove(_handle, "WINDOW")
+        _handle = None
+    if bpy.app.timers.is_registered(_refine):
+        bpy.app.timers.unregister(_refine)
+    _regions.clear()
+    _reported.clear()
+    _shader = _batch = None

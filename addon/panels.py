@@ -1,0 +1,115 @@
+"""Object properties > VolRay: the source, the transfer function ramp and the ray casting."""
+
+import bpy
+
+from . import api, cache, objects
+from .presets import VOLRAY_MT_transfer_presets
+
+
+class _VolumePanel:
+    bl_space_type = "PROPERTIES"
+    bl_region_type = "WINDOW"
+    bl_context = "object"
+
+    @classmethod
+    def poll(cls, context: bpy.types.Context) -> bool:
+        return objects.is_volume(context.object)
+
+    def split_layout(self) -> bpy.types.UILayout:
+        layout = self.layout
+        layout.use_property_split, layout.use_property_decorate = True, False
+        return layout
+
+
+class VOLRAY_PT_volume(_VolumePanel, bpy.types.Panel):
+    bl_label = "VolRay Volume"
+
+    def draw(self, context: bpy.types.Context) -> None:
+        layout = self.split_layout()
+        obj = context.object
+        layout.prop(obj.volray, "source")
+        problem = api.problem(obj)
+        if problem is not None:
+            col = layout.column(align=True)
+            col.alert = True
+            col.label(text=problem, icon="ERROR")
+        volume = cache.lookup(obj)[0]
+        if volume is not None:
+            w, h, d = volume.dims
+            col = layout.column(align=True)
+            col.label(text=f"{w} x {h} x {d} {volume.data.dtype.newbyteorder('=').name}", icon="INFO")
+            col.label(text="Spacing " + " ".join(f"{v:g}" for v in volume.spacing))
+        layout.operator("volray.reload", icon="FILE_REFRESH")
+
+
+class VOLRAY_PT_transfer(_VolumePanel, bpy.types.Panel):
+    bl_label = "Transfer Function"
+    bl_parent_id = "VOLRAY_PT_volume"
+
+    def draw_header_preset(self, _context: bpy.types.Context) -> None:
+        self.layout.menu(VOLRAY_MT_transfer_presets.__name__, text="", icon="PRESET")
+
+    def draw(self, context: bpy.types.Context) -> None:
+        obj = context.object
+        node = objects.ramp_node(obj)
+        if node is None:
+            self.layout.label(text="The Color Ramp node is gone: pick a preset to make one", icon="ERROR")
+        else:
+            # the ramp template lays itself out: no property split
+            self.layout.template_color_ramp(node, "color_ramp", expand=True)
+        layout = self.split_layout()
+        row = layout.row(align=True)
+        row.prop(obj.volray, "window")
+        row.operator("volray.default_window", text="", icon="FILE_REFRESH")
+        layout.prop(obj.volray, "opacity_unit")
+
+
+class VOLRAY_PT_raycasting(_VolumePanel, bpy.types.Panel):
+    bl_label = "Ray Casting"
+    bl_parent_id = "VOLRAY_PT_volume"
+
+    def draw(self, context: bpy.types.Context) -> None:
+        layout = self.split_layout()
+        s = context.object.volray
+        layout.prop(s, "classification")
+        layout.prop(s, "compositing")
+        col = layout.column(align=True)
+        col.prop(s, "rays")
+        col.prop(s, "samples")
+        col = layout.column(heading="Rays")
+        col.prop(s, "jitter")
+        col.prop(s, "coherence")
+
+
+class VOLRAY_PT_advanced(_VolumePanel, bpy.types.Panel):
+    bl_label = "Advanced"
+    bl_parent_id = "VOLRAY_PT_raycasting"
+    bl_options = {"DEFAULT_CLOSED"}
+
+    def draw(self, context: bpy.types.Context) -> None:
+        layout = self.split_layout()
+        s = context.object.volray
+        layout.prop(s, "opacity")
+        layout.prop(s, "termination")
+        layout.prop(s, "table_size")
+
+
+class VOLRAY_PT_file(_VolumePanel, bpy.types.Panel):
+    bl_label = "Reading"
+    bl_parent_id = "VOLRAY_PT_volume"
+    bl_options = {"DEFAULT_CLOSED"}
+
+    def draw(self, context: bpy.types.Context) -> None:
+        layout = self.split_layout()
+        s = context.object.volray
+        col = layout.column(heading="Raw File")
+        col.prop(s, "dims")
+        sub = col.column()
+        sub.active = any(s.dims)
+        sub.prop(s, "dtype")
+        sub.prop(s, "byte_order")
+        layout.prop(s, "spacing")
+        layout.prop(s, "box_size")
+
+
+CLASSES = (VOLRAY_PT_volume, VOLRAY_PT_transfer, VOLRAY_PT_raycasting, VOLRAY_PT_advanced, VOLRAY_PT_file)

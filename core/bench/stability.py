@@ -1,0 +1,125 @@
+"""Section 3: stability where methods fail. Three sweeps on a smooth synthetic field (so every
+error is the method's, not the data's): transfer-function sharpness (peak half-width 1/4 down to
+1/1024 of the range), extinction (opacity per unit 0.01 to 0.999) and step length (8 to 16384
+samples per pixel), each method's error against the float64 reference, and where each one
+breaks down (its error first exceeds the target)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+from ..camera import default_camera
+from ..sampling import TARGET_RMSE
+from ..transfer import ControlPoint, TransferFunction, peak
+from .context import BenchContext
+from .datasets import blobs
+from .metrics import rmse
+from .modes import exact_settings
+from .quantized import Table8Raycaster
+from .references import RefJob
+
+SAMPLES = 600  # the paper's per-pixel budget, for the width and extinction sweeps
+PEAK_ALPHA = 0.5  # opacity per unit of the sharpness sweep's peak
+STEP_WIDTH = 1 / 32  # the step sweep's peak half-width
+PEAK_COLOR = (1.0, 0.6, 0.25)
+
+
+@dataclass(frozen=True)
+class Method:
+    label: str
+    classification: str
+    opacity: str = "exp"
+    table_size: int = 256
+    table8: bool = False
+    sweeps: tuple[str, ...] = ("width", "extinction", "steps")
+    note: str = ""
+    extra: dict = field(default_factory=dict)
+
+    def settings(self, samples: int):
+        return exact_settings(self.classification, self.opacity, samples, table_size=self.table_size)
+
+
+METHODS = (
+    Method("post", "post"),
+    Method("preint", "preint"),
+    Method("preint-approx", "preint-approx"),
+    Method("post+taylor", "post", "taylor"),
+    Method("preint+taylor", "preint", "taylor"),
+    Method("preint 8-bit table", "preint", table8=True, note="RGBA8 pre-integration table"),
+    Method("post, 4096 TF table", "post", table_size=4096, sweeps=("width",), note="1D TF table of 4096 entries"),
+    Method("preint, 1024\u00b2 table", "preint", table_size=1024, sweeps=("width",),
+           note="1024 x 1024 pre-integration table (TF table 1024)"),
+)
+
+
+def width_tf(width: float, alpha: float = PEAK_ALPHA) -> TransferFunction:
+    """One triangular peak at s = 0.5 of half-width ``width``, nothing elsewhere."""
+    return TransferFunction([ControlPoint(0.0, PEAK_COLOR, 0.0), *peak(0.5, width, PEAK_COLOR, alpha),
+                             ControlPoint(1.0, PEAK_COLOR, 0.0)], name=f"peak w={width:.4g} a={alpha:g}")
+
+
+def extinction_tf(alpha: float) -> TransferFunction:
+    """A plateau of opacity ``alpha`` per unit over s in [0.35, 0.75] whose colour runs from red
+    to blue: with colour varying inside a segment, attenuation inside it matters (with one
+    colour, preint-approx would be exact whatever the extinction)."""
+    return TransferFunction([ControlPoint(0.0, (1.0, 0.2, 0.1), 0.0), ControlPoint(0.3, (1.0, 0.2, 0.1), 0.0),
+                             ControlPoint(0.35, (1.0, 0.2, 0.1), alpha), ControlPoint(0.75, (0.1, 0.3, 1.0), alpha),
+                             ControlPoint(0.8, (0.1, 0.3, 1.0), 0.0), ControlPoint(1.0, (0.1, 0.3, 1.0), 0.0)],
+                            name=f"plateau a={alpha:g}")
+
+
+def run(ctx: BenchContext) -> dict:
+    cfg = ctx.config
+    volume = blobs()
+    camera = default_camera(volume.extent)
+    size = cfg.stability_size
+    sweeps = {
+        "width": [(w, width_tf(w), SAMPLES) for w in cfg.widths],
+        "extinction": [(a, extinction_tf(a), SAMPLES) for a in cfg.extinctions],
+        "steps": [(s, width_tf(STEP_WIDTH), s) for s in cfg.step_samples],
+    }
+    jobs = {name: [RefJob(volume, tf, camera, size) for _, tf, _ in points] for name, points in sweeps.items()}
+    ctx.refs.prefetch([j for js in jobs.values() for j in js])
+    table8 = Table8Raycaster(ctx.raycaster.ctx)
+    out = {"volume": volume.name, "size": list(size), "samples": SAMPLES, "target_rmse": TARGET_RMSE,
+           "settings": "rays=1, jitter off, coherence off, no early termination",
+           "methods": [{"label": m.label, "note": m.note} for m in METHODS], "sweeps": {}}
+    try:
+        total = sum(len(p) * sum(name in m.sweeps for m in METHODS) for name, p in sweeps.items())
+        with ctx.progress(total, "stability") as bar:
+            for name, points in sweeps.items():
+                out["sweeps"][name] = _sweep(ctx, table8, volume, camera, size, name, points, jobs[name], bar)
+    finally:
+        table8.release()
+    return out
+
+
+def _sweep(ctx, table8, volume, camera, size, name, points, ref_jobs, bar) -> dict:
+    curves = {}
+    for method in METHODS:
+        if name not in method.sweeps:
+            continue
+        rc = table8 if method.table8 else ctx.raycaster
+        errors = []
+        for (_, tf, samples), job in zip(points, ref_jobs, strict=True):
+            image = rc.render(volume, tf, camera, size, method.settings(samples))
+            errors.append(rmse(image, ctx.refs.get(job)))
+            bar.update()
+        curves[method.label] = errors
+    params = [p for p, _, _ in points]
+    return {"param": params, "rmse": curves,
+            "breakdown": {label: breakdown(name, params, errs) for label, errs in curves.items()}}
+
+
+def breakdown(sweep: str, params: list[float], errors: list[float], target: float = TARGET_RMSE) -> dict:
+    """Where a method stops meeting the target. Width and extinction sweeps run from easy to
+    hard: the first failing value. The step sweep fails at both ends: the range that holds."""
+    ok = [e <= target for e in errors]
+    if sweep == "steps":
+        good = [p for p, k in zip(params, ok, strict=True) if k]
+        return {"holds_from": min(good) if good else None, "holds_to": max(good) if good else None}
+    order = sorted(range(len(params)), key=lambda i: -params[i] if sweep == "width" else params[i])
+    for i in order:
+        if not ok[i]:
+            return {"fails_at": params[i]}
+    return {"fails_at": None}

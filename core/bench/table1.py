@@ -1,0 +1,94 @@
+"""Section 1: the paper's Table 1 in its layout. Frames per second for post / pre-integrated x
+front-to-back / back-to-front x coherence off / on, 5 rays x 120 samples per pixel, on each
+dataset; the paper's GeForce 560 figures beside ours, and the ratios that carry over from one
+machine to another."""
+
+from __future__ import annotations
+
+import math
+
+from ..settings import RenderSettings
+from .config import PAPER_RAYS, PAPER_SAMPLES
+from .context import BenchContext
+from .timing import FrameJob, time_interleaved
+
+CLASSIFICATIONS = ("post", "preint")
+COMPOSITINGS = ("ftb", "btf")
+COHERENCE = (False, True)
+
+
+def paper_settings(classification: str, compositing: str, coherence: bool) -> RenderSettings:
+    """The paper's configuration: 5 jittered rays per pixel, at most 120 segments each."""
+    return RenderSettings(classification=classification, compositing=compositing, coherence=coherence,
+                          rays=PAPER_RAYS, samples=PAPER_SAMPLES, jitter=True)
+
+
+def mode_key(classification: str, compositing: str, coherence: bool) -> str:
+    return f"{classification}-{compositing}-{'on' if coherence else 'off'}"
+
+
+def run(ctx: BenchContext) -> dict:
+    cfg = ctx.config
+    rows = []
+    modes = [(c, m, h) for c in CLASSIFICATIONS for m in COMPOSITINGS for h in COHERENCE]
+    present = [k for k in cfg.table1_datasets]
+    frames = len(present) * len(modes) * (cfg.warmup + cfg.table1_repeats)
+    with ctx.progress(frames, "table 1") as bar:
+        for key in present:
+            ds = ctx.dataset(key)
+            if ds is None:
+                rows.append({"dataset": key, "skipped": ctx.skip_reason(key)})
+                bar.update(len(modes) * (cfg.warmup + cfg.table1_repeats))
+                continue
+            jobs = [FrameJob(mode_key(*m), ds.volume, ds.tf, ds.camera, paper_settings(*m)) for m in modes]
+            timings = time_interleaved(ctx.raycaster, cfg.table1_size, jobs, cfg.table1_repeats, cfg.warmup,
+                                       bar.update)
+            spec = ds.spec
+            rows.append({
+                "dataset": key, "title": spec.title, "dims": list(spec.dims), "bits": spec.bits,
+                "source": ds.source, "tf": ds.tf.name,
+                "timings": {k: t.to_dict() for k, t in timings.items()},
+                "fps": {k: t.fps for k, t in timings.items()},
+                "paper_fps": {mode_key(c, m, h): spec.paper_fps[(c, m)][int(h)] for c, m, h in modes},
+            })
+            del ds, jobs
+            if spec.full_only:
+                ctx.forget(key)  # ~190 MB: not kept for later sections
+    measured = [r for r in rows if "fps" in r]
+    return {"size": list(cfg.table1_size), "rays": PAPER_RAYS, "samples": PAPER_SAMPLES,
+            "repeats": cfg.table1_repeats, "warmup": cfg.warmup, "paper_size": list(cfg.table1_size) == [512, 512],
+            "rows": rows, "ratios": ratios(measured)}
+
+
+# -- the ratios that carry over ----------------------------------------------------------------
+RATIOS = {
+    # name: (what it compares, pairs of (numerator mode, denominator mode))
+    "preint_over_post": ("pre-integrated / post fps",
+                         [(mode_key("preint", m, h), mode_key("post", m, h)) for m in COMPOSITINGS for h in COHERENCE]),
+    "coherence_on_over_off": ("coherence on / off fps",
+                              [(mode_key(c, m, True), mode_key(c, m, False)) for c in CLASSIFICATIONS for m in COMPOSITINGS]),
+    "ftb_over_btf": ("front-to-back / back-to-front fps",
+                     [(mode_key(c, "ftb", h), mode_key(c, "btf", h)) for c in CLASSIFICATIONS for h in COHERENCE]),
+}
+
+
+def geomean(values: list[float]) -> float:
+    return math.exp(sum(math.log(v) for v in values) / len(values)) if values else float("nan")
+
+
+def ratios(rows: list[dict]) -> dict:
+    """Each ratio per dataset (geometric mean of its four pairs) and over all datasets, for our
+    figures and the paper's."""
+    out = {}
+    for name, (what, pairs) in RATIOS.items():
+        per = {}
+        for r in rows:
+            ours = [r["fps"][a] / r["fps"][b] for a, b in pairs]
+            paper = [r["paper_fps"][a] / r["paper_fps"][b] for a, b in pairs]
+            per[r["dataset"]] = {"ours": geomean(ours), "paper": geomean(paper),
+                                 "ours_pairs": dict(zip([a for a, _ in pairs], ours, strict=True)),
+                                 "paper_pairs": dict(zip([a for a, _ in pairs], paper, strict=True))}
+        out[name] = {"what": what, "per_dataset": per,
+                     "ours": geomean([v["ours"] for v in per.values()]),
+                     "paper": geomean([v["paper"] for v in per.values()])}
+    return out

@@ -1,0 +1,155 @@
+"""What the format readers share: dims checks, dtype names, memory maps, the Volume they build."""
+
+from __future__ import annotations
+
+import os
+import re
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..errors import VolumeFormatError
+from ..volume import Volume
+
+MAX_AXIS = 1 << 16  # larger axes are "absurd": almost surely a corrupt or misread header
+MAX_BYTES = 1 << 36  # 64 GiB
+
+# Spellings of voxel types across raw file names, NRRD, MetaImage and .dat headers.
+DTYPE_NAMES: dict[str, str] = {
+    "uint8": "u1", "uchar": "u1", "unsigned char": "u1", "uint8_t": "u1", "met_uchar": "u1",
+    "int8": "i1", "char": "i1", "signed char": "i1", "int8_t": "i1", "met_char": "i1",
+    "uint16": "u2", "ushort": "u2", "unsigned short": "u2", "unsigned short int": "u2",
+    "uint16_t": "u2", "met_ushort": "u2",
+    "int16": "i2", "short": "i2", "short int": "i2", "signed short": "i2",
+    "signed short int": "i2", "int16_t": "i2", "met_short": "i2",
+    "uint32": "u4", "uint": "u4", "unsigned int": "u4", "uint32_t": "u4", "met_uint": "u4",
+    "met_ulong": "u4",
+    "int32": "i4", "int": "i4", "signed int": "i4", "int32_t": "i4", "met_int": "i4",
+    "met_long": "i4",
+    "uint64": "u8", "ulonglong": "u8", "unsigned long long": "u8",
+    "unsigned long long int": "u8", "uint64_t": "u8", "met_ulong_long": "u8",
+    "int64": "i8", "longlong": "i8", "long long": "i8", "long long int": "i8",
+    "signed long long": "i8", "signed long long int": "i8", "int64_t": "i8",
+    "met_long_long": "i8",
+    "float32": "f4", "float": "f4", "met_float": "f4",
+    "float64": "f8", "double": "f8", "met_double": "f8",
+}
+
+
+def voxel_dtype(path: object, name: str, big_endian: bool = False) -> np.dtype:
+    """The NumPy dtype for a type name as the formats spell it (case and spaces ignored)."""
+    key = " ".join(str(name).strip().lower().split())
+    if key not in DTYPE_NAMES:
+        raise VolumeFormatError(path, f"unknown voxel type {name!r}")
+    return np.dtype(("<", ">")[big_endian] + DTYPE_NAMES[key])
+
+
+def check_dims(path: object, dims: Any) -> tuple[int, int, int]:
+    """(W, H, D) as positive ints of sane size, or a VolumeFormatError."""
+    try:
+        w, h, d = (int(v) for v in dims)
+    except (TypeError, ValueError):
+        raise VolumeFormatError(path, f"dims must be three integers W H D, got {dims!r}") from None
+    if min(w, h, d) < 1 or max(w, h, d) > MAX_AXIS:
+        raise VolumeFormatError(path, f"absurd dims {w} x {h} x {d}")
+    return w, h, d
+
+
+def check_spacing(path: object, spacing: Any) -> tuple[float, float, float]:
+    try:
+        sx, sy, sz = (float(v) for v in spacing)
+    except (TypeError, ValueError):
+        raise VolumeFormatError(path, f"spacing must be three numbers, got {spacing!r}") from None
+    if not all(np.isfinite((sx, sy, sz))) or min(sx, sy, sz) <= 0:
+        raise VolumeFormatError(path, f"spacing must be three positive numbers, got {spacing!r}")
+    return sx, sy, sz
+
+
+def to_supported(path: object, data: np.ndarray) -> tuple[np.ndarray, dict[str, Any]]:
+    """Native-endian uint8/uint16/float32 with at most one copy (none when already so).
+
+    Signed 8/16-bit data is shifted into the unsigned range as the raw reader does (the
+    metadata says by how much); wider integers and float64 become float32.
+    """
+    dt = data.dtype
+    kind, size = dt.kind, dt.itemsize
+    if (kind, size) in (("u", 1), ("u", 2), ("f", 4)):
+        return (data if dt.isnative else data.astype(dt.newbyteorder("="))), {}
+    if kind == "i" and size in (1, 2):
+        # x + 2^(bits-1) in two's complement is x with its top bit flipped: one pass, and
+        # NumPy byte-swaps on the way when the input is not native.
+        unsigned = data.view(np.dtype(f"{dt.byteorder}u{size}"))
+        out = np.empty(data.shape, dtype=np.uint8 if size == 1 else np.uint16)
+        np.bitwise_xor(unsigned, 1 << (8 * size - 1), out=out)
+        return out, {"value_offset": 1 << (8 * size - 1)}
+    if kind in "iuf" and size <= 8:
+        return data.astype(np.float32), {}
+    raise VolumeFormatError(path, f"unsupported voxel type {dt}")
+
+
+def map_exact(path: Path, dtype: np.dtype, shape: tuple[int, ...], offset: int = 0,
+              exact: bool = True) -> np.ndarray:
+    """Memory-map ``shape`` voxels at ``offset``; the file must hold exactly that many bytes
+    after ``offset`` (or at least that many when not ``exact``)."""
+    need = int(np.prod(shape)) * dtype.itemsize
+    if need > MAX_BYTES:
+        raise VolumeFormatError(path, f"absurd size: {need} bytes of voxels")
+    try:
+        size = path.stat().st_size
+    except OSError as exc:
+        raise VolumeFormatError(path, f"cannot read: {exc.strerror or exc}") from None
+    have = size - offset
+    if have < need:
+        raise VolumeFormatError(
+            path, f"truncated: {describe(shape, dtype)} needs {need} bytes, "
+            f"the file has {max(have, 0)}" + (f" after its {offset}-byte header" if offset else ""))
+    if exact and have > need:
+        raise VolumeFormatError(
+            path, f"size mismatch: {describe(shape, dtype)} needs {need} bytes, the file has "
+            f"{have}" + (f" after its {offset}-byte header" if offset else "") +
+            "; check dims and type")
+    try:
+        return np.memmap(path, dtype=dtype, mode="r", offset=offset, shape=shape)
+    except (OSError, ValueError) as exc:
+        raise VolumeFormatError(path, f"cannot map the voxels: {exc}") from None
+
+
+def describe(shape: tuple[int, ...], dtype: np.dtype) -> str:
+    dims = "x".join(str(v) for v in reversed(shape[:3]))
+    return f"{dims} {dtype.name}" + (" big-endian" if dtype.byteorder == ">" else "")
+
+
+def make_volume(path: Path, data: np.ndarray, spacing: Any, fmt: str,
+                hints: dict[str, Any] | None = None, **metadata: Any) -> Volume:
+    """The Volume for ``data`` (nz, ny, nx); hints ``spacing``/``window`` override the file's."""
+    hints = hints or {}
+    data, extra = to_supported(path, data)
+    if hints.get("spacing") is not None:
+        spacing = hints["spacing"]
+    spacing = check_spacing(path, spacing)
+    meta = {"path": str(path), "format": fmt, **extra, **metadata}
+    return Volume(data, spacing=spacing, window=hints.get("window"), name=path.name,
+                  metadata=meta)
+
+
+def natural_key(text: str) -> tuple:
+    """Sort key that orders 'slice2' before 'slice10'."""
+    return tuple(int(part) if part.isdigit() else part.lower()
+                 for part in re.split(r"(\d+)", text))
+
+
+def read_text_header(path: Path, limit: int = 1 << 16) -> str:
+    """The first ``limit`` bytes of a text header file, or a VolumeFormatError."""
+    try:
+        with open(path, "rb") as fh:
+            raw = fh.read(limit)
+    except OSError as exc:
+        raise VolumeFormatError(path, f"cannot read: {exc.strerror or exc}") from None
+    return raw.decode("latin-1")
+
+
+def resolve(header: Path, name: str) -> Path:
+    """A data file named in a header: relative to the header's folder unless absolute."""
+    p = Path(os.path.expanduser(name.strip()))
+    return p if p.is_absolute() else header.parent / p
