@@ -6,14 +6,13 @@ the projection maps eye space to clip space. Row 0 of every image is its top.
 
 from __future__ import annotations
 
-import json
 import os
 from dataclasses import dataclass
-from pathlib import Path
 
 import numpy as np
 
 from .errors import SettingsError
+from .jsonfile import load_json
 
 PERSPECTIVE_NEAR = 1e-3
 FAR = 1e3
@@ -180,14 +179,7 @@ class Camera:
 
     @classmethod
     def load(cls, path: str | os.PathLike) -> Camera:
-        path = Path(path)
-        try:
-            d = json.loads(path.read_text())
-        except FileNotFoundError:
-            raise SettingsError(f"{path}: no such camera file") from None
-        except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
-            raise SettingsError(f"{path}: not a readable JSON camera ({e})") from None
-        return cls.from_dict(d, name=str(path))
+        return cls.from_dict(load_json(path, "camera"), name=str(path))
 
 
 def default_camera(extent: np.ndarray, fov_y: float = 30.0) -> Camera:

@@ -6,14 +6,13 @@ change with the sample count: extinction tau(s) = -ln(1 - alpha(s)) / unit, emis
 
 from __future__ import annotations
 
-import json
 import os
 from dataclasses import dataclass
-from pathlib import Path
 
 import numpy as np
 
 from .errors import SettingsError
+from .jsonfile import load_json
 
 MAX_TABLE_SIZE = 4096
 # alpha = 1 would mean infinite extinction; this caps tau at ln(1e6) per unit.
@@ -87,14 +86,7 @@ class TransferFunction:
 
     @classmethod
     def load(cls, path: str | os.PathLike) -> TransferFunction:
-        path = Path(path)
-        try:
-            d = json.loads(path.read_text())
-        except FileNotFoundError:
-            raise SettingsError(f"{path}: no such transfer function file") from None
-        except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
-            raise SettingsError(f"{path}: not a readable JSON transfer function ({e})") from None
-        return cls.from_dict(d, name=str(path))
+        return cls.from_dict(load_json(path, "transfer function"), name=str(path))
 
     def __eq__(self, other: object) -> bool:
         return isinstance(other, TransferFunction) and self.to_dict() == other.to_dict()

@@ -120,11 +120,13 @@ def test_raw_volume_and_info(tmp_path):
     (["render", "--out", "x.jpg"], "x.jpg"),
     (["render", "--termination", "2"], "termination"),
     (["render", "--volume", "short.raw", "--dims", "8", "8", "8"], "truncated"),
-    (["info", "short.raw"], "unknown volume format"),
+    (["info", "short.raw"], "give dims"),
+    (["info", "notes.txt"], "notes.txt"),
 ])
 def test_bad_arguments_give_one_clear_error(tmp_path, args, message):
     (tmp_path / "bad.json").write_text("{not json")
     (tmp_path / "short.raw").write_bytes(b"\0" * 100)
+    (tmp_path / "notes.txt").write_text("not a volume")
     result = run_cli(*args, cwd=tmp_path)
     assert result.returncode == 2
     assert message in result.stderr and "Traceback" not in result.stderr
