@@ -14,7 +14,7 @@ import bpy
 import numpy as np
 from mathutils import Matrix, Vector
 
-from ..core import Camera, RenderSettings, SettingsError, TransferFunction, Volume, VolRayError
+from ..core import Camera, RenderSettings, SettingsError, TransferFunction, VolRayError, Volume
 from . import cache, objects, presets, worker
 
 transfer_function = objects.transfer_function
@@ -146,14 +146,20 @@ def window(obj: bpy.types.Object) -> tuple[float, float]:
     return float(lo), float(hi)
 
 
-def camera(obj: bpy.types.Object, volume: Volume, view: Matrix, projection: Matrix,
+def camera(obj: bpy.types.Object, volume: Volume, view: Matrix | np.ndarray, projection: Matrix | np.ndarray,
            matrix_world: Matrix | None = None) -> Camera:
-    """The core camera of a Blender view: box space -> object -> world -> eye -> clip."""
+    """The core camera of a Blender view: box space -> object -> world -> eye -> clip, multiplied
+    in double precision (mathutils works in single, which moves rays more than the core allows)."""
     world = obj.matrix_world if matrix_world is None else matrix_world
-    return Camera.from_matrices(np.array(view @ world @ objects.box_to_local(obj, volume)), np.array(projection))
+    return Camera.from_matrices(_f64(view) @ _f64(world) @ objects.box_to_local(obj, volume), _f64(projection))
 
 
-def render(obj: bpy.types.Object, view: Matrix, projection: Matrix, size: tuple[int, int], *,
+def _f64(matrix: Matrix | np.ndarray) -> np.ndarray:
+    return np.array(matrix, dtype=np.float64)
+
+
+def render(obj: bpy.types.Object, view: Matrix | np.ndarray, projection: Matrix | np.ndarray,
+           size: tuple[int, int], *,
            matrix_world: Matrix | None = None, depth: np.ndarray | None = None,
            settings: RenderSettings | None = None, tf: TransferFunction | None = None) -> np.ndarray:
     """Ray-casts ``obj`` as seen through Blender's view and projection matrices.

@@ -15,7 +15,7 @@ from dataclasses import dataclass
 
 import bpy
 
-from ..core import Volume, VolRayError, VolumeFormatError, open_volume
+from ..core import VolRayError, Volume, VolumeFormatError, open_volume
 from ..core.io.raw import read_raw
 
 BUILTIN_PREFIX = "builtin:"

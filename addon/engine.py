@@ -8,6 +8,7 @@ import bpy
 import numpy as np
 
 from ..core import VolRayError
+from ..core.output import over
 from . import api, objects
 
 # Blender's generic panels (output, camera, object, world, colour management) that VolRay
@@ -21,15 +22,18 @@ class VolRayRenderEngine(bpy.types.RenderEngine):
     bl_label = "VolRay"
     bl_use_preview = False
     bl_use_shading_nodes_custom = False
+    # the 3D view keeps showing meshes with EEVEE in material preview; volumes come from the overlay
+    bl_use_eevee_viewport = True
 
     def render(self, depsgraph: bpy.types.Depsgraph) -> None:
         scene = depsgraph.scene
         r = scene.render
         width, height = (max(1, round(v * r.resolution_percentage / 100)) for v in (r.resolution_x, r.resolution_y))
         image = render_scene(self, depsgraph, width, height)
-        result = self.begin_result(0, 0, width, height)
-        # Blender's pixels start at the bottom row; the core's at the top
-        result.layers[0].passes["Combined"].rect = image[::-1].reshape(-1, 4)
+        result = self.begin_result(0, 0, width, height, layer=depsgraph.view_layer.name)
+        # Blender's pixels start at the bottom row, the core's at the top; foreach_set takes the
+        # buffer whole (assigning to rect goes pixel by pixel: 4 s for a 1080p frame)
+        result.layers[0].passes["Combined"].rect.foreach_set(np.ascontiguousarray(image[::-1]).ravel())
         self.end_result(result)
 
 
@@ -43,13 +47,13 @@ def render_scene(engine: bpy.types.RenderEngine, depsgraph: bpy.types.Depsgraph,
     if camera is None:
         engine.report({"ERROR"}, "VolRay: the scene has no camera")
         return image
-    view = camera.matrix_world.inverted()
+    view = np.linalg.inv(np.array(camera.matrix_world, dtype=np.float64))  # inverted in double precision
     projection = camera.calc_matrix_camera(depsgraph, x=width, y=height, scale_x=scene.render.pixel_aspect_x,
                                            scale_y=scene.render.pixel_aspect_y)
     # instances included; far volumes first so nearer ones go over them
     items = [(inst.object, inst.matrix_world.copy()) for inst in depsgraph.object_instances
              if objects.is_volume(inst.object)]
-    items.sort(key=lambda item: (view @ item[1].translation).z)
+    items.sort(key=lambda item: (view @ (*item[1].translation, 1.0))[2])
     for i, (obj, matrix_world) in enumerate(items):
         if engine.test_break():
             break
@@ -64,24 +68,31 @@ def render_scene(engine: bpy.types.RenderEngine, depsgraph: bpy.types.Depsgraph,
     return image
 
 
-def over(front: np.ndarray, back: np.ndarray) -> np.ndarray:
-    """Premultiplied 'over' of two images: how separately ray-cast volumes stack up."""
-    return front + (1.0 - front[..., 3:4]) * back
-
-
 def _world_color(world: bpy.types.World | None) -> np.ndarray:
-    """The world's background colour (its Background node's colour times strength if it has one)."""
-    color, strength = (0.0, 0.0, 0.0), 1.0
-    if world is not None:
-        color = tuple(world.color)
-        tree = world.node_tree
-        node = next((n for n in tree.nodes if n.bl_idname == "ShaderNodeBackground"), None) if tree else None
-        if node is not None:
-            color, strength = tuple(node.inputs["Color"].default_value)[:3], node.inputs["Strength"].default_value
+    """The world's background: colour times strength of the Background node its output shows,
+    else (no nodes, or a texture there) the world's viewport colour."""
+    if world is None:
+        return np.array([0.0, 0.0, 0.0, 1.0], np.float32)
+    color, strength = tuple(world.color), 1.0
+    node = _background_node(world)
+    if node is not None and not node.inputs["Color"].is_linked and not node.inputs["Strength"].is_linked:
+        color, strength = tuple(node.inputs["Color"].default_value)[:3], node.inputs["Strength"].default_value
     return np.array([*(c * strength for c in color), 1.0], np.float32)
 
 
-class VOLRAY_RENDER_PT_film(bpy.types.Panel):
+def _background_node(world: bpy.types.World) -> bpy.types.ShaderNode | None:
+    # Blender 4.x worlds may have a node tree they do not use
+    if world.node_tree is None or (bpy.app.version < (5, 0, 0) and not world.use_nodes):
+        return None
+    for node in world.node_tree.nodes:
+        if node.bl_idname == "ShaderNodeOutputWorld" and node.is_active_output and node.inputs["Surface"].is_linked:
+            source = node.inputs["Surface"].links[0].from_node
+            return source if source.bl_idname == "ShaderNodeBackground" else None
+    return None
+
+
+class FilmPanel(bpy.types.Panel):
+    bl_idname = "VOLRAY_RENDER_PT_film"
     bl_space_type = "PROPERTIES"
     bl_region_type = "WINDOW"
     bl_context = "render"
@@ -100,7 +111,7 @@ class VOLRAY_RENDER_PT_film(bpy.types.Panel):
             layout.label(text="Background: the world colour", icon="WORLD")
 
 
-CLASSES = (VolRayRenderEngine, VOLRAY_RENDER_PT_film)
+CLASSES = (VolRayRenderEngine, FilmPanel)
 
 
 def _shared_panels() -> list[type]:

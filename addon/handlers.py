@@ -9,11 +9,14 @@ from bpy.app.handlers import persistent
 
 from . import cache, objects
 
+_before_save: dict[str, str] = {}  # object name -> source, to undo for "Save Copy"
+
 
 @persistent
 def _save_pre(filepath: str = "", *_args) -> None:
     """Re-bases relative sources on the file's new folder (and makes them relative once the
     .blend has one): Blender remaps its own paths on save, but not an add-on's."""
+    _before_save.clear()
     if not filepath or not bpy.context.preferences.filepaths.use_relative_paths:
         return
     start = os.path.dirname(filepath)
@@ -27,7 +30,18 @@ def _save_pre(filepath: str = "", *_args) -> None:
         except ValueError:  # another drive: stays absolute
             continue
         if relative != s.source:
+            _before_save[obj.name] = s.source
             s["source"] = relative  # the same file: no update callback, no refit
+
+
+@persistent
+def _save_post(filepath: str = "", *_args) -> None:
+    """After "Save Copy" this session's file has not moved: its sources go back as they were."""
+    if os.path.normpath(bpy.data.filepath) != os.path.normpath(filepath):
+        for name, source in _before_save.items():
+            if name in bpy.data.objects:
+                bpy.data.objects[name].volray["source"] = source
+    _before_save.clear()
 
 
 @persistent
@@ -57,7 +71,8 @@ def tag_view3d_redraw() -> None:
                 area.tag_redraw()
 
 
-_HANDLERS = ((bpy.app.handlers.save_pre, _save_pre), (bpy.app.handlers.load_post, _load_post),
+_HANDLERS = ((bpy.app.handlers.save_pre, _save_pre), (bpy.app.handlers.save_post, _save_post),
+             (bpy.app.handlers.save_post_fail, _save_post), (bpy.app.handlers.load_post, _load_post),
              (bpy.app.handlers.depsgraph_update_post, _depsgraph_update_post))
 CLASSES = ()
 

@@ -12,7 +12,7 @@ from itertools import product
 
 import bpy
 import numpy as np
-from mathutils import Matrix, Vector
+from mathutils import Vector
 
 from ..core import SettingsError, TransferFunction, Volume
 from . import cache, ramp
@@ -34,10 +34,12 @@ def box_size(volume: Volume, longest: float) -> Vector:
     return Vector(volume.extent * longest)
 
 
-def box_to_local(obj: bpy.types.Object, volume: Volume) -> Matrix:
+def box_to_local(obj: bpy.types.Object, volume: Volume) -> np.ndarray:
     """Maps the core's box [0, extent] (data x, y, z) onto the object's centred local box."""
     longest = obj.volray.box_size
-    return Matrix.Translation(-box_size(volume, longest) / 2) @ Matrix.Scale(longest, 4)
+    matrix = np.diag([longest, longest, longest, 1.0])
+    matrix[:3, 3] = -volume.extent * longest / 2
+    return matrix
 
 
 def ramp_node(obj: bpy.types.Object) -> bpy.types.ShaderNodeValToRGB | None:
@@ -59,16 +61,18 @@ def transfer_function(obj: bpy.types.Object) -> TransferFunction:
 
 
 def set_transfer_function(obj: bpy.types.Object, tf: TransferFunction) -> None:
-    """Writes ``tf`` into the volume's ramp (making the ramp node anew if it was deleted)."""
+    """Writes ``tf`` into the volume's ramp (making the material or node anew if deleted)."""
     node = ramp_node(obj)
     if node is None:
-        mat = obj.volray.transfer_material = _new_material(f"{obj.name} Transfer", tf)
-        if obj.data.materials:
-            obj.data.materials[0] = mat
-        else:
-            obj.data.materials.append(mat)
-    else:
-        ramp.set_from_transfer_function(node.color_ramp, tf)
+        mat = obj.volray.transfer_material
+        if mat is None or mat.node_tree is None:
+            mat = obj.volray.transfer_material = _new_material(f"{obj.name} Transfer")
+            if obj.data.materials:
+                obj.data.materials[0] = mat
+            else:
+                obj.data.materials.append(mat)
+        node = _new_ramp_node(mat)
+    ramp.set_from_transfer_function(node.color_ramp, tf)
     obj.volray.opacity_unit = tf.unit or 0.0
 
 
@@ -83,16 +87,18 @@ def _set_corners(mesh: bpy.types.Mesh, size: Vector) -> None:
     mesh.update()
 
 
-def _new_material(name: str, tf: TransferFunction) -> bpy.types.Material:
+def _new_material(name: str) -> bpy.types.Material:
     mat = bpy.data.materials.new(name)
     if mat.node_tree is None:  # Blender 4.x: node trees are opt-in
         mat.use_nodes = True
-    nodes = mat.node_tree.nodes
-    nodes.clear()
-    node = nodes.new("ShaderNodeValToRGB")
-    node.name, node.label = RAMP_NODE, "Transfer Function"
-    ramp.set_from_transfer_function(node.color_ramp, tf)
+    mat.node_tree.nodes.clear()  # no surface shader: the ramp is all there is
     return mat
+
+
+def _new_ramp_node(mat: bpy.types.Material) -> bpy.types.ShaderNodeValToRGB:
+    node = mat.node_tree.nodes.new("ShaderNodeValToRGB")
+    node.name, node.label = RAMP_NODE, "Transfer Function"
+    return node
 
 
 def create(volume: Volume, source: str, hints: cache.Hints, tf: TransferFunction, *, name: str,
@@ -103,8 +109,9 @@ def create(volume: Volume, source: str, hints: cache.Hints, tf: TransferFunction
     try:
         mesh = bpy.data.meshes.new(name)
         created.append((bpy.data.meshes, mesh))
-        mat = _new_material(f"{name} Transfer", tf)
+        mat = _new_material(f"{name} Transfer")
         created.append((bpy.data.materials, mat))
+        ramp.set_from_transfer_function(_new_ramp_node(mat).color_ramp, tf)
         obj = bpy.data.objects.new(name, mesh)
         created.append((bpy.data.objects, obj))
         _set_corners(mesh, box_size(volume, longest))

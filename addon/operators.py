@@ -11,12 +11,14 @@ from ..core.builtin import BUILTINS
 from . import api, objects
 from .properties import byte_order_property, dims_property, dtype_property, spacing_property
 
-# What the file browser and drag and drop offer; any other file can still be opened by path.
-SUFFIXES = (".raw", ".pvm", ".nrrd", ".nhdr", ".mhd", ".mha", ".dat", ".vol")
+# What the file browser and drag and drop offer (core reads them; PNG is left to Blender's own
+# image drop); any other file, or a folder of slices, can still be opened by path.
+SUFFIXES = (".pvm", ".nrrd", ".nhdr", ".mhd", ".mha", ".tif", ".tiff", ".dcm", ".ima", ".vdb",
+            ".raw", ".dat", ".bin", ".img", ".vol")
 BUILTIN_ITEMS = [(k, k.replace("-", " ").title(), f"The {k} test volume") for k in BUILTINS]
 
 
-class VOLRAY_OT_import_volume(bpy.types.Operator, ImportHelper):
+class ImportVolume(bpy.types.Operator, ImportHelper):
     """Import a volume file as a VolRay volume object (the voxels stay in the file)"""
 
     bl_idname = "volray.import_volume"
@@ -72,7 +74,7 @@ class VOLRAY_OT_import_volume(bpy.types.Operator, ImportHelper):
             row.prop(self, "spacing_unit")
 
 
-class VOLRAY_OT_add_builtin(bpy.types.Operator):
+class AddBuiltin(bpy.types.Operator):
     """Add one of VolRay's built-in analytic volumes"""
 
     bl_idname = "volray.add_builtin"
@@ -96,7 +98,7 @@ class _ActiveVolume:
         return objects.is_volume(context.object)
 
 
-class VOLRAY_OT_reload(_ActiveVolume, bpy.types.Operator):
+class Reload(_ActiveVolume, bpy.types.Operator):
     """Read the volume file again (after it changed or reappeared) and refit the box"""
 
     bl_idname = "volray.reload"
@@ -111,7 +113,7 @@ class VOLRAY_OT_reload(_ActiveVolume, bpy.types.Operator):
         return {"FINISHED"}
 
 
-class VOLRAY_OT_default_window(_ActiveVolume, bpy.types.Operator):
+class DefaultWindow(_ActiveVolume, bpy.types.Operator):
     """Set the value window to the data's range"""
 
     bl_idname = "volray.default_window"
@@ -127,23 +129,23 @@ class VOLRAY_OT_default_window(_ActiveVolume, bpy.types.Operator):
         return {"FINISHED"}
 
 
-class VOLRAY_MT_add(bpy.types.Menu):
+class AddMenu(bpy.types.Menu):
     bl_idname = "VOLRAY_MT_add"
     bl_label = "VolRay Volume"
 
     def draw(self, _context: bpy.types.Context) -> None:
         layout = self.layout
         layout.operator_context = "INVOKE_REGION_WIN"
-        layout.operator(VOLRAY_OT_import_volume.bl_idname, text="From File...", icon="FILE_VOLUME")
+        layout.operator(ImportVolume.bl_idname, text="From File...", icon="FILE_VOLUME")
         layout.separator()
         for key, label, _ in BUILTIN_ITEMS:
-            layout.operator(VOLRAY_OT_add_builtin.bl_idname, text=label).name = key
+            layout.operator(AddBuiltin.bl_idname, text=label).name = key
 
 
-class VOLRAY_FH_volume(bpy.types.FileHandler):
+class VolumeFileHandler(bpy.types.FileHandler):
     bl_idname = "VOLRAY_FH_volume"
     bl_label = "VolRay volume"
-    bl_import_operator = VOLRAY_OT_import_volume.bl_idname
+    bl_import_operator = ImportVolume.bl_idname
     bl_file_extensions = ";".join(SUFFIXES)
 
     @classmethod
@@ -152,15 +154,14 @@ class VOLRAY_FH_volume(bpy.types.FileHandler):
 
 
 def _menu_import(self: bpy.types.Menu, _context: bpy.types.Context) -> None:
-    self.layout.operator(VOLRAY_OT_import_volume.bl_idname, text="Volume (VolRay)")
+    self.layout.operator(ImportVolume.bl_idname, text="Volume (VolRay)")
 
 
 def _menu_add(self: bpy.types.Menu, _context: bpy.types.Context) -> None:
-    self.layout.menu(VOLRAY_MT_add.bl_idname, icon="OUTLINER_OB_VOLUME")
+    self.layout.menu(AddMenu.bl_idname, icon="OUTLINER_OB_VOLUME")
 
 
-CLASSES = (VOLRAY_OT_import_volume, VOLRAY_OT_add_builtin, VOLRAY_OT_reload, VOLRAY_OT_default_window,
-           VOLRAY_MT_add, VOLRAY_FH_volume)
+CLASSES = (ImportVolume, AddBuiltin, Reload, DefaultWindow, AddMenu, VolumeFileHandler)
 _MENUS = ((bpy.types.TOPBAR_MT_file_import, _menu_import), (bpy.types.VIEW3D_MT_add, _menu_add))
 
 

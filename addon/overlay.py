@@ -96,18 +96,23 @@ def _content_key(obj: bpy.types.Object, matrix_world: Matrix) -> tuple:
             None if volume is None else volume.version, tuple(s.window), s.box_size, looks)
 
 
+def _digest(depth: np.ndarray | None) -> int | None:
+    return None if depth is None else zlib.crc32(np.ascontiguousarray(depth))
+
+
 def draw_volumes(items: list[tuple[bpy.types.Object, Matrix]], view: Matrix, projection: Matrix,
                  size: tuple[int, int], depth: np.ndarray | None = None, *, coarse: bool = False,
-                 textures: dict | None = None) -> list[str]:
+                 textures: dict | None = None, depth_digest: int | None = None) -> list[str]:
     """Ray-casts ``items`` (object, world matrix) and draws them into the bound framebuffer.
 
     depth: the framebuffer's (H, W) window depth, row 0 at the top. coarse: the cheaper
     interactive frame. textures: a cache of last frames (reused when nothing changed).
-    Returns what kept volumes from being drawn.
+    depth_digest: the depth's digest if the caller has it already. Returns what kept volumes
+    from being drawn.
     """
     textures = {} if textures is None else textures
     view_key = (_matrix_key(view), _matrix_key(projection), tuple(size), coarse,
-                None if depth is None else zlib.crc32(np.ascontiguousarray(depth)))
+                _digest(depth) if depth_digest is None else depth_digest)
     cast_size = tuple(max(1, round(v * COARSE_SCALE)) for v in size) if coarse else tuple(size)
     cast_depth = None if depth is None else (_resample(depth, cast_size) if coarse else depth)
     # far volumes first, so nearer ones go over them
@@ -160,16 +165,19 @@ def _draw() -> None:
     state = _regions.setdefault(region.as_pointer(), _Region())
     state.seen_at = now
     size = (region.width, region.height)
-    key = (_matrix_key(rv3d.view_matrix), _matrix_key(rv3d.window_matrix), size,
+    depth = np.asarray(gpu.state.active_framebuffer_get().read_depth(0, 0, *size))[::-1]
+    digest = _digest(depth)
+    # a change of the view, a volume or the geometry in front of it (a mesh being moved) starts
+    # coarse frames
+    key = (_matrix_key(rv3d.view_matrix), _matrix_key(rv3d.window_matrix), size, digest,
            tuple(_content_key(o, m) for o, m in items))
     if key != state.key:
         state.key, state.changed_at = key, now
     state.coarse = now - state.changed_at < REST_SECONDS
     if state.coarse and not bpy.app.timers.is_registered(_refine):
         bpy.app.timers.register(_refine, first_interval=REST_SECONDS)
-    depth = np.asarray(gpu.state.active_framebuffer_get().read_depth(0, 0, *size))[::-1]
     problems = draw_volumes(items, rv3d.view_matrix, rv3d.window_matrix, size, depth,
-                            coarse=state.coarse, textures=state.textures)
+                            coarse=state.coarse, textures=state.textures, depth_digest=digest)
     for problem in set(problems) - _reported:  # once each, not every frame
         print(f"VolRay: {problem}")
         _reported.add(problem)

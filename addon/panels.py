@@ -3,7 +3,7 @@
 import bpy
 
 from . import api, cache, objects
-from .presets import VOLRAY_MT_transfer_presets
+from .presets import PresetsMenu
 
 
 class _VolumePanel:
@@ -21,7 +21,8 @@ class _VolumePanel:
         return layout
 
 
-class VOLRAY_PT_volume(_VolumePanel, bpy.types.Panel):
+class VolumePanel(_VolumePanel, bpy.types.Panel):
+    bl_idname = "VOLRAY_PT_volume"
     bl_label = "VolRay Volume"
 
     def draw(self, context: bpy.types.Context) -> None:
@@ -42,12 +43,13 @@ class VOLRAY_PT_volume(_VolumePanel, bpy.types.Panel):
         layout.operator("volray.reload", icon="FILE_REFRESH")
 
 
-class VOLRAY_PT_transfer(_VolumePanel, bpy.types.Panel):
+class TransferPanel(_VolumePanel, bpy.types.Panel):
+    bl_idname = "VOLRAY_PT_transfer"
     bl_label = "Transfer Function"
-    bl_parent_id = "VOLRAY_PT_volume"
+    bl_parent_id = VolumePanel.bl_idname
 
     def draw_header_preset(self, _context: bpy.types.Context) -> None:
-        self.layout.menu(VOLRAY_MT_transfer_presets.__name__, text="", icon="PRESET")
+        self.layout.menu(PresetsMenu.bl_idname, text="", icon="PRESET")
 
     def draw(self, context: bpy.types.Context) -> None:
         obj = context.object
@@ -64,9 +66,10 @@ class VOLRAY_PT_transfer(_VolumePanel, bpy.types.Panel):
         layout.prop(obj.volray, "opacity_unit")
 
 
-class VOLRAY_PT_raycasting(_VolumePanel, bpy.types.Panel):
+class RayCastingPanel(_VolumePanel, bpy.types.Panel):
+    bl_idname = "VOLRAY_PT_raycasting"
     bl_label = "Ray Casting"
-    bl_parent_id = "VOLRAY_PT_volume"
+    bl_parent_id = VolumePanel.bl_idname
 
     def draw(self, context: bpy.types.Context) -> None:
         layout = self.split_layout()
@@ -81,9 +84,10 @@ class VOLRAY_PT_raycasting(_VolumePanel, bpy.types.Panel):
         col.prop(s, "coherence")
 
 
-class VOLRAY_PT_advanced(_VolumePanel, bpy.types.Panel):
+class AdvancedPanel(_VolumePanel, bpy.types.Panel):
+    bl_idname = "VOLRAY_PT_advanced"
     bl_label = "Advanced"
-    bl_parent_id = "VOLRAY_PT_raycasting"
+    bl_parent_id = RayCastingPanel.bl_idname
     bl_options = {"DEFAULT_CLOSED"}
 
     def draw(self, context: bpy.types.Context) -> None:
@@ -94,9 +98,10 @@ class VOLRAY_PT_advanced(_VolumePanel, bpy.types.Panel):
         layout.prop(s, "table_size")
 
 
-class VOLRAY_PT_file(_VolumePanel, bpy.types.Panel):
+class ReadingPanel(_VolumePanel, bpy.types.Panel):
+    bl_idname = "VOLRAY_PT_file"
     bl_label = "Reading"
-    bl_parent_id = "VOLRAY_PT_volume"
+    bl_parent_id = VolumePanel.bl_idname
     bl_options = {"DEFAULT_CLOSED"}
 
     def draw(self, context: bpy.types.Context) -> None:
@@ -112,4 +117,4 @@ class VOLRAY_PT_file(_VolumePanel, bpy.types.Panel):
         layout.prop(s, "box_size")
 
 
-CLASSES = (VOLRAY_PT_volume, VOLRAY_PT_transfer, VOLRAY_PT_raycasting, VOLRAY_PT_advanced, VOLRAY_PT_file)
+CLASSES = (VolumePanel, TransferPanel, RayCastingPanel, AdvancedPanel, ReadingPanel)

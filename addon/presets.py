@@ -54,7 +54,7 @@ def preset(name: str) -> TransferFunction:
     return PRESETS[name][2]()
 
 
-class VOLRAY_OT_apply_preset(bpy.types.Operator):
+class ApplyPreset(bpy.types.Operator):
     """Replace the transfer function of the active volume with a preset"""
 
     bl_idname = "volray.apply_preset"
@@ -72,12 +72,13 @@ class VOLRAY_OT_apply_preset(bpy.types.Operator):
         return {"FINISHED"}
 
 
-class VOLRAY_MT_transfer_presets(bpy.types.Menu):
+class PresetsMenu(bpy.types.Menu):
+    bl_idname = "VOLRAY_MT_transfer_presets"
     bl_label = "Transfer Function Presets"
 
     def draw(self, _context: bpy.types.Context) -> None:
         for key, (label, _, _) in PRESETS.items():
-            self.layout.operator(VOLRAY_OT_apply_preset.bl_idname, text=label).preset = key
+            self.layout.operator(ApplyPreset.bl_idname, text=label).preset = key
 
 
-CLASSES = (VOLRAY_OT_apply_preset, VOLRAY_MT_transfer_presets)
+CLASSES = (ApplyPreset, PresetsMenu)

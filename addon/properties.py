@@ -5,37 +5,41 @@ repeated here). The voxels themselves are never stored: only the path and the re
 """
 
 import bpy
-from bpy.props import (BoolProperty, EnumProperty, FloatProperty, FloatVectorProperty, IntProperty,
-                       IntVectorProperty, PointerProperty, StringProperty)
+from bpy.props import (
+    BoolProperty,
+    EnumProperty,
+    FloatProperty,
+    FloatVectorProperty,
+    IntProperty,
+    IntVectorProperty,
+    PointerProperty,
+    StringProperty,
+)
 
 from ..core.io.raw import DTYPES
-from .cache import RAW_DEFAULTS
 from ..core.settings import CLASSIFICATIONS, COMPOSITINGS, MAX_RAYS, MAX_SAMPLES, OPACITIES, RenderSettings
 from ..core.transfer import MAX_TABLE_SIZE
+from .cache import RAW_DEFAULTS
 
 DEFAULTS = RenderSettings()
 
-CLASSIFICATION_ITEMS = [
-    ("post", "Post", "Post-classification: look up the transfer function at each sample"),
-    ("preint", "Pre-Integrated", "Pre-integrated classification from a 2D table (PAPER.md section 4)"),
-    ("preint-approx", "Pre-Integrated (Approx.)",
-     "Approximate pre-integration from two 1D integral functions (PAPER.md section 5)"),
-]
-COMPOSITING_ITEMS = [
-    ("ftb", "Front to Back", "Front-to-back compositing with early ray termination"),
-    ("btf", "Back to Front", "Back-to-front compositing"),
-    ("mip", "Maximum Intensity", "Maximum intensity projection"),
-]
-OPACITY_ITEMS = [
-    ("exp", "Exponential", "Opacity 1 - exp(-tau d)"),
-    ("taylor", "Taylor", "Opacity tau d, its first-order Taylor form"),
-]
+# labels of the values core accepts (a value core adds without a label here fails registration)
+_LABELS = {
+    "post": ("Post", "Post-classification: look up the transfer function at each sample"),
+    "preint": ("Pre-Integrated", "Pre-integrated classification from a 2D table (PAPER.md section 4)"),
+    "preint-approx": ("Pre-Integrated (Approx.)",
+                      "Approximate pre-integration from two 1D integral functions (PAPER.md section 5)"),
+    "ftb": ("Front to Back", "Front-to-back compositing with early ray termination"),
+    "btf": ("Back to Front", "Back-to-front compositing"),
+    "mip": ("Maximum Intensity", "Maximum intensity projection"),
+    "exp": ("Exponential", "Opacity 1 - exp(-tau d)"),
+    "taylor": ("Taylor", "Opacity tau d, its first-order Taylor form"),
+}
+CLASSIFICATION_ITEMS = [(k, *_LABELS[k]) for k in CLASSIFICATIONS]
+COMPOSITING_ITEMS = [(k, *_LABELS[k]) for k in COMPOSITINGS]
+OPACITY_ITEMS = [(k, *_LABELS[k]) for k in OPACITIES]
 DTYPE_ITEMS = [(name, name, f"{name} voxels") for name in DTYPES]
 BYTE_ORDER_ITEMS = [("little", "Little Endian", ""), ("big", "Big Endian", "")]
-# the enums must offer exactly what core accepts
-assert [i[0] for i in CLASSIFICATION_ITEMS] == list(CLASSIFICATIONS)
-assert [i[0] for i in COMPOSITING_ITEMS] == list(COMPOSITINGS)
-assert [i[0] for i in OPACITY_ITEMS] == list(OPACITIES)
 
 
 # The raw-file hints are object settings and import options alike: one definition for both.
@@ -59,6 +63,11 @@ def spacing_property(**options):
                                description="Voxel spacing; 0 0 0 keeps what the file states (1 1 1 for raw)")
 
 
+# Blender 4.5+ warns about '//' paths unless the property says it takes them
+_PATH_OPTIONS = ({"PATH_SUPPORTS_BLEND_RELATIVE"}
+                 if "is_path_supports_blend_relative" in bpy.types.Property.bl_rna.properties else set())
+
+
 def _refresh(self: "VolRaySettings", _context: bpy.types.Context) -> None:
     # a new source or new hints may change the box's proportions
     from . import objects
@@ -69,7 +78,7 @@ def _refresh(self: "VolRaySettings", _context: bpy.types.Context) -> None:
 class VolRaySettings(bpy.types.PropertyGroup):
     is_volume: BoolProperty(name="VolRay Volume", default=False, options={"HIDDEN"})
     source: StringProperty(
-        name="Source", subtype="FILE_PATH", update=_refresh,
+        name="Source", subtype="FILE_PATH", options=_PATH_OPTIONS, update=_refresh,
         description="Volume file (relative to the .blend where possible) or builtin:NAME; "
                     "the voxels are read from it, never stored in the .blend")
     dims: dims_property(update=_refresh)

@@ -16,7 +16,7 @@ from typing import Any
 
 import numpy as np
 
-from ..core import Camera, RenderSettings, TransferFunction, Volume, VolRayError
+from ..core import Camera, RenderSettings, TransferFunction, VolRayError, Volume
 
 
 class _Worker:
@@ -83,9 +83,8 @@ def render(volume: Volume, window: tuple[float, float], tf: TransferFunction, ca
 
     def job(worker: _Worker) -> np.ndarray:
         # the window is a uniform, not part of the texture: objects that share a file (and its
-        # upload) may each have their own; set here, where renders run one at a time
-        volume.window = window
-        return worker.raycaster().render(volume, tf, camera, size, settings, depth)
+        # upload) may each have their own
+        return worker.raycaster().render(volume, tf, camera, size, settings, depth, window)
 
     return _get().call(job)
 
@@ -95,12 +94,6 @@ def stats() -> dict[str, int]:
     if _worker is None:
         return {}
     return _worker.call(lambda w: dict(w._raycaster.stats) if w._raycaster is not None else {})
-
-
-def renderer_name() -> str | None:
-    if _worker is None or _worker._raycaster is None:
-        return None
-    return _worker._raycaster.renderer_name
 
 
 def shutdown() -> None:

@@ -12,6 +12,11 @@ from .errors import SettingsError
 FORMATS = (".png", ".exr", ".npy")
 
 
+def over(front: np.ndarray, back: np.ndarray) -> np.ndarray:
+    """Premultiplied 'over': front composited onto back (images or a background colour)."""
+    return front + (1.0 - front[..., 3:4]) * back
+
+
 def straight_alpha_8bit(premultiplied: np.ndarray) -> np.ndarray:
     """Premultiplied float RGBA to 8-bit straight alpha (what PNG stores)."""
     a = premultiplied[..., 3:4]

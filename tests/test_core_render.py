@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from scenes import SIZE, reference, rmse, scene, settings, sharp_tf
 
-from core import Camera, ControlPoint, RenderSettings, TransferFunction, Volume
+from core import Camera, ControlPoint, RenderSettings, SettingsError, TransferFunction, Volume
 from core.preintegration import preintegrated_table
 from core.reference import box_intersection, render_reference
 
@@ -322,3 +322,16 @@ def test_camera_inside_and_depth_agree_with_skipping(gl):
         a, b = (gl.render(volume, tf, camera, (20, 20), RenderSettings(samples=300, empty_skipping=skip), depth=d)
                 for skip in (False, True))
         assert np.abs(a - b).max() < 1e-5 and a[..., 3].max() > 0.1
+
+
+def test_a_window_per_render_equals_the_volume_window(gl):
+    data = np.random.default_rng(9).integers(0, 4000, (10, 10, 10), dtype=np.uint16)
+    tf = TransferFunction([ControlPoint(0.0, (1, 1, 1), 0.0), ControlPoint(1.0, (1, 0.3, 0), 0.6)])
+    camera = Camera.orthographic((0.5, 0.5, 2), (0.5, 0.5, 0.5), (0, 1, 0), 1.2)
+    shared = Volume(data)
+    for window in ((0, 4000), (1000, 2000)):
+        own = gl.render(Volume(data, window=window), tf, camera, (12, 12), RenderSettings(samples=128))
+        np.testing.assert_array_equal(gl.render(shared, tf, camera, (12, 12), RenderSettings(samples=128),
+                                                window=window), own)
+    with pytest.raises(SettingsError, match="lo < hi"):
+        gl.render(shared, tf, camera, (12, 12), window=(5, 5))

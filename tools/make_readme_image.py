@@ -14,7 +14,7 @@ sys.path.insert(0, str(ROOT))
 from core import RenderSettings, default_camera, default_transfer_function  # noqa: E402
 from core.builtin import builtin_volume  # noqa: E402
 from core.gpu import Raycaster  # noqa: E402
-from core.output import write_image  # noqa: E402
+from core.output import over, write_image  # noqa: E402
 
 
 def main() -> None:
@@ -22,10 +22,8 @@ def main() -> None:
     with Raycaster() as raycaster:
         image = raycaster.render(volume, default_transfer_function(), default_camera(volume.extent),
                                  (640, 480), RenderSettings(rays=4, samples=1024))
-    background = np.array([0.06, 0.065, 0.08])
-    over = image[..., :3] + (1.0 - image[..., 3:]) * background  # premultiplied "over"
-    opaque = np.concatenate([over, np.ones_like(image[..., 3:])], axis=-1)
-    print(write_image(ROOT / "docs" / "images" / "default.png", opaque))
+    background = np.array([0.06, 0.065, 0.08, 1.0])
+    print(write_image(ROOT / "docs" / "images" / "default.png", over(image, background)))
 
 
 if __name__ == "__main__":

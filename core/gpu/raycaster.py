@@ -108,23 +108,26 @@ class Raycaster:
     # -- public -----------------------------------------------------------------------------
     def render(self, volume: Volume, tf: TransferFunction, camera: Camera,
                size: tuple[int, int] = (512, 512), settings: RenderSettings | None = None,
-               depth: np.ndarray | None = None) -> np.ndarray:
+               depth: np.ndarray | None = None, window: tuple[float, float] | None = None) -> np.ndarray:
         """Premultiplied RGBA over transparent black, float32 (H, W, 4), row 0 at the top.
 
         depth: optional (H, W) window-space depth in [0, 1] of opaque geometry (row 0 at the
-        top, as OpenGL's depth buffer read top-down); rays stop there.
+        top, as OpenGL's depth buffer read top-down); rays stop there. window: a value window
+        (lo, hi) other than the volume's own, for objects that share one volume's texture.
         """
         fbo = self.target(size)
         width, height = fbo.size
-        self.render_to(fbo, volume, tf, camera, settings, depth)
+        self.render_to(fbo, volume, tf, camera, settings, depth, window)
         pixels = np.frombuffer(fbo.read(components=4, dtype="f4"), dtype=np.float32)
         return pixels.reshape(height, width, 4)[::-1].copy()
 
     def render_to(self, fbo, volume: Volume, tf: TransferFunction, camera: Camera,
-                  settings: RenderSettings | None = None, depth: np.ndarray | None = None) -> float:
+                  settings: RenderSettings | None = None, depth: np.ndarray | None = None,
+                  window: tuple[float, float] | None = None) -> float:
         """Ray-casts into every pixel of ``fbo`` (nothing is cleared or blended); returns the
         GPU time of the frame in milliseconds (GL timer query)."""
         settings = settings or RenderSettings()
+        vlo, vhi = window = _check_window(window or volume.window)
         width, height = fbo.size
         program = self._program("raycast", raycast_defines(settings))
         unit = tf.resolve_unit(volume.default_unit)
@@ -143,9 +146,8 @@ class Raycaster:
             self._depth_texture(depth, width, height).use(3)
         skip = settings.empty_skipping and settings.compositing != "mip"
         if skip:
-            self._occupancy_texture(volume, tf, tf_table, unit, settings.table_size).use(4)
+            self._occupancy_texture(volume, window, tf, tf_table, unit, settings.table_size).use(4)
 
-        vlo, vhi = volume.window
         uniforms = {
             "u_volume": 0, "u_tf": 1, "u_table": 2, "u_depth": 3, "u_use_depth": depth is not None,
             "u_extent": tuple(volume.extent), "u_window": (vlo / scale, scale / (vhi - vlo)),
@@ -270,8 +272,8 @@ class Raycaster:
         self.stats["volume_uploads"] += 1
         return tex, scale
 
-    def _occupancy_texture(self, volume: Volume, tf: TransferFunction, table: np.ndarray, unit: float,
-                           size: int):
+    def _occupancy_texture(self, volume: Volume, window: tuple[float, float], tf: TransferFunction,
+                           table: np.ndarray, unit: float, size: int):
         cached = self._brick_ranges.get(id(volume))
         if cached is None or cached[0] != volume.version or cached[1]() is not volume:
             for key, (_, ref, *_) in list(self._brick_ranges.items()):
@@ -280,10 +282,10 @@ class Raycaster:
             cached = (volume.version, weakref.ref(volume), *brick_ranges(volume.data, BRICK))
             self._brick_ranges[id(volume)] = cached
         _, _, lo, hi = cached
-        key = (id(volume), volume.version, volume.window, _tf_key(tf), unit, size)
+        key = (id(volume), volume.version, window, _tf_key(tf), unit, size)
 
         def make():
-            grid = occupancy(lo, hi, volume.window, table[:, 3])
+            grid = occupancy(lo, hi, window, table[:, 3])
             nz, ny, nx = grid.shape
             tex = self.ctx.texture3d((nx, ny, nz), 1, np.ascontiguousarray(grid), dtype="f1", alignment=1)
             tex.filter = (self._mgl.NEAREST, self._mgl.NEAREST)
@@ -367,6 +369,16 @@ def _set_uniforms(program, values: dict) -> None:
 def _write_uniform(program, name: str, array: np.ndarray) -> None:
     if name in program:
         program[name].write(np.ascontiguousarray(array, dtype="f4").tobytes())
+
+
+def _check_window(window) -> tuple[float, float]:
+    try:
+        lo, hi = (float(v) for v in window)
+    except (TypeError, ValueError):
+        raise SettingsError(f"value window must be two numbers (lo, hi), got {window!r}") from None
+    if not (np.isfinite(lo) and np.isfinite(hi) and lo < hi):
+        raise SettingsError(f"value window must have lo < hi, got {lo:g} .. {hi:g}")
+    return lo, hi
 
 
 def _check_size(size) -> tuple[int, int]:

@@ -9,52 +9,32 @@ every test starts and ends with a fresh scene.
 
 import os
 import shutil
-import subprocess
 import sys
-import tempfile
 from pathlib import Path
 
 import pytest
 
 ROOT = Path(__file__).resolve().parents[2]
-USER = Path(tempfile.mkdtemp(prefix="volray-blender-user-"))
-for var, sub in (("BLENDER_USER_RESOURCES", ""), ("BLENDER_USER_CONFIG", "config"),
-                 ("BLENDER_USER_SCRIPTS", "scripts"), ("BLENDER_USER_DATAFILES", "datafiles"),
-                 ("BLENDER_USER_EXTENSIONS", "extensions")):
-    os.environ[var] = str(USER / sub)
+sys.path.insert(0, str(ROOT / "tools"))
+import blender_session  # noqa: E402
 
-import bpy  # noqa: E402 (only now: Blender reads the folders above when it starts)
-import gpu  # noqa: E402
+USER = blender_session.start()  # before bpy is imported anywhere
+MODULE = blender_session.MODULE
+EXTENSION_SITE = blender_session.extension_site(USER)
 
-gpu.init()  # GPUOffScreen, textures and shaders in background mode
-MODULE = "bl_ext.user_default.volray"
-EXTENSION_SITE = USER / "extensions" / ".local" / "lib" / f"python{sys.version_info[0]}.{sys.version_info[1]}" / "site-packages"
+import bpy  # noqa: E402
 
 
 def pytest_unconfigure(config: pytest.Config) -> None:
     shutil.rmtree(USER, ignore_errors=True)
 
 
-def _zip() -> Path:
-    if os.environ.get("VOLRAY_TEST_ZIP"):
-        return Path(os.environ["VOLRAY_TEST_ZIP"])
-    out = subprocess.run([sys.executable, str(ROOT / "tools" / "build_extension.py")], check=True,
-                         capture_output=True, text=True).stdout
-    return Path(out.strip().splitlines()[-1])
-
-
 @pytest.fixture(scope="session")
 def volray():
     """The installed, enabled extension package (bl_ext.user_default.volray)."""
-    result = bpy.ops.extensions.package_install_files(filepath=str(_zip()), repo="user_default",
-                                                      enable_on_install=True)
-    assert result == {"FINISHED"}, result
-    # this venv has its own moderngl: put the extension's wheels first, as in a real Blender
-    assert "moderngl" not in sys.modules
-    sys.path.insert(0, str(EXTENSION_SITE))
-    import importlib
-
-    return importlib.import_module(MODULE)
+    assert "moderngl" not in sys.modules  # so the wheels the extension brought are the ones used
+    zip_path = os.environ.get("VOLRAY_TEST_ZIP")
+    return blender_session.install(Path(zip_path) if zip_path else None, user=USER)
 
 
 @pytest.fixture(autouse=True)
@@ -92,3 +72,39 @@ def raw_volume(tmp_path, volray):
     path.parent.mkdir()
     data.tofile(path)
     return path, volray.core.open_volume(path, dims=(w, h, d), dtype="uint8")
+
+
+def view_matrices(volray, eye=(1.6, -2.4, 1.2), target=(0.0, 0.0, 0.0), fov_y=35.0, aspect=1.0):
+    """(view, projection) as mathutils matrices, the way a 3D view or camera hands them over."""
+    from mathutils import Matrix
+
+    from_core = volray.core.camera
+    view = from_core.look_at(eye, target, (0.0, 0.0, 1.0))
+    projection = from_core.perspective(fov_y, aspect, 0.01, 100.0)
+    return Matrix(view.tolist()), Matrix(projection.tolist())
+
+
+def core_camera(volray, obj, view, projection):
+    """The core camera of a view of ``obj``, built without the add-on: world <- object <- box,
+    where the box [0, e] sits centred on the origin, longest side box_size."""
+    import numpy as np
+
+    volume = volray.addon.api.volume_of(obj)
+    longest = obj.volray.box_size
+    box_to_local = np.eye(4)
+    box_to_local[:3, :3] *= longest
+    box_to_local[:3, 3] = -volume.extent * longest / 2
+    return volray.core.Camera.from_matrices(np.array(view) @ np.array(obj.matrix_world) @ box_to_local,
+                                            np.array(projection))
+
+
+def read_image(path):
+    """An image file's float pixels (H, W, 4), row 0 at the top, as Blender loads it."""
+    import numpy as np
+
+    image = bpy.data.images.load(str(path))
+    pixels = np.empty(len(image.pixels), np.float32)
+    image.pixels.foreach_get(pixels)
+    out = pixels.reshape(image.size[1], image.size[0], 4)[::-1].copy()
+    bpy.data.images.remove(image)
+    return out

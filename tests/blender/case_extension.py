@@ -52,7 +52,7 @@ def test_registered_parts(volray):
     assert bpy.ops.volray.import_volume.idname() == "VOLRAY_OT_import_volume"
     assert bpy.ops.volray.add_builtin.idname() == "VOLRAY_OT_add_builtin"
     bpy.context.scene.render.engine = "VOLRAY"  # raises if no such engine is registered
-    assert bpy.types.RENDER_PT_format.poll.__func__ is not None and "VOLRAY" in bpy.types.RENDER_PT_format.COMPAT_ENGINES
+    assert "VOLRAY" in bpy.types.RENDER_PT_format.COMPAT_ENGINES  # Output > Format shows for VolRay
     handler = bpy.types.VOLRAY_FH_volume
     assert handler.bl_import_operator == "volray.import_volume"
     assert ".raw" in handler.bl_file_extensions.split(";")

@@ -1,0 +1,169 @@
+"""Volumes as objects: the import operator, the Python API, built-ins, and failures that leave
+the scene as it was."""
+
+from types import SimpleNamespace
+
+import bpy
+import numpy as np
+import pytest
+
+
+def _scene_state() -> dict:
+    return {name: sorted(getattr(bpy.data, name).keys()) for name in ("objects", "meshes", "materials")} | {
+        "scene": sorted(bpy.context.scene.objects.keys())}
+
+
+def _check_box(obj, dims, spacing=(1, 1, 1), longest=1.0):
+    size = np.array(dims, float) * spacing
+    np.testing.assert_allclose(obj.dimensions, size / size.max() * longest, rtol=1e-6)
+    mesh = obj.data
+    assert (len(mesh.vertices), len(mesh.edges), len(mesh.polygons)) == (8, 12, 0)  # nothing to render elsewhere
+    corners = np.array([v.co for v in mesh.vertices])
+    np.testing.assert_allclose(corners.min(axis=0), -corners.max(axis=0), atol=1e-7)  # origin at the centre
+    assert obj.display_type == "BOUNDS"
+
+
+def test_operator_imports_a_raw_file(raw_volume):
+    path, volume = raw_volume
+    assert bpy.ops.volray.import_volume(filepath=str(path), dims=(48, 32, 24), dtype="uint8") == {"FINISHED"}
+    obj = bpy.context.object
+    assert obj.name == "blob" and obj.select_get() and obj.volray.is_volume
+    _check_box(obj, (48, 32, 24))
+    s = obj.volray
+    assert s.source == str(path)  # the .blend is unsaved: absolute until it is saved
+    assert tuple(s.dims) == (48, 32, 24) and s.dtype == "uint8"
+    assert tuple(s.window) == pytest.approx(volume.window)
+    assert isinstance(s.transfer_ramp, bpy.types.ColorRamp)
+    node = s.transfer_material.node_tree.nodes["VolRay Transfer Function"]
+    assert node.bl_idname == "ShaderNodeValToRGB" and node.color_ramp == s.transfer_ramp
+    assert obj.data.materials[0] == s.transfer_material  # so the Shader Editor shows the ramp
+
+
+def test_api_import_with_spacing_and_real_size(volray, raw_volume):
+    path, _ = raw_volume
+    obj = volray.addon.api.import_volume(path, dims=(48, 32, 24), spacing=(1, 1, 2), real_size=True,
+                                         spacing_unit=0.01)
+    _check_box(obj, (48, 32, 24), spacing=(1, 1, 2), longest=0.48)
+    assert tuple(obj.volray.spacing) == (1, 1, 2)
+    assert volray.addon.api.volume_of(obj).spacing == (1, 1, 2)
+
+
+def test_the_voxels_stay_in_the_file(volray, raw_volume, tmp_path):
+    path, _ = raw_volume
+    big = tmp_path / "big.raw"
+    np.random.default_rng(1).integers(0, 255, (96, 96, 96), dtype=np.uint8).tofile(big)
+    volray.addon.api.import_volume(big, dims=(96, 96, 96))
+    blend = tmp_path / "scene.blend"
+    bpy.ops.wm.save_as_mainfile(filepath=str(blend))
+    empty = tmp_path / "empty.blend"
+    bpy.ops.wm.read_homefile(app_template="")
+    bpy.ops.wm.save_as_mainfile(filepath=str(empty))
+    assert blend.stat().st_size - empty.stat().st_size < 64 * 1024  # 884 KB of voxels are not in it
+
+
+@pytest.mark.parametrize("name", ["marschner-lobb", "sphere", "tori"])
+def test_builtins(volray, name):
+    assert bpy.ops.volray.add_builtin(name=name) == {"FINISHED"}
+    obj = bpy.context.object
+    assert obj.volray.source == f"builtin:{name}"
+    _check_box(obj, volray.addon.api.volume_of(obj).dims)
+
+
+def test_path_is_relative_in_a_saved_file(volray, raw_volume, tmp_path):
+    path, _ = raw_volume
+    bpy.ops.wm.save_as_mainfile(filepath=str(tmp_path / "saved.blend"))
+    obj = volray.addon.api.import_volume(path, dims=(48, 32, 24))
+    assert obj.volray.source == "//data/blob.raw"
+
+
+def _truncated(tmp_path):
+    path = tmp_path / "short.raw"
+    path.write_bytes(bytes(48 * 32 * 24 - 100))
+    return path, "truncated"
+
+
+def _missing(tmp_path):
+    return tmp_path / "nowhere.raw", "no such file"
+
+
+def _garbage(tmp_path):
+    path = tmp_path / "garbage.pvm"
+    path.write_bytes(b"\x00not a volume\xff" * 10)
+    return path, "garbage.pvm"  # whatever the reader says, it names the file
+
+
+@pytest.mark.parametrize("make", [_truncated, _missing, _garbage])
+def test_a_bad_file_is_an_error_report_and_changes_nothing(volray, tmp_path, make):
+    path, problem = make(tmp_path)
+    before = _scene_state()
+    with pytest.raises(RuntimeError) as info:  # how bpy.ops hands over an ERROR report
+        bpy.ops.volray.import_volume(filepath=str(path), dims=(48, 32, 24) if path.suffix == ".raw" else (0, 0, 0))
+    assert str(path) in str(info.value) and problem in str(info.value)
+    with pytest.raises(volray.core.VolRayError, match=problem):
+        volray.addon.api.import_volume(path, dims=(48, 32, 24) if path.suffix == ".raw" else None)
+    assert _scene_state() == before
+
+
+def test_several_files_are_all_or_nothing(volray, raw_volume, tmp_path):
+    path, _ = raw_volume
+    before = _scene_state()
+    with pytest.raises(volray.core.VolRayError, match="nowhere.raw"):
+        volray.addon.api.import_volumes([path, tmp_path / "nowhere.raw"], dims=(48, 32, 24))
+    assert _scene_state() == before
+    made = volray.addon.api.import_volumes([path, path], dims=(48, 32, 24))
+    assert len(made) == 2
+    # one file, one Volume: the ray caster uploads it once for both objects
+    assert volray.addon.api.volume_of(made[0]) is volray.addon.api.volume_of(made[1])
+
+
+def test_a_new_source_refits_the_box(volray, raw_volume):
+    path, _ = raw_volume
+    obj = volray.addon.api.import_volume(path, dims=(48, 32, 24))
+    obj.volray.spacing = (1, 3, 1)  # the hints are settings: the box follows
+    _check_box(obj, (48, 32, 24), spacing=(1, 3, 1))
+    obj.volray.box_size = 2.0
+    _check_box(obj, (48, 32, 24), spacing=(1, 3, 1), longest=2.0)
+
+
+class _Layout:
+    """Stands in for a UILayout where no window exists: checks every property a panel names."""
+
+    def __init__(self) -> None:
+        self.calls = []
+
+    def prop(self, data, name, **_):
+        assert name in data.bl_rna.properties, name
+        self.calls.append(name)
+
+    def template_color_ramp(self, data, name, **_):
+        assert isinstance(getattr(data, name), bpy.types.ColorRamp)
+        self.calls.append(name)
+
+    def panel(self, *_args, **_kw):
+        return self, self
+
+    def __getattr__(self, name):
+        if name in ("row", "column", "box", "split"):
+            return lambda *a, **k: self
+        if name in ("label", "operator", "menu", "separator"):
+            return lambda *a, **k: SimpleNamespace()
+        raise AttributeError(name)
+
+    def __setattr__(self, name, value):
+        object.__setattr__(self, name, value)
+
+
+def test_panels_draw(volray):
+    obj = volray.addon.api.add_builtin("tori")
+    context = SimpleNamespace(object=obj)
+    drawn = []
+    for panel in volray.addon.panels.CLASSES:
+        assert panel.poll(context)
+        layout = _Layout()
+        fake = SimpleNamespace(layout=layout)
+        fake.split_layout = lambda fake=fake, panel=panel: panel.split_layout(fake)
+        panel.draw(fake, context)
+        drawn += layout.calls
+    for name in ("source", "color_ramp", "window", "opacity_unit", "classification", "compositing", "rays",
+                 "samples", "jitter", "coherence"):
+        assert name in drawn

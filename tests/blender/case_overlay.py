@@ -1,0 +1,157 @@
+"""The viewport overlay's draw code, drawing into a GPUOffScreen with a viewport's matrices."""
+
+import time
+from types import SimpleNamespace
+
+import bpy
+import gpu
+import numpy as np
+import pytest
+from bpy_harness import core_camera, view_matrices
+from gpu_extras.batch import batch_for_shader
+
+SIZE = (64, 56)
+CUBE = [(x, y, z) for x in (-1, 1) for y in (-1, 1) for z in (-1, 1)]
+CUBE_TRIS = [(0, 1, 3), (0, 3, 2), (4, 6, 7), (4, 7, 5), (0, 4, 5), (0, 5, 1), (2, 3, 7), (2, 7, 6),
+             (0, 2, 6), (0, 6, 4), (1, 5, 7), (1, 7, 3)]
+
+
+def _draw_cube(view, projection, centre, half):
+    """An opaque grey cube, drawn like Blender draws a mesh: colour and depth."""
+    shader = gpu.shader.from_builtin("UNIFORM_COLOR")
+    coords = [tuple(c + half * v for c, v in zip(centre, corner, strict=True)) for corner in CUBE]
+    batch = batch_for_shader(shader, "TRIS", {"pos": coords}, indices=CUBE_TRIS)
+    gpu.state.depth_test_set("LESS_EQUAL")
+    gpu.state.depth_mask_set(True)
+    with gpu.matrix.push_pop(), gpu.matrix.push_pop_projection():
+        gpu.matrix.load_matrix(view)
+        gpu.matrix.load_projection_matrix(projection)
+        shader.uniform_float("color", (0.5, 0.5, 0.55, 1.0))
+        batch.draw(shader)
+    gpu.state.depth_test_set("NONE")
+
+
+def _offscreen(volray, items, view, projection, size=SIZE, cube=None, **options):
+    """(final image, image before the volumes, depth, problems), rows from the top."""
+    w, h = size
+    offscreen = gpu.types.GPUOffScreen(w, h, format="RGBA32F")
+    try:
+        with offscreen.bind():
+            fb = gpu.state.active_framebuffer_get()
+            fb.clear(color=(0.0, 0.0, 0.0, 0.0), depth=1.0)
+            if cube is not None:
+                _draw_cube(view, projection, *cube)
+            read = lambda: np.array(fb.read_color(0, 0, w, h, 4, 0, "FLOAT")).reshape(h, w, 4)[::-1]  # noqa: E731
+            before = read()
+            depth = np.array(fb.read_depth(0, 0, w, h))[::-1].copy()
+            problems = volray.addon.overlay.draw_volumes(items, view, projection, size, depth, **options)
+            return read(), before, depth, problems
+    finally:
+        offscreen.free()
+
+
+def _core(volray, core_render, obj, view, projection, size=SIZE, depth=None):
+    api = volray.addon.api
+    return core_render(api.volume_of(obj), api.transfer_function(obj), core_camera(volray, obj, view, projection),
+                       size, api.render_settings(obj), depth)
+
+
+def _over(front, back):
+    return front + (1 - front[..., 3:4]) * back
+
+
+@pytest.fixture
+def tori(volray):
+    return volray.addon.api.add_builtin("tori")
+
+
+def test_the_overlay_draws_the_core_image(volray, core_render, tori):
+    view, projection = view_matrices(volray, aspect=SIZE[0] / SIZE[1])
+    image, before, _, problems = _offscreen(volray, [(tori, tori.matrix_world)], view, projection)
+    assert problems == [] and not before.any()
+    expected = _core(volray, core_render, tori, view, projection)
+    assert expected[..., 3].max() > 0.5
+    np.testing.assert_allclose(image, expected, atol=1e-5)
+
+
+def test_opaque_geometry_occludes(volray, core_render, tori):
+    view, projection = view_matrices(volray, aspect=SIZE[0] / SIZE[1])
+    tori.location = (0.1, 0.0, 0.0)
+    bpy.context.view_layer.update()  # matrix_world follows location on evaluation
+    image, before, depth, _ = _offscreen(volray, [(tori, tori.matrix_world)], view, projection,
+                                         cube=((0.35, -0.55, 0.2), 0.22))
+    assert (depth < 1).mean() > 0.05  # the cube is there
+    occluded = _core(volray, core_render, tori, view, projection, depth=depth)
+    np.testing.assert_allclose(image, _over(occluded, before), atol=1e-5)
+    free = _core(volray, core_render, tori, view, projection)
+    assert np.abs(occluded - free).max() > 0.2  # rays stopped at the cube
+
+
+def test_several_volumes_far_ones_first(volray, core_render, tori):
+    sphere = volray.addon.api.add_builtin("sphere")
+    tori.location, sphere.location = (-0.35, 0.4, 0.0), (0.3, -0.4, 0.1)
+    bpy.context.view_layer.update()
+    view, projection = view_matrices(volray, aspect=SIZE[0] / SIZE[1])
+    image, _, _, _ = _offscreen(volray, [(sphere, sphere.matrix_world), (tori, tori.matrix_world)], view, projection)
+    near, far = (_core(volray, core_render, o, view, projection) for o in (sphere, tori))
+    np.testing.assert_allclose(image, _over(near, far), atol=1e-5)
+
+
+def test_coarse_frames_and_reuse(volray, tori):
+    view, projection = view_matrices(volray, aspect=SIZE[0] / SIZE[1])
+    items, textures = [(tori, tori.matrix_world)], {}
+    full, _, _, _ = _offscreen(volray, items, view, projection, textures=textures)
+    frames = volray.addon.worker.stats()["frames"]
+    again, _, _, _ = _offscreen(volray, items, view, projection, textures=textures)
+    assert volray.addon.worker.stats()["frames"] == frames  # nothing changed: the last image is drawn
+    np.testing.assert_array_equal(again, full)
+    coarse, _, _, _ = _offscreen(volray, items, view, projection, textures=textures, coarse=True)
+    assert volray.addon.worker.stats()["frames"] == frames + 1
+    assert 0 < np.abs(coarse - full).mean() < 0.05  # cheaper, and still the same picture
+    settings = volray.addon.overlay.interactive(volray.addon.api.render_settings(tori))
+    assert (settings.rays, settings.samples) == (2, 128)
+    small, _, _, _ = _offscreen(volray, items, view, projection, size=(40, 30), textures=textures)  # a resize
+    assert small.shape == (30, 40, 4) and small[..., 3].max() > 0.5
+
+
+def test_hidden_objects_are_not_drawn(volray, tori):
+    sphere = volray.addon.api.add_builtin("sphere")
+    context = SimpleNamespace(view_layer=bpy.context.view_layer, space_data=None)
+    visible = volray.addon.overlay._visible_volumes
+    assert {o.name for o, _ in visible(context)} == {"tori", "sphere"}
+    sphere.hide_set(True)
+    assert {o.name for o, _ in visible(context)} == {"tori"}
+    tori.hide_viewport = True
+    assert visible(context) == []
+
+
+def test_a_missing_file_is_a_problem_not_a_crash(volray, tori, tmp_path):
+    tori.volray.source = str(tmp_path / "lost.raw")
+    view, projection = view_matrices(volray)
+    image, _, _, problems = _offscreen(volray, [(tori, tori.matrix_world)], view, projection)
+    assert not image.any() and len(problems) == 1 and "lost.raw" in problems[0]
+
+
+def test_the_draw_callback_refines_once_the_view_rests(volray, tori, monkeypatch):
+    overlay = volray.addon.overlay
+    view, projection = view_matrices(volray, aspect=SIZE[0] / SIZE[1])
+    region = SimpleNamespace(width=SIZE[0], height=SIZE[1], as_pointer=lambda: 12345)
+    context = SimpleNamespace(region=region, region_data=SimpleNamespace(view_matrix=view, window_matrix=projection),
+                              view_layer=bpy.context.view_layer, space_data=None, window_manager=None)
+    # bpy.context cannot be replaced; the module's view of bpy can
+    monkeypatch.setattr(overlay, "bpy", SimpleNamespace(context=context, app=bpy.app, types=bpy.types))
+    offscreen = gpu.types.GPUOffScreen(*SIZE, format="RGBA32F")
+    try:
+        with offscreen.bind():
+            overlay._draw()
+            state = overlay._regions[12345]
+            assert state.coarse and bpy.app.timers.is_registered(overlay._refine)
+            time.sleep(overlay.REST_SECONDS + 0.05)
+            assert overlay._refine() is None  # at rest: redraws (no windows here) and stops
+            overlay._draw()
+            assert not state.coarse
+    finally:
+        offscreen.free()
+        if bpy.app.timers.is_registered(overlay._refine):
+            bpy.app.timers.unregister(overlay._refine)
+        overlay._regions.clear()
