@@ -136,7 +136,8 @@ def render_settings(obj: bpy.types.Object) -> RenderSettings:
     s = obj.volray
     return RenderSettings(classification=s.classification, compositing=s.compositing, rays=s.rays,
                           samples=s.samples, jitter=s.jitter, coherence=s.coherence, opacity=s.opacity,
-                          termination=s.termination, table_size=s.table_size)
+                          termination=s.termination, table_size=s.table_size,
+                          empty_skipping=s.empty_skipping)
 
 
 def window(obj: bpy.types.Object) -> tuple[float, float]:

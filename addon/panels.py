@@ -82,6 +82,7 @@ class RayCastingPanel(_VolumePanel, bpy.types.Panel):
         col = layout.column(heading="Rays")
         col.prop(s, "jitter")
         col.prop(s, "coherence")
+        col.prop(s, "empty_skipping")
 
 
 class AdvancedPanel(_VolumePanel, bpy.types.Panel):

@@ -112,6 +112,8 @@ class VolRaySettings(bpy.types.PropertyGroup):
                          description="Shift the rays inside the pixel (anti-aliasing) and dither their starts")
     coherence: BoolProperty(name="Coherence", default=DEFAULTS.coherence,
                             description="Start rays 2..R where ray 1 met the first non-empty sample")
+    empty_skipping: BoolProperty(name="Empty Skipping", default=DEFAULTS.empty_skipping,
+                                 description="Jump over bricks the transfer function makes invisible (exact)")
     opacity: EnumProperty(name="Opacity", items=OPACITY_ITEMS, default=DEFAULTS.opacity)
     termination: FloatProperty(name="Termination", min=1e-3, max=1.0, default=DEFAULTS.termination,
                                description="Early ray termination opacity (1 disables)")
