@@ -8,13 +8,13 @@ from bpy_extras.io_utils import ImportHelper
 
 from ..core import VolRayError
 from ..core.builtin import BUILTINS
+from ..core.io import SUFFIXES as VOLUME_SUFFIXES
 from . import api, objects
 from .properties import byte_order_property, dims_property, dtype_property, spacing_property
 
 # What the file browser and drag and drop offer (core reads them; PNG is left to Blender's own
 # image drop); any other file, or a folder of slices, can still be opened by path.
-SUFFIXES = (".pvm", ".nrrd", ".nhdr", ".mhd", ".mha", ".tif", ".tiff", ".dcm", ".ima", ".vdb",
-            ".raw", ".dat", ".bin", ".img", ".vol")
+SUFFIXES = tuple(s for s in VOLUME_SUFFIXES if s != ".png")
 BUILTIN_ITEMS = [(k, k.replace("-", " ").title(), f"The {k} test volume") for k in BUILTINS]
 
 

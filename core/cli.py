@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import statistics
 import sys
@@ -45,8 +46,9 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--opacity", choices=OPACITIES, default=d.opacity,
                    help="1 - exp(-tau d) or its Taylor form tau d")
     r.add_argument("--rays", type=int, default=d.rays, help="rays per pixel")
-    r.add_argument("--samples", type=int, default=d.samples,
-                   help="samples per pixel along the box diagonal, shared by the rays")
+    r.add_argument("--samples", type=_samples_arg, default=d.samples,
+                   help="samples per pixel along the box diagonal, shared by the rays; 'auto': the "
+                        "fewest expected to reach RMSE 1e-2 (core.sampling.estimate_samples)")
     r.add_argument("--jitter", action=argparse.BooleanOptionalAction, default=d.jitter,
                    help="shift the rays inside the pixel (anti-aliasing) and dither their starts")
     r.add_argument("--coherence", action=argparse.BooleanOptionalAction, default=d.coherence,
@@ -60,11 +62,30 @@ def build_parser() -> argparse.ArgumentParser:
                    help="render N more times and print the median frame time as frame_ms=<value>")
     r.add_argument("--out", default="volray.png", help=".png, .exr or .npy (default %(default)s)")
 
+    b = sub.add_parser("bench", help="run the benchmarks and write docs/BENCHMARKS.md, charts and JSON")
+    b.add_argument("--quick", action="store_true", help="a run of a few minutes (fewer datasets and sizes)")
+    b.add_argument("--out-dir", help="where BENCHMARKS.md and bench/ go (default: the repository's docs/)")
+    b.add_argument("--paper-size", action="store_true",
+                   help="time every frame at the paper's 512x512 with more repeats (for a real GPU)")
+    b.add_argument("--no-peer", action="store_true", help="skip the VTK comparison")
+    b.add_argument("--sections", help="comma-separated subset: table1,accuracy,peer,stability,sampling,editing,ceiling")
+    b.add_argument("--no-progress", action="store_true", help="no progress bars")
+    b.add_argument("--smoke", action="store_true", help=argparse.SUPPRESS)  # the test suite's minimal run
+
     i = sub.add_parser("info", help="print what a volume file holds")
     i.add_argument("path")
     _add_volume_arguments(i)
     i.add_argument("--json", action="store_true", help="machine-readable output")
     return parser
+
+
+def _samples_arg(text: str) -> int | str:
+    if text == "auto":
+        return text
+    try:
+        return int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an integer or 'auto', got {text!r}") from None
 
 
 def _hints(args: argparse.Namespace) -> dict:
@@ -75,14 +96,9 @@ def _hints(args: argparse.Namespace) -> dict:
 
 def load_volume(path: str, hints: dict):
     volume = open_volume(path, **{k: v for k, v in hints.items() if v is not None})
-    if hints.get("spacing") is not None or hints.get("window") is not None:
-        # hints override what the file states
-        from .volume import Volume
-
-        volume = Volume(volume.data, spacing=hints.get("spacing") or volume.spacing,
-                        window=hints.get("window") or volume.window, name=volume.name,
-                        metadata=volume.metadata)
-    return volume
+    overrides = {k: hints[k] for k in ("spacing", "window") if hints.get(k) is not None}
+    # hints override what the file states
+    return dataclasses.replace(volume, **overrides) if overrides else volume
 
 
 def cmd_render(args: argparse.Namespace) -> int:
@@ -95,10 +111,16 @@ def cmd_render(args: argparse.Namespace) -> int:
     tf = TransferFunction.load(args.tf) if args.tf else default_transfer_function()
     camera = Camera.load(args.camera) if args.camera else default_camera(volume.extent)
     settings = RenderSettings(classification=args.classification, compositing=args.compositing,
-                              rays=args.rays, samples=args.samples, jitter=args.jitter,
+                              rays=args.rays, samples=RenderSettings.samples if args.samples == "auto"
+                              else args.samples, jitter=args.jitter,
                               coherence=args.coherence, opacity=args.opacity,
                               termination=args.termination, table_size=args.table_size,
                               empty_skipping=args.empty_skipping)
+    if args.samples == "auto":
+        from .sampling import estimate_samples
+
+        settings = settings.replace(samples=estimate_samples(volume, tf, settings))
+        print(f"--samples auto: {settings.samples} samples per pixel (core.sampling.estimate_samples)")
     with Raycaster() as raycaster:
         image = raycaster.render(volume, tf, camera, tuple(args.size), settings)
         times = []
@@ -135,10 +157,28 @@ def cmd_info(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_bench(args: argparse.Namespace) -> int:
+    import time
+
+    from . import bench
+
+    start = time.perf_counter()
+    command = "python -m core " + " ".join(sys.argv[1:] if sys.argv[1:2] == ["bench"] else ["bench"])
+    results = bench.run(quick=args.quick, out_dir=args.out_dir or bench.DEFAULT_OUT,
+                        level="smoke" if args.smoke else None, paper_size=args.paper_size,
+                        peer=not args.no_peer, progress=not args.no_progress, command=command,
+                        sections=tuple(s for s in args.sections.split(",") if s) if args.sections else None)
+    out = args.out_dir or bench.DEFAULT_OUT
+    print(f"wrote {out}/BENCHMARKS.md, {out}/bench/ in {time.perf_counter() - start:.0f} s")
+    for name in results["errors"]:
+        print(f"error: section {name} failed (see above and the report's notes)", file=sys.stderr)
+    return 1 if results["errors"] else 0
+
+
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
-        return {"render": cmd_render, "info": cmd_info}[args.command](args)
+        return {"render": cmd_render, "info": cmd_info, "bench": cmd_bench}[args.command](args)
     except VolRayError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2

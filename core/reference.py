@@ -32,7 +32,7 @@ class TrilinearField:
         self.values = np.asarray(volume.data, dtype=np.float64)
         self.shape = np.array(volume.dims)  # (nx, ny, nz)
         self.extent = volume.extent
-        self.window = volume.window
+        self.window = volume.stored_window
         self.flat = self.values.ravel()
 
     def __call__(self, p: np.ndarray) -> np.ndarray:

@@ -20,6 +20,8 @@ class Volume:
 
     ``data`` has shape (nz, ny, nx), x fastest, as raw files store it; dtype uint8, uint16 or
     float32. ``spacing`` is (sx, sy, sz). ``window`` (lo, hi) in data units maps to s in [0, 1].
+    ``value_offset``: stored = data value + offset, for signed files kept unsigned (int16 CT
+    stored as uint16 + 32768), so windows stay in the file's own units (Hounsfield).
     The GPU texture is keyed on ``version``: call :meth:`mark_changed` after editing ``data``
     in place, so the next render re-uploads it.
     """
@@ -29,6 +31,7 @@ class Volume:
     window: tuple[float, float] | None = None
     name: str = "volume"
     metadata: dict[str, Any] = field(default_factory=dict)
+    value_offset: float = 0.0
     version: int = field(default_factory=lambda: next(_versions), init=False)
 
     def __post_init__(self) -> None:
@@ -82,22 +85,23 @@ class Volume:
 
     def default_window(self) -> tuple[float, float]:
         if self.data.dtype == np.uint8:
-            return (0.0, 255.0)
-        finite = self.data[np.isfinite(self.data)] if self.data.dtype.kind == "f" else self.data
-        if finite.size == 0:
+            return (0.0 - self.value_offset, 255.0 - self.value_offset)
+        if self.data.dtype.kind == "f" and not np.isfinite(self.data).any():
             raise VolumeFormatError(self.name, "volume holds no finite value")
-        lo, hi = float(finite.min()), float(finite.max())
+        lo, hi = self.value_range()
         if hi <= lo:  # a constant volume: centre it in a unit window
             return (lo - 0.5, lo + 0.5)
         return (lo, hi)
 
     def value_range(self) -> tuple[float, float]:
-        return float(np.nanmin(self.data)), float(np.nanmax(self.data))
+        """Smallest and largest data value (in the data's own units)."""
+        return (float(np.nanmin(self.data)) - self.value_offset,
+                float(np.nanmax(self.data)) - self.value_offset)
 
-    def normalized(self, values: np.ndarray) -> np.ndarray:
-        """Data values to s in [0, 1] through the window (clamped)."""
-        lo, hi = self.window
-        return np.clip((np.asarray(values, dtype=np.float64) - lo) / (hi - lo), 0.0, 1.0)
+    @property
+    def stored_window(self) -> tuple[float, float]:
+        """The window in stored units: what the texture holds."""
+        return (self.window[0] + self.value_offset, self.window[1] + self.value_offset)
 
     def mark_changed(self) -> None:
         self.version = next(_versions)

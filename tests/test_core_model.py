@@ -227,3 +227,15 @@ def test_core_never_imports_bpy():
             assert not any(n.split(".")[0] in ("bpy", "gpu", "mathutils", "bmesh") for n in names), path
     code = "import sys, core, core.cli, core.gpu, core.reference; assert 'bpy' not in sys.modules"
     subprocess.run([sys.executable, "-c", code], check=True, cwd=ROOT)
+
+
+def test_signed_data_keeps_its_own_units(tmp_path):
+    hu = np.array([-1024, -500, 0, 400, 1500, 3071] * 4, dtype=np.int16).reshape(2, 3, 4)
+    hu.astype("<i2").tofile(tmp_path / "ct.raw")
+    v = read_raw(tmp_path / "ct.raw", (4, 3, 2), "int16")
+    assert v.data.dtype == np.uint16 and v.value_offset == 32768
+    assert v.value_range() == (-1024.0, 3071.0) and v.window == (-1024.0, 3071.0)
+    windowed = Volume(v.data, window=(-1000, 400), value_offset=v.value_offset)
+    field = TrilinearField(windowed)
+    centre = (np.array([2, 0, 0]) + 0.5) / np.array(v.dims) * v.extent
+    assert field(centre[None])[0] == pytest.approx((0 + 1000) / 1400)  # 0 HU in a -1000..400 window

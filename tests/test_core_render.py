@@ -335,3 +335,18 @@ def test_a_window_per_render_equals_the_volume_window(gl):
                                                 window=window), own)
     with pytest.raises(SettingsError, match="lo < hi"):
         gl.render(shared, tf, camera, (12, 12), window=(5, 5))
+
+
+def test_signed_ct_renders_as_its_float_values(gl):
+    rng = np.random.default_rng(4)
+    hu = rng.integers(-1024, 3071, (10, 10, 10)).astype(np.int16)
+    from core.io._common import to_supported
+
+    stored, extra = to_supported("ct", hu)
+    ct = Volume(stored, window=(-200, 1200), value_offset=extra["value_offset"])
+    reference_volume = Volume(hu.astype(np.float32), window=(-200, 1200))
+    tf = TransferFunction([ControlPoint(0.2, (1, 1, 1), 0.0), ControlPoint(0.8, (1, 0.5, 0.2), 0.7)])
+    camera = Camera.orthographic((0.5, 0.5, 2), (0.5, 0.5, 0.5), (0, 1, 0), 1.2)
+    s = RenderSettings(rays=1, samples=128, jitter=False)
+    a, b = gl.render(ct, tf, camera, (12, 12), s), gl.render(reference_volume, tf, camera, (12, 12), s)
+    assert np.abs(a - b).max() < 2e-3 and a[..., 3].max() > 0.1  # 16-bit normalised vs float texels

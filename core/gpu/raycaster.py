@@ -127,7 +127,9 @@ class Raycaster:
         """Ray-casts into every pixel of ``fbo`` (nothing is cleared or blended); returns the
         GPU time of the frame in milliseconds (GL timer query)."""
         settings = settings or RenderSettings()
-        vlo, vhi = window = _check_window(window or volume.window)
+        lo, hi = _check_window(window or volume.window)
+        # the texture holds stored values: data value + offset
+        vlo, vhi = window = (lo + volume.value_offset, hi + volume.value_offset)
         width, height = fbo.size
         program = self._program("raycast", raycast_defines(settings))
         unit = tf.resolve_unit(volume.default_unit)
@@ -261,7 +263,8 @@ class Raycaster:
             raise VolumeFormatError(volume.name, f"dims {volume.dims} exceed this GPU's 3D texture limit {limit}")
         data = np.ascontiguousarray(volume.data, dtype=dtype)
         if dtype.kind == "f" and not np.isfinite(data).all():
-            data = np.nan_to_num(data, nan=volume.window[0], posinf=volume.window[1], neginf=volume.window[0])
+            lo, hi = volume.stored_window
+            data = np.nan_to_num(data, nan=lo, posinf=hi, neginf=lo)
         try:
             tex = self.ctx.texture3d(volume.dims, 1, data, dtype=gl_dtype, alignment=1)
         except self._mgl.Error as e:

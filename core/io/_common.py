@@ -130,7 +130,7 @@ def make_volume(path: Path, data: np.ndarray, spacing: Any, fmt: str,
     spacing = check_spacing(path, spacing)
     meta = {"path": str(path), "format": fmt, **extra, **metadata}
     return Volume(data, spacing=spacing, window=hints.get("window"), name=path.name,
-                  metadata=meta)
+                  metadata=meta, value_offset=float(extra.get("value_offset", 0)))
 
 
 def natural_key(text: str) -> tuple:

@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import os
 import time
+from itertools import repeat
 
 import numpy as np
 
@@ -33,11 +34,11 @@ INTERLEAVE = 1 << 24  # v3e de-interleaves in chunks of skip * INTERLEAVE bytes
 MAX_OUTPUT = 1 << 34  # refuse to decode more than 16 GiB (a corrupt stream could claim that)
 
 _WIDTH = np.array([0, 2, 3, 4, 5, 6, 7, 8], dtype=np.int64)  # width code c -> bits per delta
-_HEADERS = np.arange(1024)
 # The distance from one run header to the next, for each 10-bit header value; None for n == 0,
 # the end of the stream (adding None raises TypeError, which ends the walk without a test).
 _JUMP_LIST = [int(10 + (h >> 3) * _WIDTH[h & 7]) if h >= 8 else None for h in range(1024)]
 _PAD = 160  # zero bytes after the stream: a header read past the end must yield zeros (n = 0)
+_WALK_CHUNK = 1 << 20
 _BATCH = 1 << 17  # deltas are extracted this many at a time, so temporaries stay in cache
 _COL_BLOCK = 32  # rows per block in the blocked column cumulative sum
 
@@ -61,16 +62,22 @@ def _walk(win: np.ndarray, start: int = 18) -> np.ndarray:
     """Bit positions of all run headers, from ``start`` to the end-of-stream header."""
     view = memoryview(win)  # indexing a memoryview yields Python ints: far cheaper than ndarray
     jump = _JUMP_LIST
-    out: list[int] = []
-    add = out.append
+    chunks = []
     p = start
+    out: list[int] = []
     try:
         while True:
-            add(p)
-            p += jump[(view[p >> 3] >> (22 - (p & 7))) & 1023]
+            # Python ints cost 36 bytes each in a list: hand them to NumPy every 2^20 runs
+            out = []
+            add = out.append
+            for _ in repeat(None, _WALK_CHUNK):
+                add(p)
+                p += jump[(view[p >> 3] >> (22 - (p & 7))) & 1023]
+            chunks.append(np.array(out, dtype=np.int64))
     except TypeError:  # the end-of-stream header (n == 0)
         out.pop()
-    return np.array(out, dtype=np.int64)
+        chunks.append(np.array(out, dtype=np.int64))
+    return chunks[0] if len(chunks) == 1 else np.concatenate(chunks)
 
 
 def _deltas(win: np.ndarray, runs: np.ndarray, path: object, pad_to: int = 1,
@@ -105,7 +112,7 @@ def _deltas(win: np.ndarray, runs: np.ndarray, path: object, pad_to: int = 1,
     cuts = np.searchsorted(cum, np.arange(_BATCH, int(cum[-1]), _BATCH))
     bounds = np.unique(np.concatenate([[0], cuts, [runs.size]])).tolist()
     ramp = np.arange(1, dtype=itype)
-    for lo, hi in zip(bounds[:-1], bounds[1:]):
+    for lo, hi in zip(bounds[:-1], bounds[1:], strict=True):
         n, b = count[lo:hi], width[lo:hi]
         first = cum[lo:hi] - n - (cum[lo - 1] if lo else 0)  # each run's first value, in batch
         m = int(first[-1] + n[-1])
@@ -122,7 +129,9 @@ def _deltas(win: np.ndarray, runs: np.ndarray, path: object, pad_to: int = 1,
         np.subtract(32, bw, out=bw)
         vals = x.view(np.int32) >> bw  # shifts >= 32 give 0 (NumPy defines them)
         if scatter:
-            out[np.repeat(o_start[lo:hi] - first, n) + ramp[:m]] = vals
+            idx = np.repeat(o_start[lo:hi] - first, n)
+            idx += ramp[:m] if itype is np.uint32 else ramp[:m].view(np.int64)
+            out[idx] = vals
         else:
             o0 = int(o_start[lo])
             out[o0:o0 + m] = vals
@@ -225,14 +234,12 @@ def decode(blob: bytes | np.ndarray, path: object = "<dds>") -> np.ndarray:
 _BITLEN = np.array([int(v).bit_length() for v in range(256)], dtype=np.uint8)
 
 
-def _pack(size: int, bit: np.ndarray, val: np.ndarray, width: np.ndarray) -> np.ndarray:
-    """Write fields of at most 8 bits (MSB first) at the given bit positions into bytes."""
+def _pack(acc: np.ndarray, bit: np.ndarray, val: np.ndarray, width: np.ndarray) -> None:
+    """Add fields of at most 8 bits (MSB first) at the given bit positions into ``acc``."""
     x = val.astype(np.uint32) << (16 - (bit & 7) - width).astype(np.uint32)
     q = bit >> 3
-    acc = np.zeros(size + 2, dtype=np.uint32)
     np.add.at(acc, q, x >> 8)  # fields never overlap, so adding them is OR-ing them
     np.add.at(acc, q + 1, x & 255)
-    return acc[:size].astype(np.uint8)
 
 
 def encode(payload: bytes | np.ndarray, skip: int = 1, strip: int = 1,
@@ -274,21 +281,20 @@ def encode(payload: bytes | np.ndarray, skip: int = 1, strip: int = 1,
     b = np.maximum.reduceat(need, starts).astype(np.int64) if total else n
     head_bit = 18 + np.concatenate([[0], np.cumsum(10 + n * b)[:-1]]).astype(np.int64)
     end_bit = int(head_bit[-1] + 10 + n[-1] * b[-1]) if n.size else 18
-    bw = np.repeat(b, n)
-    keep = np.flatnonzero(bw)
-    run_of = np.repeat(np.arange(n.size), n)[keep]
-    vbit = head_bit[run_of] + 10 + (keep - starts[run_of]) * bw[keep]
-    val = s[keep].astype(np.int64) + (1 << (bw[keep] - 1))
-    fields = [
-        (np.array([0, 2, 10]), np.array([skip - 1, (strip - 1) >> 8, (strip - 1) & 255]),
-         np.array([2, 8, 8])),
-        (head_bit, n, np.full(n.size, 7)),
-        (head_bit + 7, np.where(b == 0, 0, b - 1), np.full(n.size, 3)),
-        (vbit, val, bw[keep]),
-    ]
-    size = (end_bit + 7) // 8 + 2  # then the end-of-stream header: zeros
-    body = _pack(size, *(np.concatenate([f[i] for f in fields]).astype(np.int64)
-                         for i in range(3)))
+    acc = np.zeros((end_bit + 7) // 8 + 4, dtype=np.uint32)  # + the end header: zeros
+    _pack(acc, np.array([0, 2, 10]), np.array([skip - 1, (strip - 1) >> 8, (strip - 1) & 255]),
+          np.array([2, 8, 8]))
+    _pack(acc, head_bit, n, np.full(n.size, 7))
+    _pack(acc, head_bit + 7, np.where(b == 0, 0, b - 1), np.full(n.size, 3))
+    itype = np.int32 if end_bit < (1 << 31) else np.int64
+    bw = np.repeat(b.astype(np.uint8), n)
+    # value i of run r sits at head_bit[r] + 10 + (i - starts[r]) * b[r]; in a width-0 run
+    # every delta is 0, so its fields are 0 bits of value 0 and add nothing
+    vbit = np.repeat((head_bit + 10 - starts * b).astype(itype), n)
+    vbit += np.arange(total, dtype=itype) * bw
+    half = np.array([0, 1, 2, 4, 8, 16, 32, 64, 128], dtype=np.int16)
+    _pack(acc, vbit, s + half[bw], bw)
+    body = acc[:-2].astype(np.uint8)
     return (MAGIC_V3E if v3e else MAGIC_V3D) + body.tobytes()
 
 
@@ -296,14 +302,15 @@ def benchmark_decode(nbytes: int = 1 << 24, repeat: int = 3, run_length: int | N
                      seed: int = 0) -> float:
     """Seconds (best of ``repeat``) to decode a DDS stream of an ``nbytes`` payload.
 
-    The payload is a smooth 8-bit field plus noise (about 3-bit deltas), rows of 256 bytes,
+    The payload is a smooth 8-bit ramp plus noise (3 to 5-bit deltas), rows of 256 bytes,
     coded in runs of 12 deltas: about what The Volume Library writes for noisy data (Bucky.pvm
     averages 12 a run), so the decoder has many run headers to find (1.4 million here).
     """
     rng = np.random.default_rng(seed)
-    x = np.arange(nbytes, dtype=np.float64)
-    smooth = 100 + 60 * np.sin(x / 5000.0) * np.cos((x % 256) / 40.0)
-    payload = (smooth + rng.normal(0, 3, nbytes)).clip(0, 255).astype(np.uint8)
+    rows = -(-nbytes // 256)
+    ramp = (np.arange(rows, dtype=np.int32) * 3 // 256)[:, None] + np.arange(256) // 4
+    noise = rng.integers(-3, 4, size=(rows, 256), dtype=np.int32)
+    payload = ((ramp + noise + 64) % 256).astype(np.uint8).reshape(-1)[:nbytes]
     blob = encode(payload, skip=1, strip=256, run_length=run_length)
     best = float("inf")
     for _ in range(repeat):

@@ -123,7 +123,7 @@ def read_metaimage(path: str | os.PathLike, **hints: Any) -> Volume:
                 data = data.byteswap(inplace=True).view(dtype.newbyteorder("="))
     except OSError as exc:
         raise VolumeFormatError(source, f"cannot read: {exc.strerror or exc}") from None
-    meta = {"compressed": compressed}
+    meta = {"compressed": compressed, **({"data_file": str(source)} if source != path else {})}
     for key in ("offset", "origin", "position", "transformmatrix", "anatomicalorientation"):
         if key in fields:
             meta[key] = fields[key]

@@ -191,7 +191,7 @@ def read_nrrd(path: str | os.PathLike, **hints: Any) -> Volume:
                         data = data.byteswap(inplace=True).view(dtype.newbyteorder("="))
     except OSError as exc:
         raise VolumeFormatError(source, f"cannot read: {exc.strerror or exc}") from None
-    meta = {"encoding": encoding}
+    meta = {"encoding": encoding, **({"data_file": str(source)} if source != path else {})}
     for key in ("content", "space", "space origin", "kinds", "units", "space units"):
         if key in fields:
             meta[key.replace(" ", "_")] = fields[key]

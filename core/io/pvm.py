@@ -113,7 +113,7 @@ def read_pvm(path: str | os.PathLike, **hints: Any) -> Volume:
         meta["header_comments"] = "\n".join(info["comments"])
     if info["version"] == 3:  # four NUL-terminated strings follow the data
         tail = source[offset + need:offset + need + _HEADER_LIMIT].tobytes().split(b"\0")
-        for key, raw in zip(_STRINGS, tail):
+        for key, raw in zip(_STRINGS, tail, strict=False):  # missing strings stay empty
             meta[key] = raw.decode("utf-8", errors="replace")
         for key in _STRINGS:
             meta.setdefault(key, "")

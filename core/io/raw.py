@@ -9,6 +9,7 @@ import numpy as np
 
 from ..errors import VolumeFormatError
 from ..volume import Volume
+from ._common import to_supported
 
 DTYPES = {"uint8": np.uint8, "uint16": np.uint16, "float32": np.float32,
           "int8": np.int8, "int16": np.int16, "float64": np.float64}
@@ -20,20 +21,6 @@ def parse_dtype(path: str | os.PathLike, dtype: str, byte_order: str = "little")
     if byte_order not in ("little", "big"):
         raise VolumeFormatError(path, f"byte order must be 'little' or 'big', got {byte_order!r}")
     return np.dtype(DTYPES[dtype]).newbyteorder("<" if byte_order == "little" else ">")
-
-
-def to_supported(path: str | os.PathLike, data: np.ndarray) -> np.ndarray:
-    """Native-endian uint8/uint16/float32, copying only when the stored form is not that."""
-    native = data.dtype.newbyteorder("=")
-    if native in (np.uint8, np.uint16, np.float32):
-        return data if data.dtype.isnative else data.astype(native)
-    if native == np.int8:
-        return (data.astype(np.int16) + 128).astype(np.uint8)
-    if native == np.int16:
-        return (data.astype(np.int32) + 32768).astype(np.uint16)
-    if native == np.float64:
-        return data.astype(np.float32)
-    raise VolumeFormatError(path, f"unsupported voxel type {data.dtype}")
 
 
 def read_raw(
@@ -68,5 +55,7 @@ def read_raw(
             "check dims and dtype"
         )
     data = np.memmap(path, dtype=dt, mode="r", offset=offset, shape=(d, h, w))
-    return Volume(to_supported(path, data), spacing=spacing, window=window, name=path.name,
-                  metadata={"path": str(path), "format": "raw"})
+    data, extra = to_supported(path, data)
+    return Volume(data, spacing=spacing, window=window, name=path.name,
+                  metadata={"path": str(path), "format": "raw", **extra},
+                  value_offset=float(extra.get("value_offset", 0)))

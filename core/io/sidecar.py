@@ -21,14 +21,13 @@ import numpy as np
 
 from ..errors import VolumeFormatError
 from ..volume import Volume
-from ._common import (DTYPE_NAMES, check_dims, make_volume, map_exact, read_text_header, resolve,
-                      voxel_dtype)
+from . import _common
+from ._common import DTYPE_NAMES, check_dims, make_volume, map_exact, read_text_header
 
 _SCIVIS = re.compile(r"(\d+)x(\d+)x(\d+)_([a-z]+\d*)$", re.IGNORECASE)
 _DAT_KEYS = ("objectfilename", "rawfile", "resolution", "format")
 _DAT_TYPES = {"ushort_12": "uint16", "uint12": "uint16"}
 _SCAN_LIMIT = 64  # sidecars read when looking for one that names a raw file
-RAW_SUFFIXES = (".raw", ".dat", ".bin", ".img", ".vol")
 
 
 def parse_dat(path: Path, text: str | None = None) -> dict[str, str] | None:
@@ -58,7 +57,7 @@ def read_dat(path: str | os.PathLike, fields: dict[str, str] | None = None,
     for key in ("resolution", "format"):
         if key not in fields and not (key == "resolution" and "dimensions" in fields):
             raise VolumeFormatError(path, f".dat header lacks '{key.capitalize()}'")
-    source = resolve(path, fields.get("objectfilename") or fields["rawfile"])
+    source = _common.resolve(path, fields.get("objectfilename") or fields["rawfile"])
     dims = _numbers(path, fields.get("resolution") or fields["dimensions"], int, "Resolution")
     spacing = [1.0, 1.0, 1.0]
     for key in ("slicethickness", "spacing"):
@@ -72,7 +71,7 @@ def read_dat(path: str | os.PathLike, fields: dict[str, str] | None = None,
     order = fields.get("byteorder", "littleendian").lower().replace(" ", "")
     if order not in ("littleendian", "bigendian", "little", "big"):
         raise VolumeFormatError(path, f"bad ByteOrder {fields['byteorder']!r}")
-    dtype = voxel_dtype(path, _DAT_TYPES.get(fmt, fmt), big_endian=order.startswith("big"))
+    dtype = _common.voxel_dtype(path, _DAT_TYPES.get(fmt, fmt), big_endian=order.startswith("big"))
     try:
         offset = int(fields.get("byteoffset", "0"))
     except ValueError:
@@ -112,7 +111,7 @@ def open_raw(path: str | os.PathLike, dims: Any, dtype: str | np.dtype = "uint8"
         raise VolumeFormatError(
             path, f"unknown dtype {name!r}; expected one of uint8, int8, uint16, int16, "
             "uint32, int32, float32, float64")
-    dtype = voxel_dtype(path, name, big_endian=order == "big")
+    dtype = _common.voxel_dtype(path, name, big_endian=order == "big")
     offset = int(hints.get("offset", offset))
     if offset < 0:
         raise VolumeFormatError(path, f"offset must not be negative, got {offset}")
@@ -138,7 +137,7 @@ def _names_file(header: Path, target: Path) -> bool:
         m = _DATA_FILE.match(line)
         if m and m[2].strip():
             try:
-                return resolve(header, m[2]).resolve() == target.resolve()
+                return _common.resolve(header, m[2]).resolve() == target.resolve()
             except (OSError, ValueError):
                 return False
     return False
