@@ -15,6 +15,7 @@ import numpy as np
 from mathutils import Matrix, Vector
 
 from ..core import Camera, RenderSettings, SettingsError, TransferFunction, VolRayError, Volume
+from ..core.sampling import estimate_samples
 from . import cache, objects, presets, worker
 
 transfer_function = objects.transfer_function
@@ -132,12 +133,17 @@ def default_window(obj: bpy.types.Object) -> None:
 
 
 def render_settings(obj: bpy.types.Object) -> RenderSettings:
-    """The object's settings as the core's (raises SettingsError for impossible combinations)."""
+    """The object's settings as the core's (raises SettingsError for impossible combinations).
+    With ``samples_auto`` the samples are the core's estimate for the volume and ramp."""
     s = obj.volray
-    return RenderSettings(classification=s.classification, compositing=s.compositing, rays=s.rays,
-                          samples=s.samples, jitter=s.jitter, coherence=s.coherence, opacity=s.opacity,
-                          termination=s.termination, table_size=s.table_size,
-                          empty_skipping=s.empty_skipping)
+    settings = RenderSettings(classification=s.classification, compositing=s.compositing, rays=s.rays,
+                              samples=s.samples, jitter=s.jitter, coherence=s.coherence, opacity=s.opacity,
+                              termination=s.termination, table_size=s.table_size,
+                              empty_skipping=s.empty_skipping)
+    if s.samples_auto:
+        samples = estimate_samples(volume_of(obj), transfer_function(obj), settings)
+        settings = settings.replace(samples=samples)
+    return settings
 
 
 def window(obj: bpy.types.Object) -> tuple[float, float]:

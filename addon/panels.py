@@ -78,7 +78,11 @@ class RayCastingPanel(_VolumePanel, bpy.types.Panel):
         layout.prop(s, "compositing")
         col = layout.column(align=True)
         col.prop(s, "rays")
-        col.prop(s, "samples")
+        row = col.row(align=True)
+        samples = row.row(align=True)
+        samples.active = not s.samples_auto  # the estimate replaces it
+        samples.prop(s, "samples")
+        row.prop(s, "samples_auto", toggle=True)
         col = layout.column(heading="Rays")
         col.prop(s, "jitter")
         col.prop(s, "coherence")

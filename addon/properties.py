@@ -108,6 +108,9 @@ class VolRaySettings(bpy.types.PropertyGroup):
     samples: IntProperty(name="Samples", min=1, max=MAX_SAMPLES * MAX_RAYS, soft_max=4096,
                          default=DEFAULTS.samples,
                          description="Samples per pixel along the box diagonal, shared by the rays")
+    samples_auto: BoolProperty(name="Auto", default=False,
+                               description="No more samples than the scene needs: the core's estimate "
+                               "for an image error of 1e-2 RMSE from the ramp's sharpness and the data")
     jitter: BoolProperty(name="Jitter", default=DEFAULTS.jitter,
                          description="Shift the rays inside the pixel (anti-aliasing) and dither their starts")
     coherence: BoolProperty(name="Coherence", default=DEFAULTS.coherence,

@@ -77,16 +77,30 @@ def test_editing_one_stop_changes_the_image_and_rebuilds_only_tables(volray, vol
 def test_settings_are_the_cli_settings(volray, core_render, volume_object):
     s = volume_object.volray
     s.classification, s.compositing, s.rays, s.samples, s.jitter, s.coherence = "post", "btf", 2, 200, False, False
-    s.opacity, s.termination, s.table_size = "taylor", 0.75, 128
+    s.opacity, s.termination, s.table_size, s.empty_skipping = "taylor", 0.75, 128, False
     settings = volray.addon.api.render_settings(volume_object)
     assert settings == volray.core.RenderSettings(classification="post", compositing="btf", rays=2, samples=200,
                                                   jitter=False, coherence=False, opacity="taylor",
-                                                  termination=0.75, table_size=128)
+                                                  termination=0.75, table_size=128, empty_skipping=False)
     tf = volray.addon.api.transfer_function(volume_object)
     np.testing.assert_allclose(_render(volray, volume_object),
                                _core(volray, core_render, volume_object, tf, settings), atol=2e-5)
     s.samples = 1  # fewer samples than rays: the core's own message, in the panel
     assert "samples" in volray.addon.api.problem(volume_object)
+
+
+def test_auto_samples_are_the_core_estimate(volray, volume_object):
+    import importlib
+
+    estimate_samples = importlib.import_module(volray.core.__name__ + ".sampling").estimate_samples
+    api, s = volray.addon.api, volume_object.volray
+    s.classification, s.rays, s.samples = "post", 3, 99
+    s.samples_auto = True
+    settings = api.render_settings(volume_object)
+    expected = estimate_samples(api.volume_of(volume_object), api.transfer_function(volume_object), settings)
+    assert settings.samples == expected != 99 and expected % 3 == 0
+    s.classification = "preint"  # pre-integration needs fewer
+    assert api.render_settings(volume_object).samples < expected
 
 
 def test_opacity_unit_and_window(volray, core_render, volume_object):
