@@ -22,9 +22,11 @@ def run(ctx: BenchContext) -> dict:
     ctx.refs.prefetch([RefJob(ds.volume, ds.tf, ds.camera, cfg.accuracy_size) for _, ds in scenes])
     out = {"size": list(cfg.accuracy_size), "timing_size": list(cfg.timing_size), "target_rmse": TARGET_RMSE,
            "repeats": cfg.timing_repeats, "settings": "rays=1, jitter off, coherence off, no early termination",
-           "scenes": [], "skipped": [k for k in cfg.accuracy_scenes if ctx.skip_reason(k)]}
+           "scenes": [], "skipped_datasets": [k for k in cfg.accuracy_scenes if ctx.skip_reason(k)]}
     for key, ds in scenes:
         out["scenes"].append(_scene(ctx, key, ds))
+    if not scenes:
+        out["skipped"] = "none of the accuracy datasets could be loaded"
     return out
 
 

@@ -51,12 +51,12 @@ ALL_DATASETS = ("bucky", "daisy", "engine", "bonsai", "bunny", "orange")
 
 FULL = BenchConfig(
     level="full",
-    table1_size=PAPER_SIZE, table1_repeats=5, table1_datasets=ALL_DATASETS,
-    accuracy_scenes=("bucky", "daisy", "engine", "orange"), accuracy_size=(48, 48),
-    timing_size=(256, 256), timing_repeats=3,
+    table1_size=PAPER_SIZE, table1_repeats=7, table1_datasets=ALL_DATASETS,
+    accuracy_scenes=("bucky", "daisy", "engine", "bonsai", "bunny", "orange"), accuracy_size=(64, 64),
+    timing_size=(256, 256), timing_repeats=5,
     samples=(16, 32, 64, 128, 256, 512, 600, 1024, 2048, 4096), post_extra_samples=(8192, 16384),
     accuracy_modes=ALL_MODES,
-    stability_size=(40, 40),
+    stability_size=(48, 48),
     widths=(1 / 4, 1 / 8, 1 / 16, 1 / 32, 1 / 64, 1 / 128, 1 / 256, 1 / 512, 1 / 1024),
     extinctions=(0.01, 0.03, 0.1, 0.3, 0.6, 0.9, 0.99, 0.999),
     step_samples=(8, 16, 32, 64, 128, 256, 512, 1024, 2048, 4096, 8192, 16384),

@@ -73,9 +73,10 @@ BY_KEY = {d.key: d for d in DATASETS}
 class Dataset:
     spec: DatasetSpec
     volume: Volume
-    tf: TransferFunction
+    tf: TransferFunction  # haze + shell: the accuracy sections' TF
     camera: Camera
     source: str  # "file ../shared/volumes/X.pvm" or "synthetic stand-in (seed N)"
+    tf_solid: TransferFunction | None = None  # haze + shell + opaque interior: the timing sections' TF
 
 
 def load(spec: DatasetSpec, shared: Path = SHARED_VOLUMES) -> tuple[Dataset | None, str]:
@@ -96,7 +97,8 @@ def load(spec: DatasetSpec, shared: Path = SHARED_VOLUMES) -> tuple[Dataset | No
     else:
         volume = make_standin(spec.key)
         source = f"synthetic stand-in (seed {_SEEDS[spec.key]})"
-    return Dataset(spec, volume, transfer_function(spec.key), default_camera(volume.extent), source), ""
+    return Dataset(spec, volume, transfer_function(spec.key), default_camera(volume.extent), source,
+                   transfer_function(spec.key, solid=True)), ""
 
 
 # -- transfer functions ----------------------------------------------------------------------
@@ -104,11 +106,13 @@ def _tf(name: str, points: list[tuple[float, tuple[float, float, float], float]]
     return TransferFunction([ControlPoint(s, c, a) for s, c, a in points], name=name)
 
 
-def transfer_function(key: str) -> TransferFunction:
+def transfer_function(key: str, solid: bool = False) -> TransferFunction:
     """A faint haze over the material plus one sharp, bright, nearly opaque shell: both smooth
     and sharp classification on every dataset (the shell is what post-classification misses).
-    Positions in s were chosen from each volume's histogram."""
-    haze, shell = (0.15, 0.35, 0.85), (1.0, 0.75, 0.35)
+    Positions in s were chosen from each volume's histogram. ``solid``: the material inside the
+    shell stays opaque (0.5 per unit), as in the usual surface-like renderings of the paper's
+    timings, so that rays end early inside objects (Table 1 and the speed sections)."""
+    haze, shell, solid_color = (0.15, 0.35, 0.85), (1.0, 0.75, 0.35), (0.9, 0.9, 0.85)
     levels = {  # (haze from, haze to, shell centre, shell half-width)
         "bucky": (0.10, 0.55, 0.70, 0.04),
         "daisy": (0.30, 0.55, 0.62, 0.03),
@@ -118,9 +122,10 @@ def transfer_function(key: str) -> TransferFunction:
         "orange": (0.15, 0.40, 0.55, 0.03),
     }
     lo, hi, c, w = levels[key]
-    return _tf(f"{key}:haze+shell", [
+    inside = 0.5 if solid else 0.0
+    return _tf(f"{key}:haze+shell" + ("+solid" if solid else ""), [
         (0.0, haze, 0.0), (lo, haze, 0.0), (hi, haze, 0.02),
-        (c - w, shell, 0.0), (c, shell, 0.85), (c + w, shell, 0.0), (1.0, shell, 0.0)])
+        (c - w, shell, 0.0), (c, shell, 0.85), (c + w, solid_color, inside), (1.0, solid_color, inside)])
 
 
 # -- synthetic stand-ins ---------------------------------------------------------------------

@@ -29,16 +29,18 @@ class RefJob:
     tf: TransferFunction
     camera: Camera
     size: tuple[int, int]
+    tolerance: float = 2e-4  # core.reference's default
 
     def key(self) -> tuple:
         return (self.volume.name, self.volume.version, json.dumps(self.tf.to_dict(), sort_keys=True),
-                json.dumps(self.camera.to_dict(), sort_keys=True), tuple(self.size))
+                json.dumps(self.camera.to_dict(), sort_keys=True), tuple(self.size), self.tolerance)
 
 
 def _compute(job: RefJob) -> tuple[np.ndarray, bool]:
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
-        image = render_reference(job.volume, job.tf, job.camera, job.size, max_steps=MAX_STEPS)
+        image = render_reference(job.volume, job.tf, job.camera, job.size, tolerance=job.tolerance,
+                                 max_steps=MAX_STEPS)
     return image, not any("not converged" in str(w.message) for w in caught)
 
 

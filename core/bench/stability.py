@@ -6,7 +6,7 @@ breaks down (its error first exceeds the target)."""
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 from ..camera import default_camera
 from ..sampling import TARGET_RMSE
@@ -18,8 +18,14 @@ from .modes import exact_settings
 from .quantized import Table8Raycaster
 from .references import RefJob
 
-SAMPLES = 600  # the paper's per-pixel budget, for the width and extinction sweeps
-PEAK_ALPHA = 0.5  # opacity per unit of the sharpness sweep's peak
+SAMPLES = 600  # the paper's per-pixel budget, for the width sweep
+# The extinction sweep takes steps of about one voxel: the no-attenuation assumption of
+# preint-approx is about what happens inside one segment, so segments must span some change
+EXTINCTION_SAMPLES = 64
+PEAK_ALPHA = 0.9  # opacity per unit of the sharpness sweep's peak: an iso-surface-like shell
+# Table sizes per sweep: the sharpness sweep uses 1024 entries (1024^2 pre-integration) so that
+# sampling, not the table, is what fails first; its 256-entry variants show the table's limit.
+SWEEP_TABLE = {"width": 1024, "extinction": 256, "steps": 256}
 STEP_WIDTH = 1 / 32  # the step sweep's peak half-width
 PEAK_COLOR = (1.0, 0.6, 0.25)
 
@@ -29,14 +35,14 @@ class Method:
     label: str
     classification: str
     opacity: str = "exp"
-    table_size: int = 256
+    table_size: int | None = None  # None: the sweep's (SWEEP_TABLE)
     table8: bool = False
     sweeps: tuple[str, ...] = ("width", "extinction", "steps")
     note: str = ""
-    extra: dict = field(default_factory=dict)
 
-    def settings(self, samples: int):
-        return exact_settings(self.classification, self.opacity, samples, table_size=self.table_size)
+    def settings(self, samples: int, sweep: str):
+        size = self.table_size or SWEEP_TABLE[sweep]
+        return exact_settings(self.classification, self.opacity, samples, table_size=size)
 
 
 METHODS = (
@@ -44,11 +50,12 @@ METHODS = (
     Method("preint", "preint"),
     Method("preint-approx", "preint-approx"),
     Method("post+taylor", "post", "taylor"),
-    Method("preint+taylor", "preint", "taylor"),
-    Method("preint 8-bit table", "preint", table8=True, note="RGBA8 pre-integration table"),
-    Method("post, 4096 TF table", "post", table_size=4096, sweeps=("width",), note="1D TF table of 4096 entries"),
-    Method("preint, 1024\u00b2 table", "preint", table_size=1024, sweeps=("width",),
-           note="1024 x 1024 pre-integration table (TF table 1024)"),
+    Method("preint+taylor", "preint", "taylor", sweeps=("extinction", "steps")),
+    Method("preint 8-bit table", "preint", table8=True, sweeps=("extinction", "steps"),
+           note="RGBA8 pre-integration table"),
+    Method("post, 256 table", "post", table_size=256, sweeps=("width",), note="256-entry TF table"),
+    Method("preint, 256\u00b2 table", "preint", table_size=256, sweeps=("width",),
+           note="256 x 256 pre-integration table"),
 )
 
 
@@ -58,14 +65,17 @@ def width_tf(width: float, alpha: float = PEAK_ALPHA) -> TransferFunction:
                              ControlPoint(1.0, PEAK_COLOR, 0.0)], name=f"peak w={width:.4g} a={alpha:g}")
 
 
+RED, BLUE = (1.0, 0.15, 0.1), (0.1, 0.3, 1.0)
+
+
 def extinction_tf(alpha: float) -> TransferFunction:
-    """A plateau of opacity ``alpha`` per unit over s in [0.35, 0.75] whose colour runs from red
-    to blue: with colour varying inside a segment, attenuation inside it matters (with one
-    colour, preint-approx would be exact whatever the extinction)."""
-    return TransferFunction([ControlPoint(0.0, (1.0, 0.2, 0.1), 0.0), ControlPoint(0.3, (1.0, 0.2, 0.1), 0.0),
-                             ControlPoint(0.35, (1.0, 0.2, 0.1), alpha), ControlPoint(0.75, (0.1, 0.3, 1.0), alpha),
-                             ControlPoint(0.8, (0.1, 0.3, 1.0), 0.0), ControlPoint(1.0, (0.1, 0.3, 1.0), 0.0)],
-                            name=f"plateau a={alpha:g}")
+    """A plateau of opacity ``alpha`` per unit over s in [0.3, 0.7] whose colour alternates
+    red / blue every 0.05: with colour varying inside a segment, attenuation inside it matters
+    (with one colour, preint-approx would be exact whatever the extinction)."""
+    stripes = [ControlPoint(0.3 + 0.05 * i, RED if i % 2 == 0 else BLUE, alpha) for i in range(9)]
+    return TransferFunction([ControlPoint(0.0, RED, 0.0), ControlPoint(0.25, RED, 0.0), *stripes,
+                             ControlPoint(0.75, RED, 0.0), ControlPoint(1.0, RED, 0.0)],
+                            name=f"striped plateau a={alpha:g}")
 
 
 def run(ctx: BenchContext) -> dict:
@@ -75,13 +85,20 @@ def run(ctx: BenchContext) -> dict:
     size = cfg.stability_size
     sweeps = {
         "width": [(w, width_tf(w), SAMPLES) for w in cfg.widths],
-        "extinction": [(a, extinction_tf(a), SAMPLES) for a in cfg.extinctions],
+        "extinction": [(a, extinction_tf(a), EXTINCTION_SAMPLES) for a in cfg.extinctions],
         "steps": [(s, width_tf(STEP_WIDTH), s) for s in cfg.step_samples],
     }
     jobs = {name: [RefJob(volume, tf, camera, size) for _, tf, _ in points] for name, points in sweeps.items()}
-    ctx.refs.prefetch([j for js in jobs.values() for j in js])
+    from . import failures  # the catalogue's scenes are the sweeps' failures, made small
+
+    failure_jobs = {c.key: RefJob(failures.volume(), c.tf(), failures.camera(), failures.SIZE,
+                                  failures.REFERENCE_TOLERANCE) for c in failures.CASES}
+    if ctx.config.level == "smoke":
+        failure_jobs = {}
+    ctx.refs.prefetch([j for js in jobs.values() for j in js] + list(failure_jobs.values()))
     table8 = Table8Raycaster(ctx.raycaster.ctx)
-    out = {"volume": volume.name, "size": list(size), "samples": SAMPLES, "target_rmse": TARGET_RMSE,
+    out = {"volume": volume.name, "size": list(size), "samples": SAMPLES, "extinction_samples": EXTINCTION_SAMPLES,
+           "peak_alpha": PEAK_ALPHA, "tables": SWEEP_TABLE, "target_rmse": TARGET_RMSE,
            "settings": "rays=1, jitter off, coherence off, no early termination",
            "methods": [{"label": m.label, "note": m.note} for m in METHODS], "sweeps": {}}
     try:
@@ -89,6 +106,11 @@ def run(ctx: BenchContext) -> dict:
         with ctx.progress(total, "stability") as bar:
             for name, points in sweeps.items():
                 out["sweeps"][name] = _sweep(ctx, table8, volume, camera, size, name, points, jobs[name], bar)
+        if ctx.config.level == "smoke":  # tests/test_bench_regressions.py measures it instead
+            out["failures"] = {"skipped": "not evaluated in a smoke run"}
+        else:
+            out["failures"] = failures.evaluate_catalogue(
+                ctx.raycaster, table8, {k: ctx.refs.get(j) for k, j in failure_jobs.items()})
     finally:
         table8.release()
     return out
@@ -102,7 +124,7 @@ def _sweep(ctx, table8, volume, camera, size, name, points, ref_jobs, bar) -> di
         rc = table8 if method.table8 else ctx.raycaster
         errors = []
         for (_, tf, samples), job in zip(points, ref_jobs, strict=True):
-            image = rc.render(volume, tf, camera, size, method.settings(samples))
+            image = rc.render(volume, tf, camera, size, method.settings(samples, name))
             errors.append(rmse(image, ctx.refs.get(job)))
             bar.update()
         curves[method.label] = errors

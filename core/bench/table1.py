@@ -17,39 +17,54 @@ COMPOSITINGS = ("ftb", "btf")
 COHERENCE = (False, True)
 
 
-def paper_settings(classification: str, compositing: str, coherence: bool) -> RenderSettings:
-    """The paper's configuration: 5 jittered rays per pixel, at most 120 segments each."""
+def paper_settings(classification: str, compositing: str, coherence: bool,
+                   empty_skipping: bool = False) -> RenderSettings:
+    """The paper's configuration: 5 jittered rays per pixel, at most 120 segments each, early
+    termination at 0.99 in FTB; no brick empty-space skipping (the paper had none: coherence
+    is its way of skipping empty space), unless asked for."""
     return RenderSettings(classification=classification, compositing=compositing, coherence=coherence,
-                          rays=PAPER_RAYS, samples=PAPER_SAMPLES, jitter=True)
+                          rays=PAPER_RAYS, samples=PAPER_SAMPLES, jitter=True, empty_skipping=empty_skipping)
 
 
 def mode_key(classification: str, compositing: str, coherence: bool) -> str:
     return f"{classification}-{compositing}-{'on' if coherence else 'off'}"
 
 
+# Ours only, beside the paper's eight: the shipped default on top of the paper's best mode.
+EXTRA = {"preint-ftb-on+skip": ("pre-int FTB, coherence + empty-space skipping",
+                                paper_settings("preint", "ftb", True, empty_skipping=True))}
+THUMBNAIL = (192, 192)
+
+
 def run(ctx: BenchContext) -> dict:
     cfg = ctx.config
     rows = []
     modes = [(c, m, h) for c in CLASSIFICATIONS for m in COMPOSITINGS for h in COHERENCE]
-    present = [k for k in cfg.table1_datasets]
-    frames = len(present) * len(modes) * (cfg.warmup + cfg.table1_repeats)
+    present = list(cfg.table1_datasets)
+    per = (len(modes) + len(EXTRA)) * (cfg.warmup + cfg.table1_repeats)
+    frames = len(present) * per
     with ctx.progress(frames, "table 1") as bar:
         for key in present:
             ds = ctx.dataset(key)
             if ds is None:
                 rows.append({"dataset": key, "skipped": ctx.skip_reason(key)})
-                bar.update(len(modes) * (cfg.warmup + cfg.table1_repeats))
+                bar.update(per)
                 continue
-            jobs = [FrameJob(mode_key(*m), ds.volume, ds.tf, ds.camera, paper_settings(*m)) for m in modes]
+            tf = ds.tf_solid
+            jobs = [FrameJob(mode_key(*m), ds.volume, tf, ds.camera, paper_settings(*m)) for m in modes]
+            jobs += [FrameJob(k, ds.volume, tf, ds.camera, s) for k, (_, s) in EXTRA.items()]
             timings = time_interleaved(ctx.raycaster, cfg.table1_size, jobs, cfg.table1_repeats, cfg.warmup,
                                        bar.update)
             spec = ds.spec
             rows.append({
                 "dataset": key, "title": spec.title, "dims": list(spec.dims), "bits": spec.bits,
-                "source": ds.source, "tf": ds.tf.name,
+                "source": ds.source, "tf": tf.name,
                 "timings": {k: t.to_dict() for k, t in timings.items()},
                 "fps": {k: t.fps for k, t in timings.items()},
                 "paper_fps": {mode_key(c, m, h): spec.paper_fps[(c, m)][int(h)] for c, m, h in modes},
+                # what the dataset looks like (for the gallery; not in the JSON)
+                "_image": ctx.raycaster.render(ds.volume, tf, ds.camera, THUMBNAIL,
+                                               paper_settings("preint", "ftb", True)),
             })
             del ds, jobs
             if spec.full_only:

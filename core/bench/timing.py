@@ -48,8 +48,7 @@ class FrameJob:
 
 def target(raycaster, size: tuple[int, int]):
     """A float framebuffer of ``size`` from the ray caster's own cache (no readback timed)."""
-    width, height = size
-    return raycaster._targets.get_or_make((width, height), lambda: raycaster._make_target(width, height))
+    return raycaster.target(size)
 
 
 def time_interleaved(raycaster, size: tuple[int, int], jobs: Sequence[FrameJob], repeats: int,

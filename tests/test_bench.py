@@ -1,0 +1,137 @@
+"""`python -m core bench`: the outputs are complete and well-formed (not their timings). Runs
+the smallest level (--smoke, every section on tiny sizes) into a temporary folder, in a child
+process as a user would; plus unit checks of the pieces the report's claims rest on."""
+
+from __future__ import annotations
+
+import json
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from core.bench.metrics import pareto_front, psnr, rmse, samples_to_reach
+
+ROOT = Path(__file__).resolve().parents[1]
+PNG = b"\x89PNG\r\n\x1a\n"
+SECTIONS = ("## Which mode wins on what", "## 1. The paper's Table 1", "## 2. Accuracy against time",
+            "## 3. Stability where methods fail", "## 4. Transfer-function editing", "## 5. The ceiling",
+            "## 6. A peer on the same machine", "## 7. No more samples than the scene needs", "## Notes")
+JSON_KEYS = {"meta", "machine", "errors", "table1", "accuracy", "stability", "editing", "ceiling", "peer",
+             "sampling", "notes"}
+
+
+@pytest.fixture(scope="module")
+def bench_out(tmp_path_factory) -> Path:
+    out = tmp_path_factory.mktemp("bench")
+    proc = subprocess.run([sys.executable, "-m", "core", "bench", "--smoke", "--no-progress",
+                           "--out-dir", str(out)], cwd=ROOT, capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 0, proc.stderr[-4000:]
+    return out
+
+
+def test_writes_markdown_json_and_charts(bench_out):
+    md = (bench_out / "BENCHMARKS.md").read_text()
+    for heading in SECTIONS:
+        assert heading in md, heading
+    data = json.loads((bench_out / "bench" / "results.json").read_text())
+    assert JSON_KEYS <= set(data)
+    assert data["errors"] == {}
+    for key in ("cpu", "cores", "gl_renderer", "timing_method"):
+        assert data["machine"][key]
+    assert data["meta"]["wall_s"] > 0 and "bench" in data["meta"]["command"]
+    # every referenced chart exists and is a PNG; every chart written is referenced
+    charts = re.findall(r"\]\((bench/[^)]+\.png)\)", md)
+    assert charts
+    for rel in charts:
+        assert (bench_out / rel).read_bytes()[:8] == PNG, rel
+    written = {p.relative_to(bench_out).as_posix() for p in (bench_out / "bench").glob("*.png")}
+    assert written == set(charts)
+    assert "bench/results.json" in md
+
+
+def test_every_table_states_machine_and_renderer(bench_out):
+    md = (bench_out / "BENCHMARKS.md").read_text()
+    data = json.loads((bench_out / "bench" / "results.json").read_text())
+    blocks = re.split(r"\n(?=## )", md)
+    for block in blocks:
+        if "\n|---" in block and not block.startswith(("## Which", "## 7", "## 3")):
+            assert data["machine"]["gl_renderer"] in block and data["machine"]["cpu"] in block, block[:60]
+
+
+def test_sections_hold_figures(bench_out):
+    data = json.loads((bench_out / "bench" / "results.json").read_text())
+    rows = [r for r in data["table1"]["rows"] if "fps" in r]
+    assert rows, data["table1"]
+    for r in rows:
+        assert len(r["fps"]) == 9 and all(v > 0 for v in r["fps"].values())
+        assert set(r["paper_fps"]) <= set(r["fps"])
+    for ratio in data["table1"]["ratios"].values():
+        assert ratio["ours"] > 0 and ratio["paper"] > 0
+    for scene in data["accuracy"]["scenes"]:
+        for curve in scene["curves"]:
+            assert all(p["rmse"] >= 0 and p["frame_ms"] > 0 for p in curve["points"])
+            assert isinstance(curve["estimated_samples"], int)
+        assert scene["pareto"]
+    assert set(data["stability"]["sweeps"]) == {"width", "extinction", "steps"}
+    assert data["editing"]["rows"] and data["ceiling"]["rows"]
+    for row in data["ceiling"]["rows"]:
+        if "modes" in row:
+            assert row["fetches"] > 0 and all(0 < m["fraction"] for m in row["modes"].values())
+    assert "rows" in data["peer"] or "skipped" in data["peer"]
+
+
+def test_summary_table_and_readme_snippet(bench_out):
+    md = (bench_out / "BENCHMARKS.md").read_text()
+    top = md.split("## Which mode wins on what", 1)[1].split("\n## ", 1)[0]
+    assert "| criterion | winner | measured (this run) |" in top
+    assert top.count("\n| ") >= 4
+    snippet = (bench_out / "bench" / "README_SNIPPET.md").read_text()
+    assert "| criterion | winner | measured |" in snippet
+    assert "BENCHMARKS.md" in snippet
+
+
+def test_metrics():
+    a = np.zeros((2, 2, 4))
+    b = np.full((2, 2, 4), 0.1)
+    assert rmse(a, b) == pytest.approx(0.1)
+    assert psnr(0.1) == pytest.approx(20.0)
+    assert pareto_front([(1, 5), (2, 3), (3, 4), (4, 1)]) == [0, 1, 3]
+    # crossing between 100 (err 0.04) and 400 (err 0.0025): log-log, exactly 200 for err 0.01
+    assert samples_to_reach([100, 400, 800], [0.04, 0.0025, 0.002], 0.01) == pytest.approx(200.0)
+    assert samples_to_reach([100, 400], [0.04, 0.02], 0.01) is None
+
+
+def test_estimate_samples_follows_sharpness_and_mode():
+    from core.bench.datasets import blobs
+    from core.bench.stability import width_tf
+    from core.sampling import estimate_samples
+    from core.settings import RenderSettings
+
+    volume = blobs((32, 32, 32))
+    post = RenderSettings(classification="post", rays=1)
+    preint = RenderSettings(classification="preint", rays=1)
+    wide, sharp = width_tf(1 / 8), width_tf(1 / 128)
+    assert estimate_samples(volume, sharp, post) > 2 * estimate_samples(volume, wide, post)
+    assert estimate_samples(volume, sharp, post) > estimate_samples(volume, sharp, preint)
+    assert estimate_samples(volume, sharp, post, 1e-3) > estimate_samples(volume, sharp, post, 1e-2)
+    four = estimate_samples(volume, sharp, RenderSettings(classification="post", rays=4))
+    assert four % 4 == 0
+    with pytest.raises(ValueError):
+        estimate_samples(volume, sharp, post, 0.0)
+
+
+def test_render_samples_auto(tmp_path):
+    out = tmp_path / "image.npy"
+    proc = subprocess.run([sys.executable, "-m", "core", "render", "--samples", "auto", "--size", "24", "24",
+                           "--out", str(out)], cwd=ROOT, capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    match = re.search(r"--samples auto: (\d+) samples per pixel", proc.stdout)
+    assert match and int(match.group(1)) % 4 == 0  # a multiple of the default 4 rays
+    assert np.load(out).shape == (24, 24, 4)
+    bad = subprocess.run([sys.executable, "-m", "core", "render", "--samples", "many", "--out", str(out)],
+                         cwd=ROOT, capture_output=True, text=True, timeout=300)
+    assert bad.returncode == 2 and "integer or 'auto'" in bad.stderr
