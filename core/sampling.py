@@ -30,6 +30,7 @@ from collections import OrderedDict
 
 import numpy as np
 
+from .errors import SettingsError
 from .settings import MAX_SAMPLES, RenderSettings
 from .transfer import MAX_ALPHA, TransferFunction
 from .volume import Volume
@@ -122,7 +123,7 @@ def estimate_samples(volume: Volume, tf: TransferFunction, settings: RenderSetti
     (a strided subset of at most ~1.5 M voxels, cached per volume version and TF).
     """
     if not (isinstance(target_rmse, (int, float)) and target_rmse > 0):
-        raise ValueError(f"target_rmse must be a positive number, got {target_rmse!r}")
+        raise SettingsError(f"target_rmse must be a positive number, got {target_rmse!r}")
     settings = settings or RenderSettings()
     rates = scene_rates(volume, tf)
     diagonal = volume.diagonal

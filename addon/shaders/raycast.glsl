@@ -2,6 +2,8 @@
 // One source; variants by #define, prepended by core/shaders.py:
 //   CLASSIFICATION_POST | CLASSIFICATION_PREINT | CLASSIFICATION_PREINT_APPROX
 //   COMPOSITING_FTB | COMPOSITING_BTF | COMPOSITING_MIP,  OPACITY_TAYLOR (else 1 - exp)
+//   FETCH_ONLY: the benchmark's ceiling (core/bench/ceiling.py): the same rays and fetches,
+//   no classification or compositing; r = sum of the fetched texels, g = number of fetches
 // Everything is in box space: the volume fills [0, u_extent], distances are box units.
 
 #ifdef VERTEX_SHADER
@@ -141,7 +143,12 @@ bool empty_brick(Ray r, float t, out float t_in, out float t_out) {
 vec4 march(Ray r, float ta, float tb, float phase, inout vec2 hit) {
     float d = u_step;
     int n = min(1 + max(int(ceil((tb - ta - phase) / d)), 0), u_max_segments);
-#if defined(COMPOSITING_MIP)
+#if defined(FETCH_ONLY)
+    float sum = texture(u_volume, (r.o + r.d * ta) / u_extent).r;
+    for (int j = 0; j < n; ++j)
+        sum += texture(u_volume, (r.o + r.d * (j == n - 1 ? tb : ta + phase + float(j) * d)) / u_extent).r;
+    return vec4(sum, float(n + 1), 0.0, 0.0);
+#elif defined(COMPOSITING_MIP)
     float m = scalar(r.o + r.d * tb);
     for (int j = 0; j < n; ++j) m = max(m, scalar(r.o + r.d * (ta + (j == 0 ? 0.0 : phase + float(j - 1) * d))));
     vec4 e = transfer(m);
@@ -214,7 +221,7 @@ void main() {
     float u = u_jitter ? pixel_noise(frag) : 0.0;
     vec4 sum = vec4(0.0);
     vec2 hit = vec2(1e30, -1e30);  // ray 0's non-empty extent (PAPER.md section 7)
-#if defined(COMPOSITING_MIP)
+#if defined(COMPOSITING_MIP) || defined(FETCH_ONLY)
     bool coherent = false;
 #else
     bool coherent = u_coherence;
@@ -241,6 +248,10 @@ void main() {
         sum += march(r, ta, tb, phase, h);
         if (k == 0) hit = h;
     }
+#if defined(FETCH_ONLY)
+    frag_color = sum;  // totals: the fetch count is read back
+#else
     frag_color = sum / float(u_rays);
+#endif
 }
 #endif

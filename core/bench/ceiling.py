@@ -1,5 +1,5 @@
 """Section 5: the ceiling. A shader that only fetches the 3D texture along the renderer's rays
-(addon/shaders/fetch_ceiling.glsl: same rays, same segment boundaries, same fetch count)
+(raycast.glsl's FETCH_ONLY variant: same rays, same segment boundaries, same fetch count)
 gives the samples per second no classification can beat on this machine; each classification's
 samples per second is then a fraction of it. Both run without early termination, coherence or
 empty-space skipping, so they fetch exactly the same samples; the count is read back from the
@@ -18,6 +18,7 @@ from .context import BenchContext
 from .timing import FrameJob, time_interleaved
 
 CLASSIFICATIONS = ("post", "preint", "preint-approx")
+CEILING_DEFINES = ("CLASSIFICATION_POST", "COMPOSITING_FTB", "FETCH_ONLY")
 
 
 def same_fetches(classification: str) -> RenderSettings:
@@ -27,13 +28,13 @@ def same_fetches(classification: str) -> RenderSettings:
 
 
 def _ceiling_frame(rc, fbo, volume, camera, settings: RenderSettings) -> float:
-    program = rc._program("fetch_ceiling", ())
+    program = rc._program("raycast", CEILING_DEFINES)
     texture, _ = rc._volume_texture(volume)
     texture.use(0)
     width, height = fbo.size
     diagonal = volume.diagonal
     step = max(settings.step(diagonal), diagonal / MAX_SAMPLES)  # as Raycaster.render_to
-    _set_uniforms(program, {"u_volume": 0, "u_extent": tuple(volume.extent),
+    _set_uniforms(program, {"u_volume": 0, "u_depth": 3, "u_extent": tuple(volume.extent),
                             "u_viewport": (float(width), float(height)), "u_step": step,
                             "u_rays": settings.rays, "u_max_segments": int(np.ceil(diagonal / step)) + 2,
                             "u_jitter": settings.jitter})

@@ -89,6 +89,7 @@ class Raycaster:
         self._owns_ctx = ctx is None
         self.stats: Counter = Counter()  # uploads, table builds, compiles: for tests and benches
         self.last_frame_ms: float | None = None
+        self.last_table_ms: float | None = None  # the last pre-integration table build
         self._programs: dict = {}
         self._volumes: dict[int, tuple] = {}  # id -> (weakref, version, texture)
         self._brick_ranges: dict[int, tuple] = {}  # id -> (version, lo, hi)
