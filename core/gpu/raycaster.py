@@ -126,7 +126,7 @@ class Raycaster:
                   settings: RenderSettings | None = None, depth: np.ndarray | None = None,
                   window: tuple[float, float] | None = None) -> float:
         """Ray-casts into every pixel of ``fbo`` (nothing is cleared or blended); returns the
-        GPU time of the frame in milliseconds (GL timer query)."""
+        GPU time of the frame in milliseconds (see ``timing_method``)."""
         settings = settings or RenderSettings()
         lo, hi = _check_window(window or volume.window)
         # the texture holds stored values: data value + offset
