@@ -105,13 +105,17 @@ vec4 segment(float sf, float sb, float len) {
 
 struct Ray { vec3 o; vec3 d; float t0; float t1; };
 
+// slab tests divide by the direction: keep axis-parallel components away from zero
+vec3 nonzero(vec3 d) {
+    return vec3(abs(d.x) < 1e-20 ? 1e-20 : d.x, abs(d.y) < 1e-20 ? 1e-20 : d.y, abs(d.z) < 1e-20 ? 1e-20 : d.z);
+}
+
 bool make_ray(vec2 frag, vec2 offset, out Ray r) {
     vec2 ndc = (frag + offset) / u_viewport * 2.0 - 1.0;
     vec4 n = u_near_x * ndc.x + u_near_y * ndc.y + u_near_0;
     r.o = n.xyz / n.w;
     r.d = normalize(u_dir_x * ndc.x + u_dir_y * ndc.y + u_dir_0);
-    vec3 safe = vec3(abs(r.d.x) < 1e-20 ? 1e-20 : r.d.x, abs(r.d.y) < 1e-20 ? 1e-20 : r.d.y,
-                     abs(r.d.z) < 1e-20 ? 1e-20 : r.d.z);
+    vec3 safe = nonzero(r.d);
     vec3 ta = -r.o / safe, tb = (u_extent - r.o) / safe;
     vec3 tmin = min(ta, tb), tmax = max(ta, tb);
     r.t0 = max(max(max(tmin.x, tmin.y), tmin.z), 0.0);  // a camera inside starts at its near plane
@@ -129,8 +133,7 @@ bool make_ray(vec2 frag, vec2 offset, out Ray r) {
 bool empty_brick(Ray r, float t, out float t_in, out float t_out) {
     vec3 q = clamp(floor((r.o + r.d * t) * u_brick_scale), vec3(0.0), u_brick_count - 1.0);
     if (texelFetch(u_occupancy, ivec3(q), 0).r > 0.0) return false;
-    vec3 safe = vec3(abs(r.d.x) < 1e-20 ? 1e-20 : r.d.x, abs(r.d.y) < 1e-20 ? 1e-20 : r.d.y,
-                     abs(r.d.z) < 1e-20 ? 1e-20 : r.d.z);
+    vec3 safe = nonzero(r.d);
     vec3 ta = (q / u_brick_scale - r.o) / safe, tb = ((q + 1.0) / u_brick_scale - r.o) / safe;
     vec3 tmin = min(ta, tb), tmax = max(ta, tb);
     t_in = max(max(tmin.x, tmin.y), tmin.z);
