@@ -7,7 +7,10 @@ change with the sample count: extinction tau(s) = -ln(1 - alpha(s)) / unit, emis
 from __future__ import annotations
 
 import os
-from dataclasses import dataclass
+from collections.abc import Iterable
+from dataclasses import dataclass, field
+from functools import cached_property
+from typing import Any
 
 import numpy as np
 
@@ -26,12 +29,22 @@ class ControlPoint:
     alpha: float
 
 
+@dataclass(frozen=True, init=False)
 class TransferFunction:
-    """Piecewise-linear in RGB and alpha between control points, clamped at the ends."""
+    """Piecewise-linear in RGB and alpha between control points, clamped at the ends.
 
-    def __init__(self, points: list[ControlPoint] | list[dict], unit: float | None = None,
+    Immutable and hashable: caches key GPU tables on :attr:`key`, which is computed once.
+    ``name`` only labels messages; two functions with equal points and unit are equal.
+    """
+
+    points: tuple[ControlPoint, ...]
+    unit: float | None
+    name: str = field(compare=False)
+
+    def __init__(self, points: Iterable[ControlPoint] | Iterable[dict], unit: float | None = None,
                  name: str = "transfer function") -> None:
-        pts = [p if isinstance(p, ControlPoint) else _point_from_dict(p, name) for p in points]
+        pts = [_normalised(p, name) if isinstance(p, ControlPoint) else _point_from_dict(p, name)
+               for p in points]
         if not pts:
             raise SettingsError(f"{name}: a transfer function needs at least one point")
         for p in pts:
@@ -41,9 +54,22 @@ class TransferFunction:
                 raise SettingsError(f"{name}: point s={p.s}: color must be three non-negative numbers")
         if unit is not None and not (np.isfinite(unit) and unit > 0):
             raise SettingsError(f"{name}: unit must be a positive length, got {unit}")
-        self.points = sorted(pts, key=lambda p: p.s)
-        self.unit = unit
-        self.name = name
+        object.__setattr__(self, "points", tuple(sorted(pts, key=lambda p: p.s)))
+        object.__setattr__(self, "unit", None if unit is None else float(unit))
+        object.__setattr__(self, "name", name)
+
+    @cached_property
+    def key(self) -> tuple:
+        """What the function's tables depend on, as a hashable value (computed once)."""
+        return (tuple((p.s, *p.color, p.alpha) for p in self.points), self.unit)
+
+    def __hash__(self) -> int:
+        return hash(self.key)
+
+    def replace(self, **changes: Any) -> TransferFunction:
+        """A copy with ``points``, ``unit`` or ``name`` changed."""
+        fields = {"points": self.points, "unit": self.unit, "name": self.name, **changes}
+        return TransferFunction(fields["points"], unit=fields["unit"], name=fields["name"])
 
     # -- evaluation ------------------------------------------------------------------------
     def rgba(self, s: np.ndarray) -> np.ndarray:
@@ -88,11 +114,16 @@ class TransferFunction:
     def load(cls, path: str | os.PathLike) -> TransferFunction:
         return cls.from_dict(load_json(path, "transfer function"), name=str(path))
 
-    def __eq__(self, other: object) -> bool:
-        return isinstance(other, TransferFunction) and self.to_dict() == other.to_dict()
-
     def __repr__(self) -> str:
         return f"TransferFunction({self.to_dict()!r})"
+
+
+def _normalised(point: ControlPoint, name: str) -> ControlPoint:
+    """The point with plain float fields and a colour tuple, so that it hashes."""
+    try:
+        return ControlPoint(float(point.s), tuple(float(c) for c in point.color), float(point.alpha))
+    except (TypeError, ValueError):
+        raise SettingsError(f"{name}: each point needs numeric s, color [r, g, b] and alpha; got {point!r}") from None
 
 
 def _point_from_dict(d: object, name: str) -> ControlPoint:

@@ -6,7 +6,6 @@ rebuilt only when the transfer function, the step length or the table settings c
 
 from __future__ import annotations
 
-import json
 import time
 import weakref
 from collections import Counter, OrderedDict
@@ -355,8 +354,8 @@ class Raycaster:
         return self._depth[1]
 
 
-def _tf_key(tf: TransferFunction) -> str:
-    return json.dumps(tf.to_dict(), sort_keys=True)
+def _tf_key(tf: TransferFunction) -> tuple:
+    return tf.key
 
 
 def _clamp_linear(mgl, tex) -> None:
