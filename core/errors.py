@@ -18,3 +18,13 @@ class VolumeFormatError(VolRayError, ValueError):
 
 class SettingsError(VolRayError, ValueError):
     """A render setting, transfer function or camera is out of range or malformed."""
+
+
+class GpuError(VolRayError):
+    """The GPU cannot hold or draw what was asked (out of memory, a size limit, a GL error):
+    names the size and the limit."""
+
+
+class VolRayWarning(UserWarning):
+    """Something was lost on the way but a result was made (a reduced level of detail, a table
+    too coarse for a feature); the CLI prints it as one line."""
