@@ -1,8 +1,28 @@
 """A float64 NumPy renderer of the same model: slow, exact, the yardstick of every GPU mode.
 
-Trilinear reconstruction identical to GL_LINEAR on texel centres with clamp to edge, the
-continuous (not tabulated) transfer function, and midpoint steps with exact per-step
-attenuation, refined by doubling until the image stops changing.
+Trilinear reconstruction identical to GL_LINEAR on texel centres with clamp to edge (or the
+prefiltered tricubic B-spline of core/tricubic.py, ``filter="cubic"``), the continuous (not
+tabulated) transfer function, and midpoint steps with exact per-step attenuation, refined by
+doubling until the image stops changing.
+
+Shading (core/lighting.py) lights each sample's emission by the gradient of the reconstructed
+field: central differences of one voxel per axis in box space for trilinear (what the shader
+computes), the spline's own derivative for tricubic.
+
+:func:`render_segments` is the shader's fixed-step discretisation in float64 (one ray through
+each pixel centre, segment boundaries b_0 = t0, b_j = t0 + j d, b_n = t1), so that shaded
+post-classification and pre-integration can be measured against the converged integral before
+any GPU runs them. Shaded pre-integration takes the segment's pre-integrated colour C and
+opacity alpha (exact for s linear between s_f and s_b) and shades them with the affine shading
+averaged over the segment's two ends: C * (scale_f + scale_b) / 2 + alpha (offset_f + offset_b) / 2.
+Measured against the alternative, one gradient at the segment's midpoint (SHADED_PREINT_AT),
+the two differ by under 10 % in error on the sphere and Marschner-Lobb scenes of
+tests/test_reference_shading.py, and the ends need no extra gradient: the shader computes one
+gradient per boundary and reuses it for both segments that share it, as post-classification
+does, while the midpoint costs a second gradient (6 more fetches, 24 for tricubic) per step.
+
+:func:`render_isosurface`: the first point where s reaches an iso value along each ray, found
+between two samples and refined by bisection, shaded with the gradient there.
 """
 
 from __future__ import annotations
@@ -12,8 +32,18 @@ import warnings
 import numpy as np
 
 from .camera import Camera
-from .transfer import TransferFunction
+from .errors import SettingsError
+from .lighting import Shading
+from .transfer import MAX_ALPHA, TransferFunction
+from .tricubic import bspline_coefficients, tricubic
 from .volume import Volume
+
+FILTERS = ("linear", "cubic")
+# measured choice of where shaded pre-integration takes its gradient (see the module docstring)
+SHADED_PREINT_AT = "ends"
+PREINT_SUBSTEPS = 64  # midpoint sub-steps of one pre-integrated segment (s linear inside it)
+ISO_STEP_VOXELS = 0.5  # iso-surface search step, in voxels of the finest axis
+ISO_BISECTIONS = 30
 
 
 def box_intersection(origin: np.ndarray, direction: np.ndarray, extent: np.ndarray):
@@ -49,8 +79,61 @@ class TrilinearField:
         lo, hi = self.window
         return np.clip((out - lo) / (hi - lo), 0.0, 1.0)
 
+    @property
+    def voxel(self) -> np.ndarray:
+        """One voxel per axis in box units: the central-difference step."""
+        return self.extent / self.shape
 
-def _integrate(field, tf, unit, origin, direction, t0, t1, steps, compositing, block=64):
+    def gradient(self, p: np.ndarray) -> np.ndarray:
+        """grad s (..., 3) per box unit: central differences of one voxel per axis."""
+        out = np.empty(p.shape)
+        for axis in range(3):
+            step = np.zeros(3)
+            step[axis] = self.voxel[axis]
+            out[..., axis] = (self(p + step) - self(p - step)) / (2.0 * step[axis])
+        return out
+
+
+class TricubicField:
+    """s(p) from the prefiltered tricubic B-spline (core/tricubic.py), clamp to edge, window."""
+
+    def __init__(self, volume: Volume) -> None:
+        self.coefficients = bspline_coefficients(volume.data)
+        self.shape = np.array(volume.dims)
+        self.extent = volume.extent
+        self.window = volume.stored_window
+
+    def _index(self, p: np.ndarray) -> np.ndarray:
+        return p / self.extent * self.shape - 0.5
+
+    def __call__(self, p: np.ndarray) -> np.ndarray:
+        lo, hi = self.window
+        return np.clip((tricubic(self.coefficients, self._index(p)) - lo) / (hi - lo), 0.0, 1.0)
+
+    def gradient(self, p: np.ndarray) -> np.ndarray:
+        """The spline's own gradient per box unit (zero where the window clamps s)."""
+        lo, hi = self.window
+        value, grad = tricubic(self.coefficients, self._index(p), gradient=True)
+        inside = ((value > lo) & (value < hi))[..., None]
+        return np.where(inside, grad * (self.shape / self.extent) / (hi - lo), 0.0)
+
+
+def make_field(volume: Volume, filter: str = "linear") -> TrilinearField | TricubicField:
+    if filter not in FILTERS:
+        raise SettingsError(f"filter must be one of {', '.join(FILTERS)}; got {filter!r}")
+    return TrilinearField(volume) if filter == "linear" else TricubicField(volume)
+
+
+def _shaded_samples(field, tf, unit, points, direction, shading):
+    """L (shaded, (..., 3)) and tau (..., ) at points seen along direction."""
+    e = tf.emission_extinction(field(points), unit)
+    if shading is None or not shading.active:
+        return e[..., :3], e[..., 3]
+    scale, offset, factor = shading.affine(field.gradient(points), direction, points)
+    return e[..., :3] * scale + offset, e[..., 3] * factor
+
+
+def _integrate(field, tf, unit, origin, direction, t0, t1, steps, compositing, shading=None, block=64):
     n = origin.shape[0]
     length = np.maximum(t1 - t0, 0.0)
     h = length / steps
@@ -60,15 +143,19 @@ def _integrate(field, tf, unit, origin, direction, t0, t1, steps, compositing, b
     for start in range(0, steps, block):
         k = np.arange(start, min(start + block, steps)) + 0.5
         t = t0[:, None] + h[:, None] * k[None, :]
-        s = field(origin[:, None, :] + direction[:, None, :] * t[..., None])
+        points = origin[:, None, :] + direction[:, None, :] * t[..., None]
         if compositing == "mip":
-            peak = np.maximum(peak, s.max(axis=1))
+            peak = np.maximum(peak, field(points).max(axis=1))
             continue
-        e = tf.emission_extinction(s, unit)
-        a = -np.expm1(-e[..., 3] * h[:, None])
+        if shading is None:
+            e = tf.emission_extinction(field(points), unit)
+            emission, tau = e[..., :3], e[..., 3]
+        else:
+            emission, tau = _shaded_samples(field, tf, unit, points, direction[:, None, :], shading)
+        a = -np.expm1(-tau * h[:, None])
         before = np.cumprod(np.concatenate([np.ones((n, 1)), 1.0 - a[:, :-1]], axis=1), axis=1)
         w = transmittance[:, None] * before * a
-        colour += np.einsum("nk,nkc->nc", w, e[..., :3])
+        colour += np.einsum("nk,nkc->nc", w, emission)
         transmittance = transmittance * before[:, -1] * (1.0 - a[:, -1])
     if compositing == "mip":
         peak = np.maximum(peak, field(origin + direction * t1[:, None]))
@@ -78,29 +165,40 @@ def _integrate(field, tf, unit, origin, direction, t0, t1, steps, compositing, b
     return np.concatenate([colour, (1.0 - transmittance)[:, None]], axis=1)
 
 
-def render_reference(volume: Volume, tf: TransferFunction, camera: Camera, size: tuple[int, int],
-                     compositing: str = "ftb", tolerance: float = 2e-4, min_steps: int = 256,
-                     max_steps: int = 16384) -> np.ndarray:
-    """Premultiplied RGBA (H, W, 4) float64 through pixel centres, row 0 at the top.
-
-    Front-to-back and back-to-front are the same integral here; 'mip' takes the maximum.
-    Steps per ray double from ``min_steps`` until no channel moves by more than ``tolerance``.
-    """
+def _rays(volume: Volume, camera: Camera, size: tuple[int, int]):
     width, height = size
     origin, direction = camera.pixel_rays(width, height)
     origin, direction = origin.reshape(-1, 3), direction.reshape(-1, 3)
     t0, t1 = box_intersection(origin, direction, volume.extent)
-    hit = t1 > t0
-    field = TrilinearField(volume)
+    return origin, direction, t0, t1, t1 > t0
+
+
+def render_reference(volume: Volume, tf: TransferFunction, camera: Camera, size: tuple[int, int],
+                     compositing: str = "ftb", tolerance: float = 2e-4, min_steps: int = 256,
+                     max_steps: int = 16384, shading: Shading | None = None,
+                     filter: str = "linear") -> np.ndarray:
+    """Premultiplied RGBA (H, W, 4) float64 through pixel centres, row 0 at the top.
+
+    Front-to-back and back-to-front are the same integral here; 'mip' takes the maximum.
+    Steps per ray double from ``min_steps`` until no channel moves by more than ``tolerance``.
+    ``shading`` lights the emission by the gradient (not with 'mip', which shows the TF at the
+    maximum); ``filter`` 'linear' (trilinear) or 'cubic' (prefiltered tricubic B-spline).
+    """
+    if shading is not None and shading.active and compositing == "mip":
+        raise SettingsError("shading does not apply to mip compositing (it shows the maximum only)")
+    width, height = size
+    origin, direction, t0, t1, hit = _rays(volume, camera, size)
+    field = make_field(volume, filter)
     unit = tf.resolve_unit(volume.default_unit)
     out = np.zeros((width * height, 4))
     if hit.any():
+        shade = shading if shading is not None and shading.active else None
         args = (field, tf, unit, origin[hit], direction[hit], t0[hit], t1[hit])
         steps = min_steps
-        image = _integrate(*args, steps, compositing)
+        image = _integrate(*args, steps, compositing, shade)
         while steps < max_steps:
             steps *= 2
-            finer = _integrate(*args, steps, compositing)
+            finer = _integrate(*args, steps, compositing, shade)
             change = np.abs(finer - image).max()
             image = finer
             if change < tolerance:
@@ -110,3 +208,129 @@ def render_reference(volume: Volume, tf: TransferFunction, camera: Camera, size:
                           stacklevel=2)
         out[hit] = image
     return out.reshape(height, width, 4)
+
+
+def preintegrated_segments(tf: TransferFunction, unit: float, sf: np.ndarray, sb: np.ndarray,
+                           length: np.ndarray, substeps: int = PREINT_SUBSTEPS) -> np.ndarray:
+    """Premultiplied RGBA (..., 4) of segments of ``length`` over which s runs linearly from
+    ``sf`` to ``sb``, by midpoint sub-steps of the continuous TF with exact attenuation."""
+    colour = np.zeros(np.shape(sf) + (3,))
+    transmittance = np.ones(np.shape(sf))
+    h = length / substeps
+    for i in range(substeps):
+        e = tf.emission_extinction(sf + (sb - sf) * (i + 0.5) / substeps, unit)
+        a = -np.expm1(-e[..., 3] * h)
+        colour += (transmittance * a)[..., None] * e[..., :3]
+        transmittance = transmittance * (1.0 - a)
+    return np.concatenate([colour, (1.0 - transmittance)[..., None]], axis=-1)
+
+
+def _scaled_opacity(c: np.ndarray, factor: np.ndarray) -> np.ndarray:
+    """The segment with its optical depth times ``factor`` (colour keeps its alpha ratio)."""
+    alpha = np.minimum(c[..., 3], MAX_ALPHA)
+    scaled = -np.expm1(factor * np.log1p(-alpha))
+    ratio = np.where(alpha > 1e-12, scaled / np.maximum(alpha, 1e-300), factor)
+    return np.concatenate([c[..., :3] * ratio[..., None], scaled[..., None]], axis=-1)
+
+
+def render_segments(volume: Volume, tf: TransferFunction, camera: Camera, size: tuple[int, int],
+                    samples: int, classification: str = "preint", shading: Shading | None = None,
+                    filter: str = "linear", preint_at: str = SHADED_PREINT_AT) -> np.ndarray:
+    """The shader's discretisation in float64: premultiplied RGBA (H, W, 4), front to back, one
+    ray per pixel centre, no jitter or early termination, step d = diagonal / samples.
+
+    'post' classifies the front sample of each segment; 'preint' integrates the continuous TF
+    exactly over s linear from s_f to s_b. With ``shading`` post shades at the front sample,
+    preint with the shading of both ends averaged (``preint_at`` 'mid': at the midpoint, the
+    alternative the module docstring measures).
+    """
+    if classification not in ("post", "preint"):
+        raise SettingsError(f"classification must be post or preint here; got {classification!r}")
+    if not (isinstance(samples, int) and samples >= 1):
+        raise SettingsError(f"samples must be a positive integer, got {samples!r}")
+    width, height = size
+    origin, direction, t0, t1, hit = _rays(volume, camera, size)
+    field = make_field(volume, filter)
+    unit = tf.resolve_unit(volume.default_unit)
+    d = volume.diagonal / samples
+    shade = shading if shading is not None and shading.active else None
+    out = np.zeros((width * height, 4))
+    o, r, ta, tb = origin[hit], direction[hit], t0[hit], t1[hit]
+    segments = int(np.ceil((tb - ta).max() / d)) if hit.any() else 0
+    acc = np.zeros((o.shape[0], 4))
+    block = 32
+    for start in range(0, segments, block):
+        k = np.arange(start, min(start + block, segments) + 1)
+        t = np.minimum(ta[:, None] + d * k[None, :], tb[:, None])  # boundaries, clipped at t1
+        points = o[:, None, :] + r[:, None, :] * t[..., None]
+        s = field(points)
+        length = t[:, 1:] - t[:, :-1]
+        if classification == "post":
+            emission, tau = _shaded_samples(field, tf, unit, points[:, :-1], r[:, None, :], shade)
+            alpha = -np.expm1(-tau * length)
+            c = np.concatenate([emission * alpha[..., None], alpha[..., None]], axis=-1)
+        else:
+            c = preintegrated_segments(tf, unit, s[:, :-1], s[:, 1:], length)
+            if shade is not None:
+                if preint_at == "mid":
+                    mid = 0.5 * (points[:, :-1] + points[:, 1:])
+                    scale, offset, factor = shade.affine(field.gradient(mid), r[:, None, :], mid)
+                else:
+                    ends = shade.affine(field.gradient(points), r[:, None, :], points)
+                    scale, offset, factor = (0.5 * (v[:, :-1] + v[:, 1:]) for v in ends)
+                c = _scaled_opacity(c, factor)
+                c = np.concatenate([c[..., :3] * scale + c[..., 3:] * offset, c[..., 3:]], axis=-1)
+        for j in range(c.shape[1]):
+            acc += (1.0 - acc[:, 3:]) * c[:, j]
+    out[hit] = acc
+    return out.reshape(height, width, 4)
+
+
+def render_isosurface(volume: Volume, camera: Camera, size: tuple[int, int], iso: float,
+                      color: tuple[float, float, float] = (1.0, 1.0, 1.0),
+                      shading: Shading | None = None, filter: str = "linear") -> tuple[np.ndarray, np.ndarray]:
+    """(premultiplied RGBA (H, W, 4), depth (H, W)) of the surface s = ``iso`` (windowed s in
+    (0, 1)): the first point along each ray where s >= iso (the entry point itself when s is
+    already there), found with steps of half a voxel and refined by bisection to far below a
+    voxel. Its colour is ``color`` lit by ``shading`` (unlit when None), opacity 1. depth is
+    the ray distance from the camera's near plane in box units, +inf where a ray misses."""
+    if not (isinstance(iso, (int, float)) and 0.0 < iso < 1.0):
+        raise SettingsError(f"iso value must lie in (0, 1) (windowed s), got {iso!r}")
+    width, height = size
+    origin, direction, t0, t1, hit = _rays(volume, camera, size)
+    field = make_field(volume, filter)
+    step = ISO_STEP_VOXELS * float(np.min(volume.extent / np.array(volume.dims)))
+    o, r, ta, tb = origin[hit], direction[hit], t0[hit], t1[hit]
+    steps = int(np.ceil((tb - ta).max() / step)) + 1 if hit.any() else 0
+    found = np.zeros(o.shape[0], dtype=bool)
+    lo, hi = ta.copy(), ta.copy()  # s(lo) < iso <= s(hi) once found
+    inside_at_entry = field(o + r * ta[:, None]) >= iso
+    found |= inside_at_entry
+    previous = ta.copy()
+    for j in range(1, steps + 1):
+        t = np.minimum(ta + j * step, tb)
+        new = ~found & (field(o + r * t[:, None]) >= iso)
+        lo = np.where(new, previous, lo)
+        hi = np.where(new, t, hi)
+        found |= new
+        previous = t
+        if found.all():
+            break
+    refine = found & ~inside_at_entry
+    for _ in range(ISO_BISECTIONS):
+        mid = 0.5 * (lo + hi)
+        above = field(o + r * mid[:, None]) >= iso
+        hi = np.where(refine & above, mid, hi)
+        lo = np.where(refine & ~above, mid, lo)
+    depth_hit = np.where(found, hi, np.inf)
+    points = o + r * np.where(found, hi, ta)[:, None]
+    rgb = np.broadcast_to(np.asarray(color, dtype=np.float64), points.shape)
+    if shading is not None and shading.model != "none":
+        scale, offset, _ = shading.affine(field.gradient(points), r, points)
+        rgb = rgb * scale + offset
+    rgba = np.where(found[:, None], np.concatenate([rgb, np.ones((rgb.shape[0], 1))], axis=1), 0.0)
+    image = np.zeros((width * height, 4))
+    depth = np.full(width * height, np.inf)
+    image[hit] = rgba
+    depth[hit] = depth_hit
+    return image.reshape(height, width, 4), depth.reshape(height, width)
