@@ -187,7 +187,7 @@ class Shading:
 
     def uniforms(self, name: str = "u_lighting") -> dict[str, object]:
         """Values of the GLSL ``Lighting`` struct (addon/shaders/shading.glsl) for a uniform
-        called ``name``: {uniform name: value}, ready for moderngl."""
+        called ``name``: {uniform name: value} as moderngl names them (arrays as lists)."""
         lights = list(self.lights) + [Light(strength=0.0)] * (MAX_LIGHTS - len(self.lights))
         kinds = {"headlight": -1.0, "directional": 0.0, "point": 1.0}
         out: dict[str, object] = {
@@ -196,10 +196,9 @@ class Shading:
             f"{name}.shininess": self.shininess, f"{name}.cool": self.cool, f"{name}.warm": self.warm,
             f"{name}.cool_mix": self.cool_mix, f"{name}.warm_mix": self.warm_mix,
             f"{name}.fade": self.fade, f"{name}.gradient_opacity": self.gradient_opacity,
-            f"{name}.count": len(self.lights)}
-        for i, light in enumerate(lights):
-            out[f"{name}.light[{i}]"] = (*light.vector, kinds[light.kind])
-            out[f"{name}.radiance[{i}]"] = tuple(light.radiance)
+            f"{name}.count": len(self.lights),
+            f"{name}.light": [(*light.vector, kinds[light.kind]) for light in lights],
+            f"{name}.radiance": [tuple(light.radiance) for light in lights]}
         return out
 
 

@@ -15,11 +15,15 @@ post-classification and pre-integration can be measured against the converged in
 any GPU runs them. Shaded pre-integration takes the segment's pre-integrated colour C and
 opacity alpha (exact for s linear between s_f and s_b) and shades them with the affine shading
 averaged over the segment's two ends: C * (scale_f + scale_b) / 2 + alpha (offset_f + offset_b) / 2.
-Measured against the alternative, one gradient at the segment's midpoint (SHADED_PREINT_AT),
-the two differ by under 10 % in error on the sphere and Marschner-Lobb scenes of
-tests/test_reference_shading.py, and the ends need no extra gradient: the shader computes one
-gradient per boundary and reuses it for both segments that share it, as post-classification
-does, while the midpoint costs a second gradient (6 more fetches, 24 for tricubic) per step.
+Measured against the alternative, one gradient at the segment's midpoint (``preint_at="mid"``),
+RMSE against the converged shaded integral, Blinn-Phong with a headlight, 24x24 (scenes of
+tests/scenes.py): sphere-sharp-ortho ends / mid 5.80e-3 / 5.84e-3 at 32 samples, 1.22e-3 /
+1.25e-3 at 64 (post: 8.5e-2, 8.0e-2); ml-smooth-perspective 2.23e-2 / 1.86e-2 at 32, 1.12e-2 /
+1.06e-2 at 64, 3.47e-3 / 3.52e-3 at 128 (post: 2.35e-2, 1.22e-2, 4.56e-3). The midpoint
+only wins at coarse steps on a smooth TF, where post does as well; the ends need no extra
+gradient: the shader computes one gradient per boundary and reuses it for the two segments
+that share it, as post-classification does, while the midpoint costs a second gradient per
+step (6 more fetches, 24 for tricubic).
 
 :func:`render_isosurface`: the first point where s reaches an iso value along each ray, found
 between two samples and refined by bisection, shaded with the gradient there.
@@ -39,8 +43,6 @@ from .tricubic import bspline_coefficients, tricubic
 from .volume import Volume
 
 FILTERS = ("linear", "cubic")
-# measured choice of where shaded pre-integration takes its gradient (see the module docstring)
-SHADED_PREINT_AT = "ends"
 PREINT_SUBSTEPS = 64  # midpoint sub-steps of one pre-integrated segment (s linear inside it)
 ISO_STEP_VOXELS = 0.5  # iso-surface search step, in voxels of the finest axis
 ISO_BISECTIONS = 30
@@ -235,7 +237,7 @@ def _scaled_opacity(c: np.ndarray, factor: np.ndarray) -> np.ndarray:
 
 def render_segments(volume: Volume, tf: TransferFunction, camera: Camera, size: tuple[int, int],
                     samples: int, classification: str = "preint", shading: Shading | None = None,
-                    filter: str = "linear", preint_at: str = SHADED_PREINT_AT) -> np.ndarray:
+                    filter: str = "linear", preint_at: str = "ends") -> np.ndarray:
     """The shader's discretisation in float64: premultiplied RGBA (H, W, 4), front to back, one
     ray per pixel centre, no jitter or early termination, step d = diagonal / samples.
 

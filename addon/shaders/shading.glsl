@@ -1,0 +1,83 @@
+// Gradient lighting: functions only, to be included. core/lighting.py holds the same maths in
+// float64 with the formulas; its Shading.uniforms() gives the values of a Lighting uniform.
+// The includer defines, before this file:
+//   float scalar(vec3 p)   the windowed s in [0, 1] at box-space point p
+// Everything is in box space; gradients are of s per box unit.
+
+#define MAX_LIGHTS 4  // core.lighting.MAX_LIGHTS
+
+struct Lighting {
+    int model;                  // 0 none, 1 Blinn-Phong, 2 Gooch (core.lighting.MODELS)
+    float ambient;
+    float diffuse;
+    float specular;
+    float shininess;
+    vec3 cool;
+    vec3 warm;
+    float cool_mix;
+    float warm_mix;
+    float fade;                 // |grad s| above which shading applies in full (> 0)
+    float gradient_opacity;     // how much low gradients lower tau (0: off)
+    int count;
+    vec4 light[MAX_LIGHTS];     // xyz: direction travelled (w = 0) or position (w = 1); w = -1: headlight
+    vec3 radiance[MAX_LIGHTS];  // colour * strength
+};
+
+// shaded emission = L * scale + offset, shaded tau = tau * factor
+struct Shade { vec3 scale; vec3 offset; float factor; };
+
+vec3 safe_unit(vec3 v) { return v / max(length(v), 1e-30); }
+
+// Central differences of one voxel per axis (voxel = extent / texture size: anisotropic
+// spacing is in the step), per box unit.
+vec3 central_gradient(vec3 p, vec3 voxel) {
+    vec3 dx = vec3(voxel.x, 0.0, 0.0), dy = vec3(0.0, voxel.y, 0.0), dz = vec3(0.0, 0.0, voxel.z);
+    return vec3(scalar(p + dx) - scalar(p - dx), scalar(p + dy) - scalar(p - dy),
+                scalar(p + dz) - scalar(p - dz)) / (2.0 * voxel);
+}
+
+// Shading fades into the plain emission where the gradient (and so the normal) vanishes.
+float shading_fade(Lighting l, float magnitude) { return smoothstep(0.0, l.fade, magnitude); }
+
+Shade shade(Lighting l, vec3 gradient, vec3 ray_dir, vec3 p) {
+    float m = length(gradient);
+    float w = shading_fade(l, m);
+    Shade s = Shade(vec3(1.0), vec3(0.0), 1.0 - l.gradient_opacity * (1.0 - w));
+    if (l.model == 0) return s;
+    vec3 v = -ray_dir;
+    vec3 n = -gradient / max(m, 1e-30);
+    if (dot(n, v) < 0.0) n = -n;  // two-sided: the normal faces the viewer
+    vec3 scale = vec3(l.ambient), offset = vec3(0.0);
+    for (int i = 0; i < l.count; ++i) {
+        vec4 light = l.light[i];
+        vec3 towards = light.w < 0.0 ? v : (light.w == 0.0 ? -safe_unit(light.xyz) : safe_unit(light.xyz - p));
+        vec3 c = l.radiance[i];
+        float nl = dot(n, towards);
+        if (l.model == 1) {
+            scale += l.diffuse * max(nl, 0.0) * c;
+        } else {
+            float t = 0.5 * (1.0 + nl);
+            scale += l.diffuse * c * mix(l.cool_mix, l.warm_mix, t);
+            offset += l.diffuse * c * mix(l.cool, l.warm, t);
+        }
+        float glint = nl > 0.0 ? pow(max(dot(n, safe_unit(towards + v)), 0.0), l.shininess) : 0.0;
+        offset += l.specular * glint * c;
+    }
+    s.scale = mix(vec3(1.0), scale, w);
+    s.offset = w * offset;
+    return s;
+}
+
+// The shading of a pre-integrated segment: the mean of its two ends' (core/reference.py).
+Shade mean_shade(Shade a, Shade b) {
+    return Shade(0.5 * (a.scale + b.scale), 0.5 * (a.offset + b.offset), 0.5 * (a.factor + b.factor));
+}
+
+// A premultiplied segment (colour, opacity) shaded: optical depth times factor, then affine.
+vec4 shade_segment(vec4 c, Shade s) {
+    if (s.factor != 1.0) {
+        float a = 1.0 - pow(max(1.0 - c.a, 0.0), s.factor);
+        c = vec4(c.a > 1e-7 ? c.rgb * (a / c.a) : c.rgb * s.factor, a);
+    }
+    return vec4(c.rgb * s.scale + c.a * s.offset, c.a);
+}
