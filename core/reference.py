@@ -14,16 +14,16 @@ each pixel centre, segment boundaries b_0 = t0, b_j = t0 + j d, b_n = t1), so th
 post-classification and pre-integration can be measured against the converged integral before
 any GPU runs them. Shaded pre-integration takes the segment's pre-integrated colour C and
 opacity alpha (exact for s linear between s_f and s_b) and shades them with the affine shading
-averaged over the segment's two ends: C * (scale_f + scale_b) / 2 + alpha (offset_f + offset_b) / 2.
-Measured against the alternative, one gradient at the segment's midpoint (``preint_at="mid"``),
-RMSE against the converged shaded integral, Blinn-Phong with a headlight, 24x24 (scenes of
-tests/scenes.py): sphere-sharp-ortho ends / mid 5.80e-3 / 5.84e-3 at 32 samples, 1.22e-3 /
-1.25e-3 at 64 (post: 8.5e-2, 8.0e-2); ml-smooth-perspective 2.23e-2 / 1.86e-2 at 32, 1.12e-2 /
-1.06e-2 at 64, 3.47e-3 / 3.52e-3 at 128 (post: 2.35e-2, 1.22e-2, 4.56e-3). The midpoint
-only wins at coarse steps on a smooth TF, where post does as well; the ends need no extra
-gradient: the shader computes one gradient per boundary and reuses it for the two segments
-that share it, as post-classification does, while the midpoint costs a second gradient per
-step (6 more fetches, 24 for tricubic).
+at the segment's midpoint: C * scale + alpha * offset (optical depth times the opacity factor).
+Measured against the alternative, the shading of the two ends averaged (``preint_at="ends"``),
+as RMSE against the converged shaded integral, Blinn-Phong with a headlight, 24x24, the scenes
+of tests/scenes.py: sphere-sharp-ortho mid / ends 5.84e-3 / 5.80e-3 at 32 samples, 1.25e-3 /
+1.22e-3 at 64 (post: 8.5e-2, 8.0e-2); ml-smooth-perspective 1.86e-2 / 2.23e-2 at 32, 1.06e-2 /
+1.12e-2 at 64, 3.52e-3 / 3.47e-3 at 128 (post: 2.35e-2, 1.22e-2, 4.56e-3). The midpoint is as
+good on the sharp shell and up to 17 % better where the gradient turns within a step, and it
+costs the same: one gradient per step (6 fetches, 24 for tricubic) either way, at the
+midpoints instead of at the boundaries. Pre-integration keeps its advantage shaded: 15x lower
+error than post at 32 samples on the sharp shell (tests/test_reference_shading.py).
 
 :func:`render_isosurface`: the first point where s reaches an iso value along each ray, found
 between two samples and refined by bisection, shaded with the gradient there.
@@ -237,13 +237,13 @@ def _scaled_opacity(c: np.ndarray, factor: np.ndarray) -> np.ndarray:
 
 def render_segments(volume: Volume, tf: TransferFunction, camera: Camera, size: tuple[int, int],
                     samples: int, classification: str = "preint", shading: Shading | None = None,
-                    filter: str = "linear", preint_at: str = "ends") -> np.ndarray:
+                    filter: str = "linear", preint_at: str = "mid") -> np.ndarray:
     """The shader's discretisation in float64: premultiplied RGBA (H, W, 4), front to back, one
     ray per pixel centre, no jitter or early termination, step d = diagonal / samples.
 
     'post' classifies the front sample of each segment; 'preint' integrates the continuous TF
     exactly over s linear from s_f to s_b. With ``shading`` post shades at the front sample,
-    preint with the shading of both ends averaged (``preint_at`` 'mid': at the midpoint, the
+    preint at the segment's midpoint (``preint_at`` 'ends': the two ends' shading averaged, the
     alternative the module docstring measures).
     """
     if classification not in ("post", "preint"):
@@ -274,12 +274,12 @@ def render_segments(volume: Volume, tf: TransferFunction, camera: Camera, size: 
         else:
             c = preintegrated_segments(tf, unit, s[:, :-1], s[:, 1:], length)
             if shade is not None:
-                if preint_at == "mid":
-                    mid = 0.5 * (points[:, :-1] + points[:, 1:])
-                    scale, offset, factor = shade.affine(field.gradient(mid), r[:, None, :], mid)
-                else:
+                if preint_at == "ends":
                     ends = shade.affine(field.gradient(points), r[:, None, :], points)
                     scale, offset, factor = (0.5 * (v[:, :-1] + v[:, 1:]) for v in ends)
+                else:
+                    mid = 0.5 * (points[:, :-1] + points[:, 1:])
+                    scale, offset, factor = shade.affine(field.gradient(mid), r[:, None, :], mid)
                 c = _scaled_opacity(c, factor)
                 c = np.concatenate([c[..., :3] * scale + c[..., 3:] * offset, c[..., 3:]], axis=-1)
         for j in range(c.shape[1]):

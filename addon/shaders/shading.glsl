@@ -68,12 +68,9 @@ Shade shade(Lighting l, vec3 gradient, vec3 ray_dir, vec3 p) {
     return s;
 }
 
-// The shading of a pre-integrated segment: the mean of its two ends' (core/reference.py).
-Shade mean_shade(Shade a, Shade b) {
-    return Shade(0.5 * (a.scale + b.scale), 0.5 * (a.offset + b.offset), 0.5 * (a.factor + b.factor));
-}
-
 // A premultiplied segment (colour, opacity) shaded: optical depth times factor, then affine.
+// Post-classification passes the Shade of the front sample, pre-integration that of the
+// segment's midpoint (core/reference.py says why).
 vec4 shade_segment(vec4 c, Shade s) {
     if (s.factor != 1.0) {
         float a = 1.0 - pow(max(1.0 - c.a, 0.0), s.factor);
