@@ -100,7 +100,7 @@ class TricubicField:
     """s(p) from the prefiltered tricubic B-spline (core/tricubic.py), clamp to edge, window."""
 
     def __init__(self, volume: Volume) -> None:
-        self.coefficients = bspline_coefficients(volume.data)
+        self.coefficients = bspline_coefficients(volume.data, volume.name)
         self.shape = np.array(volume.dims)
         self.extent = volume.extent
         self.window = volume.stored_window

@@ -21,6 +21,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from .limits import check_claim
+
 POLE = np.sqrt(3.0) - 2.0
 GAIN = 6.0  # (1 - z)(1 - 1 / z) for the cubic B-spline
 _TERMS = 40  # |z|^40 ~ 1e-23: the causal start sum is exact in float64 beyond this
@@ -40,9 +42,12 @@ def bspline_derivative_weights(f: np.ndarray) -> np.ndarray:
     return np.stack([-(1.0 - f) ** 2, 3 * f ** 2 - 4 * f, -3 * f ** 2 + 2 * f + 1, f ** 2], axis=-1) / 2.0
 
 
-def bspline_coefficients(data: np.ndarray) -> np.ndarray:
+def bspline_coefficients(data: np.ndarray, source: object = "volume") -> np.ndarray:
     """Float64 coefficients c, same shape as ``data``, whose cubic B-spline interpolates the
-    samples (half-sample symmetric boundary): sum_k c[k] B(i - k) = data[i] along every axis."""
+    samples (half-sample symmetric boundary): sum_k c[k] B(i - k) = data[i] along every axis.
+    Claims its float64 working copies from the memory budget (VolumeFormatError naming
+    ``source`` beyond it); upload ``c.astype(np.float32)``."""
+    check_claim(source, 3 * 8 * int(np.size(data)), "tricubic coefficients")  # c, y and one pass
     c = np.array(data, dtype=np.float64)
     for axis in range(c.ndim):
         c = np.moveaxis(_prefilter_first_axis(np.moveaxis(c, axis, 0)), 0, axis)

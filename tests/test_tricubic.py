@@ -3,8 +3,11 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from core.builtin import marschner_lobb
+from core.errors import VolumeFormatError
+from core.limits import memory_budget_of
 from core.reference import TricubicField, TrilinearField, make_field
 from core.tricubic import bspline_coefficients, bspline_weights, tricubic
 from core.volume import Volume
@@ -86,3 +89,9 @@ def test_gradient_is_zero_where_the_window_clamps():
     field = TricubicField(volume)
     inside, outside = np.array([[0.5, 0.5, 0.5]]), np.array([[0.9, 0.5, 0.5]])
     assert field.gradient(inside)[0, 0] > 0 and np.all(field.gradient(outside) == 0.0)
+
+
+def test_coefficients_claim_their_memory():
+    volume = Volume(np.zeros((16, 16, 16), np.float32), name="big.raw")
+    with memory_budget_of(10_000), pytest.raises(VolumeFormatError, match="big.raw"):
+        TricubicField(volume)
