@@ -19,7 +19,9 @@ C * scale + alpha * offset, exact when scale and offset are constant over the se
   light), each with a share of the emission (Gooch et al. 1998: k = tone + mix L):
   scale = ambient + diffuse sum_l c_l mix(cool_mix, warm_mix, t_l),
   offset = diffuse sum_l c_l mix(cool, warm, t_l) + the Blinn-Phong specular.
-* The fade: w = smoothstep(0, fade, |grad s|) blends the shaded result into the unshaded one,
+* The fade: w = smoothstep(0, fade, |grad s| h) blends the shaded result into the unshaded one
+  (h: the finest axis's voxel in box units, so ``fade`` is a change of s per voxel and means
+  the same at every resolution: noise of a level or two stays unshaded at 128^3 and 1024^3),
   scale -> mix(1, scale, w), offset -> w offset, so homogeneous regions (no gradient, no normal)
   keep their plain emission: no NaN, no black speckle from a noise-driven normal.
 * Gradient-magnitude opacity (off unless gradient_opacity > 0): tau -> tau mix(1, w, k), which
@@ -102,8 +104,8 @@ class Light:
 class Shading:
     """How emission is lit by the gradient (see the module docstring for the formulas).
 
-    ``fade``: the gradient magnitude (s per box unit) above which shading applies in full;
-    below it the shading fades into the plain emission. ``gradient_opacity`` in [0, 1]: how
+    ``fade``: the change of s per voxel (of the finest axis) above which shading applies in
+    full, 0.02 = 5 levels of 8-bit data; below it the shading fades into the plain emission. ``gradient_opacity`` in [0, 1]: how
     much low gradients also lower the extinction (0: off).
     """
 
@@ -116,7 +118,7 @@ class Shading:
     warm: tuple[float, float, float] = (0.4, 0.4, 0.0)
     cool_mix: float = 0.2
     warm_mix: float = 0.6
-    fade: float = 0.5
+    fade: float = 0.02
     gradient_opacity: float = 0.0
     lights: tuple[Light, ...] = field(default_factory=lambda: (Light(),))
 
@@ -127,7 +129,7 @@ class Shading:
             _check_number(getattr(self, name), name, 0.0)
         _check_number(self.shininess, "shininess", 1.0)
         if not (isinstance(self.fade, (int, float)) and np.isfinite(self.fade) and self.fade > 0):
-            raise SettingsError(f"shading fade must be a positive gradient magnitude, got {self.fade!r}")
+            raise SettingsError(f"shading fade must be a positive change of s per voxel, got {self.fade!r}")
         if not (isinstance(self.gradient_opacity, (int, float)) and 0.0 <= self.gradient_opacity <= 1.0):
             raise SettingsError(f"gradient_opacity must lie in [0, 1], got {self.gradient_opacity!r}")
         object.__setattr__(self, "cool", _triple(self.cool, "cool"))
@@ -144,21 +146,22 @@ class Shading:
         """Whether the image differs from unshaded emission-absorption at all."""
         return self.model != "none" or self.gradient_opacity > 0
 
-    def fade_weight(self, magnitude: np.ndarray) -> np.ndarray:
-        """w = smoothstep(0, fade, |grad s|)."""
-        x = np.clip(np.asarray(magnitude, dtype=np.float64) / self.fade, 0.0, 1.0)
+    def fade_weight(self, magnitude: np.ndarray, voxel: float) -> np.ndarray:
+        """w = smoothstep(0, fade, |grad s| voxel) for |grad s| per box unit, voxel in box units."""
+        x = np.clip(np.asarray(magnitude, dtype=np.float64) * voxel / self.fade, 0.0, 1.0)
         return x * x * (3.0 - 2.0 * x)
 
-    def affine(self, gradient: np.ndarray, ray_direction: np.ndarray,
-               points: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def affine(self, gradient: np.ndarray, ray_direction: np.ndarray, points: np.ndarray,
+               voxel: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(scale (..., 3), offset (..., 3), extinction factor (...)) at points (..., 3) with
-        gradients (..., 3) of s per box unit, seen along unit ray directions (..., 3):
+        gradients (..., 3) of s per box unit, seen along unit ray directions (..., 3), for a
+        volume whose finest voxel is ``voxel`` box units:
         shaded emission = L * scale + offset, shaded tau = tau * factor. Finite everywhere."""
         gradient = np.asarray(gradient, dtype=np.float64)
         points = np.asarray(points, dtype=np.float64)
         ray_direction = np.broadcast_to(np.asarray(ray_direction, dtype=np.float64), points.shape)
         magnitude = np.linalg.norm(gradient, axis=-1)
-        w = self.fade_weight(magnitude)
+        w = self.fade_weight(magnitude, voxel)
         factor = 1.0 - self.gradient_opacity * (1.0 - w)
         scale = np.ones(points.shape)
         offset = np.zeros(points.shape)
@@ -185,9 +188,10 @@ class Shading:
         w3 = w[..., None]
         return 1.0 + w3 * (scale - 1.0), w3 * offset, factor
 
-    def uniforms(self, name: str = "u_lighting") -> dict[str, object]:
+    def uniforms(self, voxel: float, name: str = "u_lighting") -> dict[str, object]:
         """Values of the GLSL ``Lighting`` struct (addon/shaders/shading.glsl) for a uniform
-        called ``name``: {uniform name: value} as moderngl names them (arrays as lists)."""
+        called ``name`` and a volume whose finest voxel is ``voxel`` box units: {uniform name:
+        value} as moderngl names them (arrays as lists). The shader's fade is per box unit."""
         lights = list(self.lights) + [Light(strength=0.0)] * (MAX_LIGHTS - len(self.lights))
         kinds = {"headlight": -1.0, "directional": 0.0, "point": 1.0}
         out: dict[str, object] = {
@@ -195,7 +199,7 @@ class Shading:
             f"{name}.diffuse": self.diffuse, f"{name}.specular": self.specular,
             f"{name}.shininess": self.shininess, f"{name}.cool": self.cool, f"{name}.warm": self.warm,
             f"{name}.cool_mix": self.cool_mix, f"{name}.warm_mix": self.warm_mix,
-            f"{name}.fade": self.fade, f"{name}.gradient_opacity": self.gradient_opacity,
+            f"{name}.fade": self.fade / voxel, f"{name}.gradient_opacity": self.gradient_opacity,
             f"{name}.count": len(self.lights),
             f"{name}.light": [(*light.vector, kinds[light.kind]) for light in lights],
             f"{name}.radiance": [tuple(light.radiance) for light in lights]}

@@ -18,8 +18,8 @@ at the segment's midpoint: C * scale + alpha * offset (optical depth times the o
 Measured against the alternative, the shading of the two ends averaged (``preint_at="ends"``),
 as RMSE against the converged shaded integral, Blinn-Phong with a headlight, 24x24, the scenes
 of tests/scenes.py: sphere-sharp-ortho mid / ends 5.84e-3 / 5.80e-3 at 32 samples, 1.25e-3 /
-1.22e-3 at 64 (post: 8.5e-2, 8.0e-2); ml-smooth-perspective 1.86e-2 / 2.23e-2 at 32, 1.06e-2 /
-1.12e-2 at 64, 3.52e-3 / 3.47e-3 at 128 (post: 2.35e-2, 1.22e-2, 4.56e-3). The midpoint is as
+1.22e-3 at 64 (post: 8.5e-2, 8.0e-2); ml-smooth-perspective 1.86e-2 / 2.22e-2 at 32, 1.04e-2 /
+1.11e-2 at 64, 3.35e-3 / 3.30e-3 at 128 (post: 2.35e-2, 1.22e-2, 4.59e-3). The midpoint is as
 good on the sharp shell and up to 17 % better where the gradient turns within a step, and it
 costs the same: one gradient per step (6 fetches, 24 for tricubic) either way, at the
 midpoints instead of at the boundaries. Pre-integration keeps its advantage shaded: 15x lower
@@ -86,6 +86,11 @@ class TrilinearField:
         """One voxel per axis in box units: the central-difference step."""
         return self.extent / self.shape
 
+    @property
+    def finest_voxel(self) -> float:
+        """The shading fade's unit (core/lighting.py)."""
+        return float(self.voxel.min())
+
     def gradient(self, p: np.ndarray) -> np.ndarray:
         """grad s (..., 3) per box unit: central differences of one voxel per axis."""
         out = np.empty(p.shape)
@@ -104,6 +109,10 @@ class TricubicField:
         self.shape = np.array(volume.dims)
         self.extent = volume.extent
         self.window = volume.stored_window
+
+    @property
+    def finest_voxel(self) -> float:
+        return float((self.extent / self.shape).min())
 
     def _index(self, p: np.ndarray) -> np.ndarray:
         return p / self.extent * self.shape - 0.5
@@ -131,7 +140,7 @@ def _shaded_samples(field, tf, unit, points, direction, shading):
     e = tf.emission_extinction(field(points), unit)
     if shading is None or not shading.active:
         return e[..., :3], e[..., 3]
-    scale, offset, factor = shading.affine(field.gradient(points), direction, points)
+    scale, offset, factor = shading.affine(field.gradient(points), direction, points, field.finest_voxel)
     return e[..., :3] * scale + offset, e[..., 3] * factor
 
 
@@ -275,11 +284,11 @@ def render_segments(volume: Volume, tf: TransferFunction, camera: Camera, size: 
             c = preintegrated_segments(tf, unit, s[:, :-1], s[:, 1:], length)
             if shade is not None:
                 if preint_at == "ends":
-                    ends = shade.affine(field.gradient(points), r[:, None, :], points)
+                    ends = shade.affine(field.gradient(points), r[:, None, :], points, field.finest_voxel)
                     scale, offset, factor = (0.5 * (v[:, :-1] + v[:, 1:]) for v in ends)
                 else:
                     mid = 0.5 * (points[:, :-1] + points[:, 1:])
-                    scale, offset, factor = shade.affine(field.gradient(mid), r[:, None, :], mid)
+                    scale, offset, factor = shade.affine(field.gradient(mid), r[:, None, :], mid, field.finest_voxel)
                 c = _scaled_opacity(c, factor)
                 c = np.concatenate([c[..., :3] * scale + c[..., 3:] * offset, c[..., 3:]], axis=-1)
         for j in range(c.shape[1]):
@@ -328,7 +337,7 @@ def render_isosurface(volume: Volume, camera: Camera, size: tuple[int, int], iso
     points = o + r * np.where(found, hi, ta)[:, None]
     rgb = np.broadcast_to(np.asarray(color, dtype=np.float64), points.shape)
     if shading is not None and shading.model != "none":
-        scale, offset, _ = shading.affine(field.gradient(points), r, points)
+        scale, offset, _ = shading.affine(field.gradient(points), r, points, field.finest_voxel)
         rgb = rgb * scale + offset
     rgba = np.where(found[:, None], np.concatenate([rgb, np.ones((rgb.shape[0], 1))], axis=1), 0.0)
     image = np.zeros((width * height, 4))

@@ -111,12 +111,13 @@ def test_shading_piece_matches_lighting_and_reference(ctx):
     field = TrilinearField(volume)
     gradient = field.gradient(points)
     for model in ("phong", "gooch"):
-        shading = Shading(model=model, lights=lights, fade=0.3, gradient_opacity=0.5)
+        shading = Shading(model=model, lights=lights, fade=0.1, gradient_opacity=0.5)
+        voxel = field.finest_voxel
         first, second, third = run(ctx, HEADER + piece("shading") + SHADING_MAIN, data, points,
-                                   {**uniforms, **shading.uniforms()}, outputs=(0, 1, 2))
+                                   {**uniforms, **shading.uniforms(voxel)}, outputs=(0, 1, 2))
         np.testing.assert_allclose(first[:, 3], field(points), atol=1e-5)
         np.testing.assert_allclose(first[:, :3], gradient, atol=2e-3 * np.abs(gradient).max())
-        scale, offset, factor = shading.affine(first[:, :3], ray, points)  # same gradient: the maths alone
+        scale, offset, factor = shading.affine(first[:, :3], ray, points, voxel)  # same gradient: the maths
         np.testing.assert_allclose(second[:, :3], scale, atol=1e-4)
         np.testing.assert_allclose(second[:, 3], factor, atol=1e-5)
         np.testing.assert_allclose(third[:, :3], offset, atol=1e-4)
@@ -129,7 +130,7 @@ def test_shading_piece_is_finite_without_a_gradient(ctx):
     shading = Shading(model="phong", gradient_opacity=1.0)
     first, second, third = run(ctx, HEADER + piece("shading") + SHADING_MAIN, data, points,
                                {"u_extent": (1.0, 1.0, 1.0), "u_window": (0.0, 1.0), "u_ray": (0.0, 0.0, -1.0),
-                                **shading.uniforms()}, outputs=(0, 1, 2))
+                                **shading.uniforms(0.25)}, outputs=(0, 1, 2))
     assert np.isfinite(np.concatenate([first, second, third])).all()
     np.testing.assert_array_equal(second[:, :3], 1.0)  # plain emission where there is no normal
     np.testing.assert_array_equal(third[:, :3], 0.0)

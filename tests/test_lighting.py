@@ -11,6 +11,7 @@ from core.errors import SettingsError
 from core.lighting import MAX_LIGHTS, Light, Shading, lights_from_dict, load_lights
 
 DOWN = np.array([0.0, 0.0, -1.0])  # a ray looking down -z
+VOXEL = 0.01  # box units: a 100-voxel volume
 
 
 def normals_at(angles: np.ndarray) -> np.ndarray:
@@ -21,7 +22,7 @@ def normals_at(angles: np.ndarray) -> np.ndarray:
 def test_headlight_diffuse_is_lamberts_cosine():
     angles = np.linspace(0.0, 1.4, 9)
     shading = Shading(model="phong", ambient=0.0, diffuse=1.0, specular=0.0)
-    scale, offset, factor = shading.affine(normals_at(angles), DOWN, np.zeros((9, 3)))
+    scale, offset, factor = shading.affine(normals_at(angles), DOWN, np.zeros((9, 3)), VOXEL)
     np.testing.assert_allclose(scale, np.cos(angles)[:, None].repeat(3, axis=1), atol=1e-12)
     np.testing.assert_array_equal(offset, 0.0)
     np.testing.assert_array_equal(factor, 1.0)
@@ -29,15 +30,15 @@ def test_headlight_diffuse_is_lamberts_cosine():
 
 def test_lighting_is_two_sided():
     shading = Shading(model="phong")
-    front = shading.affine(normals_at(np.array([0.3])), DOWN, np.zeros((1, 3)))
-    back = shading.affine(-normals_at(np.array([0.3])), DOWN, np.zeros((1, 3)))
+    front = shading.affine(normals_at(np.array([0.3])), DOWN, np.zeros((1, 3)), VOXEL)
+    back = shading.affine(-normals_at(np.array([0.3])), DOWN, np.zeros((1, 3)), VOXEL)
     for a, b in zip(front, back, strict=True):
         np.testing.assert_allclose(a, b)
 
 
 def test_specular_peaks_on_the_mirror_direction():
     shading = Shading(model="phong", specular=1.0, shininess=50.0)
-    _, offset, _ = shading.affine(normals_at(np.array([0.0, 0.3])), DOWN, np.zeros((2, 3)))
+    _, offset, _ = shading.affine(normals_at(np.array([0.0, 0.3])), DOWN, np.zeros((2, 3)), VOXEL)
     assert offset[0, 0] == pytest.approx(1.0) and offset[1, 0] < 0.5
 
 
@@ -46,7 +47,7 @@ def test_gooch_is_warm_towards_the_light_and_cool_away():
     shading = Shading(model="gooch", ambient=0.0, specular=0.0, lights=(light,))
     facing = np.array([[-10.0, 0.0, 0.0], [10.0, 0.0, 0.0]])  # outward normals +x, -x
     view = np.array([[-1.0, 0.0, 0.0], [1.0, 0.0, 0.0]])  # each seen from its outside
-    scale, offset, _ = shading.affine(facing, view, np.zeros((2, 3)))
+    scale, offset, _ = shading.affine(facing, view, np.zeros((2, 3)), VOXEL)
     np.testing.assert_allclose(offset[0], 0.8 * np.array(shading.warm))
     np.testing.assert_allclose(offset[1], 0.8 * np.array(shading.cool))
     np.testing.assert_allclose(scale[:, 0], [0.8 * shading.warm_mix, 0.8 * shading.cool_mix])
@@ -56,31 +57,34 @@ def test_point_light_direction_depends_on_the_position():
     shading = Shading(model="phong", ambient=0.0, diffuse=1.0, specular=0.0,
                       lights=(Light("point", (0.0, 0.0, 2.0)),))
     points = np.array([[0.0, 0.0, 1.0], [1.0, 0.0, 1.0]])
-    scale, _, _ = shading.affine(normals_at(np.zeros(2)), DOWN, points)
+    scale, _, _ = shading.affine(normals_at(np.zeros(2)), DOWN, points, VOXEL)
     np.testing.assert_allclose(scale[:, 0], [1.0, 1.0 / np.sqrt(2.0)])
 
 
 def test_no_gradient_gives_plain_emission_and_no_nan():
     for model in ("phong", "gooch"):
         shading = Shading(model=model, gradient_opacity=1.0, lights=(Light(), Light("point", (0, 0, 0))))
-        scale, offset, factor = shading.affine(np.zeros((3, 3)), DOWN, np.zeros((3, 3)))
+        scale, offset, factor = shading.affine(np.zeros((3, 3)), DOWN, np.zeros((3, 3)), VOXEL)
         np.testing.assert_array_equal(scale, 1.0)
         np.testing.assert_array_equal(offset, 0.0)
         np.testing.assert_array_equal(factor, 0.0)
 
 
 def test_the_fade_is_smooth_and_full_beyond_its_threshold():
-    shading = Shading(model="phong", fade=2.0)
-    w = shading.fade_weight(np.array([0.0, 0.5, 1.0, 2.0, 5.0]))
+    shading = Shading(model="phong", ambient=0.0, diffuse=0.5, fade=0.02)  # 2 per box unit here
+    w = shading.fade_weight(np.array([0.0, 0.5, 1.0, 2.0, 5.0]), VOXEL)
     np.testing.assert_allclose(w, [0.0, 0.15625, 0.5, 1.0, 1.0])
     # a small gradient is mostly unshaded, a large one fully shaded
-    small, _, _ = shading.affine(np.array([[0.0, 0.0, -0.2]]), DOWN, np.zeros((1, 3)))
-    big, _, _ = shading.affine(np.array([[0.0, 0.0, -20.0]]), DOWN, np.zeros((1, 3)))
-    assert abs(small[0, 0] - 1.0) < 0.03 and big[0, 0] == pytest.approx(shading.ambient + shading.diffuse)
+    small, _, _ = shading.affine(np.array([[0.0, 0.0, -0.2]]), DOWN, np.zeros((1, 3)), VOXEL)
+    big, _, _ = shading.affine(np.array([[0.0, 0.0, -20.0]]), DOWN, np.zeros((1, 3)), VOXEL)
+    assert 0.95 < small[0, 0] < 1.0 and big[0, 0] == pytest.approx(0.5)
+    # the fade is per voxel: the same gradient at a coarser resolution is shaded more
+    coarse, _, _ = shading.affine(np.array([[0.0, 0.0, -0.2]]), DOWN, np.zeros((1, 3)), 10 * VOXEL)
+    assert coarse[0, 0] < small[0, 0] - 0.05
 
 
 def test_gradient_opacity_is_off_by_default():
-    assert Shading(model="phong").affine(np.zeros((1, 3)), DOWN, np.zeros((1, 3)))[2][0] == 1.0
+    assert Shading(model="phong").affine(np.zeros((1, 3)), DOWN, np.zeros((1, 3)), VOXEL)[2][0] == 1.0
     assert not Shading().active and Shading(gradient_opacity=0.5).active
 
 
@@ -123,7 +127,8 @@ def test_bad_shading_settings_raise(changes):
 
 
 def test_uniforms_fill_the_shader_light_array():
-    values = Shading(model="gooch", lights=(Light(), Light("point", (1, 2, 3), strength=2.0))).uniforms()
+    values = Shading(model="gooch", lights=(Light(), Light("point", (1, 2, 3), strength=2.0))).uniforms(VOXEL)
+    assert values["u_lighting.fade"] == pytest.approx(0.02 / VOXEL)
     assert values["u_lighting.model"] == 2 and values["u_lighting.count"] == 2
     assert len(values["u_lighting.light"]) == MAX_LIGHTS
     assert values["u_lighting.light"][1] == (1.0, 2.0, 3.0, 1.0)
