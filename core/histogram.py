@@ -82,7 +82,10 @@ def sample_values(volume: Volume) -> np.ndarray:
 
 def value_histogram(volume: Volume) -> Histogram:
     """The histogram of :func:`sample_values` (one bin per integer value where that fits)."""
-    values = sample_values(volume)
+    return _histogram(volume, sample_values(volume))
+
+
+def _histogram(volume: Volume, values: np.ndarray) -> Histogram:
     if values.size == 0:
         return Histogram(np.zeros(1, dtype=np.int64), np.array([0.0, 1.0]))
     lo, hi = float(values.min()), float(values.max())
@@ -97,9 +100,9 @@ def value_histogram(volume: Volume) -> Histogram:
 
 def first_look(volume: Volume) -> FirstLook:
     """The window and starting transfer function of the module's heuristic."""
-    histogram = value_histogram(volume)
-    counts, edges = histogram.counts, histogram.edges
     values = sample_values(volume)
+    histogram = _histogram(volume, values)
+    counts, edges = histogram.counts, histogram.edges
     n = counts.size
     peak = int(np.argmax(counts))
     background = None
