@@ -1,34 +1,110 @@
-"""The one cached loader of the GLSL sources in addon/shaders/ (one file per program)."""
+"""The one cached loader of the GLSL sources in addon/shaders/ (one file per program, shared
+pieces pulled in by ``#include "piece.glsl"``).
+
+GLSL 330 has no #include: the loader pastes each piece in place, once per program, between
+``#line N S`` directives, where S numbers the file (0 is the program's own file, pieces count
+up from 1 in the order they are first included). ``ComposedShader.files`` maps those numbers
+back to file names, and :func:`translate_log` turns a compiler's ``S:N`` back into
+``file.glsl:N``.
+"""
 
 from __future__ import annotations
 
+import re
+from dataclasses import dataclass
 from functools import cache
 from pathlib import Path
 
-from .errors import SettingsError
-from .settings import RenderSettings
+from .errors import SettingsError, VolRayError
+from .settings import MAX_RAYS, RenderSettings
 
 SHADER_DIR = Path(__file__).resolve().parent.parent / "addon" / "shaders"
 GLSL_VERSION = "#version 330 core"
 STAGES = ("vertex", "fragment")
+# deeper nesting than this is a cycle the include-once rule did not catch, or a mistake
+MAX_INCLUDE_DEPTH = 8
+_INCLUDE = re.compile(r'^\s*#\s*include\s+"([^"]+)"\s*$')
+# compiler log positions: Mesa "0:12(7):", NVIDIA "0(12) :", AMD / Intel / ANGLE "ERROR: 0:12:"
+_LOG_POSITIONS = (re.compile(r"\b(\d+):(\d+)\((\d+)\)"), re.compile(r"\b(\d+)\((\d+)\)"),
+                  re.compile(r"\b(\d+):(\d+)\b"))
+
+
+@dataclass(frozen=True)
+class ComposedShader:
+    """One stage of one program: the text to compile and the file of each #line source number."""
+
+    text: str
+    files: tuple[str, ...]
 
 
 @cache
-def _read(name: str) -> str:
-    path = SHADER_DIR / f"{name}.glsl"
+def _read(file_name: str) -> str:
+    path = SHADER_DIR / file_name
     if not path.is_file():
-        raise SettingsError(f"no shader program {name!r} in {SHADER_DIR}")
+        raise SettingsError(f"no shader file {file_name!r} in {SHADER_DIR}")
     return path.read_text()
 
 
+def _expand(file_name: str, files: list[str], stack: tuple[str, ...]) -> list[str]:
+    number = files.index(file_name)
+    out = []
+    for line_number, line in enumerate(_read(file_name).splitlines(), start=1):
+        match = _INCLUDE.match(line)
+        if match is None:
+            out.append(line)
+            continue
+        piece = match.group(1)
+        where = f"{file_name}:{line_number}"
+        if piece in stack:
+            raise VolRayError(f"{where}: #include cycle {' -> '.join((*stack, piece))}")
+        if len(stack) >= MAX_INCLUDE_DEPTH:
+            raise VolRayError(f"{where}: #include nested deeper than {MAX_INCLUDE_DEPTH}")
+        if not (SHADER_DIR / piece).is_file():
+            raise VolRayError(f"{where}: #include \"{piece}\": no such file in {SHADER_DIR}")
+        if piece in files:  # include once: a piece two others need is pasted only the first time
+            out.append(f"// {piece} already included")
+            continue
+        files.append(piece)
+        out.append(f"#line 1 {files.index(piece)}")
+        out.extend(_expand(piece, files, (*stack, piece)))
+        out.append(f"#line {line_number + 1} {number}")
+    return out
+
+
 @cache
-def shader_source(name: str, stage: str, defines: tuple[str, ...] = ()) -> str:
-    """The complete source of one stage of program ``name`` with ``defines`` switched on."""
+def compose(name: str, stage: str, defines: tuple[str, ...] = ()) -> ComposedShader:
+    """One stage of program ``name`` (addon/shaders/NAME.glsl) with ``defines`` switched on and
+    its #includes resolved."""
     if stage not in STAGES:
         raise SettingsError(f"shader stage must be one of {STAGES}, got {stage!r}")
-    header = [GLSL_VERSION, f"#define {stage.upper()}_SHADER"] + [f"#define {d}" for d in defines]
-    # '#line 1' keeps compiler messages on the file's own line numbers
-    return "\n".join(header) + "\n#line 1\n" + _read(name)
+    file_name = f"{name}.glsl"
+    if not (SHADER_DIR / file_name).is_file():
+        raise SettingsError(f"no shader program {name!r} in {SHADER_DIR}")
+    header = [GLSL_VERSION, f"#define {stage.upper()}_SHADER", *(f"#define {d}" for d in defines),
+              f"#define MAX_RAYS {MAX_RAYS}"]
+    files = [file_name]
+    body = _expand(file_name, files, (file_name,))
+    # '#line 1' (source 0) puts compiler messages on the program file's own line numbers
+    return ComposedShader("\n".join([*header, "#line 1", *body]) + "\n", tuple(files))
+
+
+def shader_source(name: str, stage: str, defines: tuple[str, ...] = ()) -> str:
+    """The complete source of one stage of program ``name`` with ``defines`` switched on."""
+    return compose(name, stage, defines).text
+
+
+def translate_log(log: str, files: tuple[str, ...]) -> str:
+    """A compiler log with each source-number position replaced by ``file.glsl:line``."""
+    def swap(match: re.Match) -> str:
+        number, line = int(match.group(1)), match.group(2)
+        if number >= len(files):
+            return match.group(0)
+        return f"{files[number]}:{line}" + (f"({match.group(3)})" if match.lastindex == 3 else "")
+
+    for pattern in _LOG_POSITIONS:  # the first format the log is written in wins
+        if pattern.search(log):
+            return pattern.sub(swap, log)
+    return log
 
 
 def raycast_defines(settings: RenderSettings) -> tuple[str, ...]:

@@ -3,12 +3,12 @@
 // linearly from s_f = i / (n - 1) to s_b = j / (n - 1). Variant: OPACITY_TAYLOR.
 
 #ifdef VERTEX_SHADER
-void main() {
-    gl_Position = vec4(gl_VertexID == 1 ? 3.0 : -1.0, gl_VertexID == 2 ? 3.0 : -1.0, 0.0, 1.0);
-}
+#include "fullscreen.glsl"
 #endif
 
 #ifdef FRAGMENT_SHADER
+#include "table_coord.glsl"
+
 uniform sampler2D u_tf;  // tf_size x 1: rgb = emission L, a = extinction tau per box unit
 uniform float u_tf_size;
 uniform float u_table_size;
@@ -28,7 +28,7 @@ void main() {
     float transmittance = 1.0, depth = 0.0;
     for (int i = 0; i < m; ++i) {
         float s = sf + ds * (float(i) + 0.5) / float(m);
-        vec4 e = texture(u_tf, vec2((s * (u_tf_size - 1.0) + 0.5) / u_tf_size, 0.5));
+        vec4 e = texture(u_tf, vec2(table_coord(s, u_tf_size), 0.5));
 #ifdef OPACITY_TAYLOR
         colour += e.rgb * e.a * h;  // first order in d: no attenuation inside the segment
         depth += e.a * h;

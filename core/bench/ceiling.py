@@ -1,5 +1,5 @@
 """Section 5: the ceiling. A shader that only fetches the 3D texture along the renderer's rays
-(raycast.glsl's FETCH_ONLY variant: same rays, same segment boundaries, same fetch count)
+(addon/shaders/ceiling.glsl: the ray caster's ray code, same segment boundaries, same fetch count)
 gives the samples per second no classification can beat on this machine; each classification's
 samples per second is then a fraction of it. Both run without early termination, coherence or
 empty-space skipping, so they fetch exactly the same samples; the count is read back from the
@@ -11,14 +11,13 @@ import statistics
 
 import numpy as np
 
-from ..gpu.raycaster import _set_uniforms, _write_uniform, subpixel_offsets
-from ..settings import MAX_SAMPLES, RenderSettings
+from ..settings import RenderSettings
 from .config import PAPER_RAYS, PAPER_SAMPLES
 from .context import BenchContext
 from .timing import FrameJob, time_interleaved
 
 CLASSIFICATIONS = ("post", "preint", "preint-approx")
-CEILING_DEFINES = ("CLASSIFICATION_POST", "COMPOSITING_FTB", "FETCH_ONLY")
+CEILING_PROGRAM = "ceiling"
 
 
 def same_fetches(classification: str) -> RenderSettings:
@@ -27,23 +26,9 @@ def same_fetches(classification: str) -> RenderSettings:
                           coherence=False, termination=1.0, empty_skipping=False)
 
 
-def _ceiling_frame(rc, fbo, volume, camera, settings: RenderSettings) -> float:
-    program = rc._program("raycast", CEILING_DEFINES)
-    texture, _ = rc._volume_texture(volume)
-    texture.use(0)
-    width, height = fbo.size
-    diagonal = volume.diagonal
-    step = max(settings.step(diagonal), diagonal / MAX_SAMPLES)  # as Raycaster.render_to
-    _set_uniforms(program, {"u_volume": 0, "u_depth": 3, "u_extent": tuple(volume.extent),
-                            "u_viewport": (float(width), float(height)), "u_step": step,
-                            "u_rays": settings.rays, "u_max_segments": int(np.ceil(diagonal / step)) + 2,
-                            "u_jitter": settings.jitter})
-    for name, value in camera.ray_coefficients(width, height).items():
-        _write_uniform(program, "u_" + name, value)
-    _write_uniform(program, "u_subpixel", subpixel_offsets(settings.rays, settings.jitter))
-    fbo.use()
-    rc.ctx.disable(rc._mgl.BLEND | rc._mgl.DEPTH_TEST)
-    return rc._timed_draw(program)
+def ceiling_frame(rc, fbo, volume, camera, settings: RenderSettings) -> float:
+    """One draw of the ceiling program with the ray caster's rays; its time in ms."""
+    return rc.draw_program(fbo, CEILING_PROGRAM, volume, camera, settings)
 
 
 def fetch_count(fbo) -> int:
@@ -68,7 +53,7 @@ def run(ctx: BenchContext) -> dict:
             settings = same_fetches("post")
             times = []
             for i in range(cfg.warmup + cfg.table1_repeats):
-                ms = _ceiling_frame(rc, fbo, ds.volume, ds.camera, settings)
+                ms = ceiling_frame(rc, fbo, ds.volume, ds.camera, settings)
                 if i >= cfg.warmup:
                     times.append(ms)
                 bar.update()

@@ -5,7 +5,6 @@ pre-integration table rebuilt on the GPU (preint) or the two integral functions 
 from __future__ import annotations
 
 import statistics
-import time
 
 from ..transfer import ControlPoint, TransferFunction
 from .context import BenchContext
@@ -27,19 +26,12 @@ def _edited(tf: TransferFunction, i: int) -> TransferFunction:
 def _table_ms(rc, tf, unit, step, settings) -> tuple[float, float]:
     """GPU time of the pre-integration table build, and wall time of the whole edit (1D upload,
     table build) as the application sees it."""
-    start = time.perf_counter()
-    tf_texture, _ = rc._tf_texture(tf, unit, settings.table_size)
-    rc._preint_texture(tf, tf_texture, unit, step, settings)
-    rc.ctx.finish()
-    return rc.last_table_ms, (time.perf_counter() - start) * 1e3
+    wall = rc.build_tables(tf, unit, step, settings)
+    return rc.last_table_ms, wall
 
 
-def _integral_ms(rc, tf, unit, settings) -> float:
-    start = time.perf_counter()
-    _, table = rc._tf_texture(tf, unit, settings.table_size)
-    rc._integral_texture(tf, table, unit, settings.table_size)
-    rc.ctx.finish()
-    return (time.perf_counter() - start) * 1e3
+def _integral_ms(rc, tf, unit, step, settings) -> float:
+    return rc.build_tables(tf, unit, step, settings.replace(classification="preint-approx"))
 
 
 def run(ctx: BenchContext) -> dict:
@@ -60,7 +52,7 @@ def run(ctx: BenchContext) -> dict:
                 gpu.append(g)
                 wall.append(w)
                 bar.update(2)
-                approx.append(_integral_ms(rc, _edited(ds.tf_solid, 2 * i + 1), unit, settings))
+                approx.append(_integral_ms(rc, _edited(ds.tf_solid, 2 * i + 1), unit, step, settings))
                 bar.update()
             frame = time_one(rc, cfg.table1_size, FrameJob(n, ds.volume, ds.tf_solid, ds.camera, settings),
                              cfg.table1_repeats, cfg.warmup, bar.update)

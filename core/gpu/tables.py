@@ -1,0 +1,165 @@
+"""The classified transfer function: what the GPU holds of one TF at one unit, step and table
+size. The 1D TF table, the integral functions (preint-approx), the full pre-integration table
+(preint, built on the GPU) and the per-brick occupancy (empty-space skipping), each made on
+first use and cached by ``tf.key``."""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..errors import SettingsError
+from ..occupancy import occupancy
+from ..preintegration import integral_functions
+from ..settings import RenderSettings
+from ..shaders import preintegrate_defines
+from ..transfer import TransferFunction
+from .gl import GLCache, check_gl, clamp_linear, set_uniforms
+from .programs import ProgramLibrary
+from .volume_texture import GpuVolume
+
+CACHE_SIZE = 8  # entries of each kind kept per context
+TABLE_BITS = (32, 8)  # float tables, or 8 bits per channel as on the paper's era's hardware
+TF_UNIT = 1  # texture units the ray caster binds the TF tables to
+TABLE_UNIT = 2
+OCCUPANCY_UNIT = 4
+
+
+@dataclass(frozen=True)
+class Classification:
+    """The CPU-side description of one classified TF: what its tables depend on."""
+
+    tf: TransferFunction
+    unit: float
+    step: float
+    settings: RenderSettings
+
+    @property
+    def tf_key(self) -> tuple:
+        return (self.tf.key, self.unit, self.settings.table_size)
+
+    @property
+    def preint_key(self) -> tuple:
+        return (*self.tf_key, self.settings.preint_table_size, float(self.step),
+                preintegrate_defines(self.settings))
+
+
+class TransferTables:
+    """The GL textures of classified TFs, least recently used first out.
+
+    table_bits: 32 keeps the pre-integration table in float; 8 reads the GPU-built float table
+    back, rounds it to 1/255 and re-uploads it as RGBA8 (for the bench's quantisation study).
+    """
+
+    def __init__(self, ctx, programs: ProgramLibrary, stats, table_bits: int = 32) -> None:
+        if table_bits not in TABLE_BITS:
+            raise SettingsError(f"table_bits must be one of {TABLE_BITS}, got {table_bits!r}")
+        self.ctx = ctx
+        self.programs = programs
+        self.stats = stats
+        self.table_bits = table_bits
+        self.last_table_ms: float | None = None  # GPU time of the last pre-integration build
+        self._tf = GLCache(CACHE_SIZE)
+        self._integrals = GLCache(CACHE_SIZE)
+        self._preint = GLCache(CACHE_SIZE)
+        self._occupancy = GLCache(CACHE_SIZE)
+
+    def tf_table(self, c: Classification) -> tuple[object, np.ndarray]:
+        """The 1D table as a texture and as the (n, 4) float32 array it was made from."""
+        size = c.settings.table_size
+
+        def make():
+            table = c.tf.table(size, c.unit)
+            tex = self.ctx.texture((size, 1), 4, table.tobytes(), dtype="f4")
+            clamp_linear(tex)
+            check_gl(self.ctx, f"uploading the {size}-entry transfer-function table")
+            self.stats["tf_uploads"] += 1
+            return tex, table
+
+        return self._tf.get_or_make(c.tf_key, make)
+
+    def integrals(self, c: Classification):
+        """The integral functions K, T of preint-approx as a 1D texture."""
+        size = c.settings.table_size
+
+        def make():
+            integrals = integral_functions(self.tf_table(c)[1]).astype(np.float32)
+            tex = self.ctx.texture((size, 1), 4, integrals.tobytes(), dtype="f4")
+            clamp_linear(tex)
+            check_gl(self.ctx, f"uploading the {size}-entry integral table")
+            self.stats["integral_builds"] += 1
+            return tex
+
+        return self._integrals.get_or_make(c.tf_key, make)
+
+    def preint(self, c: Classification):
+        """The full pre-integration table for c's step, built on the GPU."""
+        return self._preint.get_or_make(c.preint_key, lambda: self._build_preint(c))[0]
+
+    def _build_preint(self, c: Classification) -> tuple:
+        n = c.settings.preint_table_size
+        program = self.programs.get("preintegrate", preintegrate_defines(c.settings))
+        tex = self.ctx.texture((n, n), 4, dtype="f4")
+        clamp_linear(tex)
+        # kept with its texture: releasing a bound framebuffer leaves moderngl a stale binding
+        fbo = self.ctx.framebuffer(color_attachments=[tex])
+        check_gl(self.ctx, f"allocating the {n} x {n} pre-integration table")
+        set_uniforms(program, {"u_tf": TF_UNIT, "u_tf_size": float(c.settings.table_size),
+                               "u_table_size": float(n), "u_step": float(c.step)})
+        self.tf_table(c)[0].use(TF_UNIT)
+        fbo.use()
+        self.last_table_ms = self.programs.draw(program, f"building the {n} x {n} pre-integration table")
+        self.stats["preint_builds"] += 1
+        if self.table_bits == 8:
+            exact = np.frombuffer(tex.read(), dtype=np.float32)
+            quantized = np.rint(np.clip(exact, 0.0, 1.0) * 255.0).astype(np.uint8)
+            tex8 = self.ctx.texture((n, n), 4, quantized.tobytes(), dtype="f1")
+            clamp_linear(tex8)
+            check_gl(self.ctx, f"uploading the {n} x {n} 8-bit pre-integration table")
+            self.stats["table8_builds"] += 1
+            return tex8, tex, fbo
+        return tex, fbo
+
+    def occupancy(self, c: Classification, volume_id: int, uploaded: GpuVolume, window: tuple[float, float]):
+        """Per brick of ``uploaded``: 255 where c's TF may see something in ``window``."""
+        key = (volume_id, uploaded.version, uploaded.dims, window, *c.tf_key)
+
+        def make():
+            lo, hi = uploaded.brick_ranges
+            grid = occupancy(lo, hi, window, self.tf_table(c)[1][:, 3])
+            nz, ny, nx = grid.shape
+            tex = self.ctx.texture3d((nx, ny, nz), 1, np.ascontiguousarray(grid), dtype="f1", alignment=1)
+            import moderngl
+
+            tex.filter = (moderngl.NEAREST, moderngl.NEAREST)
+            check_gl(self.ctx, f"uploading the {nx} x {ny} x {nz} brick occupancy")
+            self.stats["occupancy_builds"] += 1
+            return tex
+
+        return self._occupancy.get_or_make(key, make)
+
+    def build(self, c: Classification) -> float:
+        """Makes what c's classification needs (the 1D table, and the integral functions or the
+        pre-integration table) and waits for the GPU; returns the wall time in ms."""
+        start = time.perf_counter()
+        self.tf_table(c)
+        if c.settings.classification == "preint":
+            self.preint(c)
+        elif c.settings.classification == "preint-approx":
+            self.integrals(c)
+        self.ctx.finish()
+        return (time.perf_counter() - start) * 1e3
+
+    def bind(self, c: Classification) -> None:
+        """Binds c's 1D table and the table its classification reads."""
+        self.tf_table(c)[0].use(TF_UNIT)
+        if c.settings.classification == "preint":
+            self.preint(c).use(TABLE_UNIT)
+        elif c.settings.classification == "preint-approx":
+            self.integrals(c).use(TABLE_UNIT)
+
+    def release(self) -> None:
+        for cache in (self._tf, self._integrals, self._preint, self._occupancy):
+            cache.clear()
