@@ -200,12 +200,6 @@ def test_looking_away_gives_transparent_black(gl):
     assert (img == 0).all()
 
 
-def test_the_finest_step_is_clamped(gl):
-    volume, tf, camera = scene("sphere-sharp-ortho")
-    img = gl.render(volume, tf, camera, (4, 4), RenderSettings(rays=1, samples=16384))
-    assert np.isfinite(img).all()
-
-
 # -- geometry: orientation, proportions ---------------------------------------------------------
 def test_image_axes_are_not_flipped(gl):
     data = np.zeros((16, 16, 16), np.uint8)

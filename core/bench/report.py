@@ -342,7 +342,7 @@ def _ceiling(ceil: dict | None, machine: dict, charts_by_name: dict[str, str]) -
     out = ["## 5. The ceiling\n"]
     if not _ok(ceil):
         return "\n".join(out + [_skipped(ceil, "The ceiling")])
-    out.append(f"The `FETCH_ONLY` variant of `addon/shaders/raycast.glsl` casts the same rays with the same segment boundaries "
+    out.append(f"The ceiling program `addon/shaders/ceiling.glsl` casts the ray caster's rays with the same segment boundaries "
                f"and only fetches the 3D texture; its fetch count is read back from its output. Both it "
                f"and the renderer run {ceil['settings']} at {_size(ceil['size'])}, so they fetch exactly "
                f"the same samples. Median of {ceil['repeats']}.\n")

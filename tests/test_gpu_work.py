@@ -1,0 +1,76 @@
+"""The features that remove work do remove it: the COUNT_WORK build of the ray caster writes
+per-pixel counters (volume fetches, fetches of ray 0, segments, empty bricks jumped), read
+back here, next to the production images they must leave unchanged."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from core import Camera, ControlPoint, RenderSettings, TransferFunction, Volume
+
+SIZE = (24, 24)
+FETCHES, RAY0_FETCHES, SEGMENTS, JUMPS = range(4)
+
+
+def sparse_scene():
+    """One bright block in a corner of an otherwise empty 32^3 volume."""
+    data = np.zeros((32, 32, 32), np.uint8)
+    data[20:28, 4:12, 20:28] = 220
+    tf = TransferFunction([ControlPoint(0.0, (1, 1, 1), 0.0), ControlPoint(0.5, (1, 1, 1), 0.0),
+                           ControlPoint(1.0, (1, 0.6, 0.2), 0.6)])
+    camera = Camera.perspective((1.8, -1.3, 1.4), (0.5, 0.5, 0.5), (0, 0, 1), 40)
+    return Volume(data), tf, camera
+
+
+@pytest.mark.parametrize("compositing", ["ftb", "btf"])
+@pytest.mark.parametrize("classification", ["post", "preint"])
+def test_empty_space_skipping_removes_fetches(gl, classification, compositing):
+    volume, tf, camera = sparse_scene()
+    base = RenderSettings(classification=classification, compositing=compositing, rays=1, samples=256,
+                          jitter=False, coherence=False, termination=1.0)
+    counts, images = {}, {}
+    for skip in (False, True):
+        s = base.replace(empty_skipping=skip)
+        counts[skip] = gl.work_counts(volume, tf, camera, SIZE, s)
+        images[skip] = gl.render(volume, tf, camera, SIZE, s)
+    off, on = counts[False], counts[True]
+    assert images[True][..., 3].max() > 0.3  # the block is in view
+    assert np.abs(images[True] - images[False]).max() < 1e-5
+    assert off[..., JUMPS].sum() == 0 and on[..., JUMPS].sum() > 0
+    # most of the volume is empty: far fewer fetches and segments, never more in any pixel
+    assert on[..., FETCHES].sum() < 0.5 * off[..., FETCHES].sum()
+    assert on[..., SEGMENTS].sum() < 0.5 * off[..., SEGMENTS].sum()
+    assert (on[..., FETCHES] <= off[..., FETCHES]).all()
+
+
+# unjittered rays behind an empty ray 0 are not cast at all; jittered ones are (they may graze
+# an edge ray 0 missed) and save only where ray 0 hit, by marching its extent alone
+@pytest.mark.parametrize("jitter, at_most", [(False, 0.5), (True, 0.9)])
+def test_coherence_removes_fetches_of_rays_after_the_first(gl, jitter, at_most):
+    volume, tf, camera = sparse_scene()
+    base = RenderSettings(rays=4, samples=512, jitter=jitter, empty_skipping=False, termination=1.0)
+    off = gl.work_counts(volume, tf, camera, SIZE, base.replace(coherence=False))
+    on = gl.work_counts(volume, tf, camera, SIZE, base.replace(coherence=True))
+    np.testing.assert_array_equal(on[..., RAY0_FETCHES], off[..., RAY0_FETCHES])  # ray 0 is untouched
+    later_off = off[..., FETCHES] - off[..., RAY0_FETCHES]
+    later_on = on[..., FETCHES] - on[..., RAY0_FETCHES]
+    assert later_off.sum() > 0
+    assert later_on.sum() < at_most * later_off.sum()
+    assert (later_on <= later_off).all()
+    if not jitter:  # rays on one line: the same image (jittered rays that cross the block's hard
+        # edge more deeply than ray 0 are cut short: test_core_render bounds that on smooth data)
+        images = [gl.render(volume, tf, camera, SIZE, base.replace(coherence=c)) for c in (False, True)]
+        assert np.abs(images[0] - images[1]).max() < 2e-3
+
+
+def test_counters_count_what_one_ray_does(gl):
+    """One unjittered ray of n segments fetches n + 1 times and classifies n segments."""
+    volume, tf, camera = sparse_scene()
+    s = RenderSettings(rays=1, samples=64, jitter=False, coherence=False, empty_skipping=False, termination=1.0)
+    counts = gl.work_counts(volume, tf, camera, SIZE, s)
+    hit = counts[..., SEGMENTS] > 0
+    assert hit.any() and not hit.all()  # some pixels miss the box
+    np.testing.assert_array_equal(counts[..., FETCHES][hit], counts[..., SEGMENTS][hit] + 1)
+    np.testing.assert_array_equal(counts[..., FETCHES], counts[..., RAY0_FETCHES])
+    assert counts[..., SEGMENTS].max() <= 64 + 2
