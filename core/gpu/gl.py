@@ -39,6 +39,10 @@ def release(obj) -> None:
     """Releases a GL object, a framebuffer with its attachments, or a tuple of them (other items
     of a tuple, such as numpy tables, are left alone)."""
     for item in obj if isinstance(obj, tuple) else (obj,):
+        if hasattr(item, "color_attachments") and getattr(item.ctx, "fbo", None) is item:
+            # moderngl rebinds its last bound framebuffer after making a new one: a released
+            # one would leave GL_INVALID_OPERATION behind, so bind the default one first
+            item.ctx.detect_framebuffer(0).use()
         for attachment in getattr(item, "color_attachments", ()):
             attachment.release()
         if hasattr(item, "release"):

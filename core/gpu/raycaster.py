@@ -8,21 +8,23 @@ pre-integration table and occupancy, by tf.key, unit, step and table size), Prog
 
 from __future__ import annotations
 
+import weakref
 from collections import Counter
 
 import numpy as np
 
 from ..camera import Camera
-from ..errors import SettingsError
+from ..errors import SettingsError, VolRayError
 from ..settings import MAX_RAYS, RenderSettings
 from ..shaders import raycast_defines
 from ..transfer import TransferFunction
 from ..volume import Volume
 from .context import create_context
 from .gl import set_uniforms, write_uniform
+from .memory import GpuMemory
 from .programs import ProgramLibrary
 from .tables import OCCUPANCY_UNIT, TABLE_UNIT, TF_UNIT, Classification, TransferTables
-from .target import DEPTH_UNIT, RenderTargets
+from .target import DEPTH_TEXEL_BYTES, DEPTH_UNIT, RenderTargets, target_bytes
 from .volume_texture import VolumeTextures
 
 VOLUME_UNIT = 0
@@ -51,21 +53,33 @@ def _radical_inverse(i: int, base: int) -> float:
 class Raycaster:
     """Renders volumes with a transfer function from a camera. One per GL context.
 
-    table_bits: 32 (float) or 8 (RGBA8 pre-integration tables, for the bench's study).
+    ctx: a moderngl context to draw in (the caller keeps and releases it), or None: the ray
+    caster makes its own and releases it in release(), or when it is garbage-collected.
+    gpu_memory_budget: bytes of GPU memory it may use (default: core.gpu.memory's budget).
+    downsample: a volume beyond the budget renders at a coarser level of detail (with a
+    VolRayWarning) rather than raising GpuError. table_bits: 32 (float) or 8 (RGBA8
+    pre-integration tables, for the bench's study).
     """
 
-    def __init__(self, ctx=None, *, table_bits: int = 32) -> None:
+    def __init__(self, ctx=None, *, gpu_memory_budget: int | None = None, downsample: bool = True,
+                 table_bits: int = 32) -> None:
         self.ctx = ctx if ctx is not None else create_context()
-        self._owns_ctx = ctx is None
         self.stats: Counter = Counter()  # uploads, table builds, compiles: for tests and benches
         self.last_frame_ms: float | None = None
+        self.memory = GpuMemory(self.ctx, gpu_memory_budget)
         self.programs = ProgramLibrary(self.ctx, self.stats)
-        self.volumes = VolumeTextures(self.ctx, self.stats)
-        self.tables = TransferTables(self.ctx, self.programs, self.stats, table_bits)
-        self.targets = RenderTargets(self.ctx)
+        self.volumes = VolumeTextures(self.ctx, self.stats, self.memory, downsample)
+        self.tables = TransferTables(self.ctx, self.programs, self.stats, self.memory, table_bits)
+        self.targets = RenderTargets(self.ctx, self.memory)
         self.renderer_name = self.programs.renderer_name
         self.software = self.programs.software
         self.timing_method = self.programs.timing_method
+        self.released = False
+        # an own context is released when the ray caster is collected: releasing it frees every
+        # GL object made in it, from whatever thread collects it (releasing objects one by one
+        # there would reach whatever context is current on that thread). The callback holds
+        # the context, not self, so nothing keeps the ray caster alive.
+        self._finalizer = weakref.finalize(self, self.ctx.release) if ctx is None else None
 
     @property
     def last_table_ms(self) -> float | None:
@@ -82,9 +96,16 @@ class Raycaster:
         top, as OpenGL's depth buffer read top-down); rays stop there. window: a value window
         (lo, hi) other than the volume's own, for objects that share one volume's texture.
         """
+        settings = settings or RenderSettings()
         fbo = self.target(size)
         self.render_to(fbo, volume, tf, camera, settings, depth, window)
-        return _read(fbo)
+        image = _read(fbo)
+        bad = int(np.count_nonzero(~np.isfinite(image).all(axis=-1)))
+        if bad:
+            raise VolRayError(f"rendering {volume.name} gave {bad} non-finite pixel(s) of {image.shape[1]} x "
+                              f"{image.shape[0]} (transfer function {tf.name!r}, settings {settings.to_dict()}); "
+                              f"colours or extinctions this large overflow float32")
+        return image
 
     def render_to(self, fbo, volume: Volume, tf: TransferFunction, camera: Camera,
                   settings: RenderSettings | None = None, depth: np.ndarray | None = None,
@@ -142,9 +163,11 @@ class Raycaster:
         program = self.programs.get("raycast", defines)
         classification = Classification(tf, tf.resolve_unit(volume.default_unit),
                                          settings.step(volume.diagonal), settings)
-        uploaded = self.volumes.get(volume)
+        reserve = classification.table_bytes(self.tables.table_bits) + target_bytes(width, height) + (
+            0 if depth is None else width * height * DEPTH_TEXEL_BYTES)
+        self.tables.bind(classification)  # first: a table beyond the budget is named as such
+        uploaded = self.volumes.get(volume, reserve)
         uploaded.texture.use(VOLUME_UNIT)
-        self.tables.bind(classification)
         if depth is not None:
             self.targets.bind_depth(depth, width, height)
         skip = settings.empty_skipping and settings.compositing != "mip"
@@ -188,10 +211,14 @@ class Raycaster:
 
     # -- lifetime ---------------------------------------------------------------------------
     def release(self) -> None:
+        """Releases every GL object, and the context where the ray caster made it."""
+        if self.released:
+            return
         for part in (self.volumes, self.tables, self.targets, self.programs):
             part.release()
-        if self._owns_ctx:
-            self.ctx.release()
+        if self._finalizer is not None:
+            self._finalizer()
+        self.released = True
 
     def __enter__(self) -> Raycaster:
         return self

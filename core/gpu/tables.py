@@ -10,13 +10,15 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..errors import SettingsError
+from ..errors import GpuError, SettingsError
+from ..limits import describe_bytes
 from ..occupancy import occupancy
 from ..preintegration import integral_functions
 from ..settings import RenderSettings
 from ..shaders import preintegrate_defines
 from ..transfer import TransferFunction
 from .gl import GLCache, check_gl, clamp_linear, set_uniforms
+from .memory import GpuMemory
 from .programs import ProgramLibrary
 from .volume_texture import GpuVolume
 
@@ -25,6 +27,8 @@ TABLE_BITS = (32, 8)  # float tables, or 8 bits per channel as on the paper's er
 TF_UNIT = 1  # texture units the ray caster binds the TF tables to
 TABLE_UNIT = 2
 OCCUPANCY_UNIT = 4
+RGBA32F_BYTES = 16
+RGBA8_BYTES = 4
 
 
 @dataclass(frozen=True)
@@ -45,6 +49,16 @@ class Classification:
         return (*self.tf_key, self.settings.preint_table_size, float(self.step),
                 preintegrate_defines(self.settings))
 
+    def table_bytes(self, table_bits: int) -> int:
+        """GPU bytes of the tables this classification reads (occupancy aside: a byte a brick)."""
+        nbytes = self.settings.table_size * RGBA32F_BYTES
+        if self.settings.classification == "preint":
+            n = self.settings.preint_table_size
+            nbytes += n * n * (RGBA32F_BYTES + (RGBA8_BYTES if table_bits == 8 else 0))
+        elif self.settings.classification == "preint-approx":
+            nbytes += self.settings.table_size * RGBA32F_BYTES
+        return nbytes
+
 
 class TransferTables:
     """The GL textures of classified TFs, least recently used first out.
@@ -53,10 +67,11 @@ class TransferTables:
     back, rounds it to 1/255 and re-uploads it as RGBA8 (for the bench's quantisation study).
     """
 
-    def __init__(self, ctx, programs: ProgramLibrary, stats, table_bits: int = 32) -> None:
+    def __init__(self, ctx, programs: ProgramLibrary, stats, memory: GpuMemory, table_bits: int = 32) -> None:
         if table_bits not in TABLE_BITS:
             raise SettingsError(f"table_bits must be one of {TABLE_BITS}, got {table_bits!r}")
         self.ctx = ctx
+        self.memory = memory
         self.programs = programs
         self.stats = stats
         self.table_bits = table_bits
@@ -100,6 +115,9 @@ class TransferTables:
 
     def _build_preint(self, c: Classification) -> tuple:
         n = c.settings.preint_table_size
+        if not self.memory.fits(c.table_bytes(self.table_bits)):
+            raise GpuError(f"the {n} x {n} pre-integration table ({describe_bytes(c.table_bytes(self.table_bits))}) "
+                           f"does not fit {self.memory.describe()}")
         program = self.programs.get("preintegrate", preintegrate_defines(c.settings))
         tex = self.ctx.texture((n, n), 4, dtype="f4")
         clamp_linear(tex)

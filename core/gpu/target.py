@@ -5,17 +5,26 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..errors import SettingsError
-from .gl import GLCache, check_gl
+from ..errors import GpuError, SettingsError
+from ..limits import describe_bytes
+from .gl import GLCache, check_gl, release
+from .memory import GpuMemory
 
 MAX_IMAGE_SIZE = 16384  # per side, the documented maximum
 TARGET_CACHE_SIZE = 2
 DEPTH_UNIT = 3  # the texture unit the ray caster reads depth from
+TARGET_TEXEL_BYTES = 16  # RGBA32F
+DEPTH_TEXEL_BYTES = 4
+
+
+def target_bytes(width: int, height: int) -> int:
+    return width * height * TARGET_TEXEL_BYTES
 
 
 class RenderTargets:
-    def __init__(self, ctx) -> None:
+    def __init__(self, ctx, memory: GpuMemory) -> None:
         self.ctx = ctx
+        self.memory = memory
         self._targets = GLCache(TARGET_CACHE_SIZE)
         self._depth = None
         self._depth_size: tuple[int, int] | None = None
@@ -25,10 +34,39 @@ class RenderTargets:
         width, height = check_size(size)
         return self._targets.get_or_make((width, height), lambda: self._make(width, height))
 
+    def check(self, width: int, height: int) -> None:
+        """Raises GpuError naming the size and the limit where this GPU cannot hold a
+        ``width`` x ``height`` target: beyond its texture or viewport size, or the budget."""
+        info = self.ctx.info
+        side = min(info.get("GL_MAX_TEXTURE_SIZE", MAX_IMAGE_SIZE), info.get("GL_MAX_RENDERBUFFER_SIZE", MAX_IMAGE_SIZE))
+        viewport = info.get("GL_MAX_VIEWPORT_DIMS", (MAX_IMAGE_SIZE, MAX_IMAGE_SIZE))
+        if width > min(side, viewport[0]) or height > min(side, viewport[1]):
+            raise GpuError(f"a {width} x {height} image exceeds this GPU's limits: textures up to {side} per side, "
+                           f"viewports up to {viewport[0]} x {viewport[1]}")
+        nbytes = target_bytes(width, height)
+        if not self.memory.fits(nbytes):
+            raise GpuError(f"a {width} x {height} RGBA32F render target ({describe_bytes(nbytes)}) does not fit "
+                           f"{self.memory.describe()}")
+
     def _make(self, width: int, height: int):
-        tex = self.ctx.texture((width, height), 4, dtype="f4")
-        fbo = self.ctx.framebuffer(color_attachments=[tex])
-        check_gl(self.ctx, f"allocating a {width} x {height} RGBA32F render target")
+        import moderngl
+
+        self.check(width, height)
+        what = f"allocating a {width} x {height} RGBA32F render target"
+        try:
+            tex = self.ctx.texture((width, height), 4, dtype="f4")
+        except moderngl.Error as e:
+            raise GpuError(f"{what}: {e}") from None
+        try:
+            fbo = self.ctx.framebuffer(color_attachments=[tex])
+        except moderngl.Error as e:  # 'framebuffer is not complete'
+            tex.release()
+            raise GpuError(f"{what}: {e}") from None
+        try:
+            check_gl(self.ctx, what)
+        except GpuError:
+            release(fbo)
+            raise
         return fbo
 
     def bind_depth(self, depth: np.ndarray, width: int, height: int) -> None:

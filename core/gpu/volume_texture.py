@@ -1,17 +1,23 @@
 """The volume textures: one 3D texture per live Volume, uploaded again only when its version
-changes, with the per-brick value ranges that empty-space skipping reads."""
+changes, with the per-brick value ranges that empty-space skipping reads. A volume the GPU
+cannot hold (its memory budget, its 3D texture size) is uploaded at the finest level of detail
+that fits (core/gpu/lod.py), with one VolRayWarning, or refused with a GpuError."""
 
 from __future__ import annotations
 
+import warnings
 import weakref
 from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..errors import VolumeFormatError
+from ..errors import GpuError, VolRayWarning
+from ..limits import describe_bytes
 from ..occupancy import BRICK, brick_ranges
 from ..volume import Volume
 from .gl import check_gl
+from .lod import downsample, level_dims, level_spacing, texture_bytes
+from .memory import GpuMemory
 
 # stored dtype -> (moderngl texture dtype, the value a texel of 1.0 stands for)
 TEXTURE_DTYPES = {np.dtype(np.uint8): ("f1", 255.0), np.dtype(np.uint16): ("nu2", 65535.0),
@@ -21,12 +27,14 @@ TEXTURE_DTYPES = {np.dtype(np.uint8): ("f1", 255.0), np.dtype(np.uint16): ("nu2"
 @dataclass
 class GpuVolume:
     """What the GPU holds of one volume: its texture, the value a texel of 1.0 stands for, the
-    texture's dims (x, y, z) and the brick value ranges (made on first use)."""
+    texture's dims (x, y, z), its level of detail (0: full resolution) and the brick value
+    ranges (made on first use)."""
 
     texture: object
     value_scale: float
     dims: tuple[int, int, int]
     version: int
+    level: int
     data: np.ndarray = field(repr=False)
     _ranges: tuple[np.ndarray, np.ndarray] | None = field(default=None, repr=False)
 
@@ -49,12 +57,16 @@ class VolumeTextures:
     """One GpuVolume per live Volume (by identity and version); dead volumes' textures are
     released on the next upload."""
 
-    def __init__(self, ctx, stats) -> None:
+    def __init__(self, ctx, stats, memory: GpuMemory, allow_downsample: bool = True) -> None:
         self.ctx = ctx
         self.stats = stats
+        self.memory = memory
+        self.allow_downsample = allow_downsample
         self._entries: dict[int, tuple[weakref.ref, GpuVolume]] = {}
 
-    def get(self, volume: Volume) -> GpuVolume:
+    def get(self, volume: Volume, reserve: int = 0) -> GpuVolume:
+        """The volume's texture; ``reserve``: bytes the frame needs beside it (tables, target),
+        counted against the budget when it is uploaded."""
         self._drop_dead()
         entry = self._entries.get(id(volume))
         if entry is not None and entry[0]() is volume and entry[1].version == volume.version:
@@ -62,31 +74,66 @@ class VolumeTextures:
         if entry is not None:
             entry[1].texture.release()
             del self._entries[id(volume)]
-        uploaded = self._upload(volume)
+        uploaded = self._upload(volume, reserve)
         self._entries[id(volume)] = (weakref.ref(volume), uploaded)
         return uploaded
 
-    def _upload(self, volume: Volume) -> GpuVolume:
+    def choose_level(self, volume: Volume, reserve: int = 0) -> int:
+        """The finest level of detail of ``volume`` that fits the budget beside ``reserve`` bytes
+        and the 3D texture size; raises GpuError where none does, or where it would have to be
+        coarser than level 0 and downsampling is off."""
+        dtype = volume.data.dtype.newbyteorder("=")
+        side_limit = self.ctx.info.get("GL_MAX_3D_TEXTURE_SIZE", 2048)
+        budget, _ = self.memory.budget()
+        level = 0
+        while True:
+            dims = level_dims(volume.dims, level)
+            if max(dims) <= side_limit and texture_bytes(dims, dtype) + reserve <= budget:
+                return level
+            if level == 0 and not self.allow_downsample:
+                raise GpuError(f"{volume.name}: {_describe(volume.dims, dtype)} does not fit the GPU: "
+                               f"{self._limits(side_limit, reserve)} (downsampling is off)")
+            if max(dims) == 1:
+                raise GpuError(f"{volume.name}: not even one voxel fits the GPU: {self._limits(side_limit, reserve)}")
+            level += 1
+
+    def _limits(self, side_limit: int, reserve: int) -> str:
+        return (f"3D textures up to {side_limit} per side, {self.memory.describe()}, of which the tables "
+                f"and render target take {describe_bytes(reserve)}")
+
+    def _upload(self, volume: Volume, reserve: int) -> GpuVolume:
         import moderngl
 
         dtype = volume.data.dtype.newbyteorder("=")
         gl_dtype, scale = TEXTURE_DTYPES[dtype]
-        limit = self.ctx.info.get("GL_MAX_3D_TEXTURE_SIZE", 2048)
-        if max(volume.dims) > limit:
-            raise VolumeFormatError(volume.name, f"dims {volume.dims} exceed this GPU's 3D texture limit {limit}")
+        level = self.choose_level(volume, reserve)
         data = np.ascontiguousarray(volume.data, dtype=dtype)
         if dtype.kind == "f" and not np.isfinite(data).all():
             lo, hi = volume.stored_window
             data = np.nan_to_num(data, nan=lo, posinf=hi, neginf=lo)
+        dims = tuple(volume.dims)
+        if level:
+            data = downsample(data, level, volume.name)
+            dims = level_dims(volume.dims, level)
+            spacing = ", ".join(f"{v:g}" for v in level_spacing(volume.spacing, volume.dims, level))
+            warnings.warn(f"{volume.name}: {_describe(volume.dims, dtype)} does not fit {self.memory.describe()}: "
+                          f"rendering level of detail {level}, {_describe(dims, dtype)}, spacing {spacing}",
+                          VolRayWarning, stacklevel=5)
+            self.stats["downsampled_uploads"] += 1
+        what = f"uploading {volume.name} ({_describe(dims, dtype)})"
         try:
-            tex = self.ctx.texture3d(volume.dims, 1, data, dtype=gl_dtype, alignment=1)
+            tex = self.ctx.texture3d(dims, 1, data, dtype=gl_dtype, alignment=1)
         except moderngl.Error as e:
-            raise VolumeFormatError(volume.name, f"cannot upload {volume.dims} {dtype} to the GPU: {e}") from None
-        check_gl(self.ctx, f"uploading {volume.name} ({volume.dims[0]} x {volume.dims[1]} x {volume.dims[2]})")
+            raise GpuError(f"{what}: {e}") from None
+        try:
+            check_gl(self.ctx, what)
+        except GpuError:
+            tex.release()
+            raise
         tex.filter = (moderngl.LINEAR, moderngl.LINEAR)
         tex.repeat_x = tex.repeat_y = tex.repeat_z = False  # clamp to edge, as the reference
         self.stats["volume_uploads"] += 1
-        return GpuVolume(tex, scale, tuple(volume.dims), volume.version, data)
+        return GpuVolume(tex, scale, dims, volume.version, level, data)
 
     def _drop_dead(self) -> None:
         for key, (ref, uploaded) in list(self._entries.items()):
@@ -98,3 +145,7 @@ class VolumeTextures:
         for _, uploaded in self._entries.values():
             uploaded.texture.release()
         self._entries.clear()
+
+
+def _describe(dims, dtype) -> str:
+    return f"{' x '.join(str(n) for n in dims)} {np.dtype(dtype).name} ({describe_bytes(texture_bytes(dims, dtype))})"
