@@ -64,6 +64,12 @@ class Raycaster:
     def __init__(self, ctx=None, *, gpu_memory_budget: int | None = None, downsample: bool = True,
                  table_bits: int = 32) -> None:
         self.ctx = ctx if ctx is not None else create_context()
+        self.released = False
+        # an own context is released when the ray caster is collected: releasing it frees every
+        # GL object made in it, from whatever thread collects it (releasing objects one by one
+        # there would reach whatever context is current on that thread). The callback holds
+        # the context, not self, so nothing keeps the ray caster alive.
+        self._finalizer = weakref.finalize(self, self.ctx.release) if ctx is None else None
         self.stats: Counter = Counter()  # uploads, table builds, compiles: for tests and benches
         self.last_frame_ms: float | None = None
         self.memory = GpuMemory(self.ctx, gpu_memory_budget)
@@ -74,12 +80,6 @@ class Raycaster:
         self.renderer_name = self.programs.renderer_name
         self.software = self.programs.software
         self.timing_method = self.programs.timing_method
-        self.released = False
-        # an own context is released when the ray caster is collected: releasing it frees every
-        # GL object made in it, from whatever thread collects it (releasing objects one by one
-        # there would reach whatever context is current on that thread). The callback holds
-        # the context, not self, so nothing keeps the ray caster alive.
-        self._finalizer = weakref.finalize(self, self.ctx.release) if ctx is None else None
 
     @property
     def last_table_ms(self) -> float | None:
