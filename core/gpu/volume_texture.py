@@ -118,7 +118,7 @@ class VolumeTextures:
             spacing = ", ".join(f"{v:g}" for v in level_spacing(volume.spacing, volume.dims, level))
             warnings.warn(f"{volume.name}: {_describe(volume.dims, dtype)} does not fit {self.memory.describe()}: "
                           f"rendering level of detail {level}, {_describe(dims, dtype)}, spacing {spacing}",
-                          VolRayWarning, stacklevel=5)
+                          VolRayWarning, stacklevel=6)  # at the caller of Raycaster.render
             self.stats["downsampled_uploads"] += 1
         what = f"uploading {volume.name} ({_describe(dims, dtype)})"
         try:
