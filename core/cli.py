@@ -170,9 +170,9 @@ def cmd_bench(args: argparse.Namespace) -> int:
                         sections=tuple(s for s in args.sections.split(",") if s) if args.sections else None)
     out = args.out_dir or bench.DEFAULT_OUT
     print(f"wrote {out}/BENCHMARKS.md, {out}/bench/ in {time.perf_counter() - start:.0f} s")
-    for name in results["errors"]:
+    for name in results.errors:
         print(f"error: section {name} failed (see above and the report's notes)", file=sys.stderr)
-    return 1 if results["errors"] else 0
+    return 1 if results.errors else 0
 
 
 def main(argv: list[str] | None = None) -> int:

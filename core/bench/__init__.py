@@ -7,8 +7,10 @@ ceiling (a fetch-only shader), peer_vtk (VTK's GPU ray caster), sampling (--samp
 against measurement); report writes the markdown and charts. Nothing here is imported by the
 renderer: moderngl, matplotlib, tqdm (and VTK, optional) load only when a run starts.
 
-VOLRAY_BENCH_PICKLE=path also pickles the complete results, images included, so that the page
-can be rewritten after a change to report.py without measuring again:
+Each section returns a typed result (core/bench/results.py) with a status: ok, skipped with the
+reason, or failed with the error. VOLRAY_BENCH_PICKLE=path also pickles the complete results,
+images included, so that the page can be rewritten after a change to report.py without
+measuring again:
 ``report.write_report(pickle.loads(Path(path).read_bytes()), Path("docs"))``.
 """
 
@@ -18,78 +20,82 @@ import os
 import sys
 import time
 import traceback
-from dataclasses import replace
+from dataclasses import asdict, replace
 from datetime import UTC, datetime
 from pathlib import Path
 
-from .config import LEVELS
+from .config import LEVELS, BenchConfig
+from .results import Meta, Results, Section, SkippedSection, ceiling_result, editing_result
 
 DEFAULT_OUT = Path(__file__).resolve().parents[2] / "docs"
 SECTIONS = ("table1", "accuracy", "peer", "stability", "sampling", "editing", "ceiling")
 
 
-def _section(name: str):
+def _measure(name: str, ctx, done: dict[str, Section]) -> Section:
     from . import accuracy, ceiling, editing, peer_vtk, sampling_check, stability, table1
 
-    return {"table1": table1, "accuracy": accuracy, "stability": stability, "editing": editing,
-            "ceiling": ceiling, "peer": peer_vtk, "sampling": sampling_check}[name]
+    if name == "sampling":
+        return sampling_check.run(ctx, done.get("accuracy"))
+    if name == "editing":
+        return editing_result(editing.run(ctx))
+    if name == "ceiling":
+        return ceiling_result(ceiling.run(ctx))
+    return {"table1": table1, "accuracy": accuracy, "stability": stability, "peer": peer_vtk}[name].run(ctx)
 
 
 def run(quick: bool = False, out_dir: Path | str = DEFAULT_OUT, *, level: str | None = None,
         paper_size: bool = False, peer: bool = True, sections: tuple[str, ...] | None = None,
-        progress: bool = True, command: str | None = None) -> dict:
+        progress: bool = True, command: str | None = None) -> Results:
     """Runs the benchmarks and writes ``out_dir``/BENCHMARKS.md, ``out_dir``/bench/*.png,
-    results.json and README_SNIPPET.md. Returns the results (as written to the JSON).
+    results.json and README_SNIPPET.md. Returns the results (what the JSON holds, and the images).
 
     quick: the few-minute subset (``level`` overrides: full, quick or smoke, the test suite's
     minimal run). paper_size: every timed frame at 512 x 512 with more repeats. sections: run
-    only these (the others are marked as not run). A section that raises is recorded with its
-    error and the rest still run; see ``results['errors']``.
+    only these (the others are skipped, "not run"). A section that raises is recorded as failed
+    with its error and the rest still run; see ``Results.errors``.
     """
     from ..gpu import Raycaster
     from .context import BenchContext
     from .machine import machine_info
     from .report import write_report
 
-    cfg = LEVELS[level or ("quick" if quick else "full")]
+    config = LEVELS[level or ("quick" if quick else "full")]
     if paper_size:
-        cfg = cfg.with_paper_size()
+        config = config.with_paper_size()
     if not peer:
-        cfg = replace(cfg, peer=False)
+        config = replace(config, peer=False)
     unknown = set(sections or ()) - set(SECTIONS)
     if unknown:
         raise ValueError(f"unknown sections {sorted(unknown)}; choose from {', '.join(SECTIONS)}")
     out_dir = Path(out_dir)
     (out_dir / "bench").mkdir(parents=True, exist_ok=True)
     start = time.perf_counter()
-    results: dict = {"meta": {"command": command or "python -m core bench" + (" --quick" if quick else ""),
-                              "level": cfg.level, "paper_size": cfg.paper_size,
-                              "date": datetime.now(UTC).strftime("%Y-%m-%d %H:%M UTC"),
-                              "config": _config_dict(cfg)},
-                     "errors": {}}
-    with Raycaster() as rc:
-        ctx = BenchContext(cfg, rc, machine_info(rc), progress_enabled=progress)
-        results["machine"] = ctx.machine
-        ctx.machine["load_start"] = _load()
+    meta = Meta(command=command or "python -m core bench" + (" --quick" if quick else ""), level=config.level,
+                paper_size=config.paper_size, date=datetime.now(UTC).strftime("%Y-%m-%d %H:%M UTC"),
+                config=_config_dict(config))
+    errors: dict[str, str] = {}
+    done: dict[str, Section] = {}
+    with Raycaster() as raycaster:
+        ctx = BenchContext(config, raycaster, machine_info(raycaster), progress_enabled=progress)
+        ctx.machine.load_start = _load()
         for name in SECTIONS:
             if sections and name not in sections:
-                results[name] = {"skipped": "not run (--sections)"}
+                done[name] = SkippedSection(reason="not run (--sections)")
                 continue
             t0 = time.perf_counter()
             _log(progress, f"[bench] {name} ...")
             try:
-                results[name] = _section(name).run(ctx) if name != "sampling" else \
-                    _section(name).run(ctx, results)
+                done[name] = _measure(name, ctx, done)
             except Exception as e:  # keep the rest of a long run; the report names the failure
-                results[name] = {"skipped": f"failed: {type(e).__name__}: {e}"}
-                results["errors"][name] = traceback.format_exc()
-                print(results["errors"][name], file=sys.stderr)
-            results[name]["wall_s"] = time.perf_counter() - t0
-            _log(progress, f"[bench] {name} done in {results[name]['wall_s']:.0f} s")
-        ctx.machine["load_end"] = _load()
-        results["notes"] = list(ctx.notes)
-        results["unconverged_references"] = list(ctx.refs.unconverged)
-    results["meta"]["wall_s"] = time.perf_counter() - start
+                done[name] = SkippedSection.failed(e)
+                errors[name] = traceback.format_exc()
+                print(errors[name], file=sys.stderr)
+            done[name].wall_s = time.perf_counter() - t0
+            _log(progress, f"[bench] {name} done in {done[name].wall_s:.0f} s")
+        ctx.machine.load_end = _load()
+        results = Results(meta=meta, errors=errors, machine=ctx.machine, **done, notes=list(ctx.notes),
+                          unconverged_references=list(ctx.refs.unconverged))
+    meta.wall_s = time.perf_counter() - start
     dump = os.environ.get("VOLRAY_BENCH_PICKLE")
     if dump:  # the whole results, images included: lets the report be rewritten without a rerun
         import pickle
@@ -99,10 +105,8 @@ def run(quick: bool = False, out_dir: Path | str = DEFAULT_OUT, *, level: str | 
     return results
 
 
-def _config_dict(cfg) -> dict:
-    from dataclasses import asdict
-
-    return {k: list(v) if isinstance(v, tuple) else v for k, v in asdict(cfg).items()}
+def _config_dict(config: BenchConfig) -> dict:
+    return {k: list(v) if isinstance(v, tuple) else v for k, v in asdict(config).items()}
 
 
 def _load() -> float | None:

@@ -1,5 +1,6 @@
 """The report's charts (PNG, matplotlib, headless). One function per chart; each takes the
-section's result dict and the output path, and draws only what the results hold."""
+section's typed result (core/bench/results.py) and the output path, and draws only what the
+results hold."""
 
 from __future__ import annotations
 
@@ -7,6 +8,9 @@ import math
 from pathlib import Path
 
 import numpy as np
+
+from .config import ESTIMATE_CLOSE
+from .results import AccuracyScene, Ceiling, Editing, EstimatePoint, HoldsRange, Peer, Stability, Table1
 
 DPI = 110
 COLORS = {"post": "#d62728", "preint": "#1f77b4", "preint-approx": "#2ca02c", "post+taylor": "#ff9896",
@@ -62,48 +66,50 @@ def gallery(images: dict[str, tuple[str, np.ndarray]], path: Path) -> Path:
     return _save(fig, path)
 
 
-def table1_ratios(table1: dict, path: Path) -> Path:
+def table1_ratios(table1: Table1, path: Path) -> Path:
     plt = _plt()
-    ratios = table1["ratios"]
+    ratios = table1.ratios
     fig, axes = plt.subplots(1, len(ratios), figsize=(4.2 * len(ratios), 3.4), squeeze=False)
     for ax, r in zip(axes[0], ratios.values(), strict=True):
-        keys = list(r["per_dataset"])
+        keys = list(r.per_dataset)
         x = np.arange(len(keys))
-        ours = [r["per_dataset"][k]["ours"] for k in keys]
-        paper = [r["per_dataset"][k]["paper"] for k in keys]
+        ours = [r.per_dataset[k].ours for k in keys]
+        paper = [r.per_dataset[k].paper for k in keys]
         ax.bar(x - 0.2, ours, 0.4, label="ours (this machine)", color="#1f77b4")
         ax.bar(x + 0.2, paper, 0.4, label="paper (GeForce 560, another machine)", color="#bbbbbb")
         ax.axhline(1.0, color="k", linewidth=0.8)
         ax.set_xticks(x, keys, rotation=30, fontsize=8)
-        ax.set_title(r["what"], fontsize=9)
+        ax.set_title(r.what, fontsize=9)
         ax.set_ylabel("ratio of fps (geometric mean of 4 pairs)", fontsize=8)
     axes[0][0].legend(fontsize=7)
     fig.suptitle("Table 1: the ratios that carry over between machines", fontsize=10)
     return _save(fig, path)
 
 
-def accuracy_scene(scene: dict, target: float, path: Path) -> Path:
+def accuracy_scene(scene: AccuracyScene, target: float, size: list[int], timing_size: list[int],
+                   path: Path) -> Path:
     """Left: error against frame time, every mode and sample count, the Pareto front. Right:
-    error against samples, the target, the measured minimum and the estimate of each mode."""
+    error against samples, the target, the measured minimum and the estimate of each mode.
+    ``size``: where the error was measured; ``timing_size``: where the frames were timed."""
     plt = _plt()
     fig, (left, right) = plt.subplots(1, 2, figsize=(12.5, 4.6), gridspec_kw={"wspace": 0.38})
-    for curve in scene["curves"]:
-        pts = curve["points"]
-        style = _style(curve["label"])
-        left.plot([p["frame_ms"] for p in pts], [p["rmse"] for p in pts], label=curve["label"], **style)
-        right.plot([p["samples"] for p in pts], [p["rmse"] for p in pts], label=curve["label"], **style)
+    for curve in scene.curves:
+        pts = curve.points
+        style = _style(curve.label)
+        left.plot([p.frame_ms for p in pts], [p.rmse for p in pts], label=curve.label, **style)
+        right.plot([p.samples for p in pts], [p.rmse for p in pts], label=curve.label, **style)
         for extreme in (pts[0], pts[-1]):
-            left.annotate(str(extreme["samples"]), (extreme["frame_ms"], extreme["rmse"]), fontsize=6,
+            left.annotate(str(extreme.samples), (extreme.frame_ms, extreme.rmse), fontsize=6,
                           xytext=(3, 2), textcoords="offset points", color=style["color"])
-        measured, estimate = curve.get("measured_min_samples"), curve.get("estimated_samples")
+        measured, estimate = curve.measured_min_samples, curve.estimated_samples
         if measured:
             right.plot([measured], [target], marker="o", markersize=7, markerfacecolor="none",
                        color=style["color"], linestyle="none")
         if estimate:
             right.axvline(estimate, color=style["color"], linestyle=":", linewidth=1.0, ymax=0.12)
-    flat = {(c["label"], p["samples"]): p for c in scene["curves"] for p in c["points"]}
-    front = [flat[(f["label"], f["samples"])] for f in scene["pareto"]]
-    left.step([p["frame_ms"] for p in front], [p["rmse"] for p in front], where="post", color="k",
+    flat = {(c.label, p.samples): p for c in scene.curves for p in c.points}
+    front = [flat[(f.label, f.samples)] for f in scene.pareto]
+    left.step([p.frame_ms for p in front], [p.rmse for p in front], where="post", color="k",
               linewidth=2.5, alpha=0.25, label="Pareto front")
     for ax in (left, right):
         ax.set_xscale("log")
@@ -112,7 +118,7 @@ def accuracy_scene(scene: dict, target: float, path: Path) -> Path:
         ax.axhline(target, color="grey", linewidth=0.8, linestyle="--")
         ax.grid(True, which="both", alpha=0.2)
         ax.set_ylabel("RMSE vs float64 reference (premultiplied RGBA)", fontsize=8)
-    left.set_xlabel(f"frame time, ms ({scene['timing_size'][0]}x{scene['timing_size'][1]})", fontsize=8)
+    left.set_xlabel(f"frame time, ms ({timing_size[0]}x{timing_size[1]})", fontsize=8)
     right.set_xlabel("samples per pixel", fontsize=8)
     left.legend(fontsize=7)
     right.set_title(f"circles: measured fewest samples for RMSE {target:g}; dotted ticks at the bottom: "
@@ -125,8 +131,7 @@ def accuracy_scene(scene: dict, target: float, path: Path) -> Path:
     psnr.yaxis.set_minor_locator(NullLocator())
     psnr.yaxis.set_major_formatter(FuncFormatter(lambda v, _: f"{v:.0f}"))
     psnr.set_ylabel("PSNR, dB", fontsize=8)
-    fig.suptitle(f"Accuracy against time: {scene['title']} / {scene['tf']} "
-                 f"(error at {scene['size'][0]}x{scene['size'][1]})", fontsize=10)
+    fig.suptitle(f"Accuracy against time: {scene.title} / {scene.tf} (error at {size[0]}x{size[1]})", fontsize=10)
     return _save(fig, path)
 
 
@@ -135,18 +140,18 @@ SWEEP_TITLES = {"width": ("TF sharpness", "peak half-width (fraction of the valu
                 "steps": ("step length", "samples per pixel")}
 
 
-def stability(stab: dict, path: Path) -> Path:
+def stability(stab: Stability, path: Path) -> Path:
     plt = _plt()
-    sweeps = stab["sweeps"]
+    sweeps = stab.sweeps
     fig, axes = plt.subplots(1, len(sweeps), figsize=(5.4 * len(sweeps), 4.6), squeeze=False)
-    target = stab["target_rmse"]
-    color = {m["label"]: f"C{i}" for i, m in enumerate(stab["methods"])}  # one colour per method
+    target = stab.target_rmse
+    color = {m.label: f"C{i}" for i, m in enumerate(stab.methods)}  # one colour per method
     for ax, (name, sw) in zip(axes[0], sweeps.items(), strict=True):
-        params = sw["param"]
-        for label, errors in sw["rmse"].items():
+        params = sw.param
+        for label, errors in sw.rmse.items():
             ax.plot(params, errors, marker="o", markersize=3, label=label, color=color.get(label),
                     linestyle="--" if "taylor" in label or "8-bit" in label or "256" in label else "-")
-            for i in _breakdown_points(name, params, errors, sw["breakdown"][label], target):
+            for i in _breakdown_points(params, errors, sw.breakdown[label], target):
                 ax.plot([params[i]], [errors[i]], marker="X", markersize=10, color=color.get(label),
                         markeredgecolor="k", linestyle="none")
         ax.set_xscale("log")
@@ -163,18 +168,17 @@ def stability(stab: dict, path: Path) -> Path:
         ax.set_ylabel("RMSE vs float64 reference", fontsize=8)
         ax.grid(True, which="both", alpha=0.2)
         ax.legend(fontsize=6, loc="best")
-    fig.suptitle(f"Stability where methods fail ({stab['volume']}, {stab['size'][0]}x{stab['size'][1]})",
+    fig.suptitle(f"Stability where methods fail ({stab.volume}, {stab.size[0]}x{stab.size[1]})",
                  fontsize=10)
     return _save(fig, path)
 
 
-def _breakdown_points(sweep: str, params, errors, breakdown: dict, target: float) -> list[int]:
+def _breakdown_points(params, errors, breakdown, target: float) -> list[int]:
     """Where to put the X: the first failing value of a one-sided sweep; for the step sweep the
     failing values next to the range that holds, at either end."""
-    if sweep != "steps":
-        fail = breakdown.get("fails_at")
-        return [] if fail is None else [params.index(fail)]
-    lo, hi = breakdown.get("holds_from"), breakdown.get("holds_to")
+    if not isinstance(breakdown, HoldsRange):
+        return [] if breakdown.fails_at is None else [params.index(breakdown.fails_at)]
+    lo, hi = breakdown.holds_from, breakdown.holds_to
     if lo is None:
         return []
     below = [i for i, p in enumerate(params) if p < lo and errors[i] > target]
@@ -183,32 +187,27 @@ def _breakdown_points(sweep: str, params, errors, breakdown: dict, target: float
            ([min(above, key=lambda i: params[i])] if above else [])
 
 
-def _fitted(point: dict) -> bool:
-    from .sampling_check import fitted
-
-    return fitted(point)
-
-
-def sampling_estimate(points: list[dict], path: Path) -> Path:
+def sampling_estimate(points: list[EstimatePoint], path: Path) -> Path:
     """Estimated against measured minimum samples for the target, every scene and mode."""
     plt = _plt()
     fig, ax = plt.subplots(figsize=(5.6, 5.0))
-    values = [v for p in points for v in (p["measured"], p["estimated"])]
-    lo, hi = min(values) / 1.5, max(values) * 1.5
+    values = [v for p in points for v in (p.measured, p.estimated)]
+    lo, hi = min(values) / ESTIMATE_CLOSE, max(values) * ESTIMATE_CLOSE
     line = np.array([lo, hi])
     ax.plot(line, line, color="k", linewidth=1)
-    ax.fill_between(line, line / 1.5, line * 1.5, color="grey", alpha=0.15, label="within 1.5x")
-    for label in dict.fromkeys(p["label"] for p in points):
+    ax.fill_between(line, line / ESTIMATE_CLOSE, line * ESTIMATE_CLOSE, color="grey", alpha=0.15,
+                    label=f"within {ESTIMATE_CLOSE:g}x")
+    for label in dict.fromkeys(p.label for p in points):
         style = {k: v for k, v in _style(label).items() if k not in ("linestyle", "linewidth")}
         for fitted in (True, False):
-            sel = [p for p in points if p["label"] == label and _fitted(p) == fitted]
+            sel = [p for p in points if p.label == label and p.fitted_on == fitted]
             if not sel:
                 continue
             extra = {} if fitted else {"markerfacecolor": "none", "markersize": 7}
-            ax.plot([p["measured"] for p in sel], [p["estimated"] for p in sel], linestyle="none",
+            ax.plot([p.measured for p in sel], [p.estimated for p in sel], linestyle="none",
                     label=label + ("" if fitted else " (not fitted on)"), **{**style, **extra})
-        for p in [p for p in points if p["label"] == label]:
-            ax.annotate(p["dataset"], (p["measured"], p["estimated"]), fontsize=6, xytext=(3, -6),
+        for p in [p for p in points if p.label == label]:
+            ax.annotate(p.dataset, (p.measured, p.estimated), fontsize=6, xytext=(3, -6),
                         textcoords="offset points")
     ax.set_xscale("log")
     ax.set_yscale("log")
@@ -223,13 +222,12 @@ def sampling_estimate(points: list[dict], path: Path) -> Path:
     return _save(fig, path)
 
 
-def editing(edit: dict, path: Path) -> Path:
+def editing(edit: Editing, path: Path) -> Path:
     plt = _plt()
-    rows = edit["rows"]
+    rows = edit.rows
     fig, ax = plt.subplots(figsize=(6, 3.4))
-    labels = [f"{r['table_size']}\u00b2 table" for r in rows] + [f"integral functions ({r['table_size']})"
-                                                                   for r in rows]
-    values = [r["table_over_frame"] for r in rows] + [r["approx_over_frame"] for r in rows]
+    labels = [f"{r.table_size}\u00b2 table" for r in rows] + [f"integral functions ({r.table_size})" for r in rows]
+    values = [r.table_over_frame for r in rows] + [r.approx_over_frame for r in rows]
     colors = ["#1f77b4"] * len(rows) + ["#2ca02c"] * len(rows)
     ax.barh(labels, values, color=colors)
     ax.axvline(1.0, color="k", linewidth=0.8)
@@ -237,30 +235,30 @@ def editing(edit: dict, path: Path) -> Path:
     ax.set_xlabel("rebuild time / one frame", fontsize=8)
     for i, v in enumerate(values):
         ax.annotate(f"{v:.3g}", (v, i), fontsize=7, xytext=(3, -3), textcoords="offset points")
-    ax.set_title(f"TF editing: table rebuild relative to a frame ({edit['title']}, "
-                 f"{edit['size'][0]}x{edit['size'][1]})", fontsize=9)
+    ax.set_title(f"TF editing: table rebuild relative to a frame ({edit.title}, "
+                 f"{edit.size[0]}x{edit.size[1]})", fontsize=9)
     return _save(fig, path)
 
 
-def ceiling(ceil: dict, path: Path) -> Path:
+def ceiling(ceil: Ceiling, path: Path) -> Path:
     plt = _plt()
-    rows = [r for r in ceil["rows"] if "modes" in r]
+    rows = ceil.measured
     fig, ax = plt.subplots(figsize=(6.5, 3.6))
-    modes = list(rows[0]["modes"]) if rows else []
+    modes = list(rows[0].modes) if rows else []
     x = np.arange(len(rows))
     width = 0.8 / max(len(modes), 1)
     for i, m in enumerate(modes):
-        ax.bar(x + (i - (len(modes) - 1) / 2) * width, [r["modes"][m]["fraction"] for r in rows], width,
+        ax.bar(x + (i - (len(modes) - 1) / 2) * width, [r.modes[m].fraction for r in rows], width,
                label=m, color=COLORS.get(m))
     ax.axhline(1.0, color="k", linewidth=0.8)
-    ax.set_xticks(x, [r["dataset"] for r in rows], fontsize=8)
+    ax.set_xticks(x, [r.dataset for r in rows], fontsize=8)
     ax.set_ylabel("samples/s as a fraction of fetch-only", fontsize=8)
     ax.legend(fontsize=7)
     ax.set_title("The ceiling: each classification against a shader that only fetches", fontsize=9)
     return _save(fig, path)
 
 
-def peer(result: dict, images: dict[str, np.ndarray], path: Path) -> Path:
+def peer(result: Peer, images: dict[str, np.ndarray], path: Path) -> Path:
     plt = _plt()
     reference = images["reference"]
     fig, axes = plt.subplots(2, len(images), figsize=(2.6 * len(images), 5.4), squeeze=False)
@@ -273,7 +271,7 @@ def peer(result: dict, images: dict[str, np.ndarray], path: Path) -> Path:
         axes[1][i].set_title("|difference| from reference" if name != "reference" else "", fontsize=7)
         for ax in (axes[0][i], axes[1][i]):
             ax.axis("off")
-    fig.suptitle(f"VTK's GPU ray caster beside ours: {result['title']}, {result['samples']} samples per pixel",
+    fig.suptitle(f"VTK's GPU ray caster beside ours: {result.title}, {result.samples} samples per pixel",
                  fontsize=9)
     return _save(fig, path)
 

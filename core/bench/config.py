@@ -9,6 +9,12 @@ from dataclasses import dataclass, replace
 
 PAPER_SIZE = (512, 512)
 PAPER_RAYS, PAPER_SAMPLES = 5, 600  # 5 rays x 120 samples per pixel (PAPER.md section 8)
+# Converged float64 references (core.reference): the tolerance is core.reference's default;
+# thin TF peaks need many steps to converge, and its default cap (16384) is too low for 1/1024.
+REFERENCE_TOLERANCE = 2e-4
+REFERENCE_MAX_STEPS = 65536
+# How close --samples auto must land to the measured minimum to count as "within" (section 7).
+ESTIMATE_CLOSE, ESTIMATE_ROUGH = 1.5, 2.0
 
 
 @dataclass(frozen=True)
@@ -31,6 +37,10 @@ class BenchConfig:
     widths: tuple[float, ...]
     extinctions: tuple[float, ...]
     step_samples: tuple[int, ...]
+    failure_catalogue: bool  # measure the failure catalogue (tests/test_bench_regressions.py does anyway)
+    # --samples auto on scenes its constants were not fitted to: the stability volume's peaks
+    check_widths: tuple[float, ...]
+    check_samples: tuple[int, ...]
     # TF editing, ceiling, peer
     edit_table_sizes: tuple[int, ...]
     edit_repeats: int
@@ -60,6 +70,9 @@ FULL = BenchConfig(
     widths=(1 / 4, 1 / 8, 1 / 16, 1 / 32, 1 / 64, 1 / 128, 1 / 256, 1 / 512, 1 / 1024),
     extinctions=(0.01, 0.03, 0.1, 0.3, 0.6, 0.9, 0.99, 0.999),
     step_samples=(8, 16, 32, 64, 128, 256, 512, 1024, 2048, 4096, 8192, 16384),
+    failure_catalogue=True,
+    check_widths=(1 / 8, 1 / 32, 1 / 128),
+    check_samples=(16, 32, 64, 128, 256, 512, 1024, 2048, 4096, 8192, 16384),
     edit_table_sizes=(256, 1024), edit_repeats=3,
     ceiling_datasets=("bucky", "daisy", "engine", "orange"),
 )
@@ -74,6 +87,8 @@ QUICK = BenchConfig(
     stability_size=(32, 32),
     widths=(1 / 4, 1 / 32, 1 / 256, 1 / 1024), extinctions=(0.01, 0.3, 0.9, 0.999),
     step_samples=(8, 64, 512, 4096, 16384),
+    failure_catalogue=True,
+    check_widths=(1 / 8, 1 / 32), check_samples=(16, 64, 256, 1024, 4096, 16384),
     edit_table_sizes=(256, 1024), edit_repeats=2,
     ceiling_datasets=("bucky", "orange"),
 )
@@ -82,7 +97,8 @@ SMOKE = replace(
     QUICK, level="smoke", table1_size=(64, 64), table1_repeats=1, table1_datasets=("bucky", "orange"),
     accuracy_size=(24, 24), timing_size=(64, 64), timing_repeats=1, samples=(16, 128, 600),
     post_extra_samples=(2048,), stability_size=(16, 16), widths=(1 / 8, 1 / 256),
-    extinctions=(0.1, 0.999), step_samples=(16, 1024), edit_table_sizes=(256,), edit_repeats=1,
+    extinctions=(0.1, 0.999), step_samples=(16, 1024), failure_catalogue=False,
+    check_widths=(1 / 32,), check_samples=(64, 1024, 16384), edit_table_sizes=(256,), edit_repeats=1,
     ceiling_datasets=("bucky",),
 )
 

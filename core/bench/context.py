@@ -9,13 +9,14 @@ from dataclasses import dataclass, field
 from .config import BenchConfig
 from .datasets import BY_KEY, Dataset, load
 from .references import ReferenceCache
+from .results import Machine
 
 
 @dataclass
 class BenchContext:
     config: BenchConfig
     raycaster: object  # core.gpu.Raycaster (imported lazily: moderngl)
-    machine: dict
+    machine: Machine
     refs: ReferenceCache = field(default_factory=ReferenceCache)
     notes: list[str] = field(default_factory=list)
     progress_enabled: bool = True

@@ -132,7 +132,7 @@ def transfer_function(key: str, solid: bool = False) -> TransferFunction:
 _SEEDS = {"engine": 5101, "bonsai": 5102, "bunny": 5103, "orange": 5104}
 
 
-def _coords(shape_zyx: tuple[int, int, int]):
+def cell_centres(shape_zyx: tuple[int, int, int]):
     """Cell-centre coordinates in [-1, 1] per axis, as broadcastable (nz, ny, nx) float32
     arrays: shapes are squashed in flat boxes, as scans with unit spacing show them."""
     nz, ny, nx = shape_zyx
@@ -242,7 +242,7 @@ def make_standin(key: str) -> Volume:
     full = (d, h, w)
     factor = max(1, math.ceil((w * h * d / _COARSE_VOXELS) ** (1.0 / 3.0)))
     coarse = tuple(max(2, math.ceil(n / factor)) for n in full)
-    x, y, z = _coords(coarse)
+    x, y, z = cell_centres(coarse)
     soft = 2.5 * 2.0 / max(coarse)  # the ramp spans ~2.5 coarse cells
     shape = _SHAPES[key](x, y, z, rng, soft).astype(np.float32)
     # material texture at a few coarse cells' scale, then per-voxel sensor noise
@@ -262,15 +262,3 @@ def make_standin(key: str) -> Volume:
     return Volume(data, window=window, name=f"standin:{key}",
                   metadata={"format": "synthetic", "seed": _SEEDS[key]})
 
-
-def blobs(dims: tuple[int, int, int] = (64, 64, 64)) -> Volume:
-    """A smooth float field of three overlapping Gaussian blobs, values in [0, 1]: the test bed
-    of the stability sweeps (no noise, so every error is the method's, not the data's)."""
-    w, h, d = dims
-    x, y, z = _coords((d, h, w))
-    field_ = np.zeros((d, h, w), dtype=np.float32)
-    for (cx, cy, cz), r, a in (((-0.25, -0.1, -0.1), 0.45, 1.0), ((0.3, 0.2, 0.1), 0.35, 0.8),
-                               ((0.0, 0.3, -0.35), 0.3, 0.6)):
-        field_ += a * np.exp(-((x - cx) ** 2 + (y - cy) ** 2 + (z - cz) ** 2) / (2 * r * r))
-    field_ /= field_.max()
-    return Volume(field_, window=(0.0, 1.0), name=f"blobs{w}x{h}x{d}", metadata={"format": "synthetic"})

@@ -19,14 +19,14 @@ from ..reference import render_reference
 from ..settings import RenderSettings
 from ..transfer import TransferFunction
 from ..volume import Volume
-from .datasets import blobs
+from .config import REFERENCE_MAX_STEPS
 from .metrics import rmse
 from .modes import exact_settings
-from .stability import extinction_tf, width_tf
+from .results import FailureCase, FailureCatalogue
+from .scenes import blobs, extinction_tf, width_tf
 
 SIZE = (24, 24)
 DIMS = (48, 48, 48)
-MAX_REFERENCE_STEPS = 65536
 # The effects pinned here are ~1e-2; a reference converged to 1e-3 (not the sweeps' 2e-4) is
 # plenty and several times cheaper on thin peaks.
 REFERENCE_TOLERANCE = 1e-3
@@ -114,7 +114,7 @@ def reference(case: Case) -> np.ndarray:
     key = tf.name
     if key not in _references:
         _references[key] = render_reference(volume(), tf, camera(), SIZE, tolerance=REFERENCE_TOLERANCE,
-                                            max_steps=MAX_REFERENCE_STEPS)
+                                            max_steps=REFERENCE_MAX_STEPS)
     return _references[key]
 
 
@@ -168,16 +168,17 @@ def metric_name(case: Case, metric: str) -> str:
     return f"RMSE({a} vs {b})"
 
 
-def evaluate_catalogue(raycaster, table8_raycaster, references=None, tick=None) -> dict:
+def evaluate_catalogue(raycaster, table8_raycaster, references: dict[str, np.ndarray] | None = None,
+                       tick: Callable[[], None] | None = None) -> FailureCatalogue:
     """Measures every case (for the report): values, bounds and whether each holds."""
     cases = []
     for case in CASES:
         ref = references.get(case.key) if references else None
         values = measure(case, raycaster, table8_raycaster, ref)
-        cases.append({"key": case.key, "title": case.title, "regime": case.regime, "test": case.test,
-                      "values": values, "bounds": [list(b) for b in case.bounds],
-                      "bound": describe_bounds(case), "holds": holds(case, values),
-                      "measured": "; ".join(f"{metric_name(case, m)} = {values[m]:.3g}" for m, _, _ in case.bounds)})
+        cases.append(FailureCase(
+            key=case.key, title=case.title, regime=case.regime, test=case.test, values=values,
+            bounds=[list(b) for b in case.bounds], bound=describe_bounds(case), holds=holds(case, values),
+            measured="; ".join(f"{metric_name(case, m)} = {values[m]:.3g}" for m, _, _ in case.bounds)))
         if tick:
             tick()
-    return {"size": list(SIZE), "volume": volume().name, "cases": cases}
+    return FailureCatalogue(size=list(SIZE), volume=volume().name, cases=cases)

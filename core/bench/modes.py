@@ -7,6 +7,7 @@ from ..settings import RenderSettings
 # What the float64 reference models: one ray through the pixel centre, no dithering, no early
 # termination (termination at 0.99 alone may cost up to 0.01 per pixel).
 EXACT = {"rays": 1, "jitter": False, "coherence": False, "termination": 1.0}
+EXACT_TEXT = "rays=1, jitter off, coherence off, no early termination"  # EXACT, for the report
 
 
 def label(classification: str, opacity: str = "exp") -> str:

@@ -19,14 +19,16 @@ from multiprocessing import get_context
 
 import numpy as np
 
+from .config import PAPER_SAMPLES
 from .context import BenchContext
 from .metrics import psnr, rmse
 from .modes import exact_settings
 from .references import RefJob
+from .results import Peer, PeerRow, SkippedSection, Status
 from .timing import FrameJob, time_interleaved
 
 PEER_DATASETS = ("bucky", "engine", "orange", "daisy")  # the first present is used
-SAMPLES = 600  # rays=1: sample distance = diagonal / 600, the paper's budget per pixel
+SAMPLES = PAPER_SAMPLES  # rays=1: sample distance = diagonal / SAMPLES, the paper's budget per pixel
 
 
 def import_vtk():
@@ -159,49 +161,51 @@ def _vtk_worker(volume, tf, camera, error_size, timing_size, step, warmup, repea
     return {"image": image, "times": times, **info}
 
 
-def run(ctx: BenchContext) -> dict:
+def run(ctx: BenchContext) -> Peer | SkippedSection:
     cfg = ctx.config
     if not cfg.peer:
-        return {"skipped": "disabled for this run (--no-peer)"}
+        return SkippedSection(reason="disabled for this run (--no-peer)")
     from importlib.util import find_spec
 
     if find_spec("vtkmodules") is None:  # VTK itself is imported in the child process only
-        return {"skipped": "VTK is not installed; pip install -r requirements-bench.txt"}
+        return SkippedSection(reason="VTK is not installed; pip install -r requirements-bench.txt")
     ds = next((d for k in PEER_DATASETS if (d := ctx.dataset(k)) is not None), None)
     if ds is None:
-        return {"skipped": "no dataset available"}
+        return SkippedSection(reason="no dataset available")
     settings = {c: exact_settings(c, "exp", SAMPLES, termination=0.99) for c in ("post", "preint")}
     step = settings["post"].step(ds.volume.diagonal)
     reference = ctx.refs.get(RefJob(ds.volume, ds.tf, ds.camera, cfg.accuracy_size))
-    out = {"dataset": ds.spec.key, "title": ds.spec.title, "samples": SAMPLES, "sample_distance": step,
-           "error_size": list(cfg.accuracy_size), "timing_size": list(cfg.timing_size),
-           "repeats": cfg.table1_repeats, "rows": []}
+    out = Peer(dataset=ds.spec.key, title=ds.spec.title, samples=SAMPLES, sample_distance=step,
+               error_size=list(cfg.accuracy_size), timing_size=list(cfg.timing_size), repeats=cfg.table1_repeats,
+               rows=[])
     with ctx.progress(1, "VTK peer") as bar:
         try:
             with ProcessPoolExecutor(max_workers=1, mp_context=get_context("spawn")) as pool:
                 vtk_out = pool.submit(_vtk_worker, ds.volume, ds.tf, ds.camera, tuple(cfg.accuracy_size),
                                       tuple(cfg.timing_size), step, cfg.warmup, cfg.table1_repeats).result()
         except Exception as e:  # a VTK without a working offscreen GL: say exactly what failed
-            return {**out, "skipped": f"VTK could not render here: {type(e).__name__}: {e}"}
+            out.status, out.reason = Status.SKIPPED, f"VTK could not render here: {type(e).__name__}: {e}"
+            return out
         bar.update()
-    vtk_image = vtk_out.pop("image")
-    out.update({k: v for k, v in vtk_out.items() if k != "times"})
-    out["rows"].append(_row("VTK GPU ray caster (post-classification)", vtk_image, reference,
-                            statistics.median(vtk_out["times"])))
+    vtk_image = vtk_out["image"]
+    out.vtk_version, out.vtk_window, out.vtk_renderer = (vtk_out["vtk_version"], vtk_out["vtk_window"],
+                                                         vtk_out["vtk_renderer"])
+    out.rows.append(_row("VTK GPU ray caster (post-classification)", vtk_image, reference,
+                         statistics.median(vtk_out["times"])))
     jobs = [FrameJob(c, ds.volume, ds.tf, ds.camera, s) for c, s in settings.items()]
     timings = time_interleaved(ctx.raycaster, cfg.timing_size, jobs, cfg.table1_repeats, cfg.warmup)
     images = {"reference": reference, "VTK": vtk_image}
     for c, s in settings.items():
         image = ctx.raycaster.render(ds.volume, ds.tf, ds.camera, cfg.accuracy_size, s)
         images[f"VolRay {c}"] = image
-        out["rows"].append(_row(f"VolRay {c}", image, reference, timings[c].median_ms))
-    out["vtk_alpha_valid"] = bool(np.abs(vtk_image[..., 3] - reference[..., 3]).mean() < 0.1)
-    out["_images"] = images  # for the chart; dropped from the JSON
+        out.rows.append(_row(f"VolRay {c}", image, reference, timings[c].median_ms))
+    out.vtk_alpha_valid = bool(np.abs(vtk_image[..., 3] - reference[..., 3]).mean() < 0.1)
+    out.images = images  # for the chart; not in the JSON
     return out
 
 
-def _row(name: str, image: np.ndarray, reference: np.ndarray, frame_ms: float) -> dict:
+def _row(name: str, image: np.ndarray, reference: np.ndarray, frame_ms: float) -> PeerRow:
     e_rgb = rmse(image, reference, slice(0, 3))
     e_rgba = rmse(image, reference)
-    return {"renderer": name, "frame_ms": frame_ms, "rmse_rgb": e_rgb, "psnr_rgb": psnr(e_rgb),
-            "rmse_rgba": e_rgba, "psnr_rgba": psnr(e_rgba)}
+    return PeerRow(renderer=name, frame_ms=frame_ms, rmse_rgb=e_rgb, psnr_rgb=psnr(e_rgb), rmse_rgba=e_rgba,
+                   psnr_rgba=psnr(e_rgba))

@@ -18,9 +18,7 @@ from ..camera import Camera
 from ..reference import render_reference
 from ..transfer import TransferFunction
 from ..volume import Volume
-
-# Thin TF peaks need many steps to converge; the default cap (16384) is too low for width 1/1024.
-MAX_STEPS = 65536
+from .config import REFERENCE_MAX_STEPS, REFERENCE_TOLERANCE
 
 
 @dataclass(frozen=True)
@@ -29,7 +27,7 @@ class RefJob:
     tf: TransferFunction
     camera: Camera
     size: tuple[int, int]
-    tolerance: float = 2e-4  # core.reference's default
+    tolerance: float = REFERENCE_TOLERANCE
 
     def key(self) -> tuple:
         return (self.volume.name, self.volume.version, json.dumps(self.tf.to_dict(), sort_keys=True),
@@ -40,7 +38,7 @@ def _compute(job: RefJob) -> tuple[np.ndarray, bool]:
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         image = render_reference(job.volume, job.tf, job.camera, job.size, tolerance=job.tolerance,
-                                 max_steps=MAX_STEPS)
+                                 max_steps=REFERENCE_MAX_STEPS)
     return image, not any("not converged" in str(w.message) for w in caught)
 
 
@@ -79,4 +77,5 @@ class ReferenceCache:
     def _store(self, job: RefJob, image: np.ndarray, converged: bool) -> None:
         self._images[job.key()] = image
         if not converged:
-            self.unconverged.append(f"{job.volume.name} / {job.tf.name} at {job.size[0]}x{job.size[1]}")
+            looser = "" if job.tolerance == REFERENCE_TOLERANCE else f" (tolerance {job.tolerance:g})"
+            self.unconverged.append(f"{job.volume.name} / {job.tf.name} at {job.size[0]}x{job.size[1]}{looser}")

@@ -1,6 +1,7 @@
-"""docs/BENCHMARKS.md, its charts, the raw JSON and the README snippet, from one run's results.
-Every number and every claim below is computed from the results dict; the wording around them
-is fixed text."""
+"""docs/BENCHMARKS.md, its charts, the raw JSON and the README snippet, from one run's typed
+results (core/bench/results.py). Every number and every claim below is computed from them, and
+every limit and range is read from the results or the config; the wording around them is fixed
+text."""
 
 from __future__ import annotations
 
@@ -9,18 +10,45 @@ import math
 import os
 from pathlib import Path
 
-import numpy as np
-
+from ..sampling import FITTED_ON
 from . import charts
+from .config import (
+    ESTIMATE_CLOSE,
+    ESTIMATE_ROUGH,
+    PAPER_SAMPLES,
+    PAPER_SIZE,
+    REFERENCE_MAX_STEPS,
+    REFERENCE_TOLERANCE,
+)
 from .machine import caption
+from .results import (
+    Accuracy,
+    Ceiling,
+    Editing,
+    FailsAt,
+    FailureCatalogue,
+    HoldsRange,
+    Machine,
+    Outcome,
+    Peer,
+    Results,
+    Sampling,
+    Stability,
+    Status,
+    Table1,
+    Table1Row,
+    to_json,
+)
+from .stability import STEP_WIDTH
 from .summary import advice, summary_rows
+from .table1 import EXTRA, mode_key
 
 ROOT = Path(__file__).resolve().parents[2]
 MODE_COLUMNS = (("post", "ftb", "post FTB"), ("post", "btf", "post BTF"),
                 ("preint", "ftb", "pre-int FTB"), ("preint", "btf", "pre-int BTF"))
 
 
-def write_report(results: dict, out_dir: Path) -> dict[str, Path]:
+def write_report(results: Results, out_dir: Path) -> dict[str, Path]:
     """Writes everything; returns the files by name."""
     out_dir = Path(out_dir)
     bench = out_dir / "bench"
@@ -32,65 +60,40 @@ def write_report(results: dict, out_dir: Path) -> dict[str, Path]:
     md = markdown(results, {k: p.relative_to(out_dir).as_posix() for k, p in written.items()})
     (out_dir / "BENCHMARKS.md").write_text(md)
     (bench / "README_SNIPPET.md").write_text(readme_snippet(results, out_dir))
-    (bench / "results.json").write_text(json.dumps(_public(results), indent=1, allow_nan=False,
-                                                   default=_json_default) + "\n")
+    (bench / "results.json").write_text(json.dumps(to_json(results), indent=1, allow_nan=False) + "\n")
     return {**written, "markdown": out_dir / "BENCHMARKS.md", "snippet": bench / "README_SNIPPET.md",
             "json": bench / "results.json"}
 
 
-def _json_default(o):
-    if isinstance(o, (np.floating, np.integer)):
-        return o.item()
-    if isinstance(o, np.ndarray):
-        return o.tolist()
-    raise TypeError(f"not JSON: {type(o)}")
-
-
-def _public(obj):
-    """The results without images (keys starting with '_') and with non-finite floats as None."""
-    if isinstance(obj, dict):
-        return {k: _public(v) for k, v in obj.items() if not str(k).startswith("_")}
-    if isinstance(obj, (list, tuple)):
-        return [_public(v) for v in obj]
-    if isinstance(obj, float) and not math.isfinite(obj):
-        return None
-    return obj
-
-
-def _ok(section: dict | None) -> bool:
-    return bool(section) and "skipped" not in section
-
-
-def _charts(results: dict, bench: Path) -> dict[str, Path]:
+def _charts(results: Results, bench: Path) -> dict[str, Path]:
     out: dict[str, Path] = {}
-    t1 = results.get("table1")
-    if _ok(t1):
-        images = {r["dataset"]: (r["title"], r["_image"]) for r in t1["rows"] if "_image" in r}
+    t1 = results.table1
+    if isinstance(t1, Table1) and t1.ok:
+        images = {r.dataset: (r.title, r.image) for r in t1.measured if r.image is not None}
         if images:
             out["gallery"] = charts.gallery(images, bench / "datasets.png")
-        if t1["ratios"]["preint_over_post"]["per_dataset"]:
+        if t1.ratios["preint_over_post"].per_dataset:
             out["table1"] = charts.table1_ratios(t1, bench / "table1_ratios.png")
-    acc = results.get("accuracy")
-    if _ok(acc):
-        for scene in acc["scenes"]:
-            scene["timing_size"], scene["size"] = acc["timing_size"], acc["size"]
-            out[f"accuracy_{scene['dataset']}"] = charts.accuracy_scene(
-                scene, acc["target_rmse"], bench / f"accuracy_{scene['dataset']}.png")
-    stab = results.get("stability")
-    if _ok(stab):
+    acc = results.accuracy
+    if isinstance(acc, Accuracy) and acc.ok:
+        for scene in acc.scenes:
+            out[f"accuracy_{scene.dataset}"] = charts.accuracy_scene(
+                scene, acc.target_rmse, acc.size, acc.timing_size, bench / f"accuracy_{scene.dataset}.png")
+    stab = results.stability
+    if isinstance(stab, Stability) and stab.ok:
         out["stability"] = charts.stability(stab, bench / "stability.png")
-    samp = results.get("sampling")
-    if _ok(samp) and samp["points"]:
-        out["sampling"] = charts.sampling_estimate(samp["points"], bench / "samples_auto.png")
-    edit = results.get("editing")
-    if _ok(edit) and edit["rows"]:
+    samp = results.sampling
+    if isinstance(samp, Sampling) and samp.ok and samp.points:
+        out["sampling"] = charts.sampling_estimate(samp.points, bench / "samples_auto.png")
+    edit = results.editing
+    if isinstance(edit, Editing) and edit.ok and edit.rows:
         out["editing"] = charts.editing(edit, bench / "tf_editing.png")
-    ceil = results.get("ceiling")
-    if _ok(ceil) and any("modes" in r for r in ceil["rows"]):
+    ceil = results.ceiling
+    if isinstance(ceil, Ceiling) and ceil.ok and ceil.measured:
         out["ceiling"] = charts.ceiling(ceil, bench / "ceiling.png")
-    peer = results.get("peer")
-    if _ok(peer) and "_images" in peer:
-        out["peer"] = charts.peer(peer, peer["_images"], bench / "peer_vtk.png")
+    peer = results.peer
+    if isinstance(peer, Peer) and peer.ok and peer.images:
+        out["peer"] = charts.peer(peer, peer.images, bench / "peer_vtk.png")
     return out
 
 
@@ -125,43 +128,51 @@ def _table(header: list[str], rows: list[list[str]]) -> str:
     return "\n".join(lines) + "\n"
 
 
-def _skipped(section: dict | None, name: str) -> str:
-    why = (section or {}).get("skipped", "not run")
-    return f"_{name} was not measured in this run: {why}._\n"
+def _why(outcome: Outcome) -> str:
+    return f"failed: {outcome.reason}" if outcome.status is Status.FAILED else outcome.reason or "not run"
+
+
+def _skipped(outcome: Outcome, name: str) -> str:
+    return f"_{name} was not measured in this run: {_why(outcome)}._\n"
+
+
+def _fraction(x: float) -> str:
+    """1/4 for 0.25: the sharpness sweep's peak half-widths."""
+    return f"1/{round(1 / x)}"
 
 
 # -- the page --------------------------------------------------------------------------------
-def markdown(results: dict, charts_by_name: dict[str, str]) -> str:
-    meta, machine = results["meta"], results["machine"]
-    minutes, seconds = divmod(int(round(meta["wall_s"])), 60)
+def markdown(results: Results, charts_by_name: dict[str, str]) -> str:
+    meta, machine = results.meta, results.machine
+    minutes, seconds = divmod(int(round(meta.wall_s)), 60)
     parts = [
         "# Benchmarks\n",
-        f"Generated by `{meta['command']}` on {meta['date']} in {minutes} min {seconds} s "
-        f"(level: {meta['level']}{', paper size' if meta['paper_size'] else ''}). Every number, table and "
+        f"Generated by `{meta.command}` on {meta.date} in {minutes} min {seconds} s "
+        f"(level: {meta.level}{', paper size' if meta.paper_size else ''}). Every number, table and "
         "chart on this page comes from that run; the raw figures are in "
         "[bench/results.json](bench/results.json). Nothing here is typed by hand: rerun the command to "
         "regenerate it (`--quick` for a few-minute subset, `--paper-size` to time every frame at the "
-        "paper's 512x512 with more repeats, e.g. on a real GPU; `--out-dir` to write elsewhere).\n",
+        f"paper's {_size(PAPER_SIZE)} with more repeats, e.g. on a real GPU; `--out-dir` to write elsewhere).\n",
         f"{caption(machine)}  \n_Load average (1 min) at the start and end of the run: "
-        f"{_g(machine.get('load_start'))} / {_g(machine.get('load_end'))}; absolute times on a shared "
+        f"{_g(machine.load_start)} / {_g(machine.load_end)}; absolute times on a shared "
         "software renderer are noisy, so modes are compared as ratios measured in the same run, "
         "interleaved frame by frame._\n",
         "## Which mode wins on what\n",
         _summary(results),
         _links(charts_by_name),
-        _table1(results.get("table1"), machine, charts_by_name),
-        _accuracy(results.get("accuracy"), machine, charts_by_name),
-        _stability(results.get("stability"), (results.get("stability") or {}).get("failures"), charts_by_name),
-        _editing(results.get("editing"), machine, charts_by_name),
-        _ceiling(results.get("ceiling"), machine, charts_by_name),
-        _peer(results.get("peer"), machine, charts_by_name),
-        _sampling(results.get("sampling"), charts_by_name),
+        _table1(results.table1, machine, charts_by_name),
+        _accuracy(results.accuracy, machine, charts_by_name),
+        _stability(results.stability, charts_by_name),
+        _editing(results.editing, machine, charts_by_name),
+        _ceiling(results.ceiling, machine, charts_by_name),
+        _peer(results.peer, machine, charts_by_name),
+        _sampling(results.sampling, charts_by_name),
         _notes(results),
     ]
     return "\n".join(p for p in parts if p)
 
 
-def _summary(results: dict) -> str:
+def _summary(results: Results) -> str:
     rows = summary_rows(results)
     if not rows:
         return "_No section produced figures to compare._\n"
@@ -177,19 +188,18 @@ def _links(charts_by_name: dict[str, str]) -> str:
     return "Charts: " + " · ".join(links) + "\n"
 
 
-def _table1(t1: dict | None, machine: dict, charts_by_name: dict[str, str]) -> str:
+def _table1(t1: Table1 | Outcome, machine: Machine, charts_by_name: dict[str, str]) -> str:
     out = ["## 1. The paper's Table 1\n"]
-    if not _ok(t1):
+    if not isinstance(t1, Table1) or not t1.ok:
         return "\n".join(out + [_skipped(t1, "Table 1")])
-    from .table1 import EXTRA, mode_key
-
-    size = _size(t1["size"])
-    shrunk = "" if t1["paper_size"] else (
-        f" **The image is {size}, not the paper's 512x512**, to keep this run short on a software "
-        "renderer; `--paper-size` restores 512x512.")
-    out.append(f"Frames per second at {size}, {t1['rays']} rays x {t1['samples'] // t1['rays']} samples "
-               f"({t1['samples']} per pixel), early termination at 0.99 (FTB), each cell "
-               f"**without / with coherence**; median of {t1['repeats']} frames after {t1['warmup']} warm-up, "
+    size = _size(t1.size)
+    paper = _size(PAPER_SIZE)
+    shrunk = "" if t1.paper_size else (
+        f" **The image is {size}, not the paper's {paper}**, to keep this run short on a software "
+        f"renderer; `--paper-size` restores {paper}.")
+    out.append(f"Frames per second at {size}, {t1.rays} rays x {t1.samples // t1.rays} samples "
+               f"({t1.samples} per pixel), early termination at 0.99 (FTB), each cell "
+               f"**without / with coherence**; median of {t1.repeats} frames after {t1.warmup} warm-up, "
                f"all modes of a dataset interleaved.{shrunk} Transfer function: a faint haze, a sharp "
                "bright shell and an opaque interior (`datasets.transfer_function(key, solid=True)`), so "
                "that rays end inside objects as in surface-like renderings. The last column is ours only: the paper's best "
@@ -198,139 +208,145 @@ def _table1(t1: dict | None, machine: dict, charts_by_name: dict[str, str]) -> s
     header = ["dataset", "dims", "bits", "volume"] + [c for _, _, c in MODE_COLUMNS] + \
              [v[0] for v in EXTRA.values()]
     rows, paper_rows = [], []
-    for r in t1["rows"]:
-        if "fps" not in r:
-            rows.append([r["dataset"], "", "", f"skipped: {r['skipped']}"] + [""] * (len(MODE_COLUMNS) + 1))
+    for r in t1.rows:
+        if not isinstance(r, Table1Row):
+            rows.append([r.dataset, "", "", f"skipped: {r.reason}"] + [""] * (len(MODE_COLUMNS) + 1))
             continue
-        cells = [f"{_fps(r['fps'][mode_key(c, m, False)])} / {_fps(r['fps'][mode_key(c, m, True)])}"
+        cells = [f"{_fps(r.fps[mode_key(c, m, False)])} / {_fps(r.fps[mode_key(c, m, True)])}"
                  for c, m, _ in MODE_COLUMNS]
-        extra = [_fps(r["fps"][k]) for k in EXTRA]
-        dims = "x".join(map(str, r["dims"]))
-        rows.append([r["title"], dims, str(r["bits"]), r["source"]] + cells + extra)
-        paper_rows.append([r["title"], dims, str(r["bits"])] +
-                          [f"{_fps(r['paper_fps'][mode_key(c, m, False)])} / "
-                           f"{_fps(r['paper_fps'][mode_key(c, m, True)])}" for c, m, _ in MODE_COLUMNS])
+        extra = [_fps(r.fps[k]) for k in EXTRA]
+        dims = "x".join(map(str, r.dims))
+        rows.append([r.title, dims, str(r.bits), r.source] + cells + extra)
+        paper_rows.append([r.title, dims, str(r.bits)] +
+                          [f"{_fps(r.paper_fps[mode_key(c, m, False)])} / "
+                           f"{_fps(r.paper_fps[mode_key(c, m, True)])}" for c, m, _ in MODE_COLUMNS])
     out.append(_table(header, rows))
-    out.append(caption(machine, f"{t1['repeats']} repeats after {t1['warmup']} warm-up") + "\n")
+    out.append(caption(machine, f"{t1.repeats} repeats after {t1.warmup} warm-up") + "\n")
     out.append("**The paper's figures, on another machine** (NVIDIA GeForce 560 1 GB, Ubuntu 10.10, "
-               "driver 275.36, 512x512; PAPER.md section 8), for the same rows. Absolute figures do not "
+               f"driver 275.36, {paper}; PAPER.md section 8), for the same rows. Absolute figures do not "
                "compare across machines:\n")
     out.append(_table(["dataset", "dims", "bits"] + [c for _, _, c in MODE_COLUMNS], paper_rows))
     out.append("What carries over is the ratios. Each is the geometric mean of the four pairs that "
                "differ only in that choice (e.g. pre-int / post over FTB/BTF x coherence off/on), ours "
                "beside the paper's:\n")
-    rat = t1["ratios"]
+    rat = t1.ratios
     rrows = []
-    for key in [r["dataset"] for r in t1["rows"] if "fps" in r]:
-        title = next(r["title"] for r in t1["rows"] if r["dataset"] == key)
-        rrows.append([title] + [f"{_g(rat[n]['per_dataset'][key]['ours'])} ({_g(rat[n]['per_dataset'][key]['paper'])})"
-                                for n in rat])
-    rrows.append(["**all (geometric mean)**"] + [f"**{_g(rat[n]['ours'])}** ({_g(rat[n]['paper'])})" for n in rat])
-    out.append(_table(["dataset"] + [f"{rat[n]['what']}: ours (paper)" for n in rat], rrows))
+    for r in t1.measured:
+        rrows.append([r.title] + [f"{_g(rat[n].per_dataset[r.dataset].ours)} ({_g(rat[n].per_dataset[r.dataset].paper)})"
+                                  for n in rat])
+    rrows.append(["**all (geometric mean)**"] + [f"**{_g(rat[n].ours)}** ({_g(rat[n].paper)})" for n in rat])
+    out.append(_table(["dataset"] + [f"{rat[n].what}: ours (paper)" for n in rat], rrows))
     out.append(caption(machine, "paper figures in parentheses are from the GeForce 560") + "\n")
     out.append(_img(charts_by_name, "table1", "Table 1 ratios, ours against the paper's"))
     out.append(_img(charts_by_name, "gallery", "the datasets"))
     return "\n".join(out)
 
 
-def _accuracy(acc: dict | None, machine: dict, charts_by_name: dict[str, str]) -> str:
+def _accuracy(acc: Accuracy | Outcome, machine: Machine, charts_by_name: dict[str, str]) -> str:
     out = ["## 2. Accuracy against time\n"]
-    if not _ok(acc):
+    if not isinstance(acc, Accuracy) or not acc.ok:
         return "\n".join(out + [_skipped(acc, "Accuracy")])
+    fewest = min(p.samples for s in acc.scenes for c in s.curves for p in c.points)
     out.append(f"Error against the converged float64 reference (`core.reference`: midpoint steps with "
-               f"exact attenuation, doubled until no pixel moves by 2e-4) as RMSE and PSNR of "
-               f"premultiplied RGBA at {_size(acc['size'])} (what the reference can afford), over "
-               f"samples per pixel from {min(p['samples'] for s in acc['scenes'] for c in s['curves'] for p in c['points'])} "
-               f"upward, against the frame time of the same settings at {_size(acc['timing_size'])} (median of "
-               f"{acc['repeats']}). Settings: {acc['settings']} (what the reference models). The thick grey "
+               f"exact attenuation, doubled until no pixel moves by {REFERENCE_TOLERANCE:g}) as RMSE and PSNR of "
+               f"premultiplied RGBA at {_size(acc.size)} (what the reference can afford), over "
+               f"samples per pixel from {fewest} "
+               f"upward, against the frame time of the same settings at {_size(acc.timing_size)} (median of "
+               f"{acc.repeats}). Settings: {acc.settings} (what the reference models). The thick grey "
                "line is the Pareto front: the settings no other beats in both time and error.\n")
     match_rows = []
-    for scene in acc["scenes"]:
-        out.append(f"### {scene['title']} ({scene['tf']}; {scene['source']})\n")
-        out.append(_img(charts_by_name, f"accuracy_{scene['dataset']}", f"accuracy against time, {scene['title']}"))
+    at = PAPER_SAMPLES
+    for scene in acc.scenes:
+        out.append(f"### {scene.title} ({scene.tf}; {scene.source})\n")
+        out.append(_img(charts_by_name, f"accuracy_{scene.dataset}", f"accuracy against time, {scene.title}"))
         rows = []
-        for c in scene["curves"]:
-            at = {p["samples"]: p for p in c["points"]}
-            p600 = at.get(600)
-            rows.append([c["label"], _g(p600["rmse"]) if p600 else "n/a", _g(p600["psnr"]) if p600 else "n/a",
-                         charts.fmt_ms(p600["frame_ms"]) if p600 else "n/a",
-                         _samples(c["measured_min_samples"], max(at)), str(c["estimated_samples"])])
-        out.append(_table(["mode", "RMSE at 600", "PSNR at 600, dB", "frame ms at 600",
-                           f"fewest samples for RMSE {acc['target_rmse']:g} (measured)",
+        for c in scene.curves:
+            p = c.at(at)
+            rows.append([c.label, _g(p.rmse) if p else "n/a", _g(p.psnr) if p else "n/a",
+                         charts.fmt_ms(p.frame_ms) if p else "n/a",
+                         _samples(c.measured_min_samples, max(q.samples for q in c.points)),
+                         str(c.estimated_samples)])
+        out.append(_table(["mode", f"RMSE at {at}", f"PSNR at {at}, dB", f"frame ms at {at}",
+                           f"fewest samples for RMSE {acc.target_rmse:g} (measured)",
                            "estimate (`--samples auto`)"], rows))
-        m = scene.get("post_to_match_preint600")
+        m = scene.post_to_match_preint600
         if m:
-            needed = _samples(m["post_samples"], m["post_max_tried"])
-            factor = f"{m['factor']:.2f}x" if m["factor"] else f"more than {m['post_max_tried'] / 600:.0f}x"
+            needed = _samples(m.post_samples, m.post_max_tried)
+            factor = f"{m.factor:.2f}x" if m.factor else f"more than {m.post_max_tried / m.preint_samples:.0f}x"
             out.append(f"Post-classification needs **{needed} samples per pixel ({factor})** to match "
-                       f"pre-integration's RMSE {_g(m['preint_rmse'])} at 600.\n")
-            match_rows.append([scene["title"], _g(m["preint_rmse"]), needed, factor])
+                       f"pre-integration's RMSE {_g(m.preint_rmse)} at {m.preint_samples}.\n")
+            match_rows.append([scene.title, _g(m.preint_rmse), needed, factor])
     if match_rows:
-        out.append("**Samples to reach an error: post-classification against pre-integration at 600**\n")
-        out.append(_table(["scene", "preint RMSE at 600", "post samples for the same RMSE", "factor"], match_rows))
+        out.append(f"**Samples to reach an error: post-classification against pre-integration at {at}**\n")
+        out.append(_table(["scene", f"preint RMSE at {at}", "post samples for the same RMSE", "factor"], match_rows))
     out.append(caption(machine) + "\n")
     return "\n".join(out)
 
 
-def _stability(stab: dict | None, failures: dict | None, charts_by_name: dict[str, str]) -> str:
+def _stability(stab: Stability | Outcome, charts_by_name: dict[str, str]) -> str:
     out = ["## 3. Stability where methods fail\n"]
-    if not _ok(stab):
+    if not isinstance(stab, Stability) or not stab.ok:
         return "\n".join(out + [_skipped(stab, "Stability")])
-    out.append(f"Three sweeps on `{stab['volume']}` (three smooth Gaussian blobs, no noise: every error "
-               f"is the method's), {_size(stab['size'])}, {stab['settings']}, against the float64 "
-               f"reference. **TF sharpness**: one triangular peak at s = 0.5, half-width 1/4 down to "
-               f"1/1024, opacity {stab['peak_alpha']:g} per unit, {stab['samples']} samples, "
-               f"{stab['tables']['width']}-entry tables (so that sampling fails before the table; the "
+    sweeps = stab.sweeps
+    widths = sweeps["width"].param if "width" in sweeps else []
+    extinctions = sweeps["extinction"].param if "extinction" in sweeps else []
+    out.append(f"Three sweeps on `{stab.volume}` (three smooth Gaussian blobs, no noise: every error "
+               f"is the method's), {_size(stab.size)}, {stab.settings}, against the float64 "
+               f"reference. **TF sharpness**: one triangular peak at s = 0.5, half-width "
+               f"{_fraction(max(widths)) if widths else 'n/a'} down to "
+               f"{_fraction(min(widths)) if widths else 'n/a'}, opacity {stab.peak_alpha:g} per unit, "
+               f"{stab.samples} samples, "
+               f"{stab.tables['width']}-entry tables (so that sampling fails before the table; the "
                f"256-entry rows show the table's own limit). **Extinction**: a plateau whose colour "
                f"alternates red / blue every 0.05 in s (so attenuation inside a segment matters), opacity "
-               f"per unit from 0.01 to 0.999, {stab['extinction_samples']} samples (steps of about a "
-               f"voxel). **Steps**: the 1/32 peak from very few to very many samples. A method *breaks "
-               f"down* where its RMSE first exceeds {stab['target_rmse']:g} (X on the chart).\n")
+               f"per unit from {_g(min(extinctions)) if extinctions else 'n/a'} to "
+               f"{_g(max(extinctions)) if extinctions else 'n/a'}, {stab.extinction_samples} samples (steps of about a "
+               f"voxel). **Steps**: the {_fraction(STEP_WIDTH)} peak from very few to very many samples. A method *breaks "
+               f"down* where its RMSE first exceeds {stab.target_rmse:g} (X on the chart).\n")
     out.append(_img(charts_by_name, "stability", "stability sweeps"))
-    sweeps = stab["sweeps"]
     rows = []
-    for m in stab["methods"]:
-        label = m["label"]
-        cells = [label + (f" ({m['note']})" if m["note"] else "")]
+    for m in stab.methods:
+        cells = [m.label + (f" ({m.note})" if m.note else "")]
         for name in ("width", "extinction"):
-            b = sweeps.get(name, {}).get("breakdown", {}).get(label)
-            if b is None:
+            b = sweeps[name].breakdown.get(m.label) if name in sweeps else None
+            if not isinstance(b, FailsAt):
                 cells.append("not swept")
-            elif b["fails_at"] is None:
+            elif b.fails_at is None:
                 cells.append("holds over the sweep")
             else:
-                cells.append(f"{'1/' + str(round(1 / b['fails_at'])) if name == 'width' else _g(b['fails_at'])}")
-        b = sweeps.get("steps", {}).get("breakdown", {}).get(label)
-        cells.append("not swept" if b is None else "never" if b["holds_from"] is None
-                     else f"{b['holds_from']}..{b['holds_to']}")
+                cells.append(_fraction(b.fails_at) if name == "width" else _g(b.fails_at))
+        b = sweeps["steps"].breakdown.get(m.label) if "steps" in sweeps else None
+        cells.append("not swept" if not isinstance(b, HoldsRange) else "never" if b.holds_from is None
+                     else f"{b.holds_from}..{b.holds_to}")
         rows.append(cells)
     out.append(_table(["method", "breaks down at peak half-width", "breaks down at opacity per unit",
-                       f"samples per pixel where RMSE <= {stab['target_rmse']:g}"], rows))
+                       f"samples per pixel where RMSE <= {stab.target_rmse:g}"], rows))
     out.append("### Failure catalogue: each one is a regression test\n")
-    if _ok(failures):
+    failures = stab.failures
+    if isinstance(failures, FailureCatalogue) and failures.ok:
         out.append("Each failure found above is pinned by a test in `tests/test_bench_regressions.py` that "
                    "asserts the bound below on a small scene (the same scene, measured here):\n")
-        frows = [[f["title"], f["regime"], f["measured"], f["bound"], "yes" if f["holds"] else "**NO**",
-                  f"`{f['test']}`"] for f in failures["cases"]]
+        frows = [[f.title, f.regime, f.measured, f.bound, "yes" if f.holds else "**NO**", f"`{f.test}`"]
+                 for f in failures.cases]
         out.append(_table(["failure", "regime", "measured", "bound the test asserts", "holds", "test"], frows))
     else:
         out.append(_skipped(failures, "The failure catalogue"))
     out.append("### Which mode to use when\n")
-    out.append("\n".join(f"- {line}" for line in advice(stab, failures)) + "\n")
+    out.append("\n".join(f"- {line}" for line in advice(stab)) + "\n")
     return "\n".join(out)
 
 
-def _editing(edit: dict | None, machine: dict, charts_by_name: dict[str, str]) -> str:
+def _editing(edit: Editing | Outcome, machine: Machine, charts_by_name: dict[str, str]) -> str:
     out = ["## 4. Transfer-function editing\n"]
-    if not _ok(edit):
+    if not isinstance(edit, Editing) or not edit.ok:
         return "\n".join(out + [_skipped(edit, "TF editing")])
     out.append(f"After an edit the full pre-integration table is rebuilt on the GPU (one pass of "
                f"`preintegrate.glsl`, GPU time) and preint-approx recomputes its two 1D integral functions "
-               f"on the CPU and uploads them (wall time); one frame is {edit['frame_settings']} on "
-               f"{edit['title']} at {_size(edit['size'])}. Median of {edit['repeats']} edits.\n")
-    rows = [[f"{r['table_size']}\u00b2", charts.fmt_ms(r["table_ms"]), charts.fmt_ms(r["edit_wall_ms"]),
-             charts.fmt_ms(r["frame_ms"]), _g(r["table_over_frame"]), charts.fmt_ms(r["approx_ms"]),
-             _g(r["approx_over_frame"])] for r in edit["rows"]]
+               f"on the CPU and uploads them (wall time); one frame is {edit.frame_settings} on "
+               f"{edit.title} at {_size(edit.size)}. Median of {edit.repeats} edits.\n")
+    rows = [[f"{r.table_size}\u00b2", charts.fmt_ms(r.table_ms), charts.fmt_ms(r.edit_wall_ms),
+             charts.fmt_ms(r.frame_ms), _g(r.table_over_frame), charts.fmt_ms(r.approx_ms),
+             _g(r.approx_over_frame)] for r in edit.rows]
     out.append(_table(["table", "preint rebuild, ms (GPU)", "whole edit, ms (wall)", "frame, ms",
                        "rebuild / frame", "preint-approx rebuild, ms", "approx rebuild / frame"], rows))
     out.append(caption(machine) + "\n")
@@ -338,22 +354,22 @@ def _editing(edit: dict | None, machine: dict, charts_by_name: dict[str, str]) -
     return "\n".join(out)
 
 
-def _ceiling(ceil: dict | None, machine: dict, charts_by_name: dict[str, str]) -> str:
+def _ceiling(ceil: Ceiling | Outcome, machine: Machine, charts_by_name: dict[str, str]) -> str:
     out = ["## 5. The ceiling\n"]
-    if not _ok(ceil):
+    if not isinstance(ceil, Ceiling) or not ceil.ok:
         return "\n".join(out + [_skipped(ceil, "The ceiling")])
     out.append(f"The `FETCH_ONLY` variant of `addon/shaders/raycast.glsl` casts the same rays with the same segment boundaries "
                f"and only fetches the 3D texture; its fetch count is read back from its output. Both it "
-               f"and the renderer run {ceil['settings']} at {_size(ceil['size'])}, so they fetch exactly "
-               f"the same samples. Median of {ceil['repeats']}.\n")
+               f"and the renderer run {ceil.settings} at {_size(ceil.size)}, so they fetch exactly "
+               f"the same samples. Median of {ceil.repeats}.\n")
     rows = []
-    for r in ceil["rows"]:
-        if "modes" not in r:
-            rows.append([r["dataset"], f"skipped: {r['skipped']}", "", "", "", ""])
+    for r in ceil.rows:
+        if not r.ok:
+            rows.append([r.dataset, f"skipped: {r.reason}", "", "", "", ""])
             continue
-        rows.append([r["title"], f"{r['fetches'] / 1e6:.1f} M", f"{r['ceiling_samples_per_s'] / 1e6:.0f}"] +
-                    [f"{m['samples_per_s'] / 1e6:.0f} ({m['fraction']:.0%})" for m in r["modes"].values()])
-    modes = next((list(r["modes"]) for r in ceil["rows"] if "modes" in r), [])
+        rows.append([r.title, f"{r.fetches / 1e6:.1f} M", f"{r.ceiling_samples_per_s / 1e6:.0f}"] +
+                    [f"{m.samples_per_s / 1e6:.0f} ({m.fraction:.0%})" for m in r.modes.values()])
+    modes = list(ceil.measured[0].modes) if ceil.measured else []
     out.append(_table(["dataset", "fetches per frame", "fetch-only, Msamples/s"] +
                       [f"{m}, Msamples/s (of ceiling)" for m in modes], rows))
     out.append(caption(machine) + "\n")
@@ -361,75 +377,71 @@ def _ceiling(ceil: dict | None, machine: dict, charts_by_name: dict[str, str]) -
     return "\n".join(out)
 
 
-def _peer(peer: dict | None, machine: dict, charts_by_name: dict[str, str]) -> str:
+def _peer(peer: Peer | Outcome, machine: Machine, charts_by_name: dict[str, str]) -> str:
     out = ["## 6. A peer on the same machine: VTK's GPU ray caster\n"]
-    if not _ok(peer):
+    if not isinstance(peer, Peer) or not peer.ok:
         out.append(_skipped(peer, "The VTK peer"))
         out.append("VTK is a benchmark extra: `pip install -r requirements-bench.txt`.\n")
         return "\n".join(out)
-    out.append(f"VTK {peer['vtk_version']} (`{peer['vtk_window']}`, renderer {peer['vtk_renderer']}), "
-               f"`vtkGPUVolumeRayCastMapper` in a child process, on {peer['title']}: the same camera, "
-               f"sample distance {peer['sample_distance']:.5g} box units ({peer['samples']} samples along "
+    out.append(f"VTK {peer.vtk_version} (`{peer.vtk_window}`, renderer {peer.vtk_renderer}), "
+               f"`vtkGPUVolumeRayCastMapper` in a child process, on {peer.title}: the same camera, "
+               f"sample distance {peer.sample_distance:.5g} box units ({peer.samples} samples along "
                f"the diagonal, 1 ray, no jitter), early termination at VTK's default, the same transfer "
                f"function as colour and scalar-opacity points with `ScalarOpacityUnitDistance` = our unit "
                f"(VTK's opacity correction 1 - (1 - a)^(d / unit) is our 1 - exp(-tau d)), voxels as "
                f"points at our cell centres plus one edge-replicated layer and six clipping planes on "
-               f"our box (our clamp-to-edge reconstruction). Error at {_size(peer['error_size'])} against "
-               f"the same float64 reference, frame time at {_size(peer['timing_size'])} (wall clock "
-               f"around `Render()` + `WaitForCompletion()`, median of {peer['repeats']} after warm-up). "
+               f"our box (our clamp-to-edge reconstruction). Error at {_size(peer.error_size)} against "
+               f"the same float64 reference, frame time at {_size(peer.timing_size)} (wall clock "
+               f"around `Render()` + `WaitForCompletion()`, median of {peer.repeats} after warm-up). "
                f"VTK reads back an 8-bit framebuffer, which alone costs about 0.001 RMSE"
-               f"{'' if peer.get('vtk_alpha_valid') else '; its alpha channel did not match, so compare RGB'}.\n")
-    rows = [[r["renderer"], charts.fmt_ms(r["frame_ms"]), _g(r["rmse_rgb"]), _g(r["psnr_rgb"]),
-             _g(r["rmse_rgba"])] for r in peer["rows"]]
+               f"{'' if peer.vtk_alpha_valid else '; its alpha channel did not match, so compare RGB'}.\n")
+    rows = [[r.renderer, charts.fmt_ms(r.frame_ms), _g(r.rmse_rgb), _g(r.psnr_rgb), _g(r.rmse_rgba)]
+            for r in peer.rows]
     out.append(_table(["renderer", "frame, ms", "RMSE (premultiplied RGB)", "PSNR RGB, dB", "RMSE RGBA"], rows))
     out.append(caption(machine) + "\n")
     out.append(_img(charts_by_name, "peer", "VTK beside ours"))
     return "\n".join(out)
 
 
-def _sampling(samp: dict | None, charts_by_name: dict[str, str]) -> str:
+def _sampling(samp: Sampling | Outcome, charts_by_name: dict[str, str]) -> str:
     out = ["## 7. No more samples than the scene needs: `--samples auto`\n"]
-    if not _ok(samp):
+    if not isinstance(samp, Sampling) or not samp.ok:
         return "\n".join(out + [_skipped(samp, "The samples estimate")])
-    from ..sampling import FITTED_ON
-    from .sampling_check import fitted
-
-    checks = list(dict.fromkeys(p["dataset"].split(" ")[0] for p in samp["points"] if not fitted(p)))
+    checks = list(dict.fromkeys(p.dataset.split(" ")[0] for p in samp.points if not p.fitted_on))
     out.append(f"`core.sampling.estimate_samples(volume, tf, settings, target_rmse)` (used by "
                f"`python -m core render --samples auto`) predicts the fewest samples per pixel for RMSE "
-               f"{samp['target_rmse']:g} from the TF's sharpness and the data's resolution. Against the "
+               f"{samp.target_rmse:g} from the TF's sharpness and the data's resolution. Against the "
                f"measured minimum (log-log interpolation of each accuracy curve's crossing): "
-               f"**{samp['within_1_5x']} of {samp['count']} within 1.5x, {samp['within_2x']} within 2x**. "
+               f"**{samp.within_1_5x} of {samp.count} within {ESTIMATE_CLOSE:g}x, {samp.within_2x} within "
+               f"{ESTIMATE_ROUGH:g}x**. "
                f"Its constants were fitted to the accuracy sweeps of {', '.join(FITTED_ON)} (role "
                f"'fitted'); the other rows ({', '.join(checks) or 'none'}) are scenes it was not fitted "
                f"to (role 'check', hollow markers).\n")
     out.append(_img(charts_by_name, "sampling", "estimate against measurement"))
-    rows = [[p["dataset"], p["label"], _samples(p["measured"]), str(p["estimated"]),
-             f"{p['estimated'] / p['measured']:.2f}", "fitted" if fitted(p) else "check"]
-            for p in samp["points"]]
+    rows = [[p.dataset, p.label, _samples(p.measured), str(p.estimated), f"{p.ratio:.2f}",
+             "fitted" if p.fitted_on else "check"] for p in samp.points]
     out.append(_table(["scene", "mode", "measured", "estimated", "estimated / measured", "role"], rows))
     return "\n".join(out)
 
 
-def _notes(results: dict) -> str:
-    notes = list(results.get("notes", []))
-    cfg = results["meta"]["config"]
+def _notes(results: Results) -> str:
+    notes = list(results.notes)
     notes.append("Stand-ins: the paper's Engine, Bonsai, Stanford Bunny and Orange are not available "
                  "here; `core/bench/datasets.py` makes deterministic volumes with their dims and bit depth "
                  "(solid shapes with soft CT-like edges over a noisy near-empty background) so that "
                  "empty space, early termination and texture traffic behave plausibly. Their images are "
                  "not the real scans'.")
-    if cfg["level"] != "full":
-        notes.append(f"This is a reduced run (level {cfg['level']}): fewer datasets, sizes, sample counts "
+    if results.meta.level != "full":
+        notes.append(f"This is a reduced run (level {results.meta.level}): fewer datasets, sizes, sample counts "
                      "and repeats than the committed full run.")
-    for ref in results.get("unconverged_references", []):
-        notes.append(f"Reference not converged to 2e-4 within {65536} steps: {ref}.")
-    for name, tb in results.get("errors", {}).items():
+    for ref in results.unconverged_references:
+        notes.append(f"Reference not converged to {REFERENCE_TOLERANCE:g} within {REFERENCE_MAX_STEPS} steps: {ref}.")
+    for name, tb in results.errors.items():
         notes.append(f"Section {name} failed: {tb.strip().splitlines()[-1]}")
     return "## Notes\n\n" + "\n".join(f"- {n}" for n in notes) + "\n"
 
 
-def readme_snippet(results: dict, out_dir: Path) -> str:
+def readme_snippet(results: Results, out_dir: Path) -> str:
     """A few lines for README.md: the summary table and links, relative to the repository root."""
     try:
         base = Path(os.path.relpath(Path(out_dir).resolve(), ROOT)).as_posix()
@@ -439,7 +451,7 @@ def readme_snippet(results: dict, out_dir: Path) -> str:
         base = Path(out_dir).name
     rows = summary_rows(results)
     text = ["### Which mode wins on what\n",
-            f"Measured by `{results['meta']['command']}` ({results['machine']['gl_renderer']}); details, "
+            f"Measured by `{results.meta.command}` ({results.machine.gl_renderer}); details, "
             f"charts and the paper's figures in [{base}/BENCHMARKS.md]({base}/BENCHMARKS.md).\n",
             _table(["criterion", "winner", "measured"], [[a, b, c] for a, b, c in rows]) if rows else "",
             "Charts: " + " · ".join(
@@ -450,8 +462,8 @@ def readme_snippet(results: dict, out_dir: Path) -> str:
     return "\n".join(t for t in text if t)
 
 
-def _first_accuracy(results: dict) -> str | None:
-    acc = results.get("accuracy")
-    if _ok(acc) and acc["scenes"]:
-        return f"accuracy_{acc['scenes'][0]['dataset']}.png"
+def _first_accuracy(results: Results) -> str | None:
+    acc = results.accuracy
+    if isinstance(acc, Accuracy) and acc.ok and acc.scenes:
+        return f"accuracy_{acc.scenes[0].dataset}.png"
     return None

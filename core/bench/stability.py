@@ -1,7 +1,7 @@
 """Section 3: stability where methods fail. Three sweeps on a smooth synthetic field (so every
-error is the method's, not the data's): transfer-function sharpness (peak half-width 1/4 down to
-1/1024 of the range), extinction (opacity per unit 0.01 to 0.999) and step length (8 to 16384
-samples per pixel), each method's error against the float64 reference, and where each one
+error is the method's, not the data's): transfer-function sharpness (peak half-width),
+extinction (opacity per unit) and step length (samples per pixel), over the ranges of the
+run's level (config.py), each method's error against the float64 reference, and where each one
 breaks down (its error first exceeds the target)."""
 
 from __future__ import annotations
@@ -10,24 +10,24 @@ from dataclasses import dataclass
 
 from ..camera import default_camera
 from ..sampling import TARGET_RMSE
-from ..transfer import ControlPoint, TransferFunction, peak
+from . import failures
+from .config import PAPER_SAMPLES
 from .context import BenchContext
-from .datasets import blobs
 from .metrics import rmse
-from .modes import exact_settings
+from .modes import EXACT_TEXT, exact_settings
 from .quantized import Table8Raycaster
 from .references import RefJob
+from .results import FailsAt, HoldsRange, MethodInfo, Skipped, Stability, Sweep
+from .scenes import PEAK_ALPHA, blobs, extinction_tf, width_tf
 
-SAMPLES = 600  # the paper's per-pixel budget, for the width sweep
+SAMPLES = PAPER_SAMPLES  # the width sweep's samples per pixel
 # The extinction sweep takes steps of about one voxel: the no-attenuation assumption of
 # preint-approx is about what happens inside one segment, so segments must span some change
 EXTINCTION_SAMPLES = 64
-PEAK_ALPHA = 0.9  # opacity per unit of the sharpness sweep's peak: an iso-surface-like shell
 # Table sizes per sweep: the sharpness sweep uses 1024 entries (1024^2 pre-integration) so that
 # sampling, not the table, is what fails first; its 256-entry variants show the table's limit.
 SWEEP_TABLE = {"width": 1024, "extinction": 256, "steps": 256}
 STEP_WIDTH = 1 / 32  # the step sweep's peak half-width
-PEAK_COLOR = (1.0, 0.6, 0.25)
 
 
 @dataclass(frozen=True)
@@ -59,26 +59,7 @@ METHODS = (
 )
 
 
-def width_tf(width: float, alpha: float = PEAK_ALPHA) -> TransferFunction:
-    """One triangular peak at s = 0.5 of half-width ``width``, nothing elsewhere."""
-    return TransferFunction([ControlPoint(0.0, PEAK_COLOR, 0.0), *peak(0.5, width, PEAK_COLOR, alpha),
-                             ControlPoint(1.0, PEAK_COLOR, 0.0)], name=f"peak w={width:.4g} a={alpha:g}")
-
-
-RED, BLUE = (1.0, 0.15, 0.1), (0.1, 0.3, 1.0)
-
-
-def extinction_tf(alpha: float) -> TransferFunction:
-    """A plateau of opacity ``alpha`` per unit over s in [0.3, 0.7] whose colour alternates
-    red / blue every 0.05: with colour varying inside a segment, attenuation inside it matters
-    (with one colour, preint-approx would be exact whatever the extinction)."""
-    stripes = [ControlPoint(0.3 + 0.05 * i, RED if i % 2 == 0 else BLUE, alpha) for i in range(9)]
-    return TransferFunction([ControlPoint(0.0, RED, 0.0), ControlPoint(0.25, RED, 0.0), *stripes,
-                             ControlPoint(0.75, RED, 0.0), ControlPoint(1.0, RED, 0.0)],
-                            name=f"striped plateau a={alpha:g}")
-
-
-def run(ctx: BenchContext) -> dict:
+def run(ctx: BenchContext) -> Stability:
     cfg = ctx.config
     volume = blobs()
     camera = default_camera(volume.extent)
@@ -89,34 +70,31 @@ def run(ctx: BenchContext) -> dict:
         "steps": [(s, width_tf(STEP_WIDTH), s) for s in cfg.step_samples],
     }
     jobs = {name: [RefJob(volume, tf, camera, size) for _, tf, _ in points] for name, points in sweeps.items()}
-    from . import failures  # the catalogue's scenes are the sweeps' failures, made small
-
+    # the catalogue's scenes are the sweeps' failures, made small
     failure_jobs = {c.key: RefJob(failures.volume(), c.tf(), failures.camera(), failures.SIZE,
-                                  failures.REFERENCE_TOLERANCE) for c in failures.CASES}
-    if ctx.config.level == "smoke":
-        failure_jobs = {}
+                                  failures.REFERENCE_TOLERANCE) for c in failures.CASES} \
+        if cfg.failure_catalogue else {}
     ctx.refs.prefetch([j for js in jobs.values() for j in js] + list(failure_jobs.values()))
     table8 = Table8Raycaster(ctx.raycaster.ctx)
-    out = {"volume": volume.name, "size": list(size), "samples": SAMPLES, "extinction_samples": EXTINCTION_SAMPLES,
-           "peak_alpha": PEAK_ALPHA, "tables": SWEEP_TABLE, "target_rmse": TARGET_RMSE,
-           "settings": "rays=1, jitter off, coherence off, no early termination",
-           "methods": [{"label": m.label, "note": m.note} for m in METHODS], "sweeps": {}}
     try:
         total = sum(len(p) * sum(name in m.sweeps for m in METHODS) for name, p in sweeps.items())
         with ctx.progress(total, "stability") as bar:
-            for name, points in sweeps.items():
-                out["sweeps"][name] = _sweep(ctx, table8, volume, camera, size, name, points, jobs[name], bar)
-        if ctx.config.level == "smoke":  # tests/test_bench_regressions.py measures it instead
-            out["failures"] = {"skipped": "not evaluated in a smoke run"}
-        else:
-            out["failures"] = failures.evaluate_catalogue(
-                ctx.raycaster, table8, {k: ctx.refs.get(j) for k, j in failure_jobs.items()})
+            measured = {name: _sweep(ctx, table8, volume, camera, size, name, points, jobs[name], bar)
+                        for name, points in sweeps.items()}
+        if cfg.failure_catalogue:
+            catalogue = failures.evaluate_catalogue(ctx.raycaster, table8,
+                                                    {k: ctx.refs.get(j) for k, j in failure_jobs.items()})
+        else:  # tests/test_bench_regressions.py measures it instead
+            catalogue = Skipped(reason=f"not evaluated in a {cfg.level} run")
     finally:
         table8.release()
-    return out
+    return Stability(volume=volume.name, size=list(size), samples=SAMPLES, extinction_samples=EXTINCTION_SAMPLES,
+                     peak_alpha=PEAK_ALPHA, tables=SWEEP_TABLE, target_rmse=TARGET_RMSE, settings=EXACT_TEXT,
+                     methods=[MethodInfo(label=m.label, note=m.note) for m in METHODS], sweeps=measured,
+                     failures=catalogue)
 
 
-def _sweep(ctx, table8, volume, camera, size, name, points, ref_jobs, bar) -> dict:
+def _sweep(ctx, table8, volume, camera, size, name, points, ref_jobs, bar) -> Sweep:
     curves = {}
     for method in METHODS:
         if name not in method.sweeps:
@@ -129,19 +107,20 @@ def _sweep(ctx, table8, volume, camera, size, name, points, ref_jobs, bar) -> di
             bar.update()
         curves[method.label] = errors
     params = [p for p, _, _ in points]
-    return {"param": params, "rmse": curves,
-            "breakdown": {label: breakdown(name, params, errs) for label, errs in curves.items()}}
+    return Sweep(param=params, rmse=curves,
+                 breakdown={label: breakdown(name, params, errs) for label, errs in curves.items()})
 
 
-def breakdown(sweep: str, params: list[float], errors: list[float], target: float = TARGET_RMSE) -> dict:
+def breakdown(sweep: str, params: list[float], errors: list[float],
+              target: float = TARGET_RMSE) -> FailsAt | HoldsRange:
     """Where a method stops meeting the target. Width and extinction sweeps run from easy to
     hard: the first failing value. The step sweep fails at both ends: the range that holds."""
     ok = [e <= target for e in errors]
     if sweep == "steps":
         good = [p for p, k in zip(params, ok, strict=True) if k]
-        return {"holds_from": min(good) if good else None, "holds_to": max(good) if good else None}
+        return HoldsRange(holds_from=min(good) if good else None, holds_to=max(good) if good else None)
     order = sorted(range(len(params)), key=lambda i: -params[i] if sweep == "width" else params[i])
     for i in order:
         if not ok[i]:
-            return {"fails_at": params[i]}
-    return {"fails_at": None}
+            return FailsAt(fails_at=params[i])
+    return FailsAt(fails_at=None)

@@ -5,9 +5,19 @@ from __future__ import annotations
 
 from collections import Counter
 
-
-def _ok(section) -> bool:
-    return bool(section) and "skipped" not in section
+from .config import PAPER_SAMPLES
+from .results import (
+    Accuracy,
+    Editing,
+    FailsAt,
+    FailureCatalogue,
+    HoldsRange,
+    Peer,
+    Results,
+    Stability,
+    Sweep,
+    Table1,
+)
 
 
 def _g(x: float) -> str:
@@ -24,90 +34,85 @@ def _count_winners(winners: list[str]) -> tuple[str, str]:
 NAMES = {"post-ftb": "post, FTB", "post-btf": "post, BTF", "preint-ftb": "pre-int, FTB", "preint-btf": "pre-int, BTF"}
 
 
-def summary_rows(results: dict) -> list[tuple[str, str, str]]:
+def summary_rows(results: Results) -> list[tuple[str, str, str]]:
     rows: list[tuple[str, str, str]] = []
-    t1 = results.get("table1")
-    if _ok(t1):
-        rows += _speed_rows(t1)
-    acc = results.get("accuracy")
-    if _ok(acc) and acc["scenes"]:
+    if isinstance(results.table1, Table1) and results.table1.ok:
+        rows += _speed_rows(results.table1)
+    acc = results.accuracy
+    if isinstance(acc, Accuracy) and acc.ok and acc.scenes:
         rows += _accuracy_rows(acc)
-    stab = results.get("stability")
-    if _ok(stab):
-        rows += _stability_rows(stab)
-    edit = results.get("editing")
-    if _ok(edit) and edit["rows"]:
-        r = min(edit["rows"], key=lambda r: r["table_size"])
-        big = max(edit["rows"], key=lambda r: r["table_size"])
-        winner = "preint-approx" if r["approx_ms"] < r["table_ms"] else "preint"
+    if isinstance(results.stability, Stability) and results.stability.ok:
+        rows += _stability_rows(results.stability)
+    edit = results.editing
+    if isinstance(edit, Editing) and edit.ok and edit.rows:
+        r = min(edit.rows, key=lambda r: r.table_size)
+        big = max(edit.rows, key=lambda r: r.table_size)
+        winner = "preint-approx" if r.approx_ms < r.table_ms else "preint"
         rows.append(("Interactive TF editing", winner,
-                     f"rebuild per edit, in frames: preint-approx {_g(r['approx_over_frame'])}, preint "
-                     f"{r['table_size']}\u00b2 {_g(r['table_over_frame'])}"
-                     + (f", {big['table_size']}\u00b2 {_g(big['table_over_frame'])}" if big is not r else "")))
-    peer = results.get("peer")
-    if _ok(peer) and len(peer["rows"]) >= 2:
-        vtk, ours = peer["rows"][0], peer["rows"][1:]
-        best = min(ours, key=lambda r: r["rmse_rgb"])
-        fastest = min(peer["rows"], key=lambda r: r["frame_ms"])
+                     f"rebuild per edit, in frames: preint-approx {_g(r.approx_over_frame)}, preint "
+                     f"{r.table_size}\u00b2 {_g(r.table_over_frame)}"
+                     + (f", {big.table_size}\u00b2 {_g(big.table_over_frame)}" if big is not r else "")))
+    peer = results.peer
+    if isinstance(peer, Peer) and peer.ok and len(peer.rows) >= 2:
+        vtk, ours = peer.rows[0], peer.rows[1:]
+        best = min(ours, key=lambda r: r.rmse_rgb)
+        fastest = min(peer.rows, key=lambda r: r.frame_ms)
         rows.append(("Accuracy against VTK's GPU ray caster (same scene and samples)",
-                     best["renderer"] if best["rmse_rgb"] < vtk["rmse_rgb"] else "VTK",
-                     f"RGB RMSE: VTK {_g(vtk['rmse_rgb'])}, "
-                     + ", ".join(f"{r['renderer']} {_g(r['rmse_rgb'])}" for r in ours)))
-        rows.append(("Speed against VTK's GPU ray caster", "VTK" if fastest is vtk else fastest["renderer"],
-                     "frame: " + ", ".join(f"{r['renderer'].split(' (')[0]} {r['frame_ms']:.0f} ms"
-                                           for r in peer["rows"])))
+                     best.renderer if best.rmse_rgb < vtk.rmse_rgb else "VTK",
+                     f"RGB RMSE: VTK {_g(vtk.rmse_rgb)}, " + ", ".join(f"{r.renderer} {_g(r.rmse_rgb)}" for r in ours)))
+        rows.append(("Speed against VTK's GPU ray caster", "VTK" if fastest is vtk else fastest.renderer,
+                     "frame: " + ", ".join(f"{r.renderer.split(' (')[0]} {r.frame_ms:.0f} ms" for r in peer.rows)))
     return rows
 
 
-def _speed_rows(t1: dict) -> list[tuple[str, str, str]]:
+def _speed_rows(t1: Table1) -> list[tuple[str, str, str]]:
     rows = []
-    measured = [r for r in t1["rows"] if "fps" in r]
+    measured = t1.measured
     if not measured:
         return rows
     for coherence in ("off", "on"):
         winners = []
         for r in measured:
-            fps = {k: r["fps"][f"{k}-{coherence}"] for k in NAMES}
+            fps = {k: r.fps[f"{k}-{coherence}"] for k in NAMES}
             winners.append(max(fps, key=fps.get))
         best, of = _count_winners(winners)
         paper = []
         for r in measured:
-            fps = {k: r["paper_fps"][f"{k}-{coherence}"] for k in NAMES}
+            fps = {k: r.paper_fps[f"{k}-{coherence}"] for k in NAMES}
             paper.append(max(fps, key=fps.get))
         pbest, pof = _count_winners(paper)
         rows.append((f"Speed, coherence {coherence} (Table 1)", NAMES[best],
                      f"fastest on {of} datasets (paper's GeForce 560: {NAMES[pbest]} on {pof})"))
-    rat = t1["ratios"]
-    c = rat["coherence_on_over_off"]
-    rows.append(("Coherence (rays 2..5 start where ray 1 found matter)", "on" if c["ours"] > 1 else "off",
-                 f"on/off fps x{_g(c['ours'])} (paper x{_g(c['paper'])}), geometric mean"))
-    p = rat["preint_over_post"]
-    rows.append(("Cost of pre-integration", "pre-int" if p["ours"] >= 0.95 else "post",
-                 f"pre-int/post fps x{_g(p['ours'])} (paper x{_g(p['paper'])})"))
-    f = rat["ftb_over_btf"]
-    rows.append(("Compositing order", "FTB" if f["ours"] > 1 else "BTF",
-                 f"FTB/BTF fps x{_g(f['ours'])} (paper x{_g(f['paper'])})"))
+    c = t1.ratios["coherence_on_over_off"]
+    rows.append(("Coherence (rays 2..5 start where ray 1 found matter)", "on" if c.ours > 1 else "off",
+                 f"on/off fps x{_g(c.ours)} (paper x{_g(c.paper)}), geometric mean"))
+    p = t1.ratios["preint_over_post"]
+    rows.append(("Cost of pre-integration", "pre-int" if p.ours >= 0.95 else "post",
+                 f"pre-int/post fps x{_g(p.ours)} (paper x{_g(p.paper)})"))
+    f = t1.ratios["ftb_over_btf"]
+    rows.append(("Compositing order", "FTB" if f.ours > 1 else "BTF",
+                 f"FTB/BTF fps x{_g(f.ours)} (paper x{_g(f.paper)})"))
     return rows
 
 
-def _accuracy_rows(acc: dict) -> list[tuple[str, str, str]]:
+def _accuracy_rows(acc: Accuracy) -> list[tuple[str, str, str]]:
     rows = []
-    best600, factors, fronts = [], [], Counter()
-    for scene in acc["scenes"]:
-        at600 = {c["label"]: p["rmse"] for c in scene["curves"] for p in c["points"] if p["samples"] == 600}
-        if at600:
-            best600.append(_joint_best(at600))
-        m = scene.get("post_to_match_preint600")
-        if m and m["factor"]:
-            factors.append(m["factor"])
-        for f in scene["pareto"]:
-            fronts[f["label"]] += 1
-    n = len(acc["scenes"])
-    if best600:
-        best, of = _count_winners(best600)
-        rows.append(("Quality at the paper's 600 samples per pixel", best, f"lowest RMSE on {of} scenes"))
+    best_at_paper, factors, fronts = [], [], Counter()
+    for scene in acc.scenes:
+        at_paper = {c.label: p.rmse for c in scene.curves if (p := c.at(PAPER_SAMPLES))}
+        if at_paper:
+            best_at_paper.append(_joint_best(at_paper))
+        m = scene.post_to_match_preint600
+        if m and m.factor:
+            factors.append(m.factor)
+        for f in scene.pareto:
+            fronts[f.label] += 1
+    n = len(acc.scenes)
+    if best_at_paper:
+        best, of = _count_winners(best_at_paper)
+        rows.append((f"Quality at the paper's {PAPER_SAMPLES} samples per pixel", best, f"lowest RMSE on {of} scenes"))
     if factors:
-        rows.append(("Samples post-classification needs to match pre-int at 600", "pre-int",
+        rows.append((f"Samples post-classification needs to match pre-int at {PAPER_SAMPLES}", "pre-int",
                      f"post needs x{min(factors):.2f} to x{max(factors):.2f} the samples ({len(factors)} scenes)"))
     if fronts:
         label, k = fronts.most_common(1)[0]
@@ -122,9 +127,9 @@ def _joint_best(values: dict[str, float], tolerance: float = 0.02) -> str:
     return " = ".join(k for k, v in values.items() if v <= low * (1 + tolerance))  # in the modes' order
 
 
-def _stability_rows(stab: dict) -> list[tuple[str, str, str]]:
+def _stability_rows(stab: Stability) -> list[tuple[str, str, str]]:
     rows = []
-    sweeps = stab["sweeps"]
+    sweeps = stab.sweeps
     if "width" in sweeps:
         rows.append(_hardest("Sharp transfer functions", sweeps["width"], smaller_is_harder=True,
                              fmt=lambda w: f"1/{round(1 / w)}", what="peak half-width"))
@@ -132,80 +137,90 @@ def _stability_rows(stab: dict) -> list[tuple[str, str, str]]:
         rows.append(_hardest("High extinction", sweeps["extinction"], smaller_is_harder=False,
                              fmt=_g, what="opacity per unit"))
     if "steps" in sweeps:
-        sw = sweeps["steps"]
-        holds = {k: v for k, v in sw["breakdown"].items() if v["holds_from"] is not None}
+        holds = {k: v for k, v in _ranges(sweeps["steps"]).items() if v.holds_from is not None}
         if holds:
-            best = min(holds, key=lambda k: (holds[k]["holds_from"], -holds[k]["holds_to"]))
-            widest = ", ".join(f"{k} {v['holds_from']}..{v['holds_to']}" for k, v in holds.items()
-                               if "taylor" not in k)
+            best = min(holds, key=lambda k: (holds[k].holds_from, -holds[k].holds_to))
+            widest = ", ".join(f"{k} {v.holds_from}..{v.holds_to}" for k, v in holds.items() if "taylor" not in k)
             rows.append(("Very few and very many samples", best, f"samples per pixel within target: {widest}"))
     return rows
 
 
-def _hardest(criterion: str, sweep: dict, smaller_is_harder: bool, fmt, what: str) -> tuple[str, str, str]:
+def _fails(sweep: Sweep) -> dict[str, float | None]:
+    """A one-sided sweep's first failing value per method."""
+    return {k: b.fails_at for k, b in sweep.breakdown.items() if isinstance(b, FailsAt)}
+
+
+def _ranges(sweep: Sweep) -> dict[str, HoldsRange]:
+    """A two-sided sweep's range that holds, per method."""
+    return {k: b for k, b in sweep.breakdown.items() if isinstance(b, HoldsRange)}
+
+
+def _hardest(criterion: str, sweep: Sweep, smaller_is_harder: bool, fmt, what: str) -> tuple[str, str, str]:
     """The method that holds furthest into the hard end of a sweep; ties go to the lower error
     at the hardest value."""
-    params = sweep["param"]
+    params = sweep.param
     hardest = params.index(min(params) if smaller_is_harder else max(params))
+    fails_at = _fails(sweep)
 
     def reach(label: str):
-        fail = sweep["breakdown"][label]["fails_at"]
+        fail = fails_at[label]
         if fail is None:
-            return (1, -sweep["rmse"][label][hardest])
+            return (1, -sweep.rmse[label][hardest])
         return (0, -fail if smaller_is_harder else fail)
 
-    best = max(sweep["rmse"], key=reach)
-    held = [k for k, v in sweep["breakdown"].items() if v["fails_at"] is None]
-    winners = sorted(held, key=lambda k: sweep["rmse"][k][hardest]) if held else [best]
-    fails = [f"{k} at {fmt(v['fails_at'])}" for k, v in sweep["breakdown"].items() if v["fails_at"] is not None]
+    best = max(sweep.rmse, key=reach)
+    held = [k for k, v in fails_at.items() if v is None]
+    winners = sorted(held, key=lambda k: sweep.rmse[k][hardest]) if held else [best]
+    fails = [f"{k} at {fmt(v)}" for k, v in fails_at.items() if v is not None]
     verb = "holds" if len(winners) == 1 else "hold"
     return (criterion, ", ".join(winners),
-            (f"{verb} to {what} {fmt(params[hardest])} (RMSE {_g(sweep['rmse'][winners[0]][hardest])}); "
+            (f"{verb} to {what} {fmt(params[hardest])} (RMSE {_g(sweep.rmse[winners[0]][hardest])}); "
              "fails: " + (", ".join(fails) if fails else "none"))
             if held else (f"{best} holds longest; fails: " + ", ".join(fails)))
 
 
-def advice(stab: dict, failures: dict | None) -> list[str]:
+def advice(stab: Stability) -> list[str]:
     """'Which mode to use when', each line carrying the figure it rests on."""
     lines = []
-    sw = stab["sweeps"]
+    sw = stab.sweeps
     width = sw.get("width")
     if width:
-        post_fail = width["breakdown"].get("post", {}).get("fails_at")
-        small = width["breakdown"].get("preint, 256\u00b2 table", {}).get("fails_at")
+        fails_at = _fails(width)
+        post_fail = fails_at.get("post")
+        small = fails_at.get("preint, 256\u00b2 table")
         lines.append("Sharp transfer functions: use **preint**. "
                      + (f"Post-classification breaks down at peak half-width 1/{round(1 / post_fail)} at "
-                        f"{stab['samples']} samples (slab artefacts), " if post_fail else "")
+                        f"{stab.samples} samples (slab artefacts), " if post_fail else "")
                      + (f"and any 256-entry table fails at 1/{round(1 / small)} whatever the method: "
                         "use `--table-size 1024` for peaks narrower than a few table cells." if small else ""))
     ext = sw.get("extinction")
     if ext:
-        pre = ext["rmse"].get("preint", [])
-        approx = ext["rmse"].get("preint-approx", [])
+        pre = ext.rmse.get("preint", [])
+        approx = ext.rmse.get("preint-approx", [])
         if pre and approx:
             k = len(pre) - 1
-            lines.append(f"High extinction: use **preint**, not preint-approx: at opacity {_g(ext['param'][k])} "
-                         f"per unit and {stab['extinction_samples']} samples preint-approx's RMSE is "
+            lines.append(f"High extinction: use **preint**, not preint-approx: at opacity {_g(ext.param[k])} "
+                         f"per unit and {stab.extinction_samples} samples preint-approx's RMSE is "
                          f"{_g(approx[k])} against preint's {_g(pre[k])} (it neglects attenuation inside a "
                          "segment); at low extinction the two agree and preint-approx rebuilds much faster.")
-        tay = ext["breakdown"].get("preint+taylor", {}).get("fails_at")
+        tay = _fails(ext).get("preint+taylor")
         if tay:
             lines.append(f"Taylor opacity (tau d instead of 1 - exp(-tau d)): only with many samples; it breaks "
-                         f"down from opacity {_g(tay)} per unit at {stab['extinction_samples']} samples.")
+                         f"down from opacity {_g(tay)} per unit at {stab.extinction_samples} samples.")
     steps = sw.get("steps")
     if steps:
-        b8 = steps["breakdown"].get("preint 8-bit table")
-        bf = steps["breakdown"].get("preint")
-        if b8 and bf and b8["holds_to"] is not None and bf["holds_to"] is not None:
+        ranges = _ranges(steps)
+        b8, bf = ranges.get("preint 8-bit table"), ranges.get("preint")
+        if b8 and bf and b8.holds_to is not None and bf.holds_to is not None:
             lines.append(f"Many samples: keep pre-integration tables in float. An 8-bit table holds only "
-                         f"up to {b8['holds_to']} samples per pixel (float: {bf['holds_to']}), and fails on "
+                         f"up to {b8.holds_to} samples per pixel (float: {bf.holds_to}), and fails on "
                          "faint TFs, where per-step opacities fall below 1/255.")
-        bp = steps["breakdown"].get("post")
-        if bp and bf and bp["holds_from"] and bf["holds_from"]:
+        bp = ranges.get("post")
+        if bp and bf and bp.holds_from and bf.holds_from:
             lines.append(f"Few samples: pre-integration keeps the error within target from "
-                         f"{bf['holds_from']} samples per pixel, post-classification from {bp['holds_from']}.")
-    if _ok(failures):
-        broken = [f["title"] for f in failures["cases"] if not f["holds"]]
+                         f"{bf.holds_from} samples per pixel, post-classification from {bp.holds_from}.")
+    if isinstance(stab.failures, FailureCatalogue) and stab.failures.ok:
+        broken = [f.title for f in stab.failures.cases if not f.holds]
         if broken:
             lines.append("**Bounds violated in this run:** " + ", ".join(broken))
     return lines

@@ -8,8 +8,9 @@ from __future__ import annotations
 import math
 
 from ..settings import RenderSettings
-from .config import PAPER_RAYS, PAPER_SAMPLES
+from .config import PAPER_RAYS, PAPER_SAMPLES, PAPER_SIZE
 from .context import BenchContext
+from .results import Ratio, RatioOnDataset, SkippedDataset, Table1, Table1Row
 from .timing import FrameJob, time_interleaved
 
 CLASSIFICATIONS = ("post", "preint")
@@ -36,7 +37,7 @@ EXTRA = {"preint-ftb-on+skip": ("pre-int FTB, coherence + empty-space skipping",
 THUMBNAIL = (192, 192)
 
 
-def run(ctx: BenchContext) -> dict:
+def run(ctx: BenchContext) -> Table1:
     cfg = ctx.config
     rows = []
     modes = [(c, m, h) for c in CLASSIFICATIONS for m in COMPOSITINGS for h in COHERENCE]
@@ -47,7 +48,7 @@ def run(ctx: BenchContext) -> dict:
         for key in present:
             ds = ctx.dataset(key)
             if ds is None:
-                rows.append({"dataset": key, "skipped": ctx.skip_reason(key)})
+                rows.append(SkippedDataset(dataset=key, reason=ctx.skip_reason(key)))
                 bar.update(per)
                 continue
             tf = ds.tf_solid
@@ -56,23 +57,20 @@ def run(ctx: BenchContext) -> dict:
             timings = time_interleaved(ctx.raycaster, cfg.table1_size, jobs, cfg.table1_repeats, cfg.warmup,
                                        bar.update)
             spec = ds.spec
-            rows.append({
-                "dataset": key, "title": spec.title, "dims": list(spec.dims), "bits": spec.bits,
-                "source": ds.source, "tf": tf.name,
-                "timings": {k: t.to_dict() for k, t in timings.items()},
-                "fps": {k: t.fps for k, t in timings.items()},
-                "paper_fps": {mode_key(c, m, h): spec.paper_fps[(c, m)][int(h)] for c, m, h in modes},
+            rows.append(Table1Row(
+                dataset=key, title=spec.title, dims=list(spec.dims), bits=spec.bits, source=ds.source, tf=tf.name,
+                timings={k: t.to_dict() for k, t in timings.items()},
+                fps={k: t.fps for k, t in timings.items()},
+                paper_fps={mode_key(c, m, h): spec.paper_fps[(c, m)][int(h)] for c, m, h in modes},
                 # what the dataset looks like (for the gallery; not in the JSON)
-                "_image": ctx.raycaster.render(ds.volume, tf, ds.camera, THUMBNAIL,
-                                               paper_settings("preint", "ftb", True)),
-            })
+                image=ctx.raycaster.render(ds.volume, tf, ds.camera, THUMBNAIL, paper_settings("preint", "ftb", True)),
+            ))
             del ds, jobs
             if spec.full_only:
                 ctx.forget(key)  # ~190 MB: not kept for later sections
-    measured = [r for r in rows if "fps" in r]
-    return {"size": list(cfg.table1_size), "rays": PAPER_RAYS, "samples": PAPER_SAMPLES,
-            "repeats": cfg.table1_repeats, "warmup": cfg.warmup, "paper_size": list(cfg.table1_size) == [512, 512],
-            "rows": rows, "ratios": ratios(measured)}
+    return Table1(size=list(cfg.table1_size), rays=PAPER_RAYS, samples=PAPER_SAMPLES, repeats=cfg.table1_repeats,
+                  warmup=cfg.warmup, paper_size=tuple(cfg.table1_size) == PAPER_SIZE, rows=rows,
+                  ratios=ratios([r for r in rows if isinstance(r, Table1Row)]))
 
 
 # -- the ratios that carry over ----------------------------------------------------------------
@@ -91,19 +89,18 @@ def geomean(values: list[float]) -> float:
     return math.exp(sum(math.log(v) for v in values) / len(values)) if values else float("nan")
 
 
-def ratios(rows: list[dict]) -> dict:
+def ratios(rows: list[Table1Row]) -> dict[str, Ratio]:
     """Each ratio per dataset (geometric mean of its four pairs) and over all datasets, for our
     figures and the paper's."""
     out = {}
     for name, (what, pairs) in RATIOS.items():
         per = {}
         for r in rows:
-            ours = [r["fps"][a] / r["fps"][b] for a, b in pairs]
-            paper = [r["paper_fps"][a] / r["paper_fps"][b] for a, b in pairs]
-            per[r["dataset"]] = {"ours": geomean(ours), "paper": geomean(paper),
-                                 "ours_pairs": dict(zip([a for a, _ in pairs], ours, strict=True)),
-                                 "paper_pairs": dict(zip([a for a, _ in pairs], paper, strict=True))}
-        out[name] = {"what": what, "per_dataset": per,
-                     "ours": geomean([v["ours"] for v in per.values()]),
-                     "paper": geomean([v["paper"] for v in per.values()])}
+            ours = [r.fps[a] / r.fps[b] for a, b in pairs]
+            paper = [r.paper_fps[a] / r.paper_fps[b] for a, b in pairs]
+            per[r.dataset] = RatioOnDataset(ours=geomean(ours), paper=geomean(paper),
+                                            ours_pairs=dict(zip([a for a, _ in pairs], ours, strict=True)),
+                                            paper_pairs=dict(zip([a for a, _ in pairs], paper, strict=True)))
+        out[name] = Ratio(what=what, per_dataset=per, ours=geomean([v.ours for v in per.values()]),
+                          paper=geomean([v.paper for v in per.values()]))
     return out

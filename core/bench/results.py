@@ -1,0 +1,416 @@
+"""What a bench run measured, typed: one dataclass per section (and per row where rows differ),
+each with a status, so that the report, the charts and the summary read fields rather than
+probe dicts for "skipped" keys. results.json is these dataclasses as JSON (``to_json``);
+fields marked ``IMAGE`` (renders, for the charts) stay out of it."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass, field, fields, is_dataclass
+from enum import StrEnum
+
+import numpy as np
+
+IMAGE = {"json": False}  # field metadata: kept for the charts, left out of results.json
+
+
+class Status(StrEnum):
+    OK = "ok"
+    SKIPPED = "skipped"  # could not run here (a missing dataset, VTK, --sections), with the reason
+    FAILED = "failed"  # raised: the reason is the error, the traceback is in Results.errors
+
+
+@dataclass(kw_only=True)
+class Outcome:
+    status: Status = Status.OK
+    reason: str | None = None  # why it is not ok
+
+    @property
+    def ok(self) -> bool:
+        return self.status is Status.OK
+
+
+@dataclass(kw_only=True)
+class Skipped(Outcome):
+    """Something that was not measured (the failure catalogue of a smoke run, say)."""
+
+    status: Status = Status.SKIPPED
+
+
+@dataclass(kw_only=True)
+class SkippedDataset(Skipped):
+    """A row for a dataset that could not be had."""
+
+    dataset: str
+
+
+@dataclass(kw_only=True)
+class Section(Outcome):
+    wall_s: float | None = None  # how long the section took, set by the run
+
+
+@dataclass(kw_only=True)
+class SkippedSection(Section):
+    """A section with no figures: not run, nothing to run it on, or failed."""
+
+    status: Status = Status.SKIPPED
+
+    @classmethod
+    def failed(cls, error: BaseException) -> SkippedSection:
+        return cls(status=Status.FAILED, reason=f"{type(error).__name__}: {error}")
+
+
+# -- run-wide --------------------------------------------------------------------------------
+@dataclass(kw_only=True)
+class Machine:
+    cpu: str
+    cores: int
+    os: str
+    python: str
+    gl_renderer: str
+    gl_version: str
+    gl_vendor: str
+    software_renderer: bool
+    timing_method: str
+    packages: dict[str, str | None]
+    load_start: float | None = None  # 1-minute load average: other work on the machine shows here
+    load_end: float | None = None
+
+
+@dataclass(kw_only=True)
+class Meta:
+    command: str
+    level: str
+    paper_size: bool
+    date: str
+    config: dict
+    wall_s: float | None = None
+
+
+# -- 1. Table 1 ------------------------------------------------------------------------------
+@dataclass(kw_only=True)
+class Table1Row(Outcome):
+    dataset: str
+    title: str
+    dims: list[int]
+    bits: int
+    source: str
+    tf: str
+    timings: dict[str, dict]
+    fps: dict[str, float]
+    paper_fps: dict[str, float]
+    image: np.ndarray | None = field(default=None, repr=False, metadata=IMAGE)  # the gallery's
+
+
+@dataclass(kw_only=True)
+class RatioOnDataset:
+    ours: float
+    paper: float
+    ours_pairs: dict[str, float]
+    paper_pairs: dict[str, float]
+
+
+@dataclass(kw_only=True)
+class Ratio:
+    what: str
+    per_dataset: dict[str, RatioOnDataset]
+    ours: float
+    paper: float
+
+
+@dataclass(kw_only=True)
+class Table1(Section):
+    size: list[int]
+    rays: int
+    samples: int
+    repeats: int
+    warmup: int
+    paper_size: bool
+    rows: list[Table1Row | SkippedDataset]
+    ratios: dict[str, Ratio]
+
+    @property
+    def measured(self) -> list[Table1Row]:
+        return [r for r in self.rows if isinstance(r, Table1Row)]
+
+
+# -- 2. accuracy -----------------------------------------------------------------------------
+@dataclass(kw_only=True)
+class AccuracyPoint:
+    samples: int
+    rmse: float
+    psnr: float
+    frame_ms: float
+
+
+@dataclass(kw_only=True)
+class Curve:
+    label: str
+    classification: str
+    opacity: str
+    points: list[AccuracyPoint]
+    measured_min_samples: float | None
+    estimated_samples: int
+
+    def at(self, samples: int) -> AccuracyPoint | None:
+        return next((p for p in self.points if p.samples == samples), None)
+
+
+@dataclass(kw_only=True)
+class ParetoPoint:
+    label: str
+    samples: int
+
+
+@dataclass(kw_only=True)
+class PostMatch:
+    """How many samples post-classification needs to match pre-integration's error."""
+
+    preint_samples: int
+    preint_rmse: float
+    post_samples: float | None
+    post_max_tried: int
+    factor: float | None
+
+
+@dataclass(kw_only=True)
+class AccuracyScene:
+    dataset: str
+    title: str
+    tf: str
+    source: str
+    curves: list[Curve]
+    pareto: list[ParetoPoint]
+    post_to_match_preint600: PostMatch | None
+
+
+@dataclass(kw_only=True)
+class Accuracy(Section):
+    size: list[int]
+    timing_size: list[int]
+    target_rmse: float
+    repeats: int
+    settings: str
+    scenes: list[AccuracyScene]
+    skipped_datasets: list[str]
+
+
+# -- 3. stability ----------------------------------------------------------------------------
+@dataclass(kw_only=True)
+class MethodInfo:
+    label: str
+    note: str
+
+
+@dataclass(kw_only=True)
+class FailsAt:
+    """Where a one-sided sweep (easy to hard) first misses the target; None: it never does."""
+
+    fails_at: float | None
+
+
+@dataclass(kw_only=True)
+class HoldsRange:
+    """The range of a two-sided sweep (the step sweep) that meets the target; None: nowhere."""
+
+    holds_from: float | None
+    holds_to: float | None
+
+
+@dataclass(kw_only=True)
+class Sweep:
+    param: list[float]
+    rmse: dict[str, list[float]]
+    breakdown: dict[str, FailsAt | HoldsRange]
+
+
+@dataclass(kw_only=True)
+class FailureCase:
+    key: str
+    title: str
+    regime: str
+    test: str
+    values: dict[str, float]
+    bounds: list[list]
+    bound: str
+    holds: bool
+    measured: str
+
+
+@dataclass(kw_only=True)
+class FailureCatalogue(Outcome):
+    size: list[int]
+    volume: str
+    cases: list[FailureCase]
+
+
+@dataclass(kw_only=True)
+class Stability(Section):
+    volume: str
+    size: list[int]
+    samples: int
+    extinction_samples: int
+    peak_alpha: float
+    tables: dict[str, int]
+    target_rmse: float
+    settings: str
+    methods: list[MethodInfo]
+    sweeps: dict[str, Sweep]
+    failures: FailureCatalogue | Skipped
+
+
+# -- 4. TF editing ---------------------------------------------------------------------------
+@dataclass(kw_only=True)
+class EditRow:
+    table_size: int
+    table_ms: float
+    edit_wall_ms: float
+    approx_ms: float
+    frame_ms: float
+    table_over_frame: float
+    approx_over_frame: float
+
+
+@dataclass(kw_only=True)
+class Editing(Section):
+    dataset: str
+    title: str
+    size: list[int]
+    frame_settings: str
+    repeats: int
+    rows: list[EditRow]
+
+
+def editing_result(measured: Mapping) -> Editing | SkippedSection:
+    """core/bench/editing.py's figures, typed."""
+    if "skipped" in measured:
+        return SkippedSection(reason=measured["skipped"])
+    return Editing(**{**measured, "rows": [EditRow(**r) for r in measured["rows"]]})
+
+
+# -- 5. the ceiling --------------------------------------------------------------------------
+@dataclass(kw_only=True)
+class CeilingMode:
+    frame_ms: float
+    samples_per_s: float
+    fraction: float  # of the fetch-only ceiling's samples per second
+
+
+@dataclass(kw_only=True)
+class CeilingRow(Outcome):
+    dataset: str
+    title: str
+    fetches: int
+    ceiling_ms: float
+    ceiling_samples_per_s: float
+    modes: dict[str, CeilingMode]
+
+
+@dataclass(kw_only=True)
+class Ceiling(Section):
+    size: list[int]
+    rays: int
+    samples: int
+    repeats: int
+    settings: str
+    rows: list[CeilingRow | SkippedDataset]
+
+    @property
+    def measured(self) -> list[CeilingRow]:
+        return [r for r in self.rows if isinstance(r, CeilingRow)]
+
+
+def ceiling_result(measured: Mapping) -> Ceiling:
+    """core/bench/ceiling.py's figures, typed."""
+    rows = [SkippedDataset(dataset=r["dataset"], reason=r["skipped"]) if "skipped" in r else
+            CeilingRow(**{**r, "modes": {k: CeilingMode(**m) for k, m in r["modes"].items()}})
+            for r in measured["rows"]]
+    return Ceiling(**{**measured, "rows": rows})
+
+
+# -- 6. the VTK peer -------------------------------------------------------------------------
+@dataclass(kw_only=True)
+class PeerRow:
+    renderer: str
+    frame_ms: float
+    rmse_rgb: float
+    psnr_rgb: float
+    rmse_rgba: float
+    psnr_rgba: float
+
+
+@dataclass(kw_only=True)
+class Peer(Section):
+    dataset: str
+    title: str
+    samples: int
+    sample_distance: float
+    error_size: list[int]
+    timing_size: list[int]
+    repeats: int
+    rows: list[PeerRow]
+    vtk_version: str | None = None
+    vtk_window: str | None = None
+    vtk_renderer: str | None = None
+    vtk_alpha_valid: bool | None = None
+    images: dict[str, np.ndarray] | None = field(default=None, repr=False, metadata=IMAGE)
+
+
+# -- 7. --samples auto -----------------------------------------------------------------------
+@dataclass(kw_only=True)
+class EstimatePoint:
+    dataset: str
+    label: str
+    fitted_on: bool  # core.sampling's constants were fitted to this scene
+    measured: float
+    estimated: int
+
+    @property
+    def ratio(self) -> float:
+        return self.estimated / self.measured
+
+
+@dataclass(kw_only=True)
+class Sampling(Section):
+    target_rmse: float
+    fitted_on: list[str]
+    points: list[EstimatePoint]
+    within_1_5x: int
+    within_2x: int
+    count: int
+
+
+# -- the run ---------------------------------------------------------------------------------
+@dataclass(kw_only=True)
+class Results:
+    meta: Meta
+    errors: dict[str, str]  # section -> traceback of the sections that raised
+    machine: Machine
+    table1: Table1 | SkippedSection
+    accuracy: Accuracy | SkippedSection
+    peer: Peer | SkippedSection
+    stability: Stability | SkippedSection
+    sampling: Sampling | SkippedSection
+    editing: Editing | SkippedSection
+    ceiling: Ceiling | SkippedSection
+    notes: list[str]
+    unconverged_references: list[str]
+
+
+def to_json(value):
+    """``value`` as JSON-ready data: dataclasses as dicts of their fields (less IMAGE fields),
+    NumPy scalars as numbers, non-finite floats as None."""
+    if is_dataclass(value) and not isinstance(value, type):
+        return {f.name: to_json(getattr(value, f.name)) for f in fields(value) if f.metadata.get("json", True)}
+    if isinstance(value, StrEnum):
+        return value.value
+    if isinstance(value, Mapping):
+        return {str(k): to_json(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple, np.ndarray)):
+        return [to_json(v) for v in value]
+    if isinstance(value, (np.floating, np.integer, np.bool_)):
+        value = value.item()
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    return value
