@@ -62,9 +62,19 @@ def test_every_table_states_machine_and_renderer(bench_out):
             assert data["machine"]["gl_renderer"] in block and data["machine"]["cpu"] in block, block[:60]
 
 
+def test_every_section_has_a_status(bench_out):
+    data = json.loads((bench_out / "bench" / "results.json").read_text())
+    for name in JSON_KEYS - {"meta", "machine", "errors", "notes"}:
+        assert data[name]["status"] in ("ok", "skipped"), (name, data[name])  # "failed" would be in errors
+        assert (data[name]["reason"] is None) == (data[name]["status"] == "ok"), (name, data[name])
+        assert data[name]["wall_s"] >= 0
+    # what this smoke run cannot measure says why, in the same two fields
+    assert data["stability"]["failures"] == {"status": "skipped", "reason": "not evaluated in a smoke run"}
+
+
 def test_sections_hold_figures(bench_out):
     data = json.loads((bench_out / "bench" / "results.json").read_text())
-    rows = [r for r in data["table1"]["rows"] if "fps" in r]
+    rows = [r for r in data["table1"]["rows"] if r["status"] == "ok"]
     assert rows, data["table1"]
     for r in rows:
         assert len(r["fps"]) == 9 and all(v > 0 for v in r["fps"].values())
@@ -79,9 +89,9 @@ def test_sections_hold_figures(bench_out):
     assert set(data["stability"]["sweeps"]) == {"width", "extinction", "steps"}
     assert data["editing"]["rows"] and data["ceiling"]["rows"]
     for row in data["ceiling"]["rows"]:
-        if "modes" in row:
+        if row["status"] == "ok":
             assert row["fetches"] > 0 and all(0 < m["fraction"] for m in row["modes"].values())
-    assert "rows" in data["peer"] or "skipped" in data["peer"]
+    assert data["peer"]["rows"] if data["peer"]["status"] == "ok" else data["peer"]["reason"]
 
 
 def test_summary_table_and_readme_snippet(bench_out):
@@ -92,6 +102,20 @@ def test_summary_table_and_readme_snippet(bench_out):
     snippet = (bench_out / "bench" / "README_SNIPPET.md").read_text()
     assert "| criterion | winner | measured |" in snippet
     assert "BENCHMARKS.md" in snippet
+
+
+def test_results_json_leaves_out_images_and_non_finite_numbers():
+    from core.bench.results import Skipped, Status, Table1Row, to_json
+
+    row = Table1Row(dataset="d", title="D", dims=[1, 2, 3], bits=8, source="s", tf="t", timings={},
+                    fps={"post-ftb-off": float("inf"), "post-ftb-on": np.float32(2.5)}, paper_fps={},
+                    image=np.zeros((2, 2, 4)))
+    data = to_json(row)
+    assert "image" not in data and data["status"] == "ok" and data["reason"] is None
+    assert data["fps"] == {"post-ftb-off": None, "post-ftb-on": 2.5}
+    assert json.loads(json.dumps(data)) == data
+    assert to_json(Skipped(reason="why")) == {"status": "skipped", "reason": "why"}
+    assert not Skipped(reason="why").ok and Skipped(reason="why").status is Status.SKIPPED
 
 
 def test_metrics():
@@ -106,8 +130,7 @@ def test_metrics():
 
 
 def test_estimate_samples_follows_sharpness_and_mode():
-    from core.bench.datasets import blobs
-    from core.bench.stability import width_tf
+    from core.bench.scenes import blobs, width_tf
     from core.sampling import estimate_samples
     from core.settings import RenderSettings
 

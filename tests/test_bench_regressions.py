@@ -19,11 +19,7 @@ def table8(raycaster):
 
 
 def measure(key: str, gl, table8=None) -> dict[str, float]:
-    case = failures.BY_KEY[key]
-    values = failures.measure(case, gl, table8)
-    assert failures.holds(case, values) == all(
-        (values[m] > v) if op == ">" else (values[m] < v) for m, op, v in case.bounds)
-    return values
+    return failures.measure(failures.BY_KEY[key], gl, table8)
 
 
 def bound(key: str, metric: str) -> float:
@@ -84,6 +80,18 @@ def test_very_large_steps(gl):
     assert v["post"] > bound("few-samples", "post") == 0.07
     assert v["preint"] > bound("few-samples", "preint") == 0.009
     assert v["post/preint"] > bound("few-samples", "post/preint") == 3.0
+
+
+def test_holds_needs_every_bound_strictly():
+    """failures.holds is the report's "holds" column: each bound is strict, and one value on
+    the wrong side of any one bound fails the case (no GL: values made up around the bounds)."""
+    for case in failures.CASES:
+        beyond = {m: v * 2 if op == ">" else v / 2 for m, op, v in case.bounds}
+        assert failures.holds(case, beyond), case.key
+        for metric, op, v in case.bounds:
+            assert not failures.holds(case, {**beyond, metric: v}), (case.key, metric)  # on the bound
+            wrong = v / 2 if op == ">" else v * 2
+            assert not failures.holds(case, {**beyond, metric: wrong}), (case.key, metric)
 
 
 def test_catalogue_names_a_test_for_every_case():
