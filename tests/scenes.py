@@ -1,4 +1,6 @@
-"""Small test scenes shared by the GL tests, with their float64 references cached per run."""
+"""Small test scenes shared by the GL tests, with their float64 references cached per run. The
+bench's synthetic scenes (the stability field and the sweeps' TFs) are core/bench/scenes.py;
+what the reference models (EXACT) and the image error (rmse) are the bench's, not copies."""
 
 from __future__ import annotations
 
@@ -7,12 +9,14 @@ from functools import cache
 import numpy as np
 
 from core import Camera, ControlPoint, RenderSettings, TransferFunction, Volume
+from core.bench.metrics import rmse
+from core.bench.modes import EXACT
 from core.builtin import builtin_volume
 from core.reference import render_reference
 from core.transfer import peak
 
+__all__ = ["EXACT", "SIZE", "reference", "rmse", "scene", "settings", "sharp_tf", "smooth_tf"]
 SIZE = (40, 40)
-EXACT = dict(rays=1, jitter=False, coherence=False, termination=1.0)  # what the reference models
 
 
 def settings(**kw) -> RenderSettings:
@@ -64,7 +68,3 @@ def scene(name: str):
 def reference(name: str, compositing: str = "ftb") -> np.ndarray:
     volume, tf, camera = scene(name)
     return render_reference(volume, tf, camera, SIZE, compositing=compositing)
-
-
-def rmse(a: np.ndarray, b: np.ndarray) -> float:
-    return float(np.sqrt(np.mean((np.asarray(a, np.float64) - b) ** 2)))

@@ -39,7 +39,7 @@ from .results import (
     Table1Row,
     to_json,
 )
-from .stability import STEP_WIDTH
+from .scenes import STEP_WIDTH
 from .summary import advice, summary_rows
 from .table1 import EXTRA, mode_key
 
@@ -134,6 +134,12 @@ def _why(outcome: Outcome) -> str:
 
 def _skipped(outcome: Outcome, name: str) -> str:
     return f"_{name} was not measured in this run: {_why(outcome)}._\n"
+
+
+def _sci(x: float) -> str:
+    """2e-4 for 0.0002: the reference tolerance as the docs write it."""
+    mantissa, exponent = f"{x:.0e}".split("e")
+    return f"{mantissa}e{int(exponent)}"
 
 
 def _fraction(x: float) -> str:
@@ -248,7 +254,7 @@ def _accuracy(acc: Accuracy | Outcome, machine: Machine, charts_by_name: dict[st
         return "\n".join(out + [_skipped(acc, "Accuracy")])
     fewest = min(p.samples for s in acc.scenes for c in s.curves for p in c.points)
     out.append(f"Error against the converged float64 reference (`core.reference`: midpoint steps with "
-               f"exact attenuation, doubled until no pixel moves by {REFERENCE_TOLERANCE:g}) as RMSE and PSNR of "
+               f"exact attenuation, doubled until no pixel moves by {_sci(REFERENCE_TOLERANCE)}) as RMSE and PSNR of "
                f"premultiplied RGBA at {_size(acc.size)} (what the reference can afford), over "
                f"samples per pixel from {fewest} "
                f"upward, against the frame time of the same settings at {_size(acc.timing_size)} (median of "
@@ -435,7 +441,7 @@ def _notes(results: Results) -> str:
         notes.append(f"This is a reduced run (level {results.meta.level}): fewer datasets, sizes, sample counts "
                      "and repeats than the committed full run.")
     for ref in results.unconverged_references:
-        notes.append(f"Reference not converged to {REFERENCE_TOLERANCE:g} within {REFERENCE_MAX_STEPS} steps: {ref}.")
+        notes.append(f"Reference not converged to {_sci(REFERENCE_TOLERANCE)} within {REFERENCE_MAX_STEPS} steps: {ref}.")
     for name, tb in results.errors.items():
         notes.append(f"Section {name} failed: {tb.strip().splitlines()[-1]}")
     return "## Notes\n\n" + "\n".join(f"- {n}" for n in notes) + "\n"

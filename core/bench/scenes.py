@@ -13,6 +13,7 @@ from .datasets import cell_centres
 
 PEAK_ALPHA = 0.9  # opacity per unit of the sharpness sweep's peak: an iso-surface-like shell
 PEAK_COLOR = (1.0, 0.6, 0.25)
+STEP_WIDTH = 1 / 32  # the step sweep's peak half-width
 RED, BLUE = (1.0, 0.15, 0.1), (0.1, 0.3, 1.0)
 
 

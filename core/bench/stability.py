@@ -18,7 +18,7 @@ from .modes import EXACT_TEXT, exact_settings
 from .quantized import Table8Raycaster
 from .references import RefJob
 from .results import FailsAt, HoldsRange, MethodInfo, Skipped, Stability, Sweep
-from .scenes import PEAK_ALPHA, blobs, extinction_tf, width_tf
+from .scenes import PEAK_ALPHA, STEP_WIDTH, blobs, extinction_tf, width_tf
 
 SAMPLES = PAPER_SAMPLES  # the width sweep's samples per pixel
 # The extinction sweep takes steps of about one voxel: the no-attenuation assumption of
@@ -27,7 +27,6 @@ EXTINCTION_SAMPLES = 64
 # Table sizes per sweep: the sharpness sweep uses 1024 entries (1024^2 pre-integration) so that
 # sampling, not the table, is what fails first; its 256-entry variants show the table's limit.
 SWEEP_TABLE = {"width": 1024, "extinction": 256, "steps": 256}
-STEP_WIDTH = 1 / 32  # the step sweep's peak half-width
 
 
 @dataclass(frozen=True)
