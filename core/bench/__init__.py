@@ -4,8 +4,10 @@ command (charts in docs/bench/*.png, raw figures in docs/bench/results.json).
 Sections, one module each: table1 (the paper's Table 1), accuracy (error against time and the
 samples-to-reach figures), stability (where each method fails), editing (TF table rebuilds),
 ceiling (a fetch-only shader), peer_vtk (VTK's GPU ray caster), sampling (--samples auto
-against measurement); report writes the markdown and charts. Nothing here is imported by the
-renderer: moderngl, matplotlib, tqdm (and VTK, optional) load only when a run starts.
+against measurement); report writes the markdown and charts. They share config.py (every size,
+range and limit), scenes.py (the synthetic scenes and TFs) and datasets.py (the paper's data).
+The bench is a client of core (only `python -m core bench` imports it); moderngl, matplotlib, tqdm (and
+VTK, optional) load only when a run starts.
 
 Each section returns a typed result (core/bench/results.py) with a status: ok, skipped with the
 reason, or failed with the error. VOLRAY_BENCH_PICKLE=path also pickles the complete results,

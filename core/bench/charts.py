@@ -4,7 +4,6 @@ results hold."""
 
 from __future__ import annotations
 
-import math
 from pathlib import Path
 
 import numpy as np
@@ -284,7 +283,3 @@ def _null():
 
 def fmt_ms(ms: float) -> str:
     return f"{ms:.0f}" if ms >= 100 else f"{ms:.1f}" if ms >= 10 else f"{ms:.2f}"
-
-
-def fmt_ratio(r: float | None) -> str:
-    return "n/a" if r is None or not math.isfinite(r) else f"{r:.2f}"
