@@ -105,13 +105,13 @@ def camera():
     return default_camera(volume().extent)
 
 
-_references: dict[str, np.ndarray] = {}
+_references: dict[tuple, np.ndarray] = {}  # by TF key
 
 
 def reference(case: Case) -> np.ndarray:
     """The case's float64 reference, cached per process."""
     tf = case.tf()
-    key = tf.name
+    key = tf.key
     if key not in _references:
         _references[key] = render_reference(volume(), tf, camera(), SIZE, tolerance=REFERENCE_TOLERANCE,
                                             max_steps=REFERENCE_MAX_STEPS)

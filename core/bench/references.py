@@ -30,7 +30,7 @@ class RefJob:
     tolerance: float = REFERENCE_TOLERANCE
 
     def key(self) -> tuple:
-        return (self.volume.name, self.volume.version, json.dumps(self.tf.to_dict(), sort_keys=True),
+        return (self.volume.name, self.volume.version, self.tf.key,
                 json.dumps(self.camera.to_dict(), sort_keys=True), tuple(self.size), self.tolerance)
 
 
