@@ -7,7 +7,12 @@ from collections.abc import Callable
 import numpy as np
 
 from .errors import SettingsError
+from .limits import check_claim
 from .volume import Volume
+
+MAX_DIMS = 1024
+# while a volume is computed: a few float64 temporaries of the full grid (tori's are the most)
+WORK_BYTES_PER_VOXEL = 4 * 8
 
 
 def _grid(dims: tuple[int, int, int]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -57,7 +62,9 @@ def builtin_volume(name: str, dims: tuple[int, int, int] | None = None) -> Volum
         raise SettingsError(f"unknown built-in volume {name!r}; choose one of {', '.join(BUILTINS)}")
     make, default_dims = BUILTINS[name]
     dims = tuple(int(v) for v in (dims or default_dims))
-    if len(dims) != 3 or min(dims) < 2 or max(dims) > 1024:
-        raise SettingsError(f"built-in dims must be three integers in 2..1024, got {dims}")
+    if len(dims) != 3 or min(dims) < 2 or max(dims) > MAX_DIMS:
+        raise SettingsError(f"built-in dims must be three integers in 2..{MAX_DIMS}, got {dims}")
+    check_claim(f"builtin:{name}", int(np.prod(dims, dtype=np.int64)) * WORK_BYTES_PER_VOXEL,
+                f"computing {dims[0]}x{dims[1]}x{dims[2]} voxels")
     return Volume(make(dims), window=(0.0, 1.0), name=f"builtin:{name}",
                   metadata={"format": "builtin", "builtin": name})

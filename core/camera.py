@@ -16,10 +16,46 @@ from .jsonfile import load_json
 
 PERSPECTIVE_NEAR = 1e-3
 FAR = 1e3
+# eye and target, box units (the box's longest side is 1): beyond this the box would lie past
+# the far plane, and float64 could not invert the view-projection matrix anyway
+MAX_DISTANCE = FAR / 2
+# narrower views or orthographic heights than these magnify one voxel past float precision
+MIN_FOV, MAX_FOV = 1e-3, 179.0
+MIN_HEIGHT = 1e-6
+# an inverse of the view-projection matrix must reproduce the identity this closely
+INVERSE_TOLERANCE = 1e-6
+
+
+def check_invertible(matrix: np.ndarray, what: str = "camera") -> np.ndarray:
+    """The inverse of a view-projection ``matrix``; SettingsError naming ``what`` when float64
+    cannot invert it well enough to cast rays (singular, overflowing, or too ill-conditioned)."""
+    with np.errstate(all="ignore"):  # overflow is reported below, as the user's error
+        try:
+            inverse = np.linalg.inv(matrix)
+        except np.linalg.LinAlgError:
+            inverse = None
+        if (inverse is None or not np.all(np.isfinite(matrix)) or not np.all(np.isfinite(inverse))
+                or not np.allclose(inverse @ matrix, np.eye(4), rtol=0.0, atol=INVERSE_TOLERANCE)):
+            raise SettingsError(f"{what}: the view-projection matrix cannot be inverted (singular, "
+                                "or too far from the box for double precision)")
+    return inverse
+
+
+def _check_distance(point: np.ndarray, key: str) -> None:
+    with np.errstate(over="ignore"):  # 1e300 overflows to inf: too far, as it should read
+        distance = float(np.linalg.norm(point))
+    if not distance <= MAX_DISTANCE:
+        raise SettingsError(f"camera: {key} lies {distance:.3g} box units from the origin; at most "
+                            f"{MAX_DISTANCE:g} (the far plane is at {FAR:g}, the box's longest side is 1)")
 
 
 def look_at(eye: np.ndarray, target: np.ndarray, up: np.ndarray) -> np.ndarray:
     eye, target, up = (np.asarray(v, dtype=np.float64) for v in (eye, target, up))
+    for key, point in (("eye", eye), ("target", target)):
+        _check_distance(point, key)
+    if not (up.shape == (3,) and np.all(np.isfinite(up))):
+        raise SettingsError(f"camera: up must be three finite numbers, got {up.tolist()}")
+    up = up / max(float(np.max(np.abs(up))), 1e-300)  # only its direction matters; no overflow
     f = target - eye
     if np.linalg.norm(f) < 1e-12:
         raise SettingsError("camera: eye and target coincide")
@@ -84,17 +120,23 @@ class Camera:
     target: np.ndarray | None = None
     up: np.ndarray | None = None
 
+    def __post_init__(self) -> None:
+        with np.errstate(all="ignore"):
+            matrix = self.projection(1.0) @ self.view
+        check_invertible(matrix)
+
     @classmethod
     def perspective(cls, eye, target, up=(0.0, 0.0, 1.0), fov_y: float = 30.0) -> Camera:
-        if not (0.0 < float(fov_y) < 180.0):
-            raise SettingsError(f"camera: fov_y must lie in (0, 180) degrees, got {fov_y}")
+        if not (MIN_FOV <= float(fov_y) <= MAX_FOV):
+            raise SettingsError(f"camera: fov_y must lie in [{MIN_FOV:g}, {MAX_FOV:g}] degrees, got {fov_y}")
         return cls(look_at(eye, target, up), "perspective", fov_y=float(fov_y),
                    eye=np.asarray(eye, float), target=np.asarray(target, float), up=np.asarray(up, float))
 
     @classmethod
     def orthographic(cls, eye, target, up=(0.0, 0.0, 1.0), height: float = 1.0) -> Camera:
-        if not (np.isfinite(height) and float(height) > 0.0):
-            raise SettingsError(f"camera: orthographic height must be positive, got {height}")
+        if not (np.isfinite(height) and MIN_HEIGHT <= float(height) <= FAR):
+            raise SettingsError(f"camera: orthographic height must lie in [{MIN_HEIGHT:g}, {FAR:g}] box "
+                                f"units, got {height}")
         return cls(look_at(eye, target, up), "orthographic", height=float(height),
                    eye=np.asarray(eye, float), target=np.asarray(target, float), up=np.asarray(up, float))
 
@@ -103,8 +145,6 @@ class Camera:
         view, projection = np.asarray(view, np.float64), np.asarray(projection, np.float64)
         if view.shape != (4, 4) or projection.shape != (4, 4):
             raise SettingsError("camera: view and projection must be 4x4 matrices")
-        if abs(np.linalg.det(projection @ view)) < 1e-300:
-            raise SettingsError("camera: the view-projection matrix is singular")
         return cls(view, "matrices", fixed_projection=projection)
 
     def projection(self, aspect: float) -> np.ndarray:
@@ -159,6 +199,13 @@ class Camera:
     def from_dict(cls, d: object, name: str = "camera") -> Camera:
         if not isinstance(d, dict):
             raise SettingsError(f"{name}: expected a JSON object")
+        try:
+            return cls._from_dict(d, name)
+        except SettingsError as e:
+            raise SettingsError(f"{name}: {str(e).removeprefix(name + ': ').removeprefix('camera: ')}") from None
+
+    @classmethod
+    def _from_dict(cls, d: dict, name: str) -> Camera:
         if "view" in d or "projection" in d:
             return cls.from_matrices(_matrix(d, "view", name), _matrix(d, "projection", name))
         kind = d.get("type", "perspective")
@@ -169,13 +216,10 @@ class Camera:
         key, default = ("fov_y", 30.0) if kind == "perspective" else ("height", 1.0)
         try:
             value = float(d.get(key, default))
-        except (TypeError, ValueError):
+        except (TypeError, ValueError, OverflowError):
             raise SettingsError(f"{name}: {key} must be a number, got {d.get(key)!r}") from None
         make = cls.perspective if kind == "perspective" else cls.orthographic
-        try:
-            return make(eye, target, up, value)
-        except SettingsError as e:
-            raise SettingsError(f"{name}: {str(e).removeprefix('camera: ')}") from None
+        return make(eye, target, up, value)
 
     @classmethod
     def load(cls, path: str | os.PathLike) -> Camera:

@@ -5,18 +5,23 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
+import re
 import statistics
 import sys
+import warnings
+from typing import NoReturn
 
 import numpy as np
 
 from .camera import Camera, default_camera
-from .errors import VolRayError
+from .errors import SettingsError, VolRayError, VolRayWarning
 from .io import open_volume
-from .settings import CLASSIFICATIONS, COMPOSITINGS, OPACITIES, RenderSettings
+from .limits import BUDGET_ENV, parse_bytes, set_memory_budget
+from .settings import AUTO, SETTINGS, RenderSettings, setting_type
 from .transfer import TransferFunction, default_transfer_function
 
 DEFAULT_VOLUME = "builtin:marschner-lobb"
+NEGATIVE_NUMBER = re.compile(r"^-(\d[\d_]*\.?[\d_]*|\.\d[\d_]*)([eE][-+]?\d+)?$|^-inf(inity)?$", re.IGNORECASE)
 
 
 def _add_volume_arguments(p: argparse.ArgumentParser) -> None:
@@ -30,10 +35,22 @@ def _add_volume_arguments(p: argparse.ArgumentParser) -> None:
                    help="data values mapped to s = 0 and 1")
 
 
+class ArgumentParser(argparse.ArgumentParser):
+    """argparse, with its errors as one line and every number a value."""
+
+    def __init__(self, *args, **kwargs) -> None:
+        super().__init__(*args, **kwargs)
+        # CPython's argparse before 3.13.1 (gh-123945) takes '-1e3' for an option, though
+        # '-1000' is a value; no option here looks like a number, so every number is a value
+        self._negative_number_matcher = NEGATIVE_NUMBER
+
+    def error(self, message: str) -> NoReturn:
+        self.exit(2, f"error: {message} (see {self.prog} --help)\n")
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="python -m core", description=__doc__)
+    parser = ArgumentParser(prog="python -m core", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
-    d = RenderSettings()
 
     r = sub.add_parser("render", help="ray-cast a volume to an image")
     r.add_argument("--volume", default=DEFAULT_VOLUME, help="PATH or builtin:NAME (default %(default)s)")
@@ -41,25 +58,12 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--tf", help="transfer function JSON (default: a built-in one)")
     r.add_argument("--camera", help="camera JSON (default: a three-quarter view of the box)")
     r.add_argument("--size", nargs=2, type=int, default=(512, 512), metavar=("W", "H"))
-    r.add_argument("--classification", choices=CLASSIFICATIONS, default=d.classification)
-    r.add_argument("--compositing", choices=COMPOSITINGS, default=d.compositing)
-    r.add_argument("--opacity", choices=OPACITIES, default=d.opacity,
-                   help="1 - exp(-tau d) or its Taylor form tau d")
-    r.add_argument("--rays", type=int, default=d.rays, help="rays per pixel")
-    r.add_argument("--samples", type=_samples_arg, default=d.samples,
-                   help="samples per pixel along the box diagonal, shared by the rays; 'auto': the "
-                        "fewest expected to reach RMSE 1e-2 (core.sampling.estimate_samples)")
-    r.add_argument("--jitter", action=argparse.BooleanOptionalAction, default=d.jitter,
-                   help="shift the rays inside the pixel (anti-aliasing) and dither their starts")
-    r.add_argument("--coherence", action=argparse.BooleanOptionalAction, default=d.coherence,
-                   help="start rays 2..R where ray 1 met the first non-empty sample")
-    r.add_argument("--empty-skipping", action=argparse.BooleanOptionalAction, default=d.empty_skipping,
-                   help="jump over bricks the transfer function makes invisible (exact)")
-    r.add_argument("--termination", type=float, default=d.termination,
-                   help="early ray termination opacity (1 disables)")
-    r.add_argument("--table-size", type=int, default=d.table_size, help="transfer function table entries")
+    add_setting_arguments(r)
     r.add_argument("--repeat", type=int, default=0, metavar="N",
                    help="render N more times and print the median frame time as frame_ms=<value>")
+    r.add_argument("--no-downsample", dest="downsample", action="store_false", default=None,
+                   help="refuse a volume too big for the GPU instead of rendering a reduced level of detail")
+    _add_budget_argument(r)
     r.add_argument("--out", default="volray.png", help=".png, .exr or .npy (default %(default)s)")
 
     b = sub.add_parser("bench", help="run the benchmarks and write docs/BENCHMARKS.md, charts and JSON")
@@ -75,17 +79,56 @@ def build_parser() -> argparse.ArgumentParser:
     i = sub.add_parser("info", help="print what a volume file holds")
     i.add_argument("path")
     _add_volume_arguments(i)
+    _add_budget_argument(i)
     i.add_argument("--json", action="store_true", help="machine-readable output")
     return parser
 
 
-def _samples_arg(text: str) -> int | str:
-    if text == "auto":
-        return text
-    try:
-        return int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected an integer or 'auto', got {text!r}") from None
+def add_setting_arguments(parser: argparse.ArgumentParser) -> None:
+    """One option per RenderSettings field, from core.settings.SETTINGS: --name-with-dashes,
+    --x/--no-x for switches, ``auto`` for fields that take None; defaults are RenderSettings()'s."""
+    defaults = RenderSettings()
+    for name, spec in SETTINGS.items():
+        kind, _ = setting_type(name)
+        default = getattr(defaults, name)
+        flag = "--" + name.replace("_", "-")
+        help_text = spec.help + (f", {spec.minimum:g} to {spec.maximum:g}" if spec.maximum is not None else "")
+        help_text += f"; {AUTO}: {spec.auto}" if spec.auto else ""
+        help_text += f" (default {AUTO if default is None else default})".replace("%", "%%")
+        if kind is bool:
+            parser.add_argument(flag, action=argparse.BooleanOptionalAction, default=default, help=help_text)
+        elif spec.choices:
+            parser.add_argument(flag, choices=spec.values, default=default, help=help_text)
+        else:
+            metavar = f"{spec.metavar}|{AUTO}" if spec.auto else spec.metavar
+            parser.add_argument(flag, type=_number_type(kind, auto=spec.auto is not None), default=default,
+                                metavar=metavar, help=help_text)
+
+
+def settings_from_arguments(args: argparse.Namespace) -> RenderSettings:
+    """RenderSettings from the options add_setting_arguments made (``auto`` is None)."""
+    return RenderSettings(**{name: getattr(args, name) for name in SETTINGS})
+
+
+def _number_type(kind: type, auto: bool):
+    def convert(text: str):
+        if auto and text == AUTO:
+            return None
+        try:
+            return kind(text)
+        except ValueError:
+            expected = "an integer" if kind is int else "a number"
+            raise argparse.ArgumentTypeError(
+                f"expected {expected}{f' or {AUTO!r}' if auto else ''}, got {text!r}") from None
+
+    convert.__name__ = kind.__name__  # argparse names the type in its messages
+    return convert
+
+
+def _add_budget_argument(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--memory-budget", metavar="BYTES",
+                        help=f"bytes one volume may claim, such as 2G or 512M (default: ${BUDGET_ENV}, "
+                             "else half the memory available)")
 
 
 def _hints(args: argparse.Namespace) -> dict:
@@ -106,37 +149,38 @@ def cmd_render(args: argparse.Namespace) -> int:
     from .output import write_image
 
     if args.repeat < 0:
-        raise VolRayError(f"--repeat must be >= 0, got {args.repeat}")
+        raise SettingsError(f"--repeat must be >= 0, got {args.repeat}")
     volume = load_volume(args.volume, _hints(args))
     tf = TransferFunction.load(args.tf) if args.tf else default_transfer_function()
     camera = Camera.load(args.camera) if args.camera else default_camera(volume.extent)
-    settings = RenderSettings(classification=args.classification, compositing=args.compositing,
-                              rays=args.rays, samples=RenderSettings.samples if args.samples == "auto"
-                              else args.samples, jitter=args.jitter,
-                              coherence=args.coherence, opacity=args.opacity,
-                              termination=args.termination, table_size=args.table_size,
-                              empty_skipping=args.empty_skipping)
-    if args.samples == "auto":
-        from .sampling import estimate_samples
-
-        settings = settings.replace(samples=estimate_samples(volume, tf, settings))
+    settings = settings_from_arguments(args).resolved(volume, tf)
+    if args.samples is None:
         print(f"--samples auto: {settings.samples} samples per pixel (core.sampling.estimate_samples)")
-    with Raycaster() as raycaster:
+    options = {} if args.downsample is None else {"downsample": args.downsample}
+    with Raycaster(**options) as raycaster:
         image = raycaster.render(volume, tf, camera, tuple(args.size), settings)
         times = []
         for _ in range(args.repeat):
             image = raycaster.render(volume, tf, camera, tuple(args.size), settings)
             times.append(raycaster.last_frame_ms)
         if not np.isfinite(image).all():
-            raise VolRayError("the renderer produced non-finite pixels (please report this)")
+            raise VolRayError(
+                f"the renderer produced non-finite pixels for {volume.name}, {tf.name}, "
+                f"{args.camera or 'the default camera'}, size {args.size[0]}x{args.size[1]}, settings "
+                f"{', '.join(f'{k}={v}' for k, v in settings.to_dict().items())} (please report this)")
         out = write_image(args.out, image)
-        print(f"wrote {out} ({args.size[0]}x{args.size[1]}, {settings.classification}, "
+        print(f"wrote {_printable(out)} ({args.size[0]}x{args.size[1]}, {settings.classification}, "
               f"{settings.compositing}, {settings.rays} rays x {settings.samples} samples) "
               f"on {raycaster.renderer_name}")
         if times:
             print(f"timing: {raycaster.timing_method}, median of {len(times)} after a warm-up")
             print(f"frame_ms={statistics.median(times):.3f}")
     return 0
+
+
+def _printable(path: object) -> str:
+    """A file name as stdout can print it (a name that is not UTF-8 shows its escapes)."""
+    return str(path).encode("utf-8", "backslashreplace").decode("utf-8")
 
 
 def cmd_info(args: argparse.Namespace) -> int:
@@ -177,8 +221,24 @@ def cmd_bench(args: argparse.Namespace) -> int:
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    try:
-        return {"render": cmd_render, "info": cmd_info, "bench": cmd_bench}[args.command](args)
-    except VolRayError as e:
-        print(f"error: {e}", file=sys.stderr)
-        return 2
+    with warnings.catch_warnings():
+        warnings.showwarning = _show_warning
+        try:
+            if getattr(args, "memory_budget", None) is not None:
+                set_memory_budget(parse_bytes(args.memory_budget, "--memory-budget"))
+            return {"render": cmd_render, "info": cmd_info, "bench": cmd_bench}[args.command](args)
+        except VolRayError as e:
+            print(f"error: {_one_line(e)}", file=sys.stderr)
+            return 2
+
+
+def _show_warning(message, category, filename, lineno, file=None, line=None) -> None:
+    """VolRay's warnings as one line; others as Python shows them."""
+    if issubclass(category, VolRayWarning):
+        print(f"warning: {_one_line(message)}", file=sys.stderr)
+    else:
+        sys.stderr.write(warnings.formatwarning(message, category, filename, lineno, line))
+
+
+def _one_line(message: object) -> str:
+    return " ".join(str(message).split())

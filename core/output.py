@@ -33,10 +33,20 @@ def write_image(path: str | os.PathLike, image: np.ndarray) -> Path:
         raise SettingsError(f"{path}: output must end in {', '.join(FORMATS)}")
     if path.parent and not path.parent.exists():
         raise SettingsError(f"{path}: folder {path.parent} does not exist")
+    if path.is_dir():
+        raise SettingsError(f"{path}: is a folder, not an image file name")
     image = np.ascontiguousarray(image, dtype=np.float32)
     if suffix == ".npy":
-        np.save(path, image)
+        try:
+            np.save(path, image)
+        except OSError as e:
+            raise SettingsError(f"{path}: cannot write image ({e.strerror or e})") from None
         return path
+    try:
+        str(path).encode("utf-8")
+    except UnicodeEncodeError:
+        raise SettingsError(f"{os.fsencode(path)!r}: OpenImageIO takes UTF-8 file names only; "
+                            "rename it, or write .npy") from None
     import OpenImageIO as oiio  # noqa: N813 (its documented name)
 
     height, width = image.shape[:2]

@@ -24,7 +24,6 @@ fills most of the image; a small object in a big empty frame needs fewer samples
 
 from __future__ import annotations
 
-import json
 import math
 from collections import OrderedDict
 
@@ -57,7 +56,7 @@ def scene_rates(volume: Volume, tf: TransferFunction) -> dict:
     """The rates the estimate is built on (per box unit), cached per volume version and TF:
     ``post`` (sigma |grad s|), ``preint`` (sigma |H| h), ``tau_max`` (largest extinction) and
     ``visible`` (fraction of the voxels looked at that the TF can see)."""
-    key = (id(volume), volume.version, json.dumps(tf.to_dict(), sort_keys=True))
+    key = (id(volume), volume.version, tf.key)
     if key in _cache:
         _cache.move_to_end(key)
         return _cache[key]
@@ -136,4 +135,4 @@ def estimate_samples(volume: Volume, tf: TransferFunction, settings: RenderSetti
         samples = math.hypot(samples, C_TAYLOR * diagonal * rates["tau_max"] * scale)
     rays = settings.rays
     samples = max(samples, MIN_SAMPLES, rays)
-    return int(min(math.ceil(samples / rays) * rays, MAX_SAMPLES * rays))
+    return int(min(math.ceil(samples / rays) * rays, MAX_SAMPLES // rays * rays))

@@ -6,6 +6,8 @@ change with the sample count: extinction tau(s) = -ln(1 - alpha(s)) / unit, emis
 
 from __future__ import annotations
 
+import itertools
+import math
 import os
 from collections.abc import Iterable
 from dataclasses import dataclass, field
@@ -17,7 +19,17 @@ import numpy as np
 from .errors import SettingsError
 from .jsonfile import load_json
 
+MIN_TABLE_SIZE = 2
 MAX_TABLE_SIZE = 4096
+# the table size for a TF whose features are all wide enough for it (what every image was made with)
+DEFAULT_TABLE_SIZE = 256
+# a feature (the s-interval between two control points that differ) spans at least this many
+# table intervals in a table sized for the TF: a triangular peak then keeps >= 7/8 of its height
+ENTRIES_PER_FEATURE = 4
+# colours are emission (may exceed 1, HDR ramps); beyond this the float32 tables overflow to NaN
+MAX_COLOR = 1e4
+# the opacity reference length, box units: far below a voxel of the largest volume, far above the box
+MIN_UNIT, MAX_UNIT = 1e-6, 1e6
 # alpha = 1 would mean infinite extinction; this caps tau at ln(1e6) per unit.
 MAX_ALPHA = 1.0 - 1e-6
 
@@ -47,13 +59,16 @@ class TransferFunction:
                for p in points]
         if not pts:
             raise SettingsError(f"{name}: a transfer function needs at least one point")
-        for p in pts:
+        for index, p in enumerate(pts):
             if not (0.0 <= p.s <= 1.0) or not (0.0 <= p.alpha <= 1.0):
-                raise SettingsError(f"{name}: point s={p.s} alpha={p.alpha}: s and alpha must lie in [0, 1]")
-            if len(p.color) != 3 or min(p.color) < 0 or not all(np.isfinite(p.color)):
-                raise SettingsError(f"{name}: point s={p.s}: color must be three non-negative numbers")
-        if unit is not None and not (np.isfinite(unit) and unit > 0):
-            raise SettingsError(f"{name}: unit must be a positive length, got {unit}")
+                raise SettingsError(f"{name}: point {index} (s={p.s}, alpha={p.alpha}): s and alpha "
+                                    "must lie in [0, 1]")
+            if len(p.color) != 3 or not all(0.0 <= c <= MAX_COLOR for c in p.color):
+                raise SettingsError(f"{name}: point {index} (s={p.s}): color must be three numbers in "
+                                    f"[0, {MAX_COLOR:g}], got {list(p.color)}")
+        if unit is not None and not (isinstance(unit, (int, float, np.number)) and MIN_UNIT <= unit <= MAX_UNIT):
+            raise SettingsError(f"{name}: unit must be a length in [{MIN_UNIT:g}, {MAX_UNIT:g}] box units, "
+                                f"got {unit!r}")
         object.__setattr__(self, "points", tuple(sorted(pts, key=lambda p: p.s)))
         object.__setattr__(self, "unit", None if unit is None else float(unit))
         object.__setattr__(self, "name", name)
@@ -94,6 +109,26 @@ class TransferFunction:
     def resolve_unit(self, default_unit: float) -> float:
         return self.unit if self.unit is not None else default_unit
 
+    def narrowest_feature(self) -> tuple[float, float] | None:
+        """(width, s) of the narrowest interval between neighbouring control points over which
+        the function changes visibly (alpha, or colour where alpha is not zero), or None for a
+        function without one. Steps (two points at one s) and flat stretches are no features."""
+        narrowest = None
+        for a, b in itertools.pairwise(self.points):
+            width = b.s - a.s
+            changes = a.alpha != b.alpha or (a.color != b.color and max(a.alpha, b.alpha) > 0.0)
+            if width > 0.0 and changes and (narrowest is None or width < narrowest[0]):
+                narrowest = (width, a.s)
+        return narrowest
+
+    def needed_table_size(self) -> int:
+        """Table entries for which the narrowest feature spans ENTRIES_PER_FEATURE intervals,
+        at least DEFAULT_TABLE_SIZE; may exceed MAX_TABLE_SIZE (the caller caps and warns)."""
+        feature = self.narrowest_feature()
+        if feature is None:
+            return DEFAULT_TABLE_SIZE
+        return max(DEFAULT_TABLE_SIZE, math.ceil(ENTRIES_PER_FEATURE / feature[0]) + 1)
+
     # -- files -----------------------------------------------------------------------------
     def to_dict(self) -> dict:
         d: dict = {"points": [{"s": p.s, "color": list(p.color), "alpha": p.alpha} for p in self.points]}
@@ -106,7 +141,7 @@ class TransferFunction:
         if not isinstance(d, dict) or not isinstance(d.get("points"), list):
             raise SettingsError(f"{name}: expected {{\"points\": [{{\"s\", \"color\", \"alpha\"}}, ...]}}")
         unit = d.get("unit")
-        if unit is not None and not isinstance(unit, (int, float)):
+        if unit is not None and (not isinstance(unit, (int, float)) or isinstance(unit, bool)):
             raise SettingsError(f"{name}: unit must be a number")
         return cls(d["points"], unit=unit, name=name)
 
@@ -135,8 +170,9 @@ def _point_from_dict(d: object, name: str) -> ControlPoint:
 
 
 def check_table_size(size: int) -> None:
-    if not isinstance(size, (int, np.integer)) or not (2 <= size <= MAX_TABLE_SIZE):
-        raise SettingsError(f"table size must be an integer in 2..{MAX_TABLE_SIZE}, got {size!r}")
+    if (not isinstance(size, (int, np.integer)) or isinstance(size, bool)
+            or not (MIN_TABLE_SIZE <= size <= MAX_TABLE_SIZE)):
+        raise SettingsError(f"table_size must be an integer in {MIN_TABLE_SIZE}..{MAX_TABLE_SIZE}, got {size!r}")
 
 
 def peak(center: float, width: float, color: tuple[float, float, float], alpha: float) -> list[ControlPoint]:

@@ -12,6 +12,9 @@ from .errors import VolumeFormatError
 
 SUPPORTED_DTYPES = (np.dtype(np.uint8), np.dtype(np.uint16), np.dtype(np.float32))
 _versions = itertools.count(1)
+# the box's longest side over its shortest: beyond, its thinnest side is below float32's
+# resolution of the box (and dims * spacing may overflow to a NaN extent)
+MAX_BOX_ASPECT = 1e6
 
 
 @dataclass(eq=False)
@@ -53,12 +56,20 @@ class Volume:
         spacing = tuple(float(v) for v in self.spacing)
         if len(spacing) != 3 or not all(np.isfinite(spacing)) or min(spacing) <= 0:
             raise VolumeFormatError(self.name, f"spacing must be three positive numbers, got {self.spacing}")
+        with np.errstate(over="ignore"):  # an overflow is refused just below
+            size = np.array(data.shape[::-1], dtype=np.float64) * spacing
+        if not np.all(np.isfinite(size)) or size.max() > MAX_BOX_ASPECT * size.min():
+            raise VolumeFormatError(self.name, f"spacing {spacing} gives a box of {size.tolist()}: its sides "
+                                    f"must be finite and within a factor {MAX_BOX_ASPECT:g} of each other")
         self.spacing = spacing  # type: ignore[assignment]
         if self.window is None:
             self.window = self.default_window()
         lo, hi = (float(v) for v in self.window)
-        if not (np.isfinite(lo) and np.isfinite(hi)) or hi <= lo:
-            raise VolumeFormatError(self.name, f"value window must have lo < hi, got {self.window}")
+        with np.errstate(over="ignore", invalid="ignore"):
+            finite = np.isfinite(hi - lo)
+        if not finite or hi <= lo:
+            raise VolumeFormatError(self.name, f"value window must have lo < hi, a finite width apart; "
+                                    f"got {self.window}")
         self.window = (lo, hi)
 
     @property

@@ -126,7 +126,7 @@ class Raycaster:
                   window: tuple[float, float] | None = None) -> float:
         """Ray-casts into every pixel of ``fbo`` (nothing is cleared or blended); returns the
         GPU time of the frame in milliseconds (see ``timing_method``)."""
-        settings = settings or RenderSettings()
+        settings = (settings or RenderSettings()).resolved(volume, tf)  # auto samples, table size
         lo, hi = _check_window(window or volume.window)
         # the texture holds stored values: data value + offset
         vlo, vhi = window = (lo + volume.value_offset, hi + volume.value_offset)
