@@ -7,6 +7,7 @@
 
 from __future__ import annotations
 
+import math
 import os
 from collections.abc import Sequence
 
@@ -15,7 +16,7 @@ import numpy as np
 from mathutils import Matrix, Vector
 
 from ..core import Camera, RenderSettings, SettingsError, TransferFunction, VolRayError, Volume
-from ..core.sampling import estimate_samples
+from ..core.settings import SETTINGS
 from . import cache, objects, presets, worker
 
 transfer_function = objects.transfer_function
@@ -133,24 +134,25 @@ def default_window(obj: bpy.types.Object) -> None:
 
 
 def render_settings(obj: bpy.types.Object) -> RenderSettings:
-    """The object's settings as the core's (raises SettingsError for impossible combinations).
-    With ``samples_auto`` the samples are the core's estimate for the volume and ramp."""
+    """The object's settings as the core's, field by field (raises SettingsError for an
+    impossible value). A field whose Auto toggle is on is chosen for this volume and ramp as
+    the core would: samples by its estimate, the table size from the ramp."""
     s = obj.volray
-    settings = RenderSettings(classification=s.classification, compositing=s.compositing, rays=s.rays,
-                              samples=s.samples, jitter=s.jitter, coherence=s.coherence, opacity=s.opacity,
-                              termination=s.termination, table_size=s.table_size,
-                              empty_skipping=s.empty_skipping)
-    if s.samples_auto:
-        samples = estimate_samples(volume_of(obj), transfer_function(obj), settings)
-        settings = settings.replace(samples=samples)
+    values = {name: None if spec.auto and getattr(s, name + "_auto") else getattr(s, name)
+              for name, spec in SETTINGS.items()}
+    settings = RenderSettings(**values)
+    if settings.samples is None:
+        settings = settings.resolved(volume_of(obj), transfer_function(obj))
     return settings
 
 
 def window(obj: bpy.types.Object) -> tuple[float, float]:
-    lo, hi = obj.volray.window
-    if not lo < hi:
-        raise SettingsError(f"{obj.name}: the value window must have low < high, got {lo:g} .. {hi:g}")
-    return float(lo), float(hi)
+    """The object's value window, as the core checks a volume's (finite, low < high)."""
+    lo, hi = (float(v) for v in obj.volray.window)
+    if not (math.isfinite(hi - lo) and lo < hi):
+        raise SettingsError(f"{obj.name}: the value window must have low < high, a finite width apart; "
+                            f"got {lo:g} .. {hi:g}")
+    return lo, hi
 
 
 def camera(obj: bpy.types.Object, volume: Volume, view: Matrix | np.ndarray, projection: Matrix | np.ndarray,

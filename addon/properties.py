@@ -1,7 +1,9 @@
 """``obj.volray``: where a volume's voxels come from and how to ray-cast them.
 
-The render settings carry the CLI's names, meanings and defaults (read from core, not
-repeated here). The voxels themselves are never stored: only the path and the read hints.
+The render settings are made from the core's table of them (core.settings.SETTINGS): the
+CLI's names, meanings, limits and defaults, not repeated here. A field the core can choose for
+the scene (None: samples, table size) has an ``<name>_auto`` toggle; setting the number turns
+it off. The voxels themselves are never stored: only the path and the read hints.
 """
 
 import bpy
@@ -17,27 +19,9 @@ from bpy.props import (
 )
 
 from ..core.io.raw import DTYPES
-from ..core.settings import CLASSIFICATIONS, COMPOSITINGS, MAX_RAYS, MAX_SAMPLES, OPACITIES, RenderSettings
-from ..core.transfer import MAX_TABLE_SIZE
+from ..core.settings import SETTINGS, RenderSettings, setting_type
 from .cache import RAW_DEFAULTS
 
-DEFAULTS = RenderSettings()
-
-# labels of the values core accepts (a value core adds without a label here fails registration)
-_LABELS = {
-    "post": ("Post", "Post-classification: look up the transfer function at each sample"),
-    "preint": ("Pre-Integrated", "Pre-integrated classification from a 2D table (PAPER.md section 4)"),
-    "preint-approx": ("Pre-Integrated (Approx.)",
-                      "Approximate pre-integration from two 1D integral functions (PAPER.md section 5)"),
-    "ftb": ("Front to Back", "Front-to-back compositing with early ray termination"),
-    "btf": ("Back to Front", "Back-to-front compositing"),
-    "mip": ("Maximum Intensity", "Maximum intensity projection"),
-    "exp": ("Exponential", "Opacity 1 - exp(-tau d)"),
-    "taylor": ("Taylor", "Opacity tau d, its first-order Taylor form"),
-}
-CLASSIFICATION_ITEMS = [(k, *_LABELS[k]) for k in CLASSIFICATIONS]
-COMPOSITING_ITEMS = [(k, *_LABELS[k]) for k in COMPOSITINGS]
-OPACITY_ITEMS = [(k, *_LABELS[k]) for k in OPACITIES]
 DTYPE_ITEMS = [(name, name, f"{name} voxels") for name in DTYPES]
 BYTE_ORDER_ITEMS = [("little", "Little Endian", ""), ("big", "Big Endian", "")]
 
@@ -100,29 +84,6 @@ class VolRaySettings(bpy.types.PropertyGroup):
         description="Length over which a ramp alpha is the opacity, in box units (the longest side is 1); "
                     "0 means one voxel of the longest axis")
 
-    classification: EnumProperty(name="Classification", items=CLASSIFICATION_ITEMS,
-                                 default=DEFAULTS.classification)
-    compositing: EnumProperty(name="Compositing", items=COMPOSITING_ITEMS, default=DEFAULTS.compositing)
-    rays: IntProperty(name="Rays", min=1, max=MAX_RAYS, default=DEFAULTS.rays,
-                      description="Rays per pixel")
-    samples: IntProperty(name="Samples", min=1, max=MAX_SAMPLES * MAX_RAYS, soft_max=4096,
-                         default=DEFAULTS.samples,
-                         description="Samples per pixel along the box diagonal, shared by the rays")
-    samples_auto: BoolProperty(name="Auto", default=False,
-                               description="No more samples than the scene needs: the core's estimate "
-                               "for an image error of 1e-2 RMSE from the ramp's sharpness and the data")
-    jitter: BoolProperty(name="Jitter", default=DEFAULTS.jitter,
-                         description="Shift the rays inside the pixel (anti-aliasing) and dither their starts")
-    coherence: BoolProperty(name="Coherence", default=DEFAULTS.coherence,
-                            description="Start rays 2..R where ray 1 met the first non-empty sample")
-    empty_skipping: BoolProperty(name="Empty Skipping", default=DEFAULTS.empty_skipping,
-                                 description="Jump over bricks the transfer function makes invisible (exact)")
-    opacity: EnumProperty(name="Opacity", items=OPACITY_ITEMS, default=DEFAULTS.opacity)
-    termination: FloatProperty(name="Termination", min=1e-3, max=1.0, default=DEFAULTS.termination,
-                               description="Early ray termination opacity (1 disables)")
-    table_size: IntProperty(name="Table Size", min=2, max=MAX_TABLE_SIZE, default=DEFAULTS.table_size,
-                            description="Transfer function table entries")
-
     @property
     def transfer_ramp(self) -> bpy.types.ColorRamp | None:
         """The transfer function: positions are s in the value window, colours the emission,
@@ -133,6 +94,47 @@ class VolRaySettings(bpy.types.PropertyGroup):
         return node.color_ramp if node is not None else None
 
 
+def _description(text: str) -> str:
+    return text[:1].upper() + text[1:]
+
+
+def _turn_auto_off(name: str):
+    def update(self: "VolRaySettings", _context: bpy.types.Context) -> None:
+        if getattr(self, name + "_auto"):
+            setattr(self, name + "_auto", False)
+
+    return update
+
+
+def setting_properties() -> dict:
+    """The bpy properties of every RenderSettings field, by field name (plus ``<name>_auto``
+    for fields that take None), with the core's labels, choices, limits and defaults."""
+    defaults = RenderSettings()
+    properties = {}
+    for name, spec in SETTINGS.items():
+        kind, _ = setting_type(name)
+        default = getattr(defaults, name)
+        options = {"name": spec.label, "description": _description(spec.help)}
+        if spec.auto:
+            properties[name + "_auto"] = BoolProperty(name="Auto", default=default is None,
+                                                      description=_description(spec.auto))
+            options["update"] = _turn_auto_off(name)
+            default = spec.fixed_default if default is None else default
+        if kind is bool:
+            properties[name] = BoolProperty(default=default, **options)
+        elif spec.choices:
+            properties[name] = EnumProperty(items=[(c.value, c.label, c.description) for c in spec.choices],
+                                            default=default, **options)
+        else:
+            make = IntProperty if kind is int else FloatProperty
+            limits = {"min": spec.minimum, "max": spec.maximum}
+            if spec.soft_maximum is not None:
+                limits["soft_max"] = spec.soft_maximum
+            properties[name] = make(default=default, **limits, **options)
+    return properties
+
+
+VolRaySettings.__annotations__.update(setting_properties())
 CLASSES = (VolRaySettings,)
 
 

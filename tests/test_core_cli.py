@@ -122,11 +122,141 @@ def test_raw_volume_and_info(tmp_path):
     (["render", "--volume", "short.raw", "--dims", "8", "8", "8"], "truncated"),
     (["info", "short.raw"], "give dims"),
     (["info", "notes.txt"], "notes.txt"),
+    (["render", "--spacing", "1e308", "1e308", "1e308"], "spacing"),
+    (["render", "--camera", "far.json"], "far.json: eye lies 1.73e+16"),
+    (["render", "--camera", "farther.json"], "farther.json: eye lies inf"),
+    (["render", "--dims", "1024", "1024", "1024", "--memory-budget", "4G"], "builtin:marschner-lobb"),
+    (["render", "--out", "folder.npy"], "folder.npy: is a folder"),
+    (["render", "--out", "missing/x.npy"], "missing/x.npy"),
+    (["render", "--out", "/proc/volray.npy"], "/proc/volray.npy: cannot write"),
+    (["render", "--tf", "deep.json"], "deep.json: not a readable JSON transfer function (nested too deeply)"),
+    (["render", "--camera", "deep.json"], "deep.json: not a readable JSON camera (nested too deeply)"),
+    (["render", "--tf", "tiny_unit.json"], "tiny_unit.json: unit"),
+    (["render", "--tf", "bright.json", "--classification", "preint-approx"], "bright.json: point 0 (s=0.5): color"),
+    (["render", "--termination", "nan"], "termination"),
+    (["render", "--samples", "16385"], "samples"),
+    (["render", "--table-size", "many"], "--table-size"),
+    (["render", "--rays"], "--rays"),
+    (["render", "--nonsense"], "--nonsense"),
+    (["render", "--memory-budget", "lots"], "--memory-budget"),
+    (["render", "--repeat", "-1"], "--repeat"),
+    (["frobnicate"], "frobnicate"),
+    ([], "command"),
 ])
 def test_bad_arguments_give_one_clear_error(tmp_path, args, message):
     (tmp_path / "bad.json").write_text("{not json")
     (tmp_path / "short.raw").write_bytes(b"\0" * 100)
     (tmp_path / "notes.txt").write_text("not a volume")
-    result = run_cli(*args, cwd=tmp_path)
-    assert result.returncode == 2
+    (tmp_path / "far.json").write_text('{"eye": [1e16, 1e16, 1e16], "target": [0.5, 0.5, 0.5]}')
+    (tmp_path / "farther.json").write_text('{"eye": [1e300, 0, 0], "target": [0.5, 0.5, 0.5]}')
+    (tmp_path / "deep.json").write_text("[" * 100_000 + "]" * 100_000)
+    (tmp_path / "tiny_unit.json").write_text('{"points": [{"s": 0.5, "color": [1, 1, 1], "alpha": 0.5}], "unit": 1e-40}')
+    (tmp_path / "bright.json").write_text('{"points": [{"s": 0.5, "color": [1e37, 1, 1], "alpha": 0.5}]}')
+    (tmp_path / "folder.npy").mkdir()
+    small = args[:1] == ["render"] and "--size" not in args  # nothing slow before the error
+    result = run_cli(*args, *(["--size", "8", "8"] if small else []), cwd=tmp_path)
+    assert result.returncode == 2, result.stdout + result.stderr
     assert message in result.stderr and "Traceback" not in result.stderr
+    assert len(result.stderr.strip().splitlines()) == 1, result.stderr  # one line, no usage block
+    if "see python -m core" in result.stderr:  # argparse's errors point at --help
+        assert result.stderr.startswith("error: ") and "--help" in result.stderr
+
+
+def test_a_png_name_that_is_not_utf8_is_refused_in_one_line(tmp_path):
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    result = subprocess.run([sys.executable, "-m", "core", "render", "--size", "8", "8", "--out", b"\xff.png"],
+                            cwd=tmp_path, env=env, capture_output=True, timeout=300)
+    assert result.returncode == 2
+    assert result.stderr.decode().startswith("error: b'\\xff.png': OpenImageIO takes UTF-8")
+    assert len(result.stderr.splitlines()) == 1
+
+
+def test_negative_numbers_in_e_notation_are_values(tmp_path):
+    # argparse's own test for negative numbers does not know '-1e3'
+    result = run_cli("render", "--window", "-1e3", "1e3", "--size", "8", "8", "--out", "w.npy", cwd=tmp_path)
+    assert result.returncode == 0, result.stderr
+    from core.cli import build_parser
+
+    args = build_parser().parse_args(["render", "--window", "-1E-3", "-.5e1", "--termination", "1e-1"])
+    assert args.window == [-0.001, -5.0] and args.termination == 0.1
+
+
+class FakeRaycaster:
+    """A ray caster that fails or warns as the GPU layer may; ``image`` is what it returns."""
+
+    image = np.zeros((8, 8, 4), np.float32)
+    error: Exception | None = None
+    renderer_name, timing_method, last_frame_ms = "fake", "none", 0.0
+
+    def __init__(self, **options) -> None:
+        FakeRaycaster.options = options
+
+    def __enter__(self):
+        if self.error is not None:
+            raise self.error
+        return self
+
+    def __exit__(self, *exc) -> None:
+        pass
+
+    def render(self, volume, tf, camera, size, settings):
+        import warnings
+
+        from core.errors import VolRayWarning
+
+        warnings.warn("the volume is drawn at level 1 of detail (half size):\nit does not fit", VolRayWarning,
+                      stacklevel=2)
+        return self.image
+
+
+@pytest.fixture
+def fake_gpu(monkeypatch):
+    import core.gpu
+
+    monkeypatch.setattr(core.gpu, "Raycaster", FakeRaycaster)
+    monkeypatch.setattr(FakeRaycaster, "error", None)
+    monkeypatch.setattr(FakeRaycaster, "image", np.zeros((8, 8, 4), np.float32))
+    return FakeRaycaster
+
+
+def test_every_volray_error_from_the_gpu_is_exit_2(fake_gpu, tmp_path, capsys):
+    from core.cli import main
+    from core.errors import GpuError
+
+    fake_gpu.error = GpuError("a 16384x16384 RGBA32F framebuffer needs 4.00 GiB; the GPU allows 2.00 GiB")
+    assert main(["render", "--size", "16384", "16384", "--out", str(tmp_path / "x.npy")]) == 2
+    assert capsys.readouterr().err == "error: a 16384x16384 RGBA32F framebuffer needs 4.00 GiB; the GPU allows 2.00 GiB\n"
+
+
+def test_warnings_are_one_line_and_the_image_is_written(fake_gpu, tmp_path, capsys):
+    from core.cli import main
+
+    assert main(["render", "--size", "8", "8", "--out", str(tmp_path / "x.npy")]) == 0
+    err = capsys.readouterr().err
+    assert err == "warning: the volume is drawn at level 1 of detail (half size): it does not fit\n"
+    assert (tmp_path / "x.npy").is_file()
+    assert fake_gpu.options == {}  # --no-downsample not given: the ray caster's own default
+
+
+def test_gpu_and_memory_options_reach_the_core(fake_gpu, tmp_path):
+    from core import limits
+    from core.cli import main
+
+    try:
+        assert main(["render", "--no-downsample", "--memory-budget", "64M", "--size", "8", "8",
+                     "--out", str(tmp_path / "x.npy")]) == 0
+        assert fake_gpu.options == {"downsample": False} and limits.memory_budget() == 64 << 20
+    finally:
+        limits.set_memory_budget(None)
+
+
+def test_non_finite_pixels_are_an_error_naming_the_settings(fake_gpu, tmp_path, capsys):
+    from core.cli import main
+
+    fake_gpu.image = np.full((8, 8, 4), np.nan, np.float32)
+    assert main(["render", "--size", "8", "8", "--rays", "2", "--out", str(tmp_path / "x.npy")]) == 2
+    err = capsys.readouterr().err.splitlines()[-1]  # after the fake's warning
+    assert err.startswith("error: the renderer produced non-finite pixels") and err.endswith("(please report this)")
+    for named in ("builtin:marschner-lobb", "default", "classification=preint", "rays=2", "table_size=256"):
+        assert named in err
+    assert not (tmp_path / "x.npy").exists()

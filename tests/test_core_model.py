@@ -46,7 +46,9 @@ def test_volume_rejects_bad_arrays(data, message):
         Volume(data)
 
 
-@pytest.mark.parametrize("kw", [{"spacing": (1, 0, 1)}, {"spacing": (1, 1)}, {"window": (5, 5)}])
+@pytest.mark.parametrize("kw", [{"spacing": (1, 0, 1)}, {"spacing": (1, 1)}, {"window": (5, 5)},
+                                {"spacing": (1e308, 1e308, 1e308)}, {"spacing": (1e-300, 1, 1)},
+                                {"window": (-1e308, 1e308)}, {"window": (float("nan"), 1)}])
 def test_volume_rejects_bad_spacing_and_window(kw):
     with pytest.raises(VolumeFormatError):
         Volume(np.zeros((2, 2, 2), np.uint8), **kw)
@@ -108,12 +110,68 @@ def test_tf_json_round_trip(tmp_path):
 @pytest.mark.parametrize("text, message", [
     ("{", "JSON"), ('{"points": []}', "at least one"), ('{"points": [{"s": 2, "color": [1,1,1], "alpha": 1}]}', "in \\[0, 1\\]"),
     ('{"points": [{"s": 0.5, "color": [1,1], "alpha": 1}]}', "color"), ('{"nope": 1}', "points"),
-    ('{"points": [{"s": 0.5, "color": [1,1,1], "alpha": 1}], "unit": -1}', "unit")])
+    ('{"points": [{"s": 0.5, "color": [1,1,1], "alpha": 1}], "unit": -1}', "unit"),
+    # NaN from float32 tables: a tiny unit overflows tau, huge colours overflow the integrals
+    ('{"points": [{"s": 0.5, "color": [1,1,1], "alpha": 0.5}], "unit": 1e-40}', "unit must be a length"),
+    ('{"points": [{"s": 0.5, "color": [1,1,1], "alpha": 0.5}], "unit": true}', "unit"),
+    ('{"points": [{"s": 0.1, "color": [1,1,1], "alpha": 0}, {"s": 0.5, "color": [1e37,1,1], "alpha": 0.5}]}',
+     "point 1 \\(s=0.5\\): color"),
+    ('{"points": [{"s": 0.5, "color": [1,1,1], "alpha": NaN}]}', "alpha"),
+    ("[" * 100_000 + "]" * 100_000, "nested too deeply")])
 def test_tf_file_errors(tmp_path, text, message):
     path = tmp_path / "tf.json"
     path.write_text(text)
     with pytest.raises(SettingsError, match=message):
         TransferFunction.load(path)
+
+
+def test_extreme_accepted_tfs_give_finite_tables():
+    for unit, color in ((1e-6, 1e4), (1e6, 0.0)):
+        tf = TransferFunction([ControlPoint(0.2, (color,) * 3, 0.0), ControlPoint(0.5, (color,) * 3, 1.0)], unit=unit)
+        table = tf.table(4096, tf.resolve_unit(0.01))
+        assert np.isfinite(table).all() and np.isfinite(integral_functions(table)).all()
+
+
+# -- table size from the transfer function -------------------------------------------------------
+def test_default_tf_keeps_the_default_table():
+    from core.transfer import DEFAULT_TABLE_SIZE, default_transfer_function
+
+    tf = default_transfer_function()
+    assert tf.needed_table_size() == DEFAULT_TABLE_SIZE == 256
+    assert RenderSettings().table_size is None
+    assert RenderSettings().resolved(None, tf).table_size == 256
+
+
+def test_a_narrow_peak_gets_a_table_that_resolves_it():
+    from core.transfer import ENTRIES_PER_FEATURE, peak
+
+    tf = TransferFunction([ControlPoint(0.0, (1, 1, 1), 0.0), *peak(0.5003, 1e-3, (1, 1, 1), 0.9)])
+    assert tf.narrowest_feature() == pytest.approx((1e-3, 0.4993))
+    size = RenderSettings().resolved(None, tf).table_size
+    assert (size - 1) * 1e-3 >= ENTRIES_PER_FEATURE
+    # the table's nodes land on the peak: it does not vanish between two entries as at 256
+    assert tf.table(size, 0.01)[:, 3].max() > 0.8 * tf.table(4096, 0.01)[:, 3].max()
+    assert tf.table(256, 0.01)[:, 3].max() == 0.0
+    # an explicit size is kept
+    assert RenderSettings(table_size=256).resolved(None, tf).table_size == 256
+
+
+def test_flat_stretches_and_steps_are_no_features():
+    flat = TransferFunction([ControlPoint(0.5, (1, 1, 1), 0.3), ControlPoint(0.5001, (1, 1, 1), 0.3)])
+    step = TransferFunction([ControlPoint(0.5, (1, 1, 1), 0.0), ControlPoint(0.5, (1, 1, 1), 0.9),
+                             ControlPoint(1.0, (1, 1, 1), 0.9)])
+    invisible = TransferFunction([ControlPoint(0.5, (1, 0, 0), 0.0), ControlPoint(0.5001, (0, 1, 0), 0.0)])
+    for tf in (flat, step, invisible):
+        assert tf.needed_table_size() == 256
+
+
+def test_a_feature_beyond_the_largest_table_warns():
+    from core.errors import VolRayWarning
+    from core.transfer import MAX_TABLE_SIZE, peak
+
+    tf = TransferFunction(peak(0.5, 1e-5, (1, 1, 1), 0.9), name="spike.json")
+    with pytest.warns(VolRayWarning, match="spike.json: the feature at s = 0.5"):
+        assert RenderSettings().resolved(None, tf).table_size == MAX_TABLE_SIZE
 
 
 def test_integral_functions_are_exact_for_linear_cells():
@@ -156,10 +214,29 @@ def test_matrix_camera_equals_look_at_camera():
     ({"type": "perspective", "eye": [0, 0, 1], "target": [0, 0, 0], "up": [0, 1, 0], "fov_y": 180}, "fov_y"),
     ({"type": "orthographic", "eye": [0, 0, 1], "target": [0, 0, 0], "up": [0, 1, 0], "height": 0}, "height"),
     ({"view": [[1, 0], [0, 1]], "projection": np.eye(4).tolist()}, "4x4"),
-    ({"view": np.zeros((4, 4)).tolist(), "projection": np.eye(4).tolist()}, "singular")])
+    ({"view": np.zeros((4, 4)).tolist(), "projection": np.eye(4).tolist()}, "singular"),
+    # an eye beyond the far plane: float64 cannot invert the matrix (1e16), or overflows (1e300)
+    ({"eye": [1e16, 1e16, 1e16], "target": [0.5, 0.5, 0.5]}, "eye lies 1.73e"),
+    ({"eye": [1e300, 0, 0], "target": [0.5, 0.5, 0.5]}, "eye lies inf"),
+    ({"eye": [3, 3, 3], "target": [0, 0, -1e300]}, "target lies"),
+    ({"eye": [3, 3, 3], "target": [0, 0, 0], "up": [1e300, 1e300, 1e300]}, "parallel"),
+    ({"eye": [3, 3, 3], "target": [0, 0, 0], "fov_y": 1e-300}, "fov_y"),
+    ({"type": "orthographic", "eye": [3, 3, 3], "target": [0, 0, 0], "height": 1e300}, "height"),
+    ({"view": np.diag([1e300, 1, 1, 1]).tolist(), "projection": np.diag([1e300, 1, 1, 1]).tolist()}, "inverted"),
+    ({"view": np.diag([1e-200, 1, 1, 1]).tolist(), "projection": np.diag([1e-200, 1, 1, 1]).tolist()}, "inverted")])
 def test_camera_errors(d, message):
-    with pytest.raises(SettingsError, match=message):
-        Camera.from_dict(d)
+    with pytest.raises(SettingsError, match=message), np.errstate(all="raise"):
+        Camera.from_dict(d, name="cam.json")
+    with pytest.raises(SettingsError, match="^cam.json: "):  # the file is named once
+        Camera.from_dict(d, name="cam.json")
+
+
+def test_accepted_cameras_give_finite_rays():
+    for camera in (Camera.perspective((400, 1, 2), (0.5, 0.5, 0.5), fov_y=0.01),
+                   Camera.orthographic((0.5, 0.5, 300), (0.5, 0.5, 0.5), (0, 1, 0), 1e-5),
+                   Camera.perspective((3, 1, 2), (0.5, 0.5, 0.5), fov_y=179)):
+        origin, direction = camera.pixel_rays(4, 3)
+        assert np.isfinite(origin).all() and np.isfinite(direction).all()
 
 
 def test_default_camera_sees_the_whole_box():
@@ -175,8 +252,10 @@ def test_default_camera_sees_the_whole_box():
 @pytest.mark.parametrize("kw, message", [
     ({"classification": "pre"}, "classification"), ({"compositing": "over"}, "compositing"),
     ({"rays": 0}, "rays"), ({"rays": 17}, "rays"), ({"samples": 0}, "samples"),
-    ({"samples": 10**9}, "samples"), ({"rays": 4, "samples": 3}, "samples"), ({"termination": 0}, "termination"),
-    ({"table_size": 1}, "table size"), ({"table_size": 8192}, "table size"), ({"opacity": "linear"}, "opacity"),
+    ({"samples": 10**9}, "samples"), ({"samples": 16385}, "samples"), ({"samples": True}, "samples"),
+    ({"termination": 0}, "termination"), ({"termination": float("nan")}, "termination"),
+    ({"termination": float("inf")}, "termination"), ({"jitter": 1}, "jitter"),
+    ({"table_size": 1}, "table_size"), ({"table_size": 8192}, "table_size"), ({"opacity": "linear"}, "opacity"),
     ({"rays": 2.5}, "rays")])
 def test_settings_reject_absurd_values(kw, message):
     with pytest.raises(SettingsError, match=message):
@@ -186,6 +265,13 @@ def test_settings_reject_absurd_values(kw, message):
 def test_step_is_shared_by_the_rays():
     s = RenderSettings(rays=5, samples=600)
     assert s.step(np.sqrt(3)) == pytest.approx(5 * np.sqrt(3) / 600)
+
+
+def test_samples_limits_do_not_depend_on_rays():
+    # fewer samples than rays: each ray still takes one sample per diagonal (the step is capped)
+    few = RenderSettings(rays=16, samples=1)
+    assert few.step(2.0) == 2.0
+    assert RenderSettings(rays=1, samples=16384).step(1.0) == pytest.approx(1 / 16384)
 
 
 def test_shader_variants_are_selected_by_defines():
