@@ -138,12 +138,19 @@ def render_settings(obj: bpy.types.Object) -> RenderSettings:
     impossible value). A field whose Auto toggle is on is chosen for this volume and ramp as
     the core would: samples by its estimate, the table size from the ramp."""
     s = obj.volray
-    values = {name: None if spec.auto and getattr(s, name + "_auto") else getattr(s, name)
+    values = {name: None if spec.auto and getattr(s, name + "_auto") else _typed(getattr(s, name))
               for name, spec in SETTINGS.items()}
     settings = RenderSettings(**values)
     if settings.samples is None:
         settings = settings.resolved(volume_of(obj), transfer_function(obj))
     return settings
+
+
+def _typed(value: object) -> object:
+    """A float property as the decimal it shows (Blender keeps float32: 0.99 is 0.99000001)."""
+    if isinstance(value, float):
+        return float(np.format_float_positional(np.float32(value), unique=True))
+    return value
 
 
 def window(obj: bpy.types.Object) -> tuple[float, float]:

@@ -85,8 +85,8 @@ def test_settings_are_the_cli_settings(volray, core_render, volume_object):
     tf = volray.addon.api.transfer_function(volume_object)
     np.testing.assert_allclose(_render(volray, volume_object),
                                _core(volray, core_render, volume_object, tf, settings), atol=2e-5)
-    s.samples = 1  # fewer samples than rays: the core's own message, in the panel
-    assert "samples" in volray.addon.api.problem(volume_object)
+    s.samples = 0  # below the core's limit: the property holds the core's minimum (case_settings.py)
+    assert s.samples == 1 and volray.addon.api.problem(volume_object) is None
 
 
 def test_auto_samples_are_the_core_estimate(volray, volume_object):
