@@ -40,8 +40,9 @@ class ArgumentParser(argparse.ArgumentParser):
 
     def __init__(self, *args, **kwargs) -> None:
         super().__init__(*args, **kwargs)
-        # CPython's argparse before 3.13.1 (gh-123945) takes '-1e3' for an option, though
-        # '-1000' is a value; no option here looks like a number, so every number is a value
+        # argparse (3.13.0 here) takes '-1e3' for an option, though '-1000' is a value; no
+        # option here looks like a number, so every number is a value (argparse has no public
+        # hook for this: its own matcher is replaced)
         self._negative_number_matcher = NEGATIVE_NUMBER
 
     def error(self, message: str) -> NoReturn:

@@ -56,7 +56,7 @@ class SettingSpec:
     minimum, maximum: inclusive limits of a number. soft_maximum: where a UI slider stops.
     auto: for fields that take None, what None means (the CLI's ``auto``, the add-on's
     ``<field>_auto`` toggle). fixed_default: the number a UI offers when auto is off, for a
-    field whose default is None.
+    field whose default is None. metavar: the CLI's name for the value.
     """
 
     label: str
