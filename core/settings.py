@@ -110,6 +110,11 @@ SETTINGS: dict[str, SettingSpec] = {
                                   "jump over bricks the transfer function makes invisible (exact)"),
 }
 
+# the values of the choice fields, for code that lists them (made from SETTINGS, not repeated)
+CLASSIFICATIONS = SETTINGS["classification"].values
+COMPOSITINGS = SETTINGS["compositing"].values
+OPACITIES = SETTINGS["opacity"].values
+
 
 @dataclass(frozen=True)
 class RenderSettings:
