@@ -61,7 +61,9 @@ def raycaster(gl_context):
 
 @pytest.fixture
 def gl(raycaster):
-    """The session ray caster, with GL errors checked around the test."""
+    """The session ray caster, its context current for the test (a test may have made and
+    dropped contexts of its own), with GL errors checked around the test."""
+    raycaster.make_current()
     assert raycaster.ctx.error == "GL_NO_ERROR"
     yield raycaster
     assert raycaster.ctx.error == "GL_NO_ERROR"

@@ -164,8 +164,15 @@ def test_gl_errors_become_gpu_errors_naming_what_failed():
 
 # -- results ------------------------------------------------------------------------------------
 def test_non_finite_pixels_raise_naming_the_settings(gl):
+    class Glaring(TransferFunction):
+        """Validation refuses colours that overflow; this backstop must still catch a table
+        that does (a future bug, a driver's)."""
+
+        def table(self, size: int, unit: float) -> np.ndarray:
+            return np.full((size, 4), 3e38, np.float32)
+
     volume = Volume(np.full((8, 8, 8), 100, np.uint8))
-    glaring = TransferFunction([ControlPoint(0.0, (3e38, 3e38, 3e38), 1.0)], name="glaring")
+    glaring = Glaring([ControlPoint(0.0, (1.0, 1.0, 1.0), 1.0)], name="glaring")
     camera = Camera.orthographic((0.5, 0.5, 2), (0.5, 0.5, 0.5), (0, 1, 0), 1.2)
     with pytest.raises(VolRayError, match=r"non-finite pixel.*'glaring'.*'classification': 'post'.*'rays': 4"):
         gl.render(volume, glaring, camera, (8, 8), RenderSettings(classification="post", rays=4, samples=64))

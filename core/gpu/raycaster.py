@@ -59,6 +59,10 @@ class Raycaster:
     downsample: a volume beyond the budget renders at a coarser level of detail (with a
     VolRayWarning) rather than raising GpuError. table_bits: 32 (float) or 8 (RGBA8
     pre-integration tables, for the bench's study).
+
+    GL calls go to the thread's current context, which a newly made context becomes: every
+    public call makes the ray caster's own current first (:meth:`make_current`), so several
+    ray casters can share a thread.
     """
 
     def __init__(self, ctx=None, *, gpu_memory_budget: int | None = None, downsample: bool = True,
@@ -112,6 +116,7 @@ class Raycaster:
                   window: tuple[float, float] | None = None) -> float:
         """Ray-casts into every pixel of ``fbo`` (nothing is cleared or blended); returns the
         GPU time of the frame in milliseconds (see ``timing_method``)."""
+        self.make_current()
         settings = settings or RenderSettings()
         return self._draw_raycast(fbo, volume, tf, camera, settings, depth, window, raycast_defines(settings))
 
@@ -120,6 +125,7 @@ class Raycaster:
         """The COUNT_WORK build of render(): per pixel (H, W, 4) float32 totals over its rays of
         r = volume fetches, g = fetches of ray 0, b = segments classified, a = empty bricks
         jumped (tests prove with it that skipping and coherence remove work)."""
+        self.make_current()
         fbo = self.target(size)
         self._draw_raycast(fbo, volume, tf, camera, settings, depth, None,
                            (*raycast_defines(settings), COUNT_WORK))
@@ -129,6 +135,7 @@ class Raycaster:
                      defines: tuple[str, ...] = ()) -> float:
         """Draws program ``name`` (addon/shaders/NAME.glsl, e.g. the bench's ceiling) into ``fbo``
         with the ray caster's ray uniforms and volume texture, no TF; returns its time in ms."""
+        self.make_current()
         program = self.programs.get(name, defines)
         uploaded = self.volumes.get(volume)
         uploaded.texture.use(VOLUME_UNIT)
@@ -140,15 +147,18 @@ class Raycaster:
         """Makes the tables ``settings.classification`` reads for (tf, unit, step) and waits for
         the GPU; returns the wall time in ms (the GPU time of a pre-integration build is then
         ``last_table_ms``)."""
+        self.make_current()
         return self.tables.build(Classification(tf, unit, step, settings))
 
     def target(self, size: tuple[int, int]):
         """The ray caster's own RGBA32F framebuffer of ``size`` (W, H), cached."""
+        self.make_current()
         return self.targets.get(size)
 
     def preint_table(self, tf: TransferFunction, unit: float, step: float,
                      settings: RenderSettings) -> np.ndarray:
         """The pre-integration table as (n, n, 4) float32, [s_b, s_f] (for tests)."""
+        self.make_current()
         tex = self.tables.preint(Classification(tf, unit, step, settings))
         n = settings.preint_table_size
         table = np.frombuffer(tex.read(), dtype=np.uint8 if self.tables.table_bits == 8 else np.float32)
@@ -156,6 +166,7 @@ class Raycaster:
 
     # -- binding ----------------------------------------------------------------------------
     def _draw_raycast(self, fbo, volume, tf, camera, settings, depth, window, defines) -> float:
+        settings = settings.resolved(volume, tf)  # auto samples and table size
         lo, hi = _check_window(window or volume.window)
         # the texture holds stored values: data value + offset
         stored_window = (lo + volume.value_offset, hi + volume.value_offset)
@@ -210,10 +221,17 @@ class Raycaster:
         return self.programs.draw(program, what)
 
     # -- lifetime ---------------------------------------------------------------------------
+    def make_current(self) -> None:
+        """Makes this ray caster's context the thread's current one (moderngl's ``__enter__``
+        does that; its ``__exit__`` would leave no context current, so it is not called)."""
+        if not self.released:
+            self.ctx.__enter__()
+
     def release(self) -> None:
         """Releases every GL object, and the context where the ray caster made it."""
         if self.released:
             return
+        self.make_current()  # the objects are released in the context that made them
         for part in (self.volumes, self.tables, self.targets, self.programs):
             part.release()
         if self._finalizer is not None:
