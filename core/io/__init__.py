@@ -2,7 +2,8 @@
 
 Formats (one small module each): PVM (pvm, with the DDS decoder in dds), NRRD (nrrd),
 MetaImage (metaimage), raw with hints, sidecars or a telling file name (sidecar), TIFF and
-PNG stacks (stack), DICOM series (dicom) and OpenVDB (vdb). docs/FORMATS.md lists them.
+PNG stacks (stack), DICOM series (dicom), OpenVDB (vdb), NIfTI (nifti) and VTK image data
+(vtk: legacy .vtk and XML .vti). docs/FORMATS.md lists them.
 """
 
 from __future__ import annotations
@@ -21,7 +22,7 @@ __all__ = ["SUFFIXES", "open_volume", "read_raw", "sniff_format"]
 _HEADERED = {
     ".pvm": "pvm", ".nrrd": "nrrd", ".nhdr": "nrrd", ".mhd": "metaimage", ".mha": "metaimage",
     ".tif": "tiff", ".tiff": "tiff", ".png": "stack", ".dcm": "dicom", ".ima": "dicom",
-    ".vdb": "vdb",
+    ".vdb": "vdb", ".nii": "nifti", ".nii.gz": "nifti", ".vtk": "vtk", ".vti": "vti",
 }
 _RAW_HINTS = ("dims", "dtype", "byte_order", "offset")
 RAW_SUFFIXES = (".raw", ".dat", ".bin", ".img", ".vol")
@@ -51,6 +52,15 @@ def _reader(fmt: str) -> Callable[..., Volume]:
     if fmt == "vdb":
         from .vdb import read_vdb
         return read_vdb
+    if fmt == "nifti":
+        from .nifti import read_nifti
+        return read_nifti
+    if fmt == "vtk":
+        from .vtk import read_vtk
+        return read_vtk
+    if fmt == "vti":
+        from .vtk import read_vti
+        return read_vti
     from .sidecar import read_raw_auto
     return read_raw_auto
 
@@ -59,7 +69,7 @@ def sniff_format(path: Path) -> str | None:
     """The format of a file from its first bytes, or None when they do not tell."""
     try:
         with open(path, "rb") as fh:
-            head = fh.read(132)
+            head = fh.read(540)
     except OSError:
         return None
     if head.startswith((b"DDS v3d\n", b"DDS v3e\n", b"PVM\n", b"PVM2\n", b"PVM3\n")):
@@ -76,6 +86,14 @@ def sniff_format(path: Path) -> str | None:
         return "metaimage"
     if head.startswith(b" BDV\0\0\0\0"):  # OpenVDB: the int64 0x56444220, little-endian
         return "vdb"
+    from . import nifti, vtk
+
+    if nifti.is_nifti_header(head) or (head.startswith(nifti.GZIP_MAGIC) and nifti.sniff_gzip(path)):
+        return "nifti"
+    if head.startswith(vtk.LEGACY_MAGIC):
+        return "vtk"
+    if vtk.is_vti_head(head):
+        return "vti"
     return None
 
 
@@ -119,7 +137,7 @@ def _dispatch(path: Path, hints: dict[str, Any]) -> Volume:
         if fmt is None:
             raise VolumeFormatError(
                 path, f"unknown volume format{f' {suffix!r}' if suffix else ''}: expected "
-                "PVM, NRRD, MetaImage, TIFF, PNG, DICOM, OpenVDB or raw (.raw/.dat with "
+                "PVM, NRRD, MetaImage, TIFF, PNG, DICOM, OpenVDB, NIfTI, VTK or raw (.raw/.dat with "
                 "--dims W H D --dtype T)")
     if fmt == "raw":
         return _reader("raw")(path, **given)
