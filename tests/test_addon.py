@@ -17,11 +17,26 @@ BLENDER_CASES = sorted((ROOT / "tests" / "blender").glob("case_*.py"))
 PLATFORMS = {"linux-x64": "linux", "windows-x64": "win_amd64", "macos-arm64": "arm64", "macos-x64": "macosx_10"}
 
 
+sys.path.insert(0, str(ROOT / "tools"))
+import build_extension  # noqa: E402
+
+# a render left in the root, and one in a folder that is not the extension's
+STRAYS = (ROOT / "volray.png", ROOT / "docs" / "stray-render.png")
+
+
 @pytest.fixture(scope="session")
 def extension_zip() -> Path:
-    """tools/build_extension.py --check: the zip, built and validated by blender_ext.py."""
-    result = subprocess.run([sys.executable, str(ROOT / "tools" / "build_extension.py"), "--check"],
-                            capture_output=True, text=True, cwd=ROOT)
+    """tools/build_extension.py --check: the zip, built and validated by blender_ext.py, from a
+    working tree that holds stray renders."""
+    made = [p for p in STRAYS if not p.exists()]
+    for path in made:
+        path.write_bytes(b"\x89PNG\r\n\x1a\n not an extension file")
+    try:
+        result = subprocess.run([sys.executable, str(ROOT / "tools" / "build_extension.py"), "--check"],
+                                capture_output=True, text=True, cwd=ROOT)
+    finally:
+        for path in made:
+            path.unlink()
     assert result.returncode == 0, result.stdout + result.stderr
     assert "Success parsing TOML" in result.stdout  # blender_ext.py validate
     path = Path(result.stdout.strip().splitlines()[-1])
@@ -41,17 +56,60 @@ def test_manifest_names_wheels_for_every_platform_and_python():
             for platform, tag in PLATFORMS.items():
                 assert any(w.startswith(package + "-") and f"-{python}-" in w and tag in w for w in wheels), \
                     (package, python, platform)
-    assert not any(w.startswith("numpy") for w in wheels)  # Blender's own
+    # the readers' pure dependencies: one py3-none-any wheel each, at the pinned version
+    for package, version in build_extension.PURE_PINS.items():
+        found = [w for w in wheels if w.lower().startswith(package.replace("-", "_") + "-")]
+        assert found == [f"{found[0].split('-')[0]}-{version}-py3-none-any.whl"], (package, found)
+    for package in ("pydicom", "tifffile", "nibabel", "packaging"):
+        assert package in build_extension.PURE_PINS
+    for shipped in ("numpy", "openimageio", "openvdb", "requests"):  # Blender's own
+        assert not any(w.lower().startswith(shipped) for w in wheels), shipped
 
 
-def test_zip_holds_the_extension_and_nothing_else(extension_zip):
-    names = zipfile.ZipFile(extension_zip).namelist()
+def test_the_bundled_wheels_are_closed_under_their_requirements():
+    wheels = [build_extension.WHEELS / Path(w).name
+              for w in tomllib.loads((ROOT / "blender_manifest.toml").read_text())["wheels"] if "py3-none-any" in w]
+    assert build_extension.missing_requirements(wheels) == []
+
+
+def _fake_wheel(folder: Path, name: str, *metadata: str) -> Path:
+    path = folder / f"{name}-1.0-py3-none-any.whl"
+    with zipfile.ZipFile(path, "w") as archive:
+        archive.writestr(f"{name}-1.0.dist-info/METADATA", "\n".join(("Metadata-Version: 2.1", f"Name: {name}",
+                                                                       "Version: 1.0", *metadata)) + "\n")
+    return path
+
+
+def test_a_missing_or_unfit_requirement_is_found(tmp_path):
+    wheel = _fake_wheel(tmp_path, "reader", "Requires-Python: >=3.12", "Requires-Dist: numpy>=2.0",
+                        "Requires-Dist: zipp; python_version < '3.12'", "Requires-Dist: lxml; extra == 'all'",
+                        "Requires-Dist: packaging>=99")
+    problems = build_extension.missing_requirements([wheel])
+    assert any("needs Python >=3.12, Blender has 3.11" in p for p in problems)
+    assert any("numpy>=2.0 on Python 3.11, Blender has 1.26.4" in p for p in problems)
+    assert not any("numpy" in p and "3.13" in p for p in problems)
+    assert any("zipp" in p and "3.11" in p and "PURE_PINS" in p for p in problems)
+    assert not any("zipp" in p and "3.13" in p for p in problems)  # its marker is false there
+    assert not any("lxml" in p for p in problems)  # an extra
+    assert any("packaging>=99" in p and "the pin has" in p for p in problems)
+    assert len(problems) == 5  # Python (3.11), numpy (3.11), zipp (3.11), packaging (3.11 and 3.13)
+
+
+def test_zip_holds_exactly_the_extension(extension_zip):
+    names = {n for n in zipfile.ZipFile(extension_zip).namelist() if not n.endswith("/")}
+    manifest = tomllib.loads((ROOT / "blender_manifest.toml").read_text())
+    expected = {p.as_posix() for p in build_extension.extension_files()} | {w.removeprefix("./")
+                                                                               for w in manifest["wheels"]}
+    assert names == expected
     for needed in ("blender_manifest.toml", "__init__.py", "addon/__init__.py", "addon/shaders/raycast.glsl",
-                   "core/__init__.py", "core/gpu/raycaster.py"):
+                   "core/__init__.py", "core/gpu/raycaster.py", "core/io/nifti.py", "core/io/vtk.py"):
         assert needed in names
-    assert sum(n.startswith("wheels/") for n in names) == 16
-    for excluded in (".venv/", "tests/", "docs/", "tools/", ".git/", "pyproject.toml", "__pycache__/"):
-        assert not any(n.startswith(excluded) or f"/{excluded}" in n for n in names), excluded
+    assert sum(n.startswith("wheels/") for n in names) == 16 + len(build_extension.PURE_PINS)
+    for stray in STRAYS:
+        assert stray.relative_to(ROOT).as_posix() not in names
+    for excluded in (".venv/", "tests/", "docs/", "tools/", ".git/", "dist/", "core/bench/", "pyproject.toml",
+                     "README.md", "__pycache__/", ".pyc"):
+        assert not any(n.startswith(excluded) or f"/{excluded}" in n or n.endswith(excluded) for n in names), excluded
 
 
 @pytest.mark.parametrize("case", BLENDER_CASES, ids=[c.stem for c in BLENDER_CASES])

@@ -1,10 +1,14 @@
 """Build and validate the VolRay extension zip: ``python tools/build_extension.py``.
 
-1. makes sure wheels/ holds the pinned moderngl and glcontext wheels for every platform and
-   Python the manifest targets (pip download; the pip cache makes re-runs cheap),
+1. makes sure wheels/ holds the pinned wheels: moderngl and glcontext for every platform and
+   Python the manifest targets, and one pure (py3-none-any) wheel of each reader dependency
+   and of their own dependencies, checked to be closed under Requires-Dist for Blender's
+   Pythons (pip download; the pip cache makes re-runs cheap),
 2. writes that list into blender_manifest.toml (``--check`` fails instead when it differs),
-3. runs ``blender_ext.py build`` and ``blender_ext.py validate`` (the tool bpy bundles, with
-   Blender's own tag list) and prints the zip's path on the last line.
+3. stages exactly what the extension is (INCLUDE, less EXCLUDE, and the pinned wheels) in
+   dist/stage, so that nothing else in the working tree (a stray render, a scratch file) can
+   be packed, then runs ``blender_ext.py build`` on it and ``blender_ext.py validate`` (the tool
+   bpy bundles, with Blender's own tag list) and prints the zip's path on the last line.
 """
 
 from __future__ import annotations
@@ -12,20 +16,41 @@ from __future__ import annotations
 import argparse
 import importlib.util
 import re
+import shutil
 import subprocess
 import sys
 import tomllib
+import zipfile
+from email.parser import Parser
 from pathlib import Path
+
+from packaging.requirements import Requirement
+from packaging.specifiers import SpecifierSet
+from packaging.utils import canonicalize_name
 
 ROOT = Path(__file__).resolve().parents[1]
 MANIFEST = ROOT / "blender_manifest.toml"
 WHEELS = ROOT / "wheels"
 DIST = ROOT / "dist"
 
+STAGE = DIST / "stage"
+# What the extension is, relative to the repository root; the build packs nothing else.
+INCLUDE = ("blender_manifest.toml", "__init__.py", "addon", "core")
+EXCLUDE = ("core/bench",)  # benchmarks: a developer's tool, never run inside Blender
+EXCLUDE_NAMES = ("__pycache__", "*.pyc", ".*")
+
 # One version for every platform: moderngl 5.13 has no macos-x64 wheels, 5.12 has them all.
 PINS = {"moderngl": "5.12.0", "glcontext": "3.0.0"}
+# What the readers import on use (core/io/_modules.py), and what those need in turn: pure
+# wheels, one each. Each version is the newest that still installs on Python 3.11 with numpy
+# 1.26 (Blender 4.2 - 4.5): tifffile 2026.4 needs Python 3.12, nibabel 5.4 numpy 2.
+PURE_PINS = {"pydicom": "3.0.2", "tifffile": "2026.3.3", "nibabel": "5.3.2",
+             "packaging": "26.4", "importlib-resources": "7.1.0", "typing-extensions": "4.16.0"}
 # Blender 4.2 - 4.5 run Python 3.11, Blender 5.x Python 3.13.
 PYTHONS = ("3.11", "3.13")
+# What Blender's own Python holds that a bundled wheel may require (never bundled), the oldest
+# version per Python: Blender 4.2 - 4.5 ship numpy 1.26; bpy 5.2 requires numpy >= 2.2.
+BLENDER_SHIPS = {"numpy": {"3.11": "1.26.4", "3.13": "2.2.0"}}
 # pip --platform tags per Blender platform, most specific first: pip does not widen them itself.
 PLATFORM_TAGS = {
     "linux-x64": ("manylinux_2_28_x86_64", "manylinux_2_17_x86_64", "manylinux2014_x86_64",
@@ -59,9 +84,72 @@ def _matches(wheel: Path, package: str, python: str, platform: str) -> bool:
             and platform in _blender_platforms(wheel))
 
 
-def ensure_wheels() -> list[Path]:
-    """The pinned wheels, one per (package, Python, platform), downloading what is missing."""
+def _pure_wheel(package: str) -> Path | None:
+    for wheel in sorted(WHEELS.glob("*-py3-none-any.whl")):
+        name, version = wheel.stem.split("-")[:2]
+        if canonicalize_name(name) == canonicalize_name(package) and version == PURE_PINS[package]:
+            return wheel
+    return None
+
+
+def ensure_pure_wheels() -> list[Path]:
+    """One py3-none-any wheel per PURE_PINS entry, downloading what is missing."""
     WHEELS.mkdir(exist_ok=True)
+    chosen = []
+    for package, version in PURE_PINS.items():
+        if _pure_wheel(package) is None:
+            print(f"downloading {package} {version}")
+            subprocess.run([sys.executable, "-m", "pip", "download", "--quiet", "--only-binary=:all:", "--no-deps",
+                            "--python-version", PYTHONS[0], "--dest", str(WHEELS), f"{package}=={version}"],
+                           check=True)
+        wheel = _pure_wheel(package)
+        if wheel is None:
+            raise SystemExit(f"pip found no pure (py3-none-any) wheel of {package} {version}")
+        chosen.append(wheel)
+    return chosen
+
+
+def wheel_metadata(wheel: Path) -> tuple[str | None, list[str]]:
+    """(Requires-Python, Requires-Dist lines) of a wheel, read from its METADATA."""
+    with zipfile.ZipFile(wheel) as archive:
+        name = next(n for n in archive.namelist() if n.endswith(".dist-info/METADATA"))
+        metadata = Parser().parsestr(archive.read(name).decode("utf-8"), headersonly=True)
+    return metadata.get("Requires-Python"), metadata.get_all("Requires-Dist") or []
+
+
+def missing_requirements(wheels: list[Path]) -> list[str]:
+    """What the pure wheels require, for each of Blender's Pythons, that neither another pinned
+    wheel nor Blender itself provides (at a version that satisfies it)."""
+    problems = []
+    for wheel in wheels:
+        requires_python, requirements = wheel_metadata(wheel)
+        for python in PYTHONS:
+            if requires_python and python + ".0" not in SpecifierSet(requires_python):
+                problems.append(f"{wheel.name} needs Python {requires_python}, Blender has {python}")
+            environment = {"python_version": python, "python_full_version": python + ".0", "extra": ""}
+            for line in requirements:
+                requirement = Requirement(line)
+                if requirement.marker is not None and not requirement.marker.evaluate(environment):
+                    continue
+                name = canonicalize_name(requirement.name)
+                pinned = {canonicalize_name(k): v for k, v in PURE_PINS.items()}.get(name)
+                shipped = BLENDER_SHIPS.get(name, {}).get(python)
+                have = pinned or shipped
+                if have is None:
+                    problems.append(f"{wheel.name} requires {requirement} on Python {python}: "
+                                    "add it to PURE_PINS")
+                elif have not in requirement.specifier:
+                    problems.append(f"{wheel.name} requires {requirement} on Python {python}, "
+                                    f"{'the pin' if pinned else 'Blender'} has {have}")
+    return problems
+
+
+def ensure_wheels() -> list[Path]:
+    """The pinned wheels: one per (package, Python, platform) for the compiled ones, one each
+    for the pure ones, downloading what is missing."""
+    pure = ensure_pure_wheels()
+    if problems := missing_requirements(pure):
+        raise SystemExit("the bundled wheels are not self-contained:\n  " + "\n  ".join(problems))
     chosen = []
     for package in PINS:
         for python in PYTHONS:
@@ -77,7 +165,37 @@ def ensure_wheels() -> list[Path]:
                 if not have:
                     raise SystemExit(f"pip found no {package} {PINS[package]} wheel for Python {python} on {platform}")
                 chosen.append(have[0])
-    return sorted(set(chosen))
+    return sorted(set(chosen) | set(pure))
+
+
+def _excluded(relative: Path) -> bool:
+    return (any(relative == Path(e) or Path(e) in relative.parents for e in EXCLUDE)
+            or any(part != "." and Path(part).match(pattern) for part in relative.parts for pattern in EXCLUDE_NAMES))
+
+
+def extension_files() -> list[Path]:
+    """The repository's files that make the extension (INCLUDE less EXCLUDE), relative to ROOT."""
+    found = []
+    for entry in INCLUDE:
+        path = ROOT / entry
+        if not path.exists():
+            raise SystemExit(f"{path}: listed in INCLUDE but missing")
+        candidates = [path] if path.is_file() else sorted(p for p in path.rglob("*") if p.is_file())
+        found += [p.relative_to(ROOT) for p in candidates if not _excluded(p.relative_to(ROOT))]
+    return found
+
+
+def stage(wheels: list[Path]) -> Path:
+    """dist/stage holding exactly the extension's files and its wheels, afresh."""
+    shutil.rmtree(STAGE, ignore_errors=True)
+    for relative in extension_files():
+        target = STAGE / relative
+        target.parent.mkdir(parents=True, exist_ok=True)
+        shutil.copy2(ROOT / relative, target)
+    (STAGE / "wheels").mkdir()
+    for wheel in wheels:
+        shutil.copy2(wheel, STAGE / "wheels" / wheel.name)
+    return STAGE
 
 
 def manifest_with_wheels(text: str, wheels: list[Path]) -> str:
@@ -110,7 +228,7 @@ def build(check: bool = False) -> Path:
     manifest = tomllib.loads(wanted)
     DIST.mkdir(exist_ok=True)
     out = DIST / f"{manifest['id']}-{manifest['version']}.zip"
-    run_blender_ext("build", "--source-dir", str(ROOT), "--output-filepath", str(out))
+    run_blender_ext("build", "--source-dir", str(stage(wheels)), "--output-filepath", str(out))
     run_blender_ext("validate", str(out))
     return out
 
