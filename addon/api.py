@@ -15,6 +15,7 @@ import numpy as np
 from mathutils import Matrix, Vector
 
 from ..core import Camera, RenderSettings, SettingsError, TransferFunction, VolRayError, Volume
+from ..core.io import SUFFIXES
 from ..core.sampling import estimate_samples
 from . import cache, objects, presets, worker
 
@@ -35,6 +36,13 @@ def _stored_path(path: str) -> str:
         except ValueError:  # another drive (Windows): stays absolute
             pass
     return path
+
+
+def _stem(path: str) -> str:
+    """A file's name less its volume suffix, two-part ones (.nii.gz) included."""
+    name = os.path.basename(os.path.normpath(path))
+    suffix = max((s for s in SUFFIXES if name.lower().endswith(s)), key=len, default=None)
+    return name[: -len(suffix)] if suffix else os.path.splitext(name)[0]
 
 
 def import_volumes(paths: Sequence[str | os.PathLike], *, dims: Sequence[int] | None = None,
@@ -59,7 +67,7 @@ def import_volumes(paths: Sequence[str | os.PathLike], *, dims: Sequence[int] | 
         for src, volume in loaded:
             longest = _real_longest(volume, spacing_unit) if real_size else 1.0
             name = src[len(cache.BUILTIN_PREFIX):] if src.startswith(cache.BUILTIN_PREFIX) \
-                else os.path.splitext(os.path.basename(src))[0]
+                else _stem(src)
             made.append(objects.create(volume, _stored_path(cache.resolve(src)), hints,
                                        presets.preset(DEFAULT_PRESET), name=name, longest=longest,
                                        collection=collection, location=location))

@@ -13,7 +13,7 @@ from . import api, objects
 from .properties import byte_order_property, dims_property, dtype_property, spacing_property
 
 # What the file browser and drag and drop offer (core reads them; PNG is left to Blender's own
-# image drop); any other file, or a folder of slices, can still be opened by path.
+# image drop); a folder of slices (DICOM, TIFF, PNG) is imported by choosing the folder itself.
 SUFFIXES = tuple(s for s in VOLUME_SUFFIXES if s != ".png")
 BUILTIN_ITEMS = [(k, k.replace("-", " ").title(), f"The {k} test volume") for k in BUILTINS]
 
@@ -28,6 +28,11 @@ class ImportVolume(bpy.types.Operator, ImportHelper):
     filter_glob: StringProperty(default=";".join("*" + s for s in SUFFIXES), options={"HIDDEN"})
     files: CollectionProperty(type=bpy.types.OperatorFileListElement, options={"HIDDEN", "SKIP_SAVE"})
     directory: StringProperty(subtype="DIR_PATH", options={"HIDDEN", "SKIP_SAVE"})
+    whole_folder: BoolProperty(
+        name="Whole Folder", default=False,
+        description="Import the folder the browser shows as one volume (a DICOM series or numbered "
+                    "TIFF/PNG slices), whatever is selected in it; with nothing selected the folder is "
+                    "imported anyway")
     dims: dims_property()
     dtype: dtype_property()
     byte_order: byte_order_property()
@@ -43,8 +48,21 @@ class ImportVolume(bpy.types.Operator, ImportHelper):
         # dropped files arrive with a path: ask for the options, else open the file browser
         return self.invoke_popup(context)
 
+    def chosen_paths(self) -> list[str]:
+        """The selected files, or the folder itself: with Whole Folder on, or when nothing in it
+        is selected (the browser then hands over the folder as the file path)."""
+        named = [os.path.join(self.directory, f.name) for f in self.files if f.name]
+        if self.directory and (self.whole_folder or not (named or self.filepath)):
+            return [os.path.normpath(self.directory)]
+        if named:
+            return named
+        return [os.path.normpath(self.filepath)] if self.filepath else []
+
     def execute(self, context: bpy.types.Context) -> set[str]:
-        paths = [os.path.join(self.directory, f.name) for f in self.files if f.name] or [self.filepath]
+        paths = self.chosen_paths()
+        if not paths:
+            self.report({"ERROR"}, "choose a volume file, or a folder of slices")
+            return {"CANCELLED"}
         try:
             made = api.import_volumes(paths, dims=tuple(self.dims), dtype=self.dtype, byte_order=self.byte_order,
                                       spacing=tuple(self.spacing), real_size=self.real_size,
@@ -58,6 +76,7 @@ class ImportVolume(bpy.types.Operator, ImportHelper):
     def draw(self, _context: bpy.types.Context) -> None:
         layout = self.layout
         layout.use_property_split, layout.use_property_decorate = True, False
+        layout.prop(self, "whole_folder")
         header, body = layout.panel("VOLRAY_import_raw", default_closed=False)
         header.label(text="Raw Files")
         if body:
