@@ -55,11 +55,11 @@ def test_every_format_imports_and_renders(blender_run):
     for case in cases:
         seen = report["cases"][case["name"]]
         assert "error" not in seen, (case["name"], seen["error"])
-        assert seen["result"] == ["FINISHED"]
+        assert seen["result"] == ["FINISHED"] and seen["volumes"] == 1, (case["name"], seen)
         expected = open_volume(case["path"], **case["options"])  # the development environment's core
         assert seen["dims"] == list(expected.dims), case["name"]
         assert seen["dtype"] == str(expected.data.dtype), case["name"]
         assert seen["spacing"] == pytest.approx(expected.spacing), case["name"]
         assert seen["total"] == pytest.approx(float(np.asarray(expected.data, np.float64).sum())), case["name"]
-        assert seen["object"] == Path(case["path"]).name.split(".")[0], case["name"]
+        assert seen["object"] == Path(case["path"]).name.split(".")[0], case["name"]  # blob.nii.gz: blob
         assert seen["finite"] and seen["alpha_max"] > 0.05 and seen["lit_pixels"] > 20, (case["name"], seen)

@@ -152,6 +152,19 @@ def test_nifti_bad_input(tmp_path):
         open_volume(save_nifti(tmp_path / "zero.nii", storage, np.diag([1.0, 1.0, 1.0, 1.0]), pixdim=[1, 0, 1, 1, 1, 1, 1, 1]))
 
 
+def test_the_cli_reads_nifti_and_vtk(tmp_path, capsys):
+    from core.cli import main
+
+    save_nifti(tmp_path / "a.nii.gz", RAMP.transpose(2, 1, 0).astype(np.uint8), np.diag([0.5, 0.75, 2.0, 1.0]))
+    write_vti(tmp_path / "b.vti", {"density": RAMP}, compressor="zlib")
+    for name in ("a.nii.gz", "b.vti"):
+        assert main(["info", str(tmp_path / name)]) == 0
+        assert "7" in capsys.readouterr().out
+    (tmp_path / "bad.vti").write_bytes(b"<VTKFile type='ImageData'>")
+    assert main(["info", str(tmp_path / "bad.vti")]) == 2
+    assert "bad.vti" in capsys.readouterr().err
+
+
 def test_nifti_claim_is_checked_before_reading(tmp_path):
     path = save_nifti(tmp_path / "big.nii.gz", np.zeros((64, 64, 64), np.float32))
     with memory_budget_of(1 << 16), pytest.raises(VolumeFormatError, match="memory budget"):

@@ -43,13 +43,18 @@ for case in json.loads(cases_path.read_text()):
     bpy.ops.wm.read_homefile(app_template="")
     path = Path(case["path"])
     options = dict(case["options"])
-    if path.is_dir():  # the browser's folder: directory set, no file selected, filepath the folder
-        options.update(directory=str(path) + os.sep, filepath=str(path) + os.sep, files=[{"name": ""}])
+    browser = case["browser"]
+    if path.is_dir():  # the browser in a folder: directory set; nothing selected unless told
+        selected = browser.get("select", [])
+        options.update(directory=str(path) + os.sep, files=[{"name": n} for n in selected] or [{"name": ""}],
+                       filepath=str(path / selected[0]) if selected else str(path) + os.sep,
+                       whole_folder=browser.get("whole_folder", False))
     else:
         options.update(filepath=str(path))
     seen: dict = {}
     try:
         seen["result"] = sorted(bpy.ops.volray.import_volume(**options))
+        seen["volumes"] = sum(1 for o in bpy.context.scene.objects if o.volray.is_volume)
         obj = bpy.context.object
         volume = api.volume_of(obj)
         seen.update(object=obj.name, dims=list(volume.dims), dtype=str(volume.data.dtype),

@@ -37,8 +37,10 @@ def write_every_format(root: Path) -> list[dict[str, Any]]:
     w, h, d = DIMS
     cases: list[dict[str, Any]] = []
 
-    def case(name: str, path: Path, **options: Any) -> None:
-        cases.append({"name": name, "path": str(path), "options": options})
+    def case(name: str, path: Path, browser: dict[str, Any] | None = None, **options: Any) -> None:
+        """browser: what the file browser hands over besides ``path`` (a selection in the folder,
+        Whole Folder); options: the import options, which are also open_volume's hints."""
+        cases.append({"name": name, "path": str(path), "browser": browser or {}, "options": options})
 
     data.tofile(root / "blob.raw")
     case("raw", root / "blob.raw", dims=[w, h, d], dtype="uint8")
@@ -59,6 +61,8 @@ def write_every_format(root: Path) -> list[dict[str, Any]]:
     case("png-folder", root / "png-slices")
     _dicom_series(root / "dicom", wide)
     case("dicom-folder", root / "dicom")
+    # one slice selected, Whole Folder on: the series, once
+    case("dicom-whole-folder", root / "dicom", browser={"select": ["IM0003", "IM0004"], "whole_folder": True})
     image = nibabel.Nifti1Image(wide.transpose(2, 1, 0), np.diag([1.0, 1.0, 1.5, 1.0]))
     image.header.set_xyzt_units("mm")
     nibabel.save(image, root / "blob.nii.gz")
