@@ -179,6 +179,15 @@ def test_missing_nibabel_says_which_module_and_how(tmp_path, monkeypatch):
     assert "a.nii" in str(caught.value)
 
 
+def test_any_missing_reader_module_says_which_and_how(tmp_path, monkeypatch):
+    import tifffile
+
+    tifffile.imwrite(tmp_path / "a.tif", RAMP.astype(np.uint8))
+    monkeypatch.setitem(sys.modules, "tifffile", None)
+    with pytest.raises(VolumeFormatError, match=r"a.tif: .*'tifffile', which is missing: pip install tifffile"):
+        open_volume(tmp_path / "a.tif")
+
+
 # -------------------------------------------------------------------------------------- VTK
 
 

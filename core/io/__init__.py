@@ -171,6 +171,10 @@ def open_volume(path: str | os.PathLike, **hints: Any) -> Volume:
         return _dispatch(path, hints)
     except VolumeFormatError:
         raise
+    except ModuleNotFoundError as exc:  # a reader's optional module (pydicom, tifffile, ...)
+        from ._modules import missing_module
+
+        raise missing_module(path, exc.name) from exc
     except MemoryError:
         raise VolumeFormatError(path, "not enough memory to load this volume") from None
     except Exception as exc:

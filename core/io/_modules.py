@@ -12,12 +12,17 @@ from ..errors import VolumeFormatError
 PACKAGES = {"nibabel": "nibabel", "pydicom": "pydicom", "tifffile": "tifffile"}
 
 
+def missing_module(path: object, name: str | None, what: str = "this file") -> VolumeFormatError:
+    """The error for a reader whose module ``name`` cannot be imported: which one, and how to get it."""
+    module = (name or "?").split(".")[0]
+    package = PACKAGES.get(module, module)
+    return VolumeFormatError(path, f"reading {what} needs the Python module {module!r}, which is missing: "
+                             f"pip install {package} (the VolRay extension for Blender bundles it)")
+
+
 def require(module: str, path: object, what: str) -> ModuleType:
     """``module`` imported, or a VolumeFormatError naming ``path``, the module and its package."""
     try:
         return importlib.import_module(module)
-    except ImportError as exc:
-        package = PACKAGES.get(module, module)
-        raise VolumeFormatError(
-            path, f"reading {what} needs the Python module {module!r}, which is missing "
-            f"({exc}): pip install {package} (the VolRay extension for Blender bundles it)") from None
+    except ImportError:
+        raise missing_module(path, module, what) from None

@@ -10,6 +10,7 @@ it saw as JSON for tests/test_blender_env.py to judge."""
 import importlib.util
 import json
 import os
+import shutil
 import sys
 from pathlib import Path
 
@@ -74,3 +75,4 @@ for name in ("moderngl", "glcontext", "pydicom", "tifffile", "nibabel"):
     module = sys.modules.get(name)
     report["modules"][name] = getattr(module, "__file__", None) if module else None
 out_path.write_text(json.dumps(report, indent=1))
+shutil.rmtree(user, ignore_errors=True)
