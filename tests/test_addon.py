@@ -20,8 +20,9 @@ PLATFORMS = {"linux-x64": "linux", "windows-x64": "win_amd64", "macos-arm64": "a
 sys.path.insert(0, str(ROOT / "tools"))
 import build_extension  # noqa: E402
 
-# a render left in the root, and one in a folder that is not the extension's
-STRAYS = (ROOT / "volray.png", ROOT / "docs" / "stray-render.png")
+# renders and scratch files left in the root, in the extension's folders and in another one
+STRAYS = (ROOT / "volray.png", ROOT / "core" / "volray.png", ROOT / "addon" / "notes.txt",
+          ROOT / "docs" / "stray-render.png")
 
 
 @pytest.fixture(scope="session")

@@ -34,10 +34,10 @@ WHEELS = ROOT / "wheels"
 DIST = ROOT / "dist"
 
 STAGE = DIST / "stage"
-# What the extension is, relative to the repository root; the build packs nothing else.
-INCLUDE = ("blender_manifest.toml", "__init__.py", "addon", "core")
+# What the extension is, as glob patterns relative to the repository root: the build packs
+# nothing else (a render left in core/ is not a .py file).
+INCLUDE = ("blender_manifest.toml", "__init__.py", "addon/**/*.py", "addon/shaders/*.glsl", "core/**/*.py")
 EXCLUDE = ("core/bench",)  # benchmarks: a developer's tool, never run inside Blender
-EXCLUDE_NAMES = ("__pycache__", "*.pyc", ".*")
 
 # One version for every platform: moderngl 5.13 has no macos-x64 wheels, 5.12 has them all.
 PINS = {"moderngl": "5.12.0", "glcontext": "3.0.0"}
@@ -169,20 +169,19 @@ def ensure_wheels() -> list[Path]:
 
 
 def _excluded(relative: Path) -> bool:
-    return (any(relative == Path(e) or Path(e) in relative.parents for e in EXCLUDE)
-            or any(part != "." and Path(part).match(pattern) for part in relative.parts for pattern in EXCLUDE_NAMES))
+    return (any(Path(e) in relative.parents for e in EXCLUDE)
+            or any(part == "__pycache__" or part.startswith(".") for part in relative.parts))
 
 
 def extension_files() -> list[Path]:
     """The repository's files that make the extension (INCLUDE less EXCLUDE), relative to ROOT."""
-    found = []
-    for entry in INCLUDE:
-        path = ROOT / entry
-        if not path.exists():
-            raise SystemExit(f"{path}: listed in INCLUDE but missing")
-        candidates = [path] if path.is_file() else sorted(p for p in path.rglob("*") if p.is_file())
-        found += [p.relative_to(ROOT) for p in candidates if not _excluded(p.relative_to(ROOT))]
-    return found
+    found: set[Path] = set()
+    for pattern in INCLUDE:
+        matches = [p.relative_to(ROOT) for p in ROOT.glob(pattern) if p.is_file()]
+        if not matches:
+            raise SystemExit(f"{pattern}: listed in INCLUDE but matches no file")
+        found.update(p for p in matches if not _excluded(p))
+    return sorted(found)
 
 
 def stage(wheels: list[Path]) -> Path:
