@@ -87,6 +87,18 @@ def test_nifti_orientation_flips_and_permutes_onto_ras(tmp_path):
     assert memory_mapped(volume.data)  # flips and transposes are views
 
 
+def test_nifti_without_orientation_keeps_storage_order(tmp_path):
+    storage = RAMP.transpose(2, 1, 0).astype(np.float32)
+    image = nib.Nifti1Image(storage, None)  # no affine: sform_code and qform_code stay 0
+    image.header.set_zooms((2.0, 3.0, 4.0))
+    nib.save(image, tmp_path / "plain.nii")
+    assert (int(image.header["sform_code"]), int(image.header["qform_code"])) == (0, 0)
+    volume = open_volume(tmp_path / "plain.nii")
+    assert volume.metadata["box_axes"] == "storage" and "affine" not in volume.metadata
+    assert volume.spacing == (2.0, 3.0, 4.0)
+    np.testing.assert_array_equal(volume.data, RAMP)  # not flipped in x as Analyze would be
+
+
 def test_nifti_units_scaling_and_version_2(tmp_path):
     storage = RAMP.transpose(2, 1, 0).astype(np.int16)
     path = save_nifti(tmp_path / "m.nii", storage, np.diag([0.001, 0.002, 0.003, 1]), unit="meter", version=2)

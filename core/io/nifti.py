@@ -4,7 +4,8 @@ The voxels of an uncompressed .nii are memory-mapped at the header's vox_offset;
 inflated one time point at a time into one array. The storage axes are mapped onto the box
 with nibabel's ``io_orientation`` of the qform/sform: box x, y, z run along R, A, S as closely
 as an axis-aligned box can (axis flips and permutations; a rotation is recorded in the
-metadata, not resampled). Spacing is pixdim in millimetres (xyzt_units converted),
+metadata, not resampled); a file with neither sform_code nor qform_code states no orientation
+and keeps its storage order. Spacing is pixdim in millimetres (xyzt_units converted),
 scl_slope/scl_inter are applied (the result is then float32), and a 4D file is read at one
 time point (hint ``time_index``, default 0).
 """
@@ -12,6 +13,7 @@ time point (hint ``time_index``, default 0).
 from __future__ import annotations
 
 import gzip
+import io
 import math
 import os
 import zlib
@@ -59,7 +61,10 @@ def read_nifti(path: str | os.PathLike, time_index: int = 0, **hints: Any) -> Vo
         slope, intercept = header.get_slope_inter()
         xyz_unit, _ = header.get_xyzt_units()
         zooms = [float(v) for v in header.get_zooms()[:3]]
-        affine = np.asarray(header.get_best_affine(), dtype=np.float64)
+        # with neither code set the file states no orientation (NIfTI's "method 1"); nibabel would
+        # then give Analyze's x-flipped affine
+        oriented = int(header["sform_code"]) > 0 or int(header["qform_code"]) > 0
+        affine = np.asarray(header.get_best_affine(), dtype=np.float64) if oriented else None
         version = 2 if isinstance(header, nib.Nifti2Header) else 1
         description = header["descrip"].tobytes().split(b"\0")[0].decode("latin-1").strip()
     except VolumeFormatError:
@@ -96,11 +101,11 @@ def read_nifti(path: str | os.PathLike, time_index: int = 0, **hints: Any) -> Vo
                for z, n in zip(zooms + [1.0] * (3 - len(zooms)), (w, h, d), strict=True)]
     if not all(math.isfinite(v) and v > 0 for v in spacing):
         raise VolumeFormatError(path, f"bad NIfTI pixdim {zooms}: the voxel sizes must be positive")
-    data, spacing, axes = _to_box(nib, data, spacing, affine)
-    meta: dict[str, Any] = {
-        "nifti_version": version, "unit": "mm", "file_unit": unit, "compressed": compressed,
-        "box_axes": axes, "storage_axes": "".join(_axis_codes(nib, affine)), "affine": affine.tolist(),
-        "time_index": t, "time_points": frames}
+    meta: dict[str, Any] = {"nifti_version": version, "unit": "mm", "file_unit": unit, "compressed": compressed,
+                            "box_axes": "storage", "time_index": t, "time_points": frames}
+    if affine is not None:
+        data, spacing, meta["box_axes"] = _to_box(nib, data, spacing, affine)
+        meta.update(storage_axes="".join(_axis_codes(nib, affine)), affine=affine.tolist())
     if scaled:
         meta["rescale_slope"], meta["rescale_intercept"] = float(slope), float(intercept or 0.0)
     if description:
@@ -122,26 +127,7 @@ def _load_header(nib: Any, path: Path, compressed: bool) -> Any:
         raise VolumeFormatError(path, f"truncated: a NIfTI header needs {size} bytes, the file has {len(head)}")
     # check=False: nibabel would repair a bad header (pixdim 0 becomes 1) and log about it;
     # the reader refuses what it cannot trust instead
-    return kind.from_fileobj(_Bytes(head[:size]), check=False)
-
-
-class _Bytes:
-    """The few file methods nibabel's header reader calls, over bytes already read."""
-
-    def __init__(self, data: bytes) -> None:
-        self._data, self._pos = data, 0
-
-    def read(self, size: int = -1) -> bytes:
-        end = len(self._data) if size < 0 else self._pos + size
-        out, self._pos = self._data[self._pos:end], min(end, len(self._data))
-        return out
-
-    def tell(self) -> int:
-        return self._pos
-
-    def seek(self, pos: int, whence: int = 0) -> int:
-        self._pos = pos if whence == 0 else (self._pos + pos if whence == 1 else len(self._data) + pos)
-        return self._pos
+    return kind.from_fileobj(io.BytesIO(head[:size]), check=False)
 
 
 def _time_point(path: Path, time_index: Any, frames: int) -> int:
