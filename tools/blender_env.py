@@ -8,7 +8,7 @@ are the modules Blender ships in its own Python (bpy's own scripts import cattrs
 OpenImageIO and openvdb live inside the bpy package, as in Blender's folder. Nothing of the
 development environment is there: no moderngl, pydicom, tifffile or nibabel, which the
 extension must bring as wheels. It is made once per bpy version under ~/.cache/volray
-(VOLRAY_BPY_ENV overrides the folder) and reused.
+(VOLRAY_BPY_ENV overrides the folder) and reused; make it anew by deleting that folder.
 
 SCRIPT runs with tools/ on sys.path (``import blender_session`` installs the zip into a
 Blender whose user folders are temporary).
@@ -38,7 +38,8 @@ def bpy_version() -> str:
 
 def env_dir(version: str) -> Path:
     override = os.environ.get("VOLRAY_BPY_ENV")
-    return Path(override) if override else Path.home() / ".cache" / "volray" / f"bpy-env-{version}"
+    python = f"py{sys.version_info[0]}.{sys.version_info[1]}"  # a venv is tied to its interpreter
+    return Path(override) if override else Path.home() / ".cache" / "volray" / f"bpy-env-{version}-{python}"
 
 
 def env_python(folder: Path) -> Path:
