@@ -20,7 +20,11 @@ from core.errors import VolumeFormatError
 from core.io import SUFFIXES, open_volume, sniff_format
 from core.limits import memory_budget_of
 
-nib = pytest.importorskip("nibabel", reason="nibabel is in requirements.txt")
+try:
+    import nibabel as nib
+except ImportError:  # requirements.txt has it; the VTK tests run without it
+    nib = None
+needs_nibabel = pytest.mark.skipif(nib is None, reason="nibabel (requirements.txt) is not installed")
 
 # (D, H, W) voxels whose values tell every axis apart
 RAMP = (np.arange(5)[:, None, None] * 100 + np.arange(6)[None, :, None] * 10
@@ -56,6 +60,7 @@ def as_stored(volume) -> np.ndarray:
 # ------------------------------------------------------------------------------------ NIfTI
 
 
+@needs_nibabel
 @pytest.mark.parametrize("name", ["a.nii", "a.nii.gz"])
 @pytest.mark.parametrize("dtype", ["uint8", "int16", "uint16", "float32", "float64", "int32"])
 def test_nifti_round_trip(tmp_path, name, dtype):
@@ -73,6 +78,7 @@ def test_nifti_round_trip(tmp_path, name, dtype):
         assert memory_mapped(volume.data)
 
 
+@needs_nibabel
 def test_nifti_orientation_flips_and_permutes_onto_ras(tmp_path):
     storage = RAMP.transpose(2, 1, 0).astype(np.float32)  # i, j, k of sizes 7, 6, 5
     # i runs towards the left (R flipped), j is superior, k is posterior: storage axes "LSP"
@@ -87,6 +93,7 @@ def test_nifti_orientation_flips_and_permutes_onto_ras(tmp_path):
     assert memory_mapped(volume.data)  # flips and transposes are views
 
 
+@needs_nibabel
 def test_nifti_without_orientation_keeps_storage_order(tmp_path):
     storage = RAMP.transpose(2, 1, 0).astype(np.float32)
     image = nib.Nifti1Image(storage, None)  # no affine: sform_code and qform_code stay 0
@@ -99,6 +106,7 @@ def test_nifti_without_orientation_keeps_storage_order(tmp_path):
     np.testing.assert_array_equal(volume.data, RAMP)  # not flipped in x as Analyze would be
 
 
+@needs_nibabel
 def test_nifti_units_scaling_and_version_2(tmp_path):
     storage = RAMP.transpose(2, 1, 0).astype(np.int16)
     path = save_nifti(tmp_path / "m.nii", storage, np.diag([0.001, 0.002, 0.003, 1]), unit="meter", version=2)
@@ -116,6 +124,7 @@ def test_nifti_units_scaling_and_version_2(tmp_path):
     assert volume.window == pytest.approx((RAMP.min() * 0.5 - 10, RAMP.max() * 0.5 - 10))
 
 
+@needs_nibabel
 @pytest.mark.parametrize("name", ["t.nii", "t.nii.gz"])
 def test_nifti_4d_reads_one_time_point(tmp_path, name):
     frames = np.stack([RAMP.transpose(2, 1, 0) + 1000 * t for t in range(3)], axis=-1).astype(np.float32)
@@ -128,6 +137,7 @@ def test_nifti_4d_reads_one_time_point(tmp_path, name):
         open_volume(path, time_index=3)
 
 
+@needs_nibabel
 def test_nifti_is_found_by_its_bytes_and_offered_by_the_browser(tmp_path):
     storage = RAMP.transpose(2, 1, 0).astype(np.uint8)
     save_nifti(tmp_path / "a.nii", storage)
@@ -139,6 +149,7 @@ def test_nifti_is_found_by_its_bytes_and_offered_by_the_browser(tmp_path):
     assert {".nii", ".nii.gz", ".vtk", ".vti"} <= set(SUFFIXES)
 
 
+@needs_nibabel
 def test_nifti_bad_input(tmp_path):
     storage = RAMP.transpose(2, 1, 0).astype(np.float32)
     good = save_nifti(tmp_path / "good.nii", storage).read_bytes()
@@ -164,6 +175,7 @@ def test_nifti_bad_input(tmp_path):
         open_volume(save_nifti(tmp_path / "zero.nii", storage, np.diag([1.0, 1.0, 1.0, 1.0]), pixdim=[1, 0, 1, 1, 1, 1, 1, 1]))
 
 
+@needs_nibabel
 def test_the_cli_reads_nifti_and_vtk(tmp_path, capsys):
     from core.cli import main
 
@@ -177,12 +189,14 @@ def test_the_cli_reads_nifti_and_vtk(tmp_path, capsys):
     assert "bad.vti" in capsys.readouterr().err
 
 
+@needs_nibabel
 def test_nifti_claim_is_checked_before_reading(tmp_path):
     path = save_nifti(tmp_path / "big.nii.gz", np.zeros((64, 64, 64), np.float32))
     with memory_budget_of(1 << 16), pytest.raises(VolumeFormatError, match="memory budget"):
         open_volume(path)
 
 
+@needs_nibabel
 def test_missing_nibabel_says_which_module_and_how(tmp_path, monkeypatch):
     path = save_nifti(tmp_path / "a.nii", RAMP.transpose(2, 1, 0).astype(np.uint8))
     monkeypatch.setitem(sys.modules, "nibabel", None)  # import nibabel now raises ImportError
@@ -333,7 +347,7 @@ def seeds(tmp_path_factory) -> dict[str, tuple[bytes, str]]:
     small = RAMP[:3, :4, :5]
     storage = small.transpose(2, 1, 0)
     out = {}
-    for name in ("n.nii", "n.nii.gz"):
+    for name in ("n.nii", "n.nii.gz") if nib is not None else ():
         out[name] = (save_nifti(root / name, storage, np.diag([-1.0, 2, 3, 1])).read_bytes(), name[1:])
     for name, kw in {"ascii": {}, "binary": dict(binary=True), "rect": dict(binary=True, rectilinear=True)}.items():
         write_legacy(root / f"{name}.vtk", {"s": small.astype(np.float32)}, **kw)
