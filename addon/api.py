@@ -16,7 +16,7 @@ from mathutils import Matrix, Vector
 
 from ..core import Camera, RenderSettings, SettingsError, TransferFunction, VolRayError, Volume
 from ..core.sampling import estimate_samples
-from . import cache, objects, presets, worker
+from . import cache, frame, objects, presets
 
 transfer_function = objects.transfer_function
 set_transfer_function = objects.set_transfer_function
@@ -92,7 +92,8 @@ def _select(made: list[bpy.types.Object]) -> None:
     if view_layer is None or not made:
         return
     for obj in view_layer.objects.selected:
-        obj.select_set(False)
+        if obj is not None:  # an object removed a moment ago still has a slot here
+            obj.select_set(False)
     for obj in made:
         if obj.name in view_layer.objects:
             obj.select_set(True)
@@ -102,13 +103,8 @@ def _select(made: list[bpy.types.Object]) -> None:
 def problem(obj: bpy.types.Object) -> str | None:
     """What keeps ``obj`` from rendering (a missing or unreadable file, an impossible setting),
     or None."""
-    error = cache.lookup(obj)[1]
-    if error is not None:
-        return error
     try:
-        window(obj)
-        render_settings(obj)
-        transfer_function(obj)
+        frame.volume_item(obj)
     except VolRayError as e:
         return str(e)
     return None
@@ -174,7 +170,5 @@ def render(obj: bpy.types.Object, view: Matrix | np.ndarray, projection: Matrix 
     Returns premultiplied RGBA float32 (H, W, 4), row 0 at the top. matrix_world: an instance's
     (default the object's own); depth: (H, W) window depth of opaque geometry, row 0 at the top.
     """
-    volume = volume_of(obj)
-    return worker.render(volume, window(obj), tf or transfer_function(obj),
-                         camera(obj, volume, view, projection, matrix_world), size,
-                         settings or render_settings(obj), depth)
+    item = frame.volume_item(obj, matrix_world)
+    return item.render(view, projection, size, depth, settings=settings, tf=tf)

@@ -1,15 +1,25 @@
-"""Final frames: the VOLRAY render engine ray-casts every volume from the scene camera.
+"""Final frames: the VOLRAY render engine draws the scene's opaque meshes and ray-casts every
+volume from the scene camera, with one depth buffer, in bands (progress, cancel).
 
 It runs wherever Blender renders (F12, ``bpy.ops.render.render``, ``blender -b file.blend -a``):
-the GL work happens on the add-on's own context (worker.py), never Blender's.
+the GL work happens on the add-on's own context (worker.py), never Blender's. Everything comes
+from the depsgraph being rendered, so every frame shows its own camera, objects and ramps.
+It also renders the hidden volume layer scene that composites volumes into other engines'
+frames (composite.py): volumes only, over transparency, cut by the meshes' depth.
 """
+
+import time
 
 import bpy
 import numpy as np
 
-from ..core import VolRayError
+from ..core import SettingsError, VolRayError
 from ..core.output import over
-from . import api, objects
+from . import frame, meshes
+
+BAND_SECONDS = 0.25        # aim of one band's time: progress and cancel come this often
+FIRST_BAND_PIXELS = 16384  # the first band, before any timing is known
+DISPLAY_SECONDS = 1.0      # how often the partial frame is shown
 
 # Blender's generic panels (output, camera, object, world, colour management) that VolRay
 # uses as they are; their COMPAT_ENGINES get VOLRAY while the add-on is registered.
@@ -22,53 +32,90 @@ class VolRayRenderEngine(bpy.types.RenderEngine):
     bl_label = "VolRay"
     bl_use_preview = False
     bl_use_shading_nodes_custom = False
+    bl_use_gpu_context = True  # the meshes are drawn with the gpu module
     # the 3D view keeps showing meshes with EEVEE in material preview; volumes come from the overlay
     bl_use_eevee_viewport = True
 
     def render(self, depsgraph: bpy.types.Depsgraph) -> None:
-        scene = depsgraph.scene
-        r = scene.render
-        width, height = (max(1, round(v * r.resolution_percentage / 100)) for v in (r.resolution_x, r.resolution_y))
-        image = render_scene(self, depsgraph, width, height)
-        result = self.begin_result(0, 0, width, height, layer=depsgraph.view_layer.name)
-        # Blender's pixels start at the bottom row, the core's at the top; foreach_set takes the
-        # buffer whole (assigning to rect goes pixel by pixel: 4 s for a 1080p frame)
-        result.layers[0].passes["Combined"].rect.foreach_set(np.ascontiguousarray(image[::-1]).ravel())
-        self.end_result(result)
-
-
-def render_scene(engine: bpy.types.RenderEngine, depsgraph: bpy.types.Depsgraph, width: int,
-                 height: int) -> np.ndarray:
-    """Premultiplied RGBA (H, W, 4), row 0 at the top: every visible volume over the background."""
-    scene = depsgraph.scene
-    background = np.zeros(4, np.float32) if scene.render.film_transparent else _world_color(scene.world)
-    image = np.broadcast_to(background, (height, width, 4)).copy()
-    camera = scene.camera
-    if camera is None:
-        engine.report({"ERROR"}, "VolRay: the scene has no camera")
-        return image
-    view = np.linalg.inv(np.array(camera.matrix_world, dtype=np.float64))  # inverted in double precision
-    projection = camera.calc_matrix_camera(depsgraph, x=width, y=height, scale_x=scene.render.pixel_aspect_x,
-                                           scale_y=scene.render.pixel_aspect_y)
-    # instances included; far volumes first so nearer ones go over them
-    items = [(inst.object, inst.matrix_world.copy()) for inst in depsgraph.object_instances
-             if objects.is_volume(inst.object)]
-    items.sort(key=lambda item: (view @ (*item[1].translation, 1.0))[2])
-    for i, (obj, matrix_world) in enumerate(items):
-        if engine.test_break():
-            break
-        engine.update_stats("", f"VolRay: volume {i + 1} of {len(items)} ({obj.name})")
         try:
-            layer = api.render(obj, view, projection, (width, height), matrix_world=matrix_world)
-        except VolRayError as e:
-            engine.report({"WARNING"}, f"VolRay: {obj.name} is left out: {e}")
-            continue
-        image = over(layer, image)
-        engine.update_progress((i + 1) / len(items))
-    return image
+            render_frame(self, depsgraph)
+        except VolRayError as e:  # the render fails (bpy.ops.render.render raises), naming the culprit
+            self.report({"ERROR"}, f"VolRay: {e}")
 
 
-def _world_color(world: bpy.types.World | None) -> np.ndarray:
+def render_frame(engine: bpy.types.RenderEngine, depsgraph: bpy.types.Depsgraph) -> bool:
+    """Renders one frame into the engine's result; False if it was cancelled."""
+    scene = depsgraph.scene_eval
+    layer_of = scene.volray.layer_of
+    size = (engine.resolution_x, engine.resolution_y)  # the full frame, percentage applied
+    camera = frame.frame_camera(depsgraph, size, engine.camera_override)
+    skip_invalid = (layer_of or scene).volray.skip_invalid
+    items, problems = frame.build(frame.depsgraph_volumes(depsgraph), skip=skip_invalid)
+    for problem in problems:
+        engine.report({"WARNING"}, f"VolRay: left out: {problem}")
+    items = frame.far_to_near(items, camera.view)
+    transparent = layer_of is not None or scene.render.film_transparent
+    background = np.zeros(4, np.float32) if transparent else world_color(scene.world)
+    drawn = meshes.draw(depsgraph, camera.view, camera.projection, size, background, shade=layer_of is None)
+    width, height = size
+    base = np.broadcast_to(background, (height, width, 4))
+    depth = None if drawn is None else drawn.depth
+    if drawn is not None and layer_of is None:  # a layer holds the volumes alone
+        base = over(drawn.color, base)
+    x, y, w, h = frame.region(scene.render, size)
+    result = engine.begin_result(0, 0, width, height, layer=depsgraph.view_layer.name)
+    if (result.resolution_x, result.resolution_y) != (w, h):
+        engine.end_result(result, cancel=True)
+        raise SettingsError(f"VolRay: the render region is {result.resolution_x} x {result.resolution_y} "
+                            f"pixels, VolRay computed {w} x {h}")
+    # row 0 at the top, as the core's images
+    image = np.ascontiguousarray(base[height - (y + h):height - y, x:x + w], np.float32)
+    done = _cast_bands(engine, items, camera, depth, (x, y, w, h), image, result)
+    if not done:
+        engine.end_result(result, cancel=True)
+        return False
+    _show(result, image)
+    engine.end_result(result)
+    return True
+
+
+def _cast_bands(engine: bpy.types.RenderEngine, items: list[frame.VolumeItem], camera: frame.FrameCamera,
+                depth: np.ndarray | None, region: tuple[int, int, int, int], image: np.ndarray,
+                result: bpy.types.RenderResult) -> bool:
+    """Casts the volumes into ``image`` (the region, row 0 at the top) band by band from the
+    top, each band's size aimed at BAND_SECONDS; False once the user cancels."""
+    x, y, w, h = region
+    rows, top, shown = max(1, FIRST_BAND_PIXELS // w), 0, time.monotonic()
+    while top < h and items:
+        if engine.test_break():
+            return False
+        rows = min(rows, h - top)
+        band = (x, y + h - top - rows, w, rows)  # from the bottom left, as GL counts
+        engine.update_stats("", f"VolRay: rows {top + 1}..{top + rows} of {h}")
+        start = time.monotonic()
+        for item in items:
+            layer = item.render(camera.view, camera.projection, camera.size, depth, band)
+            image[top:top + rows] = over(layer, image[top:top + rows])
+            if engine.test_break():
+                return False
+        seconds = max(time.monotonic() - start, 1e-4)
+        top += rows
+        engine.update_progress(top / h)
+        rows = max(1, int(rows * BAND_SECONDS / seconds))
+        if time.monotonic() - shown > DISPLAY_SECONDS:
+            _show(result, image)
+            engine.update_result(result)
+            shown = time.monotonic()
+    return True
+
+
+def _show(result: bpy.types.RenderResult, image: np.ndarray) -> None:
+    # Blender's pixels start at the bottom row, the core's at the top; foreach_set takes the
+    # buffer whole (assigning to rect goes pixel by pixel: 4 s for a 1080p frame)
+    result.layers[0].passes["Combined"].rect.foreach_set(np.ascontiguousarray(image[::-1]).ravel())
+
+
+def world_color(world: bpy.types.World | None) -> np.ndarray:
     """The world's background: colour times strength of the Background node its output shows,
     else (no nodes, or a texture there) the world's viewport colour."""
     if world is None:

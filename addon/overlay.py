@@ -16,7 +16,7 @@ from gpu_extras.batch import batch_for_shader
 from mathutils import Matrix
 
 from ..core import RenderSettings, VolRayError
-from . import api, cache, objects
+from . import frame, objects
 
 REST_SECONDS = 0.3      # no change for this long: cast the full frame
 COARSE_SCALE = 0.5      # resolution while moving
@@ -83,27 +83,15 @@ def _draw_texture(texture: gpu.types.GPUTexture) -> None:
         _batch.draw(_shader)
 
 
-def _content_key(obj: bpy.types.Object, matrix_world: Matrix) -> tuple:
-    """Everything an object's image depends on besides the view (for change detection)."""
-    s = obj.volray
-    volume = cache.lookup(obj)[0]
-    try:
-        tf = objects.transfer_function(obj)
-        looks = (tuple(tf.points), tf.unit, api.render_settings(obj))
-    except VolRayError as e:  # drawn as a problem later; still a valid key
-        looks = str(e)
-    return (obj.name, _matrix_key(matrix_world), cache.key_of(obj), None if volume is None else id(volume),
-            None if volume is None else volume.version, tuple(s.window), s.box_size, looks)
-
-
 def _digest(depth: np.ndarray | None) -> int | None:
     return None if depth is None else zlib.crc32(np.ascontiguousarray(depth))
 
 
-def draw_volumes(items: list[tuple[bpy.types.Object, Matrix]], view: Matrix, projection: Matrix,
-                 size: tuple[int, int], depth: np.ndarray | None = None, *, coarse: bool = False,
-                 textures: dict | None = None, depth_digest: int | None = None) -> list[str]:
-    """Ray-casts ``items`` (object, world matrix) and draws them into the bound framebuffer.
+def draw_volumes(items: list[frame.VolumeItem], view: Matrix, projection: Matrix, size: tuple[int, int],
+                 depth: np.ndarray | None = None, *, coarse: bool = False, textures: dict | None = None,
+                 depth_digest: int | None = None) -> list[str]:
+    """Ray-casts ``items`` (built once per draw, frame.build) and draws them into the bound
+    framebuffer.
 
     depth: the framebuffer's (H, W) window depth, row 0 at the top. coarse: the cheaper
     interactive frame. textures: a cache of last frames (reused when nothing changed).
@@ -115,27 +103,24 @@ def draw_volumes(items: list[tuple[bpy.types.Object, Matrix]], view: Matrix, pro
                 _digest(depth) if depth_digest is None else depth_digest)
     cast_size = tuple(max(1, round(v * COARSE_SCALE)) for v in size) if coarse else tuple(size)
     cast_depth = None if depth is None else (_resample(depth, cast_size) if coarse else depth)
-    # far volumes first, so nearer ones go over them
-    items = sorted(items, key=lambda item: (view @ item[1].translation).z)
     problems, drawn = [], set()
     blend, depth_test, depth_mask = gpu.state.blend_get(), gpu.state.depth_test_get(), gpu.state.depth_mask_get()
     gpu.state.blend_set("ALPHA_PREMULT")
     gpu.state.depth_test_set("NONE")  # occlusion already happened in the rays
     gpu.state.depth_mask_set(False)
     try:
-        for obj, matrix_world in items:
+        for item in frame.far_to_near(items, view):
             try:
-                key = (view_key, _content_key(obj, matrix_world))
-                cached = textures.get(obj.name)
+                key = (view_key, item.key)
+                cached = textures.get(item.name)
                 if cached is None or cached[0] != key:
-                    settings = api.render_settings(obj)
-                    image = api.render(obj, view, projection, cast_size, matrix_world=matrix_world,
-                                       depth=cast_depth, settings=interactive(settings) if coarse else settings)
-                    cached = textures[obj.name] = (key, _texture(image))
+                    settings = interactive(item.settings) if coarse else item.settings
+                    image = item.render(view, projection, cast_size, cast_depth, settings=settings)
+                    cached = textures[item.name] = (key, _texture(image))
             except VolRayError as e:
                 problems.append(str(e))
                 continue
-            drawn.add(obj.name)
+            drawn.add(item.name)
             _draw_texture(cached[1])
     finally:
         gpu.state.blend_set(blend)
@@ -158,9 +143,10 @@ def _draw() -> None:
     region, rv3d = context.region, context.region_data
     if rv3d is None or region is None:
         return
-    items = _visible_volumes(context)
-    if not items:
+    pairs = _visible_volumes(context)
+    if not pairs:
         return
+    items, problems = frame.build(pairs)  # once per draw: the key and the casts share them
     now = time.monotonic()
     state = _regions.setdefault(region.as_pointer(), _Region())
     state.seen_at = now
@@ -170,13 +156,13 @@ def _draw() -> None:
     # a change of the view, a volume or the geometry in front of it (a mesh being moved) starts
     # coarse frames
     key = (_matrix_key(rv3d.view_matrix), _matrix_key(rv3d.window_matrix), size, digest,
-           tuple(_content_key(o, m) for o, m in items))
+           tuple(item.key for item in items), tuple(problems))
     if key != state.key:
         state.key, state.changed_at = key, now
     state.coarse = now - state.changed_at < REST_SECONDS
     if state.coarse and not bpy.app.timers.is_registered(_refine):
         bpy.app.timers.register(_refine, first_interval=REST_SECONDS)
-    problems = draw_volumes(items, rv3d.view_matrix, rv3d.window_matrix, size, depth,
+    problems += draw_volumes(items, rv3d.view_matrix, rv3d.window_matrix, size, depth,
                             coarse=state.coarse, textures=state.textures, depth_digest=digest)
     for problem in set(problems) - _reported:  # once each, not every frame
         print(f"VolRay: {problem}")

@@ -3,8 +3,10 @@
 An OpenGL context is current per thread. Making a standalone context current on Blender's
 drawing thread would unbind Blender's (and on a GLX or WGL desktop no EGL save/restore could
 bring it back), so all GL work runs on one worker thread that Blender never draws from; callers
-wait for the image. This also serialises the viewport and a render job running on another
-thread. Nothing starts before the first render.
+wait for the image, but no longer than WAIT_SECONDS: a hung driver becomes a GpuError for
+the caller (and a fresh thread and context for the next call) instead of a frozen Blender. This
+also serialises the viewport and a render job running on another thread. Nothing starts
+before the first render.
 """
 
 from __future__ import annotations
@@ -17,6 +19,11 @@ from typing import Any
 import numpy as np
 
 from ..core import Camera, RenderSettings, TransferFunction, VolRayError, Volume
+from ..core.errors import GpuError
+
+# Longer than any one call should take (a band of a final frame, a viewport frame, the first
+# upload of a large volume on a software renderer); past it the driver is taken to be hung.
+WAIT_SECONDS = 120.0
 
 
 class _Worker:
@@ -27,10 +34,12 @@ class _Worker:
         self._thread = threading.Thread(target=self._loop, name="VolRay GL", daemon=True)
         self._thread.start()
 
-    def call(self, job: Callable[[Any], Any]) -> Any:
+    def call(self, job: Callable[[Any], Any], timeout: float) -> Any:
         done, out = threading.Event(), {}
         self._jobs.put((job, out, done))
-        done.wait()
+        if not done.wait(timeout):
+            raise GpuError(f"the GPU driver has not answered for {timeout:g} s (hung?); "
+                           "VolRay starts a new OpenGL context for the next frame")
         if "error" in out:
             raise out["error"]
         return out["value"]
@@ -77,23 +86,55 @@ def _get() -> _Worker:
         return _worker
 
 
+def call(job: Callable[[_Worker], Any], timeout: float | None = None) -> Any:
+    """Runs ``job(worker)`` on the GL thread and returns what it returns (or raises what it
+    raised); GpuError once ``timeout`` (default WAIT_SECONDS) has passed, and that thread is
+    abandoned."""
+    global _worker
+    worker = _get()
+    try:
+        return worker.call(job, WAIT_SECONDS if timeout is None else timeout)
+    except GpuError:
+        with _lock:
+            if _worker is worker:
+                _worker = None  # it may never come back: the next call starts afresh
+        raise
+
+
 def render(volume: Volume, window: tuple[float, float], tf: TransferFunction, camera: Camera,
-           size: tuple[int, int], settings: RenderSettings, depth: np.ndarray | None = None) -> np.ndarray:
-    """Raycaster.render on the worker: premultiplied RGBA (H, W, 4), row 0 at the top."""
+           size: tuple[int, int], settings: RenderSettings, depth: np.ndarray | None = None,
+           region: tuple[int, int, int, int] | None = None) -> np.ndarray:
+    """Raycaster.render on the worker: premultiplied RGBA (H, W, 4), row 0 at the top.
+
+    region (x, y, w, h), from the bottom left of the ``size`` frame: only those pixels are
+    cast and returned, (h, w, 4), each exactly as in the full frame (the rays and their
+    per-pixel noise follow the frame's pixel coordinates). depth is the full frame's.
+    """
 
     def job(worker: _Worker) -> np.ndarray:
+        raycaster = worker.raycaster()
         # the window is a uniform, not part of the texture: objects that share a file (and its
         # upload) may each have their own
-        return worker.raycaster().render(volume, tf, camera, size, settings, depth, window)
+        if region is None:
+            return raycaster.render(volume, tf, camera, size, settings, depth, window)
+        x, y, w, h = region
+        target = raycaster.target(size)
+        target.scissor = region
+        try:
+            raycaster.render_to(target, volume, tf, camera, settings, depth, window)
+        finally:
+            target.scissor = None
+        pixels = np.frombuffer(target.read(viewport=region, components=4, dtype="f4"), dtype=np.float32)
+        return pixels.reshape(h, w, 4)[::-1].copy()
 
-    return _get().call(job)
+    return call(job)
 
 
 def stats() -> dict[str, int]:
     """The ray caster's counters (volume uploads, table builds, frames); empty before a render."""
     if _worker is None:
         return {}
-    return _worker.call(lambda w: dict(w._raycaster.stats) if w._raycaster is not None else {})
+    return call(lambda w: dict(w._raycaster.stats) if w._raycaster is not None else {})
 
 
 def shutdown() -> None:

@@ -51,7 +51,7 @@ def core_render(volray):
 
     def render(volume, tf, camera, size, settings=None, depth=None):
         settings = settings or volray.core.RenderSettings()
-        return volray.addon.worker._get().call(
+        return volray.addon.worker.call(
             lambda w: w.raycaster().render(volume, tf, camera, size, settings, depth))
 
     return render

@@ -1,7 +1,7 @@
 """Final frames through the VOLRAY render engine, compared with the core's own render."""
 
 import math
-from types import SimpleNamespace
+import time
 
 import bpy
 import numpy as np
@@ -15,6 +15,7 @@ FOV_Y = 32.0
 def _scene(volray, raw_volume, tmp_path, transparent=True):
     path, _ = raw_volume
     scene = bpy.context.scene
+    bpy.data.objects.remove(bpy.data.objects["Cube"])  # the start-up file's: volumes alone here
     scene.render.engine = "VOLRAY"
     # 128 x 96 at 50 %: the engine must render 64 x 48
     scene.render.resolution_x, scene.render.resolution_y, scene.render.resolution_percentage = 128, 96, 50
@@ -74,64 +75,174 @@ def test_without_transparent_film_the_world_is_the_background(volray, core_rende
     np.testing.assert_allclose(image, volume + (1 - volume[..., 3:4]) * world, atol=1e-5)
 
 
-def test_an_animation_renders_every_frame(volray, raw_volume, tmp_path):
-    # what `blender -b file.blend -a` runs
+def _rmse(a, b):
+    return float(np.sqrt(np.mean((np.asarray(a) - np.asarray(b)) ** 2)))
+
+
+def _render(tmp_path, name, **options):
+    bpy.context.scene.render.filepath = str(tmp_path / name)
+    assert bpy.ops.render.render(write_still=True, **options) == {"FINISHED"}
+    return read_image(tmp_path / name)
+
+
+def _orbit(scene, frames=(1, 2, 3)):
+    """Keys the camera on a circle round the volume, lens and shift changing too."""
+    camera = scene.camera
+    for i, f in enumerate(frames):
+        angle = 0.5 * i
+        eye = (2.8 * math.cos(angle - 1.0), 2.8 * math.sin(angle - 1.0), 1.2 + 0.2 * i)
+        look = np.array(volray_core_look_at(eye, (0.1, 0.0, 0.0)))
+        camera.matrix_world = Matrix(np.linalg.inv(look).tolist())
+        camera.keyframe_insert("location", frame=f)
+        camera.keyframe_insert("rotation_euler", frame=f)
+        camera.data.lens = 35 + 10 * i
+        camera.data.shift_x = 0.05 * i
+        camera.data.keyframe_insert("lens", frame=f)
+        camera.data.keyframe_insert("shift_x", frame=f)
+    scene.frame_start, scene.frame_end = frames[0], frames[-1]
+
+
+def volray_core_look_at(eye, target):
+    from bl_ext.user_default.volray.core.camera import look_at
+
+    return look_at(eye, target, (0.0, 0.0, 1.0))
+
+
+def test_every_animation_frame_is_its_own_still(volray, raw_volume, tmp_path):
+    # what `blender -b file.blend -a` runs: the camera (pose, lens, shift) is animated
+    scene, obj, _ = _scene(volray, raw_volume, tmp_path)
+    scene.camera.data.sensor_fit = "AUTO"
+    _orbit(scene)
+    obj.volray.samples = 256
+    scene.frame_set(1)  # the pose the render starts from
+    assert bpy.ops.render.render(animation=True) == {"FINISHED"}
+    frames = [read_image(tmp_path / f"frame_{n:04d}.exr") for n in (1, 2, 3)]
+    for n, animated in zip((1, 2, 3), frames, strict=True):
+        scene.frame_set(n)
+        still = _render(tmp_path, f"still_{n}.exr")
+        assert still[..., 3].max() > 0.3
+        assert _rmse(animated, still) < 1e-3, n
+    assert min(_rmse(frames[0], frames[1]), _rmse(frames[1], frames[2])) > 0.02  # the camera moved
+
+
+def test_an_animated_object_moves(volray, raw_volume, tmp_path):
     scene, obj, _ = _scene(volray, raw_volume, tmp_path)
     scene.frame_start, scene.frame_end = 1, 2
     obj.keyframe_insert("location", frame=1)
     obj.location.x += 0.3
     obj.keyframe_insert("location", frame=2)
+    scene.frame_set(1)
     assert bpy.ops.render.render(animation=True) == {"FINISHED"}
     first, second = (read_image(tmp_path / f"frame_{n:04d}.exr") for n in (1, 2))
     assert np.abs(first - second).max() > 0.1
 
 
+@pytest.mark.parametrize("crop", [False, True])
+def test_a_render_region_is_that_region_of_the_full_frame(volray, raw_volume, tmp_path, crop):
+    scene, obj, _ = _scene(volray, raw_volume, tmp_path)
+    full = _render(tmp_path, "full.exr")
+    r = scene.render
+    r.use_border, r.use_crop_to_border = True, crop
+    r.border_min_x, r.border_max_x, r.border_min_y, r.border_max_y = 0.13, 0.71, 0.22, 0.87
+    part = _render(tmp_path, "part.exr")
+    # Blender truncates the region's edges to whole pixels of the 64 x 48 frame
+    x0, x1, y0, y1 = int(0.13 * 64), int(0.71 * 64), int(0.22 * 48), int(0.87 * 48)
+    rows, cols = slice(48 - y1, 48 - y0), slice(x0, x1)
+    assert full[rows, cols, 3].max() > 0.3  # the region shows volume
+    if crop:
+        assert part.shape == (y1 - y0, x1 - x0, 4)
+        np.testing.assert_array_equal(part, full[rows, cols])
+    else:
+        assert part.shape == full.shape
+        np.testing.assert_array_equal(part[rows, cols], full[rows, cols])
+        outside = np.ones(full.shape[:2], bool)
+        outside[rows, cols] = False
+        assert not part[outside].any()
+
+
+def test_bands_make_the_same_frame_as_one_cast(volray, core_render, raw_volume, tmp_path, monkeypatch):
+    scene, obj, _ = _scene(volray, raw_volume, tmp_path)
+    monkeypatch.setattr(volray.addon.engine, "FIRST_BAND_PIXELS", 64 * 5)  # 5 rows, then timed bands
+    frames = volray.addon.worker.stats().get("frames", 0)
+    banded = _render(tmp_path, "banded.exr")
+    assert volray.addon.worker.stats()["frames"] - frames >= 2  # more than one band was cast
+    expected = _expected(volray, core_render, obj, *_blender_camera(scene))
+    np.testing.assert_allclose(banded, expected, atol=1e-5)
+
+
 def test_instances_render_too(volray, raw_volume, tmp_path):
     scene, obj, _ = _scene(volray, raw_volume, tmp_path)
+    alone = _render(tmp_path, "alone.exr")
     group = bpy.data.collections.new("volumes")
     group.objects.link(obj)
     instance = bpy.data.objects.new("instance", None)
     instance.instance_type, instance.instance_collection = "COLLECTION", group
     instance.location = (-0.6, 0.4, 0.0)
     scene.collection.objects.link(instance)
-    engine = _Engine()
-    volray.addon.engine.render_scene(engine, bpy.context.evaluated_depsgraph_get(), 32, 24)
-    assert len(engine.progress) == 2  # the object and its instance
+    both = _render(tmp_path, "both.exr")
+    assert both[..., 3].sum() > alone[..., 3].sum() * 1.3  # the object and its instance
 
 
-class _Engine(SimpleNamespace):
-    """Records what render_scene tells Blender; breaks after ``stop_after`` volumes."""
+def test_a_missing_file_or_bad_settings_fail_the_render(volray, raw_volume, tmp_path):
+    scene, obj, _ = _scene(volray, raw_volume, tmp_path)
+    obj.volray.source = str(tmp_path / "gone.raw")
+    with pytest.raises(RuntimeError, match=r"gone\.raw.*blob|blob.*gone\.raw"):
+        bpy.ops.render.render(write_still=True)
+    assert not (tmp_path / "frame_.exr").exists()
+    scene.frame_start = scene.frame_end = 1
+    with pytest.raises(RuntimeError, match="gone.raw"):
+        bpy.ops.render.render(animation=True)
+    assert not (tmp_path / "frame_0001.exr").exists()
+    scene.volray.skip_invalid = True  # a farm that would rather have frames without it
+    assert bpy.ops.render.render(write_still=False) == {"FINISHED"}
+    scene.volray.skip_invalid = False
+    obj.volray.source = str(raw_volume[0])
+    obj.volray.window = (0.8, 0.2)
+    with pytest.raises(RuntimeError, match="blob.*window"):
+        bpy.ops.render.render(write_still=False)
 
-    def __init__(self, stop_after=None):
-        super().__init__(progress=[], stats=[], reports=[], stop_after=stop_after)
 
-    def test_break(self):
-        return self.stop_after is not None and len(self.progress) >= self.stop_after
+def test_stereo_is_refused(volray, raw_volume, tmp_path):
+    scene, _, _ = _scene(volray, raw_volume, tmp_path)
+    scene.render.use_multiview = True
+    with pytest.raises(RuntimeError, match="multi-view"):
+        bpy.ops.render.render(write_still=False)
+
+
+class _Cancelling:
+    """The engine as render_frame sees it, with a user who cancels after ``bands`` bands."""
+
+    def __init__(self, engine, bands):
+        self.engine, self.bands, self.progress = engine, bands, []
+
+    def __getattr__(self, name):
+        return getattr(self.engine, name)
 
     def update_progress(self, value):
-        self.progress.append(value)
+        self.progress.append((time.monotonic(), value))
+        self.engine.update_progress(value)
 
-    def update_stats(self, *text):
-        self.stats.append(text)
-
-    def report(self, kind, message):
-        self.reports.append((kind, message))
+    def test_break(self):
+        return len(self.progress) >= self.bands
 
 
-def test_progress_cancel_and_missing_volumes(volray, raw_volume, tmp_path):
+def test_progress_and_cancel_within_a_1080p_frame(volray, raw_volume, tmp_path, monkeypatch):
     scene, obj, _ = _scene(volray, raw_volume, tmp_path)
-    for name in ("sphere", "tori"):
-        volray.addon.api.add_builtin(name)
-    depsgraph = bpy.context.evaluated_depsgraph_get()
-    engine = _Engine()
-    volray.addon.engine.render_scene(engine, depsgraph, 32, 24)
-    assert engine.progress == pytest.approx([1 / 3, 2 / 3, 1.0]) and len(engine.stats) == 3
-    cancelled = _Engine(stop_after=1)
-    volray.addon.engine.render_scene(cancelled, depsgraph, 32, 24)
-    assert cancelled.progress == pytest.approx([1 / 3])
-    obj.volray.source = str(tmp_path / "gone.raw")
-    missing = _Engine()
-    image = volray.addon.engine.render_scene(missing, bpy.context.evaluated_depsgraph_get(), 32, 24)
-    assert image.shape == (24, 32, 4)
-    assert any("gone.raw" in message for _, message in missing.reports)
-    assert bpy.ops.render.render(write_still=False) == {"FINISHED"}  # and the real engine does not fail
+    scene.render.resolution_x, scene.render.resolution_y, scene.render.resolution_percentage = 1920, 1080, 100
+    obj.scale = (4, 4, 4)  # the volume fills the frame
+    engine, seen = volray.addon.engine, []
+
+    def render(self, depsgraph):
+        seen.append(_Cancelling(self, bands=2))
+        seen.append(engine.render_frame(seen[0], depsgraph))
+
+    monkeypatch.setattr(engine.VolRayRenderEngine, "render", render)
+    frames = volray.addon.worker.stats().get("frames", 0)
+    bpy.ops.render.render(write_still=False)
+    stopped = time.monotonic()
+    user, finished = seen
+    assert finished is False and len(user.progress) == 2
+    assert 0 < user.progress[-1][1] < 0.5  # it stopped early, after two bands
+    assert stopped - user.progress[-1][0] < 1.0  # and at once
+    assert user.progress[1][0] - user.progress[0][0] < 2.0  # a band takes about BAND_SECONDS, not a frame
+    assert volray.addon.worker.stats()["frames"] - frames == 2

@@ -1,0 +1,158 @@
+"""What one frame or one viewport draw ray-casts: each volume's (voxels, window, transfer
+function, settings, placement), built once and handed down, and the camera that sees them.
+
+Final frames read everything from the depsgraph being rendered (evaluated objects, cameras
+and materials), so animation of any of it shows; the viewport passes its own objects.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable
+from dataclasses import dataclass
+
+import bpy
+import numpy as np
+from mathutils import Matrix
+
+from ..core import (
+    Camera,
+    RenderSettings,
+    SettingsError,
+    TransferFunction,
+    VolRayError,
+    Volume,
+    VolumeFormatError,
+)
+from . import api, cache, objects, worker
+
+
+@dataclass(frozen=True, eq=False)
+class VolumeItem:
+    """One volume as one frame sees it. ``box_to_world`` maps the core's box [0, extent] into
+    the world, in double precision."""
+
+    name: str
+    volume: Volume
+    window: tuple[float, float]
+    tf: TransferFunction
+    settings: RenderSettings
+    box_to_world: np.ndarray
+
+    @property
+    def key(self) -> tuple:
+        """Everything its image depends on besides the view (for change detection)."""
+        return (self.name, self.box_to_world.tobytes(), id(self.volume), self.volume.version, self.window,
+                self.tf.key, self.settings)
+
+    def camera(self, view: np.ndarray | Matrix, projection: np.ndarray | Matrix) -> Camera:
+        return Camera.from_matrices(_f64(view) @ self.box_to_world, _f64(projection))
+
+    def render(self, view: np.ndarray | Matrix, projection: np.ndarray | Matrix, size: tuple[int, int],
+               depth: np.ndarray | None = None, region: tuple[int, int, int, int] | None = None, *,
+               settings: RenderSettings | None = None, tf: TransferFunction | None = None) -> np.ndarray:
+        """Premultiplied RGBA (H, W, 4), row 0 at the top (see worker.render for region and
+        depth); settings and tf replace the item's own."""
+        return worker.render(self.volume, self.window, tf or self.tf, self.camera(view, projection), size,
+                             settings or self.settings, depth, region)
+
+    def depth_order(self, view: np.ndarray | Matrix) -> float:
+        """Eye-space z of the box centre: smaller is farther (the eye looks down -z)."""
+        centre = self.box_to_world @ np.array([*(self.volume.extent / 2), 1.0])
+        return float((_f64(view) @ centre)[2])
+
+
+def _f64(matrix: Matrix | np.ndarray) -> np.ndarray:
+    return np.array(matrix, dtype=np.float64)
+
+
+def volume_item(obj: bpy.types.Object, matrix_world: Matrix | None = None) -> VolumeItem:
+    """The item of ``obj`` (evaluated or original) placed at ``matrix_world`` (an instance's;
+    default its own). Raises VolumeFormatError or SettingsError naming the object (and the file)."""
+    try:
+        volume = _volume(obj)
+        tf = objects.transfer_function(obj)
+        settings = api.render_settings(obj)
+        window = api.window(obj)
+    except VolumeFormatError as e:
+        raise VolumeFormatError(e.path, f"{e.problem} (volume object {obj.name!r})") from None
+    except VolRayError as e:
+        message = str(e) if str(e).startswith(obj.name) else f"{obj.name}: {e}"
+        raise SettingsError(f"volume object {message}") from None
+    world = obj.matrix_world if matrix_world is None else matrix_world
+    return VolumeItem(obj.name, volume, window, tf, settings, _f64(world) @ objects.box_to_local(obj, volume))
+
+
+def _volume(obj: bpy.types.Object) -> Volume:
+    if not obj.volray.source:
+        raise SettingsError(f"{obj.name}: no volume file set")
+    return cache.load(*cache.key_of(obj))
+
+
+def build(pairs: Iterable[tuple[bpy.types.Object, Matrix]], *,
+          skip: bool = True) -> tuple[list[VolumeItem], list[str]]:
+    """(items, problems): the items of the (object, world matrix) pairs that can render, and
+    for the others what keeps them from it; with ``skip=False`` the first problem raises."""
+    items, problems = [], []
+    for obj, matrix_world in pairs:
+        try:
+            items.append(volume_item(obj, matrix_world))
+        except VolRayError as e:
+            if not skip:
+                raise
+            problems.append(str(e))
+    return items, problems
+
+
+def depsgraph_volumes(depsgraph: bpy.types.Depsgraph) -> list[tuple[bpy.types.Object, Matrix]]:
+    """Every volume a render of ``depsgraph`` shows, instances included, as evaluated."""
+    return [(inst.object, inst.matrix_world.copy()) for inst in depsgraph.object_instances
+            if objects.is_volume(inst.object)]
+
+
+def far_to_near(items: list[VolumeItem], view: np.ndarray | Matrix) -> list[VolumeItem]:
+    """Far volumes first, so nearer ones go over them."""
+    return sorted(items, key=lambda item: item.depth_order(view))
+
+
+@dataclass(frozen=True)
+class FrameCamera:
+    """The camera of a final frame: view and projection (double precision) for the full frame
+    of ``size`` (W, H) pixels."""
+
+    view: np.ndarray
+    projection: np.ndarray
+    size: tuple[int, int]
+
+
+def full_size(render: bpy.types.RenderSettings) -> tuple[int, int]:
+    """The frame in pixels, as Blender computes it (resolution x percentage, truncated)."""
+    return (max(1, render.resolution_x * render.resolution_percentage // 100),
+            max(1, render.resolution_y * render.resolution_percentage // 100))
+
+
+def region(render: bpy.types.RenderSettings, size: tuple[int, int]) -> tuple[int, int, int, int]:
+    """The pixels a render fills, (x, y, w, h) from the bottom left as Blender's render
+    region truncates them; the full frame without one."""
+    width, height = size
+    if not render.use_border:
+        return 0, 0, width, height
+    x0, x1 = int(render.border_min_x * width), int(render.border_max_x * width)
+    y0, y1 = int(render.border_min_y * height), int(render.border_max_y * height)
+    return x0, y0, max(1, x1 - x0), max(1, y1 - y0)
+
+
+def frame_camera(depsgraph: bpy.types.Depsgraph, size: tuple[int, int],
+                 camera_override: bpy.types.Object | None = None) -> FrameCamera:
+    """The evaluated scene camera (matrix, lens, sensor, shift, ortho scale, clip) of this
+    depsgraph's frame. Raises SettingsError without a camera or for stereo / multi-view."""
+    scene = depsgraph.scene_eval
+    if scene.render.use_multiview:
+        raise SettingsError("VolRay renders one view: turn off Output > Stereoscopy (multi-view)")
+    camera = camera_override or scene.camera
+    if camera is None:
+        raise SettingsError("VolRay: the scene has no camera")
+    camera = camera.evaluated_get(depsgraph)
+    projection = camera.calc_matrix_camera(depsgraph, x=size[0], y=size[1], scale_x=scene.render.pixel_aspect_x,
+                                           scale_y=scene.render.pixel_aspect_y)
+    # inverted in double precision
+    return FrameCamera(np.linalg.inv(_f64(camera.matrix_world)), _f64(projection), size)

@@ -1,0 +1,29 @@
+"""``scene.volray``: how VolRay takes part in a scene's final frames."""
+
+import bpy
+from bpy.props import BoolProperty, PointerProperty
+
+
+class VolRaySceneSettings(bpy.types.PropertyGroup):
+    composite: BoolProperty(
+        name="Composite Volumes", default=True,
+        description="With another render engine (Cycles, EEVEE, Workbench), ray-cast the VolRay volumes "
+                    "and composite them into its frames, depth-correct against opaque meshes")
+    skip_invalid: BoolProperty(
+        name="Skip Invalid Volumes", default=False,
+        description="Render without volumes whose file is missing or unreadable or whose settings are "
+                    "invalid, with a warning, instead of failing the render")
+    layer_of: PointerProperty(
+        name="Volume Layer Of", type=bpy.types.Scene, options={"HIDDEN"},
+        description="Set on the hidden scene that renders another scene's volumes for its compositor")
+
+
+CLASSES = (VolRaySceneSettings,)
+
+
+def register() -> None:
+    bpy.types.Scene.volray = PointerProperty(type=VolRaySceneSettings)
+
+
+def unregister() -> None:
+    del bpy.types.Scene.volray
