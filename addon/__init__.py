@@ -10,9 +10,21 @@ from functools import partial
 
 import bpy
 
-from . import cache, engine, handlers, operators, overlay, panels, presets, properties, scene_settings, worker
+from . import (
+    cache,
+    composite,
+    engine,
+    handlers,
+    operators,
+    overlay,
+    panels,
+    presets,
+    properties,
+    scene_settings,
+    worker,
+)
 
-_MODULES = (properties, scene_settings, presets, operators, panels, engine, handlers, overlay)
+_MODULES = (properties, scene_settings, presets, operators, panels, engine, composite, handlers, overlay)
 
 
 def _steps() -> list[tuple[Callable[[], None], Callable[[], None]]]:

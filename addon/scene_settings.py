@@ -4,9 +4,15 @@ import bpy
 from bpy.props import BoolProperty, PointerProperty
 
 
+def _sync(self: "VolRaySceneSettings", _context: bpy.types.Context) -> None:
+    from . import composite
+
+    composite.sync(self.id_data)
+
+
 class VolRaySceneSettings(bpy.types.PropertyGroup):
     composite: BoolProperty(
-        name="Composite Volumes", default=True,
+        name="Composite Volumes", default=True, update=_sync,
         description="With another render engine (Cycles, EEVEE, Workbench), ray-cast the VolRay volumes "
                     "and composite them into its frames, depth-correct against opaque meshes")
     skip_invalid: BoolProperty(
