@@ -1,7 +1,8 @@
 """The viewport: a SpaceView3D draw handler ray-casts each visible volume and draws the image.
 
 Rays stop at the scene's opaque surfaces (the viewport's depth buffer goes to the core), the
-image goes over the scene with premultiplied alpha. While the view or a volume changes, frames
+image goes through the scene's view transform as final frames do (display.py) and over the
+scene with premultiplied alpha. While the view or a volume changes, frames
 are cast at a lower resolution and sample count; a timer asks for a full frame once it rests.
 """
 
@@ -16,7 +17,7 @@ from gpu_extras.batch import batch_for_shader
 from mathutils import Matrix
 
 from ..core import RenderSettings, VolRayError
-from . import frame, objects
+from . import display, frame, handlers, objects
 
 REST_SECONDS = 0.3      # no change for this long: cast the full frame
 COARSE_SCALE = 0.5      # resolution while moving
@@ -89,9 +90,9 @@ def _digest(depth: np.ndarray | None) -> int | None:
 
 def draw_volumes(items: list[frame.VolumeItem], view: Matrix, projection: Matrix, size: tuple[int, int],
                  depth: np.ndarray | None = None, *, coarse: bool = False, textures: dict | None = None,
-                 depth_digest: int | None = None) -> list[str]:
+                 depth_digest: int | None = None, transform: display.ViewTransform | None = None) -> list[str]:
     """Ray-casts ``items`` (built once per draw, frame.build) and draws them into the bound
-    framebuffer.
+    framebuffer, through the view ``transform`` (scene-linear to display) when given.
 
     depth: the framebuffer's (H, W) window depth, row 0 at the top. coarse: the cheaper
     interactive frame. textures: a cache of last frames (reused when nothing changed).
@@ -100,7 +101,7 @@ def draw_volumes(items: list[frame.VolumeItem], view: Matrix, projection: Matrix
     """
     textures = {} if textures is None else textures
     view_key = (_matrix_key(view), _matrix_key(projection), tuple(size), coarse,
-                _digest(depth) if depth_digest is None else depth_digest)
+                _digest(depth) if depth_digest is None else depth_digest, None if transform is None else transform.key)
     cast_size = tuple(max(1, round(v * COARSE_SCALE)) for v in size) if coarse else tuple(size)
     cast_depth = None if depth is None else (_resample(depth, cast_size) if coarse else depth)
     problems, drawn = [], set()
@@ -116,6 +117,8 @@ def draw_volumes(items: list[frame.VolumeItem], view: Matrix, projection: Matrix
                 if cached is None or cached[0] != key:
                     settings = interactive(item.settings) if coarse else item.settings
                     image = item.render(view, projection, cast_size, cast_depth, settings=settings)
+                    if transform is not None:
+                        image = transform.apply(image)
                     cached = textures[item.name] = (key, _texture(image))
             except VolRayError as e:
                 problems.append(str(e))
@@ -146,6 +149,11 @@ def _draw() -> None:
     pairs = _visible_volumes(context)
     if not pairs:
         return
+    transform = display.cached(context.scene)
+    if transform is None:  # made outside drawing, then this view is drawn again
+        if not bpy.app.timers.is_registered(_make_view_transform):
+            bpy.app.timers.register(_make_view_transform)
+        return
     items, problems = frame.build(pairs)  # once per draw: the key and the casts share them
     now = time.monotonic()
     state = _regions.setdefault(region.as_pointer(), _Region())
@@ -163,12 +171,17 @@ def _draw() -> None:
     if state.coarse and not bpy.app.timers.is_registered(_refine):
         bpy.app.timers.register(_refine, first_interval=REST_SECONDS)
     problems += draw_volumes(items, rv3d.view_matrix, rv3d.window_matrix, size, depth,
-                            coarse=state.coarse, textures=state.textures, depth_digest=digest)
+                            coarse=state.coarse, textures=state.textures, depth_digest=digest, transform=transform)
     for problem in set(problems) - _reported:  # once each, not every frame
         print(f"VolRay: {problem}")
         _reported.add(problem)
     for pointer in [p for p, r in _regions.items() if now - r.seen_at > FORGET_SECONDS]:
         del _regions[pointer]
+
+
+def _make_view_transform() -> None:
+    display.view_transform(bpy.context.scene)
+    handlers.tag_view3d_redraw()
 
 
 def _refine() -> float | None:
@@ -202,8 +215,9 @@ def unregister() -> None:
     if _handle is not None:
         bpy.types.SpaceView3D.draw_handler_remove(_handle, "WINDOW")
         _handle = None
-    if bpy.app.timers.is_registered(_refine):
-        bpy.app.timers.unregister(_refine)
+    for timer in (_refine, _make_view_transform):
+        if bpy.app.timers.is_registered(timer):
+            bpy.app.timers.unregister(timer)
     _regions.clear()
     _reported.clear()
     _shader = _batch = None

@@ -139,7 +139,9 @@ def test_the_draw_callback_refines_once_the_view_rests(volray, tori, monkeypatch
     view, projection = view_matrices(volray, aspect=SIZE[0] / SIZE[1])
     region = SimpleNamespace(width=SIZE[0], height=SIZE[1], as_pointer=lambda: 12345)
     context = SimpleNamespace(region=region, region_data=SimpleNamespace(view_matrix=view, window_matrix=projection),
-                              view_layer=bpy.context.view_layer, space_data=None, window_manager=None)
+                              view_layer=bpy.context.view_layer, space_data=None, window_manager=None,
+                              scene=bpy.context.scene)
+    volray.addon.display.view_transform(bpy.context.scene)  # made outside drawing, as its timer does
     # bpy.context cannot be replaced; the module's view of bpy can
     monkeypatch.setattr(overlay, "bpy", SimpleNamespace(context=context, app=bpy.app, types=bpy.types))
     offscreen = gpu.types.GPUOffScreen(*SIZE, format="RGBA32F")
@@ -157,3 +159,48 @@ def test_the_draw_callback_refines_once_the_view_rests(volray, tori, monkeypatch
         if bpy.app.timers.is_registered(overlay._refine):
             bpy.app.timers.unregister(overlay._refine)
         overlay._regions.clear()
+
+
+def _read_display(path):
+    """A PNG's stored values (display space), straight alpha, row 0 at the top."""
+    image = bpy.data.images.load(str(path))
+    image.colorspace_settings.is_data = True
+    pixels = np.empty(len(image.pixels), np.float32)
+    image.pixels.foreach_get(pixels)
+    out = pixels.reshape(image.size[1], image.size[0], 4)[::-1].copy()
+    bpy.data.images.remove(image)
+    return out
+
+
+@pytest.mark.parametrize("view_transform", ["Standard", "AgX"])
+def test_the_overlay_looks_like_the_final_frame(volray, tori, tmp_path, view_transform):
+    from mathutils import Matrix
+
+    scene = bpy.context.scene
+    bpy.data.objects.remove(bpy.data.objects["Cube"])
+    scene.render.engine = "VOLRAY"
+    scene.render.resolution_x, scene.render.resolution_y, scene.render.resolution_percentage = *SIZE, 100
+    scene.render.film_transparent = True
+    scene.render.image_settings.file_format, scene.render.image_settings.color_mode = "PNG", "RGBA"
+    scene.view_settings.view_transform = view_transform
+    look = volray.core.camera.look_at((1.6, -2.4, 1.2), (0.0, 0.0, 0.0), (0, 0, 1))
+    scene.camera.matrix_world = Matrix(np.linalg.inv(look).tolist())
+    scene.render.filepath = str(tmp_path / "f12.png")
+    assert bpy.ops.render.render(write_still=True) == {"FINISHED"}
+    f12 = _read_display(tmp_path / "f12.png")
+    f12 = np.concatenate([f12[..., :3] * f12[..., 3:4], f12[..., 3:4]], axis=-1)  # premultiplied, as drawn
+    depsgraph = bpy.context.evaluated_depsgraph_get()
+    view = Matrix(np.linalg.inv(np.array(scene.camera.matrix_world)).tolist())
+    projection = scene.camera.calc_matrix_camera(depsgraph, x=SIZE[0], y=SIZE[1])
+    transform = volray.addon.display.view_transform(scene)
+    items = [(tori, tori.matrix_world)]
+    drawn, _, _, problems = _offscreen(volray, items, view, projection, transform=transform)
+    raw, _, _, _ = _offscreen(volray, items, view, projection)
+    assert problems == [] and f12[..., 3].max() > 0.5
+
+    def rmse(a, b):
+        return float(np.sqrt(np.mean((a - b) ** 2)))
+
+    print(f"{view_transform}: overlay vs F12 RMSE {rmse(drawn, f12):.4f}, untransformed {rmse(raw, f12):.4f}")
+    assert rmse(drawn, f12) < 0.02
+    assert rmse(raw, f12) > 0.02  # what the overlay drew before: display values as they came
