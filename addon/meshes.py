@@ -155,4 +155,5 @@ def draw(depsgraph: bpy.types.Depsgraph, view: np.ndarray, projection: np.ndarra
             depth = np.array(framebuffer.read_depth(0, 0, width, height)).reshape(height, width)
     finally:
         offscreen.free()
+    color[..., 3] = depth < 1.0  # opaque exactly (interpolating a vertex alpha of 1 can give 1 - 1e-7)
     return Layer(np.ascontiguousarray(color[::-1], np.float32), np.ascontiguousarray(depth[::-1], np.float32))

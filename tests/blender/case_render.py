@@ -246,3 +246,43 @@ def test_progress_and_cancel_within_a_1080p_frame(volray, raw_volume, tmp_path, 
     assert stopped - user.progress[-1][0] < 1.0  # and at once
     assert user.progress[1][0] - user.progress[0][0] < 2.0  # a band takes about BAND_SECONDS, not a frame
     assert volray.addon.worker.stats()["frames"] - frames == 2
+
+
+def test_meshes_are_drawn_shaded_and_hide_the_volume(volray, raw_volume, tmp_path):
+    scene, obj, _ = _scene(volray, raw_volume, tmp_path)
+    free = _render(tmp_path, "volume.exr")
+    bpy.ops.mesh.primitive_cube_add(size=0.45, location=(0.8, -1.0, 0.55))  # between camera and volume
+    cube = bpy.context.object
+    material = bpy.data.materials.new("paint")
+    material.node_tree.nodes["Principled BSDF"].inputs["Base Color"].default_value = (0.2, 0.5, 0.8, 1.0)
+    cube.data.materials.append(material)
+    for light in [o for o in bpy.data.objects if o.type == "LIGHT"]:
+        bpy.data.objects.remove(light)
+    sun = bpy.data.objects.new("sun", bpy.data.lights.new("sun", "SUN"))
+    sun.data.energy = 3.0  # shining straight down: the top face only
+    scene.collection.objects.link(sun)
+    both = _render(tmp_path, "both.exr")
+    obj.hide_render = True
+    cube_only = _render(tmp_path, "cube.exr")
+    covered = cube_only[..., 3] == 1.0
+    assert covered.sum() > 50 and (free[covered, 3] > 0.05).sum() > 20  # the cube is in front of volume
+    np.testing.assert_array_equal(both[covered], cube_only[covered])  # which it hides
+    top = np.array([0.2, 0.5, 0.8]) * 3.0 / math.pi  # albedo / pi x irradiance
+    colors = cube_only[covered, :3]
+    lit = np.abs(colors - top).max(axis=1) < 1e-4
+    dark = np.abs(colors).max(axis=1) < 1e-6  # the sides the sun does not reach
+    assert lit.sum() > 10 and dark.sum() > 10 and (lit | dark).all()
+    elsewhere = ~covered
+    np.testing.assert_allclose(both[elsewhere], free[elsewhere], atol=1e-6)
+
+
+def test_a_hung_driver_is_an_error_not_a_frozen_blender(volray):
+    worker = volray.addon.worker
+    worker.call(lambda w: w.raycaster())  # started
+    start = time.monotonic()
+    with pytest.raises(volray.core.errors.GpuError, match="not answered"):
+        worker.call(lambda w: time.sleep(5.0), timeout=0.5)  # a draw that never comes back, as far as we wait
+    assert time.monotonic() - start < 1.5
+    # the next call does not queue behind the hung one: a fresh thread and context answer it
+    assert worker.call(lambda w: w.raycaster().renderer_name)
+    assert time.monotonic() - start < 3.5
