@@ -1,4 +1,7 @@
-"""Object properties > VolRay: the source, the transfer function ramp and the ray casting."""
+"""The VolRay panels: Object properties > VolRay (the source, the transfer function ramp, the
+ray casting), the 3D view's sidebar tab "VolRay" (the selected volume's ramp, presets, window
+and main settings) and Render properties > VolRay (how volumes take part in final frames).
+Each group of settings is drawn by one function wherever it shows."""
 
 import bpy
 
@@ -21,6 +24,48 @@ class _VolumePanel:
         return layout
 
 
+def draw_source(layout: bpy.types.UILayout, obj: bpy.types.Object) -> None:
+    layout.prop(obj.volray, "source")
+    problem = api.problem(obj)
+    if problem is not None:
+        col = layout.column(align=True)
+        col.alert = True
+        col.label(text=problem, icon="ERROR")
+
+
+def draw_ramp(layout: bpy.types.UILayout, obj: bpy.types.Object) -> None:
+    node = objects.ramp_node(obj)
+    if node is None:
+        layout.label(text="The Color Ramp node is gone: pick a preset to make one", icon="ERROR")
+    else:
+        # the ramp template lays itself out: no property split
+        layout.template_color_ramp(node, "color_ramp", expand=True)
+
+
+def draw_window(layout: bpy.types.UILayout, obj: bpy.types.Object) -> None:
+    row = layout.row(align=True)
+    row.prop(obj.volray, "window")
+    row.operator("volray.default_window", text="", icon="FILE_REFRESH")
+    layout.prop(obj.volray, "opacity_unit")
+
+
+def draw_main_settings(layout: bpy.types.UILayout, s: bpy.types.PropertyGroup) -> None:
+    layout.prop(s, "classification")
+    layout.prop(s, "compositing")
+    col = layout.column(align=True)
+    col.prop(s, "rays")
+    row = col.row(align=True)
+    samples = row.row(align=True)
+    samples.active = not s.samples_auto  # the estimate replaces it
+    samples.prop(s, "samples")
+    row.prop(s, "samples_auto", toggle=True)
+
+
+def draw_scene_settings(layout: bpy.types.UILayout, scene: bpy.types.Scene) -> None:
+    layout.prop(scene.volray, "composite")
+    layout.prop(scene.volray, "skip_invalid")
+
+
 class VolumePanel(_VolumePanel, bpy.types.Panel):
     bl_idname = "VOLRAY_PT_volume"
     bl_label = "VolRay Volume"
@@ -28,12 +73,7 @@ class VolumePanel(_VolumePanel, bpy.types.Panel):
     def draw(self, context: bpy.types.Context) -> None:
         layout = self.split_layout()
         obj = context.object
-        layout.prop(obj.volray, "source")
-        problem = api.problem(obj)
-        if problem is not None:
-            col = layout.column(align=True)
-            col.alert = True
-            col.label(text=problem, icon="ERROR")
+        draw_source(layout, obj)
         volume = cache.lookup(obj)[0]
         if volume is not None:
             w, h, d = volume.dims
@@ -52,18 +92,8 @@ class TransferPanel(_VolumePanel, bpy.types.Panel):
         self.layout.menu(PresetsMenu.bl_idname, text="", icon="PRESET")
 
     def draw(self, context: bpy.types.Context) -> None:
-        obj = context.object
-        node = objects.ramp_node(obj)
-        if node is None:
-            self.layout.label(text="The Color Ramp node is gone: pick a preset to make one", icon="ERROR")
-        else:
-            # the ramp template lays itself out: no property split
-            self.layout.template_color_ramp(node, "color_ramp", expand=True)
-        layout = self.split_layout()
-        row = layout.row(align=True)
-        row.prop(obj.volray, "window")
-        row.operator("volray.default_window", text="", icon="FILE_REFRESH")
-        layout.prop(obj.volray, "opacity_unit")
+        draw_ramp(self.layout, context.object)
+        draw_window(self.split_layout(), context.object)
 
 
 class RayCastingPanel(_VolumePanel, bpy.types.Panel):
@@ -74,15 +104,7 @@ class RayCastingPanel(_VolumePanel, bpy.types.Panel):
     def draw(self, context: bpy.types.Context) -> None:
         layout = self.split_layout()
         s = context.object.volray
-        layout.prop(s, "classification")
-        layout.prop(s, "compositing")
-        col = layout.column(align=True)
-        col.prop(s, "rays")
-        row = col.row(align=True)
-        samples = row.row(align=True)
-        samples.active = not s.samples_auto  # the estimate replaces it
-        samples.prop(s, "samples")
-        row.prop(s, "samples_auto", toggle=True)
+        draw_main_settings(layout, s)
         col = layout.column(heading="Rays")
         col.prop(s, "jitter")
         col.prop(s, "coherence")
@@ -122,4 +144,89 @@ class ReadingPanel(_VolumePanel, bpy.types.Panel):
         layout.prop(s, "box_size")
 
 
-CLASSES = (VolumePanel, TransferPanel, RayCastingPanel, AdvancedPanel, ReadingPanel)
+class _SidebarPanel:
+    bl_space_type = "VIEW_3D"
+    bl_region_type = "UI"
+    bl_category = "VolRay"
+
+    def split_layout(self) -> bpy.types.UILayout:
+        layout = self.layout
+        layout.use_property_split, layout.use_property_decorate = True, False
+        return layout
+
+
+class SidebarPanel(_SidebarPanel, bpy.types.Panel):
+    """The selected volume at hand in the 3D view"""
+
+    bl_idname = "VOLRAY_PT_sidebar"
+    bl_label = "Volume"
+
+    def draw(self, context: bpy.types.Context) -> None:
+        obj = context.active_object
+        if not objects.is_volume(obj):
+            self.layout.label(text="Select a VolRay volume", icon="INFO")
+            self.layout.operator_menu_enum("volray.add_builtin", "name", text="Add a Test Volume", icon="ADD")
+            return
+        self.layout.label(text=obj.name, icon="OUTLINER_OB_VOLUME")
+        draw_source(self.split_layout(), obj)
+
+
+class SidebarTransferPanel(_SidebarPanel, bpy.types.Panel):
+    bl_idname = "VOLRAY_PT_sidebar_transfer"
+    bl_label = "Transfer Function"
+    bl_parent_id = SidebarPanel.bl_idname
+
+    @classmethod
+    def poll(cls, context: bpy.types.Context) -> bool:
+        return objects.is_volume(context.active_object)
+
+    def draw_header_preset(self, _context: bpy.types.Context) -> None:
+        self.layout.menu(PresetsMenu.bl_idname, text="", icon="PRESET")
+
+    def draw(self, context: bpy.types.Context) -> None:
+        self.layout.menu(PresetsMenu.bl_idname, icon="PRESET")
+        draw_ramp(self.layout, context.active_object)
+        draw_window(self.split_layout(), context.active_object)
+
+
+class SidebarSettingsPanel(_SidebarPanel, bpy.types.Panel):
+    bl_idname = "VOLRAY_PT_sidebar_settings"
+    bl_label = "Ray Casting"
+    bl_parent_id = SidebarPanel.bl_idname
+
+    @classmethod
+    def poll(cls, context: bpy.types.Context) -> bool:
+        return objects.is_volume(context.active_object)
+
+    def draw(self, context: bpy.types.Context) -> None:
+        draw_main_settings(self.split_layout(), context.active_object.volray)
+
+
+class SidebarScenePanel(_SidebarPanel, bpy.types.Panel):
+    bl_idname = "VOLRAY_PT_sidebar_scene"
+    bl_label = "Final Frames"
+    bl_parent_id = SidebarPanel.bl_idname
+    bl_options = {"DEFAULT_CLOSED"}
+
+    def draw(self, context: bpy.types.Context) -> None:
+        draw_scene_settings(self.split_layout(), context.scene)
+
+
+class RenderPanel(bpy.types.Panel):
+    """Render properties > VolRay, for every engine"""
+
+    bl_idname = "VOLRAY_RENDER_PT_volumes"
+    bl_label = "VolRay"
+    bl_space_type = "PROPERTIES"
+    bl_region_type = "WINDOW"
+    bl_context = "render"
+    bl_options = {"DEFAULT_CLOSED"}
+
+    def draw(self, context: bpy.types.Context) -> None:
+        layout = self.layout
+        layout.use_property_split, layout.use_property_decorate = True, False
+        draw_scene_settings(layout, context.scene)
+
+
+CLASSES = (VolumePanel, TransferPanel, RayCastingPanel, AdvancedPanel, ReadingPanel, SidebarPanel,
+           SidebarTransferPanel, SidebarSettingsPanel, SidebarScenePanel, RenderPanel)

@@ -1,0 +1,82 @@
+"""The 3D view's sidebar tab and the render panel, drawn into a layout that records what it is
+asked to show (no window here), each property checked against Blender's own definitions."""
+
+from types import SimpleNamespace
+
+import bpy
+import pytest
+
+
+class _Layout:
+    """Takes every UILayout call and records it; sub-layouts record into the same list."""
+
+    def __init__(self, calls):
+        self.calls = calls
+
+    def __getattr__(self, name):
+        def call(*args, **options):
+            self.calls.append((name, args, options))
+            return _Layout(self.calls)
+
+        return call
+
+
+def _draw(panel, context):
+    calls = []
+    layout = _Layout(calls)
+    me = SimpleNamespace(layout=layout, split_layout=lambda: layout)
+    if hasattr(panel, "poll"):
+        assert panel.poll(context)
+    panel.draw(me, context)
+    return calls
+
+
+def _checked(calls):
+    """The (data, property) pairs shown; every one a real property, every operator and menu
+    a registered one."""
+    shown = []
+    for name, args, _options in calls:
+        if name in ("prop", "template_color_ramp"):
+            data, prop = args[:2]
+            assert prop in data.bl_rna.properties, (data, prop)
+            shown.append((data, prop))
+        elif name in ("operator", "operator_menu_enum"):
+            module, op = args[0].split(".")
+            assert hasattr(getattr(bpy.ops, module), op), args[0]
+        elif name == "menu":
+            assert hasattr(bpy.types, args[0]), args[0]
+    return shown
+
+
+def test_the_sidebar_tab_shows_the_selected_volume(volray):
+    obj = volray.addon.api.add_builtin("tori")
+    panels = volray.addon.panels
+    context = SimpleNamespace(active_object=obj, object=obj, scene=bpy.context.scene)
+    assert {p.bl_category for p in (panels.SidebarPanel, panels.SidebarTransferPanel)} == {"VolRay"}
+    assert all(getattr(bpy.types, p.bl_idname).bl_region_type == "UI" for p in
+               (panels.SidebarPanel, panels.SidebarTransferPanel, panels.SidebarSettingsPanel))
+    shown = [(d, p) for panel in (panels.SidebarPanel, panels.SidebarTransferPanel, panels.SidebarSettingsPanel,
+                                  panels.SidebarScenePanel) for d, p in _checked(_draw(panel, context))]
+    names = {p for _, p in shown}
+    assert {"source", "window", "opacity_unit", "classification", "compositing", "rays", "samples",
+            "samples_auto", "composite", "skip_invalid"} <= names
+    ramp = [d for d, p in shown if p == "color_ramp"]
+    assert ramp == [volray.addon.objects.ramp_node(obj)]  # the selected volume's own ramp
+    transfer = _draw(panels.SidebarTransferPanel, context)
+    assert ("menu", (volray.addon.presets.PresetsMenu.bl_idname,)) in [(n, a) for n, a, _ in transfer]
+
+
+def test_without_a_volume_the_tab_offers_one(volray):
+    panels = volray.addon.panels
+    context = SimpleNamespace(active_object=bpy.data.objects["Cube"], scene=bpy.context.scene)
+    calls = _draw(panels.SidebarPanel, context)
+    _checked(calls)
+    assert any(name == "operator_menu_enum" for name, _, _ in calls)
+    assert not panels.SidebarTransferPanel.poll(context)
+
+
+@pytest.mark.parametrize("engine", ["CYCLES", "BLENDER_EEVEE", "VOLRAY"])
+def test_the_render_panel_has_the_scene_settings(volray, engine):
+    bpy.context.scene.render.engine = engine
+    shown = _checked(_draw(volray.addon.panels.RenderPanel, SimpleNamespace(scene=bpy.context.scene)))
+    assert {p for _, p in shown} == {"composite", "skip_invalid"}
