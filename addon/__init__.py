@@ -21,10 +21,11 @@ from . import (
     presets,
     properties,
     scene_settings,
+    sidebar,
     worker,
 )
 
-_MODULES = (properties, scene_settings, presets, operators, panels, engine, composite, handlers, overlay)
+_MODULES = (properties, scene_settings, presets, operators, panels, sidebar, engine, composite, handlers, overlay)
 
 
 def _steps() -> list[tuple[Callable[[], None], Callable[[], None]]]:

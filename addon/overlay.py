@@ -88,9 +88,17 @@ def _digest(depth: np.ndarray | None) -> int | None:
     return None if depth is None else zlib.crc32(np.ascontiguousarray(depth))
 
 
-def draw_volumes(items: list[frame.VolumeItem], view: Matrix, projection: Matrix, size: tuple[int, int],
-                 depth: np.ndarray | None = None, *, coarse: bool = False, textures: dict | None = None,
-                 depth_digest: int | None = None, transform: display.ViewTransform | None = None) -> list[str]:
+def draw_volumes(pairs: list[tuple[bpy.types.Object, Matrix]], view: Matrix, projection: Matrix,
+                 size: tuple[int, int], depth: np.ndarray | None = None, **options) -> list[str]:
+    """Ray-casts the (object, world matrix) pairs and draws them into the bound framebuffer
+    (see draw_items for the options); returns what kept volumes from being drawn."""
+    items, problems = frame.build(pairs)
+    return problems + draw_items(items, view, projection, size, depth, **options)
+
+
+def draw_items(items: list[frame.VolumeItem], view: Matrix, projection: Matrix, size: tuple[int, int],
+               depth: np.ndarray | None = None, *, coarse: bool = False, textures: dict | None = None,
+               depth_digest: int | None = None, transform: display.ViewTransform | None = None) -> list[str]:
     """Ray-casts ``items`` (built once per draw, frame.build) and draws them into the bound
     framebuffer, through the view ``transform`` (scene-linear to display) when given.
 
@@ -170,7 +178,7 @@ def _draw() -> None:
     state.coarse = now - state.changed_at < REST_SECONDS
     if state.coarse and not bpy.app.timers.is_registered(_refine):
         bpy.app.timers.register(_refine, first_interval=REST_SECONDS)
-    problems += draw_volumes(items, rv3d.view_matrix, rv3d.window_matrix, size, depth,
+    problems += draw_items(items, rv3d.view_matrix, rv3d.window_matrix, size, depth,
                             coarse=state.coarse, textures=state.textures, depth_digest=digest, transform=transform)
     for problem in set(problems) - _reported:  # once each, not every frame
         print(f"VolRay: {problem}")

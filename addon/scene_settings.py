@@ -1,4 +1,5 @@
-"""``scene.volray``: how VolRay takes part in a scene's final frames."""
+"""``scene.volray``: how VolRay takes part in a scene's final frames, and its panel in Render
+properties (for every engine)."""
 
 import bpy
 from bpy.props import BoolProperty, PointerProperty
@@ -24,7 +25,25 @@ class VolRaySceneSettings(bpy.types.PropertyGroup):
         description="Set on the hidden scene that renders another scene's volumes for its compositor")
 
 
-CLASSES = (VolRaySceneSettings,)
+class RenderPanel(bpy.types.Panel):
+    """Render properties > VolRay, for every engine"""
+
+    bl_idname = "VOLRAY_RENDER_PT_volumes"
+    bl_label = "VolRay"
+    bl_space_type = "PROPERTIES"
+    bl_region_type = "WINDOW"
+    bl_context = "render"
+    bl_options = {"DEFAULT_CLOSED"}
+
+    def draw(self, context: bpy.types.Context) -> None:
+        layout = self.layout
+        layout.use_property_split, layout.use_property_decorate = True, False
+        from .panels import draw_scene_settings
+
+        draw_scene_settings(layout, context.scene)
+
+
+CLASSES = (VolRaySceneSettings, RenderPanel)
 
 
 def register() -> None:

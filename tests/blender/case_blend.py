@@ -81,12 +81,13 @@ def test_a_missing_file_keeps_the_object_and_says_what_is_missing(volray, raw_vo
     assert tuple(obj.dimensions) == pytest.approx(dimensions)  # the box stays as it was
     problem = volray.addon.api.problem(obj)
     assert str(path) in problem and "no such file" in problem
-    # neither the viewport nor the engine fails over it
+    # the viewport does not fail over it; a final render does, naming it (issue 9)
     view, projection = view_matrices(volray)
     assert volray.addon.overlay.draw_volumes([(obj, obj.matrix_world)], view, projection, (16, 16)) == [problem]
     scene = bpy.context.scene
     scene.render.engine, scene.render.resolution_percentage = "VOLRAY", 10
-    assert bpy.ops.render.render() == {"FINISHED"}
+    with pytest.raises(RuntimeError, match="blob"):
+        bpy.ops.render.render()
     # the file comes back: Reload picks it up
     shutil.move(hidden, path)
     bpy.context.view_layer.objects.active = obj

@@ -31,10 +31,8 @@ def _draw_cube(view, projection, centre, half):
     gpu.state.depth_test_set("NONE")
 
 
-def _offscreen(volray, pairs, view, projection, size=SIZE, cube=None, **options):
-    """(final image, image before the volumes, depth, problems) of (object, matrix) pairs,
-    rows from the top."""
-    items, problems = volray.addon.frame.build(pairs)
+def _offscreen(volray, items, view, projection, size=SIZE, cube=None, **options):
+    """(final image, image before the volumes, depth, problems), rows from the top."""
     w, h = size
     offscreen = gpu.types.GPUOffScreen(w, h, format="RGBA32F")
     try:
@@ -46,7 +44,7 @@ def _offscreen(volray, pairs, view, projection, size=SIZE, cube=None, **options)
             read = lambda: np.array(fb.read_color(0, 0, w, h, 4, 0, "FLOAT")).reshape(h, w, 4)[::-1]  # noqa: E731
             before = read()
             depth = np.array(fb.read_depth(0, 0, w, h))[::-1].copy()
-            problems += volray.addon.overlay.draw_volumes(items, view, projection, size, depth, **options)
+            problems = volray.addon.overlay.draw_volumes(items, view, projection, size, depth, **options)
             return read(), before, depth, problems
     finally:
         offscreen.free()

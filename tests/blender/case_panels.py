@@ -50,7 +50,7 @@ def _checked(calls):
 
 def test_the_sidebar_tab_shows_the_selected_volume(volray):
     obj = volray.addon.api.add_builtin("tori")
-    panels = volray.addon.panels
+    panels = volray.addon.sidebar
     context = SimpleNamespace(active_object=obj, object=obj, scene=bpy.context.scene)
     assert {p.bl_category for p in (panels.SidebarPanel, panels.SidebarTransferPanel)} == {"VolRay"}
     assert all(getattr(bpy.types, p.bl_idname).bl_region_type == "UI" for p in
@@ -67,7 +67,7 @@ def test_the_sidebar_tab_shows_the_selected_volume(volray):
 
 
 def test_without_a_volume_the_tab_offers_one(volray):
-    panels = volray.addon.panels
+    panels = volray.addon.sidebar
     context = SimpleNamespace(active_object=bpy.data.objects["Cube"], scene=bpy.context.scene)
     calls = _draw(panels.SidebarPanel, context)
     _checked(calls)
@@ -78,5 +78,5 @@ def test_without_a_volume_the_tab_offers_one(volray):
 @pytest.mark.parametrize("engine", ["CYCLES", "BLENDER_EEVEE", "VOLRAY"])
 def test_the_render_panel_has_the_scene_settings(volray, engine):
     bpy.context.scene.render.engine = engine
-    shown = _checked(_draw(volray.addon.panels.RenderPanel, SimpleNamespace(scene=bpy.context.scene)))
+    shown = _checked(_draw(volray.addon.scene_settings.RenderPanel, SimpleNamespace(scene=bpy.context.scene)))
     assert {p for _, p in shown} == {"composite", "skip_invalid"}
