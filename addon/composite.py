@@ -62,16 +62,23 @@ def layer_scene(scene: bpy.types.Scene, *, make: bool = True) -> bpy.types.Scene
         if not make:
             return None
         layer = bpy.data.scenes.new(LAYER_PREFIX + scene.name)
-    layer.volray.layer_of = scene
-    layer.volray.skip_invalid = scene.volray.skip_invalid
-    layer.render.engine = ENGINE
-    layer.render.film_transparent = True
+    _set(layer.volray, "layer_of", scene)
+    _set(layer.volray, "skip_invalid", scene.volray.skip_invalid)
+    _set(layer.render, "engine", ENGINE)
+    _set(layer.render, "film_transparent", True)
     for setting in _SHARED_RENDER:
-        setattr(layer.render, setting, getattr(scene.render, setting))
-    layer.camera = scene.camera
+        _set(layer.render, setting, getattr(scene.render, setting))
+    _set(layer, "camera", scene.camera)
     _share(scene.collection, layer.collection)
     _mirror_exclusion(scene.view_layers[0].layer_collection, layer.view_layers[0].layer_collection)
     return layer
+
+
+def _set(data: bpy.types.bpy_struct, name: str, value: object) -> None:
+    # written only when it differs: a render start (which may be on the render thread) changes
+    # nothing that is already right
+    if getattr(data, name) != value:
+        setattr(data, name, value)
 
 
 def _share(source: bpy.types.Collection, target: bpy.types.Collection) -> None:
@@ -150,7 +157,7 @@ def attach(scene: bpy.types.Scene, *, make: bool = True) -> bpy.types.Scene | No
         node.name = node.label = LAYER_NODE
         node.location = over.location.x - 250, over.location.y + 250
         tree.links.new(node.outputs["Image"], over.inputs["Foreground"])
-    node.scene = layer
+    _set(node, "scene", layer)
     return layer
 
 

@@ -1,4 +1,4 @@
-"""Volumes composited into Cycles frames, depth-correct against a cube in front of, inside and
+"""Volumes composited into Cycles (and EEVEE) frames, depth-correct against a cube in front of, inside and
 behind the volume, compared with the engine's frame without the volume and VolRay's own layer."""
 
 import bpy
@@ -13,10 +13,11 @@ CUBES = {"front": ((0.45, -0.7, 0.15), 0.18), "inside": ((0.05, 0.0, 0.0), 0.22)
 TOLERANCE = 2e-4
 
 
-def _scene(volray, tmp_path, cube):
+def _scene(volray, tmp_path, cube, engine="CYCLES"):
     scene = bpy.context.scene
-    scene.render.engine = "CYCLES"
+    scene.render.engine = engine
     scene.cycles.samples, scene.cycles.use_denoising = 4, False
+    scene.eevee.taa_render_samples = 1  # EEVEE is slow on a software GL
     scene.render.resolution_x, scene.render.resolution_y, scene.render.resolution_percentage = *SIZE, 100
     scene.view_settings.view_transform = "Standard"
     settings = scene.render.image_settings
@@ -73,9 +74,9 @@ def _over(front, back):
     return front + (1 - front[..., 3:4]) * back
 
 
-@pytest.mark.parametrize("cube", list(CUBES))
-def test_volumes_in_cycles_frames(volray, tmp_path, cube):
-    scene, mesh, volume = _scene(volray, tmp_path, cube)
+@pytest.mark.parametrize(("engine", "cube"), [("CYCLES", cube) for cube in CUBES] + [("BLENDER_EEVEE", "inside")])
+def test_volumes_in_engine_frames(volray, tmp_path, engine, cube):
+    scene, mesh, volume = _scene(volray, tmp_path, cube, engine)
     composited = _render(tmp_path, "composited.exr")
     engine_only = _without_volume(scene, volume, tmp_path)
     mask, touched = _cube_masks(volray, scene, mesh, volume, tmp_path)
@@ -132,3 +133,15 @@ def test_the_toggle_and_failures(volray, tmp_path):
     assert scene.render.engine == "CYCLES"  # as it was
     scene.volray.skip_invalid = True
     np.testing.assert_allclose(_render(tmp_path, "skipped.exr"), off, atol=TOLERANCE)
+
+
+def test_a_region_of_a_composited_frame(volray, tmp_path):
+    scene, mesh, volume = _scene(volray, tmp_path, "inside")
+    full = _render(tmp_path, "full.exr")
+    r = scene.render
+    r.use_border, r.use_crop_to_border = True, True
+    r.border_min_x, r.border_max_x, r.border_min_y, r.border_max_y = 0.2, 0.8, 0.1, 0.7
+    part = _render(tmp_path, "part.exr")
+    x0, x1, y0, y1 = int(0.2 * 64), int(0.8 * 64), int(0.1 * 48), int(0.7 * 48)
+    assert part.shape == (y1 - y0, x1 - x0, 4)
+    np.testing.assert_allclose(part, full[48 - y1:48 - y0, x0:x1], atol=TOLERANCE)
