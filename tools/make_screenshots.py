@@ -1,9 +1,14 @@
-"""Renders docs/images/viewport.png headless: the viewport overlay's own draw code
-(addon.overlay.draw_volumes) over a floor grid and an opaque cube that hides part of the
-volume, into a GPUOffScreen with a 3D view's matrices. Run: ``python tools/make_screenshots.py``.
+"""Renders the add-on's pictures headless. Run: ``python tools/make_screenshots.py [viewport|cycles]``
+(both by default).
 
-No window exists here, so the scene a 3D view would draw first (grid, cube, bounds) is drawn
-with Blender's built-in shaders; the volume goes through exactly what the draw handler calls.
+docs/images/viewport.png: the viewport overlay's own draw code (addon.overlay.draw_volumes)
+over a floor grid and an opaque cube that hides part of the volume, into a GPUOffScreen with a
+3D view's matrices. No window exists here, so the scene a 3D view would draw first (grid, cube,
+bounds) is drawn with Blender's built-in shaders; the volume goes through exactly what the draw
+handler calls.
+
+docs/images/cycles.png: a Cycles frame, as ``bpy.ops.render.render`` writes it, of meshes and a
+VolRay volume composited in (a cube in front of it, a sphere inside it, a floor behind).
 """
 
 from __future__ import annotations
@@ -16,7 +21,10 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import blender_session  # noqa: E402
 
-OUT = blender_session.ROOT / "docs" / "images" / "viewport.png"
+IMAGES = blender_session.ROOT / "docs" / "images"
+OUT = IMAGES / "viewport.png"
+CYCLES_OUT = IMAGES / "cycles.png"
+CYCLES_SIZE = (480, 300)
 SIZE = (560, 360)
 BACKGROUND = (0.235, 0.235, 0.235, 1.0)  # Blender's default viewport grey
 
@@ -69,13 +77,63 @@ def _scene_geometry(view, projection, cube_centre, cube_half, box_corners) -> No
         gpu.state.depth_test_set("NONE")
 
 
+def cycles_frame(volray) -> None:
+    """A Cycles frame with the volume composited in, written by Blender itself."""
+    import bpy
+    from mathutils import Vector
+
+    bpy.ops.wm.read_homefile(app_template="")
+    scene = bpy.context.scene
+    scene.render.engine = "CYCLES"
+    scene.cycles.samples, scene.cycles.use_denoising = 32, False
+    scene.render.resolution_x, scene.render.resolution_y = CYCLES_SIZE
+    scene.render.resolution_percentage = 100
+    scene.render.image_settings.file_format, scene.render.image_settings.color_mode = "PNG", "RGB"
+    camera = scene.camera
+    camera.location, camera.data.lens = (3.4, -3.9, 2.5), 45
+    camera.rotation_euler = (Vector((0.0, 0.0, 0.6)) - camera.location).to_track_quat("-Z", "Y").to_euler()
+    cube = bpy.data.objects["Cube"]
+    cube.location, cube.scale = (0.8, -0.9, 0.5), (0.28, 0.28, 0.5)  # on the floor, hiding a part
+    _paint(bpy, cube, (0.8, 0.25, 0.1))
+    bpy.ops.mesh.primitive_uv_sphere_add(radius=0.28, location=(-0.1, 0.1, 0.7), segments=48, ring_count=24)
+    bpy.ops.object.shade_smooth()
+    _paint(bpy, bpy.context.object, (0.9, 0.9, 0.85))
+    bpy.ops.mesh.primitive_plane_add(size=12, location=(0, 0, 0))
+    _paint(bpy, bpy.context.object, (0.35, 0.37, 0.4))
+    obj = volray.addon.api.add_builtin("tori")
+    obj.location, obj.scale = (0.0, 0.0, 0.75), (1.5, 1.5, 1.5)
+    obj.volray.samples = 1024
+    scene.render.filepath = str(CYCLES_OUT)
+    CYCLES_OUT.parent.mkdir(parents=True, exist_ok=True)
+    bpy.ops.render.render(write_still=True)
+    print(f"wrote {CYCLES_OUT} ({CYCLES_OUT.stat().st_size // 1024} KB)")
+
+
+def _paint(bpy, obj, color) -> None:
+    material = bpy.data.materials.new(obj.name)
+    material.node_tree.nodes["Principled BSDF"].inputs["Base Color"].default_value = (*color, 1.0)
+    if obj.data.materials:
+        obj.data.materials[0] = material
+    else:
+        obj.data.materials.append(material)
+
+
 def main() -> int:
+    wanted = set(sys.argv[1:]) or {"viewport", "cycles"}
     user = blender_session.start()
+    volray = blender_session.install(user=user)
+    if "cycles" in wanted:
+        cycles_frame(volray)
+    if "viewport" in wanted:
+        viewport(volray)
+    return 0
+
+
+def viewport(volray) -> None:
     import bpy
     import gpu
     from mathutils import Matrix
 
-    volray = blender_session.install(user=user)
     bpy.ops.wm.read_homefile(app_template="")
     api = volray.addon.api
     obj = api.add_builtin("tori")
@@ -87,19 +145,23 @@ def main() -> int:
     projection = Matrix(core_camera.perspective(34.0, SIZE[0] / SIZE[1], 0.05, 100.0).tolist())
     box = [tuple(obj.matrix_world @ v.co) for v in obj.data.vertices]  # corners: bits of the index = sides
 
+    transform = volray.addon.display.view_transform(bpy.context.scene)
     offscreen = gpu.types.GPUOffScreen(*SIZE, format="RGBA16F")
     with offscreen.bind():
         fb = gpu.state.active_framebuffer_get()
         fb.clear(color=BACKGROUND, depth=1.0)
         _scene_geometry(view, projection, (0.45, -1.0, 0.42), 0.42, box)
         depth = np.array(fb.read_depth(0, 0, *SIZE))[::-1].copy()
-        problems = volray.addon.overlay.draw_volumes([(obj, obj.matrix_world)], view, projection, SIZE, depth)
+        # through the scene's view transform, as the draw handler shows it
+        problems = volray.addon.overlay.draw_volumes([(obj, obj.matrix_world)], view, projection, SIZE, depth,
+                                                     transform=transform)
         pixels = np.array(fb.read_color(0, 0, *SIZE, 4, 0, "FLOAT")).reshape(SIZE[1], SIZE[0], 4)
     offscreen.free()
     if problems:
         raise SystemExit(f"the volume was not drawn: {problems}")
 
-    # the overlay draws in display space: store the values as they are (8 bits, no transform)
+    # the overlay draws in display space: store the values as they are (8 bits, no transform; the
+    # grid and cube colours are display values too)
     image = bpy.data.images.new("viewport", *SIZE, alpha=False)
     image.colorspace_settings.name = "Non-Color"
     pixels[..., 3] = 1.0
@@ -108,7 +170,6 @@ def main() -> int:
     image.filepath_raw, image.file_format = str(OUT), "PNG"
     image.save()
     print(f"wrote {OUT} ({OUT.stat().st_size // 1024} KB)")
-    return 0
 
 
 if __name__ == "__main__":
