@@ -70,7 +70,11 @@ def render_frame(engine: bpy.types.RenderEngine, depsgraph: bpy.types.Depsgraph)
                             f"pixels, VolRay computed {w} x {h}")
     # row 0 at the top, as the core's images
     image = np.ascontiguousarray(base[height - (y + h):height - y, x:x + w], np.float32)
-    done = _cast_bands(engine, items, camera, depth, (x, y, w, h), image, result)
+    try:
+        done = _cast_bands(engine, items, camera, depth, (x, y, w, h), image, result)
+    except BaseException:
+        engine.end_result(result, cancel=True)  # no half frame goes out as if it were one
+        raise
     if not done:
         engine.end_result(result, cancel=True)
         return False

@@ -123,6 +123,12 @@ def test_every_animation_frame_is_its_own_still(volray, raw_volume, tmp_path):
         assert still[..., 3].max() > 0.3
         assert _rmse(animated, still) < 1e-3, n
     assert min(_rmse(frames[0], frames[1]), _rmse(frames[1], frames[2])) > 0.02  # the camera moved
+    # a frame step: frames 1 and 3 only, each still its own
+    scene.frame_step, scene.render.filepath = 2, str(tmp_path / "step_")
+    scene.frame_set(1)
+    assert bpy.ops.render.render(animation=True) == {"FINISHED"}
+    assert not (tmp_path / "step_0002.exr").exists()
+    assert _rmse(read_image(tmp_path / "step_0003.exr"), frames[2]) < 1e-3
 
 
 def test_an_animated_object_moves(volray, raw_volume, tmp_path):
