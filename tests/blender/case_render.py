@@ -239,7 +239,7 @@ def test_progress_and_cancel_within_a_1080p_frame(volray, raw_volume, tmp_path, 
     engine, seen = volray.addon.engine, []
 
     def render(self, depsgraph):
-        seen.append(_Cancelling(self, bands=2))
+        seen.append(_Cancelling(self, bands=6))
         seen.append(engine.render_frame(seen[0], depsgraph))
 
     monkeypatch.setattr(engine.VolRayRenderEngine, "render", render)
@@ -247,11 +247,14 @@ def test_progress_and_cancel_within_a_1080p_frame(volray, raw_volume, tmp_path, 
     bpy.ops.render.render(write_still=False)
     stopped = time.monotonic()
     user, finished = seen
-    assert finished is False and len(user.progress) == 2
-    assert 0 < user.progress[-1][1] < 0.5  # it stopped early, after two bands
-    assert stopped - user.progress[-1][0] < 1.0  # and at once
-    assert user.progress[1][0] - user.progress[0][0] < 2.0  # a band takes about BAND_SECONDS, not a frame
-    assert volray.addon.worker.stats()["frames"] - frames == 2
+    times, done = zip(*user.progress, strict=True)
+    bands = np.diff(times)  # the first band's time includes the upload and the shader's compile
+    print(f"1080p: {np.round(np.diff((0, *done)) * 1080).astype(int)} rows in the bands, "
+          f"{np.round(bands, 2)} s each after the first, stopped {stopped - times[-1]:.2f} s after the last")
+    assert finished is False and len(done) == 6 and done[-1] < 0.9  # it stopped early, after six bands
+    assert stopped - times[-1] < 1.0  # and at once
+    assert bands.max() < 1.5  # bands take about BAND_SECONDS (0.25 s; more on a busy machine), not a frame
+    assert volray.addon.worker.stats()["frames"] - frames == 6
 
 
 def test_meshes_are_drawn_shaded_and_hide_the_volume(volray, raw_volume, tmp_path):
