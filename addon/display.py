@@ -35,9 +35,12 @@ class ViewTransform:
     def apply(self, image: np.ndarray) -> np.ndarray:
         """Premultiplied scene-linear RGBA (H, W, 4) to premultiplied display RGBA: as Blender
         does, the colour is divided by alpha, transformed, multiplied back."""
-        alpha = image[..., 3:4]
-        straight = np.where(alpha > 1e-6, image[..., :3] / np.maximum(alpha, 1e-6), 0.0)
-        return np.concatenate([_lookup(self.table, _shape(straight)) * alpha, alpha], axis=-1).astype(np.float32)
+        out = np.zeros_like(image, dtype=np.float32)
+        seen = image[..., 3] > 1e-6  # volumes cover part of a view: look up only there
+        alpha = image[seen][:, 3:4]
+        out[seen, :3] = _lookup(self.table, _shape(image[seen][:, :3] / alpha)) * alpha
+        out[..., 3] = image[..., 3]
+        return out
 
 
 def _shape(linear: np.ndarray) -> np.ndarray:
@@ -66,12 +69,9 @@ def _lookup(table: np.ndarray, shaped: np.ndarray) -> np.ndarray:
 
 
 def key_of(scene: bpy.types.Scene) -> tuple:
-    """Everything the transform depends on (curves included through their edit count)."""
+    """Everything the scene's transform depends on (the one its 3D views and render window
+    show; an output's own colour override is for files)."""
     view, display = scene.view_settings, scene.display_settings
-    output = scene.render.image_settings
-    override = getattr(output, "color_management", "FOLLOW_SCENE") == "OVERRIDE"
-    if override:
-        view, display = output.view_settings, output.display_settings
     curve = view.curve_mapping if view.use_curve_mapping else None
     curve_points = () if curve is None else tuple(tuple(p.location) for c in curve.curves for p in c.points)
     return (display.display_device, view.view_transform, view.look, round(view.exposure, 6),
@@ -99,12 +99,13 @@ def _measure(scene: bpy.types.Scene) -> np.ndarray:
     lattice = np.stack([r, g, b, np.ones_like(r)], axis=-1).reshape(n * n * n, 4)  # b fastest
     image = bpy.data.images.new(".VolRay view transform", n * n, n, alpha=True, float_buffer=True)
     settings = scene.render.image_settings
-    saved = {name: getattr(settings, name) for name in ("file_format", "color_depth", "color_mode")}
+    saved = {name: getattr(settings, name) for name in ("file_format", "color_depth", "color_mode", "color_management")}
     folder = tempfile.mkdtemp(prefix="volray-view-")
     path = os.path.join(folder, "lattice.png")
     try:
         image.pixels.foreach_set(lattice.astype(np.float32).ravel())
         settings.file_format, settings.color_mode, settings.color_depth = "PNG", "RGBA", "16"
+        settings.color_management = "FOLLOW_SCENE"
         image.save_render(path, scene=scene)
         loaded = bpy.data.images.load(path)
         try:
