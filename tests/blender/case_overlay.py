@@ -202,3 +202,45 @@ def test_the_overlay_looks_like_the_final_frame(volray, tori, tmp_path, view_tra
     print(f"{view_transform}: overlay vs F12 RMSE {rmse(drawn, f12):.4f}, untransformed {rmse(raw, f12):.4f}")
     assert rmse(drawn, f12) < 0.02
     assert rmse(raw, f12) > 0.02  # what the overlay drew before: display values as they came
+
+
+def test_each_volume_is_built_once_per_draw_and_per_frame(volray, tori, monkeypatch, tmp_path):
+    """Issue 8: the ramp became a transfer function (and the settings were read) two or three
+    times per object per draw; now once, handed down."""
+    volray.addon.api.add_builtin("sphere")
+    ramp, calls = volray.addon.ramp, []
+    original = ramp.to_transfer_function
+
+    def counting(*args, **options):
+        calls.append(options.get("name"))
+        return original(*args, **options)
+
+    monkeypatch.setattr(ramp, "to_transfer_function", counting)
+    overlay = volray.addon.overlay
+    view, projection = view_matrices(volray, aspect=SIZE[0] / SIZE[1])
+    region = SimpleNamespace(width=SIZE[0], height=SIZE[1], as_pointer=lambda: 4242)
+    context = SimpleNamespace(region=region, region_data=SimpleNamespace(view_matrix=view, window_matrix=projection),
+                              view_layer=bpy.context.view_layer, space_data=None, window_manager=None,
+                              scene=bpy.context.scene)
+    volray.addon.display.view_transform(bpy.context.scene)
+    monkeypatch.setattr(overlay, "bpy", SimpleNamespace(context=context, app=bpy.app, types=bpy.types))
+    offscreen = gpu.types.GPUOffScreen(*SIZE, format="RGBA32F")
+    try:
+        with offscreen.bind():
+            overlay._draw()
+            assert sorted(calls) == ["sphere transfer function", "tori transfer function"]
+            calls.clear()
+            overlay._draw()  # nothing changed: the key is built, nothing cast
+            assert len(calls) == 2
+    finally:
+        offscreen.free()
+        for timer in (overlay._refine,):
+            if bpy.app.timers.is_registered(timer):
+                bpy.app.timers.unregister(timer)
+        overlay._regions.clear()
+    calls.clear()
+    scene = bpy.context.scene
+    bpy.data.objects.remove(bpy.data.objects["Cube"])
+    scene.render.engine, scene.render.resolution_percentage = "VOLRAY", 10
+    assert bpy.ops.render.render() == {"FINISHED"}
+    assert len(calls) == 2  # a final frame too: once per volume
