@@ -69,6 +69,7 @@ def layer_scene(scene: bpy.types.Scene, *, make: bool = True) -> bpy.types.Scene
     for setting in _SHARED_RENDER:
         _set(layer.render, setting, getattr(scene.render, setting))
     _set(layer, "camera", scene.camera)
+    _share_camera_markers(scene, layer)
     _share(scene.collection, layer.collection)
     _mirror_exclusion(scene.view_layers[0].layer_collection, layer.view_layers[0].layer_collection)
     return layer
@@ -79,6 +80,15 @@ def _set(data: bpy.types.bpy_struct, name: str, value: object) -> None:
     # nothing that is already right
     if getattr(data, name) != value:
         setattr(data, name, value)
+
+
+def _share_camera_markers(scene: bpy.types.Scene, layer: bpy.types.Scene) -> None:
+    """Markers that switch the camera switch the layer's too."""
+    wanted = [(m.name, m.frame, m.camera) for m in scene.timeline_markers if m.camera is not None]
+    if [(m.name, m.frame, m.camera) for m in layer.timeline_markers] != wanted:
+        layer.timeline_markers.clear()
+        for name, frame_number, camera in wanted:
+            layer.timeline_markers.new(name, frame=frame_number).camera = camera
 
 
 def _share(source: bpy.types.Collection, target: bpy.types.Collection) -> None:
@@ -222,6 +232,8 @@ def _render_init(scene: bpy.types.Scene, *_args) -> None:
     if is_layer(scene):
         return
     sync(scene, rendering=True)
+    if wanted(scene) and not scene.render.use_compositing:
+        print(f"VolRay: {scene.name!r} has Output > Post Processing > Compositing off: its frames have no volumes")
     if wanted(scene) and not scene.volray.skip_invalid:
         _, problems = frame.build([(obj, obj.matrix_world) for obj in _render_volumes(scene)])
         if problems:  # the VOLRAY engine fails this render with the error (see the module's text)

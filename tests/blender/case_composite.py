@@ -74,7 +74,7 @@ def _over(front, back):
     return front + (1 - front[..., 3:4]) * back
 
 
-@pytest.mark.parametrize(("engine", "cube"), [("CYCLES", cube) for cube in CUBES] + [("BLENDER_EEVEE", "inside")])
+@pytest.mark.parametrize(("engine", "cube"), [("CYCLES", cube) for cube in CUBES] + [("BLENDER_EEVEE", "inside"), ("BLENDER_WORKBENCH", "inside")])
 def test_volumes_in_engine_frames(volray, tmp_path, engine, cube):
     scene, mesh, volume = _scene(volray, tmp_path, cube, engine)
     composited = _render(tmp_path, "composited.exr")
@@ -145,3 +145,22 @@ def test_a_region_of_a_composited_frame(volray, tmp_path):
     x0, x1, y0, y1 = int(0.2 * 64), int(0.8 * 64), int(0.1 * 48), int(0.7 * 48)
     assert part.shape == (y1 - y0, x1 - x0, 4)
     np.testing.assert_allclose(part, full[48 - y1:48 - y0, x0:x1], atol=TOLERANCE)
+
+
+def test_markers_that_switch_cameras_switch_the_volumes_camera(volray, tmp_path):
+    scene, mesh, volume = _scene(volray, tmp_path, "inside")
+    first = scene.camera
+    second = bpy.data.objects.new("second", first.data.copy())
+    scene.collection.objects.link(second)
+    second.matrix_world = Matrix(np.linalg.inv(volray.core.camera.look_at((-1.9, -2.0, 1.1), (0, 0, 0), (0, 0, 1))).tolist())
+    scene.timeline_markers.new("one", frame=1).camera = first
+    scene.timeline_markers.new("two", frame=2).camera = second
+    scene.frame_start, scene.frame_end = 1, 2
+    scene.render.filepath = str(tmp_path / "cams_")
+    scene.frame_set(1)
+    assert bpy.ops.render.render(animation=True) == {"FINISHED"}
+    written = read_image(tmp_path / "cams_0002.exr")
+    scene.timeline_markers.clear()
+    scene.camera = second
+    scene.frame_set(2)
+    np.testing.assert_allclose(written, _render(tmp_path, "second.exr"), atol=TOLERANCE)
