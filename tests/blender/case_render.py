@@ -95,10 +95,10 @@ def _orbit(scene, frames=(1, 2, 3)):
         camera.matrix_world = Matrix(np.linalg.inv(look).tolist())
         camera.keyframe_insert("location", frame=f)
         camera.keyframe_insert("rotation_euler", frame=f)
-        camera.data.lens = 35 + 10 * i
-        camera.data.shift_x = 0.05 * i
-        camera.data.keyframe_insert("lens", frame=f)
-        camera.data.keyframe_insert("shift_x", frame=f)
+        camera.data.lens, camera.data.ortho_scale = 35 + 10 * i, 2.5 - 0.4 * i
+        camera.data.shift_x, camera.data.clip_start = 0.05 * i, 0.01 + 0.8 * i  # the near plane cuts in
+        for name in ("lens", "ortho_scale", "shift_x", "clip_start"):
+            camera.data.keyframe_insert(name, frame=f)
     scene.frame_start, scene.frame_end = frames[0], frames[-1]
 
 
@@ -108,10 +108,11 @@ def volray_core_look_at(eye, target):
     return look_at(eye, target, (0.0, 0.0, 1.0))
 
 
-def test_every_animation_frame_is_its_own_still(volray, raw_volume, tmp_path):
-    # what `blender -b file.blend -a` runs: the camera (pose, lens, shift) is animated
+@pytest.mark.parametrize("kind", ["PERSP", "ORTHO"])
+def test_every_animation_frame_is_its_own_still(volray, raw_volume, tmp_path, kind):
+    # what `blender -b file.blend -a` runs: the camera (pose, lens or scale, shift, clipping) is animated
     scene, obj, _ = _scene(volray, raw_volume, tmp_path)
-    scene.camera.data.sensor_fit = "AUTO"
+    scene.camera.data.sensor_fit, scene.camera.data.type = "AUTO", kind
     _orbit(scene)
     obj.volray.samples = 256
     scene.frame_set(1)  # the pose the render starts from
