@@ -131,6 +131,10 @@ def test_the_toggle_and_failures(volray, tmp_path):
     with pytest.raises(RuntimeError, match=r"gone\.raw.*tori"):
         bpy.ops.render.render(write_still=True)
     assert scene.render.engine == "CYCLES"  # as it was
+    scene.frame_start, scene.frame_end, scene.render.filepath = 1, 2, str(tmp_path / "failed_")
+    with pytest.raises(RuntimeError, match=r"gone\.raw"):
+        bpy.ops.render.render(animation=True)
+    assert scene.render.engine == "CYCLES" and not list(tmp_path.glob("failed_*"))  # no frame written
     scene.volray.skip_invalid = True
     np.testing.assert_allclose(_render(tmp_path, "skipped.exr"), off, atol=TOLERANCE)
 
