@@ -55,8 +55,9 @@ def render_frame(engine: bpy.types.RenderEngine, depsgraph: bpy.types.Depsgraph)
         engine.report({"WARNING"}, f"VolRay: left out: {problem}")
     items = frame.far_to_near(items, camera.view)
     transparent = layer_of is not None or scene.render.film_transparent
-    background = np.zeros(4, np.float32) if transparent else world_color(scene.world)
-    drawn = meshes.draw(depsgraph, camera.view, camera.projection, size, background, shade=layer_of is None)
+    world = world_color(scene.world)  # lights the meshes even where the film is transparent
+    background = np.zeros(4, np.float32) if transparent else world
+    drawn = meshes.draw(depsgraph, camera.view, camera.projection, size, world, shade=layer_of is None)
     width, height = size
     base = np.broadcast_to(background, (height, width, 4))
     depth = None if drawn is None else drawn.depth

@@ -277,10 +277,11 @@ def test_meshes_are_drawn_shaded_and_hide_the_volume(volray, raw_volume, tmp_pat
     covered = cube_only[..., 3] == 1.0
     assert covered.sum() > 50 and (free[covered, 3] > 0.05).sum() > 20  # the cube is in front of volume
     np.testing.assert_array_equal(both[covered], cube_only[covered])  # which it hides
-    top = np.array([0.2, 0.5, 0.8]) * 3.0 / math.pi  # albedo / pi x irradiance
+    albedo, world = np.array([0.2, 0.5, 0.8]), volray.addon.engine.world_color(scene.world)[:3]  # uniform ambient
+    top = albedo * 3.0 / math.pi + albedo * world  # albedo / pi x irradiance, plus albedo x world
     colors = cube_only[covered, :3]
     lit = np.abs(colors - top).max(axis=1) < 1e-4
-    dark = np.abs(colors).max(axis=1) < 1e-6  # the sides the sun does not reach
+    dark = np.abs(colors - albedo * world).max(axis=1) < 1e-5  # the sides the sun does not reach
     assert lit.sum() > 10 and dark.sum() > 10 and (lit | dark).all()
     elsewhere = ~covered
     np.testing.assert_allclose(both[elsewhere], free[elsewhere], atol=1e-6)
