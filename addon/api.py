@@ -154,12 +154,7 @@ def camera(obj: bpy.types.Object, volume: Volume, view: Matrix | np.ndarray, pro
            matrix_world: Matrix | None = None) -> Camera:
     """The core camera of a Blender view: box space -> object -> world -> eye -> clip, multiplied
     in double precision (mathutils works in single, which moves rays more than the core allows)."""
-    world = obj.matrix_world if matrix_world is None else matrix_world
-    return Camera.from_matrices(_f64(view) @ _f64(world) @ objects.box_to_local(obj, volume), _f64(projection))
-
-
-def _f64(matrix: Matrix | np.ndarray) -> np.ndarray:
-    return np.array(matrix, dtype=np.float64)
+    return frame.item_camera(frame.box_to_world(obj, volume, matrix_world), view, projection)
 
 
 def render(obj: bpy.types.Object, view: Matrix | np.ndarray, projection: Matrix | np.ndarray,

@@ -23,12 +23,13 @@ import bpy
 from bpy.app.handlers import persistent
 
 from . import frame, objects
+from .engine import VolRayRenderEngine
 
 LAYER_PREFIX = ".VolRay volumes of "
 TREE_NAME = "VolRay Compositing"
 OVER_NODE = "VolRay Volumes Over"
 LAYER_NODE = "VolRay Volume Layer"
-ENGINE = "VOLRAY"
+ENGINE = VolRayRenderEngine.bl_idname
 # the main scene's render settings the layer must share (size and region come from the main render)
 _SHARED_RENDER = ("use_border", "use_crop_to_border", "border_min_x", "border_max_x", "border_min_y",
                   "border_max_y", "pixel_aspect_x", "pixel_aspect_y", "use_multiview")

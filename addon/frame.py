@@ -45,7 +45,7 @@ class VolumeItem:
                 self.tf.key, self.settings)
 
     def camera(self, view: np.ndarray | Matrix, projection: np.ndarray | Matrix) -> Camera:
-        return Camera.from_matrices(_f64(view) @ self.box_to_world, _f64(projection))
+        return item_camera(self.box_to_world, view, projection)
 
     def render(self, view: np.ndarray | Matrix, projection: np.ndarray | Matrix, size: tuple[int, int],
                depth: np.ndarray | None = None, region: tuple[int, int, int, int] | None = None, *,
@@ -65,6 +65,19 @@ def _f64(matrix: Matrix | np.ndarray) -> np.ndarray:
     return np.array(matrix, dtype=np.float64)
 
 
+def box_to_world(obj: bpy.types.Object, volume: Volume, matrix_world: Matrix | None = None) -> np.ndarray:
+    """The core's box [0, extent] -> object -> world (``matrix_world``: an instance's; default
+    the object's own), in double precision (mathutils works in single, which moves rays more
+    than the core allows)."""
+    world = obj.matrix_world if matrix_world is None else matrix_world
+    return _f64(world) @ objects.box_to_local(obj, volume)
+
+
+def item_camera(box_world: np.ndarray, view: np.ndarray | Matrix, projection: np.ndarray | Matrix) -> Camera:
+    """The core camera of a Blender view of a box placed by ``box_world``: box -> world -> eye -> clip."""
+    return Camera.from_matrices(_f64(view) @ box_world, _f64(projection))
+
+
 def volume_item(obj: bpy.types.Object, matrix_world: Matrix | None = None) -> VolumeItem:
     """The item of ``obj`` (evaluated or original) placed at ``matrix_world`` (an instance's;
     default its own). Raises VolumeFormatError or SettingsError naming the object (and the file)."""
@@ -78,8 +91,7 @@ def volume_item(obj: bpy.types.Object, matrix_world: Matrix | None = None) -> Vo
     except VolRayError as e:
         message = str(e) if str(e).startswith(obj.name) else f"{obj.name}: {e}"
         raise SettingsError(f"volume object {message}") from None
-    world = obj.matrix_world if matrix_world is None else matrix_world
-    return VolumeItem(obj.name, volume, window, tf, settings, _f64(world) @ objects.box_to_local(obj, volume))
+    return VolumeItem(obj.name, volume, window, tf, settings, box_to_world(obj, volume, matrix_world))
 
 
 def _volume(obj: bpy.types.Object) -> Volume:
