@@ -297,3 +297,25 @@ def test_a_hung_driver_is_an_error_not_a_frozen_blender(volray):
     # the next call does not queue behind the hung one: a fresh thread and context answer it
     assert worker.call(lambda w: w.raycaster().renderer_name)
     assert time.monotonic() - start < 3.5
+
+
+def test_animated_settings_and_ramps_follow_each_frame(volray, raw_volume, tmp_path):
+    scene, obj, _ = _scene(volray, raw_volume, tmp_path)
+    scene.frame_start, scene.frame_end = 1, 2
+    obj.volray.window = (0.0, 255.0)
+    obj.keyframe_insert('volray.window', frame=1)
+    obj.volray.window = (60.0, 200.0)
+    obj.keyframe_insert('volray.window', frame=2)
+    ramp = obj.volray.transfer_ramp
+    element = ramp.elements[len(ramp.elements) - 1]
+    element.color = (1.0, 0.2, 0.1, 0.9)
+    element.keyframe_insert("color", frame=1)
+    element.color = (0.1, 0.3, 1.0, 0.9)
+    element.keyframe_insert("color", frame=2)
+    scene.frame_set(1)
+    assert bpy.ops.render.render(animation=True) == {"FINISHED"}
+    frames = [read_image(tmp_path / f"frame_{n:04d}.exr") for n in (1, 2)]
+    for n, animated in zip((1, 2), frames, strict=True):
+        scene.frame_set(n)
+        assert _rmse(animated, _render(tmp_path, f"still_{n}.exr")) < 1e-3, n
+    assert _rmse(frames[0], frames[1]) > 0.01
