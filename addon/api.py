@@ -16,7 +16,7 @@ from mathutils import Matrix, Vector
 
 from ..core import Camera, RenderSettings, SettingsError, TransferFunction, VolRayError, Volume
 from ..core.sampling import estimate_samples
-from . import cache, composite, frame, objects, presets
+from . import cache, frame, objects, presets
 
 transfer_function = objects.transfer_function
 set_transfer_function = objects.set_transfer_function
@@ -68,7 +68,6 @@ def import_volumes(paths: Sequence[str | os.PathLike], *, dims: Sequence[int] | 
             objects.remove(obj)
         raise
     _select(made)
-    composite.sync(context.scene)  # the layer that puts volumes into other engines' frames
     return made
 
 

@@ -6,10 +6,8 @@ written. So a hidden *volume layer* scene shares the main scene's collections an
 renders with VOLRAY: its volumes alone, premultiplied over transparency, their rays cut by the
 depth of the same (evaluated) meshes drawn by VolRay. An Alpha Over node puts that layer over
 the engine's image, in scene-linear light; the view transform and the file output follow as
-for any frame. The layer scene is made on Blender's main thread, outside any render (Blender
-crashes when a scene is made while a render starts): when a volume is added, a file opened,
-the toggle ``scene.volray.composite`` set, or the depsgraph updated; each render start
-(render_init) brings it up to date and wires the compositor.
+for any frame. Each render start (render_init) makes the layer scene or brings it up to date
+and wires the compositor; the toggle ``scene.volray.composite`` unwires it at once.
 
 Failures: the layer's reports do not reach the main render, so a volume that cannot render is
 found at render_init; unless ``skip_invalid``, that render runs with VOLRAY, which fails with
@@ -55,13 +53,10 @@ def _layer_of(scene: bpy.types.Scene) -> bpy.types.Scene | None:
     return layer if layer is not None and layer.volray.layer_of == scene else None
 
 
-def layer_scene(scene: bpy.types.Scene, *, make: bool = True) -> bpy.types.Scene | None:
-    """The volume layer of ``scene``, brought up to date (made if ``make``; never during a
-    render)."""
+def layer_scene(scene: bpy.types.Scene) -> bpy.types.Scene:
+    """The volume layer of ``scene``, made or brought up to date."""
     layer = _layer_of(scene)
     if layer is None:
-        if not make:
-            return None
         layer = bpy.data.scenes.new(LAYER_PREFIX + scene.name)
     _set(layer.volray, "layer_of", scene)
     _set(layer.volray, "skip_invalid", scene.volray.skip_invalid)
@@ -71,7 +66,9 @@ def layer_scene(scene: bpy.types.Scene, *, make: bool = True) -> bpy.types.Scene
         _set(layer.render, setting, getattr(scene.render, setting))
     _set(layer, "camera", scene.camera)
     _share_camera_markers(scene, layer)
-    _share(scene.collection, layer.collection)
+    if _share(scene.collection, layer.collection):
+        # the layer's view layer syncs its collections lazily; a render of it before that crashes
+        layer.view_layers[0].update()
     _mirror_exclusion(scene.view_layers[0].layer_collection, layer.view_layers[0].layer_collection)
     return layer
 
@@ -92,25 +89,21 @@ def _share_camera_markers(scene: bpy.types.Scene, layer: bpy.types.Scene) -> Non
             layer.timeline_markers.new(name, frame=frame_number).camera = camera
 
 
-def _share(source: bpy.types.Collection, target: bpy.types.Collection) -> None:
-    for child in list(target.children):
-        if child.name not in source.children:
-            target.children.unlink(child)
-    for obj in list(target.objects):
-        if obj.name not in source.objects:
-            target.objects.unlink(obj)
-    for child in source.children:
-        if child.name not in target.children:
-            target.children.link(child)
-    for obj in source.objects:
-        if obj.name not in target.objects:
-            target.objects.link(obj)
+def _share(source: bpy.types.Collection, target: bpy.types.Collection) -> bool:
+    """Links what ``source`` holds into ``target`` and nothing else; True if anything changed."""
+    changed = False
+    for members, wanted in ((target.children, source.children), (target.objects, source.objects)):
+        for member in [m for m in members if m.name not in wanted]:
+            members.unlink(member)
+            changed = True
+        for member in [m for m in wanted if m.name not in members]:
+            members.link(member)
+            changed = True
+    return changed
 
 
 def _mirror_exclusion(source: bpy.types.LayerCollection, target: bpy.types.LayerCollection) -> None:
     """Collections excluded from the main view layer are excluded from the layer's."""
-    if source is None or target is None:  # a scene made a moment ago has no layer tree yet
-        return
     for child in source.children:
         other = target.children.get(child.name)
         if other is not None:
@@ -139,13 +132,10 @@ def _main_image_links(tree: bpy.types.NodeTree, scene: bpy.types.Scene) -> list[
             and link.from_socket.name == "Image"]
 
 
-def attach(scene: bpy.types.Scene, *, make: bool = True) -> bpy.types.Scene | None:
+def attach(scene: bpy.types.Scene) -> bpy.types.Scene:
     """Sets up the volume layer and puts it over the Image of the scene's Render Layers in its
-    compositor (making a compositor if it has none). Returns the layer scene; None when there
-    is none and ``make`` is False."""
-    layer = layer_scene(scene, make=make)
-    if layer is None:
-        return None
+    compositor (making a compositor if it has none). Returns the layer scene."""
+    layer = layer_scene(scene)
     tree = _tree(scene)
     over = tree.nodes.get(OVER_NODE)
     if over is None:
@@ -198,34 +188,13 @@ def detach(scene: bpy.types.Scene, *, rendering: bool = False) -> None:
 
 def sync(scene: bpy.types.Scene, *, rendering: bool = False) -> None:
     """attach or detach, as the scene's engine, toggle and volumes ask; ``rendering``: at a
-    render's start, where no scene may be made or removed."""
+    render's start, where no data block may be removed."""
     if is_layer(scene):
         return
-    if not wanted(scene):
+    if wanted(scene):
+        attach(scene)
+    else:
         detach(scene, rendering=rendering)
-    elif attach(scene, make=not rendering) is None:
-        print(f"VolRay: {scene.name!r} has no volume layer scene yet (it is made when a volume is added, "
-              "the file is opened or the scene changes): this render has no volumes")
-
-
-def sync_all() -> None:
-    for scene in list(bpy.data.scenes):
-        if not is_layer(scene):
-            sync(scene)
-
-
-@persistent
-def _load_post(*_args) -> None:
-    sync_all()
-
-
-@persistent
-def _depsgraph_update_post(scene: bpy.types.Scene, depsgraph: bpy.types.Depsgraph) -> None:
-    # cheap unless something changed that may add or remove volumes, or change the engine
-    if not is_layer(scene) and any(isinstance(u.id, (bpy.types.Object, bpy.types.Scene, bpy.types.Collection))
-                                   for u in depsgraph.updates):
-        if wanted(scene) and _layer_of(scene) is None:
-            sync(scene)
 
 
 @persistent
@@ -250,8 +219,7 @@ def _render_end(scene: bpy.types.Scene, *_args) -> None:
 
 
 _HANDLERS = ((bpy.app.handlers.render_init, _render_init), (bpy.app.handlers.render_complete, _render_end),
-             (bpy.app.handlers.render_cancel, _render_end), (bpy.app.handlers.load_post, _load_post),
-             (bpy.app.handlers.depsgraph_update_post, _depsgraph_update_post))
+             (bpy.app.handlers.render_cancel, _render_end))
 CLASSES = ()
 
 

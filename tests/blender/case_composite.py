@@ -168,3 +168,4 @@ def test_markers_that_switch_cameras_switch_the_volumes_camera(volray, tmp_path)
     scene.camera = second
     scene.frame_set(2)
     np.testing.assert_allclose(written, _render(tmp_path, "second.exr"), atol=TOLERANCE)
+
