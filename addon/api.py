@@ -18,7 +18,7 @@ from mathutils import Matrix, Vector
 from ..core import Camera, RenderSettings, SettingsError, TransferFunction, VolRayError, Volume
 from ..core.io import SUFFIXES
 from ..core.settings import SETTINGS
-from . import cache, objects, presets, worker
+from . import cache, frame, objects, presets
 
 transfer_function = objects.transfer_function
 set_transfer_function = objects.set_transfer_function
@@ -101,7 +101,8 @@ def _select(made: list[bpy.types.Object]) -> None:
     if view_layer is None or not made:
         return
     for obj in view_layer.objects.selected:
-        obj.select_set(False)
+        if obj is not None:  # an object removed a moment ago still has a slot here
+            obj.select_set(False)
     for obj in made:
         if obj.name in view_layer.objects:
             obj.select_set(True)
@@ -111,13 +112,8 @@ def _select(made: list[bpy.types.Object]) -> None:
 def problem(obj: bpy.types.Object) -> str | None:
     """What keeps ``obj`` from rendering (a missing or unreadable file, an impossible setting),
     or None."""
-    error = cache.lookup(obj)[1]
-    if error is not None:
-        return error
     try:
-        window(obj)
-        render_settings(obj)
-        transfer_function(obj)
+        frame.volume_item(obj)
     except VolRayError as e:
         return str(e)
     return None
@@ -174,12 +170,7 @@ def camera(obj: bpy.types.Object, volume: Volume, view: Matrix | np.ndarray, pro
            matrix_world: Matrix | None = None) -> Camera:
     """The core camera of a Blender view: box space -> object -> world -> eye -> clip, multiplied
     in double precision (mathutils works in single, which moves rays more than the core allows)."""
-    world = obj.matrix_world if matrix_world is None else matrix_world
-    return Camera.from_matrices(_f64(view) @ _f64(world) @ objects.box_to_local(obj, volume), _f64(projection))
-
-
-def _f64(matrix: Matrix | np.ndarray) -> np.ndarray:
-    return np.array(matrix, dtype=np.float64)
+    return frame.item_camera(frame.box_to_world(obj, volume, matrix_world), view, projection)
 
 
 def render(obj: bpy.types.Object, view: Matrix | np.ndarray, projection: Matrix | np.ndarray,
@@ -191,7 +182,5 @@ def render(obj: bpy.types.Object, view: Matrix | np.ndarray, projection: Matrix 
     Returns premultiplied RGBA float32 (H, W, 4), row 0 at the top. matrix_world: an instance's
     (default the object's own); depth: (H, W) window depth of opaque geometry, row 0 at the top.
     """
-    volume = volume_of(obj)
-    return worker.render(volume, window(obj), tf or transfer_function(obj),
-                         camera(obj, volume, view, projection, matrix_world), size,
-                         settings or render_settings(obj), depth)
+    item = frame.volume_item(obj, matrix_world)
+    return item.render(view, projection, size, depth, settings=settings, tf=tf)

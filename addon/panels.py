@@ -1,4 +1,6 @@
-"""Object properties > VolRay: the source, the transfer function ramp and the ray casting."""
+"""Object properties > VolRay: the source, the transfer function ramp and the ray casting.
+Each group of settings is drawn by one function, also used by the sidebar tab (sidebar.py) and
+the render panel (scene_settings.py)."""
 
 import bpy
 
@@ -21,6 +23,48 @@ class _VolumePanel:
         return layout
 
 
+def draw_source(layout: bpy.types.UILayout, obj: bpy.types.Object) -> None:
+    layout.prop(obj.volray, "source")
+    problem = api.problem(obj)
+    if problem is not None:
+        col = layout.column(align=True)
+        col.alert = True
+        col.label(text=problem, icon="ERROR")
+
+
+def draw_ramp(layout: bpy.types.UILayout, obj: bpy.types.Object) -> None:
+    node = objects.ramp_node(obj)
+    if node is None:
+        layout.label(text="The Color Ramp node is gone: pick a preset to make one", icon="ERROR")
+    else:
+        # the ramp template lays itself out: no property split
+        layout.template_color_ramp(node, "color_ramp", expand=True)
+
+
+def draw_window(layout: bpy.types.UILayout, obj: bpy.types.Object) -> None:
+    row = layout.row(align=True)
+    row.prop(obj.volray, "window")
+    row.operator("volray.default_window", text="", icon="FILE_REFRESH")
+    layout.prop(obj.volray, "opacity_unit")
+
+
+def draw_main_settings(layout: bpy.types.UILayout, s: bpy.types.PropertyGroup) -> None:
+    layout.prop(s, "classification")
+    layout.prop(s, "compositing")
+    col = layout.column(align=True)
+    col.prop(s, "rays")
+    row = col.row(align=True)
+    samples = row.row(align=True)
+    samples.active = not s.samples_auto  # the estimate replaces it
+    samples.prop(s, "samples")
+    row.prop(s, "samples_auto", toggle=True)
+
+
+def draw_scene_settings(layout: bpy.types.UILayout, scene: bpy.types.Scene) -> None:
+    layout.prop(scene.volray, "composite")
+    layout.prop(scene.volray, "skip_invalid")
+
+
 class VolumePanel(_VolumePanel, bpy.types.Panel):
     bl_idname = "VOLRAY_PT_volume"
     bl_label = "VolRay Volume"
@@ -28,12 +72,7 @@ class VolumePanel(_VolumePanel, bpy.types.Panel):
     def draw(self, context: bpy.types.Context) -> None:
         layout = self.split_layout()
         obj = context.object
-        layout.prop(obj.volray, "source")
-        problem = api.problem(obj)
-        if problem is not None:
-            col = layout.column(align=True)
-            col.alert = True
-            col.label(text=problem, icon="ERROR")
+        draw_source(layout, obj)
         volume = cache.lookup(obj)[0]
         if volume is not None:
             w, h, d = volume.dims
@@ -52,18 +91,8 @@ class TransferPanel(_VolumePanel, bpy.types.Panel):
         self.layout.menu(PresetsMenu.bl_idname, text="", icon="PRESET")
 
     def draw(self, context: bpy.types.Context) -> None:
-        obj = context.object
-        node = objects.ramp_node(obj)
-        if node is None:
-            self.layout.label(text="The Color Ramp node is gone: pick a preset to make one", icon="ERROR")
-        else:
-            # the ramp template lays itself out: no property split
-            self.layout.template_color_ramp(node, "color_ramp", expand=True)
-        layout = self.split_layout()
-        row = layout.row(align=True)
-        row.prop(obj.volray, "window")
-        row.operator("volray.default_window", text="", icon="FILE_REFRESH")
-        layout.prop(obj.volray, "opacity_unit")
+        draw_ramp(self.layout, context.object)
+        draw_window(self.split_layout(), context.object)
 
 
 class RayCastingPanel(_VolumePanel, bpy.types.Panel):
@@ -74,15 +103,7 @@ class RayCastingPanel(_VolumePanel, bpy.types.Panel):
     def draw(self, context: bpy.types.Context) -> None:
         layout = self.split_layout()
         s = context.object.volray
-        layout.prop(s, "classification")
-        layout.prop(s, "compositing")
-        col = layout.column(align=True)
-        col.prop(s, "rays")
-        row = col.row(align=True)
-        samples = row.row(align=True)
-        samples.active = not s.samples_auto  # the estimate replaces it
-        samples.prop(s, "samples")
-        row.prop(s, "samples_auto", toggle=True)
+        draw_main_settings(layout, s)
         col = layout.column(heading="Rays")
         col.prop(s, "jitter")
         col.prop(s, "coherence")
