@@ -7,7 +7,6 @@ are remembered the same way: a missing file is retried only once it appears or c
 
 from __future__ import annotations
 
-import inspect
 import os
 import threading
 from collections.abc import Iterable
@@ -16,12 +15,11 @@ from dataclasses import dataclass
 import bpy
 
 from ..core import VolRayError, Volume, VolumeFormatError, open_volume
-from ..core.io.raw import read_raw
+from ..core.io.raw import DEFAULT_BYTE_ORDER, DEFAULT_DTYPE
 
 BUILTIN_PREFIX = "builtin:"
-# what a raw file is read as when dtype or byte order are not given
-RAW_DEFAULTS = {k: p.default for k, p in inspect.signature(read_raw).parameters.items()
-                if p.default is not inspect.Parameter.empty}
+# what a raw file is read as when dtype or byte order are not given (the properties' defaults)
+RAW_DEFAULTS = {"dtype": DEFAULT_DTYPE, "byte_order": DEFAULT_BYTE_ORDER}
 
 
 @dataclass(frozen=True)

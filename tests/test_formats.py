@@ -13,9 +13,9 @@ import pytest
 
 from core.errors import VolumeFormatError
 from core.io import dds, open_volume
-from core.io.metaimage import write_metaimage
-from core.io.pvm import read_pvm, write_pvm
+from core.io.pvm import read_pvm
 from core.io.vdb import find_openvdb
+from tests.writers import benchmark_decode, dds_encode, interleave, write_metaimage, write_pvm
 
 SHARED = Path(__file__).resolve().parents[1].parent / "shared" / "volumes"
 needs_shared = pytest.mark.skipif(not SHARED.is_dir(),
@@ -154,7 +154,7 @@ def test_dds_decoder_matches_the_reference(seed):
         payload = np.tile(rng.integers(0, 256, 7, dtype=np.uint8), n // 7 + 1)[:n]
     skip, strip = int(rng.integers(1, 5)), int(rng.integers(1, 80))
     run_length = [None, 1, 7, 127][seed % 4]
-    blob = dds.encode(payload, skip=skip, strip=strip, run_length=run_length,
+    blob = dds_encode(payload, skip=skip, strip=strip, run_length=run_length,
                       v3e=bool(seed % 3 == 0))
     ref_skip, ref_strip, ref = reference_dds(blob[8:])
     assert (ref_skip, ref_strip) == (skip, strip)
@@ -170,7 +170,7 @@ def test_dds_chunk_and_batch_boundaries(monkeypatch):
     tiny so every boundary case is crossed, and compare with the reference."""
     payload = (np.cumsum(RNG.integers(-9, 10, 3000)) % 256).astype(np.uint8)
     payload[1000:1800] = 0  # width-0 runs, for the scattering path
-    blob = dds.encode(payload, skip=2, strip=37, run_length=None)
+    blob = dds_encode(payload, skip=2, strip=37, run_length=None)
     ref = reference_dds(blob[8:])[2]
     for chunk, batch in ((1, 1), (2, 3), (3, 50), (1000, 7)):
         monkeypatch.setattr(dds, "_WALK_CHUNK", chunk)
@@ -201,14 +201,14 @@ def test_dds_prediction_is_not_a_2d_prefix_sum():
 
 def test_dds_v3e_deinterleaves_in_chunks():
     data = np.arange(3 * 10, dtype=np.uint8)
-    chunked = dds.interleave(data, 3, block=4)  # chunks of 12 bytes
+    chunked = interleave(data, 3, block=4)  # chunks of 12 bytes
     assert np.array_equal(dds.deinterleave(chunked, 3, block=4), data)
     assert not np.array_equal(dds.deinterleave(chunked, 3), data)
 
 
 @pytest.mark.skipif(os.environ.get("VOLRAY_SKIP_TIMING") == "1", reason="VOLRAY_SKIP_TIMING=1")
 def test_dds_decodes_16_mib_well_under_a_second():
-    seconds = dds.benchmark_decode(1 << 24, repeat=2)
+    seconds = benchmark_decode(1 << 24, repeat=2)
     assert seconds < 1.0, f"decoding a 2^24-byte payload took {seconds:.2f} s"
 
 
@@ -367,7 +367,8 @@ def test_nrrd_handwritten_skips_and_key_values(tmp_path):
     (tmp_path / "e.nhdr").write_text(
         "NRRD0004\ntype: ushort\ndimension: 3\nsizes: 4 3 2\nendian: big\nencoding: raw\n"
         "byte skip: -1\ndata file: d.bin\n")
-    assert np.array_equal(open_volume(tmp_path / "e.nhdr").data, data)
+    _expect_error(tmp_path / "e.nhdr", "counts from the end of the file")  # only on request
+    assert np.array_equal(open_volume(tmp_path / "e.nhdr", allow_external_data=True).data, data)
 
 
 def test_nrrd_gzip_attached_byte_swaps_in_place(tmp_path):
@@ -406,7 +407,8 @@ def test_metaimage_header_size(tmp_path):
     assert np.array_equal(open_volume(tmp_path / "h.mhd").data, data)
     text = (tmp_path / "h.mhd").read_text().replace("HeaderSize = 100", "HeaderSize = -1")
     (tmp_path / "h.mhd").write_text(text)
-    assert np.array_equal(open_volume(tmp_path / "h.mhd").data, data)
+    _expect_error(tmp_path / "h.mhd", "HeaderSize -1 counts from the end")  # only on request
+    assert np.array_equal(open_volume(tmp_path / "h.mhd", allow_external_data=True).data, data)
 
 
 # ---------------------------------------------------------------------------- image stacks

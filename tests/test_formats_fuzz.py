@@ -14,10 +14,11 @@ from hypothesis import strategies as st
 
 from core.errors import VolumeFormatError
 from core.io import open_volume
-from core.io.metaimage import read_metaimage, write_metaimage
+from core.io.metaimage import read_metaimage
 from core.io.nrrd import read_nrrd
-from core.io.pvm import read_pvm, write_pvm
+from core.io.pvm import read_pvm
 from core.volume import Volume
+from tests.writers import write_metaimage, write_pvm
 
 FUZZ = settings(max_examples=150, deadline=None, database=None,  # no .hypothesis/ in the repo
                 suppress_health_check=[HealthCheck.function_scoped_fixture,

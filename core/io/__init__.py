@@ -1,86 +1,47 @@
-"""One entry point that opens every volume a user can bring: ``open_volume(path, **hints)``.
+"""One entry point that opens every volume a user can bring: ``open_volume(path, **hints)``,
+and one that reads only what its header says: ``read_header(path, **hints)``.
 
-Formats (one small module each): PVM (pvm, with the DDS decoder in dds), NRRD (nrrd),
-MetaImage (metaimage), raw with hints, sidecars or a telling file name (sidecar), TIFF and
-PNG stacks (stack), DICOM series (dicom) and OpenVDB (vdb). docs/FORMATS.md lists them.
+The formats are rows of the table in registry.py (one small module each): PVM (pvm, with the
+DDS decoder in dds), NRRD (nrrd), MetaImage (metaimage), raw with hints, sidecars or a
+telling file name (raw, sidecar), TIFF and PNG stacks (stack), DICOM series (dicom), OpenVDB
+(vdb). Raw, NRRD, MetaImage and .dat voxels share one reading path (voxels). Every claim a
+header makes is checked against the memory budget (core.limits) before anything is
+allocated. docs/FORMATS.md lists the formats and the rules.
 """
 
 from __future__ import annotations
 
 import os
-from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 from ..errors import VolumeFormatError
 from ..volume import Volume
+from ._common import one_line, regular_file
+from .header import VolumeHeader
 from .raw import read_raw
+from .registry import BY_NAME, HEAD_BYTES, RAW, READERS, SUFFIXES, Reader, by_magic, by_suffix
 
-__all__ = ["SUFFIXES", "open_volume", "read_raw", "sniff_format"]
+__all__ = ["SUFFIXES", "VolumeHeader", "open_volume", "read_header", "read_raw", "sniff_format"]
 
-_HEADERED = {
-    ".pvm": "pvm", ".nrrd": "nrrd", ".nhdr": "nrrd", ".mhd": "metaimage", ".mha": "metaimage",
-    ".tif": "tiff", ".tiff": "tiff", ".png": "stack", ".dcm": "dicom", ".ima": "dicom",
-    ".vdb": "vdb",
-}
 _RAW_HINTS = ("dims", "dtype", "byte_order", "offset")
-RAW_SUFFIXES = (".raw", ".dat", ".bin", ".img", ".vol")
-SUFFIXES = tuple(_HEADERED) + RAW_SUFFIXES  # what a file browser should offer
-
-
-def _reader(fmt: str) -> Callable[..., Volume]:
-    # Imported on use: each reader pulls in only the libraries its format needs.
-    if fmt == "pvm":
-        from .pvm import read_pvm
-        return read_pvm
-    if fmt == "nrrd":
-        from .nrrd import read_nrrd
-        return read_nrrd
-    if fmt == "metaimage":
-        from .metaimage import read_metaimage
-        return read_metaimage
-    if fmt == "tiff":
-        from .stack import read_tiff
-        return read_tiff
-    if fmt == "stack":
-        from .stack import read_stack
-        return read_stack
-    if fmt == "dicom":
-        from .dicom import read_dicom
-        return read_dicom
-    if fmt == "vdb":
-        from .vdb import read_vdb
-        return read_vdb
-    from .sidecar import read_raw_auto
-    return read_raw_auto
 
 
 def sniff_format(path: Path) -> str | None:
-    """The format of a file from its first bytes, or None when they do not tell."""
+    """The format of a file from its first bytes, or None when they do not tell (or it is
+    not a regular file: reading a FIFO would block)."""
     try:
+        regular_file(Path(path))
         with open(path, "rb") as fh:
-            head = fh.read(132)
-    except OSError:
+            head = fh.read(HEAD_BYTES)
+    except (OSError, VolumeFormatError):
         return None
-    if head.startswith((b"DDS v3d\n", b"DDS v3e\n", b"PVM\n", b"PVM2\n", b"PVM3\n")):
-        return "pvm"
-    if head.startswith(b"NRRD000"):
-        return "nrrd"
-    if head[128:132] == b"DICM":
-        return "dicom"
-    if head.startswith((b"II*\0", b"MM\0*", b"II+\0", b"MM\0+")):
-        return "tiff"
-    if head.startswith(b"\x89PNG\r\n\x1a\n"):
-        return "stack"
-    if head.startswith((b"ObjectType", b"NDims")):
-        return "metaimage"
-    if head.startswith(b" BDV\0\0\0\0"):  # OpenVDB: the int64 0x56444220, little-endian
-        return "vdb"
-    return None
+    reader = by_magic(head)
+    return reader.name if reader else None
 
 
-def _folder_format(path: Path) -> str:
-    """'dicom' or 'stack' for a folder, from what is in it."""
+def _folder_reader(path: Path) -> Reader:
+    """The DICOM or stack reader for a folder, from what is in it."""
     from .stack import SLICE_SUFFIXES
 
     try:
@@ -90,43 +51,38 @@ def _folder_format(path: Path) -> str:
     if not files:
         raise VolumeFormatError(path, "empty folder: no TIFF, PNG or DICOM slices in it")
     if any(p.suffix.lower() in SLICE_SUFFIXES for p in files):
-        return "stack"
+        return BY_NAME["stack"]
     if any(p.suffix.lower() in (".dcm", ".ima") or sniff_format(p) == "dicom"
            for p in files[:64]):
-        return "dicom"
+        return BY_NAME["dicom"]
     raise VolumeFormatError(path, "no TIFF, PNG or DICOM slices in this folder")
 
 
-def _dispatch(path: Path, hints: dict[str, Any]) -> Volume:
-    text = os.fspath(path)
-    given = {k: v for k, v in hints.items() if v is not None}
-    if not path.exists() and any(c in text for c in "*?["):  # a glob pattern of slices
-        from .stack import list_slices, read_stack
+def _choose(path: Path, given: dict[str, Any]) -> tuple[Reader, dict[str, Any]]:
+    """The reader for ``path`` and the keyword arguments it takes."""
+    if not path.exists() and any(c in os.fspath(path) for c in "*?["):  # a glob of slices
+        from .stack import list_slices
 
         files = list_slices(path)
         if not files:
             raise VolumeFormatError(path, "no TIFF or PNG slices match this pattern")
-        return read_stack(path, files=files, **_view_hints(given))
+        return BY_NAME["stack"], {**_view_hints(given), "files": files}
     if not path.exists():
         raise VolumeFormatError(path, "no such file or folder")
     if path.is_dir():
-        fmt = _folder_format(path)
-    else:
+        return _folder_reader(path), _view_hints(given)
+    regular_file(path)  # a FIFO or a device would block the readers
+    reader = by_suffix(path)
+    if reader is None:
+        sniffed = sniff_format(path)
+        reader = BY_NAME[sniffed] if sniffed else (RAW if "dims" in given else None)
+    if reader is None:
         suffix = path.suffix.lower()
-        fmt = _HEADERED.get(suffix) or ("raw" if suffix in RAW_SUFFIXES else None)
-        if fmt is None:
-            fmt = sniff_format(path) or ("raw" if "dims" in given else None)
-        if fmt is None:
-            raise VolumeFormatError(
-                path, f"unknown volume format{f' {suffix!r}' if suffix else ''}: expected "
-                "PVM, NRRD, MetaImage, TIFF, PNG, DICOM, OpenVDB or raw (.raw/.dat with "
-                "--dims W H D --dtype T)")
-    if fmt == "raw":
-        return _reader("raw")(path, **given)
-    vol = _reader(fmt)(path, **_view_hints(given))
-    from .sidecar import check_hint_dims
-
-    return check_hint_dims(path, vol, given)
+        titles = ", ".join(r.title for r in READERS if r is not RAW)
+        raise VolumeFormatError(
+            path, f"unknown volume format{f' {suffix!r}' if suffix else ''}: expected "
+            f"{titles} or raw (.raw/.dat with --dims W H D --dtype T)")
+    return reader, (given if reader is RAW else _view_hints(given))
 
 
 def _view_hints(hints: dict[str, Any]) -> dict[str, Any]:
@@ -135,22 +91,19 @@ def _view_hints(hints: dict[str, Any]) -> dict[str, Any]:
     return {k: v for k, v in hints.items() if k not in _RAW_HINTS}
 
 
-def open_volume(path: str | os.PathLike, **hints: Any) -> Volume:
-    """Open ``path`` (a file, a folder of slices, a glob pattern, or ``builtin:NAME``).
+def _check_hint_dims(path: Path, dims: tuple[int, int, int], hints: dict[str, Any]) -> None:
+    """A file that states its dims must agree with a ``dims`` hint, if one was given."""
+    given = hints.get("dims")
+    if given is not None and tuple(int(v) for v in given) != tuple(dims):
+        raise VolumeFormatError(path, f"the file holds {'x'.join(map(str, dims))} voxels "
+                                f"but dims {'x'.join(map(str, given))} were given")
 
-    hints: ``dims`` (W, H, D), ``dtype``, ``byte_order`` ('little'/'big'), ``offset`` for raw
-    data; ``spacing`` (sx, sy, sz) and ``window`` (lo, hi) override what a file states.
-    Unset hints may be None. Anything wrong with the input raises one VolumeFormatError
-    naming the file; no partial volume is returned.
-    """
-    text = os.fspath(path)
-    if text.startswith("builtin:"):
-        from ..builtin import builtin_volume
 
-        return builtin_volume(text[len("builtin:"):], dims=hints.get("dims"))
-    path = Path(text)
+def _guarded(path: Path, work: Any) -> Any:
+    """``work()``, with anything but a VolumeFormatError turned into one (chained, so a
+    reader's missed case stays visible), and each message on one line."""
     try:
-        return _dispatch(path, hints)
+        return work()
     except VolumeFormatError:
         raise
     except MemoryError:
@@ -158,4 +111,61 @@ def open_volume(path: str | os.PathLike, **hints: Any) -> Volume:
     except Exception as exc:
         # A reader should have turned this into a VolumeFormatError; keep the promise that
         # nothing else escapes, and chain the cause so the bug stays visible.
-        raise VolumeFormatError(path, f"cannot read ({type(exc).__name__}: {exc})") from exc
+        raise VolumeFormatError(path, f"cannot read ({type(exc).__name__}: "
+                                f"{one_line(exc)})") from exc
+
+
+def open_volume(path: str | os.PathLike, **hints: Any) -> Volume:
+    """Open ``path`` (a file, a folder of slices, a glob pattern, or ``builtin:NAME``).
+
+    hints: ``dims`` (W, H, D), ``dtype``, ``byte_order`` ('little'/'big'), ``offset`` for raw
+    data; ``spacing`` (sx, sy, sz) and ``window`` (lo, hi) override what a file states;
+    ``allow_external_data=True`` lets a header name a data file outside its own folder (or
+    count an offset from the end of the file). Unset hints may be None. Anything wrong with
+    the input raises one VolumeFormatError naming the file; no partial volume is returned.
+    """
+    text = os.fspath(path)
+    if text.startswith("builtin:"):
+        from ..builtin import builtin_volume
+
+        return builtin_volume(text[len("builtin:"):], dims=hints.get("dims"))
+    path = Path(text)
+    given = {k: v for k, v in hints.items() if v is not None}
+
+    def work() -> Volume:
+        reader, kwargs = _choose(path, given)
+        vol = reader.function(path, reader.read)(path, **kwargs)
+        if reader is not RAW:
+            _check_hint_dims(path, vol.dims, given)
+        return vol
+
+    return _guarded(path, work)
+
+
+def read_header(path: str | os.PathLike, **hints: Any) -> VolumeHeader:
+    """What ``open_volume(path, **hints)`` would read, from the header alone: dims, the voxel
+    type, spacing, format and the bytes of voxels claimed; no voxels are read (a format
+    without a header reader is opened and described)."""
+    path = Path(os.fspath(path))
+    given = {k: v for k, v in hints.items() if v is not None}
+
+    def work() -> VolumeHeader:
+        if os.fspath(path).startswith("builtin:"):
+            return header_of(open_volume(path, **given))
+        reader, kwargs = _choose(path, given)
+        if reader.header is None:
+            return header_of(reader.function(path, reader.read)(path, **kwargs))
+        header = reader.function(path, reader.header)(path, **kwargs)
+        if reader is not RAW:
+            _check_hint_dims(path, header.dims, given)
+        return header
+
+    return _guarded(path, work)
+
+
+def header_of(volume: Volume) -> VolumeHeader:
+    """The header an opened volume would have had."""
+    meta = dict(volume.metadata)
+    return VolumeHeader(Path(meta.pop("path", volume.name)), str(meta.pop("format", "volume")),
+                        volume.dims, volume.data.dtype, volume.spacing, int(volume.data.nbytes),
+                        meta)

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import os
 import re
+import stat
 from pathlib import Path
 from typing import Any
 
@@ -13,7 +14,6 @@ from ..errors import VolumeFormatError
 from ..volume import Volume
 
 MAX_AXIS = 1 << 16  # larger axes are "absurd": almost surely a corrupt or misread header
-MAX_BYTES = 1 << 36  # 64 GiB
 
 # Spellings of voxel types across raw file names, NRRD, MetaImage and .dat headers.
 DTYPE_NAMES: dict[str, str] = {
@@ -66,53 +66,35 @@ def check_spacing(path: object, spacing: Any) -> tuple[float, float, float]:
     return sx, sy, sz
 
 
-def to_supported(path: object, data: np.ndarray) -> tuple[np.ndarray, dict[str, Any]]:
-    """Native-endian uint8/uint16/float32 with at most one copy (none when already so).
-
-    Signed 8/16-bit data is shifted into the unsigned range as the raw reader does (the
-    metadata says by how much); wider integers and float64 become float32.
-    """
-    dt = data.dtype
-    kind, size = dt.kind, dt.itemsize
+def supported_dtype(path: object, dtype: np.dtype) -> np.dtype:
+    """The native uint8/uint16/float32 type voxels of ``dtype`` are held as: signed 8/16-bit
+    shifted into the unsigned range, wider integers and float64 as float32."""
+    kind, size = dtype.kind, dtype.itemsize
     if (kind, size) in (("u", 1), ("u", 2), ("f", 4)):
-        return (data if dt.isnative else data.astype(dt.newbyteorder("="))), {}
+        return dtype.newbyteorder("=")
     if kind == "i" and size in (1, 2):
+        return np.dtype(f"u{size}")
+    if kind in "iuf" and size <= 8:
+        return np.dtype(np.float32)
+    raise VolumeFormatError(path, f"unsupported voxel type {dtype}")
+
+
+def to_supported(path: object, data: np.ndarray) -> tuple[np.ndarray, dict[str, Any]]:
+    """Native-endian uint8/uint16/float32 (:func:`supported_dtype`) with at most one copy
+    (none when already so); the metadata says by how much signed data was shifted."""
+    dt = data.dtype
+    target = supported_dtype(path, dt)
+    if dt.kind == target.kind and dt.itemsize == target.itemsize:
+        return (data if dt.isnative else data.astype(target)), {}
+    if dt.kind == "i" and target.kind == "u":
         # x + 2^(bits-1) in two's complement is x with its top bit flipped: one pass, and
         # NumPy byte-swaps on the way when the input is not native.
+        size = dt.itemsize
         unsigned = data.view(np.dtype(f"{dt.byteorder}u{size}"))
-        out = np.empty(data.shape, dtype=np.uint8 if size == 1 else np.uint16)
+        out = np.empty(data.shape, dtype=target)
         np.bitwise_xor(unsigned, 1 << (8 * size - 1), out=out)
         return out, {"value_offset": 1 << (8 * size - 1)}
-    if kind in "iuf" and size <= 8:
-        return data.astype(np.float32), {}
-    raise VolumeFormatError(path, f"unsupported voxel type {dt}")
-
-
-def map_exact(path: Path, dtype: np.dtype, shape: tuple[int, ...], offset: int = 0,
-              exact: bool = True) -> np.ndarray:
-    """Memory-map ``shape`` voxels at ``offset``; the file must hold exactly that many bytes
-    after ``offset`` (or at least that many when not ``exact``)."""
-    need = int(np.prod(shape)) * dtype.itemsize
-    if need > MAX_BYTES:
-        raise VolumeFormatError(path, f"absurd size: {need} bytes of voxels")
-    try:
-        size = path.stat().st_size
-    except OSError as exc:
-        raise VolumeFormatError(path, f"cannot read: {exc.strerror or exc}") from None
-    have = size - offset
-    if have < need:
-        raise VolumeFormatError(
-            path, f"truncated: {describe(shape, dtype)} needs {need} bytes, "
-            f"the file has {max(have, 0)}" + (f" after its {offset}-byte header" if offset else ""))
-    if exact and have > need:
-        raise VolumeFormatError(
-            path, f"size mismatch: {describe(shape, dtype)} needs {need} bytes, the file has "
-            f"{have}" + (f" after its {offset}-byte header" if offset else "") +
-            "; check dims and type")
-    try:
-        return np.memmap(path, dtype=dtype, mode="r", offset=offset, shape=shape)
-    except (OSError, ValueError) as exc:
-        raise VolumeFormatError(path, f"cannot map the voxels: {exc}") from None
+    return data.astype(target), {}
 
 
 def describe(shape: tuple[int, ...], dtype: np.dtype) -> str:
@@ -141,6 +123,7 @@ def natural_key(text: str) -> tuple:
 
 def read_text_header(path: Path, limit: int = 1 << 16) -> str:
     """The first ``limit`` bytes of a text header file, or a VolumeFormatError."""
+    regular_file(path)
     try:
         with open(path, "rb") as fh:
             raw = fh.read(limit)
@@ -149,7 +132,30 @@ def read_text_header(path: Path, limit: int = 1 << 16) -> str:
     return raw.decode("latin-1")
 
 
-def resolve(header: Path, name: str) -> Path:
-    """A data file named in a header: relative to the header's folder unless absolute."""
-    p = Path(os.path.expanduser(name.strip()))
-    return p if p.is_absolute() else header.parent / p
+def one_line(error: object, limit: int = 300) -> str:
+    """An error message as one line (libraries' messages run over several), control
+    characters shown escaped, at most ``limit`` characters."""
+    text = " ".join(str(error).split())
+    return printable(text if len(text) <= limit else text[:limit - 3] + "...")
+
+
+def printable(text: str) -> str:
+    """``text`` with control characters escaped, safe to print to a terminal (a header's
+    strings could otherwise change a window title or clear the screen)."""
+    return "".join(c if c.isprintable() or c == " " else repr(c)[1:-1] for c in str(text))
+
+
+def regular_file(path: Path) -> os.stat_result:
+    """The stat of ``path``, which must be a regular file (a FIFO or a device would block or
+    never end), or a VolumeFormatError."""
+    try:
+        info = path.stat()
+    except FileNotFoundError:
+        raise VolumeFormatError(path, "no such file") from None
+    except OSError as exc:
+        raise VolumeFormatError(path, f"cannot read: {exc.strerror or exc}") from None
+    if not stat.S_ISREG(info.st_mode):
+        kind = ("a folder" if stat.S_ISDIR(info.st_mode) else
+                "a FIFO" if stat.S_ISFIFO(info.st_mode) else "a device or socket")
+        raise VolumeFormatError(path, f"not a regular file ({kind})")
+    return info

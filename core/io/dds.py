@@ -15,23 +15,21 @@ The stream (../shared/docs/PVM.md, section 2) is a sequence of runs, each a 10-b
 3. Undo the prediction with two cumulative sums (uint8 arithmetic wraps mod 256 for free).
 4. De-interleave the bytes (PVM.md, section 3).
 
-:func:`encode` is a small, simple encoder (fixed or greedy runs) for tests and the benchmark.
+The encoder the tests use is in tests/writers.py.
 """
 
 from __future__ import annotations
 
-import os
-import time
 from itertools import repeat
 
 import numpy as np
 
 from ..errors import VolumeFormatError
+from ..limits import check_claim
 
 MAGIC_V3D = b"DDS v3d\n"
 MAGIC_V3E = b"DDS v3e\n"
 INTERLEAVE = 1 << 24  # v3e de-interleaves in chunks of skip * INTERLEAVE bytes
-MAX_OUTPUT = 1 << 34  # refuse to decode more than 16 GiB (a corrupt stream could claim that)
 
 _WIDTH = np.array([0, 2, 3, 4, 5, 6, 7, 8], dtype=np.int64)  # width code c -> bits per delta
 # The distance from one run header to the next, for each 10-bit header value; None for n == 0,
@@ -58,13 +56,18 @@ def _windows(stream: np.ndarray) -> np.ndarray:
     return win
 
 
-def _walk(win: np.ndarray, start: int = 18) -> np.ndarray:
-    """Bit positions of all run headers, from ``start`` to the end-of-stream header."""
+def _walk(win: np.ndarray, path: object = "<dds>", start: int = 18) -> np.ndarray:
+    """Bit positions of all run headers, from ``start`` to the end-of-stream header.
+
+    After every chunk of runs the bytes they claim (and the positions kept) are checked
+    against the memory budget, so a stream claiming gigabytes fails before decoding any.
+    """
     view = memoryview(win)  # indexing a memoryview yields Python ints: far cheaper than ndarray
     jump = _JUMP_LIST
     chunks = []
     p = start
     out: list[int] = []
+    claimed = kept = 0
     try:
         while True:
             # Python ints cost 36 bytes each in a list: hand them to NumPy every 2^20 runs
@@ -73,11 +76,21 @@ def _walk(win: np.ndarray, start: int = 18) -> np.ndarray:
             for _ in repeat(None, _WALK_CHUNK):
                 add(p)
                 p += jump[(view[p >> 3] >> (22 - (p & 7))) & 1023]
-            chunks.append(np.array(out, dtype=np.int64))
+            chunk = np.array(out, dtype=np.int64)
+            chunks.append(chunk)
+            claimed += int((_heads(win, chunk) >> 3).sum())
+            kept += chunk.nbytes
+            check_claim(path, claimed, "the DDS stream's payload")
+            check_claim(path, win.nbytes + kept, "decoding the DDS stream")
     except TypeError:  # the end-of-stream header (n == 0)
         out.pop()
         chunks.append(np.array(out, dtype=np.int64))
     return chunks[0] if len(chunks) == 1 else np.concatenate(chunks)
+
+
+def _heads(win: np.ndarray, runs: np.ndarray) -> np.ndarray:
+    """The 10-bit run headers at bit positions ``runs``."""
+    return ((win[runs >> 3] >> (22 - (runs & 7)).astype(np.uint32)) & 1023).astype(np.int64)
 
 
 def _deltas(win: np.ndarray, runs: np.ndarray, path: object, pad_to: int = 1,
@@ -88,13 +101,12 @@ def _deltas(win: np.ndarray, runs: np.ndarray, path: object, pad_to: int = 1,
     that are mostly width-0 runs (constant regions) decode only their coded runs and scatter
     them (``scatter``); others decode all runs in order, which needs no scatter.
     """
-    head = ((win[runs >> 3] >> (22 - (runs & 7)).astype(np.uint32)) & 1023).astype(np.int64)
+    head = _heads(win, runs)
     count = head >> 3
     width = _WIDTH[head & 7]
     cum = np.cumsum(count)
     total = int(cum[-1]) if cum.size else 0
-    if total > MAX_OUTPUT:
-        raise VolumeFormatError(path, f"corrupt DDS stream: it claims {total} bytes")
+    check_claim(path, total, "the DDS stream's payload")
     out = np.zeros(-(-total // pad_to) * pad_to, dtype=np.uint8)
     coded = width > 0
     if scatter is None:
@@ -190,15 +202,6 @@ def deinterleave(data: np.ndarray, skip: int, block: int = 0) -> np.ndarray:
     return out
 
 
-def interleave(data: np.ndarray, skip: int, block: int = 0) -> np.ndarray:
-    """The writer's side of :func:`deinterleave`."""
-    if skip == 1:
-        return data
-    chunk = skip * block if block else data.size
-    return np.concatenate([data[base + k:base + chunk:skip]
-                           for base in range(0, data.size, chunk) for k in range(skip)])
-
-
 def decode_stream(stream: bytes | np.ndarray, path: object = "<dds>",
                   scatter: bool | None = None) -> tuple[np.ndarray, int, int]:
     """Decode a DDS bit stream (without the 8-byte magic) to its still interleaved bytes.
@@ -209,10 +212,11 @@ def decode_stream(stream: bytes | np.ndarray, path: object = "<dds>",
     raw = stream if isinstance(stream, np.ndarray) else np.frombuffer(stream, dtype=np.uint8)
     if raw.size < 3:
         raise VolumeFormatError(path, "corrupt DDS stream: too short to hold its header")
+    check_claim(path, 5 * raw.size, "decoding the DDS stream")  # the stream and its windows
     win = _windows(raw)
     head = int(win[0]) >> 14
     skip, strip = (head >> 16) + 1, (head & 0xFFFF) + 1
-    runs = _walk(win)
+    runs = _walk(win, path)
     if not runs.size:
         raise VolumeFormatError(path, "corrupt DDS stream: it holds no data")
     deltas, total = _deltas(win, runs, path, strip * _COL_BLOCK, scatter)
@@ -226,102 +230,41 @@ def decode(blob: bytes | np.ndarray, path: object = "<dds>") -> np.ndarray:
     if head not in (MAGIC_V3D, MAGIC_V3E):
         raise VolumeFormatError(path, "not a DDS file (no 'DDS v3d' or 'DDS v3e' magic)")
     data, skip, _ = decode_stream(raw[8:], path)
+    if skip > 1:
+        check_claim(path, 2 * data.size, "the de-interleaved DDS payload")
     return deinterleave(data, skip, INTERLEAVE if head == MAGIC_V3E else 0)
 
 
-# --------------------------------------------------------------------------- the encoder
+def decode_head(blob: bytes, nbytes: int) -> bytes | None:
+    """The first ``nbytes`` payload bytes of a DDS file (magic included), decoded bit by bit
+    as PVM.md section 2 reads (cheap for a header's few hundred bytes); None when the stream
+    interleaves its bytes (skip > 1): its first payload bytes then lie all over the stream."""
+    stream = blob[8:8 + 3 * nbytes + 8]  # a byte costs at most 18 bits (header and delta)
+    size = len(stream)
+    pos = 0
 
-_BITLEN = np.array([int(v).bit_length() for v in range(256)], dtype=np.uint8)
+    def take(n: int) -> int:
+        nonlocal pos
+        value = 0
+        for _ in range(n):  # bits past the end read as 0: n == 0 ends the stream
+            byte = stream[pos >> 3] if pos >> 3 < size else 0
+            value = value << 1 | (byte >> (7 - (pos & 7))) & 1
+            pos += 1
+        return value
 
-
-def _pack(acc: np.ndarray, bit: np.ndarray, val: np.ndarray, width: np.ndarray) -> None:
-    """Add fields of at most 8 bits (MSB first) at the given bit positions into ``acc``."""
-    x = val.astype(np.uint32) << (16 - (bit & 7) - width).astype(np.uint32)
-    q = bit >> 3
-    np.add.at(acc, q, x >> 8)  # fields never overlap, so adding them is OR-ing them
-    np.add.at(acc, q + 1, x & 255)
-
-
-def encode(payload: bytes | np.ndarray, skip: int = 1, strip: int = 1,
-           run_length: int | None = 32, v3e: bool | None = None) -> bytes:
-    """A simple DDS writer: runs of ``run_length`` deltas, each coded at its widest delta's
-    width, or with ``run_length=None`` greedy runs that break wherever the width changes.
-
-    It compresses worse than The Volume Library's encoder but writes a valid stream that
-    :func:`decode` (and the reference decoder) read back exactly. v3e (chunked interleave)
-    is chosen for payloads over 2^24 bytes, as the reference writer does.
-    """
-    if not 1 <= skip <= 4 or not 1 <= strip <= 65536:
-        raise ValueError("skip must be 1..4 and strip 1..65536")
-    if run_length is not None and not 1 <= run_length <= 127:
-        raise ValueError("run_length must be 1..127")
-    data = np.frombuffer(payload, dtype=np.uint8) if not isinstance(payload, np.ndarray) \
-        else np.ascontiguousarray(payload).view(np.uint8).reshape(-1)
-    if v3e is None:
-        v3e = data.size > INTERLEAVE
-    stream = interleave(data, skip, INTERLEAVE if v3e else 0)
-    diff = np.diff(stream, prepend=np.uint8(0))  # D[i] = out[i] - out[i-1], mod 256
-    d = diff.copy()
-    if strip > 1:
-        d[strip + 1:] -= diff[1:-strip]  # d[i] = D[i] - D[i-strip] for i > strip
-    s = d.view(np.int8)
-    need = _BITLEN[np.where(s < 0, ~s, s).view(np.uint8)] + np.uint8(1)
-    need[need < 2] = 2
-    need[s == 0] = 0
-    total = d.size
-    if run_length is None:  # a new run wherever the width changes, and every 127 values
-        seg = np.concatenate([[0], np.flatnonzero(need[1:] != need[:-1]) + 1])
-        seg_len = np.diff(np.append(seg, total))
-        pieces = -(-seg_len // 127)
-        first = np.repeat(np.cumsum(pieces) - pieces, pieces)
-        starts = np.repeat(seg, pieces) + 127 * (np.arange(first.size) - first)
-    else:
-        starts = np.arange(0, total, run_length)
-    n = np.diff(np.append(starts, total))
-    b = np.maximum.reduceat(need, starts).astype(np.int64) if total else n
-    head_bit = 18 + np.concatenate([[0], np.cumsum(10 + n * b)[:-1]]).astype(np.int64)
-    end_bit = int(head_bit[-1] + 10 + n[-1] * b[-1]) if n.size else 18
-    acc = np.zeros((end_bit + 7) // 8 + 4, dtype=np.uint32)  # + the end header: zeros
-    _pack(acc, np.array([0, 2, 10]), np.array([skip - 1, (strip - 1) >> 8, (strip - 1) & 255]),
-          np.array([2, 8, 8]))
-    _pack(acc, head_bit, n, np.full(n.size, 7))
-    _pack(acc, head_bit + 7, np.where(b == 0, 0, b - 1), np.full(n.size, 3))
-    itype = np.int32 if end_bit < (1 << 31) else np.int64
-    bw = np.repeat(b.astype(np.uint8), n)
-    # value i of run r sits at head_bit[r] + 10 + (i - starts[r]) * b[r]; in a width-0 run
-    # every delta is 0, so its fields are 0 bits of value 0 and add nothing
-    vbit = np.repeat((head_bit + 10 - starts * b).astype(itype), n)
-    vbit += np.arange(total, dtype=itype) * bw
-    half = np.array([0, 1, 2, 4, 8, 16, 32, 64, 128], dtype=np.int16)
-    _pack(acc, vbit, s + half[bw], bw)
-    body = acc[:-2].astype(np.uint8)
-    return (MAGIC_V3E if v3e else MAGIC_V3D) + body.tobytes()
-
-
-def benchmark_decode(nbytes: int = 1 << 24, repeat: int = 3, run_length: int | None = 12,
-                     seed: int = 0) -> float:
-    """Seconds (best of ``repeat``) to decode a DDS stream of an ``nbytes`` payload.
-
-    The payload is a smooth 8-bit ramp plus noise (3 to 5-bit deltas), rows of 256 bytes,
-    coded in runs of 12 deltas: about what The Volume Library writes for noisy data (Bucky.pvm
-    averages 12 a run), so the decoder has many run headers to find (1.4 million here).
-    """
-    rng = np.random.default_rng(seed)
-    rows = -(-nbytes // 256)
-    ramp = (np.arange(rows, dtype=np.int32) * 3 // 256)[:, None] + np.arange(256) // 4
-    noise = rng.integers(-3, 4, size=(rows, 256), dtype=np.int32)
-    payload = ((ramp + noise + 64) % 256).astype(np.uint8).reshape(-1)[:nbytes]
-    blob = encode(payload, skip=1, strip=256, run_length=run_length)
-    best = float("inf")
-    for _ in range(repeat):
-        t0 = time.perf_counter()
-        out = decode(blob)
-        best = min(best, time.perf_counter() - t0)
-    if not np.array_equal(out, payload):
-        raise AssertionError("DDS round trip failed")
-    return best
-
-
-if __name__ == "__main__":  # python -m core.io.dds: print the decode time
-    size = int(os.environ.get("DDS_BENCH_BYTES", 1 << 24))
-    print(f"{size} bytes: {benchmark_decode(size):.3f} s")
+    skip, strip = take(2) + 1, take(16) + 1
+    if skip > 1:
+        return None
+    out = bytearray()
+    while len(out) < nbytes and (n := take(7)):
+        code = take(3)
+        width = code + 1 if code else 0
+        for _ in range(n):
+            delta = take(width) - (1 << width) // 2
+            i = len(out)
+            if strip == 1 or i <= strip:
+                value = (out[i - 1] if i else 0) + delta
+            else:
+                value = out[i - 1] + out[i - strip] - out[i - strip - 1] + delta
+            out.append(value % 256)
+    return bytes(out[:nbytes])

@@ -9,12 +9,15 @@ from typing import Any
 import numpy as np
 
 from ..errors import VolumeFormatError
+from ..limits import check_claim
 from ..volume import Volume
 from . import dds
-from ._common import check_dims, make_volume
+from ._common import check_dims, check_spacing, make_volume, one_line, regular_file
+from .header import VolumeHeader
 
 _HEADER_LIMIT = 1 << 16  # a PVM header is a few short lines (PVM v1 may add comment lines)
 _STRINGS = ("description", "courtesy", "parameter", "comment")
+_DDS_HEAD = 4096  # payload bytes decoded for a compressed file's header
 
 
 def _parse_header(path: Path, head: bytes) -> dict[str, Any]:
@@ -65,26 +68,77 @@ def _parse_header(path: Path, head: bytes) -> dict[str, Any]:
             "offset": pos, "comments": comments}
 
 
+def _head(path: Path) -> tuple[bytes, str | None]:
+    """The first bytes of the (decoded) payload, cheaply, and the compression; None for the
+    head when only decoding the whole stream can tell it (interleaved 16-bit DDS)."""
+    regular_file(path)
+    try:
+        with open(path, "rb") as fh:
+            head = fh.read(_HEADER_LIMIT)
+    except OSError as exc:
+        raise VolumeFormatError(path, f"cannot read: {exc.strerror or exc}") from None
+    if not head:
+        raise VolumeFormatError(path, "empty file")
+    if head[:8] in (dds.MAGIC_V3D, dds.MAGIC_V3E):
+        return dds.decode_head(head, _DDS_HEAD), head[:7].decode().lower()
+    return head, None
+
+
+def read_pvm_header(path: str | os.PathLike, **hints: Any) -> VolumeHeader:
+    """The header of a PVM file: dims, spacing, components; its voxels are not read (a
+    16-bit DDS stream interleaves its bytes, so its header needs the whole stream decoded)."""
+    path = Path(path)
+    head, compression = _head(path)
+    if head is None:
+        return _header(path, _decode(path), compression, hints)[0]
+    try:
+        return _header(path, np.frombuffer(head, np.uint8), compression, hints)[0]
+    except VolumeFormatError:
+        if compression is None or len(head) < _DDS_HEAD:
+            raise
+        return _header(path, _decode(path), compression, hints)[0]  # a very long header
+
+
+def _decode(path: Path) -> np.ndarray:
+    try:
+        return dds.decode(np.fromfile(path, dtype=np.uint8), path)  # a fresh array
+    except OSError as exc:
+        raise VolumeFormatError(path, f"cannot read: {exc.strerror or exc}") from None
+
+
+def _header(path: Path, source: np.ndarray, compression: str | None,
+            hints: dict[str, Any]) -> tuple[VolumeHeader, dict[str, Any]]:
+    info = _parse_header(path, source[:_HEADER_LIMIT].tobytes())
+    w, h, d = info["dims"]
+    comps = info["components"]
+    meta: dict[str, Any] = {"pvm_version": info["version"], "compression": compression,
+                            "components": comps}
+    if comps == 3:
+        meta["converted"] = "RGB to luminance"
+    if info["comments"]:
+        meta["header_comments"] = "\n".join(info["comments"])
+    spacing = check_spacing(path, hints["spacing"] if hints.get("spacing") is not None
+                            else info["spacing"])
+    dtype = np.dtype(">u2" if comps == 2 else np.uint8)
+    header = VolumeHeader(path, "pvm", (w, h, d), dtype, spacing, w * h * d * comps, meta)
+    return header, info
+
+
 def read_pvm(path: str | os.PathLike, **hints: Any) -> Volume:
     """Open a PVM file; uncompressed voxels are memory-mapped (16-bit ones byte-swapped once)."""
     path = Path(path)
-    try:
-        with open(path, "rb") as fh:
-            magic = fh.read(8)
-        if not magic:
-            raise VolumeFormatError(path, "empty file")
-        if magic in (dds.MAGIC_V3D, dds.MAGIC_V3E):
-            source = dds.decode(np.fromfile(path, dtype=np.uint8), path)  # a fresh array
-            compression = magic[:7].decode().lower()
-        else:
+    head, compression = _head(path)
+    if compression:
+        source = _decode(path)
+    else:
+        try:
             source = np.memmap(path, dtype=np.uint8, mode="r")
-            compression = None
-    except OSError as exc:
-        raise VolumeFormatError(path, f"cannot read: {exc.strerror or exc}") from None
-    info = _parse_header(path, source[:_HEADER_LIMIT].tobytes())
-    w, h, d = info["dims"]
-    comps, offset = info["components"], info["offset"]
-    need = w * h * d * comps
+        except (OSError, ValueError) as exc:
+            raise VolumeFormatError(path, f"cannot read: {one_line(exc)}") from None
+    header, info = _header(path, source, compression, hints)
+    w, h, d = header.dims
+    comps, offset, need = info["components"], info["offset"], header.claimed_bytes
+    check_claim(path, need * (2 if comps == 3 else 1), "the voxels")
     have = source.size - offset
     if have < need:
         what = "the DDS stream ends before the data is complete" if compression else "truncated"
@@ -105,56 +159,11 @@ def read_pvm(path: str | os.PathLike, **hints: Any) -> Volume:
         rgb = voxels.reshape(d, h, w, 3)
         data = (rgb @ np.array([0.299, 0.587, 0.114], dtype=np.float32)).round()
         data = data.astype(np.uint8)
-    meta: dict[str, Any] = {"pvm_version": info["version"], "compression": compression,
-                            "components": comps}
-    if comps == 3:
-        meta["converted"] = "RGB to luminance"
-    if info["comments"]:
-        meta["header_comments"] = "\n".join(info["comments"])
+    meta = dict(header.metadata)
     if info["version"] == 3:  # four NUL-terminated strings follow the data
         tail = source[offset + need:offset + need + _HEADER_LIMIT].tobytes().split(b"\0")
         for key, raw in zip(_STRINGS, tail, strict=False):  # missing strings stay empty
             meta[key] = raw.decode("utf-8", errors="replace")
         for key in _STRINGS:
             meta.setdefault(key, "")
-    return make_volume(path, data, info["spacing"], "pvm", hints, **meta)
-
-
-def write_pvm(path: str | os.PathLike, data: np.ndarray,
-              spacing: tuple[float, float, float] = (1.0, 1.0, 1.0), version: int = 3,
-              compress: bool | str = False, description: str = "", courtesy: str = "",
-              parameter: str = "", comment: str = "", run_length: int | None = 32) -> None:
-    """Write (nz, ny, nx) uint8 or uint16 voxels as PVM (``version`` 1, 2 or 3).
-
-    ``compress``: False, True (v3e above 2^24 bytes, else v3d, as the reference writer does),
-    "v3d" or "v3e". 16-bit voxels are stored big-endian. The compressor is
-    :func:`dds.encode`, simpler than the reference one.
-    """
-    data = np.asarray(data)
-    if data.ndim != 3 or data.dtype not in (np.uint8, np.uint16):
-        raise ValueError("write_pvm takes a 3D uint8 or uint16 array (nz, ny, nx)")
-    d, h, w = data.shape
-    comps = data.dtype.itemsize
-    if version == 1:
-        header = f"PVM\n{w} {h} {d}\n{comps}\n"
-    elif version in (2, 3):
-        sx, sy, sz = (repr(float(v)) for v in spacing)
-        header = f"PVM{version}\n{w} {h} {d}\n{sx} {sy} {sz}\n{comps}\n"
-    else:
-        raise ValueError("version must be 1, 2 or 3")
-    body = np.ascontiguousarray(data, dtype=">u2" if comps == 2 else np.uint8)
-    tail = b""
-    if version == 3:
-        tail = b"".join(s.encode("utf-8") + b"\0"
-                        for s in (description, courtesy, parameter, comment))
-    with open(path, "wb") as fh:
-        if not compress:
-            fh.write(header.encode("ascii"))
-            fh.write(memoryview(body).cast("B"))
-            fh.write(tail)
-            return
-        payload = np.concatenate([np.frombuffer(header.encode("ascii"), np.uint8),
-                                  body.reshape(-1).view(np.uint8),
-                                  np.frombuffer(tail, np.uint8)])
-        v3e = None if compress is True else compress == "v3e"
-        fh.write(dds.encode(payload, skip=comps, strip=w, run_length=run_length, v3e=v3e))
+    return make_volume(path, data, header.spacing, "pvm", hints, **meta)

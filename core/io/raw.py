@@ -1,61 +1,76 @@
-"""Raw voxel files: explicit dims, dtype, byte order and spacing, memory-mapped."""
+"""Raw voxel files: a headerless W x H x D grid (x fastest) of one type, memory-mapped.
+
+The one implementation of raw reading: ``read_raw`` for callers that know the layout, the
+sidecar module (hints, .dat headers, telling file names) and the add-on's defaults use it.
+"""
 
 from __future__ import annotations
 
 import os
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
 from ..errors import VolumeFormatError
 from ..volume import Volume
-from ._common import to_supported
+from ._common import DTYPE_NAMES, check_dims, check_spacing, regular_file, voxel_dtype
+from .header import VolumeHeader, volume_from_header
+from .voxels import VoxelLayout
 
-DTYPES = {"uint8": np.uint8, "uint16": np.uint16, "float32": np.float32,
-          "int8": np.int8, "int16": np.int16, "float64": np.float64}
+DTYPES = ("uint8", "uint16", "float32", "int8", "int16", "float64")  # the types a user picks
+DEFAULT_DTYPE = "uint8"  # what a raw file is read as when its type is not given
+DEFAULT_BYTE_ORDER = "little"
+BYTE_ORDERS = ("little", "big")
 
 
-def parse_dtype(path: str | os.PathLike, dtype: str, byte_order: str = "little") -> np.dtype:
-    if dtype not in DTYPES:
-        raise VolumeFormatError(path, f"unknown dtype {dtype!r}; expected one of {', '.join(DTYPES)}")
-    if byte_order not in ("little", "big"):
+def raw_dtype(path: object, dtype: str | np.dtype = DEFAULT_DTYPE,
+              byte_order: str = DEFAULT_BYTE_ORDER) -> np.dtype:
+    """The voxel type for a raw file: a name (``DTYPES`` or any spelling in DTYPE_NAMES) or a
+    NumPy dtype whose byte order wins."""
+    if isinstance(dtype, np.dtype):
+        return dtype
+    if byte_order not in BYTE_ORDERS:
         raise VolumeFormatError(path, f"byte order must be 'little' or 'big', got {byte_order!r}")
-    return np.dtype(DTYPES[dtype]).newbyteorder("<" if byte_order == "little" else ">")
+    if str(dtype).lower() not in DTYPE_NAMES:
+        raise VolumeFormatError(path, f"unknown dtype {dtype!r}; expected one of "
+                                f"{', '.join(DTYPES)} (or uint32, int32)")
+    return voxel_dtype(path, str(dtype), big_endian=byte_order == "big")
+
+
+def read_raw_header(path: str | os.PathLike, dims: Any, dtype: str | np.dtype = DEFAULT_DTYPE,
+                    byte_order: str = DEFAULT_BYTE_ORDER,
+                    spacing: Any = (1.0, 1.0, 1.0), offset: int = 0, fmt: str = "raw",
+                    header: Path | None = None, **metadata: Any) -> VolumeHeader:
+    """The header of a raw file of ``dims`` voxels of ``dtype`` after ``offset`` bytes.
+
+    ``header``: the file that described the layout (a .dat), named by errors about it and
+    the path of the Volume; the raw file is then its data file.
+    """
+    path = Path(path)
+    named = header or path
+    dt = raw_dtype(named, dtype, byte_order)
+    offset = int(offset)
+    if offset < 0:
+        raise VolumeFormatError(named, f"offset must not be negative, got {offset}")
+    regular_file(path)
+    w, h, d = check_dims(named, dims)
+    layout = VoxelLayout(path, (w, h, d), dt, offset=offset)
+    meta = {**({"byte_offset": offset} if offset else {}),
+            **({"data_file": str(path)} if header else {}), **metadata}
+    return VolumeHeader(named, fmt, (w, h, d), dt, check_spacing(named, spacing),
+                        layout.nbytes, meta, layout)
 
 
 def read_raw(
     path: str | os.PathLike,
     dims: tuple[int, int, int],
-    dtype: str = "uint8",
-    byte_order: str = "little",
+    dtype: str = DEFAULT_DTYPE,
+    byte_order: str = DEFAULT_BYTE_ORDER,
     spacing: tuple[float, float, float] = (1.0, 1.0, 1.0),
     offset: int = 0,
     window: tuple[float, float] | None = None,
 ) -> Volume:
     """Open a headerless file of W*H*D voxels, x fastest. Memory-mapped: no copy for native data."""
-    path = Path(path)
-    if not path.is_file():
-        raise VolumeFormatError(path, "no such file")
-    try:
-        w, h, d = (int(v) for v in dims)
-    except (TypeError, ValueError):
-        raise VolumeFormatError(path, f"dims must be three integers W H D, got {dims!r}") from None
-    if min(w, h, d) < 1 or max(w, h, d) > 65536:
-        raise VolumeFormatError(path, f"absurd dims {w} x {h} x {d}")
-    dt = parse_dtype(path, dtype, byte_order)
-    need = w * h * d * dt.itemsize
-    have = path.stat().st_size - offset
-    if have < need:
-        raise VolumeFormatError(
-            path, f"truncated: {w}x{h}x{d} {dtype} needs {need} bytes, the file has {max(have, 0)}"
-        )
-    if have > need:
-        raise VolumeFormatError(
-            path, f"size mismatch: {w}x{h}x{d} {dtype} needs {need} bytes, the file has {have}; "
-            "check dims and dtype"
-        )
-    data = np.memmap(path, dtype=dt, mode="r", offset=offset, shape=(d, h, w))
-    data, extra = to_supported(path, data)
-    return Volume(data, spacing=spacing, window=window, name=path.name,
-                  metadata={"path": str(path), "format": "raw", **extra},
-                  value_offset=float(extra.get("value_offset", 0)))
+    header = read_raw_header(path, dims, dtype, byte_order, spacing, offset)
+    return volume_from_header(header, {"window": window})

@@ -21,13 +21,16 @@ import numpy as np
 
 from ..errors import VolumeFormatError
 from ..volume import Volume
-from . import _common
-from ._common import DTYPE_NAMES, check_dims, make_volume, map_exact, read_text_header
+from ._common import DTYPE_NAMES, check_spacing, read_text_header, voxel_dtype
+from .header import VolumeHeader, volume_from_header
+from .raw import DEFAULT_BYTE_ORDER, DEFAULT_DTYPE, read_raw_header
+from .voxels import check_offset, data_file
 
 _SCIVIS = re.compile(r"(\d+)x(\d+)x(\d+)_([a-z]+\d*)$", re.IGNORECASE)
 _DAT_KEYS = ("objectfilename", "rawfile", "resolution", "format")
 _DAT_TYPES = {"ushort_12": "uint16", "uint12": "uint16"}
 _SCAN_LIMIT = 64  # sidecars read when looking for one that names a raw file
+_LAYOUT_HINTS = ("dims", "dtype", "byte_order", "offset", "spacing")
 
 
 def parse_dat(path: Path, text: str | None = None) -> dict[str, str] | None:
@@ -47,9 +50,9 @@ def parse_dat(path: Path, text: str | None = None) -> dict[str, str] | None:
     return fields
 
 
-def read_dat(path: str | os.PathLike, fields: dict[str, str] | None = None,
-             **hints: Any) -> Volume:
-    """Open the raw file that an Inviwo/Voreen .dat header describes."""
+def read_dat_header(path: str | os.PathLike, fields: dict[str, str] | None = None,
+                    **hints: Any) -> VolumeHeader:
+    """The header of the raw file that an Inviwo/Voreen .dat header describes."""
     path = Path(path)
     fields = fields or parse_dat(path)
     if fields is None:
@@ -57,13 +60,14 @@ def read_dat(path: str | os.PathLike, fields: dict[str, str] | None = None,
     for key in ("resolution", "format"):
         if key not in fields and not (key == "resolution" and "dimensions" in fields):
             raise VolumeFormatError(path, f".dat header lacks '{key.capitalize()}'")
-    source = _common.resolve(path, fields.get("objectfilename") or fields["rawfile"])
     dims = _numbers(path, fields.get("resolution") or fields["dimensions"], int, "Resolution")
     spacing = [1.0, 1.0, 1.0]
     for key in ("slicethickness", "spacing"):
         if key in fields:
             spacing = _numbers(path, fields[key], float, key.capitalize())
             break
+    if hints.get("spacing") is None:
+        check_spacing(path, spacing)  # the header's fault, not its data file's
     model = fields.get("objectmodel", "I").upper()
     if model not in ("I", ""):
         raise VolumeFormatError(path, f"ObjectModel {model} is not a scalar volume")
@@ -71,13 +75,15 @@ def read_dat(path: str | os.PathLike, fields: dict[str, str] | None = None,
     order = fields.get("byteorder", "littleendian").lower().replace(" ", "")
     if order not in ("littleendian", "bigendian", "little", "big"):
         raise VolumeFormatError(path, f"bad ByteOrder {fields['byteorder']!r}")
-    dtype = _common.voxel_dtype(path, _DAT_TYPES.get(fmt, fmt), big_endian=order.startswith("big"))
+    dtype = voxel_dtype(path, _DAT_TYPES.get(fmt, fmt), big_endian=order.startswith("big"))
     try:
-        offset = int(fields.get("byteoffset", "0"))
+        offset = check_offset(path, int(fields.get("byteoffset", "0")), "ByteOffset")
     except ValueError:
         raise VolumeFormatError(path, "bad ByteOffset") from None
-    return open_raw(source, dims=dims, dtype=dtype, spacing=spacing, offset=offset,
-                    fmt="dat", hints=hints, header=str(path))
+    source = data_file(path, fields.get("objectfilename") or fields["rawfile"],
+                       bool(hints.get("allow_external_data")))
+    return raw_header(source, hints, dims=dims, dtype=dtype, spacing=spacing, offset=offset,
+                      fmt="dat", header=path)
 
 
 def _numbers(path: Path, text: str, kind: type, what: str) -> list:
@@ -90,37 +96,17 @@ def _numbers(path: Path, text: str, kind: type, what: str) -> list:
     return values
 
 
-def open_raw(path: str | os.PathLike, dims: Any, dtype: str | np.dtype = "uint8",
-             byte_order: str = "little", spacing: Any = (1.0, 1.0, 1.0), offset: int = 0,
-             fmt: str = "raw", hints: dict[str, Any] | None = None, **meta: Any) -> Volume:
-    """Memory-map a headerless file of W*H*D voxels (x fastest); hints override the layout.
-
-    The file must hold exactly the voxels after ``offset``: a size that does not match is
-    reported, as it almost always means wrong dims or type.
-    """
-    path = Path(path)
-    hints = {k: v for k, v in (hints or {}).items() if v is not None}
-    dims = hints.get("dims", dims)
-    if isinstance(dtype, np.dtype):
-        dtype, byte_order = dtype.name, ("big" if dtype.byteorder == ">" else "little")
-    name = str(hints.get("dtype", dtype))
-    order = hints.get("byte_order", byte_order)
-    if order not in ("little", "big"):
-        raise VolumeFormatError(path, f"byte order must be 'little' or 'big', got {order!r}")
-    if name.lower() not in DTYPE_NAMES:
-        raise VolumeFormatError(
-            path, f"unknown dtype {name!r}; expected one of uint8, int8, uint16, int16, "
-            "uint32, int32, float32, float64")
-    dtype = _common.voxel_dtype(path, name, big_endian=order == "big")
-    offset = int(hints.get("offset", offset))
-    if offset < 0:
-        raise VolumeFormatError(path, f"offset must not be negative, got {offset}")
-    if not path.is_file():
-        raise VolumeFormatError(path, "no such file")
-    w, h, d = check_dims(path, dims)
-    data = map_exact(path, dtype, (d, h, w), offset)
-    return make_volume(path, data, spacing, fmt, hints,
-                       **({"byte_offset": offset} if offset else {}), **meta)
+def raw_header(path: Path, hints: dict[str, Any], **layout: Any) -> VolumeHeader:
+    """The raw header for ``layout`` (read_raw_header's arguments), with the raw hints
+    (dims, dtype, byte order, offset, spacing) overriding it."""
+    given = {k: v for k, v in hints.items() if v is not None and k in _LAYOUT_HINTS}
+    if "dtype" in given or "byte_order" in given:  # a named type replaces the file's
+        base = layout.get("dtype")
+        base_order = "big" if isinstance(base, np.dtype) and base.byteorder == ">" else None
+        layout["dtype"] = str(given.pop("dtype", None) or (
+            base.name if isinstance(base, np.dtype) else base or DEFAULT_DTYPE))
+        layout["byte_order"] = given.pop("byte_order", None) or base_order or DEFAULT_BYTE_ORDER
+    return read_raw_header(path, **{**layout, **given})
 
 
 _DATA_FILE = re.compile(r"\s*(data ?file|elementdatafile|objectfilename|rawfile)\s*[:=]\s*(.*)$",
@@ -137,8 +123,8 @@ def _names_file(header: Path, target: Path) -> bool:
         m = _DATA_FILE.match(line)
         if m and m[2].strip():
             try:
-                return _common.resolve(header, m[2]).resolve() == target.resolve()
-            except (OSError, ValueError):
+                return (header.parent / m[2].strip()).resolve() == target.resolve()
+            except (OSError, ValueError, RuntimeError):
                 return False
     return False
 
@@ -168,7 +154,7 @@ def guess_from_name(path: Path) -> tuple[tuple[int, int, int], str] | None:
     return (int(m[1]), int(m[2]), int(m[3])), m[4].lower()
 
 
-def _tuwien_dat(path: Path, hints: dict[str, Any]) -> Volume | None:
+def _tuwien_dat(path: Path, hints: dict[str, Any]) -> VolumeHeader | None:
     """The binary .dat of the TU Wien data sets, when its size proves it is one."""
     try:
         with open(path, "rb") as fh:
@@ -181,38 +167,43 @@ def _tuwien_dat(path: Path, hints: dict[str, Any]) -> Volume | None:
     dims = np.frombuffer(head, dtype="<u2").astype(np.int64)
     if dims.min() < 1 or 6 + 2 * int(np.prod(dims)) != size:
         return None
-    return open_raw(path, tuple(int(v) for v in dims), "uint16", offset=6, fmt="dat-binary",
-                    hints=hints)
+    return raw_header(path, hints, dims=tuple(int(v) for v in dims), dtype="uint16", offset=6,
+                      fmt="dat-binary")
 
 
-def read_raw_auto(path: str | os.PathLike, **hints: Any) -> Volume:
-    """Open a raw (.raw, .dat, ...) file, finding its layout as the module docstring says."""
-    from . import open_volume
+def read_raw_auto_header(path: str | os.PathLike, **hints: Any) -> VolumeHeader:
+    """The header of a raw (.raw, .dat, ...) file, found as the module docstring says."""
+    from . import read_header
 
     path = Path(path)
     given = {k: v for k, v in hints.items() if v is not None}
     if path.suffix.lower() == ".dat":
         fields = parse_dat(path)
         if fields is not None:
-            return read_dat(path, fields, **given)
+            return read_dat_header(path, fields, **given)
     if "dims" in given:
-        return open_raw(path, given["dims"], hints=given)
+        return raw_header(path, given)
     sidecar = find_sidecar(path)
     if sidecar is not None:
-        return open_volume(sidecar, **given)
+        return read_header(sidecar, **given)
     guess = guess_from_name(path)
     if guess is not None:
         dims, dtype = guess
         if dtype not in DTYPE_NAMES:
             raise VolumeFormatError(path, f"unknown dtype {dtype!r} in the file name")
-        return open_raw(path, dims, dtype, hints=given, guessed_from="file name")
+        return raw_header(path, given, dims=dims, dtype=dtype, guessed_from="file name")
     if path.suffix.lower() == ".dat":
-        vol = _tuwien_dat(path, given)
-        if vol is not None:
-            return vol
+        found = _tuwien_dat(path, given)
+        if found is not None:
+            return found
     raise VolumeFormatError(path, "raw voxels without a header: give dims and dtype "
                             "(--dims W H D --dtype uint8), a sidecar (.nhdr, .mhd, .dat), "
                             "or name it NAME_WxHxD_type.raw" + _size_hint(path))
+
+
+def read_raw_auto(path: str | os.PathLike, **hints: Any) -> Volume:
+    """Open a raw (.raw, .dat, ...) file, finding its layout as the module docstring says."""
+    return volume_from_header(read_raw_auto_header(path, **hints), hints)
 
 
 def _size_hint(path: Path) -> str:
@@ -229,13 +220,3 @@ def _size_hint(path: Path) -> str:
                 if s > 1 and s ** 3 * item == size:
                     fits.append(f"{s}^3 {name}")
     return f" (its {size} bytes would fit {' or '.join(fits)})" if fits else ""
-
-
-def check_hint_dims(path: Path, vol: Volume, hints: dict[str, Any]) -> Volume:
-    """A file that states its dims must agree with a ``dims`` hint, if one was given."""
-    dims = hints.get("dims")
-    if dims is not None and tuple(int(v) for v in dims) != vol.dims:
-        raise VolumeFormatError(path, f"the file holds {'x'.join(map(str, vol.dims))} voxels "
-                                f"but dims {'x'.join(map(str, dims))} were given")
-    return vol
-

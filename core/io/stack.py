@@ -14,10 +14,15 @@ from typing import Any
 import numpy as np
 
 from ..errors import VolumeFormatError
+from ..limits import check_claim
 from ..volume import Volume
-from ._common import check_dims, make_volume, natural_key
+from ._common import check_dims, check_spacing, make_volume, natural_key, one_line, regular_file
+from .header import VolumeHeader
 
 SLICE_SUFFIXES = (".tif", ".tiff", ".png")
+# OpenImageIO's type names -> NumPy's (what read_image(format=UNKNOWN) returns)
+_OIIO_TYPES = {"uint8": "u1", "int8": "i1", "uint16": "u2", "int16": "i2", "uint32": "u4",
+               "int32": "i4", "half": "f2", "float": "f4", "double": "f8"}
 _LUMA = np.array([0.299, 0.587, 0.114], dtype=np.float32)
 
 
@@ -35,6 +40,38 @@ def _scalar(path: Path, img: np.ndarray) -> np.ndarray:
     raise VolumeFormatError(path, f"an image of shape {img.shape} is not a 2D slice")
 
 
+def _slice_spec(path: Path) -> tuple[int, int, int, np.dtype]:
+    """(height, width, channels, type) of a slice image, from its header alone."""
+    regular_file(path)
+    if path.suffix.lower() in (".tif", ".tiff"):
+        import tifffile
+
+        try:
+            with tifffile.TiffFile(path) as tif:
+                page = tif.pages[0]
+                shape, dtype, pages = page.shape, page.dtype, len(tif.pages)
+        except Exception as exc:  # tifffile raises many types for a damaged file
+            raise VolumeFormatError(path, f"cannot read the TIFF slice: {one_line(exc)}") from None
+        if pages > 1:
+            raise VolumeFormatError(path, f"a slice file holds {pages} pages")
+        channels = shape[2] if len(shape) == 3 else 1
+        return int(shape[0]), int(shape[1]), int(channels), np.dtype(dtype)
+    import OpenImageIO as oiio  # noqa: N813 (its documented name)
+
+    inp = oiio.ImageInput.open(str(path))
+    if inp is None:
+        raise VolumeFormatError(path, f"cannot read the image: {one_line(oiio.geterror()) or 'unknown'}")
+    try:
+        spec = inp.spec()
+        kind = _OIIO_TYPES.get(str(spec.format))
+        height, width, channels = spec.height, spec.width, spec.nchannels
+    finally:
+        inp.close()
+    if kind is None:
+        raise VolumeFormatError(path, f"unsupported pixel type {spec.format}")
+    return int(height), int(width), int(channels), np.dtype(kind)
+
+
 def _read_slice(path: Path) -> np.ndarray:
     if path.suffix.lower() in (".tif", ".tiff"):
         import tifffile
@@ -42,7 +79,7 @@ def _read_slice(path: Path) -> np.ndarray:
         try:
             img = tifffile.imread(path)
         except Exception as exc:  # tifffile raises many types for a damaged file
-            raise VolumeFormatError(path, f"cannot read the TIFF slice: {exc}") from None
+            raise VolumeFormatError(path, f"cannot read the TIFF slice: {one_line(exc)}") from None
         if img.ndim == 3 and img.shape[-1] not in (1, 2, 3, 4):
             raise VolumeFormatError(path, f"a slice file holds {img.shape[0]} pages")
         return _scalar(path, img)
@@ -50,14 +87,14 @@ def _read_slice(path: Path) -> np.ndarray:
 
     inp = oiio.ImageInput.open(str(path))
     if inp is None:
-        raise VolumeFormatError(path, f"cannot read the image: {oiio.geterror() or 'unknown'}")
+        raise VolumeFormatError(path, f"cannot read the image: {one_line(oiio.geterror()) or 'unknown'}")
     try:
         img = inp.read_image(format=oiio.UNKNOWN)  # the file's own type, not float
         error = inp.geterror() if img is None else ""
     finally:
         inp.close()
     if img is None:
-        raise VolumeFormatError(path, f"cannot read the image: {error or 'damaged file'}")
+        raise VolumeFormatError(path, f"cannot read the image: {one_line(error) or 'damaged file'}")
     return _scalar(path, np.asarray(img))
 
 
@@ -73,20 +110,41 @@ def list_slices(path: Path) -> list[Path]:
     return sorted(files, key=lambda p: natural_key(str(p)))
 
 
-def read_stack(path: str | os.PathLike, files: list[Path] | None = None,
-               **hints: Any) -> Volume:
-    """Open numbered slices (a folder or a glob pattern) as one volume."""
+def read_stack_header(path: str | os.PathLike, files: list[Path] | None = None,
+                      **hints: Any) -> VolumeHeader:
+    """The header of a stack of slices, from the first slice's image header and their count;
+    no pixels are read."""
     path = Path(path)
     files = list_slices(path) if files is None else files
     if not files:
-        where = "folder" if path.is_dir() else "pattern"
-        raise VolumeFormatError(path, f"no TIFF or PNG slices match this {where}"
-                                if where == "pattern" else "empty folder: no TIFF, PNG or "
+        raise VolumeFormatError(path, "no TIFF or PNG slices match this pattern"
+                                if not path.is_dir() else "empty folder: no TIFF, PNG or "
                                 "DICOM slices in it")
     if len(files) == 1 and files[0].suffix.lower() in (".tif", ".tiff"):
+        return read_tiff_header(files[0], **hints)
+    height, width, channels, dtype = _slice_spec(files[0])
+    dims = check_dims(files[0], (width, height, len(files)))
+    check_claim(files[0], height * width * channels * dtype.itemsize, "one slice")
+    spacing = check_spacing(path, hints.get("spacing") or (1.0, 1.0, 1.0))
+    meta = {"slices": len(files), "first_slice": files[0].name, "last_slice": files[-1].name}
+    return VolumeHeader(path, "stack", dims, dtype, spacing,
+                        len(files) * height * width * dtype.itemsize, meta)
+
+
+def read_stack(path: str | os.PathLike, files: list[Path] | None = None,
+               **hints: Any) -> Volume:
+    """Open numbered slices (a folder or a glob pattern) as one volume; the budget is
+    checked for all slices (their count times the first one's size) before any is read."""
+    path = Path(path)
+    files = list_slices(path) if files is None else files
+    if len(files) == 1 and files[0].suffix.lower() in (".tif", ".tiff"):
         return read_tiff(files[0], **hints)
+    header = read_stack_header(path, files, **hints)
+    check_claim(path, header.claimed_bytes, f"{len(files)} slices")
     first = _read_slice(files[0])
-    check_dims(files[0], (first.shape[1], first.shape[0], len(files)))
+    if first.shape != header.dims[1::-1]:
+        raise VolumeFormatError(files[0], f"the image is {first.shape[1]}x{first.shape[0]}, "
+                                f"its header says {header.dims[0]}x{header.dims[1]}")
     data = np.empty((len(files), *first.shape), dtype=first.dtype)
     data[0] = first
     for k, f in enumerate(files[1:], 1):
@@ -96,49 +154,84 @@ def read_stack(path: str | os.PathLike, files: list[Path] | None = None,
                 f, f"mixed slices: this one is {img.shape[1]}x{img.shape[0]} {img.dtype}, "
                 f"{files[0].name} is {first.shape[1]}x{first.shape[0]} {first.dtype}")
         data[k] = img
-    return make_volume(path, data, (1.0, 1.0, 1.0), "stack", hints, slices=len(files),
-                       first_slice=files[0].name, last_slice=files[-1].name)
+    return make_volume(path, data, header.spacing, "stack", hints, **header.metadata)
 
 
-def read_tiff(path: str | os.PathLike, **hints: Any) -> Volume:
-    """Open a (multi-page) TIFF; contiguous uncompressed pages are memory-mapped."""
+def _tiff_series(path: Path, tif: Any) -> tuple[tuple[int, ...], str, np.dtype]:
+    """(shape, axes, dtype) of the one image series of a TIFF."""
+    if not tif.series:
+        raise VolumeFormatError(path, "the TIFF holds no image")
+    if len(tif.series) > 1:
+        shapes = ", ".join("x".join(map(str, s.shape[::-1])) for s in tif.series[:4])
+        raise VolumeFormatError(path, f"mixed page sizes or types ({shapes}): not one volume")
+    series = tif.series[0]
+    return tuple(series.shape), series.axes, series.dtype.newbyteorder(tif.byteorder)
+
+
+def _tiff_dims(path: Path, shape: tuple[int, ...], axes: str) -> tuple[int, int, int]:
+    """(W, H, D) of a TIFF series: colour samples become one value, size-1 axes go."""
+    sizes = [n for n, a in zip(shape, axes, strict=True) if a in "YX" or (a != "S" and n > 1)]
+    if len(sizes) == 2:
+        sizes = [1, *sizes]
+    if len(sizes) != 3:
+        raise VolumeFormatError(path, f"the TIFF is {len(sizes)}D (axes {axes}), "
+                                "not one 3D volume")
+    return check_dims(path, sizes[::-1])
+
+
+def read_tiff_header(path: str | os.PathLike, **hints: Any) -> VolumeHeader:
+    """The header of a (multi-page) TIFF: its page headers, no pixels."""
     import tifffile
 
     path = Path(path)
+    regular_file(path)
     try:
         with tifffile.TiffFile(path) as tif:
-            if not tif.series:
-                raise VolumeFormatError(path, "the TIFF holds no image")
-            if len(tif.series) > 1:
-                shapes = ", ".join("x".join(map(str, s.shape[::-1])) for s in tif.series[:4])
-                raise VolumeFormatError(path, f"mixed page sizes or types ({shapes}): "
-                                        "not one volume")
-            series = tif.series[0]
-            shape, axes = series.shape, series.axes
-            offset = series.dataoffset
-            dtype = series.dtype.newbyteorder(tif.byteorder)
+            shape, axes, dtype = _tiff_series(path, tif)
             spacing = _tiff_spacing(tif)
-            data = None if offset is not None else series.asarray()
+            pages = len(tif.pages)
     except VolumeFormatError:
         raise
     except Exception as exc:  # tifffile raises many types (TiffFileError, ValueError, ...)
-        raise VolumeFormatError(path, f"cannot read the TIFF: {exc}") from None
+        raise VolumeFormatError(path, f"cannot read the TIFF: {one_line(exc)}") from None
+    dims = _tiff_dims(path, shape, axes)
+    spacing = check_spacing(path, hints["spacing"] if hints.get("spacing") is not None
+                            else spacing)
+    claimed = int(np.prod(shape)) * dtype.itemsize  # what tifffile decodes, samples and all
+    return VolumeHeader(path, "tiff", dims, dtype, spacing, claimed, {"pages": pages})
+
+
+def read_tiff(path: str | os.PathLike, **hints: Any) -> Volume:
+    """Open a (multi-page) TIFF; contiguous uncompressed pages are memory-mapped. The claim
+    (the series' shape) is checked against the budget before any page is decoded."""
+    import tifffile
+
+    path = Path(path)
+    header = read_tiff_header(path, **hints)
+    check_claim(path, header.claimed_bytes, "the TIFF's pages")
+    try:
+        with tifffile.TiffFile(path) as tif:
+            shape, axes, dtype = _tiff_series(path, tif)
+            offset = tif.series[0].dataoffset
+            data = None if offset is not None else tif.series[0].asarray()
+    except VolumeFormatError:
+        raise
+    except Exception as exc:  # tifffile raises many types (TiffFileError, ValueError, ...)
+        raise VolumeFormatError(path, f"cannot read the TIFF: {one_line(exc)}") from None
     if data is None:  # uncompressed and contiguous: map it
+        need, size = header.claimed_bytes, regular_file(path).st_size
+        if offset + need > size:
+            raise VolumeFormatError(path, f"truncated: the pages need {need} bytes from byte "
+                                    f"{offset}, the file has {max(size - offset, 0)}")
         data = np.memmap(path, dtype=dtype, mode="r", offset=offset, shape=shape)
     if "S" in axes and data.shape[axes.index("S")] > 1:  # colour samples: luminance
         data = np.moveaxis(data, axes.index("S"), -1)
         axes = axes.replace("S", "")
         flat = data.reshape(-1, *data.shape[-3:])
         data = np.stack([_scalar(path, s) for s in flat]).reshape(data.shape[:-1])
-    keep = [i for i, a in enumerate(axes) if a in "YX" or data.shape[i] > 1]
-    data = data.reshape([data.shape[i] for i in keep]) if len(keep) != data.ndim else data
-    if data.ndim == 2:
-        data = data[None]
-    if data.ndim != 3:
-        raise VolumeFormatError(path, f"the TIFF is {data.ndim}D (axes {axes}), "
-                                "not one 3D volume")
-    check_dims(path, data.shape[::-1])
-    return make_volume(path, data, spacing, "tiff", hints, pages=int(data.shape[0]))
+    w, h, d = header.dims
+    data = data.reshape(d, h, w)
+    return make_volume(path, data, header.spacing, "tiff", hints, pages=d)
 
 
 def _tiff_spacing(tif: Any) -> tuple[float, float, float]:
