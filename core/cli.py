@@ -15,19 +15,25 @@ from .errors import VolRayError
 from .io import open_volume
 from .settings import CLASSIFICATIONS, COMPOSITINGS, OPACITIES, RenderSettings
 from .transfer import TransferFunction, default_transfer_function
+from .volume import Volume
 
 DEFAULT_VOLUME = "builtin:marschner-lobb"
 
 
 def _add_volume_arguments(p: argparse.ArgumentParser) -> None:
+    from .io.raw import BYTE_ORDERS, DEFAULT_DTYPE, DTYPES
+
     p.add_argument("--dims", nargs=3, type=int, metavar=("W", "H", "D"),
                    help="voxel dims of a raw file (or resolution of a built-in volume)")
-    p.add_argument("--dtype", choices=["uint8", "uint16", "float32", "int8", "int16", "float64"],
-                   help="voxel type of a raw file (default uint8)")
-    p.add_argument("--byte-order", choices=["little", "big"], help="byte order of a raw file")
+    p.add_argument("--dtype", choices=DTYPES,
+                   help=f"voxel type of a raw file (default {DEFAULT_DTYPE})")
+    p.add_argument("--byte-order", choices=BYTE_ORDERS, help="byte order of a raw file")
     p.add_argument("--spacing", nargs=3, type=float, metavar=("SX", "SY", "SZ"), help="voxel spacing")
     p.add_argument("--window", nargs=2, type=float, metavar=("LO", "HI"),
                    help="data values mapped to s = 0 and 1")
+    p.add_argument("--allow-external-data", action="store_true", default=None,
+                   help="let a header name a data file outside its own folder (absolute, '..', "
+                        "'~', a symlink out) or count its offset from the end of the file")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -76,6 +82,7 @@ def build_parser() -> argparse.ArgumentParser:
     i.add_argument("path")
     _add_volume_arguments(i)
     i.add_argument("--json", action="store_true", help="machine-readable output")
+    i.add_argument("--range", action="store_true", help="also read the voxels for their value range")
     return parser
 
 
@@ -91,10 +98,12 @@ def _samples_arg(text: str) -> int | str:
 def _hints(args: argparse.Namespace) -> dict:
     return {"dims": args.dims, "dtype": args.dtype, "byte_order": args.byte_order,
             "spacing": tuple(args.spacing) if args.spacing else None,
-            "window": tuple(args.window) if args.window else None}
+            "window": tuple(args.window) if args.window else None,
+            "allow_external_data": args.allow_external_data}
 
 
-def load_volume(path: str, hints: dict):
+def load_volume(path: str, hints: dict) -> Volume:
+    """The volume at ``path``; hints (None: not given) describe raw data or override the file."""
     volume = open_volume(path, **{k: v for k, v in hints.items() if v is not None})
     overrides = {k: hints[k] for k in ("spacing", "window") if hints.get(k) is not None}
     # hints override what the file states
@@ -140,20 +149,44 @@ def cmd_render(args: argparse.Namespace) -> int:
 
 
 def cmd_info(args: argparse.Namespace) -> int:
-    volume = load_volume(args.path, _hints(args))
-    lo, hi = volume.value_range()
-    info = {"dims": list(volume.dims), "dtype": str(volume.data.dtype.newbyteorder("=").name),
-            "spacing": list(volume.spacing), "range": [lo, hi], "window": list(volume.window),
-            "extent": [round(float(v), 6) for v in volume.extent],
-            "metadata": {k: v for k, v in volume.metadata.items() if isinstance(v, (str, int, float))}}
-    if args.json:
-        print(json.dumps(info))
+    """What a volume file holds, from its header alone (milliseconds for any claimed size);
+    ``--range`` also reads the voxels for their value range and the default window."""
+    from .io import header_of, printable, read_header
+    from .limits import describe_bytes
+
+    hints = _hints(args)
+    if args.range:
+        volume = load_volume(args.path, hints)
+        header, window = header_of(volume), volume.window
+        lo, hi = volume.value_range()
     else:
-        print(f"{args.path}\n  dims     {' '.join(map(str, info['dims']))} (W H D)\n"
-              f"  dtype    {info['dtype']}\n  spacing  {' '.join(f'{v:g}' for v in info['spacing'])}\n"
-              f"  range    {lo:g} .. {hi:g}\n  window   {info['window'][0]:g} .. {info['window'][1]:g}")
-        for k, v in info["metadata"].items():
-            print(f"  {k:<8} {v}")
+        header = read_header(args.path, **{k: v for k, v in hints.items() if v is not None})
+        window = hints["window"]
+        if window is None and header.volume_dtype == np.uint8:  # needs no voxels
+            window = (0.0 - header.value_offset, 255.0 - header.value_offset)
+    info = {"dims": list(header.dims), "dtype": header.volume_dtype.name,
+            "spacing": list(header.spacing), "window": list(window) if window else None,
+            "extent": [round(float(v), 6) for v in header.extent], "format": header.format,
+            "claimed_bytes": header.claimed_bytes,
+            "metadata": {k: v for k, v in header.metadata.items() if isinstance(v, (str, int, float))}}
+    if args.range:
+        info["range"] = [lo, hi]
+    if args.json:  # JSON escapes every control character itself
+        print(json.dumps(info))
+        return 0
+    lines = [printable(args.path),
+             f"  dims     {' '.join(map(str, info['dims']))} (W H D)",
+             f"  dtype    {info['dtype']}" + (f" (stored as {header.dtype.newbyteorder('=').name})"
+                                              if header.dtype.newbyteorder("=") != header.volume_dtype else ""),
+             f"  spacing  {' '.join(f'{v:g}' for v in info['spacing'])}",
+             f"  format   {header.format}",
+             f"  claims   {describe_bytes(header.claimed_bytes)} of voxels"]
+    if args.range:
+        lines.append(f"  range    {lo:g} .. {hi:g}")
+    lines.append(f"  window   {window[0]:g} .. {window[1]:g}" if window else
+                 "  window   the value range (--range reads it)")
+    lines += [f"  {printable(k):<8} {printable(v)}" for k, v in info["metadata"].items()]
+    print("\n".join(lines))
     return 0
 
 

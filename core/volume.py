@@ -14,6 +14,12 @@ SUPPORTED_DTYPES = (np.dtype(np.uint8), np.dtype(np.uint16), np.dtype(np.float32
 _versions = itertools.count(1)
 
 
+def box_extent(dims: tuple[int, int, int], spacing: tuple[float, float, float]) -> np.ndarray:
+    """World box size e = (nx sx, ny sy, nz sz) / max(...) of a grid: the longest side is 1."""
+    size = np.array(dims, dtype=np.float64) * np.array(spacing, dtype=np.float64)
+    return size / size.max()
+
+
 @dataclass(eq=False)
 class Volume:
     """A 3D scalar field on a regular grid.
@@ -70,8 +76,7 @@ class Volume:
     @property
     def extent(self) -> np.ndarray:
         """World box size e = (nx sx, ny sy, nz sz) / max(...): the longest side is 1."""
-        size = np.array(self.dims, dtype=np.float64) * np.array(self.spacing)
-        return size / size.max()
+        return box_extent(self.dims, self.spacing)
 
     @property
     def diagonal(self) -> float:

@@ -17,12 +17,13 @@ from typing import Any
 
 from ..errors import VolumeFormatError
 from ..volume import Volume
-from ._common import one_line, regular_file
+from ._common import one_line, printable, regular_file
 from .header import VolumeHeader
 from .raw import read_raw
 from .registry import BY_NAME, HEAD_BYTES, RAW, READERS, SUFFIXES, Reader, by_magic, by_suffix
 
-__all__ = ["SUFFIXES", "VolumeHeader", "open_volume", "read_header", "read_raw", "sniff_format"]
+__all__ = ["SUFFIXES", "VolumeHeader", "header_of", "open_volume", "printable", "read_header",
+           "read_raw", "sniff_format"]
 
 _RAW_HINTS = ("dims", "dtype", "byte_order", "offset")
 

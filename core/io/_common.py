@@ -79,6 +79,11 @@ def supported_dtype(path: object, dtype: np.dtype) -> np.dtype:
     raise VolumeFormatError(path, f"unsupported voxel type {dtype}")
 
 
+def signed_shift(dtype: np.dtype) -> int:
+    """What is added to signed 8/16-bit values to hold them unsigned (0 for other types)."""
+    return 1 << (8 * dtype.itemsize - 1) if dtype.kind == "i" and dtype.itemsize <= 2 else 0
+
+
 def to_supported(path: object, data: np.ndarray) -> tuple[np.ndarray, dict[str, Any]]:
     """Native-endian uint8/uint16/float32 (:func:`supported_dtype`) with at most one copy
     (none when already so); the metadata says by how much signed data was shifted."""
@@ -89,11 +94,10 @@ def to_supported(path: object, data: np.ndarray) -> tuple[np.ndarray, dict[str, 
     if dt.kind == "i" and target.kind == "u":
         # x + 2^(bits-1) in two's complement is x with its top bit flipped: one pass, and
         # NumPy byte-swaps on the way when the input is not native.
-        size = dt.itemsize
-        unsigned = data.view(np.dtype(f"{dt.byteorder}u{size}"))
+        unsigned = data.view(np.dtype(f"{dt.byteorder}u{dt.itemsize}"))
         out = np.empty(data.shape, dtype=target)
-        np.bitwise_xor(unsigned, 1 << (8 * size - 1), out=out)
-        return out, {"value_offset": 1 << (8 * size - 1)}
+        np.bitwise_xor(unsigned, signed_shift(dt), out=out)
+        return out, {"value_offset": signed_shift(dt)}
     return data.astype(target), {}
 
 

@@ -16,18 +16,10 @@ from typing import Any
 import numpy as np
 
 from ..errors import VolumeFormatError
+from ..limits import check_claim
 from ..volume import Volume
-from ._common import check_dims, make_volume, natural_key
-
-
-def is_dicom(path: Path) -> bool:
-    """Whether a file carries the DICOM preamble ('DICM' at byte 128)."""
-    try:
-        with open(path, "rb") as fh:
-            fh.seek(128)
-            return fh.read(4) == b"DICM"
-    except OSError:
-        return False
+from ._common import check_dims, check_spacing, make_volume, natural_key, one_line
+from .header import VolumeHeader
 
 
 def _floats(value: Any, n: int) -> list[float] | None:
@@ -52,9 +44,9 @@ def _headers(files: list[Path]) -> list[tuple[Path, Any]]:
     return out
 
 
-def read_dicom(path: str | os.PathLike, **hints: Any) -> Volume:
-    """Open the DICOM series in a folder, or the series a given .dcm file belongs to."""
-    path = Path(path)
+def _series(path: Path) -> tuple[list[tuple[Path, Any]], int]:
+    """The slices (file, header without pixels) of the chosen series, and how many other
+    series the folder holds."""
     folder = path if path.is_dir() else path.parent
     try:
         files = sorted((p for p in folder.iterdir() if p.is_file()),
@@ -76,10 +68,80 @@ def read_dicom(path: str | os.PathLike, **hints: Any) -> Volume:
             raise VolumeFormatError(path, "not a DICOM image file")
     else:
         uid = max(series, key=lambda k: len(series[k]))  # the largest series in the folder
-    chosen = series[uid]
-    if len(chosen) == 1 and int(chosen[0][1].get("NumberOfFrames", 1) or 1) > 1:
-        return _read_multiframe(chosen[0][0], chosen[0][1], hints)
-    return _read_series(path, chosen, hints, skipped=len(series) - 1)
+    return series[uid], len(series) - 1
+
+
+def _geometry(path: Path, slices: list[tuple[Path, Any]], hints: dict[str, Any]
+              ) -> tuple[list[tuple[Path, Any]], VolumeHeader]:
+    """The slices in order and the series' header (dims, type, spacing, claim); for one
+    multi-frame file, its frames."""
+    first_file, first = slices[0]
+    frames = int(first.get("NumberOfFrames", 1) or 1) if len(slices) == 1 else 1
+    slices, along = _order(slices) if frames == 1 else (slices, None)
+    first = slices[0][1]
+    try:
+        rows, cols = int(first.get("Rows", 0)), int(first.get("Columns", 0))
+        bits = int(first.get("BitsAllocated", 16) or 16)
+    except (TypeError, ValueError):
+        raise VolumeFormatError(slices[0][0], "bad Rows, Columns or BitsAllocated") from None
+    for f, ds in slices:
+        if (int(ds.get("Rows", 0)), int(ds.get("Columns", 0))) != (rows, cols):
+            raise VolumeFormatError(
+                f, f"mixed slice sizes: {ds.get('Columns')}x{ds.get('Rows')}, but "
+                f"{slices[0][0].name} is {cols}x{rows}")
+    depth = frames if frames > 1 else len(slices)
+    dims = check_dims(path, (cols, rows, depth))
+    pixel = _floats(first.get("PixelSpacing"), 2) or [1.0, 1.0]
+    meta: dict[str, Any] = {"slices": depth}
+    sz = 1.0
+    if along is not None and len(along) > 1:
+        gaps = np.diff(along)
+        if gaps.min() <= 1e-6 * max(1.0, abs(gaps).max()):
+            dup = next(i for i, g in enumerate(gaps) if g <= 1e-6 * max(1.0, abs(gaps).max()))
+            raise VolumeFormatError(slices[dup + 1][0], "two slices lie at the same position "
+                                    f"as {slices[dup][0].name}: more than one volume here?")
+        sz = float(np.median(gaps))
+        if gaps.max() - gaps.min() > 0.01 * sz:
+            meta["irregular_slice_spacing"] = [float(gaps.min()), float(gaps.max())]
+    else:
+        thick = _floats([first.get("SpacingBetweenSlices", first.get("SliceThickness"))], 1)
+        sz = abs(thick[0]) if thick and thick[0] else 1.0
+    rescales = [_rescale(ds) for _, ds in slices]
+    unsigned = all(int(ds.get("PixelRepresentation", 0) or 0) == 0 for _, ds in slices)
+    keep_raw = unsigned and all(r == (1.0, 0.0) for r in rescales) and bits in (8, 16)
+    dtype = np.dtype(f"u{bits // 8}") if keep_raw else np.dtype(np.float32)
+    meta.update(_describe(first, rescales))
+    if meta.get("modality") == "CT" and dtype == np.float32:
+        meta["units"] = "HU"
+    spacing = check_spacing(path, hints["spacing"] if hints.get("spacing") is not None
+                            else (pixel[1], pixel[0], sz))
+    # what decoding costs: the pixels of one frame (or all frames) beside the volume
+    decoded = rows * cols * max(bits // 8, 1) * frames
+    header = VolumeHeader(path, "dicom", dims, dtype, spacing,
+                          dims[0] * dims[1] * dims[2] * dtype.itemsize + decoded, meta)
+    return slices, header
+
+
+def read_dicom_header(path: str | os.PathLike, **hints: Any) -> VolumeHeader:
+    """The header of the DICOM series in a folder (or that a .dcm file belongs to), from
+    the slices' headers alone."""
+    path = Path(path)
+    slices, skipped = _series(path)
+    header = _geometry(path, slices, hints)[1]
+    if skipped:
+        header.metadata["other_series_in_folder"] = skipped
+    return header
+
+
+def read_dicom(path: str | os.PathLike, **hints: Any) -> Volume:
+    """Open the DICOM series in a folder, or the series a given .dcm file belongs to."""
+    path = Path(path)
+    slices, skipped = _series(path)
+    slices, header = _geometry(path, slices, hints)
+    check_claim(path, header.claimed_bytes, "the DICOM series")
+    if int(header.metadata["slices"]) > 1 and len(slices) == 1:
+        return _read_multiframe(slices[0][0], header, hints)
+    return _read_series(path, slices, header, hints, skipped)
 
 
 def _order(slices: list[tuple[Path, Any]]) -> tuple[list[tuple[Path, Any]], list[float] | None]:
@@ -115,87 +177,54 @@ def _pixels(path: Path, ds: Any) -> np.ndarray:
     try:
         return ds.pixel_array
     except Exception as exc:  # no pixel data, or a compressed syntax without a decoder
-        raise VolumeFormatError(path, f"cannot decode the pixel data: {exc}") from None
+        raise VolumeFormatError(path, f"cannot decode the pixel data: {one_line(exc)}") from None
 
 
-def _read_series(path: Path, slices: list[tuple[Path, Any]], hints: dict[str, Any],
-                 skipped: int) -> Volume:
+def _read_series(path: Path, slices: list[tuple[Path, Any]], header: VolumeHeader,
+                 hints: dict[str, Any], skipped: int) -> Volume:
     import pydicom
 
-    slices, along = _order(slices)
-    first = slices[0][1]
-    rows, cols = int(first.get("Rows", 0)), int(first.get("Columns", 0))
-    for f, ds in slices:
-        if (int(ds.get("Rows", 0)), int(ds.get("Columns", 0))) != (rows, cols):
-            raise VolumeFormatError(
-                f, f"mixed slice sizes: {ds.get('Columns')}x{ds.get('Rows')}, but "
-                f"{slices[0][0].name} is {cols}x{rows}")
-    check_dims(path, (cols, rows, len(slices)))
-    pixel = _floats(first.get("PixelSpacing"), 2) or [1.0, 1.0]
-    sz = 1.0
-    meta: dict[str, Any] = {"slices": len(slices)}
-    if along is not None and len(along) > 1:
-        gaps = np.diff(along)
-        if gaps.min() <= 1e-6 * max(1.0, abs(gaps).max()):
-            dup = next(i for i, g in enumerate(gaps) if g <= 1e-6 * max(1.0, abs(gaps).max()))
-            raise VolumeFormatError(slices[dup + 1][0], "two slices lie at the same position "
-                                    f"as {slices[dup][0].name}: more than one volume here?")
-        sz = float(np.median(gaps))
-        if gaps.max() - gaps.min() > 0.01 * sz:
-            meta["irregular_slice_spacing"] = [float(gaps.min()), float(gaps.max())]
-    else:
-        thick = _floats([first.get("SpacingBetweenSlices", first.get("SliceThickness"))], 1)
-        sz = abs(thick[0]) if thick and thick[0] else 1.0
+    cols, rows, _ = header.dims
     rescales = [_rescale(ds) for _, ds in slices]
-    unsigned = all(int(ds.get("PixelRepresentation", 0) or 0) == 0 for _, ds in slices)
-    keep_raw = unsigned and all(r == (1.0, 0.0) for r in rescales)
-    data = None
+    data = np.empty(header.dims[::-1], dtype=header.dtype)
     for k, (f, _) in enumerate(slices):
         try:
             ds = pydicom.dcmread(f)
         except Exception as exc:
-            raise VolumeFormatError(f, f"cannot read the DICOM file: {exc}") from None
+            raise VolumeFormatError(f, f"cannot read the DICOM file: {one_line(exc)}") from None
         img = _pixels(f, ds)
         if img.shape != (rows, cols):
             raise VolumeFormatError(f, f"pixel data of shape {img.shape} in a "
                                     f"{cols}x{rows} series")
-        if data is None:
-            kind = img.dtype if keep_raw and img.dtype in (np.uint8, np.uint16) else np.float32
-            data = np.empty((len(slices), rows, cols), dtype=kind)
         if data.dtype == np.float32:
             slope, intercept = rescales[k]
             np.multiply(img, slope, out=data[k], casting="unsafe")
             data[k] += intercept
+        elif img.dtype != data.dtype:
+            raise VolumeFormatError(f, f"{img.dtype} pixels in a {data.dtype} series")
         else:
             data[k] = img
-    meta.update(_describe(first, rescales))
-    if meta.get("modality") == "CT" and data.dtype == np.float32:
-        meta["units"] = "HU"
+    meta = dict(header.metadata)
     if skipped:
         meta["other_series_in_folder"] = skipped
-    return make_volume(path, data, (pixel[1], pixel[0], sz), "dicom", hints, **meta)
+    return make_volume(path, data, header.spacing, "dicom", hints, **meta)
 
 
-def _read_multiframe(path: Path, header: Any, hints: dict[str, Any]) -> Volume:
+def _read_multiframe(path: Path, header: VolumeHeader, hints: dict[str, Any]) -> Volume:
     import pydicom
 
     try:
         ds = pydicom.dcmread(path)
     except Exception as exc:
-        raise VolumeFormatError(path, f"cannot read the DICOM file: {exc}") from None
+        raise VolumeFormatError(path, f"cannot read the DICOM file: {one_line(exc)}") from None
     img = _pixels(path, ds)
-    if img.ndim != 3:
+    if img.shape != header.dims[::-1]:
         raise VolumeFormatError(path, f"multi-frame pixel data of shape {img.shape} is not "
-                                "a scalar volume")
-    check_dims(path, img.shape[::-1])
+                                "the scalar volume its header describes")
     slope, intercept = _rescale(ds)
-    if (slope, intercept) != (1.0, 0.0) or img.dtype not in (np.uint8, np.uint16):
+    if header.dtype == np.float32:
         img = img.astype(np.float32) * np.float32(slope) + np.float32(intercept)
-    pixel = _floats(ds.get("PixelSpacing"), 2) or [1.0, 1.0]
-    thick = _floats([ds.get("SpacingBetweenSlices", ds.get("SliceThickness"))], 1)
-    sz = abs(thick[0]) if thick and thick[0] else 1.0
-    meta = {"slices": int(img.shape[0]), **_describe(ds, [(slope, intercept)])}
-    return make_volume(path, img, (pixel[1], pixel[0], sz), "dicom", hints, **meta)
+    return make_volume(path, img, header.spacing, "dicom", hints, **header.metadata)
 
 
 def _describe(ds: Any, rescales: list[tuple[float, float]]) -> dict[str, Any]:

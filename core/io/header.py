@@ -8,8 +8,8 @@ from typing import Any
 
 import numpy as np
 
-from ..volume import Volume
-from ._common import make_volume, supported_dtype
+from ..volume import Volume, box_extent
+from ._common import make_volume, signed_shift, supported_dtype
 from .voxels import VoxelLayout, read_voxels
 
 
@@ -31,6 +31,15 @@ class VolumeHeader:
     def volume_dtype(self) -> np.dtype:
         """The type the Volume will hold (uint8, uint16 or float32)."""
         return supported_dtype(self.path, self.dtype)
+
+    @property
+    def value_offset(self) -> int:
+        """What the Volume adds to signed 8/16-bit values to keep them unsigned."""
+        return signed_shift(self.dtype)
+
+    @property
+    def extent(self) -> np.ndarray:
+        return box_extent(self.dims, self.spacing)
 
 
 def volume_from_header(header: VolumeHeader, hints: dict[str, Any]) -> Volume:

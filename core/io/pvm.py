@@ -92,11 +92,26 @@ def read_pvm_header(path: str | os.PathLike, **hints: Any) -> VolumeHeader:
     if head is None:
         return _header(path, _decode(path), compression, hints)[0]
     try:
-        return _header(path, np.frombuffer(head, np.uint8), compression, hints)[0]
+        header, info = _header(path, np.frombuffer(head, np.uint8), compression, hints)
     except VolumeFormatError:
         if compression is None or len(head) < _DDS_HEAD:
             raise
         return _header(path, _decode(path), compression, hints)[0]  # a very long header
+    if info["version"] == 3 and compression is None:  # the strings after the voxels
+        try:
+            with open(path, "rb") as fh:
+                fh.seek(info["offset"] + header.claimed_bytes)
+                header.metadata.update(_strings(fh.read(_HEADER_LIMIT)))
+        except OSError as exc:
+            raise VolumeFormatError(path, f"cannot read: {exc.strerror or exc}") from None
+    return header
+
+
+def _strings(tail: bytes) -> dict[str, str]:
+    """The four NUL-terminated strings after a PVM3's voxels (missing ones are empty)."""
+    parts = tail.split(b"\0")
+    return {key: (parts[k].decode("utf-8", errors="replace") if k < len(parts) else "")
+            for k, key in enumerate(_STRINGS)}
 
 
 def _decode(path: Path) -> np.ndarray:
@@ -161,9 +176,5 @@ def read_pvm(path: str | os.PathLike, **hints: Any) -> Volume:
         data = data.astype(np.uint8)
     meta = dict(header.metadata)
     if info["version"] == 3:  # four NUL-terminated strings follow the data
-        tail = source[offset + need:offset + need + _HEADER_LIMIT].tobytes().split(b"\0")
-        for key, raw in zip(_STRINGS, tail, strict=False):  # missing strings stay empty
-            meta[key] = raw.decode("utf-8", errors="replace")
-        for key in _STRINGS:
-            meta.setdefault(key, "")
+        meta.update(_strings(source[offset + need:offset + need + _HEADER_LIMIT].tobytes()))
     return make_volume(path, data, header.spacing, "pvm", hints, **meta)

@@ -17,8 +17,10 @@ from typing import Any
 import numpy as np
 
 from ..errors import VolumeFormatError
+from ..limits import check_claim
 from ..volume import Volume
-from ._common import check_dims, make_volume
+from ._common import check_dims, check_spacing, make_volume, one_line, regular_file
+from .header import VolumeHeader
 
 # value type -> the array type copyToArray fills for it
 _SCALAR_TYPES = {"float": np.float32, "double": np.float64, "int32": np.int32,
@@ -54,31 +56,80 @@ def find_openvdb() -> ModuleType | None:
     return None
 
 
-def read_vdb(path: str | os.PathLike, grid: str | None = None, **hints: Any) -> Volume:
-    """Open one scalar grid of a .vdb file ('density' if there is one, else the first)."""
-    path = Path(path)
+def _grid_metadata(path: Path, grid: str | None) -> Any:
+    """The metadata of the grid to read ('density' if there is one, else the first scalar
+    grid), read without its tree."""
     vdb = find_openvdb()
     if vdb is None:
         raise VolumeFormatError(path, "reading OpenVDB needs the openvdb Python module "
                                 "(it comes with Blender; elsewhere install openvdb)")
+    regular_file(path)
+    infos = vdb.readAllGridMetadata(str(path))
+    scalar = {g.name: g for g in infos if g.valueTypeName in _SCALAR_TYPES}
+    if grid is None:
+        if not scalar:
+            kinds = ", ".join(f"{g.name} ({g.valueTypeName})" for g in infos) or "none"
+            raise VolumeFormatError(path, f"no scalar grid in the file (grids: {kinds})")
+        grid = "density" if "density" in scalar else next(iter(scalar))
+    found = next((g for g in infos if g.name == grid), None)
+    if found is None:
+        raise VolumeFormatError(path, f"no grid named {grid!r} in the file")
+    if found.valueTypeName not in _SCALAR_TYPES:
+        raise VolumeFormatError(path, f"grid {grid!r} holds {found.valueTypeName}, not scalars")
+    return found
+
+
+def read_vdb_header(path: str | os.PathLike, grid: str | None = None,
+                    **hints: Any) -> VolumeHeader:
+    """The header of one scalar grid: its active box and type from the file's grid metadata
+    (file_bbox_min/max, file_mem_bytes); its tree is not read."""
+    path = Path(path)
     try:
-        infos = vdb.readAllGridMetadata(str(path))
-        scalar = [g for g in infos if g.valueTypeName in _SCALAR_TYPES]
-        if grid is None:
-            names = [g.name for g in scalar]
-            if not names:
-                kinds = ", ".join(f"{g.name} ({g.valueTypeName})" for g in infos) or "none"
-                raise VolumeFormatError(path, f"no scalar grid in the file (grids: {kinds})")
-            grid = "density" if "density" in names else names[0]
+        info = _grid_metadata(path, grid)
+        meta = dict(info.metadata)
+        lo, hi = meta.get("file_bbox_min"), meta.get("file_bbox_max")
+        tree = meta.get("file_mem_bytes")
+        if lo is None or hi is None or tree is None:
+            raise VolumeFormatError(path, f"grid {info.name!r} does not state its size "
+                                    "(file_bbox_min/max, file_mem_bytes): not read blind")
+        lo, hi = tuple(int(v) for v in lo), tuple(int(v) for v in hi)
+        try:
+            spacing = tuple(abs(float(v)) for v in info.transform.voxelSize())
+        except (AttributeError, RuntimeError, ValueError, TypeError):
+            spacing = (1.0, 1.0, 1.0)
+    except VolumeFormatError:
+        raise
+    except (OSError, KeyError, RuntimeError, ValueError, TypeError, IndexError) as exc:
+        raise VolumeFormatError(path, f"cannot read the OpenVDB file: {one_line(exc)}") from None
+    if any(h < lo_ for lo_, h in zip(lo, hi, strict=True)):
+        raise VolumeFormatError(path, f"grid {info.name!r} has no active voxels")
+    dims = check_dims(path, [h - lo_ + 1 for lo_, h in zip(lo, hi, strict=True)])
+    dtype = np.dtype(np.uint8 if info.valueTypeName == "bool" else np.float32)
+    spacing = check_spacing(path, hints["spacing"] if hints.get("spacing") is not None
+                            else spacing)
+    claimed = dims[0] * dims[1] * dims[2] * dtype.itemsize + int(tree)
+    return VolumeHeader(path, "vdb", dims, dtype, spacing, claimed,
+                        {"grid": info.name, "index_min": list(lo), "tree_bytes": int(tree)})
+
+
+def read_vdb(path: str | os.PathLike, grid: str | None = None, **hints: Any) -> Volume:
+    """Open one scalar grid of a .vdb file ('density' if there is one, else the first),
+    densified over its active box. The box and the tree's size are checked against the
+    memory budget from the grid's metadata before openvdb reads the tree."""
+    path = Path(path)
+    header = read_vdb_header(path, grid, **hints)
+    check_claim(path, header.claimed_bytes, "the OpenVDB grid, densified")
+    grid = header.metadata["grid"]
+    vdb = find_openvdb()
+    try:
         g = vdb.read(str(path), grid)
-        if g.valueTypeName not in _SCALAR_TYPES:
-            raise VolumeFormatError(path, f"grid {grid!r} holds {g.valueTypeName}, not scalars")
         if g.activeVoxelCount() == 0:
             raise VolumeFormatError(path, f"grid {grid!r} has no active voxels")
         lo, hi = (tuple(int(v) for v in c) for c in g.evalActiveVoxelBoundingBox())
         nx, ny, nz = check_dims(path, [h - lo_ + 1 for lo_, h in zip(lo, hi, strict=True)])
-        kind = np.uint8 if g.valueTypeName == "bool" else np.float32
-        data = np.empty((nz, ny, nx), dtype=kind)
+        if nx * ny * nz > header.dims[0] * header.dims[1] * header.dims[2]:
+            raise VolumeFormatError(path, f"grid {grid!r} is larger than its metadata says")
+        data = np.empty((nz, ny, nx), dtype=header.dtype)
         for z0 in range(0, nz, _SLAB):
             depth = min(_SLAB, nz - z0)
             # copyToArray fills array[i, j, k] = grid(lo + (i, j, k)), x first: C order only
@@ -86,10 +137,9 @@ def read_vdb(path: str | os.PathLike, grid: str | None = None, **hints: Any) -> 
                            dtype=_SCALAR_TYPES[g.valueTypeName])
             g.copyToArray(slab, ijk=(lo[0], lo[1], lo[2] + z0))
             data[z0:z0 + depth] = slab.transpose(2, 1, 0)
-        spacing = tuple(abs(float(v)) for v in g.transform.voxelSize())
     except VolumeFormatError:
         raise
     except (OSError, KeyError, RuntimeError, ValueError, TypeError) as exc:
-        raise VolumeFormatError(path, f"cannot read the OpenVDB file: {exc}") from None
-    return make_volume(path, data, spacing, "vdb", hints, grid=grid,
+        raise VolumeFormatError(path, f"cannot read the OpenVDB file: {one_line(exc)}") from None
+    return make_volume(path, data, header.spacing, "vdb", hints, grid=grid,
                        index_min=list(lo), background=float(g.background))
