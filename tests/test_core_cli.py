@@ -98,7 +98,7 @@ def test_raw_volume_and_info(tmp_path):
     data = (np.arange(20 * 10 * 6) % 251).astype(">u2").reshape(6, 10, 20)
     data.tofile(tmp_path / "v.raw")
     hints = ["--dims", "20", "10", "6", "--dtype", "uint16", "--byte-order", "big", "--spacing", "1", "1", "2"]
-    info = run_cli("info", "v.raw", *hints, "--json", cwd=tmp_path)
+    info = run_cli("info", "v.raw", *hints, "--json", "--range", cwd=tmp_path)
     assert info.returncode == 0, info.stderr
     d = json.loads(info.stdout)
     assert d["dims"] == [20, 10, 6] and d["dtype"] == "uint16" and d["spacing"] == [1.0, 1.0, 2.0]

@@ -36,7 +36,7 @@ _WIDTH = np.array([0, 2, 3, 4, 5, 6, 7, 8], dtype=np.int64)  # width code c -> b
 # the end of the stream (adding None raises TypeError, which ends the walk without a test).
 _JUMP_LIST = [int(10 + (h >> 3) * _WIDTH[h & 7]) if h >= 8 else None for h in range(1024)]
 _PAD = 160  # zero bytes after the stream: a header read past the end must yield zeros (n = 0)
-_WALK_CHUNK = 1 << 20
+_WALK_CHUNK = 1 << 16  # runs per budget check; their Python ints cost 2.3 MiB
 _BATCH = 1 << 17  # deltas are extracted this many at a time, so temporaries stay in cache
 _COL_BLOCK = 32  # rows per block in the blocked column cumulative sum
 
@@ -202,6 +202,12 @@ def deinterleave(data: np.ndarray, skip: int, block: int = 0) -> np.ndarray:
     return out
 
 
+def check_stream(path: object, nbytes: int) -> None:
+    """Refuse a stream of ``nbytes`` whose decoding alone (the stream and its 32-bit
+    windows) would not fit the memory budget: call it before reading the stream."""
+    check_claim(path, 5 * nbytes, "decoding the DDS stream")
+
+
 def decode_stream(stream: bytes | np.ndarray, path: object = "<dds>",
                   scatter: bool | None = None) -> tuple[np.ndarray, int, int]:
     """Decode a DDS bit stream (without the 8-byte magic) to its still interleaved bytes.
@@ -212,7 +218,7 @@ def decode_stream(stream: bytes | np.ndarray, path: object = "<dds>",
     raw = stream if isinstance(stream, np.ndarray) else np.frombuffer(stream, dtype=np.uint8)
     if raw.size < 3:
         raise VolumeFormatError(path, "corrupt DDS stream: too short to hold its header")
-    check_claim(path, 5 * raw.size, "decoding the DDS stream")  # the stream and its windows
+    check_stream(path, raw.size)
     win = _windows(raw)
     head = int(win[0]) >> 14
     skip, strip = (head >> 16) + 1, (head & 0xFFFF) + 1

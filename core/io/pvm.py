@@ -115,6 +115,7 @@ def _strings(tail: bytes) -> dict[str, str]:
 
 
 def _decode(path: Path) -> np.ndarray:
+    dds.check_stream(path, regular_file(path).st_size)
     try:
         return dds.decode(np.fromfile(path, dtype=np.uint8), path)  # a fresh array
     except OSError as exc:
