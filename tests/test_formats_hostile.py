@@ -337,14 +337,17 @@ def test_info_escapes_control_characters(tmp_path):
 
 # ------------------------------------------------------------------------ one-line messages
 
-def test_truncated_tiff_says_truncated(tmp_path):
+@pytest.mark.parametrize("compression", [None, "zlib"])
+def test_truncated_tiff_is_refused_in_one_line(tmp_path, compression, capfd):
+    """Not mmap's message, not tifffile's log lines, and not the pages that survived."""
     tifffile = pytest.importorskip("tifffile")
-    tifffile.imwrite(tmp_path / "t.tif", np.ones((6, 32, 32), np.uint8))
+    tifffile.imwrite(tmp_path / "t.tif", np.ones((6, 32, 32), np.uint8), compression=compression)
     blob = (tmp_path / "t.tif").read_bytes()
     (tmp_path / "t.tif").write_bytes(blob[:len(blob) // 2])
     message = _refused(lambda: open_volume(tmp_path / "t.tif"), "t.tif")[0]
     assert "mmap length" not in message
-    assert "truncated" in message or "cannot read the TIFF" in message
+    assert "truncated" in message or "damaged TIFF" in message
+    assert capfd.readouterr().err == ""
 
 
 def test_damaged_png_gives_one_line(tmp_path):

@@ -7,6 +7,7 @@ one at a time into the final array, so a stack costs one array plus one slice.
 from __future__ import annotations
 
 import glob
+import logging
 import os
 from pathlib import Path
 from typing import Any
@@ -47,9 +48,12 @@ def _slice_spec(path: Path) -> tuple[int, int, int, np.dtype]:
         import tifffile
 
         try:
-            with tifffile.TiffFile(path) as tif:
+            with _TiffLog() as log, tifffile.TiffFile(path) as tif:
                 page = tif.pages[0]
                 shape, dtype, pages = page.shape, page.dtype, len(tif.pages)
+            log.check(path)
+        except VolumeFormatError:
+            raise
         except Exception as exc:  # tifffile raises many types for a damaged file
             raise VolumeFormatError(path, f"cannot read the TIFF slice: {one_line(exc)}") from None
         if pages > 1:
@@ -77,7 +81,11 @@ def _read_slice(path: Path) -> np.ndarray:
         import tifffile
 
         try:
-            img = tifffile.imread(path)
+            with _TiffLog() as log:
+                img = tifffile.imread(path)
+            log.check(path)
+        except VolumeFormatError:
+            raise
         except Exception as exc:  # tifffile raises many types for a damaged file
             raise VolumeFormatError(path, f"cannot read the TIFF slice: {one_line(exc)}") from None
         if img.ndim == 3 and img.shape[-1] not in (1, 2, 3, 4):
@@ -157,6 +165,34 @@ def read_stack(path: str | os.PathLike, files: list[Path] | None = None,
     return make_volume(path, data, header.spacing, "stack", hints, **header.metadata)
 
 
+class _TiffLog(logging.Handler):
+    """Collects what tifffile logs (it logs damage as warnings and reads on): while
+    installed, nothing reaches the terminal; ``check`` turns damage into one error."""
+
+    def __init__(self) -> None:
+        super().__init__(logging.WARNING)
+        self.messages: list[str] = []
+
+    def emit(self, record: logging.LogRecord) -> None:
+        self.messages.append(record.getMessage())
+
+    def __enter__(self) -> _TiffLog:
+        logger = logging.getLogger("tifffile")
+        self._propagate, logger.propagate = logger.propagate, False
+        logger.addHandler(self)
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        logger = logging.getLogger("tifffile")
+        logger.removeHandler(self)
+        logger.propagate = self._propagate
+
+    def check(self, path: Path) -> None:
+        damage = [m for m in self.messages if "invalid" in m or "failed" in m]
+        if damage:  # e.g. pages cut off: reading on would return part of the volume
+            raise VolumeFormatError(path, f"damaged TIFF: {one_line(damage[0])}")
+
+
 def _tiff_series(path: Path, tif: Any) -> tuple[tuple[int, ...], str, np.dtype]:
     """(shape, axes, dtype) of the one image series of a TIFF."""
     if not tif.series:
@@ -186,10 +222,11 @@ def read_tiff_header(path: str | os.PathLike, **hints: Any) -> VolumeHeader:
     path = Path(path)
     regular_file(path)
     try:
-        with tifffile.TiffFile(path) as tif:
+        with _TiffLog() as log, tifffile.TiffFile(path) as tif:
             shape, axes, dtype = _tiff_series(path, tif)
             spacing = _tiff_spacing(tif)
             pages = len(tif.pages)
+        log.check(path)
     except VolumeFormatError:
         raise
     except Exception as exc:  # tifffile raises many types (TiffFileError, ValueError, ...)
@@ -210,10 +247,11 @@ def read_tiff(path: str | os.PathLike, **hints: Any) -> Volume:
     header = read_tiff_header(path, **hints)
     check_claim(path, header.claimed_bytes, "the TIFF's pages")
     try:
-        with tifffile.TiffFile(path) as tif:
+        with _TiffLog() as log, tifffile.TiffFile(path) as tif:
             shape, axes, dtype = _tiff_series(path, tif)
             offset = tif.series[0].dataoffset
             data = None if offset is not None else tif.series[0].asarray()
+        log.check(path)
     except VolumeFormatError:
         raise
     except Exception as exc:  # tifffile raises many types (TiffFileError, ValueError, ...)
