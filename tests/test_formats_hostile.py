@@ -408,3 +408,47 @@ def test_metaimage_from_the_end_needs_opt_in(tmp_path):
     (tmp_path / "e.mhd").write_text(text)
     _refused(lambda: open_volume(tmp_path / "e.mhd"), "e.mhd", "allow external data")
     assert np.array_equal(open_volume(tmp_path / "e.mhd", allow_external_data=True).data, data)
+
+
+def test_dicom_length_fields_cannot_allocate_beyond_the_file(tmp_path):
+    """pydicom reads a value's stated length at once: a 400-byte file used to take 700 MiB."""
+    pytest.importorskip("pydicom")
+    from tests.test_formats_fuzz import _dicom_blob
+
+    blob = bytearray(_dicom_blob(tmp_path, np.zeros((2, 3, 4), np.uint16)))
+    (tmp_path / "f.dcm").unlink()
+    where = blob.index(b"\x28\x00\x10\x00")  # (0028,0010) Rows: explicit VR "US", length 2
+    for k, spot in enumerate((where + 6, 132 + 8)):  # a huge element length, in two places
+        folder = tmp_path / f"c{k}"
+        folder.mkdir()
+        bad = bytearray(blob)
+        bad[spot:spot + 4] = (0x7FFFFFF0).to_bytes(4, "little")
+        (folder / "f.dcm").write_bytes(bytes(bad[:400]))
+        result, peak, _ = _peak(lambda folder=folder: open_volume(folder / "f.dcm"))
+        assert isinstance(result, VolumeFormatError)
+        assert peak < 8 * MIB, f"{peak >> 20} MiB"
+
+
+def test_openvdb_size_fields_cannot_make_openvdb_allocate(tmp_path):
+    """Every 4-byte field of a small VDB's headers set to 2^31 - 1, in turn: openvdb must
+    fail at once (its allocations are capped while it reads), never take gigabytes."""
+    from core.io.vdb import find_openvdb
+
+    vdb = find_openvdb()
+    if vdb is None:
+        pytest.skip("the openvdb module is not importable (comes with Blender/bpy)")
+    grid = vdb.FloatGrid()
+    grid.fill((0, 0, 0), (3, 3, 3), 1.0)
+    grid.name = "density"
+    vdb.write(str(tmp_path / "seed.vdb"), grids=[grid])
+    blob = (tmp_path / "seed.vdb").read_bytes()
+    start = time.perf_counter()
+    for spot in range(8, min(len(blob), 400) - 4, 4):
+        bad = bytearray(blob)
+        bad[spot:spot + 4] = (0x7FFFFFFF).to_bytes(4, "little")
+        (tmp_path / "f.vdb").write_bytes(bytes(bad))
+        try:
+            open_volume(tmp_path / "f.vdb")
+        except VolumeFormatError as exc:
+            assert exc.__cause__ is None, exc
+    assert time.perf_counter() - start < 30

@@ -9,7 +9,9 @@ Headers are read first without pixels; pixels then go slice by slice into the fi
 
 from __future__ import annotations
 
+import io
 import os
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -22,6 +24,40 @@ from ._common import check_dims, check_spacing, make_volume, natural_key, one_li
 from .header import VolumeHeader
 
 
+class _Clamped(io.BufferedReader):
+    """A DICOM file whose ``read(n)`` never asks for more than the file still holds:
+    pydicom reads a value's stated length at once, and Python allocates what is asked
+    before reading, so a 400-byte file with a hostile length took 700 MiB."""
+
+    def __init__(self, path: Path) -> None:
+        raw = io.FileIO(path)
+        super().__init__(raw)
+        self._size = os.fstat(raw.fileno()).st_size
+
+    def read(self, n: int | None = -1) -> bytes:
+        if n is not None and n > 0:
+            n = min(n, max(self._size - self.tell(), 0))
+        return super().read(n)
+
+
+def _dcmread(path: Path, **options: Any) -> Any:
+    import pydicom
+
+    with _Clamped(path) as fh:
+        return pydicom.dcmread(fh, **options)
+
+
+def _guard(path: Path, work: Callable[[], Any]) -> Any:
+    """pydicom converts values when they are first used, and raises whatever fits then
+    (NotImplementedError for an unknown VR, ValueError, ...): one message for all."""
+    try:
+        return work()
+    except VolumeFormatError:
+        raise
+    except Exception as exc:
+        raise VolumeFormatError(path, f"bad DICOM data: {one_line(exc)}") from None
+
+
 def _floats(value: Any, n: int) -> list[float] | None:
     try:
         out = [float(v) for v in value]
@@ -31,12 +67,10 @@ def _floats(value: Any, n: int) -> list[float] | None:
 
 
 def _headers(files: list[Path]) -> list[tuple[Path, Any]]:
-    import pydicom
-
     out = []
     for f in files:
         try:
-            ds = pydicom.dcmread(f, stop_before_pixels=True)
+            ds = _dcmread(f, stop_before_pixels=True)
         except Exception:  # not DICOM (a DICOMDIR, a text file, ...): not a slice
             continue
         if "PixelData" in ds or "Rows" in ds:
@@ -126,22 +160,30 @@ def read_dicom_header(path: str | os.PathLike, **hints: Any) -> VolumeHeader:
     """The header of the DICOM series in a folder (or that a .dcm file belongs to), from
     the slices' headers alone."""
     path = Path(path)
-    slices, skipped = _series(path)
-    header = _geometry(path, slices, hints)[1]
-    if skipped:
-        header.metadata["other_series_in_folder"] = skipped
-    return header
+
+    def work() -> VolumeHeader:
+        slices, skipped = _series(path)
+        header = _geometry(path, slices, hints)[1]
+        if skipped:
+            header.metadata["other_series_in_folder"] = skipped
+        return header
+
+    return _guard(path, work)
 
 
 def read_dicom(path: str | os.PathLike, **hints: Any) -> Volume:
     """Open the DICOM series in a folder, or the series a given .dcm file belongs to."""
     path = Path(path)
-    slices, skipped = _series(path)
-    slices, header = _geometry(path, slices, hints)
-    check_claim(path, header.claimed_bytes, "the DICOM series")
-    if int(header.metadata["slices"]) > 1 and len(slices) == 1:
-        return _read_multiframe(slices[0][0], header, hints)
-    return _read_series(path, slices, header, hints, skipped)
+
+    def work() -> Volume:
+        slices, skipped = _series(path)
+        slices, header = _geometry(path, slices, hints)
+        check_claim(path, header.claimed_bytes, "the DICOM series")
+        if int(header.metadata["slices"]) > 1 and len(slices) == 1:
+            return _read_multiframe(slices[0][0], header, hints)
+        return _read_series(path, slices, header, hints, skipped)
+
+    return _guard(path, work)
 
 
 def _order(slices: list[tuple[Path, Any]]) -> tuple[list[tuple[Path, Any]], list[float] | None]:
@@ -182,14 +224,13 @@ def _pixels(path: Path, ds: Any) -> np.ndarray:
 
 def _read_series(path: Path, slices: list[tuple[Path, Any]], header: VolumeHeader,
                  hints: dict[str, Any], skipped: int) -> Volume:
-    import pydicom
 
     cols, rows, _ = header.dims
     rescales = [_rescale(ds) for _, ds in slices]
     data = np.empty(header.dims[::-1], dtype=header.dtype)
     for k, (f, _) in enumerate(slices):
         try:
-            ds = pydicom.dcmread(f)
+            ds = _dcmread(f)
         except Exception as exc:
             raise VolumeFormatError(f, f"cannot read the DICOM file: {one_line(exc)}") from None
         img = _pixels(f, ds)
@@ -211,10 +252,9 @@ def _read_series(path: Path, slices: list[tuple[Path, Any]], header: VolumeHeade
 
 
 def _read_multiframe(path: Path, header: VolumeHeader, hints: dict[str, Any]) -> Volume:
-    import pydicom
 
     try:
-        ds = pydicom.dcmread(path)
+        ds = _dcmread(path)
     except Exception as exc:
         raise VolumeFormatError(path, f"cannot read the DICOM file: {one_line(exc)}") from None
     img = _pixels(path, ds)
