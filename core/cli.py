@@ -28,6 +28,8 @@ def _add_volume_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--dtype", choices=DTYPES,
                    help=f"voxel type of a raw file (default {DEFAULT_DTYPE})")
     p.add_argument("--byte-order", choices=BYTE_ORDERS, help="byte order of a raw file")
+    p.add_argument("--header-bytes", type=int, metavar="N",
+                   help="bytes before the voxels of a raw file (a header VolRay cannot read)")
     p.add_argument("--spacing", nargs=3, type=float, metavar=("SX", "SY", "SZ"), help="voxel spacing")
     p.add_argument("--window", nargs=2, type=float, metavar=("LO", "HI"),
                    help="data values mapped to s = 0 and 1")
@@ -99,7 +101,7 @@ def _hints(args: argparse.Namespace) -> dict:
     return {"dims": args.dims, "dtype": args.dtype, "byte_order": args.byte_order,
             "spacing": tuple(args.spacing) if args.spacing else None,
             "window": tuple(args.window) if args.window else None,
-            "allow_external_data": args.allow_external_data}
+            "allow_external_data": args.allow_external_data, "header_bytes": args.header_bytes}
 
 
 def load_volume(path: str, hints: dict) -> Volume:

@@ -25,7 +25,7 @@ from .registry import BY_NAME, HEAD_BYTES, RAW, READERS, SUFFIXES, Reader, by_ma
 __all__ = ["SUFFIXES", "VolumeHeader", "header_of", "open_volume", "printable", "read_header",
            "read_raw", "sniff_format"]
 
-_RAW_HINTS = ("dims", "dtype", "byte_order", "offset")
+_RAW_HINTS = ("dims", "dtype", "byte_order", "header_bytes")
 
 
 def sniff_format(path: Path) -> str | None:
@@ -88,7 +88,7 @@ def _choose(path: Path, given: dict[str, Any]) -> tuple[Reader, dict[str, Any]]:
 
 def _view_hints(hints: dict[str, Any]) -> dict[str, Any]:
     """The hints a file with its own header takes: spacing and window override it; dims,
-    dtype, byte order and offset describe raw data only (dims is checked against the file)."""
+    dtype, byte order and header bytes describe raw data only (dims is checked against the file)."""
     return {k: v for k, v in hints.items() if k not in _RAW_HINTS}
 
 
@@ -119,8 +119,8 @@ def _guarded(path: Path, work: Any) -> Any:
 def open_volume(path: str | os.PathLike, **hints: Any) -> Volume:
     """Open ``path`` (a file, a folder of slices, a glob pattern, or ``builtin:NAME``).
 
-    hints: ``dims`` (W, H, D), ``dtype``, ``byte_order`` ('little'/'big'), ``offset`` for raw
-    data; ``spacing`` (sx, sy, sz) and ``window`` (lo, hi) override what a file states;
+    hints: ``dims`` (W, H, D), ``dtype``, ``byte_order`` ('little'/'big'), ``header_bytes``
+    (bytes before the voxels) for raw data; ``spacing`` (sx, sy, sz) and ``window`` (lo, hi) override what a file states;
     ``allow_external_data=True`` lets a header name a data file outside its own folder (or
     count an offset from the end of the file). Unset hints may be None. Anything wrong with
     the input raises one VolumeFormatError naming the file; no partial volume is returned.

@@ -8,6 +8,7 @@ from typing import Any
 
 import numpy as np
 
+from ..limits import check_claim
 from ..volume import Volume, box_extent
 from ._common import make_volume, signed_shift, supported_dtype
 from .voxels import VoxelLayout, read_voxels
@@ -16,7 +17,8 @@ from .voxels import VoxelLayout, read_voxels
 @dataclass(frozen=True)
 class VolumeHeader:
     """A volume's header: dims (W, H, D), the voxel type in the file, spacing (hints
-    applied), the bytes of voxels it claims, and where they are for the shared raw path."""
+    applied), the bytes of voxels it claims, and where they are for the shared raw path
+    (``layouts``: one per data file, each holding the next slabs along z)."""
 
     path: Path
     format: str
@@ -25,7 +27,7 @@ class VolumeHeader:
     spacing: tuple[float, float, float]
     claimed_bytes: int
     metadata: dict[str, Any] = field(default_factory=dict)
-    layout: VoxelLayout | None = None
+    layouts: tuple[VoxelLayout, ...] = ()
 
     @property
     def volume_dtype(self) -> np.dtype:
@@ -44,6 +46,17 @@ class VolumeHeader:
 
 def volume_from_header(header: VolumeHeader, hints: dict[str, Any]) -> Volume:
     """Read the voxels a header on the shared path describes, into its Volume."""
-    assert header.layout is not None, f"{header.format} headers carry no voxel layout"
-    return make_volume(header.path, read_voxels(header.layout), header.spacing, header.format,
-                       hints, **header.metadata)
+    assert header.layouts, f"{header.format} headers carry no voxel layout"
+    if len(header.layouts) == 1:
+        data = read_voxels(header.layouts[0])
+    else:  # several data files: one array, filled file by file
+        check_claim(header.path, header.claimed_bytes, "the voxels of all data files")
+        w, h, d = header.dims
+        data = np.empty((d, h, w), dtype=header.dtype.newbyteorder("="))
+        z = 0
+        for layout in header.layouts:
+            depth = layout.dims[2]
+            data[z:z + depth] = read_voxels(layout)
+            z += depth
+    return make_volume(header.path, data, header.spacing, header.format, hints,
+                       **header.metadata)

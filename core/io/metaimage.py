@@ -109,7 +109,7 @@ def read_metaimage_header(path: str | os.PathLike, allow_external_data: bool = F
     for key in ("offset", "origin", "position", "transformmatrix", "anatomicalorientation"):
         if key in fields:
             meta[key] = fields[key]
-    return VolumeHeader(path, "metaimage", dims, dtype, spacing, layout.nbytes, meta, layout)
+    return VolumeHeader(path, "metaimage", dims, dtype, spacing, layout.nbytes, meta, (layout,))
 
 
 def read_metaimage(path: str | os.PathLike, **hints: Any) -> Volume:

@@ -33,11 +33,14 @@ _FIELDS = {"dimension", "lineskip", "line skip", "byteskip", "byte skip", "space
            "spacings", "thicknesses", "axismins", "axis mins", "axismaxs", "axis maxs", "kinds",
            "centerings", "labels", "units", "space units", "space origin",
            "measurement frame", "space directions", "number", "block size", "blocksize"}
+_LIST = re.compile(rb"data ?file:\s*LIST\b", re.IGNORECASE)
+_SLICE_NAME = re.compile(r"%0?\d*d")  # the one printf conversion a data file pattern may hold
 _DESCRIPTIVE = ("content", "space", "space origin", "kinds", "units", "space units")
 
 
-def parse_header(path: Path) -> tuple[dict[str, Any], int]:
-    """pynrrd's parsed fields of a NRRD header and its byte length."""
+def parse_header(path: Path) -> tuple[dict[str, Any], int, list[str]]:
+    """pynrrd's parsed fields of a NRRD header, its byte length, and the file names listed
+    after ``data file: LIST`` (which pynrrd cannot parse: they end the header)."""
     import nrrd
 
     regular_file(path)
@@ -47,20 +50,21 @@ def parse_header(path: Path) -> tuple[dict[str, Any], int]:
                 fh.seek(0)
                 raise VolumeFormatError(path, f"not a NRRD file: it starts with {fh.read(8)!r}")
             fh.seek(0)
-            consumed = [0]
-            fields = dict(nrrd.read_header(_lines(path, fh, consumed)))
+            consumed, listed = [0], []
+            fields = dict(nrrd.read_header(_lines(path, fh, consumed, listed)))
     except VolumeFormatError:
         raise
     except OSError as exc:
         raise VolumeFormatError(path, f"cannot read: {exc.strerror or exc}") from None
     except Exception as exc:  # pynrrd raises NRRDError, ValueError, IndexError, ...
         raise VolumeFormatError(path, f"bad NRRD header: {one_line(exc)}") from None
-    return fields, consumed[0]
+    return fields, consumed[0], listed
 
 
-def _lines(path: Path, fh: BinaryIO, consumed: list[int]) -> Iterator[bytes]:
+def _lines(path: Path, fh: BinaryIO, consumed: list[int], listed: list[str]) -> Iterator[bytes]:
     """The header's lines for pynrrd, counting their bytes, with field names lower-cased
-    (key/value pairs, ``key:=value``, keep theirs); a header may not run past the limit."""
+    (key/value pairs, ``key:=value``, keep theirs); a header may not run past the limit.
+    The lines after ``data file: LIST`` go to ``listed``."""
     while True:
         line = fh.readline(_HEADER_LIMIT - consumed[0] + 1)
         if not line:
@@ -73,6 +77,12 @@ def _lines(path: Path, fh: BinaryIO, consumed: list[int]) -> Iterator[bytes]:
         if colon > 0 and line[colon + 1:colon + 2] != b"=" and not line.startswith(b"#"):
             line = line[:colon].lower() + line[colon:]
         yield line
+        if _LIST.match(line):
+            rest = fh.read(_HEADER_LIMIT - consumed[0] + 1)
+            if consumed[0] + len(rest) > _HEADER_LIMIT:
+                raise VolumeFormatError(path, "NRRD file list too long")
+            listed += [name for name in rest.decode("latin-1").splitlines() if name.strip()]
+            return
 
 
 def _field(path: Path, fields: dict[str, Any], *names: str, default: Any = None) -> Any:
@@ -121,7 +131,7 @@ def read_nrrd_header(path: str | os.PathLike, allow_external_data: bool = False,
                      **hints: Any) -> VolumeHeader:
     """The header of a NRRD volume; its voxels are not read."""
     path = Path(path)
-    fields, header_len = parse_header(path)
+    fields, header_len, listed = parse_header(path)
     dtype = voxel_dtype(path, str(_field(path, fields, "type")))
     ndim = _field(path, fields, "dimension")
     sizes = [int(v) for v in np.atleast_1d(_field(path, fields, "sizes"))]
@@ -157,17 +167,22 @@ def read_nrrd_header(path: str | os.PathLike, allow_external_data: bool = False,
     if byte_skip == -1 and (encoding != "raw" or line_skip):
         raise VolumeFormatError(path, "NRRD 'byte skip: -1' needs raw encoding, no line skip")
     name = str(_field(path, fields, "data file", "datafile", default=""))
-    if name:
-        if name.split()[0].upper() == "LIST" or len(name.split()) > 1 and "%" in name:
-            raise VolumeFormatError(path, "multi-file NRRD data is not supported")
-        source, base = data_file(path, name, allow_external_data), 0
+    names = _data_files(path, name, listed, ndim, dims[2])
+    if names:
+        sources = [data_file(path, n, allow_external_data) for n in names]
+        base = 0
     elif path.suffix.lower() == ".nhdr":
         raise VolumeFormatError(path, "the .nhdr header names no 'data file'")
     else:
-        source, base = path, header_len
-    layout = VoxelLayout(source, dims, dtype, encoding, offset=base,
-                         from_end=byte_skip == -1, line_skip=line_skip,
-                         byte_skip=max(byte_skip, 0))
+        sources, base = [path], header_len
+    w, h, d = dims
+    slab = d // len(sources)
+    layouts = tuple(VoxelLayout(source, (w, h, slab), dtype, encoding, offset=base,
+                                from_end=byte_skip == -1, line_skip=line_skip,
+                                byte_skip=max(byte_skip, 0)) for source in sources)
+    source = sources[0]
+    if len(sources) > 1:
+        meta["data_files"] = len(sources)
     meta["encoding"] = encoding
     if source != path:
         meta["data_file"] = str(source)
@@ -177,7 +192,42 @@ def read_nrrd_header(path: str | os.PathLike, allow_external_data: bool = False,
     pairs = {k: str(v) for k, v in fields.items() if k not in _FIELDS}
     if pairs:
         meta["key_values"] = pairs
-    return VolumeHeader(path, "nrrd", dims, dtype, spacing, layout.nbytes, meta, layout)
+    claimed = sum(layout.nbytes for layout in layouts)
+    return VolumeHeader(path, "nrrd", dims, dtype, spacing, claimed, meta, layouts)
+
+
+def _data_files(path: Path, name: str, listed: list[str], ndim: int, depth: int) -> list[str]:
+    """The data file names a 'data file' field gives: one, a printf pattern with
+    ``min max step [subdim]``, or ``LIST [subdim]`` and the lines after it. Several files
+    each hold an equal slab along z (subdim = dimension - 1: one slice each)."""
+    parts = name.split()
+    if not parts:
+        return []
+    if parts[0].upper() == "LIST":
+        names, extra = [n.strip() for n in listed], parts[1:]
+    elif len(parts) >= 4 and "%" in parts[0]:
+        pattern, extra = parts[0], parts[4:]
+        if len(_SLICE_NAME.findall(pattern)) != 1 or "%" in _SLICE_NAME.sub("", pattern):
+            raise VolumeFormatError(path, f"bad NRRD data file pattern {pattern!r}: one %d")
+        try:
+            first, last, step = (int(v) for v in parts[1:4])
+        except ValueError:
+            raise VolumeFormatError(path, f"bad NRRD data file range {name!r}") from None
+        if step == 0 or (last - first) * step < 0 or (last - first) // step >= depth:
+            raise VolumeFormatError(path, f"bad NRRD data file range {name!r} for {depth} "
+                                    "slices")
+        names = [pattern % i for i in range(first, last + (1 if step > 0 else -1), step)]
+    else:
+        return [name]
+    try:
+        subdim = int(extra[0]) if extra else ndim - 1
+    except ValueError:
+        raise VolumeFormatError(path, f"bad NRRD data file subdim {extra[0]!r}") from None
+    if ndim != 3 or subdim not in (2, 3) or not names or depth % len(names) or \
+            (subdim == 2 and len(names) != depth):
+        raise VolumeFormatError(path, f"{len(names)} NRRD data files cannot split "
+                                f"{depth} slices into equal slabs (subdim {subdim})")
+    return names
 
 
 def _text(value: Any) -> str:

@@ -59,7 +59,7 @@ def read_raw_header(path: str | os.PathLike, dims: Any, dtype: str | np.dtype = 
     meta = {**({"byte_offset": offset} if offset else {}),
             **({"data_file": str(path)} if header else {}), **metadata}
     return VolumeHeader(named, fmt, (w, h, d), dt, check_spacing(named, spacing),
-                        layout.nbytes, meta, layout)
+                        layout.nbytes, meta, (layout,))
 
 
 def read_raw(

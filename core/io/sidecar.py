@@ -1,7 +1,7 @@
 """Raw voxel files: dims and type from hints, a sidecar header, or the file's name.
 
 Where the layout of a raw file comes from, first match wins:
-1. hints (``dims``, ``dtype``, ``byte_order``, ``spacing``, ``offset``), each overriding;
+1. hints (``dims``, ``dtype``, ``byte_order``, ``spacing``, ``header_bytes``), each overriding;
 2. a sidecar beside it: ``NAME.nhdr``, ``NAME.mhd`` or a ``NAME.dat`` text file
    (Inviwo/Voreen: ``ObjectFileName: x.raw``, ``Resolution: W H D``, ``SliceThickness``,
    ``Format: UCHAR``), or any such header in the folder that names the file;
@@ -30,7 +30,7 @@ _SCIVIS = re.compile(r"(\d+)x(\d+)x(\d+)_([a-z]+\d*)$", re.IGNORECASE)
 _DAT_KEYS = ("objectfilename", "rawfile", "resolution", "format")
 _DAT_TYPES = {"ushort_12": "uint16", "uint12": "uint16"}
 _SCAN_LIMIT = 64  # sidecars read when looking for one that names a raw file
-_LAYOUT_HINTS = ("dims", "dtype", "byte_order", "offset", "spacing")
+_LAYOUT_HINTS = ("dims", "dtype", "byte_order", "header_bytes", "spacing")
 
 
 def parse_dat(path: Path, text: str | None = None) -> dict[str, str] | None:
@@ -106,6 +106,8 @@ def raw_header(path: Path, hints: dict[str, Any], **layout: Any) -> VolumeHeader
         layout["dtype"] = str(given.pop("dtype", None) or (
             base.name if isinstance(base, np.dtype) else base or DEFAULT_DTYPE))
         layout["byte_order"] = given.pop("byte_order", None) or base_order or DEFAULT_BYTE_ORDER
+    if "header_bytes" in given:  # the bytes before the voxels
+        layout["offset"] = given.pop("header_bytes")
     return read_raw_header(path, **{**layout, **given})
 
 
