@@ -26,7 +26,7 @@ from core.io.stack import read_stack, read_tiff
 from core.io.vdb import find_openvdb, read_vdb
 from core.limits import memory_budget_of
 from core.volume import Volume
-from tests.writers import write_metaimage, write_pvm
+from tests.writers import write_dicom_frames, write_metaimage, write_pvm
 
 FUZZ = settings(max_examples=150, deadline=None, database=None,  # no .hypothesis/ in the repo
                 suppress_health_check=[HealthCheck.function_scoped_fixture,
@@ -88,7 +88,7 @@ def seeds(tmp_path_factory) -> dict[str, tuple[bytes, str]]:
     assert png.write_image(data[0][..., None])
     png.close()
     out["png"] = ((root / "s.png").read_bytes(), ".png")
-    out["dicom"] = (_dicom_blob(root, data), ".dcm")
+    out["dicom"] = (write_dicom_frames(root / "f.dcm", data), ".dcm")
     vdb = find_openvdb()
     if vdb is not None:
         grid = vdb.FloatGrid()
@@ -97,30 +97,6 @@ def seeds(tmp_path_factory) -> dict[str, tuple[bytes, str]]:
         vdb.write(str(root / "v.vdb"), grids=[grid])
         out["vdb"] = ((root / "v.vdb").read_bytes(), ".vdb")
     return out
-
-
-def _dicom_blob(root: Path, data: np.ndarray) -> bytes:
-    """A multi-frame 16-bit DICOM file of ``data``."""
-    from pydicom.dataset import Dataset, FileMetaDataset
-    from pydicom.uid import CTImageStorage, ExplicitVRLittleEndian, generate_uid
-
-    meta = FileMetaDataset()
-    meta.MediaStorageSOPClassUID = CTImageStorage
-    meta.MediaStorageSOPInstanceUID = generate_uid()
-    meta.TransferSyntaxUID = ExplicitVRLittleEndian
-    ds = Dataset()
-    ds.file_meta = meta
-    ds.SOPClassUID, ds.SOPInstanceUID = CTImageStorage, meta.MediaStorageSOPInstanceUID
-    ds.SeriesInstanceUID, ds.Modality = generate_uid(), "CT"
-    ds.Rows, ds.Columns = data.shape[1:]
-    ds.NumberOfFrames = data.shape[0]
-    ds.PixelSpacing, ds.SliceThickness = [1.0, 1.0], 2.0
-    ds.SamplesPerPixel, ds.PhotometricInterpretation = 1, "MONOCHROME2"
-    ds.BitsAllocated = ds.BitsStored = 16
-    ds.HighBit, ds.PixelRepresentation = 15, 0
-    ds.PixelData = data.astype("<u2").tobytes()
-    ds.save_as(root / "f.dcm", enforce_file_format=True)
-    return (root / "f.dcm").read_bytes()
 
 
 def _mutate(blob: bytes, cut: float, flips: list[int]) -> bytes:

@@ -413,9 +413,9 @@ def test_metaimage_from_the_end_needs_opt_in(tmp_path):
 def test_dicom_length_fields_cannot_allocate_beyond_the_file(tmp_path):
     """pydicom reads a value's stated length at once: a 400-byte file used to take 700 MiB."""
     pytest.importorskip("pydicom")
-    from tests.test_formats_fuzz import _dicom_blob
+    from tests.writers import write_dicom_frames
 
-    blob = bytearray(_dicom_blob(tmp_path, np.zeros((2, 3, 4), np.uint16)))
+    blob = bytearray(write_dicom_frames(tmp_path / "f.dcm", np.zeros((2, 3, 4), np.uint16)))
     (tmp_path / "f.dcm").unlink()
     where = blob.index(b"\x28\x00\x10\x00")  # (0028,0010) Rows: explicit VR "US", length 2
     for k, spot in enumerate((where + 6, 132 + 8)):  # a huge element length, in two places

@@ -189,3 +189,27 @@ def write_metaimage(path: str | os.PathLike, data: np.ndarray,
     else:
         path.write_bytes(header)
         path.with_suffix(".raw").write_bytes(pad + blob)
+
+
+def write_dicom_frames(path: Path, data: np.ndarray) -> bytes:
+    """Write (nz, ny, nx) uint16 voxels as one multi-frame DICOM file; returns its bytes."""
+    from pydicom.dataset import Dataset, FileMetaDataset
+    from pydicom.uid import CTImageStorage, ExplicitVRLittleEndian, generate_uid
+
+    meta = FileMetaDataset()
+    meta.MediaStorageSOPClassUID = CTImageStorage
+    meta.MediaStorageSOPInstanceUID = generate_uid()
+    meta.TransferSyntaxUID = ExplicitVRLittleEndian
+    ds = Dataset()
+    ds.file_meta = meta
+    ds.SOPClassUID, ds.SOPInstanceUID = CTImageStorage, meta.MediaStorageSOPInstanceUID
+    ds.SeriesInstanceUID, ds.Modality = generate_uid(), "CT"
+    ds.Rows, ds.Columns = data.shape[1:]
+    ds.NumberOfFrames = data.shape[0]
+    ds.PixelSpacing, ds.SliceThickness = [1.0, 1.0], 2.0
+    ds.SamplesPerPixel, ds.PhotometricInterpretation = 1, "MONOCHROME2"
+    ds.BitsAllocated = ds.BitsStored = 16
+    ds.HighBit, ds.PixelRepresentation = 15, 0
+    ds.PixelData = data.astype("<u2").tobytes()
+    ds.save_as(path, enforce_file_format=True)
+    return Path(path).read_bytes()
