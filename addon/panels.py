@@ -53,11 +53,16 @@ def draw_main_settings(layout: bpy.types.UILayout, s: bpy.types.PropertyGroup) -
     layout.prop(s, "compositing")
     col = layout.column(align=True)
     col.prop(s, "rays")
-    row = col.row(align=True)
-    samples = row.row(align=True)
-    samples.active = not s.samples_auto  # the estimate replaces it
-    samples.prop(s, "samples")
-    row.prop(s, "samples_auto", toggle=True)
+    draw_with_auto(col, s, "samples")
+
+
+def draw_with_auto(layout: bpy.types.UILayout, s: bpy.types.PropertyGroup, name: str) -> None:
+    """A setting the core can choose (samples, table size) beside its Auto toggle."""
+    row = layout.row(align=True)
+    value = row.row(align=True)
+    value.active = not getattr(s, name + "_auto")  # the core's choice replaces it
+    value.prop(s, name)
+    row.prop(s, name + "_auto", toggle=True)
 
 
 def draw_scene_settings(layout: bpy.types.UILayout, scene: bpy.types.Scene) -> None:
@@ -121,7 +126,7 @@ class AdvancedPanel(_VolumePanel, bpy.types.Panel):
         s = context.object.volray
         layout.prop(s, "opacity")
         layout.prop(s, "termination")
-        layout.prop(s, "table_size")
+        draw_with_auto(layout, s, "table_size")
 
 
 class ReadingPanel(_VolumePanel, bpy.types.Panel):

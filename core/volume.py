@@ -17,6 +17,12 @@ _versions = itertools.count(1)
 MAX_BOX_ASPECT = 1e6
 
 
+def box_extent(dims: tuple[int, int, int], spacing: tuple[float, float, float]) -> np.ndarray:
+    """World box size e = (nx sx, ny sy, nz sz) / max(...) of a grid: the longest side is 1."""
+    size = np.array(dims, dtype=np.float64) * np.array(spacing, dtype=np.float64)
+    return size / size.max()
+
+
 @dataclass(eq=False)
 class Volume:
     """A 3D scalar field on a regular grid.
@@ -81,8 +87,7 @@ class Volume:
     @property
     def extent(self) -> np.ndarray:
         """World box size e = (nx sx, ny sy, nz sz) / max(...): the longest side is 1."""
-        size = np.array(self.dims, dtype=np.float64) * np.array(self.spacing)
-        return size / size.max()
+        return box_extent(self.dims, self.spacing)
 
     @property
     def diagonal(self) -> float:
