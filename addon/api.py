@@ -7,7 +7,6 @@
 
 from __future__ import annotations
 
-import math
 import os
 from collections.abc import Sequence
 
@@ -17,10 +16,11 @@ from mathutils import Matrix, Vector
 
 from ..core import Camera, RenderSettings, SettingsError, TransferFunction, VolRayError, Volume
 from ..core.io import SUFFIXES
-from ..core.settings import SETTINGS
-from . import cache, frame, objects, presets
+from . import cache, frame, object_settings, objects, presets
 
 transfer_function = objects.transfer_function
+render_settings = object_settings.render_settings
+window = object_settings.window
 set_transfer_function = objects.set_transfer_function
 DEFAULT_PRESET = "default"
 # real size: Blender units per spacing unit (spacing is usually in millimetres, scenes in metres)
@@ -135,35 +135,6 @@ def reload(obj: bpy.types.Object) -> None:
 def default_window(obj: bpy.types.Object) -> None:
     """Sets the value window to the data's own (the full range for uint8, min .. max else)."""
     obj.volray.window = volume_of(obj).default_window()
-
-
-def render_settings(obj: bpy.types.Object) -> RenderSettings:
-    """The object's settings as the core's, field by field (raises SettingsError for an
-    impossible value). A field whose Auto toggle is on is chosen for this volume and ramp as
-    the core would: samples by its estimate, the table size from the ramp."""
-    s = obj.volray
-    values = {name: None if spec.auto and getattr(s, name + "_auto") else _typed(getattr(s, name))
-              for name, spec in SETTINGS.items()}
-    settings = RenderSettings(**values)
-    if settings.samples is None:
-        settings = settings.resolved(volume_of(obj), transfer_function(obj))
-    return settings
-
-
-def _typed(value: object) -> object:
-    """A float property as the decimal it shows (Blender keeps float32: 0.99 is 0.99000001)."""
-    if isinstance(value, float):
-        return float(np.format_float_positional(np.float32(value), unique=True))
-    return value
-
-
-def window(obj: bpy.types.Object) -> tuple[float, float]:
-    """The object's value window, as the core checks a volume's (finite, low < high)."""
-    lo, hi = (float(v) for v in obj.volray.window)
-    if not (math.isfinite(hi - lo) and lo < hi):
-        raise SettingsError(f"{obj.name}: the value window must have low < high, a finite width apart; "
-                            f"got {lo:g} .. {hi:g}")
-    return lo, hi
 
 
 def camera(obj: bpy.types.Object, volume: Volume, view: Matrix | np.ndarray, projection: Matrix | np.ndarray,

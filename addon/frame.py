@@ -23,7 +23,7 @@ from ..core import (
     Volume,
     VolumeFormatError,
 )
-from . import api, cache, objects, worker
+from . import cache, object_settings, objects, worker
 
 
 @dataclass(frozen=True, eq=False)
@@ -84,8 +84,8 @@ def volume_item(obj: bpy.types.Object, matrix_world: Matrix | None = None) -> Vo
     try:
         volume = _volume(obj)
         tf = objects.transfer_function(obj)
-        settings = api.render_settings(obj)
-        window = api.window(obj)
+        settings = object_settings.render_settings(obj)
+        window = object_settings.window(obj)
     except VolumeFormatError as e:
         raise VolumeFormatError(e.path, f"{e.problem} (volume object {obj.name!r})") from None
     except VolRayError as e:

@@ -17,6 +17,7 @@ from .camera import Camera, default_camera
 from .errors import SettingsError, VolRayError, VolRayWarning
 from .io import open_volume
 from .limits import BUDGET_ENV, parse_bytes, set_memory_budget
+from .sampling import resolve
 from .settings import AUTO, SETTINGS, RenderSettings, setting_type
 from .transfer import TransferFunction, default_transfer_function
 from .volume import Volume
@@ -165,7 +166,7 @@ def cmd_render(args: argparse.Namespace) -> int:
     volume = load_volume(args.volume, _hints(args))
     tf = TransferFunction.load(args.tf) if args.tf else default_transfer_function()
     camera = Camera.load(args.camera) if args.camera else default_camera(volume.extent)
-    settings = settings_from_arguments(args).resolved(volume, tf)
+    settings = resolve(settings_from_arguments(args), volume, tf)
     if args.samples is None:
         print(f"--samples auto: {settings.samples} samples per pixel (core.sampling.estimate_samples)")
     options = {} if args.downsample is None else {"downsample": args.downsample}

@@ -30,7 +30,7 @@ from collections import OrderedDict
 import numpy as np
 
 from .errors import SettingsError
-from .settings import MAX_SAMPLES, RenderSettings
+from .settings import MAX_SAMPLES, RenderSettings, table_size_for
 from .transfer import MAX_ALPHA, TransferFunction
 from .volume import Volume
 
@@ -136,3 +136,14 @@ def estimate_samples(volume: Volume, tf: TransferFunction, settings: RenderSetti
     rays = settings.rays
     samples = max(samples, MIN_SAMPLES, rays)
     return int(min(math.ceil(samples / rays) * rays, MAX_SAMPLES // rays * rays))
+
+
+def resolve(settings: RenderSettings, volume: Volume | None, tf: TransferFunction) -> RenderSettings:
+    """``settings`` with every auto (None) field chosen for ``volume`` and ``tf``: samples by
+    :func:`estimate_samples`, table_size by core.settings.table_size_for."""
+    changes: dict = {}
+    if settings.table_size is None:
+        changes["table_size"] = table_size_for(tf)
+    if settings.samples is None:
+        changes["samples"] = estimate_samples(volume, tf, settings.replace(**changes))
+    return settings.replace(**changes) if changes else settings

@@ -25,7 +25,6 @@ from .transfer import DEFAULT_TABLE_SIZE, MAX_TABLE_SIZE, MIN_TABLE_SIZE
 
 if TYPE_CHECKING:
     from .transfer import TransferFunction
-    from .volume import Volume
 
 MAX_RAYS = 16
 # Samples per pixel (all rays together): more would only hang the GPU (and trip the driver's
@@ -151,20 +150,8 @@ class RenderSettings:
     def step(self, diagonal: float) -> float:
         """The step d of one ray, in box units: rays * diagonal / samples, at most the diagonal."""
         if self.samples is None:
-            raise SettingsError("samples is auto: call RenderSettings.resolved(volume, tf) first")
+            raise SettingsError("samples is auto: call core.sampling.resolve(settings, volume, tf) first")
         return diagonal * min(self.rays / self.samples, 1.0)
-
-    def resolved(self, volume: Volume, tf: TransferFunction) -> RenderSettings:
-        """These settings with every None chosen for ``volume`` and ``tf``: samples by
-        core.sampling.estimate_samples, table_size by :func:`table_size_for`."""
-        changes: dict[str, Any] = {}
-        if self.table_size is None:
-            changes["table_size"] = table_size_for(tf)
-        if self.samples is None:
-            from .sampling import estimate_samples  # sampling builds on this module
-
-            changes["samples"] = estimate_samples(volume, tf, self)
-        return self.replace(**changes) if changes else self
 
     def replace(self, **changes: Any) -> RenderSettings:
         return replace(self, **changes)
@@ -174,7 +161,7 @@ class RenderSettings:
 
     def _resolved_table_size(self) -> int:
         if self.table_size is None:
-            raise SettingsError("table_size is auto: call RenderSettings.resolved(volume, tf) first")
+            raise SettingsError("table_size is auto: call core.sampling.resolve(settings, volume, tf) first")
         return self.table_size
 
 

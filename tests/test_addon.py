@@ -68,8 +68,10 @@ def test_manifest_names_wheels_for_every_platform_and_python():
 
 
 def test_the_bundled_wheels_are_closed_under_their_requirements():
-    wheels = [build_extension.WHEELS / Path(w).name
-              for w in tomllib.loads((ROOT / "blender_manifest.toml").read_text())["wheels"] if "py3-none-any" in w]
+    pinned = {Path(w).name for w in tomllib.loads((ROOT / "blender_manifest.toml").read_text())["wheels"]
+              if "py3-none-any" in w}
+    wheels = build_extension.ensure_pure_wheels()  # fetched here too: this may run before the build
+    assert {w.name for w in wheels} == pinned
     assert build_extension.missing_requirements(wheels) == []
 
 

@@ -24,6 +24,7 @@ from core.camera import default_camera
 from core.io import read_raw
 from core.preintegration import integral_functions
 from core.reference import TrilinearField
+from core.sampling import resolve
 from core.shaders import SHADER_DIR, raycast_defines, shader_source
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -139,7 +140,7 @@ def test_default_tf_keeps_the_default_table():
     tf = default_transfer_function()
     assert tf.needed_table_size() == DEFAULT_TABLE_SIZE == 256
     assert RenderSettings().table_size is None
-    assert RenderSettings().resolved(None, tf).table_size == 256
+    assert resolve(RenderSettings(), None, tf).table_size == 256
 
 
 def test_a_narrow_peak_gets_a_table_that_resolves_it():
@@ -147,13 +148,13 @@ def test_a_narrow_peak_gets_a_table_that_resolves_it():
 
     tf = TransferFunction([ControlPoint(0.0, (1, 1, 1), 0.0), *peak(0.5003, 1e-3, (1, 1, 1), 0.9)])
     assert tf.narrowest_feature() == pytest.approx((1e-3, 0.4993))
-    size = RenderSettings().resolved(None, tf).table_size
+    size = resolve(RenderSettings(), None, tf).table_size
     assert (size - 1) * 1e-3 >= ENTRIES_PER_FEATURE
     # the table's nodes land on the peak: it does not vanish between two entries as at 256
     assert tf.table(size, 0.01)[:, 3].max() > 0.8 * tf.table(4096, 0.01)[:, 3].max()
     assert tf.table(256, 0.01)[:, 3].max() == 0.0
     # an explicit size is kept
-    assert RenderSettings(table_size=256).resolved(None, tf).table_size == 256
+    assert resolve(RenderSettings(table_size=256), None, tf).table_size == 256
 
 
 def test_flat_stretches_and_steps_are_no_features():
@@ -171,7 +172,7 @@ def test_a_feature_beyond_the_largest_table_warns():
 
     tf = TransferFunction(peak(0.5, 1e-5, (1, 1, 1), 0.9), name="spike.json")
     with pytest.warns(VolRayWarning, match="spike.json: the feature at s = 0.5"):
-        assert RenderSettings().resolved(None, tf).table_size == MAX_TABLE_SIZE
+        assert resolve(RenderSettings(), None, tf).table_size == MAX_TABLE_SIZE
 
 
 def test_integral_functions_are_exact_for_linear_cells():

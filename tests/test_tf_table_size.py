@@ -9,6 +9,7 @@ import pytest
 from core import ControlPoint, RenderSettings, TransferFunction
 from core.builtin import builtin_volume
 from core.camera import default_camera
+from core.sampling import resolve
 from core.transfer import peak
 
 SIZE = (32, 32)
@@ -31,5 +32,5 @@ def test_a_narrow_peak_renders_with_the_tf_sized_table(gl, scene, classification
     coarse = gl.render(volume, tf, camera, SIZE, settings.replace(table_size=256))
     assert coarse[..., 3].max() == 0.0  # the 256-entry table has no entry on the peak
     assert auto[..., 3].max() > 0.05
-    assert settings.resolved(volume, tf).table_size > 4000
+    assert resolve(settings, volume, tf).table_size > 4000
     assert np.isfinite(auto).all()

@@ -15,6 +15,7 @@ import numpy as np
 
 from ..camera import Camera
 from ..errors import SettingsError, VolRayError
+from ..sampling import resolve
 from ..settings import MAX_RAYS, RenderSettings
 from ..shaders import raycast_defines
 from ..transfer import TransferFunction
@@ -166,7 +167,7 @@ class Raycaster:
 
     # -- binding ----------------------------------------------------------------------------
     def _draw_raycast(self, fbo, volume, tf, camera, settings, depth, window, defines) -> float:
-        settings = settings.resolved(volume, tf)  # auto samples and table size
+        settings = resolve(settings, volume, tf)  # auto samples and table size
         lo, hi = _check_window(window or volume.window)
         # the texture holds stored values: data value + offset
         stored_window = (lo + volume.value_offset, hi + volume.value_offset)

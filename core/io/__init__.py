@@ -20,7 +20,7 @@ from ..volume import Volume
 from ._common import one_line, printable, regular_file
 from .header import VolumeHeader
 from .raw import read_raw
-from .registry import BY_NAME, HEAD_BYTES, RAW, READERS, SUFFIXES, Reader, by_magic, by_suffix
+from .registry import BY_NAME, HEAD_BYTES, RAW, READERS, SUFFIXES, Reader, by_magic, by_sniffing, by_suffix
 
 __all__ = ["SUFFIXES", "VolumeHeader", "header_of", "open_volume", "printable", "read_header",
            "read_raw", "sniff_format"]
@@ -37,7 +37,7 @@ def sniff_format(path: Path) -> str | None:
             head = fh.read(HEAD_BYTES)
     except (OSError, VolumeFormatError):
         return None
-    reader = by_magic(head)
+    reader = by_magic(head) or by_sniffing(Path(path), head)
     return reader.name if reader else None
 
 

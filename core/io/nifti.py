@@ -25,8 +25,9 @@ import numpy as np
 from ..errors import VolumeFormatError
 from ..limits import check_claim
 from ..volume import Volume
-from ._common import check_dims, make_volume, map_exact
+from ._common import check_dims, make_volume
 from ._modules import require
+from .voxels import map_voxels
 
 # millimetres per spatial unit of xyzt_units, as nibabel names them
 MM_PER_UNIT = {"meter": 1000.0, "mm": 1.0, "micron": 1e-3, "unknown": 1.0}
@@ -36,6 +37,11 @@ GZIP_MAGIC = b"\x1f\x8b"
 def is_nifti_header(head: bytes) -> bool:
     """Whether the first bytes of a (decompressed) file are a NIfTI-1 or NIfTI-2 header."""
     return head[344:348] == b"n+1\0" or head[4:12] == b"n+2\0\r\n\x1a\n"
+
+
+def sniff(path: Path, head: bytes) -> bool:
+    """Whether ``path``, whose first bytes are ``head``, is a NIfTI file (gzipped or not)."""
+    return is_nifti_header(head) or (head.startswith(GZIP_MAGIC) and sniff_gzip(path))
 
 
 def sniff_gzip(path: Path) -> bool:
@@ -89,7 +95,7 @@ def read_nifti(path: str | os.PathLike, time_index: int = 0, **hints: Any) -> Vo
     if compressed:
         data = _inflate_frame(path, offset + t * count * dtype.itemsize, count, dtype).reshape(d, h, w)
     else:
-        data = map_exact(path, dtype, (frames, d, h, w), offset, exact=False)[t]
+        data = map_voxels(path, dtype, (frames, d, h, w), offset, exact=False)[t]
     if scaled:
         values = np.empty(data.shape, np.float32)
         np.multiply(data, np.float32(slope), out=values, casting="unsafe")

@@ -32,6 +32,9 @@ class Reader:
     header: str | None = None
     magic: tuple[bytes, ...] = ()
     magic_at: int = 0
+    # a function of the module, (path, head) -> bool, where fixed bytes do not tell (a
+    # compressed file, a magic at two places)
+    sniff: str | None = None
 
     def matches(self, head: bytes) -> bool:
         return any(head[self.magic_at:self.magic_at + len(m)] == m for m in self.magic)
@@ -55,8 +58,7 @@ READERS: tuple[Reader, ...] = (
            (b"NRRD000",)),
     Reader("metaimage", "MetaImage", (".mhd", ".mha"), "metaimage", "read_metaimage",
            "read_metaimage_header", (b"ObjectType", b"NDims")),
-    Reader("nifti", "NIfTI", (".nii", ".nii.gz"), "nifti", "read_nifti",
-           magic=(b"n+1\0", b"n+2\0"), magic_at=344),
+    Reader("nifti", "NIfTI", (".nii", ".nii.gz"), "nifti", "read_nifti", sniff="sniff"),
     Reader("vtk", "VTK", (".vtk",), "vtk", "read_vtk", magic=(b"# vtk DataFile",)),
     Reader("vti", "VTK ImageData", (".vti",), "vtk", "read_vti", magic=(b"<VTKFile",)),
     Reader("tiff", "TIFF", (".tif", ".tiff"), "stack", "read_tiff", "read_tiff_header",
@@ -86,3 +88,8 @@ def by_suffix(path: Path) -> Reader | None:
 def by_magic(head: bytes) -> Reader | None:
     """The reader whose magic bytes ``head`` (a file's first HEAD_BYTES) starts with."""
     return next((r for r in READERS if r.magic and r.matches(head)), None)
+
+
+def by_sniffing(path: Path, head: bytes) -> Reader | None:
+    """The reader whose ``sniff`` function recognises the file."""
+    return next((r for r in READERS if r.sniff and r.function(path, r.sniff)(path, head)), None)

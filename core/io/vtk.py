@@ -31,7 +31,8 @@ import numpy as np
 from ..errors import VolumeFormatError
 from ..limits import check_claim
 from ..volume import Volume
-from ._common import check_dims, make_volume, map_exact
+from ._common import check_dims, make_volume
+from .voxels import map_voxels
 
 LEGACY_MAGIC = b"# vtk DataFile"
 # legacy type names (VTK writes vtkIdType as 32-bit in legacy files)
@@ -157,7 +158,7 @@ class _Legacy:
                                         f"bytes at byte {start}, the file has {len(self.buf) - start}")
             if not keep:
                 return None
-            return map_exact(self.path, dtype, (count,), start, exact=False)
+            return map_voxels(self.path, dtype, (count,), start, exact=False)
         if keep:
             check_claim(self.path, count * 8, "the ascii values")
         # numbers are short: read a bounded span, split off ``count`` of them
@@ -492,7 +493,7 @@ def _appended(path: Path, buf: mmap.mmap, appended_at: int, element: ElementTree
         if nbytes != count * dtype.itemsize:
             raise VolumeFormatError(path, f"the array holds {nbytes} bytes, {count} {dtype.name} values "
                                     f"need {count * dtype.itemsize}")
-        return map_exact(path, dtype, (count,), start + hsize, exact=False)
+        return map_voxels(path, dtype, (count,), start + hsize, exact=False)
     head = _header_values(path, buf[start:start + 3 * hsize], 3, layout)
     sizes_at = start + 3 * hsize
     sizes = _header_values(path, buf[sizes_at:sizes_at + head[0] * hsize], head[0], layout)
