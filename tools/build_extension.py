@@ -44,7 +44,7 @@ PINS = {"moderngl": "5.12.0", "glcontext": "3.0.0"}
 # What the readers import on use (core/io/_modules.py), and what those need in turn: pure
 # wheels, one each. Each version is the newest that still installs on Python 3.11 with numpy
 # 1.26 (Blender 4.2 - 4.5): tifffile 2026.4 needs Python 3.12, nibabel 5.4 numpy 2.
-PURE_PINS = {"pydicom": "3.0.2", "tifffile": "2026.3.3", "nibabel": "5.3.2",
+PURE_PINS = {"pydicom": "3.0.2", "tifffile": "2026.3.3", "nibabel": "5.3.2", "pynrrd": "1.1.3",
              "packaging": "26.4", "importlib-resources": "7.1.0", "typing-extensions": "4.16.0"}
 # Blender 4.2 - 4.5 run Python 3.11, Blender 5.x Python 3.13.
 PYTHONS = ("3.11", "3.13")

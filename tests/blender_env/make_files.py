@@ -28,9 +28,8 @@ def write_every_format(root: Path) -> list[dict[str, Any]]:
     import tifffile
     from vtk_files import write_legacy, write_vti
 
-    from core.io.metaimage import write_metaimage
-    from core.io.pvm import write_pvm
     from core.io.vdb import find_openvdb
+    from tests.writers import write_metaimage, write_pvm
 
     root.mkdir(parents=True, exist_ok=True)
     data, wide = blob(), blob("uint16")
