@@ -18,6 +18,7 @@ from . import (
     operators,
     overlay,
     panels,
+    preferences,
     presets,
     properties,
     scene_settings,
@@ -25,7 +26,7 @@ from . import (
     worker,
 )
 
-_MODULES = (properties, scene_settings, presets, operators, panels, sidebar, engine, composite, handlers, overlay)
+_MODULES = (preferences, properties, scene_settings, presets, operators, panels, sidebar, engine, composite, handlers, overlay)
 
 
 def _steps() -> list[tuple[Callable[[], None], Callable[[], None]]]:

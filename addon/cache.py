@@ -16,6 +16,7 @@ import bpy
 
 from ..core import VolRayError, Volume, VolumeFormatError, open_volume
 from ..core.io.raw import DEFAULT_BYTE_ORDER, DEFAULT_DTYPE
+from . import preferences
 
 BUILTIN_PREFIX = "builtin:"
 # what a raw file is read as when dtype or byte order are not given (the properties' defaults)
@@ -30,21 +31,26 @@ class Hints:
     dtype: str | None = None
     byte_order: str | None = None
     spacing: tuple[float, float, float] | None = None
+    allow_external_data: bool = False  # the preference: a header may name files elsewhere
 
     @classmethod
-    def make(cls, dims=None, dtype=None, byte_order=None, spacing=None) -> Hints:
+    def make(cls, dims=None, dtype=None, byte_order=None, spacing=None,
+             allow_external_data: bool | None = None) -> Hints:
         """Normalised hints, so equal reads get equal keys: zeros mean "not given", dtype and
-        byte order go with dims only (with the raw reader's defaults)."""
+        byte order go with dims only (with the raw reader's defaults). allow_external_data:
+        None reads the add-on's preference."""
         dims = tuple(int(v) for v in dims) if dims is not None and any(dims) else None
         spacing = tuple(float(v) for v in spacing) if spacing is not None and any(spacing) else None
         if dims is None:
             dtype = byte_order = None
         else:
             dtype, byte_order = dtype or RAW_DEFAULTS["dtype"], byte_order or RAW_DEFAULTS["byte_order"]
-        return cls(dims, dtype, byte_order, spacing)
+        if allow_external_data is None:
+            allow_external_data = preferences.allow_external_data()
+        return cls(dims, dtype, byte_order, spacing, bool(allow_external_data))
 
     def kwargs(self) -> dict:
-        return {k: v for k, v in vars(self).items() if v is not None}
+        return {k: v for k, v in vars(self).items() if v is not None and v is not False}
 
 
 Key = tuple[str, Hints]

@@ -167,3 +167,22 @@ def test_panels_draw(volray):
     for name in ("source", "color_ramp", "window", "opacity_unit", "classification", "compositing", "rays",
                  "samples", "jitter", "coherence"):
         assert name in drawn
+
+
+def test_a_header_naming_a_file_elsewhere_needs_the_preference(volray, raw_volume, tmp_path):
+    path, volume = raw_volume
+    header = tmp_path / "received" / "head.mhd"
+    header.parent.mkdir()
+    header.write_text(f"NDims = 3\nDimSize = 48 32 24\nElementType = MET_UCHAR\nElementDataFile = ../data/{path.name}\n")
+    preferences = bpy.context.preferences.addons[volray.__name__].preferences
+    assert preferences.allow_external_data is False  # off by default
+    before = _scene_state()
+    with pytest.raises(RuntimeError, match="head.mhd"):
+        bpy.ops.volray.import_volume(filepath=str(header))
+    assert _scene_state() == before
+    preferences.allow_external_data = True
+    try:
+        assert bpy.ops.volray.import_volume(filepath=str(header)) == {"FINISHED"}
+        np.testing.assert_array_equal(volray.addon.api.volume_of(bpy.context.object).data, volume.data)
+    finally:
+        preferences.allow_external_data = False
