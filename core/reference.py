@@ -39,10 +39,9 @@ from .camera import Camera
 from .errors import SettingsError
 from .lighting import Shading
 from .transfer import MAX_ALPHA, TransferFunction
-from .tricubic import bspline_coefficients, tricubic
+from .tricubic import FILTERS, bspline_coefficients, tricubic
 from .volume import Volume
 
-FILTERS = ("linear", "cubic")
 PREINT_SUBSTEPS = 64  # midpoint sub-steps of one pre-integrated segment (s linear inside it)
 ISO_STEP_VOXELS = 0.5  # iso-surface search step, in voxels of the finest axis
 ISO_BISECTIONS = 30

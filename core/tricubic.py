@@ -23,6 +23,7 @@ import numpy as np
 
 from .limits import check_claim
 
+FILTERS = ("linear", "cubic")  # reconstruction: trilinear, or this module's B-spline
 POLE = np.sqrt(3.0) - 2.0
 GAIN = 6.0  # (1 - z)(1 - 1 / z) for the cubic B-spline
 _TERMS = 40  # |z|^40 ~ 1e-23: the causal start sum is exact in float64 beyond this

@@ -1,7 +1,10 @@
 // Ray casting with post- or pre-integrated classification (PAPER.md sections 3-7).
 // One source; variants by #define, prepended by core/shaders.py:
 //   CLASSIFICATION_POST | CLASSIFICATION_PREINT | CLASSIFICATION_PREINT_APPROX
-//   COMPOSITING_FTB | COMPOSITING_BTF | COMPOSITING_MIP,  OPACITY_TAYLOR (else 1 - exp)
+//   COMPOSITING_FTB | COMPOSITING_BTF | COMPOSITING_MIP | COMPOSITING_ISO (iso.glsl: the first
+//   hit of u_iso, its depth in a second output),  OPACITY_TAYLOR (else 1 - exp)
+//   SHADING: gradient lighting (lit.glsl; MIP stays unlit), FILTER_CUBIC: tricubic B-spline
+//   reconstruction (reconstruct.glsl), for the scalar and its gradient
 //   COUNT_WORK (tests): the output is per-pixel work counters instead of a colour:
 //   r = volume fetches, g = fetches of ray 0, b = segments classified, a = empty bricks jumped
 // Everything is in box space: the volume fills [0, u_extent], distances are box units.
@@ -31,10 +34,15 @@ uniform bool u_skip_empty;
 uniform vec3 u_brick_scale;    // box space -> brick index: floor(p * u_brick_scale)
 uniform vec3 u_brick_count;
 
+#include "reconstruct.glsl"
+
 // a segment this close to a full step reads the table as it is
 const float FULL_STEP = 0.99999;
 
-out vec4 frag_color;
+layout(location = 0) out vec4 frag_color;
+#ifdef COMPOSITING_ISO
+layout(location = 1) out vec4 frag_depth;  // r: ray 0's hit distance, NO_HIT where it misses
+#endif
 
 #ifdef COUNT_WORK
 vec4 work = vec4(0.0);
@@ -44,8 +52,17 @@ float scalar(vec3 p) {
 #ifdef COUNT_WORK
     work.r += 1.0;
 #endif
-    return clamp((texture(u_volume, p / u_extent).r - u_window.x) * u_window.y, 0.0, 1.0);
+    return clamp((stored_value(p) - u_window.x) * u_window.y, 0.0, 1.0);
 }
+
+#ifdef SHADING
+#include "lit.glsl"
+// the ray march() integrates, so that classify() can light its segments (set in main)
+Ray marched_ray;
+#endif
+#ifdef COMPOSITING_ISO
+#include "iso.glsl"
+#endif
 
 vec4 transfer(float s) { return texture(u_tf, vec2(table_coord(s, u_tf_size), 0.5)); }
 
@@ -105,6 +122,9 @@ vec4 classify(float sf, float sb, float t, float tn, inout vec2 hit, out bool wa
     work.b += 1.0;
 #endif
     vec4 c = segment(sf, sb, tn - t);
+#ifdef SHADING
+    c = lit_segment(c, marched_ray, t, tn);
+#endif
     was_empty = c.a <= 0.0;
     if (!was_empty) hit = vec2(min(hit.x, t), max(hit.y, tn));
     return c;
@@ -187,10 +207,13 @@ void main() {
     float u = u_jitter ? pixel_noise(frag) : 0.0;
     vec4 sum = vec4(0.0);
     vec2 hit = vec2(NO_HIT, -NO_HIT);  // ray 0's non-empty extent (PAPER.md section 7)
-#if defined(COMPOSITING_MIP)
+#if defined(COMPOSITING_MIP) || defined(COMPOSITING_ISO)
     bool coherent = false;
 #else
     bool coherent = u_coherence;
+#endif
+#if defined(COMPOSITING_ISO)
+    frag_depth = vec4(NO_HIT, 0.0, 0.0, 0.0);
 #endif
     for (int k = 0; k < u_rays; ++k) {
         Ray r;
@@ -208,7 +231,16 @@ void main() {
             }
         }
         vec2 h = vec2(NO_HIT, -NO_HIT);
+#if defined(COMPOSITING_ISO)
+        float depth;
+        sum += iso_surface(r, ta, tb, depth);
+        if (k == 0) frag_depth = vec4(depth, 0.0, 0.0, 0.0);
+#else
+#ifdef SHADING
+        marched_ray = r;
+#endif
         sum += march(r, ta, tb, ray_phase(r, k, u, ta), h);
+#endif
         if (k == 0) {
             hit = h;
 #ifdef COUNT_WORK

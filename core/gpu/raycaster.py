@@ -1,5 +1,9 @@
 """The moderngl ray caster: binds what its parts hold and draws.
 
+Lighting (``shading``), tricubic reconstruction (``filter="cubic"``) and the iso-surface mode
+(:meth:`Raycaster.render_isosurface`) are shader variants (core/gpu/variants.py) of the same
+program; None / "linear" compile exactly the unlit trilinear shader.
+
 Each part owns one kind of GL resource and its cache policy: VolumeTextures (one texture per
 Volume.version), TransferTables (the classified TF: 1D table, integral functions,
 pre-integration table and occupancy, by tf.key, unit, step and table size), ProgramLibrary
@@ -15,6 +19,8 @@ import numpy as np
 
 from ..camera import Camera
 from ..errors import SettingsError, VolRayError
+from ..lighting import Shading
+from ..reference import ISO_BISECTIONS, ISO_STEP_VOXELS
 from ..settings import MAX_RAYS, RenderSettings
 from ..shaders import raycast_defines
 from ..transfer import TransferFunction
@@ -25,10 +31,12 @@ from .memory import GpuMemory
 from .programs import ProgramLibrary
 from .tables import OCCUPANCY_UNIT, TABLE_UNIT, TF_UNIT, Classification, TransferTables
 from .target import DEPTH_TEXEL_BYTES, DEPTH_UNIT, RenderTargets, target_bytes
-from .volume_texture import VolumeTextures
+from .variants import lit, variant_defines
+from .volume_texture import GpuVolume, VolumeTextures
 
 VOLUME_UNIT = 0
 COUNT_WORK = "COUNT_WORK"  # the test build of the ray caster that writes work counters
+NO_HIT = 1e30  # ray.glsl's NO_HIT: the iso-surface's distance where a ray misses
 
 
 def subpixel_offsets(rays: int, jitter: bool) -> np.ndarray:
@@ -89,40 +97,72 @@ class Raycaster:
     # -- rendering --------------------------------------------------------------------------
     def render(self, volume: Volume, tf: TransferFunction, camera: Camera,
                size: tuple[int, int] = (512, 512), settings: RenderSettings | None = None,
-               depth: np.ndarray | None = None, window: tuple[float, float] | None = None) -> np.ndarray:
+               depth: np.ndarray | None = None, window: tuple[float, float] | None = None, *,
+               shading: Shading | None = None, filter: str = "linear") -> np.ndarray:
         """Premultiplied RGBA over transparent black, float32 (H, W, 4), row 0 at the top.
 
         depth: optional (H, W) window-space depth in [0, 1] of opaque geometry (row 0 at the
         top, as OpenGL's depth buffer read top-down); rays stop there. window: a value window
         (lo, hi) other than the volume's own, for objects that share one volume's texture.
+        shading: gradient lighting of the emission (None: unlit; SettingsError with mip, which
+        stays unlit). filter: "linear" (trilinear) or "cubic" (tricubic B-spline).
         """
         settings = settings or RenderSettings()
         fbo = self.target(size)
-        self.render_to(fbo, volume, tf, camera, settings, depth, window)
-        image = _read(fbo)
-        bad = int(np.count_nonzero(~np.isfinite(image).all(axis=-1)))
-        if bad:
-            raise VolRayError(f"rendering {volume.name} gave {bad} non-finite pixel(s) of {image.shape[1]} x "
-                              f"{image.shape[0]} (transfer function {tf.name!r}, settings {settings.to_dict()}); "
-                              f"colours or extinctions this large overflow float32")
-        return image
+        self.render_to(fbo, volume, tf, camera, settings, depth, window, shading=shading, filter=filter)
+        return _finite(_read(fbo), volume, f"transfer function {tf.name!r}, settings {settings.to_dict()}")
 
     def render_to(self, fbo, volume: Volume, tf: TransferFunction, camera: Camera,
                   settings: RenderSettings | None = None, depth: np.ndarray | None = None,
-                  window: tuple[float, float] | None = None) -> float:
+                  window: tuple[float, float] | None = None, *, shading: Shading | None = None,
+                  filter: str = "linear") -> float:
         """Ray-casts into every pixel of ``fbo`` (nothing is cleared or blended); returns the
         GPU time of the frame in milliseconds (see ``timing_method``)."""
         settings = settings or RenderSettings()
-        return self._draw_raycast(fbo, volume, tf, camera, settings, depth, window, raycast_defines(settings))
+        return self._draw_raycast(fbo, volume, tf, camera, settings, depth, window, shading, filter)
+
+    def render_isosurface(self, volume: Volume, camera: Camera, size: tuple[int, int], iso: float,
+                          color: tuple[float, float, float] = (1.0, 1.0, 1.0),
+                          settings: RenderSettings | None = None, *, shading: Shading | None = None,
+                          filter: str = "linear", depth: np.ndarray | None = None,
+                          window: tuple[float, float] | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """(premultiplied RGBA (H, W, 4), distance (H, W)) of the surface s = ``iso`` (windowed
+        s in (0, 1)), as core.reference.render_isosurface: ``color`` lit by ``shading``, opacity
+        1 (settings.rays rays a pixel average their colours: the edge's coverage); distance:
+        ray 0's distance of the hit from the camera's near plane in box units, +inf where it
+        misses (Blender's compositing needs it). From settings only rays, jitter, depth apply."""
+        if not (isinstance(iso, (int, float)) and not isinstance(iso, bool) and 0.0 < iso < 1.0):
+            raise SettingsError(f"iso value must lie in (0, 1) (windowed s), got {iso!r}")
+        colour = _colour(color)
+        settings = settings or RenderSettings()
+        fbo = self.targets.get(size, with_depth=True)
+        width, height = fbo.size
+        program = self.programs.get("raycast", variant_defines(raycast_defines(settings), shading, filter, iso=True))
+        reserve = target_bytes(width, height, True) + (0 if depth is None else width * height * DEPTH_TEXEL_BYTES)
+        uploaded = self._bind_volume(program, volume, window, reserve, filter, shading)
+        if depth is not None:
+            self.targets.bind_depth(depth, width, height)
+        voxel = float(np.min(volume.extent / np.array(uploaded.dims)))
+        step = ISO_STEP_VOXELS * voxel
+        set_uniforms(program, {"u_use_depth": depth is not None, "u_iso": float(iso), "u_iso_step": step,
+                               "u_iso_max_steps": int(np.ceil(volume.diagonal / step)) + 2,
+                               "u_iso_bisections": ISO_BISECTIONS, "u_iso_color": colour})
+        self._set_ray_uniforms(program, fbo.size, volume, camera, settings)
+        self.last_frame_ms = self._draw(program, fbo, f"iso-surface {width} x {height}")
+        self.stats["frames"] += 1
+        image = _finite(_read(fbo), volume, f"iso value {iso:g}")
+        distance = _read(fbo, attachment=1)[..., 0].astype(np.float64)
+        distance[distance >= NO_HIT] = np.inf
+        return image, distance
 
     def work_counts(self, volume: Volume, tf: TransferFunction, camera: Camera, size: tuple[int, int],
-                    settings: RenderSettings, depth: np.ndarray | None = None) -> np.ndarray:
+                    settings: RenderSettings, depth: np.ndarray | None = None, *,
+                    shading: Shading | None = None, filter: str = "linear") -> np.ndarray:
         """The COUNT_WORK build of render(): per pixel (H, W, 4) float32 totals over its rays of
         r = volume fetches, g = fetches of ray 0, b = segments classified, a = empty bricks
         jumped (tests prove with it that skipping and coherence remove work)."""
         fbo = self.target(size)
-        self._draw_raycast(fbo, volume, tf, camera, settings, depth, None,
-                           (*raycast_defines(settings), COUNT_WORK))
+        self._draw_raycast(fbo, volume, tf, camera, settings, depth, None, shading, filter, (COUNT_WORK,))
         return _read(fbo)
 
     def draw_program(self, fbo, name: str, volume: Volume, camera: Camera, settings: RenderSettings,
@@ -155,10 +195,12 @@ class Raycaster:
         return (table / 255.0 if self.tables.table_bits == 8 else table).astype(np.float32).reshape(n, n, 4)
 
     # -- binding ----------------------------------------------------------------------------
-    def _draw_raycast(self, fbo, volume, tf, camera, settings, depth, window, defines) -> float:
-        lo, hi = _check_window(window or volume.window)
-        # the texture holds stored values: data value + offset
-        stored_window = (lo + volume.value_offset, hi + volume.value_offset)
+    def _draw_raycast(self, fbo, volume, tf, camera, settings, depth, window, shading, filter,
+                      extra_defines: tuple[str, ...] = ()) -> float:
+        if lit(shading) is not None and settings.compositing == "mip":
+            raise SettingsError("shading does not apply to mip compositing (it shows the maximum only)")
+        defines = (*variant_defines(raycast_defines(settings), shading, filter), *extra_defines)
+        _check_window(window or volume.window)
         width, height = fbo.size
         program = self.programs.get("raycast", defines)
         classification = Classification(tf, tf.resolve_unit(volume.default_unit),
@@ -166,19 +208,18 @@ class Raycaster:
         reserve = classification.table_bytes(self.tables.table_bits) + target_bytes(width, height) + (
             0 if depth is None else width * height * DEPTH_TEXEL_BYTES)
         self.tables.bind(classification)  # first: a table beyond the budget is named as such
-        uploaded = self.volumes.get(volume, reserve)
-        uploaded.texture.use(VOLUME_UNIT)
+        uploaded = self._bind_volume(program, volume, window, reserve, filter, shading)
         if depth is not None:
             self.targets.bind_depth(depth, width, height)
-        skip = settings.empty_skipping and settings.compositing != "mip"
+        # the brick ranges bound trilinear values only: the B-spline reaches two voxels out and
+        # its coefficients overshoot the data, so tricubic frames march every brick
+        skip = settings.empty_skipping and settings.compositing != "mip" and not uploaded.cubic
         if skip:
-            self.tables.occupancy(classification, id(volume), uploaded, stored_window).use(OCCUPANCY_UNIT)
-        scale = uploaded.value_scale
-        vlo, vhi = stored_window
+            self.tables.occupancy(classification, id(volume), uploaded,
+                                  _stored_window(volume, window)).use(OCCUPANCY_UNIT)
         set_uniforms(program, {
-            "u_volume": VOLUME_UNIT, "u_tf": TF_UNIT, "u_table": TABLE_UNIT, "u_occupancy": OCCUPANCY_UNIT,
-            "u_use_depth": depth is not None,
-            "u_window": (vlo / scale, scale / (vhi - vlo)), "u_unit": classification.unit,
+            "u_tf": TF_UNIT, "u_table": TABLE_UNIT, "u_occupancy": OCCUPANCY_UNIT,
+            "u_use_depth": depth is not None, "u_unit": classification.unit,
             "u_termination": float(settings.termination), "u_tf_size": float(settings.table_size),
             "u_table_size": float(settings.preint_table_size), "u_coherence": settings.coherence,
             "u_skip_empty": skip, "u_brick_scale": uploaded.brick_scale(volume.extent),
@@ -189,6 +230,23 @@ class Raycaster:
                                                       f"{settings.compositing})")
         self.stats["frames"] += 1
         return self.last_frame_ms
+
+    def _bind_volume(self, program, volume: Volume, window, reserve: int, filter: str,
+                     shading: Shading | None) -> GpuVolume:
+        """Uploads (where needed) and binds the volume's texture for ``filter``; sets the value
+        window and, for a lit variant, the Lighting uniform."""
+        uploaded = self.volumes.get(volume, reserve, cubic=filter == "cubic")
+        uploaded.texture.use(VOLUME_UNIT)
+        scale = uploaded.value_scale
+        vlo, vhi = _stored_window(volume, window)
+        set_uniforms(program, {"u_volume": VOLUME_UNIT, "u_window": (vlo / scale, scale / (vhi - vlo))})
+        shading = lit(shading)
+        if shading is not None:
+            # the fade's unit: the finest voxel of what the GPU holds (a coarser level of detail
+            # has coarser voxels)
+            voxel = float(np.min(volume.extent / np.array(uploaded.dims)))
+            set_uniforms(program, shading.uniforms(voxel))
+        return uploaded
 
     def _set_ray_uniforms(self, program, size, volume: Volume, camera: Camera, settings: RenderSettings) -> None:
         """The uniforms of ray.glsl: the rays of every pixel and their step."""
@@ -227,10 +285,35 @@ class Raycaster:
         self.release()
 
 
-def _read(fbo) -> np.ndarray:
+def _read(fbo, attachment: int = 0) -> np.ndarray:
     width, height = fbo.size
-    pixels = np.frombuffer(fbo.read(components=4, dtype="f4"), dtype=np.float32)
-    return pixels.reshape(height, width, 4)[::-1].copy()
+    components = 4 if attachment == 0 else 1
+    pixels = np.frombuffer(fbo.read(components=components, attachment=attachment, dtype="f4"), dtype=np.float32)
+    return pixels.reshape(height, width, components)[::-1].copy()
+
+
+def _finite(image: np.ndarray, volume: Volume, what: str) -> np.ndarray:
+    bad = int(np.count_nonzero(~np.isfinite(image).all(axis=-1)))
+    if bad:
+        raise VolRayError(f"rendering {volume.name} gave {bad} non-finite pixel(s) of {image.shape[1]} x "
+                          f"{image.shape[0]} ({what}); colours or extinctions this large overflow float32")
+    return image
+
+
+def _stored_window(volume: Volume, window) -> tuple[float, float]:
+    """The value window in stored units (the texture holds data value + offset)."""
+    lo, hi = _check_window(window or volume.window)
+    return lo + volume.value_offset, hi + volume.value_offset
+
+
+def _colour(color) -> tuple[float, float, float]:
+    try:
+        rgb = tuple(float(c) for c in color)
+    except (TypeError, ValueError):
+        raise SettingsError(f"iso-surface color must be three numbers, got {color!r}") from None
+    if len(rgb) != 3 or not all(np.isfinite(c) and c >= 0 for c in rgb):
+        raise SettingsError(f"iso-surface color must be three non-negative numbers, got {color!r}")
+    return rgb  # type: ignore[return-value]
 
 
 def _check_window(window) -> tuple[float, float]:

@@ -1,5 +1,6 @@
-"""Render targets: the ray caster's own RGBA32F framebuffers by size, and the depth texture of
-opaque geometry that rays stop at."""
+"""Render targets: the ray caster's own RGBA32F framebuffers by size (with a second, R32F
+attachment for the iso-surface's hit distances where asked), and the depth texture of opaque
+geometry that rays stop at."""
 
 from __future__ import annotations
 
@@ -17,8 +18,8 @@ TARGET_TEXEL_BYTES = 16  # RGBA32F
 DEPTH_TEXEL_BYTES = 4
 
 
-def target_bytes(width: int, height: int) -> int:
-    return width * height * TARGET_TEXEL_BYTES
+def target_bytes(width: int, height: int, with_depth: bool = False) -> int:
+    return width * height * (TARGET_TEXEL_BYTES + (DEPTH_TEXEL_BYTES if with_depth else 0))
 
 
 class RenderTargets:
@@ -29,12 +30,14 @@ class RenderTargets:
         self._depth = None
         self._depth_size: tuple[int, int] | None = None
 
-    def get(self, size: tuple[int, int]):
-        """The RGBA32F framebuffer of ``size`` (W, H), cached."""
+    def get(self, size: tuple[int, int], with_depth: bool = False):
+        """The RGBA32F framebuffer of ``size`` (W, H), cached; ``with_depth``: with an R32F
+        second attachment (the iso-surface's distances)."""
         width, height = check_size(size)
-        return self._targets.get_or_make((width, height), lambda: self._make(width, height))
+        return self._targets.get_or_make((width, height, with_depth),
+                                         lambda: self._make(width, height, with_depth))
 
-    def check(self, width: int, height: int) -> None:
+    def check(self, width: int, height: int, with_depth: bool = False) -> None:
         """Raises GpuError naming the size and the limit where this GPU cannot hold a
         ``width`` x ``height`` target: beyond its texture or viewport size, or the budget."""
         info = self.ctx.info
@@ -43,24 +46,25 @@ class RenderTargets:
         if width > min(side, viewport[0]) or height > min(side, viewport[1]):
             raise GpuError(f"a {width} x {height} image exceeds this GPU's limits: textures up to {side} per side, "
                            f"viewports up to {viewport[0]} x {viewport[1]}")
-        nbytes = target_bytes(width, height)
+        nbytes = target_bytes(width, height, with_depth)
         if not self.memory.fits(nbytes):
             raise GpuError(f"a {width} x {height} RGBA32F render target ({describe_bytes(nbytes)}) does not fit "
                            f"{self.memory.describe()}")
 
-    def _make(self, width: int, height: int):
+    def _make(self, width: int, height: int, with_depth: bool):
         import moderngl
 
-        self.check(width, height)
-        what = f"allocating a {width} x {height} RGBA32F render target"
+        self.check(width, height, with_depth)
+        what = f"allocating a {width} x {height} RGBA32F{' + R32F' if with_depth else ''} render target"
+        textures = []
         try:
-            tex = self.ctx.texture((width, height), 4, dtype="f4")
-        except moderngl.Error as e:
-            raise GpuError(f"{what}: {e}") from None
-        try:
-            fbo = self.ctx.framebuffer(color_attachments=[tex])
-        except moderngl.Error as e:  # 'framebuffer is not complete'
-            tex.release()
+            textures.append(self.ctx.texture((width, height), 4, dtype="f4"))
+            if with_depth:
+                textures.append(self.ctx.texture((width, height), 1, dtype="f4"))
+            fbo = self.ctx.framebuffer(color_attachments=textures)
+        except moderngl.Error as e:  # out of memory, or 'framebuffer is not complete'
+            for tex in textures:
+                tex.release()
             raise GpuError(f"{what}: {e}") from None
         try:
             check_gl(self.ctx, what)

@@ -1,7 +1,11 @@
 """The volume textures: one 3D texture per live Volume, uploaded again only when its version
 changes, with the per-brick value ranges that empty-space skipping reads. A volume the GPU
 cannot hold (its memory budget, its 3D texture size) is uploaded at the finest level of detail
-that fits (core/gpu/lod.py), with one VolRayWarning, or refused with a GpuError."""
+that fits (core/gpu/lod.py), with one VolRayWarning, or refused with a GpuError.
+
+Tricubic filtering (``cubic=True``) reads another texture of the same volume: the float32
+B-spline coefficients of core.tricubic.bspline_coefficients (4 bytes a voxel, charged to the
+GPU budget like any texture), in stored units, so its value_scale is 1."""
 
 from __future__ import annotations
 
@@ -14,6 +18,7 @@ import numpy as np
 from ..errors import GpuError, VolRayWarning
 from ..limits import describe_bytes
 from ..occupancy import BRICK, brick_ranges
+from ..tricubic import bspline_coefficients
 from ..volume import Volume
 from .gl import check_gl
 from .lod import downsample, level_dims, level_spacing, texture_bytes
@@ -28,7 +33,7 @@ TEXTURE_DTYPES = {np.dtype(np.uint8): ("f1", 255.0), np.dtype(np.uint16): ("nu2"
 class GpuVolume:
     """What the GPU holds of one volume: its texture, the value a texel of 1.0 stands for, the
     texture's dims (x, y, z), its level of detail (0: full resolution) and the brick value
-    ranges (made on first use)."""
+    ranges (made on first use). cubic: the texture holds tricubic coefficients."""
 
     texture: object
     value_scale: float
@@ -36,6 +41,7 @@ class GpuVolume:
     version: int
     level: int
     data: np.ndarray = field(repr=False)
+    cubic: bool = False
     _ranges: tuple[np.ndarray, np.ndarray] | None = field(default=None, repr=False)
 
     @property
@@ -54,35 +60,37 @@ class GpuVolume:
 
 
 class VolumeTextures:
-    """One GpuVolume per live Volume (by identity and version); dead volumes' textures are
-    released on the next upload."""
+    """One GpuVolume per live Volume and filter (by identity and version); dead volumes'
+    textures are released on the next upload."""
 
     def __init__(self, ctx, stats, memory: GpuMemory, allow_downsample: bool = True) -> None:
         self.ctx = ctx
         self.stats = stats
         self.memory = memory
         self.allow_downsample = allow_downsample
-        self._entries: dict[int, tuple[weakref.ref, GpuVolume]] = {}
+        self._entries: dict[tuple[int, bool], tuple[weakref.ref, GpuVolume]] = {}
 
-    def get(self, volume: Volume, reserve: int = 0) -> GpuVolume:
-        """The volume's texture; ``reserve``: bytes the frame needs beside it (tables, target),
-        counted against the budget when it is uploaded."""
+    def get(self, volume: Volume, reserve: int = 0, cubic: bool = False) -> GpuVolume:
+        """The volume's texture (``cubic``: its tricubic coefficients); ``reserve``: bytes the
+        frame needs beside it (tables, target), counted against the budget when it is uploaded."""
         self._drop_dead()
-        entry = self._entries.get(id(volume))
+        key = (id(volume), cubic)
+        entry = self._entries.get(key)
         if entry is not None and entry[0]() is volume and entry[1].version == volume.version:
             return entry[1]
         if entry is not None:
             entry[1].texture.release()
-            del self._entries[id(volume)]
-        uploaded = self._upload(volume, reserve)
-        self._entries[id(volume)] = (weakref.ref(volume), uploaded)
+            del self._entries[key]
+        uploaded = self._upload(volume, reserve, cubic)
+        self._entries[key] = (weakref.ref(volume), uploaded)
         return uploaded
 
-    def choose_level(self, volume: Volume, reserve: int = 0) -> int:
-        """The finest level of detail of ``volume`` that fits the budget beside ``reserve`` bytes
-        and the 3D texture size; raises GpuError where none does, or where it would have to be
-        coarser than level 0 and downsampling is off."""
-        dtype = volume.data.dtype.newbyteorder("=")
+    def choose_level(self, volume: Volume, reserve: int = 0, cubic: bool = False) -> int:
+        """The finest level of detail of ``volume`` (``cubic``: of its float32 coefficients)
+        that fits the budget beside ``reserve`` bytes and the 3D texture size; raises GpuError
+        where none does, or where it would have to be coarser than level 0 and downsampling is
+        off."""
+        dtype = np.dtype(np.float32) if cubic else volume.data.dtype.newbyteorder("=")
         side_limit = self.ctx.info.get("GL_MAX_3D_TEXTURE_SIZE", 2048)
         budget, _ = self.memory.budget()
         level = 0
@@ -101,12 +109,12 @@ class VolumeTextures:
         return (f"3D textures up to {side_limit} per side, {self.memory.describe()}, of which the tables "
                 f"and render target take {describe_bytes(reserve)}")
 
-    def _upload(self, volume: Volume, reserve: int) -> GpuVolume:
+    def _upload(self, volume: Volume, reserve: int, cubic: bool) -> GpuVolume:
         import moderngl
 
         dtype = volume.data.dtype.newbyteorder("=")
-        gl_dtype, scale = TEXTURE_DTYPES[dtype]
-        level = self.choose_level(volume, reserve)
+        gl_dtype, scale = TEXTURE_DTYPES[np.dtype(np.float32) if cubic else dtype]
+        level = self.choose_level(volume, reserve, cubic)
         data = np.ascontiguousarray(volume.data, dtype=dtype)
         if dtype.kind == "f" and not np.isfinite(data).all():
             lo, hi = volume.stored_window
@@ -120,9 +128,10 @@ class VolumeTextures:
                           f"rendering level of detail {level}, {_describe(dims, dtype)}, spacing {spacing}",
                           VolRayWarning, stacklevel=6)  # at the caller of Raycaster.render
             self.stats["downsampled_uploads"] += 1
-        what = f"uploading {volume.name} ({_describe(dims, dtype)})"
+        texels = bspline_coefficients(data, volume.name).astype(np.float32) if cubic else data
+        what = f"uploading {volume.name} ({_describe(dims, texels.dtype)}{' tricubic coefficients' if cubic else ''})"
         try:
-            tex = self.ctx.texture3d(dims, 1, data, dtype=gl_dtype, alignment=1)
+            tex = self.ctx.texture3d(dims, 1, texels, dtype=gl_dtype, alignment=1)
         except moderngl.Error as e:
             raise GpuError(f"{what}: {e}") from None
         try:
@@ -132,8 +141,8 @@ class VolumeTextures:
             raise
         tex.filter = (moderngl.LINEAR, moderngl.LINEAR)
         tex.repeat_x = tex.repeat_y = tex.repeat_z = False  # clamp to edge, as the reference
-        self.stats["volume_uploads"] += 1
-        return GpuVolume(tex, scale, dims, volume.version, level, data)
+        self.stats["coefficient_uploads" if cubic else "volume_uploads"] += 1
+        return GpuVolume(tex, scale, dims, volume.version, level, data, cubic=cubic)
 
     def _drop_dead(self) -> None:
         for key, (ref, uploaded) in list(self._entries.items()):

@@ -1,0 +1,39 @@
+"""The ray caster's lighting, filter and iso-surface variants: which #defines they switch on
+(on top of core.shaders.raycast_defines) and the checks of their arguments."""
+
+from __future__ import annotations
+
+from ..errors import SettingsError
+from ..lighting import Shading
+from ..tricubic import FILTERS
+
+SHADING = "SHADING"
+FILTER_CUBIC = "FILTER_CUBIC"
+COMPOSITING_ISO = "COMPOSITING_ISO"
+
+
+def lit(shading: Shading | None) -> Shading | None:
+    """``shading`` where it changes the image, else None (the unlit variant, bit-identical to
+    a ray caster without shading)."""
+    if shading is not None and not isinstance(shading, Shading):
+        raise SettingsError(f"shading must be a core.lighting.Shading or None, got {type(shading).__name__}")
+    return shading if shading is not None and shading.active else None
+
+
+def check_filter(filter: str) -> str:
+    if filter not in FILTERS:
+        raise SettingsError(f"filter must be one of {', '.join(FILTERS)}; got {filter!r}")
+    return filter
+
+
+def variant_defines(base: tuple[str, ...], shading: Shading | None, filter: str, iso: bool = False) -> tuple[str, ...]:
+    """``base`` (raycast_defines) with the shading, filter and iso-surface switches; iso
+    replaces the compositing define."""
+    defines = [d for d in base if not (iso and d.startswith("COMPOSITING_"))]
+    if iso:
+        defines.append(COMPOSITING_ISO)
+    if lit(shading) is not None:
+        defines.append(SHADING)
+    if check_filter(filter) == "cubic":
+        defines.append(FILTER_CUBIC)
+    return tuple(defines)
