@@ -68,13 +68,16 @@ Shade shade(Lighting l, vec3 gradient, vec3 ray_dir, vec3 p) {
     return s;
 }
 
+// a segment this faint has no hue to keep: its colour scales with the optical depth
+const float MIN_SHADED_ALPHA = 1e-7;
+
 // A premultiplied segment (colour, opacity) shaded: optical depth times factor, then affine.
 // Post-classification passes the Shade of the front sample, pre-integration that of the
 // segment's midpoint (core/reference.py says why).
 vec4 shade_segment(vec4 c, Shade s) {
     if (s.factor != 1.0) {
         float a = 1.0 - pow(max(1.0 - c.a, 0.0), s.factor);
-        c = vec4(c.a > 1e-7 ? c.rgb * (a / c.a) : c.rgb * s.factor, a);
+        c = vec4(c.a > MIN_SHADED_ALPHA ? c.rgb * (a / c.a) : c.rgb * s.factor, a);
     }
     return vec4(c.rgb * s.scale + c.a * s.offset, c.a);
 }
