@@ -1,7 +1,7 @@
 """The pictures of docs/LIGHTING.md: each shared volume (../shared/volumes) unlit and lit
 (Blinn-Phong and Gooch, the headlight), and its first render with no transfer function given
-(core.histogram.first_look's window and TF, core.framing.framing_camera), as small PNGs in
-docs/images/. Run: .venv/bin/python tools/make_light_images.py [VOLUMES_FOLDER]"""
+(core.histogram.first_look's window and TF, core.framing.framing_camera), and the lit
+iso-surface s = ISO of that window in the TF's colour there, as small PNGs in docs/images/. Run: .venv/bin/python tools/make_light_images.py [VOLUMES_FOLDER]"""
 
 from __future__ import annotations
 
@@ -31,6 +31,7 @@ SIZE = (256, 256)
 SETTINGS = RenderSettings(rays=2, samples=512)
 BACKGROUND = np.array([0.06, 0.065, 0.08, 1.0])
 LOOKS = {"unlit": None, "phong": Shading(model="phong"), "gooch": Shading(model="gooch")}
+ISO = 0.5  # windowed s: half-way up the first look's window
 
 
 def main() -> None:
@@ -49,6 +50,10 @@ def main() -> None:
             for label, shading in LOOKS.items():
                 image = raycaster.render(volume, tf, camera, SIZE, SETTINGS, window=look.window, shading=shading)
                 print(write_image(out / f"{name}-{label}.png", over(image, BACKGROUND)))
+            colour = tuple(tf.rgba(np.array([ISO]))[0, :3])
+            image, _ = raycaster.render_isosurface(volume, camera, SIZE, ISO, colour, SETTINGS, window=look.window,
+                                                   shading=LOOKS["phong"])
+            print(write_image(out / f"{name}-iso.png", over(image, BACKGROUND)))
 
 
 if __name__ == "__main__":
