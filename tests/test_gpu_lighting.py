@@ -178,10 +178,11 @@ def test_tricubic_coefficients_are_charged_to_the_gpu_budget(gl):
     from core.gpu import Raycaster
     from core.gpu.tables import Classification
     from core.gpu.target import target_bytes
+    from core.sampling import resolve
 
     base, tf, camera = scene("ml-smooth-perspective")
     volume = Volume(np.round(base.data * 255).astype(np.uint8), window=(0.0, 255.0))  # 1 byte a voxel
-    frame = settings(samples=32)
+    frame = resolve(settings(samples=32), volume, tf)  # the table size the render will use
     tables = Classification(tf, tf.resolve_unit(volume.default_unit), frame.step(volume.diagonal), frame)
     # room for the uint8 texture beside the tables and target, not for 4-byte coefficients
     budget = 2 * int(np.prod(volume.dims)) + tables.table_bytes(32) + target_bytes(8, 8)
