@@ -4,6 +4,8 @@
 //   COMPOSITING_FTB | COMPOSITING_BTF | COMPOSITING_MIP,  OPACITY_TAYLOR (else 1 - exp)
 //   COUNT_WORK (tests): the output is per-pixel work counters instead of a colour:
 //   r = volume fetches, g = fetches of ray 0, b = segments classified, a = empty bricks jumped
+//   ABLATE_FETCH, ABLATE_CLASSIFICATION, ABLATE_COMPOSITING, ABLATE_MARCH (core/bench/breakdown.py
+//   only): each replaces one part of the FTB loop by a trivial stand-in, to time what it costs
 // Everything is in box space: the volume fills [0, u_extent], distances are box units.
 
 #ifdef VERTEX_SHADER
@@ -43,6 +45,9 @@ vec4 work = vec4(0.0);
 float scalar(vec3 p) {
 #ifdef COUNT_WORK
     work.r += 1.0;
+#endif
+#ifdef ABLATE_FETCH
+    return fract(dot(p, vec3(0.37, 0.61, 0.11)));  // a value per sample, no texture
 #endif
     return clamp((texture(u_volume, p / u_extent).r - u_window.x) * u_window.y, 0.0, 1.0);
 }
@@ -110,6 +115,27 @@ vec4 classify(float sf, float sb, float t, float tn, inout vec2 hit, out bool wa
     return c;
 }
 
+// classify() or, in the breakdown's ABLATE_CLASSIFICATION build, a stand-in with no table
+vec4 integrate(float sf, float sb, float t, float tn, inout vec2 hit, out bool was_empty) {
+#ifdef ABLATE_CLASSIFICATION
+    was_empty = false;
+    return vec4(1e-4 * (sf + sb));
+#else
+    return classify(sf, sb, t, tn, hit, was_empty);
+#endif
+}
+
+// Front-to-back "over"; true once the ray may stop (early ray termination).
+bool composite(inout vec4 acc, vec4 c) {
+#ifdef ABLATE_COMPOSITING
+    acc += c;
+    return false;
+#else
+    acc += (1.0 - acc.a) * c;
+    return acc.a >= u_termination;
+#endif
+}
+
 void count_jump() {
 #ifdef COUNT_WORK
     work.a += 1.0;
@@ -127,6 +153,9 @@ vec4 march(Ray r, float ta, float tb, float phase, inout vec2 hit) {
     return vec4(e.rgb * a, a);
 #elif defined(COMPOSITING_FTB)
     vec4 acc = vec4(0.0);
+#ifdef ABLATE_MARCH
+    return vec4(1e-4 * n);
+#endif
     float t = ta;
     float sf = scalar(r.o + r.d * t);
     bool was_empty = true;
@@ -146,9 +175,8 @@ vec4 march(Ray r, float ta, float tb, float phase, inout vec2 hit) {
         }
         float tn = boundary(ta, tb, phase, j + 1, n);
         float sb = scalar(r.o + r.d * tn);
-        vec4 c = classify(sf, sb, t, tn, hit, was_empty);
-        acc += (1.0 - acc.a) * c;
-        if (acc.a >= u_termination) { hit.y = NO_HIT; break; }  // early ray termination
+        vec4 c = integrate(sf, sb, t, tn, hit, was_empty);
+        if (composite(acc, c)) { hit.y = NO_HIT; break; }
         sf = sb;
         t = tn;
     }

@@ -109,11 +109,13 @@ class Raycaster:
 
     def render_to(self, fbo, volume: Volume, tf: TransferFunction, camera: Camera,
                   settings: RenderSettings | None = None, depth: np.ndarray | None = None,
-                  window: tuple[float, float] | None = None) -> float:
+                  window: tuple[float, float] | None = None, variant: tuple[str, ...] = ()) -> float:
         """Ray-casts into every pixel of ``fbo`` (nothing is cleared or blended); returns the
-        GPU time of the frame in milliseconds (see ``timing_method``)."""
+        GPU time of the frame in milliseconds (see ``timing_method``). variant: extra #defines
+        of addon/shaders/raycast.glsl (the bench's ABLATE_* builds)."""
         settings = settings or RenderSettings()
-        return self._draw_raycast(fbo, volume, tf, camera, settings, depth, window, raycast_defines(settings))
+        return self._draw_raycast(fbo, volume, tf, camera, settings, depth, window,
+                                  (*raycast_defines(settings), *variant))
 
     def work_counts(self, volume: Volume, tf: TransferFunction, camera: Camera, size: tuple[int, int],
                     settings: RenderSettings, depth: np.ndarray | None = None) -> np.ndarray:
