@@ -95,12 +95,11 @@ vec4 segment(float sf, float sb, float len) {
 }
 
 // Empty-space skipping: whether the point at t lies in a brick the TF leaves invisible, and
-// where the ray enters and leaves that brick.
+// where the ray enters and leaves that brick (its brick, empty or not).
 bool empty_brick(Ray r, float t, out float t_in, out float t_out) {
     vec3 q = clamp(floor((r.o + r.d * t) * u_brick_scale), vec3(0.0), u_brick_count - 1.0);
-    if (texelFetch(u_occupancy, ivec3(q), 0).r > 0.0) return false;
     slab(r.o, r.d, q / u_brick_scale, (q + 1.0) / u_brick_scale, t_in, t_out);
-    return true;
+    return texelFetch(u_occupancy, ivec3(q), 0).r <= 0.0;
 }
 
 // The loop body both compositing orders share: the segment [t, tn] from s_f to s_b; hit
@@ -156,57 +155,86 @@ vec4 march(Ray r, float ta, float tb, float phase, inout vec2 hit) {
 #ifdef ABLATE_MARCH
     return vec4(1e-4 * n);
 #endif
+    // Segments run brick by brick: the skipping test is made once a brick, not at every
+    // segment (llvmpipe executes a branch's body whether or not a lane takes it), and the
+    // last segment is peeled off, so that the inner loop's boundaries need no selects.
     float t = ta;
     float sf = scalar(r.o + r.d * t);
-    bool was_empty = true;
-    for (int j = 0; j < n; ++j) {
-        float t_in, t_out;
-        if (u_skip_empty && was_empty && empty_brick(r, t, t_in, t_out)) {
-            // segments with both ends in an empty brick add nothing: go on from the last
-            // boundary b_k <= t_out inside it
-            if (t_out >= tb) break;
-            int k = min(int(floor((t_out - ta - phase) / u_step)) + 1, n - 1);
-            if (k > j) {
-                count_jump();
-                j = k;
-                t = boundary(ta, tb, phase, j, n);
-                sf = scalar(r.o + r.d * t);
+    bool was_empty;
+    int j = 0;  // the next segment is [b_j, b_j+1]
+    while (j < n - 1) {
+        int k = n - 2;  // march segments j .. k
+        if (u_skip_empty) {
+            float t_in, t_out;
+            bool empty = empty_brick(r, t, t_in, t_out);
+            if (empty && t_out >= tb) return acc;
+            int last = int(floor((t_out - ta - phase) / u_step)) + 1;  // the last b_k <= t_out
+            if (empty) {
+                // segments with both ends in an empty brick add nothing: go on from the last
+                // boundary inside it, with the one segment that leaves it
+                last = min(last, n - 1);
+                if (last > j) {
+                    count_jump();
+                    j = last;
+                    t = inner_boundary(ta, phase, j);
+                    sf = scalar(r.o + r.d * t);
+                }
+                k = min(j, n - 2);
+            } else {
+                k = clamp(last, j, n - 2);  // the segments that start in this brick
             }
         }
-        float tn = boundary(ta, tb, phase, j + 1, n);
-        float sb = scalar(r.o + r.d * tn);
-        vec4 c = integrate(sf, sb, t, tn, hit, was_empty);
-        if (composite(acc, c)) { hit.y = NO_HIT; break; }
-        sf = sb;
-        t = tn;
+        for (; j <= k; ++j) {
+            float tn = inner_boundary(ta, phase, j + 1);
+            float sb = scalar(r.o + r.d * tn);
+            vec4 c = integrate(sf, sb, t, tn, hit, was_empty);
+            if (composite(acc, c)) { hit.y = NO_HIT; return acc; }  // early ray termination
+            sf = sb;
+            t = tn;
+        }
     }
+    vec4 c = integrate(sf, scalar(r.o + r.d * tb), t, tb, hit, was_empty);
+    if (composite(acc, c)) hit.y = NO_HIT;
     return acc;
 #else  // COMPOSITING_BTF
+    // brick by brick, as front to back, with the first segment peeled off
     vec4 acc = vec4(0.0);
     float tn = tb;
     float sb = scalar(r.o + r.d * tn);
-    bool was_empty = true;
-    for (int j = n - 1; j >= 0; --j) {
-        float t_in, t_out;
-        if (u_skip_empty && was_empty && empty_brick(r, tn, t_in, t_out)) {
-            // back to front: go on from the first boundary b_k >= t_in inside the brick
-            if (t_in <= ta) break;
-            int k = max(int(ceil((t_in - ta - phase) / u_step)) + 1, 1);
-            if (k < j + 1) {
-                count_jump();
-                j = k - 1;
-                tn = boundary(ta, tb, phase, k, n);
-                sb = scalar(r.o + r.d * tn);
+    bool was_empty;
+    int j = n - 1;  // the next segment is [b_j, b_j+1]
+    while (j > 0) {
+        int k = 1;  // march segments j down to k
+        if (u_skip_empty) {
+            float t_in, t_out;
+            bool empty = empty_brick(r, tn, t_in, t_out);
+            if (empty && t_in <= ta) return acc;
+            int first = int(ceil((t_in - ta - phase) / u_step)) + 1;  // the first b_k >= t_in
+            if (empty) {
+                // back to front: go on from the first boundary inside the brick
+                first = max(first, 1);
+                if (first < j + 1) {
+                    count_jump();
+                    j = first - 1;
+                    tn = inner_boundary(ta, phase, first);
+                    sb = scalar(r.o + r.d * tn);
+                }
+                k = max(j, 1);
+            } else {
+                k = clamp(first - 1, 1, j);  // the segments that end in this brick
             }
         }
-        float t = boundary(ta, tb, phase, j, n);
-        float sf = scalar(r.o + r.d * t);
-        vec4 c = classify(sf, sb, t, tn, hit, was_empty);
-        acc = c + (1.0 - c.a) * acc;
-        sb = sf;
-        tn = t;
+        for (; j >= k; --j) {
+            float t = inner_boundary(ta, phase, j);
+            float sf = scalar(r.o + r.d * t);
+            vec4 c = integrate(sf, sb, t, tn, hit, was_empty);
+            acc = c + (1.0 - c.a) * acc;
+            sb = sf;
+            tn = t;
+        }
     }
-    return acc;
+    vec4 c = integrate(scalar(r.o + r.d * ta), sb, ta, tn, hit, was_empty);
+    return c + (1.0 - c.a) * acc;
 #endif
 }
 
