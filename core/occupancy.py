@@ -4,6 +4,10 @@ A brick covers BRICK^3 voxels; its value range includes the one-voxel apron that
 samples inside it read. A brick is empty when the tabulated extinction is zero at every table
 node that the range touches (the GPU interpolates the table linearly), so every segment whose
 two ends lie in the brick contributes exactly nothing, in all three classifications.
+
+A brick is free when the range over it and its 26 neighbours is empty too: a segment that starts
+(or, back to front, ends) in it and is no longer than a brick ends in a neighbour, so it adds
+nothing either, and the ray caster jumps free bricks without fetching a sample in them.
 """
 
 from __future__ import annotations
@@ -11,6 +15,9 @@ from __future__ import annotations
 import numpy as np
 
 BRICK = 8
+# skip_levels(): what the ray caster's occupancy texture holds per brick (raycast.glsl reads
+# these as 1.0, 0.5 and 0.0)
+VISIBLE, EMPTY, FREE = 255, 128, 0
 
 
 def _axis_range(a: np.ndarray, axis: int, brick: int) -> tuple[np.ndarray, np.ndarray]:
@@ -45,3 +52,20 @@ def occupancy(lo: np.ndarray, hi: np.ndarray, window: tuple[float, float], extin
     visible_before = np.concatenate([[0], np.cumsum(extinction > 0)])  # visible nodes below i
     visible = visible_before[last + 1] - visible_before[first] > 0
     return np.where(visible, 255, 0).astype(np.uint8)
+
+
+def _neighbourhood(a: np.ndarray, reduce: np.ufunc) -> np.ndarray:
+    """reduce (np.minimum or np.maximum) over each brick's 3 x 3 x 3 neighbourhood, clamped at
+    the edges (separable, as brick_ranges)."""
+    for axis in range(3):
+        padded = np.moveaxis(np.pad(a, [(1, 1) if i == axis else (0, 0) for i in range(3)], mode="edge"), axis, 0)
+        a = np.moveaxis(reduce(reduce(padded[:-2], padded[1:-1]), padded[2:]), 0, axis)
+    return a
+
+
+def skip_levels(lo: np.ndarray, hi: np.ndarray, window: tuple[float, float], extinction: np.ndarray) -> np.ndarray:
+    """uint8 (z, y, x): VISIBLE where occupancy() says a brick can be seen, FREE where its
+    neighbourhood's range is empty as well, EMPTY elsewhere."""
+    visible = occupancy(lo, hi, window, extinction) > 0
+    near = occupancy(_neighbourhood(lo, np.minimum), _neighbourhood(hi, np.maximum), window, extinction) > 0
+    return np.where(visible, VISIBLE, np.where(near, EMPTY, FREE)).astype(np.uint8)

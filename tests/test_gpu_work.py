@@ -74,3 +74,25 @@ def test_counters_count_what_one_ray_does(gl):
     np.testing.assert_array_equal(counts[..., FETCHES][hit], counts[..., SEGMENTS][hit] + 1)
     np.testing.assert_array_equal(counts[..., FETCHES], counts[..., RAY0_FETCHES])
     assert counts[..., SEGMENTS].max() <= 64 + 2
+
+
+@pytest.mark.parametrize("compositing", ["ftb", "btf"])
+def test_free_bricks_are_jumped_without_a_fetch(gl, compositing):
+    """Rays that meet only free bricks fetch once (front to back: at their entry) and jump
+    brick after brick; with one fetch and one segment per empty brick they fetched more."""
+    data = np.zeros((64, 64, 64), np.uint8)
+    data[48:56, 48:56, 48:56] = 220  # a block in one corner: most bricks are free
+    volume, tf, camera = Volume(data), sparse_scene()[1], Camera.perspective((2.2, 1.6, -1.2), (0.5, 0.5, 0.5),
+                                                                             (0, 0, 1), 40)
+    s = RenderSettings(compositing=compositing, rays=1, samples=512, jitter=False, coherence=False, termination=1.0)
+    on = gl.work_counts(volume, tf, camera, SIZE, s)
+    off = gl.work_counts(volume, tf, camera, SIZE, s.replace(empty_skipping=False))
+    image = gl.render(volume, tf, camera, SIZE, s)
+    np.testing.assert_array_equal(image, gl.render(volume, tf, camera, SIZE, s.replace(empty_skipping=False)))
+    assert image[..., 3].max() > 0.3  # the block is in view
+    # rays that cross the box, see nothing and classify no segment: with a segment per empty
+    # brick left (the rule before free bricks), only rays inside one brick could
+    free = (off[..., FETCHES] > 0) & (image[..., 3] == 0) & (on[..., SEGMENTS] == 0)
+    assert free.sum() > 0.2 * free.size
+    assert on[..., JUMPS][free].mean() >= 2  # several free bricks jumped a ray
+    assert (on[..., FETCHES][free] <= 1).all() and off[..., FETCHES][free].mean() > 20

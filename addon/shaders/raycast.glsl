@@ -28,10 +28,15 @@ uniform float u_tf_size;
 uniform float u_table_size;
 uniform float u_unit;
 uniform bool u_coherence;
-uniform sampler3D u_occupancy; // per brick: > 0 where the TF may see something (core/occupancy.py)
+uniform sampler3D u_occupancy; // per brick: 1 visible, 0.5 empty, 0 free (core/occupancy.py)
 uniform bool u_skip_empty;
 uniform vec3 u_brick_scale;    // box space -> brick index: floor(p * u_brick_scale)
 uniform vec3 u_brick_count;
+
+// u_occupancy below this: the brick is empty
+const float VISIBLE_LEVEL = 0.75;
+// a free brick's jump needs segments no longer than a brick: steps up to this fraction of one
+const float MAX_FREE_STEP = 0.99;
 
 // a segment this close to a full step reads the table as it is
 const float FULL_STEP = 0.99999;
@@ -94,13 +99,16 @@ vec4 segment(float sf, float sb, float len) {
 #endif
 }
 
-// Empty-space skipping: whether the point at t lies in a brick the TF leaves invisible, and
-// where the ray enters and leaves that brick (its brick, empty or not).
-bool empty_brick(Ray r, float t, out float t_in, out float t_out) {
+// Empty-space skipping: the occupancy level of the brick of the point at t (VISIBLE_LEVEL and
+// above: visible; 0: free) and where the ray enters and leaves that brick.
+float brick_level(Ray r, float t, out float t_in, out float t_out) {
     vec3 q = clamp(floor((r.o + r.d * t) * u_brick_scale), vec3(0.0), u_brick_count - 1.0);
     slab(r.o, r.d, q / u_brick_scale, (q + 1.0) / u_brick_scale, t_in, t_out);
-    return texelFetch(u_occupancy, ivec3(q), 0).r <= 0.0;
+    return texelFetch(u_occupancy, ivec3(q), 0).r;
 }
+
+// whether free bricks may be jumped whole: a segment is shorter than a brick on every axis
+bool free_jumps() { return u_step * max(max(u_brick_scale.x, u_brick_scale.y), u_brick_scale.z) <= MAX_FREE_STEP; }
 
 // The loop body both compositing orders share: the segment [t, tn] from s_f to s_b; hit
 // collects the extent of the segments that were not empty.
@@ -156,19 +164,31 @@ vec4 march(Ray r, float ta, float tb, float phase, inout vec2 hit) {
     return vec4(1e-4 * n);
 #endif
     // Segments run brick by brick: the skipping test is made once a brick, not at every
-    // segment (llvmpipe executes a branch's body whether or not a lane takes it), and the
-    // last segment is peeled off, so that the inner loop's boundaries need no selects.
+    // segment, and the last segment is peeled off, so that the inner loop's boundaries need
+    // no selects.
+    bool free_jump = u_skip_empty && free_jumps();
     float t = ta;
     float sf = scalar(r.o + r.d * t);
+    bool stale = false;  // sf is still to be fetched at t (after a jump over free bricks)
     bool was_empty;
     int j = 0;  // the next segment is [b_j, b_j+1]
     while (j < n - 1) {
         int k = n - 2;  // march segments j .. k
         if (u_skip_empty) {
             float t_in, t_out;
-            bool empty = empty_brick(r, t, t_in, t_out);
+            float level = brick_level(r, t, t_in, t_out);
+            bool empty = level < VISIBLE_LEVEL;
             if (empty && t_out >= tb) return acc;
             int last = int(floor((t_out - ta - phase) / u_step)) + 1;  // the last b_k <= t_out
+            if (free_jump && level <= 0.0) {
+                // a free brick: the segments that start in it add nothing; no fetch here
+                if (last >= n - 1) return acc;
+                count_jump();
+                j = max(last + 1, j + 1);
+                t = inner_boundary(ta, phase, j);
+                stale = true;
+                continue;
+            }
             if (empty) {
                 // segments with both ends in an empty brick add nothing: go on from the last
                 // boundary inside it, with the one segment that leaves it
@@ -177,13 +197,14 @@ vec4 march(Ray r, float ta, float tb, float phase, inout vec2 hit) {
                     count_jump();
                     j = last;
                     t = inner_boundary(ta, phase, j);
-                    sf = scalar(r.o + r.d * t);
+                    stale = true;
                 }
                 k = min(j, n - 2);
             } else {
                 k = clamp(last, j, n - 2);  // the segments that start in this brick
             }
         }
+        if (stale) { sf = scalar(r.o + r.d * t); stale = false; }
         for (; j <= k; ++j) {
             float tn = inner_boundary(ta, phase, j + 1);
             float sb = scalar(r.o + r.d * tn);
@@ -193,23 +214,36 @@ vec4 march(Ray r, float ta, float tb, float phase, inout vec2 hit) {
             t = tn;
         }
     }
+    if (stale) sf = scalar(r.o + r.d * t);
     vec4 c = integrate(sf, scalar(r.o + r.d * tb), t, tb, hit, was_empty);
     if (composite(acc, c)) hit.y = NO_HIT;
     return acc;
 #else  // COMPOSITING_BTF
     // brick by brick, as front to back, with the first segment peeled off
+    bool free_jump = u_skip_empty && free_jumps();
     vec4 acc = vec4(0.0);
     float tn = tb;
     float sb = scalar(r.o + r.d * tn);
+    bool stale = false;  // sb is still to be fetched at tn
     bool was_empty;
     int j = n - 1;  // the next segment is [b_j, b_j+1]
     while (j > 0) {
         int k = 1;  // march segments j down to k
         if (u_skip_empty) {
             float t_in, t_out;
-            bool empty = empty_brick(r, tn, t_in, t_out);
+            float level = brick_level(r, tn, t_in, t_out);
+            bool empty = level < VISIBLE_LEVEL;
             if (empty && t_in <= ta) return acc;
             int first = int(ceil((t_in - ta - phase) / u_step)) + 1;  // the first b_k >= t_in
+            if (free_jump && level <= 0.0) {
+                // a free brick: the segments that end in it add nothing
+                if (first <= 1) return acc;
+                count_jump();
+                j = min(first - 2, j - 1);
+                tn = inner_boundary(ta, phase, j + 1);
+                stale = true;
+                continue;
+            }
             if (empty) {
                 // back to front: go on from the first boundary inside the brick
                 first = max(first, 1);
@@ -217,13 +251,14 @@ vec4 march(Ray r, float ta, float tb, float phase, inout vec2 hit) {
                     count_jump();
                     j = first - 1;
                     tn = inner_boundary(ta, phase, first);
-                    sb = scalar(r.o + r.d * tn);
+                    stale = true;
                 }
                 k = max(j, 1);
             } else {
                 k = clamp(first - 1, 1, j);  // the segments that end in this brick
             }
         }
+        if (stale) { sb = scalar(r.o + r.d * tn); stale = false; }
         for (; j >= k; --j) {
             float t = inner_boundary(ta, phase, j);
             float sf = scalar(r.o + r.d * t);
@@ -233,6 +268,7 @@ vec4 march(Ray r, float ta, float tb, float phase, inout vec2 hit) {
             tn = t;
         }
     }
+    if (stale) sb = scalar(r.o + r.d * tn);
     vec4 c = integrate(scalar(r.o + r.d * ta), sb, ta, tn, hit, was_empty);
     return c + (1.0 - c.a) * acc;
 #endif

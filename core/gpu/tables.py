@@ -12,7 +12,7 @@ import numpy as np
 
 from ..errors import GpuError, SettingsError
 from ..limits import describe_bytes
-from ..occupancy import occupancy
+from ..occupancy import skip_levels
 from ..preintegration import integral_functions
 from ..settings import RenderSettings
 from ..shaders import preintegrate_defines
@@ -141,12 +141,12 @@ class TransferTables:
         return tex, fbo
 
     def occupancy(self, c: Classification, volume_id: int, uploaded: GpuVolume, window: tuple[float, float]):
-        """Per brick of ``uploaded``: 255 where c's TF may see something in ``window``."""
+        """Per brick of ``uploaded``: core.occupancy.skip_levels for c's TF in ``window``."""
         key = (volume_id, uploaded.version, uploaded.dims, window, *c.tf_key)
 
         def make():
             lo, hi = uploaded.brick_ranges
-            grid = occupancy(lo, hi, window, self.tf_table(c)[1][:, 3])
+            grid = skip_levels(lo, hi, window, self.tf_table(c)[1][:, 3])
             nz, ny, nx = grid.shape
             tex = self.ctx.texture3d((nx, ny, nz), 1, np.ascontiguousarray(grid), dtype="f1", alignment=1)
             import moderngl
