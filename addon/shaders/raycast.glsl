@@ -107,6 +107,26 @@ float brick_level(Ray r, float t, out float t_in, out float t_out) {
     return texelFetch(u_occupancy, ivec3(q), 0).r;
 }
 
+// a probe this fraction of a brick past a brick's face lies in the next brick
+const float BRICK_NUDGE = 1e-3;
+// bricks a run looks ahead at most
+const int MAX_RUN = 2;
+
+// The far face of the visible bricks (MAX_RUN at most) that follow the brick face at t_face
+// along dir (+1: ahead, -1: back), so that the inner loop marches them in one go: lanes run in
+// lockstep, and a lane that left its inner loop at every brick face would wait for its
+// neighbours (23% of the frame on dense Bucky). Probing only lengthens a march (the segments of
+// a brick it steps over by mistake are marched, never skipped), so it cannot change an image.
+float visible_run(Ray r, float t_face, float dir, float ta, float tb) {
+    float nudge = BRICK_NUDGE / max(max(u_brick_scale.x, u_brick_scale.y), u_brick_scale.z);
+    for (int b = 0; b < MAX_RUN && t_face < tb && t_face > ta; ++b) {
+        float t_in, t_out;
+        if (brick_level(r, t_face + dir * nudge, t_in, t_out) < VISIBLE_LEVEL) break;
+        t_face = dir > 0.0 ? max(t_out, t_face + nudge) : min(t_in, t_face - nudge);
+    }
+    return t_face;
+}
+
 // whether free bricks may be jumped whole: a segment is shorter than a brick on every axis
 bool free_jumps() { return u_step * max(max(u_brick_scale.x, u_brick_scale.y), u_brick_scale.z) <= MAX_FREE_STEP; }
 
@@ -201,7 +221,9 @@ vec4 march(Ray r, float ta, float tb, float phase, inout vec2 hit) {
                 }
                 k = min(j, n - 2);
             } else {
-                k = clamp(last, j, n - 2);  // the segments that start in this brick
+                // the segments that start in this brick and the visible ones after it
+                last = int(floor((visible_run(r, t_out, 1.0, ta, tb) - ta - phase) / u_step)) + 1;
+                k = clamp(last, j, n - 2);
             }
         }
         if (stale) { sf = scalar(r.o + r.d * t); stale = false; }
@@ -255,7 +277,9 @@ vec4 march(Ray r, float ta, float tb, float phase, inout vec2 hit) {
                 }
                 k = max(j, 1);
             } else {
-                k = clamp(first - 1, 1, j);  // the segments that end in this brick
+                // the segments that end in this brick and the visible ones before it
+                first = int(ceil((visible_run(r, t_in, -1.0, ta, tb) - ta - phase) / u_step)) + 1;
+                k = clamp(first - 1, 1, j);
             }
         }
         if (stale) { sb = scalar(r.o + r.d * tn); stale = false; }
