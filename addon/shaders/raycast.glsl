@@ -187,6 +187,7 @@ vec4 march(Ray r, float ta, float tb, float phase, inout vec2 hit) {
     // segment, and the last segment is peeled off, so that the inner loop's boundaries need
     // no selects.
     bool free_jump = u_skip_empty && free_jumps();
+    int bricks = int(u_brick_count.x + u_brick_count.y + u_brick_count.z);  // along any ray, at most
     float t = ta;
     float sf = scalar(r.o + r.d * t);
     bool stale = false;  // sf is still to be fetched at t (after a jump over free bricks)
@@ -197,18 +198,21 @@ vec4 march(Ray r, float ta, float tb, float phase, inout vec2 hit) {
         if (u_skip_empty) {
             float t_in, t_out;
             float level = brick_level(r, t, t_in, t_out);
+            // free bricks: the segments that start in them add nothing; jump brick after
+            // brick in this small loop, fetching nothing (a branch's body costs every lane)
+            for (int b = 0; b < bricks && free_jump && level <= 0.0; ++b) {
+                int past = int(floor((t_out - ta - phase) / u_step)) + 2;  // the first b_k > t_out
+                if (past >= n) return acc;
+                count_jump();
+                j = max(past, j + 1);
+                t = inner_boundary(ta, phase, j);
+                stale = true;
+                level = brick_level(r, t, t_in, t_out);
+            }
+            if (j >= n - 1) break;
             bool empty = level < VISIBLE_LEVEL;
             if (empty && t_out >= tb) return acc;
             int last = int(floor((t_out - ta - phase) / u_step)) + 1;  // the last b_k <= t_out
-            if (free_jump && level <= 0.0) {
-                // a free brick: the segments that start in it add nothing; no fetch here
-                if (last >= n - 1) return acc;
-                count_jump();
-                j = max(last + 1, j + 1);
-                t = inner_boundary(ta, phase, j);
-                stale = true;
-                continue;
-            }
             if (empty) {
                 // segments with both ends in an empty brick add nothing: go on from the last
                 // boundary inside it, with the one segment that leaves it
@@ -243,6 +247,7 @@ vec4 march(Ray r, float ta, float tb, float phase, inout vec2 hit) {
 #else  // COMPOSITING_BTF
     // brick by brick, as front to back, with the first segment peeled off
     bool free_jump = u_skip_empty && free_jumps();
+    int bricks = int(u_brick_count.x + u_brick_count.y + u_brick_count.z);  // along any ray, at most
     vec4 acc = vec4(0.0);
     float tn = tb;
     float sb = scalar(r.o + r.d * tn);
@@ -254,18 +259,20 @@ vec4 march(Ray r, float ta, float tb, float phase, inout vec2 hit) {
         if (u_skip_empty) {
             float t_in, t_out;
             float level = brick_level(r, tn, t_in, t_out);
+            // free bricks: the segments that end in them add nothing (as front to back)
+            for (int b = 0; b < bricks && free_jump && level <= 0.0; ++b) {
+                int before = int(ceil((t_in - ta - phase) / u_step));  // the last b_k < t_in
+                if (before <= 0) return acc;
+                count_jump();
+                j = min(before - 1, j - 1);
+                tn = inner_boundary(ta, phase, j + 1);
+                stale = true;
+                level = brick_level(r, tn, t_in, t_out);
+            }
+            if (j <= 0) break;
             bool empty = level < VISIBLE_LEVEL;
             if (empty && t_in <= ta) return acc;
             int first = int(ceil((t_in - ta - phase) / u_step)) + 1;  // the first b_k >= t_in
-            if (free_jump && level <= 0.0) {
-                // a free brick: the segments that end in it add nothing
-                if (first <= 1) return acc;
-                count_jump();
-                j = min(first - 2, j - 1);
-                tn = inner_boundary(ta, phase, j + 1);
-                stale = true;
-                continue;
-            }
             if (empty) {
                 // back to front: go on from the first boundary inside the brick
                 first = max(first, 1);
