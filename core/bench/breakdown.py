@@ -37,7 +37,8 @@ class PartRow:
     classification: str
     frame_ms: float  # the full loop
     ceiling_ms: float  # the fetch-only program, same rays and segments
-    skip_test_ms: float  # the full loop with empty skipping on, less frame_ms
+    skipping_ms: float  # the full loop with empty skipping on, less frame_ms: on dense data what
+    # the skipping tests cost, on sparse data (negative) what skipping saves
     part_ms: dict[str, float]  # fetch, classification, compositing: frame_ms less the frame without it
     loop_ms: float  # loop control alone: the loop with no fetch, classification or compositing, less fixed
     fixed_ms: float  # per frame, not per sample: ray set-up and the draw, no march
@@ -101,7 +102,7 @@ def format_rows(result: BreakdownResult) -> str:
     for row in result.rows:
         cells = [f"{name} {ms:6.1f} ms {row.percent(ms):4.0f}%" for name, ms in
                  (*row.part_ms.items(), ("loop", row.loop_ms), ("fixed", row.fixed_ms),
-                  ("rest", row.interaction_ms), ("skip test", row.skip_test_ms))]
+                  ("rest", row.interaction_ms), ("skipping on", row.skipping_ms))]
         lines.append(f"{row.dataset:6s} {row.classification:7s} full {row.frame_ms:6.1f} ms, ceiling "
                      f"{row.ceiling_ms:6.1f} ms ({100 * row.ceiling_ms / row.frame_ms:3.0f}%) | " + " | ".join(cells))
     return "\n".join(lines)

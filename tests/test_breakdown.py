@@ -1,0 +1,51 @@
+"""The bench's breakdown (core/bench/breakdown.py): every ABLATE_* build compiles and takes its
+part out (the image changes), and a run reports each part of a frame."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+
+from core.bench import breakdown
+from core.bench.config import SMOKE
+from core.bench.context import BenchContext
+from core.bench.datasets import BY_KEY, Dataset, blobs, transfer_function
+from core.camera import default_camera
+
+SIZE = (16, 16)
+
+
+def stand_in(key: str) -> Dataset:
+    volume = blobs((24, 24, 24))
+    tf = transfer_function(key, solid=True)
+    return Dataset(BY_KEY[key], volume, tf, default_camera(volume.extent), "test stand-in", tf)
+
+
+def frame(gl, dataset, settings, variant=()) -> np.ndarray:
+    fbo = gl.target(SIZE)
+    gl.render_to(fbo, dataset.volume, dataset.tf_solid, dataset.camera, settings, variant=variant)
+    return np.frombuffer(fbo.read(components=4, dtype="f4"), dtype=np.float32).copy()
+
+
+def test_each_ablation_takes_its_part_out(gl):
+    dataset = stand_in("bucky")
+    settings = replace(breakdown.breakdown_settings("preint"), samples=64)
+    full = frame(gl, dataset, settings)
+    assert full.max() > 0.05
+    for part, defines in breakdown.ABLATIONS.items():
+        assert np.abs(frame(gl, dataset, settings, defines) - full).max() > 1e-3, part
+
+
+def test_run_reports_every_part(gl, monkeypatch):
+    monkeypatch.setattr(breakdown, "SAMPLES", 32)
+    ctx = BenchContext(replace(SMOKE, timing_size=SIZE, timing_repeats=1), gl, {}, progress_enabled=False)
+    monkeypatch.setattr(ctx, "dataset", stand_in)
+    result = breakdown.run(ctx)
+    assert result.status == "ok" and len(result.rows) == len(breakdown.DATASETS) * len(breakdown.CLASSIFICATIONS)
+    for row in result.rows:
+        assert row.frame_ms > 0 and row.ceiling_ms > 0 and set(row.part_ms) == {"fetch", "classification",
+                                                                                 "compositing"}
+        total = sum(row.part_ms.values()) + row.loop_ms + row.fixed_ms + row.interaction_ms
+        assert abs(total - row.frame_ms) < 1e-6 * max(1.0, row.frame_ms)
+    assert "fetch" in breakdown.format_rows(result)
