@@ -67,15 +67,16 @@ float opacity(float optical_depth) {
 #endif
 }
 
-// Premultiplied colour and opacity of the segment of length len from s_f to s_b.
-vec4 segment(float sf, float sb, float len) {
+// Premultiplied colour and opacity of the segment of length len from s_f to s_b; partial: it
+// may be shorter than a step (the march loops pass a constant: full steps then cost no pow).
+vec4 segment(float sf, float sb, float len, bool partial) {
 #if defined(CLASSIFICATION_POST)
     vec4 e = transfer(sf);
     float a = opacity(e.a * len);
     return vec4(e.rgb * a, a);
 #elif defined(CLASSIFICATION_PREINT)
     vec4 c = texture(u_table, vec2(table_coord(sf, u_table_size), table_coord(sb, u_table_size)));
-    return len < u_step * FULL_STEP ? partial_step(c, len / u_step) : c;
+    return partial && len < u_step * FULL_STEP ? partial_step(c, len / u_step) : c;
 #elif defined(CLASSIFICATION_PREINT_APPROX)
     float ds = sb - sf;
     vec4 mean;  // rgb: mean of L tau, a: mean of tau over [s_f, s_b]
@@ -130,25 +131,32 @@ float visible_run(Ray r, float t_face, float dir, float ta, float tb) {
 // whether free bricks may be jumped whole: a segment is shorter than a brick on every axis
 bool free_jumps() { return u_step * max(max(u_brick_scale.x, u_brick_scale.y), u_brick_scale.z) <= MAX_FREE_STEP; }
 
+// whether the march starts in a free brick at t: its first iteration then jumps past the
+// peeled-off segment, which is left to it
+bool starts_free(Ray r, float t, bool free_jump) {
+    float t_in, t_out;
+    return free_jump && brick_level(r, t, t_in, t_out) <= 0.0;
+}
+
 // The loop body both compositing orders share: the segment [t, tn] from s_f to s_b; hit
 // collects the extent of the segments that were not empty.
-vec4 classify(float sf, float sb, float t, float tn, inout vec2 hit, out bool was_empty) {
+vec4 classify(float sf, float sb, float t, float tn, inout vec2 hit, out bool was_empty, bool partial) {
 #ifdef COUNT_WORK
     work.b += 1.0;
 #endif
-    vec4 c = segment(sf, sb, tn - t);
+    vec4 c = segment(sf, sb, tn - t, partial);
     was_empty = c.a <= 0.0;
     if (!was_empty) hit = vec2(min(hit.x, t), max(hit.y, tn));
     return c;
 }
 
 // classify() or, in the breakdown's ABLATE_CLASSIFICATION build, a stand-in with no table
-vec4 integrate(float sf, float sb, float t, float tn, inout vec2 hit, out bool was_empty) {
+vec4 integrate(float sf, float sb, float t, float tn, inout vec2 hit, out bool was_empty, bool partial) {
 #ifdef ABLATE_CLASSIFICATION
     was_empty = false;
     return vec4(1e-4 * (sf + sb));
 #else
-    return classify(sf, sb, t, tn, hit, was_empty);
+    return classify(sf, sb, t, tn, hit, was_empty, partial);
 #endif
 }
 
@@ -184,8 +192,8 @@ vec4 march(Ray r, float ta, float tb, float phase, inout vec2 hit) {
     return vec4(1e-4 * n);
 #endif
     // Segments run brick by brick: the skipping test is made once a brick, not at every
-    // segment, and the last segment is peeled off, so that the inner loop's boundaries need
-    // no selects.
+    // segment, and the first and last segment are peeled off, so that the inner loop's
+    // boundaries need no selects and its segments are full steps.
     bool free_jump = u_skip_empty && free_jumps();
     int bricks = int(u_brick_count.x + u_brick_count.y + u_brick_count.z);  // along any ray, at most
     float t = ta;
@@ -193,6 +201,16 @@ vec4 march(Ray r, float ta, float tb, float phase, inout vec2 hit) {
     bool stale = false;  // sf is still to be fetched at t (after a jump over free bricks)
     bool was_empty;
     int j = 0;  // the next segment is [b_j, b_j+1]
+    if (n > 1 && !starts_free(r, ta, free_jump)) {
+        // the first segment (phase long) is peeled off too: the inner loop's are full steps
+        float tn = inner_boundary(ta, phase, 1);
+        float sb = scalar(r.o + r.d * tn);
+        vec4 c = integrate(sf, sb, t, tn, hit, was_empty, true);
+        if (composite(acc, c)) { hit.y = NO_HIT; return acc; }
+        sf = sb;
+        t = tn;
+        j = 1;
+    }
     while (j < n - 1) {
         int k = n - 2;  // march segments j .. k
         if (u_skip_empty) {
@@ -234,18 +252,18 @@ vec4 march(Ray r, float ta, float tb, float phase, inout vec2 hit) {
         for (; j <= k; ++j) {
             float tn = inner_boundary(ta, phase, j + 1);
             float sb = scalar(r.o + r.d * tn);
-            vec4 c = integrate(sf, sb, t, tn, hit, was_empty);
+            vec4 c = integrate(sf, sb, t, tn, hit, was_empty, false);
             if (composite(acc, c)) { hit.y = NO_HIT; return acc; }  // early ray termination
             sf = sb;
             t = tn;
         }
     }
     if (stale) sf = scalar(r.o + r.d * t);
-    vec4 c = integrate(sf, scalar(r.o + r.d * tb), t, tb, hit, was_empty);
+    vec4 c = integrate(sf, scalar(r.o + r.d * tb), t, tb, hit, was_empty, true);
     if (composite(acc, c)) hit.y = NO_HIT;
     return acc;
 #else  // COMPOSITING_BTF
-    // brick by brick, as front to back, with the first segment peeled off
+    // brick by brick, as front to back, with the last and first segment peeled off
     bool free_jump = u_skip_empty && free_jumps();
     int bricks = int(u_brick_count.x + u_brick_count.y + u_brick_count.z);  // along any ray, at most
     vec4 acc = vec4(0.0);
@@ -254,6 +272,16 @@ vec4 march(Ray r, float ta, float tb, float phase, inout vec2 hit) {
     bool stale = false;  // sb is still to be fetched at tn
     bool was_empty;
     int j = n - 1;  // the next segment is [b_j, b_j+1]
+    if (n > 1 && !starts_free(r, tb, free_jump)) {
+        // the last segment (to tb) is peeled off too: the inner loop's are full steps
+        float t = inner_boundary(ta, phase, n - 1);
+        float sf = scalar(r.o + r.d * t);
+        vec4 c = integrate(sf, sb, t, tn, hit, was_empty, true);
+        acc = c + (1.0 - c.a) * acc;
+        sb = sf;
+        tn = t;
+        j = n - 2;
+    }
     while (j > 0) {
         int k = 1;  // march segments j down to k
         if (u_skip_empty) {
@@ -293,14 +321,14 @@ vec4 march(Ray r, float ta, float tb, float phase, inout vec2 hit) {
         for (; j >= k; --j) {
             float t = inner_boundary(ta, phase, j);
             float sf = scalar(r.o + r.d * t);
-            vec4 c = integrate(sf, sb, t, tn, hit, was_empty);
+            vec4 c = integrate(sf, sb, t, tn, hit, was_empty, false);
             acc = c + (1.0 - c.a) * acc;
             sb = sf;
             tn = t;
         }
     }
     if (stale) sb = scalar(r.o + r.d * tn);
-    vec4 c = integrate(scalar(r.o + r.d * ta), sb, ta, tn, hit, was_empty);
+    vec4 c = integrate(scalar(r.o + r.d * ta), sb, ta, tn, hit, was_empty, true);
     return c + (1.0 - c.a) * acc;
 #endif
 }
