@@ -7,6 +7,8 @@
 //   reconstruction (reconstruct.glsl), for the scalar and its gradient
 //   COUNT_WORK (tests): the output is per-pixel work counters instead of a colour:
 //   r = volume fetches, g = fetches of ray 0, b = segments classified, a = empty bricks jumped
+//   ABLATE_FETCH, ABLATE_CLASSIFICATION, ABLATE_COMPOSITING, ABLATE_MARCH (core/bench/breakdown.py
+//   only): each replaces one part of the FTB loop by a trivial stand-in, to time what it costs
 // Everything is in box space: the volume fills [0, u_extent], distances are box units.
 
 #ifdef VERTEX_SHADER
@@ -29,12 +31,17 @@ uniform float u_tf_size;
 uniform float u_table_size;
 uniform float u_unit;
 uniform bool u_coherence;
-uniform sampler3D u_occupancy; // per brick: > 0 where the TF may see something (core/occupancy.py)
+uniform sampler3D u_occupancy; // per brick: 1 visible, 0.5 empty, 0 free (core/occupancy.py)
 uniform bool u_skip_empty;
 uniform vec3 u_brick_scale;    // box space -> brick index: floor(p * u_brick_scale)
 uniform vec3 u_brick_count;
 
 #include "reconstruct.glsl"
+
+// u_occupancy below this: the brick is empty
+const float VISIBLE_LEVEL = 0.75;
+// a free brick's jump needs segments no longer than a brick: steps up to this fraction of one
+const float MAX_FREE_STEP = 0.99;
 
 // a segment this close to a full step reads the table as it is
 const float FULL_STEP = 0.99999;
@@ -51,6 +58,9 @@ vec4 work = vec4(0.0);
 float scalar(vec3 p) {
 #ifdef COUNT_WORK
     work.r += 1.0;
+#endif
+#ifdef ABLATE_FETCH
+    return fract(dot(p, vec3(0.37, 0.61, 0.11)));  // a value per sample, no texture
 #endif
     return clamp((stored_value(p) - u_window.x) * u_window.y, 0.0, 1.0);
 }
@@ -74,15 +84,16 @@ float opacity(float optical_depth) {
 #endif
 }
 
-// Premultiplied colour and opacity of the segment of length len from s_f to s_b.
-vec4 segment(float sf, float sb, float len) {
+// Premultiplied colour and opacity of the segment of length len from s_f to s_b; partial: it
+// may be shorter than a step (the march loops pass a constant: full steps then cost no pow).
+vec4 segment(float sf, float sb, float len, bool partial) {
 #if defined(CLASSIFICATION_POST)
     vec4 e = transfer(sf);
     float a = opacity(e.a * len);
     return vec4(e.rgb * a, a);
 #elif defined(CLASSIFICATION_PREINT)
     vec4 c = texture(u_table, vec2(table_coord(sf, u_table_size), table_coord(sb, u_table_size)));
-    return len < u_step * FULL_STEP ? partial_step(c, len / u_step) : c;
+    return partial && len < u_step * FULL_STEP ? partial_step(c, len / u_step) : c;
 #elif defined(CLASSIFICATION_PREINT_APPROX)
     float ds = sb - sf;
     vec4 mean;  // rgb: mean of L tau, a: mean of tau over [s_f, s_b]
@@ -106,28 +117,78 @@ vec4 segment(float sf, float sb, float len) {
 #endif
 }
 
-// Empty-space skipping: whether the point at t lies in a brick the TF leaves invisible, and
-// where the ray enters and leaves that brick.
-bool empty_brick(Ray r, float t, out float t_in, out float t_out) {
+// Empty-space skipping: the occupancy level of the brick of the point at t (VISIBLE_LEVEL and
+// above: visible; 0: free) and where the ray enters and leaves that brick.
+float brick_level(Ray r, float t, out float t_in, out float t_out) {
     vec3 q = clamp(floor((r.o + r.d * t) * u_brick_scale), vec3(0.0), u_brick_count - 1.0);
-    if (texelFetch(u_occupancy, ivec3(q), 0).r > 0.0) return false;
     slab(r.o, r.d, q / u_brick_scale, (q + 1.0) / u_brick_scale, t_in, t_out);
-    return true;
+    return texelFetch(u_occupancy, ivec3(q), 0).r;
+}
+
+// a probe this fraction of a brick past a brick's face lies in the next brick
+const float BRICK_NUDGE = 1e-3;
+// bricks a run looks ahead at most
+const int MAX_RUN = 2;
+
+// The far face of the visible bricks (MAX_RUN at most) that follow the brick face at t_face
+// along dir (+1: ahead, -1: back), so that the inner loop marches them in one go: lanes run in
+// lockstep, and a lane that left its inner loop at every brick face would wait for its
+// neighbours (23% of the frame on dense Bucky). Probing only lengthens a march (the segments of
+// a brick it steps over by mistake are marched, never skipped), so it cannot change an image.
+float visible_run(Ray r, float t_face, float dir, float ta, float tb) {
+    float nudge = BRICK_NUDGE / max(max(u_brick_scale.x, u_brick_scale.y), u_brick_scale.z);
+    for (int b = 0; b < MAX_RUN && t_face < tb && t_face > ta; ++b) {
+        float t_in, t_out;
+        if (brick_level(r, t_face + dir * nudge, t_in, t_out) < VISIBLE_LEVEL) break;
+        t_face = dir > 0.0 ? max(t_out, t_face + nudge) : min(t_in, t_face - nudge);
+    }
+    return t_face;
+}
+
+// whether free bricks may be jumped whole: a segment is shorter than a brick on every axis
+bool free_jumps() { return u_step * max(max(u_brick_scale.x, u_brick_scale.y), u_brick_scale.z) <= MAX_FREE_STEP; }
+
+// whether the march starts in a free brick at t: its first iteration then jumps past the
+// peeled-off segment, which is left to it
+bool starts_free(Ray r, float t, bool free_jump) {
+    float t_in, t_out;
+    return free_jump && brick_level(r, t, t_in, t_out) <= 0.0;
 }
 
 // The loop body both compositing orders share: the segment [t, tn] from s_f to s_b; hit
 // collects the extent of the segments that were not empty.
-vec4 classify(float sf, float sb, float t, float tn, inout vec2 hit, out bool was_empty) {
+vec4 classify(float sf, float sb, float t, float tn, inout vec2 hit, out bool was_empty, bool partial) {
 #ifdef COUNT_WORK
     work.b += 1.0;
 #endif
-    vec4 c = segment(sf, sb, tn - t);
+    vec4 c = segment(sf, sb, tn - t, partial);
 #ifdef SHADING
     c = lit_segment(c, marched_ray, t, tn);
 #endif
     was_empty = c.a <= 0.0;
     if (!was_empty) hit = vec2(min(hit.x, t), max(hit.y, tn));
     return c;
+}
+
+// classify() or, in the breakdown's ABLATE_CLASSIFICATION build, a stand-in with no table
+vec4 integrate(float sf, float sb, float t, float tn, inout vec2 hit, out bool was_empty, bool partial) {
+#ifdef ABLATE_CLASSIFICATION
+    was_empty = false;
+    return vec4(1e-4 * (sf + sb));
+#else
+    return classify(sf, sb, t, tn, hit, was_empty, partial);
+#endif
+}
+
+// Front-to-back "over"; true once the ray may stop (early ray termination).
+bool composite(inout vec4 acc, vec4 c) {
+#ifdef ABLATE_COMPOSITING
+    acc += c;
+    return false;
+#else
+    acc += (1.0 - acc.a) * c;
+    return acc.a >= u_termination;
+#endif
 }
 
 void count_jump() {
@@ -147,58 +208,148 @@ vec4 march(Ray r, float ta, float tb, float phase, inout vec2 hit) {
     return vec4(e.rgb * a, a);
 #elif defined(COMPOSITING_FTB)
     vec4 acc = vec4(0.0);
+#ifdef ABLATE_MARCH
+    return vec4(1e-4 * n);
+#endif
+    // Segments run brick by brick: the skipping test is made once a brick, not at every
+    // segment, and the first and last segment are peeled off, so that the inner loop's
+    // boundaries need no selects and its segments are full steps.
+    bool free_jump = u_skip_empty && free_jumps();
+    int bricks = int(u_brick_count.x + u_brick_count.y + u_brick_count.z);  // along any ray, at most
     float t = ta;
     float sf = scalar(r.o + r.d * t);
-    bool was_empty = true;
-    for (int j = 0; j < n; ++j) {
-        float t_in, t_out;
-        if (u_skip_empty && was_empty && empty_brick(r, t, t_in, t_out)) {
-            // segments with both ends in an empty brick add nothing: go on from the last
-            // boundary b_k <= t_out inside it
-            if (t_out >= tb) break;
-            int k = min(int(floor((t_out - ta - phase) / u_step)) + 1, n - 1);
-            if (k > j) {
-                count_jump();
-                j = k;
-                t = boundary(ta, tb, phase, j, n);
-                sf = scalar(r.o + r.d * t);
-            }
-        }
-        float tn = boundary(ta, tb, phase, j + 1, n);
+    bool stale = false;  // sf is still to be fetched at t (after a jump over free bricks)
+    bool was_empty;
+    int j = 0;  // the next segment is [b_j, b_j+1]
+    if (n > 1 && !starts_free(r, ta, free_jump)) {
+        // the first segment (phase long) is peeled off too: the inner loop's are full steps
+        float tn = inner_boundary(ta, phase, 1);
         float sb = scalar(r.o + r.d * tn);
-        vec4 c = classify(sf, sb, t, tn, hit, was_empty);
-        acc += (1.0 - acc.a) * c;
-        if (acc.a >= u_termination) { hit.y = NO_HIT; break; }  // early ray termination
+        vec4 c = integrate(sf, sb, t, tn, hit, was_empty, true);
+        if (composite(acc, c)) { hit.y = NO_HIT; return acc; }
         sf = sb;
         t = tn;
+        j = 1;
     }
+    while (j < n - 1) {
+        int k = n - 2;  // march segments j .. k
+        if (u_skip_empty) {
+            float t_in, t_out;
+            float level = brick_level(r, t, t_in, t_out);
+            // free bricks: the segments that start in them add nothing; jump brick after
+            // brick in this small loop, fetching nothing (a branch's body costs every lane)
+            for (int b = 0; b < bricks && free_jump && level <= 0.0; ++b) {
+                int past = int(floor((t_out - ta - phase) / u_step)) + 2;  // the first b_k > t_out
+                if (past >= n) return acc;
+                count_jump();
+                j = max(past, j + 1);
+                t = inner_boundary(ta, phase, j);
+                stale = true;
+                level = brick_level(r, t, t_in, t_out);
+            }
+            if (j >= n - 1) break;
+            bool empty = level < VISIBLE_LEVEL;
+            if (empty && t_out >= tb) return acc;
+            int last = int(floor((t_out - ta - phase) / u_step)) + 1;  // the last b_k <= t_out
+            if (empty) {
+                // segments with both ends in an empty brick add nothing: go on from the last
+                // boundary inside it, with the one segment that leaves it
+                last = min(last, n - 1);
+                if (last > j) {
+                    count_jump();
+                    j = last;
+                    t = inner_boundary(ta, phase, j);
+                    stale = true;
+                }
+                k = min(j, n - 2);
+            } else {
+                // the segments that start in this brick and the visible ones after it
+                last = int(floor((visible_run(r, t_out, 1.0, ta, tb) - ta - phase) / u_step)) + 1;
+                k = clamp(last, j, n - 2);
+            }
+        }
+        if (stale) { sf = scalar(r.o + r.d * t); stale = false; }
+        for (; j <= k; ++j) {
+            float tn = inner_boundary(ta, phase, j + 1);
+            float sb = scalar(r.o + r.d * tn);
+            vec4 c = integrate(sf, sb, t, tn, hit, was_empty, false);
+            if (composite(acc, c)) { hit.y = NO_HIT; return acc; }  // early ray termination
+            sf = sb;
+            t = tn;
+        }
+    }
+    if (stale) sf = scalar(r.o + r.d * t);
+    vec4 c = integrate(sf, scalar(r.o + r.d * tb), t, tb, hit, was_empty, true);
+    if (composite(acc, c)) hit.y = NO_HIT;
     return acc;
 #else  // COMPOSITING_BTF
+    // brick by brick, as front to back, with the last and first segment peeled off
+    bool free_jump = u_skip_empty && free_jumps();
+    int bricks = int(u_brick_count.x + u_brick_count.y + u_brick_count.z);  // along any ray, at most
     vec4 acc = vec4(0.0);
     float tn = tb;
     float sb = scalar(r.o + r.d * tn);
-    bool was_empty = true;
-    for (int j = n - 1; j >= 0; --j) {
-        float t_in, t_out;
-        if (u_skip_empty && was_empty && empty_brick(r, tn, t_in, t_out)) {
-            // back to front: go on from the first boundary b_k >= t_in inside the brick
-            if (t_in <= ta) break;
-            int k = max(int(ceil((t_in - ta - phase) / u_step)) + 1, 1);
-            if (k < j + 1) {
-                count_jump();
-                j = k - 1;
-                tn = boundary(ta, tb, phase, k, n);
-                sb = scalar(r.o + r.d * tn);
-            }
-        }
-        float t = boundary(ta, tb, phase, j, n);
+    bool stale = false;  // sb is still to be fetched at tn
+    bool was_empty;
+    int j = n - 1;  // the next segment is [b_j, b_j+1]
+    if (n > 1 && !starts_free(r, tb, free_jump)) {
+        // the last segment (to tb) is peeled off too: the inner loop's are full steps
+        float t = inner_boundary(ta, phase, n - 1);
         float sf = scalar(r.o + r.d * t);
-        vec4 c = classify(sf, sb, t, tn, hit, was_empty);
+        vec4 c = integrate(sf, sb, t, tn, hit, was_empty, true);
         acc = c + (1.0 - c.a) * acc;
         sb = sf;
         tn = t;
+        j = n - 2;
     }
-    return acc;
+    while (j > 0) {
+        int k = 1;  // march segments j down to k
+        if (u_skip_empty) {
+            float t_in, t_out;
+            float level = brick_level(r, tn, t_in, t_out);
+            // free bricks: the segments that end in them add nothing (as front to back)
+            for (int b = 0; b < bricks && free_jump && level <= 0.0; ++b) {
+                int before = int(ceil((t_in - ta - phase) / u_step));  // the last b_k < t_in
+                if (before <= 0) return acc;
+                count_jump();
+                j = min(before - 1, j - 1);
+                tn = inner_boundary(ta, phase, j + 1);
+                stale = true;
+                level = brick_level(r, tn, t_in, t_out);
+            }
+            if (j <= 0) break;
+            bool empty = level < VISIBLE_LEVEL;
+            if (empty && t_in <= ta) return acc;
+            int first = int(ceil((t_in - ta - phase) / u_step)) + 1;  // the first b_k >= t_in
+            if (empty) {
+                // back to front: go on from the first boundary inside the brick
+                first = max(first, 1);
+                if (first < j + 1) {
+                    count_jump();
+                    j = first - 1;
+                    tn = inner_boundary(ta, phase, first);
+                    stale = true;
+                }
+                k = max(j, 1);
+            } else {
+                // the segments that end in this brick and the visible ones before it
+                first = int(ceil((visible_run(r, t_in, -1.0, ta, tb) - ta - phase) / u_step)) + 1;
+                k = clamp(first - 1, 1, j);
+            }
+        }
+        if (stale) { sb = scalar(r.o + r.d * tn); stale = false; }
+        for (; j >= k; --j) {
+            float t = inner_boundary(ta, phase, j);
+            float sf = scalar(r.o + r.d * t);
+            vec4 c = integrate(sf, sb, t, tn, hit, was_empty, false);
+            acc = c + (1.0 - c.a) * acc;
+            sb = sf;
+            tn = t;
+        }
+    }
+    if (stale) sb = scalar(r.o + r.d * tn);
+    vec4 c = integrate(scalar(r.o + r.d * ta), sb, ta, tn, hit, was_empty, true);
+    return c + (1.0 - c.a) * acc;
 #endif
 }
 

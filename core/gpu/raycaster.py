@@ -120,12 +120,13 @@ class Raycaster:
     def render_to(self, fbo, volume: Volume, tf: TransferFunction, camera: Camera,
                   settings: RenderSettings | None = None, depth: np.ndarray | None = None,
                   window: tuple[float, float] | None = None, *, shading: Shading | None = None,
-                  filter: str = "linear") -> float:
+                  filter: str = "linear", variant: tuple[str, ...] = ()) -> float:
         """Ray-casts into every pixel of ``fbo`` (nothing is cleared or blended); returns the
-        GPU time of the frame in milliseconds (see ``timing_method``)."""
+        GPU time of the frame in milliseconds (see ``timing_method``). variant: extra #defines
+        of addon/shaders/raycast.glsl (the bench's ABLATE_* builds)."""
         self.make_current()
         settings = settings or RenderSettings()
-        return self._draw_raycast(fbo, volume, tf, camera, settings, depth, window, shading, filter)
+        return self._draw_raycast(fbo, volume, tf, camera, settings, depth, window, shading, filter, variant)
 
     def render_isosurface(self, volume: Volume, camera: Camera, size: tuple[int, int], iso: float,
                           color: tuple[float, float, float] = (1.0, 1.0, 1.0),
