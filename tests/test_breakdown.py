@@ -10,7 +10,8 @@ import numpy as np
 from core.bench import breakdown
 from core.bench.config import SMOKE
 from core.bench.context import BenchContext
-from core.bench.datasets import BY_KEY, Dataset, blobs, transfer_function
+from core.bench.datasets import BY_KEY, Dataset, transfer_function
+from core.bench.scenes import blobs
 from core.camera import default_camera
 
 SIZE = (16, 16)
