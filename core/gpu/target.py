@@ -65,7 +65,10 @@ class RenderTargets:
         except moderngl.Error as e:  # out of memory, or 'framebuffer is not complete'
             for tex in textures:
                 tex.release()
-            raise GpuError(f"{what}: {e}") from None
+            # within the limits and the budget, yet refused: the budget is above what it can hold
+            raise GpuError(f"{what} ({describe_bytes(target_bytes(width, height, with_depth))}): the GPU "
+                           f"refused it ({e}) within {self.memory.describe()}; render smaller or lower "
+                           f"the budget") from None
         try:
             check_gl(self.ctx, what)
         except GpuError:
