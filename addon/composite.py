@@ -20,7 +20,7 @@ from __future__ import annotations
 import bpy
 from bpy.app.handlers import persistent
 
-from . import frame, objects
+from . import frame, handlers, objects
 from .engine import VolRayRenderEngine
 
 LAYER_PREFIX = ".VolRay volumes of "
@@ -224,11 +224,8 @@ CLASSES = ()
 
 
 def register() -> None:
-    for handlers, fn in _HANDLERS:
-        handlers.append(fn)
+    handlers.add_handlers(_HANDLERS)
 
 
 def unregister() -> None:
-    for handlers, fn in _HANDLERS:
-        while fn in handlers:
-            handlers.remove(fn)
+    handlers.remove_handlers(_HANDLERS)

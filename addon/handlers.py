@@ -77,12 +77,21 @@ _HANDLERS = ((bpy.app.handlers.save_pre, _save_pre), (bpy.app.handlers.save_post
 CLASSES = ()
 
 
-def register() -> None:
-    for handlers, fn in _HANDLERS:
+def add_handlers(pairs) -> None:
+    """Appends each (bpy.app.handlers list, function) pair; the add-on's modules register with it."""
+    for handlers, fn in pairs:
         handlers.append(fn)
 
 
-def unregister() -> None:
-    for handlers, fn in _HANDLERS:
+def remove_handlers(pairs) -> None:
+    for handlers, fn in pairs:
         while fn in handlers:
             handlers.remove(fn)
+
+
+def register() -> None:
+    add_handlers(_HANDLERS)
+
+
+def unregister() -> None:
+    remove_handlers(_HANDLERS)
