@@ -19,9 +19,11 @@ ROOT = Path(__file__).resolve().parents[1]
 PNG = b"\x89PNG\r\n\x1a\n"
 SECTIONS = ("## Which mode wins on what", "## 1. The paper's Table 1", "## 2. Accuracy against time",
             "## 3. Stability where methods fail", "## 4. Transfer-function editing", "## 5. The ceiling",
-            "## 6. A peer on the same machine", "## 7. No more samples than the scene needs", "## Notes")
+            "## 6. A peer on the same machine", "## 7. No more samples than the scene needs",
+            "## 8. Issue 13: VolRay against VTK", "## 9. The cost of lighting", "## 10. Where a frame's time goes",
+            "## Notes")
 JSON_KEYS = {"meta", "machine", "errors", "table1", "accuracy", "stability", "editing", "ceiling", "peer",
-             "sampling", "notes"}
+             "sampling", "versus", "shading", "breakdown", "notes"}
 
 
 @pytest.fixture(scope="module")
@@ -92,6 +94,36 @@ def test_sections_hold_figures(bench_out):
         if row["status"] == "ok":
             assert row["fetches"] > 0 and all(0 < m["fraction"] for m in row["modes"].values())
     assert data["peer"]["rows"] if data["peer"]["status"] == "ok" else data["peer"]["reason"]
+    for row in data["versus"]["rows"]:
+        if row["status"] != "ok":  # a shared volume absent here
+            assert row["reason"]
+            continue
+        assert row["fetches"] > 0 and row["ceiling_ms"] > 0
+        assert set(row["frame_ms"]) == set(row["all_fetches_ms"]) == {"post", "preint"}
+        assert (row["vtk_ms"] is None) == (data["versus"]["vtk"] is not None)
+    assert {(r["dataset"], r["skipping"]) for r in data["versus"]["rows"]} == {("bucky", False), ("daisy", False),
+                                                                               ("daisy", True)}
+    for row in data["shading"]["costs"]:
+        assert row["modes"]["unshaded"]["ratio"] == 1.0 and all(m["frame_ms"] > 0 for m in row["modes"].values())
+    assert data["shading"]["accuracy"]["preint"]
+    for row in data["breakdown"]["rows"]:
+        assert row["frame_ms"] > 0 and set(row["part_ms"]) == {"fetch", "classification", "compositing"}
+
+
+def test_issue13_targets_are_judged_from_the_results(bench_out):
+    """Each target's verdict follows from the ratio the page prints beside it."""
+    md = (bench_out / "BENCHMARKS.md").read_text()
+    section = md.split("## 8. Issue 13", 1)[1].split("\n## ", 1)[0]
+    rows = [line for line in section.splitlines() if line.startswith("| ") and ("<=" in line or ">=" in line)]
+    assert len(rows) == 5, section[:400]
+    for line in rows:
+        _, bound, measured, _, verdict = (cell.strip() for cell in line.strip("|").split("|"))
+        if measured == "n/a":
+            assert verdict == "**not measured**"
+            continue
+        op, limit = bound.split()
+        met = float(measured) <= float(limit) if op == "<=" else float(measured) >= float(limit)
+        assert verdict == ("**met**" if met else "**missed**"), line
 
 
 def test_summary_table_and_readme_snippet(bench_out):

@@ -43,7 +43,7 @@ def test_run_reports_every_part(gl, monkeypatch):
     ctx = BenchContext(replace(SMOKE, timing_size=SIZE, timing_repeats=1), gl, {}, progress_enabled=False)
     monkeypatch.setattr(ctx, "dataset", stand_in)
     result = breakdown.run(ctx)
-    assert result.status == "ok" and len(result.rows) == len(breakdown.DATASETS) * len(breakdown.CLASSIFICATIONS)
+    assert result.ok and len(result.rows) == len(breakdown.DATASETS) * len(breakdown.CLASSIFICATIONS)
     for row in result.rows:
         assert row.frame_ms > 0 and row.ceiling_ms > 0 and set(row.part_ms) == {"fetch", "classification",
                                                                                  "compositing"}

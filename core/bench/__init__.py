@@ -3,9 +3,12 @@ command (charts in docs/bench/*.png, raw figures in docs/bench/results.json).
 
 Sections, one module each: table1 (the paper's Table 1), accuracy (error against time and the
 samples-to-reach figures), stability (where each method fails), editing (TF table rebuilds),
-ceiling (a fetch-only shader), peer_vtk (VTK's GPU ray caster), sampling (--samples auto
-against measurement); report writes the markdown and charts. They share config.py (every size,
-range and limit), scenes.py (the synthetic scenes and TFs) and datasets.py (the paper's data).
+ceiling (a fetch-only shader), peer and versus (peer_vtk.py: VTK's GPU ray caster, and issue
+13's side-by-side with it and the ceiling), sampling (--samples auto against measurement),
+shading (the cost of lighting and tricubic), breakdown (where a frame's time goes); report
+writes the markdown and charts, targets.py judges issue 13's targets. They share config.py
+(every size, range and limit, and ``render_settings``, where every frame's settings are made),
+scenes.py (the synthetic scenes and TFs) and datasets.py (the paper's data).
 The bench is a client of core (only `python -m core bench` imports it); moderngl, matplotlib, tqdm (and
 VTK, optional) load only when a run starts.
 
@@ -30,11 +33,12 @@ from .config import LEVELS, BenchConfig
 from .results import Meta, Results, Section, SkippedSection, ceiling_result, editing_result
 
 DEFAULT_OUT = Path(__file__).resolve().parents[2] / "docs"
-SECTIONS = ("table1", "accuracy", "peer", "stability", "sampling", "editing", "ceiling")
+SECTIONS = ("table1", "accuracy", "peer", "stability", "sampling", "editing", "ceiling", "versus", "shading",
+            "breakdown")
 
 
 def _measure(name: str, ctx, done: dict[str, Section]) -> Section:
-    from . import accuracy, ceiling, editing, peer_vtk, sampling_check, stability, table1
+    from . import accuracy, breakdown, ceiling, editing, peer_vtk, sampling_check, shading, stability, table1
 
     if name == "sampling":
         return sampling_check.run(ctx, done.get("accuracy"))
@@ -42,7 +46,10 @@ def _measure(name: str, ctx, done: dict[str, Section]) -> Section:
         return editing_result(editing.run(ctx))
     if name == "ceiling":
         return ceiling_result(ceiling.run(ctx))
-    return {"table1": table1, "accuracy": accuracy, "stability": stability, "peer": peer_vtk}[name].run(ctx)
+    if name == "versus":
+        return peer_vtk.run_versus(ctx)
+    return {"table1": table1, "accuracy": accuracy, "stability": stability, "peer": peer_vtk, "shading": shading,
+            "breakdown": breakdown}[name].run(ctx)
 
 
 def run(quick: bool = False, out_dir: Path | str = DEFAULT_OUT, *, level: str | None = None,

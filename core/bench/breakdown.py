@@ -7,15 +7,17 @@ full frame's time less the time without it (parts overlap: the rest is in ``inte
 from __future__ import annotations
 
 import statistics
-from dataclasses import dataclass, field
 
 from ..settings import RenderSettings
 from .ceiling import CEILING_PROGRAM
+from .config import PAPER_SAMPLES, render_settings
 from .context import BenchContext
+from .results import Breakdown, PartRow, SkippedSection
 
 DATASETS = ("bucky", "daisy")  # dense (and small) and mostly empty (and larger)
 CLASSIFICATIONS = ("post", "preint")
-SAMPLES = 600  # one ray, the issue's 600 samples along the diagonal
+SAMPLES = PAPER_SAMPLES  # one ray, the issue's 600 samples along the diagonal
+SETTINGS_TEXT = "1 ray, no jitter, FTB, no early termination, coherence or empty skipping"
 # part -> the #defines that take it out; "fixed" is the frame without any march at all
 ABLATIONS: dict[str, tuple[str, ...]] = {
     "fetch": ("ABLATE_FETCH",),
@@ -27,34 +29,8 @@ ABLATIONS: dict[str, tuple[str, ...]] = {
 
 
 def breakdown_settings(classification: str, empty_skipping: bool = False) -> RenderSettings:
-    return RenderSettings(classification=classification, compositing="ftb", rays=1, samples=SAMPLES, jitter=False,
+    return render_settings(classification=classification, compositing="ftb", rays=1, samples=SAMPLES, jitter=False,
                           coherence=False, termination=1.0, empty_skipping=empty_skipping)
-
-
-@dataclass(frozen=True)
-class PartRow:
-    dataset: str
-    classification: str
-    frame_ms: float  # the full loop
-    ceiling_ms: float  # the fetch-only program, same rays and segments
-    skipping_ms: float  # the full loop with empty skipping on, less frame_ms: on dense data what
-    # the skipping tests cost, on sparse data (negative) what skipping saves
-    part_ms: dict[str, float]  # fetch, classification, compositing: frame_ms less the frame without it
-    loop_ms: float  # loop control alone: the loop with no fetch, classification or compositing, less fixed
-    fixed_ms: float  # per frame, not per sample: ray set-up and the draw, no march
-    interaction_ms: float  # frame_ms less the sum of the parts, loop and fixed
-
-    def percent(self, ms: float) -> float:
-        return 100.0 * ms / self.frame_ms
-
-
-@dataclass(frozen=True)
-class BreakdownResult:
-    status: str  # "ok", or why the section did not run
-    size: tuple[int, int] = (0, 0)
-    repeats: int = 0
-    rows: list[PartRow] = field(default_factory=list)
-    skipped: dict[str, str] = field(default_factory=dict)  # dataset -> why
 
 
 def _median_times(rc, fbo, dataset, jobs: dict, repeats: int, warmup: int) -> dict[str, float]:
@@ -71,7 +47,7 @@ def _median_times(rc, fbo, dataset, jobs: dict, repeats: int, warmup: int) -> di
     return {key: statistics.median(t) for key, t in times.items()}
 
 
-def run(ctx: BenchContext) -> BreakdownResult:
+def run(ctx: BenchContext) -> Breakdown | SkippedSection:
     cfg, rc = ctx.config, ctx.raycaster
     size = cfg.timing_size
     fbo = rc.target(size)
@@ -90,15 +66,18 @@ def run(ctx: BenchContext) -> BreakdownResult:
             full = ms["full"]
             parts = {part: full - ms[part] for part in ("fetch", "classification", "compositing")}
             loop = ms["loop"] - ms["fixed"]
-            rows.append(PartRow(key, classification, full, ms["ceiling"], ms["skip"] - full, parts, loop,
-                                ms["fixed"], full - sum(parts.values()) - loop - ms["fixed"]))
-    return BreakdownResult("ok" if rows else "no dataset", size, cfg.timing_repeats, rows, skipped)
+            rows.append(PartRow(dataset=key, classification=classification, frame_ms=full, ceiling_ms=ms["ceiling"],
+                                skipping_ms=ms["skip"] - full, part_ms=parts, loop_ms=loop, fixed_ms=ms["fixed"],
+                                interaction_ms=full - sum(parts.values()) - loop - ms["fixed"]))
+    if not rows:
+        return SkippedSection(reason="no dataset: " + "; ".join(f"{k}: {why}" for k, why in skipped.items()))
+    return Breakdown(size=list(size), samples=SAMPLES, repeats=cfg.timing_repeats, settings=SETTINGS_TEXT, rows=rows,
+                     skipped=skipped)
 
 
-def format_rows(result: BreakdownResult) -> str:
+def format_rows(result: Breakdown) -> str:
     """A plain-text table: ms and % of the full frame per part."""
-    lines = [f"{result.size[0]}x{result.size[1]}, 1 ray x {SAMPLES} samples, FTB, no termination / coherence / "
-             f"skipping; median of {result.repeats}"]
+    lines = [f"{result.size[0]}x{result.size[1]}, {result.samples} samples, {result.settings}; median of {result.repeats}"]
     for row in result.rows:
         cells = [f"{name} {ms:6.1f} ms {row.percent(ms):4.0f}%" for name, ms in
                  (*row.part_ms.items(), ("loop", row.loop_ms), ("fixed", row.fixed_ms),

@@ -12,7 +12,7 @@ import statistics
 import numpy as np
 
 from ..settings import RenderSettings
-from .config import PAPER_RAYS, PAPER_SAMPLES
+from .config import PAPER_RAYS, PAPER_SAMPLES, render_settings
 from .context import BenchContext
 from .timing import FrameJob, time_interleaved
 
@@ -22,7 +22,7 @@ CEILING_PROGRAM = "ceiling"
 
 def same_fetches(classification: str) -> RenderSettings:
     """The paper's rays and samples, with everything that skips fetches switched off."""
-    return RenderSettings(classification=classification, rays=PAPER_RAYS, samples=PAPER_SAMPLES, jitter=True,
+    return render_settings(classification=classification, rays=PAPER_RAYS, samples=PAPER_SAMPLES, jitter=True,
                           coherence=False, termination=1.0, empty_skipping=False)
 
 

@@ -9,7 +9,18 @@ from pathlib import Path
 import numpy as np
 
 from .config import ESTIMATE_CLOSE
-from .results import AccuracyScene, Ceiling, Editing, EstimatePoint, HoldsRange, Peer, Stability, Table1
+from .results import (
+    AccuracyScene,
+    Ceiling,
+    Editing,
+    EstimatePoint,
+    HoldsRange,
+    Peer,
+    ShadingSection,
+    Stability,
+    Table1,
+    Versus,
+)
 
 DPI = 110
 COLORS = {"post": "#d62728", "preint": "#1f77b4", "preint-approx": "#2ca02c", "post+taylor": "#ff9896",
@@ -272,6 +283,48 @@ def peer(result: Peer, images: dict[str, np.ndarray], path: Path) -> Path:
             ax.axis("off")
     fig.suptitle(f"VTK's GPU ray caster beside ours: {result.title}, {result.samples} samples per pixel",
                  fontsize=9)
+    return _save(fig, path)
+
+
+def shaded_accuracy(result: ShadingSection, path: Path) -> Path:
+    """Shaded error against frame time, one line per classification, labelled with samples."""
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(6.5, 4.0))
+    for classification, points in result.accuracy.items():
+        style = _style(classification)
+        ax.plot([p.frame_ms for p in points], [p.rmse for p in points], label=classification, **style)
+        for p in points:
+            ax.annotate(str(p.samples), (p.frame_ms, p.rmse), fontsize=6, xytext=(3, 2), textcoords="offset points",
+                        color=style["color"])
+    ax.set_xscale("log")
+    ax.set_yscale("log")
+    _plain_log(ax, "x")
+    ax.grid(True, which="both", alpha=0.2)
+    ax.set_xlabel(f"frame time, ms ({result.timing_size[0]}x{result.timing_size[1]})", fontsize=8)
+    ax.set_ylabel(f"RMSE vs the shaded float64 reference ({result.accuracy_size[0]}x{result.accuracy_size[1]})",
+                  fontsize=8)
+    ax.legend(fontsize=7)
+    ax.set_title(f"Shaded ({result.accuracy_model}) accuracy against time: {result.accuracy_dataset}", fontsize=9)
+    return _save(fig, path)
+
+
+def versus(result: Versus, path: Path) -> Path:
+    """Frame time per scene: VTK (where it ran), our post and preint, and the fetch-only ceiling."""
+    plt = _plt()
+    rows = result.measured
+    bars = {"VTK": [r.vtk_ms or 0.0 for r in rows]}
+    for c in rows[0].frame_ms if rows else ():
+        bars[c] = [r.frame_ms[c] for r in rows]
+    bars["ceiling (every fetch)"] = [r.ceiling_ms for r in rows]
+    fig, ax = plt.subplots(figsize=(6.5, 3.6))
+    x = np.arange(len(rows))
+    width = 0.8 / len(bars)
+    for i, (name, values) in enumerate(bars.items()):
+        ax.bar(x + (i - (len(bars) - 1) / 2) * width, values, width, label=name, color=COLORS.get(name, None))
+    ax.set_xticks(x, [f"{r.dataset}\nskipping {'on' if r.skipping else 'off'}" for r in rows], fontsize=8)
+    ax.set_ylabel(f"frame, ms ({result.size[0]}x{result.size[1]})", fontsize=8)
+    ax.legend(fontsize=7)
+    ax.set_title("Issue 13: VolRay against VTK's GPU ray caster and the fetch ceiling", fontsize=9)
     return _save(fig, path)
 
 

@@ -7,12 +7,20 @@ from __future__ import annotations
 
 from dataclasses import dataclass, replace
 
+from ..settings import RenderSettings
+
 PAPER_SIZE = (512, 512)
 PAPER_RAYS, PAPER_SAMPLES = 5, 600  # 5 rays x 120 samples per pixel (PAPER.md section 8)
 # Converged float64 references (core.reference): the tolerance is core.reference's default;
 # thin TF peaks need many steps to converge, and its default cap (16384) is too low for 1/1024.
 REFERENCE_TOLERANCE = 2e-4
 REFERENCE_MAX_STEPS = 65536
+# Issue 13's side-by-side with VTK's GPU ray caster (core/bench/peer_vtk.py): one unjittered ray
+# per pixel, PAPER_SAMPLES along the diagonal, early termination at VERSUS_TERMINATION, perspective.
+VERSUS_SIZE = (256, 256)
+VERSUS_TERMINATION = 0.998
+# Lighting: every bench frame is unlit unless its section says otherwise (the shading section).
+BENCH_SHADING = "none"
 # How close --samples auto must land to the measured minimum to count as "within" (section 7).
 ESTIMATE_CLOSE, ESTIMATE_ROUGH = 1.5, 2.0
 
@@ -45,6 +53,7 @@ class BenchConfig:
     edit_table_sizes: tuple[int, ...]
     edit_repeats: int
     ceiling_datasets: tuple[str, ...]
+    versus_size: tuple[int, int] = VERSUS_SIZE
     peer: bool = True
     paper_size: bool = False
     warmup: int = 1
@@ -53,6 +62,13 @@ class BenchConfig:
         return replace(self, table1_size=PAPER_SIZE, timing_size=PAPER_SIZE, paper_size=True,
                        table1_repeats=max(self.table1_repeats, 10), timing_repeats=max(self.timing_repeats, 5),
                        edit_repeats=max(self.edit_repeats, 5))
+
+
+def render_settings(**fields) -> RenderSettings:
+    """Every bench frame's settings are made here: the fields a section names, the rest the
+    renderer's defaults. Their lighting is BENCH_SHADING (unlit): RenderSettings has no shading
+    field yet and the renderer draws unlit unless given a Shading, as only the shading section is."""
+    return RenderSettings(**fields)
 
 
 ALL_MODES = (("post", "exp"), ("preint", "exp"), ("preint-approx", "exp"),
@@ -99,7 +115,7 @@ SMOKE = replace(
     post_extra_samples=(2048,), stability_size=(16, 16), widths=(1 / 8, 1 / 256),
     extinctions=(0.1, 0.999), step_samples=(16, 1024), failure_catalogue=False,
     check_widths=(1 / 32,), check_samples=(64, 1024, 16384), edit_table_sizes=(256,), edit_repeats=1,
-    ceiling_datasets=("bucky",),
+    ceiling_datasets=("bucky",), versus_size=(32, 32),
 )
 
 LEVELS = {"full": FULL, "quick": QUICK, "smoke": SMOKE}

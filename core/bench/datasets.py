@@ -11,6 +11,7 @@ plausible. Shapes are evaluated on a coarse grid and upsampled trilinearly, whic
 from __future__ import annotations
 
 import math
+import os
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -22,7 +23,9 @@ from ..transfer import ControlPoint, TransferFunction
 from ..volume import Volume
 
 ROOT = Path(__file__).resolve().parents[2]
-SHARED_VOLUMES = ROOT.parent / "shared" / "volumes"
+# VOLRAY_SHARED_VOLUMES names the folder where the checkout has no ../shared beside it (a git
+# worktree elsewhere, the GPU machine: tools/gpu_bench.sh sets it)
+SHARED_VOLUMES = Path(os.environ.get("VOLRAY_SHARED_VOLUMES") or ROOT.parent / "shared" / "volumes")
 
 # Coarse grids stay below this many voxels; detail above it comes from the noise.
 _COARSE_VOXELS = 2_000_000

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from ..settings import RenderSettings
+from .config import render_settings
 
 # What the float64 reference models: one ray through the pixel centre, no dithering, no early
 # termination (termination at 0.99 alone may cost up to 0.01 per pixel).
@@ -15,4 +16,4 @@ def label(classification: str, opacity: str = "exp") -> str:
 
 
 def exact_settings(classification: str, opacity: str, samples: int, **extra) -> RenderSettings:
-    return RenderSettings(classification=classification, opacity=opacity, samples=samples, **{**EXACT, **extra})
+    return render_settings(classification=classification, opacity=opacity, samples=samples, **{**EXACT, **extra})

@@ -1,6 +1,14 @@
 """Section 6: a peer on the same machine. VTK's GPU ray caster (vtkOpenGLGPUVolumeRayCastMapper,
 post-classification with opacity correction) on the same volume, camera, image size and
-sample distance, with the equivalent transfer function, timed and compared with our reference.
+sample distance, with the equivalent transfer function, timed and compared with our reference
+(``run``); and issue 13's side-by-side (``run_versus``): VTK, our post and preint at the issue's
+settings on Bucky (dense) and Daisy (our skipping off and on), and ours with every sample
+fetched against the fetch-only ceiling, all in one interleaved run.
+
+VTK runs in one child process for the whole section (:class:`VTKProcess`): VTK makes its own GL
+context current, which must not happen under our moderngl context, and a crash in VTK's GL
+setup must not end the bench. Its frames are timed there, one per request, so that they
+interleave round-robin with ours (core/bench/timing.py's ``time_rounds``).
 
 VTK is a benchmark extra (requirements-bench.txt), never a runtime dependency: it is imported
 here only, lazily, and the section records why it was skipped when it cannot run. Headless,
@@ -12,23 +20,27 @@ directly, which is what runs on llvmpipe here.
 from __future__ import annotations
 
 import os
-import statistics
 import time
-from concurrent.futures import ProcessPoolExecutor
 from multiprocessing import get_context
 
 import numpy as np
 
-from .config import PAPER_SAMPLES
+from ..settings import RenderSettings
+from .ceiling import CEILING_PROGRAM, fetch_count
+from .config import PAPER_SAMPLES, VERSUS_TERMINATION, render_settings
 from .context import BenchContext
 from .metrics import psnr, rmse
 from .modes import exact_settings
 from .references import RefJob
-from .results import Peer, PeerRow, SkippedSection, Status
-from .timing import FrameJob, time_interleaved
+from .results import Peer, PeerRow, SkippedDataset, SkippedSection, Status, Versus, VersusRow
+from .timing import FrameJob, frame_of, time_rounds
 
 PEER_DATASETS = ("bucky", "engine", "orange", "daisy")  # the first present is used
 SAMPLES = PAPER_SAMPLES  # rays=1: sample distance = diagonal / SAMPLES, the paper's budget per pixel
+# issue 13's scenes: (dataset, our empty skipping); Bucky is dense, Daisy mostly empty
+VERSUS_SCENES = (("bucky", False), ("daisy", False), ("daisy", True))
+VERSUS_CLASSIFICATIONS = ("post", "preint")
+ANSWER_TIMEOUT_S = 600.0  # one VTK request (a scene's set-up, a frame) taking longer has hung
 
 
 def import_vtk():
@@ -147,28 +159,93 @@ class VTKScene:
         self.window.Finalize()
 
 
-def _vtk_worker(volume, tf, camera, error_size, timing_size, step, warmup, repeats) -> dict:
-    """Runs in a child process: VTK makes its own GL context current, which must not happen
-    under our moderngl context (and a crash in VTK's GL setup must not end the bench)."""
-    small = VTKScene(volume, tf, camera, error_size, step)
-    small.frame_ms()
-    image = small.read()
-    small.release()
-    big = VTKScene(volume, tf, camera, timing_size, step)
-    times = [big.frame_ms() for _ in range(warmup + 1 + repeats)][warmup + 1:]  # its 1st frame compiles
-    info = {"vtk_version": big.version, "vtk_window": big.window_class, "vtk_renderer": big.renderer_string()}
-    big.release()
-    return {"image": image, "times": times, **info}
+class VTKError(RuntimeError):
+    """VTK could not do what was asked in its process (or the process ended)."""
+
+
+def _serve(conn) -> None:
+    """The child process: VTK scenes by name, one request at a time."""
+    scenes: dict[str, VTKScene] = {}
+    while (request := conn.recv()) is not None:
+        command, name, *args = request
+        try:
+            if command == "open":
+                scene = scenes[name] = VTKScene(*args)
+                scene.frame_ms()  # its first frame compiles the shaders
+                answer = {"vtk_version": scene.version, "vtk_window": scene.window_class,
+                          "vtk_renderer": scene.renderer_string()}
+            elif command == "frame":
+                answer = scenes[name].frame_ms()
+            else:  # "read"
+                answer = scenes[name].read()
+            conn.send(("ok", answer))
+        except Exception as e:  # reported to the parent, which decides
+            conn.send(("error", f"{type(e).__name__}: {e}"))
+    for scene in scenes.values():
+        scene.release()
+
+
+class VTKProcess:
+    """VTK in its own process for the length of a ``with`` block."""
+
+    def __enter__(self) -> VTKProcess:
+        mp = get_context("spawn")
+        self._conn, child = mp.Pipe()
+        self._process = mp.Process(target=_serve, args=(child,), daemon=True)
+        self._process.start()
+        child.close()
+        return self
+
+    def __exit__(self, *exc) -> None:
+        try:
+            self._conn.send(None)
+        except OSError:
+            pass
+        self._process.join(10)
+        if self._process.is_alive():
+            self._process.terminate()
+        self._conn.close()
+
+    def _call(self, *request):
+        self._conn.send(request)
+        if not self._conn.poll(ANSWER_TIMEOUT_S):
+            raise VTKError(f"no answer to {request[0]} in {ANSWER_TIMEOUT_S:.0f} s")
+        try:
+            status, answer = self._conn.recv()
+        except EOFError:
+            self._process.join(5)
+            raise VTKError(f"the VTK process ended (exit code {self._process.exitcode})") from None
+        if status == "error":
+            raise VTKError(answer)
+        return answer
+
+    def open(self, name: str, volume, tf, camera, size: tuple[int, int], sample_distance: float) -> dict:
+        """Sets up scene ``name`` and draws its first frame; VTK's version, window and renderer."""
+        return self._call("open", name, volume, tf, camera, tuple(size), float(sample_distance))
+
+    def frame(self, name: str) -> float:
+        return self._call("frame", name)
+
+    def read(self, name: str) -> np.ndarray:
+        return self._call("read", name)
+
+
+def vtk_missing(ctx: BenchContext) -> str | None:
+    """Why VTK cannot be the peer in this run, or None."""
+    if not ctx.config.peer:
+        return "disabled for this run (--no-peer)"
+    from importlib.util import find_spec
+
+    if find_spec("vtkmodules") is None:  # VTK itself is imported in the child process only
+        return "VTK is not installed; pip install -r requirements-bench.txt"
+    return None
 
 
 def run(ctx: BenchContext) -> Peer | SkippedSection:
     cfg = ctx.config
-    if not cfg.peer:
-        return SkippedSection(reason="disabled for this run (--no-peer)")
-    from importlib.util import find_spec
-
-    if find_spec("vtkmodules") is None:  # VTK itself is imported in the child process only
-        return SkippedSection(reason="VTK is not installed; pip install -r requirements-bench.txt")
+    missing = vtk_missing(ctx)
+    if missing:
+        return SkippedSection(reason=missing)
     ds = next((d for k in PEER_DATASETS if (d := ctx.dataset(k)) is not None), None)
     if ds is None:
         return SkippedSection(reason="no dataset available")
@@ -178,22 +255,20 @@ def run(ctx: BenchContext) -> Peer | SkippedSection:
     out = Peer(dataset=ds.spec.key, title=ds.spec.title, samples=SAMPLES, sample_distance=step,
                error_size=list(cfg.accuracy_size), timing_size=list(cfg.timing_size), repeats=cfg.table1_repeats,
                rows=[])
-    with ctx.progress(1, "VTK peer") as bar:
+    fbo = ctx.raycaster.target(cfg.timing_size)
+    jobs = {c: frame_of(ctx.raycaster, fbo, FrameJob(c, ds.volume, ds.tf, ds.camera, s)) for c, s in settings.items()}
+    with VTKProcess() as vtk, ctx.progress(len(jobs) + 1, "VTK peer") as bar:
         try:
-            with ProcessPoolExecutor(max_workers=1, mp_context=get_context("spawn")) as pool:
-                vtk_out = pool.submit(_vtk_worker, ds.volume, ds.tf, ds.camera, tuple(cfg.accuracy_size),
-                                      tuple(cfg.timing_size), step, cfg.warmup, cfg.table1_repeats).result()
-        except Exception as e:  # a VTK without a working offscreen GL: say exactly what failed
-            out.status, out.reason = Status.SKIPPED, f"VTK could not render here: {type(e).__name__}: {e}"
+            vtk.open("error", ds.volume, ds.tf, ds.camera, tuple(cfg.accuracy_size), step)
+            vtk_image = vtk.read("error")
+            info = vtk.open("timing", ds.volume, ds.tf, ds.camera, tuple(cfg.timing_size), step)
+        except VTKError as e:  # a VTK without a working offscreen GL: say exactly what failed
+            out.status, out.reason = Status.SKIPPED, f"VTK could not render here: {e}"
             return out
-        bar.update()
-    vtk_image = vtk_out["image"]
-    out.vtk_version, out.vtk_window, out.vtk_renderer = (vtk_out["vtk_version"], vtk_out["vtk_window"],
-                                                         vtk_out["vtk_renderer"])
-    out.rows.append(_row("VTK GPU ray caster (post-classification)", vtk_image, reference,
-                         statistics.median(vtk_out["times"])))
-    jobs = [FrameJob(c, ds.volume, ds.tf, ds.camera, s) for c, s in settings.items()]
-    timings = time_interleaved(ctx.raycaster, cfg.timing_size, jobs, cfg.table1_repeats, cfg.warmup)
+        timings = time_rounds({"vtk": lambda: vtk.frame("timing"), **jobs}, cfg.table1_repeats, cfg.warmup)
+        bar.update(len(jobs) + 1)
+    out.vtk_version, out.vtk_window, out.vtk_renderer = info["vtk_version"], info["vtk_window"], info["vtk_renderer"]
+    out.rows.append(_row("VTK GPU ray caster (post-classification)", vtk_image, reference, timings["vtk"].median_ms))
     images = {"reference": reference, "VTK": vtk_image}
     for c, s in settings.items():
         image = ctx.raycaster.render(ds.volume, ds.tf, ds.camera, cfg.accuracy_size, s)
@@ -209,3 +284,75 @@ def _row(name: str, image: np.ndarray, reference: np.ndarray, frame_ms: float) -
     e_rgba = rmse(image, reference)
     return PeerRow(renderer=name, frame_ms=frame_ms, rmse_rgb=e_rgb, psnr_rgb=psnr(e_rgb), rmse_rgba=e_rgba,
                    psnr_rgba=psnr(e_rgba))
+
+
+# -- issue 13: the side-by-side --------------------------------------------------------------
+def versus_settings(classification: str, skipping: bool) -> RenderSettings:
+    """The issue's settings: one unjittered ray, SAMPLES along the diagonal, early termination."""
+    return render_settings(classification=classification, compositing="ftb", rays=1, samples=SAMPLES, jitter=False,
+                           coherence=False, termination=VERSUS_TERMINATION, empty_skipping=skipping)
+
+
+def every_fetch(classification: str) -> RenderSettings:
+    """The issue's rays with nothing that skips a fetch: what the ceiling program fetches."""
+    return versus_settings(classification, skipping=False).replace(termination=1.0)
+
+
+VERSUS_TEXT = (f"1 ray per pixel (no jitter), {SAMPLES} samples along the diagonal, FTB, early termination at "
+               f"{VERSUS_TERMINATION}, no coherence, perspective")
+
+
+def run_versus(ctx: BenchContext) -> Versus:
+    cfg, rc = ctx.config, ctx.raycaster
+    size = cfg.versus_size
+    fbo = rc.target(size)
+    keys = list(dict.fromkeys(key for key, _ in VERSUS_SCENES))
+    datasets = {k: ctx.dataset(k) for k in keys}
+    frames: dict = {}
+    for key, ds in datasets.items():
+        if ds is None:
+            continue
+        for skipping in sorted({s for k, s in VERSUS_SCENES if k == key}):
+            for c in VERSUS_CLASSIFICATIONS:
+                job = FrameJob((key, skipping, c), ds.volume, ds.tf, ds.camera, versus_settings(c, skipping))
+                frames[job.key] = frame_of(rc, fbo, job)
+        for c in VERSUS_CLASSIFICATIONS:
+            job = FrameJob((key, "every fetch", c), ds.volume, ds.tf, ds.camera, every_fetch(c))
+            frames[job.key] = frame_of(rc, fbo, job)
+        frames[(key, "ceiling")] = (lambda ds=ds: rc.draw_program(fbo, CEILING_PROGRAM, ds.volume, ds.camera,
+                                                                  every_fetch("post")))
+    why_no_vtk = vtk_missing(ctx)
+    with VTKProcess() as vtk:
+        if why_no_vtk is None:
+            try:
+                for key, ds in datasets.items():
+                    if ds is not None:
+                        step = versus_settings("post", False).step(ds.volume.diagonal)
+                        vtk.open(key, ds.volume, ds.tf, ds.camera, tuple(size), step)
+                        frames[(key, "vtk")] = lambda key=key: vtk.frame(key)
+            except VTKError as e:
+                why_no_vtk = f"VTK could not render here: {e}"
+                frames = {k: f for k, f in frames.items() if k[-1] != "vtk"}
+        with ctx.progress(len(frames) * (cfg.warmup + cfg.table1_repeats), "versus") as bar:
+            timings = time_rounds(frames, cfg.table1_repeats, cfg.warmup, bar.update)
+    ms = {k: t.median_ms for k, t in timings.items()}
+    fetches = {}
+    for key, ds in datasets.items():
+        if ds is not None:
+            rc.draw_program(fbo, CEILING_PROGRAM, ds.volume, ds.camera, every_fetch("post"))
+            fetches[key] = fetch_count(fbo)
+    rows = []
+    for key, skipping in VERSUS_SCENES:
+        ds = datasets[key]
+        if ds is None:
+            rows.append(SkippedDataset(dataset=key, reason=ctx.skip_reason(key) or "not available"))
+            continue
+        rows.append(VersusRow(dataset=key, title=ds.spec.title, skipping=skipping, vtk_ms=ms.get((key, "vtk")),
+                              frame_ms={c: ms[(key, skipping, c)] for c in VERSUS_CLASSIFICATIONS},
+                              all_fetches_ms={c: ms[(key, "every fetch", c)] for c in VERSUS_CLASSIFICATIONS},
+                              ceiling_ms=ms[(key, "ceiling")], fetches=fetches[key]))
+    out = Versus(size=list(size), samples=SAMPLES, termination=VERSUS_TERMINATION, repeats=cfg.table1_repeats,
+                 settings=VERSUS_TEXT, vtk=why_no_vtk, rows=rows)
+    if not any(isinstance(r, VersusRow) for r in rows):
+        out.status, out.reason = Status.SKIPPED, "none of its datasets could be loaded"
+    return out

@@ -12,7 +12,9 @@ from pathlib import Path
 
 from ..sampling import FITTED_ON
 from . import charts
+from .breakdown import ABLATIONS
 from .config import (
+    BENCH_SHADING,
     ESTIMATE_CLOSE,
     ESTIMATE_ROUGH,
     PAPER_SAMPLES,
@@ -21,8 +23,10 @@ from .config import (
     REFERENCE_TOLERANCE,
 )
 from .machine import caption
+from .modes import EXACT_TEXT
 from .results import (
     Accuracy,
+    Breakdown,
     Ceiling,
     Editing,
     FailsAt,
@@ -33,15 +37,19 @@ from .results import (
     Peer,
     Results,
     Sampling,
+    ShadingSection,
     Stability,
     Status,
     Table1,
     Table1Row,
+    Versus,
     to_json,
 )
 from .scenes import STEP_WIDTH
+from .shading import COST_MODES
 from .summary import advice, summary_rows
 from .table1 import EXTRA, mode_key
+from .targets import Target, evaluate
 
 ROOT = Path(__file__).resolve().parents[2]
 MODE_COLUMNS = (("post", "ftb", "post FTB"), ("post", "btf", "post BTF"),
@@ -94,6 +102,12 @@ def _charts(results: Results, bench: Path) -> dict[str, Path]:
     peer = results.peer
     if isinstance(peer, Peer) and peer.ok and peer.images:
         out["peer"] = charts.peer(peer, peer.images, bench / "peer_vtk.png")
+    vs = results.versus
+    if isinstance(vs, Versus) and vs.ok and vs.measured:
+        out["versus"] = charts.versus(vs, bench / "versus_vtk.png")
+    shading = results.shading
+    if isinstance(shading, ShadingSection) and shading.ok and shading.accuracy:
+        out["shading"] = charts.shaded_accuracy(shading, bench / "shaded_accuracy.png")
     return out
 
 
@@ -150,6 +164,7 @@ def _fraction(x: float) -> str:
 # -- the page --------------------------------------------------------------------------------
 def markdown(results: Results, charts_by_name: dict[str, str]) -> str:
     meta, machine = results.meta, results.machine
+    targets = evaluate(results)
     minutes, seconds = divmod(int(round(meta.wall_s)), 60)
     parts = [
         "# Benchmarks\n",
@@ -165,14 +180,18 @@ def markdown(results: Results, charts_by_name: dict[str, str]) -> str:
         "interleaved frame by frame._\n",
         "## Which mode wins on what\n",
         _summary(results),
+        _targets_line(targets),
         _links(charts_by_name),
-        _table1(results.table1, machine, charts_by_name),
-        _accuracy(results.accuracy, machine, charts_by_name),
-        _stability(results.stability, charts_by_name),
-        _editing(results.editing, machine, charts_by_name),
-        _ceiling(results.ceiling, machine, charts_by_name),
-        _peer(results.peer, machine, charts_by_name),
-        _sampling(results.sampling, charts_by_name),
+        _lit(_table1(results.table1, machine, charts_by_name)),
+        _lit(_accuracy(results.accuracy, machine, charts_by_name)),
+        _lit(_stability(results.stability, charts_by_name)),
+        _lit(_editing(results.editing, machine, charts_by_name)),
+        _lit(_ceiling(results.ceiling, machine, charts_by_name)),
+        _lit(_peer(results.peer, machine, charts_by_name)),
+        _lit(_sampling(results.sampling, charts_by_name)),
+        _lit(_versus(results.versus, targets, machine, charts_by_name)),
+        _shading(results.shading, machine, charts_by_name),
+        _lit(_breakdown(results.breakdown, machine)),
         _notes(results),
     ]
     return "\n".join(p for p in parts if p)
@@ -189,7 +208,8 @@ def _links(charts_by_name: dict[str, str]) -> str:
     if not charts_by_name:
         return ""
     names = {"gallery": "datasets", "table1": "Table 1 ratios", "stability": "stability sweeps",
-             "sampling": "--samples auto", "editing": "TF editing", "ceiling": "ceiling", "peer": "VTK peer"}
+             "sampling": "--samples auto", "editing": "TF editing", "ceiling": "ceiling", "peer": "VTK peer",
+             "versus": "issue 13: against VTK", "shading": "shaded accuracy"}
     links = [f"[{names.get(k, k.replace('accuracy_', 'accuracy: '))}]({v})" for k, v in charts_by_name.items()]
     return "Charts: " + " · ".join(links) + "\n"
 
@@ -406,6 +426,114 @@ def _peer(peer: Peer | Outcome, machine: Machine, charts_by_name: dict[str, str]
     out.append(_table(["renderer", "frame, ms", "RMSE (premultiplied RGB)", "PSNR RGB, dB", "RMSE RGBA"], rows))
     out.append(caption(machine) + "\n")
     out.append(_img(charts_by_name, "peer", "VTK beside ours"))
+    return "\n".join(out)
+
+
+def _lit(section: str) -> str:
+    """A section's text with the lighting of its frames under its heading (sections lit
+    otherwise say so themselves)."""
+    heading, rest = section.split("\n", 1)
+    lighting = "unlit" if BENCH_SHADING == "none" else BENCH_SHADING
+    return f"{heading}\n_Lighting: {lighting} (`{BENCH_SHADING}`, every frame of this section)._\n{rest}"
+
+
+def _targets_line(targets: list[Target]) -> str:
+    judged = [t for t in targets if t.met is not None]
+    if not judged:
+        return "_Issue 13's targets were not measured in this run (section 8 says why)._\n"
+    met = sum(t.met for t in judged)
+    return (f"**Issue 13's targets: {met} of {len(judged)} measured met** "
+            f"({len(targets) - len(judged)} not measured); see section 8.\n")
+
+
+def _versus(vs: Versus | Outcome, targets: list[Target], machine: Machine, charts_by_name: dict[str, str]) -> str:
+    out = ["## 8. Issue 13: VolRay against VTK's GPU ray caster and the fetch ceiling\n"]
+    out.append("Each target of the issue against the measured ratio (the worst case over the scenes it covers), "
+               "computed from this run's figures:\n")
+    out.append(_table(["target", "bound", "measured (worst case)", "where", "verdict"],
+                      [[t.name, t.bound, _g(t.measured), t.where, f"**{t.verdict}**"] for t in targets]))
+    if not isinstance(vs, Versus) or not vs.ok:
+        return "\n".join(out + [caption(machine) + "\n", _skipped(vs, "The side-by-side")])
+    vtk_note = f" VTK is absent from this run: {vs.vtk}." if vs.vtk else (
+        " VTK is set up as in section 6 (same TF, sample distance, camera and box) and keeps its own early "
+        "termination, which is not a setting of its mapper.")
+    out.append(f"One interleaved run at {_size(vs.size)}: {vs.settings}; VTK in its own process, its frames "
+               f"round-robin with ours. \"every fetch\" is ours with early termination and skipping off, which "
+               f"fetches exactly what the fetch-only ceiling program fetches, so ceiling / that frame is the "
+               f"fraction of the ceiling's samples per second. Median of {vs.repeats} after warm-up.{vtk_note}\n")
+    rows = []
+    for r in vs.rows:
+        if not r.ok:
+            rows.append([r.dataset, f"skipped: {r.reason}"] + [""] * 8)
+            continue
+        rows.append([r.title, "on" if r.skipping else "off", charts.fmt_ms(r.vtk_ms) if r.vtk_ms else "n/a"] +
+                    [charts.fmt_ms(r.frame_ms[c]) for c in r.frame_ms] +
+                    [_g(r.over_vtk("preint")), _g(r.frame_ms["preint"] / r.frame_ms["post"]),
+                     f"{r.fetches / 1e6:.2f} M", charts.fmt_ms(r.ceiling_ms)] +
+                    [f"{r.of_ceiling(c):.0%}" for c in r.all_fetches_ms])
+    modes = list(vs.measured[0].frame_ms) if vs.measured else []
+    out.append(_table(["dataset", "our skipping", "VTK, ms"] + [f"{c}, ms" for c in modes] +
+                      ["preint / VTK", "preint / post", "fetches", "ceiling, ms"] +
+                      [f"{c} of ceiling" for c in modes], rows))
+    out.append(caption(machine) + "\n")
+    out.append(_img(charts_by_name, "versus", "frame times against VTK and the ceiling"))
+    return "\n".join(out)
+
+
+def _shading(result: ShadingSection | Outcome, machine: Machine, charts_by_name: dict[str, str]) -> str:
+    out = ["## 9. The cost of lighting and tricubic reconstruction\n"]
+    if not isinstance(result, ShadingSection) or not result.ok:
+        return "\n".join(out + [_skipped(result, "The shading section")])
+    labels = {label: f"{model}, {'trilinear' if filter == 'linear' else 'tricubic'}"
+              for (model, filter), label in COST_MODES.items()}
+    out.append(f"_Lighting: per column, as its heading names it (shading model, filter); the accuracy curves "
+               f"are lit with `{result.accuracy_model}`._\n")
+    out.append(f"Frame time of each mode as a ratio to the unlit trilinear frame, all interleaved, at "
+               f"{_size(result.size)}: {result.settings}; median of {result.repeats}.\n")
+    modes = list(result.costs[0].modes) if result.costs else []
+    rows = [[r.title] + [f"{charts.fmt_ms(r.modes[m].frame_ms)} ({r.modes[m].ratio:.2f}x)" for m in modes]
+            for r in result.costs]
+    out.append(_table(["dataset"] + [f"{labels.get(m, m)}, ms (ratio)" for m in modes], rows))
+    out.append(caption(machine) + "\n")
+    if result.accuracy:
+        converged = "" if result.reference_converged else " **The shaded reference did not converge**; see the notes."
+        out.append(f"Shaded ({result.accuracy_model}) error against the converged shaded float64 reference on "
+                   f"{result.accuracy_dataset} at {_size(result.accuracy_size)}, against frame time at "
+                   f"{_size(result.timing_size)} ({EXACT_TEXT}).{converged}\n")
+        samples = [p.samples for p in next(iter(result.accuracy.values()))]
+        out.append(_table(["samples"] + [f"{c} RMSE / ms" for c in result.accuracy],
+                          [[str(n)] + [f"{_g(points[i].rmse)} / {charts.fmt_ms(points[i].frame_ms)}"
+                                       for points in result.accuracy.values()] for i, n in enumerate(samples)]))
+        out.append(_img(charts_by_name, "shading", "shaded accuracy against time"))
+    return "\n".join(out)
+
+
+def _breakdown(result: Breakdown | Outcome, machine: Machine) -> str:
+    out = ["## 10. Where a frame's time goes\n"]
+    if not isinstance(result, Breakdown) or not result.ok:
+        return "\n".join(out + [_skipped(result, "The breakdown")])
+    parts = ", ".join(f"{part} ({' + '.join(d.removeprefix('ABLATE_').lower() for d in defines)} replaced)"
+                      for part, defines in ABLATIONS.items())
+    out.append(f"The ray caster's loop timed whole and in ablation builds of `addon/shaders/raycast.glsl` with one "
+               f"part replaced by a trivial stand-in each: {parts}; interleaved round-robin beside the fetch-only "
+               f"ceiling, at {_size(result.size)}, {result.samples} samples, {result.settings}; median of "
+               f"{result.repeats}. A part's cost is the full frame less the frame without it; parts overlap, the "
+               "rest is under \"interaction\". \"skipping on\" is the frame with empty skipping on less the "
+               "frame without (negative: time saved).\n")
+    rows = []
+    for r in result.rows:
+        cells = [f"{ms:.1f} ({r.percent(ms):.0f}%)" for ms in
+                 (*r.part_ms.values(), r.loop_ms, r.fixed_ms, r.interaction_ms)]
+        rows.append([r.dataset, r.classification, charts.fmt_ms(r.frame_ms),
+                     f"{charts.fmt_ms(r.ceiling_ms)} ({r.percent(r.ceiling_ms):.0f}%)"] + cells +
+                    [f"{r.skipping_ms:+.1f}"])
+    names = list(result.rows[0].part_ms) if result.rows else []
+    out.append(_table(["dataset", "classification", "frame, ms", "ceiling, ms (% of frame)"] +
+                      [f"{n}, ms (%)" for n in names] + ["loop control, ms (%)", "fixed, ms (%)",
+                                                          "interaction, ms (%)", "skipping on, ms"], rows))
+    for key, why in result.skipped.items():
+        out.append(f"_{key} skipped: {why}._\n")
+    out.append(caption(machine) + "\n")
     return "\n".join(out)
 
 

@@ -357,6 +357,111 @@ class Peer(Section):
     images: dict[str, np.ndarray] | None = field(default=None, repr=False, metadata=IMAGE)
 
 
+@dataclass(kw_only=True)
+class VersusRow(Outcome):
+    """Issue 13's side-by-side on one scene: frame times at the issue's settings (VTK and ours,
+    with our empty skipping as ``skipping`` says), and ours again with every sample fetched (no
+    early termination, no skipping) against the fetch-only ceiling program on the same rays."""
+
+    dataset: str
+    title: str
+    skipping: bool
+    vtk_ms: float | None  # None: VTK could not run (``Peer.versus_vtk`` says why)
+    frame_ms: dict[str, float]  # classification -> ms at the issue's settings
+    all_fetches_ms: dict[str, float]  # classification -> ms with every sample fetched
+    ceiling_ms: float
+    fetches: int  # per frame, read back from the ceiling program
+
+    def over_vtk(self, classification: str) -> float | None:
+        return None if self.vtk_ms is None else self.frame_ms[classification] / self.vtk_ms
+
+    def of_ceiling(self, classification: str) -> float:
+        """Samples per second as a fraction of the ceiling's (same fetches)."""
+        return self.ceiling_ms / self.all_fetches_ms[classification]
+
+
+@dataclass(kw_only=True)
+class Versus(Section):
+    size: list[int]
+    samples: int
+    termination: float
+    repeats: int
+    settings: str
+    vtk: str | None  # why VTK is missing from the rows, or None
+    rows: list[VersusRow | SkippedDataset]
+
+    @property
+    def measured(self) -> list[VersusRow]:
+        return [r for r in self.rows if isinstance(r, VersusRow)]
+
+
+# -- 8. lighting and tricubic ----------------------------------------------------------------
+@dataclass(kw_only=True)
+class ShadingCost:
+    frame_ms: float
+    ratio: float  # to the unshaded trilinear frame
+
+
+@dataclass(kw_only=True)
+class ShadingCostRow:
+    dataset: str
+    title: str
+    modes: dict[str, ShadingCost]  # label (core.bench.shading.COST_MODES) -> cost
+
+
+@dataclass(kw_only=True)
+class ShadedPoint:
+    samples: int
+    rmse: float
+    frame_ms: float
+
+
+@dataclass(kw_only=True)
+class ShadingSection(Section):
+    """costs: per dataset, each mode's frame time as a ratio to unshaded trilinear; accuracy:
+    per classification, the shaded error against the converged shaded reference of
+    ``accuracy_dataset`` over samples (``reference_converged``: whether it met the tolerance)."""
+
+    size: list[int]
+    repeats: int
+    settings: str
+    costs: list[ShadingCostRow]
+    accuracy_model: str
+    accuracy_dataset: str | None = None
+    accuracy_size: list[int] = field(default_factory=list)
+    timing_size: list[int] = field(default_factory=list)
+    accuracy: dict[str, list[ShadedPoint]] = field(default_factory=dict)
+    reference_converged: bool = True
+
+
+# -- 9. where the time goes ------------------------------------------------------------------
+@dataclass(kw_only=True)
+class PartRow:
+    dataset: str
+    classification: str
+    frame_ms: float  # the full loop
+    ceiling_ms: float  # the fetch-only program, same rays and segments
+    skipping_ms: float  # the full loop with empty skipping on, less frame_ms: on dense data what
+    # the skipping tests cost, on sparse data (negative) what skipping saves
+    part_ms: dict[str, float]  # fetch, classification, compositing: frame_ms less the frame without it
+    loop_ms: float  # loop control alone: the loop with no fetch, classification or compositing, less fixed
+    fixed_ms: float  # per frame, not per sample: ray set-up and the draw, no march
+    interaction_ms: float  # frame_ms less the sum of the parts, loop and fixed
+
+    def percent(self, ms: float) -> float:
+        return 100.0 * ms / self.frame_ms
+
+
+@dataclass(kw_only=True)
+class Breakdown(Section):
+    size: list[int]
+    samples: int
+    repeats: int
+    settings: str
+    rows: list[PartRow]
+    skipped: dict[str, str] = field(default_factory=dict)  # dataset -> why
+
+
 # -- 7. --samples auto -----------------------------------------------------------------------
 @dataclass(kw_only=True)
 class EstimatePoint:
@@ -394,6 +499,9 @@ class Results:
     sampling: Sampling | SkippedSection
     editing: Editing | SkippedSection
     ceiling: Ceiling | SkippedSection
+    versus: Versus | SkippedSection
+    shading: ShadingSection | SkippedSection
+    breakdown: Breakdown | SkippedSection
     notes: list[str]
     unconverged_references: list[str]
 

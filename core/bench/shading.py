@@ -4,21 +4,21 @@ in one run (as core/bench/timing.py does for the other sections), with the paper
 and the error against the converged shaded float64 reference against frame time, for shaded
 post-classification and pre-integration over the configuration's samples.
 
-Not registered in core/bench/__init__.py's SECTIONS here: ``run(ctx)`` returns a
-:class:`ShadingResult` (``to_dict()`` for the JSON)."""
+``run(ctx)`` returns a :class:`core.bench.results.ShadingSection`."""
 
 from __future__ import annotations
 
 import statistics
 import warnings
 from collections.abc import Callable, Sequence
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass
 
 from ..lighting import Shading
 from ..reference import render_reference
 from .context import BenchContext
 from .metrics import rmse
 from .modes import exact_settings
+from .results import ShadedPoint, ShadingCost, ShadingCostRow, ShadingSection, SkippedSection
 from .table1 import paper_settings
 
 # (shading model, filter) -> label; the first is the baseline every ratio divides by
@@ -41,27 +41,6 @@ class ShadedJob:
     filter: str = "linear"
 
 
-@dataclass
-class ShadingResult:
-    """status: "ok", or why the section measured nothing. costs: per dataset {dataset, title,
-    modes: {label: {frame_ms, ratio}}}; accuracy: per classification a list of {samples, rmse,
-    frame_ms} on ``accuracy_dataset`` (reference_converged: whether its shaded reference met
-    the reference's tolerance; the report should say so where not)."""
-
-    status: str
-    size: tuple[int, int] = (0, 0)
-    repeats: int = 0
-    settings: str = ""
-    costs: list[dict] = field(default_factory=list)
-    accuracy_dataset: str | None = None
-    accuracy_size: tuple[int, int] = (0, 0)
-    accuracy: dict[str, list[dict]] = field(default_factory=dict)
-    reference_converged: bool = True
-
-    def to_dict(self) -> dict:
-        return asdict(self)
-
-
 def _shading(model: str) -> Shading | None:
     return None if model == "none" else Shading(model=model)
 
@@ -82,11 +61,12 @@ def time_shaded(rc, size: tuple[int, int], jobs: Sequence[ShadedJob], repeats: i
     return {key: statistics.median(t) for key, t in times.items()}
 
 
-def run(ctx: BenchContext) -> ShadingResult:
+def run(ctx: BenchContext) -> ShadingSection | SkippedSection:
     cfg, rc = ctx.config, ctx.raycaster
     settings = paper_settings("preint", "ftb", coherence=True)
-    result = ShadingResult("ok", tuple(cfg.table1_size), cfg.table1_repeats,
-                           "preint, ftb, 5 jittered rays x 120 samples, coherence, early termination")
+    result = ShadingSection(size=list(cfg.table1_size), repeats=cfg.table1_repeats, costs=[],
+                            settings="preint, ftb, 5 jittered rays x 120 samples, coherence, early termination",
+                            accuracy_model=ACCURACY_MODEL)
     keys = [k for k in cfg.ceiling_datasets if ctx.dataset(k) is not None]
     per = len(COST_MODES) * (cfg.warmup + cfg.table1_repeats)
     with ctx.progress(len(keys) * per, "shading") as bar:
@@ -97,8 +77,8 @@ def run(ctx: BenchContext) -> ShadingResult:
                     for (model, filter), label in COST_MODES.items()]
             ms = time_shaded(rc, cfg.table1_size, jobs, cfg.table1_repeats, cfg.warmup, bar.update)
             base = ms[COST_MODES[("none", "linear")]]
-            result.costs.append({"dataset": key, "title": ds.spec.title,
-                                 "modes": {k: {"frame_ms": v, "ratio": v / base} for k, v in ms.items()}})
+            result.costs.append(ShadingCostRow(dataset=key, title=ds.spec.title, modes={
+                k: ShadingCost(frame_ms=v, ratio=v / base) for k, v in ms.items()}))
     scene = next(((k, d) for k in cfg.accuracy_scenes if (d := ctx.dataset(k)) is not None), None)
     if scene is not None:
         key, ds = scene
@@ -109,15 +89,16 @@ def run(ctx: BenchContext) -> ShadingResult:
         if caught:
             result.reference_converged = False
             ctx.note(f"shading: the shaded reference of {key} did not converge ({caught[0].message})")
-        result.accuracy_dataset, result.accuracy_size = key, tuple(cfg.accuracy_size)
+        result.accuracy_dataset, result.accuracy_size = key, list(cfg.accuracy_size)
+        result.timing_size = list(cfg.timing_size)
         jobs = [ShadedJob((c, n), ds.volume, ds.tf, ds.camera, exact_settings(c, "exp", n), shading)
                 for c in ACCURACY_CLASSIFICATIONS for n in cfg.samples]
         ms = time_shaded(rc, cfg.timing_size, jobs, cfg.timing_repeats, cfg.warmup)
         for job in jobs:
             image = rc.render(job.volume, job.tf, job.camera, cfg.accuracy_size, job.settings, shading=shading)
             c, n = job.key
-            result.accuracy.setdefault(c, []).append({"samples": n, "rmse": rmse(image, reference),
-                                                      "frame_ms": ms[job.key]})
+            result.accuracy.setdefault(c, []).append(ShadedPoint(samples=n, rmse=rmse(image, reference),
+                                                                 frame_ms=ms[job.key]))
     if not keys and scene is None:
-        result.status = "skipped: none of the datasets could be loaded"
+        return SkippedSection(reason="none of the datasets could be loaded")
     return result

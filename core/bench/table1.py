@@ -8,7 +8,7 @@ from __future__ import annotations
 import math
 
 from ..settings import RenderSettings
-from .config import PAPER_RAYS, PAPER_SAMPLES, PAPER_SIZE
+from .config import PAPER_RAYS, PAPER_SAMPLES, PAPER_SIZE, render_settings
 from .context import BenchContext
 from .results import Ratio, RatioOnDataset, SkippedDataset, Table1, Table1Row
 from .timing import FrameJob, time_interleaved
@@ -23,7 +23,7 @@ def paper_settings(classification: str, compositing: str, coherence: bool,
     """The paper's configuration: 5 jittered rays per pixel, at most 120 segments each, early
     termination at 0.99 in FTB; no brick empty-space skipping (the paper had none: coherence
     is its way of skipping empty space), unless asked for."""
-    return RenderSettings(classification=classification, compositing=compositing, coherence=coherence,
+    return render_settings(classification=classification, compositing=compositing, coherence=coherence,
                           rays=PAPER_RAYS, samples=PAPER_SAMPLES, jitter=True, empty_skipping=empty_skipping)
 
 

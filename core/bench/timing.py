@@ -6,7 +6,7 @@ shared noisy machine lands on all of them alike and their ratios stay meaningful
 from __future__ import annotations
 
 import statistics
-from collections.abc import Callable, Hashable, Sequence
+from collections.abc import Callable, Hashable, Mapping, Sequence
 from dataclasses import asdict, dataclass
 
 from ..camera import Camera
@@ -51,20 +51,32 @@ def target(raycaster, size: tuple[int, int]):
     return raycaster.target(size)
 
 
-def time_interleaved(raycaster, size: tuple[int, int], jobs: Sequence[FrameJob], repeats: int,
-                     warmup: int = 1, tick: Callable[[], None] | None = None) -> dict[Hashable, Timing]:
-    """Median frame time of each job; all jobs are warmed up, then timed round-robin.
+def time_rounds(frames: Mapping[Hashable, Callable[[], float]], repeats: int, warmup: int = 1,
+                tick: Callable[[], None] | None = None) -> dict[Hashable, Timing]:
+    """Median time of each frame (a callable that draws one and returns its ms: ours, the
+    ceiling program, VTK in its process); all are warmed up, then timed round-robin.
     ``tick`` is called once per frame drawn (progress bars)."""
-    fbo = target(raycaster, size)
-    times: dict[Hashable, list[float]] = {job.key: [] for job in jobs}
+    times: dict[Hashable, list[float]] = {key: [] for key in frames}
     for round_ in range(warmup + repeats):
-        for job in jobs:
-            ms = raycaster.render_to(fbo, job.volume, job.tf, job.camera, job.settings)
+        for key, frame in frames.items():
+            ms = frame()
             if round_ >= warmup:
-                times[job.key].append(ms)
+                times[key].append(ms)
             if tick:
                 tick()
     return {key: summarize(t, warmup) for key, t in times.items()}
+
+
+def frame_of(raycaster, fbo, job: FrameJob) -> Callable[[], float]:
+    """One of our frames of ``job`` into ``fbo``, for time_rounds."""
+    return lambda: raycaster.render_to(fbo, job.volume, job.tf, job.camera, job.settings)
+
+
+def time_interleaved(raycaster, size: tuple[int, int], jobs: Sequence[FrameJob], repeats: int,
+                     warmup: int = 1, tick: Callable[[], None] | None = None) -> dict[Hashable, Timing]:
+    """Median frame time of each job; all jobs are warmed up, then timed round-robin."""
+    fbo = target(raycaster, size)
+    return time_rounds({job.key: frame_of(raycaster, fbo, job) for job in jobs}, repeats, warmup, tick)
 
 
 def time_one(raycaster, size: tuple[int, int], job: FrameJob, repeats: int, warmup: int = 1,

@@ -1,0 +1,73 @@
+"""Issue 13's targets, judged from one run's results: each is met or missed by the measured
+ratio (the worst case over the scenes it covers), or not measured, with the reason. The bounds
+are the issue's; nothing else here is typed."""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Iterable
+from dataclasses import dataclass
+
+from .results import Results, ShadingSection, Versus, VersusRow
+
+# the issue's bounds: ours / VTK, preint / post, ours / ceiling (at least), phong / unlit
+PREINT_OVER_VTK_DENSE = 0.5
+PREINT_OVER_VTK_SKIPPING = 0.25
+PREINT_OVER_POST = 1.05
+OF_CEILING = 0.6
+PHONG_OVER_UNLIT = 1.5
+
+
+@dataclass(frozen=True)
+class Target:
+    name: str
+    bound: str  # the issue's, as "<= 0.5"
+    measured: float | None  # the worst case; None: not measured
+    where: str  # the worst case's scene, or why nothing was measured
+    met: bool | None  # None: not measured
+
+    @property
+    def verdict(self) -> str:
+        return "not measured" if self.met is None else "met" if self.met else "missed"
+
+
+def _judge(name: str, cases: Iterable[tuple[str, float | None]], bound: float, at_most: bool,
+           why_none: str) -> Target:
+    """The worst of ``cases`` (scene, ratio) against ``bound``."""
+    measured = [(where, ratio) for where, ratio in cases if ratio is not None]
+    text = f"{'<=' if at_most else '>='} {bound:g}"
+    if not measured:
+        return Target(name, text, None, why_none, None)
+    where, worst = (max if at_most else min)(measured, key=lambda case: case[1])
+    return Target(name, text, worst, where, worst <= bound if at_most else worst >= bound)
+
+
+def _scene(row: VersusRow) -> str:
+    return f"{row.title}, skipping {'on' if row.skipping else 'off'}"
+
+
+def evaluate(results: Results) -> list[Target]:
+    versus, shading = results.versus, results.shading
+    rows = versus.measured if isinstance(versus, Versus) and versus.ok else []
+    if rows:
+        why_versus, why_vtk = "no such scene measured", versus.vtk or "no such scene measured"
+    else:
+        why_versus = why_vtk = versus.reason or "not run"
+
+    def over_vtk(pick: Callable[[VersusRow], bool]) -> list[tuple[str, float | None]]:
+        return [(_scene(r), r.over_vtk("preint")) for r in rows if pick(r)]
+
+    costs = shading.costs if isinstance(shading, ShadingSection) and shading.ok else []
+    return [
+        _judge("preint frame / VTK's on Bucky (dense)", over_vtk(lambda r: r.dataset == "bucky"),
+               PREINT_OVER_VTK_DENSE, True, why_vtk),
+        _judge("preint frame / VTK's on Daisy with skipping", over_vtk(lambda r: r.dataset == "daisy" and r.skipping),
+               PREINT_OVER_VTK_SKIPPING, True, why_vtk),
+        _judge("preint frame / post frame", [(_scene(r), r.frame_ms["preint"] / r.frame_ms["post"]) for r in rows],
+               PREINT_OVER_POST, True, why_versus),
+        _judge("samples per second / the fetch ceiling's",
+               [(f"{_scene(r).split(',')[0]}, {c}", r.of_ceiling(c)) for r in rows if not r.skipping
+                for c in r.all_fetches_ms], OF_CEILING, False, why_versus),
+        _judge("phong frame / unlit frame (shading section)",
+               [(row.title, row.modes["phong"].ratio) for row in costs if "phong" in row.modes],
+               PHONG_OVER_UNLIT, True, shading.reason or "no dataset measured"),
+    ]
