@@ -103,10 +103,14 @@ def test_sections_hold_figures(bench_out):
         assert (row["vtk_ms"] is None) == (data["versus"]["vtk"] is not None)
     assert {(r["dataset"], r["skipping"]) for r in data["versus"]["rows"]} == {("bucky", False), ("daisy", False),
                                                                                ("daisy", True)}
-    for row in data["shading"]["costs"]:
-        assert row["modes"]["unshaded"]["ratio"] == 1.0 and all(m["frame_ms"] > 0 for m in row["modes"].values())
-    assert data["shading"]["accuracy"]["preint"]
-    for row in data["breakdown"]["rows"]:
+    shading, parts = data["shading"], data["breakdown"]
+    assert shading["status"] == "ok" or "could be loaded" in shading["reason"]  # its datasets are shared files
+    if shading["status"] == "ok":
+        assert set(shading["accuracy"]) == {"post", "preint"}
+        for row in shading["costs"]:
+            assert row["modes"]["unshaded"]["ratio"] == 1.0 and all(m["frame_ms"] > 0 for m in row["modes"].values())
+    assert parts["status"] == "ok" or "absent" in parts["reason"]
+    for row in parts.get("rows", []):
         assert row["frame_ms"] > 0 and set(row["part_ms"]) == {"fetch", "classification", "compositing"}
 
 
@@ -190,3 +194,30 @@ def test_render_samples_auto(tmp_path):
     bad = subprocess.run([sys.executable, "-m", "core", "render", "--samples", "many", "--out", str(out)],
                          cwd=ROOT, capture_output=True, text=True, timeout=300)
     assert bad.returncode == 2 and "integer or 'auto'" in bad.stderr
+
+
+def test_targets_take_the_worst_case_and_say_what_was_not_measured():
+    from types import SimpleNamespace
+
+    from core.bench.results import SkippedSection, Versus, VersusRow
+    from core.bench.targets import evaluate
+
+    def row(dataset, skipping, vtk_ms, post, preint):
+        return VersusRow(dataset=dataset, title=dataset.title(), skipping=skipping, vtk_ms=vtk_ms,
+                         frame_ms={"post": post, "preint": preint}, all_fetches_ms={"post": 10.0, "preint": 20.0},
+                         ceiling_ms=8.0, fetches=1000)
+
+    versus = Versus(size=[8, 8], samples=600, termination=0.998, repeats=1, settings="", vtk=None,
+                    rows=[row("bucky", False, 10.0, 4.0, 4.0), row("daisy", False, 10.0, 4.0, 5.0),
+                          row("daisy", True, 10.0, 2.0, 2.0)])
+    # in the order: preint / VTK on Bucky, on Daisy with skipping, preint / post, of ceiling, phong
+    targets = evaluate(SimpleNamespace(versus=versus, shading=SkippedSection(reason="not run (--sections)")))
+    assert [t.verdict for t in targets] == ["met", "met", "missed", "missed", "not measured"]
+    assert targets[1].measured == 0.2 and targets[1].where == "Daisy, skipping on"
+    assert targets[2].measured == 1.25 and targets[2].where == "Daisy, skipping off"  # the worst of three
+    assert targets[3].measured == 0.4  # preint: ceiling 8 ms / 20 ms with the same fetches
+    assert targets[4].where == "not run (--sections)"
+    versus.vtk = "VTK is not installed"
+    versus.rows = [row("bucky", False, None, 4.0, 4.0)]
+    judged = evaluate(SimpleNamespace(versus=versus, shading=SkippedSection(reason="x")))
+    assert judged[0].met is None and judged[0].where == "VTK is not installed"
