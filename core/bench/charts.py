@@ -308,6 +308,9 @@ def shaded_accuracy(result: ShadingSection, path: Path) -> Path:
     return _save(fig, path)
 
 
+VERSUS_COLORS = {**COLORS, "VTK": "#7f7f7f", "ceiling (every fetch)": "#ff7f0e"}
+
+
 def versus(result: Versus, path: Path) -> Path:
     """Frame time per scene: VTK (where it ran), our post and preint, and the fetch-only ceiling."""
     plt = _plt()
@@ -320,7 +323,7 @@ def versus(result: Versus, path: Path) -> Path:
     x = np.arange(len(rows))
     width = 0.8 / len(bars)
     for i, (name, values) in enumerate(bars.items()):
-        ax.bar(x + (i - (len(bars) - 1) / 2) * width, values, width, label=name, color=COLORS.get(name, None))
+        ax.bar(x + (i - (len(bars) - 1) / 2) * width, values, width, label=name, color=VERSUS_COLORS.get(name))
     ax.set_xticks(x, [f"{r.dataset}\nskipping {'on' if r.skipping else 'off'}" for r in rows], fontsize=8)
     ax.set_ylabel(f"frame, ms ({result.size[0]}x{result.size[1]})", fontsize=8)
     ax.legend(fontsize=7)
