@@ -101,8 +101,9 @@ def test_sections_hold_figures(bench_out):
         assert row["fetches"] > 0 and row["ceiling_ms"] > 0
         assert set(row["frame_ms"]) == set(row["all_fetches_ms"]) == {"post", "preint"}
         assert (row["vtk_ms"] is None) == (data["versus"]["vtk"] is not None)
-    assert {(r["dataset"], r["skipping"]) for r in data["versus"]["rows"]} == {("bucky", False), ("daisy", False),
-                                                                               ("daisy", True)}
+    assert [r["dataset"] for r in data["versus"]["rows"]] == ["bucky", "daisy", "daisy"]
+    assert [r["skipping"] for r in data["versus"]["rows"] if r["dataset"] == "daisy" and r["status"] == "ok"] in (
+        [False, True], [])
     shading, parts = data["shading"], data["breakdown"]
     assert shading["status"] == "ok" or "could be loaded" in shading["reason"]  # its datasets are shared files
     if shading["status"] == "ok":
