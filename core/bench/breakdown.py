@@ -10,7 +10,7 @@ import statistics
 
 from ..settings import RenderSettings
 from .ceiling import CEILING_PROGRAM
-from .config import PAPER_SAMPLES, render_settings
+from .config import PAPER_SAMPLES, issue_settings
 from .context import BenchContext
 from .results import Breakdown, PartRow, SkippedSection
 
@@ -29,8 +29,7 @@ ABLATIONS: dict[str, tuple[str, ...]] = {
 
 
 def breakdown_settings(classification: str, empty_skipping: bool = False) -> RenderSettings:
-    return render_settings(classification=classification, compositing="ftb", rays=1, samples=SAMPLES, jitter=False,
-                          coherence=False, termination=1.0, empty_skipping=empty_skipping)
+    return issue_settings(classification, empty_skipping, termination=1.0)
 
 
 def _median_times(rc, fbo, dataset, jobs: dict, repeats: int, warmup: int) -> dict[str, float]:

@@ -71,6 +71,14 @@ def render_settings(**fields) -> RenderSettings:
     return RenderSettings(**fields)
 
 
+def issue_settings(classification: str, empty_skipping: bool = False,
+                   termination: float = VERSUS_TERMINATION) -> RenderSettings:
+    """Issue 13's rays: one unjittered ray per pixel, PAPER_SAMPLES along the diagonal, FTB, no
+    coherence (the side-by-side with VTK; the breakdown with termination 1, no early end)."""
+    return render_settings(classification=classification, compositing="ftb", rays=1, samples=PAPER_SAMPLES,
+                           jitter=False, coherence=False, termination=termination, empty_skipping=empty_skipping)
+
+
 ALL_MODES = (("post", "exp"), ("preint", "exp"), ("preint-approx", "exp"),
              ("post", "taylor"), ("preint", "taylor"), ("preint-approx", "taylor"))
 ALL_DATASETS = ("bucky", "daisy", "engine", "bonsai", "bunny", "orange")

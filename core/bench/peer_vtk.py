@@ -27,7 +27,7 @@ import numpy as np
 
 from ..settings import RenderSettings
 from .ceiling import CEILING_PROGRAM, fetch_count
-from .config import PAPER_SAMPLES, VERSUS_TERMINATION, render_settings
+from .config import PAPER_SAMPLES, VERSUS_TERMINATION, issue_settings
 from .context import BenchContext
 from .metrics import psnr, rmse
 from .modes import exact_settings
@@ -289,13 +289,12 @@ def _row(name: str, image: np.ndarray, reference: np.ndarray, frame_ms: float) -
 # -- issue 13: the side-by-side --------------------------------------------------------------
 def versus_settings(classification: str, skipping: bool) -> RenderSettings:
     """The issue's settings: one unjittered ray, SAMPLES along the diagonal, early termination."""
-    return render_settings(classification=classification, compositing="ftb", rays=1, samples=SAMPLES, jitter=False,
-                           coherence=False, termination=VERSUS_TERMINATION, empty_skipping=skipping)
+    return issue_settings(classification, skipping)
 
 
 def every_fetch(classification: str) -> RenderSettings:
     """The issue's rays with nothing that skips a fetch: what the ceiling program fetches."""
-    return versus_settings(classification, skipping=False).replace(termination=1.0)
+    return issue_settings(classification, empty_skipping=False, termination=1.0)
 
 
 VERSUS_TEXT = (f"1 ray per pixel (no jitter), {SAMPLES} samples along the diagonal, FTB, early termination at "
