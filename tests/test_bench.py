@@ -198,6 +198,7 @@ def test_render_samples_auto(tmp_path):
 
 
 def test_targets_take_the_worst_case_and_say_what_was_not_measured():
+    from dataclasses import replace
     from types import SimpleNamespace
 
     from core.bench.results import SkippedSection, Versus, VersusRow
@@ -218,6 +219,8 @@ def test_targets_take_the_worst_case_and_say_what_was_not_measured():
     assert targets[2].measured == 1.25 and targets[2].where == "Daisy, skipping off"  # the worst of three
     assert targets[3].measured == 0.4  # preint: ceiling 8 ms / 20 ms with the same fetches
     assert targets[4].where == "not run (--sections)"
+    edge = replace(targets[2], measured=1.0504)  # printed as 1.05 it would read as met
+    assert edge.verdict == "missed" and edge.measured_text() == "1.0504"
     versus.vtk = "VTK is not installed"
     versus.rows = [row("bucky", False, None, 4.0, 4.0)]
     judged = evaluate(SimpleNamespace(versus=versus, shading=SkippedSection(reason="x")))

@@ -451,7 +451,7 @@ def _versus(vs: Versus | Outcome, targets: list[Target], machine: Machine, chart
     out.append("Each target of the issue against the measured ratio (the worst case over the scenes it covers), "
                "computed from this run's figures:\n")
     out.append(_table(["target", "bound", "measured (worst case)", "where", "verdict"],
-                      [[t.name, t.bound, _g(t.measured), t.where, f"**{t.verdict}**"] for t in targets]))
+                      [[t.name, t.bound, t.measured_text(), t.where, f"**{t.verdict}**"] for t in targets]))
     if not isinstance(vs, Versus) or not vs.ok:
         return "\n".join(out + [caption(machine) + "\n", _skipped(vs, "The side-by-side")])
     vtk_note = f" VTK is absent from this run: {vs.vtk}." if vs.vtk else (

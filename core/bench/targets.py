@@ -20,25 +20,47 @@ PHONG_OVER_UNLIT = 1.5
 @dataclass(frozen=True)
 class Target:
     name: str
-    bound: str  # the issue's, as "<= 0.5"
+    limit: float  # the issue's bound
+    at_most: bool  # the ratio must stay at or below ``limit`` (else at or above)
     measured: float | None  # the worst case; None: not measured
     where: str  # the worst case's scene, or why nothing was measured
-    met: bool | None  # None: not measured
+
+    @property
+    def bound(self) -> str:
+        return f"{'<=' if self.at_most else '>='} {self.limit:g}"
+
+    def meets(self, ratio: float) -> bool:
+        return ratio <= self.limit if self.at_most else ratio >= self.limit
+
+    @property
+    def met(self) -> bool | None:
+        """None: not measured."""
+        return None if self.measured is None else self.meets(self.measured)
 
     @property
     def verdict(self) -> str:
         return "not measured" if self.met is None else "met" if self.met else "missed"
+
+    def measured_text(self, digits: int = 3) -> str:
+        """The measured ratio with as many digits as it takes for the printed figure to give the
+        same verdict (1.0504 against <= 1.05 prints 1.0504, not 1.05)."""
+        if self.measured is None:
+            return "n/a"
+        text = f"{self.measured:.{digits}g}"
+        while self.meets(float(text)) != self.met and digits < 17:
+            digits += 1
+            text = f"{self.measured:.{digits}g}"
+        return text
 
 
 def _judge(name: str, cases: Iterable[tuple[str, float | None]], bound: float, at_most: bool,
            why_none: str) -> Target:
     """The worst of ``cases`` (scene, ratio) against ``bound``."""
     measured = [(where, ratio) for where, ratio in cases if ratio is not None]
-    text = f"{'<=' if at_most else '>='} {bound:g}"
     if not measured:
-        return Target(name, text, None, why_none, None)
+        return Target(name, bound, at_most, None, why_none)
     where, worst = (max if at_most else min)(measured, key=lambda case: case[1])
-    return Target(name, text, worst, where, worst <= bound if at_most else worst >= bound)
+    return Target(name, bound, at_most, worst, where)
 
 
 def _scene(row: VersusRow) -> str:
