@@ -19,9 +19,11 @@ ROOT = Path(__file__).resolve().parents[1]
 PNG = b"\x89PNG\r\n\x1a\n"
 SECTIONS = ("## Which mode wins on what", "## 1. The paper's Table 1", "## 2. Accuracy against time",
             "## 3. Stability where methods fail", "## 4. Transfer-function editing", "## 5. The ceiling",
-            "## 6. A peer on the same machine", "## 7. No more samples than the scene needs", "## Notes")
+            "## 6. A peer on the same machine", "## 7. No more samples than the scene needs",
+            "## 8. Issue 13: VolRay against VTK", "## 9. The cost of lighting", "## 10. Where a frame's time goes",
+            "## Notes")
 JSON_KEYS = {"meta", "machine", "errors", "table1", "accuracy", "stability", "editing", "ceiling", "peer",
-             "sampling", "notes"}
+             "sampling", "versus", "shading", "breakdown", "notes"}
 
 
 @pytest.fixture(scope="module")
@@ -92,6 +94,41 @@ def test_sections_hold_figures(bench_out):
         if row["status"] == "ok":
             assert row["fetches"] > 0 and all(0 < m["fraction"] for m in row["modes"].values())
     assert data["peer"]["rows"] if data["peer"]["status"] == "ok" else data["peer"]["reason"]
+    for row in data["versus"]["rows"]:
+        if row["status"] != "ok":  # a shared volume absent here
+            assert row["reason"]
+            continue
+        assert row["fetches"] > 0 and row["ceiling_ms"] > 0
+        assert set(row["frame_ms"]) == set(row["all_fetches_ms"]) == {"post", "preint"}
+        assert (row["vtk_ms"] is None) == (data["versus"]["vtk"] is not None)
+    assert [r["dataset"] for r in data["versus"]["rows"]] == ["bucky", "daisy", "daisy"]
+    assert [r["skipping"] for r in data["versus"]["rows"] if r["dataset"] == "daisy" and r["status"] == "ok"] in (
+        [False, True], [])
+    shading, parts = data["shading"], data["breakdown"]
+    assert shading["status"] == "ok" or "could be loaded" in shading["reason"]  # its datasets are shared files
+    if shading["status"] == "ok":
+        assert set(shading["accuracy"]) == {"post", "preint"}
+        for row in shading["costs"]:
+            assert row["modes"]["unshaded"]["ratio"] == 1.0 and all(m["frame_ms"] > 0 for m in row["modes"].values())
+    assert parts["status"] == "ok" or "absent" in parts["reason"]
+    for row in parts.get("rows", []):
+        assert row["frame_ms"] > 0 and set(row["part_ms"]) == {"fetch", "classification", "compositing"}
+
+
+def test_issue13_targets_are_judged_from_the_results(bench_out):
+    """Each target's verdict follows from the ratio the page prints beside it."""
+    md = (bench_out / "BENCHMARKS.md").read_text()
+    section = md.split("## 8. Issue 13", 1)[1].split("\n## ", 1)[0]
+    rows = [line for line in section.splitlines() if line.startswith("| ") and ("<=" in line or ">=" in line)]
+    assert len(rows) == 5, section[:400]
+    for line in rows:
+        _, bound, measured, _, verdict = (cell.strip() for cell in line.strip("|").split("|"))
+        if measured == "n/a":
+            assert verdict == "**not measured**"
+            continue
+        op, limit = bound.split()
+        met = float(measured) <= float(limit) if op == "<=" else float(measured) >= float(limit)
+        assert verdict == ("**met**" if met else "**missed**"), line
 
 
 def test_summary_table_and_readme_snippet(bench_out):
@@ -158,3 +195,33 @@ def test_render_samples_auto(tmp_path):
     bad = subprocess.run([sys.executable, "-m", "core", "render", "--samples", "many", "--out", str(out)],
                          cwd=ROOT, capture_output=True, text=True, timeout=300)
     assert bad.returncode == 2 and "integer or 'auto'" in bad.stderr
+
+
+def test_targets_take_the_worst_case_and_say_what_was_not_measured():
+    from dataclasses import replace
+    from types import SimpleNamespace
+
+    from core.bench.results import SkippedSection, Versus, VersusRow
+    from core.bench.targets import evaluate
+
+    def row(dataset, skipping, vtk_ms, post, preint):
+        return VersusRow(dataset=dataset, title=dataset.title(), skipping=skipping, vtk_ms=vtk_ms,
+                         frame_ms={"post": post, "preint": preint}, all_fetches_ms={"post": 10.0, "preint": 20.0},
+                         ceiling_ms=8.0, fetches=1000)
+
+    versus = Versus(size=[8, 8], samples=600, termination=0.998, repeats=1, settings="", vtk=None,
+                    rows=[row("bucky", False, 10.0, 4.0, 4.0), row("daisy", False, 10.0, 4.0, 5.0),
+                          row("daisy", True, 10.0, 2.0, 2.0)])
+    # in the issue's order: preint / VTK on Bucky, on Daisy with skipping, preint / post, of ceiling, phong
+    targets = evaluate(SimpleNamespace(versus=versus, shading=SkippedSection(reason="not run (--sections)")))
+    assert [t.verdict for t in targets] == ["met", "met", "missed", "missed", "not measured"]
+    assert targets[1].measured == 0.2 and targets[1].where == "Daisy, skipping on"
+    assert targets[2].measured == 1.25 and targets[2].where == "Daisy, skipping off"  # the worst of three
+    assert targets[3].measured == 0.4  # preint: ceiling 8 ms / 20 ms with the same fetches
+    assert targets[4].where == "not run (--sections)"
+    edge = replace(targets[2], measured=1.0504)  # printed as 1.05 it would read as met
+    assert edge.verdict == "missed" and edge.measured_text() == "1.0504"
+    versus.vtk = "VTK is not installed"
+    versus.rows = [row("bucky", False, None, 4.0, 4.0)]
+    judged = evaluate(SimpleNamespace(versus=versus, shading=SkippedSection(reason="x")))
+    assert judged[0].met is None and judged[0].where == "VTK is not installed"
