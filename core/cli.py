@@ -15,7 +15,10 @@ import numpy as np
 
 from .camera import Camera, default_camera
 from .errors import SettingsError, VolRayError, VolRayWarning
+from .framing import framing_camera
+from .histogram import first_look, text_histogram
 from .io import open_volume
+from .lighting import Light, load_lights, shading_of
 from .limits import BUDGET_ENV, parse_bytes, set_memory_budget
 from .sampling import resolve
 from .settings import AUTO, SETTINGS, RenderSettings, setting_type
@@ -23,6 +26,7 @@ from .transfer import TransferFunction, default_transfer_function
 from .volume import Volume
 
 DEFAULT_VOLUME = "builtin:marschner-lobb"
+HEADLIGHT = "headlight"
 NEGATIVE_NUMBER = re.compile(r"^-(\d[\d_]*\.?[\d_]*|\.\d[\d_]*)([eE][-+]?\d+)?$|^-inf(inity)?$", re.IGNORECASE)
 
 
@@ -65,8 +69,13 @@ def build_parser() -> argparse.ArgumentParser:
     r = sub.add_parser("render", help="ray-cast a volume to an image")
     r.add_argument("--volume", default=DEFAULT_VOLUME, help="PATH or builtin:NAME (default %(default)s)")
     _add_volume_arguments(r)
-    r.add_argument("--tf", help="transfer function JSON (default: a built-in one)")
-    r.add_argument("--camera", help="camera JSON (default: a three-quarter view of the box)")
+    r.add_argument("--tf", help="transfer function JSON (default: a first look at the data's histogram, "
+                                "core.histogram.first_look; the default volume: the built-in one)")
+    r.add_argument("--camera", help="camera JSON (default: a three-quarter view of the box, framed on what "
+                                    "the first look shows where it chose the transfer function)")
+    r.add_argument("--light", default=HEADLIGHT, metavar=f"{HEADLIGHT}|FILE.json",
+                   help="the lights of --shading phong|gooch: a light at the eye, or a JSON file "
+                        "(docs/LIGHTING.md) of at most 4 lights in box space (default %(default)s)")
     r.add_argument("--size", nargs=2, type=int, default=(512, 512), metavar=("W", "H"))
     add_setting_arguments(r)
     r.add_argument("--repeat", type=int, default=0, metavar="N",
@@ -91,7 +100,8 @@ def build_parser() -> argparse.ArgumentParser:
     _add_volume_arguments(i)
     _add_budget_argument(i)
     i.add_argument("--json", action="store_true", help="machine-readable output")
-    i.add_argument("--range", action="store_true", help="also read the voxels for their value range")
+    i.add_argument("--range", action="store_true",
+                   help="also read the voxels for their value range and a text histogram")
     return parser
 
 
@@ -164,17 +174,18 @@ def cmd_render(args: argparse.Namespace) -> int:
     if args.repeat < 0:
         raise SettingsError(f"--repeat must be >= 0, got {args.repeat}")
     volume = load_volume(args.volume, _hints(args))
-    tf = TransferFunction.load(args.tf) if args.tf else default_transfer_function()
-    camera = Camera.load(args.camera) if args.camera else default_camera(volume.extent)
+    lights = (Light(),) if args.light == HEADLIGHT else load_lights(args.light)
+    volume, tf, camera = _scene(args, volume)
     settings = resolve(settings_from_arguments(args), volume, tf)
     if args.samples is None:
         print(f"--samples auto: {settings.samples} samples per pixel (core.sampling.estimate_samples)")
+    shading = shading_of(settings, lights)
     options = {} if args.downsample is None else {"downsample": args.downsample}
     with Raycaster(**options) as raycaster:
-        image = raycaster.render(volume, tf, camera, tuple(args.size), settings)
+        image = raycaster.render(volume, tf, camera, tuple(args.size), settings, shading=shading)
         times = []
         for _ in range(args.repeat):
-            image = raycaster.render(volume, tf, camera, tuple(args.size), settings)
+            image = raycaster.render(volume, tf, camera, tuple(args.size), settings, shading=shading)
             times.append(raycaster.last_frame_ms)
         if not np.isfinite(image).all():
             raise VolRayError(
@@ -183,12 +194,33 @@ def cmd_render(args: argparse.Namespace) -> int:
                 f"{', '.join(f'{k}={v}' for k, v in settings.to_dict().items())} (please report this)")
         out = write_image(args.out, image)
         print(f"wrote {_printable(out)} ({args.size[0]}x{args.size[1]}, {settings.classification}, "
-              f"{settings.compositing}, {settings.rays} rays x {settings.samples} samples) "
+              f"{settings.compositing}{f' s = {settings.iso:g}' if settings.compositing == 'iso' else ''}, "
+              f"shading {settings.shading if shading is not None else 'none'}, "
+              f"{settings.rays} rays x {settings.samples} samples) "
               f"on {raycaster.renderer_name}")
         if times:
             print(f"timing: {raycaster.timing_method}, median of {len(times)} after a warm-up")
             print(f"frame_ms={statistics.median(times):.3f}")
     return 0
+
+
+def _scene(args: argparse.Namespace, volume: Volume) -> tuple[Volume, TransferFunction, Camera]:
+    """(volume, transfer function, camera) of a render. Without --tf the data's first look
+    (core.histogram.first_look) gives the TF and, unless --window, the value window, and
+    without --camera the camera frames what that TF shows; the default volume keeps the
+    built-in TF and camera (the README's picture, tools/make_readme_image.py)."""
+    if args.tf:
+        tf = TransferFunction.load(args.tf)
+    elif args.volume == DEFAULT_VOLUME:
+        tf = default_transfer_function()
+    else:
+        look = first_look(volume)
+        tf = look.transfer_function
+        if args.window is None:
+            volume = dataclasses.replace(volume, window=look.window)
+        if not args.camera:
+            return volume, tf, framing_camera(volume, tf)
+    return volume, tf, Camera.load(args.camera) if args.camera else default_camera(volume.extent)
 
 
 def _printable(path: object) -> str:
@@ -234,6 +266,8 @@ def cmd_info(args: argparse.Namespace) -> int:
     lines.append(f"  window   {window[0]:g} .. {window[1]:g}" if window else
                  "  window   the value range (--range reads it)")
     lines += [f"  {printable(k):<8} {printable(v)}" for k, v in info["metadata"].items()]
+    if args.range:
+        lines += ["  histogram", text_histogram(volume)]
     print("\n".join(lines))
     return 0
 

@@ -35,12 +35,17 @@ for the headlight -ray direction (a light at the eye, along each ray).
 from __future__ import annotations
 
 import os
+from collections.abc import Sequence
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from .errors import SettingsError
 from .jsonfile import load_json
+
+if TYPE_CHECKING:
+    from .settings import RenderSettings
 
 MODELS = ("none", "phong", "gooch")
 LIGHT_KINDS = ("headlight", "directional", "point")
@@ -204,6 +209,15 @@ class Shading:
             f"{name}.light": [(*light.vector, kinds[light.kind]) for light in lights],
             f"{name}.radiance": [tuple(light.radiance) for light in lights]}
         return out
+
+
+def shading_of(settings: RenderSettings, lights: Sequence[Light] | None = None) -> Shading | None:
+    """The Shading ``settings`` ask for (its shading model and gradient_opacity), lit by
+    ``lights`` (None or none: the headlight); None where the frame is unlit: shading "none"
+    without gradient opacity, or mip compositing (which shows the maximum only)."""
+    shading = Shading(model=settings.shading, gradient_opacity=settings.gradient_opacity,
+                      lights=tuple(lights) if lights else (Light(),))
+    return shading if shading.active and settings.compositing != "mip" else None
 
 
 def lights_from_dict(d: object, name: str = "lights") -> tuple[Light, ...]:

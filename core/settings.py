@@ -35,6 +35,8 @@ SOFT_MAX_SAMPLES = 4096
 # early termination below this opacity would stop at the first faint sample
 MIN_TERMINATION = 1e-3
 MAX_PREINT_TABLE = 1024
+# the iso value is a windowed s strictly inside (0, 1): the window's ends are no surface
+ISO_MARGIN = 1e-3
 # the value a user gives (CLI: --samples auto; add-on: the field's Auto toggle) for a field
 # whose None means "choose for the scene"
 AUTO = "auto"
@@ -85,7 +87,9 @@ SETTINGS: dict[str, SettingSpec] = {
         "Compositing", "the order samples are composited in", choices=(
             Choice("ftb", "Front to Back", "Front-to-back compositing with early ray termination"),
             Choice("btf", "Back to Front", "Back-to-front compositing"),
-            Choice("mip", "Maximum Intensity", "Maximum intensity projection"))),
+            Choice("mip", "Maximum Intensity", "Maximum intensity projection (unlit)"),
+            Choice("iso", "Iso-Surface", "The lit surface where the windowed value crosses the iso value, "
+                                         "in the transfer function's colour there"))),
     "rays": SettingSpec("Rays", "rays per pixel", minimum=1, maximum=MAX_RAYS, metavar="R"),
     "samples": SettingSpec(
         "Samples", "samples per pixel along the box diagonal, shared by the rays",
@@ -107,6 +111,20 @@ SETTINGS: dict[str, SettingSpec] = {
              f"(up to {MAX_TABLE_SIZE})"),
     "empty_skipping": SettingSpec("Empty Skipping",
                                   "jump over bricks the transfer function makes invisible (exact)"),
+    "iso": SettingSpec("Iso Value", "the windowed value s of the iso-surface (compositing iso)",
+                       minimum=ISO_MARGIN, maximum=1.0 - ISO_MARGIN, metavar="S"),
+    "shading": SettingSpec(
+        "Shading", "how the gradient lights the emission (mip stays unlit)", choices=(
+            Choice("none", "None", "Unlit emission and absorption"),
+            Choice("phong", "Phong", "Blinn-Phong lighting by the lights (the headlight where there are none)"),
+            Choice("gooch", "Gooch", "Gooch cool-to-warm tone shading by the lights"))),
+    "filter": SettingSpec(
+        "Filter", "how the volume is reconstructed between voxels", choices=(
+            Choice("linear", "Linear", "Trilinear interpolation"),
+            Choice("cubic", "Cubic", "Tricubic B-spline (smoother, about 2.5x the cost)"))),
+    "gradient_opacity": SettingSpec(
+        "Gradient Opacity", "how much low gradients lower the opacity (0 off): hides homogeneous regions",
+        minimum=0.0, maximum=1.0, metavar="K"),
 }
 
 # the values of the choice fields, for code that lists them (made from SETTINGS, not repeated)
@@ -125,7 +143,10 @@ class RenderSettings:
     1D transfer-function table; the 2D pre-integration table uses min(table_size, 1024)^2.
     empty_skipping: rays jump over bricks of voxels the transfer function makes invisible
     (exact: those segments contribute nothing). None for samples or table_size: chosen for the
-    scene by :meth:`resolved`, which the ray caster calls.
+    scene by :meth:`resolved`, which the ray caster calls. iso: the windowed value of the surface
+    ``compositing="iso"`` shows. shading, gradient_opacity: the ray caster's core.lighting.Shading
+    when it is given none (core.lighting.shading_of; the lights are scene data, not settings);
+    mip stays unlit. filter: trilinear or tricubic reconstruction.
     """
 
     classification: str = "preint"
@@ -138,6 +159,10 @@ class RenderSettings:
     termination: float = 0.99
     table_size: int | None = None
     empty_skipping: bool = True
+    iso: float = 0.5
+    shading: str = "phong"
+    filter: str = "linear"
+    gradient_opacity: float = 0.0
 
     def __post_init__(self) -> None:
         for f in fields(self):

@@ -20,7 +20,9 @@ SIZE = (40, 40)
 
 
 def settings(**kw) -> RenderSettings:
-    return RenderSettings(**{**EXACT, **kw})
+    """EXACT settings, unlit unless ``kw`` says otherwise: the references these scenes are
+    compared with are unshaded emission-absorption."""
+    return RenderSettings(**{"shading": "none", **EXACT, **kw})
 
 
 def sharp_tf() -> TransferFunction:

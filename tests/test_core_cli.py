@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import subprocess
@@ -140,6 +141,15 @@ def test_raw_volume_and_info(tmp_path):
     (["render", "--nonsense"], "--nonsense"),
     (["render", "--memory-budget", "lots"], "--memory-budget"),
     (["render", "--repeat", "-1"], "--repeat"),
+    (["render", "--shading", "flat"], "--shading"),
+    (["render", "--filter", "nearest"], "--filter"),
+    (["render", "--iso", "1"], "iso"),
+    (["render", "--gradient-opacity", "2"], "gradient_opacity"),
+    (["render", "--light", "bad.json"], "bad.json: not a readable JSON lights"),
+    (["render", "--light", "none.json"], "none.json: no such lights file"),
+    (["render", "--light", "dark.json"], "dark.json: light 0: light strength"),
+    (["render", "--light", "many.json"], "many.json: at most 4 lights"),
+    (["render", "--light", "bare.json"], "bare.json: light 0: a directional light needs 'direction'"),
     (["frobnicate"], "frobnicate"),
     ([], "command"),
 ])
@@ -153,6 +163,9 @@ def test_bad_arguments_give_one_clear_error(tmp_path, args, message):
     (tmp_path / "tiny_unit.json").write_text('{"points": [{"s": 0.5, "color": [1, 1, 1], "alpha": 0.5}], "unit": 1e-40}')
     (tmp_path / "bright.json").write_text('{"points": [{"s": 0.5, "color": [1e37, 1, 1], "alpha": 0.5}]}')
     (tmp_path / "folder.npy").mkdir()
+    (tmp_path / "dark.json").write_text('{"lights": [{"type": "headlight", "strength": -1}]}')
+    (tmp_path / "many.json").write_text('{"lights": [' + ", ".join(['{"type": "headlight"}'] * 5) + "]}")
+    (tmp_path / "bare.json").write_text('{"lights": [{"type": "directional"}]}')
     small = args[:1] == ["render"] and "--size" not in args  # nothing slow before the error
     result = run_cli(*args, *(["--size", "8", "8"] if small else []), cwd=tmp_path)
     assert result.returncode == 2, result.stdout + result.stderr
@@ -160,6 +173,71 @@ def test_bad_arguments_give_one_clear_error(tmp_path, args, message):
     assert len(result.stderr.strip().splitlines()) == 1, result.stderr  # one line, no usage block
     if "see python -m core" in result.stderr:  # argparse's errors point at --help
         assert result.stderr.startswith("error: ") and "--help" in result.stderr
+
+
+def test_shading_light_and_filter_options_are_the_apis(tmp_path, gl):
+    from core.camera import default_camera
+    from core.lighting import Light, Shading
+
+    volume = builtin_volume("marschner-lobb")
+    tf, camera = default_transfer_function(), default_camera(volume.extent)
+    light = {"type": "directional", "direction": [1, 0, 0], "color": [1, 0.5, 0.2], "strength": 2}
+    (tmp_path / "light.json").write_text(json.dumps({"lights": [light]}))
+    base = ["render", "--size", "24", "24", "--rays", "1", "--samples", "128", "--no-jitter"]
+    renders = {"unlit": ["--shading", "none"], "headlight": [], "side": ["--light", "light.json"],
+               "gooch-cubic": ["--shading", "gooch", "--filter", "cubic"], "mip": ["--compositing", "mip"]}
+    for name, args in renders.items():
+        result = run_cli(*base, *args, "--out", f"{name}.npy", cwd=tmp_path)
+        assert result.returncode == 0, result.stderr
+    image = {name: np.load(tmp_path / f"{name}.npy") for name in renders}
+    settings = RenderSettings(rays=1, samples=128, jitter=False)
+    np.testing.assert_allclose(image["unlit"], gl.render(volume, tf, camera, (24, 24), settings.replace(
+        shading="none")), atol=1e-5)
+    np.testing.assert_allclose(image["headlight"], gl.render(volume, tf, camera, (24, 24), settings), atol=1e-5)
+    side = Shading(model="phong", lights=(Light("directional", (1, 0, 0), (1, 0.5, 0.2), 2.0),))
+    np.testing.assert_allclose(image["side"], gl.render(volume, tf, camera, (24, 24), settings, shading=side),
+                               atol=1e-5)
+    np.testing.assert_allclose(image["gooch-cubic"], gl.render(volume, tf, camera, (24, 24), settings.replace(
+        shading="gooch", filter="cubic")), atol=1e-5)
+    assert not np.allclose(image["unlit"], image["headlight"], atol=1e-3)  # the default is lit
+    assert not np.allclose(image["headlight"], image["side"], atol=1e-3)
+    np.testing.assert_allclose(image["mip"], gl.render(volume, tf, camera, (24, 24), settings.replace(
+        compositing="mip", shading="none")), atol=1e-5)  # mip stays unlit under the default shading
+
+
+HYDROGEN = Path("/work/shared/volumes/hydrogenatom.raw")
+HYDROGEN_HINTS = ["--dims", "128", "128", "128", "--dtype", "uint8"]
+
+
+@pytest.mark.skipif(not HYDROGEN.is_file(), reason="the shared hydrogen atom volume is absent")
+def test_a_volume_without_a_tf_gets_its_first_look_and_a_framing_camera(tmp_path, gl):
+    from core import open_volume
+    from core.framing import framing_camera
+    from core.histogram import first_look
+
+    base = ["render", "--volume", str(HYDROGEN), *HYDROGEN_HINTS, "--size", "32", "32", "--rays", "1",
+            "--samples", "256", "--no-jitter"]
+    result = run_cli(*base, "--out", "h.npy", cwd=tmp_path)
+    assert result.returncode == 0, result.stderr
+    image = np.load(tmp_path / "h.npy")
+    assert np.isfinite(image).all() and (image[..., 3] > 0.05).mean() > 0.1  # shows the atom
+    volume = open_volume(HYDROGEN, dims=(128, 128, 128), dtype="uint8")
+    look = first_look(volume)
+    volume = dataclasses.replace(volume, window=look.window)
+    camera = framing_camera(volume, look.transfer_function)
+    np.testing.assert_allclose(image, gl.render(volume, look.transfer_function, camera, (32, 32), RenderSettings(
+        rays=1, samples=256, jitter=False)), atol=1e-5)
+    # the iso-surface at the middle of the first look's window: opaque where it is hit
+    iso = run_cli(*base, "--compositing", "iso", "--iso", "0.5", "--out", "iso.npy", cwd=tmp_path)
+    assert iso.returncode == 0, iso.stderr
+    alpha = np.load(tmp_path / "iso.npy")[..., 3]
+    assert (alpha == 1).mean() > 0.05 and set(np.unique(alpha)) <= {0.0, 1.0}
+    # info: a histogram once it reads the voxels, the header alone otherwise
+    info = run_cli("info", str(HYDROGEN), *HYDROGEN_HINTS, "--range", cwd=tmp_path)
+    assert info.returncode == 0, info.stderr
+    assert "histogram" in info.stdout and "log scale" in info.stdout and "#" in info.stdout
+    header = run_cli("info", str(HYDROGEN), *HYDROGEN_HINTS, cwd=tmp_path)
+    assert header.returncode == 0 and "histogram" not in header.stdout
 
 
 def test_a_png_name_that_is_not_utf8_is_refused_in_one_line(tmp_path):
@@ -199,7 +277,7 @@ class FakeRaycaster:
     def __exit__(self, *exc) -> None:
         pass
 
-    def render(self, volume, tf, camera, size, settings):
+    def render(self, volume, tf, camera, size, settings, *, shading=None):
         import warnings
 
         from core.errors import VolRayWarning

@@ -50,7 +50,7 @@ def test_preintegration_beats_post_classification_on_a_sharp_tf(gl):
 def test_gpu_preintegration_table_matches_float64(gl):
     tf, unit, step = sharp_tf(), 1 / 32, 0.02
     for opacity in ("exp", "taylor"):
-        s = RenderSettings(table_size=64, opacity=opacity)
+        s = RenderSettings(shading="none", table_size=64, opacity=opacity)
         gpu = gl.preint_table(tf, unit, step, s)
         exact = preintegrated_table(tf.table(64, unit), step, 64, substeps=2048, taylor=opacity == "taylor")
         assert np.abs(gpu - exact).max() < 2e-3
@@ -155,7 +155,7 @@ def test_camera_inside_the_volume(gl):
     volume, tf = constant_scene()
     camera = Camera.perspective((0.5, 0.45, 0.55), (0.9, 0.6, 0.5), (0, 0, 1), 90)
     exact = exact_constant_image(volume, tf, camera, (24, 24))
-    img = gl.render(volume, tf, camera, (24, 24), RenderSettings(rays=2, samples=256, jitter=False))
+    img = gl.render(volume, tf, camera, (24, 24), RenderSettings(shading="none", rays=2, samples=256, jitter=False))
     assert exact[..., 3].min() > 0  # every ray starts inside
     assert np.abs(img - exact).max() < 2e-4
 
@@ -168,7 +168,7 @@ def test_depth_stops_rays_at_opaque_geometry(gl):
     clip = camera.projection(1.0) @ camera.view @ np.array([0.5, 0.5, 0.75, 1.0])
     depth = np.ones((16, 16), np.float32)
     depth[:, 8:] = (clip[2] / clip[3] + 1) / 2
-    img = gl.render(volume, tf, camera, size, RenderSettings(rays=1, samples=128, jitter=False), depth=depth)
+    img = gl.render(volume, tf, camera, size, RenderSettings(shading="none", rays=1, samples=128, jitter=False), depth=depth)
     tau = tf.emission_extinction(np.zeros(1), tf.unit)[0, 3]
     full, clipped = -np.expm1(-tau * 1.0), -np.expm1(-tau * 0.25)
     centre = slice(5, 11)  # inside the box's footprint
@@ -196,7 +196,7 @@ def test_every_pixel_is_written_and_finite(gl, classification, opacity, composit
 def test_looking_away_gives_transparent_black(gl):
     volume, tf, _ = scene("sphere-sharp-ortho")
     camera = Camera.perspective((0.5, 0.5, 3), (0.5, 0.5, 6), (0, 1, 0), 30)
-    img = gl.render(volume, tf, camera, (8, 8), RenderSettings())
+    img = gl.render(volume, tf, camera, (8, 8), RenderSettings(shading="none"))
     assert (img == 0).all()
 
 
@@ -207,7 +207,7 @@ def test_image_axes_are_not_flipped(gl):
     volume = Volume(data)
     tf = TransferFunction([ControlPoint(0.0, (1, 1, 1), 0.0), ControlPoint(1.0, (1, 1, 1), 1.0)])
     camera = Camera.orthographic((0.5, 0.5, 3.0), (0.5, 0.5, 0.5), (0, 1, 0), 1.0)  # x right, y up
-    img = gl.render(volume, tf, camera, (16, 16), RenderSettings(rays=1, jitter=False))
+    img = gl.render(volume, tf, camera, (16, 16), RenderSettings(shading="none", rays=1, jitter=False))
     alpha = img[..., 3]
     top_right, bottom_left = alpha[:8, 8:].sum(), alpha[8:, :8].sum()
     assert top_right > 10 and bottom_left < 1e-3
@@ -224,7 +224,7 @@ def test_anisotropic_spacing_and_non_cubic_dims_keep_their_proportions(gl):
     tf = TransferFunction([ControlPoint(0.0, (1, 1, 1), 1.0)], unit=0.01)
     top = Camera.orthographic((0.5, 0.375, 3.0), (0.5, 0.375, 0.125), (0, 1, 0), 1.25)
     side = Camera.orthographic((0.5, -3.0, 0.125), (0.5, 0.375, 0.125), (0, 0, 1), 1.25)
-    s = RenderSettings(rays=1, samples=256, jitter=False)
+    s = RenderSettings(shading="none", rays=1, samples=256, jitter=False)
     assert footprint(gl.render(volume, tf, top, (100, 100), s)[..., 3]) == (80, 60)  # 1 : 0.75
     assert footprint(gl.render(volume, tf, side, (100, 100), s)[..., 3]) == (80, 20)  # 1 : 0.25
 
@@ -245,7 +245,7 @@ def test_volume_uploads_once_and_tables_rebuild_only_on_change(gl):
     volume = Volume(np.random.default_rng(0).integers(0, 255, (8, 8, 8), dtype=np.uint8))
     tf = TransferFunction([ControlPoint(0.0, (1, 1, 1), 0.0), ControlPoint(1.0, (1, 0, 0), 0.5)])
     camera = Camera.orthographic((0.5, 0.5, 2), (0.5, 0.5, 0.5), (0, 1, 0), 1.2)
-    s = RenderSettings(classification="preint", samples=64)
+    s = RenderSettings(shading="none", classification="preint", samples=64)
 
     def counts():
         return gl.stats["volume_uploads"], gl.stats["preint_builds"]
@@ -271,7 +271,7 @@ def test_uint16_and_float_volumes_use_their_window(gl):
     base = np.random.default_rng(5).random((8, 8, 8))
     tf = TransferFunction([ControlPoint(0.0, (1, 1, 1), 0.0), ControlPoint(1.0, (1, 0.5, 0), 0.5)])
     camera = Camera.orthographic((0.5, 0.5, 2), (0.5, 0.5, 0.5), (0, 1, 0), 1.2)
-    s = RenderSettings(rays=1, samples=128, jitter=False)
+    s = RenderSettings(shading="none", rays=1, samples=128, jitter=False)
     images = [gl.render(Volume((base * 4095).astype(np.uint16), window=(0, 4095)), tf, camera, (12, 12), s),
               gl.render(Volume((base * 1000 - 500).astype(np.float32), window=(-500, 500)), tf, camera, (12, 12), s)]
     ref = render_reference(Volume(base.astype(np.float32), window=(0, 1)), tf, camera, (12, 12))
@@ -313,7 +313,7 @@ def test_camera_inside_and_depth_agree_with_skipping(gl):
     camera = Camera.perspective((0.5, 0.5, 0.5), (0.9, 0.7, 0.4), (0, 0, 1), 80)
     depth = np.full((20, 20), 0.999, np.float32)
     for d in (None, depth):
-        a, b = (gl.render(volume, tf, camera, (20, 20), RenderSettings(samples=300, empty_skipping=skip), depth=d)
+        a, b = (gl.render(volume, tf, camera, (20, 20), RenderSettings(shading="none", samples=300, empty_skipping=skip), depth=d)
                 for skip in (False, True))
         assert np.abs(a - b).max() < 1e-5 and a[..., 3].max() > 0.1
 
@@ -324,8 +324,8 @@ def test_a_window_per_render_equals_the_volume_window(gl):
     camera = Camera.orthographic((0.5, 0.5, 2), (0.5, 0.5, 0.5), (0, 1, 0), 1.2)
     shared = Volume(data)
     for window in ((0, 4000), (1000, 2000)):
-        own = gl.render(Volume(data, window=window), tf, camera, (12, 12), RenderSettings(samples=128))
-        np.testing.assert_array_equal(gl.render(shared, tf, camera, (12, 12), RenderSettings(samples=128),
+        own = gl.render(Volume(data, window=window), tf, camera, (12, 12), RenderSettings(shading="none", samples=128))
+        np.testing.assert_array_equal(gl.render(shared, tf, camera, (12, 12), RenderSettings(shading="none", samples=128),
                                                 window=window), own)
     with pytest.raises(SettingsError, match="lo < hi"):
         gl.render(shared, tf, camera, (12, 12), window=(5, 5))
@@ -341,6 +341,6 @@ def test_signed_ct_renders_as_its_float_values(gl):
     reference_volume = Volume(hu.astype(np.float32), window=(-200, 1200))
     tf = TransferFunction([ControlPoint(0.2, (1, 1, 1), 0.0), ControlPoint(0.8, (1, 0.5, 0.2), 0.7)])
     camera = Camera.orthographic((0.5, 0.5, 2), (0.5, 0.5, 0.5), (0, 1, 0), 1.2)
-    s = RenderSettings(rays=1, samples=128, jitter=False)
+    s = RenderSettings(shading="none", rays=1, samples=128, jitter=False)
     a, b = gl.render(ct, tf, camera, (12, 12), s), gl.render(reference_volume, tf, camera, (12, 12), s)
     assert np.abs(a - b).max() < 2e-3 and a[..., 3].max() > 0.1  # 16-bit normalised vs float texels

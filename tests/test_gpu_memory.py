@@ -21,7 +21,7 @@ from core.gpu.lod import downsample, level_dims, level_spacing
 from core.gpu.memory import GPU_BUDGET_ENV
 
 SIZE = (32, 32)
-SETTINGS = RenderSettings(rays=1, samples=128, jitter=False, table_size=64)
+SETTINGS = RenderSettings(shading="none", rays=1, samples=128, jitter=False, table_size=64)
 KIB = 1 << 10
 
 
@@ -175,7 +175,7 @@ def test_non_finite_pixels_raise_naming_the_settings(gl):
     glaring = Glaring([ControlPoint(0.0, (1.0, 1.0, 1.0), 1.0)], name="glaring")
     camera = Camera.orthographic((0.5, 0.5, 2), (0.5, 0.5, 0.5), (0, 1, 0), 1.2)
     with pytest.raises(VolRayError, match=r"non-finite pixel.*'glaring'.*'classification': 'post'.*'rays': 4"):
-        gl.render(volume, glaring, camera, (8, 8), RenderSettings(classification="post", rays=4, samples=64))
+        gl.render(volume, glaring, camera, (8, 8), RenderSettings(shading="none", classification="post", rays=4, samples=64))
 
 
 # -- lifetime -----------------------------------------------------------------------------------

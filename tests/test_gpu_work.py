@@ -27,7 +27,7 @@ def sparse_scene():
 @pytest.mark.parametrize("classification", ["post", "preint"])
 def test_empty_space_skipping_removes_fetches(gl, classification, compositing):
     volume, tf, camera = sparse_scene()
-    base = RenderSettings(classification=classification, compositing=compositing, rays=1, samples=256,
+    base = RenderSettings(shading="none", classification=classification, compositing=compositing, rays=1, samples=256,
                           jitter=False, coherence=False, termination=1.0)
     counts, images = {}, {}
     for skip in (False, True):
@@ -49,7 +49,7 @@ def test_empty_space_skipping_removes_fetches(gl, classification, compositing):
 @pytest.mark.parametrize("jitter, at_most", [(False, 0.5), (True, 0.9)])
 def test_coherence_removes_fetches_of_rays_after_the_first(gl, jitter, at_most):
     volume, tf, camera = sparse_scene()
-    base = RenderSettings(rays=4, samples=512, jitter=jitter, empty_skipping=False, termination=1.0)
+    base = RenderSettings(shading="none", rays=4, samples=512, jitter=jitter, empty_skipping=False, termination=1.0)
     off = gl.work_counts(volume, tf, camera, SIZE, base.replace(coherence=False))
     on = gl.work_counts(volume, tf, camera, SIZE, base.replace(coherence=True))
     np.testing.assert_array_equal(on[..., RAY0_FETCHES], off[..., RAY0_FETCHES])  # ray 0 is untouched
@@ -67,7 +67,7 @@ def test_coherence_removes_fetches_of_rays_after_the_first(gl, jitter, at_most):
 def test_counters_count_what_one_ray_does(gl):
     """One unjittered ray of n segments fetches n + 1 times and classifies n segments."""
     volume, tf, camera = sparse_scene()
-    s = RenderSettings(rays=1, samples=64, jitter=False, coherence=False, empty_skipping=False, termination=1.0)
+    s = RenderSettings(shading="none", rays=1, samples=64, jitter=False, coherence=False, empty_skipping=False, termination=1.0)
     counts = gl.work_counts(volume, tf, camera, SIZE, s)
     hit = counts[..., SEGMENTS] > 0
     assert hit.any() and not hit.all()  # some pixels miss the box
@@ -84,7 +84,7 @@ def test_free_bricks_are_jumped_without_a_fetch(gl, compositing):
     data[48:56, 48:56, 48:56] = 220  # a block in one corner: most bricks are free
     volume, tf, camera = Volume(data), sparse_scene()[1], Camera.perspective((2.2, 1.6, -1.2), (0.5, 0.5, 0.5),
                                                                              (0, 0, 1), 40)
-    s = RenderSettings(compositing=compositing, rays=1, samples=512, jitter=False, coherence=False, termination=1.0)
+    s = RenderSettings(shading="none", compositing=compositing, rays=1, samples=512, jitter=False, coherence=False, termination=1.0)
     on = gl.work_counts(volume, tf, camera, SIZE, s)
     off = gl.work_counts(volume, tf, camera, SIZE, s.replace(empty_skipping=False))
     image = gl.render(volume, tf, camera, SIZE, s)

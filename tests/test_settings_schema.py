@@ -65,7 +65,8 @@ def test_limits_are_the_validations(name):
     spec, (kind, _) = SETTINGS[name], setting_type(name)
     for value in (spec.minimum, spec.maximum):
         assert getattr(RenderSettings(**{name: getattr(parse(flag(name), str(value)), name)}), name) == value
-    outside = (spec.minimum - 1, spec.maximum + 1) if kind is int else (spec.minimum / 2, spec.maximum * 2)
+    below = spec.minimum / 2 if spec.minimum > 0 else spec.minimum - 1  # a float limit of 0 has no half
+    outside = (spec.minimum - 1, spec.maximum + 1) if kind is int else (below, spec.maximum * 2)
     for value in outside:
         with pytest.raises(SettingsError, match=name):
             RenderSettings(**{name: getattr(parse(flag(name), str(value)), name)})

@@ -27,7 +27,7 @@ def scene():
 @pytest.mark.parametrize("classification", ["post", "preint-approx"])
 def test_a_narrow_peak_renders_with_the_tf_sized_table(gl, scene, classification):
     volume, tf, camera = scene
-    settings = RenderSettings(classification=classification, rays=1, samples=1024, jitter=False, coherence=False)
+    settings = RenderSettings(shading="none", classification=classification, rays=1, samples=1024, jitter=False, coherence=False)
     auto = gl.render(volume, tf, camera, SIZE, settings)
     coarse = gl.render(volume, tf, camera, SIZE, settings.replace(table_size=256))
     assert coarse[..., 3].max() == 0.0  # the 256-entry table has no entry on the peak

@@ -19,7 +19,7 @@ import numpy as np
 
 from ..camera import Camera
 from ..errors import SettingsError, VolRayError
-from ..lighting import Shading
+from ..lighting import Shading, shading_of
 from ..reference import ISO_BISECTIONS, ISO_STEP_VOXELS
 from ..sampling import resolve
 from ..settings import MAX_RAYS, RenderSettings
@@ -103,14 +103,17 @@ class Raycaster:
     def render(self, volume: Volume, tf: TransferFunction, camera: Camera,
                size: tuple[int, int] = (512, 512), settings: RenderSettings | None = None,
                depth: np.ndarray | None = None, window: tuple[float, float] | None = None, *,
-               shading: Shading | None = None, filter: str = "linear") -> np.ndarray:
+               shading: Shading | None = None, filter: str | None = None) -> np.ndarray:
         """Premultiplied RGBA over transparent black, float32 (H, W, 4), row 0 at the top.
 
         depth: optional (H, W) window-space depth in [0, 1] of opaque geometry (row 0 at the
         top, as OpenGL's depth buffer read top-down); rays stop there. window: a value window
         (lo, hi) other than the volume's own, for objects that share one volume's texture.
-        shading: gradient lighting of the emission (None: unlit; SettingsError with mip, which
-        stays unlit). filter: "linear" (trilinear) or "cubic" (tricubic B-spline).
+        shading: gradient lighting of the emission (None: the settings' shading lit by a
+        headlight, core.lighting.shading_of; SettingsError with mip, which stays unlit).
+        filter: "linear" (trilinear) or "cubic" (tricubic B-spline); None: settings.filter.
+        ``settings.compositing == "iso"`` renders the iso-surface settings.iso in the colour
+        ``tf`` gives it (render_isosurface's image).
         """
         settings = settings or RenderSettings()
         fbo = self.target(size)
@@ -120,44 +123,33 @@ class Raycaster:
     def render_to(self, fbo, volume: Volume, tf: TransferFunction, camera: Camera,
                   settings: RenderSettings | None = None, depth: np.ndarray | None = None,
                   window: tuple[float, float] | None = None, *, shading: Shading | None = None,
-                  filter: str = "linear", variant: tuple[str, ...] = ()) -> float:
+                  filter: str | None = None, variant: tuple[str, ...] = ()) -> float:
         """Ray-casts into every pixel of ``fbo`` (nothing is cleared or blended); returns the
         GPU time of the frame in milliseconds (see ``timing_method``). variant: extra #defines
         of addon/shaders/raycast.glsl (the bench's ABLATE_* builds)."""
         self.make_current()
         settings = settings or RenderSettings()
+        if settings.compositing == "iso":
+            settings = resolve(settings, volume, tf)  # the step of auto samples
+            return self._draw_iso(fbo, volume, camera, settings.iso, iso_colour(tf, settings.iso), settings,
+                                  shading, filter, depth, window)
         return self._draw_raycast(fbo, volume, tf, camera, settings, depth, window, shading, filter, variant)
 
     def render_isosurface(self, volume: Volume, camera: Camera, size: tuple[int, int], iso: float,
                           color: tuple[float, float, float] = (1.0, 1.0, 1.0),
                           settings: RenderSettings | None = None, *, shading: Shading | None = None,
-                          filter: str = "linear", depth: np.ndarray | None = None,
+                          filter: str | None = None, depth: np.ndarray | None = None,
                           window: tuple[float, float] | None = None) -> tuple[np.ndarray, np.ndarray]:
         """(premultiplied RGBA (H, W, 4), distance (H, W)) of the surface s = ``iso`` (windowed
-        s in (0, 1)), as core.reference.render_isosurface: ``color`` lit by ``shading``, opacity
-        1 (settings.rays rays a pixel average their colours: the edge's coverage); distance:
-        ray 0's distance of the hit from the camera's near plane in box units, +inf where it
-        misses (Blender's compositing needs it). From settings only rays, jitter, depth apply."""
-        if not (isinstance(iso, (int, float)) and not isinstance(iso, bool) and 0.0 < iso < 1.0):
-            raise SettingsError(f"iso value must lie in (0, 1) (windowed s), got {iso!r}")
+        s in (0, 1)), as core.reference.render_isosurface: ``color`` lit by ``shading`` (None:
+        the settings' shading, as in render), opacity 1 (settings.rays rays a pixel average
+        their colours: the edge's coverage); distance: ray 0's distance of the hit from the
+        camera's near plane in box units, +inf where it misses (Blender's compositing needs
+        it). From settings only rays, jitter, shading, filter and gradient_opacity apply."""
         self.make_current()
-        colour = _colour(color)
         settings = settings or RenderSettings()
         fbo = self.targets.get(size, with_depth=True)
-        width, height = fbo.size
-        program = self.programs.get("raycast", variant_defines(raycast_defines(settings), shading, filter, iso=True))
-        reserve = target_bytes(width, height, True) + (0 if depth is None else width * height * DEPTH_TEXEL_BYTES)
-        uploaded = self._bind_volume(program, volume, window, reserve, filter, shading)
-        if depth is not None:
-            self.targets.bind_depth(depth, width, height)
-        voxel = float(np.min(volume.extent / np.array(uploaded.dims)))
-        step = ISO_STEP_VOXELS * voxel
-        set_uniforms(program, {"u_use_depth": depth is not None, "u_iso": float(iso), "u_iso_step": step,
-                               "u_iso_max_steps": int(np.ceil(volume.diagonal / step)) + 2,
-                               "u_iso_bisections": ISO_BISECTIONS, "u_iso_color": colour})
-        self._set_ray_uniforms(program, fbo.size, volume, camera, settings)
-        self.last_frame_ms = self._draw(program, fbo, f"iso-surface {width} x {height}")
-        self.stats["frames"] += 1
+        self._draw_iso(fbo, volume, camera, iso, color, settings, shading, filter, depth, window)
         image = _finite(_read(fbo), volume, f"iso value {iso:g}")
         distance = _read(fbo, attachment=1)[..., 0].astype(np.float64)
         distance[distance >= NO_HIT] = np.inf
@@ -165,7 +157,7 @@ class Raycaster:
 
     def work_counts(self, volume: Volume, tf: TransferFunction, camera: Camera, size: tuple[int, int],
                     settings: RenderSettings, depth: np.ndarray | None = None, *,
-                    shading: Shading | None = None, filter: str = "linear") -> np.ndarray:
+                    shading: Shading | None = None, filter: str | None = None) -> np.ndarray:
         """The COUNT_WORK build of render(): per pixel (H, W, 4) float32 totals over its rays of
         r = volume fetches, g = fetches of ray 0, b = segments classified, a = empty bricks
         jumped (tests prove with it that skipping and coherence remove work)."""
@@ -208,11 +200,37 @@ class Raycaster:
         return (table / 255.0 if self.tables.table_bits == 8 else table).astype(np.float32).reshape(n, n, 4)
 
     # -- binding ----------------------------------------------------------------------------
+    def _draw_iso(self, fbo, volume, camera, iso, color, settings, shading, filter, depth, window) -> float:
+        """Draws the iso-surface into ``fbo`` (its second attachment, where it has one, gets
+        ray 0's hit distance); returns the frame's GPU time in ms."""
+        if not (isinstance(iso, (int, float)) and not isinstance(iso, bool) and 0.0 < iso < 1.0):
+            raise SettingsError(f"iso value must lie in (0, 1) (windowed s), got {iso!r}")
+        colour = _colour(color)
+        shading = _shading(settings, shading)
+        filter = settings.filter if filter is None else filter
+        width, height = fbo.size
+        program = self.programs.get("raycast", variant_defines(raycast_defines(settings), shading, filter, iso=True))
+        reserve = target_bytes(width, height, True) + (0 if depth is None else width * height * DEPTH_TEXEL_BYTES)
+        uploaded = self._bind_volume(program, volume, window, reserve, filter, shading)
+        if depth is not None:
+            self.targets.bind_depth(depth, width, height)
+        voxel = float(np.min(volume.extent / np.array(uploaded.dims)))
+        step = ISO_STEP_VOXELS * voxel
+        set_uniforms(program, {"u_use_depth": depth is not None, "u_iso": float(iso), "u_iso_step": step,
+                               "u_iso_max_steps": int(np.ceil(volume.diagonal / step)) + 2,
+                               "u_iso_bisections": ISO_BISECTIONS, "u_iso_color": colour})
+        self._set_ray_uniforms(program, fbo.size, volume, camera, settings)
+        self.last_frame_ms = self._draw(program, fbo, f"iso-surface {width} x {height}")
+        self.stats["frames"] += 1
+        return self.last_frame_ms
+
     def _draw_raycast(self, fbo, volume, tf, camera, settings, depth, window, shading, filter,
                       extra_defines: tuple[str, ...] = ()) -> float:
         settings = resolve(settings, volume, tf)  # auto samples and table size
         if lit(shading) is not None and settings.compositing == "mip":
             raise SettingsError("shading does not apply to mip compositing (it shows the maximum only)")
+        shading = _shading(settings, shading)
+        filter = settings.filter if filter is None else filter
         defines = (*variant_defines(raycast_defines(settings), shading, filter), *extra_defines)
         _check_window(window or volume.window)
         width, height = fbo.size
@@ -304,6 +322,16 @@ class Raycaster:
 
     def __exit__(self, *exc) -> None:
         self.release()
+
+
+def iso_colour(tf: TransferFunction, iso: float) -> tuple[float, float, float]:
+    """The colour ``tf`` gives the windowed value ``iso``: the iso-surface's colour."""
+    return tuple(float(c) for c in tf.rgba(np.array([iso]))[0, :3])  # type: ignore[return-value]
+
+
+def _shading(settings: RenderSettings, shading: Shading | None) -> Shading | None:
+    """``shading``, or where it is None the settings' own (mip: unlit)."""
+    return shading if shading is not None else shading_of(settings)
 
 
 def _read(fbo, attachment: int = 0) -> np.ndarray:
