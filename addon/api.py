@@ -55,7 +55,9 @@ def import_volumes(paths: Sequence[str | os.PathLike], *, dims: Sequence[int] | 
 
     dims (W, H, D), dtype and byte_order are for raw files; spacing overrides the file's. The
     box's longest side is 1 unit, or with ``real_size`` the volume's size (dims x spacing) times
-    ``spacing_unit``. Raises VolRayError naming the file and what is wrong.
+    ``spacing_unit``. A file's value window and starting ramp are its first look
+    (core.histogram.first_look, presets.apply_first_look); a built-in volume's the default
+    preset, made for it. Raises VolRayError naming the file and what is wrong.
     """
     hints = cache.Hints.make(dims, dtype, byte_order, spacing)
     sources = [os.fspath(p) for p in paths]
@@ -72,6 +74,8 @@ def import_volumes(paths: Sequence[str | os.PathLike], *, dims: Sequence[int] | 
             made.append(objects.create(volume, _stored_path(cache.resolve(src)), hints,
                                        presets.preset(DEFAULT_PRESET), name=name, longest=longest,
                                        collection=collection, location=location))
+            if not src.startswith(cache.BUILTIN_PREFIX):
+                presets.apply_first_look(made[-1])
     except BaseException:
         for obj in made:
             objects.remove(obj)

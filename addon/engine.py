@@ -6,16 +6,20 @@ the GL work happens on the add-on's own context (worker.py), never Blender's. Ev
 from the depsgraph being rendered, so every frame shows its own camera, objects and ramps.
 It also renders the hidden volume layer scene that composites volumes into other engines'
 frames (composite.py): volumes only, over transparency, cut by the meshes' depth.
+The scene's lights light the volumes (lights.py; none: the headlight); the warnings of a
+frame's casts (a reduced level of detail) are reported once each with the render's reports.
 """
 
 import time
+import warnings
 
 import bpy
 import numpy as np
 
 from ..core import SettingsError, VolRayError
+from ..core.errors import VolRayWarning
 from ..core.output import over
-from . import frame, meshes
+from . import frame, lights, meshes
 
 BAND_SECONDS = 0.25        # aim of one band's time: progress and cancel come this often
 FIRST_BAND_PIXELS = 16384  # the first band, before any timing is known
@@ -50,7 +54,8 @@ def render_frame(engine: bpy.types.RenderEngine, depsgraph: bpy.types.Depsgraph)
     size = (engine.resolution_x, engine.resolution_y)  # the full frame, percentage applied
     camera = frame.frame_camera(depsgraph, size, engine.camera_override)
     skip_invalid = (layer_of or scene).volray.skip_invalid
-    items, problems = frame.build(frame.depsgraph_volumes(depsgraph), skip=skip_invalid)
+    items, problems = frame.build(frame.depsgraph_volumes(depsgraph), skip=skip_invalid,
+                                  scene_lights=lights.depsgraph_lights(depsgraph))
     for problem in problems:
         engine.report({"WARNING"}, f"VolRay: left out: {problem}")
     items = frame.far_to_near(items, camera.view)
@@ -72,10 +77,15 @@ def render_frame(engine: bpy.types.RenderEngine, depsgraph: bpy.types.Depsgraph)
     # row 0 at the top, as the core's images
     image = np.ascontiguousarray(base[height - (y + h):height - y, x:x + w], np.float32)
     try:
-        done = _cast_bands(engine, items, camera, depth, (x, y, w, h), image, result)
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always", VolRayWarning)
+            done = _cast_bands(engine, items, camera, depth, (x, y, w, h), image, result)
     except BaseException:
         engine.end_result(result, cancel=True)  # no half frame goes out as if it were one
         raise
+    for message in dict.fromkeys(" ".join(str(w.message).split()) for w in caught
+                                 if issubclass(w.category, VolRayWarning)):  # once each, not per band
+        engine.report({"WARNING"}, f"VolRay: {message}")
     if not done:
         engine.end_result(result, cancel=True)
         return False

@@ -23,7 +23,8 @@ from ..core import (
     Volume,
     VolumeFormatError,
 )
-from . import cache, object_settings, objects, worker
+from ..core.lighting import Light, Shading, shading_of
+from . import cache, lights, object_settings, objects, worker
 
 
 @dataclass(frozen=True, eq=False)
@@ -37,12 +38,17 @@ class VolumeItem:
     tf: TransferFunction
     settings: RenderSettings
     box_to_world: np.ndarray
+    lights: tuple[Light, ...] = ()  # in box space; none: the headlight
 
     @property
     def key(self) -> tuple:
         """Everything its image depends on besides the view (for change detection)."""
         return (self.name, self.box_to_world.tobytes(), id(self.volume), self.volume.version, self.window,
-                self.tf.key, self.settings)
+                self.tf.key, self.settings, self.lights)
+
+    def shading(self, settings: RenderSettings | None = None) -> Shading | None:
+        """The lighting of ``settings`` (default the item's own) by the item's lights."""
+        return shading_of(settings or self.settings, self.lights)
 
     def camera(self, view: np.ndarray | Matrix, projection: np.ndarray | Matrix) -> Camera:
         return item_camera(self.box_to_world, view, projection)
@@ -51,9 +57,10 @@ class VolumeItem:
                depth: np.ndarray | None = None, region: tuple[int, int, int, int] | None = None, *,
                settings: RenderSettings | None = None, tf: TransferFunction | None = None) -> np.ndarray:
         """Premultiplied RGBA (H, W, 4), row 0 at the top (see worker.render for region and
-        depth); settings and tf replace the item's own."""
+        depth); settings and tf replace the item's own. The item's lights light it."""
+        settings = settings or self.settings
         return worker.render(self.volume, self.window, tf or self.tf, self.camera(view, projection), size,
-                             settings or self.settings, depth, region)
+                             settings, depth, region, shading=self.shading(settings))
 
     def depth_order(self, view: np.ndarray | Matrix) -> float:
         """Eye-space z of the box centre: smaller is farther (the eye looks down -z)."""
@@ -78,20 +85,24 @@ def item_camera(box_world: np.ndarray, view: np.ndarray | Matrix, projection: np
     return Camera.from_matrices(_f64(view) @ box_world, _f64(projection))
 
 
-def volume_item(obj: bpy.types.Object, matrix_world: Matrix | None = None) -> VolumeItem:
+def volume_item(obj: bpy.types.Object, matrix_world: Matrix | None = None,
+                scene_lights: tuple[lights.SceneLight, ...] = ()) -> VolumeItem:
     """The item of ``obj`` (evaluated or original) placed at ``matrix_world`` (an instance's;
-    default its own). Raises VolumeFormatError or SettingsError naming the object (and the file)."""
+    default its own), lit by ``scene_lights`` (world space; none: the headlight). Raises
+    VolumeFormatError or SettingsError naming the object (and the file)."""
     try:
         volume = _volume(obj)
         tf = objects.transfer_function(obj)
         settings = object_settings.render_settings(obj)
         window = object_settings.window(obj)
+        placement = box_to_world(obj, volume, matrix_world)
+        box_lights = lights.in_box(scene_lights, placement)
     except VolumeFormatError as e:
         raise VolumeFormatError(e.path, f"{e.problem} (volume object {obj.name!r})") from None
     except VolRayError as e:
         message = str(e) if str(e).startswith(obj.name) else f"{obj.name}: {e}"
         raise SettingsError(f"volume object {message}") from None
-    return VolumeItem(obj.name, volume, window, tf, settings, box_to_world(obj, volume, matrix_world))
+    return VolumeItem(obj.name, volume, window, tf, settings, placement, box_lights)
 
 
 def _volume(obj: bpy.types.Object) -> Volume:
@@ -100,14 +111,15 @@ def _volume(obj: bpy.types.Object) -> Volume:
     return cache.load(*cache.key_of(obj))
 
 
-def build(pairs: Iterable[tuple[bpy.types.Object, Matrix]], *,
-          skip: bool = True) -> tuple[list[VolumeItem], list[str]]:
-    """(items, problems): the items of the (object, world matrix) pairs that can render, and
-    for the others what keeps them from it; with ``skip=False`` the first problem raises."""
+def build(pairs: Iterable[tuple[bpy.types.Object, Matrix]], *, skip: bool = True,
+          scene_lights: tuple[lights.SceneLight, ...] = ()) -> tuple[list[VolumeItem], list[str]]:
+    """(items, problems): the items of the (object, world matrix) pairs that can render, lit by
+    ``scene_lights`` (world space; none: the headlight), and for the others what keeps them
+    from it; with ``skip=False`` the first problem raises."""
     items, problems = [], []
     for obj, matrix_world in pairs:
         try:
-            items.append(volume_item(obj, matrix_world))
+            items.append(volume_item(obj, matrix_world, scene_lights))
         except VolRayError as e:
             if not skip:
                 raise

@@ -4,12 +4,19 @@ Rays stop at the scene's opaque surfaces (the viewport's depth buffer goes to th
 image goes through the scene's view transform as final frames do (display.py) and over the
 scene with premultiplied alpha. While the view or a volume changes, frames
 are cast at a lower resolution and sample count; a timer asks for a full frame once it rests.
+The lights visible in the view light the volumes (lights.py; none: the headlight).
+
+What keeps a volume from being drawn (a GPU error, an unreadable file) and the warnings of its
+render (a reduced level of detail) are the region's problems: drawn as text lines in the view's
+corner (a POST_PIXEL handler, with blf) and printed to the console once each.
 """
 
 import time
+import warnings
 import zlib
 from dataclasses import dataclass, field
 
+import blf
 import bpy
 import gpu
 import numpy as np
@@ -17,12 +24,19 @@ from gpu_extras.batch import batch_for_shader
 from mathutils import Matrix
 
 from ..core import RenderSettings, VolRayError
-from . import display, frame, handlers, objects
+from ..core.errors import VolRayWarning
+from . import display, frame, handlers, lights, objects
 
 REST_SECONDS = 0.3      # no change for this long: cast the full frame
 COARSE_SCALE = 0.5      # resolution while moving
 COARSE_SAMPLES = 0.25   # fraction of the samples while moving
 FORGET_SECONDS = 60.0   # a region not drawn for this long has closed: free its textures
+WARNING_PREFIX = "warning: "  # a problem that is a render's warning (the volume is still drawn)
+TEXT_SIZE = 12          # points, of the problems drawn in the view
+TEXT_MARGIN = 10        # pixels from the view's lower left corner
+MAX_TEXT_LINES = 4
+ERROR_COLOR = (1.0, 0.35, 0.3, 1.0)
+WARNING_COLOR = (1.0, 0.8, 0.3, 1.0)
 
 
 @dataclass
@@ -32,11 +46,13 @@ class _Region:
     seen_at: float = 0.0
     coarse: bool = False
     textures: dict = field(default_factory=dict)  # object name -> (content key, GPUTexture)
+    problems: list[str] = field(default_factory=list)  # of the last draw, shown in the view
 
 
 _regions: dict[int, _Region] = {}
 _reported: set[str] = set()
 _handle = None
+_text_handle = None
 
 
 def interactive(settings: RenderSettings) -> RenderSettings:
@@ -89,10 +105,12 @@ def _digest(depth: np.ndarray | None) -> int | None:
 
 
 def draw_volumes(pairs: list[tuple[bpy.types.Object, Matrix]], view: Matrix, projection: Matrix,
-                 size: tuple[int, int], depth: np.ndarray | None = None, **options) -> list[str]:
-    """Ray-casts the (object, world matrix) pairs and draws them into the bound framebuffer
-    (see draw_items for the options); returns what kept volumes from being drawn."""
-    items, problems = frame.build(pairs)
+                 size: tuple[int, int], depth: np.ndarray | None = None, *,
+                 scene_lights: tuple[lights.SceneLight, ...] = (), **options) -> list[str]:
+    """Ray-casts the (object, world matrix) pairs, lit by ``scene_lights`` (world space; none:
+    the headlight), and draws them into the bound framebuffer (see draw_items for the
+    options); returns what kept volumes from being drawn and the warnings of their renders."""
+    items, problems = frame.build(pairs, scene_lights=scene_lights)
     return problems + draw_items(items, view, projection, size, depth, **options)
 
 
@@ -105,7 +123,8 @@ def draw_items(items: list[frame.VolumeItem], view: Matrix, projection: Matrix, 
     depth: the framebuffer's (H, W) window depth, row 0 at the top. coarse: the cheaper
     interactive frame. textures: a cache of last frames (reused when nothing changed).
     depth_digest: the depth's digest if the caller has it already. Returns what kept volumes
-    from being drawn.
+    from being drawn, and the VolRayWarnings of their renders as ``warning: <object>: ...``
+    (kept with the cached frame, so a warning stays shown while its frame is).
     """
     textures = {} if textures is None else textures
     view_key = (_matrix_key(view), _matrix_key(projection), tuple(size), coarse,
@@ -124,14 +143,19 @@ def draw_items(items: list[frame.VolumeItem], view: Matrix, projection: Matrix, 
                 cached = textures.get(item.name)
                 if cached is None or cached[0] != key:
                     settings = interactive(item.settings) if coarse else item.settings
-                    image = item.render(view, projection, cast_size, cast_depth, settings=settings)
+                    with warnings.catch_warnings(record=True) as caught:
+                        warnings.simplefilter("always", VolRayWarning)
+                        image = item.render(view, projection, cast_size, cast_depth, settings=settings)
+                    found = [f"{WARNING_PREFIX}{item.name}: {_one_line(w.message)}" for w in caught
+                             if issubclass(w.category, VolRayWarning)]
                     if transform is not None:
                         image = transform.apply(image)
-                    cached = textures[item.name] = (key, _texture(image))
+                    cached = textures[item.name] = (key, _texture(image), found)
             except VolRayError as e:
                 problems.append(str(e))
                 continue
             drawn.add(item.name)
+            problems += cached[2]
             _draw_texture(cached[1])
     finally:
         gpu.state.blend_set(blend)
@@ -162,7 +186,8 @@ def _draw() -> None:
         if not bpy.app.timers.is_registered(_make_view_transform):
             bpy.app.timers.register(_make_view_transform)
         return
-    items, problems = frame.build(pairs)  # once per draw: the key and the casts share them
+    # once per draw: the key and the casts share them
+    items, problems = frame.build(pairs, scene_lights=lights.view_lights(context))
     now = time.monotonic()
     state = _regions.setdefault(region.as_pointer(), _Region())
     state.seen_at = now
@@ -180,11 +205,53 @@ def _draw() -> None:
         bpy.app.timers.register(_refine, first_interval=REST_SECONDS)
     problems += draw_items(items, rv3d.view_matrix, rv3d.window_matrix, size, depth,
                             coarse=state.coarse, textures=state.textures, depth_digest=digest, transform=transform)
+    state.problems = problems
     for problem in set(problems) - _reported:  # once each, not every frame
         print(f"VolRay: {problem}")
         _reported.add(problem)
     for pointer in [p for p, r in _regions.items() if now - r.seen_at > FORGET_SECONDS]:
         del _regions[pointer]
+
+
+def _one_line(message: object) -> str:
+    return " ".join(str(message).split())
+
+
+def problem_lines(problems: list[str]) -> list[tuple[str, tuple[float, float, float, float]]]:
+    """The (text, colour) lines the view shows for ``problems``, errors first, at most
+    MAX_TEXT_LINES (the last one says how many more there are)."""
+    ordered = sorted(dict.fromkeys(problems), key=lambda p: p.startswith(WARNING_PREFIX))
+    lines = [(f"VolRay {p}" if p.startswith(WARNING_PREFIX) else f"VolRay error: {p}",
+              WARNING_COLOR if p.startswith(WARNING_PREFIX) else ERROR_COLOR) for p in ordered]
+    if len(lines) > MAX_TEXT_LINES:
+        lines = lines[:MAX_TEXT_LINES - 1] + [(f"... and {len(lines) - MAX_TEXT_LINES + 1} more (see the console)",
+                                               lines[MAX_TEXT_LINES - 1][1])]
+    return lines
+
+
+def region_problems(region: bpy.types.Region) -> list[str]:
+    """The problems of the last draw of ``region`` (a 3D view's window region)."""
+    state = _regions.get(region.as_pointer())
+    return list(state.problems) if state is not None else []
+
+
+def _draw_text() -> None:
+    """POST_PIXEL: the region's problems as text lines in its lower left corner."""
+    region = bpy.context.region
+    if region is None:
+        return
+    draw_problem_text(problem_lines(region_problems(region)), bpy.context.preferences.system.ui_scale)
+
+
+def draw_problem_text(lines: list[tuple[str, tuple[float, float, float, float]]], scale: float = 1.0) -> None:
+    """Draws ``lines`` (problem_lines) into the bound framebuffer, the last at the bottom left."""
+    font = 0
+    blf.size(font, TEXT_SIZE * scale)
+    step = blf.dimensions(font, "Xg")[1] * 1.5
+    for i, (text, color) in enumerate(reversed(lines)):
+        blf.color(font, *color)
+        blf.position(font, TEXT_MARGIN, TEXT_MARGIN + i * step, 0)
+        blf.draw(font, text)
 
 
 def _make_view_transform() -> None:
@@ -214,15 +281,19 @@ CLASSES = ()
 
 
 def register() -> None:
-    global _handle
+    global _handle, _text_handle
     _handle = bpy.types.SpaceView3D.draw_handler_add(_draw, (), "WINDOW", "POST_VIEW")
+    _text_handle = bpy.types.SpaceView3D.draw_handler_add(_draw_text, (), "WINDOW", "POST_PIXEL")
 
 
 def unregister() -> None:
-    global _handle, _shader, _batch
+    global _handle, _text_handle, _shader, _batch
     if _handle is not None:
         bpy.types.SpaceView3D.draw_handler_remove(_handle, "WINDOW")
         _handle = None
+    if _text_handle is not None:
+        bpy.types.SpaceView3D.draw_handler_remove(_text_handle, "WINDOW")
+        _text_handle = None
     for timer in (_refine, _make_view_transform):
         if bpy.app.timers.is_registered(timer):
             bpy.app.timers.unregister(timer)

@@ -4,7 +4,8 @@ the render panel (scene_settings.py)."""
 
 import bpy
 
-from . import api, cache, objects
+from ..core import SettingsError
+from . import api, cache, histogram, object_settings, objects
 from .presets import PresetsMenu
 
 
@@ -39,6 +40,22 @@ def draw_ramp(layout: bpy.types.UILayout, obj: bpy.types.Object) -> None:
     else:
         # the ramp template lays itself out: no property split
         layout.template_color_ramp(node, "color_ramp", expand=True)
+        draw_histogram(layout, obj)
+
+
+def draw_histogram(layout: bpy.types.UILayout, obj: bpy.types.Object) -> None:
+    """The data's histogram over the value window, under the ramp (nothing while the file or
+    the window is unusable: draw_source and the window field say why)."""
+    volume = cache.lookup(obj)[0]
+    if volume is None:
+        return
+    try:
+        window = object_settings.window(obj)
+    except SettingsError:
+        return
+    col = layout.column(align=True)
+    col.label(text=histogram.line(volume, window))
+    col.label(text="Histogram over the value window (log scale)")
 
 
 def draw_window(layout: bpy.types.UILayout, obj: bpy.types.Object) -> None:
@@ -51,6 +68,15 @@ def draw_window(layout: bpy.types.UILayout, obj: bpy.types.Object) -> None:
 def draw_main_settings(layout: bpy.types.UILayout, s: bpy.types.PropertyGroup) -> None:
     layout.prop(s, "classification")
     layout.prop(s, "compositing")
+    iso = layout.row()
+    iso.active = s.compositing == "iso"  # the other compositings ignore it
+    iso.prop(s, "iso")
+    shading = layout.column(align=True)
+    shading.prop(s, "shading")
+    opacity = shading.row()
+    opacity.active = s.compositing != "mip"  # mip stays unlit
+    opacity.prop(s, "gradient_opacity")
+    layout.prop(s, "filter")
     col = layout.column(align=True)
     col.prop(s, "rays")
     draw_with_auto(col, s, "samples")

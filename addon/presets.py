@@ -6,8 +6,9 @@ Hounsfield units -1024 .. 3071 (s = (HU + 1024) / 4095); alphas are opacities pe
 
 import bpy
 
-from ..core import ControlPoint, TransferFunction, default_transfer_function
-from . import objects
+from ..core import ControlPoint, TransferFunction, VolRayError, default_transfer_function
+from ..core.histogram import first_look
+from . import cache, objects
 
 
 def _tf(name: str, points: list[tuple[float, tuple[float, float, float], float]]) -> TransferFunction:
@@ -72,13 +73,47 @@ class ApplyPreset(bpy.types.Operator):
         return {"FINISHED"}
 
 
+def apply_first_look(obj: bpy.types.Object) -> None:
+    """Sets the volume's value window and ramp to its data's first look
+    (core.histogram.first_look: the window and a ramp from the histogram, as a file's import
+    does). Raises VolRayError where the volume cannot be read."""
+    volume, error = cache.lookup(obj)
+    if volume is None:
+        raise VolRayError(error)
+    look = first_look(volume)
+    objects.set_transfer_function(obj, look.transfer_function)
+    obj.volray.window = look.window
+
+
+class ApplyFirstLook(bpy.types.Operator):
+    """Set the value window and transfer function of the active volume from its histogram"""
+
+    bl_idname = "volray.first_look"
+    bl_label = "First Look"
+    bl_options = {"REGISTER", "UNDO"}
+
+    @classmethod
+    def poll(cls, context: bpy.types.Context) -> bool:
+        return objects.is_volume(context.object) and context.object.library is None
+
+    def execute(self, context: bpy.types.Context) -> set[str]:
+        try:
+            apply_first_look(context.object)
+        except VolRayError as e:
+            self.report({"ERROR"}, str(e))
+            return {"CANCELLED"}
+        return {"FINISHED"}
+
+
 class PresetsMenu(bpy.types.Menu):
     bl_idname = "VOLRAY_MT_transfer_presets"
     bl_label = "Transfer Function Presets"
 
     def draw(self, _context: bpy.types.Context) -> None:
+        self.layout.operator(ApplyFirstLook.bl_idname, text="First Look (from the histogram)")
+        self.layout.separator()
         for key, (label, _, _) in PRESETS.items():
             self.layout.operator(ApplyPreset.bl_idname, text=label).preset = key
 
 
-CLASSES = (ApplyPreset, PresetsMenu)
+CLASSES = (ApplyPreset, ApplyFirstLook, PresetsMenu)

@@ -13,13 +13,15 @@ from __future__ import annotations
 
 import queue
 import threading
+import warnings
 from collections.abc import Callable
 from typing import Any
 
 import numpy as np
 
 from ..core import Camera, RenderSettings, TransferFunction, VolRayError, Volume
-from ..core.errors import GpuError
+from ..core.errors import GpuError, VolRayWarning
+from ..core.lighting import Shading
 
 # Longer than any one call should take (a band of a final frame, a viewport frame, the first
 # upload of a large volume on a software renderer); past it the driver is taken to be hung.
@@ -103,31 +105,54 @@ def call(job: Callable[[_Worker], Any], timeout: float | None = None) -> Any:
 
 def render(volume: Volume, window: tuple[float, float], tf: TransferFunction, camera: Camera,
            size: tuple[int, int], settings: RenderSettings, depth: np.ndarray | None = None,
-           region: tuple[int, int, int, int] | None = None) -> np.ndarray:
+           region: tuple[int, int, int, int] | None = None, *, shading: Shading | None = None) -> np.ndarray:
     """Raycaster.render on the worker: premultiplied RGBA (H, W, 4), row 0 at the top.
 
     region (x, y, w, h), from the bottom left of the ``size`` frame: only those pixels are
     cast and returned, (h, w, 4), each exactly as in the full frame (the rays and their
     per-pixel noise follow the frame's pixel coordinates). depth is the full frame's.
+    shading: as Raycaster.render's (None: the settings' own, lit by the headlight).
+
+    Warnings: those the render raised on the GL thread are raised again on the caller's, where
+    its front end reports them. The ray caster warns of a reduced level of detail once, at the
+    upload, but the viewport and final frames share its texture: so the warnings of a render
+    that made a downsampled upload are kept with the volume and raised with every render of it.
     """
 
-    def job(worker: _Worker) -> np.ndarray:
+    def job(worker: _Worker) -> tuple[np.ndarray, list, bool]:
         raycaster = worker.raycaster()
+        downsampled = raycaster.stats["downsampled_uploads"]
         # the window is a uniform, not part of the texture: objects that share a file (and its
         # upload) may each have their own
-        if region is None:
-            return raycaster.render(volume, tf, camera, size, settings, depth, window)
-        x, y, w, h = region
-        target = raycaster.target(size)
-        target.scissor = region
-        try:
-            raycaster.render_to(target, volume, tf, camera, settings, depth, window)
-        finally:
-            target.scissor = None
-        pixels = np.frombuffer(target.read(viewport=region, components=4, dtype="f4"), dtype=np.float32)
-        return pixels.reshape(h, w, 4)[::-1].copy()
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always", VolRayWarning)
+            if region is None:
+                image = raycaster.render(volume, tf, camera, size, settings, depth, window, shading=shading)
+            else:
+                x, y, w, h = region
+                target = raycaster.target(size)
+                target.scissor = region
+                try:
+                    raycaster.render_to(target, volume, tf, camera, settings, depth, window, shading=shading)
+                finally:
+                    target.scissor = None
+                pixels = np.frombuffer(target.read(viewport=region, components=4, dtype="f4"), dtype=np.float32)
+                image = pixels.reshape(h, w, 4)[::-1].copy()
+        return image, caught, raycaster.stats["downsampled_uploads"] > downsampled
 
-    return call(job)
+    image, caught, downsampled = call(job)
+    for warning in caught:
+        if downsampled and issubclass(warning.category, VolRayWarning):
+            _upload_warnings.setdefault(volume.version, {})[str(warning.message)] = warning
+        else:
+            warnings.warn_explicit(warning.message, warning.category, warning.filename, warning.lineno)
+    for warning in _upload_warnings.get(volume.version, {}).values():
+        warnings.warn_explicit(warning.message, warning.category, warning.filename, warning.lineno)
+    return image
+
+
+# Volume.version -> the warnings of its downsampled uploads, by message (see render)
+_upload_warnings: dict[int, dict] = {}
 
 
 def stats() -> dict[str, int]:
@@ -144,3 +169,4 @@ def shutdown() -> None:
         worker, _worker = _worker, None
     if worker is not None:
         worker.stop()
+    _upload_warnings.clear()

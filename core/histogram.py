@@ -85,6 +85,14 @@ def value_histogram(volume: Volume) -> Histogram:
     return _histogram(volume, sample_values(volume))
 
 
+def window_counts(volume: Volume, window: tuple[float, float], bins: int) -> np.ndarray:
+    """Voxel counts of :func:`sample_values` in ``bins`` equal ranges across ``window`` (data
+    units): the histogram under a transfer function's s axis (values outside are left out)."""
+    lo, hi = (float(v) for v in window)
+    counts, _ = np.histogram(sample_values(volume), bins=bins, range=(lo, hi))
+    return counts
+
+
 def _histogram(volume: Volume, values: np.ndarray) -> Histogram:
     if values.size == 0:
         return Histogram(np.zeros(1, dtype=np.int64), np.array([0.0, 1.0]))

@@ -32,8 +32,13 @@ def test_operator_imports_a_raw_file(raw_volume):
     s = obj.volray
     assert s.source == str(path)  # the .blend is unsaved: absolute until it is saved
     assert tuple(s.dims) == (48, 32, 24) and s.dtype == "uint8"
-    assert tuple(s.window) == pytest.approx(volume.window)
+    from bl_ext.user_default.volray.core.histogram import first_look
+
+    look = first_look(volume)  # a file's first look: the window and ramp from its histogram
+    assert tuple(s.window) == pytest.approx(look.window)
     assert isinstance(s.transfer_ramp, bpy.types.ColorRamp)
+    assert [(e.position, tuple(e.color)) for e in s.transfer_ramp.elements] == pytest.approx(
+        [(p.s, (*p.color, p.alpha)) for p in look.transfer_function.points], abs=1e-6)
     node = s.transfer_material.node_tree.nodes["VolRay Transfer Function"]
     assert node.bl_idname == "ShaderNodeValToRGB" and node.color_ramp == s.transfer_ramp
     assert obj.data.materials[0] == s.transfer_material  # so the Shader Editor shows the ramp
@@ -165,7 +170,7 @@ def test_panels_draw(volray):
         panel.draw(fake, context)
         drawn += layout.calls
     for name in ("source", "color_ramp", "window", "opacity_unit", "classification", "compositing", "rays",
-                 "samples", "jitter", "coherence"):
+                 "samples", "jitter", "coherence", "shading", "filter", "gradient_opacity", "iso"):
         assert name in drawn
 
 

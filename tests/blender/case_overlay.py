@@ -176,6 +176,7 @@ def test_the_overlay_looks_like_the_final_frame(volray, tori, tmp_path, view_tra
 
     scene = bpy.context.scene
     bpy.data.objects.remove(bpy.data.objects["Cube"])
+    bpy.data.objects.remove(bpy.data.objects["Light"])  # both lit by the headlight (case_lights: lights)
     scene.render.engine = "VOLRAY"
     scene.render.resolution_x, scene.render.resolution_y, scene.render.resolution_percentage = *SIZE, 100
     scene.render.film_transparent = True

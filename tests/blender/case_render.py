@@ -16,6 +16,9 @@ def _scene(volray, raw_volume, tmp_path, transparent=True):
     path, _ = raw_volume
     scene = bpy.context.scene
     bpy.data.objects.remove(bpy.data.objects["Cube"])  # the start-up file's: volumes alone here
+    # and no light: the volume is lit by the headlight, as the core's render it is compared with
+    # (case_lights.py lights it with the scene's lights)
+    bpy.data.objects.remove(bpy.data.objects["Light"])
     scene.render.engine = "VOLRAY"
     # 128 x 96 at 50 %: the engine must render 64 x 48
     scene.render.resolution_x, scene.render.resolution_y, scene.render.resolution_percentage = 128, 96, 50
