@@ -205,23 +205,22 @@ def test_shading_light_and_filter_options_are_the_apis(tmp_path, gl):
         compositing="mip", shading="none")), atol=1e-5)  # mip stays unlit under the default shading
 
 
-HYDROGEN = Path("/work/shared/volumes/hydrogenatom.raw")
 HYDROGEN_HINTS = ["--dims", "128", "128", "128", "--dtype", "uint8"]
 
 
-@pytest.mark.skipif(not HYDROGEN.is_file(), reason="the shared hydrogen atom volume is absent")
-def test_a_volume_without_a_tf_gets_its_first_look_and_a_framing_camera(tmp_path, gl):
+def test_a_volume_without_a_tf_gets_its_first_look_and_a_framing_camera(tmp_path, gl, shared_volumes):
     from core import open_volume
     from core.framing import framing_camera
     from core.histogram import first_look
 
-    base = ["render", "--volume", str(HYDROGEN), *HYDROGEN_HINTS, "--size", "32", "32", "--rays", "1",
+    hydrogen = shared_volumes / "hydrogenatom.raw"
+    base = ["render", "--volume", str(hydrogen), *HYDROGEN_HINTS, "--size", "32", "32", "--rays", "1",
             "--samples", "256", "--no-jitter"]
     result = run_cli(*base, "--out", "h.npy", cwd=tmp_path)
     assert result.returncode == 0, result.stderr
     image = np.load(tmp_path / "h.npy")
     assert np.isfinite(image).all() and (image[..., 3] > 0.05).mean() > 0.1  # shows the atom
-    volume = open_volume(HYDROGEN, dims=(128, 128, 128), dtype="uint8")
+    volume = open_volume(hydrogen, dims=(128, 128, 128), dtype="uint8")
     look = first_look(volume)
     volume = dataclasses.replace(volume, window=look.window)
     camera = framing_camera(volume, look.transfer_function)
@@ -233,10 +232,10 @@ def test_a_volume_without_a_tf_gets_its_first_look_and_a_framing_camera(tmp_path
     alpha = np.load(tmp_path / "iso.npy")[..., 3]
     assert (alpha == 1).mean() > 0.05 and set(np.unique(alpha)) <= {0.0, 1.0}
     # info: a histogram once it reads the voxels, the header alone otherwise
-    info = run_cli("info", str(HYDROGEN), *HYDROGEN_HINTS, "--range", cwd=tmp_path)
+    info = run_cli("info", str(hydrogen), *HYDROGEN_HINTS, "--range", cwd=tmp_path)
     assert info.returncode == 0, info.stderr
     assert "histogram" in info.stdout and "log scale" in info.stdout and "#" in info.stdout
-    header = run_cli("info", str(HYDROGEN), *HYDROGEN_HINTS, cwd=tmp_path)
+    header = run_cli("info", str(hydrogen), *HYDROGEN_HINTS, cwd=tmp_path)
     assert header.returncode == 0 and "histogram" not in header.stdout
 
 
