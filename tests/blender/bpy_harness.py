@@ -49,10 +49,10 @@ def core_render(volray):
     """The core's own image: Raycaster.render on the add-on's GL thread (the only thread here
     that may own a standalone context without unbinding Blender's)."""
 
-    def render(volume, tf, camera, size, settings=None, depth=None):
+    def render(volume, tf, camera, size, settings=None, depth=None, window=None):
         settings = settings or volray.core.RenderSettings()
         return volray.addon.worker.call(
-            lambda w: w.raycaster().render(volume, tf, camera, size, settings, depth))
+            lambda w: w.raycaster().render(volume, tf, camera, size, settings, depth, window))
 
     return render
 

@@ -31,8 +31,8 @@ def _core_lit(volray, obj, view, projection, lights):
     volume = volray.addon.api.volume_of(obj)
     tf, settings = volray.addon.api.transfer_function(obj), volray.addon.api.render_settings(obj)
     shading = core.lighting.Shading(model=settings.shading, lights=lights)
-    camera = core_camera(volray, obj, view, projection)
-    return volray.addon.worker.call(lambda w: w.raycaster().render(volume, tf, camera, SIZE, settings,
+    camera, window = core_camera(volray, obj, view, projection), volray.addon.api.window(obj)
+    return volray.addon.worker.call(lambda w: w.raycaster().render(volume, tf, camera, SIZE, settings, None, window,
                                                                    shading=shading))
 
 
@@ -244,7 +244,12 @@ def test_a_reduced_level_of_detail_is_shown_in_the_viewport(volray, small_gpu):
             assert lines[1][0] == "VolRay " + problems[0]
             # and the view shows the lines (blf into the framebuffer)
             fb.clear(color=(0.0, 0.0, 0.0, 0.0))
-            overlay.draw_problem_text(lines)
+            with gpu.matrix.push_pop(), gpu.matrix.push_pop_projection():  # pixel space, as POST_PIXEL
+                gpu.matrix.load_identity()
+                pixels = Matrix.Identity(4)
+                pixels[0][0], pixels[1][1], pixels[0][3], pixels[1][3] = 2 / size[0], 2 / size[1], -1.0, -1.0
+                gpu.matrix.load_projection_matrix(pixels)
+                overlay.draw_problem_text(lines)
             text = np.array(fb.read_color(0, 0, *size, 4, 0, "FLOAT")).reshape(32, 32, 4)
             assert text[..., :3].max() > 0.3
     finally:
@@ -270,4 +275,4 @@ def test_a_reduced_level_of_detail_is_reported_by_the_final_frame(volray, small_
     monkeypatch.setattr(engine, "render_frame", recording)
     assert bpy.ops.render.render() == {"FINISHED"}
     warnings = [message for kinds, message in reports if kinds == {"WARNING"}]
-    assert len(warnings) == 1 and "level of detail 1" in warnings[0] and warnings[0].startswith("VolRay: big: ")
+    assert len(warnings) == 1 and "level of detail 1" in warnings[0] and warnings[0].startswith("VolRay: big.raw: ")

@@ -39,8 +39,9 @@ def _scene(volray, raw_volume, tmp_path, transparent=True):
 
 def _expected(volray, core_render, obj, view, projection):
     camera = core_camera(volray, obj, view, projection)
-    return core_render(volray.addon.api.volume_of(obj), volray.addon.api.transfer_function(obj), camera, (64, 48),
-                       volray.addon.api.render_settings(obj))
+    api = volray.addon.api
+    return core_render(api.volume_of(obj), api.transfer_function(obj), camera, (64, 48), api.render_settings(obj),
+                       window=api.window(obj))  # a file's window is its first look's, not the volume's own
 
 
 def _blender_camera(scene):
