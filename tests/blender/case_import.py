@@ -37,8 +37,8 @@ def test_operator_imports_a_raw_file(raw_volume):
     look = first_look(volume)  # a file's first look: the window and ramp from its histogram
     assert tuple(s.window) == pytest.approx(look.window)
     assert isinstance(s.transfer_ramp, bpy.types.ColorRamp)
-    assert [(e.position, tuple(e.color)) for e in s.transfer_ramp.elements] == pytest.approx(
-        [(p.s, (*p.color, p.alpha)) for p in look.transfer_function.points], abs=1e-6)
+    np.testing.assert_allclose([(e.position, *e.color) for e in s.transfer_ramp.elements],
+                               [(p.s, *p.color, p.alpha) for p in look.transfer_function.points], atol=1e-6)
     node = s.transfer_material.node_tree.nodes["VolRay Transfer Function"]
     assert node.bl_idname == "ShaderNodeValToRGB" and node.color_ramp == s.transfer_ramp
     assert obj.data.materials[0] == s.transfer_material  # so the Shader Editor shows the ramp

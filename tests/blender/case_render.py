@@ -264,17 +264,15 @@ def test_progress_and_cancel_within_a_1080p_frame(volray, raw_volume, tmp_path, 
 
 def test_meshes_are_drawn_shaded_and_hide_the_volume(volray, raw_volume, tmp_path):
     scene, obj, _ = _scene(volray, raw_volume, tmp_path)
+    sun = bpy.data.objects.new("sun", bpy.data.lights.new("sun", "SUN"))
+    sun.data.energy = 3.0  # shining straight down: the top face only (and it lights the volume too)
+    scene.collection.objects.link(sun)
     free = _render(tmp_path, "volume.exr")
     bpy.ops.mesh.primitive_cube_add(size=0.45, location=(0.8, -1.0, 0.55))  # between camera and volume
     cube = bpy.context.object
     material = bpy.data.materials.new("paint")
     material.node_tree.nodes["Principled BSDF"].inputs["Base Color"].default_value = (0.2, 0.5, 0.8, 1.0)
     cube.data.materials.append(material)
-    for light in [o for o in bpy.data.objects if o.type == "LIGHT"]:
-        bpy.data.objects.remove(light)
-    sun = bpy.data.objects.new("sun", bpy.data.lights.new("sun", "SUN"))
-    sun.data.energy = 3.0  # shining straight down: the top face only
-    scene.collection.objects.link(sun)
     both = _render(tmp_path, "both.exr")
     obj.hide_render = True
     cube_only = _render(tmp_path, "cube.exr")
