@@ -241,3 +241,39 @@ def test_iso_surface_stops_at_opaque_geometry_and_checks_its_arguments(gl):
             gl.render_isosurface(volume, camera, (size, size), bad)
     with pytest.raises(SettingsError, match="color"):
         gl.render_isosurface(volume, camera, (size, size), 0.5, color=(1, 0))
+
+
+# -- the settings' shading, filter and iso (issue 10) ---------------------------------------------
+def test_without_a_shading_the_settings_light_the_frame_by_the_headlight(gl):
+    volume, tf, camera = scene("sphere-sharp-ortho")
+    lit = settings(samples=64, shading="phong")
+    image = gl.render(volume, tf, camera, SIZE, lit)
+    np.testing.assert_array_equal(image, gl.render(volume, tf, camera, SIZE, lit, shading=Shading(model="phong")))
+    unlit = gl.render(volume, tf, camera, SIZE, settings(samples=64))
+    assert np.abs(image - unlit).max() > 0.05  # shading "none" (scenes.settings) is the unlit shader
+    np.testing.assert_array_equal(unlit, gl.render(volume, tf, camera, SIZE, lit, shading=Shading()))
+    faded = settings(samples=64, gradient_opacity=1.0)  # gradient opacity alone, unlit
+    np.testing.assert_array_equal(gl.render(volume, tf, camera, SIZE, faded),
+                                  gl.render(volume, tf, camera, SIZE, faded, shading=Shading(gradient_opacity=1.0)))
+    cubic = settings(samples=64, filter="cubic")
+    np.testing.assert_array_equal(gl.render(volume, tf, camera, SIZE, cubic),
+                                  gl.render(volume, tf, camera, SIZE, settings(samples=64), filter="cubic"))
+    # mip shows the maximum only: the settings' shading leaves it unlit (an explicit one raises, above)
+    mip = settings(samples=64, compositing="mip")
+    np.testing.assert_array_equal(gl.render(volume, tf, camera, SIZE, mip.replace(shading="phong")),
+                                  gl.render(volume, tf, camera, SIZE, mip))
+
+
+def test_compositing_iso_renders_the_iso_surface_in_the_tfs_colour(gl):
+    from core.gpu.raycaster import iso_colour
+
+    n, size = 24, 16
+    volume, camera, radius, rho = sphere_disc(n, size)
+    tf = TransferFunction([ControlPoint(0.0, (0.2, 0.4, 1.0), 0.0), ControlPoint(1.0, (1.0, 0.6, 0.2), 0.5)])
+    iso = settings(compositing="iso", iso=0.4, shading="phong")
+    image = gl.render(volume, tf, camera, (size, size), iso)
+    assert iso_colour(tf, 0.4) == pytest.approx((0.52, 0.48, 0.68))
+    expected, _ = gl.render_isosurface(volume, camera, (size, size), 0.4, iso_colour(tf, 0.4), iso,
+                                       shading=Shading(model="phong"))
+    np.testing.assert_array_equal(image, expected)
+    assert (image[..., 3] == 1.0).sum() > 50 and image[..., 3].min() == 0.0

@@ -80,3 +80,11 @@ def test_cli_builds_the_settings_by_field_name():
     assert settings_from_arguments(args) == RenderSettings(classification="post", rays=2, samples=None,
                                                            jitter=False, table_size=512, termination=0.1)
     assert settings_from_arguments(parse()) == RenderSettings()
+
+
+def test_the_shading_and_filter_choices_are_the_cores():
+    from core.lighting import MODELS
+    from core.tricubic import FILTERS
+
+    assert SETTINGS["shading"].values == MODELS and SETTINGS["filter"].values == FILTERS
+    assert RenderSettings().shading == "phong"  # issue 10: lit by a headlight unless told otherwise

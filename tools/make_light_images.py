@@ -30,7 +30,7 @@ VOLUMES = {  # file name -> (image name, reader hints)
 SIZE = (256, 256)
 SETTINGS = RenderSettings(rays=2, samples=512)
 BACKGROUND = np.array([0.06, 0.065, 0.08, 1.0])
-LOOKS = {"unlit": None, "phong": Shading(model="phong"), "gooch": Shading(model="gooch")}
+LOOKS = {"unlit": Shading(), "phong": Shading(model="phong"), "gooch": Shading(model="gooch")}  # Shading(): unlit whatever the settings say
 ISO = 0.5  # windowed s: half-way up the first look's window
 
 
