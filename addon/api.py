@@ -156,6 +156,8 @@ def render(obj: bpy.types.Object, view: Matrix | np.ndarray, projection: Matrix 
 
     Returns premultiplied RGBA float32 (H, W, 4), row 0 at the top. matrix_world: an instance's
     (default the object's own); depth: (H, W) window depth of opaque geometry, row 0 at the top.
+    The settings' shading is lit by the headlight (the viewport and final frames light volumes
+    with the scene's lights, addon/lights.py).
     """
     item = frame.volume_item(obj, matrix_world)
     return item.render(view, projection, size, depth, settings=settings, tf=tf)

@@ -180,6 +180,9 @@ def _draw() -> None:
         return
     pairs = _visible_volumes(context)
     if not pairs:
+        state = _regions.get(region.as_pointer())
+        if state is not None:
+            state.problems = []  # nothing drawn: nothing to say
         return
     transform = display.cached(context.scene)
     if transform is None:  # made outside drawing, then this view is drawn again
