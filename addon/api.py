@@ -55,7 +55,9 @@ def import_volumes(paths: Sequence[str | os.PathLike], *, dims: Sequence[int] | 
 
     dims (W, H, D), dtype and byte_order are for raw files; spacing overrides the file's. The
     box's longest side is 1 unit, or with ``real_size`` the volume's size (dims x spacing) times
-    ``spacing_unit``. Raises VolRayError naming the file and what is wrong.
+    ``spacing_unit``. A file's value window and starting ramp are its first look
+    (core.histogram.first_look, presets.apply_first_look); a built-in volume's the default
+    preset, made for it. Raises VolRayError naming the file and what is wrong.
     """
     hints = cache.Hints.make(dims, dtype, byte_order, spacing)
     sources = [os.fspath(p) for p in paths]
@@ -72,6 +74,8 @@ def import_volumes(paths: Sequence[str | os.PathLike], *, dims: Sequence[int] | 
             made.append(objects.create(volume, _stored_path(cache.resolve(src)), hints,
                                        presets.preset(DEFAULT_PRESET), name=name, longest=longest,
                                        collection=collection, location=location))
+            if not src.startswith(cache.BUILTIN_PREFIX):
+                presets.apply_first_look(made[-1])
     except BaseException:
         for obj in made:
             objects.remove(obj)
@@ -152,6 +156,8 @@ def render(obj: bpy.types.Object, view: Matrix | np.ndarray, projection: Matrix 
 
     Returns premultiplied RGBA float32 (H, W, 4), row 0 at the top. matrix_world: an instance's
     (default the object's own); depth: (H, W) window depth of opaque geometry, row 0 at the top.
+    The settings' shading is lit by the headlight (the viewport and final frames light volumes
+    with the scene's lights, addon/lights.py).
     """
     item = frame.volume_item(obj, matrix_world)
     return item.render(view, projection, size, depth, settings=settings, tf=tf)

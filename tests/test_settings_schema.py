@@ -65,7 +65,8 @@ def test_limits_are_the_validations(name):
     spec, (kind, _) = SETTINGS[name], setting_type(name)
     for value in (spec.minimum, spec.maximum):
         assert getattr(RenderSettings(**{name: getattr(parse(flag(name), str(value)), name)}), name) == value
-    outside = (spec.minimum - 1, spec.maximum + 1) if kind is int else (spec.minimum / 2, spec.maximum * 2)
+    below = spec.minimum / 2 if spec.minimum > 0 else spec.minimum - 1  # a float limit of 0 has no half
+    outside = (spec.minimum - 1, spec.maximum + 1) if kind is int else (below, spec.maximum * 2)
     for value in outside:
         with pytest.raises(SettingsError, match=name):
             RenderSettings(**{name: getattr(parse(flag(name), str(value)), name)})
@@ -79,3 +80,11 @@ def test_cli_builds_the_settings_by_field_name():
     assert settings_from_arguments(args) == RenderSettings(classification="post", rays=2, samples=None,
                                                            jitter=False, table_size=512, termination=0.1)
     assert settings_from_arguments(parse()) == RenderSettings()
+
+
+def test_the_shading_and_filter_choices_are_the_cores():
+    from core.lighting import MODELS
+    from core.tricubic import FILTERS
+
+    assert SETTINGS["shading"].values == MODELS and SETTINGS["filter"].values == FILTERS
+    assert RenderSettings().shading == "phong"  # issue 10: lit by a headlight unless told otherwise

@@ -16,6 +16,9 @@ def _scene(volray, raw_volume, tmp_path, transparent=True):
     path, _ = raw_volume
     scene = bpy.context.scene
     bpy.data.objects.remove(bpy.data.objects["Cube"])  # the start-up file's: volumes alone here
+    # and no light: the volume is lit by the headlight, as the core's render it is compared with
+    # (case_lights.py lights it with the scene's lights)
+    bpy.data.objects.remove(bpy.data.objects["Light"])
     scene.render.engine = "VOLRAY"
     # 128 x 96 at 50 %: the engine must render 64 x 48
     scene.render.resolution_x, scene.render.resolution_y, scene.render.resolution_percentage = 128, 96, 50
@@ -36,8 +39,9 @@ def _scene(volray, raw_volume, tmp_path, transparent=True):
 
 def _expected(volray, core_render, obj, view, projection):
     camera = core_camera(volray, obj, view, projection)
-    return core_render(volray.addon.api.volume_of(obj), volray.addon.api.transfer_function(obj), camera, (64, 48),
-                       volray.addon.api.render_settings(obj))
+    api = volray.addon.api
+    return core_render(api.volume_of(obj), api.transfer_function(obj), camera, (64, 48), api.render_settings(obj),
+                       window=api.window(obj))  # a file's window is its first look's, not the volume's own
 
 
 def _blender_camera(scene):
@@ -260,17 +264,15 @@ def test_progress_and_cancel_within_a_1080p_frame(volray, raw_volume, tmp_path, 
 
 def test_meshes_are_drawn_shaded_and_hide_the_volume(volray, raw_volume, tmp_path):
     scene, obj, _ = _scene(volray, raw_volume, tmp_path)
+    sun = bpy.data.objects.new("sun", bpy.data.lights.new("sun", "SUN"))
+    sun.data.energy = 3.0  # shining straight down: the top face only (and it lights the volume too)
+    scene.collection.objects.link(sun)
     free = _render(tmp_path, "volume.exr")
     bpy.ops.mesh.primitive_cube_add(size=0.45, location=(0.8, -1.0, 0.55))  # between camera and volume
     cube = bpy.context.object
     material = bpy.data.materials.new("paint")
     material.node_tree.nodes["Principled BSDF"].inputs["Base Color"].default_value = (0.2, 0.5, 0.8, 1.0)
     cube.data.materials.append(material)
-    for light in [o for o in bpy.data.objects if o.type == "LIGHT"]:
-        bpy.data.objects.remove(light)
-    sun = bpy.data.objects.new("sun", bpy.data.lights.new("sun", "SUN"))
-    sun.data.energy = 3.0  # shining straight down: the top face only
-    scene.collection.objects.link(sun)
     both = _render(tmp_path, "both.exr")
     obj.hide_render = True
     cube_only = _render(tmp_path, "cube.exr")
