@@ -13,6 +13,7 @@ from typing import NoReturn
 
 import numpy as np
 
+from .bench import SECTIONS as BENCH_SECTIONS
 from .camera import Camera, default_camera
 from .errors import SettingsError, VolRayError, VolRayWarning
 from .framing import framing_camera
@@ -91,7 +92,7 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--paper-size", action="store_true",
                    help="time every frame at the paper's 512x512 with more repeats (for a real GPU)")
     b.add_argument("--no-peer", action="store_true", help="skip the VTK comparison")
-    b.add_argument("--sections", help="comma-separated subset: table1,accuracy,peer,stability,sampling,editing,ceiling")
+    b.add_argument("--sections", help="comma-separated subset: " + ",".join(BENCH_SECTIONS))
     b.add_argument("--no-progress", action="store_true", help="no progress bars")
     b.add_argument("--smoke", action="store_true", help=argparse.SUPPRESS)  # the test suite's minimal run
 

@@ -66,9 +66,9 @@ class BenchConfig:
 
 def render_settings(**fields) -> RenderSettings:
     """Every bench frame's settings are made here: the fields a section names, the rest the
-    renderer's defaults. Their lighting is BENCH_SHADING (unlit): RenderSettings has no shading
-    field yet and the renderer draws unlit unless given a Shading, as only the shading section is."""
-    return RenderSettings(**fields)
+    renderer's defaults, except the lighting: BENCH_SHADING (unlit) unless a section names one
+    (the shading section passes its Shading to the renderer itself)."""
+    return RenderSettings(**{"shading": BENCH_SHADING, **fields})
 
 
 def issue_settings(classification: str, empty_skipping: bool = False,
