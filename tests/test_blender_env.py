@@ -50,7 +50,7 @@ def test_the_readers_modules_come_from_the_extensions_wheels(blender_run):
 def test_every_format_imports_and_renders(blender_run):
     cases, report = blender_run
     formats = {case["name"] for case in cases}
-    assert formats >= {"raw", "pvm", "nrrd", "metaimage", "tiff", "tiff-folder", "png-folder", "dicom-folder",
+    assert formats >= {"raw", "pvm", "nrrd", "nrrd-multi-file", "metaimage", "tiff", "tiff-folder", "png-folder", "dicom-folder",
                        "nifti", "vtk", "vti", "vdb"}
     for case in cases:
         seen = report["cases"][case["name"]]

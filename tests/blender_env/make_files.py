@@ -47,6 +47,16 @@ def write_every_format(root: Path) -> list[dict[str, Any]]:
     case("pvm", root / "blob.pvm")
     nrrd.write(str(root / "blob.nrrd"), wide, {"encoding": "gzip", "spacings": [1, 1, 1.5]}, index_order="C")
     case("nrrd", root / "blob.nrrd")
+    # multi-file NRRD: a slice per file (a printf pattern), each written as a detached pynrrd file
+    parts = root / "nrrd-slices"
+    parts.mkdir()
+    for k, plane in enumerate(wide):
+        nrrd.write(str(parts / f"slice{k:03d}.nhdr"), plane[np.newaxis], {"encoding": "raw", "endian": "little"},
+                   detached_header=True, index_order="C")
+    (parts / "blob.nhdr").write_text(
+        f"NRRD0004\ntype: uint16\ndimension: 3\nsizes: {w} {h} {d}\nendian: little\nencoding: raw\n"
+        f"spacings: 1 1 1.5\ndata file: slice%03d.raw 0 {d - 1} 1 2\n")
+    case("nrrd-multi-file", parts / "blob.nhdr")
     write_metaimage(root / "blob.mha", wide, spacing=(1, 1, 1.5), compressed=True)
     case("metaimage", root / "blob.mha")
     tifffile.imwrite(root / "blob.tif", wide)
