@@ -47,19 +47,20 @@ def _stem(path: str) -> str:
 
 
 def import_volumes(paths: Sequence[str | os.PathLike], *, dims: Sequence[int] | None = None,
-                   dtype: str | None = None, byte_order: str | None = None,
+                   dtype: str | None = None, byte_order: str | None = None, header_bytes: int | None = None,
                    spacing: Sequence[float] | None = None, real_size: bool = False,
                    spacing_unit: float = DEFAULT_SPACING_UNIT, collection: bpy.types.Collection | None = None,
                    location: Vector | None = None) -> list[bpy.types.Object]:
     """One volume object per path; all or nothing: every file is read before any object is made.
 
-    dims (W, H, D), dtype and byte_order are for raw files; spacing overrides the file's. The
+    dims (W, H, D), dtype, byte_order and header_bytes (bytes before the voxels) are for raw files;
+    spacing overrides the file's. The
     box's longest side is 1 unit, or with ``real_size`` the volume's size (dims x spacing) times
     ``spacing_unit``. A file's value window and starting ramp are its first look
     (core.histogram.first_look, presets.apply_first_look); a built-in volume's the default
     preset, made for it. Raises VolRayError naming the file and what is wrong.
     """
-    hints = cache.Hints.make(dims, dtype, byte_order, spacing)
+    hints = cache.Hints.make(dims, dtype, byte_order, spacing, header_bytes)
     sources = [os.fspath(p) for p in paths]
     loaded = [(src, cache.load(cache.resolve(src), hints)) for src in sources]
     context = bpy.context

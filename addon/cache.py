@@ -31,23 +31,25 @@ class Hints:
     dtype: str | None = None
     byte_order: str | None = None
     spacing: tuple[float, float, float] | None = None
+    header_bytes: int | None = None
     allow_external_data: bool = False  # the preference: a header may name files elsewhere
 
     @classmethod
-    def make(cls, dims=None, dtype=None, byte_order=None, spacing=None,
+    def make(cls, dims=None, dtype=None, byte_order=None, spacing=None, header_bytes=None,
              allow_external_data: bool | None = None) -> Hints:
         """Normalised hints, so equal reads get equal keys: zeros mean "not given", dtype and
         byte order go with dims only (with the raw reader's defaults). allow_external_data:
         None reads the add-on's preference."""
         dims = tuple(int(v) for v in dims) if dims is not None and any(dims) else None
         spacing = tuple(float(v) for v in spacing) if spacing is not None and any(spacing) else None
+        header_bytes = int(header_bytes) if dims is not None and header_bytes else None
         if dims is None:
             dtype = byte_order = None
         else:
             dtype, byte_order = dtype or RAW_DEFAULTS["dtype"], byte_order or RAW_DEFAULTS["byte_order"]
         if allow_external_data is None:
             allow_external_data = preferences.allow_external_data()
-        return cls(dims, dtype, byte_order, spacing, bool(allow_external_data))
+        return cls(dims, dtype, byte_order, spacing, header_bytes, bool(allow_external_data))
 
     def kwargs(self) -> dict:
         return {k: v for k, v in vars(self).items() if v is not None and v is not False}
@@ -96,7 +98,7 @@ def load(path: str, hints: Hints) -> Volume:
 
 def key_of(obj: bpy.types.Object) -> Key:
     s = obj.volray
-    hints = Hints.make(tuple(s.dims), s.dtype, s.byte_order, tuple(s.spacing))
+    hints = Hints.make(tuple(s.dims), s.dtype, s.byte_order, tuple(s.spacing), s.header_bytes)
     return resolve(s.source, obj.library), hints
 
 

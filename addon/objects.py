@@ -126,6 +126,7 @@ def create(volume: Volume, source: str, hints: cache.Hints, tf: TransferFunction
         s.dtype = hints.dtype or s.dtype
         s.byte_order = hints.byte_order or s.byte_order
         s.spacing = hints.spacing or (0.0, 0.0, 0.0)
+        s.header_bytes = hints.header_bytes or 0
         s.box_size = longest
         s.window = volume.window
         s.opacity_unit = tf.unit or 0.0

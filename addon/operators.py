@@ -10,7 +10,13 @@ from ..core import VolRayError
 from ..core.builtin import BUILTINS
 from ..core.io import SUFFIXES as VOLUME_SUFFIXES
 from . import api, objects
-from .properties import byte_order_property, dims_property, dtype_property, spacing_property
+from .properties import (
+    byte_order_property,
+    dims_property,
+    dtype_property,
+    header_bytes_property,
+    spacing_property,
+)
 
 # What the file browser and drag and drop offer (core reads them; PNG is left to Blender's own
 # image drop); a folder of slices (DICOM, TIFF, PNG) is imported by choosing the folder itself.
@@ -36,6 +42,7 @@ class ImportVolume(bpy.types.Operator, ImportHelper):
     dims: dims_property()
     dtype: dtype_property()
     byte_order: byte_order_property()
+    header_bytes: header_bytes_property()
     spacing: spacing_property()
     real_size: BoolProperty(
         name="Real Size", default=False,
@@ -65,6 +72,7 @@ class ImportVolume(bpy.types.Operator, ImportHelper):
             return {"CANCELLED"}
         try:
             made = api.import_volumes(paths, dims=tuple(self.dims), dtype=self.dtype, byte_order=self.byte_order,
+                                      header_bytes=self.header_bytes,
                                       spacing=tuple(self.spacing), real_size=self.real_size,
                                       spacing_unit=self.spacing_unit)
         except VolRayError as e:
@@ -83,6 +91,7 @@ class ImportVolume(bpy.types.Operator, ImportHelper):
             body.prop(self, "dims")
             body.prop(self, "dtype")
             body.prop(self, "byte_order")
+            body.prop(self, "header_bytes")
         header, body = layout.panel("VOLRAY_import_size", default_closed=False)
         header.label(text="Size")
         if body:

@@ -170,6 +170,7 @@ class ReadingPanel(_VolumePanel, bpy.types.Panel):
         sub.active = any(s.dims)
         sub.prop(s, "dtype")
         sub.prop(s, "byte_order")
+        sub.prop(s, "header_bytes")
         layout.prop(s, "spacing")
         layout.prop(s, "box_size")
 

@@ -42,6 +42,11 @@ def byte_order_property(**options):
                         **options, description="Byte order of a raw file")
 
 
+def header_bytes_property(**options):
+    return IntProperty(name="Header Bytes", min=0, default=0, **options,
+                       description="Bytes before the voxels of a raw file (a fixed-size header the file starts with)")
+
+
 def spacing_property(**options):
     return FloatVectorProperty(name="Spacing", size=3, min=0.0, default=(0.0, 0.0, 0.0), **options,
                                description="Voxel spacing; 0 0 0 keeps what the file states (1 1 1 for raw)")
@@ -68,6 +73,7 @@ class VolRaySettings(bpy.types.PropertyGroup):
     dims: dims_property(update=_refresh)
     dtype: dtype_property(update=_refresh)
     byte_order: byte_order_property(update=_refresh)
+    header_bytes: header_bytes_property(update=_refresh)
     spacing: spacing_property(update=_refresh)
     box_size: FloatProperty(
         name="Box Size", min=1e-6, default=1.0, subtype="DISTANCE", update=_refresh,

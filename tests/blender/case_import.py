@@ -191,3 +191,16 @@ def test_a_header_naming_a_file_elsewhere_needs_the_preference(volray, raw_volum
         np.testing.assert_array_equal(volray.addon.api.volume_of(bpy.context.object).data, volume.data)
     finally:
         preferences.allow_external_data = False
+
+
+def test_a_raw_file_with_a_fixed_header_imports_with_header_bytes(volray, raw_volume, tmp_path):
+    path, volume = raw_volume
+    headed = tmp_path / "headed.raw"
+    headed.write_bytes(b"H" * 209 + path.read_bytes())  # a 209-byte header the user knows of
+    with pytest.raises(RuntimeError, match="headed.raw"):  # without the hint the sizes disagree
+        bpy.ops.volray.import_volume(filepath=str(headed), dims=(48, 32, 24), dtype="uint8")
+    assert bpy.ops.volray.import_volume(filepath=str(headed), dims=(48, 32, 24), dtype="uint8",
+                                        header_bytes=209) == {"FINISHED"}
+    obj = bpy.context.object
+    assert obj.volray.header_bytes == 209
+    np.testing.assert_array_equal(volray.addon.api.volume_of(obj).data, volume.data)
