@@ -20,6 +20,7 @@ from __future__ import annotations
 import bpy
 from bpy.app.handlers import persistent
 
+from ..core import SettingsError
 from . import frame, handlers, objects
 from .engine import VolRayRenderEngine
 
@@ -141,8 +142,8 @@ def attach(scene: bpy.types.Scene) -> bpy.types.Scene:
     if over is None:
         links = _main_image_links(tree, scene)
         if not links:
-            raise RuntimeError(f"VolRay: the compositor of {scene.name!r} shows no Render Layers image "
-                               "to put the volumes over")
+            raise SettingsError(f"VolRay: the compositor of {scene.name!r} shows no Render Layers image "
+                                "to put the volumes over")
         source = links[0].from_socket
         over = tree.nodes.new("CompositorNodeAlphaOver")
         over.name = over.label = OVER_NODE
@@ -201,7 +202,10 @@ def sync(scene: bpy.types.Scene, *, rendering: bool = False) -> None:
 def _render_init(scene: bpy.types.Scene, *_args) -> None:
     if is_layer(scene):
         return
-    sync(scene, rendering=True)
+    try:
+        sync(scene, rendering=True)
+    except SettingsError as e:  # the user's compositor: say so in one line, render on
+        print(e)
     if wanted(scene) and not scene.render.use_compositing:
         print(f"VolRay: {scene.name!r} has Output > Post Processing > Compositing off: its frames have no volumes")
     if wanted(scene) and not scene.volray.skip_invalid:

@@ -11,15 +11,13 @@ frame's casts (a reduced level of detail) are reported once each with the render
 """
 
 import time
-import warnings
 
 import bpy
 import numpy as np
 
 from ..core import SettingsError, VolRayError
-from ..core.errors import VolRayWarning
 from ..core.output import over
-from . import frame, lights, meshes
+from . import frame, lights, meshes, worker
 
 BAND_SECONDS = 0.25        # aim of one band's time: progress and cancel come this often
 FIRST_BAND_PIXELS = 16384  # the first band, before any timing is known
@@ -77,15 +75,12 @@ def render_frame(engine: bpy.types.RenderEngine, depsgraph: bpy.types.Depsgraph)
     # row 0 at the top, as the core's images
     image = np.ascontiguousarray(base[height - (y + h):height - y, x:x + w], np.float32)
     try:
-        with warnings.catch_warnings(record=True) as caught:
-            warnings.simplefilter("always", VolRayWarning)
-            done = _cast_bands(engine, items, camera, depth, (x, y, w, h), image, result)
+        done = _cast_bands(engine, items, camera, depth, (x, y, w, h), image, result)
     except BaseException:
         engine.end_result(result, cancel=True)  # no half frame goes out as if it were one
         raise
-    for message in dict.fromkeys(" ".join(str(w.message).split()) for w in caught
-                                 if issubclass(w.category, VolRayWarning)):  # once each, not per band
-        engine.report({"WARNING"}, f"VolRay: {message}")
+    for message in dict.fromkeys(" ".join(m.split()) for item in items for m in worker.volume_warnings(item.volume)):
+        engine.report({"WARNING"}, f"VolRay: {message}")  # once each, not per band
     if not done:
         engine.end_result(result, cancel=True)
         return False

@@ -12,7 +12,6 @@ corner (a POST_PIXEL handler, with blf) and printed to the console once each.
 """
 
 import time
-import warnings
 import zlib
 from dataclasses import dataclass, field
 
@@ -24,8 +23,7 @@ from gpu_extras.batch import batch_for_shader
 from mathutils import Matrix
 
 from ..core import RenderSettings, VolRayError
-from ..core.errors import VolRayWarning
-from . import display, frame, handlers, lights, objects
+from . import display, frame, handlers, lights, objects, worker
 
 REST_SECONDS = 0.3      # no change for this long: cast the full frame
 COARSE_SCALE = 0.5      # resolution while moving
@@ -143,11 +141,9 @@ def draw_items(items: list[frame.VolumeItem], view: Matrix, projection: Matrix, 
                 cached = textures.get(item.name)
                 if cached is None or cached[0] != key:
                     settings = interactive(item.settings) if coarse else item.settings
-                    with warnings.catch_warnings(record=True) as caught:
-                        warnings.simplefilter("always", VolRayWarning)
-                        image = item.render(view, projection, cast_size, cast_depth, settings=settings)
-                    found = [f"{WARNING_PREFIX}{item.name}: {_one_line(w.message)}" for w in caught
-                             if issubclass(w.category, VolRayWarning)]
+                    image = item.render(view, projection, cast_size, cast_depth, settings=settings)
+                    found = [f"{WARNING_PREFIX}{item.name}: {_one_line(message)}"
+                             for message in worker.volume_warnings(item.volume)]
                     if transform is not None:
                         image = transform.apply(image)
                     cached = textures[item.name] = (key, _texture(image), found)

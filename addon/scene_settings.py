@@ -6,9 +6,13 @@ from bpy.props import BoolProperty, PointerProperty
 
 
 def _sync(self: "VolRaySceneSettings", _context: bpy.types.Context) -> None:
+    from ..core import SettingsError
     from . import composite
 
-    composite.sync(self.id_data)
+    try:
+        composite.sync(self.id_data)
+    except SettingsError as e:  # the user's compositor: one line, not a traceback in the UI
+        print(e)
 
 
 class VolRaySceneSettings(bpy.types.PropertyGroup):

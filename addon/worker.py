@@ -13,19 +13,22 @@ from __future__ import annotations
 
 import queue
 import threading
-import warnings
 from collections.abc import Callable
 from typing import Any
 
 import numpy as np
 
 from ..core import Camera, RenderSettings, TransferFunction, VolRayError, Volume
-from ..core.errors import GpuError, VolRayWarning
+from ..core.errors import GpuError
 from ..core.lighting import Shading
 
 # Longer than any one call should take (a band of a final frame, a viewport frame, the first
 # upload of a large volume on a software renderer); past it the driver is taken to be hung.
 WAIT_SECONDS = 120.0
+
+
+class HungDriverError(GpuError):
+    """The GL thread did not answer in time; the next call starts another."""
 
 
 class _Worker:
@@ -40,8 +43,9 @@ class _Worker:
         done, out = threading.Event(), {}
         self._jobs.put((job, out, done))
         if not done.wait(timeout):
-            raise GpuError(f"the GPU driver has not answered for {timeout:g} s (hung?); "
-                           "VolRay starts a new OpenGL context for the next frame")
+            self._jobs.put(None)  # should the job ever return, the thread ends and releases its context
+            raise HungDriverError(f"the GPU driver has not answered for {timeout:g} s (hung?); "
+                             "VolRay starts a new OpenGL context for the next frame")
         if "error" in out:
             raise out["error"]
         return out["value"]
@@ -96,7 +100,7 @@ def call(job: Callable[[_Worker], Any], timeout: float | None = None) -> Any:
     worker = _get()
     try:
         return worker.call(job, WAIT_SECONDS if timeout is None else timeout)
-    except GpuError:
+    except HungDriverError:  # a job's own GpuError (a size, the budget) leaves the thread as it is
         with _lock:
             if _worker is worker:
                 _worker = None  # it may never come back: the next call starts afresh
@@ -113,46 +117,36 @@ def render(volume: Volume, window: tuple[float, float], tf: TransferFunction, ca
     per-pixel noise follow the frame's pixel coordinates). depth is the full frame's.
     shading: as Raycaster.render's (None: the settings' own, lit by the headlight).
 
-    Warnings: those the render raised on the GL thread are raised again on the caller's, where
-    its front end reports them. The ray caster warns of a reduced level of detail once, at the
-    upload, but the viewport and final frames share its texture: so the warnings of a render
-    that made a downsampled upload are kept with the volume and raised with every render of it.
+    What was lost on the way (a reduced level of detail) comes from volume_warnings().
     """
 
-    def job(worker: _Worker) -> tuple[np.ndarray, list, bool]:
+    def job(worker: _Worker) -> np.ndarray:
         raycaster = worker.raycaster()
-        downsampled = raycaster.stats["downsampled_uploads"]
         # the window is a uniform, not part of the texture: objects that share a file (and its
         # upload) may each have their own
-        with warnings.catch_warnings(record=True) as caught:
-            warnings.simplefilter("always", VolRayWarning)
-            if region is None:
-                image = raycaster.render(volume, tf, camera, size, settings, depth, window, shading=shading)
-            else:
-                x, y, w, h = region
-                target = raycaster.target(size)
-                target.scissor = region
-                try:
-                    raycaster.render_to(target, volume, tf, camera, settings, depth, window, shading=shading)
-                finally:
-                    target.scissor = None
-                pixels = np.frombuffer(target.read(viewport=region, components=4, dtype="f4"), dtype=np.float32)
-                image = pixels.reshape(h, w, 4)[::-1].copy()
-        return image, caught, raycaster.stats["downsampled_uploads"] > downsampled
+        if region is None:
+            return raycaster.render(volume, tf, camera, size, settings, depth, window, shading=shading)
+        x, y, w, h = region
+        target = raycaster.target(size)
+        target.scissor = region
+        try:
+            raycaster.render_to(target, volume, tf, camera, settings, depth, window, shading=shading)
+        finally:
+            target.scissor = None
+        pixels = np.frombuffer(target.read(viewport=region, components=4, dtype="f4"), dtype=np.float32)
+        return pixels.reshape(h, w, 4)[::-1].copy()
 
-    image, caught, downsampled = call(job)
-    for warning in caught:
-        if downsampled and issubclass(warning.category, VolRayWarning):
-            _upload_warnings.setdefault(volume.version, {})[str(warning.message)] = warning
-        else:
-            warnings.warn_explicit(warning.message, warning.category, warning.filename, warning.lineno)
-    for warning in _upload_warnings.get(volume.version, {}).values():
-        warnings.warn_explicit(warning.message, warning.category, warning.filename, warning.lineno)
-    return image
+    return call(job)
 
 
-# Volume.version -> the warnings of its downsampled uploads, by message (see render)
-_upload_warnings: dict[int, dict] = {}
+def volume_warnings(volume: Volume) -> list[str]:
+    """What was lost in rendering ``volume`` (a reduced level of detail), for the viewport and
+    the final frame to report. Asked of the GL thread's ray caster rather than caught with
+    warnings.catch_warnings, whose filters are process-wide: the viewport, a final frame and
+    the GL thread run at once."""
+    if _worker is None:
+        return []
+    return call(lambda w: w._raycaster.volumes.warnings_of(volume) if w._raycaster is not None else [])
 
 
 def stats() -> dict[str, int]:
@@ -169,4 +163,3 @@ def shutdown() -> None:
         worker, _worker = _worker, None
     if worker is not None:
         worker.stop()
-    _upload_warnings.clear()

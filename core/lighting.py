@@ -95,6 +95,8 @@ class Light:
         if not isinstance(d, dict):
             raise SettingsError(f"{name}: each light must be a JSON object")
         kind = d.get("type", "headlight")
+        if not isinstance(kind, str):
+            raise SettingsError(f"{name}: a light's type must be a string, got {kind!r}")
         key = {"directional": "direction", "point": "position"}.get(kind)
         if key is not None and key not in d:
             raise SettingsError(f"{name}: a {kind} light needs {key!r}")

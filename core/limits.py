@@ -28,6 +28,8 @@ _override: int | None = None
 def parse_bytes(text: str, what: str = BUDGET_ENV) -> int:
     """'2G', '512M', '1000000' -> bytes; raises SettingsError naming ``what``."""
     cleaned = str(text).strip().upper().removesuffix("B").removesuffix("I")
+    if not cleaned:
+        raise SettingsError(f"{what}: expected a byte count such as 2G or 512M, got {text!r}")
     number, suffix = (cleaned[:-1], cleaned[-1]) if cleaned[-1:] in _SUFFIXES else (cleaned, "")
     try:
         value = float(number) * _SUFFIXES[suffix]

@@ -121,7 +121,7 @@ SETTINGS: dict[str, SettingSpec] = {
     "filter": SettingSpec(
         "Filter", "how the volume is reconstructed between voxels", choices=(
             Choice("linear", "Linear", "Trilinear interpolation"),
-            Choice("cubic", "Cubic", "Tricubic B-spline (smoother, about 2.5x the cost)"))),
+            Choice("cubic", "Cubic", "Tricubic B-spline (smoother, several times the cost: docs/BENCHMARKS.md measures it)"))),
     "gradient_opacity": SettingSpec(
         "Gradient Opacity", "how much low gradients lower the opacity (0 off): hides homogeneous regions",
         minimum=0.0, maximum=1.0, metavar="K"),

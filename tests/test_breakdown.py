@@ -47,6 +47,8 @@ def test_run_reports_every_part(gl, monkeypatch):
     for row in result.rows:
         assert row.frame_ms > 0 and row.ceiling_ms > 0 and set(row.part_ms) == {"fetch", "classification",
                                                                                  "compositing"}
-        total = sum(row.part_ms.values()) + row.loop_ms + row.fixed_ms + row.interaction_ms
-        assert abs(total - row.frame_ms) < 1e-6 * max(1.0, row.frame_ms)
+        # each ablation removes work (timing noise aside), and the parts explain most of the frame
+        # (the rest, interaction_ms, is what they share; it is defined as the remainder)
+        assert all(ms > -0.1 * row.frame_ms for ms in row.part_ms.values()), row.part_ms
+        assert abs(row.interaction_ms) < row.frame_ms, row
     assert "fetch" in breakdown.format_rows(result)

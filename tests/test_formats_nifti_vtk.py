@@ -366,6 +366,8 @@ def _open(tmp_path: Path, blob: bytes, suffix: str) -> None:
         volume = open_volume(path)
     except VolumeFormatError as exc:
         assert path.name in str(exc)
+        # a reader's own message, not open_volume wrapping an exception the reader let escape
+        assert exc.__cause__ is None, repr(exc.__cause__)
         return
     assert volume.data.ndim == 3 and np.isfinite(volume.window).all()
 
@@ -382,3 +384,28 @@ def test_fuzz_truncated_and_flipped(tmp_path, seeds, data):
     for at, bits in flips:
         mutated[at] ^= bits
     _open(tmp_path, bytes(mutated), suffix)
+
+
+def test_vtk_negative_counts_and_zero_block_sizes_are_refused(tmp_path):
+    """Found by review: a negative count moved the legacy reader's cursor backwards for ever; a
+    compressed .vti block size of 0 made zlib inflate without a limit."""
+    legacy = tmp_path / "neg.vtk"
+    legacy.write_bytes(b"# vtk DataFile Version 3.0\nx\nBINARY\nDATASET STRUCTURED_POINTS\nDIMENSIONS 2 2 2\n"
+                       b"SPACING 1 1 1\nORIGIN 0 0 0\nPOINT_DATA 8\nLOOKUP_TABLE t   -5\n")
+    with pytest.raises(VolumeFormatError, match="negative"):
+        open_volume(legacy)
+    import base64
+    import struct
+    import zlib
+
+    block = zlib.compress(bytes(1 << 20))  # inflates to 1 MiB, far beyond the 8 bytes claimed
+    header = base64.b64encode(struct.pack("<5I", 2, 0, 8, len(block), 0)).decode()
+    vti = tmp_path / "bomb.vti"
+    vti.write_text(
+        '<?xml version="1.0"?>\n<VTKFile type="ImageData" version="1.0" byte_order="LittleEndian" '
+        'header_type="UInt32" compressor="vtkZLibDataCompressor"><ImageData WholeExtent="0 1 0 1 0 1" '
+        'Origin="0 0 0" Spacing="1 1 1"><Piece Extent="0 1 0 1 0 1"><PointData Scalars="s">'
+        f'<DataArray type="UInt8" Name="s" format="binary">{header}{base64.b64encode(block).decode()}'
+        '</DataArray></PointData></Piece></ImageData></VTKFile>\n')
+    with pytest.raises(VolumeFormatError, match="block"):
+        open_volume(vti)

@@ -42,6 +42,7 @@ class GpuVolume:
     level: int
     data: np.ndarray = field(repr=False)
     cubic: bool = False
+    warning: str | None = None  # what was lost: the level-of-detail message of its upload
     _ranges: tuple[np.ndarray, np.ndarray] | None = field(default=None, repr=False)
 
     @property
@@ -85,6 +86,14 @@ class VolumeTextures:
         self._entries[key] = (weakref.ref(volume), uploaded)
         return uploaded
 
+    def warnings_of(self, volume: Volume) -> list[str]:
+        """The warnings of the textures held for ``volume`` (a reduced level of detail), without
+        uploading anything: front ends on other threads report them (Python's warning filters
+        are process-wide, so they cannot be caught per thread)."""
+        return [uploaded.warning for (ident, _), (ref, uploaded) in self._entries.items()
+                if ident == id(volume) and ref() is volume and uploaded.version == volume.version
+                and uploaded.warning]
+
     def choose_level(self, volume: Volume, reserve: int = 0, cubic: bool = False) -> int:
         """The finest level of detail of ``volume`` (``cubic``: of its float32 coefficients)
         that fits the budget beside ``reserve`` bytes and the 3D texture size; raises GpuError
@@ -120,13 +129,14 @@ class VolumeTextures:
             lo, hi = volume.stored_window
             data = np.nan_to_num(data, nan=lo, posinf=hi, neginf=lo)
         dims = tuple(volume.dims)
+        warning = None
         if level:
             data = downsample(data, level, volume.name)
             dims = level_dims(volume.dims, level)
             spacing = ", ".join(f"{v:g}" for v in level_spacing(volume.spacing, volume.dims, level))
-            warnings.warn(f"{volume.name}: {_describe(volume.dims, dtype)} does not fit {self.memory.describe()}: "
-                          f"rendering level of detail {level}, {_describe(dims, dtype)}, spacing {spacing}",
-                          VolRayWarning, stacklevel=6)  # at the caller of Raycaster.render
+            warning = (f"{volume.name}: {_describe(volume.dims, dtype)} does not fit {self.memory.describe()}: "
+                       f"rendering level of detail {level}, {_describe(dims, dtype)}, spacing {spacing}")
+            warnings.warn(warning, VolRayWarning, stacklevel=6)  # at the caller of Raycaster.render
             self.stats["downsampled_uploads"] += 1
         texels = bspline_coefficients(data, volume.name).astype(np.float32) if cubic else data
         what = f"uploading {volume.name} ({_describe(dims, texels.dtype)}{' tricubic coefficients' if cubic else ''})"
@@ -142,7 +152,7 @@ class VolumeTextures:
         tex.filter = (moderngl.LINEAR, moderngl.LINEAR)
         tex.repeat_x = tex.repeat_y = tex.repeat_z = False  # clamp to edge, as the reference
         self.stats["coefficient_uploads" if cubic else "volume_uploads"] += 1
-        return GpuVolume(tex, scale, dims, volume.version, level, data, cubic=cubic)
+        return GpuVolume(tex, scale, dims, volume.version, level, data, cubic=cubic, warning=warning)
 
     def _drop_dead(self) -> None:
         for key, (ref, uploaded) in list(self._entries.items()):

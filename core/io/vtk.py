@@ -147,6 +147,8 @@ class _Legacy:
     def values(self, count: int, dtype: np.dtype, keep: bool) -> np.ndarray | None:
         """The next ``count`` values (memory-mapped when binary), or None after skipping them
         when not ``keep``."""
+        if count < 0:  # a negative size would move the cursor backwards, for ever
+            raise VolumeFormatError(self.path, f"negative value count {count}")
         if self.binary:
             start = self.buf.find(b"\n", self.pos) + 1  # the data follows its keyword's line
             if start == 0:
@@ -173,9 +175,15 @@ class _Legacy:
         if not keep:
             return None
         try:
-            return np.array(parts[:count], dtype=np.float64).astype(dtype)
+            values = np.array(parts[:count], dtype=np.float64)
         except (ValueError, OverflowError):
             raise VolumeFormatError(self.path, "bad number in the ascii data") from None
+        if dtype.kind in "iu":  # as the NRRD reader: a value the type cannot hold is refused
+            limits = np.iinfo(dtype)
+            if not (np.isfinite(values).all() and values.min(initial=0) >= limits.min
+                    and values.max(initial=0) <= limits.max):
+                raise VolumeFormatError(self.path, f"ascii values do not fit the voxel type {dtype.name}")
+        return values.astype(dtype)
 
 
 def read_vtk(path: str | os.PathLike, array: str | None = None, **hints: Any) -> Volume:
@@ -550,6 +558,10 @@ def _inflate_blocks(path: Path, head: list[int], sizes: list[int], read: Any, co
     """The voxels of vtkXMLWriter's compressed blocks: head = (blocks, block size, size of the
     last block or 0 when full), ``read()`` gives the concatenated compressed blocks."""
     blocks, block_size, last = head
+    if blocks and (block_size <= 0 or last < 0 or len(sizes) != blocks):
+        # a zero block size would make zlib's max_length 0, which means "no limit"
+        raise VolumeFormatError(path, f"bad compressed-block header: {blocks} blocks of {block_size} "
+                                f"bytes, last {last}, {len(sizes)} sizes")
     need = count * dtype.itemsize
     total = block_size * (blocks - 1) + (last or block_size) if blocks else 0
     if total != need:
