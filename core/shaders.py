@@ -17,7 +17,12 @@ from functools import cache
 from pathlib import Path
 
 from .errors import SettingsError, VolRayError
+from .lighting import MAX_LIGHTS
 from .settings import MAX_RAYS, RenderSettings
+
+# the distance of a ray that hits nothing (ray.glsl's empty extent is (NO_HIT, -NO_HIT); an
+# iso-surface's distance output); GLSL gets it as a #define, as MAX_RAYS and MAX_LIGHTS
+NO_HIT = 1e30
 
 SHADER_DIR = Path(__file__).resolve().parent.parent / "addon" / "shaders"
 GLSL_VERSION = "#version 330 core"
@@ -90,7 +95,7 @@ def compose(name: str, stage: str, defines: tuple[str, ...] = (),
     if not (directory / file_name).is_file():
         raise SettingsError(f"no shader program {name!r} in {directory}")
     header = [GLSL_VERSION, f"#define {stage.upper()}_SHADER", *(f"#define {d}" for d in defines),
-              f"#define MAX_RAYS {MAX_RAYS}"]
+              f"#define MAX_RAYS {MAX_RAYS}", f"#define MAX_LIGHTS {MAX_LIGHTS}", f"#define NO_HIT {NO_HIT:.0e}"]
     files = [file_name]
     body = _expand(directory, file_name, files, (file_name,))
     # '#line 1' (source 0) puts compiler messages on the program file's own line numbers

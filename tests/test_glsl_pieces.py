@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from core.lighting import Light, Shading
+from core.lighting import MAX_LIGHTS, Light, Shading
 from core.reference import TrilinearField
 from core.shaders import GLSL_VERSION, SHADER_DIR
 from core.tricubic import bspline_coefficients, tricubic
@@ -21,6 +21,7 @@ void main() {{
 """
 
 HEADER = f"""{GLSL_VERSION}
+#define MAX_LIGHTS {MAX_LIGHTS}
 uniform sampler3D u_volume;
 uniform vec3 u_extent;
 uniform vec2 u_window;

@@ -140,3 +140,15 @@ def test_a_real_compile_error_names_the_piece_and_its_line(gl_context, tmp_path)
     assert "piece.glsl:3(" in log and "prog.glsl:3(" not in log, log
     assert "prog.glsl:7(" in log and "back_in_prog" in log  # numbering resumes after the piece
     assert gl_context.error == "GL_NO_ERROR"
+
+
+def test_the_light_limit_and_the_miss_distance_come_from_python_only():
+    from core.lighting import MAX_LIGHTS
+    from core.shaders import NO_HIT
+
+    text = compose("raycast", "fragment", ("SHADING",)).text
+    assert f"#define MAX_LIGHTS {MAX_LIGHTS}\n" in text and "light[MAX_LIGHTS]" in text
+    assert float(text.split("#define NO_HIT ")[1].split()[0]) == NO_HIT
+    for piece in SHADER_DIR.glob("*.glsl"):  # no second definition in any source
+        source = piece.read_text()
+        assert "#define MAX_LIGHTS" not in source and "NO_HIT =" not in source, piece.name

@@ -16,8 +16,8 @@ uniform int u_max_segments;
 uniform bool u_jitter;
 uniform vec2 u_subpixel[MAX_RAYS];  // pixel offset of each ray; ray 0 goes through the centre
 
-// a distance beyond every ray: the empty extent is (NO_HIT, -NO_HIT)
-const float NO_HIT = 1e30;
+// NO_HIT (a #define from core.shaders.NO_HIT): a distance beyond every ray; the empty extent
+// is (NO_HIT, -NO_HIT)
 // a phase below this fraction of a step is a whole step (no zero-length first segment)
 const float MIN_PHASE = 1e-6;
 

@@ -4,7 +4,7 @@
 //   float scalar(vec3 p)   the windowed s in [0, 1] at box-space point p
 // Everything is in box space; gradients are of s per box unit.
 
-#define MAX_LIGHTS 4  // core.lighting.MAX_LIGHTS
+// MAX_LIGHTS comes in as a #define from core.lighting.MAX_LIGHTS (core/shaders.py).
 
 struct Lighting {
     int model;                  // 0 none, 1 Blinn-Phong, 2 Gooch (core.lighting.MODELS)

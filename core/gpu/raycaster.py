@@ -23,7 +23,7 @@ from ..lighting import Shading, shading_of
 from ..reference import ISO_BISECTIONS, ISO_STEP_VOXELS
 from ..sampling import resolve
 from ..settings import MAX_RAYS, RenderSettings
-from ..shaders import raycast_defines
+from ..shaders import NO_HIT, raycast_defines
 from ..transfer import TransferFunction
 from ..volume import Volume
 from .context import create_context
@@ -37,7 +37,6 @@ from .volume_texture import GpuVolume, VolumeTextures
 
 VOLUME_UNIT = 0
 COUNT_WORK = "COUNT_WORK"  # the test build of the ray caster that writes work counters
-NO_HIT = 1e30  # ray.glsl's NO_HIT: the iso-surface's distance where a ray misses
 
 
 def subpixel_offsets(rays: int, jitter: bool) -> np.ndarray:
