@@ -35,14 +35,18 @@ class SidebarPanel(_SidebarPanel, bpy.types.Panel):
         draw_source(self.split_layout(), obj)
 
 
-class SidebarTransferPanel(_SidebarPanel, bpy.types.Panel):
-    bl_idname = "VOLRAY_PT_sidebar_transfer"
-    bl_label = "Transfer Function"
-    bl_parent_id = SidebarPanel.bl_idname
+class _SelectedVolumePanel(_SidebarPanel):
+    """A sub-panel shown while the active object is a volume."""
 
     @classmethod
     def poll(cls, context: bpy.types.Context) -> bool:
         return objects.is_volume(context.active_object)
+
+
+class SidebarTransferPanel(_SelectedVolumePanel, bpy.types.Panel):
+    bl_idname = "VOLRAY_PT_sidebar_transfer"
+    bl_label = "Transfer Function"
+    bl_parent_id = SidebarPanel.bl_idname
 
     def draw_header_preset(self, _context: bpy.types.Context) -> None:
         self.layout.menu(PresetsMenu.bl_idname, text="", icon="PRESET")
@@ -53,14 +57,10 @@ class SidebarTransferPanel(_SidebarPanel, bpy.types.Panel):
         draw_window(self.split_layout(), context.active_object)
 
 
-class SidebarSettingsPanel(_SidebarPanel, bpy.types.Panel):
+class SidebarSettingsPanel(_SelectedVolumePanel, bpy.types.Panel):
     bl_idname = "VOLRAY_PT_sidebar_settings"
     bl_label = "Ray Casting"
     bl_parent_id = SidebarPanel.bl_idname
-
-    @classmethod
-    def poll(cls, context: bpy.types.Context) -> bool:
-        return objects.is_volume(context.active_object)
 
     def draw(self, context: bpy.types.Context) -> None:
         draw_main_settings(self.split_layout(), context.active_object.volray)

@@ -108,3 +108,18 @@ def read_image(path):
     out = pixels.reshape(image.size[1], image.size[0], 4)[::-1].copy()
     bpy.data.images.remove(image)
     return out
+
+
+class RecordingLayout:
+    """A UILayout stand-in for drawing panels without a window: records every call, and
+    sub-layouts record into the same list."""
+
+    def __init__(self, calls: list):
+        self.calls = calls
+
+    def __getattr__(self, name):
+        def call(*args, **options):
+            self.calls.append((name, args, options))
+            return RecordingLayout(self.calls)
+
+        return call

@@ -8,7 +8,7 @@ import bpy
 import gpu
 import numpy as np
 import pytest
-from bpy_harness import core_camera, read_image, view_matrices
+from bpy_harness import RecordingLayout, core_camera, read_image, view_matrices
 from mathutils import Euler, Matrix, Vector
 
 SIZE = (48, 40)
@@ -158,26 +158,12 @@ def test_the_viewport_is_lit_by_the_lights_it_is_given(volray):
     assert np.abs(lit - headlit).max() > 0.05
 
 
-class _Layout:
-    """Records every UILayout call; sub-layouts record into the same list."""
-
-    def __init__(self, calls):
-        self.calls = calls
-
-    def __getattr__(self, name):
-        def call(*args, **options):
-            self.calls.append((name, args, options))
-            return _Layout(self.calls)
-
-        return call
-
-
 def test_the_histogram_is_drawn_under_the_ramp_and_cached(volray, raw_volume, monkeypatch):
     path, volume = raw_volume
     obj = volray.addon.api.import_volume(path, dims=(48, 32, 24))
     calls = []
     context = SimpleNamespace(object=obj, active_object=obj)
-    layout = _Layout(calls)
+    layout = RecordingLayout(calls)
     volray.addon.panels.TransferPanel.draw(SimpleNamespace(layout=layout, split_layout=lambda: layout), context)
     names = [name for name, _, _ in calls]
     ramp = names.index("template_color_ramp")

@@ -5,25 +5,12 @@ from types import SimpleNamespace
 
 import bpy
 import pytest
-
-
-class _Layout:
-    """Takes every UILayout call and records it; sub-layouts record into the same list."""
-
-    def __init__(self, calls):
-        self.calls = calls
-
-    def __getattr__(self, name):
-        def call(*args, **options):
-            self.calls.append((name, args, options))
-            return _Layout(self.calls)
-
-        return call
+from bpy_harness import RecordingLayout
 
 
 def _draw(panel, context):
     calls = []
-    layout = _Layout(calls)
+    layout = RecordingLayout(calls)
     me = SimpleNamespace(layout=layout, split_layout=lambda: layout)
     if hasattr(panel, "poll"):
         assert panel.poll(context)
