@@ -452,3 +452,12 @@ def test_openvdb_size_fields_cannot_make_openvdb_allocate(tmp_path):
         except VolumeFormatError as exc:
             assert exc.__cause__ is None, exc
     assert time.perf_counter() - start < 30
+
+
+def test_a_data_file_name_with_a_nul_is_the_readers_own_error(tmp_path):
+    """Found by the MetaImage fuzzer: a NUL in ElementDataFile reached os.lstat (ValueError)."""
+    header = tmp_path / "nul.mhd"
+    header.write_bytes(b"NDims = 3\nDimSize = 2 2 2\nElementType = MET_UCHAR\nElementDataFile = a\x00b.raw\n")
+    with pytest.raises(VolumeFormatError, match="NUL") as info:
+        open_volume(header)
+    assert info.value.__cause__ is None

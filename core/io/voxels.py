@@ -223,6 +223,8 @@ def data_file(header: Path, name: str, allow_external: bool = False) -> Path:
     name = name.strip()
     if not name:
         raise VolumeFormatError(header, "the header names an empty data file")
+    if "\0" in name:  # no file system takes it (os.lstat raises ValueError)
+        raise VolumeFormatError(header, "the data file's name holds a NUL character")
     if allow_external:
         target = Path(os.path.expanduser(name))
         target = target if target.is_absolute() else header.parent / target
