@@ -195,6 +195,16 @@ class Shading:
         w3 = w[..., None]
         return 1.0 + w3 * (scale - 1.0), w3 * offset, factor
 
+    def defines(self) -> tuple[str, ...]:
+        """The #defines that compile this shading into addon/shaders/shading.glsl: the model, the
+        number of lights, which of them are point lights (a bit each) and whether gradient
+        opacity applies. Positions, directions and colours stay uniforms: moving a light
+        compiles nothing."""
+        point_lights = sum(1 << i for i, light in enumerate(self.lights) if light.kind == "point")
+        model = () if self.model == "none" else (f"SHADE_{self.model.upper()}",)
+        return (*model, f"LIGHT_COUNT {len(self.lights)}", f"POINT_LIGHTS {point_lights}",
+                *(("GRADIENT_OPACITY",) if self.gradient_opacity > 0 else ()))
+
     def uniforms(self, voxel: float, name: str = "u_lighting") -> dict[str, object]:
         """Values of the GLSL ``Lighting`` struct (addon/shaders/shading.glsl) for a uniform
         called ``name`` and a volume whose finest voxel is ``voxel`` box units: {uniform name:
@@ -202,12 +212,11 @@ class Shading:
         lights = list(self.lights) + [Light(strength=0.0)] * (MAX_LIGHTS - len(self.lights))
         kinds = {"headlight": -1.0, "directional": 0.0, "point": 1.0}
         out: dict[str, object] = {
-            f"{name}.model": MODELS.index(self.model), f"{name}.ambient": self.ambient,
+            f"{name}.ambient": self.ambient,
             f"{name}.diffuse": self.diffuse, f"{name}.specular": self.specular,
             f"{name}.shininess": self.shininess, f"{name}.cool": self.cool, f"{name}.warm": self.warm,
             f"{name}.cool_mix": self.cool_mix, f"{name}.warm_mix": self.warm_mix,
             f"{name}.fade": self.fade / voxel, f"{name}.gradient_opacity": self.gradient_opacity,
-            f"{name}.count": len(self.lights),
             f"{name}.light": [(*light.vector, kinds[light.kind]) for light in lights],
             f"{name}.radiance": [tuple(light.radiance) for light in lights]}
         return out

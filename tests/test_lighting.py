@@ -129,7 +129,14 @@ def test_bad_shading_settings_raise(changes):
 def test_uniforms_fill_the_shader_light_array():
     values = Shading(model="gooch", lights=(Light(), Light("point", (1, 2, 3), strength=2.0))).uniforms(VOXEL)
     assert values["u_lighting.fade"] == pytest.approx(0.02 / VOXEL)
-    assert values["u_lighting.model"] == 2 and values["u_lighting.count"] == 2
+    assert "u_lighting.model" not in values and "u_lighting.count" not in values  # compiled in
     assert len(values["u_lighting.light"]) == MAX_LIGHTS
     assert values["u_lighting.light"][1] == (1.0, 2.0, 3.0, 1.0)
     assert values["u_lighting.radiance"][1] == (2.0, 2.0, 2.0)
+
+
+def test_defines_compile_in_the_model_and_the_light_kinds():
+    lights = (Light(), Light("point", (1, 2, 3)), Light("directional", (0, 0, -1)), Light("point", (0, 1, 0)))
+    assert Shading(model="gooch", lights=lights).defines() == ("SHADE_GOOCH", "LIGHT_COUNT 4", "POINT_LIGHTS 10")
+    assert Shading(model="none", gradient_opacity=0.5).defines() == ("LIGHT_COUNT 1", "POINT_LIGHTS 0",
+                                                                      "GRADIENT_OPACITY")

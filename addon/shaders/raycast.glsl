@@ -382,6 +382,9 @@ void main() {
             }
         }
         vec2 h = vec2(NO_HIT, -NO_HIT);
+#ifdef SHADING
+        prepare_lights(u_lighting, r.d);
+#endif
 #if defined(COMPOSITING_ISO)
         float depth;
         sum += iso_surface(r, ta, tb, depth);

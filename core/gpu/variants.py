@@ -33,7 +33,7 @@ def variant_defines(base: tuple[str, ...], shading: Shading | None, filter: str,
     if iso:
         defines.append(COMPOSITING_ISO)
     if lit(shading) is not None:
-        defines.append(SHADING)
+        defines += [SHADING, *shading.defines()]
     if check_filter(filter) == "cubic":
         defines.append(FILTER_CUBIC)
     return tuple(defines)
