@@ -6,24 +6,26 @@ tabulated) transfer function, and midpoint steps with exact per-step attenuation
 doubling until the image stops changing.
 
 Shading (core/lighting.py) lights each sample's emission by the gradient of the reconstructed
-field: central differences of one voxel per axis in box space for trilinear (what the shader
-computes), the spline's own derivative for tricubic.
+field: for trilinear the voxels' central differences (one voxel per axis) interpolated, which
+is the central difference of the field itself (core/gradient.py), zero where the window clamps
+s; for tricubic the spline's own derivative.
 
 :func:`render_segments` is the shader's fixed-step discretisation in float64 (one ray through
 each pixel centre, segment boundaries b_0 = t0, b_j = t0 + j d, b_n = t1), so that shaded
 post-classification and pre-integration can be measured against the converged integral before
 any GPU runs them. Shaded pre-integration takes the segment's pre-integrated colour C and
-opacity alpha (exact for s linear between s_f and s_b) and shades them with the affine shading
-at the segment's midpoint: C * scale + alpha * offset (optical depth times the opacity factor).
-Measured against the alternative, the shading of the two ends averaged (``preint_at="ends"``),
-as RMSE against the converged shaded integral, Blinn-Phong with a headlight, 24x24, the scenes
-of tests/scenes.py: sphere-sharp-ortho mid / ends 5.84e-3 / 5.80e-3 at 32 samples, 1.25e-3 /
-1.22e-3 at 64 (post: 8.5e-2, 8.0e-2); ml-smooth-perspective 1.86e-2 / 2.22e-2 at 32, 1.04e-2 /
-1.11e-2 at 64, 3.35e-3 / 3.30e-3 at 128 (post: 2.35e-2, 1.22e-2, 4.59e-3). The midpoint is as
-good on the sharp shell and up to 17 % better where the gradient turns within a step, and it
-costs the same: one gradient per step (6 fetches, 24 for tricubic) either way, at the
-midpoints instead of at the boundaries. Pre-integration keeps its advantage shaded: 15x lower
-error than post at 32 samples on the sharp shell (tests/test_reference_shading.py).
+opacity alpha (exact for s linear between s_f and s_b) and shades them affinely:
+C * scale + alpha * offset (optical depth times the opacity factor), with the shading of the
+two ends averaged (``preint_at="ends"``, trilinear: the shader fetches each end's gradient with
+its value, so lighting costs no fetch) or taken at the midpoint (``"mid"``, tricubic: the
+spline's gradient is computed there). RMSE against the converged shaded integral, Blinn-Phong
+with a headlight, 24x24, the scenes of tests/scenes.py, mid / ends: sphere-sharp-ortho
+2.46e-3 / 2.54e-3 at 32 samples, 1.51e-3 / 1.50e-3 at 64; ml-smooth-perspective 1.90e-2 /
+2.01e-2 at 32, 9.39e-3 / 1.11e-2 at 64, 3.08e-3 / 3.08e-3 at 128 (post: 2.23e-2, 1.21e-2,
+4.19e-3). The ends cost up to 18 % more error where the gradient turns within a step, and
+nothing on a sharp shell; the midpoint would cost a fetch per visible segment, which on llvmpipe
+is more than the lighting itself. Pre-integration keeps its advantage shaded: 10x lower error
+than post at 32 samples on the sharp shell (tests/test_reference_shading.py).
 
 :func:`render_isosurface`: the first point where s reaches an iso value along each ray, found
 between two samples and refined by bisection, shaded with the gradient there.
@@ -32,11 +34,13 @@ between two samples and refined by bisection, shaded with the gradient there.
 from __future__ import annotations
 
 import warnings
+from functools import cached_property
 
 import numpy as np
 
 from .camera import Camera
 from .errors import SettingsError
+from .gradient import central_differences
 from .lighting import Shading
 from .transfer import MAX_ALPHA, TransferFunction
 from .tricubic import FILTERS, bspline_coefficients, tricubic
@@ -45,6 +49,8 @@ from .volume import Volume
 PREINT_SUBSTEPS = 64  # midpoint sub-steps of one pre-integrated segment (s linear inside it)
 ISO_STEP_VOXELS = 0.5  # iso-surface search step, in voxels of the finest axis
 ISO_BISECTIONS = 30
+# where render_segments takes a pre-integrated segment's gradient: the mean of its ends' or at its midpoint
+PREINT_AT = ("ends", "mid")
 
 
 def box_intersection(origin: np.ndarray, direction: np.ndarray, extent: np.ndarray):
@@ -66,7 +72,8 @@ class TrilinearField:
         self.window = volume.stored_window
         self.flat = self.values.ravel()
 
-    def __call__(self, p: np.ndarray) -> np.ndarray:
+    def _interpolate(self, flat: np.ndarray, p: np.ndarray) -> np.ndarray:
+        """Trilinear interpolation of per-voxel values ``flat`` (x fastest) at points p."""
         x = np.clip(p / self.extent * self.shape - 0.5, 0.0, self.shape - 1)
         i0 = np.minimum(np.floor(x).astype(np.int64), self.shape - 1)
         f = x - i0
@@ -76,14 +83,23 @@ class TrilinearField:
         for cx, wx in ((i0[..., 0], 1 - f[..., 0]), (i1[..., 0], f[..., 0])):
             for cy, wy in ((i0[..., 1], 1 - f[..., 1]), (i1[..., 1], f[..., 1])):
                 for cz, wz in ((i0[..., 2], 1 - f[..., 2]), (i1[..., 2], f[..., 2])):
-                    out = out + wx * wy * wz * self.flat[cx + nx * (cy + ny * cz)]
+                    out = out + wx * wy * wz * flat[cx + nx * (cy + ny * cz)]
+        return out
+
+    def __call__(self, p: np.ndarray) -> np.ndarray:
         lo, hi = self.window
-        return np.clip((out - lo) / (hi - lo), 0.0, 1.0)
+        return np.clip((self._interpolate(self.flat, p) - lo) / (hi - lo), 0.0, 1.0)
 
     @property
     def voxel(self) -> np.ndarray:
         """One voxel per axis in box units: the central-difference step."""
         return self.extent / self.shape
+
+    @cached_property
+    def _differences(self) -> list[np.ndarray]:
+        """Per axis (x, y, z): the voxels' central differences, stored units per box unit."""
+        return [central_differences(self.values, axis, dtype=np.float64).ravel() / self.voxel[k]
+                for k, axis in enumerate((2, 1, 0))]
 
     @property
     def finest_voxel(self) -> float:
@@ -91,13 +107,14 @@ class TrilinearField:
         return float(self.voxel.min())
 
     def gradient(self, p: np.ndarray) -> np.ndarray:
-        """grad s (..., 3) per box unit: central differences of one voxel per axis."""
-        out = np.empty(p.shape)
-        for axis in range(3):
-            step = np.zeros(3)
-            step[axis] = self.voxel[axis]
-            out[..., axis] = (self(p + step) - self(p - step)) / (2.0 * step[axis])
-        return out
+        """grad s (..., 3) per box unit: the voxels' central differences (one voxel per axis)
+        interpolated, which is the central difference of the field (core/gradient.py); zero
+        where the window clamps s."""
+        lo, hi = self.window
+        value = self._interpolate(self.flat, p)
+        inside = ((value > lo) & (value < hi))[..., None]
+        out = np.stack([self._interpolate(d, p) for d in self._differences], axis=-1) / (hi - lo)
+        return np.where(inside, out, 0.0)
 
 
 class TricubicField:
@@ -245,15 +262,20 @@ def _scaled_opacity(c: np.ndarray, factor: np.ndarray) -> np.ndarray:
 
 def render_segments(volume: Volume, tf: TransferFunction, camera: Camera, size: tuple[int, int],
                     samples: int, classification: str = "preint", shading: Shading | None = None,
-                    filter: str = "linear", preint_at: str = "mid") -> np.ndarray:
+                    filter: str = "linear", preint_at: str | None = None) -> np.ndarray:
     """The shader's discretisation in float64: premultiplied RGBA (H, W, 4), front to back, one
     ray per pixel centre, no jitter or early termination, step d = diagonal / samples.
 
     'post' classifies the front sample of each segment; 'preint' integrates the continuous TF
     exactly over s linear from s_f to s_b. With ``shading`` post shades at the front sample,
-    preint at the segment's midpoint (``preint_at`` 'ends': the two ends' shading averaged, the
-    alternative the module docstring measures).
+    preint by ``preint_at``: 'ends' (trilinear's default, as the shader) the mean of its two
+    ends' shading, 'mid' (tricubic's) the shading at its midpoint; the module docstring
+    measures both.
     """
+    if preint_at is None:
+        preint_at = "ends" if filter == "linear" else "mid"
+    if preint_at not in PREINT_AT:
+        raise SettingsError(f"preint_at must be one of {', '.join(PREINT_AT)}; got {preint_at!r}")
     if classification not in ("post", "preint"):
         raise SettingsError(f"classification must be post or preint here; got {classification!r}")
     if not (isinstance(samples, int) and samples >= 1):

@@ -32,6 +32,12 @@ out vec4 frag_color;
 float scalar(vec3 p) {{
     return clamp((texture(u_volume, p / u_extent).r - u_window.x) * u_window.y, 0.0, 1.0);
 }}
+// the gradient of the shader's trilinear field (as core/gradient.py's texels hold it), to feed shade()
+vec3 central_gradient(vec3 p, vec3 voxel) {{
+    vec3 dx = vec3(voxel.x, 0.0, 0.0), dy = vec3(0.0, voxel.y, 0.0), dz = vec3(0.0, 0.0, voxel.z);
+    return vec3(scalar(p + dx) - scalar(p - dx), scalar(p + dy) - scalar(p - dy),
+                scalar(p + dz) - scalar(p - dz)) / (2.0 * voxel);
+}}
 """
 
 SHADING_MAIN = """
@@ -39,6 +45,7 @@ uniform Lighting u_lighting;
 void main() {
     vec3 p = u_points[int(gl_FragCoord.x)];
     vec3 g = central_gradient(p, u_extent / vec3(textureSize(u_volume, 0)));
+    prepare_lights(u_lighting, u_ray);
     Shade s = shade(u_lighting, g, u_ray, p);
     frag_color = u_output == 0 ? vec4(g, scalar(p)) : u_output == 1 ? vec4(s.scale, s.factor)
                                                                  : vec4(s.offset, 0.0);
@@ -55,6 +62,11 @@ void main() {
 
 def piece(name: str) -> str:
     return (SHADER_DIR / f"{name}.glsl").read_text()
+
+
+def compiled_in(shading: Shading) -> str:
+    """The #defines that compile ``shading`` into shading.glsl."""
+    return "".join(f"#define {define}\n" for define in shading.defines())
 
 
 @pytest.fixture
@@ -114,8 +126,8 @@ def test_shading_piece_matches_lighting_and_reference(ctx):
     for model in ("phong", "gooch"):
         shading = Shading(model=model, lights=lights, fade=0.1, gradient_opacity=0.5)
         voxel = field.finest_voxel
-        first, second, third = run(ctx, HEADER + piece("shading") + SHADING_MAIN, data, points,
-                                   {**uniforms, **shading.uniforms(voxel)}, outputs=(0, 1, 2))
+        first, second, third = run(ctx, HEADER + compiled_in(shading) + piece("shading") + SHADING_MAIN, data,
+                                   points, {**uniforms, **shading.uniforms(voxel)}, outputs=(0, 1, 2))
         np.testing.assert_allclose(first[:, 3], field(points), atol=1e-5)
         np.testing.assert_allclose(first[:, :3], gradient, atol=2e-3 * np.abs(gradient).max())
         scale, offset, factor = shading.affine(first[:, :3], ray, points, voxel)  # same gradient: the maths
@@ -129,7 +141,7 @@ def test_shading_piece_is_finite_without_a_gradient(ctx):
     data = np.full((4, 4, 4), 0.5, dtype=np.float32)
     points = np.full((POINTS, 3), 0.5)
     shading = Shading(model="phong", gradient_opacity=1.0)
-    first, second, third = run(ctx, HEADER + piece("shading") + SHADING_MAIN, data, points,
+    first, second, third = run(ctx, HEADER + compiled_in(shading) + piece("shading") + SHADING_MAIN, data, points,
                                {"u_extent": (1.0, 1.0, 1.0), "u_window": (0.0, 1.0), "u_ray": (0.0, 0.0, -1.0),
                                 **shading.uniforms(0.25)}, outputs=(0, 1, 2))
     assert np.isfinite(np.concatenate([first, second, third])).all()

@@ -136,19 +136,21 @@ def test_anisotropic_spacing_shades_like_the_reference(gl):
     assert rmse(image, render_segments(volume, tf, camera, (12, 12), 64, "preint", shading)) < 5e-4
 
 
-def test_gradients_are_fetched_only_for_visible_segments(gl):
-    """Lighting costs 6 fetches per segment that is not empty, and none for empty ones."""
+@pytest.mark.parametrize("classification", ["post", "preint"])
+@pytest.mark.parametrize("compositing", ["ftb", "btf"])
+def test_lit_trilinear_frames_fetch_no_more_than_unlit_ones(gl, classification, compositing):
+    """The gradient comes with the value in one texel (core/gradient.py): lighting adds no fetch
+    (it added 6 per visible segment), in every march order, with and without skipping."""
     volume, tf, camera = scene("sphere-sharp-ortho")
-    exact = settings(samples=64, empty_skipping=False)
-    plain = gl.work_counts(volume, tf, camera, SIZE, exact)
-    lit = gl.work_counts(volume, tf, camera, SIZE, exact, shading=Shading(model="phong"))
-    unlit = gl.render(volume, tf, camera, SIZE, exact)
-    np.testing.assert_array_equal(lit[..., 2], plain[..., 2])  # same segments
-    extra = lit[..., 0] - plain[..., 0]
-    assert np.all(extra % 6 == 0) and extra.max() > 0
-    # empty pixels (the sphere's sharp shell misses them) fetch no gradient at all
-    assert np.all(extra[unlit[..., 3] == 0] == 0)
-    assert extra.sum() < 0.25 * 6 * plain[..., 2].sum()  # most segments are empty here
+    for skipping in (False, True):
+        exact = settings(samples=64, classification=classification, compositing=compositing,
+                         empty_skipping=skipping)
+        plain = gl.work_counts(volume, tf, camera, SIZE, exact)
+        uploads = gl.stats["gradient_uploads"]
+        lit = gl.work_counts(volume, tf, camera, SIZE, exact, shading=Shading(model="phong"))
+        np.testing.assert_array_equal(lit, plain)  # same fetches, segments and jumps
+        assert plain[..., 2].sum() > 0
+    assert gl.stats["gradient_uploads"] <= uploads + 1  # one lit texture, uploaded once
 
 
 def test_shading_with_mip_is_refused(gl):

@@ -53,13 +53,16 @@ def test_shaded_preintegration_beats_post_on_a_sharp_tf(model):
         assert preint * 2.0 <= post, (samples, preint, post)
 
 
-def test_shading_at_the_midpoint_is_at_least_as_accurate_as_at_the_ends():
-    """The measurement behind shading pre-integrated segments at their midpoint (module docstring)."""
+def test_shading_the_ends_costs_little_accuracy_against_the_midpoint():
+    """The measurement behind shading trilinear pre-integrated segments by their two ends
+    (module docstring): at most 25% more error than at the midpoint, and still below post."""
     for name in ("ml-smooth-perspective", "sphere-sharp-ortho"):
         ref = shaded_reference(name)
-        mid = rmse(segments(name, 32, "preint"), ref)
-        ends = rmse(segments(name, 32, "preint", preint_at="ends"), ref)
-        assert mid < 1.03 * ends, (name, mid, ends)
+        for samples in (32, 64):
+            mid = rmse(segments(name, samples, "preint", preint_at="mid"), ref)
+            ends = rmse(segments(name, samples, "preint"), ref)
+            post = rmse(segments(name, samples, "post"), ref)
+            assert mid <= ends * 1.05 and ends < 1.25 * mid and ends < post, (name, samples, mid, ends, post)
 
 
 def sphere_disc(n: int, size: int):

@@ -38,6 +38,19 @@ uniform vec3 u_brick_count;
 
 #include "reconstruct.glsl"
 
+#ifdef GRADIENT_TEXELS
+// grad s at the latest scalar() and the one before it. The march loops classify each segment
+// right after fetching its two ends (front to back: its back last; back to front: its front),
+// so lit.glsl shades a segment by these without fetching again.
+vec3 latest_gradient = vec3(0.0), previous_gradient = vec3(0.0);
+
+// s unclamped: where the window clamps it, grad s is zero (as core/reference.py)
+void keep_gradient(float s) {
+    previous_gradient = latest_gradient;
+    latest_gradient = s > 0.0 && s < 1.0 ? fetched_gradient * u_window.y : vec3(0.0);
+}
+#endif
+
 // u_occupancy below this: the brick is empty
 const float VISIBLE_LEVEL = 0.75;
 // a free brick's jump needs segments no longer than a brick: steps up to this fraction of one
@@ -62,7 +75,11 @@ float scalar(vec3 p) {
 #ifdef ABLATE_FETCH
     return fract(dot(p, vec3(0.37, 0.61, 0.11)));  // a value per sample, no texture
 #endif
-    return clamp((stored_value(p) - u_window.x) * u_window.y, 0.0, 1.0);
+    float s = (stored_value(p) - u_window.x) * u_window.y;
+#ifdef GRADIENT_TEXELS
+    keep_gradient(s);
+#endif
+    return clamp(s, 0.0, 1.0);
 }
 
 #ifdef SHADING

@@ -1,7 +1,5 @@
 // Gradient lighting: functions only, to be included. core/lighting.py holds the same maths in
 // float64 with the formulas; its Shading.uniforms() gives the values of a Lighting uniform.
-// The includer defines, before this file:
-//   float scalar(vec3 p)   the windowed s in [0, 1] at box-space point p
 // Everything is in box space; gradients are of s per box unit.
 
 // MAX_LIGHTS comes in as a #define from core.lighting.MAX_LIGHTS (core/shaders.py); the rest of
@@ -29,14 +27,6 @@ struct Lighting {
 struct Shade { vec3 scale; vec3 offset; float factor; };
 
 vec3 safe_unit(vec3 v) { return v / max(length(v), 1e-30); }
-
-// Central differences of one voxel per axis (voxel = extent / texture size: anisotropic
-// spacing is in the step), per box unit.
-vec3 central_gradient(vec3 p, vec3 voxel) {
-    vec3 dx = vec3(voxel.x, 0.0, 0.0), dy = vec3(0.0, voxel.y, 0.0), dz = vec3(0.0, 0.0, voxel.z);
-    return vec3(scalar(p + dx) - scalar(p - dx), scalar(p + dy) - scalar(p - dy),
-                scalar(p + dz) - scalar(p - dz)) / (2.0 * voxel);
-}
 
 // Shading fade: it goes into the plain emission where the gradient (and so the normal) vanishes.
 float shading_fade(Lighting l, float magnitude) { return smoothstep(0.0, l.fade, magnitude); }

@@ -32,7 +32,7 @@ from .memory import GpuMemory
 from .programs import ProgramLibrary
 from .tables import OCCUPANCY_UNIT, TABLE_UNIT, TF_UNIT, Classification, TransferTables
 from .target import DEPTH_TEXEL_BYTES, DEPTH_UNIT, RenderTargets, target_bytes
-from .variants import lit, variant_defines
+from .variants import lit, texture_form, variant_defines
 from .volume_texture import GpuVolume, VolumeTextures
 
 VOLUME_UNIT = 0
@@ -266,12 +266,14 @@ class Raycaster:
                      shading: Shading | None) -> GpuVolume:
         """Uploads (where needed) and binds the volume's texture for ``filter``; sets the value
         window and, for a lit variant, the Lighting uniform."""
-        uploaded = self.volumes.get(volume, reserve, cubic=filter == "cubic")
-        uploaded.texture.use(VOLUME_UNIT)
-        scale = uploaded.value_scale
-        vlo, vhi = _stored_window(volume, window)
-        set_uniforms(program, {"u_volume": VOLUME_UNIT, "u_window": (vlo / scale, scale / (vhi - vlo))})
         shading = lit(shading)
+        uploaded = self.volumes.get(volume, reserve, texture_form(shading, filter))
+        uploaded.texture.use(VOLUME_UNIT)
+        scale, offset = uploaded.value_scale, uploaded.value_offset
+        vlo, vhi = _stored_window(volume, window)
+        set_uniforms(program, {"u_volume": VOLUME_UNIT, "u_window": ((vlo - offset) / scale, scale / (vhi - vlo))})
+        if uploaded.form == "lit":
+            set_uniforms(program, uploaded.gradient_uniforms(volume.extent))
         if shading is not None:
             # the fade's unit: the finest voxel of what the GPU holds (a coarser level of detail
             # has coarser voxels)

@@ -10,6 +10,7 @@ from ..tricubic import FILTERS
 SHADING = "SHADING"
 FILTER_CUBIC = "FILTER_CUBIC"
 COMPOSITING_ISO = "COMPOSITING_ISO"
+GRADIENT_TEXELS = "GRADIENT_TEXELS"
 
 
 def lit(shading: Shading | None) -> Shading | None:
@@ -36,4 +37,14 @@ def variant_defines(base: tuple[str, ...], shading: Shading | None, filter: str,
         defines += [SHADING, *shading.defines()]
     if check_filter(filter) == "cubic":
         defines.append(FILTER_CUBIC)
+    if texture_form(shading, filter) == "lit":
+        defines.append(GRADIENT_TEXELS)
     return tuple(defines)
+
+
+def texture_form(shading: Shading | None, filter: str) -> str:
+    """What the volume texture of a frame holds (core.gpu.volume_texture.FORMS): lit trilinear
+    frames read values and gradients in one fetch (core/gradient.py)."""
+    if check_filter(filter) == "cubic":
+        return "cubic"
+    return "lit" if lit(shading) is not None else "scalar"

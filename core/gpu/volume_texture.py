@@ -5,17 +5,21 @@ that fits (core/gpu/lod.py), with one VolRayWarning, or refused with a GpuError.
 
 Tricubic filtering (``cubic=True``) reads another texture of the same volume: the float32
 B-spline coefficients of core.tricubic.bspline_coefficients (4 bytes a voxel, charged to the
-GPU budget like any texture), in stored units, so its value_scale is 1."""
+GPU budget like any texture), in stored units, so its value_scale is 1.
+
+Lit trilinear frames read a third: core.gradient's four 16-bit channels a voxel (the value and
+its central differences, 8 bytes a voxel), so that a lit sample is one fetch."""
 
 from __future__ import annotations
 
 import warnings
 import weakref
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from ..errors import GpuError, VolRayWarning
+from ..errors import GpuError, SettingsError, VolRayWarning
+from ..gradient import CHANNELS, TEXEL_BYTES, TEXEL_DTYPE, GradientTexels, gradient_texels
 from ..limits import describe_bytes
 from ..occupancy import BRICK, brick_ranges
 from ..tricubic import bspline_coefficients
@@ -27,13 +31,17 @@ from .memory import GpuMemory
 # stored dtype -> (moderngl texture dtype, the value a texel of 1.0 stands for)
 TEXTURE_DTYPES = {np.dtype(np.uint8): ("f1", 255.0), np.dtype(np.uint16): ("nu2", 65535.0),
                   np.dtype(np.float32): ("f4", 1.0)}
+# what a texture of a volume holds: its values, tricubic coefficients, or values and gradients
+FORMS = ("scalar", "cubic", "lit")
 
 
 @dataclass
 class GpuVolume:
     """What the GPU holds of one volume: its texture, the value a texel of 1.0 stands for, the
     texture's dims (x, y, z), its level of detail (0: full resolution) and the brick value
-    ranges (made on first use). cubic: the texture holds tricubic coefficients."""
+    ranges (made on first use). form: what the texels hold (FORMS); a lit texture's stored
+    value is value_offset + texel * value_scale, and its gradients are decoded as lit (a
+    core.gradient.GradientTexels without its texels) says."""
 
     texture: object
     value_scale: float
@@ -41,8 +49,10 @@ class GpuVolume:
     version: int
     level: int
     data: np.ndarray = field(repr=False)
-    cubic: bool = False
+    form: str = "scalar"
     warning: str | None = None  # what was lost: the level-of-detail message of its upload
+    value_offset: float = 0.0
+    lit: GradientTexels | None = field(default=None, repr=False)
     _ranges: tuple[np.ndarray, np.ndarray] | None = field(default=None, repr=False)
 
     @property
@@ -50,6 +60,17 @@ class GpuVolume:
         if self._ranges is None:
             self._ranges = brick_ranges(self.data, BRICK)
         return self._ranges
+
+    @property
+    def cubic(self) -> bool:
+        return self.form == "cubic"
+
+    def gradient_uniforms(self, extent) -> dict[str, object]:
+        """How reconstruct.glsl decodes a lit texel's rgb into d(texel value) per box unit:
+        (rgb - u_gradient_zero) * u_gradient_scale, per axis."""
+        voxel = np.asarray(extent, dtype=np.float64) / np.array(self.dims)
+        scale = [self.lit.decode_scale(k) / self.value_scale / voxel[k] for k in range(3)]
+        return {"u_gradient_zero": self.lit.zero_level(), "u_gradient_scale": tuple(scale)}
 
     @property
     def brick_count(self) -> tuple[float, float, float]:
@@ -61,7 +82,7 @@ class GpuVolume:
 
 
 class VolumeTextures:
-    """One GpuVolume per live Volume and filter (by identity and version); dead volumes'
+    """One GpuVolume per live Volume and form (by identity and version); dead volumes'
     textures are released on the next upload."""
 
     def __init__(self, ctx, stats, memory: GpuMemory, allow_downsample: bool = True) -> None:
@@ -69,20 +90,22 @@ class VolumeTextures:
         self.stats = stats
         self.memory = memory
         self.allow_downsample = allow_downsample
-        self._entries: dict[tuple[int, bool], tuple[weakref.ref, GpuVolume]] = {}
+        self._entries: dict[tuple[int, str], tuple[weakref.ref, GpuVolume]] = {}
 
-    def get(self, volume: Volume, reserve: int = 0, cubic: bool = False) -> GpuVolume:
-        """The volume's texture (``cubic``: its tricubic coefficients); ``reserve``: bytes the
-        frame needs beside it (tables, target), counted against the budget when it is uploaded."""
+    def get(self, volume: Volume, reserve: int = 0, form: str = "scalar") -> GpuVolume:
+        """The volume's texture of ``form`` (FORMS); ``reserve``: bytes the frame needs beside
+        it (tables, target), counted against the budget when it is uploaded."""
+        if form not in FORMS:
+            raise SettingsError(f"a volume texture's form is one of {', '.join(FORMS)}, got {form!r}")
         self._drop_dead()
-        key = (id(volume), cubic)
+        key = (id(volume), form)
         entry = self._entries.get(key)
         if entry is not None and entry[0]() is volume and entry[1].version == volume.version:
             return entry[1]
         if entry is not None:
             entry[1].texture.release()
             del self._entries[key]
-        uploaded = self._upload(volume, reserve, cubic)
+        uploaded = self._upload(volume, reserve, form)
         self._entries[key] = (weakref.ref(volume), uploaded)
         return uploaded
 
@@ -94,12 +117,11 @@ class VolumeTextures:
                 if ident == id(volume) and ref() is volume and uploaded.version == volume.version
                 and uploaded.warning]
 
-    def choose_level(self, volume: Volume, reserve: int = 0, cubic: bool = False) -> int:
-        """The finest level of detail of ``volume`` (``cubic``: of its float32 coefficients)
-        that fits the budget beside ``reserve`` bytes and the 3D texture size; raises GpuError
-        where none does, or where it would have to be coarser than level 0 and downsampling is
-        off."""
-        dtype = np.dtype(np.float32) if cubic else volume.data.dtype.newbyteorder("=")
+    def choose_level(self, volume: Volume, reserve: int = 0, form: str = "scalar") -> int:
+        """The finest level of detail of ``volume``'s texture of ``form`` that fits the budget
+        beside ``reserve`` bytes and the 3D texture size; raises GpuError where none does, or
+        where it would have to be coarser than level 0 and downsampling is off."""
+        dtype = _texel_dtype(volume, form)
         side_limit = self.ctx.info.get("GL_MAX_3D_TEXTURE_SIZE", 2048)
         budget, _ = self.memory.budget()
         level = 0
@@ -118,12 +140,13 @@ class VolumeTextures:
         return (f"3D textures up to {side_limit} per side, {self.memory.describe()}, of which the tables "
                 f"and render target take {describe_bytes(reserve)}")
 
-    def _upload(self, volume: Volume, reserve: int, cubic: bool) -> GpuVolume:
+    def _upload(self, volume: Volume, reserve: int, form: str) -> GpuVolume:
         import moderngl
 
         dtype = volume.data.dtype.newbyteorder("=")
+        cubic = form == "cubic"
         gl_dtype, scale = TEXTURE_DTYPES[np.dtype(np.float32) if cubic else dtype]
-        level = self.choose_level(volume, reserve, cubic)
+        level = self.choose_level(volume, reserve, form)
         data = np.ascontiguousarray(volume.data, dtype=dtype)
         if dtype.kind == "f" and not np.isfinite(data).all():
             lo, hi = volume.stored_window
@@ -138,10 +161,19 @@ class VolumeTextures:
                        f"rendering level of detail {level}, {_describe(dims, dtype)}, spacing {spacing}")
             warnings.warn(warning, VolRayWarning, stacklevel=6)  # at the caller of Raycaster.render
             self.stats["downsampled_uploads"] += 1
-        texels = bspline_coefficients(data, volume.name).astype(np.float32) if cubic else data
-        what = f"uploading {volume.name} ({_describe(dims, texels.dtype)}{' tricubic coefficients' if cubic else ''})"
+        components, offset, lit = 1, 0.0, None
+        if cubic:
+            texels = bspline_coefficients(data, volume.name).astype(np.float32)
+        elif form == "lit":
+            lit = gradient_texels(data, volume.name)
+            texels, offset, scale = lit.texels, lit.value_offset, lit.value_scale
+            gl_dtype, components = "nu2", CHANNELS
+            lit = replace(lit, texels=None)  # the decoding only: the GPU holds the texels
+        else:
+            texels = data
+        what = f"uploading {volume.name} ({_describe(dims, _texel_dtype(volume, form))}{FORM_NAMES[form]})"
         try:
-            tex = self.ctx.texture3d(dims, 1, texels, dtype=gl_dtype, alignment=1)
+            tex = self.ctx.texture3d(dims, components, texels, dtype=gl_dtype, alignment=1)
         except moderngl.Error as e:
             raise GpuError(f"{what}: {e}") from None
         try:
@@ -151,8 +183,9 @@ class VolumeTextures:
             raise
         tex.filter = (moderngl.LINEAR, moderngl.LINEAR)
         tex.repeat_x = tex.repeat_y = tex.repeat_z = False  # clamp to edge, as the reference
-        self.stats["coefficient_uploads" if cubic else "volume_uploads"] += 1
-        return GpuVolume(tex, scale, dims, volume.version, level, data, cubic=cubic, warning=warning)
+        self.stats[UPLOAD_STATS[form]] += 1
+        return GpuVolume(tex, scale, dims, volume.version, level, data, form=form, warning=warning,
+                         value_offset=offset, lit=lit)
 
     def _drop_dead(self) -> None:
         for key, (ref, uploaded) in list(self._entries.items()):
@@ -166,5 +199,19 @@ class VolumeTextures:
         self._entries.clear()
 
 
+FORM_NAMES = {"scalar": "", "cubic": " tricubic coefficients", "lit": " values and gradients"}
+UPLOAD_STATS = {"scalar": "volume_uploads", "cubic": "coefficient_uploads", "lit": "gradient_uploads"}
+
+
+def _texel_dtype(volume: Volume, form: str) -> np.dtype:
+    """One texel of ``form``, as a dtype whose size is its bytes."""
+    if form == "cubic":
+        return np.dtype(np.float32)
+    if form == "lit":
+        return np.dtype((np.void, TEXEL_BYTES))
+    return volume.data.dtype.newbyteorder("=")
+
+
 def _describe(dims, dtype) -> str:
-    return f"{' x '.join(str(n) for n in dims)} {np.dtype(dtype).name} ({describe_bytes(texture_bytes(dims, dtype))})"
+    label = f"{CHANNELS} x {TEXEL_DTYPE.name}" if np.dtype(dtype).kind == "V" else np.dtype(dtype).name
+    return f"{' x '.join(str(n) for n in dims)} {label} ({describe_bytes(texture_bytes(dims, dtype))})"
