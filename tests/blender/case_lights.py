@@ -194,10 +194,11 @@ def test_the_histogram_is_drawn_under_the_ramp_and_cached(volray, raw_volume, mo
 
 @pytest.fixture
 def small_gpu(volray, monkeypatch, tmp_path):
-    """A fresh GL worker with a 200 KiB GPU budget (VOLRAY_GPU_MEMORY_BUDGET) and a 64^3 volume
-    (256 KiB) that only fits at level of detail 1 (32 KiB, beside ~80 KiB of tables and target)."""
+    """A fresh GL worker with a 600 KiB GPU budget (VOLRAY_GPU_MEMORY_BUDGET) and a 64^3 volume
+    whose lit texture (value and gradient, 8 bytes a voxel: 2 MiB) only fits at level of detail 1
+    (256 KiB, beside ~80 KiB of tables and target)."""
     volray.addon.worker.shutdown()  # nothing another test uploaded counts against the budget
-    monkeypatch.setenv("VOLRAY_GPU_MEMORY_BUDGET", "200K")
+    monkeypatch.setenv("VOLRAY_GPU_MEMORY_BUDGET", "600K")
     z, y, x = np.mgrid[0:64, 0:64, 0:64] / 63.0
     field = np.exp(-((x - 0.5) ** 2 + (y - 0.45) ** 2 + (z - 0.55) ** 2) / 0.08)
     path = tmp_path / "big.raw"
