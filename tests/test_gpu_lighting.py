@@ -142,15 +142,16 @@ def test_lit_trilinear_frames_fetch_no_more_than_unlit_ones(gl, classification, 
     """The gradient comes with the value in one texel (core/gradient.py): lighting adds no fetch
     (it added 6 per visible segment), in every march order, with and without skipping."""
     volume, tf, camera = scene("sphere-sharp-ortho")
+    uploads = gl.stats["gradient_uploads"]
     for skipping in (False, True):
         exact = settings(samples=64, classification=classification, compositing=compositing,
                          empty_skipping=skipping)
         plain = gl.work_counts(volume, tf, camera, SIZE, exact)
-        uploads = gl.stats["gradient_uploads"]
         lit = gl.work_counts(volume, tf, camera, SIZE, exact, shading=Shading(model="phong"))
         np.testing.assert_array_equal(lit, plain)  # same fetches, segments and jumps
         assert plain[..., 2].sum() > 0
-    assert gl.stats["gradient_uploads"] <= uploads + 1  # one lit texture, uploaded once
+    # the lit texture, uploaded once (by this case or an earlier one on the same scene)
+    assert 1 <= gl.stats["gradient_uploads"] <= uploads + 1
 
 
 def test_shading_with_mip_is_refused(gl):

@@ -183,7 +183,9 @@ class VolumeTextures:
             raise
         tex.filter = (moderngl.LINEAR, moderngl.LINEAR)
         tex.repeat_x = tex.repeat_y = tex.repeat_z = False  # clamp to edge, as the reference
-        self.stats[UPLOAD_STATS[form]] += 1
+        self.stats["volume_uploads"] += 1
+        if form in FORM_UPLOADS:
+            self.stats[FORM_UPLOADS[form]] += 1
         return GpuVolume(tex, scale, dims, volume.version, level, data, form=form, warning=warning,
                          value_offset=offset, lit=lit)
 
@@ -200,7 +202,8 @@ class VolumeTextures:
 
 
 FORM_NAMES = {"scalar": "", "cubic": " tricubic coefficients", "lit": " values and gradients"}
-UPLOAD_STATS = {"scalar": "volume_uploads", "cubic": "coefficient_uploads", "lit": "gradient_uploads"}
+# stats: "volume_uploads" counts every upload; these the forms other than the plain values
+FORM_UPLOADS = {"cubic": "coefficient_uploads", "lit": "gradient_uploads"}
 
 
 def _texel_dtype(volume: Volume, form: str) -> np.dtype:
