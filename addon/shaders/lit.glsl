@@ -5,6 +5,25 @@
 
 uniform Lighting u_lighting;
 
+#ifdef GRADIENT_TEXELS
+// grad s at the latest scalar() (zero where the window clamps s, as core/reference.py) and,
+// marching, the shading of the latest fetch and of the one before: the march loops classify
+// each segment right after fetching its two ends (front to back: its back last; back to
+// front: its front), so each sample is shaded once, for both segments it ends.
+vec3 latest_gradient = vec3(0.0);
+#ifndef COMPOSITING_ISO
+Shade latest_shade = Shade(vec3(1.0), vec3(0.0), 1.0), previous_shade = latest_shade;
+#endif
+
+void keep_sample(float s, vec3 p) {
+    latest_gradient = s > 0.0 && s < 1.0 ? fetched_gradient * u_window.y : vec3(0.0);
+#ifndef COMPOSITING_ISO
+    previous_shade = latest_shade;
+    latest_shade = shade(u_lighting, latest_gradient, marched_ray.d, p);
+#endif
+}
+#endif
+
 // grad s per box unit at p.
 vec3 field_gradient(vec3 p) {
 #ifdef FILTER_CUBIC
@@ -28,7 +47,7 @@ Shade shade_at(Ray r, float t) {
 // A classified segment [t, tn] lit: post-classification by the gradient at its front sample;
 // pre-integration by the mean of its two ends' shading, from the gradients the march has just
 // fetched with their values, or, tricubic, by the spline's gradient at its midpoint
-// (core/reference.py measures both). Empty segments stay empty whatever the shading, so they cost no shading.
+// (core/reference.py measures both). Empty segments stay empty whatever the shading.
 vec4 lit_segment(vec4 c, Ray r, float t, float tn) {
     if (c.a <= 0.0) return c;
 #if defined(FILTER_CUBIC)
@@ -39,20 +58,13 @@ vec4 lit_segment(vec4 c, Ray r, float t, float tn) {
 #endif
 #elif defined(CLASSIFICATION_POST)
 #ifdef COMPOSITING_BTF
-    vec3 front = latest_gradient;
+    return shade_segment(c, latest_shade);
 #else
-    vec3 front = previous_gradient;
+    return shade_segment(c, previous_shade);
 #endif
-    return shade_segment(c, shade(u_lighting, front, r.d, r.o + r.d * t));
 #else
-#ifdef COMPOSITING_BTF
-    Shade front = shade(u_lighting, latest_gradient, r.d, r.o + r.d * t);
-    Shade back = shade(u_lighting, previous_gradient, r.d, r.o + r.d * tn);
-#else
-    Shade front = shade(u_lighting, previous_gradient, r.d, r.o + r.d * t);
-    Shade back = shade(u_lighting, latest_gradient, r.d, r.o + r.d * tn);
-#endif
-    return shade_segment(c, Shade(0.5 * (front.scale + back.scale), 0.5 * (front.offset + back.offset),
-                                  0.5 * (front.factor + back.factor)));
+    return shade_segment(c, Shade(0.5 * (latest_shade.scale + previous_shade.scale),
+                                  0.5 * (latest_shade.offset + previous_shade.offset),
+                                  0.5 * (latest_shade.factor + previous_shade.factor)));
 #endif
 }

@@ -38,19 +38,6 @@ uniform vec3 u_brick_count;
 
 #include "reconstruct.glsl"
 
-#ifdef GRADIENT_TEXELS
-// grad s at the latest scalar() and the one before it. The march loops classify each segment
-// right after fetching its two ends (front to back: its back last; back to front: its front),
-// so lit.glsl shades a segment by these without fetching again.
-vec3 latest_gradient = vec3(0.0), previous_gradient = vec3(0.0);
-
-// s unclamped: where the window clamps it, grad s is zero (as core/reference.py)
-void keep_gradient(float s) {
-    previous_gradient = latest_gradient;
-    latest_gradient = s > 0.0 && s < 1.0 ? fetched_gradient * u_window.y : vec3(0.0);
-}
-#endif
-
 // u_occupancy below this: the brick is empty
 const float VISIBLE_LEVEL = 0.75;
 // a free brick's jump needs segments no longer than a brick: steps up to this fraction of one
@@ -68,6 +55,15 @@ layout(location = 1) out vec4 frag_depth;  // r: ray 0's hit distance, NO_HIT wh
 vec4 work = vec4(0.0);
 #endif
 
+#ifdef SHADING
+// the ray march() integrates, so that classify() can light its segments (set in main)
+Ray marched_ray;
+#endif
+#ifdef GRADIENT_TEXELS
+// lit.glsl: what a fetch keeps of its texel's gradient, with s unclamped
+void keep_sample(float s, vec3 p);
+#endif
+
 float scalar(vec3 p) {
 #ifdef COUNT_WORK
     work.r += 1.0;
@@ -77,15 +73,13 @@ float scalar(vec3 p) {
 #endif
     float s = (stored_value(p) - u_window.x) * u_window.y;
 #ifdef GRADIENT_TEXELS
-    keep_gradient(s);
+    keep_sample(s, p);
 #endif
     return clamp(s, 0.0, 1.0);
 }
 
 #ifdef SHADING
 #include "lit.glsl"
-// the ray march() integrates, so that classify() can light its segments (set in main)
-Ray marched_ray;
 #endif
 #ifdef COMPOSITING_ISO
 #include "iso.glsl"
