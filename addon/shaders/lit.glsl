@@ -11,13 +11,11 @@ uniform Lighting u_lighting;
 // each segment right after fetching its two ends (front to back: its back last; back to
 // front: its front), so each sample is shaded once, for both segments it ends.
 vec3 latest_gradient = vec3(0.0);
-#ifndef COMPOSITING_ISO
 Shade latest_shade = Shade(vec3(1.0), vec3(0.0), 1.0), previous_shade = latest_shade;
-#endif
 
 void keep_sample(float s, vec3 p) {
     latest_gradient = s > 0.0 && s < 1.0 ? fetched_gradient * u_window.y : vec3(0.0);
-#ifndef COMPOSITING_ISO
+#ifndef COMPOSITING_ISO  // iso shades its hit only
     previous_shade = latest_shade;
     latest_shade = shade(u_lighting, latest_gradient, marched_ray.d, p);
 #endif
