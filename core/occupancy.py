@@ -8,6 +8,13 @@ two ends lie in the brick contributes exactly nothing, in all three classificati
 A brick is free when the range over it and its 26 neighbours is empty too: a segment that starts
 (or, back to front, ends) in it and is no longer than a brick ends in a neighbour, so it adds
 nothing either, and the ray caster jumps free bricks without fetching a sample in them.
+
+Adaptive steps (pre-integration): a brick whose neighbourhood range (its own and its 26
+neighbours', as for free bricks) meets only a flat part of the classified TF -- extinction tau
+and emission L tau the same, within FLAT_TOLERANCE, at every table node it touches -- gets the
+step multiplier MAX_MULTIPLIER. Every segment that starts in it and is no longer than a brick
+then ends in the neighbourhood and reads the same table entry c, so a segment of k base steps
+is exactly k one-step segments: 1 - (1 - alpha)^k, colour scaled alike (raycast.glsl).
 """
 
 from __future__ import annotations
@@ -18,6 +25,14 @@ BRICK = 8
 # skip_levels(): what the ray caster's occupancy texture holds per brick (raycast.glsl reads
 # these as 1.0, 0.5 and 0.0)
 VISIBLE, EMPTY, FREE = 255, 128, 0
+# step_multipliers(): the multiplier of a brick on a flat part of the TF; the others march base
+# steps. A power of two, so that the long segments' boundaries of any multiplier up to it are
+# boundaries of every coarser one as well (raycast.glsl aligns them to multiples of k).
+MAX_MULTIPLIER = 8
+# a column of the classified TF (L tau per channel, tau) is flat over a brick's nodes where it
+# varies by at most this fraction of its largest value there: each long segment's optical depth
+# and emission are then within this fraction of those of the base segments it replaces
+FLAT_TOLERANCE = 1e-3
 
 
 def _axis_range(a: np.ndarray, axis: int, brick: int) -> tuple[np.ndarray, np.ndarray]:
@@ -69,3 +84,46 @@ def skip_levels(lo: np.ndarray, hi: np.ndarray, window: tuple[float, float], ext
     visible = occupancy(lo, hi, window, extinction) > 0
     near = occupancy(_neighbourhood(lo, np.minimum), _neighbourhood(hi, np.maximum), window, extinction) > 0
     return np.where(visible, VISIBLE, np.where(near, EMPTY, FREE)).astype(np.uint8)
+
+
+def _node_extrema(values: np.ndarray, first: np.ndarray, last: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Min and max of ``values`` (n, c) over the rows first..last (inclusive) of each entry of
+    the index arrays: a sparse table of power-of-two windows, two lookups a query."""
+    lows, highs = [values], [values]
+    while 2 ** len(lows) <= values.shape[0]:
+        half = 2 ** (len(lows) - 1)
+        lows.append(np.minimum(lows[-1][:-half], lows[-1][half:]))
+        highs.append(np.maximum(highs[-1][:-half], highs[-1][half:]))
+    level = np.floor(np.log2(last - first + 1)).astype(np.int64)
+    lo = np.empty((*first.shape, values.shape[1]))
+    hi = np.empty_like(lo)
+    for p in np.unique(level):
+        at = level == p
+        a, b = first[at], last[at] - 2 ** p + 1
+        lo[at] = np.minimum(lows[p][a], lows[p][b])
+        hi[at] = np.maximum(highs[p][a], highs[p][b])
+    return lo, hi
+
+
+def step_multipliers(lo: np.ndarray, hi: np.ndarray, window: tuple[float, float], table: np.ndarray,
+                     preint_size: int) -> np.ndarray:
+    """uint8 (z, y, x): MAX_MULTIPLIER where a visible brick's neighbourhood range meets a flat
+    part of the classified TF, 1 elsewhere (empty and free bricks included).
+
+    table: the (n, 4) TF table (rgb = L, a = tau) that the preint_size^2 pre-integration table
+    integrates. A pre-integration table node (i, j) integrates the TF between s_i and s_j, and
+    the GPU interpolates between its nodes, so the range is widened to the pre-integration
+    nodes around it and then to the TF nodes around those (exact integer arithmetic)."""
+    n = table.shape[0]
+    w0, w1 = window
+    visible = occupancy(lo, hi, window, table[:, 3]) > 0
+    near_lo, near_hi = _neighbourhood(lo, np.minimum), _neighbourhood(hi, np.maximum)
+    nodes = preint_size - 1
+    first_preint = np.floor(np.clip((near_lo - w0) / (w1 - w0), 0.0, 1.0) * nodes).astype(np.int64)
+    last_preint = np.ceil(np.clip((near_hi - w0) / (w1 - w0), 0.0, 1.0) * nodes).astype(np.int64)
+    first = first_preint * (n - 1) // nodes
+    last = np.minimum(-(-last_preint * (n - 1) // nodes), n - 1)
+    classified = np.concatenate([table[:, :3] * table[:, 3:], table[:, 3:]], axis=1).astype(np.float64)
+    low, high = _node_extrema(classified, first, last)
+    flat = np.all(high - low <= FLAT_TOLERANCE * np.abs(high), axis=-1)
+    return np.where(visible & flat, MAX_MULTIPLIER, 1).astype(np.uint8)

@@ -111,6 +111,9 @@ SETTINGS: dict[str, SettingSpec] = {
              f"(up to {MAX_TABLE_SIZE})"),
     "empty_skipping": SettingSpec("Empty Skipping",
                                   "jump over bricks the transfer function makes invisible (exact)"),
+    "adaptive_steps": SettingSpec("Adaptive Steps",
+                                  "longer pre-integrated steps in bricks on a flat part of the transfer function "
+                                  "(with empty skipping)"),
     "iso": SettingSpec("Iso Value", "the windowed value s of the iso-surface (compositing iso)",
                        minimum=ISO_MARGIN, maximum=1.0 - ISO_MARGIN, metavar="S"),
     "shading": SettingSpec(
@@ -142,7 +145,9 @@ class RenderSettings:
     accumulated opacity reaches it (1 disables early termination). table_size: entries of the
     1D transfer-function table; the 2D pre-integration table uses min(table_size, 1024)^2.
     empty_skipping: rays jump over bricks of voxels the transfer function makes invisible
-    (exact: those segments contribute nothing). None for samples or table_size: chosen for the
+    (exact: those segments contribute nothing). adaptive_steps: with empty_skipping and preint,
+    bricks whose values meet only a flat part of the TF are marched in multiples of the step
+    (core.occupancy.step_multipliers; within its FLAT_TOLERANCE of the base steps). None for samples or table_size: chosen for the
     scene by :meth:`resolved`, which the ray caster calls. iso: the windowed value of the surface
     ``compositing="iso"`` shows. shading, gradient_opacity: the ray caster's core.lighting.Shading
     when it is given none (core.lighting.shading_of; the lights are scene data, not settings);
@@ -159,6 +164,7 @@ class RenderSettings:
     termination: float = 0.99
     table_size: int | None = None
     empty_skipping: bool = True
+    adaptive_steps: bool = True
     iso: float = 0.5
     shading: str = "phong"
     filter: str = "linear"

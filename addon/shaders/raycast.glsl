@@ -31,8 +31,10 @@ uniform float u_tf_size;
 uniform float u_table_size;
 uniform float u_unit;
 uniform bool u_coherence;
-uniform sampler3D u_occupancy; // per brick: 1 visible, 0.5 empty, 0 free (core/occupancy.py)
+uniform sampler3D u_occupancy; // per brick: r = 1 visible, 0.5 empty, 0 free; g = step multiplier
+                               // / 255 (core/occupancy.py)
 uniform bool u_skip_empty;
+uniform bool u_adaptive;       // preint with skipping: bricks of multiplier k > 1 take k-step segments
 uniform vec3 u_brick_scale;    // box space -> brick index: floor(p * u_brick_scale)
 uniform vec3 u_brick_count;
 
@@ -117,12 +119,27 @@ vec4 segment(float sf, float sb, float len, bool partial) {
 #endif
 }
 
-// Empty-space skipping: the occupancy level of the brick of the point at t (VISIBLE_LEVEL and
-// above: visible; 0: free) and where the ray enters and leaves that brick.
-float brick_level(Ray r, float t, out float t_in, out float t_out) {
+// Empty-space skipping: the occupancy texel of the brick of the point at t (r: its level,
+// VISIBLE_LEVEL and above: visible, 0: free; g: its step multiplier / 255) and where the ray
+// enters and leaves that brick.
+vec2 brick_texel(Ray r, float t, out float t_in, out float t_out) {
     vec3 q = clamp(floor((r.o + r.d * t) * u_brick_scale), vec3(0.0), u_brick_count - 1.0);
     slab(r.o, r.d, q / u_brick_scale, (q + 1.0) / u_brick_scale, t_in, t_out);
-    return texelFetch(u_occupancy, ivec3(q), 0).r;
+    return texelFetch(u_occupancy, ivec3(q), 0).rg;
+}
+
+float brick_level(Ray r, float t, out float t_in, out float t_out) { return brick_texel(r, t, t_in, t_out).x; }
+
+// the step multiplier of a brick's texel, at most longest (1 unless u_adaptive)
+int brick_multiplier(vec2 texel, int longest) { return u_adaptive ? min(int(round(texel.y * 255.0)), longest) : 1; }
+
+// the longest multiplier whose segments stay shorter than a brick on every axis, so that one
+// that starts in a brick ends in its neighbourhood (the range its multiplier was made for); a
+// power of two, as the multipliers are
+int longest_multiplier() {
+    float brick_steps = MAX_FREE_STEP / (u_step * max(max(u_brick_scale.x, u_brick_scale.y), u_brick_scale.z));
+    // (brick_steps has MAX_FREE_STEP's margin for log2's rounding; the texel's byte caps m)
+    return int(exp2(floor(log2(clamp(brick_steps, 1.0, 255.0)))));
 }
 
 // a probe this fraction of a brick past a brick's face lies in the next brick
@@ -130,16 +147,19 @@ const float BRICK_NUDGE = 1e-3;
 // bricks a run looks ahead at most
 const int MAX_RUN = 2;
 
-// The far face of the visible bricks (MAX_RUN at most) that follow the brick face at t_face
-// along dir (+1: ahead, -1: back), so that the inner loop marches them in one go: lanes run in
+// The far face of the visible bricks (MAX_RUN at most, none of longer steps than 1 where the
+// longest multiplier is longest) that follow the brick face at t_face along dir (+1: ahead,
+// -1: back), so that the inner loop marches them in one go: lanes run in
 // lockstep, and a lane that left its inner loop at every brick face would wait for its
 // neighbours (23% of the frame on dense Bucky). Probing only lengthens a march (the segments of
 // a brick it steps over by mistake are marched, never skipped), so it cannot change an image.
-float visible_run(Ray r, float t_face, float dir, float ta, float tb) {
+float visible_run(Ray r, float t_face, float dir, float ta, float tb, int longest) {
     float nudge = BRICK_NUDGE / max(max(u_brick_scale.x, u_brick_scale.y), u_brick_scale.z);
     for (int b = 0; b < MAX_RUN && t_face < tb && t_face > ta; ++b) {
         float t_in, t_out;
-        if (brick_level(r, t_face + dir * nudge, t_in, t_out) < VISIBLE_LEVEL) break;
+        vec2 texel = brick_texel(r, t_face + dir * nudge, t_in, t_out);
+        // a brick of longer steps is left to the outer loop, which marches it in them
+        if (texel.x < VISIBLE_LEVEL || brick_multiplier(texel, longest) > 1) break;
         t_face = dir > 0.0 ? max(t_out, t_face + nudge) : min(t_in, t_face - nudge);
     }
     return t_face;
@@ -155,13 +175,23 @@ bool starts_free(Ray r, float t, bool free_jump) {
     return free_jump && brick_level(r, t, t_in, t_out) <= 0.0;
 }
 
-// The loop body both compositing orders share: the segment [t, tn] from s_f to s_b; hit
+// steps one-step segments of the same table entry c composited over each other: their opacity
+// 1 - (1 - alpha)^steps, their colour alike (the sum "over" makes, for either opacity form)
+vec4 repeated_step(vec4 c, float steps) {
+    float a = 1.0 - pow(max(1.0 - c.a, 0.0), steps);
+    return vec4(c.a > MIN_TABLE_ALPHA ? c.rgb * (a / c.a) : c.rgb * steps, a);
+}
+
+// The loop body both compositing orders share: the segment [t, tn] from s_f to s_b, of steps
+// full steps where steps > 1 (adaptive steps: the table entry is the same for each); hit
 // collects the extent of the segments that were not empty.
-vec4 classify(float sf, float sb, float t, float tn, inout vec2 hit, out bool was_empty, bool partial) {
+vec4 classify(float sf, float sb, float t, float tn, inout vec2 hit, out bool was_empty, bool partial,
+              float steps) {
 #ifdef COUNT_WORK
     work.b += 1.0;
 #endif
     vec4 c = segment(sf, sb, tn - t, partial);
+    if (steps > 1.0) c = repeated_step(c, steps);
 #ifdef SHADING
     c = lit_segment(c, marched_ray, t, tn);
 #endif
@@ -171,12 +201,13 @@ vec4 classify(float sf, float sb, float t, float tn, inout vec2 hit, out bool wa
 }
 
 // classify() or, in the breakdown's ABLATE_CLASSIFICATION build, a stand-in with no table
-vec4 integrate(float sf, float sb, float t, float tn, inout vec2 hit, out bool was_empty, bool partial) {
+vec4 integrate(float sf, float sb, float t, float tn, inout vec2 hit, out bool was_empty, bool partial,
+               float steps) {
 #ifdef ABLATE_CLASSIFICATION
     was_empty = false;
     return vec4(1e-4 * (sf + sb));
 #else
-    return classify(sf, sb, t, tn, hit, was_empty, partial);
+    return classify(sf, sb, t, tn, hit, was_empty, partial, steps);
 #endif
 }
 
@@ -216,6 +247,7 @@ vec4 march(Ray r, float ta, float tb, float phase, inout vec2 hit) {
     // boundaries need no selects and its segments are full steps.
     bool free_jump = u_skip_empty && free_jumps();
     int bricks = int(u_brick_count.x + u_brick_count.y + u_brick_count.z);  // along any ray, at most
+    int longest = u_adaptive ? longest_multiplier() : 1;
     float t = ta;
     float sf = scalar(r.o + r.d * t);
     bool stale = false;  // sf is still to be fetched at t (after a jump over free bricks)
@@ -225,7 +257,7 @@ vec4 march(Ray r, float ta, float tb, float phase, inout vec2 hit) {
         // the first segment (phase long) is peeled off too: the inner loop's are full steps
         float tn = inner_boundary(ta, phase, 1);
         float sb = scalar(r.o + r.d * tn);
-        vec4 c = integrate(sf, sb, t, tn, hit, was_empty, true);
+        vec4 c = integrate(sf, sb, t, tn, hit, was_empty, true, 1.0);
         if (composite(acc, c)) { hit.y = NO_HIT; return acc; }
         sf = sb;
         t = tn;
@@ -233,9 +265,12 @@ vec4 march(Ray r, float ta, float tb, float phase, inout vec2 hit) {
     }
     while (j < n - 1) {
         int k = n - 2;  // march segments j .. k
+        int m = 1;      // then, where m > 1, segments of m steps from b_j (j a multiple of m) to b_j+m
+        int long_last = 0;  // ... while j <= long_last
         if (u_skip_empty) {
             float t_in, t_out;
-            float level = brick_level(r, t, t_in, t_out);
+            vec2 texel = brick_texel(r, t, t_in, t_out);
+            float level = texel.x;
             // free bricks: the segments that start in them add nothing; jump brick after
             // brick in this small loop, fetching nothing (a branch's body costs every lane)
             for (int b = 0; b < bricks && free_jump && level <= 0.0; ++b) {
@@ -245,7 +280,8 @@ vec4 march(Ray r, float ta, float tb, float phase, inout vec2 hit) {
                 j = max(past, j + 1);
                 t = inner_boundary(ta, phase, j);
                 stale = true;
-                level = brick_level(r, t, t_in, t_out);
+                texel = brick_texel(r, t, t_in, t_out);
+                level = texel.x;
             }
             if (j >= n - 1) break;
             bool empty = level < VISIBLE_LEVEL;
@@ -262,9 +298,17 @@ vec4 march(Ray r, float ta, float tb, float phase, inout vec2 hit) {
                     stale = true;
                 }
                 k = min(j, n - 2);
+            } else if (brick_multiplier(texel, longest) > 1 && j + brick_multiplier(texel, longest) <= n - 1) {
+                // a brick on a flat part of the TF: single steps up to a multiple of m, then
+                // m-step segments while they start in it (each ends in its neighbourhood, where
+                // the table entry is the same: core/occupancy.py), so the long segments'
+                // boundaries are the base grid's wherever the ray enters the brick
+                m = brick_multiplier(texel, longest);
+                long_last = max(last, j);  // b_j lies in the brick: the loops below advance
+                k = min(min((j + m - 1) / m * m - 1, long_last), n - 2);
             } else {
                 // the segments that start in this brick and the visible ones after it
-                last = int(floor((visible_run(r, t_out, 1.0, ta, tb) - ta - phase) / u_step)) + 1;
+                last = int(floor((visible_run(r, t_out, 1.0, ta, tb, longest) - ta - phase) / u_step)) + 1;
                 k = clamp(last, j, n - 2);
             }
         }
@@ -272,20 +316,29 @@ vec4 march(Ray r, float ta, float tb, float phase, inout vec2 hit) {
         for (; j <= k; ++j) {
             float tn = inner_boundary(ta, phase, j + 1);
             float sb = scalar(r.o + r.d * tn);
-            vec4 c = integrate(sf, sb, t, tn, hit, was_empty, false);
+            vec4 c = integrate(sf, sb, t, tn, hit, was_empty, false, 1.0);
             if (composite(acc, c)) { hit.y = NO_HIT; return acc; }  // early ray termination
+            sf = sb;
+            t = tn;
+        }
+        for (; m > 1 && j % m == 0 && j <= long_last && j + m <= n - 1; j += m) {
+            float tn = inner_boundary(ta, phase, j + m);
+            float sb = scalar(r.o + r.d * tn);
+            vec4 c = integrate(sf, sb, t, tn, hit, was_empty, false, float(m));
+            if (composite(acc, c)) { hit.y = NO_HIT; return acc; }
             sf = sb;
             t = tn;
         }
     }
     if (stale) sf = scalar(r.o + r.d * t);
-    vec4 c = integrate(sf, scalar(r.o + r.d * tb), t, tb, hit, was_empty, true);
+    vec4 c = integrate(sf, scalar(r.o + r.d * tb), t, tb, hit, was_empty, true, 1.0);
     if (composite(acc, c)) hit.y = NO_HIT;
     return acc;
 #else  // COMPOSITING_BTF
     // brick by brick, as front to back, with the last and first segment peeled off
     bool free_jump = u_skip_empty && free_jumps();
     int bricks = int(u_brick_count.x + u_brick_count.y + u_brick_count.z);  // along any ray, at most
+    int longest = u_adaptive ? longest_multiplier() : 1;
     vec4 acc = vec4(0.0);
     float tn = tb;
     float sb = scalar(r.o + r.d * tn);
@@ -296,7 +349,7 @@ vec4 march(Ray r, float ta, float tb, float phase, inout vec2 hit) {
         // the last segment (to tb) is peeled off too: the inner loop's are full steps
         float t = inner_boundary(ta, phase, n - 1);
         float sf = scalar(r.o + r.d * t);
-        vec4 c = integrate(sf, sb, t, tn, hit, was_empty, true);
+        vec4 c = integrate(sf, sb, t, tn, hit, was_empty, true, 1.0);
         acc = c + (1.0 - c.a) * acc;
         sb = sf;
         tn = t;
@@ -304,9 +357,12 @@ vec4 march(Ray r, float ta, float tb, float phase, inout vec2 hit) {
     }
     while (j > 0) {
         int k = 1;  // march segments j down to k
+        int m = 1;  // then, where m > 1, segments of m steps from b_j+1-m to b_j+1 (j + 1 a multiple of m)
+        int long_first = 0;  // ... while j >= long_first
         if (u_skip_empty) {
             float t_in, t_out;
-            float level = brick_level(r, tn, t_in, t_out);
+            vec2 texel = brick_texel(r, tn, t_in, t_out);
+            float level = texel.x;
             // free bricks: the segments that end in them add nothing (as front to back)
             for (int b = 0; b < bricks && free_jump && level <= 0.0; ++b) {
                 int before = int(ceil((t_in - ta - phase) / u_step));  // the last b_k < t_in
@@ -315,7 +371,8 @@ vec4 march(Ray r, float ta, float tb, float phase, inout vec2 hit) {
                 j = min(before - 1, j - 1);
                 tn = inner_boundary(ta, phase, j + 1);
                 stale = true;
-                level = brick_level(r, tn, t_in, t_out);
+                texel = brick_texel(r, tn, t_in, t_out);
+                level = texel.x;
             }
             if (j <= 0) break;
             bool empty = level < VISIBLE_LEVEL;
@@ -331,9 +388,15 @@ vec4 march(Ray r, float ta, float tb, float phase, inout vec2 hit) {
                     stale = true;
                 }
                 k = max(j, 1);
+            } else if (brick_multiplier(texel, longest) > 1 && j >= brick_multiplier(texel, longest)) {
+                // a brick on a flat part of the TF, as front to back: single steps down to a
+                // multiple of m, then m-step segments while they end in it
+                m = brick_multiplier(texel, longest);
+                long_first = min(first - 1, j);  // b_j+1 lies in the brick: the loops below advance
+                k = max(max((j + 1) / m * m, long_first), 1);
             } else {
                 // the segments that end in this brick and the visible ones before it
-                first = int(ceil((visible_run(r, t_in, -1.0, ta, tb) - ta - phase) / u_step)) + 1;
+                first = int(ceil((visible_run(r, t_in, -1.0, ta, tb, longest) - ta - phase) / u_step)) + 1;
                 k = clamp(first - 1, 1, j);
             }
         }
@@ -341,14 +404,22 @@ vec4 march(Ray r, float ta, float tb, float phase, inout vec2 hit) {
         for (; j >= k; --j) {
             float t = inner_boundary(ta, phase, j);
             float sf = scalar(r.o + r.d * t);
-            vec4 c = integrate(sf, sb, t, tn, hit, was_empty, false);
+            vec4 c = integrate(sf, sb, t, tn, hit, was_empty, false, 1.0);
+            acc = c + (1.0 - c.a) * acc;
+            sb = sf;
+            tn = t;
+        }
+        for (; m > 1 && (j + 1) % m == 0 && j >= long_first && j >= m; j -= m) {
+            float t = inner_boundary(ta, phase, j + 1 - m);
+            float sf = scalar(r.o + r.d * t);
+            vec4 c = integrate(sf, sb, t, tn, hit, was_empty, false, float(m));
             acc = c + (1.0 - c.a) * acc;
             sb = sf;
             tn = t;
         }
     }
     if (stale) sb = scalar(r.o + r.d * tn);
-    vec4 c = integrate(scalar(r.o + r.d * ta), sb, ta, tn, hit, was_empty, true);
+    vec4 c = integrate(scalar(r.o + r.d * ta), sb, ta, tn, hit, was_empty, true, 1.0);
     return c + (1.0 - c.a) * acc;
 #endif
 }

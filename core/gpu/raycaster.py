@@ -253,7 +253,8 @@ class Raycaster:
             "u_use_depth": depth is not None, "u_unit": classification.unit,
             "u_termination": float(settings.termination), "u_tf_size": float(settings.table_size),
             "u_table_size": float(settings.preint_table_size), "u_coherence": settings.coherence,
-            "u_skip_empty": skip, "u_brick_scale": uploaded.brick_scale(volume.extent),
+            "u_skip_empty": skip, "u_adaptive": skip and settings.adaptive_steps and settings.classification == "preint",
+            "u_brick_scale": uploaded.brick_scale(volume.extent),
             "u_brick_count": uploaded.brick_count,
         })
         self._set_ray_uniforms(program, fbo.size, volume, camera, settings)

@@ -12,7 +12,7 @@ import numpy as np
 
 from ..errors import GpuError, SettingsError
 from ..limits import describe_bytes
-from ..occupancy import skip_levels
+from ..occupancy import skip_levels, step_multipliers
 from ..preintegration import integral_functions
 from ..settings import RenderSettings
 from ..shaders import preintegrate_defines
@@ -50,7 +50,7 @@ class Classification:
                 preintegrate_defines(self.settings))
 
     def table_bytes(self, table_bits: int) -> int:
-        """GPU bytes of the tables this classification reads (occupancy aside: a byte a brick)."""
+        """GPU bytes of the tables this classification reads (occupancy aside: two bytes a brick)."""
         nbytes = self.settings.table_size * RGBA32F_BYTES
         if self.settings.classification == "preint":
             n = self.settings.preint_table_size
@@ -141,14 +141,17 @@ class TransferTables:
         return tex, fbo
 
     def occupancy(self, c: Classification, volume_id: int, uploaded: GpuVolume, window: tuple[float, float]):
-        """Per brick of ``uploaded``: core.occupancy.skip_levels for c's TF in ``window``."""
+        """Per brick of ``uploaded``, for c's TF in ``window``: r = core.occupancy.skip_levels,
+        g = step_multipliers (the byte is the multiplier: raycast.glsl reads g * 255)."""
         key = (volume_id, uploaded.version, uploaded.dims, window, *c.tf_key)
 
         def make():
             lo, hi = uploaded.brick_ranges
-            grid = skip_levels(lo, hi, window, self.tf_table(c)[1][:, 3])
-            nz, ny, nx = grid.shape
-            tex = self.ctx.texture3d((nx, ny, nz), 1, np.ascontiguousarray(grid), dtype="f1", alignment=1)
+            table = self.tf_table(c)[1]
+            grid = np.stack([skip_levels(lo, hi, window, table[:, 3]),
+                             step_multipliers(lo, hi, window, table, c.settings.preint_table_size)], axis=-1)
+            nz, ny, nx, channels = grid.shape
+            tex = self.ctx.texture3d((nx, ny, nz), channels, np.ascontiguousarray(grid), dtype="f1", alignment=1)
             import moderngl
 
             tex.filter = (moderngl.NEAREST, moderngl.NEAREST)
