@@ -133,11 +133,21 @@ float brick_level(Ray r, float t, out float t_in, out float t_out) { return bric
 // the step multiplier of a brick's texel, at most longest (1 unless u_adaptive)
 int brick_multiplier(vec2 texel, int longest) { return u_adaptive ? min(int(round(texel.y * 255.0)), longest) : 1; }
 
+// lit long segments are at most this many (finest) voxels long: each is lit once, at its
+// midpoint, so the lighting is sampled at least once a voxel (several voxels a segment cost
+// over ten times the unit steps' lit error: tests/test_adaptive_steps.py bounds it)
+const float LIT_VOXELS = 1.0;
+
 // the longest multiplier whose segments stay shorter than a brick on every axis, so that one
 // that starts in a brick ends in its neighbourhood (the range its multiplier was made for); a
 // power of two, as the multipliers are
 int longest_multiplier() {
     float brick_steps = MAX_FREE_STEP / (u_step * max(max(u_brick_scale.x, u_brick_scale.y), u_brick_scale.z));
+#ifdef SHADING
+    // a long segment is lit once, at its midpoint: the gradient is sampled LIT_VOXELS apart at most
+    vec3 voxel = u_extent / vec3(textureSize(u_volume, 0));
+    brick_steps = min(brick_steps, LIT_VOXELS * min(min(voxel.x, voxel.y), voxel.z) / u_step);
+#endif
     // (brick_steps has MAX_FREE_STEP's margin for log2's rounding; the texel's byte caps m)
     return int(exp2(floor(log2(clamp(brick_steps, 1.0, 255.0)))));
 }
