@@ -9,12 +9,13 @@ A brick is free when the range over it and its 26 neighbours is empty too: a seg
 (or, back to front, ends) in it and is no longer than a brick ends in a neighbour, so it adds
 nothing either, and the ray caster jumps free bricks without fetching a sample in them.
 
-Adaptive steps (pre-integration): a brick whose neighbourhood range (its own and its 26
-neighbours', as for free bricks) meets only a flat part of the classified TF -- extinction tau
-and emission L tau the same, within FLAT_TOLERANCE, at every table node it touches -- gets the
-step multiplier MAX_MULTIPLIER. Every segment that starts in it and is no longer than a brick
-then ends in the neighbourhood and reads the same table entry c, so a segment of k base steps
-is exactly k one-step segments: 1 - (1 - alpha)^k, colour scaled alike (raycast.glsl).
+Adaptive steps (pre-integration): a brick whose range meets only a flat part of the classified
+TF -- extinction tau and emission L tau the same, within FLAT_TOLERANCE, at every table node it
+touches -- gets the step multiplier MAX_MULTIPLIER: every segment with both ends in it reads the
+same table entry c, so a segment of k base steps is k one-step segments, 1 - (1 - alpha)^k with
+the colour scaled alike (raycast.glsl). Where the range over its 26 neighbours is flat as well,
+it is CROSSING too: a segment that starts in it and is shorter than a brick ends in the
+neighbourhood, so long segments need not stop at its faces.
 """
 
 from __future__ import annotations
@@ -29,6 +30,8 @@ VISIBLE, EMPTY, FREE = 255, 128, 0
 # steps. A power of two, so that the long segments' boundaries of any multiplier up to it are
 # boundaries of every coarser one as well (raycast.glsl aligns them to multiples of k).
 MAX_MULTIPLIER = 8
+# added to the multiplier where the neighbourhood is flat too (raycast.glsl reads the same bit)
+CROSSING = 128
 # a column of the classified TF (L tau per channel, tau) is flat over a brick's nodes where it
 # varies by at most this fraction of its largest value there: each long segment's optical depth
 # and emission are then within this fraction of those of the base segments it replaces
@@ -105,25 +108,32 @@ def _node_extrema(values: np.ndarray, first: np.ndarray, last: np.ndarray) -> tu
     return lo, hi
 
 
-def step_multipliers(lo: np.ndarray, hi: np.ndarray, window: tuple[float, float], table: np.ndarray,
-                     preint_size: int) -> np.ndarray:
-    """uint8 (z, y, x): MAX_MULTIPLIER where a visible brick's neighbourhood range meets a flat
-    part of the classified TF, 1 elsewhere (empty and free bricks included).
+def _flat(lo: np.ndarray, hi: np.ndarray, window: tuple[float, float], table: np.ndarray,
+          preint_size: int) -> np.ndarray:
+    """bool per brick: the classified TF is flat over every table node the range lo..hi touches.
 
-    table: the (n, 4) TF table (rgb = L, a = tau) that the preint_size^2 pre-integration table
-    integrates. A pre-integration table node (i, j) integrates the TF between s_i and s_j, and
-    the GPU interpolates between its nodes, so the range is widened to the pre-integration
-    nodes around it and then to the TF nodes around those (exact integer arithmetic)."""
+    A pre-integration table node (i, j) integrates the TF between s_i and s_j, and the GPU
+    interpolates between its nodes, so the range is widened to the pre-integration nodes around
+    it and then to the TF nodes around those (exact integer arithmetic)."""
     n = table.shape[0]
     w0, w1 = window
-    visible = occupancy(lo, hi, window, table[:, 3]) > 0
-    near_lo, near_hi = _neighbourhood(lo, np.minimum), _neighbourhood(hi, np.maximum)
     nodes = preint_size - 1
-    first_preint = np.floor(np.clip((near_lo - w0) / (w1 - w0), 0.0, 1.0) * nodes).astype(np.int64)
-    last_preint = np.ceil(np.clip((near_hi - w0) / (w1 - w0), 0.0, 1.0) * nodes).astype(np.int64)
+    first_preint = np.floor(np.clip((lo - w0) / (w1 - w0), 0.0, 1.0) * nodes).astype(np.int64)
+    last_preint = np.ceil(np.clip((hi - w0) / (w1 - w0), 0.0, 1.0) * nodes).astype(np.int64)
     first = first_preint * (n - 1) // nodes
     last = np.minimum(-(-last_preint * (n - 1) // nodes), n - 1)
     classified = np.concatenate([table[:, :3] * table[:, 3:], table[:, 3:]], axis=1).astype(np.float64)
     low, high = _node_extrema(classified, first, last)
-    flat = np.all(high - low <= FLAT_TOLERANCE * np.abs(high), axis=-1)
-    return np.where(visible & flat, MAX_MULTIPLIER, 1).astype(np.uint8)
+    return np.all(high - low <= FLAT_TOLERANCE * high, axis=-1)
+
+
+def step_multipliers(lo: np.ndarray, hi: np.ndarray, window: tuple[float, float], table: np.ndarray,
+                     preint_size: int) -> np.ndarray:
+    """uint8 (z, y, x): MAX_MULTIPLIER where a visible brick's range meets a flat part of the
+    classified TF, plus CROSSING where its neighbourhood's range does too; 1 elsewhere (empty
+    and free bricks included). table: the (n, 4) TF table (rgb = L, a = tau) that the
+    preint_size^2 pre-integration table integrates."""
+    visible = occupancy(lo, hi, window, table[:, 3]) > 0
+    own = visible & _flat(lo, hi, window, table, preint_size)
+    near = own & _flat(_neighbourhood(lo, np.minimum), _neighbourhood(hi, np.maximum), window, table, preint_size)
+    return np.where(own, MAX_MULTIPLIER + np.where(near, CROSSING, 0), 1).astype(np.uint8)

@@ -130,8 +130,25 @@ vec2 brick_texel(Ray r, float t, out float t_in, out float t_out) {
 
 float brick_level(Ray r, float t, out float t_in, out float t_out) { return brick_texel(r, t, t_in, t_out).x; }
 
-// the step multiplier of a brick's texel, at most longest (1 unless u_adaptive)
-int brick_multiplier(vec2 texel, int longest) { return u_adaptive ? min(int(round(texel.y * 255.0)), longest) : 1; }
+// core.occupancy.CROSSING: the bit of the multiplier byte that lets long segments leave the brick
+const int CROSSING = 128;
+
+// The multiplier m of the long segments in a brick of occupancy texel ``texel`` (1 unless
+// u_adaptive: base steps only), at most longest, for a ray with steps_inside steps left in it.
+// crossing: long segments may end in the brick's neighbourhood; else they end in the brick, and
+// m is the power of two nearest sqrt(steps_inside): about m steps go to align to m and back, and
+// steps_inside / m to the long segments.
+int brick_multiplier(vec2 texel, int longest, float steps_inside, out bool crossing) {
+    int code = u_adaptive ? int(round(texel.y * 255.0)) : 1;
+    crossing = code >= CROSSING;
+    int m = min(crossing ? code - CROSSING : code, longest);
+    while (!crossing && m > 1 && float(m * m) > 2.0 * steps_inside) m /= 2;
+    return m;
+}
+
+// whether the brick of texel may take long segments (visible_run leaves those bricks to the
+// outer loop)
+bool long_steps(vec2 texel, int longest) { return longest > 1 && texel.y * 255.0 > 1.5; }
 
 // lit long segments are at most this many (finest) voxels long: each is lit once, at its
 // midpoint, so the lighting is sampled at least once a voxel (several voxels a segment cost
@@ -169,7 +186,7 @@ float visible_run(Ray r, float t_face, float dir, float ta, float tb, int longes
         float t_in, t_out;
         vec2 texel = brick_texel(r, t_face + dir * nudge, t_in, t_out);
         // a brick of longer steps is left to the outer loop, which marches it in them
-        if (texel.x < VISIBLE_LEVEL || brick_multiplier(texel, longest) > 1) break;
+        if (texel.x < VISIBLE_LEVEL || long_steps(texel, longest)) break;
         t_face = dir > 0.0 ? max(t_out, t_face + nudge) : min(t_in, t_face - nudge);
     }
     return t_face;
@@ -276,7 +293,7 @@ vec4 march(Ray r, float ta, float tb, float phase, inout vec2 hit) {
     while (j < n - 1) {
         int k = n - 2;  // march segments j .. k
         int m = 1;      // then, where m > 1, segments of m steps from b_j (j a multiple of m) to b_j+m
-        int long_last = 0;  // ... while j <= long_last
+        int long_stop = 0;  // ... while j + m <= long_stop
         if (u_skip_empty) {
             float t_in, t_out;
             vec2 texel = brick_texel(r, t, t_in, t_out);
@@ -308,14 +325,22 @@ vec4 march(Ray r, float ta, float tb, float phase, inout vec2 hit) {
                     stale = true;
                 }
                 k = min(j, n - 2);
-            } else if (brick_multiplier(texel, longest) > 1 && j + brick_multiplier(texel, longest) <= n - 1) {
-                // a brick on a flat part of the TF: single steps up to a multiple of m, then
-                // m-step segments while they start in it (each ends in its neighbourhood, where
-                // the table entry is the same: core/occupancy.py), so the long segments'
-                // boundaries are the base grid's wherever the ray enters the brick
-                m = brick_multiplier(texel, longest);
-                long_last = max(last, j);  // b_j lies in the brick: the loops below advance
-                k = min(min((j + m - 1) / m * m - 1, long_last), n - 2);
+            } else if (long_steps(texel, longest)) {
+                // a brick on a flat part of the TF: base steps up to b_j with j a multiple of m,
+                // then m-step segments (the same table entry for each of their steps:
+                // core/occupancy.py) while they start in the brick (crossing: they end in its
+                // neighbourhood) or end in it; the long segments' boundaries are the base
+                // grid's wherever the ray enters, so images do not shift at brick faces
+                bool crossing;
+                m = brick_multiplier(texel, longest, (t_out - t) / u_step, crossing);
+                int aligned = (j + m - 1) / m * m;
+                long_stop = min(crossing ? last + m : last, n - 1);  // b_j+m <= b_long_stop
+                if (m > 1 && aligned + m <= long_stop) {
+                    k = aligned - 1;
+                } else {  // no long segment fits: base steps to the brick's end
+                    m = 1;
+                    k = clamp(last, j, n - 2);
+                }
             } else {
                 // the segments that start in this brick and the visible ones after it
                 last = int(floor((visible_run(r, t_out, 1.0, ta, tb, longest) - ta - phase) / u_step)) + 1;
@@ -331,7 +356,7 @@ vec4 march(Ray r, float ta, float tb, float phase, inout vec2 hit) {
             sf = sb;
             t = tn;
         }
-        for (; m > 1 && j % m == 0 && j <= long_last && j + m <= n - 1; j += m) {
+        for (; m > 1 && j + m <= long_stop; j += m) {
             float tn = inner_boundary(ta, phase, j + m);
             float sb = scalar(r.o + r.d * tn);
             vec4 c = integrate(sf, sb, t, tn, hit, was_empty, false, float(m));
@@ -368,7 +393,7 @@ vec4 march(Ray r, float ta, float tb, float phase, inout vec2 hit) {
     while (j > 0) {
         int k = 1;  // march segments j down to k
         int m = 1;  // then, where m > 1, segments of m steps from b_j+1-m to b_j+1 (j + 1 a multiple of m)
-        int long_first = 0;  // ... while j >= long_first
+        int long_stop = 0;  // ... while j + 1 - m >= long_stop
         if (u_skip_empty) {
             float t_in, t_out;
             vec2 texel = brick_texel(r, tn, t_in, t_out);
@@ -398,12 +423,20 @@ vec4 march(Ray r, float ta, float tb, float phase, inout vec2 hit) {
                     stale = true;
                 }
                 k = max(j, 1);
-            } else if (brick_multiplier(texel, longest) > 1 && j >= brick_multiplier(texel, longest)) {
-                // a brick on a flat part of the TF, as front to back: single steps down to a
-                // multiple of m, then m-step segments while they end in it
-                m = brick_multiplier(texel, longest);
-                long_first = min(first - 1, j);  // b_j+1 lies in the brick: the loops below advance
-                k = max(max((j + 1) / m * m, long_first), 1);
+            } else if (long_steps(texel, longest)) {
+                // a brick on a flat part of the TF, as front to back: base steps down to b_j+1
+                // with j + 1 a multiple of m, then m-step segments while they end in the brick
+                // (crossing: they start in its neighbourhood) or start in it
+                bool crossing;
+                m = brick_multiplier(texel, longest, (tn - t_in) / u_step, crossing);
+                int aligned = (j + 1) / m * m;
+                long_stop = max(crossing ? first - m : first, 1);  // b_long_stop <= b_j+1-m
+                if (m > 1 && aligned - m >= long_stop) {
+                    k = aligned;
+                } else {  // no long segment fits: base steps to the brick's start
+                    m = 1;
+                    k = clamp(first - 1, 1, j);
+                }
             } else {
                 // the segments that end in this brick and the visible ones before it
                 first = int(ceil((visible_run(r, t_in, -1.0, ta, tb, longest) - ta - phase) / u_step)) + 1;
@@ -419,7 +452,7 @@ vec4 march(Ray r, float ta, float tb, float phase, inout vec2 hit) {
             sb = sf;
             tn = t;
         }
-        for (; m > 1 && (j + 1) % m == 0 && j >= long_first && j >= m; j -= m) {
+        for (; m > 1 && j + 1 - m >= long_stop; j -= m) {
             float t = inner_boundary(ta, phase, j + 1 - m);
             float sf = scalar(r.o + r.d * t);
             vec4 c = integrate(sf, sb, t, tn, hit, was_empty, false, float(m));
