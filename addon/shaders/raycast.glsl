@@ -64,7 +64,7 @@ float scalar(vec3 p) {
 #ifdef ABLATE_FETCH
     return fract(dot(p, vec3(0.37, 0.61, 0.11)));  // a value per sample, no texture
 #endif
-    return clamp((stored_value(p) - u_window.x) * u_window.y, 0.0, 1.0);
+    return clamp((stored_value(p) - u_window.x) * u_window.y, 0.0, 1);
 }
 
 #ifdef SHADING
@@ -80,7 +80,7 @@ vec4 transfer(float s) { return texture(u_tf, vec2(table_coord(s, u_tf_size), 0.
 
 float opacity(float optical_depth) {
 #ifdef OPACITY_TAYLOR
-    return min(optical_depth, 1.0);
+    return min(optical_depth, 1);
 #else
     return 1.0 - exp(-optical_depth);
 #endif
@@ -150,6 +150,9 @@ int brick_multiplier(vec2 texel, int longest, float steps_inside, out bool cross
 // outer loop)
 bool long_steps(vec2 texel, int longest) { return longest > 1 && texel.y * 255.0 > 1.5; }
 
+// whether the brick of texel is CROSSING (the caller knows that long steps are on)
+bool crossing_steps(vec2 texel) { return texel.y * 255.0 > float(CROSSING) - 0.5; }
+
 // lit long segments are at most this many (finest) voxels long: each is lit once, at its
 // midpoint, so the lighting is sampled at least once a voxel (several voxels a segment cost
 // over ten times the unit steps' lit error: tests/test_adaptive_steps.py bounds it)
@@ -174,19 +177,19 @@ const float BRICK_NUDGE = 1e-3;
 // bricks a run looks ahead at most
 const int MAX_RUN = 2;
 
-// The far face of the visible bricks (MAX_RUN at most, none of longer steps than 1 where the
-// longest multiplier is longest) that follow the brick face at t_face along dir (+1: ahead,
-// -1: back), so that the inner loop marches them in one go: lanes run in
+// The far face of the visible bricks (MAX_RUN at most) that follow the brick face at t_face
+// along dir (+1: ahead, -1: back), so that the inner loop marches them in one go: lanes run in
 // lockstep, and a lane that left its inner loop at every brick face would wait for its
 // neighbours (23% of the frame on dense Bucky). Probing only lengthens a march (the segments of
 // a brick it steps over by mistake are marched, never skipped), so it cannot change an image.
-float visible_run(Ray r, float t_face, float dir, float ta, float tb, int longest) {
+// crossing: the run is of CROSSING bricks, where long segments may start (else of bricks
+// without long steps, which are left to the outer loop).
+float visible_run(Ray r, float t_face, float dir, float ta, float tb, int longest, bool crossing) {
     float nudge = BRICK_NUDGE / max(max(u_brick_scale.x, u_brick_scale.y), u_brick_scale.z);
     for (int b = 0; b < MAX_RUN && t_face < tb && t_face > ta; ++b) {
         float t_in, t_out;
         vec2 texel = brick_texel(r, t_face + dir * nudge, t_in, t_out);
-        // a brick of longer steps is left to the outer loop, which marches it in them
-        if (texel.x < VISIBLE_LEVEL || long_steps(texel, longest)) break;
+        if (texel.x < VISIBLE_LEVEL || (crossing ? !crossing_steps(texel) : long_steps(texel, longest))) break;
         t_face = dir > 0.0 ? max(t_out, t_face + nudge) : min(t_in, t_face - nudge);
     }
     return t_face;
@@ -202,23 +205,26 @@ bool starts_free(Ray r, float t, bool free_jump) {
     return free_jump && brick_level(r, t, t_in, t_out) <= 0.0;
 }
 
-// steps one-step segments of the same table entry c composited over each other: their opacity
-// 1 - (1 - alpha)^steps, their colour alike (the sum "over" makes, for either opacity form)
-vec4 repeated_step(vec4 c, float steps) {
-    float a = 1.0 - pow(max(1.0 - c.a, 0.0), steps);
-    return vec4(c.a > MIN_TABLE_ALPHA ? c.rgb * (a / c.a) : c.rgb * steps, a);
+// steps (a power of two) one-step segments of the same table entry c composited over each
+// other: their opacity 1 - (1 - alpha)^steps by repeated squaring (no pow), their colour alike
+// (the sum "over" makes, for either opacity form)
+vec4 repeated_step(vec4 c, int steps) {
+    float transmittance = max(1.0 - c.a, 0.0);
+    for (int i = 1; i < steps; i *= 2) transmittance *= transmittance;
+    float a = 1.0 - transmittance;
+    return vec4(c.a > MIN_TABLE_ALPHA ? c.rgb * (a / c.a) : c.rgb * float(steps), a);
 }
 
 // The loop body both compositing orders share: the segment [t, tn] from s_f to s_b, of steps
 // full steps where steps > 1 (adaptive steps: the table entry is the same for each); hit
 // collects the extent of the segments that were not empty.
 vec4 classify(float sf, float sb, float t, float tn, inout vec2 hit, out bool was_empty, bool partial,
-              float steps) {
+              int steps) {
 #ifdef COUNT_WORK
     work.b += 1.0;
 #endif
     vec4 c = segment(sf, sb, tn - t, partial);
-    if (steps > 1.0) c = repeated_step(c, steps);
+    if (steps > 1) c = repeated_step(c, steps);
 #ifdef SHADING
     c = lit_segment(c, marched_ray, t, tn);
 #endif
@@ -229,7 +235,7 @@ vec4 classify(float sf, float sb, float t, float tn, inout vec2 hit, out bool wa
 
 // classify() or, in the breakdown's ABLATE_CLASSIFICATION build, a stand-in with no table
 vec4 integrate(float sf, float sb, float t, float tn, inout vec2 hit, out bool was_empty, bool partial,
-               float steps) {
+               int steps) {
 #ifdef ABLATE_CLASSIFICATION
     was_empty = false;
     return vec4(1e-4 * (sf + sb));
@@ -284,7 +290,7 @@ vec4 march(Ray r, float ta, float tb, float phase, inout vec2 hit) {
         // the first segment (phase long) is peeled off too: the inner loop's are full steps
         float tn = inner_boundary(ta, phase, 1);
         float sb = scalar(r.o + r.d * tn);
-        vec4 c = integrate(sf, sb, t, tn, hit, was_empty, true, 1.0);
+        vec4 c = integrate(sf, sb, t, tn, hit, was_empty, true, 1);
         if (composite(acc, c)) { hit.y = NO_HIT; return acc; }
         sf = sb;
         t = tn;
@@ -292,8 +298,9 @@ vec4 march(Ray r, float ta, float tb, float phase, inout vec2 hit) {
     }
     while (j < n - 1) {
         int k = n - 2;  // march segments j .. k
-        int m = 1;      // then, where m > 1, segments of m steps from b_j (j a multiple of m) to b_j+m
-        int long_stop = 0;  // ... while j + m <= long_stop
+        // where m > 1, the segments from b_aligned on (aligned a multiple of m) are m steps long
+        // while they end at b_long_stop at the latest; the others are base steps
+        int m = 1, aligned = 0, long_stop = 0;
         if (u_skip_empty) {
             float t_in, t_out;
             vec2 texel = brick_texel(r, t, t_in, t_out);
@@ -333,40 +340,43 @@ vec4 march(Ray r, float ta, float tb, float phase, inout vec2 hit) {
                 // grid's wherever the ray enters, so images do not shift at brick faces
                 bool crossing;
                 m = brick_multiplier(texel, longest, (t_out - t) / u_step, crossing);
-                int aligned = (j + m - 1) / m * m;
-                long_stop = min(crossing ? last + m : last, n - 1);  // b_j+m <= b_long_stop
-                if (m > 1 && aligned + m <= long_stop) {
-                    k = aligned - 1;
-                } else {  // no long segment fits: base steps to the brick's end
-                    m = 1;
-                    k = clamp(last, j, n - 2);
-                }
+                if (crossing)  // and the CROSSING bricks after it
+                    last = int(floor((visible_run(r, t_out, 1.0, ta, tb, longest, true) - ta - phase) / u_step)) + 1;
+                aligned = (j + m - 1) / m * m;
+                long_stop = min(crossing ? last + m : last, n - 1);
+                k = clamp(last, j, n - 2);  // the segments that start in these bricks
             } else {
                 // the segments that start in this brick and the visible ones after it
-                last = int(floor((visible_run(r, t_out, 1.0, ta, tb, longest) - ta - phase) / u_step)) + 1;
+                last = int(floor((visible_run(r, t_out, 1.0, ta, tb, longest, false) - ta - phase) / u_step)) + 1;
                 k = clamp(last, j, n - 2);
             }
         }
         if (stale) { sf = scalar(r.o + r.d * t); stale = false; }
-        for (; j <= k; ++j) {
-            float tn = inner_boundary(ta, phase, j + 1);
-            float sb = scalar(r.o + r.d * tn);
-            vec4 c = integrate(sf, sb, t, tn, hit, was_empty, false, 1.0);
-            if (composite(acc, c)) { hit.y = NO_HIT; return acc; }  // early ray termination
-            sf = sb;
-            t = tn;
-        }
-        for (; m > 1 && j + m <= long_stop; j += m) {
-            float tn = inner_boundary(ta, phase, j + m);
-            float sb = scalar(r.o + r.d * tn);
-            vec4 c = integrate(sf, sb, t, tn, hit, was_empty, false, float(m));
-            if (composite(acc, c)) { hit.y = NO_HIT; return acc; }
-            sf = sb;
-            t = tn;
+        if (m > 1) {
+            // one loop for the base and the long segments: lanes stay in step
+            while (j <= k) {
+                int steps = j >= aligned && j + m <= long_stop ? m : 1;
+                float tn = inner_boundary(ta, phase, j + steps);
+                float sb = scalar(r.o + r.d * tn);
+                vec4 c = integrate(sf, sb, t, tn, hit, was_empty, false, steps);
+                if (composite(acc, c)) { hit.y = NO_HIT; return acc; }
+                sf = sb;
+                t = tn;
+                j += steps;
+            }
+        } else {
+            for (; j <= k; ++j) {
+                float tn = inner_boundary(ta, phase, j + 1);
+                float sb = scalar(r.o + r.d * tn);
+                vec4 c = integrate(sf, sb, t, tn, hit, was_empty, false, 1);
+                if (composite(acc, c)) { hit.y = NO_HIT; return acc; }  // early ray termination
+                sf = sb;
+                t = tn;
+            }
         }
     }
     if (stale) sf = scalar(r.o + r.d * t);
-    vec4 c = integrate(sf, scalar(r.o + r.d * tb), t, tb, hit, was_empty, true, 1.0);
+    vec4 c = integrate(sf, scalar(r.o + r.d * tb), t, tb, hit, was_empty, true, 1);
     if (composite(acc, c)) hit.y = NO_HIT;
     return acc;
 #else  // COMPOSITING_BTF
@@ -384,7 +394,7 @@ vec4 march(Ray r, float ta, float tb, float phase, inout vec2 hit) {
         // the last segment (to tb) is peeled off too: the inner loop's are full steps
         float t = inner_boundary(ta, phase, n - 1);
         float sf = scalar(r.o + r.d * t);
-        vec4 c = integrate(sf, sb, t, tn, hit, was_empty, true, 1.0);
+        vec4 c = integrate(sf, sb, t, tn, hit, was_empty, true, 1);
         acc = c + (1.0 - c.a) * acc;
         sb = sf;
         tn = t;
@@ -392,8 +402,9 @@ vec4 march(Ray r, float ta, float tb, float phase, inout vec2 hit) {
     }
     while (j > 0) {
         int k = 1;  // march segments j down to k
-        int m = 1;  // then, where m > 1, segments of m steps from b_j+1-m to b_j+1 (j + 1 a multiple of m)
-        int long_stop = 0;  // ... while j + 1 - m >= long_stop
+        // where m > 1, the segments that end at b_aligned or before (aligned a multiple of m) are
+        // m steps long while they start at b_long_stop at the earliest; the others base steps
+        int m = 1, aligned = 0, long_stop = 0;
         if (u_skip_empty) {
             float t_in, t_out;
             vec2 texel = brick_texel(r, tn, t_in, t_out);
@@ -429,40 +440,43 @@ vec4 march(Ray r, float ta, float tb, float phase, inout vec2 hit) {
                 // (crossing: they start in its neighbourhood) or start in it
                 bool crossing;
                 m = brick_multiplier(texel, longest, (tn - t_in) / u_step, crossing);
-                int aligned = (j + 1) / m * m;
-                long_stop = max(crossing ? first - m : first, 1);  // b_long_stop <= b_j+1-m
-                if (m > 1 && aligned - m >= long_stop) {
-                    k = aligned;
-                } else {  // no long segment fits: base steps to the brick's start
-                    m = 1;
-                    k = clamp(first - 1, 1, j);
-                }
+                if (crossing)  // and the CROSSING bricks before it
+                    first = int(ceil((visible_run(r, t_in, -1.0, ta, tb, longest, true) - ta - phase) / u_step)) + 1;
+                aligned = (j + 1) / m * m;
+                long_stop = max(crossing ? first - m : first, 1);
+                k = clamp(first - 1, 1, j);  // the segments that end in these bricks
             } else {
                 // the segments that end in this brick and the visible ones before it
-                first = int(ceil((visible_run(r, t_in, -1.0, ta, tb, longest) - ta - phase) / u_step)) + 1;
+                first = int(ceil((visible_run(r, t_in, -1.0, ta, tb, longest, false) - ta - phase) / u_step)) + 1;
                 k = clamp(first - 1, 1, j);
             }
         }
         if (stale) { sb = scalar(r.o + r.d * tn); stale = false; }
-        for (; j >= k; --j) {
-            float t = inner_boundary(ta, phase, j);
-            float sf = scalar(r.o + r.d * t);
-            vec4 c = integrate(sf, sb, t, tn, hit, was_empty, false, 1.0);
-            acc = c + (1.0 - c.a) * acc;
-            sb = sf;
-            tn = t;
-        }
-        for (; m > 1 && j + 1 - m >= long_stop; j -= m) {
-            float t = inner_boundary(ta, phase, j + 1 - m);
-            float sf = scalar(r.o + r.d * t);
-            vec4 c = integrate(sf, sb, t, tn, hit, was_empty, false, float(m));
-            acc = c + (1.0 - c.a) * acc;
-            sb = sf;
-            tn = t;
+        if (m > 1) {
+            // one loop for the base and the long segments, as front to back
+            while (j >= k) {
+                int steps = j + 1 <= aligned && j + 1 - m >= long_stop ? m : 1;
+                float t = inner_boundary(ta, phase, j + 1 - steps);
+                float sf = scalar(r.o + r.d * t);
+                vec4 c = integrate(sf, sb, t, tn, hit, was_empty, false, steps);
+                acc = c + (1.0 - c.a) * acc;
+                sb = sf;
+                tn = t;
+                j -= steps;
+            }
+        } else {
+            for (; j >= k; --j) {
+                float t = inner_boundary(ta, phase, j);
+                float sf = scalar(r.o + r.d * t);
+                vec4 c = integrate(sf, sb, t, tn, hit, was_empty, false, 1);
+                acc = c + (1.0 - c.a) * acc;
+                sb = sf;
+                tn = t;
+            }
         }
     }
     if (stale) sb = scalar(r.o + r.d * tn);
-    vec4 c = integrate(scalar(r.o + r.d * ta), sb, ta, tn, hit, was_empty, true, 1.0);
+    vec4 c = integrate(scalar(r.o + r.d * ta), sb, ta, tn, hit, was_empty, true, 1);
     return c + (1.0 - c.a) * acc;
 #endif
 }
