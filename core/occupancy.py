@@ -9,13 +9,14 @@ A brick is free when the range over it and its 26 neighbours is empty too: a seg
 (or, back to front, ends) in it and is no longer than a brick ends in a neighbour, so it adds
 nothing either, and the ray caster jumps free bricks without fetching a sample in them.
 
-Adaptive steps (pre-integration): a brick whose range meets only a flat part of the classified
-TF -- extinction tau and emission L tau the same, within FLAT_TOLERANCE, at every table node it
-touches -- gets the step multiplier MAX_MULTIPLIER: every segment with both ends in it reads the
-same table entry c, so a segment of k base steps is k one-step segments, 1 - (1 - alpha)^k with
-the colour scaled alike (raycast.glsl). Where the range over its 26 neighbours is flat as well,
-it is CROSSING too: a segment that starts in it and is shorter than a brick ends in the
-neighbourhood, so long segments need not stop at its faces.
+Adaptive steps (pre-integration): a visible brick whose neighbourhood range (over it and its 26
+neighbours, as for free bricks) meets only a flat part of the classified TF -- extinction tau
+and emission L tau the same, within FLAT_TOLERANCE, at every table node it touches -- gets the
+step multiplier MAX_MULTIPLIER. A segment that starts in it and is shorter than a brick ends in
+the neighbourhood, and every step of it reads the same table entry c, so a segment of k base
+steps is k one-step segments: 1 - (1 - alpha)^k, the colour scaled alike (raycast.glsl).
+Bricks flat over their own range only would confine long segments to themselves; on Daisy the
+steps taken to align to k and back cost more than they save (llvmpipe), so they take none.
 """
 
 from __future__ import annotations
@@ -29,9 +30,7 @@ VISIBLE, EMPTY, FREE = 255, 128, 0
 # step_multipliers(): the multiplier of a brick on a flat part of the TF; the others march base
 # steps. A power of two, so that the long segments' boundaries of any multiplier up to it are
 # boundaries of every coarser one as well (raycast.glsl aligns them to multiples of k).
-MAX_MULTIPLIER = 8
-# added to the multiplier where the neighbourhood is flat too (raycast.glsl reads the same bit)
-CROSSING = 128
+MAX_MULTIPLIER = 16
 # a column of the classified TF (L tau per channel, tau) is flat over a brick's nodes where it
 # varies by at most this fraction of its largest value there: each long segment's optical depth
 # and emission are then within this fraction of those of the base segments it replaces
@@ -129,11 +128,9 @@ def _flat(lo: np.ndarray, hi: np.ndarray, window: tuple[float, float], table: np
 
 def step_multipliers(lo: np.ndarray, hi: np.ndarray, window: tuple[float, float], table: np.ndarray,
                      preint_size: int) -> np.ndarray:
-    """uint8 (z, y, x): MAX_MULTIPLIER where a visible brick's range meets a flat part of the
-    classified TF, plus CROSSING where its neighbourhood's range does too; 1 elsewhere (empty
-    and free bricks included). table: the (n, 4) TF table (rgb = L, a = tau) that the
-    preint_size^2 pre-integration table integrates."""
+    """uint8 (z, y, x): MAX_MULTIPLIER where a visible brick's neighbourhood range meets a flat
+    part of the classified TF, 1 elsewhere (empty and free bricks included). table: the (n, 4)
+    TF table (rgb = L, a = tau) that the preint_size^2 pre-integration table integrates."""
     visible = occupancy(lo, hi, window, table[:, 3]) > 0
-    own = visible & _flat(lo, hi, window, table, preint_size)
-    near = own & _flat(_neighbourhood(lo, np.minimum), _neighbourhood(hi, np.maximum), window, table, preint_size)
-    return np.where(own, MAX_MULTIPLIER + np.where(near, CROSSING, 0), 1).astype(np.uint8)
+    flat = _flat(_neighbourhood(lo, np.minimum), _neighbourhood(hi, np.maximum), window, table, preint_size)
+    return np.where(visible & flat, MAX_MULTIPLIER, 1).astype(np.uint8)

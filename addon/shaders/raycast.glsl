@@ -130,28 +130,13 @@ vec2 brick_texel(Ray r, float t, out float t_in, out float t_out) {
 
 float brick_level(Ray r, float t, out float t_in, out float t_out) { return brick_texel(r, t, t_in, t_out).x; }
 
-// core.occupancy.CROSSING: the bit of the multiplier byte that lets long segments leave the brick
-const int CROSSING = 128;
+// whether long segments may start in the brick of texel: u_adaptive, a multiplier above 1 and
+// a longest multiplier above 1
+bool long_steps(vec2 texel, int longest) { return u_adaptive && longest > 1 && texel.y * 255.0 > 1.5; }
 
-// The multiplier m of the long segments in a brick of occupancy texel ``texel`` (1 unless
-// u_adaptive: base steps only), at most longest, for a ray with steps_inside steps left in it.
-// crossing: long segments may end in the brick's neighbourhood; else they end in the brick, and
-// m is the power of two nearest sqrt(steps_inside): about m steps go to align to m and back, and
-// steps_inside / m to the long segments.
-int brick_multiplier(vec2 texel, int longest, float steps_inside, out bool crossing) {
-    int code = u_adaptive ? int(round(texel.y * 255.0)) : 1;
-    crossing = code >= CROSSING;
-    int m = min(crossing ? code - CROSSING : code, longest);
-    while (!crossing && m > 1 && float(m * m) > 2.0 * steps_inside) m /= 2;
-    return m;
-}
-
-// whether the brick of texel may take long segments (visible_run leaves those bricks to the
-// outer loop)
-bool long_steps(vec2 texel, int longest) { return longest > 1 && texel.y * 255.0 > 1.5; }
-
-// whether the brick of texel is CROSSING (the caller knows that long steps are on)
-bool crossing_steps(vec2 texel) { return texel.y * 255.0 > float(CROSSING) - 0.5; }
+// the multiplier of the long segments that start in a brick of texel where long_steps(): its
+// own, at most longest (both powers of two)
+int brick_multiplier(vec2 texel, int longest) { return min(int(round(texel.y * 255.0)), longest); }
 
 // lit long segments are at most this many (finest) voxels long: each is lit once, at its
 // midpoint, so the lighting is sampled at least once a voxel (several voxels a segment cost
@@ -182,14 +167,14 @@ const int MAX_RUN = 2;
 // lockstep, and a lane that left its inner loop at every brick face would wait for its
 // neighbours (23% of the frame on dense Bucky). Probing only lengthens a march (the segments of
 // a brick it steps over by mistake are marched, never skipped), so it cannot change an image.
-// crossing: the run is of CROSSING bricks, where long segments may start (else of bricks
-// without long steps, which are left to the outer loop).
-float visible_run(Ray r, float t_face, float dir, float ta, float tb, int longest, bool crossing) {
+// long_run: the run is of bricks where long segments may start (else of bricks where they may not:
+// the others are left to the outer loop).
+float visible_run(Ray r, float t_face, float dir, float ta, float tb, int longest, bool long_run) {
     float nudge = BRICK_NUDGE / max(max(u_brick_scale.x, u_brick_scale.y), u_brick_scale.z);
     for (int b = 0; b < MAX_RUN && t_face < tb && t_face > ta; ++b) {
         float t_in, t_out;
         vec2 texel = brick_texel(r, t_face + dir * nudge, t_in, t_out);
-        if (texel.x < VISIBLE_LEVEL || (crossing ? !crossing_steps(texel) : long_steps(texel, longest))) break;
+        if (texel.x < VISIBLE_LEVEL || long_steps(texel, longest) != long_run) break;
         t_face = dir > 0.0 ? max(t_out, t_face + nudge) : min(t_in, t_face - nudge);
     }
     return t_face;
@@ -333,18 +318,16 @@ vec4 march(Ray r, float ta, float tb, float phase, inout vec2 hit) {
                 }
                 k = min(j, n - 2);
             } else if (long_steps(texel, longest)) {
-                // a brick on a flat part of the TF: base steps up to b_j with j a multiple of m,
-                // then m-step segments (the same table entry for each of their steps:
-                // core/occupancy.py) while they start in the brick (crossing: they end in its
-                // neighbourhood) or end in it; the long segments' boundaries are the base
+                // a brick (and the ones like it after it) on a flat part of the TF: base steps up
+                // to b_j with j a multiple of m, then m-step segments while they start in these
+                // bricks (each ends in its first brick's neighbourhood, where every step of it
+                // reads the same table entry: core/occupancy.py); their boundaries are the base
                 // grid's wherever the ray enters, so images do not shift at brick faces
-                bool crossing;
-                m = brick_multiplier(texel, longest, (t_out - t) / u_step, crossing);
-                if (crossing)  // and the CROSSING bricks after it
-                    last = int(floor((visible_run(r, t_out, 1.0, ta, tb, longest, true) - ta - phase) / u_step)) + 1;
+                m = brick_multiplier(texel, longest);
+                last = int(floor((visible_run(r, t_out, 1.0, ta, tb, longest, true) - ta - phase) / u_step)) + 1;
                 aligned = (j + m - 1) / m * m;
-                long_stop = min(crossing ? last + m : last, n - 1);
-                k = clamp(last, j, n - 2);  // the segments that start in these bricks
+                long_stop = min(last + m, n - 1);
+                k = clamp(last, j, n - 2);
             } else {
                 // the segments that start in this brick and the visible ones after it
                 last = int(floor((visible_run(r, t_out, 1.0, ta, tb, longest, false) - ta - phase) / u_step)) + 1;
@@ -435,16 +418,13 @@ vec4 march(Ray r, float ta, float tb, float phase, inout vec2 hit) {
                 }
                 k = max(j, 1);
             } else if (long_steps(texel, longest)) {
-                // a brick on a flat part of the TF, as front to back: base steps down to b_j+1
-                // with j + 1 a multiple of m, then m-step segments while they end in the brick
-                // (crossing: they start in its neighbourhood) or start in it
-                bool crossing;
-                m = brick_multiplier(texel, longest, (tn - t_in) / u_step, crossing);
-                if (crossing)  // and the CROSSING bricks before it
-                    first = int(ceil((visible_run(r, t_in, -1.0, ta, tb, longest, true) - ta - phase) / u_step)) + 1;
+                // flat bricks, as front to back: base steps down to b_j+1 with j + 1 a multiple
+                // of m, then m-step segments while they end in these bricks
+                m = brick_multiplier(texel, longest);
+                first = int(ceil((visible_run(r, t_in, -1.0, ta, tb, longest, true) - ta - phase) / u_step)) + 1;
                 aligned = (j + 1) / m * m;
-                long_stop = max(crossing ? first - m : first, 1);
-                k = clamp(first - 1, 1, j);  // the segments that end in these bricks
+                long_stop = max(first - m, 1);
+                k = clamp(first - 1, 1, j);
             } else {
                 // the segments that end in this brick and the visible ones before it
                 first = int(ceil((visible_run(r, t_in, -1.0, ta, tb, longest, false) - ta - phase) / u_step)) + 1;
