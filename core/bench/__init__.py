@@ -5,7 +5,8 @@ Sections, one module each: table1 (the paper's Table 1), accuracy (error against
 samples-to-reach figures), stability (where each method fails), editing (TF table rebuilds),
 ceiling (a fetch-only shader), peer and versus (peer_vtk.py: VTK's GPU ray caster, and issue
 13's side-by-side with it and the ceiling), sampling (--samples auto against measurement),
-shading (the cost of lighting and tricubic), breakdown (where a frame's time goes); report
+shading (the cost of lighting and tricubic), breakdown (where a frame's time goes), adaptive
+(adaptive steps: error against time with and without); report
 writes the markdown and charts, targets.py judges issue 13's targets. They share config.py
 (every size, range and limit, and ``render_settings``, where every frame's settings are made),
 scenes.py (the synthetic scenes and TFs) and datasets.py (the paper's data).
@@ -34,11 +35,22 @@ from .results import Meta, Results, Section, SkippedSection, ceiling_result, edi
 
 DEFAULT_OUT = Path(__file__).resolve().parents[2] / "docs"
 SECTIONS = ("table1", "accuracy", "peer", "stability", "sampling", "editing", "ceiling", "versus", "shading",
-            "breakdown")
+            "breakdown", "adaptive")
 
 
 def _measure(name: str, ctx, done: dict[str, Section]) -> Section:
-    from . import accuracy, breakdown, ceiling, editing, peer_vtk, sampling_check, shading, stability, table1
+    from . import (
+        accuracy,
+        adaptive,
+        breakdown,
+        ceiling,
+        editing,
+        peer_vtk,
+        sampling_check,
+        shading,
+        stability,
+        table1,
+    )
 
     if name == "sampling":
         return sampling_check.run(ctx, done.get("accuracy"))
@@ -49,7 +61,7 @@ def _measure(name: str, ctx, done: dict[str, Section]) -> Section:
     if name == "versus":
         return peer_vtk.run_versus(ctx)
     return {"table1": table1, "accuracy": accuracy, "stability": stability, "peer": peer_vtk, "shading": shading,
-            "breakdown": breakdown}[name].run(ctx)
+            "breakdown": breakdown, "adaptive": adaptive}[name].run(ctx)
 
 
 def run(quick: bool = False, out_dir: Path | str = DEFAULT_OUT, *, level: str | None = None,

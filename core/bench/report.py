@@ -26,6 +26,7 @@ from .machine import caption
 from .modes import EXACT_TEXT
 from .results import (
     Accuracy,
+    AdaptiveSteps,
     Breakdown,
     Ceiling,
     Editing,
@@ -108,6 +109,9 @@ def _charts(results: Results, bench: Path) -> dict[str, Path]:
     shading = results.shading
     if isinstance(shading, ShadingSection) and shading.ok and shading.accuracy:
         out["shading"] = charts.shaded_accuracy(shading, bench / "shaded_accuracy.png")
+    adaptive = results.adaptive
+    if isinstance(adaptive, AdaptiveSteps) and adaptive.ok and adaptive.scenes:
+        out["adaptive"] = charts.adaptive_steps(adaptive, bench / "adaptive_steps.png")
     return out
 
 
@@ -192,6 +196,7 @@ def markdown(results: Results, charts_by_name: dict[str, str]) -> str:
         _lit(_versus(results.versus, targets, machine, charts_by_name)),
         _shading(results.shading, machine, charts_by_name),
         _lit(_breakdown(results.breakdown, machine)),
+        _lit(_adaptive(results.adaptive, machine, charts_by_name)),
         _notes(results),
     ]
     return "\n".join(p for p in parts if p)
@@ -209,7 +214,7 @@ def _links(charts_by_name: dict[str, str]) -> str:
         return ""
     names = {"gallery": "datasets", "table1": "Table 1 ratios", "stability": "stability sweeps",
              "sampling": "--samples auto", "editing": "TF editing", "ceiling": "ceiling", "peer": "VTK peer",
-             "versus": "issue 13: against VTK", "shading": "shaded accuracy"}
+             "versus": "issue 13: against VTK", "shading": "shaded accuracy", "adaptive": "adaptive steps"}
     links = [f"[{names.get(k, k.replace('accuracy_', 'accuracy: '))}]({v})" for k, v in charts_by_name.items()]
     return "Charts: " + " · ".join(links) + "\n"
 
@@ -534,6 +539,30 @@ def _breakdown(result: Breakdown | Outcome, machine: Machine) -> str:
     for key, why in result.skipped.items():
         out.append(f"_{key} skipped: {why}._\n")
     out.append(caption(machine) + "\n")
+    return "\n".join(out)
+
+
+def _adaptive(result: AdaptiveSteps | Outcome, machine: Machine, charts_by_name: dict[str, str]) -> str:
+    out = ["## 11. Adaptive steps\n"]
+    if not isinstance(result, AdaptiveSteps) or not result.ok:
+        return "\n".join(out + [_skipped(result, "The adaptive-steps section")])
+    out.append(f"Pre-integration with `adaptive_steps` off and on ({result.settings}): bricks whose values meet "
+               f"only a flat stretch of the TF take segments of several steps (core/occupancy.py). Error against "
+               f"the converged float64 reference at {_size(result.size)}, frame time at {_size(result.timing_size)}, "
+               f"off and on interleaved, median of {result.repeats}; segments: classified over the "
+               f"{_size(result.size)} image (the COUNT_WORK build).\n")
+    rows = []
+    for scene in result.scenes:
+        for off, on in scene.pairs():
+            rows.append([scene.title, scene.tf, str(off.samples), f"{_g(off.rmse)} / {_g(on.rmse)}",
+                         f"{charts.fmt_ms(off.frame_ms)} / {charts.fmt_ms(on.frame_ms)}",
+                         f"{on.frame_ms / off.frame_ms:.2f}", f"{on.segments / off.segments:.2f}"])
+    out.append(_table(["dataset", "TF", "samples", "RMSE off / on", "frame off / on, ms", "time on / off",
+                       "segments on / off"], rows))
+    for key in result.skipped:
+        out.append(f"_{key} skipped: it could not be loaded (see the notes)._\n")
+    out.append(caption(machine) + "\n")
+    out.append(_img(charts_by_name, "adaptive", "error against time with and without adaptive steps"))
     return "\n".join(out)
 
 

@@ -462,6 +462,41 @@ class Breakdown(Section):
     skipped: dict[str, str] = field(default_factory=dict)  # dataset -> why
 
 
+# -- 11. adaptive steps ---------------------------------------------------------------------
+@dataclass(kw_only=True)
+class AdaptivePoint:
+    samples: int
+    adaptive: bool
+    rmse: float  # against the converged float64 reference
+    frame_ms: float
+    segments: float  # classified over the accuracy image (the COUNT_WORK build)
+
+
+@dataclass(kw_only=True)
+class AdaptiveScene:
+    dataset: str
+    title: str
+    tf: str
+    points: list[AdaptivePoint]
+
+    def curve(self, adaptive: bool) -> list[AdaptivePoint]:
+        return [p for p in self.points if p.adaptive == adaptive]
+
+    def pairs(self) -> list[tuple[AdaptivePoint, AdaptivePoint]]:
+        """(off, on) at each sample count."""
+        return list(zip(self.curve(False), self.curve(True), strict=True))
+
+
+@dataclass(kw_only=True)
+class AdaptiveSteps(Section):
+    size: list[int]  # where the error and the segments are measured
+    timing_size: list[int]
+    repeats: int
+    settings: str
+    scenes: list[AdaptiveScene]
+    skipped: list[str] = field(default_factory=list)  # datasets that could not be had
+
+
 # -- 7. --samples auto -----------------------------------------------------------------------
 @dataclass(kw_only=True)
 class EstimatePoint:
@@ -502,6 +537,7 @@ class Results:
     versus: Versus | SkippedSection
     shading: ShadingSection | SkippedSection
     breakdown: Breakdown | SkippedSection
+    adaptive: AdaptiveSteps | SkippedSection
     notes: list[str]
     unconverged_references: list[str]
 
