@@ -139,6 +139,7 @@ class RayCastingPanel(_VolumePanel, bpy.types.Panel):
         col.prop(s, "jitter")
         col.prop(s, "coherence")
         col.prop(s, "empty_skipping")
+        col.prop(s, "adaptive_steps")
 
 
 class AdvancedPanel(_VolumePanel, bpy.types.Panel):

@@ -147,7 +147,8 @@ class RenderSettings:
     empty_skipping: rays jump over bricks of voxels the transfer function makes invisible
     (exact: those segments contribute nothing). adaptive_steps: with empty_skipping and preint,
     bricks whose values meet only a flat part of the TF are marched in multiples of the step
-    (core.occupancy.step_multipliers; within its FLAT_TOLERANCE of the base steps). None for samples or table_size: chosen for the
+    (core.occupancy.step_multipliers; within its FLAT_TOLERANCE of the base steps); off by
+    default: docs/BENCHMARKS.md section 11 measures it faster only where such bricks dominate. None for samples or table_size: chosen for the
     scene by :meth:`resolved`, which the ray caster calls. iso: the windowed value of the surface
     ``compositing="iso"`` shows. shading, gradient_opacity: the ray caster's core.lighting.Shading
     when it is given none (core.lighting.shading_of; the lights are scene data, not settings);
@@ -164,7 +165,7 @@ class RenderSettings:
     termination: float = 0.99
     table_size: int | None = None
     empty_skipping: bool = True
-    adaptive_steps: bool = True
+    adaptive_steps: bool = False
     iso: float = 0.5
     shading: str = "phong"
     filter: str = "linear"

@@ -57,6 +57,7 @@ class BenchConfig:
     peer: bool = True
     paper_size: bool = False
     warmup: int = 1
+    adaptive_repeats: int = 7  # the adaptive-steps section's frames are short: more repeats, less noise
 
     def with_paper_size(self) -> BenchConfig:
         return replace(self, table1_size=PAPER_SIZE, timing_size=PAPER_SIZE, paper_size=True,
@@ -114,7 +115,7 @@ QUICK = BenchConfig(
     failure_catalogue=True,
     check_widths=(1 / 8, 1 / 32), check_samples=(16, 64, 256, 1024, 4096, 16384),
     edit_table_sizes=(256, 1024), edit_repeats=2,
-    ceiling_datasets=("bucky", "orange"),
+    ceiling_datasets=("bucky", "orange"), adaptive_repeats=5,
 )
 
 SMOKE = replace(
@@ -123,7 +124,7 @@ SMOKE = replace(
     post_extra_samples=(2048,), stability_size=(16, 16), widths=(1 / 8, 1 / 256),
     extinctions=(0.1, 0.999), step_samples=(16, 1024), failure_catalogue=False,
     check_widths=(1 / 32,), check_samples=(64, 1024, 16384), edit_table_sizes=(256,), edit_repeats=1,
-    ceiling_datasets=("bucky",), versus_size=(32, 32),
+    ceiling_datasets=("bucky",), versus_size=(32, 32), adaptive_repeats=1,
 )
 
 LEVELS = {"full": FULL, "quick": QUICK, "smoke": SMOKE}
