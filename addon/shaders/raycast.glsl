@@ -64,7 +64,7 @@ float scalar(vec3 p) {
 #ifdef ABLATE_FETCH
     return fract(dot(p, vec3(0.37, 0.61, 0.11)));  // a value per sample, no texture
 #endif
-    return clamp((stored_value(p) - u_window.x) * u_window.y, 0.0, 1);
+    return clamp((stored_value(p) - u_window.x) * u_window.y, 0.0, 1.0);
 }
 
 #ifdef SHADING
@@ -80,7 +80,7 @@ vec4 transfer(float s) { return texture(u_tf, vec2(table_coord(s, u_tf_size), 0.
 
 float opacity(float optical_depth) {
 #ifdef OPACITY_TAYLOR
-    return min(optical_depth, 1);
+    return min(optical_depth, 1.0);
 #else
     return 1.0 - exp(-optical_depth);
 #endif
