@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 from scenes import rmse, settings, sharp_tf
 
-from core import Camera, ControlPoint, TransferFunction
+from core import Camera, ControlPoint, RenderSettings, TransferFunction
 from core.builtin import builtin_volume
 from core.cli import build_parser, settings_from_arguments
 from core.lighting import Shading
@@ -132,6 +132,16 @@ def test_a_flat_haze_classifies_fewer_segments_and_keeps_the_image(gl, compositi
     ref = haze_reference()
     assert rmse(images[True], ref) < 5e-4
     assert rmse(images[True], ref) < rmse(images[False], ref) + 1e-5
+
+
+@pytest.mark.parametrize("compositing", ["ftb", "btf"])
+def test_jittered_rays_coherence_and_early_termination_keep_their_bounds(gl, compositing):
+    """With the renderer's own rays (4 jittered, coherence, termination 0.99) a long segment
+    may end past where unit steps would stop: at most the termination's own error apart."""
+    s = RenderSettings(shading="none", compositing=compositing, samples=1024)
+    images, counts = on_and_off(gl, haze_tf(), s)
+    assert counts[True][..., SEGMENTS].sum() < 0.5 * counts[False][..., SEGMENTS].sum()
+    assert np.abs(images[True] - images[False]).max() <= 1.0 - s.termination + 1e-4
 
 
 @pytest.mark.parametrize("compositing", ["ftb", "btf"])
