@@ -89,22 +89,14 @@ def skip_levels(lo: np.ndarray, hi: np.ndarray, window: tuple[float, float], ext
 
 
 def _node_extrema(values: np.ndarray, first: np.ndarray, last: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Min and max of ``values`` (n, c) over the rows first..last (inclusive) of each entry of
-    the index arrays: a sparse table of power-of-two windows, two lookups a query."""
-    lows, highs = [values], [values]
-    while 2 ** len(lows) <= values.shape[0]:
-        half = 2 ** (len(lows) - 1)
-        lows.append(np.minimum(lows[-1][:-half], lows[-1][half:]))
-        highs.append(np.maximum(highs[-1][:-half], highs[-1][half:]))
-    level = np.floor(np.log2(last - first + 1)).astype(np.int64)
-    lo = np.empty((*first.shape, values.shape[1]))
-    hi = np.empty_like(lo)
-    for p in np.unique(level):
-        at = level == p
-        a, b = first[at], last[at] - 2 ** p + 1
-        lo[at] = np.minimum(lows[p][a], lows[p][b])
-        hi[at] = np.maximum(highs[p][a], highs[p][b])
-    return lo, hi
+    """Min and max of ``values`` (n, c) over the rows first..last (inclusive, first <= last) of
+    each entry of the index arrays: ufunc.reduceat over the interleaved bounds, every other
+    result (a row is appended, as reduceat's bounds must index a row)."""
+    padded = np.concatenate([values, values[-1:]])
+    bounds = np.stack([first.ravel(), last.ravel() + 1], axis=1).ravel()
+    shape = (*first.shape, values.shape[1])
+    return (np.minimum.reduceat(padded, bounds)[::2].reshape(shape),
+            np.maximum.reduceat(padded, bounds)[::2].reshape(shape))
 
 
 def _flat(lo: np.ndarray, hi: np.ndarray, window: tuple[float, float], table: np.ndarray,
