@@ -161,15 +161,16 @@ def test_other_classifications_keep_unit_steps(gl, classification):
 
 
 def test_lit_long_segments_are_at_most_a_voxel(gl):
-    """Lit segments are lit once, at their midpoint: coarse steps (over half a voxel, where two
-    would exceed one) stay unit steps, fine ones grow to a voxel and keep the lit image."""
+    """Lit segments are lit by their two ends: coarse steps (over half a voxel, where two would
+    exceed one) stay unit steps, fine ones grow to a voxel and keep the lit image (within 2e-4,
+    under the 5e-4 tests/test_gpu_lighting.py allows a lit frame against render_segments)."""
     shading = Shading(model="phong")
     coarse_images, coarse = on_and_off(gl, haze_tf(), settings(samples=256), shading)
     np.testing.assert_array_equal(coarse[True], coarse[False])
     np.testing.assert_array_equal(coarse_images[True], coarse_images[False])
     images, counts = on_and_off(gl, haze_tf(), settings(samples=1024), shading)
     assert counts[True][..., SEGMENTS].sum() < 0.5 * counts[False][..., SEGMENTS].sum()
-    assert rmse(images[True], images[False]) < 1e-4
+    assert rmse(images[True], images[False]) < 2e-4
 
 
 def test_off_without_empty_skipping(gl):

@@ -149,9 +149,9 @@ bool long_steps(vec2 texel, int longest) { return u_adaptive && longest > 1 && t
 // own, at most longest (both powers of two)
 int brick_multiplier(vec2 texel, int longest) { return min(int(round(texel.y * 255.0)), longest); }
 
-// lit long segments are at most this many (finest) voxels long: each is lit once, at its
-// midpoint, so the lighting is sampled at least once a voxel (several voxels a segment cost
-// over ten times the unit steps' lit error: tests/test_adaptive_steps.py bounds it)
+// lit long segments are at most this many (finest) voxels long: each is lit by its two ends
+// only, so the lighting is sampled at least once a voxel (several voxels a segment cost over
+// ten times the unit steps' lit error: tests/test_adaptive_steps.py bounds it)
 const float LIT_VOXELS = 1.0;
 
 // the longest multiplier whose segments stay shorter than a brick on every axis, so that one
@@ -160,7 +160,7 @@ const float LIT_VOXELS = 1.0;
 int longest_multiplier() {
     float brick_steps = MAX_FREE_STEP / (u_step * max(max(u_brick_scale.x, u_brick_scale.y), u_brick_scale.z));
 #ifdef SHADING
-    // a long segment is lit once, at its midpoint: the gradient is sampled LIT_VOXELS apart at most
+    // a long segment is lit by its ends: the gradient is sampled LIT_VOXELS apart at most
     vec3 voxel = u_extent / vec3(textureSize(u_volume, 0));
     brick_steps = min(brick_steps, LIT_VOXELS * min(min(voxel.x, voxel.y), voxel.z) / u_step);
 #endif
