@@ -30,20 +30,18 @@ FULL = float(np.iinfo(TEXEL_DTYPE).max)
 HALF_RANGE = 32767.0  # levels from ZERO to either end of a gradient channel
 ZERO = HALF_RANGE  # the level of a zero gradient
 SLICES = 16  # z slices per pass: bounds the float32 temporaries
-# stored dtype -> the value an a of 1.0 stands for (the scalar textures' own normalisation)
-INTEGER_SCALES = {np.dtype(np.uint8): 255.0, np.dtype(np.uint16): 65535.0}
+SLAB_TEMPORARIES = 4  # float32 slabs of SLICES a pass holds at once
 
 
 @dataclass(frozen=True)
-class GradientTexels:
-    """texels (z, y, x, 4) uint16; stored value = value_offset + a * value_scale (a in [0, 1]);
-    the gradient on axis k (x, y, z) in stored units per voxel is (rgb[k] - zero_level()) *
-    decode_scale(k) with rgb in [0, 1], as the GPU reads unsigned normalised texels."""
+class GradientCode:
+    """How a lit texel reads back, its channels in [0, 1] as the GPU reads unsigned normalised
+    texels: stored value = value_offset + a * value_scale; the gradient on axis k (x, y, z) in
+    stored units per voxel = (rgb[k] - zero_level()) * decode_scale(k)."""
 
-    texels: np.ndarray
     value_offset: float
     value_scale: float
-    largest: tuple[float, float, float]
+    largest: tuple[float, float, float]  # m per axis
 
     @staticmethod
     def zero_level() -> float:
@@ -72,20 +70,23 @@ def central_differences(data: np.ndarray, axis: int, start: int = 0, stop: int |
     return out
 
 
-def gradient_texels(data: np.ndarray, name: object = "the volume") -> GradientTexels:
-    """The lit texels of ``data`` (z, y, x), finite values (the caller replaces NaN)."""
+def gradient_texels(data: np.ndarray, name: object = "the volume") -> tuple[np.ndarray, GradientCode]:
+    """The lit texels (z, y, x, 4) uint16 of ``data`` (z, y, x) of finite values (the caller
+    replaces NaN), and how they read back."""
     data = np.asarray(data)
     nz = data.shape[0]
-    check_claim(name, data.size * TEXEL_BYTES + data[:SLICES].size * 4 * 4, "the lit texture (value and gradient)")
+    temporaries = data[:SLICES].size * np.dtype(np.float32).itemsize * SLAB_TEMPORARIES
+    check_claim(name, data.size * TEXEL_BYTES + temporaries, "the lit texture (value and gradient)")
     largest = [0.0, 0.0, 0.0]  # x, y, z
     for start in range(0, nz, SLICES):
         stop = min(start + SLICES, nz)
         for k, axis in enumerate((2, 1, 0)):
             largest[k] = max(largest[k], float(np.abs(central_differences(data, axis, start, stop)).max(initial=0.0)))
     largest = [m if m > 0 else 1.0 for m in largest]
-    scale = INTEGER_SCALES.get(data.dtype.newbyteorder("="))
     offset = 0.0
-    if scale is None:
+    if data.dtype.kind == "u":  # as the scalar textures hold integers: 1.0 is the dtype's maximum
+        scale = float(np.iinfo(data.dtype).max)
+    else:
         offset, top = (float(data.min()), float(data.max())) if data.size else (0.0, 1.0)
         scale = top - offset if top > offset else 1.0
     texels = np.empty((*data.shape, CHANNELS), dtype=TEXEL_DTYPE)
@@ -98,4 +99,4 @@ def gradient_texels(data: np.ndarray, name: object = "the volume") -> GradientTe
             texels[start:stop, ..., k] = np.rint(np.clip(encoded, 0.0, FULL))
         value = data[start:stop].astype(np.float64)
         texels[start:stop, ..., 3] = np.rint(np.clip((value - offset) / scale * FULL, 0.0, FULL))
-    return GradientTexels(texels, offset, scale, tuple(largest))
+    return texels, GradientCode(offset, scale, tuple(largest))

@@ -13,31 +13,31 @@ from core.reference import TrilinearField
 from core.volume import Volume
 
 
-def decoded(lit, k: int) -> np.ndarray:
-    return (lit.texels[..., k] / 65535.0 - lit.zero_level()) * lit.decode_scale(k)
+def decoded(texels, code, k: int) -> np.ndarray:
+    return (texels[..., k] / 65535.0 - code.zero_level()) * code.decode_scale(k)
 
 
 @pytest.mark.parametrize("dtype", [np.uint8, np.uint16, np.float32])
 def test_values_and_differences_round_trip(dtype):
     rng = np.random.default_rng(7)
     data = (rng.random((5, 6, 7)) * (200 if dtype == np.uint8 else 60000)).astype(dtype)
-    lit = gradient_texels(data)
-    value = lit.value_offset + lit.texels[..., 3] / 65535.0 * lit.value_scale
+    texels, code = gradient_texels(data)
+    value = code.value_offset + texels[..., 3] / 65535.0 * code.value_scale
     if dtype == np.float32:
         np.testing.assert_allclose(value, data, atol=np.ptp(data) / 65535)
     else:
         np.testing.assert_array_equal(np.rint(value), data)  # integers are held exactly
     d = data.astype(np.float64)
     x_diff = (d[:, :, np.minimum(np.arange(7) + 1, 6)] - d[:, :, np.maximum(np.arange(7) - 1, 0)]) / 2
-    np.testing.assert_allclose(decoded(lit, 0), x_diff, atol=lit.largest[0] / HALF_RANGE)
+    np.testing.assert_allclose(decoded(texels, code, 0), x_diff, atol=code.largest[0] / HALF_RANGE)
     z_diff = (d[np.minimum(np.arange(5) + 1, 4)] - d[np.maximum(np.arange(5) - 1, 0)]) / 2
-    np.testing.assert_allclose(decoded(lit, 2), z_diff, atol=lit.largest[2] / HALF_RANGE)
+    np.testing.assert_allclose(decoded(texels, code, 2), z_diff, atol=code.largest[2] / HALF_RANGE)
 
 
 def test_a_zero_gradient_reads_back_as_zero():
-    lit = gradient_texels(np.full((3, 3, 3), 0.25, dtype=np.float32))
+    texels, code = gradient_texels(np.full((3, 3, 3), 0.25, dtype=np.float32))
     for k in range(3):
-        assert np.all(decoded(lit, k) == 0.0)
+        assert np.all(decoded(texels, code, k) == 0.0)
 
 
 def test_interpolated_differences_are_the_fields_central_differences():

@@ -14,12 +14,12 @@ from __future__ import annotations
 
 import warnings
 import weakref
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 
 import numpy as np
 
 from ..errors import GpuError, SettingsError, VolRayWarning
-from ..gradient import CHANNELS, TEXEL_BYTES, TEXEL_DTYPE, GradientTexels, gradient_texels
+from ..gradient import CHANNELS, TEXEL_BYTES, TEXEL_DTYPE, GradientCode, gradient_texels
 from ..limits import describe_bytes
 from ..occupancy import BRICK, brick_ranges
 from ..tricubic import bspline_coefficients
@@ -40,8 +40,8 @@ class GpuVolume:
     """What the GPU holds of one volume: its texture, the value a texel of 1.0 stands for, the
     texture's dims (x, y, z), its level of detail (0: full resolution) and the brick value
     ranges (made on first use). form: what the texels hold (FORMS); a lit texture's stored
-    value is value_offset + texel * value_scale, and its gradients are decoded as lit (a
-    core.gradient.GradientTexels without its texels) says."""
+    value is value_offset + texel * value_scale, and its gradients read back as gradient_code
+    says."""
 
     texture: object
     value_scale: float
@@ -52,7 +52,7 @@ class GpuVolume:
     form: str = "scalar"
     warning: str | None = None  # what was lost: the level-of-detail message of its upload
     value_offset: float = 0.0
-    lit: GradientTexels | None = field(default=None, repr=False)
+    gradient_code: GradientCode | None = None
     _ranges: tuple[np.ndarray, np.ndarray] | None = field(default=None, repr=False)
 
     @property
@@ -69,8 +69,9 @@ class GpuVolume:
         """How reconstruct.glsl decodes a lit texel's rgb into d(texel value) per box unit:
         (rgb - u_gradient_zero) * u_gradient_scale, per axis."""
         voxel = np.asarray(extent, dtype=np.float64) / np.array(self.dims)
-        scale = [self.lit.decode_scale(k) / self.value_scale / voxel[k] for k in range(3)]
-        return {"u_gradient_zero": self.lit.zero_level(), "u_gradient_scale": tuple(scale)}
+        code = self.gradient_code
+        scale = [code.decode_scale(k) / self.value_scale / voxel[k] for k in range(3)]
+        return {"u_gradient_zero": code.zero_level(), "u_gradient_scale": tuple(scale)}
 
     @property
     def brick_count(self) -> tuple[float, float, float]:
@@ -161,14 +162,13 @@ class VolumeTextures:
                        f"rendering level of detail {level}, {_describe(dims, dtype)}, spacing {spacing}")
             warnings.warn(warning, VolRayWarning, stacklevel=6)  # at the caller of Raycaster.render
             self.stats["downsampled_uploads"] += 1
-        components, offset, lit = 1, 0.0, None
+        components, offset, code = 1, 0.0, None
         if cubic:
             texels = bspline_coefficients(data, volume.name).astype(np.float32)
         elif form == "lit":
-            lit = gradient_texels(data, volume.name)
-            texels, offset, scale = lit.texels, lit.value_offset, lit.value_scale
+            texels, code = gradient_texels(data, volume.name)
+            offset, scale = code.value_offset, code.value_scale
             gl_dtype, components = "nu2", CHANNELS
-            lit = replace(lit, texels=None)  # the decoding only: the GPU holds the texels
         else:
             texels = data
         what = f"uploading {volume.name} ({_describe(dims, _texel_dtype(volume, form))}{FORM_NAMES[form]})"
@@ -187,7 +187,7 @@ class VolumeTextures:
         if form in FORM_UPLOADS:
             self.stats[FORM_UPLOADS[form]] += 1
         return GpuVolume(tex, scale, dims, volume.version, level, data, form=form, warning=warning,
-                         value_offset=offset, lit=lit)
+                         value_offset=offset, gradient_code=code)
 
     def _drop_dead(self) -> None:
         for key, (ref, uploaded) in list(self._entries.items()):
