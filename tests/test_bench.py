@@ -225,3 +225,35 @@ def test_targets_take_the_worst_case_and_say_what_was_not_measured():
     versus.rows = [row("bucky", False, None, 4.0, 4.0)]
     judged = evaluate(SimpleNamespace(versus=versus, shading=SkippedSection(reason="x")))
     assert judged[0].met is None and judged[0].where == "VTK is not installed"
+
+
+def test_what_is_left_is_computed_for_missed_targets_only():
+    from types import SimpleNamespace
+
+    from core.bench.results import Breakdown, PartRow, SkippedSection, Versus, VersusRow
+    from core.bench.targets import evaluate, what_is_left
+
+    def row(dataset, skipping, preint):
+        return VersusRow(dataset=dataset, title=dataset.title(), skipping=skipping, vtk_ms=10.0,
+                         frame_ms={"post": 4.0, "preint": preint}, all_fetches_ms={"post": 10.0, "preint": 20.0},
+                         ceiling_ms=8.0, fetches=1000)
+
+    def part(dataset, classification, classify_ms):
+        return PartRow(dataset=dataset, classification=classification, frame_ms=20.0, ceiling_ms=8.0,
+                       skipping_ms=0.0, part_ms={"fetch": 10.0, "classification": classify_ms, "compositing": 2.0},
+                       loop_ms=1.0, fixed_ms=0.5, interaction_ms=0.0)
+
+    versus = Versus(size=[8, 8], samples=600, termination=0.998, repeats=1, settings="", vtk=None,
+                    rows=[row("bucky", False, 7.0), row("daisy", True, 2.0)])
+    breakdown = Breakdown(size=[8, 8], samples=600, repeats=1, settings="",
+                          rows=[part("bucky", "post", 3.0), part("bucky", "preint", 5.0)])
+    targets = evaluate(SimpleNamespace(versus=versus, shading=SkippedSection(reason="x")))
+    assert [t.verdict for t in targets][:4] == ["missed", "met", "missed", "missed"]
+    left = what_is_left(targets, versus, breakdown)
+    assert len(left) == 3  # dense, preint / post, ceiling; the met Daisy target says nothing
+    assert "lose 2.0 of its 7.0 ms" in left[0] and "0.80 of VTK's frame" in left[0]
+    assert "classification 25%" in left[0]  # 5 of the breakdown's 20 ms
+    assert "5.0 ms pre-integrated" in left[1] and "3.0 ms post-classified" in left[1]
+    assert left[2].startswith("samples per second / the fetch ceiling's, Bucky: 60% of preint's frame")
+    assert what_is_left(targets, versus, SkippedSection(reason="not run"))[0].endswith(
+        "the breakdown did not measure this scene.")

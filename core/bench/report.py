@@ -50,7 +50,7 @@ from .scenes import STEP_WIDTH
 from .shading import COST_MODES
 from .summary import advice, summary_rows
 from .table1 import EXTRA, mode_key
-from .targets import Target, evaluate
+from .targets import Target, evaluate, what_is_left
 
 ROOT = Path(__file__).resolve().parents[2]
 MODE_COLUMNS = (("post", "ftb", "post FTB"), ("post", "btf", "post BTF"),
@@ -193,7 +193,8 @@ def markdown(results: Results, charts_by_name: dict[str, str]) -> str:
         _lit(_ceiling(results.ceiling, machine, charts_by_name)),
         _lit(_peer(results.peer, machine, charts_by_name)),
         _lit(_sampling(results.sampling, charts_by_name)),
-        _lit(_versus(results.versus, targets, machine, charts_by_name)),
+        _lit(_versus(results.versus, targets, what_is_left(targets, results.versus, results.breakdown), machine,
+                     charts_by_name)),
         _shading(results.shading, machine, charts_by_name),
         _lit(_breakdown(results.breakdown, machine)),
         _lit(_adaptive(results.adaptive, machine, charts_by_name)),
@@ -451,12 +452,16 @@ def _targets_line(targets: list[Target]) -> str:
             f"({len(targets) - len(judged)} not measured); see section 8.\n")
 
 
-def _versus(vs: Versus | Outcome, targets: list[Target], machine: Machine, charts_by_name: dict[str, str]) -> str:
+def _versus(vs: Versus | Outcome, targets: list[Target], left: list[str], machine: Machine,
+            charts_by_name: dict[str, str]) -> str:
     out = ["## 8. Issue 13: VolRay against VTK's GPU ray caster and the fetch ceiling\n"]
     out.append("Each target of the issue against the measured ratio (the worst case over the scenes it covers), "
                "computed from this run's figures:\n")
     out.append(_table(["target", "bound", "measured (worst case)", "where", "verdict"],
                       [[t.name, t.bound, t.measured_text(), t.where, f"**{t.verdict}**"] for t in targets]))
+    if left:
+        out.append("What is left, where a target is missed (from this run's side-by-side and breakdown):\n")
+        out.append("\n".join(f"- {line}" for line in left) + "\n")
     if not isinstance(vs, Versus) or not vs.ok:
         return "\n".join(out + [caption(machine) + "\n", _skipped(vs, "The side-by-side")])
     vtk_note = f" VTK is absent from this run: {vs.vtk}." if vs.vtk else (

@@ -7,7 +7,7 @@ from __future__ import annotations
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 
-from .results import Results, ShadingSection, Versus, VersusRow
+from .results import Breakdown, Results, ShadingSection, Versus, VersusRow
 
 # the issue's bounds: ours / VTK, preint / post, ours / ceiling (at least), phong / unlit
 PREINT_OVER_VTK_DENSE = 0.5
@@ -19,6 +19,7 @@ PHONG_OVER_UNLIT = 1.5
 
 @dataclass(frozen=True)
 class Target:
+    key: str  # one of TARGET_KEYS
     name: str
     limit: float  # the issue's bound
     at_most: bool  # the ratio must stay at or below ``limit`` (else at or above)
@@ -53,14 +54,17 @@ class Target:
         return text
 
 
-def _judge(name: str, cases: Iterable[tuple[str, float | None]], bound: float, at_most: bool,
+TARGET_KEYS = ("dense", "skipping", "preint_post", "ceiling", "phong")
+
+
+def _judge(key: str, name: str, cases: Iterable[tuple[str, float | None]], bound: float, at_most: bool,
            why_none: str) -> Target:
     """The worst of ``cases`` (scene, ratio) against ``bound``."""
     measured = [(where, ratio) for where, ratio in cases if ratio is not None]
     if not measured:
-        return Target(name, bound, at_most, None, why_none)
+        return Target(key, name, bound, at_most, None, why_none)
     where, worst = (max if at_most else min)(measured, key=lambda case: case[1])
-    return Target(name, bound, at_most, worst, where)
+    return Target(key, name, bound, at_most, worst, where)
 
 
 def _scene(row: VersusRow) -> str:
@@ -80,16 +84,63 @@ def evaluate(results: Results) -> list[Target]:
 
     costs = shading.costs if isinstance(shading, ShadingSection) and shading.ok else []
     return [
-        _judge("preint frame / VTK's on Bucky (dense)", over_vtk(lambda r: r.dataset == "bucky"),
+        _judge("dense", "preint frame / VTK's on Bucky (dense)", over_vtk(lambda r: r.dataset == "bucky"),
                PREINT_OVER_VTK_DENSE, True, why_vtk),
-        _judge("preint frame / VTK's on Daisy with skipping", over_vtk(lambda r: r.dataset == "daisy" and r.skipping),
-               PREINT_OVER_VTK_SKIPPING, True, why_vtk),
-        _judge("preint frame / post frame", [(_scene(r), r.frame_ms["preint"] / r.frame_ms["post"]) for r in rows],
-               PREINT_OVER_POST, True, why_versus),
-        _judge("samples per second / the fetch ceiling's",
+        _judge("skipping", "preint frame / VTK's on Daisy with skipping",
+               over_vtk(lambda r: r.dataset == "daisy" and r.skipping), PREINT_OVER_VTK_SKIPPING, True, why_vtk),
+        _judge("preint_post", "preint frame / post frame",
+               [(_scene(r), r.frame_ms["preint"] / r.frame_ms["post"]) for r in rows], PREINT_OVER_POST, True,
+               why_versus),
+        _judge("ceiling", "samples per second / the fetch ceiling's",
                [(f"{_scene(r).split(',')[0]}, {c}", r.of_ceiling(c)) for r in rows if not r.skipping
                 for c in r.all_fetches_ms], OF_CEILING, False, why_versus),
-        _judge("phong frame / unlit frame (shading section)",
+        _judge("phong", "phong frame / unlit frame (shading section)",
                [(row.title, row.modes["phong"].ratio) for row in costs if "phong" in row.modes],
                PHONG_OVER_UNLIT, True, shading.reason or "no dataset measured"),
     ]
+
+
+def what_is_left(targets: list[Target], versus: Versus | None, breakdown: Breakdown | None) -> list[str]:
+    """One sentence per missed target of the side-by-side: how far the frame is from it, and
+    where the breakdown (section 10) puts the time that is not fetching, all from this run."""
+    rows = versus.measured if isinstance(versus, Versus) and versus.ok else []
+    parts = {(r.dataset, r.classification): r for r in breakdown.rows} if isinstance(breakdown, Breakdown) else {}
+    lines = []
+
+    def spent(dataset: str, classification: str) -> str:
+        part = parts.get((dataset, classification))
+        if part is None:
+            return "the breakdown did not measure this scene"
+        return (f"the breakdown (section 10) puts {classification}'s {part.frame_ms:.1f}-ms frame at "
+                f"fetch {part.percent(part.part_ms['fetch']):.0f}%, classification "
+                f"{part.percent(part.part_ms['classification']):.0f}%, compositing "
+                f"{part.percent(part.part_ms['compositing']):.0f}%, loop control {part.percent(part.loop_ms):.0f}%")
+
+    for target in targets:
+        if target.met is not False or target.key == "phong":
+            continue
+        if target.key in ("dense", "skipping"):
+            wanted = [r for r in rows if r.vtk_ms and r.dataset == ("bucky" if target.key == "dense" else "daisy")
+                      and (target.key == "dense" or r.skipping)]
+            for r in wanted:
+                frame, bound = r.frame_ms["preint"], target.limit * r.vtk_ms
+                lines.append(f"{target.name}, {_scene(r)}: the frame would have to lose {frame - bound:.1f} of its "
+                             f"{frame:.1f} ms; fetching alone (the ceiling, every sample) is {r.ceiling_ms:.1f} ms, "
+                             f"{r.ceiling_ms / r.vtk_ms:.2f} of VTK's frame; {spent(r.dataset, 'preint')}.")
+        elif target.key == "preint_post":
+            for dataset in sorted({r.dataset for r in rows}):
+                post, pre = parts.get((dataset, "post")), parts.get((dataset, "preint"))
+                if post and pre:
+                    lines.append(f"{target.name}, {dataset}: classification costs "
+                                 f"{pre.part_ms['classification']:.1f} ms pre-integrated (one bilinear read of "
+                                 f"the 2D table) and {post.part_ms['classification']:.1f} ms post-classified "
+                                 f"(one linear read and an exp) in the breakdown, whose whole frames are "
+                                 f"{pre.frame_ms:.1f} and {post.frame_ms:.1f} ms.")
+        elif target.key == "ceiling":
+            for r in rows:
+                if r.skipping:
+                    continue
+                worst = min(r.all_fetches_ms, key=r.of_ceiling)
+                lines.append(f"{target.name}, {r.title}: {1 - r.of_ceiling(worst):.0%} of {worst}'s frame with "
+                             f"every sample fetched is not the ceiling's fetching; {spent(r.dataset, worst)}.")
+    return lines
