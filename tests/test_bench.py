@@ -228,6 +228,7 @@ def test_targets_take_the_worst_case_and_say_what_was_not_measured():
 
 
 def test_what_is_left_is_computed_for_missed_targets_only():
+    from dataclasses import replace
     from types import SimpleNamespace
 
     from core.bench.results import Breakdown, PartRow, SkippedSection, Versus, VersusRow
@@ -249,6 +250,8 @@ def test_what_is_left_is_computed_for_missed_targets_only():
                           rows=[part("bucky", "post", 3.0), part("bucky", "preint", 5.0)])
     targets = evaluate(SimpleNamespace(versus=versus, shading=SkippedSection(reason="x")))
     assert [t.verdict for t in targets][:4] == ["missed", "met", "missed", "missed"]
+    missed_skipping = what_is_left([replace(targets[1], limit=0.15)], versus, breakdown)
+    assert "lose 0.5 of its 2.0 ms; skipping leaves it 10% of the 20.0 ms" in missed_skipping[0]
     left = what_is_left(targets, versus, breakdown)
     assert len(left) == 3  # dense, preint / post, ceiling; the met Daisy target says nothing
     assert "lose 2.0 of its 7.0 ms" in left[0] and "0.80 of VTK's frame" in left[0]

@@ -80,6 +80,24 @@ def test_a_volume_beyond_the_budget_renders_at_a_coarser_level(gl, small):
     assert np.abs(coarse - full).max() < 0.03 and np.sqrt(np.mean((coarse - full) ** 2)) < 5e-3
 
 
+def test_a_lit_frame_charges_its_8_bytes_a_voxel(gl_context):
+    """The lit texture (value and gradient, core/gradient.py) goes through the same budget: 600 KiB
+    holds the blob's 256 KiB unlit at full resolution, and lit (2 MiB) only at level 1 (256 KiB)."""
+    volume = blob()
+    tf, camera = scene()
+    rc = Raycaster(gl_context, gpu_memory_budget=600 * KIB)
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("error")
+            rc.render(volume, tf, camera, SIZE, SETTINGS)  # unlit: no level of detail
+        with pytest.warns(VolRayWarning, match=r"blob: 64 x 64 x 64 4 x uint16 \(2.00 MiB\) values and gradients .* level "
+                                               r"of detail 1, 32 x 32 x 32 4 x uint16"):  # the texture's size
+            lit = rc.render(volume, tf, camera, SIZE, SETTINGS.replace(shading="phong"))
+        assert lit[..., 3].max() > 0.3 and rc.stats["gradient_uploads"] == 1
+    finally:
+        rc.release()
+
+
 def test_skipping_reads_the_bricks_of_the_level_it_draws(gl, small):
     volume = blob()
     tf, camera = scene()

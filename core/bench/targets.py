@@ -124,9 +124,15 @@ def what_is_left(targets: list[Target], versus: Versus | None, breakdown: Breakd
                       and (target.key == "dense" or r.skipping)]
             for r in wanted:
                 frame, bound = r.frame_ms["preint"], target.limit * r.vtk_ms
+                if r.skipping:  # below the every-sample ceiling already: what skipping left
+                    context = (f"skipping leaves it {frame / r.all_fetches_ms['preint']:.0%} of the "
+                               f"{r.all_fetches_ms['preint']:.1f} ms with every sample fetched and no early "
+                               f"termination (the fetch ceiling of those samples: {r.ceiling_ms:.1f} ms)")
+                else:
+                    context = (f"fetching alone (the ceiling, every sample) is {r.ceiling_ms:.1f} ms, "
+                               f"{r.ceiling_ms / r.vtk_ms:.2f} of VTK's frame")
                 lines.append(f"{target.name}, {_scene(r)}: the frame would have to lose {frame - bound:.1f} of its "
-                             f"{frame:.1f} ms; fetching alone (the ceiling, every sample) is {r.ceiling_ms:.1f} ms, "
-                             f"{r.ceiling_ms / r.vtk_ms:.2f} of VTK's frame; {spent(r.dataset, 'preint')}.")
+                             f"{frame:.1f} ms; {context}; {spent(r.dataset, 'preint')}.")
         elif target.key == "preint_post":
             for dataset in sorted({r.dataset for r in rows}):
                 post, pre = parts.get((dataset, "post")), parts.get((dataset, "preint"))

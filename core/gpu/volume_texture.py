@@ -158,8 +158,10 @@ class VolumeTextures:
             data = downsample(data, level, volume.name)
             dims = level_dims(volume.dims, level)
             spacing = ", ".join(f"{v:g}" for v in level_spacing(volume.spacing, volume.dims, level))
-            warning = (f"{volume.name}: {_describe(volume.dims, dtype)} does not fit {self.memory.describe()}: "
-                       f"rendering level of detail {level}, {_describe(dims, dtype)}, spacing {spacing}")
+            texel = _texel_dtype(volume, form)  # what the texture holds: a lit one 8 bytes a voxel
+            warning = (f"{volume.name}: {_describe(volume.dims, texel)}{FORM_NAMES[form]} does not fit "
+                       f"{self.memory.describe()}: rendering level of detail {level}, {_describe(dims, texel)}, "
+                       f"spacing {spacing}")
             warnings.warn(warning, VolRayWarning, stacklevel=6)  # at the caller of Raycaster.render
             self.stats["downsampled_uploads"] += 1
         components, offset, code = 1, 0.0, None
