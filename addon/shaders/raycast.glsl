@@ -3,7 +3,8 @@
 //   CLASSIFICATION_POST | CLASSIFICATION_PREINT | CLASSIFICATION_PREINT_APPROX
 //   COMPOSITING_FTB | COMPOSITING_BTF | COMPOSITING_MIP | COMPOSITING_ISO (iso.glsl: the first
 //   hit of u_iso, its depth in a second output),  OPACITY_TAYLOR (else 1 - exp)
-//   SHADING: gradient lighting (lit.glsl; MIP stays unlit), FILTER_CUBIC: tricubic B-spline
+//   SHADING: gradient lighting (lit.glsl; MIP stays unlit), with GRADIENT_TEXELS (trilinear: the
+//   value and its gradient in one texel, reconstruct.glsl) or FILTER_CUBIC: tricubic B-spline
 //   reconstruction (reconstruct.glsl), for the scalar and its gradient
 //   COUNT_WORK (tests): the output is per-pixel work counters instead of a colour:
 //   r = volume fetches, g = fetches of ray 0, b = segments classified, a = empty bricks jumped
