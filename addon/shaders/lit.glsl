@@ -1,6 +1,7 @@
 // Gradient lighting of classified segments and surfaces (SHADING): the gradient of the
 // reconstructed field and the Lighting uniform (core.lighting.Shading.uniforms). The includer
-// defines, before this file: u_volume, u_extent, u_window, scalar(p), and Ray (ray.glsl).
+// defines, before this file: u_volume, u_extent, u_window, scalar(p), Ray (ray.glsl) and the
+// ray being marched, marched_ray; with GRADIENT_TEXELS, scalar(p) calls keep_sample() below.
 #include "shading.glsl"
 
 uniform Lighting u_lighting;
