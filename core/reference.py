@@ -18,14 +18,12 @@ opacity alpha (exact for s linear between s_f and s_b) and shades them affinely:
 C * scale + alpha * offset (optical depth times the opacity factor), with the shading of the
 two ends averaged (``preint_at="ends"``, trilinear: the shader fetches each end's gradient with
 its value, so lighting costs no fetch) or taken at the midpoint (``"mid"``, tricubic: the
-spline's gradient is computed there). RMSE against the converged shaded integral, Blinn-Phong
-with a headlight, 24x24, the scenes of tests/scenes.py, mid / ends: sphere-sharp-ortho
-2.46e-3 / 2.54e-3 at 32 samples, 1.51e-3 / 1.50e-3 at 64; ml-smooth-perspective 1.90e-2 /
-2.01e-2 at 32, 9.39e-3 / 1.11e-2 at 64, 3.08e-3 / 3.08e-3 at 128 (post: 2.23e-2, 1.21e-2,
-4.19e-3). The ends cost up to 18 % more error where the gradient turns within a step, and
-nothing on a sharp shell; the midpoint would cost a fetch per visible segment, which on llvmpipe
-is more than the lighting itself. Pre-integration keeps its advantage shaded: 10x lower error
-than post at 32 samples on the sharp shell (tests/test_reference_shading.py).
+spline's gradient is computed there). Against the converged shaded integral (Blinn-Phong, a
+headlight, the scenes of tests/scenes.py at 32 and 64 samples) the ends are within 25 % of the
+midpoint's error and below post's (tests/test_reference_shading.py asserts both; the gap is
+where the gradient turns within a step, none on a sharp shell); the midpoint would cost a fetch
+per visible segment, more than the lighting itself on llvmpipe. Pre-integration keeps its
+advantage shaded: at most half post's error on the sharp shell (the same tests).
 
 :func:`render_isosurface`: the first point where s reaches an iso value along each ray, found
 between two samples and refined by bisection, shaded with the gradient there.

@@ -151,8 +151,8 @@ bool long_steps(vec2 texel, int longest) { return u_adaptive && longest > 1 && t
 int brick_multiplier(vec2 texel, int longest) { return min(int(round(texel.y * 255.0)), longest); }
 
 // lit long segments are at most this many (finest) voxels long: each is lit by its two ends
-// only, so the lighting is sampled at least once a voxel (several voxels a segment cost over
-// ten times the unit steps' lit error: tests/test_adaptive_steps.py bounds it)
+// only, so the lighting is sampled at least once a voxel (longer ones lose the lit image:
+// tests/test_adaptive_steps.py bounds the error at this length)
 const float LIT_VOXELS = 1.0;
 
 // the longest multiplier whose segments stay shorter than a brick on every axis, so that one

@@ -5,8 +5,9 @@
 // MAX_LIGHTS comes in as a #define from core.lighting.MAX_LIGHTS (core/shaders.py); the rest of
 // the lighting is compiled in too (core.lighting.Shading.defines): the model (SHADE_PHONG or
 // SHADE_GOOCH; neither: unlit, gradient opacity only), LIGHT_COUNT, the bit mask POINT_LIGHTS
-// and GRADIENT_OPACITY. With them the light loop unrolls and its branches fold away: read from
-// uniforms they cost 2.6x the rest of a lit frame on llvmpipe (docs/BENCHMARKS.md section 9).
+// and GRADIENT_OPACITY. With them the light loop unrolls and its branches fold away (read from
+// uniforms, they cost more than the rest of a lit frame on llvmpipe when this was measured:
+// the commit that compiled them in says by how much).
 
 struct Lighting {
     float ambient;
