@@ -17,6 +17,7 @@ level of its own, so a zero gradient reads back as zero (no shading where there 
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -31,6 +32,9 @@ HALF_RANGE = 32767.0  # levels from ZERO to either end of a gradient channel
 ZERO = HALF_RANGE  # the level of a zero gradient
 SLICES = 16  # z slices per pass: bounds the float32 temporaries
 SLAB_TEMPORARIES = 4  # float32 slabs of SLICES a pass holds at once
+# the tricubic gradient's bound over the data's span: it is a difference of B-spline
+# coefficients, and the prefilter's impulse response has an L1 norm of 3 per axis
+CUBIC_GAIN = 27.0
 
 
 @dataclass(frozen=True)
@@ -100,3 +104,15 @@ def gradient_texels(data: np.ndarray, name: object = "the volume") -> tuple[np.n
         value = data[start:stop].astype(np.float64)
         texels[start:stop, ..., 3] = np.rint(np.clip((value - offset) / scale * FULL, 0.0, FULL))
     return texels, GradientCode(offset, scale, tuple(largest))
+
+
+def largest_change(code: GradientCode | None, span: float, width: float) -> float:
+    """An upper bound of |grad s| h over a volume (h: its finest voxel; s: the value windowed
+    over ``width`` stored units), what the shading's fade is measured in.
+
+    code: the lit texels' (their largest central differences per axis, exactly what the
+    shader's interpolated gradients stay within); None: a tricubic B-spline of data spanning
+    ``span`` stored units. Each axis' difference per voxel of its own is at most that of the
+    finest voxel, so the length is at most sqrt(3) times the largest."""
+    per_axis = max(code.largest) if code is not None else CUBIC_GAIN * span
+    return math.sqrt(3.0) * per_axis / width

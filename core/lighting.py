@@ -34,6 +34,7 @@ for the headlight -ray direction (a light at the eye, along each ray).
 
 from __future__ import annotations
 
+import math
 import os
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -51,6 +52,9 @@ MODELS = ("none", "phong", "gooch")
 LIGHT_KINDS = ("headlight", "directional", "point")
 # the shader's fixed light array (addon/shaders/shading.glsl, MAX_LIGHTS)
 MAX_LIGHTS = 4
+# a fade weight this small changes no float32 pixel (2^-24 apart at 1), lights of a thousand
+# times the default strength included
+INVISIBLE_WEIGHT = 2.0 ** -40
 
 
 @dataclass(frozen=True)
@@ -205,17 +209,30 @@ class Shading:
         return (*model, f"LIGHT_COUNT {len(self.lights)}", f"POINT_LIGHTS {point_lights}",
                 *(("GRADIENT_OPACITY",) if self.gradient_opacity > 0 else ()))
 
-    def uniforms(self, voxel: float, name: str = "u_lighting") -> dict[str, object]:
+    def shows(self, largest_change: float) -> bool:
+        """Whether the lighting can change a pixel where |grad s| h never exceeds
+        ``largest_change`` (h the finest voxel): the fade keeps it below INVISIBLE_WEIGHT."""
+        return float(self.fade_weight(np.float64(largest_change), 1.0)) >= INVISIBLE_WEIGHT
+
+    def uniforms(self, voxel: float, name: str = "u_lighting",
+                 largest_change: float = math.inf) -> dict[str, object]:
         """Values of the GLSL ``Lighting`` struct (addon/shaders/shading.glsl) for a uniform
         called ``name`` and a volume whose finest voxel is ``voxel`` box units: {uniform name:
-        value} as moderngl names them (arrays as lists). The shader's fade is per box unit."""
+        value} as moderngl names them (arrays as lists). The shader's fade is per box unit.
+
+        largest_change: a bound of |grad s| h over the volume (core.gradient.largest_change).
+        Where the lighting cannot show (a value window far wider than the data), the shader
+        gets a light model that leaves the emission as it is, whatever the normal: its float32
+        gradients are then so small that their squares vanish and the normal is no unit
+        vector, which would make inf and NaN of the model's products. Gradient opacity stays."""
         lights = list(self.lights) + [Light(strength=0.0)] * (MAX_LIGHTS - len(self.lights))
         kinds = {"headlight": -1.0, "directional": 0.0, "point": 1.0}
+        model = self if self.shows(largest_change) else _UNLIT_MODEL
         out: dict[str, object] = {
-            f"{name}.ambient": self.ambient,
-            f"{name}.diffuse": self.diffuse, f"{name}.specular": self.specular,
-            f"{name}.shininess": self.shininess, f"{name}.cool": self.cool, f"{name}.warm": self.warm,
-            f"{name}.cool_mix": self.cool_mix, f"{name}.warm_mix": self.warm_mix,
+            f"{name}.ambient": model.ambient,
+            f"{name}.diffuse": model.diffuse, f"{name}.specular": model.specular,
+            f"{name}.shininess": model.shininess, f"{name}.cool": model.cool, f"{name}.warm": model.warm,
+            f"{name}.cool_mix": model.cool_mix, f"{name}.warm_mix": model.warm_mix,
             f"{name}.fade": self.fade / voxel, f"{name}.gradient_opacity": self.gradient_opacity,
             f"{name}.light": [(*light.vector, kinds[light.kind]) for light in lights],
             f"{name}.radiance": [tuple(light.radiance) for light in lights]}
@@ -268,3 +285,8 @@ def _dot(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 def _unit(v: np.ndarray) -> np.ndarray:
     return v / np.maximum(np.linalg.norm(v, axis=-1, keepdims=True), 1e-30)
+
+
+# the light model whose shaded emission is the emission (scale 1, offset 0) for any normal
+_UNLIT_MODEL = Shading(ambient=1.0, diffuse=0.0, specular=0.0, shininess=1.0, cool=(0.0, 0.0, 0.0),
+                       warm=(0.0, 0.0, 0.0), cool_mix=0.0, warm_mix=0.0)

@@ -30,6 +30,9 @@ ENTRIES_PER_FEATURE = 4
 MAX_COLOR = 1e4
 # the opacity reference length, box units: far below a voxel of the largest volume, far above the box
 MIN_UNIT, MAX_UNIT = 1e-6, 1e6
+# the largest magnitude of a value window's ends: the shaders map values to s in float32, whose
+# range ends at 3.4e38 (a window of +-1e38 already renders blank); data beyond needs rescaling
+MAX_WINDOW = 1e30
 # alpha = 1 would mean infinite extinction; this caps tau at ln(1e6) per unit.
 MAX_ALPHA = 1.0 - 1e-6
 

@@ -19,12 +19,13 @@ import numpy as np
 
 from ..camera import Camera
 from ..errors import SettingsError, VolRayError
+from ..gradient import largest_change
 from ..lighting import Shading, shading_of
 from ..reference import ISO_BISECTIONS, ISO_STEP_VOXELS
 from ..sampling import resolve
 from ..settings import MAX_RAYS, RenderSettings
 from ..shaders import NO_HIT, raycast_defines
-from ..transfer import TransferFunction
+from ..transfer import MAX_WINDOW, TransferFunction
 from ..volume import Volume
 from .context import create_context
 from .gl import set_uniforms, write_uniform
@@ -279,7 +280,9 @@ class Raycaster:
             # the fade's unit: the finest voxel of what the GPU holds (a coarser level of detail
             # has coarser voxels)
             voxel = float(np.min(volume.extent / np.array(uploaded.dims)))
-            set_uniforms(program, shading.uniforms(voxel))
+            span = 0.0 if uploaded.gradient_code is not None else float(np.ptp(np.concatenate(uploaded.brick_ranges)))
+            change = largest_change(uploaded.gradient_code, span, vhi - vlo)
+            set_uniforms(program, shading.uniforms(voxel, largest_change=change))
         return uploaded
 
     def _set_ray_uniforms(self, program, size, volume: Volume, camera: Camera, settings: RenderSettings) -> None:
@@ -374,4 +377,7 @@ def _check_window(window) -> tuple[float, float]:
         raise SettingsError(f"value window must be two numbers (lo, hi), got {window!r}") from None
     if not (np.isfinite(lo) and np.isfinite(hi) and lo < hi):
         raise SettingsError(f"value window must have lo < hi, got {lo:g} .. {hi:g}")
+    if max(abs(lo), abs(hi)) > MAX_WINDOW:
+        raise SettingsError(f"value window {lo:g} .. {hi:g} reaches beyond +-{MAX_WINDOW:g}, "
+                            "the values the GPU can map to the transfer function")
     return lo, hi
