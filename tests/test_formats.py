@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from core.errors import VolumeFormatError
-from core.io import dds, open_volume
+from core.io import dds, open_volume, read_header, volume_sources
 from core.io.pvm import read_pvm
 from core.io.vdb import find_openvdb
 from tests.writers import benchmark_decode, dds_encode, interleave, write_metaimage, write_pvm
@@ -560,15 +560,63 @@ def test_dicom_unsigned_unscaled_stays_uint16(tmp_path):
     assert vol.spacing[2] == 2.5  # from SliceThickness
 
 
-def test_dicom_picks_the_largest_series(tmp_path):
-    pytest.importorskip("pydicom")
+def _two_series(folder: Path) -> tuple[np.ndarray, np.ndarray]:
+    """A folder of two series: a_IM*.dcm (5 slices, described "head") and IM*.dcm (2)."""
+    pydicom = pytest.importorskip("pydicom")
     big, small = volume((5, 4, 4), "uint16"), volume((2, 4, 4), "uint16")
-    _write_dicom_series(tmp_path / "m", big)
-    for f in (tmp_path / "m").iterdir():
+    _write_dicom_series(folder, big)
+    for f in folder.iterdir():
         f.rename(f.with_name("a_" + f.name))
-    _write_dicom_series(tmp_path / "m", small)
-    vol = open_volume(tmp_path / "m")
-    assert np.array_equal(vol.data, big) and vol.metadata["other_series_in_folder"] == 1
+    for f in folder.iterdir():
+        ds = pydicom.dcmread(f)
+        ds.SeriesDescription = "head"
+        ds.save_as(f)
+    _write_dicom_series(folder, small)
+    return big, small
+
+
+def test_a_folder_of_two_dicom_series_names_both_and_a_file_picks_one(tmp_path):
+    big, small = _two_series(tmp_path / "m")
+    message = _expect_error(tmp_path / "m", "2 DICOM series", "'head'", "5 file(s)", "2 file(s)",
+                            "a_IM0000.dcm", "IM0000.dcm", "Open one file")
+    assert "\n" not in message
+    with pytest.raises(VolumeFormatError, match="2 DICOM series"):
+        read_header(tmp_path / "m")
+    assert np.array_equal(open_volume(tmp_path / "m" / "a_IM0003.dcm").data, big)
+    assert np.array_equal(open_volume(tmp_path / "m" / "IM0001.dcm").data, small)
+
+
+def test_a_folder_of_a_dicom_series_and_tiff_slices_names_both(tmp_path):
+    pytest.importorskip("pydicom")
+    tifffile = pytest.importorskip("tifffile")
+
+    raw = volume((3, 4, 4), "uint16")
+    _write_dicom_series(tmp_path / "f", raw)
+    tifffile.imwrite(tmp_path / "f" / "stack.tif", volume((6, 5, 4), "uint8"), photometric="minisblack")
+    _expect_error(tmp_path / "f", "DICOM (3 file(s)", "TIFF (1 file(s), e.g. stack.tif)", "Open one")
+    with pytest.raises(VolumeFormatError, match="more than one kind"):
+        read_header(tmp_path / "f")
+    assert np.array_equal(open_volume(tmp_path / "f" / "IM0001.dcm").data, raw)  # a file is unambiguous
+    assert open_volume(tmp_path / "f" / "stack.tif").dims == (4, 5, 6)
+    # DICOM files without a suffix are found by their bytes, beside PNG slices
+    for f in (tmp_path / "f").glob("IM*.dcm"):
+        f.rename(f.with_suffix(""))
+    (tmp_path / "f" / "stack.tif").unlink()
+    tifffile.imwrite(tmp_path / "f" / "b.tif", volume((1, 4, 5), "uint8")[0])
+    (tmp_path / "f" / "c.png").write_bytes(b"\x89PNG\r\n\x1a\n")  # told apart by suffix: not read
+    _expect_error(tmp_path / "f", "DICOM (3 file(s)", "TIFF (1 file(s)", "PNG (1 file(s), e.g. c.png)")
+
+
+def test_volume_sources_count_a_dicom_series_once(tmp_path):
+    big, small = _two_series(tmp_path / "m")
+    every = sorted((tmp_path / "m").iterdir())
+    assert len(every) == 7
+    other = tmp_path / "other.raw"
+    other.write_bytes(b"\0" * 8)
+    chosen = [every[3], *every, str(other), "builtin:tori"]
+    sources = volume_sources(chosen)
+    assert sources == [every[3], every[0], str(other), "builtin:tori"]  # the big series, then the small
+    assert {open_volume(s).dims for s in sources[:2]} == {(4, 4, 5), (4, 4, 2)}
 
 
 # ---------------------------------------------------------------------------------- OpenVDB

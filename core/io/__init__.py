@@ -23,7 +23,7 @@ from .raw import read_raw
 from .registry import BY_NAME, HEAD_BYTES, RAW, READERS, SUFFIXES, Reader, by_magic, by_sniffing, by_suffix
 
 __all__ = ["SUFFIXES", "VolumeHeader", "header_of", "open_volume", "printable", "read_header",
-           "read_raw", "sniff_format"]
+           "read_raw", "sniff_format", "volume_sources"]
 
 _RAW_HINTS = ("dims", "dtype", "byte_order", "header_bytes")
 
@@ -41,8 +41,13 @@ def sniff_format(path: Path) -> str | None:
     return reader.name if reader else None
 
 
+SNIFFED_FILES = 64  # files without a telling suffix whose first bytes are read to find DICOM
+
+
 def _folder_reader(path: Path) -> Reader:
-    """The DICOM or stack reader for a folder, from what is in it."""
+    """The DICOM or stack reader for a folder, from what is in it. A folder that holds
+    volumes of more than one kind (a DICOM series and TIFF slices, TIFF and PNG slices) is
+    refused with what it holds: which one to open is the user's choice."""
     from .stack import SLICE_SUFFIXES
 
     try:
@@ -51,12 +56,48 @@ def _folder_reader(path: Path) -> Reader:
         raise VolumeFormatError(path, f"cannot list the folder: {exc.strerror or exc}") from None
     if not files:
         raise VolumeFormatError(path, "empty folder: no TIFF, PNG or DICOM slices in it")
-    if any(p.suffix.lower() in SLICE_SUFFIXES for p in files):
-        return BY_NAME["stack"]
-    if any(p.suffix.lower() in (".dcm", ".ima") or sniff_format(p) == "dicom"
-           for p in files[:64]):
+    kinds: dict[str, list[Path]] = {}
+    for p in files:
+        suffix = p.suffix.lower()
+        if suffix in SLICE_SUFFIXES:
+            kinds.setdefault("PNG" if suffix == ".png" else "TIFF", []).append(p)
+        elif suffix in BY_NAME["dicom"].suffixes:
+            kinds.setdefault("DICOM", []).append(p)
+    if "DICOM" not in kinds:
+        unnamed = [p for p in files if p.suffix.lower() not in SLICE_SUFFIXES][:SNIFFED_FILES]
+        kinds["DICOM"] = [p for p in unnamed if sniff_format(p) == "dicom"]
+    kinds = {kind: found for kind, found in kinds.items() if found}
+    if len(kinds) > 1:
+        held = ", ".join(f"{kind} ({len(found)} file(s), e.g. {found[0].name})" for kind, found in kinds.items())
+        raise VolumeFormatError(path, f"the folder holds more than one kind of volume: {held}. Open one "
+                                "file of the DICOM series, one TIFF file, or the slices by a pattern "
+                                f"such as {os.fspath(path / '*.tif')!r}")
+    if "DICOM" in kinds:
         return BY_NAME["dicom"]
+    if kinds:
+        return BY_NAME["stack"]
     raise VolumeFormatError(path, "no TIFF, PNG or DICOM slices in this folder")
+
+
+def volume_sources(paths: list[str | os.PathLike]) -> list[str | os.PathLike]:
+    """The volumes a selection of paths names, in the order chosen: files of one DICOM series
+    are one volume (each opens the whole series), kept as the first of them chosen; every
+    other path stays as it is. A file browser's "select all" in a series folder is one volume."""
+    from .dicom import series_key
+
+    seen: set[tuple[Path, str]] = set()
+    out: list[str | os.PathLike] = []
+    for given in paths:
+        path = Path(os.fspath(given))
+        key = None
+        if path.is_file() and (path.suffix.lower() in BY_NAME["dicom"].suffixes or sniff_format(path) == "dicom"):
+            key = _guarded(path, lambda p=path: series_key(p))
+        if key is not None and key in seen:
+            continue
+        if key is not None:
+            seen.add(key)
+        out.append(given)
+    return out
 
 
 def _choose(path: Path, given: dict[str, Any]) -> tuple[Reader, dict[str, Any]]:

@@ -5,6 +5,8 @@ Slices are sorted by ImagePositionPatient projected on the normal of ImageOrient
 and Rescale Slope/Intercept are applied: the result is float32 (e.g. CT in Hounsfield units)
 unless every slice has slope 1, intercept 0 and unsigned pixels, which stay uint8/uint16.
 Headers are read first without pixels; pixels then go slice by slice into the final array.
+A file opens the series it belongs to (its SeriesInstanceUID in its folder); a folder must
+hold one series: several are named in the error, never guessed.
 """
 
 from __future__ import annotations
@@ -78,9 +80,27 @@ def _headers(files: list[Path]) -> list[tuple[Path, Any]]:
     return out
 
 
-def _series(path: Path) -> tuple[list[tuple[Path, Any]], int]:
-    """The slices (file, header without pixels) of the chosen series, and how many other
-    series the folder holds."""
+def _uid(ds: Any) -> str:
+    return str(ds.get("SeriesInstanceUID", ""))
+
+
+def series_key(path: Path) -> tuple[Path, str] | None:
+    """(folder, SeriesInstanceUID) of a DICOM image file: the series opening it reads; None
+    for a file that is no DICOM image."""
+    found = _headers([Path(path)])
+    return (Path(path).parent.resolve(), _uid(found[0][1])) if found else None
+
+
+def _describe_series(uid: str, slices: list[tuple[Path, Any]]) -> str:
+    description = str(slices[0][1].get("SeriesDescription", "") or "")
+    label = f"{description!r} " if description else ""
+    return f"{label}(UID {uid or 'none'}: {len(slices)} file(s), e.g. {slices[0][0].name})"
+
+
+def _series(path: Path) -> list[tuple[Path, Any]]:
+    """The slices (file, header without pixels) of the series a file belongs to, or of the one
+    series in a folder; a folder of several series is refused with their names (which to
+    show is the user's choice, made by opening one file of it)."""
     folder = path if path.is_dir() else path.parent
     try:
         files = sorted((p for p in folder.iterdir() if p.is_file()),
@@ -94,15 +114,17 @@ def _series(path: Path) -> tuple[list[tuple[Path, Any]], int]:
         raise VolumeFormatError(path, "no DICOM image slices in this folder")
     series: dict[str, list[tuple[Path, Any]]] = {}
     for f, ds in headers:
-        series.setdefault(str(ds.get("SeriesInstanceUID", "")), []).append((f, ds))
+        series.setdefault(_uid(ds), []).append((f, ds))
     if path.is_file():
-        uid = next((str(ds.get("SeriesInstanceUID", "")) for f, ds in headers if f == path),
-                   None)
+        uid = next((_uid(ds) for f, ds in headers if f == path), None)
         if uid is None:
             raise VolumeFormatError(path, "not a DICOM image file")
-    else:
-        uid = max(series, key=lambda k: len(series[k]))  # the largest series in the folder
-    return series[uid], len(series) - 1
+        return series[uid]
+    if len(series) > 1:
+        names = "; ".join(_describe_series(uid, slices) for uid, slices in series.items())
+        raise VolumeFormatError(path, f"the folder holds {len(series)} DICOM series: {names}. "
+                                "Open one file of the series you mean")
+    return next(iter(series.values()))
 
 
 def _geometry(path: Path, slices: list[tuple[Path, Any]], hints: dict[str, Any]
@@ -162,11 +184,7 @@ def read_dicom_header(path: str | os.PathLike, **hints: Any) -> VolumeHeader:
     path = Path(path)
 
     def work() -> VolumeHeader:
-        slices, skipped = _series(path)
-        header = _geometry(path, slices, hints)[1]
-        if skipped:
-            header.metadata["other_series_in_folder"] = skipped
-        return header
+        return _geometry(path, _series(path), hints)[1]
 
     return _guard(path, work)
 
@@ -176,12 +194,11 @@ def read_dicom(path: str | os.PathLike, **hints: Any) -> Volume:
     path = Path(path)
 
     def work() -> Volume:
-        slices, skipped = _series(path)
-        slices, header = _geometry(path, slices, hints)
+        slices, header = _geometry(path, _series(path), hints)
         check_claim(path, header.claimed_bytes, "the DICOM series")
         if int(header.metadata["slices"]) > 1 and len(slices) == 1:
             return _read_multiframe(slices[0][0], header, hints)
-        return _read_series(path, slices, header, hints, skipped)
+        return _read_series(path, slices, header, hints)
 
     return _guard(path, work)
 
@@ -223,7 +240,7 @@ def _pixels(path: Path, ds: Any) -> np.ndarray:
 
 
 def _read_series(path: Path, slices: list[tuple[Path, Any]], header: VolumeHeader,
-                 hints: dict[str, Any], skipped: int) -> Volume:
+                 hints: dict[str, Any]) -> Volume:
 
     cols, rows, _ = header.dims
     rescales = [_rescale(ds) for _, ds in slices]
@@ -245,10 +262,7 @@ def _read_series(path: Path, slices: list[tuple[Path, Any]], header: VolumeHeade
             raise VolumeFormatError(f, f"{img.dtype} pixels in a {data.dtype} series")
         else:
             data[k] = img
-    meta = dict(header.metadata)
-    if skipped:
-        meta["other_series_in_folder"] = skipped
-    return make_volume(path, data, header.spacing, "dicom", hints, **meta)
+    return make_volume(path, data, header.spacing, "dicom", hints, **header.metadata)
 
 
 def _read_multiframe(path: Path, header: VolumeHeader, hints: dict[str, Any]) -> Volume:
