@@ -34,7 +34,8 @@ def test_huge_windows_render_finite_and_as_unlit(gl, dtype, filter):
     gradients there are too small to square) is the unlit one, with finite pixels."""
     volume = _volumes()[dtype]
     tf, camera = default_transfer_function(), _camera(volume)
-    for window in ((-1e20, 1e20), (-MAX_WINDOW, MAX_WINDOW), (-1e12, 1e12)):
+    as_float32 = float(np.float32(MAX_WINDOW))  # 1.0000000150e30, as a Blender property holds the limit
+    for window in ((-1e20, 1e20), (-MAX_WINDOW, MAX_WINDOW), (-as_float32, as_float32), (-1e12, 1e12)):
         images = {}
         for shading in ("none", "phong", "gooch"):
             settings = RenderSettings(samples=64, rays=1, shading=shading, filter=filter)
@@ -67,7 +68,7 @@ def test_ordinary_windows_stay_lit(gl):
     assert np.abs(lit - unlit).max() > 0.01
 
 
-@pytest.mark.parametrize("window", [(-1e31, 0.0), (0.0, 2e30), (-3e38, 3e38)])
+@pytest.mark.parametrize("window", [(-1e31, 0.0), (0.0, 2e30), (-3e38, 3e38), (-1e300, 0.0)])
 def test_windows_beyond_the_limit_are_refused(gl, window):
     volume = _volumes()["uint8"]
     with pytest.raises(SettingsError, match=re.escape(f"beyond +-{MAX_WINDOW:g}")):

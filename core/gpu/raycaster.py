@@ -377,7 +377,9 @@ def _check_window(window) -> tuple[float, float]:
         raise SettingsError(f"value window must be two numbers (lo, hi), got {window!r}") from None
     if not (np.isfinite(lo) and np.isfinite(hi) and lo < hi):
         raise SettingsError(f"value window must have lo < hi, got {lo:g} .. {hi:g}")
-    if max(abs(lo), abs(hi)) > MAX_WINDOW:
+    with np.errstate(over="ignore"):  # compared as a float32 property holds them; beyond its range is inf
+        beyond = np.float32(max(abs(lo), abs(hi))) > np.float32(MAX_WINDOW)
+    if beyond:
         raise SettingsError(f"value window {lo:g} .. {hi:g} reaches beyond +-{MAX_WINDOW:g}, "
                             "the values the GPU can map to the transfer function")
     return lo, hi
