@@ -1,8 +1,12 @@
 """Transfer function presets, written into a volume's Color Ramp.
 
-Positions are s in the value window. The CT presets assume a window over the full CT range,
-Hounsfield units -1024 .. 3071 (s = (HU + 1024) / 4095); alphas are opacities per one voxel.
+Positions are s in the value window. The CT presets are made for the full CT range in
+Hounsfield units, CT_WINDOW (s = (HU + 1024) / 4095), and set that window with their ramp;
+the others keep the volume's window. Alphas are opacities per one voxel.
 """
+
+from collections.abc import Callable
+from dataclasses import dataclass
 
 import bpy
 
@@ -40,19 +44,42 @@ def _neutral() -> TransferFunction:
     return _tf("neutral", [(0.0, (0.0, 0.0, 0.0), 0.0), (1.0, (1.0, 1.0, 1.0), 0.1)])
 
 
-# identifier -> (label, description, make)
+CT_WINDOW = (-1024.0, 3071.0)  # Hounsfield units: air to the top of 12-bit CT
+_CT_RANGE = f"{CT_WINDOW[0]:g} .. {CT_WINDOW[1]:g} HU"
+
+
+@dataclass(frozen=True)
+class Preset:
+    """A ramp and, where the ramp is made for one, the value window it is made for (None: the
+    volume keeps its window)."""
+
+    label: str
+    description: str
+    make: Callable[[], TransferFunction]
+    window: tuple[float, float] | None = None
+
+
 PRESETS = {
-    "default": ("Default", "The core's default: a blue haze and a sharp orange shell", default_transfer_function),
-    "ct_bone": ("CT Bone", "Bone of a CT windowed over -1024 .. 3071 HU", _ct_bone),
-    "ct_soft_tissue": ("CT Soft Tissue", "Soft tissue and bone of a CT windowed over -1024 .. 3071 HU",
-                       _ct_soft_tissue),
-    "mri": ("MRI", "A soft ramp from dark to bright", _mri),
-    "neutral": ("Neutral", "Black to white, opacity rising linearly", _neutral),
+    "default": Preset("Default", "The core's default: a blue haze and a sharp orange shell",
+                      default_transfer_function),
+    "ct_bone": Preset("CT Bone", f"Bone of a CT; sets the value window to {_CT_RANGE}", _ct_bone, CT_WINDOW),
+    "ct_soft_tissue": Preset("CT Soft Tissue", f"Soft tissue and bone of a CT; sets the value window to "
+                             f"{_CT_RANGE}", _ct_soft_tissue, CT_WINDOW),
+    "mri": Preset("MRI", "A soft ramp from dark to bright", _mri),
+    "neutral": Preset("Neutral", "Black to white, opacity rising linearly", _neutral),
 }
 
 
 def preset(name: str) -> TransferFunction:
-    return PRESETS[name][2]()
+    return PRESETS[name].make()
+
+
+def apply_preset(obj: bpy.types.Object, name: str) -> None:
+    """Writes preset ``name`` into the volume: its ramp and, where it has one, its window."""
+    chosen = PRESETS[name]
+    objects.set_transfer_function(obj, chosen.make())
+    if chosen.window is not None:
+        obj.volray.window = chosen.window
 
 
 class ApplyPreset(bpy.types.Operator):
@@ -62,14 +89,14 @@ class ApplyPreset(bpy.types.Operator):
     bl_label = "Apply Transfer Function Preset"
     bl_options = {"REGISTER", "UNDO"}
 
-    preset: bpy.props.EnumProperty(name="Preset", items=[(k, v[0], v[1]) for k, v in PRESETS.items()])
+    preset: bpy.props.EnumProperty(name="Preset", items=[(k, v.label, v.description) for k, v in PRESETS.items()])
 
     @classmethod
     def poll(cls, context: bpy.types.Context) -> bool:
         return objects.is_volume(context.object) and context.object.library is None
 
     def execute(self, context: bpy.types.Context) -> set[str]:
-        objects.set_transfer_function(context.object, preset(self.preset))
+        apply_preset(context.object, self.preset)
         return {"FINISHED"}
 
 
@@ -112,8 +139,8 @@ class PresetsMenu(bpy.types.Menu):
     def draw(self, _context: bpy.types.Context) -> None:
         self.layout.operator(ApplyFirstLook.bl_idname, text="First Look (from the histogram)")
         self.layout.separator()
-        for key, (label, _, _) in PRESETS.items():
-            self.layout.operator(ApplyPreset.bl_idname, text=label).preset = key
+        for key, chosen in PRESETS.items():
+            self.layout.operator(ApplyPreset.bl_idname, text=chosen.label).preset = key
 
 
 CLASSES = (ApplyPreset, ApplyFirstLook, PresetsMenu)
