@@ -15,7 +15,7 @@ import numpy as np
 from mathutils import Matrix, Vector
 
 from ..core import Camera, RenderSettings, SettingsError, TransferFunction, VolRayError, Volume
-from ..core.io import SUFFIXES
+from ..core.io import SUFFIXES, volume_sources
 from . import cache, frame, object_settings, objects, presets
 
 transfer_function = objects.transfer_function
@@ -51,7 +51,9 @@ def import_volumes(paths: Sequence[str | os.PathLike], *, dims: Sequence[int] | 
                    spacing: Sequence[float] | None = None, real_size: bool = False,
                    spacing_unit: float = DEFAULT_SPACING_UNIT, collection: bpy.types.Collection | None = None,
                    location: Vector | None = None) -> list[bpy.types.Object]:
-    """One volume object per path; all or nothing: every file is read before any object is made.
+    """One volume object per volume the paths name; all or nothing: every file is read before
+    any object is made. Files of one DICOM series are one volume (core.io.volume_sources), so
+    selecting every file of a series makes one object.
 
     dims (W, H, D), dtype, byte_order and header_bytes (bytes before the voxels) are for raw files;
     spacing overrides the file's. The
@@ -61,7 +63,7 @@ def import_volumes(paths: Sequence[str | os.PathLike], *, dims: Sequence[int] | 
     preset, made for it. Raises VolRayError naming the file and what is wrong.
     """
     hints = cache.Hints.make(dims, dtype, byte_order, spacing, header_bytes)
-    sources = [os.fspath(p) for p in paths]
+    sources = [os.fspath(p) for p in volume_sources(list(paths))]
     loaded = [(src, cache.load(cache.resolve(src), hints)) for src in sources]
     context = bpy.context
     collection = collection or context.collection or context.scene.collection
