@@ -76,14 +76,18 @@ def set_transfer_function(obj: bpy.types.Object, tf: TransferFunction) -> None:
     obj.volray.opacity_unit = tf.unit or 0.0
 
 
+def _corners(size: Vector) -> np.ndarray:
+    """The box's 8 corners (8, 3) float32, as the mesh stores them."""
+    return (np.array(list(product((-0.5, 0.5), repeat=3))) * np.array(size)).astype(np.float32)
+
+
 def _set_corners(mesh: bpy.types.Mesh, size: Vector) -> None:
-    corners = [Vector(c) * 0.5 for c in product((-1, 1), repeat=3)]
-    coords = [Vector((c.x * size.x, c.y * size.y, c.z * size.z)) for c in corners]
+    coords = _corners(size)
     if len(mesh.vertices) != 8:
         mesh.clear_geometry()
-        mesh.from_pydata(coords, _EDGES, [])
+        mesh.from_pydata(coords.tolist(), _EDGES, [])
     else:
-        mesh.vertices.foreach_set("co", np.array(coords, dtype=np.float32).ravel())
+        mesh.vertices.foreach_set("co", coords.ravel())
     mesh.update()
 
 
@@ -141,12 +145,30 @@ def create(volume: Volume, source: str, hints: cache.Hints, tf: TransferFunction
 
 
 def refresh(obj: bpy.types.Object) -> None:
-    """Fits the box to what the source now holds (after a new path, new hints or box size)."""
+    """Fits the box to what the source now holds (after a new path, new hints or box size).
+
+    The source and box size are the object's own, the mesh may not be: a linked duplicate
+    (Alt+D) shares it. A box that must change gets a mesh of its own first, so the other
+    objects keep theirs."""
     if not is_volume(obj) or obj.library is not None:
         return
     volume, _ = cache.lookup(obj)
-    if volume is not None:  # a missing file keeps the box it had
-        _set_corners(obj.data, box_size(volume, obj.volray.box_size))
+    if volume is None:  # a missing file keeps the box it had
+        return
+    size = box_size(volume, obj.volray.box_size)
+    if _has_corners(obj.data, size):
+        return
+    if obj.data.users > 1:
+        obj.data = obj.data.copy()
+    _set_corners(obj.data, size)
+
+
+def _has_corners(mesh: bpy.types.Mesh, size: Vector) -> bool:
+    if len(mesh.vertices) != 8 or len(mesh.edges) != len(_EDGES):
+        return False
+    coords = np.empty(8 * 3, np.float32)
+    mesh.vertices.foreach_get("co", coords)
+    return bool(np.array_equal(coords, _corners(size).ravel()))
 
 
 def remove(obj: bpy.types.Object) -> None:
