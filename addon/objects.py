@@ -15,6 +15,7 @@ import numpy as np
 from mathutils import Vector
 
 from ..core import SettingsError, TransferFunction, Volume
+from ..core.transfer import MIN_UNIT
 from . import cache, ramp
 
 RAMP_NODE = "VolRay Transfer Function"
@@ -56,8 +57,16 @@ def transfer_function(obj: bpy.types.Object) -> TransferFunction:
     if node is None:
         raise SettingsError(f"{obj.name}: the transfer function node {RAMP_NODE!r} is missing; "
                             "apply a preset to make a new one")
-    return ramp.to_transfer_function(node.color_ramp, unit=obj.volray.opacity_unit or None,
-                                     name=f"{obj.name} transfer function")
+    return ramp.to_transfer_function(node.color_ramp, unit=opacity_unit(obj), name=f"{obj.name} transfer function")
+
+
+def opacity_unit(obj: bpy.types.Object) -> float | None:
+    """The object's opacity unit as the core takes it: None for 0 (one voxel), else at least
+    the core's MIN_UNIT. The property allows any value from 0 to MAX_UNIT, and Blender keeps
+    it in float32, where 1e-6 is 9.99999997e-07: a positive value below the minimum is the
+    minimum, so every value the property allows renders."""
+    value = obj.volray.opacity_unit
+    return max(float(value), MIN_UNIT) if value > 0 else None
 
 
 def set_transfer_function(obj: bpy.types.Object, tf: TransferFunction) -> None:

@@ -20,6 +20,7 @@ from bpy.props import (
 
 from ..core.io.raw import DTYPES
 from ..core.settings import SETTINGS, RenderSettings, setting_type
+from ..core.transfer import MAX_UNIT, MAX_WINDOW, MIN_UNIT
 from .cache import RAW_DEFAULTS
 
 DTYPE_ITEMS = [(name, name, f"{name} voxels") for name in DTYPES]
@@ -83,12 +84,12 @@ class VolRaySettings(bpy.types.PropertyGroup):
         description="Material whose Color Ramp node is this volume's transfer function")
 
     window: FloatVectorProperty(
-        name="Value Window", size=2, default=(0.0, 1.0), precision=4,
+        name="Value Window", size=2, default=(0.0, 1.0), min=-MAX_WINDOW, max=MAX_WINDOW, precision=4,
         description="Data values mapped to the ends of the ramp (s = 0 and s = 1)")
     opacity_unit: FloatProperty(
-        name="Opacity Unit", min=0.0, default=0.0, precision=5, step=0.1,
+        name="Opacity Unit", min=0.0, max=MAX_UNIT, default=0.0, precision=5, step=0.1,
         description="Length over which a ramp alpha is the opacity, in box units (the longest side is 1); "
-                    "0 means one voxel of the longest axis")
+                    f"0 means one voxel of the longest axis, and it is at least {MIN_UNIT:g}")
 
     @property
     def transfer_ramp(self) -> bpy.types.ColorRamp | None:
