@@ -18,9 +18,9 @@ def _volume_scene(volray, raw_volume):
     path, _ = raw_volume
     obj = volray.addon.api.import_volume(path, dims=(48, 32, 24))
     obj.location = (0.3, 0.0, 0.1)
-    obj.volray.classification, obj.volray.rays, obj.volray.window = "preint-approx", 3, (10.0, 240.0)
     bpy.context.view_layer.objects.active = obj
-    bpy.ops.volray.apply_preset(preset="ct_bone")
+    bpy.ops.volray.apply_preset(preset="ct_bone")  # its ramp and window, then a window of the scene's own
+    obj.volray.classification, obj.volray.rays, obj.volray.window = "preint-approx", 3, (10.0, 240.0)
     bpy.context.view_layer.update()
     return obj
 
