@@ -41,12 +41,13 @@ def test_each_preset_sets_the_window_its_description_names(volray, tmp_path):
     bpy.context.view_layer.objects.active = obj
     named_a_window = 0
     for key, chosen in presets.PRESETS.items():
-        obj.volray.window = first_look
+        obj.volray.window, obj.volray.opacity_unit = first_look, 0.05
         assert bpy.ops.volray.apply_preset(preset=key) == {"FINISHED"}
         said = re.search(r"(-?\d+(?:\.\d+)?) \.\. (-?\d+(?:\.\d+)?) HU", chosen.description)
         expected = (float(said[1]), float(said[2])) if said else first_look
         assert tuple(obj.volray.window) == pytest.approx(expected), key
         assert chosen.window == (expected if said else None), key
+        assert obj.volray.opacity_unit == 0.0, key  # the presets' alphas are per one voxel
         named_a_window += bool(said)
     assert named_a_window == 2  # CT bone and CT soft tissue
     assert presets.PRESETS["ct_bone"].window == (-1024.0, 3071.0)
