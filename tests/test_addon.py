@@ -19,6 +19,7 @@ PLATFORMS = {"linux-x64": "linux", "windows-x64": "win_amd64", "macos-arm64": "a
 
 sys.path.insert(0, str(ROOT / "tools"))
 import build_extension  # noqa: E402
+from blender_lines import LINES, PYTHONS, blender_range, python_tag  # noqa: E402
 
 # renders and scratch files left in the root, in the extension's folders and in another one
 STRAYS = (ROOT / "volray.png", ROOT / "core" / "volray.png", ROOT / "addon" / "notes.txt",
@@ -26,9 +27,9 @@ STRAYS = (ROOT / "volray.png", ROOT / "core" / "volray.png", ROOT / "addon" / "n
 
 
 @pytest.fixture(scope="session")
-def extension_zip() -> Path:
-    """tools/build_extension.py --check: the zip, built and validated by blender_ext.py, from a
-    working tree that holds stray renders."""
+def extension_zips() -> dict[str, Path]:
+    """tools/build_extension.py --check: {python: zip}, built and validated by blender_ext.py,
+    from a working tree that holds stray renders."""
     made = [p for p in STRAYS if not p.exists()]
     for path in made:
         path.write_bytes(b"\x89PNG\r\n\x1a\n not an extension file")
@@ -39,10 +40,27 @@ def extension_zip() -> Path:
         for path in made:
             path.unlink()
     assert result.returncode == 0, result.stdout + result.stderr
-    assert "Success parsing TOML" in result.stdout  # blender_ext.py validate
-    path = Path(result.stdout.strip().splitlines()[-1])
-    assert path.is_file()
-    return path
+    assert result.stdout.count("Success parsing TOML") == len(PYTHONS)  # blender_ext.py validate, each zip
+    paths = [Path(line) for line in result.stdout.strip().splitlines()[-len(PYTHONS):]]
+    assert paths[-1] == build_extension.zip_path(build_extension.this_python())  # this Python's zip last
+    zips = {python: build_extension.zip_path(python) for python in PYTHONS}
+    assert sorted(paths) == sorted(zips.values())
+    assert all(path.is_file() for path in paths)
+    return zips
+
+
+@pytest.fixture(scope="session")
+def extension_zip(extension_zips) -> Path:
+    """The zip for the Python running the tests."""
+    return extension_zips[build_extension.this_python()]
+
+
+def _zip_manifest(path: Path) -> dict:
+    return tomllib.loads(zipfile.ZipFile(path).read("blender_manifest.toml").decode())
+
+
+def _version(text: str) -> tuple[int, ...]:
+    return tuple(int(part) for part in text.split("."))
 
 
 def test_manifest_names_wheels_for_every_platform_and_python():
@@ -98,21 +116,43 @@ def test_a_missing_or_unfit_requirement_is_found(tmp_path):
     assert len(problems) == 5  # Python (3.11), numpy (3.11), zipp (3.11), packaging (3.11 and 3.13)
 
 
-def test_zip_holds_exactly_the_extension(extension_zip):
-    names = {n for n in zipfile.ZipFile(extension_zip).namelist() if not n.endswith("/")}
-    manifest = tomllib.loads((ROOT / "blender_manifest.toml").read_text())
-    expected = {p.as_posix() for p in build_extension.extension_files()} | {w.removeprefix("./")
-                                                                               for w in manifest["wheels"]}
-    assert names == expected
+@pytest.mark.parametrize("python", PYTHONS)
+def test_zip_holds_exactly_the_extension(extension_zips, python):
+    names = {n for n in zipfile.ZipFile(extension_zips[python]).namelist() if not n.endswith("/")}
+    manifest = _zip_manifest(extension_zips[python])
+    wheels = {w.removeprefix("./") for w in manifest["wheels"]}
+    assert names == {p.as_posix() for p in build_extension.extension_files()} | wheels
     for needed in ("blender_manifest.toml", "__init__.py", "addon/__init__.py", "addon/shaders/raycast.glsl",
                    "core/__init__.py", "core/gpu/raycaster.py", "core/io/nifti.py", "core/io/vtk.py"):
         assert needed in names
-    assert sum(n.startswith("wheels/") for n in names) == 16 + len(build_extension.PURE_PINS)
+    # this Python's moderngl and glcontext for each platform, no other Python's, every pure wheel
+    compiled = {w for w in wheels if "-py3-none-any" not in w}
+    assert len(compiled) == 2 * len(PLATFORMS)
+    assert all(f"-{python_tag(python)}-" in w for w in compiled), compiled
+    assert len(wheels) == len(compiled) + len(build_extension.PURE_PINS)
+    # the rest of the manifest is the repository's
+    source = tomllib.loads((ROOT / "blender_manifest.toml").read_text())
+    low, high = blender_range(python)
+    assert {k: v for k, v in manifest.items() if k not in ("wheels", "blender_version_min", "blender_version_max")} \
+        == {k: v for k, v in source.items() if k not in ("wheels", "blender_version_min")}
+    assert (manifest["blender_version_min"], manifest.get("blender_version_max")) == (low, high)
     for stray in STRAYS:
         assert stray.relative_to(ROOT).as_posix() not in names
     for excluded in (".venv/", "tests/", "docs/", "tools/", ".git/", "dist/", "core/bench/", "pyproject.toml",
                      "README.md", "__pycache__/", ".pyc"):
         assert not any(n.startswith(excluded) or f"/{excluded}" in n or n.endswith(excluded) for n in names), excluded
+
+
+def test_every_line_is_served_by_exactly_its_pythons_zip(extension_zips):
+    """Each line's Blender lies in the version range of one zip, the one of the Python it runs
+    (blender_version_max is exclusive in every line's installer)."""
+    source = tomllib.loads((ROOT / "blender_manifest.toml").read_text())
+    assert source["blender_version_min"] == blender_range(PYTHONS[0])[0]
+    for known in LINES:
+        serving = [python for python, path in extension_zips.items()
+                   if _version(_zip_manifest(path)["blender_version_min"]) <= _version(known.bpy)
+                   < _version(_zip_manifest(path).get("blender_version_max", "999.0.0"))]
+        assert serving == [known.python], (known, serving)
 
 
 @pytest.mark.parametrize("case", BLENDER_CASES, ids=[c.stem for c in BLENDER_CASES])

@@ -28,7 +28,7 @@ def blender_run(tmp_path_factory):
     root = tmp_path_factory.mktemp("every-format")
     cases = write_every_format(root / "files")
     (root / "cases.json").write_text(json.dumps(cases))
-    zip_path = build_extension.build(check=True)
+    zip_path = build_extension.build(check=True)[build_extension.this_python()]
     result = blender_env.run(ROOT / "tests" / "blender_env" / "import_every_format.py", str(zip_path),
                              str(root / "cases.json"), str(root / "report.json"))
     output = "\n".join(line for line in (result.stdout + result.stderr).splitlines() if "EGL_BAD_MATCH" not in line)

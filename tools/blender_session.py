@@ -31,10 +31,17 @@ def start(user: Path | None = None) -> Path:
     user = Path(user or tempfile.mkdtemp(prefix="volray-blender-user-"))
     for var, sub in _USER_FOLDERS:
         os.environ[var] = str(user / sub)
-    import bpy  # noqa: F401 (Blender reads the folders above as it starts)
+    import bpy  # (Blender reads the folders above as it starts)
     import gpu
 
-    gpu.init()
+    if hasattr(gpu, "init"):  # Blender 5.2+
+        gpu.init()
+    else:  # earlier lines start the GPU module with the first GPU render: one 4 x 4 Workbench frame
+        scene = bpy.context.scene
+        scene.render.engine = "BLENDER_WORKBENCH"
+        scene.render.resolution_x = scene.render.resolution_y = 4
+        bpy.ops.render.render()
+        bpy.ops.wm.read_homefile(app_template="")
     return user
 
 
@@ -45,7 +52,8 @@ def extension_site(user: Path) -> Path:
 
 
 def build() -> Path:
-    """Builds (or refreshes) dist/volray-<version>.zip with tools/build_extension.py."""
+    """Builds (or refreshes) the zips with tools/build_extension.py: the one for this Python
+    (its last line)."""
     out = subprocess.run([sys.executable, str(ROOT / "tools" / "build_extension.py")], check=True,
                          capture_output=True, text=True).stdout
     return Path(out.strip().splitlines()[-1])

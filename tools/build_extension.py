@@ -1,14 +1,21 @@
-"""Build and validate the VolRay extension zip: ``python tools/build_extension.py``.
+"""Build and validate the VolRay extension zips: ``python tools/build_extension.py``.
 
 1. makes sure wheels/ holds the pinned wheels: moderngl and glcontext for every platform and
    Python the manifest targets, and one pure (py3-none-any) wheel of each reader dependency
    and of their own dependencies, checked to be closed under Requires-Dist for Blender's
    Pythons (pip download; the pip cache makes re-runs cheap),
 2. writes that list into blender_manifest.toml (``--check`` fails instead when it differs),
-3. stages exactly what the extension is (INCLUDE, less EXCLUDE, and the pinned wheels) in
-   dist/stage, so that nothing else in the working tree (a stray render, a scratch file) can
-   be packed, then runs ``blender_ext.py build`` on it and ``blender_ext.py validate`` (the tool
-   bpy bundles, with Blender's own tag list) and prints the zip's path on the last line.
+3. for each of Blender's Pythons (tools/blender_lines.py), stages exactly what the extension
+   is (INCLUDE, less EXCLUDE, the pure wheels and that Python's compiled ones) in dist/stage,
+   so that nothing else in the working tree (a stray render, a scratch file) can be packed,
+   with a manifest that lists those wheels and claims only the Blender lines running that
+   Python, then runs ``blender_ext.py build`` on it and ``blender_ext.py validate`` (the tool
+   bpy bundles, with Blender's own tag list): dist/volray-<version>-py311.zip, -py313.zip.
+
+One zip per Python because Blender 4.2's installer may be handed only wheels its Python can
+load: it de-duplicates the wheels by name and version, so a zip holding the cp311 and cp313
+moderngl installs whichever sorts last. The zips' paths are printed one a line, the one for
+the Python running this script last.
 """
 
 from __future__ import annotations
@@ -28,6 +35,9 @@ from packaging.requirements import Requirement
 from packaging.specifiers import SpecifierSet
 from packaging.utils import canonicalize_name
 
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from blender_lines import LINES, PYTHONS, blender_range, python_tag  # noqa: E402
+
 ROOT = Path(__file__).resolve().parents[1]
 MANIFEST = ROOT / "blender_manifest.toml"
 WHEELS = ROOT / "wheels"
@@ -46,11 +56,9 @@ PINS = {"moderngl": "5.12.0", "glcontext": "3.0.0"}
 # 1.26 (Blender 4.2 - 4.5): tifffile 2026.4 needs Python 3.12, nibabel 5.4 numpy 2.
 PURE_PINS = {"pydicom": "3.0.2", "tifffile": "2026.3.3", "nibabel": "5.3.2", "pynrrd": "1.1.3",
              "packaging": "26.4", "importlib-resources": "7.1.0", "typing-extensions": "4.16.0"}
-# Blender 4.2 - 4.5 run Python 3.11, Blender 5.x Python 3.13.
-PYTHONS = ("3.11", "3.13")
 # What Blender's own Python holds that a bundled wheel may require (never bundled), the oldest
-# version per Python: Blender 4.2 - 4.5 ship numpy 1.26; bpy 5.2 requires numpy >= 2.2.
-BLENDER_SHIPS = {"numpy": {"3.11": "1.26.4", "3.13": "2.2.0"}}
+# version per Python: the numpy the lines on Python 3.11 bundle; bpy 5.1+ requires numpy >= 2.2.
+BLENDER_SHIPS = {"numpy": {known.python: known.numpy or "2.2.0" for known in reversed(LINES)}}
 # pip --platform tags per Blender platform, most specific first: pip does not widen them itself.
 PLATFORM_TAGS = {
     "linux-x64": ("manylinux_2_28_x86_64", "manylinux_2_17_x86_64", "manylinux2014_x86_64",
@@ -60,6 +68,7 @@ PLATFORM_TAGS = {
     "macos-x64": ("macosx_10_13_x86_64", "macosx_10_9_x86_64"),
 }
 WHEEL_LIST = re.compile(r"^wheels = \[.*?^\]", re.MULTILINE | re.DOTALL)
+VERSION_MIN = re.compile(r'^blender_version_min = "[^"]*"$', re.MULTILINE)
 
 
 def blender_ext_path() -> Path:
@@ -79,8 +88,8 @@ def _blender_platforms(wheel: Path) -> set[str]:
 
 
 def _matches(wheel: Path, package: str, python: str, platform: str) -> bool:
-    name, version, python_tag = wheel.stem.split("-")[:3]
-    return (name == package and version == PINS[package] and python_tag == "cp" + python.replace(".", "")
+    name, version, tag = wheel.stem.split("-")[:3]
+    return (name == package and version == PINS[package] and tag == python_tag(python)
             and platform in _blender_platforms(wheel))
 
 
@@ -184,13 +193,20 @@ def extension_files() -> list[Path]:
     return sorted(found)
 
 
-def stage(wheels: list[Path]) -> Path:
-    """dist/stage holding exactly the extension's files and its wheels, afresh."""
+def wheels_for(python: str, wheels: list[Path]) -> list[Path]:
+    """The pure wheels and the compiled ones built for ``python``."""
+    return [w for w in wheels if w.stem.split("-")[2] in ("py3", python_tag(python))]
+
+
+def stage(wheels: list[Path], manifest_text: str) -> Path:
+    """dist/stage holding exactly the extension's files, ``wheels`` and the manifest
+    ``manifest_text``, afresh."""
     shutil.rmtree(STAGE, ignore_errors=True)
     for relative in extension_files():
         target = STAGE / relative
         target.parent.mkdir(parents=True, exist_ok=True)
         shutil.copy2(ROOT / relative, target)
+    (STAGE / MANIFEST.name).write_text(manifest_text)
     (STAGE / "wheels").mkdir()
     for wheel in wheels:
         shutil.copy2(wheel, STAGE / "wheels" / wheel.name)
@@ -204,6 +220,23 @@ def manifest_with_wheels(text: str, wheels: list[Path]) -> str:
     return WHEEL_LIST.sub(lambda _: "wheels = [\n" + lines + "]", text, count=1)
 
 
+def manifest_for(python: str, text: str, wheels: list[Path]) -> str:
+    """The manifest of the zip for ``python``: ``wheels`` (those for that Python), and the
+    Blender range of the lines that run it (blender_version_min/max; the maximum is exclusive)."""
+    low, high = blender_range(python)
+    text, found = VERSION_MIN.subn(f'blender_version_min = "{low}"' + (f'\nblender_version_max = "{high}"'
+                                                                        if high else ""), text, count=1)
+    if not found:
+        raise SystemExit(f"{MANIFEST}: no blender_version_min line to set")
+    return manifest_with_wheels(text, wheels)
+
+
+def zip_path(python: str, manifest: dict | None = None) -> Path:
+    """dist/<id>-<version>-py311.zip: where the zip for ``python`` is built."""
+    manifest = manifest or tomllib.loads(MANIFEST.read_text())
+    return DIST / f"{manifest['id']}-{manifest['version']}-py{python.replace('.', '')}.zip"
+
+
 def run_blender_ext(*args: str) -> None:
     tags = blender_ext_path().parents[3] / "modules" / "_bpy_internal" / "extensions" / "tags.py"
     cmd = [sys.executable, str(blender_ext_path()), *args, f"--valid-tags={tags}"]
@@ -215,7 +248,8 @@ def run_blender_ext(*args: str) -> None:
         raise SystemExit(f"blender_ext.py {args[0]} failed (exit {result.returncode})")
 
 
-def build(check: bool = False) -> Path:
+def build(check: bool = False) -> dict[str, Path]:
+    """Builds and validates the zip of every Python: {python: zip}."""
     wheels = ensure_wheels()
     text = MANIFEST.read_text()
     wanted = manifest_with_wheels(text, wheels)
@@ -226,10 +260,19 @@ def build(check: bool = False) -> Path:
         print(f"updated the wheel list in {MANIFEST.name} ({len(wheels)} wheels)")
     manifest = tomllib.loads(wanted)
     DIST.mkdir(exist_ok=True)
-    out = DIST / f"{manifest['id']}-{manifest['version']}.zip"
-    run_blender_ext("build", "--source-dir", str(stage(wheels)), "--output-filepath", str(out))
-    run_blender_ext("validate", str(out))
-    return out
+    zips = {}
+    for python in PYTHONS:
+        out = zip_path(python, manifest)
+        chosen = wheels_for(python, wheels)
+        run_blender_ext("build", "--source-dir", str(stage(chosen, manifest_for(python, wanted, chosen))),
+                        "--output-filepath", str(out))
+        run_blender_ext("validate", str(out))
+        zips[python] = out
+    return zips
+
+
+def this_python() -> str:
+    return f"{sys.version_info[0]}.{sys.version_info[1]}"
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -237,7 +280,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--check", action="store_true",
                         help="fail if the manifest's wheel list is stale instead of rewriting it")
     args = parser.parse_args(argv)
-    print(build(check=args.check))
+    zips = build(check=args.check)
+    for python in sorted(zips, key=lambda p: p == this_python()):  # this Python's zip last
+        print(zips[python])
     return 0
 
 
