@@ -1,9 +1,11 @@
-"""The Blender add-on. The extension zip is built and validated here; the cases that need
+"""The Blender add-on. The extension zips are built and validated here; the cases that need
 Blender (tests/blender/case_*.py) run in one bpy process per file, because bpy may be imported
-once per process and Blender's GL context must not meet this process's ``gl_context``.
+once per process and Blender's GL context must not meet this process's ``gl_context``, in the
+bpy-only environment of each selected Blender line (tools/blender_env.py) against the zip for
+its Python: the oldest and the newest line, or those VOLRAY_BLENDER_LINES names ("all", "4.2,5.0").
 """
 
-import os
+import json
 import subprocess
 import sys
 import tomllib
@@ -18,8 +20,11 @@ PLATFORMS = {"linux-x64": "linux", "windows-x64": "win_amd64", "macos-arm64": "a
 
 
 sys.path.insert(0, str(ROOT / "tools"))
+import blender_env  # noqa: E402
 import build_extension  # noqa: E402
-from blender_lines import LINES, PYTHONS, blender_range, python_tag  # noqa: E402
+from blender_lines import LINES, PYTHONS, blender_range, python_tag, selected  # noqa: E402
+
+SELECTED_LINES = selected()
 
 # renders and scratch files left in the root, in the extension's folders and in another one
 STRAYS = (ROOT / "volray.png", ROOT / "core" / "volray.png", ROOT / "addon" / "notes.txt",
@@ -155,14 +160,28 @@ def test_every_line_is_served_by_exactly_its_pythons_zip(extension_zips):
         assert serving == [known.python], (known, serving)
 
 
-@pytest.mark.parametrize("case", BLENDER_CASES, ids=[c.stem for c in BLENDER_CASES])
-def test_in_blender(case, extension_zip, tmp_path):
-    env = dict(os.environ, VOLRAY_TEST_ZIP=str(extension_zip),
-               PYTHONPATH=os.pathsep.join(filter(None, [str(case.parent), os.environ.get("PYTHONPATH")])))
-    cmd = [sys.executable, "-m", "pytest", str(case), "-q", "-p", "bpy_harness", "-p", "no:cacheprovider",
-           "-o", "python_files=case_*.py", f"--basetemp={tmp_path / 'bpy'}"]
-    result = subprocess.run(cmd, capture_output=True, text=True, cwd=ROOT, env=env, timeout=600)
-    # Blender's harmless EGL_BAD_MATCH lines on every start are noise here
-    output = "\n".join(line for line in (result.stdout + result.stderr).splitlines() if "EGL_BAD_MATCH" not in line)
+@pytest.mark.parametrize("known", SELECTED_LINES, ids=[known.name for known in SELECTED_LINES])
+def test_the_other_pythons_zip_is_refused(known, extension_zips, tmp_path):
+    """The zip for another Python, installed in this line, is refused with Blender's own message
+    naming the version range, and nothing of it is installed or enabled."""
+    other = next(python for python in PYTHONS if python != known.python)
+    low, high = blender_range(other)
+    result = blender_env.run(known, ROOT / "tests" / "blender_env" / "install_zip.py", str(extension_zips[other]),
+                             str(tmp_path / "report.json"))
+    output = blender_env.without_noise(result.stdout + result.stderr)
     assert result.returncode == 0, output
+    report = json.loads((tmp_path / "report.json").read_text())
+    assert report == {"installed": False, "enabled": False, "importable": False}, (report, output)
+    if high is None:
+        assert f"doesn't meet the minimum supported version ({low})" in output, output
+    else:
+        assert f"({high})" in output and "maximum" in output, output
+
+
+@pytest.mark.parametrize("known,case", [(known, case) for known in SELECTED_LINES for case in BLENDER_CASES],
+                         ids=[f"{known.name}-{case.stem}" for known in SELECTED_LINES for case in BLENDER_CASES])
+def test_in_blender(known, case, extension_zips, tmp_path):
+    result = blender_env.run_case(known, case, extension_zips[known.python], tmp_path / "bpy", timeout=1800)
+    output = blender_env.without_noise(result.stdout + result.stderr)
+    assert result.returncode == 0, f"exit status {result.returncode}\n{output}"
     print(output.strip().splitlines()[-1])

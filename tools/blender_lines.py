@@ -9,6 +9,7 @@ Blender range that runs that Python (tools/build_extension.py).
 
 from __future__ import annotations
 
+import os
 from dataclasses import dataclass
 
 
@@ -33,6 +34,8 @@ LINES = (
     Line("5.3", "5.3.1", "3.13"),
 )
 PYTHONS = tuple(dict.fromkeys(line.python for line in LINES))
+# What the tests run (CI included) unless told otherwise: the oldest and the newest line.
+SELECTION_VARIABLE = "VOLRAY_BLENDER_LINES"
 
 
 def line(name: str) -> Line:
@@ -41,6 +44,17 @@ def line(name: str) -> Line:
         if known.name == name:
             return known
     raise SystemExit(f"no Blender line {name!r}; known: {', '.join(known.name for known in LINES)}")
+
+
+def selected(spec: str | None = None) -> tuple[Line, ...]:
+    """The lines ``spec`` names: "all", or names separated by commas ("4.2,5.0"); without one,
+    VOLRAY_BLENDER_LINES, else the oldest and the newest line."""
+    spec = (spec if spec is not None else os.environ.get(SELECTION_VARIABLE, "")).strip()
+    if not spec:
+        return (LINES[0], LINES[-1])
+    if spec == "all":
+        return LINES
+    return tuple(line(name.strip()) for name in spec.split(",") if name.strip())
 
 
 def blender_range(python: str) -> tuple[str, str | None]:

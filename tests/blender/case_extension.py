@@ -1,6 +1,13 @@
 """The installed extension: enabled with its wheels, and unregistering leaves nothing behind."""
 
+import importlib
+import importlib.machinery
+import sys
+import sysconfig
 import threading
+import tomllib
+import zipfile
+from pathlib import Path
 
 import bpy
 import pytest
@@ -46,6 +53,40 @@ def test_enabled_with_its_wheels(volray):
     # the manifest's wheel, installed by Blender into the extensions' own site-packages
     assert moderngl.__file__.startswith(str(EXTENSION_SITE)), moderngl.__file__
     assert moderngl.__version__ == "5.12.0"
+
+
+def _for_this_blender(wheel: str) -> bool:
+    """Whether Blender installs ``wheel`` here: pure, or built for this Python and platform."""
+    python_tag, _, platform_tag = Path(wheel).stem.split("-")[-3:]
+    if platform_tag == "any":
+        return True
+    system, _, machine = sysconfig.get_platform().replace("-", "_").replace(".", "_").partition("_")
+    return (python_tag == f"cp{sys.version_info[0]}{sys.version_info[1]}"
+            and platform_tag.startswith({"linux": "manylinux", "win": "win", "macosx": "macosx"}[system])
+            and platform_tag.endswith(machine.rpartition("_")[2] if system == "macosx" else machine))
+
+
+def _modules(wheel: Path) -> set[str]:
+    """The top-level modules a wheel holds (a .py file, or a folder with __init__.py)."""
+    names = zipfile.ZipFile(wheel).namelist()
+    return {n.split("/")[0].removesuffix(".py") for n in names
+            if n.count("/") == 0 and n.endswith(".py") or n.count("/") == 1 and n.endswith("/__init__.py")}
+
+
+def test_every_bundled_module_comes_from_the_extensions_wheels(volray):
+    """Each module of the wheels the zip holds for this Blender is in the extensions' site and is
+    imported from there: nothing on this process's path (pytest's own ``packaging`` among it)
+    stands in for a wheel the zip lacks."""
+    package = Path(volray.__file__).parent
+    manifest = tomllib.loads((package / "blender_manifest.toml").read_text())
+    wheels = [package / w for w in manifest["wheels"] if _for_this_blender(w)]
+    assert {w.name.split("-")[0].lower() for w in wheels} >= {"moderngl", "glcontext", "pydicom", "tifffile",
+                                                             "nibabel", "pynrrd", "packaging"}
+    for wheel in wheels:
+        for name in _modules(wheel):
+            assert importlib.machinery.PathFinder.find_spec(name, [str(EXTENSION_SITE)]) is not None, (wheel, name)
+            module = importlib.import_module(name)
+            assert module.__file__.startswith(str(EXTENSION_SITE)), (name, module.__file__)
 
 
 def test_registered_parts(volray):
