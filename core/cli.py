@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import importlib.util
 import json
 import re
 import statistics
@@ -13,7 +14,6 @@ from typing import NoReturn
 
 import numpy as np
 
-from .bench import SECTIONS as BENCH_SECTIONS
 from .camera import Camera, default_camera
 from .errors import SettingsError, VolRayError, VolRayWarning
 from .framing import framing_camera
@@ -86,15 +86,8 @@ def build_parser() -> argparse.ArgumentParser:
     _add_budget_argument(r)
     r.add_argument("--out", default="volray.png", help=".png, .exr or .npy (default %(default)s)")
 
-    b = sub.add_parser("bench", help="run the benchmarks and write docs/BENCHMARKS.md, charts and JSON")
-    b.add_argument("--quick", action="store_true", help="a run of a few minutes (fewer datasets and sizes)")
-    b.add_argument("--out-dir", help="where BENCHMARKS.md and bench/ go (default: the repository's docs/)")
-    b.add_argument("--paper-size", action="store_true",
-                   help="time every frame at the paper's 512x512 with more repeats (for a real GPU)")
-    b.add_argument("--no-peer", action="store_true", help="skip the VTK comparison")
-    b.add_argument("--sections", help="comma-separated subset: " + ",".join(BENCH_SECTIONS))
-    b.add_argument("--no-progress", action="store_true", help="no progress bars")
-    b.add_argument("--smoke", action="store_true", help=argparse.SUPPRESS)  # the test suite's minimal run
+    if importlib.util.find_spec(f"{__package__}.bench") is not None:  # the extension's zip leaves it out
+        _add_bench_parser(sub)
 
     i = sub.add_parser("info", help="print what a volume file holds")
     i.add_argument("path")
@@ -104,6 +97,20 @@ def build_parser() -> argparse.ArgumentParser:
     i.add_argument("--range", action="store_true",
                    help="also read the voxels for their value range and a text histogram")
     return parser
+
+
+def _add_bench_parser(sub) -> None:
+    from .bench import SECTIONS
+
+    b = sub.add_parser("bench", help="run the benchmarks and write docs/BENCHMARKS.md, charts and JSON")
+    b.add_argument("--quick", action="store_true", help="a run of a few minutes (fewer datasets and sizes)")
+    b.add_argument("--out-dir", help="where BENCHMARKS.md and bench/ go (default: the repository's docs/)")
+    b.add_argument("--paper-size", action="store_true",
+                   help="time every frame at the paper's 512x512 with more repeats (for a real GPU)")
+    b.add_argument("--no-peer", action="store_true", help="skip the VTK comparison")
+    b.add_argument("--sections", help="comma-separated subset: " + ",".join(SECTIONS))
+    b.add_argument("--no-progress", action="store_true", help="no progress bars")
+    b.add_argument("--smoke", action="store_true", help=argparse.SUPPRESS)  # the test suite's minimal run
 
 
 def add_setting_arguments(parser: argparse.ArgumentParser) -> None:

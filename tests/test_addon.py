@@ -6,12 +6,14 @@ its Python: the oldest and the newest line, or those VOLRAY_BLENDER_LINES names 
 """
 
 import json
+import os
 import subprocess
 import sys
 import tomllib
 import zipfile
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -176,6 +178,40 @@ def test_the_other_pythons_zip_is_refused(known, extension_zips, tmp_path):
         assert f"doesn't meet the minimum supported version ({low})" in output, output
     else:
         assert f"({high})" in output and "maximum" in output, output
+
+
+@pytest.mark.parametrize("known", SELECTED_LINES, ids=[known.name for known in SELECTED_LINES])
+def test_the_zips_core_runs_its_command_line(known, extension_zips, tmp_path):
+    """``python -m core`` from the unpacked zip, in the line's Python with only what Blender
+    ships (numpy, and OpenImageIO where that Blender bundles its module) and the zip's wheels
+    installed beside it: the help lists no bench (the zip leaves it out), and the built-in
+    volume renders."""
+    unpacked, site = tmp_path / "volray", tmp_path / "site"
+    zipfile.ZipFile(extension_zips[known.python]).extractall(unpacked)
+    python = blender_env.ensure_env(known)
+    distributions = sorted({w.name.split("-")[0] for w in (unpacked / "wheels").glob("*.whl")})
+    subprocess.run([str(python), "-m", "pip", "--disable-pip-version-check", "install", "--quiet", "--no-deps",
+                    "--no-index", "--find-links", str(unpacked / "wheels"), "--target", str(site), *distributions],
+                   check=True, env=blender_env.clean_environment(), timeout=600)
+    blender_site = sorted(python.parents[1].glob("lib/python*/site-packages/bpy/*/python/lib/python*/site-packages"))
+    environment = dict(blender_env.clean_environment(), PYTHONPATH=os.pathsep.join(map(str, [site, *blender_site])))
+
+    def core(*args: str) -> subprocess.CompletedProcess:
+        return subprocess.run([str(python), "-m", "core", *args], cwd=unpacked, env=environment,
+                              capture_output=True, text=True, timeout=600)
+
+    help_text = core("--help")
+    assert help_text.returncode == 0, help_text.stderr
+    assert "{render,info}" in help_text.stdout, help_text.stdout
+    assert core("render", "--help").returncode == 0
+    rendered = core("render", "--size", "32", "32", "--out", str(tmp_path / "x.npy"))
+    assert rendered.returncode == 0, rendered.stderr
+    image = np.load(tmp_path / "x.npy")
+    assert image.shape == (32, 32, 4) and np.isfinite(image).all() and image[..., 3].max() > 0.5
+    if any((folder / "OpenImageIO").is_dir() for folder in blender_site):
+        png = core("render", "--size", "32", "32", "--out", str(tmp_path / "x.png"))
+        assert png.returncode == 0, png.stderr
+        assert (tmp_path / "x.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
 @pytest.mark.parametrize("known,case", [(known, case) for known in SELECTED_LINES for case in BLENDER_CASES],
