@@ -1,5 +1,6 @@
-"""Every format inside a Blender that holds only what Blender ships (issue 11): the extension
-zip installed into the bpy-only environment of tools/blender_env.py, one file or folder of each
+"""Every format inside a Blender that holds only what Blender ships: the extension zip for the
+line's Python installed into the line's bpy-only environment (tools/blender_env.py; the
+oldest and the newest line, or those VOLRAY_BLENDER_LINES names), one file or folder of each
 format imported through the add-on's operator and rendered there, checked here against what
 the development environment's core reads from the same files."""
 
@@ -15,6 +16,7 @@ sys.path.insert(0, str(ROOT / "tools"))
 sys.path.insert(0, str(ROOT / "tests" / "blender_env"))
 import blender_env  # noqa: E402
 import build_extension  # noqa: E402
+from blender_lines import selected  # noqa: E402
 from make_files import write_every_format  # noqa: E402
 
 from core.io import open_volume  # noqa: E402
@@ -22,17 +24,22 @@ from core.io import open_volume  # noqa: E402
 pytest.importorskip("nibabel", reason="nibabel is in requirements.txt")
 
 
-@pytest.fixture(scope="module")
-def blender_run(tmp_path_factory):
-    """(cases, report) of one bpy-only run over every format."""
-    root = tmp_path_factory.mktemp("every-format")
+@pytest.fixture(scope="session")
+def extension_zips() -> dict:
+    return build_extension.build(check=True)
+
+
+@pytest.fixture(scope="module", params=selected(), ids=lambda known: known.name)
+def blender_run(request, tmp_path_factory, extension_zips):
+    """(cases, report) of one bpy-only run over every format in one line."""
+    known = request.param
+    root = tmp_path_factory.mktemp(f"every-format-{known.name}")
     cases = write_every_format(root / "files")
     (root / "cases.json").write_text(json.dumps(cases))
-    zip_path = build_extension.build(check=True)[build_extension.this_python()]
-    result = blender_env.run(ROOT / "tests" / "blender_env" / "import_every_format.py", str(zip_path),
-                             str(root / "cases.json"), str(root / "report.json"))
-    output = "\n".join(line for line in (result.stdout + result.stderr).splitlines() if "EGL_BAD_MATCH" not in line)
-    assert result.returncode == 0, output
+    result = blender_env.run(known, ROOT / "tests" / "blender_env" / "import_every_format.py",
+                             str(extension_zips[known.python]), str(root / "cases.json"), str(root / "report.json"))
+    output = blender_env.without_noise(result.stdout + result.stderr)
+    assert result.returncode == 0, f"exit status {result.returncode}\n{output}"
     return cases, json.loads((root / "report.json").read_text())
 
 

@@ -2,6 +2,9 @@
 Blender would run it.
 
     python tools/blender_env.py --line 4.2 SCRIPT [ARGS...]   # runs SCRIPT in that line's environment
+    python tools/blender_env.py --line 4.2 --line 5.3         # makes (or finds) them, prints their Pythons
+    python tools/blender_env.py --all                         # every line's
+    python tools/blender_env.py                               # the lines the tests run (VOLRAY_BLENDER_LINES)
 
 An environment holds only ``bpy`` at the line's release (tools/blender_lines.py) and what ``pip
 install bpy`` brings beside it, with numpy at the version that line's Blender bundles: bpy's
@@ -31,7 +34,7 @@ import sys
 import tempfile
 from pathlib import Path
 
-from blender_lines import Line, line
+from blender_lines import Line, line, selected
 
 ROOT = Path(__file__).resolve().parents[1]
 TOOLS = ROOT / "tools"
@@ -158,6 +161,7 @@ def run_case(known: Line, case: Path, zip_path: Path, basetemp: Path, *pytest_ar
     """One Blender case file (tests/blender/case_*.py) under pytest in ``known``'s environment,
     in a process of its own, against the extension zip ``zip_path``; output captured."""
     python = ensure_env(known)
+    basetemp.parent.mkdir(parents=True, exist_ok=True)  # pytest makes basetemp, not its parents
     environment = clean_environment()
     environment["VOLRAY_TEST_ZIP"] = str(zip_path)
     environment["PYTHONPATH"] = os.pathsep.join([str(CASES), str(ensure_testtools(known))])
@@ -172,12 +176,20 @@ def without_noise(output: str) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description="Run a script in a Blender line's bpy-only environment.")
-    parser.add_argument("--line", required=True, help="the Blender line, e.g. 4.2 (tools/blender_lines.py)")
-    parser.add_argument("script", type=Path)
+    parser = argparse.ArgumentParser(description="Make Blender lines' bpy-only environments, or run a script in one.")
+    parser.add_argument("--line", action="append", default=[], help="a Blender line, e.g. 4.2 (repeatable)")
+    parser.add_argument("--all", action="store_true", help="every line of tools/blender_lines.py")
+    parser.add_argument("script", type=Path, nargs="?", help="run this in the (one) line's environment")
     parser.add_argument("args", nargs=argparse.REMAINDER)
     args = parser.parse_args(argv)
-    result = run(line(args.line), args.script, *args.args)
+    lines = selected("all") if args.all else tuple(line(name) for name in args.line) or selected()
+    if args.script is None:
+        for known in lines:
+            print(f"{known.name} {ensure_env(known)} (pytest: {ensure_testtools(known)})")
+        return 0
+    if len(lines) != 1:
+        parser.error("a script runs in one line's environment")
+    result = run(lines[0], args.script, *args.args)
     sys.stdout.write(result.stdout)
     sys.stderr.write(result.stderr)
     return result.returncode

@@ -13,6 +13,7 @@ every failing one; exits 1 when any failed.
 from __future__ import annotations
 
 import argparse
+import re
 import subprocess
 import sys
 import tempfile
@@ -32,6 +33,14 @@ def case_files(names: list[str]) -> list[Path]:
     if missing := set(names) - {case.stem for case in chosen}:
         raise SystemExit(f"no case file {', '.join(sorted(missing))}; known: {', '.join(c.stem for c in every)}")
     return chosen
+
+
+def pytest_summary(output: str) -> str:
+    """pytest's closing count ("3 passed, 1 failed in 9 s"), and how the process ended when not 0."""
+    lines = output.strip().splitlines()
+    counts = [text.strip("= ") for text in lines if re.search(r"\d+ (passed|failed|error)", text)]
+    ending = [text for text in lines[-3:] if text.startswith(("exit status", "timed out"))]
+    return "; ".join(counts[-1:] + ending) or (lines[-1] if lines else "(no output)")
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -64,7 +73,7 @@ def main(argv: list[str] | None = None) -> int:
                         (timed_out.stdout or b"").decode(errors="replace") if isinstance(timed_out.stdout, bytes)
                         else timed_out.stdout or "")
                     ok = False
-                summary = output.strip().splitlines()[-1] if output.strip() else "(no output)"
+                summary = pytest_summary(output)
                 print(f"{known.name:>4} {known.bpy:<7} {case.stem:<16} {'ok  ' if ok else 'FAIL'} "
                       f"{time.monotonic() - start:6.0f} s  {summary}", flush=True)
                 if not ok:
