@@ -1,8 +1,9 @@
 """The Blender lines VolRay supports, and which extension zip serves each.
 
 Blender's Python changes between lines (3.11 up to 5.0, 3.13 from 5.1), and Blender 4.2's
-extension installer must not be handed compiled wheels of another Python (it de-duplicates
-the wheels it is given by name and version, so a cp313 moderngl can replace the cp311 one).
+extension installer must not be handed compiled wheels of another Python: 4.2.0 picks wheels
+by platform alone (4.2.23 also by Python tag) and keeps one per name and version, so a cp313
+moderngl can replace the cp311 one.
 So the build makes one zip per Python, each with only that Python's compiled wheels and the
 Blender range that runs that Python (tools/build_extension.py).
 """

@@ -13,8 +13,8 @@
    bpy bundles, with Blender's own tag list): dist/volray-<version>-py311.zip, -py313.zip.
 
 One zip per Python because Blender 4.2's installer may be handed only wheels its Python can
-load: it de-duplicates the wheels by name and version, so a zip holding the cp311 and cp313
-moderngl installs whichever sorts last. The zips' paths are printed one a line, the one for
+load: 4.2.0 filters wheels by platform alone, then keeps one per name and version, so a zip
+holding the cp311 and cp313 moderngl installs whichever sorts last. The zips' paths are printed one a line, the one for
 the Python running this script last.
 """
 
