@@ -23,6 +23,9 @@ from core.io import open_volume  # noqa: E402
 
 pytest.importorskip("nibabel", reason="nibabel is in requirements.txt")
 
+# cases read by a module Blender ships (not the extension), which the bpy wheel of some lines lacks
+NEEDS_BLENDERS = {"png-folder": "OpenImageIO", "vdb": "openvdb"}
+
 
 @pytest.fixture(scope="session")
 def extension_zips() -> dict:
@@ -46,6 +49,7 @@ def blender_run(request, tmp_path_factory, extension_zips):
 def test_the_environment_holds_only_what_blender_ships(blender_run):
     _, report = blender_run
     assert report["before"] == {m: False for m in blender_env.NOT_IN_BLENDER}, report["before"]
+    assert set(report["blender_has"]) == set(NEEDS_BLENDERS.values())
 
 
 def test_the_readers_modules_come_from_the_extensions_wheels(blender_run):
@@ -61,6 +65,10 @@ def test_every_format_imports_and_renders(blender_run):
                        "nifti", "vtk", "vti", "vdb"}
     for case in cases:
         seen = report["cases"][case["name"]]
+        module = NEEDS_BLENDERS.get(case["name"])
+        if module is not None and not report["blender_has"][module]:  # a clear refusal naming it, no crash
+            assert module in seen.get("error", ""), (case["name"], seen)
+            continue
         assert "error" not in seen, (case["name"], seen["error"])
         assert seen["result"] == ["FINISHED"] and seen["volumes"] == 1, (case["name"], seen)
         expected = open_volume(case["path"], **case["options"])  # the development environment's core

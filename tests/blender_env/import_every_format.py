@@ -34,6 +34,9 @@ report["blender_site"] = str(site)
 report["blender_site_on_path"] = str(site) in sys.path
 if site.is_dir() and str(site) not in sys.path:
     sys.path.append(str(site))
+# the readers' modules Blender ships, where this bpy build has them (bpy 4.2's wheel has neither)
+report["blender_has"] = {"OpenImageIO": importlib.util.find_spec("OpenImageIO") is not None,
+                         "openvdb": any(importlib.util.find_spec(n) is not None for n in ("openvdb", "pyopenvdb"))}
 
 volray = blender_session.install(zip_path, user=user)
 api, core = volray.addon.api, volray.core
