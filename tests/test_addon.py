@@ -162,6 +162,28 @@ def test_every_line_is_served_by_exactly_its_pythons_zip(extension_zips):
         assert serving == [known.python], (known, serving)
 
 
+def test_the_lines_a_run_selects(monkeypatch):
+    monkeypatch.delenv("VOLRAY_BLENDER_LINES", raising=False)
+    assert selected() == (LINES[0], LINES[-1]) and LINES[0].name == "4.2" and LINES[-1].name == "5.3"
+    assert selected("all") == LINES
+    assert [known.bpy for known in selected("4.5, 5.1")] == ["4.5.18", "5.1.2"]
+    monkeypatch.setenv("VOLRAY_BLENDER_LINES", "5.0")
+    assert [known.python for known in selected()] == ["3.11"]
+    with pytest.raises(SystemExit, match="no Blender line '4.3'; known: 4.2, 4.5"):
+        selected("4.3")
+
+
+def test_the_interpreter_for_a_line_is_found(monkeypatch, tmp_path):
+    """VOLRAY_PYTHON_X_Y wins when it runs that version; a wrong one is passed over."""
+    this = build_extension.this_python()
+    real = Path(getattr(sys, "_base_executable", sys.executable)).resolve()
+    monkeypatch.setenv("VOLRAY_PYTHON_" + this.replace(".", "_"), str(tmp_path / "no-such-python"))
+    assert blender_env.interpreter(this).resolve() == real
+    other = next(python for python in PYTHONS if python != this)
+    monkeypatch.setenv("VOLRAY_PYTHON_" + other.replace(".", "_"), sys.executable)  # the wrong version
+    assert blender_env.interpreter(other).resolve() != real
+
+
 @pytest.mark.parametrize("known", SELECTED_LINES, ids=[known.name for known in SELECTED_LINES])
 def test_the_other_pythons_zip_is_refused(known, extension_zips, tmp_path):
     """The zip for another Python, installed in this line, is refused with Blender's own message
