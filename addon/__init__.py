@@ -5,6 +5,7 @@ Object, handlers, menus, the draw handler), register() and unregister(). Registr
 the order below and is undone in reverse, so nothing is left behind.
 """
 
+import atexit
 from collections.abc import Callable
 from functools import partial
 
@@ -49,10 +50,14 @@ def register() -> None:
         for step in reversed(undo):  # leave Blender as it was, then let the error show
             step()
         raise
+    # Blender may exit without unregistering add-ons: the GL thread still releases its context
+    # itself, before Python's finalisation and Blender's own exit (registered after bpy's, so run before)
+    atexit.register(worker.shutdown)
 
 
 def unregister() -> None:
     for _, undo_step in reversed(_steps()):
         undo_step()
+    atexit.unregister(worker.shutdown)
     worker.shutdown()  # the GL context and its thread
     cache.forget()     # the volumes (memory maps) themselves

@@ -7,6 +7,13 @@ wait for the image, but no longer than WAIT_SECONDS: a hung driver becomes a Gpu
 the caller (and a fresh thread and context for the next call) instead of a frozen Blender. This
 also serialises the viewport and a render job running on another thread. Nothing starts
 before the first render.
+
+The context is the thread's own: made there, and released there when the thread is stopped
+(shutdown: at unregister and at interpreter exit, from ``atexit``), never by a garbage
+collector's finalizer on whatever thread collects it. The thread is a daemon, so it never keeps
+Python alive; ``atexit`` handlers run before Python freezes daemon threads (and, registered
+after bpy's own, before Blender tears down its GPU and windowing), so shutdown lets a running
+job finish and the context go before the process ends.
 """
 
 from __future__ import annotations
@@ -25,6 +32,9 @@ from ..core.lighting import Shading
 # Longer than any one call should take (a band of a final frame, a viewport frame, the first
 # upload of a large volume on a software renderer); past it the driver is taken to be hung.
 WAIT_SECONDS = 120.0
+# How long shutdown waits for the thread to finish its job and release the context; past it
+# (a hung driver) the thread is left to the process's end rather than holding up Blender's exit.
+STOP_SECONDS = 5.0
 
 
 class HungDriverError(GpuError):
@@ -34,6 +44,7 @@ class HungDriverError(GpuError):
 class _Worker:
     def __init__(self) -> None:
         self._jobs: queue.SimpleQueue = queue.SimpleQueue()
+        self._context = None  # made on the thread, released there as it ends
         self._raycaster = None
         self._failure: VolRayError | None = None
         self._thread = threading.Thread(target=self._loop, name="VolRay GL", daemon=True)
@@ -55,9 +66,12 @@ class _Worker:
             if self._failure is not None:  # no GL here: do not retry every frame
                 raise self._failure
             from ..core.gpu import Raycaster
+            from ..core.gpu.context import create_context
 
             try:
-                self._raycaster = Raycaster()
+                if self._context is None:
+                    self._context = create_context()
+                self._raycaster = Raycaster(self._context)  # given a context: no finalizer of its own
             except VolRayError as e:
                 self._failure = e
                 raise
@@ -65,7 +79,7 @@ class _Worker:
 
     def stop(self) -> None:
         self._jobs.put(None)
-        self._thread.join(timeout=30)
+        self._thread.join(timeout=STOP_SECONDS)
 
     def _loop(self) -> None:
         while (item := self._jobs.get()) is not None:
@@ -76,8 +90,16 @@ class _Worker:
                 out["error"] = e
             finally:
                 done.set()
+        self._release()
+
+    def _release(self) -> None:
+        """Releases the ray caster's objects, then the context: on this thread, whose context
+        it is (another thread's release would leave this one a dead context)."""
         if self._raycaster is not None:
-            self._raycaster.release()  # on the thread whose context it is
+            self._raycaster.release()
+        if self._context is not None:
+            self._context.release()
+        self._raycaster = self._context = None
 
 
 _worker: _Worker | None = None
@@ -157,7 +179,8 @@ def stats() -> dict[str, int]:
 
 
 def shutdown() -> None:
-    """Releases the GL resources and stops the thread (unregister)."""
+    """Stops the thread, which releases its GL objects and context (unregister, and ``atexit``:
+    see the module's text). Waits up to STOP_SECONDS; the next call starts a new thread."""
     global _worker
     with _lock:
         worker, _worker = _worker, None
