@@ -1,8 +1,12 @@
 """Volumes kept alive between frames, and what went wrong when one could not be read.
 
-A file is opened once per (resolved path, hints) and kept while its modification stamp holds,
-so the ray caster (which keys its GPU texture on the Volume object) uploads it once. Failures
-are remembered the same way: a missing file is retried only once it appears or changes.
+A file is opened once per (resolved path, hints) and kept while the files its bytes came from
+are unchanged: the header, the data file it names and the file its voxels are memory-mapped
+from, each identified by one stat (inode, size, modification time), checked on every lookup. So
+the ray caster (which keys its GPU texture on the Volume object) uploads it once, and a data
+file rewritten or truncated after loading is read again (or reported) before anything reads its
+old map, which past a truncated file's end would be a SIGBUS. Failures are remembered the same
+way: a missing or truncated file is retried only once it, or the file its error names, changes.
 """
 
 from __future__ import annotations
@@ -13,6 +17,7 @@ from collections.abc import Iterable
 from dataclasses import dataclass
 
 import bpy
+import numpy as np
 
 from ..core import VolRayError, Volume, VolumeFormatError, open_volume
 from ..core.io.raw import DEFAULT_BYTE_ORDER, DEFAULT_DTYPE
@@ -56,7 +61,8 @@ class Hints:
 
 
 Key = tuple[str, Hints]
-_entries: dict[Key, tuple[object, Volume | VolRayError]] = {}
+Stamp = tuple[tuple[str, object], ...]  # (file, its identity) for each file a result came from
+_entries: dict[Key, tuple[Stamp, Volume | VolRayError]] = {}
 _lock = threading.Lock()  # the render engine may run on another thread than the viewport
 
 
@@ -67,29 +73,53 @@ def resolve(source: str, library: bpy.types.Library | None = None) -> str:
     return os.path.normpath(bpy.path.abspath(source, library=library))
 
 
-def _stamp(path: str) -> object:
-    if path.startswith(BUILTIN_PREFIX):
-        return BUILTIN_PREFIX
+def _identity(path: str) -> object:
+    """What tells one version of a file's bytes from another: inode, size and modification
+    time (a rewrite in place or a new file renamed over it), or None when it cannot be stat'ed."""
     try:
         st = os.stat(path)
     except OSError:
         return None
-    return (st.st_mtime_ns, st.st_size)
+    return (st.st_dev, st.st_ino, st.st_size, st.st_mtime_ns)
+
+
+def mapped_file(data: np.ndarray) -> str | None:
+    """The file ``data`` is memory-mapped from (through any views of a np.memmap), or None."""
+    while isinstance(data, np.ndarray):
+        if isinstance(data, np.memmap) and data.filename:
+            return data.filename
+        data = data.base
+    return None
+
+
+def _sources(result: Volume | VolRayError) -> list[str]:
+    """The files besides the header that ``result`` depends on: the data file the header names
+    and the mapped one for a volume, the file an error names."""
+    if isinstance(result, Volume):
+        return [result.metadata.get("data_file"), mapped_file(result.data)]
+    return [result.path] if isinstance(result, VolumeFormatError) else []
+
+
+def _current(stamp: Stamp) -> bool:
+    return all(_identity(path) == identity for path, identity in stamp)
 
 
 def load(path: str, hints: Hints) -> Volume:
     """The volume at the resolved ``path``; raises VolRayError naming the file and the problem."""
-    key, stamp = (path, hints), _stamp(path)
+    key = (path, hints)
     with _lock:
         entry = _entries.get(key)
-        if entry is None or entry[0] != stamp:
+        if entry is None or not _current(entry[0]):
+            header = () if path.startswith(BUILTIN_PREFIX) else ((path, _identity(path)),)  # before reading
             try:
                 result: Volume | VolRayError = open_volume(path, **hints.kwargs())
             except VolRayError as e:
                 result = e
             except Exception as e:  # a corrupt file must become a report, not a traceback
                 result = VolumeFormatError(path, f"cannot read ({type(e).__name__}: {e})")
-            _entries[key] = (stamp, result)
+            others = dict.fromkeys(os.path.normpath(f) for f in _sources(result) if f)
+            others.pop(path, None)
+            _entries[key] = (header + tuple((f, _identity(f)) for f in others), result)
         result = _entries[key][1]
     if isinstance(result, VolRayError):
         raise result.with_traceback(None)

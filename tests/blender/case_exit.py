@@ -7,7 +7,6 @@ extension installed in the Blender user folder USER; it prints what it did as on
 """
 
 import json
-import os
 import subprocess
 import sys
 import time
