@@ -4,6 +4,12 @@ then returns normally, exits 0 within EXIT_SECONDS of its last frame with nothin
 
 Run as a script, this file is that child: ``python case_exit.py USER BLEND CASE`` with the
 extension installed in the Blender user folder USER; it prints what it did as one JSON line.
+
+The bpy module of Blender 4.2 itself ends with SIGSEGV in any process that registered a Python
+property callback (as every add-on does), VolRay or not: there Blender's exit runs only when the
+bpy C module is collected, which such a callback prevents, and its C++ static destructors then
+call into the finished interpreter. The Blender executable exits through its own main loop. So
+the child's exit status must be what a child without VolRay gets (CONTROL): 0 from 4.5 on.
 """
 
 import json
@@ -18,6 +24,16 @@ SIZE = (32, 24)
 # what each child does: draw the overlay (a viewport session), render the animation with an engine
 CASES = {"viewport": (True, None), "volray": (True, "VOLRAY"), "cycles": (False, "CYCLES")}
 MARK = "VOLRAY-EXIT-CASE "
+# a process that registers (and unregisters) one property with an update callback, without VolRay
+CONTROL = """
+import bpy
+def changed(self, context):
+    pass
+group = type("Control", (bpy.types.PropertyGroup,), {"__annotations__": {"x": bpy.props.FloatProperty(update=changed)}})
+bpy.utils.register_class(group)
+bpy.utils.unregister_class(group)
+"""
+SIGSEGV = -11
 # Blender's own start-up noise on a headless EGL, on every run with or without the extension
 BLENDER_NOISE = ("EGL_BAD_MATCH",)
 
@@ -80,6 +96,11 @@ def run_child(user: Path, blend: Path, case: str) -> tuple[subprocess.CompletedP
     return result, time.time()
 
 
+def control_status() -> int:
+    """The exit status of CONTROL in this Blender."""
+    return subprocess.run([sys.executable, "-c", CONTROL], capture_output=True, timeout=600).returncode
+
+
 def stderr_lines(result: subprocess.CompletedProcess) -> list[str]:
     return [line for line in result.stderr.splitlines() if not any(n in line for n in BLENDER_NOISE)]
 
@@ -90,7 +111,7 @@ def _test(volray, tmp_path, case):
     blend = _scene(volray, tmp_path)
     result, ended = run_child(bpy_harness.USER, blend, case)
     output = result.stdout + result.stderr
-    assert result.returncode == 0, output  # a segfault is -11
+    assert result.returncode == control_status(), output  # 0 but in bpy 4.2 (see the module's text)
     assert stderr_lines(result) == [], output
     report = json.loads(next(line for line in result.stdout.splitlines() if line.startswith(MARK))[len(MARK):])
     assert report["gl_frames"] > 0, output  # the GL thread ran: its context was made and had to go
@@ -102,6 +123,14 @@ def _test(volray, tmp_path, case):
         assert report["result"] == ["FINISHED"], output
         assert sorted(p.name for p in (tmp_path / "frames").iterdir()) == ["f0001.png", "f0002.png"]
         assert ended - report["last_frame"] < EXIT_SECONDS, output
+    print(f"{case}: the process ended {ended - report['done']:.2f} s after the script" +
+          (f", {ended - report['last_frame']:.2f} s after its last frame" if engine else ""))
+
+
+def test_blender_without_volray_exits_cleanly_but_in_bpy_4_2():
+    import bpy
+
+    assert control_status() == (SIGSEGV if bpy.app.version < (4, 5, 0) else 0)
 
 
 def test_a_viewport_session_quits_cleanly(volray, tmp_path):
