@@ -50,8 +50,8 @@ def register() -> None:
         for step in reversed(undo):  # leave Blender as it was, then let the error show
             step()
         raise
-    # Blender may exit without unregistering add-ons: the GL thread still releases its context
-    # itself, before Python's finalisation and Blender's own exit (registered after bpy's, so run before)
+    # the GL thread releases its context before Python's finalisation, whether or not Blender
+    # disables add-ons as it quits (this runs before bpy's own atexit handler: see worker)
     atexit.register(worker.shutdown)
 
 

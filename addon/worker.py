@@ -8,12 +8,13 @@ the caller (and a fresh thread and context for the next call) instead of a froze
 also serialises the viewport and a render job running on another thread. Nothing starts
 before the first render.
 
-The context is the thread's own: made there, and released there when the thread is stopped
-(shutdown: at unregister and at interpreter exit, from ``atexit``), never by a garbage
-collector's finalizer on whatever thread collects it. The thread is a daemon, so it never keeps
-Python alive; ``atexit`` handlers run before Python freezes daemon threads (and, registered
-after bpy's own, before Blender tears down its GPU and windowing), so shutdown lets a running
-job finish and the context go before the process ends.
+The context is the thread's own: made there, and released there when the thread stops, at
+defined moments: unregister (Blender disables add-ons as it quits: the program before Python
+ends, the bpy module from an ``atexit`` handler) and the add-on's own ``atexit`` handler,
+registered later and so run first. Never by a garbage collector's finalizer, which would run on
+whatever thread collects it, before the thread has released its objects in that context. The
+thread is a daemon, so it never keeps Python alive; ``atexit`` handlers run before Python
+freezes daemon threads, so shutdown lets a running job finish and the context go first.
 """
 
 from __future__ import annotations
