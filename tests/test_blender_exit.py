@@ -69,6 +69,6 @@ def test_blender_quits_cleanly(known, zips, tmp_path):
     output = result.stdout + result.stderr
     suite = ElementTree.parse(report).getroot().find("testsuite")
     counts = {k: int(suite.get(k)) for k in ("tests", "failures", "errors", "skipped")}
-    assert counts == {"tests": 4, "failures": 0, "errors": 0, "skipped": 0}, output
+    assert counts == {"tests": 5, "failures": 0, "errors": 0, "skipped": 0}, output
     assert result.returncode == control.returncode, output
     print("\n".join(line for line in result.stdout.splitlines() if "the process ended" in line))

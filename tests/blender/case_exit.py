@@ -15,6 +15,7 @@ the child's exit status must be what a child without VolRay gets (CONTROL): 0 fr
 import json
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -22,7 +23,8 @@ ROOT = Path(__file__).resolve().parents[2]
 EXIT_SECONDS = 2.0  # from the last frame written to the process's end
 SIZE = (32, 24)
 # what each child does: draw the overlay (a viewport session), render the animation with an engine
-CASES = {"viewport": (True, None), "volray": (True, "VOLRAY"), "cycles": (False, "CYCLES")}
+CASES = {"viewport": (True, None), "volray": (True, "VOLRAY"), "cycles": (False, "CYCLES"), "busy": (True, None)}
+JOB_SECONDS = 1.0  # "busy": a GL job still running this long when the script returns
 MARK = "VOLRAY-EXIT-CASE "
 # a process that registers (and unregisters) one property with an update callback, without VolRay
 CONTROL = """
@@ -70,6 +72,14 @@ def _child(user: Path, blend: str, case: str) -> None:
         bpy.app.handlers.render_write.append(written)
         report["result"] = sorted(bpy.ops.render.render(animation=True))
     report["gl_frames"] = volray.addon.worker.stats().get("frames", 0)
+    if case == "busy":  # as a render thread still waiting for the GL thread while Blender quits
+        def job(worker) -> None:
+            time.sleep(JOB_SECONDS)
+            worker.raycaster()
+            (Path(blend).parent / "job-finished").touch()
+
+        threading.Thread(target=volray.addon.worker.call, args=(job,), daemon=True).start()
+        time.sleep(0.1)  # the job has started
     report["done"] = time.time()
     print(MARK + json.dumps(report), flush=True)
 
@@ -115,7 +125,9 @@ def _test(volray, tmp_path, case):
     assert stderr_lines(result) == [], output
     report = json.loads(next(line for line in result.stdout.splitlines() if line.startswith(MARK))[len(MARK):])
     assert report["gl_frames"] > 0, output  # the GL thread ran: its context was made and had to go
-    assert ended - report["done"] < EXIT_SECONDS, output
+    assert ended - report["done"] < EXIT_SECONDS + (JOB_SECONDS if case == "busy" else 0), output
+    if case == "busy":  # the job ran to its end before the context went
+        assert (blend.parent / "job-finished").is_file(), output
     viewport, engine = CASES[case]
     if viewport:
         assert report["problems"] == [], output
@@ -143,6 +155,10 @@ def test_a_volray_animation_after_a_viewport_session_quits_cleanly(volray, tmp_p
 
 def test_a_cycles_composite_animation_quits_cleanly(volray, tmp_path):
     _test(volray, tmp_path, "cycles")
+
+
+def test_a_gl_job_running_as_the_script_returns_finishes_before_the_context_goes(volray, tmp_path):
+    _test(volray, tmp_path, "busy")
 
 
 if __name__ == "__main__":
