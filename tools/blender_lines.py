@@ -17,17 +17,26 @@ from dataclasses import dataclass
 @dataclass(frozen=True)
 class Line:
     """One Blender line: its newest bpy release on PyPI, the CPython it runs, and the numpy
-    Blender bundles there (None: the numpy ``pip install bpy`` brings is Blender's)."""
+    Blender bundles there (None: the numpy ``pip install bpy`` brings is Blender's).
+
+    module_crashes_at_exit: the bpy *module* of this line ends every process that registered a
+    Python property callback (any add-on's ``update=``) with SIGSEGV at interpreter exit, with or
+    without VolRay: its WM_exit runs only when the bpy C module is collected, which such a
+    callback prevents, and C++ static destructors then call into the finished interpreter. The
+    Blender program quits through its own main loop instead. tests/blender/case_exit.py checks
+    this against a control without VolRay; the test harness ends such processes with os._exit.
+    """
 
     name: str
     bpy: str
     python: str
     numpy: str | None = None
+    module_crashes_at_exit: bool = False
 
 
 # Oldest first; the newest release of each line.
 LINES = (
-    Line("4.2", "4.2.23", "3.11", "1.26.4"),
+    Line("4.2", "4.2.23", "3.11", "1.26.4", module_crashes_at_exit=True),
     Line("4.5", "4.5.18", "3.11", "1.26.4"),
     Line("5.0", "5.0.1", "3.11", "1.26.4"),
     Line("5.1", "5.1.2", "3.13"),
@@ -45,6 +54,12 @@ def line(name: str) -> Line:
         if known.name == name:
             return known
     raise SystemExit(f"no Blender line {name!r}; known: {', '.join(known.name for known in LINES)}")
+
+
+def of_version(version: tuple[int, ...]) -> Line | None:
+    """The line of a running bpy (``bpy.app.version``), None for one not in LINES."""
+    name = f"{version[0]}.{version[1]}"
+    return next((known for known in LINES if known.name == name), None)
 
 
 def selected(spec: str | None = None) -> tuple[Line, ...]:

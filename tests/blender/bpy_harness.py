@@ -16,6 +16,7 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(ROOT / "tools"))
+import blender_lines  # noqa: E402
 import blender_session  # noqa: E402
 
 USER = blender_session.start()  # before bpy is imported anywhere
@@ -25,8 +26,22 @@ EXTENSION_SITE = blender_session.extension_site(USER)
 import bpy  # noqa: E402
 
 
+_RUNNING_LINE = blender_lines.of_version(bpy.app.version)
+_exit_status: list[int] = []
+
+
+def pytest_sessionfinish(session: pytest.Session, exitstatus: int) -> None:
+    _exit_status.append(int(exitstatus))
+
+
+@pytest.hookimpl(trylast=True)
 def pytest_unconfigure(config: pytest.Config) -> None:
     shutil.rmtree(USER, ignore_errors=True)
+    if _RUNNING_LINE is not None and _RUNNING_LINE.module_crashes_at_exit and _exit_status:
+        # this bpy module's own crash at exit (blender_lines.Line) would replace pytest's status
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(_exit_status[-1])
 
 
 @pytest.fixture(scope="session")

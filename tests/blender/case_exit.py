@@ -140,9 +140,11 @@ def _test(volray, tmp_path, case):
 
 
 def test_blender_without_volray_exits_cleanly_but_in_bpy_4_2():
+    import blender_lines
     import bpy
 
-    assert control_status() == (SIGSEGV if bpy.app.version < (4, 5, 0) else 0)
+    known = blender_lines.of_version(bpy.app.version)
+    assert control_status() == (SIGSEGV if known is not None and known.module_crashes_at_exit else 0)
 
 
 def test_a_viewport_session_quits_cleanly(volray, tmp_path):
