@@ -80,11 +80,6 @@ def sample_values(volume: Volume) -> np.ndarray:
     return values[np.isfinite(values)]
 
 
-def value_histogram(volume: Volume) -> Histogram:
-    """The histogram of :func:`sample_values` (one bin per integer value where that fits)."""
-    return _histogram(volume, sample_values(volume))
-
-
 def window_counts(volume: Volume, window: tuple[float, float], bins: int) -> np.ndarray:
     """Voxel counts of :func:`sample_values` in ``bins`` equal ranges across ``window`` (data
     units): the histogram under a transfer function's s axis (values outside are left out)."""

@@ -1,4 +1,4 @@
-"""NIfTI (core/io/nifti.py) and VTK image data (core/io/vtk.py): dims, dtype, spacing, values and
+"""NIfTI (core/io/nifti.py) and VTK image data (core/io/vtk.py, vti.py): dims, dtype, spacing, values and
 orientation through open_volume, one VolumeFormatError for bad input, memory maps, and the
 memory budget. NIfTI files are written by nibabel; VTK files by VTK's writers where ``vtk`` is
 installed, else by tests/vtk_files.py."""

@@ -14,11 +14,6 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 PACKAGES = ("core", "addon")
-# Known edges that close a cycle, in files this test's owner does not own, each reported to the
-# lead: delete the entry with the fix (an entry whose edge is gone is simply unused).
-KNOWN_CYCLE_EDGES = {
-    ("core.io.sidecar", "core.io"): "sidecar.py imports open_volume from its package inside a function",
-}
 
 
 def module_name(path: Path) -> str:
@@ -59,8 +54,6 @@ def import_graph() -> dict[str, set[str]]:
 def test_no_import_cycle():
     graph = import_graph()
     assert "core.bench.failures" in graph and graph["core.bench.stability"]  # the walk found the modules
-    for module, target in KNOWN_CYCLE_EDGES:
-        graph[module].discard(target)
     try:
         TopologicalSorter(graph).prepare()
     except CycleError as e:

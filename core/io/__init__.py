@@ -20,13 +20,21 @@ from ..volume import Volume
 from ._common import one_line, printable, regular_file
 from .header import VolumeHeader
 from .raw import read_raw
-from .registry import BY_NAME, HEAD_BYTES, RAW, READERS, SUFFIXES, Reader, by_magic, by_sniffing, by_suffix
+from .registry import (
+    BY_NAME,
+    HEAD_BYTES,
+    RAW,
+    READERS,
+    SUFFIXES,
+    Reader,
+    by_magic,
+    by_sniffing,
+    by_suffix,
+    view_hints,
+)
 
 __all__ = ["SUFFIXES", "VolumeHeader", "header_of", "open_volume", "printable", "read_header",
            "read_raw", "sniff_format"]
-
-_RAW_HINTS = ("dims", "dtype", "byte_order", "header_bytes")
-
 
 def sniff_format(path: Path) -> str | None:
     """The format of a file from its first bytes, or None when they do not tell (or it is
@@ -67,11 +75,11 @@ def _choose(path: Path, given: dict[str, Any]) -> tuple[Reader, dict[str, Any]]:
         files = list_slices(path)
         if not files:
             raise VolumeFormatError(path, "no TIFF or PNG slices match this pattern")
-        return BY_NAME["stack"], {**_view_hints(given), "files": files}
+        return BY_NAME["stack"], {**view_hints(given), "files": files}
     if not path.exists():
         raise VolumeFormatError(path, "no such file or folder")
     if path.is_dir():
-        return _folder_reader(path), _view_hints(given)
+        return _folder_reader(path), view_hints(given)
     regular_file(path)  # a FIFO or a device would block the readers
     reader = by_suffix(path)
     if reader is None:
@@ -83,13 +91,7 @@ def _choose(path: Path, given: dict[str, Any]) -> tuple[Reader, dict[str, Any]]:
         raise VolumeFormatError(
             path, f"unknown volume format{f' {suffix!r}' if suffix else ''}: expected "
             f"{titles} or raw (.raw/.dat with --dims W H D --dtype T)")
-    return reader, (given if reader is RAW else _view_hints(given))
-
-
-def _view_hints(hints: dict[str, Any]) -> dict[str, Any]:
-    """The hints a file with its own header takes: spacing and window override it; dims,
-    dtype, byte order and header bytes describe raw data only (dims is checked against the file)."""
-    return {k: v for k, v in hints.items() if k not in _RAW_HINTS}
+    return reader, (given if reader is RAW else view_hints(given))
 
 
 def _check_hint_dims(path: Path, dims: tuple[int, int, int], hints: dict[str, Any]) -> None:

@@ -16,6 +16,9 @@ from typing import Any
 from ..errors import VolumeFormatError
 
 HEAD_BYTES = 512  # the first bytes read to recognise a format by its magic
+# hints that describe raw voxels only; a file with its own header takes the others (spacing,
+# window) as overrides, and its dims are checked against a ``dims`` hint
+RAW_HINTS = ("dims", "dtype", "byte_order", "header_bytes")
 
 
 @dataclass(frozen=True)
@@ -60,7 +63,7 @@ READERS: tuple[Reader, ...] = (
            "read_metaimage_header", (b"ObjectType", b"NDims")),
     Reader("nifti", "NIfTI", (".nii", ".nii.gz"), "nifti", "read_nifti", sniff="sniff"),
     Reader("vtk", "VTK", (".vtk",), "vtk", "read_vtk", magic=(b"# vtk DataFile",)),
-    Reader("vti", "VTK ImageData", (".vti",), "vtk", "read_vti", magic=(b"<VTKFile",)),
+    Reader("vti", "VTK ImageData", (".vti",), "vti", "read_vti", magic=(b"<VTKFile",)),
     Reader("tiff", "TIFF", (".tif", ".tiff"), "stack", "read_tiff", "read_tiff_header",
            (b"II*\0", b"MM\0*", b"II+\0", b"MM\0+")),
     Reader("stack", "PNG", (".png",), "stack", "read_stack", "read_stack_header",
@@ -93,3 +96,8 @@ def by_magic(head: bytes) -> Reader | None:
 def by_sniffing(path: Path, head: bytes) -> Reader | None:
     """The reader whose ``sniff`` function recognises the file."""
     return next((r for r in READERS if r.sniff and r.function(path, r.sniff)(path, head)), None)
+
+
+def view_hints(hints: dict[str, Any]) -> dict[str, Any]:
+    """The hints a file with its own header takes: all but RAW_HINTS."""
+    return {k: v for k, v in hints.items() if k not in RAW_HINTS}

@@ -24,6 +24,7 @@ from ..volume import Volume
 from ._common import DTYPE_NAMES, check_spacing, read_text_header, voxel_dtype
 from .header import VolumeHeader, volume_from_header
 from .raw import DEFAULT_BYTE_ORDER, DEFAULT_DTYPE, read_raw_header
+from .registry import by_suffix, view_hints
 from .voxels import check_offset, data_file
 
 _SCIVIS = re.compile(r"(\d+)x(\d+)x(\d+)_([a-z]+\d*)$", re.IGNORECASE)
@@ -175,8 +176,6 @@ def _tuwien_dat(path: Path, hints: dict[str, Any]) -> VolumeHeader | None:
 
 def read_raw_auto_header(path: str | os.PathLike, **hints: Any) -> VolumeHeader:
     """The header of a raw (.raw, .dat, ...) file, found as the module docstring says."""
-    from . import read_header
-
     path = Path(path)
     given = {k: v for k, v in hints.items() if v is not None}
     if path.suffix.lower() == ".dat":
@@ -187,7 +186,7 @@ def read_raw_auto_header(path: str | os.PathLike, **hints: Any) -> VolumeHeader:
         return raw_header(path, given)
     sidecar = find_sidecar(path)
     if sidecar is not None:
-        return read_header(sidecar, **given)
+        return _sidecar_header(sidecar, given)
     guess = guess_from_name(path)
     if guess is not None:
         dims, dtype = guess
@@ -201,6 +200,15 @@ def read_raw_auto_header(path: str | os.PathLike, **hints: Any) -> VolumeHeader:
     raise VolumeFormatError(path, "raw voxels without a header: give dims and dtype "
                             "(--dims W H D --dtype uint8), a sidecar (.nhdr, .mhd, .dat), "
                             "or name it NAME_WxHxD_type.raw" + _size_hint(path))
+
+
+def _sidecar_header(sidecar: Path, hints: dict[str, Any]) -> VolumeHeader:
+    """The header a sidecar (.nhdr, .mhd or .dat) states, read by its format's row of the
+    registry: the raw layout hints go to a .dat (its voxels are raw), the rest to the others."""
+    if sidecar.suffix.lower() == ".dat":
+        return read_raw_auto_header(sidecar, **hints)
+    reader = by_suffix(sidecar)
+    return reader.function(sidecar, reader.header)(sidecar, **view_hints(hints))
 
 
 def read_raw_auto(path: str | os.PathLike, **hints: Any) -> Volume:
