@@ -20,10 +20,10 @@ PNG = b"\x89PNG\r\n\x1a\n"
 SECTIONS = ("## Which mode wins on what", "## 1. The paper's Table 1", "## 2. Accuracy against time",
             "## 3. Stability where methods fail", "## 4. Transfer-function editing", "## 5. The ceiling",
             "## 6. A peer on the same machine", "## 7. No more samples than the scene needs",
-            "## 8. Issue 13: VolRay against VTK", "## 9. The cost of lighting", "## 10. Where a frame's time goes",
+            "## 8. VolRay against VTK", "## 9. The cost of lighting", "## 10. Where a frame's time goes",
             "## Notes")
 JSON_KEYS = {"meta", "machine", "errors", "table1", "accuracy", "stability", "editing", "ceiling", "peer",
-             "sampling", "versus", "shading", "breakdown", "notes"}
+             "sampling", "versus", "shading", "breakdown", "adaptive", "notes"}
 
 
 @pytest.fixture(scope="module")
@@ -115,10 +115,10 @@ def test_sections_hold_figures(bench_out):
         assert row["frame_ms"] > 0 and set(row["part_ms"]) == {"fetch", "classification", "compositing"}
 
 
-def test_issue13_targets_are_judged_from_the_results(bench_out):
+def test_performance_targets_are_judged_from_the_results(bench_out):
     """Each target's verdict follows from the ratio the page prints beside it."""
     md = (bench_out / "BENCHMARKS.md").read_text()
-    section = md.split("## 8. Issue 13", 1)[1].split("\n## ", 1)[0]
+    section = md.split("## 8. VolRay against VTK", 1)[1].split("\n## ", 1)[0]
     rows = [line for line in section.splitlines() if line.startswith("| ") and ("<=" in line or ">=" in line)]
     assert len(rows) == 5, section[:400]
     for line in rows:
@@ -199,7 +199,6 @@ def test_render_samples_auto(tmp_path):
 
 def test_targets_take_the_worst_case_and_say_what_was_not_measured():
     from dataclasses import replace
-    from types import SimpleNamespace
 
     from core.bench.results import SkippedSection, Versus, VersusRow
     from core.bench.targets import evaluate
@@ -212,8 +211,8 @@ def test_targets_take_the_worst_case_and_say_what_was_not_measured():
     versus = Versus(size=[8, 8], samples=600, termination=0.998, repeats=1, settings="", vtk=None,
                     rows=[row("bucky", False, 10.0, 4.0, 4.0), row("daisy", False, 10.0, 4.0, 5.0),
                           row("daisy", True, 10.0, 2.0, 2.0)])
-    # in the issue's order: preint / VTK on Bucky, on Daisy with skipping, preint / post, of ceiling, phong
-    targets = evaluate(SimpleNamespace(versus=versus, shading=SkippedSection(reason="not run (--sections)")))
+    # in their order: preint / VTK on Bucky, on Daisy with skipping, preint / post, of ceiling, phong
+    targets = evaluate(versus, SkippedSection(reason="not run (--sections)"))
     assert [t.verdict for t in targets] == ["met", "met", "missed", "missed", "not measured"]
     assert targets[1].measured == 0.2 and targets[1].where == "Daisy, skipping on"
     assert targets[2].measured == 1.25 and targets[2].where == "Daisy, skipping off"  # the worst of three
@@ -223,13 +222,12 @@ def test_targets_take_the_worst_case_and_say_what_was_not_measured():
     assert edge.verdict == "missed" and edge.measured_text() == "1.0504"
     versus.vtk = "VTK is not installed"
     versus.rows = [row("bucky", False, None, 4.0, 4.0)]
-    judged = evaluate(SimpleNamespace(versus=versus, shading=SkippedSection(reason="x")))
+    judged = evaluate(versus, SkippedSection(reason="x"))
     assert judged[0].met is None and judged[0].where == "VTK is not installed"
 
 
 def test_what_is_left_is_computed_for_missed_targets_only():
     from dataclasses import replace
-    from types import SimpleNamespace
 
     from core.bench.results import Breakdown, PartRow, SkippedSection, Versus, VersusRow
     from core.bench.targets import evaluate, what_is_left
@@ -248,7 +246,7 @@ def test_what_is_left_is_computed_for_missed_targets_only():
                     rows=[row("bucky", False, 7.0), row("daisy", True, 2.0)])
     breakdown = Breakdown(size=[8, 8], samples=600, repeats=1, settings="",
                           rows=[part("bucky", "post", 3.0), part("bucky", "preint", 5.0)])
-    targets = evaluate(SimpleNamespace(versus=versus, shading=SkippedSection(reason="x")))
+    targets = evaluate(versus, SkippedSection(reason="x"))
     assert [t.verdict for t in targets][:4] == ["missed", "met", "missed", "missed"]
     missed_skipping = what_is_left([replace(targets[1], limit=0.15)], versus, breakdown)
     assert "lose 0.5 of its 2.0 ms; skipping leaves it 10% of the 20.0 ms" in missed_skipping[0]
@@ -260,3 +258,62 @@ def test_what_is_left_is_computed_for_missed_targets_only():
     assert left[2].startswith("samples per second / the fetch ceiling's, Bucky: 60% of preint's frame")
     assert what_is_left(targets, versus, SkippedSection(reason="not run"))[0].endswith(
         "the breakdown did not measure this scene.")
+
+
+THROWAWAY_SECTION = '''
+from dataclasses import dataclass
+
+from core.bench.results import Section
+from core.bench.section import BenchSection
+
+
+@dataclass(kw_only=True)
+class Throwaway(Section):
+    answer: int
+
+
+def measure(ctx, done):
+    return Throwaway(answer=42)
+
+
+def text(results, charts_by_name):
+    return f"The answer is {results.section('throwaway').answer}.\\n"
+
+
+SECTION = BenchSection(name="throwaway", number=99, title="A throwaway section", measure=measure, text=text,
+                       summary=lambda result: [("Throwaway criterion", "everyone", str(result.answer))])
+'''
+
+
+def test_a_section_is_one_file(tmp_path, monkeypatch):
+    """A section module dropped into core/bench/sections/ is run by name, written on the page
+    (heading, text, summary row) and into results.json, with no other file touched."""
+    from core.bench import report, sections
+    from core.bench.results import Machine, Meta, Results
+    from core.bench.section import names, registered
+
+    extra = tmp_path / "more_sections"
+    extra.mkdir()
+    (extra / "zz_throwaway.py").write_text(THROWAWAY_SECTION)
+    monkeypatch.setattr(sections, "__path__", [*sections.__path__, str(extra)])
+    registered.cache_clear()
+    try:
+        assert names()[-1] == "throwaway" and "table1" in names()
+        section = registered()[-1]
+        machine = Machine(cpu="cpu", cores=1, os="os", python="3", gl_renderer="gl", gl_version="4.5",
+                          gl_vendor="v", software_renderer=True, timing_method="wall", packages={})
+        results = Results(meta=Meta(command="python -m core bench", level="smoke", paper_size=False, date="today",
+                                    config={}, wall_s=1.0),
+                          errors={}, machine=machine, sections={"throwaway": section.measure(None, {})}, notes=[],
+                          unconverged_references=[])
+        report.write_report(results, tmp_path / "docs")
+    finally:
+        registered.cache_clear()
+        sys.modules.pop("core.bench.sections.zz_throwaway", None)
+    md = (tmp_path / "docs" / "BENCHMARKS.md").read_text()
+    assert "## 99. A throwaway section\n_Lighting: unlit" in md and "The answer is 42." in md
+    assert "| Throwaway criterion | everyone | 42 |" in md
+    assert "_Table 1 was not measured in this run: not run._" in md  # the sections this run did not hold
+    data = json.loads((tmp_path / "docs" / "bench" / "results.json").read_text())
+    assert data["throwaway"] == {"status": "ok", "reason": None, "wall_s": None, "answer": 42}
+    assert "table1" not in data and list(data)[:3] == ["meta", "errors", "machine"]

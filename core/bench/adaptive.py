@@ -1,4 +1,4 @@
-"""Section: adaptive steps (issue 13, item 4). Pre-integration's error against the converged
+"""Section 11: adaptive steps. Pre-integration's error against the converged
 float64 reference and its frame time, with adaptive steps off and on, over the level's samples:
 on scenes with a flat stretch of the TF (a uniform fog over the material, where bricks inside
 it take long segments: the Engine stand-in, Daisy; a haze over smooth synthetic blobs) and on

@@ -10,13 +10,13 @@ import statistics
 
 from ..settings import RenderSettings
 from .ceiling import CEILING_PROGRAM
-from .config import PAPER_SAMPLES, issue_settings
+from .config import PAPER_SAMPLES, side_by_side_settings
 from .context import BenchContext
 from .results import Breakdown, PartRow, SkippedSection
 
 DATASETS = ("bucky", "daisy")  # dense (and small) and mostly empty (and larger)
 CLASSIFICATIONS = ("post", "preint")
-SAMPLES = PAPER_SAMPLES  # one ray, the issue's 600 samples along the diagonal
+SAMPLES = PAPER_SAMPLES  # one ray, the side-by-side's 600 samples along the diagonal
 SETTINGS_TEXT = "1 ray, no jitter, FTB, no early termination, coherence or empty skipping"
 # part -> the #defines that take it out; "fixed" is the frame without any march at all
 ABLATIONS: dict[str, tuple[str, ...]] = {
@@ -29,7 +29,7 @@ ABLATIONS: dict[str, tuple[str, ...]] = {
 
 
 def breakdown_settings(classification: str, empty_skipping: bool = False) -> RenderSettings:
-    return issue_settings(classification, empty_skipping, termination=1.0)
+    return side_by_side_settings(classification, empty_skipping, termination=1.0)
 
 
 def _median_times(rc, fbo, dataset, jobs: dict, repeats: int, warmup: int) -> dict[str, float]:

@@ -353,7 +353,7 @@ def versus(result: Versus, path: Path) -> Path:
     ax.set_xticks(x, [f"{r.dataset}\nskipping {'on' if r.skipping else 'off'}" for r in rows], fontsize=8)
     ax.set_ylabel(f"frame, ms ({result.size[0]}x{result.size[1]})", fontsize=8)
     ax.legend(fontsize=7)
-    ax.set_title("Issue 13: VolRay against VTK's GPU ray caster and the fetch ceiling", fontsize=9)
+    ax.set_title("VolRay against VTK's GPU ray caster and the fetch ceiling", fontsize=9)
     return _save(fig, path)
 
 

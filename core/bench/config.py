@@ -15,7 +15,7 @@ PAPER_RAYS, PAPER_SAMPLES = 5, 600  # 5 rays x 120 samples per pixel (PAPER.md s
 # thin TF peaks need many steps to converge, and its default cap (16384) is too low for 1/1024.
 REFERENCE_TOLERANCE = 2e-4
 REFERENCE_MAX_STEPS = 65536
-# Issue 13's side-by-side with VTK's GPU ray caster (core/bench/peer_vtk.py): one unjittered ray
+# The side-by-side with VTK's GPU ray caster (core/bench/peer_vtk.py): one unjittered ray
 # per pixel, PAPER_SAMPLES along the diagonal, early termination at VERSUS_TERMINATION, perspective.
 VERSUS_SIZE = (256, 256)
 VERSUS_TERMINATION = 0.998
@@ -72,9 +72,9 @@ def render_settings(**fields) -> RenderSettings:
     return RenderSettings(**{"shading": BENCH_SHADING, **fields})
 
 
-def issue_settings(classification: str, empty_skipping: bool = False,
+def side_by_side_settings(classification: str, empty_skipping: bool = False,
                    termination: float = VERSUS_TERMINATION) -> RenderSettings:
-    """Issue 13's rays: one unjittered ray per pixel, PAPER_SAMPLES along the diagonal, FTB, no
+    """The side-by-side's rays: one unjittered ray per pixel, PAPER_SAMPLES along the diagonal, FTB, no
     coherence (the side-by-side with VTK; the breakdown with termination 1, no early end)."""
     return render_settings(classification=classification, compositing="ftb", rays=1, samples=PAPER_SAMPLES,
                            jitter=False, coherence=False, termination=termination, empty_skipping=empty_skipping)

@@ -1,7 +1,7 @@
 """Section 6: a peer on the same machine. VTK's GPU ray caster (vtkOpenGLGPUVolumeRayCastMapper,
 post-classification with opacity correction) on the same volume, camera, image size and
 sample distance, with the equivalent transfer function, timed and compared with our reference
-(``run``); and issue 13's side-by-side (``run_versus``): VTK, our post and preint at the issue's
+(``run``); and the side-by-side of section 8 (``run_versus``): VTK, our post and preint at its
 settings on Bucky (dense) and Daisy (our skipping off and on), and ours with every sample
 fetched against the fetch-only ceiling, all in one interleaved run.
 
@@ -27,7 +27,7 @@ import numpy as np
 
 from ..settings import RenderSettings
 from .ceiling import CEILING_PROGRAM, fetch_count
-from .config import PAPER_SAMPLES, VERSUS_TERMINATION, issue_settings
+from .config import PAPER_SAMPLES, VERSUS_TERMINATION, side_by_side_settings
 from .context import BenchContext
 from .metrics import psnr, rmse
 from .modes import exact_settings
@@ -37,7 +37,7 @@ from .timing import FrameJob, frame_of, time_rounds
 
 PEER_DATASETS = ("bucky", "engine", "orange", "daisy")  # the first present is used
 SAMPLES = PAPER_SAMPLES  # rays=1: sample distance = diagonal / SAMPLES, the paper's budget per pixel
-# issue 13's scenes: (dataset, our empty skipping); Bucky is dense, Daisy mostly empty
+# the side-by-side's scenes: (dataset, our empty skipping); Bucky is dense, Daisy mostly empty
 VERSUS_SCENES = (("bucky", False), ("daisy", False), ("daisy", True))
 VERSUS_CLASSIFICATIONS = ("post", "preint")
 ANSWER_TIMEOUT_S = 600.0  # one VTK request (a scene's set-up, a frame) taking longer has hung
@@ -286,15 +286,15 @@ def _row(name: str, image: np.ndarray, reference: np.ndarray, frame_ms: float) -
                    psnr_rgba=psnr(e_rgba))
 
 
-# -- issue 13: the side-by-side --------------------------------------------------------------
+# -- the side-by-side -----------------------------------------------------------------------
 def versus_settings(classification: str, skipping: bool) -> RenderSettings:
-    """The issue's settings: one unjittered ray, SAMPLES along the diagonal, early termination."""
-    return issue_settings(classification, skipping)
+    """The side-by-side's settings: one unjittered ray, SAMPLES along the diagonal, early termination."""
+    return side_by_side_settings(classification, skipping)
 
 
 def every_fetch(classification: str) -> RenderSettings:
-    """The issue's rays with nothing that skips a fetch: what the ceiling program fetches."""
-    return issue_settings(classification, empty_skipping=False, termination=1.0)
+    """The side-by-side's rays with nothing that skips a fetch: what the ceiling program fetches."""
+    return side_by_side_settings(classification, empty_skipping=False, termination=1.0)
 
 
 VERSUS_TEXT = (f"1 ray per pixel (no jitter), {SAMPLES} samples along the diagonal, FTB, early termination at "

@@ -359,7 +359,7 @@ class Peer(Section):
 
 @dataclass(kw_only=True)
 class VersusRow(Outcome):
-    """Issue 13's side-by-side on one scene: frame times at the issue's settings (VTK and ours,
+    """The side-by-side on one scene: frame times at its settings (VTK and ours,
     with our empty skipping as ``skipping`` says), and ours again with every sample fetched (no
     early termination, no skipping) against the fetch-only ceiling program on the same rays."""
 
@@ -367,7 +367,7 @@ class VersusRow(Outcome):
     title: str
     skipping: bool
     vtk_ms: float | None  # None: VTK could not run (``Peer.versus_vtk`` says why)
-    frame_ms: dict[str, float]  # classification -> ms at the issue's settings
+    frame_ms: dict[str, float]  # classification -> ms at the side-by-side's settings
     all_fetches_ms: dict[str, float]  # classification -> ms with every sample fetched
     ceiling_ms: float
     fetches: int  # per frame, read back from the ceiling program
@@ -522,31 +522,38 @@ class Sampling(Section):
 
 
 # -- the run ---------------------------------------------------------------------------------
+SECTIONS_INLINE = {"json": "inline"}  # field metadata: a dict whose entries are top-level keys of results.json
+
+
 @dataclass(kw_only=True)
 class Results:
+    """One run: its sections' results by name (core/bench/section.py: the registry), in the
+    order they ran; results.json holds each under its name beside meta, machine and errors."""
+
     meta: Meta
     errors: dict[str, str]  # section -> traceback of the sections that raised
     machine: Machine
-    table1: Table1 | SkippedSection
-    accuracy: Accuracy | SkippedSection
-    peer: Peer | SkippedSection
-    stability: Stability | SkippedSection
-    sampling: Sampling | SkippedSection
-    editing: Editing | SkippedSection
-    ceiling: Ceiling | SkippedSection
-    versus: Versus | SkippedSection
-    shading: ShadingSection | SkippedSection
-    breakdown: Breakdown | SkippedSection
-    adaptive: AdaptiveSteps | SkippedSection
+    sections: dict[str, Section] = field(metadata=SECTIONS_INLINE)
     notes: list[str]
     unconverged_references: list[str]
 
+    def section(self, name: str) -> Section:
+        """The result of section ``name``; a skipped one where this run has none by that name."""
+        return self.sections.get(name) or SkippedSection(reason="not run")
+
 
 def to_json(value):
-    """``value`` as JSON-ready data: dataclasses as dicts of their fields (less IMAGE fields),
+    """``value`` as JSON-ready data: dataclasses as dicts of their fields (less IMAGE fields; the
+    entries of an inline field, SECTIONS_INLINE, in the dataclass's own dict),
     NumPy scalars as numbers, non-finite floats as None."""
     if is_dataclass(value) and not isinstance(value, type):
-        return {f.name: to_json(getattr(value, f.name)) for f in fields(value) if f.metadata.get("json", True)}
+        out = {}
+        for f in fields(value):
+            if f.metadata.get("json") == "inline":
+                out.update(to_json(getattr(value, f.name)))
+            elif f.metadata.get("json", True):
+                out[f.name] = to_json(getattr(value, f.name))
+        return out
     if isinstance(value, StrEnum):
         return value.value
     if isinstance(value, Mapping):

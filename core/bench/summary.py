@@ -1,5 +1,6 @@
 """'Which mode wins on what': each row's winner and evidence computed from the measured
-figures of one run (the criteria are fixed; the winners are not)."""
+figures of one run (the criteria are fixed; the winners are not). One function per section
+that adds rows (its BenchSection's ``summary``), and the stability section's advice."""
 
 from __future__ import annotations
 
@@ -13,11 +14,12 @@ from .results import (
     FailureCatalogue,
     HoldsRange,
     Peer,
-    Results,
+    Section,
     Stability,
     Sweep,
     Table1,
 )
+from .section import SummaryRow
 
 
 def _g(x: float) -> str:
@@ -34,35 +36,41 @@ def _count_winners(winners: list[str]) -> tuple[str, str]:
 NAMES = {"post-ftb": "post, FTB", "post-btf": "post, BTF", "preint-ftb": "pre-int, FTB", "preint-btf": "pre-int, BTF"}
 
 
-def summary_rows(results: Results) -> list[tuple[str, str, str]]:
-    rows: list[tuple[str, str, str]] = []
-    if isinstance(results.table1, Table1) and results.table1.ok:
-        rows += _speed_rows(results.table1)
-    acc = results.accuracy
-    if isinstance(acc, Accuracy) and acc.ok and acc.scenes:
-        rows += _accuracy_rows(acc)
-    if isinstance(results.stability, Stability) and results.stability.ok:
-        rows += _stability_rows(results.stability)
-    edit = results.editing
-    if isinstance(edit, Editing) and edit.ok and edit.rows:
-        r = min(edit.rows, key=lambda r: r.table_size)
-        big = max(edit.rows, key=lambda r: r.table_size)
-        winner = "preint-approx" if r.approx_ms < r.table_ms else "preint"
-        rows.append(("Interactive TF editing", winner,
-                     f"rebuild per edit, in frames: preint-approx {_g(r.approx_over_frame)}, preint "
-                     f"{r.table_size}\u00b2 {_g(r.table_over_frame)}"
-                     + (f", {big.table_size}\u00b2 {_g(big.table_over_frame)}" if big is not r else "")))
-    peer = results.peer
-    if isinstance(peer, Peer) and peer.ok and len(peer.rows) >= 2:
-        vtk, ours = peer.rows[0], peer.rows[1:]
-        best = min(ours, key=lambda r: r.rmse_rgb)
-        fastest = min(peer.rows, key=lambda r: r.frame_ms)
-        rows.append(("Accuracy against VTK's GPU ray caster (same scene and samples)",
-                     best.renderer if best.rmse_rgb < vtk.rmse_rgb else "VTK",
-                     f"RGB RMSE: VTK {_g(vtk.rmse_rgb)}, " + ", ".join(f"{r.renderer} {_g(r.rmse_rgb)}" for r in ours)))
-        rows.append(("Speed against VTK's GPU ray caster", "VTK" if fastest is vtk else fastest.renderer,
-                     "frame: " + ", ".join(f"{r.renderer.split(' (')[0]} {r.frame_ms:.0f} ms" for r in peer.rows)))
-    return rows
+def table1_rows(t1: Section) -> list[SummaryRow]:
+    return _speed_rows(t1) if isinstance(t1, Table1) and t1.ok else []
+
+
+def accuracy_rows(acc: Section) -> list[SummaryRow]:
+    return _accuracy_rows(acc) if isinstance(acc, Accuracy) and acc.ok and acc.scenes else []
+
+
+def stability_rows(stab: Section) -> list[SummaryRow]:
+    return _stability_rows(stab) if isinstance(stab, Stability) and stab.ok else []
+
+
+def editing_rows(edit: Section) -> list[SummaryRow]:
+    if not (isinstance(edit, Editing) and edit.ok and edit.rows):
+        return []
+    r = min(edit.rows, key=lambda r: r.table_size)
+    big = max(edit.rows, key=lambda r: r.table_size)
+    winner = "preint-approx" if r.approx_ms < r.table_ms else "preint"
+    return [("Interactive TF editing", winner,
+             f"rebuild per edit, in frames: preint-approx {_g(r.approx_over_frame)}, preint "
+             f"{r.table_size}\u00b2 {_g(r.table_over_frame)}"
+             + (f", {big.table_size}\u00b2 {_g(big.table_over_frame)}" if big is not r else ""))]
+
+
+def peer_rows(peer: Section) -> list[SummaryRow]:
+    if not (isinstance(peer, Peer) and peer.ok and len(peer.rows) >= 2):
+        return []
+    vtk, ours = peer.rows[0], peer.rows[1:]
+    best = min(ours, key=lambda r: r.rmse_rgb)
+    fastest = min(peer.rows, key=lambda r: r.frame_ms)
+    return [("Accuracy against VTK's GPU ray caster (same scene and samples)",
+             best.renderer if best.rmse_rgb < vtk.rmse_rgb else "VTK",
+             f"RGB RMSE: VTK {_g(vtk.rmse_rgb)}, " + ", ".join(f"{r.renderer} {_g(r.rmse_rgb)}" for r in ours)),
+            ("Speed against VTK's GPU ray caster", "VTK" if fastest is vtk else fastest.renderer,
+             "frame: " + ", ".join(f"{r.renderer.split(' (')[0]} {r.frame_ms:.0f} ms" for r in peer.rows))]
 
 
 def _speed_rows(t1: Table1) -> list[tuple[str, str, str]]:

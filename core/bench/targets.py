@@ -1,15 +1,15 @@
-"""Issue 13's targets, judged from one run's results: each is met or missed by the measured
+"""The performance targets, judged from one run's results: each is met or missed by the measured
 ratio (the worst case over the scenes it covers), or not measured, with the reason. The bounds
-are the issue's; nothing else here is typed."""
+below are the only figures typed here."""
 
 from __future__ import annotations
 
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 
-from .results import Breakdown, Results, ShadingSection, Versus, VersusRow
+from .results import Breakdown, Section, ShadingSection, Versus, VersusRow
 
-# the issue's bounds: ours / VTK, preint / post, ours / ceiling (at least), phong / unlit
+# the bounds: ours / VTK, preint / post, ours / ceiling (at least), phong / unlit
 PREINT_OVER_VTK_DENSE = 0.5
 PREINT_OVER_VTK_SKIPPING = 0.25
 PREINT_OVER_POST = 1.05
@@ -21,7 +21,7 @@ PHONG_OVER_UNLIT = 1.5
 class Target:
     key: str  # one of TARGET_KEYS
     name: str
-    limit: float  # the issue's bound
+    limit: float  # the bound
     at_most: bool  # the ratio must stay at or below ``limit`` (else at or above)
     measured: float | None  # the worst case; None: not measured
     where: str  # the worst case's scene, or why nothing was measured
@@ -71,8 +71,9 @@ def _scene(row: VersusRow) -> str:
     return f"{row.title}, skipping {'on' if row.skipping else 'off'}"
 
 
-def evaluate(results: Results) -> list[Target]:
-    versus, shading = results.versus, results.shading
+def evaluate(versus: Section, shading: Section) -> list[Target]:
+    """The targets, in a fixed order, from the side-by-side (section versus) and the shading
+    section's costs."""
     rows = versus.measured if isinstance(versus, Versus) and versus.ok else []
     if rows:
         why_versus, why_vtk = "no such scene measured", versus.vtk or "no such scene measured"

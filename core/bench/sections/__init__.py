@@ -1,0 +1,1 @@
+"""The benchmark sections, one module each (see core/bench/section.py)."""

@@ -1,0 +1,48 @@
+"""Section 10: where a frame's time goes: the loop whole and with one part stubbed out each,
+beside the fetch-only ceiling (core/bench/breakdown.py)."""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+
+from .. import breakdown, charts
+from ..machine import caption
+from ..page import not_measured, size_text, table
+from ..results import Breakdown, Results
+from ..section import BenchSection
+
+
+def _text(results: Results, charts_by_name: Mapping[str, str]) -> str:
+    result, machine = results.section("breakdown"), results.machine
+    out: list[str] = []
+    if not isinstance(result, Breakdown) or not result.ok:
+        return "\n".join(out + [not_measured(result, "The breakdown")])
+    parts = ", ".join(f"{part} ({' + '.join(d.removeprefix('ABLATE_').lower() for d in defines)} replaced)"
+                      for part, defines in breakdown.ABLATIONS.items())
+    out.append(f"The ray caster's loop timed whole and in ablation builds of `addon/shaders/raycast.glsl` with one "
+               f"part replaced by a trivial stand-in each: {parts}; interleaved round-robin beside the fetch-only "
+               f"ceiling, at {size_text(result.size)}, {result.samples} samples, {result.settings}; median of "
+               f"{result.repeats}. A part's cost is the full frame less the frame without it; parts overlap, the "
+               "rest is under \"interaction\". \"skipping on\" is the frame with empty skipping on less the "
+               "frame without (negative: time saved).\n")
+    rows = []
+    for r in result.rows:
+        cells = [f"{ms:.1f} ({r.percent(ms):.0f}%)" for ms in
+                 (*r.part_ms.values(), r.loop_ms, r.fixed_ms, r.interaction_ms)]
+        rows.append([r.dataset, r.classification, charts.fmt_ms(r.frame_ms),
+                     f"{charts.fmt_ms(r.ceiling_ms)} ({r.percent(r.ceiling_ms):.0f}%)"] + cells +
+                    [f"{r.skipping_ms:+.1f}"])
+    names = list(result.rows[0].part_ms) if result.rows else []
+    out.append(table(["dataset", "classification", "frame, ms", "ceiling, ms (% of frame)"] +
+                      [f"{n}, ms (%)" for n in names] + ["loop control, ms (%)", "fixed, ms (%)",
+                                                          "interaction, ms (%)", "skipping on, ms"], rows))
+    for key, why in result.skipped.items():
+        out.append(f"_{key} skipped: {why}._\n")
+    out.append(caption(machine) + "\n")
+    return "\n".join(out)
+
+
+SECTION = BenchSection(
+    name="breakdown", number=10, title="Where a frame's time goes",
+    measure=lambda ctx, done: breakdown.run(ctx), text=_text,
+)
