@@ -5,10 +5,9 @@ The stream (../shared/docs/PVM.md, section 2) is a sequence of runs, each a 10-b
 
 1. Find where every run header sits. Each header's position depends on the previous header,
    so this walk is sequential; it is one tight Python loop per *run* (not per byte) over
-   precomputed 32-bit windows, about 0.2 us a run. (A speculative parallel walk was tried:
-   walks started at arbitrary bits do not reliably fall into step with the true one -- in
-   the long constant stretches of real volumes the headers repeat with period 10 and
-   misaligned walks never meet it -- so it was slower than this loop on real files.)
+   precomputed 32-bit windows, about 0.2 us a run. It stays sequential because walks started
+   at arbitrary bits need not fall into step with the true one: in the long constant stretches
+   of real volumes the headers repeat with period 10, and a misaligned walk never meets it.
 2. Extract all deltas at once, vectorised, from 32-bit windows of the stream: a b <= 8 bit
    field starting at any bit lies within one window; flipping its top bit and shifting it
    down arithmetically gives value - 2^(b-1) directly.
