@@ -276,8 +276,8 @@ def measure(ctx, done):
     return Throwaway(answer=42)
 
 
-def text(results, charts_by_name):
-    return f"The answer is {results.section('throwaway').answer}.\\n"
+def text(result, results, charts_by_name):
+    return f"The answer is {result.answer}.\\n"
 
 
 SECTION = BenchSection(name="throwaway", number=99, title="A throwaway section", measure=measure, text=text,

@@ -74,7 +74,8 @@ def markdown(results: Results, charts_by_name: dict[str, str]) -> str:
 def _section_text(section: BenchSection, results: Results, charts_by_name: dict[str, str]) -> str:
     """The section's heading, the lighting of its frames where it is the bench's, and its text."""
     lighting = lighting_line() if section.lit else ""
-    return f"{section.heading}\n{lighting}\n{section.text(results, charts_by_name)}"
+    text = section.text(results.section(section.name), results, charts_by_name)
+    return f"{section.heading}\n{lighting}\n{text}"
 
 
 def summary_rows(results: Results) -> list[tuple[str, str, str]]:

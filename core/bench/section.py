@@ -34,7 +34,8 @@ class BenchSection:
     """name: its key in results.json and in ``--sections``. number: its place, on the page
     (``## number. title``) and in the run; a section may read the results of those before it.
     measure(ctx, done): its typed result (core/bench/results.py; ``done``: the results so far,
-    by name). text(results, charts_by_name): its page text below the heading. lit: its frames
+    by name). text(result, results, charts_by_name): its page text below the heading, from
+    its result (and, where it needs them, the run's other results). lit: its frames
     are all lit as config.BENCH_SHADING says, and the page says so under the heading (a section
     that lights its frames otherwise says so in its text). charts(result, folder): the PNGs it
     wrote, by chart name; chart_links: the page's "Charts:" line's text for each. summary(result):
@@ -44,7 +45,7 @@ class BenchSection:
     number: int
     title: str
     measure: Callable[[BenchContext, Mapping[str, Section]], Section]
-    text: Callable[[Results, Mapping[str, str]], str]
+    text: Callable[[Section, Results, Mapping[str, str]], str]
     lit: bool = True
     charts: Callable[[Section, Path], dict[str, Path]] = _no_charts
     chart_links: Mapping[str, str] = field(default_factory=dict)

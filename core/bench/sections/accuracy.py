@@ -14,8 +14,8 @@ from ..results import Accuracy, Results, Section
 from ..section import BenchSection
 
 
-def _text(results: Results, charts_by_name: Mapping[str, str]) -> str:
-    acc, machine = results.section("accuracy"), results.machine
+def _text(acc: Section, results: Results, charts_by_name: Mapping[str, str]) -> str:
+    machine = results.machine
     out: list[str] = []
     if not isinstance(acc, Accuracy) or not acc.ok:
         return "\n".join(out + [not_measured(acc, "Accuracy")])

@@ -13,8 +13,8 @@ from ..results import AdaptiveSteps, Results, Section
 from ..section import BenchSection
 
 
-def _text(results: Results, charts_by_name: Mapping[str, str]) -> str:
-    result, machine = results.section("adaptive"), results.machine
+def _text(result: Section, results: Results, charts_by_name: Mapping[str, str]) -> str:
+    machine = results.machine
     out: list[str] = []
     if not isinstance(result, AdaptiveSteps) or not result.ok:
         return "\n".join(out + [not_measured(result, "The adaptive-steps section")])

@@ -8,12 +8,12 @@ from collections.abc import Mapping
 from .. import breakdown, charts
 from ..machine import caption
 from ..page import not_measured, size_text, table
-from ..results import Breakdown, Results
+from ..results import Breakdown, Results, Section
 from ..section import BenchSection
 
 
-def _text(results: Results, charts_by_name: Mapping[str, str]) -> str:
-    result, machine = results.section("breakdown"), results.machine
+def _text(result: Section, results: Results, charts_by_name: Mapping[str, str]) -> str:
+    machine = results.machine
     out: list[str] = []
     if not isinstance(result, Breakdown) or not result.ok:
         return "\n".join(out + [not_measured(result, "The breakdown")])

@@ -13,8 +13,8 @@ from ..results import Ceiling, Results, Section, ceiling_result
 from ..section import BenchSection
 
 
-def _text(results: Results, charts_by_name: Mapping[str, str]) -> str:
-    ceil, machine = results.section("ceiling"), results.machine
+def _text(ceil: Section, results: Results, charts_by_name: Mapping[str, str]) -> str:
+    machine = results.machine
     out: list[str] = []
     if not isinstance(ceil, Ceiling) or not ceil.ok:
         return "\n".join(out + [not_measured(ceil, "The ceiling")])

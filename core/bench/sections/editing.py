@@ -13,8 +13,8 @@ from ..results import Editing, Results, Section, editing_result
 from ..section import BenchSection
 
 
-def _text(results: Results, charts_by_name: Mapping[str, str]) -> str:
-    edit, machine = results.section("editing"), results.machine
+def _text(edit: Section, results: Results, charts_by_name: Mapping[str, str]) -> str:
+    machine = results.machine
     out: list[str] = []
     if not isinstance(edit, Editing) or not edit.ok:
         return "\n".join(out + [not_measured(edit, "TF editing")])

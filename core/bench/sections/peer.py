@@ -13,8 +13,8 @@ from ..results import Peer, Results, Section
 from ..section import BenchSection
 
 
-def _text(results: Results, charts_by_name: Mapping[str, str]) -> str:
-    peer, machine = results.section("peer"), results.machine
+def _text(peer: Section, results: Results, charts_by_name: Mapping[str, str]) -> str:
+    machine = results.machine
     out: list[str] = []
     if not isinstance(peer, Peer) or not peer.ok:
         out.append(not_measured(peer, "The VTK peer"))

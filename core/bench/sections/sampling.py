@@ -14,8 +14,7 @@ from ..results import Results, Sampling, Section
 from ..section import BenchSection
 
 
-def _text(results: Results, charts_by_name: Mapping[str, str]) -> str:
-    samp = results.section("sampling")
+def _text(samp: Section, results: Results, charts_by_name: Mapping[str, str]) -> str:
     out: list[str] = []
     if not isinstance(samp, Sampling) or not samp.ok:
         return "\n".join(out + [not_measured(samp, "The samples estimate")])

@@ -14,8 +14,8 @@ from ..results import Results, Section, ShadingSection
 from ..section import BenchSection
 
 
-def _text(results: Results, charts_by_name: Mapping[str, str]) -> str:
-    result, machine = results.section("shading"), results.machine
+def _text(result: Section, results: Results, charts_by_name: Mapping[str, str]) -> str:
+    machine = results.machine
     out: list[str] = []
     if not isinstance(result, ShadingSection) or not result.ok:
         return "\n".join(out + [not_measured(result, "The shading section")])

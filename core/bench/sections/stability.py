@@ -13,8 +13,7 @@ from ..scenes import STEP_WIDTH
 from ..section import BenchSection
 
 
-def _text(results: Results, charts_by_name: Mapping[str, str]) -> str:
-    stab = results.section("stability")
+def _text(stab: Section, results: Results, charts_by_name: Mapping[str, str]) -> str:
     out: list[str] = []
     if not isinstance(stab, Stability) or not stab.ok:
         return "\n".join(out + [not_measured(stab, "Stability")])

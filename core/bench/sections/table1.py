@@ -17,8 +17,8 @@ MODE_COLUMNS = (("post", "ftb", "post FTB"), ("post", "btf", "post BTF"),
                 ("preint", "ftb", "pre-int FTB"), ("preint", "btf", "pre-int BTF"))
 
 
-def _text(results: Results, charts_by_name: Mapping[str, str]) -> str:
-    t1, machine = results.section("table1"), results.machine
+def _text(t1: Section, results: Results, charts_by_name: Mapping[str, str]) -> str:
+    machine = results.machine
     out: list[str] = []
     if not isinstance(t1, Table1) or not t1.ok:
         return "\n".join(out + [not_measured(t1, "Table 1")])

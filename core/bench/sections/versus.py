@@ -14,8 +14,8 @@ from ..section import BenchSection
 from ..targets import evaluate, what_is_left
 
 
-def _text(results: Results, charts_by_name: Mapping[str, str]) -> str:
-    vs, machine = results.section("versus"), results.machine
+def _text(vs: Section, results: Results, charts_by_name: Mapping[str, str]) -> str:
+    machine = results.machine
     targets = evaluate(vs, results.section("shading"))
     left = what_is_left(targets, vs, results.section("breakdown"))
     out: list[str] = []
