@@ -1,6 +1,6 @@
 """The project's import graph: core/ and addon/ have no import cycle, counting the imports made
-inside functions too (a lazy import only hides a cycle until it runs), and every bench module
-imports on its own in a fresh interpreter."""
+inside functions too (a lazy import only hides a cycle until it runs) and the readers the format
+registry imports by name, and every bench module imports on its own in a fresh interpreter."""
 
 from __future__ import annotations
 
@@ -51,8 +51,18 @@ def import_graph() -> dict[str, set[str]]:
     return {name: imports_of(name, path, set(modules)) for name, path in modules.items()}
 
 
+def registry_edges() -> set[str]:
+    """The reader modules core/io/registry.py imports by name (importlib, which the source walk
+    cannot see)."""
+    from core.io.registry import READERS
+
+    return {f"core.io.{reader.module}" for reader in READERS}
+
+
 def test_no_import_cycle():
     graph = import_graph()
+    assert "core.io.sidecar" in registry_edges()
+    graph["core.io.registry"] |= registry_edges()
     assert "core.bench.failures" in graph and graph["core.bench.stability"]  # the walk found the modules
     try:
         TopologicalSorter(graph).prepare()

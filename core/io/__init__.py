@@ -17,7 +17,7 @@ from typing import Any
 
 from ..errors import VolumeFormatError
 from ..volume import Volume
-from ._common import one_line, printable, regular_file
+from ._common import one_line, printable, regular_file, view_hints
 from .header import VolumeHeader
 from .raw import read_raw
 from .registry import (
@@ -30,7 +30,6 @@ from .registry import (
     by_magic,
     by_sniffing,
     by_suffix,
-    view_hints,
 )
 
 __all__ = ["SUFFIXES", "VolumeHeader", "header_of", "open_volume", "printable", "read_header",

@@ -163,3 +163,13 @@ def regular_file(path: Path) -> os.stat_result:
                 "a FIFO" if stat.S_ISFIFO(info.st_mode) else "a device or socket")
         raise VolumeFormatError(path, f"not a regular file ({kind})")
     return info
+
+
+# hints that describe raw voxels only; a file with its own header takes the others (spacing,
+# window) as overrides, and its dims are checked against a ``dims`` hint
+RAW_HINTS = ("dims", "dtype", "byte_order", "header_bytes")
+
+
+def view_hints(hints: dict[str, Any]) -> dict[str, Any]:
+    """The hints a file with its own header takes: all but RAW_HINTS."""
+    return {k: v for k, v in hints.items() if k not in RAW_HINTS}

@@ -16,9 +16,6 @@ from typing import Any
 from ..errors import VolumeFormatError
 
 HEAD_BYTES = 512  # the first bytes read to recognise a format by its magic
-# hints that describe raw voxels only; a file with its own header takes the others (spacing,
-# window) as overrides, and its dims are checked against a ``dims`` hint
-RAW_HINTS = ("dims", "dtype", "byte_order", "header_bytes")
 
 
 @dataclass(frozen=True)
@@ -97,7 +94,3 @@ def by_sniffing(path: Path, head: bytes) -> Reader | None:
     """The reader whose ``sniff`` function recognises the file."""
     return next((r for r in READERS if r.sniff and r.function(path, r.sniff)(path, head)), None)
 
-
-def view_hints(hints: dict[str, Any]) -> dict[str, Any]:
-    """The hints a file with its own header takes: all but RAW_HINTS."""
-    return {k: v for k, v in hints.items() if k not in RAW_HINTS}

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import os
 import re
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -21,10 +22,11 @@ import numpy as np
 
 from ..errors import VolumeFormatError
 from ..volume import Volume
-from ._common import DTYPE_NAMES, check_spacing, read_text_header, voxel_dtype
+from ._common import DTYPE_NAMES, check_spacing, read_text_header, view_hints, voxel_dtype
 from .header import VolumeHeader, volume_from_header
+from .metaimage import read_metaimage_header
+from .nrrd import read_nrrd_header
 from .raw import DEFAULT_BYTE_ORDER, DEFAULT_DTYPE, read_raw_header
-from .registry import by_suffix, view_hints
 from .voxels import check_offset, data_file
 
 _SCIVIS = re.compile(r"(\d+)x(\d+)x(\d+)_([a-z]+\d*)$", re.IGNORECASE)
@@ -87,6 +89,13 @@ def read_dat_header(path: str | os.PathLike, fields: dict[str, str] | None = Non
                       fmt="dat", header=path)
 
 
+# the headers that may describe a raw file beside them, by suffix: their header reader, and
+# whether it takes the raw layout hints (a .dat's voxels are raw; the others state their own)
+SIDECARS: dict[str, tuple[Callable[..., VolumeHeader], bool]] = {
+    ".nhdr": (read_nrrd_header, False), ".mhd": (read_metaimage_header, False), ".dat": (read_dat_header, True),
+}
+
+
 def _numbers(path: Path, text: str, kind: type, what: str) -> list:
     try:
         values = [kind(v) for v in text.replace(",", " ").split()]
@@ -134,13 +143,13 @@ def _names_file(header: Path, target: Path) -> bool:
 
 def find_sidecar(path: Path) -> Path | None:
     """A header file beside ``path`` that describes it, or None."""
-    for suffix in (".nhdr", ".mhd", ".dat"):
+    for suffix in SIDECARS:
         for cand in (path.with_suffix(suffix), path.with_name(path.name + suffix)):
             if cand != path and cand.is_file() and _names_file(cand, path):
                 return cand
     try:
         siblings = sorted(p for p in path.parent.iterdir()
-                          if p.suffix.lower() in (".nhdr", ".mhd", ".dat") and p != path)
+                          if p.suffix.lower() in SIDECARS and p != path)
     except OSError:
         return None
     for cand in siblings[:_SCAN_LIMIT]:
@@ -203,12 +212,9 @@ def read_raw_auto_header(path: str | os.PathLike, **hints: Any) -> VolumeHeader:
 
 
 def _sidecar_header(sidecar: Path, hints: dict[str, Any]) -> VolumeHeader:
-    """The header a sidecar (.nhdr, .mhd or .dat) states, read by its format's row of the
-    registry: the raw layout hints go to a .dat (its voxels are raw), the rest to the others."""
-    if sidecar.suffix.lower() == ".dat":
-        return read_raw_auto_header(sidecar, **hints)
-    reader = by_suffix(sidecar)
-    return reader.function(sidecar, reader.header)(sidecar, **view_hints(hints))
+    """The header a sidecar states, read by its SIDECARS reader with the hints it takes."""
+    read, raw_hints = SIDECARS[sidecar.suffix.lower()]
+    return read(sidecar, **(hints if raw_hints else view_hints(hints)))
 
 
 def read_raw_auto(path: str | os.PathLike, **hints: Any) -> Volume:
