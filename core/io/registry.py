@@ -60,7 +60,7 @@ READERS: tuple[Reader, ...] = (
            "read_metaimage_header", (b"ObjectType", b"NDims")),
     Reader("nifti", "NIfTI", (".nii", ".nii.gz"), "nifti", "read_nifti", sniff="sniff"),
     Reader("vtk", "VTK", (".vtk",), "vtk", "read_vtk", magic=(b"# vtk DataFile",)),
-    Reader("vti", "VTK ImageData", (".vti",), "vtk", "read_vti", magic=(b"<VTKFile",)),
+    Reader("vti", "VTK ImageData", (".vti",), "vti", "read_vti", magic=(b"<VTKFile",)),
     Reader("tiff", "TIFF", (".tif", ".tiff"), "stack", "read_tiff", "read_tiff_header",
            (b"II*\0", b"MM\0*", b"II+\0", b"MM\0+")),
     Reader("stack", "PNG", (".png",), "stack", "read_stack", "read_stack_header",
@@ -93,3 +93,4 @@ def by_magic(head: bytes) -> Reader | None:
 def by_sniffing(path: Path, head: bytes) -> Reader | None:
     """The reader whose ``sniff`` function recognises the file."""
     return next((r for r in READERS if r.sniff and r.function(path, r.sniff)(path, head)), None)
+
