@@ -38,6 +38,16 @@ class Layer:
     depth: np.ndarray
 
 
+def buffer_array(buffer: gpu.types.Buffer, shape: tuple[int, ...]) -> np.ndarray:
+    """A numpy view of a gpu Buffer's memory as ``shape`` (C order), for reading and writing.
+    Blender before 5.2 states a Buffer's strides in Fortran order while its memory is in C
+    order, so ``np.asarray(buffer)`` alone reads and writes the pixels scrambled there."""
+    array = np.asarray(buffer)
+    if not array.flags.c_contiguous:
+        array = array.T  # the Fortran-order view's transpose walks the memory in C order
+    return array.reshape(shape)
+
+
 def base_color(material: bpy.types.Material | None) -> tuple[float, float, float]:
     """The Principled BSDF's Base Color where the material output shows one unlinked, else the
     material's viewport colour."""
@@ -151,8 +161,8 @@ def draw(depsgraph: bpy.types.Depsgraph, view: np.ndarray, projection: np.ndarra
                 batch.draw(shader)
             gpu.state.depth_test_set("NONE")
             gpu.state.depth_mask_set(False)
-            color = np.array(framebuffer.read_color(0, 0, width, height, 4, 0, "FLOAT")).reshape(height, width, 4)
-            depth = np.array(framebuffer.read_depth(0, 0, width, height)).reshape(height, width)
+            color = buffer_array(framebuffer.read_color(0, 0, width, height, 4, 0, "FLOAT"), (height, width, 4)).copy()
+            depth = buffer_array(framebuffer.read_depth(0, 0, width, height), (height, width)).copy()
     finally:
         offscreen.free()
     color[..., 3] = depth < 1.0  # opaque exactly (interpolating a vertex alpha of 1 can give 1 - 1e-7)

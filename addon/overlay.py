@@ -23,7 +23,7 @@ from gpu_extras.batch import batch_for_shader
 from mathutils import Matrix
 
 from ..core import RenderSettings, VolRayError
-from . import display, frame, handlers, lights, objects, worker
+from . import display, frame, handlers, lights, meshes, objects, worker
 
 REST_SECONDS = 0.3      # no change for this long: cast the full frame
 COARSE_SCALE = 0.5      # resolution while moving
@@ -75,7 +75,7 @@ def _texture(image: np.ndarray) -> gpu.types.GPUTexture:
     h, w = image.shape[:2]
     # filling a Buffer through numpy is ~6x faster than handing the array to Buffer()
     buffer = gpu.types.Buffer("FLOAT", (h, w * 4))
-    np.asarray(buffer)[...] = image[::-1].reshape(h, w * 4)  # GL textures start at the bottom row
+    meshes.buffer_array(buffer, (h, w * 4))[...] = image[::-1].reshape(h, w * 4)  # GL textures start at the bottom row
     return gpu.types.GPUTexture((w, h), format="RGBA32F", data=buffer)
 
 
@@ -191,7 +191,7 @@ def _draw() -> None:
     state = _regions.setdefault(region.as_pointer(), _Region())
     state.seen_at = now
     size = (region.width, region.height)
-    depth = np.asarray(gpu.state.active_framebuffer_get().read_depth(0, 0, *size))[::-1]
+    depth = meshes.buffer_array(gpu.state.active_framebuffer_get().read_depth(0, 0, *size), size[::-1])[::-1]
     digest = _digest(depth)
     # a change of the view, a volume or the geometry in front of it (a mesh being moved) starts
     # coarse frames
