@@ -2,20 +2,33 @@
 
 Blender's compositor renders every scene a Render Layers node names, each with that scene's own
 engine, at the main render's frame, size and region, and composites before the file is
-written. So a hidden *volume layer* scene shares the main scene's collections and camera and
-renders with VOLRAY: its volumes alone, premultiplied over transparency, their rays cut by the
-depth of the same (evaluated) meshes drawn by VolRay. An Alpha Over node puts that layer over
-the engine's image, in scene-linear light; the view transform and the file output follow as
-for any frame. Each render start (render_init) makes the layer scene or brings it up to date
-and wires the compositor; the toggle ``scene.volray.composite`` unwires it at once.
+written. So a hidden *volume layer* scene renders with VOLRAY: its background set is the main
+scene, so its depsgraph holds the main scene's objects as the main scene's render view layer
+shows them (excluded collections, animated visibility, every frame's own state), and the
+add-on writes nothing to the main scene's collections or view layers. The layer renders the
+volumes alone, premultiplied over transparency, their rays cut by the depth of the same
+(evaluated) meshes drawn by VolRay. An Alpha Over node puts that layer over the image of the
+Render Layers node of the scene's render view layer, in scene-linear light; the view transform
+and the file output follow as for any frame.
 
-Failures: the layer's reports do not reach the main render, so a volume that cannot render is
-found at render_init; unless ``skip_invalid``, that render runs with VOLRAY, which fails with
-the error naming the object and file (bpy.ops.render.render raises), and the scene's engine
-is restored when the render ends.
+The compositor is wired for a render only: at render_init VolRay adds its nodes (turning the
+compositor on, or giving the scene one, if it had none), and when the render ends or is
+cancelled it removes them and puts back every link it replaced, so the user's tree is as it
+was. Blender 4.x keeps the compositor in ``scene.node_tree`` (used when ``scene.use_nodes``),
+5.x in ``scene.compositing_node_group``: ``compositor`` and ``_new_compositor`` are the one
+place that knows.
+
+Failures: the layer's reports do not reach the main render, so what would fail the layer is
+found at render_init (the volumes at the render's first frame and the camera); unless
+``skip_invalid``, that render runs with VOLRAY, which fails with the error naming the object,
+file or camera (bpy.ops.render.render raises), and the scene's engine is restored when the
+render ends. A volume that fails only on a later frame of an animation fails that frame
+through the guard scene (see ``GUARD_PREFIX``).
 """
 
 from __future__ import annotations
+
+from dataclasses import dataclass, field
 
 import bpy
 from bpy.app.handlers import persistent
@@ -32,21 +45,43 @@ ENGINE = VolRayRenderEngine.bl_idname
 # the main scene's render settings the layer must share (size and region come from the main render)
 _SHARED_RENDER = ("use_border", "use_crop_to_border", "border_min_x", "border_max_x", "border_min_y",
                   "border_max_y", "pixel_aspect_x", "pixel_aspect_y", "use_multiview")
+_PLAIN_NODES = {"CompositorNodeRLayers", "CompositorNodeComposite", "CompositorNodeViewer", "NodeGroupOutput",
+                "NodeReroute"}
 _swapped: dict[str, str] = {}  # scene name -> its engine, while a failing render runs with VOLRAY
+
+
+@dataclass
+class _Wiring:
+    """What attach changed in a scene's compositor, for detach to undo exactly."""
+
+    made_tree: bool = False       # 5.x: the scene had no compositor; VolRay's is assigned
+    turned_on: bool = False       # 4.x: scene.use_nodes was off
+    nodes: list[str] = field(default_factory=list)  # the nodes VolRay added
+    # the user's links VolRay replaced: (from node, output index, to node, input index)
+    links: list[tuple[str, int, str, int]] = field(default_factory=list)
+
+
+_wired: dict[str, _Wiring] = {}  # scene name -> its compositor's changes, while it renders
 
 
 def is_layer(scene: bpy.types.Scene) -> bool:
     return scene.volray.layer_of is not None
 
 
+def _may_render(obj: bpy.types.Object) -> bool:
+    # a hidden volume with animation may be shown on some frame (hide_render can be keyed)
+    return not obj.hide_render or obj.animation_data is not None
+
+
 def _render_volumes(scene: bpy.types.Scene) -> list[bpy.types.Object]:
+    """The volumes a render of the current frame shows."""
     return [obj for obj in scene.objects if objects.is_volume(obj) and not obj.hide_render]
 
 
 def wanted(scene: bpy.types.Scene) -> bool:
     """Whether ``scene``'s frames get their volumes composited in."""
     return (scene.render.engine != ENGINE and scene.volray.composite and not is_layer(scene)
-            and bool(_render_volumes(scene)))
+            and any(objects.is_volume(obj) and _may_render(obj) for obj in scene.objects))
 
 
 def _layer_of(scene: bpy.types.Scene) -> bpy.types.Scene | None:
@@ -55,22 +90,22 @@ def _layer_of(scene: bpy.types.Scene) -> bpy.types.Scene | None:
 
 
 def layer_scene(scene: bpy.types.Scene) -> bpy.types.Scene:
-    """The volume layer of ``scene``, made or brought up to date."""
+    """The volume layer of ``scene``, made or brought up to date (only the layer is written)."""
     layer = _layer_of(scene)
     if layer is None:
         layer = bpy.data.scenes.new(LAYER_PREFIX + scene.name)
     _set(layer.volray, "layer_of", scene)
     _set(layer.volray, "skip_invalid", scene.volray.skip_invalid)
+    if layer.background_set != scene:
+        layer.background_set = scene
+        # a new scene's view layer syncs lazily; a render of it before that crashes
+        layer.view_layers[0].update()
     _set(layer.render, "engine", ENGINE)
     _set(layer.render, "film_transparent", True)
     for setting in _SHARED_RENDER:
         _set(layer.render, setting, getattr(scene.render, setting))
     _set(layer, "camera", scene.camera)
     _share_camera_markers(scene, layer)
-    if _share(scene.collection, layer.collection):
-        # the layer's view layer syncs its collections lazily; a render of it before that crashes
-        layer.view_layers[0].update()
-    _mirror_exclusion(scene.view_layers[0].layer_collection, layer.view_layers[0].layer_collection)
     return layer
 
 
@@ -90,133 +125,154 @@ def _share_camera_markers(scene: bpy.types.Scene, layer: bpy.types.Scene) -> Non
             layer.timeline_markers.new(name, frame=frame_number).camera = camera
 
 
-def _share(source: bpy.types.Collection, target: bpy.types.Collection) -> bool:
-    """Links what ``source`` holds into ``target`` and nothing else; True if anything changed."""
-    changed = False
-    for members, wanted in ((target.children, source.children), (target.objects, source.objects)):
-        for member in [m for m in members if m.name not in wanted]:
-            members.unlink(member)
-            changed = True
-        for member in [m for m in wanted if m.name not in members]:
-            members.link(member)
-            changed = True
-    return changed
+def compositor(scene: bpy.types.Scene) -> bpy.types.NodeTree | None:
+    """The compositor node tree a render of ``scene`` uses; None when it uses none."""
+    if hasattr(scene, "compositing_node_group"):  # Blender 5: a node group the scene points at
+        return scene.compositing_node_group
+    return scene.node_tree if scene.use_nodes else None  # Blender 4: the scene's own tree, when on
 
 
-def _mirror_exclusion(source: bpy.types.LayerCollection, target: bpy.types.LayerCollection) -> None:
-    """Collections excluded from the main view layer are excluded from the layer's."""
-    for child in source.children:
-        other = target.children.get(child.name)
-        if other is not None:
-            if other.exclude != child.exclude:
-                other.exclude = child.exclude
-            _mirror_exclusion(child, other)
-
-
-def _tree(scene: bpy.types.Scene) -> bpy.types.NodeTree:
-    tree = scene.compositing_node_group
-    if tree is None:
-        tree = bpy.data.node_groups.new(TREE_NAME, "CompositorNodeTree")
-        tree.interface.new_socket("Image", in_out="OUTPUT", socket_type="NodeSocketColor")
-        source = tree.nodes.new("CompositorNodeRLayers")
-        source.scene, source.location = scene, (-300, 0)
-        output = tree.nodes.new("NodeGroupOutput")
-        output.location = (300, 0)
-        tree.links.new(source.outputs["Image"], output.inputs[0])
+def _new_compositor(scene: bpy.types.Scene, wiring: _Wiring) -> bpy.types.NodeTree:
+    """Gives the scene a compositor that shows its render as it is, noting that in ``wiring``."""
+    if hasattr(scene, "compositing_node_group"):
+        tree = bpy.data.node_groups.get(TREE_NAME)
+        if tree is None or tree.users or len(tree.nodes) != 2:  # an unused one of an earlier render serves
+            tree = bpy.data.node_groups.new(TREE_NAME, "CompositorNodeTree")
+            tree.interface.new_socket("Image", in_out="OUTPUT", socket_type="NodeSocketColor")
+            source = tree.nodes.new("CompositorNodeRLayers")
+            output = tree.nodes.new("NodeGroupOutput")
+            source.location, output.location = (-300, 0), (300, 0)
+            tree.links.new(source.outputs["Image"], output.inputs[0])
+        next(node for node in tree.nodes if node.bl_idname == "CompositorNodeRLayers").scene = scene
         scene.compositing_node_group = tree
-    return tree
+        wiring.made_tree = True
+        return tree
+    if scene.node_tree is not None and not _plain(scene.node_tree):
+        raise SettingsError(f"VolRay: the compositor of {scene.name!r} is off but holds nodes of its own: "
+                            "turn Use Nodes on (or clear the tree) for its frames to have volumes")
+    scene.use_nodes = True  # Blender makes the default tree (Render Layers -> Composite) if there is none
+    wiring.turned_on = True
+    return scene.node_tree
 
 
-def _main_image_links(tree: bpy.types.NodeTree, scene: bpy.types.Scene) -> list[bpy.types.NodeLink]:
-    return [link for link in tree.links if link.from_node.bl_idname == "CompositorNodeRLayers"
-            and link.from_node.name != LAYER_NODE and link.from_node.scene in (None, scene)
-            and link.from_socket.name == "Image"]
+def _plain(tree: bpy.types.NodeTree) -> bool:
+    """Whether ``tree`` only passes render images to its outputs (what having no compositor does)."""
+    return (all(node.bl_idname in _PLAIN_NODES for node in tree.nodes)
+            and all(link.from_node.bl_idname in ("CompositorNodeRLayers", "NodeReroute") for link in tree.links))
+
+
+def _over_inputs(node: bpy.types.Node) -> tuple[bpy.types.NodeSocket, bpy.types.NodeSocket]:
+    """(background, foreground) of an Alpha Over node (Blender 4 names both "Image")."""
+    if "Background" in node.inputs:
+        return node.inputs["Background"], node.inputs["Foreground"]
+    return node.inputs[1], node.inputs[2]
+
+
+def _index(sockets: bpy.types.bpy_prop_collection, socket: bpy.types.NodeSocket) -> int:
+    return next(i for i, candidate in enumerate(sockets) if candidate == socket)
+
+
+def _render_view_layer(scene: bpy.types.Scene) -> bpy.types.ViewLayer:
+    """The view layer the volume layer shows (a background set's: the first one rendered)."""
+    return next((layer for layer in scene.view_layers if layer.use), scene.view_layers[0])
 
 
 def attach(scene: bpy.types.Scene) -> bpy.types.Scene:
-    """Sets up the volume layer and puts it over the Image of the scene's Render Layers in its
-    compositor (making a compositor if it has none). Returns the layer scene."""
+    """Sets up the volume layer and puts it over the Image of the Render Layers node of the
+    scene's render view layer (giving the scene a compositor if it has none). Returns the
+    layer scene. Every change is noted for detach."""
     layer = layer_scene(scene)
-    tree = _tree(scene)
-    over = tree.nodes.get(OVER_NODE)
-    if over is None:
-        links = _main_image_links(tree, scene)
-        if not links:
-            raise SettingsError(f"VolRay: the compositor of {scene.name!r} shows no Render Layers image "
-                                "to put the volumes over")
-        source = links[0].from_socket
+    wiring = _Wiring()
+    tree = compositor(scene) or _new_compositor(scene, wiring)
+    _wired[scene.name] = wiring  # from here on detach undoes what was done, even if this fails
+    view_layer = _render_view_layer(scene).name
+    sources = [node for node in tree.nodes if node.bl_idname == "CompositorNodeRLayers"
+               and node.scene in (None, scene) and node.layer == view_layer and node.outputs["Image"].is_linked]
+    if not sources:
+        raise SettingsError(f"VolRay: the compositor of {scene.name!r} shows no Render Layers image of "
+                            f"view layer {view_layer!r} to put the volumes over")
+    volumes = tree.nodes.new("CompositorNodeRLayers")
+    wiring.nodes.append(volumes.name)
+    volumes.label, volumes.scene = LAYER_NODE, layer
+    volumes.layer = layer.view_layers[0].name
+    volumes.location = sources[0].location.x, sources[0].location.y + 300
+    for source in sources:
+        image = source.outputs["Image"]
         over = tree.nodes.new("CompositorNodeAlphaOver")
-        over.name = over.label = OVER_NODE
-        over.location = links[0].from_node.location.x + 250, links[0].from_node.location.y + 150
-        for link in links:  # everything that took the engine's image takes it with the volumes
+        wiring.nodes.append(over.name)
+        over.label = OVER_NODE
+        over.location = source.location.x + 250, source.location.y + 150
+        for link in list(image.links):  # everything that took the engine's image takes it with the volumes
             target = link.to_socket
+            wiring.links.append((source.name, _index(source.outputs, image), target.node.name,
+                                 _index(target.node.inputs, target)))
             tree.links.remove(link)
             tree.links.new(over.outputs[0], target)
-        tree.links.new(source, over.inputs["Background"])
-    node = tree.nodes.get(LAYER_NODE)
-    if node is None:
-        node = tree.nodes.new("CompositorNodeRLayers")
-        node.name = node.label = LAYER_NODE
-        node.location = over.location.x - 250, over.location.y + 250
-        tree.links.new(node.outputs["Image"], over.inputs["Foreground"])
-    _set(node, "scene", layer)
+        background, foreground = _over_inputs(over)
+        tree.links.new(image, background)
+        tree.links.new(volumes.outputs["Image"], foreground)
     return layer
 
 
-def detach(scene: bpy.types.Scene, *, rendering: bool = False) -> None:
-    """Undoes attach: the compositor as it was (a tree VolRay made is removed, unless
-    ``rendering``: removing data blocks as a render starts crashes Blender). The layer scene
-    stays, unused: Blender keeps a render of every scene it rendered, and removing the scene
-    under it crashes when the file is closed."""
-    tree = scene.compositing_node_group
-    if tree is not None:
-        over = tree.nodes.get(OVER_NODE)
-        if over is not None:
-            background = [link.from_socket for link in over.inputs["Background"].links]
-            targets = [link.to_socket for link in over.outputs[0].links]
-            tree.nodes.remove(over)
-            for socket in background:
-                for target in targets:
-                    tree.links.new(socket, target)
-        node = tree.nodes.get(LAYER_NODE)
-        if node is not None:
-            tree.nodes.remove(node)
-        if not rendering and tree.name.startswith(TREE_NAME) and len(tree.nodes) == 2:
-            scene.compositing_node_group = None
-            if tree.users == 0:
-                bpy.data.node_groups.remove(tree)
-
-
-def sync(scene: bpy.types.Scene, *, rendering: bool = False) -> None:
-    """attach or detach, as the scene's engine, toggle and volumes ask; ``rendering``: at a
-    render's start, where no data block may be removed."""
-    if is_layer(scene):
+def detach(scene: bpy.types.Scene) -> None:
+    """Undoes attach exactly: VolRay's nodes go, the links they took are put back, the
+    compositor is as it was (off, or none). A tree VolRay made is left unused, not removed:
+    removing data blocks as a render ends crashes Blender. The layer scene stays, unused:
+    Blender keeps a render of every scene it rendered, and removing the scene under it crashes
+    when the file is closed."""
+    wiring = _wired.pop(scene.name, None)
+    if wiring is None:
         return
-    if wanted(scene):
-        attach(scene)
-    else:
-        detach(scene, rendering=rendering)
+    tree = scene.compositing_node_group if hasattr(scene, "compositing_node_group") else scene.node_tree
+    if tree is not None:
+        for name in wiring.nodes:
+            node = tree.nodes.get(name)
+            if node is not None:
+                tree.nodes.remove(node)
+        for from_name, output, to_name, input_index in wiring.links:
+            source, target = tree.nodes.get(from_name), tree.nodes.get(to_name)
+            if source is not None and target is not None:
+                tree.links.new(source.outputs[output], target.inputs[input_index])
+    if wiring.made_tree:
+        scene.compositing_node_group = None
+    if wiring.turned_on:
+        scene.use_nodes = False
+
+
+def _first_problem(scene: bpy.types.Scene) -> str | None:
+    """What would fail the volume layer at the render's start: the camera, or a volume."""
+    problem = frame.camera_problem(scene, scene.camera)
+    if problem is None:
+        problems = frame.build([(obj, obj.matrix_world) for obj in _render_volumes(scene)])[1]
+        problem = problems[0] if problems else None
+    return problem
 
 
 @persistent
 def _render_init(scene: bpy.types.Scene, *_args) -> None:
     if is_layer(scene):
         return
-    try:
-        sync(scene, rendering=True)
-    except SettingsError as e:  # the user's compositor: say so in one line, render on
-        print(e)
-    if wanted(scene) and not scene.render.use_compositing:
+    detach(scene)  # what a render that never ended left
+    if not wanted(scene):
+        return
+    if not scene.render.use_compositing:
         print(f"VolRay: {scene.name!r} has Output > Post Processing > Compositing off: its frames have no volumes")
-    if wanted(scene) and not scene.volray.skip_invalid:
-        _, problems = frame.build([(obj, obj.matrix_world) for obj in _render_volumes(scene)])
-        if problems:  # the VOLRAY engine fails this render with the error (see the module's text)
-            _swapped[scene.name] = scene.render.engine
-            scene.render.engine = ENGINE
+        return
+    if not scene.volray.skip_invalid and _first_problem(scene) is not None:
+        # the VOLRAY engine fails this render with the error (see the module's text)
+        _swapped[scene.name] = scene.render.engine
+        scene.render.engine = ENGINE
+        return
+    try:
+        attach(scene)
+    except SettingsError as e:  # the user's compositor: say so in one line, render on without volumes
+        detach(scene)
+        print(e)
 
 
 @persistent
 def _render_end(scene: bpy.types.Scene, *_args) -> None:
+    detach(scene)
     engine = _swapped.pop(scene.name, None)
     if engine is not None:
         scene.render.engine = engine

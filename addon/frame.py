@@ -115,9 +115,12 @@ def build(pairs: Iterable[tuple[bpy.types.Object, Matrix]], *, skip: bool = True
           scene_lights: tuple[lights.SceneLight, ...] = ()) -> tuple[list[VolumeItem], list[str]]:
     """(items, problems): the items of the (object, world matrix) pairs that can render, lit by
     ``scene_lights`` (world space; none: the headlight), and for the others what keeps them
-    from it; with ``skip=False`` the first problem raises."""
+    from it; with ``skip=False`` the first problem raises. An object scaled to nothing has no
+    item and no problem."""
     items, problems = [], []
     for obj, matrix_world in pairs:
+        if not has_extent(obj.matrix_world if matrix_world is None else matrix_world):
+            continue  # scaled to nothing: nothing to see, nothing to fail
         try:
             items.append(volume_item(obj, matrix_world, scene_lights))
         except VolRayError as e:
@@ -125,6 +128,12 @@ def build(pairs: Iterable[tuple[bpy.types.Object, Matrix]], *, skip: bool = True
                 raise
             problems.append(str(e))
     return items, problems
+
+
+def has_extent(matrix_world: Matrix | np.ndarray) -> bool:
+    """Whether an object placed by ``matrix_world`` takes up space (a zero scale on any axis:
+    no)."""
+    return abs(float(np.linalg.det(_f64(matrix_world)[:3, :3]))) > 0.0
 
 
 def depsgraph_volumes(depsgraph: bpy.types.Depsgraph) -> list[tuple[bpy.types.Object, Matrix]]:
@@ -148,12 +157,6 @@ class FrameCamera:
     size: tuple[int, int]
 
 
-def full_size(render: bpy.types.RenderSettings) -> tuple[int, int]:
-    """The frame in pixels, as Blender computes it (resolution x percentage, truncated)."""
-    return (max(1, render.resolution_x * render.resolution_percentage // 100),
-            max(1, render.resolution_y * render.resolution_percentage // 100))
-
-
 def region(render: bpy.types.RenderSettings, size: tuple[int, int]) -> tuple[int, int, int, int]:
     """The pixels a render fills, (x, y, w, h) from the bottom left as Blender's render
     region truncates them; the full frame without one."""
@@ -165,16 +168,27 @@ def region(render: bpy.types.RenderSettings, size: tuple[int, int]) -> tuple[int
     return x0, y0, max(1, x1 - x0), max(1, y1 - y0)
 
 
+def camera_problem(scene: bpy.types.Scene, camera: bpy.types.Object | None) -> str | None:
+    """Why VolRay cannot render ``scene`` through ``camera``; None if it can."""
+    if scene.render.use_multiview:
+        return "VolRay renders one view: turn off Output > Stereoscopy (multi-view)"
+    if camera is None:
+        return "VolRay: the scene has no camera"
+    if camera.type == "CAMERA" and camera.data.type == "PANO":
+        return (f"VolRay: camera {camera.name!r} is panoramic; VolRay renders perspective and "
+                "orthographic cameras only")
+    return None
+
+
 def frame_camera(depsgraph: bpy.types.Depsgraph, size: tuple[int, int],
                  camera_override: bpy.types.Object | None = None) -> FrameCamera:
     """The evaluated scene camera (matrix, lens, sensor, shift, ortho scale, clip) of this
     depsgraph's frame. Raises SettingsError without a camera or for stereo / multi-view."""
     scene = depsgraph.scene_eval
-    if scene.render.use_multiview:
-        raise SettingsError("VolRay renders one view: turn off Output > Stereoscopy (multi-view)")
     camera = camera_override or scene.camera
-    if camera is None:
-        raise SettingsError("VolRay: the scene has no camera")
+    problem = camera_problem(scene, camera)
+    if problem is not None:
+        raise SettingsError(problem)
     camera = camera.evaluated_get(depsgraph)
     projection = camera.calc_matrix_camera(depsgraph, x=size[0], y=size[1], scale_x=scene.render.pixel_aspect_x,
                                            scale_y=scene.render.pixel_aspect_y)

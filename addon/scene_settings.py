@@ -5,19 +5,9 @@ import bpy
 from bpy.props import BoolProperty, PointerProperty
 
 
-def _sync(self: "VolRaySceneSettings", _context: bpy.types.Context) -> None:
-    from ..core import SettingsError
-    from . import composite
-
-    try:
-        composite.sync(self.id_data)
-    except SettingsError as e:  # the user's compositor: one line, not a traceback in the UI
-        print(e)
-
-
 class VolRaySceneSettings(bpy.types.PropertyGroup):
     composite: BoolProperty(
-        name="Composite Volumes", default=True, update=_sync,
+        name="Composite Volumes", default=True,
         description="With another render engine (Cycles, EEVEE, Workbench), ray-cast the VolRay volumes "
                     "and composite them into its frames, depth-correct against opaque meshes")
     skip_invalid: BoolProperty(
