@@ -13,9 +13,17 @@ CUBES = {"front": ((0.45, -0.7, 0.15), 0.18), "inside": ((0.05, 0.0, 0.0), 0.22)
 TOLERANCE = 2e-4
 
 
+def _engine(name):
+    """Blender's identifier of an engine: EEVEE is BLENDER_EEVEE_NEXT in 4.2-4.5."""
+    if name != "EEVEE":
+        return name
+    items = bpy.context.scene.render.bl_rna.properties["engine"].enum_items
+    return next(e for e in ("BLENDER_EEVEE", "BLENDER_EEVEE_NEXT") if e in items)
+
+
 def _scene(volray, tmp_path, cube, engine="CYCLES"):
     scene = bpy.context.scene
-    scene.render.engine = engine
+    scene.render.engine = _engine(engine)
     scene.cycles.samples, scene.cycles.use_denoising = 4, False
     scene.eevee.taa_render_samples = 1  # EEVEE is slow on a software GL
     scene.render.resolution_x, scene.render.resolution_y, scene.render.resolution_percentage = *SIZE, 100
@@ -74,7 +82,7 @@ def _over(front, back):
     return front + (1 - front[..., 3:4]) * back
 
 
-@pytest.mark.parametrize(("engine", "cube"), [("CYCLES", cube) for cube in CUBES] + [("BLENDER_EEVEE", "inside"), ("BLENDER_WORKBENCH", "inside")])
+@pytest.mark.parametrize(("engine", "cube"), [("CYCLES", cube) for cube in CUBES] + [("EEVEE", "inside"), ("BLENDER_WORKBENCH", "inside")])
 def test_volumes_in_engine_frames(volray, tmp_path, engine, cube):
     scene, mesh, volume = _scene(volray, tmp_path, cube, engine)
     composited = _render(tmp_path, "composited.exr")
@@ -125,7 +133,7 @@ def test_the_toggle_and_failures(volray, tmp_path):
     off = _render(tmp_path, "off.exr")
     assert np.abs(with_volume - off).max() > 0.2
     np.testing.assert_allclose(off, _without_volume(scene, volume, tmp_path), atol=TOLERANCE)
-    assert scene.compositing_node_group is None  # the compositor as it was
+    assert volray.addon.composite.compositor(scene) is None  # the compositor as it was
     scene.volray.composite = True
     volume.volray.source = str(tmp_path / "gone.raw")
     with pytest.raises(RuntimeError, match=r"gone\.raw.*tori"):
