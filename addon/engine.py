@@ -10,6 +10,8 @@ The scene's lights light the volumes (lights.py; none: the headlight); the warni
 frame's casts (a reduced level of detail) are reported once each with the render's reports.
 """
 
+import os
+import sys
 import time
 
 import bpy
@@ -43,6 +45,22 @@ class VolRayRenderEngine(bpy.types.RenderEngine):
             render_frame(self, depsgraph)
         except VolRayError as e:  # the render fails (bpy.ops.render.render raises), naming the culprit
             self.report({"ERROR"}, f"VolRay: {e}")
+            scene = depsgraph.scene_eval
+            if scene.volray.layer_of is not None:
+                fail_composited_frame(scene, e)
+
+
+def fail_composited_frame(layer: bpy.types.Scene, error: VolRayError) -> None:
+    """A volume layer failed: its reports never reach the render it is part of, which would
+    write the frame without volumes and succeed. So the error goes to stderr naming the frame,
+    and in background (``blender -b file.blend -a`` on a farm, a bpy script) the process ends
+    with exit status 1 before the frame is written, as a failed frame must. (The scene's Skip
+    Invalid Volumes renders the frame without the failing volume instead.)"""
+    print(f"VolRay: frame {layer.frame_current} of scene {layer.volray.layer_of.name!r} failed: {error}",
+          file=sys.stderr, flush=True)
+    if bpy.app.background:
+        sys.stdout.flush()
+        os._exit(1)  # Blender offers no way to fail the frame from here; it must not be written
 
 
 def render_frame(engine: bpy.types.RenderEngine, depsgraph: bpy.types.Depsgraph) -> bool:
