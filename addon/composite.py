@@ -96,8 +96,14 @@ def layer_scene(scene: bpy.types.Scene) -> bpy.types.Scene:
         layer = bpy.data.scenes.new(LAYER_PREFIX + scene.name)
     _set(layer.volray, "layer_of", scene)
     _set(layer.volray, "skip_invalid", scene.volray.skip_invalid)
-    if layer.background_set != scene:
+    own = layer.collection
+    if layer.background_set != scene or own.children or own.objects:
         layer.background_set = scene
+        # what a layer of an earlier VolRay linked in would show twice over the set's objects
+        for child in list(own.children):
+            own.children.unlink(child)
+        for obj in list(own.objects):
+            own.objects.unlink(obj)
         # a new scene's view layer syncs lazily; a render of it before that crashes
         layer.view_layers[0].update()
     _set(layer.render, "engine", ENGINE)

@@ -149,3 +149,14 @@ def test_a_volume_of_zero_scale_is_left_out_and_the_others_render(volray, tmp_pa
     np.testing.assert_allclose(with_flat, alone, atol=TOLERANCE)
     volume.hide_render = True
     assert np.abs(alone - _render(tmp_path, "none.exr")).max() > 0.1
+
+
+def test_a_layer_scene_that_links_the_objects_shows_each_volume_once(volray, tmp_path):
+    # as a file saved with an earlier VolRay has it: the scene's objects linked into the layer
+    scene, mesh, volume = _scene(volray, tmp_path, "inside")
+    fresh = _render(tmp_path, "fresh.exr")
+    layer = bpy.data.scenes[volray.addon.composite.LAYER_PREFIX + scene.name]
+    for obj in scene.collection.objects:
+        layer.collection.objects.link(obj)
+    np.testing.assert_allclose(_render(tmp_path, "again.exr"), fresh, atol=TOLERANCE)
+    assert not layer.collection.objects
