@@ -271,6 +271,8 @@ def test_meshes_are_drawn_shaded_and_hide_the_volume(volray, raw_volume, tmp_pat
     bpy.ops.mesh.primitive_cube_add(size=0.45, location=(0.8, -1.0, 0.55))  # between camera and volume
     cube = bpy.context.object
     material = bpy.data.materials.new("paint")
+    if material.node_tree is None:  # Blender 4.x: a new material has no nodes until asked
+        material.use_nodes = True
     material.node_tree.nodes["Principled BSDF"].inputs["Base Color"].default_value = (0.2, 0.5, 0.8, 1.0)
     cube.data.materials.append(material)
     both = _render(tmp_path, "both.exr")
