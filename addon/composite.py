@@ -22,8 +22,8 @@ Failures: the layer's reports do not reach the main render, so what would fail t
 found at render_init (the volumes at the render's first frame and the camera); unless
 ``skip_invalid``, that render runs with VOLRAY, which fails with the error naming the object,
 file or camera (bpy.ops.render.render raises), and the scene's engine is restored when the
-render ends. A volume that fails only on a later frame of an animation fails that frame
-through the guard scene (see ``GUARD_PREFIX``).
+render ends. A volume that fails only on a later frame of an animation is found by the
+layer's own render, which fails that frame (engine.fail_composited_frame).
 """
 
 from __future__ import annotations
