@@ -15,8 +15,7 @@ The compositor is wired for a render only: at render_init VolRay adds its nodes 
 compositor on, or giving the scene one, if it had none), and when the render ends or is
 cancelled it removes them and puts back every link it replaced, so the user's tree is as it
 was. Blender 4.x keeps the compositor in ``scene.node_tree`` (used when ``scene.use_nodes``),
-5.x in ``scene.compositing_node_group``: ``compositor`` and ``_new_compositor`` are the one
-place that knows.
+5.x in ``scene.compositing_node_group`` (``COMPOSITOR_IS_GROUP``).
 
 Failures: the layer's reports do not reach the main render, so what would fail the layer is
 found at render_init (the volumes at the render's first frame and the camera); unless
@@ -47,6 +46,9 @@ _SHARED_RENDER = ("use_border", "use_crop_to_border", "border_min_x", "border_ma
                   "border_max_y", "pixel_aspect_x", "pixel_aspect_y", "use_multiview")
 _PLAIN_NODES = {"CompositorNodeRLayers", "CompositorNodeComposite", "CompositorNodeViewer", "NodeGroupOutput",
                 "NodeReroute"}
+# Blender 5 keeps the compositor in a node group the scene points at, Blender 4 in the scene's
+# own node tree (used when scene.use_nodes): the one fact the code below branches on
+COMPOSITOR_IS_GROUP = "compositing_node_group" in bpy.types.Scene.bl_rna.properties
 _swapped: dict[str, str] = {}  # scene name -> its engine, while a failing render runs with VOLRAY
 
 
@@ -133,14 +135,14 @@ def _share_camera_markers(scene: bpy.types.Scene, layer: bpy.types.Scene) -> Non
 
 def compositor(scene: bpy.types.Scene) -> bpy.types.NodeTree | None:
     """The compositor node tree a render of ``scene`` uses; None when it uses none."""
-    if hasattr(scene, "compositing_node_group"):  # Blender 5: a node group the scene points at
+    if COMPOSITOR_IS_GROUP:
         return scene.compositing_node_group
-    return scene.node_tree if scene.use_nodes else None  # Blender 4: the scene's own tree, when on
+    return scene.node_tree if scene.use_nodes else None
 
 
 def _new_compositor(scene: bpy.types.Scene, wiring: _Wiring) -> bpy.types.NodeTree:
     """Gives the scene a compositor that shows its render as it is, noting that in ``wiring``."""
-    if hasattr(scene, "compositing_node_group"):
+    if COMPOSITOR_IS_GROUP:
         tree = bpy.data.node_groups.get(TREE_NAME)
         if tree is None or tree.users or len(tree.nodes) != 2:  # an unused one of an earlier render serves
             tree = bpy.data.node_groups.new(TREE_NAME, "CompositorNodeTree")
@@ -229,7 +231,7 @@ def detach(scene: bpy.types.Scene) -> None:
     wiring = _wired.pop(scene.name, None)
     if wiring is None:
         return
-    tree = scene.compositing_node_group if hasattr(scene, "compositing_node_group") else scene.node_tree
+    tree = scene.compositing_node_group if COMPOSITOR_IS_GROUP else scene.node_tree
     if tree is not None:
         for name in wiring.nodes:
             node = tree.nodes.get(name)
