@@ -57,6 +57,7 @@ class _Wiring:
     """What attach changed in a scene's compositor, for detach to undo exactly."""
 
     made_tree: bool = False       # 5.x: the scene had no compositor; VolRay's is assigned
+    made_effect: bool = False     # 5.3+: assigning it added a compositor effect to the scene
     turned_on: bool = False       # 4.x: scene.use_nodes was off
     nodes: list[str] = field(default_factory=list)  # the nodes VolRay added
     # the user's links VolRay replaced: (from node, output index, to node, input index)
@@ -152,8 +153,9 @@ def _new_compositor(scene: bpy.types.Scene, wiring: _Wiring) -> bpy.types.NodeTr
             source.location, output.location = (-300, 0), (300, 0)
             tree.links.new(source.outputs["Image"], output.inputs[0])
         next(node for node in tree.nodes if node.bl_idname == "CompositorNodeRLayers").scene = scene
-        scene.compositing_node_group = tree
-        wiring.made_tree = True
+        count = len(_effects(scene))
+        scene.compositing_node_group = tree  # Blender 5.3+ makes an effect for it if there is none
+        wiring.made_tree, wiring.made_effect = True, len(_effects(scene)) > count
         return tree
     if scene.node_tree is not None and not _plain(scene.node_tree):
         raise SettingsError(f"VolRay: the compositor of {scene.name!r} is off but holds nodes of its own: "
@@ -161,6 +163,11 @@ def _new_compositor(scene: bpy.types.Scene, wiring: _Wiring) -> bpy.types.NodeTr
     scene.use_nodes = True  # Blender makes the default tree (Render Layers -> Composite) if there is none
     wiring.turned_on = True
     return scene.node_tree
+
+
+def _effects(scene: bpy.types.Scene) -> list:
+    """The scene's compositor effects (Blender 5.3+; none before)."""
+    return list(getattr(scene, "compositor_effects", ()))
 
 
 def _plain(tree: bpy.types.NodeTree) -> bool:
@@ -242,7 +249,10 @@ def detach(scene: bpy.types.Scene) -> None:
             if source is not None and target is not None:
                 tree.links.new(source.outputs[output], target.inputs[input_index])
     if wiring.made_tree:
+        made = [effect for effect in _effects(scene) if effect.node_group == tree] if wiring.made_effect else []
         scene.compositing_node_group = None
+        for effect in made:
+            scene.compositor_effects.remove(effect)
     if wiring.turned_on:
         scene.use_nodes = False
 

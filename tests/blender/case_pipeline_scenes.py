@@ -70,8 +70,10 @@ def test_the_users_compositor_is_as_it_was_after_a_render(volray, tmp_path):
 def test_a_scene_without_compositor_has_none_after_a_render(volray, tmp_path):
     scene, mesh, volume = _scene(volray, tmp_path, "inside")
     assert _compositor(volray, scene) is None
+    effects = len(getattr(scene, "compositor_effects", ()))  # Blender 5.3+
     _render(tmp_path, "composited.exr")
     assert _compositor(volray, scene) is None
+    assert len(getattr(scene, "compositor_effects", ())) == effects
     assert not any(node.name.startswith("VolRay") or node.label.startswith("VolRay")
                    for tree in bpy.data.node_groups for node in tree.nodes if tree.users)
 
