@@ -9,6 +9,7 @@ every test starts and ends with a fresh scene.
 
 import os
 import shutil
+import signal
 import sys
 from pathlib import Path
 
@@ -27,6 +28,8 @@ import bpy  # noqa: E402
 
 
 _RUNNING_LINE = blender_lines.of_version(bpy.app.version)
+# how a child process of this bpy that did everything right ends (blender_lines.Line)
+CLEAN_EXIT_STATUS = -signal.SIGSEGV if _RUNNING_LINE is not None and _RUNNING_LINE.module_crashes_at_exit else 0
 _exit_status: list[int] = []
 
 

@@ -10,7 +10,7 @@ from pathlib import Path
 
 import bpy
 import numpy as np
-from bpy_harness import ROOT, read_image
+from bpy_harness import CLEAN_EXIT_STATUS, ROOT, read_image
 from case_composite import TOLERANCE, _render, _scene
 
 CHILD = """
@@ -54,7 +54,7 @@ def _two_volumes_one_failing_on_frame_two(volray, tmp_path, skip):
 def test_a_volume_failing_on_one_frame_fails_that_frame(volray, tmp_path):
     scene, healthy, failing, blend = _two_volumes_one_failing_on_frame_two(volray, tmp_path, skip=False)
     result = _farm_render(tmp_path, blend)
-    assert result.returncode != 0, result.stdout[-2000:] + result.stderr[-2000:]
+    assert result.returncode == 1, result.stdout[-2000:] + result.stderr[-2000:]
     assert "flawed" in result.stderr and "frame 2" in result.stderr
     assert (tmp_path / "farm_0001.exr").exists() and not (tmp_path / "farm_0002.exr").exists()
     first = read_image(tmp_path / "farm_0001.exr")
@@ -65,7 +65,7 @@ def test_a_volume_failing_on_one_frame_fails_that_frame(volray, tmp_path):
 def test_skipping_the_failing_volume_keeps_the_others(volray, tmp_path):
     scene, healthy, failing, blend = _two_volumes_one_failing_on_frame_two(volray, tmp_path, skip=True)
     result = _farm_render(tmp_path, blend)
-    assert result.returncode == 0, result.stdout[-2000:] + result.stderr[-2000:]
+    assert result.returncode == CLEAN_EXIT_STATUS, result.stdout[-2000:] + result.stderr[-2000:]
     second = read_image(Path(tmp_path / "farm_0002.exr"))
     scene.frame_set(2)
     failing.hide_render = True
