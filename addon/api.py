@@ -2,7 +2,11 @@
 
     from bl_ext.user_default.volray.addon import api
     obj = api.import_volume("/data/head.raw", dims=(256, 256, 113), dtype="uint16")
+    api.configure(obj, compositing="mip", samples="auto")
     image = api.render(obj, view_matrix, projection_matrix, (512, 512))
+
+The render settings' keywords (configure, render's ``settings``) are the core's schema,
+core.settings.SETTINGS: every setting there is one here.
 """
 
 from __future__ import annotations
@@ -20,6 +24,8 @@ from . import cache, frame, object_settings, objects, presets
 
 transfer_function = objects.transfer_function
 render_settings = object_settings.render_settings
+settings_of = object_settings.settings_of
+configure = object_settings.configure
 window = object_settings.window
 set_transfer_function = objects.set_transfer_function
 DEFAULT_PRESET = "default"
@@ -157,8 +163,11 @@ def render(obj: bpy.types.Object, view: Matrix | np.ndarray, projection: Matrix 
 
     Returns premultiplied RGBA float32 (H, W, 4), row 0 at the top. matrix_world: an instance's
     (default the object's own); depth: (H, W) window depth of opaque geometry, row 0 at the top.
-    The settings' shading is lit by the headlight (the viewport and final frames light volumes
-    with the scene's lights, addon/lights.py).
+    settings and tf replace the object's own (the object's Auto settings are then chosen for
+    ``tf``). The settings' shading is lit by the headlight (the viewport and final frames light
+    volumes with the scene's lights, addon/lights.py).
     """
     item = frame.volume_item(obj, matrix_world)
+    if tf is not None and settings is None:
+        settings = object_settings.settings_of(obj)
     return item.render(view, projection, size, depth, settings=settings, tf=tf)

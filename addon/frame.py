@@ -23,7 +23,9 @@ from ..core import (
     Volume,
     VolumeFormatError,
 )
-from ..core.lighting import Light, Shading, shading_of
+from ..core.lighting import Light
+from ..core.request import RenderRequest, make_request
+from ..core.sampling import resolve
 from . import cache, lights, object_settings, objects, worker
 
 
@@ -46,21 +48,22 @@ class VolumeItem:
         return (self.name, self.box_to_world.tobytes(), id(self.volume), self.volume.version, self.window,
                 self.tf.key, self.settings, self.lights)
 
-    def shading(self, settings: RenderSettings | None = None) -> Shading | None:
-        """The lighting of ``settings`` (default the item's own) by the item's lights."""
-        return shading_of(settings or self.settings, self.lights)
-
     def camera(self, view: np.ndarray | Matrix, projection: np.ndarray | Matrix) -> Camera:
         return item_camera(self.box_to_world, view, projection)
+
+    def request(self, view: np.ndarray | Matrix, projection: np.ndarray | Matrix, *,
+                settings: RenderSettings | None = None, tf: TransferFunction | None = None) -> RenderRequest:
+        """The core's request of the item seen through ``view`` and ``projection``, lit by the
+        item's lights; settings and tf replace the item's own."""
+        return make_request(self.volume, tf or self.tf, self.camera(view, projection), settings or self.settings,
+                            window=self.window, lights=self.lights)
 
     def render(self, view: np.ndarray | Matrix, projection: np.ndarray | Matrix, size: tuple[int, int],
                depth: np.ndarray | None = None, region: tuple[int, int, int, int] | None = None, *,
                settings: RenderSettings | None = None, tf: TransferFunction | None = None) -> np.ndarray:
         """Premultiplied RGBA (H, W, 4), row 0 at the top (see worker.render for region and
         depth); settings and tf replace the item's own. The item's lights light it."""
-        settings = settings or self.settings
-        return worker.render(self.volume, self.window, tf or self.tf, self.camera(view, projection), size,
-                             settings, depth, region, shading=self.shading(settings))
+        return worker.render(self.request(view, projection, settings=settings, tf=tf), size, depth, region)
 
     def depth_order(self, view: np.ndarray | Matrix) -> float:
         """Eye-space z of the box centre: smaller is farther (the eye looks down -z)."""
@@ -93,8 +96,8 @@ def volume_item(obj: bpy.types.Object, matrix_world: Matrix | None = None,
     try:
         volume = _volume(obj)
         tf = objects.transfer_function(obj)
-        settings = object_settings.render_settings(obj)
         window = object_settings.window(obj)
+        settings = resolve(object_settings.settings_of(obj), volume, tf, window)  # once a frame
         placement = box_to_world(obj, volume, matrix_world)
         box_lights = lights.in_box(scene_lights, placement)
     except VolumeFormatError as e:

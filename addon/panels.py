@@ -1,10 +1,13 @@
 """Object properties > VolRay: the source, the transfer function ramp and the ray casting.
 Each group of settings is drawn by one function, also used by the sidebar tab (sidebar.py) and
-the render panel (scene_settings.py)."""
+the render panel (scene_settings.py). The render settings are drawn from the core's schema
+(core.settings.SETTINGS): each in its UI group, greyed out where the chosen modes make it not
+apply (its ``applies`` capabilities), so a new setting shows without an edit here."""
 
 import bpy
 
 from ..core import SettingsError
+from ..core.settings import GROUPS, SETTINGS
 from . import api, cache, histogram, object_settings, objects
 from .presets import PresetsMenu
 
@@ -65,30 +68,51 @@ def draw_window(layout: bpy.types.UILayout, obj: bpy.types.Object) -> None:
     layout.prop(obj.volray, "opacity_unit")
 
 
-def draw_main_settings(layout: bpy.types.UILayout, s: bpy.types.PropertyGroup) -> None:
-    layout.prop(s, "classification")
-    layout.prop(s, "compositing")
-    iso = layout.row()
-    iso.active = s.compositing == "iso"  # the other compositings ignore it
-    iso.prop(s, "iso")
-    shading = layout.column(align=True)
-    shading.prop(s, "shading")
-    opacity = shading.row()
-    opacity.active = s.compositing != "mip"  # mip stays unlit
-    opacity.prop(s, "gradient_opacity")
-    layout.prop(s, "filter")
-    col = layout.column(align=True)
-    col.prop(s, "rays")
-    draw_with_auto(col, s, "samples")
+def draw_settings(layout: bpy.types.UILayout, s: bpy.types.PropertyGroup, group: str) -> None:
+    """The render settings of UI group ``group`` (core.settings.GROUPS) in the schema's order,
+    under the group's heading; the settings of one block share an aligned column."""
+    heading = GROUPS[group].heading
+    target = layout.column(heading=heading) if heading else layout
+    blocks: dict[str, bpy.types.UILayout] = {}
+    for name, spec in SETTINGS.items():
+        if spec.group == group:
+            if spec.block is not None and spec.block not in blocks:
+                blocks[spec.block] = target.column(align=True)
+            draw_setting(blocks[spec.block] if spec.block is not None else target, s, name)
 
 
-def draw_with_auto(layout: bpy.types.UILayout, s: bpy.types.PropertyGroup, name: str) -> None:
-    """A setting the core can choose (samples, table size) beside its Auto toggle."""
+def draw_setting(layout: bpy.types.UILayout, s: bpy.types.PropertyGroup, name: str) -> None:
+    """One render setting: greyed out where it does not apply; a setting the core can choose
+    (samples, table size) beside its Auto toggle; a list as its items."""
+    spec = SETTINGS[name]
     row = layout.row(align=True)
-    value = row.row(align=True)
-    value.active = not getattr(s, name + "_auto")  # the core's choice replaces it
-    value.prop(s, name)
-    row.prop(s, name + "_auto", toggle=True)
+    row.active = spec.is_active(lambda setting: getattr(s, setting))
+    if spec.kind == "list":
+        col = row.column(align=True)
+        col.label(text=spec.label)
+        for item in getattr(s, name):
+            col.prop(item, "value", text="")
+    elif spec.auto:
+        value = row.row(align=True)
+        value.active = not getattr(s, name + "_auto")  # the core's choice replaces it
+        value.prop(s, name)
+        row.prop(s, name + "_auto", toggle=True)
+    else:
+        row.prop(s, name)
+
+
+def draw_panel_settings(layout: bpy.types.UILayout, s: bpy.types.PropertyGroup, panel: str) -> None:
+    """The render settings of every group shown in the panel labelled ``panel``."""
+    for group, spec in GROUPS.items():
+        if spec.panel == panel:
+            draw_settings(layout, s, group)
+
+
+def draw_main_settings(layout: bpy.types.UILayout, s: bpy.types.PropertyGroup) -> None:
+    """The settings at hand in the sidebar too (the groups GROUPS marks ``sidebar``)."""
+    for group, spec in GROUPS.items():
+        if spec.sidebar:
+            draw_settings(layout, s, group)
 
 
 def draw_scene_settings(layout: bpy.types.UILayout, scene: bpy.types.Scene) -> None:
@@ -133,13 +157,7 @@ class RayCastingPanel(_VolumePanel, bpy.types.Panel):
 
     def draw(self, context: bpy.types.Context) -> None:
         layout = self.split_layout()
-        s = context.object.volray
-        draw_main_settings(layout, s)
-        col = layout.column(heading="Rays")
-        col.prop(s, "jitter")
-        col.prop(s, "coherence")
-        col.prop(s, "empty_skipping")
-        col.prop(s, "adaptive_steps")
+        draw_panel_settings(layout, context.object.volray, RayCastingPanel.bl_label)
 
 
 class AdvancedPanel(_VolumePanel, bpy.types.Panel):
@@ -149,11 +167,7 @@ class AdvancedPanel(_VolumePanel, bpy.types.Panel):
     bl_options = {"DEFAULT_CLOSED"}
 
     def draw(self, context: bpy.types.Context) -> None:
-        layout = self.split_layout()
-        s = context.object.volray
-        layout.prop(s, "opacity")
-        layout.prop(s, "termination")
-        draw_with_auto(layout, s, "table_size")
+        draw_panel_settings(self.split_layout(), context.object.volray, AdvancedPanel.bl_label)
 
 
 class ReadingPanel(_VolumePanel, bpy.types.Panel):

@@ -1,14 +1,17 @@
 """``obj.volray``: where a volume's voxels come from and how to ray-cast them.
 
-The render settings are made from the core's table of them (core.settings.SETTINGS): the
-CLI's names, meanings, limits and defaults, not repeated here. A field the core can choose for
-the scene (None: samples, table size) has an ``<name>_auto`` toggle; setting the number turns
-it off. The voxels themselves are never stored: only the path and the read hints.
+The render settings are made from the core's schema of them (core.settings.SETTINGS) when the
+add-on registers: the CLI's names, meanings, limits and defaults, not repeated here; a vector
+is a vector property, an object reference a pointer, a list a collection of one-value items.
+A setting the core can choose for the scene (None: samples, table size) has an
+``<name>_auto`` toggle; setting the number turns it off. The voxels themselves are never
+stored: only the path and the read hints.
 """
 
 import bpy
 from bpy.props import (
     BoolProperty,
+    CollectionProperty,
     EnumProperty,
     FloatProperty,
     FloatVectorProperty,
@@ -19,7 +22,7 @@ from bpy.props import (
 )
 
 from ..core.io.raw import DTYPES
-from ..core.settings import SETTINGS, RenderSettings, setting_type
+from ..core.settings import SETTINGS, SettingSpec
 from .cache import RAW_DEFAULTS
 
 DTYPE_ITEMS = [(name, name, f"{name} voxels") for name in DTYPES]
@@ -112,41 +115,73 @@ def _turn_auto_off(name: str):
     return update
 
 
-def setting_properties() -> dict:
-    """The bpy properties of every RenderSettings field, by field name (plus ``<name>_auto``
-    for fields that take None), with the core's labels, choices, limits and defaults."""
-    defaults = RenderSettings()
+def setting_properties(item_types: dict[str, type] | None = None) -> dict:
+    """The bpy properties of every render setting, by its name (plus ``<name>_auto`` for
+    settings that take None), with the core's labels, choices, limits and defaults.
+    item_types: the PropertyGroup of each list setting's items (:func:`list_item_types`)."""
     properties = {}
     for name, spec in SETTINGS.items():
-        kind, _ = setting_type(name)
-        default = getattr(defaults, name)
+        default = spec.default
         options = {"name": spec.label, "description": _description(spec.help)}
         if spec.auto:
             properties[name + "_auto"] = BoolProperty(name="Auto", default=default is None,
                                                       description=_description(spec.auto))
             options["update"] = _turn_auto_off(name)
             default = spec.fixed_default if default is None else default
-        if kind is bool:
-            properties[name] = BoolProperty(default=default, **options)
-        elif spec.choices:
-            properties[name] = EnumProperty(items=[(c.value, c.label, c.description) for c in spec.choices],
-                                            default=default, **options)
+        if spec.kind == "list":
+            properties[name] = CollectionProperty(type=(item_types or {})[name], **options)
+        elif spec.kind == "object":
+            properties[name] = PointerProperty(type=getattr(bpy.types, spec.id_type or "Object"), **options)
         else:
-            make = IntProperty if kind is int else FloatProperty
-            limits = {"min": spec.minimum, "max": spec.maximum}
-            if spec.soft_maximum is not None:
-                limits["soft_max"] = spec.soft_maximum
-            properties[name] = make(default=default, **limits, **options)
+            properties[name] = _value_property(spec, default, options)
     return properties
 
 
-VolRaySettings.__annotations__.update(setting_properties())
-CLASSES = (VolRaySettings,)
+def _value_property(spec: SettingSpec, default, options: dict):
+    """The property of one value of ``spec``: a switch, a choice, a number or a vector."""
+    if spec.kind == "bool":
+        return BoolProperty(default=default, **options)
+    if spec.kind == "enum":
+        return EnumProperty(items=[(c.value, c.label, c.description) for c in spec.choices],
+                            default=default, **options)
+    limits = {key: value for key, value in (("min", spec.minimum), ("max", spec.maximum),
+                                            ("soft_max", spec.soft_maximum)) if value is not None}
+    if spec.kind == "vector" or spec.size > 1:
+        make = IntVectorProperty if spec.number_type is int else FloatVectorProperty
+        vector_default = default if spec.kind == "vector" else (0,) * spec.size
+        return make(size=spec.size, default=vector_default, **limits, **options)
+    make = IntProperty if spec.number_type is int else FloatProperty
+    return make(**({} if default is None or spec.kind == "list" else {"default": default}), **limits, **options)
+
+
+def list_item_types() -> dict[str, type]:
+    """A PropertyGroup per list setting, its items' one ``value`` property."""
+    types = {}
+    for name, spec in SETTINGS.items():
+        if spec.kind == "list":
+            item = type(f"VolRaySetting_{name}", (bpy.types.PropertyGroup,), {})
+            item.__annotations__ = {"value": _value_property(spec, None, {"name": spec.label})}
+            types[name] = item
+    return types
+
+
+# the properties VolRaySettings declares itself; the render settings are added at register()
+_OWN_PROPERTIES = dict(VolRaySettings.__annotations__)
+_registered: list[type] = []
+CLASSES = ()
 
 
 def register() -> None:
+    """Registers VolRaySettings with the render settings the schema holds now."""
+    item_types = list_item_types()
+    VolRaySettings.__annotations__ = {**_OWN_PROPERTIES, **setting_properties(item_types)}
+    for cls in (*item_types.values(), VolRaySettings):
+        bpy.utils.register_class(cls)
+        _registered.append(cls)
     bpy.types.Object.volray = PointerProperty(type=VolRaySettings)
 
 
 def unregister() -> None:
     del bpy.types.Object.volray
+    while _registered:
+        bpy.utils.unregister_class(_registered.pop())

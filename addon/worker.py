@@ -18,9 +18,9 @@ from typing import Any
 
 import numpy as np
 
-from ..core import Camera, RenderSettings, TransferFunction, VolRayError, Volume
+from ..core import VolRayError, Volume
 from ..core.errors import GpuError
-from ..core.lighting import Shading
+from ..core.request import RenderRequest
 
 # Longer than any one call should take (a band of a final frame, a viewport frame, the first
 # upload of a large volume on a software renderer); past it the driver is taken to be hung.
@@ -107,30 +107,28 @@ def call(job: Callable[[_Worker], Any], timeout: float | None = None) -> Any:
         raise
 
 
-def render(volume: Volume, window: tuple[float, float], tf: TransferFunction, camera: Camera,
-           size: tuple[int, int], settings: RenderSettings, depth: np.ndarray | None = None,
-           region: tuple[int, int, int, int] | None = None, *, shading: Shading | None = None) -> np.ndarray:
-    """Raycaster.render on the worker: premultiplied RGBA (H, W, 4), row 0 at the top.
+def render(request: RenderRequest, size: tuple[int, int], depth: np.ndarray | None = None,
+           region: tuple[int, int, int, int] | None = None) -> np.ndarray:
+    """Raycaster.render_request on the worker: premultiplied RGBA (H, W, 4), row 0 at the top.
 
     region (x, y, w, h), from the bottom left of the ``size`` frame: only those pixels are
     cast and returned, (h, w, 4), each exactly as in the full frame (the rays and their
-    per-pixel noise follow the frame's pixel coordinates). depth is the full frame's.
-    shading: as Raycaster.render's (None: the settings' own, lit by the headlight).
+    per-pixel noise follow the frame's pixel coordinates). depth is the full frame's. The
+    request's window is a uniform, not part of the texture: objects that share a file (and
+    its upload) may each have their own.
 
     What was lost on the way (a reduced level of detail) comes from volume_warnings().
     """
 
     def job(worker: _Worker) -> np.ndarray:
         raycaster = worker.raycaster()
-        # the window is a uniform, not part of the texture: objects that share a file (and its
-        # upload) may each have their own
         if region is None:
-            return raycaster.render(volume, tf, camera, size, settings, depth, window, shading=shading)
+            return raycaster.render_request(request, size, depth)
         x, y, w, h = region
         target = raycaster.target(size)
         target.scissor = region
         try:
-            raycaster.render_to(target, volume, tf, camera, settings, depth, window, shading=shading)
+            raycaster.draw_request(target, request, depth)
         finally:
             target.scissor = None
         pixels = np.frombuffer(target.read(viewport=region, components=4, dtype="f4"), dtype=np.float32)

@@ -19,10 +19,10 @@ from .errors import SettingsError, VolRayError, VolRayWarning
 from .framing import framing_camera
 from .histogram import first_look, text_histogram
 from .io import open_volume
-from .lighting import Light, load_lights, shading_of
+from .lighting import Light, load_lights
 from .limits import BUDGET_ENV, parse_bytes, set_memory_budget
-from .sampling import resolve
-from .settings import AUTO, SETTINGS, RenderSettings, setting_type
+from .request import make_request
+from .settings import AUTO, SETTINGS, RenderSettings
 from .transfer import TransferFunction, default_transfer_function
 from .volume import Volume
 
@@ -107,29 +107,50 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def add_setting_arguments(parser: argparse.ArgumentParser) -> None:
-    """One option per RenderSettings field, from core.settings.SETTINGS: --name-with-dashes,
-    --x/--no-x for switches, ``auto`` for fields that take None; defaults are RenderSettings()'s."""
-    defaults = RenderSettings()
+    """One option per render setting, from core.settings.SETTINGS: --name-with-dashes;
+    --x/--no-x for switches, ``auto`` for settings that take None, N numbers for a vector, a
+    name for an object reference, a repeatable option for a list; defaults are the schema's."""
     for name, spec in SETTINGS.items():
-        kind, _ = setting_type(name)
-        default = getattr(defaults, name)
         flag = "--" + name.replace("_", "-")
         help_text = spec.help + (f", {spec.minimum:g} to {spec.maximum:g}" if spec.maximum is not None else "")
         help_text += f"; {AUTO}: {spec.auto}" if spec.auto else ""
-        help_text += f" (default {AUTO if default is None else default})".replace("%", "%%")
-        if kind is bool:
-            parser.add_argument(flag, action=argparse.BooleanOptionalAction, default=default, help=help_text)
-        elif spec.choices:
-            parser.add_argument(flag, choices=spec.values, default=default, help=help_text)
+        help_text += "; repeat the option for each item" if spec.kind == "list" else ""
+        help_text += f" (default {_default_text(spec.default)})".replace("%", "%%")
+        if spec.kind == "bool":
+            parser.add_argument(flag, action=argparse.BooleanOptionalAction, default=spec.default, help=help_text)
+        elif spec.kind == "enum":
+            parser.add_argument(flag, choices=spec.values, default=spec.default, help=help_text)
+        elif spec.kind == "object":
+            parser.add_argument(flag, default=spec.default, metavar=spec.metavar or "NAME", help=help_text)
+        elif spec.kind in ("vector", "list"):
+            # a list keeps argparse's default of None: its items are appended to a fresh list
+            parser.add_argument(flag, nargs=spec.size if spec.kind == "vector" or spec.size > 1 else None,
+                                type=_number_type(spec.number_type, auto=False),
+                                action="append" if spec.kind == "list" else "store",
+                                default=spec.default if spec.kind == "vector" else None,
+                                metavar=spec.metavar, help=help_text)
         else:
             metavar = f"{spec.metavar}|{AUTO}" if spec.auto else spec.metavar
-            parser.add_argument(flag, type=_number_type(kind, auto=spec.auto is not None), default=default,
+            parser.add_argument(flag, type=_number_type(spec.number_type, auto=spec.optional), default=spec.default,
                                 metavar=metavar, help=help_text)
 
 
+def _default_text(default: object) -> str:
+    if default is None:
+        return AUTO
+    if isinstance(default, tuple):
+        return " ".join(map(str, default)) if default else "none"
+    return str(default)
+
+
 def settings_from_arguments(args: argparse.Namespace) -> RenderSettings:
-    """RenderSettings from the options add_setting_arguments made (``auto`` is None)."""
-    return RenderSettings(**{name: getattr(args, name) for name in SETTINGS})
+    """RenderSettings from the options add_setting_arguments made (``auto`` is None; a list
+    option not given is the schema's default)."""
+    values = {name: getattr(args, name) for name in SETTINGS}
+    for name, spec in SETTINGS.items():
+        if spec.kind == "list" and values[name] is None:
+            values[name] = spec.default
+    return RenderSettings(**values)
 
 
 def _number_type(kind: type, auto: bool):
@@ -177,16 +198,16 @@ def cmd_render(args: argparse.Namespace) -> int:
     volume = load_volume(args.volume, _hints(args))
     lights = (Light(),) if args.light == HEADLIGHT else load_lights(args.light)
     volume, tf, camera = _scene(args, volume)
-    settings = resolve(settings_from_arguments(args), volume, tf)
+    request = make_request(volume, tf, camera, settings_from_arguments(args), lights=lights)
+    settings = request.settings
     if args.samples is None:
         print(f"--samples auto: {settings.samples} samples per pixel (core.sampling.estimate_samples)")
-    shading = shading_of(settings, lights)
     options = {} if args.downsample is None else {"downsample": args.downsample}
     with Raycaster(**options) as raycaster:
-        image = raycaster.render(volume, tf, camera, tuple(args.size), settings, shading=shading)
+        image = raycaster.render_request(request, tuple(args.size))
         times = []
         for _ in range(args.repeat):
-            image = raycaster.render(volume, tf, camera, tuple(args.size), settings, shading=shading)
+            image = raycaster.render_request(request, tuple(args.size))
             times.append(raycaster.last_frame_ms)
         if not np.isfinite(image).all():
             raise VolRayError(
@@ -195,8 +216,8 @@ def cmd_render(args: argparse.Namespace) -> int:
                 f"{', '.join(f'{k}={v}' for k, v in settings.to_dict().items())} (please report this)")
         out = write_image(args.out, image)
         print(f"wrote {_printable(out)} ({args.size[0]}x{args.size[1]}, {settings.classification}, "
-              f"{settings.compositing}{f' s = {settings.iso:g}' if settings.compositing == 'iso' else ''}, "
-              f"shading {settings.shading if shading is not None else 'none'}, "
+              f"{settings.compositing}{f' s = {settings.iso:g}' if request.mode.surface else ''}, "
+              f"shading {settings.shading if request.shading is not None else 'none'}, "
               f"{settings.rays} rays x {settings.samples} samples) "
               f"on {raycaster.renderer_name}")
         if times:

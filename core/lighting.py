@@ -225,10 +225,11 @@ class Shading:
 def shading_of(settings: RenderSettings, lights: Sequence[Light] | None = None) -> Shading | None:
     """The Shading ``settings`` ask for (its shading model and gradient_opacity), lit by
     ``lights`` (None or none: the headlight); None where the frame is unlit: shading "none"
-    without gradient opacity, or mip compositing (which shows the maximum only)."""
+    without gradient opacity, or a compositing that is never lit (its mode's ``lit``: mip
+    shows the maximum only). core.request.make_request derives a frame's shading with it, once."""
     shading = Shading(model=settings.shading, gradient_opacity=settings.gradient_opacity,
                       lights=tuple(lights) if lights else (Light(),))
-    return shading if shading.active and settings.compositing != "mip" else None
+    return shading if shading.active and settings.compositing_mode.lit else None
 
 
 def lights_from_dict(d: object, name: str = "lights") -> tuple[Light, ...]:

@@ -40,6 +40,7 @@ from .camera import Camera
 from .errors import SettingsError
 from .gradient import central_differences
 from .lighting import Shading
+from .settings import mode_of
 from .transfer import MAX_ALPHA, TransferFunction
 from .tricubic import FILTERS, bspline_coefficients, tricubic
 from .volume import Volume
@@ -209,8 +210,8 @@ def render_reference(volume: Volume, tf: TransferFunction, camera: Camera, size:
     ``shading`` lights the emission by the gradient (not with 'mip', which shows the TF at the
     maximum); ``filter`` 'linear' (trilinear) or 'cubic' (prefiltered tricubic B-spline).
     """
-    if shading is not None and shading.active and compositing == "mip":
-        raise SettingsError("shading does not apply to mip compositing (it shows the maximum only)")
+    if shading is not None and shading.active and not mode_of("compositing", compositing).lit:
+        raise SettingsError(f"shading does not apply to {compositing} compositing (it shows the maximum only)")
     width, height = size
     origin, direction, t0, t1, hit = _rays(volume, camera, size)
     field = make_field(volume, filter)

@@ -52,11 +52,13 @@ _GRID = 4097
 _cache: OrderedDict = OrderedDict()
 
 
-def scene_rates(volume: Volume, tf: TransferFunction) -> dict:
-    """The rates the estimate is built on (per box unit), cached per volume version and TF:
-    ``post`` (sigma |grad s|), ``preint`` (sigma |H| h), ``tau_max`` (largest extinction) and
+def scene_rates(volume: Volume, tf: TransferFunction, window: tuple[float, float] | None = None) -> dict:
+    """The rates the estimate is built on (per box unit), for the value window in force
+    (``window``, else the volume's own), cached per volume version, window and TF: ``post``
+    (sigma |grad s|), ``preint`` (sigma |H| h), ``tau_max`` (largest extinction) and
     ``visible`` (fraction of the voxels looked at that the TF can see)."""
-    key = (id(volume), volume.version, tf.key)
+    window = volume.window if window is None else window
+    key = (id(volume), volume.version, tuple(window), tf.key)
     if key in _cache:
         _cache.move_to_end(key)
         return _cache[key]
@@ -67,7 +69,7 @@ def scene_rates(volume: Volume, tf: TransferFunction) -> dict:
     unit = tf.resolve_unit(volume.default_unit)
     tau_max = float(-math.log1p(-min(float(rgba[:, 3].max()), MAX_ALPHA)) / unit)
 
-    s, grad, hessian = _field_derivatives(volume)
+    s, grad, hessian = _field_derivatives(volume, window)
     sigma = np.interp(s, grid, sharpness)
     seen = sigma > 0
     h = float(np.min(np.asarray(volume.extent) / np.asarray(volume.dims)))
@@ -84,16 +86,16 @@ def scene_rates(volume: Volume, tf: TransferFunction) -> dict:
     return rates
 
 
-def _field_derivatives(volume: Volume):
+def _field_derivatives(volume: Volume, window: tuple[float, float]):
     """s, |grad s| and |Hessian| (diagonal terms) in box units at a strided set of interior
-    voxels, by central differences of the voxel values through the window."""
+    voxels, by central differences of the voxel values through ``window`` (in data units)."""
     data = np.asarray(volume.data)
     nz, ny, nx = data.shape
     if min(nz, ny, nx) < 3:
         z = np.zeros(1)
         return z, z, z
     stride = max(1, math.ceil(((nz - 2) * (ny - 2) * (nx - 2) / _MAX_POINTS) ** (1.0 / 3.0)))
-    lo, hi = volume.window
+    lo, hi = volume.to_stored(window)  # the voxels hold stored values
     spacing = np.asarray(volume.extent) / np.asarray(volume.dims)  # box units per voxel, (x, y, z)
 
     def at(dz: int, dy: int, dx: int) -> np.ndarray:
@@ -111,11 +113,12 @@ def _field_derivatives(volume: Volume):
 
 
 def estimate_samples(volume: Volume, tf: TransferFunction, settings: RenderSettings | None = None,
-                     target_rmse: float = TARGET_RMSE) -> int:
+                     target_rmse: float = TARGET_RMSE, window: tuple[float, float] | None = None) -> int:
     """The fewest samples per pixel (RenderSettings.samples) expected to bring the image within
     ``target_rmse`` (RMSE of premultiplied RGBA against the converged integral) for the
     classification and opacity of ``settings``; the other fields of ``settings`` are ignored
     except ``rays``: the result is a multiple of it, within the range RenderSettings accepts.
+    window: the value window in force (default the volume's own).
 
     An estimate from the TF's sharpness and the data's resolution (see the module docstring),
     not a measurement: about a factor 1.5 either way on typical scenes. Fast enough for a UI
@@ -124,26 +127,28 @@ def estimate_samples(volume: Volume, tf: TransferFunction, settings: RenderSetti
     if not (isinstance(target_rmse, (int, float)) and target_rmse > 0):
         raise SettingsError(f"target_rmse must be a positive number, got {target_rmse!r}")
     settings = settings or RenderSettings()
-    rates = scene_rates(volume, tf)
+    rates = scene_rates(volume, tf, window)
     diagonal = volume.diagonal
     scale = _TARGET_REF / target_rmse
-    if settings.classification == "post":
-        samples = C_POST * diagonal * rates["post"] * scale ** (1.0 / P_POST)
-    else:  # preint and preint-approx share the linear-segment error
+    if settings.classification_mode.segments:  # pre-integration: the linear-segment error
         samples = C_PREINT * diagonal * rates["preint"] * scale ** (1.0 / P_PREINT)
-    if settings.opacity == "taylor":
+    else:
+        samples = C_POST * diagonal * rates["post"] * scale ** (1.0 / P_POST)
+    if settings.opacity_mode.first_order:
         samples = math.hypot(samples, C_TAYLOR * diagonal * rates["tau_max"] * scale)
     rays = settings.rays
     samples = max(samples, MIN_SAMPLES, rays)
     return int(min(math.ceil(samples / rays) * rays, MAX_SAMPLES // rays * rays))
 
 
-def resolve(settings: RenderSettings, volume: Volume | None, tf: TransferFunction) -> RenderSettings:
-    """``settings`` with every auto (None) field chosen for ``volume`` and ``tf``: samples by
-    :func:`estimate_samples`, table_size by core.settings.table_size_for."""
+def resolve(settings: RenderSettings, volume: Volume | None, tf: TransferFunction,
+            window: tuple[float, float] | None = None) -> RenderSettings:
+    """``settings`` with every auto (None) field chosen for ``volume``, the value window in
+    force (``window``, else the volume's own) and ``tf``: samples by :func:`estimate_samples`,
+    table_size by core.settings.table_size_for. core.request.make_request calls it once a frame."""
     changes: dict = {}
     if settings.table_size is None:
         changes["table_size"] = table_size_for(tf)
     if settings.samples is None:
-        changes["samples"] = estimate_samples(volume, tf, settings.replace(**changes))
+        changes["samples"] = estimate_samples(volume, tf, settings.replace(**changes), window=window)
     return settings.replace(**changes) if changes else settings

@@ -1,12 +1,19 @@
 """Render settings, validated once so that no absurd value reaches the GPU.
 
-:data:`SETTINGS` is the one table of what each :class:`RenderSettings` field means: its help,
-label, choices and limits. The CLI's flags (core/cli.py), the add-on's properties
-(addon/properties.py) and RenderSettings' own validation are all made from it, so the three
-cannot disagree.
+:data:`SETTINGS` is the one schema of the render settings: for each, its kind (a switch, an
+integer, a number, a choice, a vector, an object reference or a list), its limits, default,
+help, label, UI group and when it applies (a capability of the chosen modes, :class:`When`).
+:class:`RenderSettings` holds exactly the settings :data:`SETTINGS` names and validates them
+against it; the CLI's options (core/cli.py), the add-on's properties, its api keywords and its
+panels (addon/properties.py, api.py, panels.py) are all made from it. Adding a setting is one
+entry here, plus its use in the core.
 
-Every limit is a fixed range of its own field, so that no value a UI can hold is rejected
-because of another field. In particular ``samples`` (per pixel, shared by the rays) lies in
+The choices of the mode settings (classification, compositing, opacity) carry their
+capability records (:class:`CompositingMode` ...): code asks ``settings.compositing_mode.lit``,
+never compares the value's string. The strings stay the user-facing values.
+
+Every limit is a fixed range of its own setting, so that no value a UI can hold is rejected
+because of another setting. In particular ``samples`` (per pixel, shared by the rays) lies in
 1..MAX_SAMPLES whatever ``rays`` is; the step of one ray follows from both and is at most the
 box diagonal (:meth:`RenderSettings.step`), so every ray takes at least one sample per diagonal.
 """
@@ -16,9 +23,9 @@ from __future__ import annotations
 import math
 import numbers
 import warnings
-from dataclasses import asdict, dataclass, fields, replace
-from functools import cache
-from typing import TYPE_CHECKING, Any, get_args, get_type_hints
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any
 
 from .errors import SettingsError, VolRayWarning
 from .transfer import DEFAULT_TABLE_SIZE, MAX_TABLE_SIZE, MIN_TABLE_SIZE
@@ -40,105 +47,241 @@ ISO_MARGIN = 1e-3
 # the value a user gives (CLI: --samples auto; add-on: the field's Auto toggle) for a field
 # whose None means "choose for the scene"
 AUTO = "auto"
+# the kinds of setting the schema holds
+KINDS = ("bool", "int", "float", "enum", "vector", "object", "list")
+
+
+@dataclass(frozen=True)
+class CompositingMode:
+    """What a compositing order can do; the ray caster, the lighting and the panels read these.
+
+    lit: the gradient may light it (a maximum intensity projection shows the maximum only).
+    skips_empty: empty-space skipping applies (the maximum of a skipped brick would be lost).
+    coherent: rays 2..R may start where ray 1 met the first non-empty sample.
+    terminates: early ray termination applies (front to back only).
+    surface: it shows the iso-surface of the ``iso`` setting, not the classified integral.
+    classified: it reads the transfer function's tables (the iso-surface reads one colour).
+    """
+
+    lit: bool
+    skips_empty: bool
+    coherent: bool
+    terminates: bool
+    surface: bool
+    classified: bool
+
+
+@dataclass(frozen=True)
+class ClassificationMode:
+    """What a classification needs and allows.
+
+    segments: it integrates the TF over each segment between two samples (pre-integration),
+    so its error is that of a linear segment (core.sampling). preint_table: it reads the 2D
+    pre-integration table; integral_functions: the two 1D integral functions. adaptive: longer
+    steps in flat bricks keep it exact (the full table integrates any segment length).
+    """
+
+    segments: bool
+    preint_table: bool
+    integral_functions: bool
+    adaptive: bool
+
+
+@dataclass(frozen=True)
+class OpacityMode:
+    """first_order: opacity tau d (the Taylor form) rather than 1 - exp(-tau d)."""
+
+    first_order: bool
 
 
 @dataclass(frozen=True)
 class Choice:
+    """One value of a choice setting; ``mode``: its capability record, for mode settings."""
+
     value: str
     label: str
     description: str
+    mode: Any = None
+
+
+@dataclass(frozen=True)
+class When:
+    """A setting applies when the mode record of setting ``setting`` has ``capability`` true
+    (``When("compositing", "surface")``: the iso value, only for the iso-surface)."""
+
+    setting: str
+    capability: str
+
+
+@dataclass(frozen=True)
+class Group:
+    """A UI group of settings: the label of the panel that shows them (``sidebar``: also the
+    3D view's sidebar tab) and the column heading they are drawn under."""
+
+    panel: str
+    heading: str | None = None
+    sidebar: bool = False
+
+
+GROUPS: dict[str, Group] = {
+    "main": Group("Ray Casting", sidebar=True),
+    "rays": Group("Ray Casting", heading="Rays"),
+    "advanced": Group("Advanced"),
+}
 
 
 @dataclass(frozen=True)
 class SettingSpec:
-    """What one RenderSettings field means, for every front end.
+    """What one render setting is, for every front end.
 
-    help: one phrase, lower case (the CLI's help; the add-on's description capitalises it).
-    minimum, maximum: inclusive limits of a number. soft_maximum: where a UI slider stops.
-    auto: for fields that take None, what None means (the CLI's ``auto``, the add-on's
-    ``<field>_auto`` toggle). fixed_default: the number a UI offers when auto is off, for a
-    field whose default is None. metavar: the CLI's name for the value.
+    kind: one of KINDS. default: the value RenderSettings() holds (None: auto). help: one
+    phrase, lower case (the CLI's help; the add-on's description capitalises it).
+    minimum, maximum: inclusive limits of a number (of each component of a vector, of each
+    item of a list). soft_maximum: where a UI slider stops. size: components of a vector (and
+    of a list's items; 1: plain numbers). id_type: what an object reference names (a Blender ID
+    type such as "Object"; the core holds its name, or None). auto: for settings that take None,
+    what None means (the CLI's ``auto``, the add-on's ``<name>_auto`` toggle). fixed_default:
+    the number a UI offers when auto is off. metavar: the CLI's name for the value (for a
+    vector, one per component). group: its UI group (GROUPS). block: settings of one block are
+    drawn as one aligned column. applies: the capabilities that must all hold for the setting
+    to change the image (the panels grey it out otherwise).
     """
 
+    kind: str
+    default: Any
     label: str
     help: str
     choices: tuple[Choice, ...] = ()
     minimum: float | None = None
     maximum: float | None = None
     soft_maximum: float | None = None
+    size: int = 1
+    id_type: str | None = None
     auto: str | None = None
     fixed_default: int | None = None
-    metavar: str | None = None
+    metavar: str | tuple[str, ...] | None = None
+    group: str = "advanced"
+    block: str | None = None
+    applies: tuple[When, ...] = ()
+
+    def __post_init__(self) -> None:
+        if self.kind not in KINDS:
+            raise SettingsError(f"unknown setting kind {self.kind!r}; one of {', '.join(KINDS)}")
+        if self.group not in GROUPS:
+            raise SettingsError(f"unknown settings group {self.group!r}; one of {', '.join(GROUPS)}")
 
     @property
     def values(self) -> tuple[str, ...]:
         return tuple(c.value for c in self.choices)
 
+    @property
+    def optional(self) -> bool:
+        """Whether None (auto) is a value."""
+        return self.auto is not None
+
+    @property
+    def number_type(self) -> type:
+        """int or float: the type of a number, a vector's components or a list's items."""
+        return int if self.kind == "int" else float
+
+    def choice(self, value: str) -> Choice:
+        for c in self.choices:
+            if c.value == value:
+                return c
+        raise SettingsError(f"unknown value {value!r}; one of {', '.join(self.values)}")
+
+    def is_active(self, value_of: Callable[[str], object]) -> bool:
+        """Whether the setting applies where ``value_of(name)`` gives each setting's value."""
+        return all(getattr(mode_of(w.setting, value_of(w.setting)), w.capability) for w in self.applies)
+
+
+LIT, SURFACE = When("compositing", "lit"), When("compositing", "surface")
 
 SETTINGS: dict[str, SettingSpec] = {
     "classification": SettingSpec(
-        "Classification", "how samples become colour and opacity", choices=(
-            Choice("post", "Post", "Post-classification: look up the transfer function at each sample"),
+        "enum", "preint", "Classification", "how samples become colour and opacity", group="main", choices=(
+            Choice("post", "Post", "Post-classification: look up the transfer function at each sample",
+                   ClassificationMode(segments=False, preint_table=False, integral_functions=False,
+                                      adaptive=False)),
             Choice("preint", "Pre-Integrated",
-                   "Pre-integrated classification from a 2D table (PAPER.md section 4)"),
+                   "Pre-integrated classification from a 2D table (PAPER.md section 4)",
+                   ClassificationMode(segments=True, preint_table=True, integral_functions=False,
+                                      adaptive=True)),
             Choice("preint-approx", "Pre-Integrated (Approx.)",
-                   "Approximate pre-integration from two 1D integral functions (PAPER.md section 5)"))),
+                   "Approximate pre-integration from two 1D integral functions (PAPER.md section 5)",
+                   ClassificationMode(segments=True, preint_table=False, integral_functions=True,
+                                      adaptive=False)))),
     "compositing": SettingSpec(
-        "Compositing", "the order samples are composited in", choices=(
-            Choice("ftb", "Front to Back", "Front-to-back compositing with early ray termination"),
-            Choice("btf", "Back to Front", "Back-to-front compositing"),
-            Choice("mip", "Maximum Intensity", "Maximum intensity projection (unlit)"),
+        "enum", "ftb", "Compositing", "the order samples are composited in", group="main", choices=(
+            Choice("ftb", "Front to Back", "Front-to-back compositing with early ray termination",
+                   CompositingMode(lit=True, skips_empty=True, coherent=True, terminates=True,
+                                   surface=False, classified=True)),
+            Choice("btf", "Back to Front", "Back-to-front compositing",
+                   CompositingMode(lit=True, skips_empty=True, coherent=True, terminates=False,
+                                   surface=False, classified=True)),
+            Choice("mip", "Maximum Intensity", "Maximum intensity projection (unlit)",
+                   CompositingMode(lit=False, skips_empty=False, coherent=False, terminates=False,
+                                   surface=False, classified=True)),
             Choice("iso", "Iso-Surface", "The lit surface where the windowed value crosses the iso value, "
-                                         "in the transfer function's colour there"))),
-    "rays": SettingSpec("Rays", "rays per pixel", minimum=1, maximum=MAX_RAYS, metavar="R"),
-    "samples": SettingSpec(
-        "Samples", "samples per pixel along the box diagonal, shared by the rays",
-        minimum=1, maximum=MAX_SAMPLES, soft_maximum=SOFT_MAX_SAMPLES, metavar="S",
-        auto="no more samples than the scene needs: the core's estimate for an image error of 1e-2 "
-             "RMSE from the transfer function's sharpness and the data (core.sampling.estimate_samples)"),
-    "jitter": SettingSpec("Jitter", "shift the rays inside the pixel (anti-aliasing) and dither their starts"),
-    "coherence": SettingSpec("Coherence", "start rays 2..R where ray 1 met the first non-empty sample"),
-    "opacity": SettingSpec(
-        "Opacity", "1 - exp(-tau d) or its Taylor form tau d", choices=(
-            Choice("exp", "Exponential", "Opacity 1 - exp(-tau d)"),
-            Choice("taylor", "Taylor", "Opacity tau d, its first-order Taylor form"))),
-    "termination": SettingSpec("Termination", "early ray termination opacity (1 disables)",
-                               minimum=MIN_TERMINATION, maximum=1.0, metavar="A"),
-    "table_size": SettingSpec(
-        "Table Size", "transfer function table entries", minimum=MIN_TABLE_SIZE, maximum=MAX_TABLE_SIZE,
-        fixed_default=DEFAULT_TABLE_SIZE, metavar="N",
-        auto=f"{DEFAULT_TABLE_SIZE}, or as many as the transfer function's narrowest feature needs "
-             f"(up to {MAX_TABLE_SIZE})"),
-    "empty_skipping": SettingSpec("Empty Skipping",
-                                  "jump over bricks the transfer function makes invisible (exact)"),
-    "adaptive_steps": SettingSpec("Adaptive Steps",
-                                  "longer pre-integrated steps in bricks on a flat part of the transfer function "
-                                  "(with empty skipping)"),
-    "iso": SettingSpec("Iso Value", "the windowed value s of the iso-surface (compositing iso)",
-                       minimum=ISO_MARGIN, maximum=1.0 - ISO_MARGIN, metavar="S"),
+                                         "in the transfer function's colour there",
+                   CompositingMode(lit=True, skips_empty=False, coherent=False, terminates=False,
+                                   surface=True, classified=False)))),
+    "iso": SettingSpec("float", 0.5, "Iso Value", "the windowed value s of the iso-surface (compositing iso)",
+                       minimum=ISO_MARGIN, maximum=1.0 - ISO_MARGIN, metavar="S", group="main", applies=(SURFACE,)),
     "shading": SettingSpec(
-        "Shading", "how the gradient lights the emission (mip stays unlit)", choices=(
+        "enum", "phong", "Shading", "how the gradient lights the emission (mip stays unlit)", group="main",
+        block="shading", applies=(LIT,), choices=(
             Choice("none", "None", "Unlit emission and absorption"),
             Choice("phong", "Phong", "Blinn-Phong lighting by the lights (the headlight where there are none)"),
             Choice("gooch", "Gooch", "Gooch cool-to-warm tone shading by the lights"))),
+    "gradient_opacity": SettingSpec(
+        "float", 0.0, "Gradient Opacity", "how much low gradients lower the opacity (0 off): hides homogeneous regions",
+        minimum=0.0, maximum=1.0, metavar="K", group="main", block="shading", applies=(LIT,)),
     "filter": SettingSpec(
-        "Filter", "how the volume is reconstructed between voxels", choices=(
+        "enum", "linear", "Filter", "how the volume is reconstructed between voxels", group="main", choices=(
             Choice("linear", "Linear", "Trilinear interpolation"),
             Choice("cubic", "Cubic", "Tricubic B-spline (smoother, several times the cost: docs/BENCHMARKS.md measures it)"))),
-    "gradient_opacity": SettingSpec(
-        "Gradient Opacity", "how much low gradients lower the opacity (0 off): hides homogeneous regions",
-        minimum=0.0, maximum=1.0, metavar="K"),
+    "rays": SettingSpec("int", 4, "Rays", "rays per pixel", minimum=1, maximum=MAX_RAYS, metavar="R",
+                        group="main", block="samples"),
+    "samples": SettingSpec(
+        "int", 512, "Samples", "samples per pixel along the box diagonal, shared by the rays",
+        minimum=1, maximum=MAX_SAMPLES, soft_maximum=SOFT_MAX_SAMPLES, metavar="S", group="main", block="samples",
+        auto="no more samples than the scene needs: the core's estimate for an image error of 1e-2 "
+             "RMSE from the transfer function's sharpness and the data (core.sampling.estimate_samples)"),
+    "jitter": SettingSpec("bool", True, "Jitter",
+                          "shift the rays inside the pixel (anti-aliasing) and dither their starts", group="rays"),
+    "coherence": SettingSpec("bool", True, "Coherence", "start rays 2..R where ray 1 met the first non-empty sample",
+                             group="rays", applies=(When("compositing", "coherent"),)),
+    "empty_skipping": SettingSpec("bool", True, "Empty Skipping",
+                                  "jump over bricks the transfer function makes invisible (exact)", group="rays",
+                                  applies=(When("compositing", "skips_empty"),)),
+    "adaptive_steps": SettingSpec("bool", False, "Adaptive Steps",
+                                  "longer pre-integrated steps in bricks on a flat part of the transfer function "
+                                  "(with empty skipping)", group="rays",
+                                  applies=(When("compositing", "skips_empty"), When("classification", "adaptive"))),
+    "opacity": SettingSpec(
+        "enum", "exp", "Opacity", "1 - exp(-tau d) or its Taylor form tau d", choices=(
+            Choice("exp", "Exponential", "Opacity 1 - exp(-tau d)", OpacityMode(first_order=False)),
+            Choice("taylor", "Taylor", "Opacity tau d, its first-order Taylor form", OpacityMode(first_order=True)))),
+    "termination": SettingSpec("float", 0.99, "Termination", "early ray termination opacity (1 disables)",
+                               minimum=MIN_TERMINATION, maximum=1.0, metavar="A",
+                               applies=(When("compositing", "terminates"),)),
+    "table_size": SettingSpec(
+        "int", None, "Table Size", "transfer function table entries", minimum=MIN_TABLE_SIZE, maximum=MAX_TABLE_SIZE,
+        fixed_default=DEFAULT_TABLE_SIZE, metavar="N",
+        auto=f"{DEFAULT_TABLE_SIZE}, or as many as the transfer function's narrowest feature needs "
+             f"(up to {MAX_TABLE_SIZE})"),
 }
 
-# the values of the choice fields, for code that lists them (made from SETTINGS, not repeated)
+# the values of the choice settings, for code that lists them (made from SETTINGS, not repeated)
 CLASSIFICATIONS = SETTINGS["classification"].values
 COMPOSITINGS = SETTINGS["compositing"].values
 OPACITIES = SETTINGS["opacity"].values
 
 
-@dataclass(frozen=True)
 class RenderSettings:
-    """How to ray-cast; the names and meanings are the CLI's (see :data:`SETTINGS`).
+    """How to ray-cast: one immutable value per setting of :data:`SETTINGS` (the CLI's names
+    and meanings), each validated against its spec; unnamed settings take their defaults.
 
     samples: samples per pixel along the box diagonal, shared by the ``rays`` rays of a pixel,
     so one ray steps d = rays * diagonal / samples. termination: front-to-back stops once the
@@ -148,32 +291,62 @@ class RenderSettings:
     (exact: those segments contribute nothing). adaptive_steps: with empty_skipping and preint,
     bricks whose values meet only a flat part of the TF are marched in multiples of the step
     (core.occupancy.step_multipliers; within its FLAT_TOLERANCE of the base steps); off by
-    default: docs/BENCHMARKS.md section 11 measures it faster only where such bricks dominate. None for samples or table_size: chosen for the
-    scene by :meth:`resolved`, which the ray caster calls. iso: the windowed value of the surface
-    ``compositing="iso"`` shows. shading, gradient_opacity: the ray caster's core.lighting.Shading
-    when it is given none (core.lighting.shading_of; the lights are scene data, not settings);
-    mip stays unlit. filter: trilinear or tricubic reconstruction.
+    default: docs/BENCHMARKS.md section 11 measures it faster only where such bricks dominate.
+    None for samples or table_size: chosen for the scene by core.sampling.resolve, which
+    core.request.make_request calls. iso: the windowed value of the surface
+    ``compositing="iso"`` shows. shading, gradient_opacity: the request's core.lighting.Shading
+    (core.lighting.shading_of; the lights are scene data, not settings); mip stays unlit.
+    filter: trilinear or tricubic reconstruction. Vectors and lists are tuples.
     """
 
-    classification: str = "preint"
-    compositing: str = "ftb"
-    rays: int = 4
-    samples: int | None = 512
-    jitter: bool = True
-    coherence: bool = True
-    opacity: str = "exp"
-    termination: float = 0.99
-    table_size: int | None = None
-    empty_skipping: bool = True
-    adaptive_steps: bool = False
-    iso: float = 0.5
-    shading: str = "phong"
-    filter: str = "linear"
-    gradient_opacity: float = 0.0
+    __slots__ = ("_values",)
 
-    def __post_init__(self) -> None:
-        for f in fields(self):
-            check_setting(f.name, getattr(self, f.name))
+    def __init__(self, **values: Any) -> None:
+        unknown = [name for name in values if name not in SETTINGS]
+        if unknown:
+            raise SettingsError(f"unknown render setting {unknown[0]!r}")
+        checked = {}
+        for name, spec in SETTINGS.items():
+            value = normalised(name, values[name]) if name in values else spec.default
+            check_setting(name, value)
+            checked[name] = value
+        object.__setattr__(self, "_values", checked)
+
+    def __getattr__(self, name: str) -> Any:
+        try:
+            return object.__getattribute__(self, "_values")[name]
+        except KeyError:
+            raise AttributeError(f"RenderSettings has no setting {name!r}") from None
+
+    def __setattr__(self, name: str, value: object) -> None:
+        raise AttributeError("RenderSettings is immutable: use replace()")
+
+    def __eq__(self, other: object) -> bool:
+        return isinstance(other, RenderSettings) and self._values == other._values
+
+    def __hash__(self) -> int:
+        return hash(tuple(self._values.items()))
+
+    def __repr__(self) -> str:
+        return f"RenderSettings({', '.join(f'{k}={v!r}' for k, v in self._values.items())})"
+
+    def __reduce__(self) -> tuple:
+        return _settings_from_dict, (dict(self._values),)
+
+    def __iter__(self) -> Iterator[tuple[str, Any]]:
+        return iter(self._values.items())
+
+    @property
+    def compositing_mode(self) -> CompositingMode:
+        return mode_of("compositing", self.compositing)
+
+    @property
+    def classification_mode(self) -> ClassificationMode:
+        return mode_of("classification", self.classification)
+
+    @property
+    def opacity_mode(self) -> OpacityMode:
+        return mode_of("opacity", self.opacity)
 
     @property
     def preint_table_size(self) -> int:
@@ -186,15 +359,25 @@ class RenderSettings:
         return diagonal * min(self.rays / self.samples, 1.0)
 
     def replace(self, **changes: Any) -> RenderSettings:
-        return replace(self, **changes)
+        return RenderSettings(**{**self._values, **changes})
 
     def to_dict(self) -> dict:
-        return asdict(self)
+        return dict(self._values)
 
     def _resolved_table_size(self) -> int:
         if self.table_size is None:
             raise SettingsError("table_size is auto: call core.sampling.resolve(settings, volume, tf) first")
         return self.table_size
+
+
+def mode_of(setting: str, value: str) -> Any:
+    """The capability record of ``value`` of the mode setting ``setting`` (the one place a
+    mode's string is looked up): ``mode_of("compositing", "mip").lit`` is False."""
+    return SETTINGS[setting].choice(value).mode
+
+
+def _settings_from_dict(values: dict) -> RenderSettings:
+    return RenderSettings(**values)
 
 
 def table_size_for(tf: TransferFunction) -> int:
@@ -209,12 +392,19 @@ def table_size_for(tf: TransferFunction) -> int:
     return min(needed, MAX_TABLE_SIZE)
 
 
-@cache
-def setting_type(name: str) -> tuple[type, bool]:
-    """(bool, int, float or str; whether None is allowed) of a RenderSettings field."""
-    hint = get_type_hints(RenderSettings)[name]
-    kinds = [k for k in get_args(hint) if k is not type(None)] or [hint]
-    return kinds[0], len(kinds) < len(get_args(hint))
+def normalised(name: str, value: object) -> object:
+    """``value`` of setting ``name`` in the form RenderSettings holds: vectors and lists as
+    tuples (a front end may hand over lists or its own arrays); anything else as given."""
+    kind = SETTINGS[name].kind if name in SETTINGS else None
+    if kind == "vector" and _is_sequence(value):
+        return tuple(value)  # type: ignore[arg-type]
+    if kind == "list" and _is_sequence(value):
+        return tuple(tuple(item) if _is_sequence(item) else item for item in value)  # type: ignore[union-attr]
+    return value
+
+
+def _is_sequence(value: object) -> bool:
+    return not isinstance(value, (str, bytes)) and hasattr(value, "__iter__") and hasattr(value, "__len__")
 
 
 def check_setting(name: str, value: object) -> None:
@@ -222,20 +412,56 @@ def check_setting(name: str, value: object) -> None:
     spec = SETTINGS.get(name)
     if spec is None:
         raise SettingsError(f"unknown render setting {name!r}")
-    kind, optional = setting_type(name)
-    if value is None and optional:
+    if value is None and spec.optional:
         return
-    if spec.choices:
+    if spec.kind == "enum":
         if value not in spec.values:
             raise SettingsError(f"{name} must be one of {', '.join(spec.values)}; got {value!r}")
-    elif kind is bool:
+    elif spec.kind == "bool":
         if not isinstance(value, bool):
             raise SettingsError(f"{name} must be true or false, got {value!r}")
-    elif kind is int:
-        if not isinstance(value, numbers.Integral) or isinstance(value, bool) \
-                or not spec.minimum <= value <= spec.maximum:
+    elif spec.kind == "object":
+        if value is not None and not (isinstance(value, str) and value):
+            raise SettingsError(f"{name} must name a {spec.id_type or 'data-block'} (or be none), got {value!r}")
+    elif spec.kind == "vector":
+        if not (isinstance(value, tuple) and len(value) == spec.size) \
+                or not all(_in_limits(spec, c) for c in value):
+            raise SettingsError(f"{name} must be {spec.size} {_numbers(spec)}, got {value!r}")
+    elif spec.kind == "list":
+        if not isinstance(value, tuple) or not all(_item_ok(spec, item) for item in value):
+            raise SettingsError(f"{name} must be a list of {_item_text(spec)}, got {value!r}")
+    elif not _in_limits(spec, value):
+        if spec.kind == "int":
             raise SettingsError(f"{name} must be an integer in {spec.minimum}..{spec.maximum}"
-                                f"{' or auto' if optional else ''}, got {value!r}")
-    elif not isinstance(value, numbers.Real) or isinstance(value, bool) or not math.isfinite(value) \
-            or not spec.minimum <= value <= spec.maximum:
+                                f"{' or auto' if spec.optional else ''}, got {value!r}")
         raise SettingsError(f"{name} must be a number in [{spec.minimum:g}, {spec.maximum:g}], got {value!r}")
+
+
+def _in_limits(spec: SettingSpec, value: object) -> bool:
+    """A number of the spec's type within its limits (no bool, no NaN or infinity)."""
+    if isinstance(value, bool):
+        return False
+    if spec.number_type is int:
+        if not isinstance(value, numbers.Integral):
+            return False
+    elif not (isinstance(value, numbers.Real) and math.isfinite(value)):
+        return False
+    return (spec.minimum is None or value >= spec.minimum) and (spec.maximum is None or value <= spec.maximum)
+
+
+def _item_ok(spec: SettingSpec, item: object) -> bool:
+    if spec.size == 1:
+        return _in_limits(spec, item)
+    return isinstance(item, tuple) and len(item) == spec.size and all(_in_limits(spec, c) for c in item)
+
+
+def _numbers(spec: SettingSpec) -> str:
+    kind = "integers" if spec.number_type is int else "numbers"
+    if spec.minimum is None and spec.maximum is None:
+        return kind
+    return f"{kind} in [{'-inf' if spec.minimum is None else f'{spec.minimum:g}'}, " \
+           f"{'inf' if spec.maximum is None else f'{spec.maximum:g}'}]"
+
+
+def _item_text(spec: SettingSpec) -> str:
+    return _numbers(spec) if spec.size == 1 else f"groups of {spec.size} {_numbers(spec)}"

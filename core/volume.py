@@ -1,4 +1,9 @@
-"""The volume model: voxels, spacing, value window, and the world box they span."""
+"""The volume model: voxels, spacing, value window, and the world box they span.
+
+The value window's one home: :func:`check_window` is the one rule a window obeys, whether it is
+the volume's own or the one a render request puts in force (core.request), and
+:meth:`Volume.to_stored` the one conversion into what the texture holds.
+"""
 
 from __future__ import annotations
 
@@ -8,13 +13,27 @@ from typing import Any
 
 import numpy as np
 
-from .errors import VolumeFormatError
+from .errors import SettingsError, VolumeFormatError
 
 SUPPORTED_DTYPES = (np.dtype(np.uint8), np.dtype(np.uint16), np.dtype(np.float32))
 _versions = itertools.count(1)
 # the box's longest side over its shortest: beyond, its thinnest side is below float32's
 # resolution of the box (and dims * spacing may overflow to a NaN extent)
 MAX_BOX_ASPECT = 1e6
+
+
+def check_window(window: object) -> tuple[float, float]:
+    """``window`` as (lo, hi) floats; SettingsError unless it is two numbers with lo < hi, a
+    finite width apart."""
+    try:
+        lo, hi = (float(v) for v in window)  # type: ignore[union-attr]
+    except (TypeError, ValueError):
+        raise SettingsError(f"value window must be two numbers (lo, hi), got {window!r}") from None
+    with np.errstate(over="ignore", invalid="ignore"):
+        finite = np.isfinite(hi - lo)
+    if not finite or hi <= lo:
+        raise SettingsError(f"value window must have low < high, a finite width apart; got {lo:g} .. {hi:g}")
+    return lo, hi
 
 
 def box_extent(dims: tuple[int, int, int], spacing: tuple[float, float, float]) -> np.ndarray:
@@ -70,13 +89,10 @@ class Volume:
         self.spacing = spacing  # type: ignore[assignment]
         if self.window is None:
             self.window = self.default_window()
-        lo, hi = (float(v) for v in self.window)
-        with np.errstate(over="ignore", invalid="ignore"):
-            finite = np.isfinite(hi - lo)
-        if not finite or hi <= lo:
-            raise VolumeFormatError(self.name, f"value window must have lo < hi, a finite width apart; "
-                                    f"got {self.window}")
-        self.window = (lo, hi)
+        try:
+            self.window = check_window(self.window)
+        except SettingsError as e:
+            raise VolumeFormatError(self.name, str(e)) from None
 
     @property
     def dims(self) -> tuple[int, int, int]:
@@ -116,8 +132,12 @@ class Volume:
 
     @property
     def stored_window(self) -> tuple[float, float]:
-        """The window in stored units: what the texture holds."""
-        return (self.window[0] + self.value_offset, self.window[1] + self.value_offset)
+        """The volume's window in stored units: what the texture holds."""
+        return self.to_stored(self.window)
+
+    def to_stored(self, window: tuple[float, float]) -> tuple[float, float]:
+        """A window (in data units) in stored units (the texture holds data value + offset)."""
+        return (window[0] + self.value_offset, window[1] + self.value_offset)
 
     def mark_changed(self) -> None:
         self.version = next(_versions)

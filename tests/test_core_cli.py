@@ -276,8 +276,10 @@ class FakeRaycaster:
     def __exit__(self, *exc) -> None:
         pass
 
-    def render(self, volume, tf, camera, size, settings, *, shading=None):
+    def render_request(self, request, size, depth=None):
         import warnings
+
+        FakeRaycaster.request = request
 
         from core.errors import VolRayWarning
 
@@ -337,3 +339,21 @@ def test_non_finite_pixels_are_an_error_naming_the_settings(fake_gpu, tmp_path, 
     for named in ("builtin:marschner-lobb", "default", "classification=preint", "rays=2", "table_size=256"):
         assert named in err
     assert not (tmp_path / "x.npy").exists()
+
+
+def test_auto_samples_with_window_are_those_of_the_window_in_force(fake_gpu, tmp_path, capsys):
+    import dataclasses
+
+    from core.builtin import builtin_volume
+    from core.cli import main
+    from core.sampling import estimate_samples
+    from core.transfer import default_transfer_function
+
+    window = (0.3, 0.5)
+    assert main(["render", "--samples", "auto", "--window", *map(str, window), "--size", "8", "8",
+                 "--out", str(tmp_path / "x.npy")]) == 0
+    volume = builtin_volume("marschner-lobb")
+    expected = estimate_samples(dataclasses.replace(volume, window=window), default_transfer_function())
+    assert expected != estimate_samples(volume, default_transfer_function())  # the window matters here
+    assert fake_gpu.request.window == window and fake_gpu.request.settings.samples == expected
+    assert f"--samples auto: {expected} samples per pixel" in capsys.readouterr().out

@@ -26,6 +26,7 @@ from core.preintegration import integral_functions
 from core.reference import TrilinearField
 from core.sampling import resolve
 from core.shaders import SHADER_DIR, raycast_defines, shader_source
+from core.transfer import default_transfer_function
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -326,3 +327,48 @@ def test_signed_data_keeps_its_own_units(tmp_path):
     field = TrilinearField(windowed)
     centre = (np.array([2, 0, 0]) + 0.5) / np.array(v.dims) * v.extent
     assert field(centre[None])[0] == pytest.approx((0 + 1000) / 1400)  # 0 HU in a -1000..400 window
+
+
+def test_a_request_estimates_samples_for_the_window_in_force():
+    import dataclasses
+
+    from core.builtin import builtin_volume
+    from core.request import make_request
+
+    volume, tf = builtin_volume("marschner-lobb"), default_transfer_function()
+    camera, window, auto = default_camera(volume.extent), (0.3, 0.5), RenderSettings(samples=None)
+    passed = make_request(volume, tf, camera, auto, window=window)
+    on_the_volume = make_request(dataclasses.replace(volume, window=window), tf, camera, auto)
+    assert passed.window == on_the_volume.window == window
+    assert passed.settings.samples == on_the_volume.settings.samples
+    assert passed.settings.samples != make_request(volume, tf, camera, auto).settings.samples
+    assert passed.settings.table_size is not None and passed.stored_window == window
+
+
+def test_the_estimate_reads_the_window_in_stored_units():
+    from core.sampling import estimate_samples
+
+    rng = np.random.default_rng(3)
+    data = rng.integers(0, 4000, (12, 12, 12)).astype(np.uint16)
+    tf = default_transfer_function()
+    offset = Volume(data, window=(-1000.0, 1000.0), value_offset=1000.0)
+    plain = Volume(data, window=(0.0, 2000.0))
+    assert estimate_samples(offset, tf) == estimate_samples(plain, tf)
+
+
+def test_a_request_derives_the_shading_once_and_mip_stays_unlit():
+    from core.builtin import builtin_volume
+    from core.lighting import Shading
+    from core.request import make_request
+
+    volume, tf = builtin_volume("marschner-lobb"), default_transfer_function()
+    camera = default_camera(volume.extent)
+    assert make_request(volume, tf, camera).shading.model == "phong"
+    assert make_request(volume, tf, camera, RenderSettings(compositing="mip")).shading is None
+    assert make_request(volume, tf, camera, RenderSettings(shading="none")).shading is None
+    with pytest.raises(SettingsError, match="mip"):
+        make_request(volume, tf, camera, RenderSettings(compositing="mip"), shading=Shading(model="phong"))
+    with pytest.raises(SettingsError, match="value window"):
+        make_request(volume, tf, camera, window=(1.0, 1.0))
+    assert make_request(volume, tf, camera, filter="cubic").settings.filter == "cubic"
+    assert make_request(volume, tf, camera).cuts == ()

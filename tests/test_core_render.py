@@ -327,7 +327,7 @@ def test_a_window_per_render_equals_the_volume_window(gl):
         own = gl.render(Volume(data, window=window), tf, camera, (12, 12), RenderSettings(shading="none", samples=128))
         np.testing.assert_array_equal(gl.render(shared, tf, camera, (12, 12), RenderSettings(shading="none", samples=128),
                                                 window=window), own)
-    with pytest.raises(SettingsError, match="lo < hi"):
+    with pytest.raises(SettingsError, match="low < high"):
         gl.render(shared, tf, camera, (12, 12), window=(5, 5))
 
 

@@ -1,5 +1,10 @@
 """The moderngl ray caster: binds what its parts hold and draws.
 
+What to draw comes as one core.request.RenderRequest (:meth:`Raycaster.render_request`,
+:meth:`Raycaster.draw_request`): its window, resolved settings and shading are read, never
+derived again here. :meth:`Raycaster.render` and :meth:`Raycaster.render_to` take the scene's
+parts and make that request (core.request.make_request).
+
 Lighting (``shading``), tricubic reconstruction (``filter="cubic"``) and the iso-surface mode
 (:meth:`Raycaster.render_isosurface`) are shader variants (core/gpu/variants.py) of the same
 program; None / "linear" compile exactly the unlit trilinear shader.
@@ -19,9 +24,9 @@ import numpy as np
 
 from ..camera import Camera
 from ..errors import SettingsError, VolRayError
-from ..lighting import Shading, shading_of
+from ..lighting import Shading
 from ..reference import ISO_BISECTIONS, ISO_STEP_VOXELS
-from ..sampling import resolve
+from ..request import RenderRequest, make_request
 from ..settings import MAX_RAYS, RenderSettings
 from ..shaders import NO_HIT, raycast_defines
 from ..transfer import TransferFunction
@@ -32,7 +37,7 @@ from .memory import GpuMemory
 from .programs import ProgramLibrary
 from .tables import OCCUPANCY_UNIT, TABLE_UNIT, TF_UNIT, Classification, TransferTables
 from .target import DEPTH_TEXEL_BYTES, DEPTH_UNIT, RenderTargets, target_bytes
-from .variants import lit, texture_form, variant_defines
+from .variants import texture_form, variant_defines
 from .volume_texture import GpuVolume, VolumeTextures
 
 VOLUME_UNIT = 0
@@ -99,40 +104,49 @@ class Raycaster:
         return self.tables.last_table_ms
 
     # -- rendering --------------------------------------------------------------------------
+    def render_request(self, request: RenderRequest, size: tuple[int, int] = (512, 512),
+                       depth: np.ndarray | None = None) -> np.ndarray:
+        """Premultiplied RGBA over transparent black, float32 (H, W, 4), row 0 at the top.
+
+        depth: optional (H, W) window-space depth in [0, 1] of opaque geometry (row 0 at the
+        top, as OpenGL's depth buffer read top-down); rays stop there. A request whose
+        compositing shows a surface (iso) renders the iso-surface settings.iso in the colour
+        its transfer function gives it (render_isosurface's image).
+        """
+        fbo = self.target(size)
+        self.draw_request(fbo, request, depth)
+        return _finite(_read(fbo), request.volume,
+                       f"transfer function {request.tf.name!r}, settings {request.settings.to_dict()}")
+
+    def draw_request(self, fbo, request: RenderRequest, depth: np.ndarray | None = None,
+                     variant: tuple[str, ...] = ()) -> float:
+        """Ray-casts ``request`` into every pixel of ``fbo`` (nothing is cleared or blended);
+        returns the GPU time of the frame in milliseconds (see ``timing_method``). variant:
+        extra #defines of addon/shaders/raycast.glsl (the bench's ABLATE_* builds)."""
+        self.make_current()
+        if request.mode.surface:
+            iso = request.settings.iso
+            return self._draw_iso(fbo, request, iso, iso_colour(request.tf, iso), depth)
+        return self._draw_raycast(fbo, request, depth, variant)
+
     def render(self, volume: Volume, tf: TransferFunction, camera: Camera,
                size: tuple[int, int] = (512, 512), settings: RenderSettings | None = None,
                depth: np.ndarray | None = None, window: tuple[float, float] | None = None, *,
                shading: Shading | None = None, filter: str | None = None) -> np.ndarray:
-        """Premultiplied RGBA over transparent black, float32 (H, W, 4), row 0 at the top.
-
-        depth: optional (H, W) window-space depth in [0, 1] of opaque geometry (row 0 at the
-        top, as OpenGL's depth buffer read top-down); rays stop there. window: a value window
-        (lo, hi) other than the volume's own, for objects that share one volume's texture.
-        shading: gradient lighting of the emission (None: the settings' shading lit by a
-        headlight, core.lighting.shading_of; SettingsError with mip, which stays unlit).
-        filter: "linear" (trilinear) or "cubic" (tricubic B-spline); None: settings.filter.
-        ``settings.compositing == "iso"`` renders the iso-surface settings.iso in the colour
-        ``tf`` gives it (render_isosurface's image).
-        """
-        settings = settings or RenderSettings()
-        fbo = self.target(size)
-        self.render_to(fbo, volume, tf, camera, settings, depth, window, shading=shading, filter=filter)
-        return _finite(_read(fbo), volume, f"transfer function {tf.name!r}, settings {settings.to_dict()}")
+        """:meth:`render_request` of the request core.request.make_request makes of these:
+        window, a value window other than the volume's own (for objects that share one
+        volume's texture); shading, the lighting (None: the settings' shading lit by a
+        headlight; SettingsError with mip, which stays unlit); filter, None: settings.filter."""
+        return self.render_request(make_request(volume, tf, camera, settings, window=window, shading=shading,
+                                                filter=filter), size, depth)
 
     def render_to(self, fbo, volume: Volume, tf: TransferFunction, camera: Camera,
                   settings: RenderSettings | None = None, depth: np.ndarray | None = None,
                   window: tuple[float, float] | None = None, *, shading: Shading | None = None,
                   filter: str | None = None, variant: tuple[str, ...] = ()) -> float:
-        """Ray-casts into every pixel of ``fbo`` (nothing is cleared or blended); returns the
-        GPU time of the frame in milliseconds (see ``timing_method``). variant: extra #defines
-        of addon/shaders/raycast.glsl (the bench's ABLATE_* builds)."""
-        self.make_current()
-        settings = settings or RenderSettings()
-        if settings.compositing == "iso":
-            settings = resolve(settings, volume, tf)  # the step of auto samples
-            return self._draw_iso(fbo, volume, camera, settings.iso, iso_colour(tf, settings.iso), settings,
-                                  shading, filter, depth, window)
-        return self._draw_raycast(fbo, volume, tf, camera, settings, depth, window, shading, filter, variant)
+        """:meth:`draw_request` of the request made of these (as :meth:`render`)."""
+        return self.draw_request(fbo, make_request(volume, tf, camera, settings, window=window, shading=shading,
+                                                   filter=filter), depth, variant)
 
     def render_isosurface(self, volume: Volume, camera: Camera, size: tuple[int, int], iso: float,
                           color: tuple[float, float, float] = (1.0, 1.0, 1.0),
@@ -146,9 +160,9 @@ class Raycaster:
         camera's near plane in box units, +inf where it misses (Blender's compositing needs
         it). From settings only rays, jitter, shading, filter and gradient_opacity apply."""
         self.make_current()
-        settings = settings or RenderSettings()
+        request = make_request(volume, None, camera, settings, window=window, shading=shading, filter=filter)
         fbo = self.targets.get(size, with_depth=True)
-        self._draw_iso(fbo, volume, camera, iso, color, settings, shading, filter, depth, window)
+        self._draw_iso(fbo, request, iso, color, depth)
         image = _finite(_read(fbo), volume, f"iso value {iso:g}")
         distance = _read(fbo, attachment=1)[..., 0].astype(np.float64)
         distance[distance >= NO_HIT] = np.inf
@@ -162,7 +176,8 @@ class Raycaster:
         jumped (tests prove with it that skipping and coherence remove work)."""
         self.make_current()
         fbo = self.target(size)
-        self._draw_raycast(fbo, volume, tf, camera, settings, depth, None, shading, filter, (COUNT_WORK,))
+        request = make_request(volume, tf, camera, settings, shading=shading, filter=filter)
+        self._draw_raycast(fbo, request, depth, (COUNT_WORK,))
         return _read(fbo)
 
     def draw_program(self, fbo, name: str, volume: Volume, camera: Camera, settings: RenderSettings,
@@ -199,18 +214,18 @@ class Raycaster:
         return (table / 255.0 if self.tables.table_bits == 8 else table).astype(np.float32).reshape(n, n, 4)
 
     # -- binding ----------------------------------------------------------------------------
-    def _draw_iso(self, fbo, volume, camera, iso, color, settings, shading, filter, depth, window) -> float:
-        """Draws the iso-surface into ``fbo`` (its second attachment, where it has one, gets
-        ray 0's hit distance); returns the frame's GPU time in ms."""
+    def _draw_iso(self, fbo, request: RenderRequest, iso: float, color, depth) -> float:
+        """Draws the iso-surface s = ``iso`` of ``request`` in ``color`` into ``fbo`` (its second
+        attachment, where it has one, gets ray 0's hit distance); returns the frame's GPU time in ms."""
         if not (isinstance(iso, (int, float)) and not isinstance(iso, bool) and 0.0 < iso < 1.0):
             raise SettingsError(f"iso value must lie in (0, 1) (windowed s), got {iso!r}")
         colour = _colour(color)
-        shading = _shading(settings, shading)
-        filter = settings.filter if filter is None else filter
+        settings, volume = request.settings, request.volume
         width, height = fbo.size
-        program = self.programs.get("raycast", variant_defines(raycast_defines(settings), shading, filter, iso=True))
+        program = self.programs.get("raycast", variant_defines(raycast_defines(settings), request.shading,
+                                                               settings.filter, iso=True))
         reserve = target_bytes(width, height, True) + (0 if depth is None else width * height * DEPTH_TEXEL_BYTES)
-        uploaded = self._bind_volume(program, volume, window, reserve, filter, shading)
+        uploaded = self._bind_volume(program, request, reserve)
         if depth is not None:
             self.targets.bind_depth(depth, width, height)
         voxel = float(np.min(volume.extent / np.array(uploaded.dims)))
@@ -218,60 +233,52 @@ class Raycaster:
         set_uniforms(program, {"u_use_depth": depth is not None, "u_iso": float(iso), "u_iso_step": step,
                                "u_iso_max_steps": int(np.ceil(volume.diagonal / step)) + 2,
                                "u_iso_bisections": ISO_BISECTIONS, "u_iso_color": colour})
-        self._set_ray_uniforms(program, fbo.size, volume, camera, settings)
+        self._set_ray_uniforms(program, fbo.size, volume, request.camera, settings)
         self.last_frame_ms = self._draw(program, fbo, f"iso-surface {width} x {height}")
         self.stats["frames"] += 1
         return self.last_frame_ms
 
-    def _draw_raycast(self, fbo, volume, tf, camera, settings, depth, window, shading, filter,
-                      extra_defines: tuple[str, ...] = ()) -> float:
-        settings = resolve(settings, volume, tf)  # auto samples and table size
-        if lit(shading) is not None and settings.compositing == "mip":
-            raise SettingsError("shading does not apply to mip compositing (it shows the maximum only)")
-        shading = _shading(settings, shading)
-        filter = settings.filter if filter is None else filter
-        defines = (*variant_defines(raycast_defines(settings), shading, filter), *extra_defines)
-        _check_window(window or volume.window)
+    def _draw_raycast(self, fbo, request: RenderRequest, depth, extra_defines: tuple[str, ...] = ()) -> float:
+        settings, volume = request.settings, request.volume
+        defines = (*variant_defines(raycast_defines(settings), request.shading, settings.filter), *extra_defines)
         width, height = fbo.size
         program = self.programs.get("raycast", defines)
-        classification = Classification(tf, tf.resolve_unit(volume.default_unit),
-                                         settings.step(volume.diagonal), settings)
+        classification = Classification(request.tf, request.unit, request.step, settings)
         reserve = classification.table_bytes(self.tables.table_bits) + target_bytes(width, height) + (
             0 if depth is None else width * height * DEPTH_TEXEL_BYTES)
         self.tables.bind(classification)  # first: a table beyond the budget is named as such
-        uploaded = self._bind_volume(program, volume, window, reserve, filter, shading)
+        uploaded = self._bind_volume(program, request, reserve)
         if depth is not None:
             self.targets.bind_depth(depth, width, height)
         # the brick ranges bound trilinear values only: the B-spline reaches two voxels out and
         # its coefficients overshoot the data, so tricubic frames march every brick
-        skip = settings.empty_skipping and settings.compositing != "mip" and not uploaded.cubic
+        skip = settings.empty_skipping and request.mode.skips_empty and not uploaded.cubic
         if skip:
-            self.tables.occupancy(classification, id(volume), uploaded,
-                                  _stored_window(volume, window)).use(OCCUPANCY_UNIT)
+            self.tables.occupancy(classification, id(volume), uploaded, request.stored_window).use(OCCUPANCY_UNIT)
         set_uniforms(program, {
             "u_tf": TF_UNIT, "u_table": TABLE_UNIT, "u_occupancy": OCCUPANCY_UNIT,
             "u_use_depth": depth is not None, "u_unit": classification.unit,
             "u_termination": float(settings.termination), "u_tf_size": float(settings.table_size),
             "u_table_size": float(settings.preint_table_size), "u_coherence": settings.coherence,
-            "u_skip_empty": skip, "u_adaptive": skip and settings.adaptive_steps and settings.classification == "preint",
+            "u_skip_empty": skip,
+            "u_adaptive": skip and settings.adaptive_steps and settings.classification_mode.adaptive,
             "u_brick_scale": uploaded.brick_scale(volume.extent),
             "u_brick_count": uploaded.brick_count,
         })
-        self._set_ray_uniforms(program, fbo.size, volume, camera, settings)
+        self._set_ray_uniforms(program, fbo.size, volume, request.camera, settings)
         self.last_frame_ms = self._draw(program, fbo, f"ray casting {width} x {height} ({settings.classification}, "
                                                       f"{settings.compositing})")
         self.stats["frames"] += 1
         return self.last_frame_ms
 
-    def _bind_volume(self, program, volume: Volume, window, reserve: int, filter: str,
-                     shading: Shading | None) -> GpuVolume:
-        """Uploads (where needed) and binds the volume's texture for ``filter``; sets the value
-        window and, for a lit variant, the Lighting uniform."""
-        shading = lit(shading)
-        uploaded = self.volumes.get(volume, reserve, texture_form(shading, filter))
+    def _bind_volume(self, program, request: RenderRequest, reserve: int) -> GpuVolume:
+        """Uploads (where needed) and binds the request's volume texture for its filter; sets
+        the value window in force and, for a lit variant, the Lighting uniform."""
+        volume, shading = request.volume, request.shading
+        uploaded = self.volumes.get(volume, reserve, texture_form(shading, request.settings.filter))
         uploaded.texture.use(VOLUME_UNIT)
         scale, offset = uploaded.value_scale, uploaded.value_offset
-        vlo, vhi = _stored_window(volume, window)
+        vlo, vhi = request.stored_window
         set_uniforms(program, {"u_volume": VOLUME_UNIT, "u_window": ((vlo - offset) / scale, scale / (vhi - vlo))})
         if uploaded.form == "lit":
             set_uniforms(program, uploaded.gradient_uniforms(volume.extent))
@@ -331,11 +338,6 @@ def iso_colour(tf: TransferFunction, iso: float) -> tuple[float, float, float]:
     return tuple(float(c) for c in tf.rgba(np.array([iso]))[0, :3])  # type: ignore[return-value]
 
 
-def _shading(settings: RenderSettings, shading: Shading | None) -> Shading | None:
-    """``shading``, or where it is None the settings' own (mip: unlit)."""
-    return shading if shading is not None else shading_of(settings)
-
-
 def _read(fbo, attachment: int = 0) -> np.ndarray:
     width, height = fbo.size
     components = 4 if attachment == 0 else 1
@@ -351,12 +353,6 @@ def _finite(image: np.ndarray, volume: Volume, what: str) -> np.ndarray:
     return image
 
 
-def _stored_window(volume: Volume, window) -> tuple[float, float]:
-    """The value window in stored units (the texture holds data value + offset)."""
-    lo, hi = _check_window(window or volume.window)
-    return lo + volume.value_offset, hi + volume.value_offset
-
-
 def _colour(color) -> tuple[float, float, float]:
     try:
         rgb = tuple(float(c) for c in color)
@@ -365,13 +361,3 @@ def _colour(color) -> tuple[float, float, float]:
     if len(rgb) != 3 or not all(np.isfinite(c) and c >= 0 for c in rgb):
         raise SettingsError(f"iso-surface color must be three non-negative numbers, got {color!r}")
     return rgb  # type: ignore[return-value]
-
-
-def _check_window(window) -> tuple[float, float]:
-    try:
-        lo, hi = (float(v) for v in window)
-    except (TypeError, ValueError):
-        raise SettingsError(f"value window must be two numbers (lo, hi), got {window!r}") from None
-    if not (np.isfinite(lo) and np.isfinite(hi) and lo < hi):
-        raise SettingsError(f"value window must have lo < hi, got {lo:g} .. {hi:g}")
-    return lo, hi

@@ -67,3 +67,20 @@ def test_the_render_panel_has_the_scene_settings(volray, engine):
     bpy.context.scene.render.engine = engine
     shown = _checked(_draw(volray.addon.scene_settings.RenderPanel, SimpleNamespace(scene=bpy.context.scene)))
     assert {p for _, p in shown} == {"composite", "skip_invalid"}
+
+
+def test_the_properties_panels_show_every_render_setting(volray):
+    """Drawn from the core's schema: every setting (and every Auto toggle) in one of the
+    object's panels, each once."""
+    import importlib
+
+    settings = importlib.import_module(volray.core.__name__ + ".settings")
+    obj = volray.addon.api.add_builtin("tori")
+    context = SimpleNamespace(active_object=obj, object=obj, scene=bpy.context.scene)
+    panels = volray.addon.panels
+    shown = [p for panel in (panels.RayCastingPanel, panels.AdvancedPanel) for d, p in _checked(_draw(panel, context))
+             if d == obj.volray]
+    expected = [*settings.SETTINGS, *(name + "_auto" for name, spec in settings.SETTINGS.items() if spec.auto)]
+    assert sorted(shown) == sorted(expected)
+    sidebar = {p for d, p in _checked(_draw(volray.addon.sidebar.SidebarSettingsPanel, context))}
+    assert sidebar == {n for n, spec in settings.SETTINGS.items() if settings.GROUPS[spec.group].sidebar} | {"samples_auto"}

@@ -1,11 +1,13 @@
-"""obj.volray's render settings are the core's table of them (core.settings.SETTINGS): every
-field a property with the core's label, choices, limits and default, and no value the panel
-can hold that the core rejects."""
+"""obj.volray's render settings are the core's schema of them (core.settings.SETTINGS): every
+setting a property with the core's label, choices, limits and default, no value the panel can
+hold that the core rejects, and a setting added to the schema reaches the properties, the api's
+keywords and the panel without an edit there."""
 
-import dataclasses
 import importlib
+from types import SimpleNamespace
 
 import pytest
+from bpy_harness import RecordingLayout
 
 
 @pytest.fixture
@@ -23,32 +25,32 @@ def _rna(volume_object):
 
 
 def test_every_field_is_a_property_with_the_cores_spec(core_settings, volume_object):
-    rna, defaults = _rna(volume_object), core_settings.RenderSettings()
-    for field in dataclasses.fields(core_settings.RenderSettings):
-        spec, prop = core_settings.SETTINGS[field.name], rna[field.name]
-        kind, _ = core_settings.setting_type(field.name)
-        default = getattr(defaults, field.name)
+    rna = _rna(volume_object)
+    for name, spec in core_settings.SETTINGS.items():
+        prop, default = rna[name], spec.default
         assert prop.name == spec.label and prop.description.lower() == spec.help.lower()
         if spec.auto:
-            auto = rna[field.name + "_auto"]
+            auto = rna[name + "_auto"]
             assert auto.type == "BOOLEAN" and auto.default == (default is None)
             default = spec.fixed_default if default is None else default
-        if spec.choices:
+        if spec.kind == "enum":
             assert prop.type == "ENUM"
             assert [(i.identifier, i.name, i.description) for i in prop.enum_items] == \
                 [(c.value, c.label, c.description) for c in spec.choices]
-        elif kind is bool:
+        elif spec.kind == "bool":
             assert prop.type == "BOOLEAN"
         else:
-            assert prop.type == ("INT" if kind is int else "FLOAT")
+            assert prop.type == ("INT" if spec.kind == "int" else "FLOAT")
             assert (prop.hard_min, prop.hard_max) == pytest.approx((spec.minimum, spec.maximum))
             if spec.soft_maximum is not None:
                 assert prop.soft_max == spec.soft_maximum
-        assert prop.default == pytest.approx(default) if kind is float else prop.default == default
+        assert prop.default == pytest.approx(default) if spec.kind == "float" else prop.default == default
 
 
 def test_a_fresh_object_has_the_cores_defaults(volray, core_settings, volume_object):
-    assert volray.addon.api.render_settings(volume_object) == core_settings.RenderSettings()
+    assert volray.addon.api.settings_of(volume_object) == core_settings.RenderSettings()
+    resolved = volray.addon.api.render_settings(volume_object)  # auto chosen for its volume and ramp
+    assert resolved.table_size is not None and resolved.replace(table_size=None) == core_settings.RenderSettings()
 
 
 def test_the_panel_cannot_hold_a_value_the_core_rejects(volray, core_settings, volume_object):
@@ -56,8 +58,7 @@ def test_the_panel_cannot_hold_a_value_the_core_rejects(volray, core_settings, v
     for name, spec in core_settings.SETTINGS.items():
         if spec.maximum is None:
             continue
-        kind, _ = core_settings.setting_type(name)
-        for value in (spec.minimum - 1, spec.maximum * 2) if kind is int else (spec.minimum / 2, spec.maximum * 2):
+        for value in (spec.minimum - 1, spec.maximum * 2) if spec.kind == "int" else (spec.minimum / 2, spec.maximum * 2):
             setattr(s, name, value)  # Blender clamps to the property's limits, the core's
             assert rna[name].hard_min <= getattr(s, name) <= rna[name].hard_max
             volray.addon.api.render_settings(volume_object)  # no SettingsError
@@ -68,9 +69,57 @@ def test_the_panel_cannot_hold_a_value_the_core_rejects(volray, core_settings, v
 
 def test_typing_a_number_turns_auto_off(volray, volume_object):
     s = volume_object.volray
-    assert s.table_size_auto and volray.addon.api.render_settings(volume_object).table_size is None
+    assert s.table_size_auto and volray.addon.api.settings_of(volume_object).table_size is None
     s.table_size = 1024
-    assert not s.table_size_auto and volray.addon.api.render_settings(volume_object).table_size == 1024
+    assert not s.table_size_auto and volray.addon.api.settings_of(volume_object).table_size == 1024
     s.samples_auto = True
     s.samples = 300
     assert not s.samples_auto and volray.addon.api.render_settings(volume_object).samples == 300
+
+
+def test_configure_takes_the_cores_names_and_values(volray, core_settings, volume_object):
+    api = volray.addon.api
+    api.configure(volume_object, compositing="mip", samples="auto", termination=0.5)
+    settings = api.settings_of(volume_object)
+    assert (settings.compositing, settings.samples, settings.termination) == ("mip", None, 0.5)
+    with pytest.raises(core_settings.SettingsError, match="rays"):
+        api.configure(volume_object, compositing="btf", rays=99)
+    assert api.settings_of(volume_object).compositing == "mip"  # nothing set
+    with pytest.raises(core_settings.SettingsError, match="unknown render setting"):
+        api.configure(volume_object, bogus=1)
+
+
+def _advanced_panel_props(volray, obj):
+    calls = []
+    layout = RecordingLayout(calls)
+    me = SimpleNamespace(layout=layout, split_layout=lambda: layout)
+    volray.addon.panels.AdvancedPanel.draw(me, SimpleNamespace(object=obj))
+    return [args[1] for name, args, _ in calls if name == "prop" and args[0] == obj.volray]
+
+
+def test_a_vector_added_to_the_schema_reaches_properties_api_and_panel(volray, core_settings):
+    """A new setting is one schema entry: the add-on's properties, configure's keywords and the
+    panel pick it up when the add-on registers, with no edit of their files."""
+    properties = volray.addon.properties
+    core_settings.SETTINGS["throwaway_vector"] = core_settings.SettingSpec(
+        "vector", (0.0, 0.5, 1.0), "Throwaway", "a vector no feature reads", size=3, minimum=-1.0, maximum=1.0)
+    properties.unregister()
+    properties.register()
+    try:
+        obj = volray.addon.api.add_builtin("marschner-lobb")
+        prop = obj.volray.bl_rna.properties["throwaway_vector"]
+        assert (prop.type, prop.array_length, prop.name) == ("FLOAT", 3, "Throwaway")
+        assert (prop.hard_min, prop.hard_max) == (-1.0, 1.0)
+        assert tuple(prop.default_array) == (0.0, 0.5, 1.0)
+        assert volray.addon.api.settings_of(obj).throwaway_vector == (0.0, 0.5, 1.0)
+        volray.addon.api.configure(obj, throwaway_vector=(0.25, -0.5, 1.0))
+        assert volray.addon.api.settings_of(obj).throwaway_vector == (0.25, -0.5, 1.0)
+        with pytest.raises(core_settings.SettingsError, match="throwaway_vector"):
+            volray.addon.api.configure(obj, throwaway_vector=(2.0, 0.0, 0.0))
+        assert "throwaway_vector" in _advanced_panel_props(volray, obj)
+        assert volray.addon.api.problem(obj) is None
+    finally:
+        del core_settings.SETTINGS["throwaway_vector"]
+        properties.unregister()
+        properties.register()
+    assert "throwaway_vector" not in _advanced_panel_props(volray, volray.addon.api.add_builtin("tori"))
