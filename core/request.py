@@ -83,6 +83,8 @@ def make_request(volume: Volume, tf: TransferFunction | None, camera: Camera,
         settings = resolve(settings, volume, tf, window)
     if shading is None:
         shading = shading_of(settings, lights)
+    elif not isinstance(shading, Shading):
+        raise SettingsError(f"shading must be a core.lighting.Shading or None, got {type(shading).__name__}")
     elif not shading.active:
         shading = None
     elif not settings.compositing_mode.lit:

@@ -23,7 +23,7 @@ from __future__ import annotations
 import math
 import numbers
 import warnings
-from collections.abc import Callable, Iterator
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
@@ -332,9 +332,6 @@ class RenderSettings:
 
     def __reduce__(self) -> tuple:
         return _settings_from_dict, (dict(self._values),)
-
-    def __iter__(self) -> Iterator[tuple[str, Any]]:
-        return iter(self._values.items())
 
     @property
     def compositing_mode(self) -> CompositingMode:

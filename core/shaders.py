@@ -125,10 +125,10 @@ def raycast_defines(settings: RenderSettings) -> tuple[str, ...]:
     """The #defines that select the ray caster variant for ``settings``."""
     defines = ["CLASSIFICATION_" + settings.classification.upper().replace("-", "_"),
                "COMPOSITING_" + settings.compositing.upper()]
-    if settings.opacity == "taylor":
+    if settings.opacity_mode.first_order:
         defines.append("OPACITY_TAYLOR")
     return tuple(defines)
 
 
 def preintegrate_defines(settings: RenderSettings) -> tuple[str, ...]:
-    return ("OPACITY_TAYLOR",) if settings.opacity == "taylor" else ()
+    return ("OPACITY_TAYLOR",) if settings.opacity_mode.first_order else ()

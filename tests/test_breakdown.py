@@ -31,7 +31,7 @@ def frame(gl, dataset, settings, variant=()) -> np.ndarray:
 
 def test_each_ablation_takes_its_part_out(gl):
     dataset = stand_in("bucky")
-    settings = replace(breakdown.breakdown_settings("preint"), samples=64)
+    settings = breakdown.breakdown_settings("preint").replace(samples=64)
     full = frame(gl, dataset, settings)
     assert full.max() > 0.05
     for part, defines in breakdown.ABLATIONS.items():

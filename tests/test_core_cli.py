@@ -357,3 +357,20 @@ def test_auto_samples_with_window_are_those_of_the_window_in_force(fake_gpu, tmp
     assert expected != estimate_samples(volume, default_transfer_function())  # the window matters here
     assert fake_gpu.request.window == window and fake_gpu.request.settings.samples == expected
     assert f"--samples auto: {expected} samples per pixel" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize("compositing", ["ftb", "iso", "mip"])
+def test_a_frame_resolves_its_settings_and_derives_its_shading_once(compositing, tmp_path, monkeypatch):
+    from collections import Counter
+
+    import core.sampling
+    from core.cli import main
+    from core.lighting import Shading
+
+    calls: Counter = Counter()
+    table_size_for, post_init = core.sampling.table_size_for, Shading.__post_init__
+    monkeypatch.setattr(core.sampling, "table_size_for", lambda tf: calls.update(["resolve"]) or table_size_for(tf))
+    monkeypatch.setattr(Shading, "__post_init__", lambda self: calls.update(["shading"]) or post_init(self))
+    assert main(["render", "--samples", "auto", "--compositing", compositing, "--size", "8", "8",
+                 "--out", str(tmp_path / "x.npy")]) == 0
+    assert calls == {"resolve": 1, "shading": 1}

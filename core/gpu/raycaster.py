@@ -124,6 +124,8 @@ class Raycaster:
         returns the GPU time of the frame in milliseconds (see ``timing_method``). variant:
         extra #defines of addon/shaders/raycast.glsl (the bench's ABLATE_* builds)."""
         self.make_current()
+        if request.tf is None:
+            raise SettingsError("a request without a transfer function draws only in render_isosurface")
         if request.mode.surface:
             iso = request.settings.iso
             return self._draw_iso(fbo, request, iso, iso_colour(request.tf, iso), depth)

@@ -52,10 +52,10 @@ class Classification:
     def table_bytes(self, table_bits: int) -> int:
         """GPU bytes of the tables this classification reads (occupancy aside: two bytes a brick)."""
         nbytes = self.settings.table_size * RGBA32F_BYTES
-        if self.settings.classification == "preint":
+        if self.settings.classification_mode.preint_table:
             n = self.settings.preint_table_size
             nbytes += n * n * (RGBA32F_BYTES + (RGBA8_BYTES if table_bits == 8 else 0))
-        elif self.settings.classification == "preint-approx":
+        elif self.settings.classification_mode.integral_functions:
             nbytes += self.settings.table_size * RGBA32F_BYTES
         return nbytes
 
@@ -166,9 +166,9 @@ class TransferTables:
         pre-integration table) and waits for the GPU; returns the wall time in ms."""
         start = time.perf_counter()
         self.tf_table(c)
-        if c.settings.classification == "preint":
+        if c.settings.classification_mode.preint_table:
             self.preint(c)
-        elif c.settings.classification == "preint-approx":
+        elif c.settings.classification_mode.integral_functions:
             self.integrals(c)
         self.ctx.finish()
         return (time.perf_counter() - start) * 1e3
@@ -176,9 +176,9 @@ class TransferTables:
     def bind(self, c: Classification) -> None:
         """Binds c's 1D table and the table its classification reads."""
         self.tf_table(c)[0].use(TF_UNIT)
-        if c.settings.classification == "preint":
+        if c.settings.classification_mode.preint_table:
             self.preint(c).use(TABLE_UNIT)
-        elif c.settings.classification == "preint-approx":
+        elif c.settings.classification_mode.integral_functions:
             self.integrals(c).use(TABLE_UNIT)
 
     def release(self) -> None:

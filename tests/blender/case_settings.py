@@ -89,20 +89,31 @@ def test_configure_takes_the_cores_names_and_values(volray, core_settings, volum
         api.configure(volume_object, bogus=1)
 
 
-def _advanced_panel_props(volray, obj):
+def _advanced_panel_calls(volray, obj):
     calls = []
     layout = RecordingLayout(calls)
     me = SimpleNamespace(layout=layout, split_layout=lambda: layout)
     volray.addon.panels.AdvancedPanel.draw(me, SimpleNamespace(object=obj))
-    return [args[1] for name, args, _ in calls if name == "prop" and args[0] == obj.volray]
+    return calls
+
+
+def _advanced_panel_props(volray, obj):
+    return [args[1] for name, args, _ in _advanced_panel_calls(volray, obj) if name == "prop" and args[0] == obj.volray]
+
+
+THROWAWAY = ("throwaway_vector", "throwaway_object", "throwaway_list")
 
 
 def test_a_vector_added_to_the_schema_reaches_properties_api_and_panel(volray, core_settings):
     """A new setting is one schema entry: the add-on's properties, configure's keywords and the
     panel pick it up when the add-on registers, with no edit of their files."""
-    properties = volray.addon.properties
-    core_settings.SETTINGS["throwaway_vector"] = core_settings.SettingSpec(
-        "vector", (0.0, 0.5, 1.0), "Throwaway", "a vector no feature reads", size=3, minimum=-1.0, maximum=1.0)
+    properties, spec = volray.addon.properties, core_settings.SettingSpec
+    core_settings.SETTINGS.update({
+        "throwaway_vector": spec("vector", (0.0, 0.5, 1.0), "Throwaway", "a vector no feature reads", size=3,
+                                 minimum=-1.0, maximum=1.0),
+        "throwaway_object": spec("object", None, "Throwaway Object", "an object no feature reads", id_type="Object"),
+        "throwaway_list": spec("list", (), "Throwaway List", "points no feature reads", size=3, minimum=0.0,
+                               maximum=1.0)})
     properties.unregister()
     properties.register()
     try:
@@ -116,10 +127,24 @@ def test_a_vector_added_to_the_schema_reaches_properties_api_and_panel(volray, c
         assert volray.addon.api.settings_of(obj).throwaway_vector == (0.25, -0.5, 1.0)
         with pytest.raises(core_settings.SettingsError, match="throwaway_vector"):
             volray.addon.api.configure(obj, throwaway_vector=(2.0, 0.0, 0.0))
-        assert "throwaway_vector" in _advanced_panel_props(volray, obj)
+        assert {"throwaway_vector", "throwaway_object"} <= set(_advanced_panel_props(volray, obj))
         assert volray.addon.api.problem(obj) is None
+        # an object reference and a list, the other kinds a feature may add
+        rna = obj.volray.bl_rna.properties
+        assert (rna["throwaway_object"].type, rna["throwaway_list"].type) == ("POINTER", "COLLECTION")
+        assert volray.addon.api.settings_of(obj).throwaway_object is None
+        volray.addon.api.configure(obj, throwaway_object="Cube", throwaway_list=[(0, 0, 1), (0.5, 0.5, 0.5)])
+        settings = volray.addon.api.settings_of(obj)
+        assert settings.throwaway_object == "Cube"
+        assert settings.throwaway_list == ((0.0, 0.0, 1.0), (0.5, 0.5, 0.5))
+        with pytest.raises(core_settings.SettingsError, match="throwaway_list"):
+            volray.addon.api.configure(obj, throwaway_list=[(0, 0, 2)])
+        items = [args[0] for name, args, _ in _advanced_panel_calls(volray, obj) if name == "prop"
+                 and args[1] == "value"]
+        assert items == list(obj.volray.throwaway_list)  # a list is drawn as its items
     finally:
-        del core_settings.SETTINGS["throwaway_vector"]
+        for name in THROWAWAY:
+            del core_settings.SETTINGS[name]
         properties.unregister()
         properties.register()
-    assert "throwaway_vector" not in _advanced_panel_props(volray, volray.addon.api.add_builtin("tori"))
+    assert not set(THROWAWAY) & set(_advanced_panel_props(volray, volray.addon.api.add_builtin("tori")))
