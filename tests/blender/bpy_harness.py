@@ -26,7 +26,6 @@ EXTENSION_SITE = blender_session.extension_site(USER)
 
 import bpy  # noqa: E402
 
-
 _RUNNING_LINE = blender_lines.of_version(bpy.app.version)
 # how a child process of this bpy that did everything right ends (blender_lines.Line)
 CLEAN_EXIT_STATUS = -signal.SIGSEGV if _RUNNING_LINE is not None and _RUNNING_LINE.module_crashes_at_exit else 0
