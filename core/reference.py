@@ -39,14 +39,13 @@ import numpy as np
 from .camera import Camera
 from .errors import SettingsError
 from .gradient import central_differences
+from .isosurface import ISO_BISECTIONS, ISO_STEP_VOXELS
 from .lighting import Shading
 from .transfer import MAX_ALPHA, TransferFunction
 from .tricubic import FILTERS, bspline_coefficients, tricubic
 from .volume import Volume
 
 PREINT_SUBSTEPS = 64  # midpoint sub-steps of one pre-integrated segment (s linear inside it)
-ISO_STEP_VOXELS = 0.5  # iso-surface search step, in voxels of the finest axis
-ISO_BISECTIONS = 30
 # where render_segments takes a pre-integrated segment's gradient: the mean of its ends' or at its midpoint
 PREINT_AT = ("ends", "mid")
 

@@ -1,6 +1,6 @@
 """Adaptive steps (core.occupancy.step_multipliers, raycast.glsl's long segments): bricks on a flat
 part of the transfer function take segments of several base steps, classified once. The work
-removed is counted by the COUNT_WORK build (b = segments classified); the images stay within
+removed is counted by the bench's COUNT_WORK build (segments classified); the images stay within
 float rounding of the unit-step images and as close to the float64 reference."""
 
 from __future__ import annotations
@@ -12,6 +12,7 @@ import pytest
 from scenes import rmse, settings, sharp_tf
 
 from core import Camera, ControlPoint, RenderSettings, TransferFunction
+from core.bench.instrumentation import FETCHES, SEGMENTS, work_counts
 from core.builtin import builtin_volume
 from core.cli import build_parser, settings_from_arguments
 from core.lighting import Shading
@@ -20,7 +21,6 @@ from core.reference import render_reference
 from core.transfer import peak
 
 SIZE = (32, 32)
-FETCHES, SEGMENTS = 0, 2
 WINDOW = (0.0, 1.0)
 TABLE = 64
 HAZE = (0.4, 0.6, 0.9)
@@ -113,7 +113,7 @@ def on_and_off(gl, tf, s, shading=None):
     """(images, work counts), each {adaptive_steps: result}."""
     volume, cam = smooth_volume(), camera()
     images = {a: gl.render(volume, tf, cam, SIZE, s.replace(adaptive_steps=a), shading=shading) for a in (False, True)}
-    counts = {a: gl.work_counts(volume, tf, cam, SIZE, s.replace(adaptive_steps=a), shading=shading)
+    counts = {a: work_counts(gl, volume, tf, cam, SIZE, s.replace(adaptive_steps=a), shading=shading)
               for a in (False, True)}
     return images, counts
 

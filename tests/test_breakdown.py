@@ -1,5 +1,6 @@
-"""The bench's breakdown (core/bench/breakdown.py): every ABLATE_* build compiles and takes its
-part out (the image changes), and a run reports each part of a frame."""
+"""The bench's breakdown (core/bench/breakdown.py): every ABLATE_* build (core/bench/shaders/
+march_hooks.glsl) compiles and takes its part out (the image changes), and a run reports each
+part of a frame."""
 
 from __future__ import annotations
 
@@ -11,6 +12,7 @@ from core.bench import breakdown
 from core.bench.config import SMOKE
 from core.bench.context import BenchContext
 from core.bench.datasets import BY_KEY, Dataset, transfer_function
+from core.bench.instrumentation import instrumented, read_target
 from core.bench.scenes import blobs
 from core.camera import default_camera
 
@@ -23,10 +25,11 @@ def stand_in(key: str) -> Dataset:
     return Dataset(BY_KEY[key], volume, tf, default_camera(volume.extent), "test stand-in", tf)
 
 
-def frame(gl, dataset, settings, variant=()) -> np.ndarray:
+def frame(gl, dataset, settings, defines=()) -> np.ndarray:
     fbo = gl.target(SIZE)
-    gl.render_to(fbo, dataset.volume, dataset.tf_solid, dataset.camera, settings, variant=variant)
-    return np.frombuffer(fbo.read(components=4, dtype="f4"), dtype=np.float32).copy()
+    gl.render_to(fbo, dataset.volume, dataset.tf_solid, dataset.camera, settings,
+                 instrumentation=instrumented(*defines) if defines else None)
+    return read_target(fbo)
 
 
 def test_each_ablation_takes_its_part_out(gl):

@@ -11,6 +11,7 @@ import pytest
 from scenes import ortho_top, rmse, scene, settings, sharp_tf
 
 from core import Camera, ControlPoint, TransferFunction, Volume
+from core.bench.instrumentation import work_counts
 from core.builtin import builtin_volume
 from core.errors import GpuError, SettingsError, VolRayWarning
 from core.lighting import Light, Shading, load_lights
@@ -146,8 +147,8 @@ def test_lit_trilinear_frames_fetch_no_more_than_unlit_ones(gl, classification, 
     for skipping in (False, True):
         exact = settings(samples=64, classification=classification, compositing=compositing,
                          empty_skipping=skipping)
-        plain = gl.work_counts(volume, tf, camera, SIZE, exact)
-        lit = gl.work_counts(volume, tf, camera, SIZE, exact, shading=Shading(model="phong"))
+        plain = work_counts(gl, volume, tf, camera, SIZE, exact)
+        lit = work_counts(gl, volume, tf, camera, SIZE, exact, shading=Shading(model="phong"))
         np.testing.assert_array_equal(lit, plain)  # same fetches, segments and jumps
         assert plain[..., 2].sum() > 0
     # the lit texture, uploaded once (by this case or an earlier one on the same scene)

@@ -1,6 +1,7 @@
-"""The features that remove work do remove it: the COUNT_WORK build of the ray caster writes
-per-pixel counters (volume fetches, fetches of ray 0, segments, empty bricks jumped), read
-back here, next to the production images they must leave unchanged."""
+"""The features that remove work do remove it: the bench's COUNT_WORK build of the ray caster
+(core/bench/instrumentation.py) writes per-pixel counters (volume fetches, fetches of ray 0,
+segments, empty bricks jumped), read back here, next to the production images they must leave
+unchanged."""
 
 from __future__ import annotations
 
@@ -8,9 +9,9 @@ import numpy as np
 import pytest
 
 from core import Camera, ControlPoint, RenderSettings, TransferFunction, Volume
+from core.bench.instrumentation import FETCHES, JUMPS, RAY0_FETCHES, SEGMENTS, work_counts
 
 SIZE = (24, 24)
-FETCHES, RAY0_FETCHES, SEGMENTS, JUMPS = range(4)
 
 
 def sparse_scene():
@@ -32,7 +33,7 @@ def test_empty_space_skipping_removes_fetches(gl, classification, compositing):
     counts, images = {}, {}
     for skip in (False, True):
         s = base.replace(empty_skipping=skip)
-        counts[skip] = gl.work_counts(volume, tf, camera, SIZE, s)
+        counts[skip] = work_counts(gl, volume, tf, camera, SIZE, s)
         images[skip] = gl.render(volume, tf, camera, SIZE, s)
     off, on = counts[False], counts[True]
     assert images[True][..., 3].max() > 0.3  # the block is in view
@@ -50,8 +51,8 @@ def test_empty_space_skipping_removes_fetches(gl, classification, compositing):
 def test_coherence_removes_fetches_of_rays_after_the_first(gl, jitter, at_most):
     volume, tf, camera = sparse_scene()
     base = RenderSettings(shading="none", rays=4, samples=512, jitter=jitter, empty_skipping=False, termination=1.0)
-    off = gl.work_counts(volume, tf, camera, SIZE, base.replace(coherence=False))
-    on = gl.work_counts(volume, tf, camera, SIZE, base.replace(coherence=True))
+    off = work_counts(gl, volume, tf, camera, SIZE, base.replace(coherence=False))
+    on = work_counts(gl, volume, tf, camera, SIZE, base.replace(coherence=True))
     np.testing.assert_array_equal(on[..., RAY0_FETCHES], off[..., RAY0_FETCHES])  # ray 0 is untouched
     later_off = off[..., FETCHES] - off[..., RAY0_FETCHES]
     later_on = on[..., FETCHES] - on[..., RAY0_FETCHES]
@@ -68,7 +69,7 @@ def test_counters_count_what_one_ray_does(gl):
     """One unjittered ray of n segments fetches n + 1 times and classifies n segments."""
     volume, tf, camera = sparse_scene()
     s = RenderSettings(shading="none", rays=1, samples=64, jitter=False, coherence=False, empty_skipping=False, termination=1.0)
-    counts = gl.work_counts(volume, tf, camera, SIZE, s)
+    counts = work_counts(gl, volume, tf, camera, SIZE, s)
     hit = counts[..., SEGMENTS] > 0
     assert hit.any() and not hit.all()  # some pixels miss the box
     np.testing.assert_array_equal(counts[..., FETCHES][hit], counts[..., SEGMENTS][hit] + 1)
@@ -85,8 +86,8 @@ def test_free_bricks_are_jumped_without_a_fetch(gl, compositing):
     volume, tf, camera = Volume(data), sparse_scene()[1], Camera.perspective((2.2, 1.6, -1.2), (0.5, 0.5, 0.5),
                                                                              (0, 0, 1), 40)
     s = RenderSettings(shading="none", compositing=compositing, rays=1, samples=512, jitter=False, coherence=False, termination=1.0)
-    on = gl.work_counts(volume, tf, camera, SIZE, s)
-    off = gl.work_counts(volume, tf, camera, SIZE, s.replace(empty_skipping=False))
+    on = work_counts(gl, volume, tf, camera, SIZE, s)
+    off = work_counts(gl, volume, tf, camera, SIZE, s.replace(empty_skipping=False))
     image = gl.render(volume, tf, camera, SIZE, s)
     np.testing.assert_array_equal(image, gl.render(volume, tf, camera, SIZE, s.replace(empty_skipping=False)))
     assert image[..., 3].max() > 0.3  # the block is in view

@@ -4,7 +4,7 @@
 // and, with SHADING, lit.glsl.
 
 uniform float u_iso;          // windowed s in (0, 1)
-uniform float u_iso_step;     // core.reference.ISO_STEP_VOXELS of the finest voxel, box units
+uniform float u_iso_step;     // core.isosurface.ISO_STEP_VOXELS of the finest voxel, box units
 uniform int u_iso_max_steps;  // bounds the search over the longest ray
 uniform int u_iso_bisections;
 uniform vec3 u_iso_color;

@@ -1,15 +1,13 @@
 // Ray casting with post- or pre-integrated classification (PAPER.md sections 3-7).
 // One source; variants by #define, prepended by core/shaders.py:
 //   CLASSIFICATION_POST | CLASSIFICATION_PREINT | CLASSIFICATION_PREINT_APPROX
-//   COMPOSITING_FTB | COMPOSITING_BTF | COMPOSITING_MIP | COMPOSITING_ISO (iso.glsl: the first
-//   hit of u_iso, its depth in a second output),  OPACITY_TAYLOR (else 1 - exp)
+//   COMPOSITING_FTB | COMPOSITING_BTF (walk.glsl: the order is a strategy of one march) |
+//   COMPOSITING_MIP | COMPOSITING_ISO (iso.glsl: the first hit of u_iso, its depth in a second
+//   output),  OPACITY_TAYLOR (else 1 - exp)
 //   SHADING: gradient lighting (lit.glsl; MIP stays unlit), with GRADIENT_TEXELS (trilinear: the
 //   value and its gradient in one texel, reconstruct.glsl) or FILTER_CUBIC: tricubic B-spline
 //   reconstruction (reconstruct.glsl), for the scalar and its gradient
-//   COUNT_WORK (tests): the output is per-pixel work counters instead of a colour:
-//   r = volume fetches, g = fetches of ray 0, b = segments classified, a = empty bricks jumped
-//   ABLATE_FETCH, ABLATE_CLASSIFICATION, ABLATE_COMPOSITING, ABLATE_MARCH (core/bench/breakdown.py
-//   only): each replaces one part of the FTB loop by a trivial stand-in, to time what it costs
+// march_hooks.glsl lists the points where a build may watch the march; here they are empty.
 // Everything is in box space: the volume fills [0, u_extent], distances are box units.
 
 #ifdef VERTEX_SHADER
@@ -54,9 +52,7 @@ layout(location = 0) out vec4 frag_color;
 layout(location = 1) out vec4 frag_depth;  // r: ray 0's hit distance, NO_HIT where it misses
 #endif
 
-#ifdef COUNT_WORK
-vec4 work = vec4(0.0);
-#endif
+#include "march_hooks.glsl"
 
 #ifdef SHADING
 // the ray march() integrates, so that classify() can light its segments (set in main)
@@ -68,12 +64,7 @@ void keep_sample(float s, vec3 p);
 #endif
 
 float scalar(vec3 p) {
-#ifdef COUNT_WORK
-    work.r += 1.0;
-#endif
-#ifdef ABLATE_FETCH
-    return fract(dot(p, vec3(0.37, 0.61, 0.11)));  // a value per sample, no texture
-#endif
+    ON_FETCH(p);
     float s = (stored_value(p) - u_window.x) * u_window.y;
 #ifdef GRADIENT_TEXELS
     keep_sample(s, p);
@@ -212,266 +203,142 @@ vec4 repeated_step(vec4 c, int steps) {
     return vec4(c.a > MIN_TABLE_ALPHA ? c.rgb * (a / c.a) : c.rgb * float(steps), a);
 }
 
-// The loop body both compositing orders share: the segment [t, tn] from s_f to s_b, of steps
-// full steps where steps > 1 (adaptive steps: the table entry is the same for each); hit
-// collects the extent of the segments that were not empty.
-vec4 classify(float sf, float sb, float t, float tn, inout vec2 hit, out bool was_empty, bool partial,
-              int steps) {
-#ifdef COUNT_WORK
-    work.b += 1.0;
-#endif
+// One segment [t, tn] from s_f to s_b, of steps full steps where steps > 1 (adaptive steps: the
+// table entry is the same for each); hit collects the extent of the segments that are not empty.
+vec4 classify(float sf, float sb, float t, float tn, inout vec2 hit, bool partial, int steps) {
+    ON_SEGMENT(sf, sb);
     vec4 c = segment(sf, sb, tn - t, partial);
     if (steps > 1) c = repeated_step(c, steps);
 #ifdef SHADING
     c = lit_segment(c, marched_ray, t, tn);
 #endif
-    was_empty = c.a <= 0.0;
-    if (!was_empty) hit = vec2(min(hit.x, t), max(hit.y, tn));
+    if (c.a > 0.0) hit = vec2(min(hit.x, t), max(hit.y, tn));
     return c;
 }
 
-// classify() or, in the breakdown's ABLATE_CLASSIFICATION build, a stand-in with no table
-vec4 integrate(float sf, float sb, float t, float tn, inout vec2 hit, out bool was_empty, bool partial,
-               int steps) {
-#ifdef ABLATE_CLASSIFICATION
-    was_empty = false;
-    return vec4(1e-4 * (sf + sb));
-#else
-    return classify(sf, sb, t, tn, hit, was_empty, partial, steps);
-#endif
+#include "walk.glsl"
+
+// The next run of segments the march takes from walk position w: w .. last; from walk position
+// aligned on (m > 1) they are m steps long while they end by long_stop, the others base steps.
+struct Run { int last; int m; int aligned; int long_stop; };
+
+// what plan_run() tells the march: go on with the run, stop (nothing left adds to the image), or
+// take only the last segment
+const int RUN_ON = 0, RUN_NONE = 1, RUN_LAST = 2;
+
+// Moves the walk to position w without fetching there.
+void jump(inout Walk walk, Span span, int w) {
+    ON_JUMP();
+    walk.w = w;
+    walk.t = walk_boundary(span, w);
+    walk.stale = true;
 }
 
-// Front-to-back "over"; true once the ray may stop (early ray termination).
-bool composite(inout vec4 acc, vec4 c) {
-#ifdef ABLATE_COMPOSITING
-    acc += c;
+// Empty-space skipping, once a brick: from the walk's brick, free bricks are jumped in a small
+// loop that fetches nothing (a branch's body costs every lane); in an empty brick the walk goes
+// on from the last boundary inside it, with the one segment that leaves it (segments with both
+// ends in an empty brick add nothing); the run then holds the segments of the brick and of the
+// visible ones after it, in long steps where the brick is on a flat part of the TF: base steps
+// up to a multiple of m, then m-step segments while they start in such bricks (each ends in its
+// first brick's neighbourhood, where every step of it reads the same table entry:
+// core/occupancy.py). Their boundaries are the base grid's wherever the ray enters, so images
+// do not shift at brick faces.
+int plan_run(Ray r, Span span, bool free_jump, int longest, inout Walk walk, out Run run) {
+    run = Run(span.n - 2, 1, 0, 0);
+    if (!u_skip_empty) return RUN_ON;
+    int bricks = int(u_brick_count.x + u_brick_count.y + u_brick_count.z);  // along any ray, at most
+    float t_in, t_out;
+    vec2 texel = brick_texel(r, walk.t, t_in, t_out);
+    for (int b = 0; b < bricks && free_jump && texel.x <= 0.0; ++b) {
+        int past = last_within(span, exit_face(t_in, t_out)) + 1;
+        if (past >= span.n) return RUN_NONE;
+        jump(walk, span, max(past, walk.w + 1));
+        texel = brick_texel(r, walk.t, t_in, t_out);
+    }
+    if (walk.w >= span.n - 1) return RUN_LAST;
+    float face = exit_face(t_in, t_out);
+    if (texel.x < VISIBLE_LEVEL) {
+        if (reaches_end(span, face)) return RUN_NONE;
+        int last = min(last_within(span, face), span.n - 1);
+        if (last > walk.w) jump(walk, span, last);
+        run.last = min(walk.w, span.n - 2);
+    } else if (long_steps(texel, longest)) {
+        run.m = brick_multiplier(texel, longest);
+        int last = last_within(span, visible_run(r, face, WALK, span.ta, span.tb, longest, true));
+        run.aligned = aligned_position(span, walk.w, run.m);
+        run.long_stop = min(last + run.m, span.n - 1);
+        run.last = clamp(last, walk.w, span.n - 2);
+    } else {
+        // the segments of this brick and of the visible ones after it
+        int last = last_within(span, visible_run(r, face, WALK, span.ta, span.tb, longest, false));
+        run.last = clamp(last, walk.w, span.n - 2);
+    }
+    return RUN_ON;
+}
+
+// One segment of the walk, from where it stands to t_next; true once the ray may stop.
+bool walk_to(Ray r, float t_next, bool partial, int steps, inout Walk walk, inout vec2 hit) {
+    float s_next = scalar(r.o + r.d * t_next);
+    vec4 c = walked_segment(vec2(walk.s, s_next), vec2(walk.t, t_next), hit, partial, steps);
+    walk.s = s_next;
+    walk.t = t_next;
+    return composite_segment(walk.acc, c);
+}
+
+// The segments of run, full steps (one loop for the base and the long ones: lanes stay in
+// step); true once the ray may stop.
+bool march_run(Ray r, Span span, Run run, inout Walk walk, inout vec2 hit) {
+    while (walk.w <= run.last) {
+        int steps = walk.w >= run.aligned && walk.w + run.m <= run.long_stop ? run.m : 1;
+        if (walk_to(r, walk_boundary(span, walk.w + steps), false, steps, walk, hit)) return true;
+        walk.w += steps;
+    }
     return false;
-#else
-    acc += (1.0 - acc.a) * c;
-    return acc.a >= u_termination;
-#endif
 }
 
-void count_jump() {
-#ifdef COUNT_WORK
-    work.a += 1.0;
-#endif
-}
-
-// Integrates [ta, tb] over the segments of boundary.glsl.
+#ifdef COMPOSITING_MIP
+// The maximum of s over the boundaries of [ta, tb], classified by the TF's own opacity.
 vec4 march(Ray r, float ta, float tb, float phase, inout vec2 hit) {
     int n = segment_count(ta, tb, phase);
-#if defined(COMPOSITING_MIP)
     float m = scalar(r.o + r.d * tb);
     for (int j = 0; j < n; ++j) m = max(m, scalar(r.o + r.d * boundary(ta, tb, phase, j, n)));
     vec4 e = transfer(m);
     float a = 1.0 - exp(-e.a * u_unit);  // the TF's own opacity at the maximum
     return vec4(e.rgb * a, a);
-#elif defined(COMPOSITING_FTB)
-    vec4 acc = vec4(0.0);
-#ifdef ABLATE_MARCH
-    return vec4(1e-4 * n);
-#endif
-    // Segments run brick by brick: the skipping test is made once a brick, not at every
-    // segment, and the first and last segment are peeled off, so that the inner loop's
-    // boundaries need no selects and its segments are full steps.
-    bool free_jump = u_skip_empty && free_jumps();
-    int bricks = int(u_brick_count.x + u_brick_count.y + u_brick_count.z);  // along any ray, at most
-    int longest = u_adaptive ? longest_multiplier() : 1;
-    float t = ta;
-    float sf = scalar(r.o + r.d * t);
-    bool stale = false;  // sf is still to be fetched at t (after a jump over free bricks)
-    bool was_empty;
-    int j = 0;  // the next segment is [b_j, b_j+1]
-    if (n > 1 && !starts_free(r, ta, free_jump)) {
-        // the first segment (phase long) is peeled off too: the inner loop's are full steps
-        float tn = inner_boundary(ta, phase, 1);
-        float sb = scalar(r.o + r.d * tn);
-        vec4 c = integrate(sf, sb, t, tn, hit, was_empty, true, 1);
-        if (composite(acc, c)) { hit.y = NO_HIT; return acc; }
-        sf = sb;
-        t = tn;
-        j = 1;
-    }
-    while (j < n - 1) {
-        int k = n - 2;  // march segments j .. k
-        // where m > 1, the segments from b_aligned on (aligned a multiple of m) are m steps long
-        // while they end at b_long_stop at the latest; the others are base steps
-        int m = 1, aligned = 0, long_stop = 0;
-        if (u_skip_empty) {
-            float t_in, t_out;
-            vec2 texel = brick_texel(r, t, t_in, t_out);
-            float level = texel.x;
-            // free bricks: the segments that start in them add nothing; jump brick after
-            // brick in this small loop, fetching nothing (a branch's body costs every lane)
-            for (int b = 0; b < bricks && free_jump && level <= 0.0; ++b) {
-                int past = int(floor((t_out - ta - phase) / u_step)) + 2;  // the first b_k > t_out
-                if (past >= n) return acc;
-                count_jump();
-                j = max(past, j + 1);
-                t = inner_boundary(ta, phase, j);
-                stale = true;
-                texel = brick_texel(r, t, t_in, t_out);
-                level = texel.x;
-            }
-            if (j >= n - 1) break;
-            bool empty = level < VISIBLE_LEVEL;
-            if (empty && t_out >= tb) return acc;
-            int last = int(floor((t_out - ta - phase) / u_step)) + 1;  // the last b_k <= t_out
-            if (empty) {
-                // segments with both ends in an empty brick add nothing: go on from the last
-                // boundary inside it, with the one segment that leaves it
-                last = min(last, n - 1);
-                if (last > j) {
-                    count_jump();
-                    j = last;
-                    t = inner_boundary(ta, phase, j);
-                    stale = true;
-                }
-                k = min(j, n - 2);
-            } else if (long_steps(texel, longest)) {
-                // a brick (and the ones like it after it) on a flat part of the TF: base steps up
-                // to b_j with j a multiple of m, then m-step segments while they start in these
-                // bricks (each ends in its first brick's neighbourhood, where every step of it
-                // reads the same table entry: core/occupancy.py); their boundaries are the base
-                // grid's wherever the ray enters, so images do not shift at brick faces
-                m = brick_multiplier(texel, longest);
-                last = int(floor((visible_run(r, t_out, 1.0, ta, tb, longest, true) - ta - phase) / u_step)) + 1;
-                aligned = (j + m - 1) / m * m;
-                long_stop = min(last + m, n - 1);
-                k = clamp(last, j, n - 2);
-            } else {
-                // the segments that start in this brick and the visible ones after it
-                last = int(floor((visible_run(r, t_out, 1.0, ta, tb, longest, false) - ta - phase) / u_step)) + 1;
-                k = clamp(last, j, n - 2);
-            }
-        }
-        if (stale) { sf = scalar(r.o + r.d * t); stale = false; }
-        if (m > 1) {
-            // one loop for the base and the long segments: lanes stay in step
-            while (j <= k) {
-                int steps = j >= aligned && j + m <= long_stop ? m : 1;
-                float tn = inner_boundary(ta, phase, j + steps);
-                float sb = scalar(r.o + r.d * tn);
-                vec4 c = integrate(sf, sb, t, tn, hit, was_empty, false, steps);
-                if (composite(acc, c)) { hit.y = NO_HIT; return acc; }
-                sf = sb;
-                t = tn;
-                j += steps;
-            }
-        } else {
-            for (; j <= k; ++j) {
-                float tn = inner_boundary(ta, phase, j + 1);
-                float sb = scalar(r.o + r.d * tn);
-                vec4 c = integrate(sf, sb, t, tn, hit, was_empty, false, 1);
-                if (composite(acc, c)) { hit.y = NO_HIT; return acc; }  // early ray termination
-                sf = sb;
-                t = tn;
-            }
-        }
-    }
-    if (stale) sf = scalar(r.o + r.d * t);
-    vec4 c = integrate(sf, scalar(r.o + r.d * tb), t, tb, hit, was_empty, true, 1);
-    if (composite(acc, c)) hit.y = NO_HIT;
-    return acc;
-#else  // COMPOSITING_BTF
-    // brick by brick, as front to back, with the last and first segment peeled off
-    bool free_jump = u_skip_empty && free_jumps();
-    int bricks = int(u_brick_count.x + u_brick_count.y + u_brick_count.z);  // along any ray, at most
-    int longest = u_adaptive ? longest_multiplier() : 1;
-    vec4 acc = vec4(0.0);
-    float tn = tb;
-    float sb = scalar(r.o + r.d * tn);
-    bool stale = false;  // sb is still to be fetched at tn
-    bool was_empty;
-    int j = n - 1;  // the next segment is [b_j, b_j+1]
-    if (n > 1 && !starts_free(r, tb, free_jump)) {
-        // the last segment (to tb) is peeled off too: the inner loop's are full steps
-        float t = inner_boundary(ta, phase, n - 1);
-        float sf = scalar(r.o + r.d * t);
-        vec4 c = integrate(sf, sb, t, tn, hit, was_empty, true, 1);
-        acc = c + (1.0 - c.a) * acc;
-        sb = sf;
-        tn = t;
-        j = n - 2;
-    }
-    while (j > 0) {
-        int k = 1;  // march segments j down to k
-        // where m > 1, the segments that end at b_aligned or before (aligned a multiple of m) are
-        // m steps long while they start at b_long_stop at the earliest; the others base steps
-        int m = 1, aligned = 0, long_stop = 0;
-        if (u_skip_empty) {
-            float t_in, t_out;
-            vec2 texel = brick_texel(r, tn, t_in, t_out);
-            float level = texel.x;
-            // free bricks: the segments that end in them add nothing (as front to back)
-            for (int b = 0; b < bricks && free_jump && level <= 0.0; ++b) {
-                int before = int(ceil((t_in - ta - phase) / u_step));  // the last b_k < t_in
-                if (before <= 0) return acc;
-                count_jump();
-                j = min(before - 1, j - 1);
-                tn = inner_boundary(ta, phase, j + 1);
-                stale = true;
-                texel = brick_texel(r, tn, t_in, t_out);
-                level = texel.x;
-            }
-            if (j <= 0) break;
-            bool empty = level < VISIBLE_LEVEL;
-            if (empty && t_in <= ta) return acc;
-            int first = int(ceil((t_in - ta - phase) / u_step)) + 1;  // the first b_k >= t_in
-            if (empty) {
-                // back to front: go on from the first boundary inside the brick
-                first = max(first, 1);
-                if (first < j + 1) {
-                    count_jump();
-                    j = first - 1;
-                    tn = inner_boundary(ta, phase, first);
-                    stale = true;
-                }
-                k = max(j, 1);
-            } else if (long_steps(texel, longest)) {
-                // flat bricks, as front to back: base steps down to b_j+1 with j + 1 a multiple
-                // of m, then m-step segments while they end in these bricks
-                m = brick_multiplier(texel, longest);
-                first = int(ceil((visible_run(r, t_in, -1.0, ta, tb, longest, true) - ta - phase) / u_step)) + 1;
-                aligned = (j + 1) / m * m;
-                long_stop = max(first - m, 1);
-                k = clamp(first - 1, 1, j);
-            } else {
-                // the segments that end in this brick and the visible ones before it
-                first = int(ceil((visible_run(r, t_in, -1.0, ta, tb, longest, false) - ta - phase) / u_step)) + 1;
-                k = clamp(first - 1, 1, j);
-            }
-        }
-        if (stale) { sb = scalar(r.o + r.d * tn); stale = false; }
-        if (m > 1) {
-            // one loop for the base and the long segments, as front to back
-            while (j >= k) {
-                int steps = j + 1 <= aligned && j + 1 - m >= long_stop ? m : 1;
-                float t = inner_boundary(ta, phase, j + 1 - steps);
-                float sf = scalar(r.o + r.d * t);
-                vec4 c = integrate(sf, sb, t, tn, hit, was_empty, false, steps);
-                acc = c + (1.0 - c.a) * acc;
-                sb = sf;
-                tn = t;
-                j -= steps;
-            }
-        } else {
-            for (; j >= k; --j) {
-                float t = inner_boundary(ta, phase, j);
-                float sf = scalar(r.o + r.d * t);
-                vec4 c = integrate(sf, sb, t, tn, hit, was_empty, false, 1);
-                acc = c + (1.0 - c.a) * acc;
-                sb = sf;
-                tn = t;
-            }
-        }
-    }
-    if (stale) sb = scalar(r.o + r.d * tn);
-    vec4 c = integrate(scalar(r.o + r.d * ta), sb, ta, tn, hit, was_empty, true, 1);
-    return c + (1.0 - c.a) * acc;
-#endif
 }
+#elif defined(COMPOSITING_FTB) || defined(COMPOSITING_BTF)  // (iso.glsl marches its own way)
+// Integrates [ta, tb] over the segments of boundary.glsl in the compositing order (walk.glsl),
+// run by run (plan_run): the first and last segment are peeled off, so that the runs'
+// boundaries need no selects and their segments are full steps.
+vec4 march(Ray r, float ta, float tb, float phase, inout vec2 hit) {
+    Span span = Span(ta, tb, phase, segment_count(ta, tb, phase));
+    ON_MARCH(span.n);
+    bool free_jump = u_skip_empty && free_jumps();
+    int longest = u_adaptive ? longest_multiplier() : 1;
+    vec2 ends = walk_ends(span);
+    Walk walk = Walk(0, ends.x, scalar(r.o + r.d * ends.x), false, vec4(0.0));
+    // a march that starts in a free brick leaves its first segment to the first jump
+    if (span.n > 1 && !starts_free(r, ends.x, free_jump)) {
+        if (walk_to(r, walk_boundary(span, 1), true, 1, walk, hit)) { hit.y = NO_HIT; return walk.acc; }
+        walk.w = 1;
+    }
+    while (walk.w < span.n - 1) {
+        Run run;
+        int next = plan_run(r, span, free_jump, longest, walk, run);
+        if (next == RUN_NONE) return walk.acc;
+        if (next == RUN_LAST) break;
+        if (walk.stale) { walk.s = scalar(r.o + r.d * walk.t); walk.stale = false; }
+        // base steps only: the loop with m = 1 compiles without the long steps' selects
+        if (run.m > 1 ? march_run(r, span, run, walk, hit) : march_run(r, span, Run(run.last, 1, 0, 0), walk, hit)) {
+            hit.y = NO_HIT;  // early ray termination
+            return walk.acc;
+        }
+    }
+    if (walk.stale) walk.s = scalar(r.o + r.d * walk.t);
+    if (walk_to(r, ends.y, true, 1, walk, hit)) hit.y = NO_HIT;
+    return walk.acc;
+}
+#endif
 
 void main() {
     vec2 frag = gl_FragCoord.xy;
@@ -517,15 +384,10 @@ void main() {
 #endif
         if (k == 0) {
             hit = h;
-#ifdef COUNT_WORK
-            work.g = work.r;
-#endif
+            ON_FIRST_RAY();
         }
     }
-#ifdef COUNT_WORK
-    frag_color = work;
-#else
     frag_color = sum / float(u_rays);
-#endif
+    ON_OUTPUT();
 }
 #endif

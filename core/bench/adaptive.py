@@ -13,6 +13,7 @@ from ..camera import Camera, default_camera
 from ..transfer import ControlPoint, TransferFunction, peak
 from ..volume import Volume
 from .context import BenchContext
+from .instrumentation import SEGMENTS, work_counts
 from .metrics import rmse
 from .modes import EXACT_TEXT, exact_settings
 from .references import RefJob
@@ -24,7 +25,6 @@ from .timing import FrameJob, time_interleaved
 # sharp shell and opaque interior); first the smooth blobs (core/bench/scenes.py) in a haze
 SCENES = (("engine", "fog"), ("daisy", "fog"), ("bucky", "solid"))
 BLOBS_DIMS = (96, 96, 96)
-SEGMENTS = 2  # the COUNT_WORK channel of segments classified
 # the fog: transparent below FOG_FROM (the scans' background), a ramp to FOG_ALPHA at FOG_FULL,
 # then flat to s = 1
 FOG_FROM, FOG_FULL, FOG_ALPHA = 0.10, 0.15, 0.05
@@ -84,7 +84,7 @@ def run(ctx: BenchContext) -> AdaptiveSteps:
                 timings = time_interleaved(rc, cfg.timing_size, jobs, cfg.adaptive_repeats, cfg.warmup, bar.update)
                 for job in jobs:
                     image = rc.render(sc.volume, sc.tf, sc.camera, cfg.accuracy_size, job.settings)
-                    work = rc.work_counts(sc.volume, sc.tf, sc.camera, cfg.accuracy_size, job.settings)
+                    work = work_counts(rc, sc.volume, sc.tf, sc.camera, cfg.accuracy_size, job.settings)
                     points.append(AdaptivePoint(samples=samples, adaptive=job.key, rmse=rmse(image, reference),
                                                 frame_ms=timings[job.key].median_ms,
                                                 segments=float(work[..., SEGMENTS].sum())))

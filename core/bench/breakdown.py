@@ -1,5 +1,5 @@
 """Where the ray caster's time goes, per sample: the FTB loop timed whole and with one part at a
-time replaced by a trivial stand-in (the ABLATE_* builds of addon/shaders/raycast.glsl), next to
+time replaced by a trivial stand-in (the ABLATE_* builds of core/bench/shaders/march_hooks.glsl), next to
 the fetch-only ceiling program, interleaved round-robin. Every variant runs without early
 termination, coherence or empty skipping, so all march the same segments; a part's cost is the
 full frame's time less the time without it (parts overlap: the rest is in ``interaction_ms``)."""
@@ -12,6 +12,7 @@ from ..settings import RenderSettings
 from .ceiling import CEILING_PROGRAM
 from .config import PAPER_SAMPLES, issue_settings
 from .context import BenchContext
+from .instrumentation import PROGRAMS, instrumented
 from .results import Breakdown, PartRow, SkippedSection
 
 DATASETS = ("bucky", "daisy")  # dense (and small) and mostly empty (and larger)
@@ -38,9 +39,10 @@ def _median_times(rc, fbo, dataset, jobs: dict, repeats: int, warmup: int) -> di
     for round_ in range(warmup + repeats):
         for key, (settings, variant) in jobs.items():
             if variant is None:
-                ms = rc.draw_program(fbo, CEILING_PROGRAM, dataset.volume, dataset.camera, settings)
+                ms = rc.draw_program(fbo, CEILING_PROGRAM, dataset.volume, dataset.camera, settings, PROGRAMS)
             else:
-                ms = rc.render_to(fbo, dataset.volume, dataset.tf_solid, dataset.camera, settings, variant=variant)
+                ms = rc.render_to(fbo, dataset.volume, dataset.tf_solid, dataset.camera, settings,
+                                  instrumentation=instrumented(*variant))
             if round_ >= warmup:
                 times[key].append(ms)
     return {key: statistics.median(t) for key, t in times.items()}

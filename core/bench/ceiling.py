@@ -1,5 +1,5 @@
 """Section 5: the ceiling. A shader that only fetches the 3D texture along the renderer's rays
-(addon/shaders/ceiling.glsl: the ray caster's ray code, same segment boundaries, same fetch count)
+(core/bench/shaders/ceiling.glsl: the ray caster's ray code, same segment boundaries, same fetch count)
 gives the samples per second no classification can beat on this machine; each classification's
 samples per second is then a fraction of it. Both run without early termination, coherence or
 empty-space skipping, so they fetch exactly the same samples; the count is read back from the
@@ -14,6 +14,7 @@ import numpy as np
 from ..settings import RenderSettings
 from .config import PAPER_RAYS, PAPER_SAMPLES, render_settings
 from .context import BenchContext
+from .instrumentation import PROGRAMS
 from .timing import FrameJob, time_interleaved
 
 CLASSIFICATIONS = ("post", "preint", "preint-approx")
@@ -28,7 +29,7 @@ def same_fetches(classification: str) -> RenderSettings:
 
 def ceiling_frame(rc, fbo, volume, camera, settings: RenderSettings) -> float:
     """One draw of the ceiling program with the ray caster's rays; its time in ms."""
-    return rc.draw_program(fbo, CEILING_PROGRAM, volume, camera, settings)
+    return rc.draw_program(fbo, CEILING_PROGRAM, volume, camera, settings, PROGRAMS)
 
 
 def fetch_count(fbo) -> int:

@@ -1,5 +1,6 @@
-"""Small helpers every GL part shares: a cache that releases what it evicts, uniform writes that
-tolerate variants without a uniform, and the one GL error check."""
+"""Small helpers every GL part shares: a cache that releases what it evicts, the texture units,
+uniform writes that know a variant's optimised-out uniforms from misspelt ones, and the one GL
+error check."""
 
 from __future__ import annotations
 
@@ -11,6 +12,8 @@ import numpy as np
 from ..errors import GpuError
 
 NO_ERROR = "GL_NO_ERROR"
+# The texture unit of each sampler uniform, for every program: bind_texture() binds by name.
+TEXTURE_UNITS = {"u_volume": 0, "u_tf": 1, "u_table": 2, "u_depth": 3, "u_occupancy": 4}
 
 
 class GLCache(OrderedDict):
@@ -65,12 +68,37 @@ def clamp_linear(tex) -> None:
     tex.repeat_x = tex.repeat_y = False
 
 
+def _kept(program, name: str) -> bool:
+    """Whether ``program`` (core.gpu.programs.Program) kept uniform ``name``; False where the
+    compiler dropped it (a variant that does not use it), ValueError where its source declares
+    no such uniform (a misspelt name)."""
+    if name in program.gl:
+        return True
+    if name not in program.declared:
+        raise ValueError(f"shader {program.name} declares no uniform {name!r}")
+    return False
+
+
 def set_uniforms(program, values: dict) -> None:
     for name, value in values.items():
-        if name in program:  # the compiler drops uniforms a variant does not use
-            program[name].value = value
+        if _kept(program, name):
+            program.gl[name].value = value
 
 
 def write_uniform(program, name: str, array: np.ndarray) -> None:
-    if name in program:
-        program[name].write(np.ascontiguousarray(array, dtype="f4").tobytes())
+    if _kept(program, name):
+        program.gl[name].write(np.ascontiguousarray(array, dtype="f4").tobytes())
+
+
+def point_samplers(gl_program) -> None:
+    """Points each sampler of a newly compiled moderngl program at its unit (TEXTURE_UNITS), once:
+    every sampler has its own unit whether or not a frame binds a texture to it (two samplers of
+    different types on one unit fail the draw)."""
+    for name, unit in TEXTURE_UNITS.items():
+        if name in gl_program:
+            gl_program[name].value = unit
+
+
+def bind_texture(texture, sampler: str) -> None:
+    """Binds ``texture`` to the unit of ``sampler`` (TEXTURE_UNITS), where that sampler reads it."""
+    texture.use(TEXTURE_UNITS[sampler])

@@ -19,24 +19,21 @@ import numpy as np
 
 from ..camera import Camera
 from ..errors import SettingsError, VolRayError
+from ..isosurface import ISO_BISECTIONS, ISO_STEP_VOXELS
 from ..lighting import Shading, shading_of
-from ..reference import ISO_BISECTIONS, ISO_STEP_VOXELS
 from ..sampling import resolve
 from ..settings import MAX_RAYS, RenderSettings
-from ..shaders import NO_HIT, raycast_defines
+from ..shaders import NO_HIT, SHIPPED, Instrumentation, raycast_defines
 from ..transfer import TransferFunction
 from ..volume import Volume
 from .context import create_context
-from .gl import set_uniforms, write_uniform
+from .gl import bind_texture, set_uniforms, write_uniform
 from .memory import GpuMemory
 from .programs import ProgramLibrary
-from .tables import OCCUPANCY_UNIT, TABLE_UNIT, TF_UNIT, Classification, TransferTables
-from .target import DEPTH_TEXEL_BYTES, DEPTH_UNIT, RenderTargets, target_bytes
+from .tables import Classification, TransferTables
+from .target import DEPTH_TEXEL_BYTES, RenderTargets, target_bytes
 from .variants import lit, texture_form, variant_defines
 from .volume_texture import GpuVolume, VolumeTextures
-
-VOLUME_UNIT = 0
-COUNT_WORK = "COUNT_WORK"  # the test build of the ray caster that writes work counters
 
 
 def subpixel_offsets(rays: int, jitter: bool) -> np.ndarray:
@@ -122,17 +119,17 @@ class Raycaster:
     def render_to(self, fbo, volume: Volume, tf: TransferFunction, camera: Camera,
                   settings: RenderSettings | None = None, depth: np.ndarray | None = None,
                   window: tuple[float, float] | None = None, *, shading: Shading | None = None,
-                  filter: str | None = None, variant: tuple[str, ...] = ()) -> float:
+                  filter: str | None = None, instrumentation: Instrumentation | None = None) -> float:
         """Ray-casts into every pixel of ``fbo`` (nothing is cleared or blended); returns the
-        GPU time of the frame in milliseconds (see ``timing_method``). variant: extra #defines
-        of addon/shaders/raycast.glsl (the bench's ABLATE_* builds)."""
+        GPU time of the frame in milliseconds (see ``timing_method``). instrumentation: the
+        bench's build of the ray caster (core/bench/instrumentation.py), else the shipped one."""
         self.make_current()
         settings = settings or RenderSettings()
         if settings.compositing == "iso":
             settings = resolve(settings, volume, tf)  # the step of auto samples
             return self._draw_iso(fbo, volume, camera, settings.iso, iso_colour(tf, settings.iso), settings,
                                   shading, filter, depth, window)
-        return self._draw_raycast(fbo, volume, tf, camera, settings, depth, window, shading, filter, variant)
+        return self._draw_raycast(fbo, volume, tf, camera, settings, depth, window, shading, filter, instrumentation)
 
     def render_isosurface(self, volume: Volume, camera: Camera, size: tuple[int, int], iso: float,
                           color: tuple[float, float, float] = (1.0, 1.0, 1.0),
@@ -154,26 +151,14 @@ class Raycaster:
         distance[distance >= NO_HIT] = np.inf
         return image, distance
 
-    def work_counts(self, volume: Volume, tf: TransferFunction, camera: Camera, size: tuple[int, int],
-                    settings: RenderSettings, depth: np.ndarray | None = None, *,
-                    shading: Shading | None = None, filter: str | None = None) -> np.ndarray:
-        """The COUNT_WORK build of render(): per pixel (H, W, 4) float32 totals over its rays of
-        r = volume fetches, g = fetches of ray 0, b = segments classified, a = empty bricks
-        jumped (tests prove with it that skipping and coherence remove work)."""
-        self.make_current()
-        fbo = self.target(size)
-        self._draw_raycast(fbo, volume, tf, camera, settings, depth, None, shading, filter, (COUNT_WORK,))
-        return _read(fbo)
-
     def draw_program(self, fbo, name: str, volume: Volume, camera: Camera, settings: RenderSettings,
-                     defines: tuple[str, ...] = ()) -> float:
-        """Draws program ``name`` (addon/shaders/NAME.glsl, e.g. the bench's ceiling) into ``fbo``
+                     instrumentation: Instrumentation) -> float:
+        """Draws program ``name`` of ``instrumentation`` (e.g. the bench's ceiling) into ``fbo``
         with the ray caster's ray uniforms and volume texture, no TF; returns its time in ms."""
         self.make_current()
-        program = self.programs.get(name, defines)
-        uploaded = self.volumes.get(volume)
-        uploaded.texture.use(VOLUME_UNIT)
-        set_uniforms(program, {"u_volume": VOLUME_UNIT, "u_use_depth": False})
+        program = self.programs.get(name, instrumentation.defines, instrumentation.folders)
+        bind_texture(self.volumes.get(volume).texture, "u_volume")
+        set_uniforms(program, {"u_use_depth": False})
         self._set_ray_uniforms(program, fbo.size, volume, camera, settings)
         return self._draw(program, fbo, f"drawing {name} at {fbo.size[0]} x {fbo.size[1]}")
 
@@ -224,16 +209,19 @@ class Raycaster:
         return self.last_frame_ms
 
     def _draw_raycast(self, fbo, volume, tf, camera, settings, depth, window, shading, filter,
-                      extra_defines: tuple[str, ...] = ()) -> float:
+                      instrumentation: Instrumentation | None = None) -> float:
         settings = resolve(settings, volume, tf)  # auto samples and table size
         if lit(shading) is not None and settings.compositing == "mip":
             raise SettingsError("shading does not apply to mip compositing (it shows the maximum only)")
         shading = _shading(settings, shading)
         filter = settings.filter if filter is None else filter
-        defines = (*variant_defines(raycast_defines(settings), shading, filter), *extra_defines)
+        defines = variant_defines(raycast_defines(settings), shading, filter)
+        folders = SHIPPED
+        if instrumentation is not None:
+            defines, folders = (*defines, *instrumentation.defines), instrumentation.folders
         _check_window(window or volume.window)
         width, height = fbo.size
-        program = self.programs.get("raycast", defines)
+        program = self.programs.get("raycast", defines, folders)
         classification = Classification(tf, tf.resolve_unit(volume.default_unit),
                                          settings.step(volume.diagonal), settings)
         reserve = classification.table_bytes(self.tables.table_bits) + target_bytes(width, height) + (
@@ -246,10 +234,9 @@ class Raycaster:
         # its coefficients overshoot the data, so tricubic frames march every brick
         skip = settings.empty_skipping and settings.compositing != "mip" and not uploaded.cubic
         if skip:
-            self.tables.occupancy(classification, id(volume), uploaded,
-                                  _stored_window(volume, window)).use(OCCUPANCY_UNIT)
+            bind_texture(self.tables.occupancy(classification, id(volume), uploaded, _stored_window(volume, window)),
+                         "u_occupancy")
         set_uniforms(program, {
-            "u_tf": TF_UNIT, "u_table": TABLE_UNIT, "u_occupancy": OCCUPANCY_UNIT,
             "u_use_depth": depth is not None, "u_unit": classification.unit,
             "u_termination": float(settings.termination), "u_tf_size": float(settings.table_size),
             "u_table_size": float(settings.preint_table_size), "u_coherence": settings.coherence,
@@ -269,10 +256,10 @@ class Raycaster:
         window and, for a lit variant, the Lighting uniform."""
         shading = lit(shading)
         uploaded = self.volumes.get(volume, reserve, texture_form(shading, filter))
-        uploaded.texture.use(VOLUME_UNIT)
+        bind_texture(uploaded.texture, "u_volume")
         scale, offset = uploaded.value_scale, uploaded.value_offset
         vlo, vhi = _stored_window(volume, window)
-        set_uniforms(program, {"u_volume": VOLUME_UNIT, "u_window": ((vlo - offset) / scale, scale / (vhi - vlo))})
+        set_uniforms(program, {"u_window": ((vlo - offset) / scale, scale / (vhi - vlo))})
         if uploaded.form == "lit":
             set_uniforms(program, uploaded.gradient_uniforms(volume.extent))
         if shading is not None:
@@ -287,7 +274,7 @@ class Raycaster:
         width, height = size
         diagonal = volume.diagonal
         step = settings.step(diagonal)
-        set_uniforms(program, {"u_depth": DEPTH_UNIT, "u_extent": tuple(volume.extent), "u_viewport": (float(width), float(height)),
+        set_uniforms(program, {"u_extent": tuple(volume.extent), "u_viewport": (float(width), float(height)),
                                "u_step": step, "u_rays": settings.rays, "u_jitter": settings.jitter,
                                "u_max_segments": int(np.ceil(diagonal / step)) + 2})
         for name, value in camera.ray_coefficients(width, height).items():

@@ -17,16 +17,13 @@ from ..preintegration import integral_functions
 from ..settings import RenderSettings
 from ..shaders import preintegrate_defines
 from ..transfer import TransferFunction
-from .gl import GLCache, check_gl, clamp_linear, set_uniforms
+from .gl import GLCache, bind_texture, check_gl, clamp_linear, set_uniforms
 from .memory import GpuMemory
 from .programs import ProgramLibrary
 from .volume_texture import GpuVolume
 
 CACHE_SIZE = 8  # entries of each kind kept per context
 TABLE_BITS = (32, 8)  # float tables, or 8 bits per channel as on the paper's era's hardware
-TF_UNIT = 1  # texture units the ray caster binds the TF tables to
-TABLE_UNIT = 2
-OCCUPANCY_UNIT = 4
 RGBA32F_BYTES = 16
 RGBA8_BYTES = 4
 
@@ -124,9 +121,9 @@ class TransferTables:
         # kept with its texture: releasing a bound framebuffer leaves moderngl a stale binding
         fbo = self.ctx.framebuffer(color_attachments=[tex])
         check_gl(self.ctx, f"allocating the {n} x {n} pre-integration table")
-        set_uniforms(program, {"u_tf": TF_UNIT, "u_tf_size": float(c.settings.table_size),
+        set_uniforms(program, {"u_tf_size": float(c.settings.table_size),
                                "u_table_size": float(n), "u_step": float(c.step)})
-        self.tf_table(c)[0].use(TF_UNIT)
+        bind_texture(self.tf_table(c)[0], "u_tf")
         fbo.use()
         self.last_table_ms = self.programs.draw(program, f"building the {n} x {n} pre-integration table")
         self.stats["preint_builds"] += 1
@@ -175,11 +172,11 @@ class TransferTables:
 
     def bind(self, c: Classification) -> None:
         """Binds c's 1D table and the table its classification reads."""
-        self.tf_table(c)[0].use(TF_UNIT)
+        bind_texture(self.tf_table(c)[0], "u_tf")
         if c.settings.classification == "preint":
-            self.preint(c).use(TABLE_UNIT)
+            bind_texture(self.preint(c), "u_table")
         elif c.settings.classification == "preint-approx":
-            self.integrals(c).use(TABLE_UNIT)
+            bind_texture(self.integrals(c), "u_table")
 
     def release(self) -> None:
         for cache in (self._tf, self._integrals, self._preint, self._occupancy):

@@ -8,12 +8,11 @@ import numpy as np
 
 from ..errors import GpuError, SettingsError
 from ..limits import describe_bytes
-from .gl import GLCache, check_gl, release
+from .gl import GLCache, bind_texture, check_gl, release
 from .memory import GpuMemory
 
 MAX_IMAGE_SIZE = 16384  # per side, the documented maximum
 TARGET_CACHE_SIZE = 2
-DEPTH_UNIT = 3  # the texture unit the ray caster reads depth from
 TARGET_TEXEL_BYTES = 16  # RGBA32F
 DEPTH_TEXEL_BYTES = 4
 
@@ -77,7 +76,7 @@ class RenderTargets:
         return fbo
 
     def bind_depth(self, depth: np.ndarray, width: int, height: int) -> None:
-        """Uploads ``depth`` (H, W), row 0 at the top, and binds it to DEPTH_UNIT."""
+        """Uploads ``depth`` (H, W), row 0 at the top, and binds it for ray.glsl's u_depth."""
         import moderngl
 
         depth = np.asarray(depth, dtype=np.float32)
@@ -91,7 +90,7 @@ class RenderTargets:
             self._depth_size = (width, height)
         self._depth.write(np.ascontiguousarray(depth[::-1]).tobytes())
         check_gl(self.ctx, f"uploading the {width} x {height} depth texture")
-        self._depth.use(DEPTH_UNIT)
+        bind_texture(self._depth, "u_depth")
 
     def release(self) -> None:
         self._targets.clear()

@@ -1,7 +1,8 @@
-// The benchmark's ceiling (core/bench/ceiling.py): the ray caster's rays and segment boundaries,
-// fetching the 3D texture at every boundary, with no classification or compositing (and no
-// coherence, skipping or early termination). r = sum of the fetched texels (so that no fetch
-// can be optimised away), g = number of fetches; totals over the rays, not means.
+// The benchmark's ceiling (core/bench/ceiling.py): the ray caster's rays and segment boundaries
+// (the shipped ray.glsl and boundary.glsl), fetching the 3D texture at every boundary, with no
+// classification or compositing (and no coherence, skipping or early termination). r = sum of
+// the fetched texels (so that no fetch can be optimised away), g = number of fetches; totals
+// over the rays, not means.
 
 #ifdef VERTEX_SHADER
 #include "fullscreen.glsl"

@@ -1,0 +1,42 @@
+"""The benchmark's instrumented builds of the ray caster (core/bench/shaders/march_hooks.glsl:
+work counters and the breakdown's ablations) and its own programs (the ceiling), compiled from
+the bench's shader folder before the shipped one; the shipped shaders hold none of it."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..camera import Camera
+from ..lighting import Shading
+from ..settings import RenderSettings
+from ..shaders import Instrumentation, shader_folder
+from ..transfer import TransferFunction
+from ..volume import Volume
+
+BENCH_SHADERS = shader_folder("bench")
+PROGRAMS = Instrumentation((), BENCH_SHADERS)  # the bench's own programs, no extra #defines
+COUNT_WORK = Instrumentation(("COUNT_WORK",), BENCH_SHADERS)
+FETCHES, RAY0_FETCHES, SEGMENTS, JUMPS = range(4)  # the channels of work_counts()
+
+
+def instrumented(*defines: str) -> Instrumentation:
+    """The ray caster built with the bench's hooks and ``defines`` (COUNT_WORK, ABLATE_*)."""
+    return Instrumentation(tuple(defines), BENCH_SHADERS)
+
+
+def read_target(fbo) -> np.ndarray:
+    """The float32 (H, W, 4) pixels of ``fbo``, row 0 at the bottom (as GL writes them)."""
+    width, height = fbo.size
+    return np.frombuffer(fbo.read(components=4, dtype="f4"), dtype=np.float32).reshape(height, width, 4).copy()
+
+
+def work_counts(rc, volume: Volume, tf: TransferFunction, camera: Camera, size: tuple[int, int],
+                settings: RenderSettings, depth: np.ndarray | None = None, *,
+                shading: Shading | None = None, filter: str | None = None) -> np.ndarray:
+    """The COUNT_WORK build of ``rc.render``: per pixel (H, W, 4) float32 totals over its rays
+    of volume fetches, fetches of ray 0, segments classified and empty bricks jumped (the
+    channels FETCHES .. JUMPS), row 0 at the top as render's image."""
+    fbo = rc.target(size)
+    rc.render_to(fbo, volume, tf, camera, settings, depth, shading=shading, filter=filter,
+                 instrumentation=COUNT_WORK)
+    return read_target(fbo)[::-1].copy()
