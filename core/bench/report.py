@@ -390,7 +390,7 @@ def _ceiling(ceil: Ceiling | Outcome, machine: Machine, charts_by_name: dict[str
     out = ["## 5. The ceiling\n"]
     if not isinstance(ceil, Ceiling) or not ceil.ok:
         return "\n".join(out + [_skipped(ceil, "The ceiling")])
-    out.append(f"The ceiling program `addon/shaders/ceiling.glsl` casts the ray caster's rays with the same segment boundaries "
+    out.append(f"The ceiling program `core/bench/shaders/ceiling.glsl` casts the ray caster's rays with the same segment boundaries "
                f"and only fetches the 3D texture; its fetch count is read back from its output. Both it "
                f"and the renderer run {ceil.settings} at {_size(ceil.size)}, so they fetch exactly "
                f"the same samples. Median of {ceil.repeats}.\n")
@@ -524,7 +524,7 @@ def _breakdown(result: Breakdown | Outcome, machine: Machine) -> str:
         return "\n".join(out + [_skipped(result, "The breakdown")])
     parts = ", ".join(f"{part} ({' + '.join(d.removeprefix('ABLATE_').lower() for d in defines)} replaced)"
                       for part, defines in ABLATIONS.items())
-    out.append(f"The ray caster's loop timed whole and in ablation builds of `addon/shaders/raycast.glsl` with one "
+    out.append(f"The ray caster's loop timed whole and in ablation builds of `addon/shaders/raycast.glsl` (`core/bench/shaders/march_hooks.glsl`) with one "
                f"part replaced by a trivial stand-in each: {parts}; interleaved round-robin beside the fetch-only "
                f"ceiling, at {_size(result.size)}, {result.samples} samples, {result.settings}; median of "
                f"{result.repeats}. A part's cost is the full frame less the frame without it; parts overlap, the "
