@@ -59,8 +59,8 @@ def shader_folder(which: str = "shipped") -> Path:
         raise SettingsError(f"shader folder must be one of {', '.join(SHADER_FOLDERS)}; got {which!r}")
     folder = Path(__file__).resolve().parent.parent.joinpath(*SHADER_FOLDERS[which])
     if not folder.is_dir():
-        raise VolRayError(f"no {which} shaders: {folder} is not a folder (the extension ships without "
-                          f"core/bench)")
+        why = " (the extension leaves core/bench out)" if which == "bench" else ""
+        raise VolRayError(f"no {which} shaders: {folder} is not a folder{why}")
     return folder
 
 

@@ -1,16 +1,17 @@
 // Gradient lighting of classified segments and surfaces (SHADING): the gradient of the
 // reconstructed field and the Lighting uniform (core.lighting.Shading.uniforms). The includer
-// defines, before this file: u_volume, u_extent, u_window, scalar(p), Ray (ray.glsl) and the
-// ray being marched, marched_ray; with GRADIENT_TEXELS, scalar(p) calls keep_sample() below.
+// defines, before this file: u_volume, u_extent, u_window, scalar(p), Ray (ray.glsl), the
+// compositing order (walk.glsl) and the ray being marched, marched_ray; with GRADIENT_TEXELS,
+// scalar(p) calls keep_sample() below.
 #include "shading.glsl"
 
 uniform Lighting u_lighting;
 
 #ifdef GRADIENT_TEXELS
 // grad s at the latest scalar() (zero where the window clamps s, as core/reference.py) and,
-// marching, the shading of the latest fetch and of the one before: the march loops classify
-// each segment right after fetching its two ends (front to back: its back last; back to
-// front: its front), so each sample is shaded once, for both segments it ends.
+// marching, the shading of the latest fetch and of the one before: the march classifies each
+// segment right after fetching its two ends (walk.glsl's FRONT_FETCHED_LAST says which came
+// last), so each sample is shaded once, for both segments it ends.
 vec3 latest_gradient = vec3(0.0);
 Shade latest_shade = Shade(vec3(1.0), vec3(0.0), 1.0), previous_shade = latest_shade;
 
@@ -56,11 +57,7 @@ vec4 lit_segment(vec4 c, Ray r, float t, float tn) {
     return shade_segment(c, shade_at(r, 0.5 * (t + tn)));
 #endif
 #elif defined(CLASSIFICATION_POST)
-#ifdef COMPOSITING_BTF
-    return shade_segment(c, latest_shade);
-#else
-    return shade_segment(c, previous_shade);
-#endif
+    return shade_segment(c, FRONT_FETCHED_LAST ? latest_shade : previous_shade);  // (walk.glsl)
 #else
     return shade_segment(c, Shade(0.5 * (latest_shade.scale + previous_shade.scale),
                                   0.5 * (latest_shade.offset + previous_shade.offset),

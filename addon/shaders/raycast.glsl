@@ -54,6 +54,10 @@ layout(location = 1) out vec4 frag_depth;  // r: ray 0's hit distance, NO_HIT wh
 
 #include "march_hooks.glsl"
 
+// One segment [t, tn] from s_f to s_b (below); walk.glsl hands it the segments in ray order.
+vec4 classify(float sf, float sb, float t, float tn, inout vec2 hit, bool partial, int steps);
+#include "walk.glsl"
+
 #ifdef SHADING
 // the ray march() integrates, so that classify() can light its segments (set in main)
 Ray marched_ray;
@@ -90,7 +94,7 @@ float opacity(float optical_depth) {
 }
 
 // Premultiplied colour and opacity of the segment of length len from s_f to s_b; partial: it
-// may be shorter than a step (the march loops pass a constant: full steps then cost no pow).
+// may be shorter than a step (the march passes a constant: full steps then cost no pow).
 vec4 segment(float sf, float sb, float len, bool partial) {
 #if defined(CLASSIFICATION_POST)
     vec4 e = transfer(sf);
@@ -166,12 +170,12 @@ const float BRICK_NUDGE = 1e-3;
 const int MAX_RUN = 2;
 
 // The far face of the visible bricks (MAX_RUN at most) that follow the brick face at t_face
-// along dir (+1: ahead, -1: back), so that the inner loop marches them in one go: lanes run in
-// lockstep, and a lane that left its inner loop at every brick face would wait for its
+// along dir (+1: ahead, -1: back), so that march_run() marches them in one go: lanes run in
+// lockstep, and a lane that left its run at every brick face would wait for its
 // neighbours (23% of the frame on dense Bucky). Probing only lengthens a march (the segments of
 // a brick it steps over by mistake are marched, never skipped), so it cannot change an image.
 // long_run: the run is of bricks where long segments may start (else of bricks where they may not:
-// the others are left to the outer loop).
+// the others are left to the next plan_run()).
 float visible_run(Ray r, float t_face, float dir, float ta, float tb, int longest, bool long_run) {
     float nudge = BRICK_NUDGE / max(max(u_brick_scale.x, u_brick_scale.y), u_brick_scale.z);
     for (int b = 0; b < MAX_RUN && t_face < tb && t_face > ta; ++b) {
@@ -215,8 +219,6 @@ vec4 classify(float sf, float sb, float t, float tn, inout vec2 hit, bool partia
     if (c.a > 0.0) hit = vec2(min(hit.x, t), max(hit.y, tn));
     return c;
 }
-
-#include "walk.glsl"
 
 // The next run of segments the march takes from walk position w: w .. last; from walk position
 // aligned on (m > 1) they are m steps long while they end by long_stop, the others base steps.

@@ -3,7 +3,7 @@
 // boundary.glsl from one end of the ray to the other, at walk position w (0: where it starts,
 // n: where it ends), and these functions say what that means in each order. Back to front,
 // position w is boundary n - w, so both orders march the same segments on the same grid.
-// The includer defines classify() and u_termination.
+// The includer declares classify() and u_termination.
 
 // The segments of one ray: boundary.glsl's b_0 = ta .. b_n = tb.
 struct Span { float ta; float tb; float phase; int n; };
@@ -17,6 +17,8 @@ float boundary_steps(Span span, float t) { return (t - span.ta - span.phase) / u
 
 #ifdef COMPOSITING_BTF
 const float WALK = -1.0;  // the walk's direction along the ray
+// whether a segment's front is the walk's latest fetch (else the fetch before it)
+const bool FRONT_FETCHED_LAST = true;
 
 // the walk's first and last point
 vec2 walk_ends(Span span) { return vec2(span.tb, span.ta); }
@@ -41,7 +43,7 @@ vec4 walked_segment(vec2 s, vec2 t, inout vec2 hit, bool partial, int steps) {
     return classify(s.y, s.x, t.y, t.x, hit, partial, steps);
 }
 
-// back-to-front "under": c in front of what is marched; the walk never ends early
+// back to front: c goes over what the walk has composited (it lies in front); no early end
 bool composite_segment(inout vec4 acc, vec4 c) {
     acc = c + (1.0 - c.a) * acc;
     return false;
@@ -49,6 +51,7 @@ bool composite_segment(inout vec4 acc, vec4 c) {
 
 #else
 const float WALK = 1.0;
+const bool FRONT_FETCHED_LAST = false;
 
 vec2 walk_ends(Span span) { return vec2(span.ta, span.tb); }
 
@@ -67,7 +70,8 @@ vec4 walked_segment(vec2 s, vec2 t, inout vec2 hit, bool partial, int steps) {
     return classify(s.x, s.y, t.x, t.y, hit, partial, steps);
 }
 
-// front-to-back "over"; true once the ray may stop (early ray termination)
+// front to back: c goes under what the walk has composited; true once the ray may stop (early
+// ray termination)
 bool composite_segment(inout vec4 acc, vec4 c) {
     ON_COMPOSITE(acc, c);
     acc += (1.0 - acc.a) * c;
