@@ -9,10 +9,10 @@ from __future__ import annotations
 import statistics
 
 from ..settings import RenderSettings
-from .ceiling import CEILING_PROGRAM
+from .ceiling import ceiling_frame
 from .config import PAPER_SAMPLES, issue_settings
 from .context import BenchContext
-from .instrumentation import PROGRAMS, instrumented
+from .instrumentation import instrumented
 from .results import Breakdown, PartRow, SkippedSection
 
 DATASETS = ("bucky", "daisy")  # dense (and small) and mostly empty (and larger)
@@ -39,7 +39,7 @@ def _median_times(rc, fbo, dataset, jobs: dict, repeats: int, warmup: int) -> di
     for round_ in range(warmup + repeats):
         for key, (settings, variant) in jobs.items():
             if variant is None:
-                ms = rc.draw_program(fbo, CEILING_PROGRAM, dataset.volume, dataset.camera, settings, PROGRAMS)
+                ms = ceiling_frame(rc, fbo, dataset.volume, dataset.camera, settings)
             else:
                 ms = rc.render_to(fbo, dataset.volume, dataset.tf_solid, dataset.camera, settings,
                                   instrumentation=instrumented(*variant))

@@ -26,7 +26,7 @@ from multiprocessing import get_context
 import numpy as np
 
 from ..settings import RenderSettings
-from .ceiling import CEILING_PROGRAM, fetch_count
+from .ceiling import ceiling_frame, fetch_count
 from .config import PAPER_SAMPLES, VERSUS_TERMINATION, issue_settings
 from .context import BenchContext
 from .metrics import psnr, rmse
@@ -318,8 +318,7 @@ def run_versus(ctx: BenchContext) -> Versus:
         for c in VERSUS_CLASSIFICATIONS:
             job = FrameJob((key, "every fetch", c), ds.volume, ds.tf, ds.camera, every_fetch(c))
             frames[job.key] = frame_of(rc, fbo, job)
-        frames[(key, "ceiling")] = (lambda ds=ds: rc.draw_program(fbo, CEILING_PROGRAM, ds.volume, ds.camera,
-                                                                  every_fetch("post")))
+        frames[(key, "ceiling")] = (lambda ds=ds: ceiling_frame(rc, fbo, ds.volume, ds.camera, every_fetch("post")))
     why_no_vtk = vtk_missing(ctx)
     with VTKProcess() as vtk:
         if why_no_vtk is None:
@@ -338,7 +337,7 @@ def run_versus(ctx: BenchContext) -> Versus:
     fetches = {}
     for key, ds in datasets.items():
         if ds is not None:
-            rc.draw_program(fbo, CEILING_PROGRAM, ds.volume, ds.camera, every_fetch("post"))
+            ceiling_frame(rc, fbo, ds.volume, ds.camera, every_fetch("post"))
             fetches[key] = fetch_count(fbo)
     rows = []
     for key, skipping in VERSUS_SCENES:
