@@ -19,7 +19,7 @@ def _text(result: Section, results: Results, charts_by_name: Mapping[str, str]) 
         return "\n".join(out + [not_measured(result, "The breakdown")])
     parts = ", ".join(f"{part} ({' + '.join(d.removeprefix('ABLATE_').lower() for d in defines)} replaced)"
                       for part, defines in breakdown.ABLATIONS.items())
-    out.append(f"The ray caster's loop timed whole and in ablation builds of `addon/shaders/raycast.glsl` with one "
+    out.append(f"The ray caster's loop timed whole and in ablation builds of `addon/shaders/raycast.glsl` (`core/bench/shaders/march_hooks.glsl`) with one "
                f"part replaced by a trivial stand-in each: {parts}; interleaved round-robin beside the fetch-only "
                f"ceiling, at {size_text(result.size)}, {result.samples} samples, {result.settings}; median of "
                f"{result.repeats}. A part's cost is the full frame less the frame without it; parts overlap, the "

@@ -18,7 +18,7 @@ def _text(ceil: Section, results: Results, charts_by_name: Mapping[str, str]) ->
     out: list[str] = []
     if not isinstance(ceil, Ceiling) or not ceil.ok:
         return "\n".join(out + [not_measured(ceil, "The ceiling")])
-    out.append(f"The ceiling program `addon/shaders/ceiling.glsl` casts the ray caster's rays with the same segment boundaries "
+    out.append(f"The ceiling program `core/bench/shaders/ceiling.glsl` casts the ray caster's rays with the same segment boundaries "
                f"and only fetches the 3D texture; its fetch count is read back from its output. Both it "
                f"and the renderer run {ceil.settings} at {size_text(ceil.size)}, so they fetch exactly "
                f"the same samples. Median of {ceil.repeats}.\n")
