@@ -26,7 +26,6 @@ EXTENSION_SITE = blender_session.extension_site(USER)
 
 import bpy  # noqa: E402
 
-
 _RUNNING_LINE = blender_lines.of_version(bpy.app.version)
 # how a child process of this bpy that did everything right ends (blender_lines.Line)
 CLEAN_EXIT_STATUS = -signal.SIGSEGV if _RUNNING_LINE is not None and _RUNNING_LINE.module_crashes_at_exit else 0
@@ -45,6 +44,15 @@ def pytest_unconfigure(config: pytest.Config) -> None:
         sys.stdout.flush()
         sys.stderr.flush()
         os._exit(_exit_status[-1])
+
+
+def engine_id(name: str) -> str:
+    """Blender's identifier of a render engine, ``EEVEE`` included: BLENDER_EEVEE_NEXT in
+    4.2-4.5, BLENDER_EEVEE from 5.0 (read from the enum, not from the version)."""
+    if name != "EEVEE":
+        return name
+    items = bpy.context.scene.render.bl_rna.properties["engine"].enum_items
+    return next(e for e in ("BLENDER_EEVEE", "BLENDER_EEVEE_NEXT") if e in items)
 
 
 @pytest.fixture(scope="session")
@@ -114,6 +122,20 @@ def core_camera(volray, obj, view, projection):
     box_to_local[:3, 3] = -volume.extent * longest / 2
     return volray.core.Camera.from_matrices(np.array(view) @ np.array(obj.matrix_world) @ box_to_local,
                                             np.array(projection))
+
+
+def read_color(volray, framebuffer, size):
+    """The framebuffer's float RGBA pixels (H, W, 4), row 0 at the top. Read through the add-on's
+    buffer_array: before Blender 5.2 ``np.array`` of a gpu Buffer scrambles its pixels."""
+    w, h = size
+    pixels = framebuffer.read_color(0, 0, w, h, 4, 0, "FLOAT")
+    return volray.addon.meshes.buffer_array(pixels, (h, w, 4))[::-1].copy()
+
+
+def read_depth(volray, framebuffer, size):
+    """The framebuffer's window depth (H, W), row 0 at the top (see read_color)."""
+    w, h = size
+    return volray.addon.meshes.buffer_array(framebuffer.read_depth(0, 0, w, h), (h, w))[::-1].copy()
 
 
 def read_image(path):

@@ -4,7 +4,7 @@ behind the volume, compared with the engine's frame without the volume and VolRa
 import bpy
 import numpy as np
 import pytest
-from bpy_harness import read_image
+from bpy_harness import engine_id, read_image
 from mathutils import Matrix
 
 SIZE = (64, 48)
@@ -13,17 +13,9 @@ CUBES = {"front": ((0.45, -0.7, 0.15), 0.18), "inside": ((0.05, 0.0, 0.0), 0.22)
 TOLERANCE = 2e-4
 
 
-def _engine(name):
-    """Blender's identifier of an engine: EEVEE is BLENDER_EEVEE_NEXT in 4.2-4.5."""
-    if name != "EEVEE":
-        return name
-    items = bpy.context.scene.render.bl_rna.properties["engine"].enum_items
-    return next(e for e in ("BLENDER_EEVEE", "BLENDER_EEVEE_NEXT") if e in items)
-
-
 def _scene(volray, tmp_path, cube, engine="CYCLES"):
     scene = bpy.context.scene
-    scene.render.engine = _engine(engine)
+    scene.render.engine = engine_id(engine)
     scene.cycles.samples, scene.cycles.use_denoising = 4, False
     scene.eevee.taa_render_samples = 1  # EEVEE is slow on a software GL
     scene.render.resolution_x, scene.render.resolution_y, scene.render.resolution_percentage = *SIZE, 100

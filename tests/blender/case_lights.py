@@ -8,7 +8,7 @@ import bpy
 import gpu
 import numpy as np
 import pytest
-from bpy_harness import RecordingLayout, core_camera, read_image, view_matrices
+from bpy_harness import RecordingLayout, core_camera, read_color, read_image, view_matrices
 from mathutils import Euler, Matrix, Vector
 
 SIZE = (48, 40)
@@ -145,7 +145,7 @@ def test_the_viewport_is_lit_by_the_lights_it_is_given(volray):
                 problems = volray.addon.overlay.draw_volumes([(tori, tori.matrix_world)], view, projection, SIZE,
                                                              None, scene_lights=given)
                 assert problems == []
-                images.append(np.array(fb.read_color(0, 0, *SIZE, 4, 0, "FLOAT")).reshape(SIZE[1], SIZE[0], 4)[::-1])
+                images.append(read_color(volray, fb, SIZE))
     finally:
         offscreen.free()
     headlit, lit = images
@@ -220,7 +220,7 @@ def test_a_reduced_level_of_detail_is_shown_in_the_viewport(volray, small_gpu):
             fb = gpu.state.active_framebuffer_get()
             fb.clear(color=(0.0, 0.0, 0.0, 0.0), depth=1.0)
             problems = overlay.draw_volumes([(small_gpu, small_gpu.matrix_world)], view, projection, size)
-            image = np.array(fb.read_color(0, 0, *size, 4, 0, "FLOAT")).reshape(32, 32, 4)
+            image = read_color(volray, fb, size)
             assert image[..., 3].max() > 0.1  # still drawn, coarser
             assert len(problems) == 1 and problems[0].startswith("warning: big: ") and "level of detail 1" in problems[0]
             # the texture stays uploaded at level 1: a new view still says so
@@ -237,7 +237,7 @@ def test_a_reduced_level_of_detail_is_shown_in_the_viewport(volray, small_gpu):
                 pixels[0][0], pixels[1][1], pixels[0][3], pixels[1][3] = 2 / size[0], 2 / size[1], -1.0, -1.0
                 gpu.matrix.load_projection_matrix(pixels)
                 overlay.draw_problem_text(lines)
-            text = np.array(fb.read_color(0, 0, *size, 4, 0, "FLOAT")).reshape(32, 32, 4)
+            text = read_color(volray, fb, size)
             assert text[..., :3].max() > 0.3
     finally:
         offscreen.free()

@@ -7,7 +7,7 @@ import bpy
 import gpu
 import numpy as np
 import pytest
-from bpy_harness import core_camera, view_matrices
+from bpy_harness import core_camera, read_color, read_depth, view_matrices
 from gpu_extras.batch import batch_for_shader
 
 SIZE = (64, 56)
@@ -41,11 +41,10 @@ def _offscreen(volray, items, view, projection, size=SIZE, cube=None, **options)
             fb.clear(color=(0.0, 0.0, 0.0, 0.0), depth=1.0)
             if cube is not None:
                 _draw_cube(view, projection, *cube)
-            read = lambda: np.array(fb.read_color(0, 0, w, h, 4, 0, "FLOAT")).reshape(h, w, 4)[::-1]  # noqa: E731
-            before = read()
-            depth = np.array(fb.read_depth(0, 0, w, h))[::-1].copy()
+            before = read_color(volray, fb, size)
+            depth = read_depth(volray, fb, size)
             problems = volray.addon.overlay.draw_volumes(items, view, projection, size, depth, **options)
-            return read(), before, depth, problems
+            return read_color(volray, fb, size), before, depth, problems
     finally:
         offscreen.free()
 

@@ -5,7 +5,7 @@ from types import SimpleNamespace
 
 import bpy
 import pytest
-from bpy_harness import RecordingLayout
+from bpy_harness import RecordingLayout, engine_id
 
 
 def _draw(panel, context):
@@ -62,8 +62,8 @@ def test_without_a_volume_the_tab_offers_one(volray):
     assert not panels.SidebarTransferPanel.poll(context)
 
 
-@pytest.mark.parametrize("engine", ["CYCLES", "BLENDER_EEVEE", "VOLRAY"])
+@pytest.mark.parametrize("engine", ["CYCLES", "EEVEE", "VOLRAY"])
 def test_the_render_panel_has_the_scene_settings(volray, engine):
-    bpy.context.scene.render.engine = engine
+    bpy.context.scene.render.engine = engine_id(engine)
     shown = _checked(_draw(volray.addon.scene_settings.RenderPanel, SimpleNamespace(scene=bpy.context.scene)))
     assert {p for _, p in shown} == {"composite", "skip_invalid"}

@@ -5,7 +5,8 @@ panoramic camera, a volume scaled to nothing."""
 import bpy
 import numpy as np
 import pytest
-from case_composite import TOLERANCE, _engine, _render, _scene
+from bpy_harness import engine_id
+from case_composite import TOLERANCE, _render, _scene
 
 
 def _compositor(volray, scene):
@@ -137,7 +138,7 @@ def test_a_panoramic_camera_is_refused_naming_it(volray, tmp_path, engine):
     scene.render.filepath = str(tmp_path / "pano.exr")
     with pytest.raises(RuntimeError, match=r"'Camera' is panoramic"):
         bpy.ops.render.render(write_still=True)
-    assert not (tmp_path / "pano.exr").exists() and scene.render.engine == _engine(engine)
+    assert not (tmp_path / "pano.exr").exists() and scene.render.engine == engine_id(engine)
 
 
 @pytest.mark.parametrize("engine", ["VOLRAY", "CYCLES"])
