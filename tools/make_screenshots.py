@@ -151,11 +151,11 @@ def viewport(volray) -> None:
         fb = gpu.state.active_framebuffer_get()
         fb.clear(color=BACKGROUND, depth=1.0)
         _scene_geometry(view, projection, (0.45, -1.0, 0.42), 0.42, box)
-        depth = np.array(fb.read_depth(0, 0, *SIZE))[::-1].copy()
+        depth = volray.addon.meshes.buffer_array(fb.read_depth(0, 0, *SIZE), SIZE[::-1])[::-1].copy()
         # through the scene's view transform, as the draw handler shows it
         problems = volray.addon.overlay.draw_volumes([(obj, obj.matrix_world)], view, projection, SIZE, depth,
                                                      transform=transform)
-        pixels = np.array(fb.read_color(0, 0, *SIZE, 4, 0, "FLOAT")).reshape(SIZE[1], SIZE[0], 4)
+        pixels = volray.addon.meshes.buffer_array(fb.read_color(0, 0, *SIZE, 4, 0, "FLOAT"), (SIZE[1], SIZE[0], 4)).copy()
     offscreen.free()
     if problems:
         raise SystemExit(f"the volume was not drawn: {problems}")
