@@ -1,9 +1,10 @@
 """A headless Blender (the bpy module) with its user folders in a temporary directory and the
 VolRay extension installed from its zip, as a user would: for the tests and tools/ scripts.
 
-    from blender_session import start, install
+    from blender_session import start, install, end
     start()                  # before anything imports bpy
     volray = install(zip)    # the enabled bl_ext.user_default.volray package
+    end()                    # a script's last line: its own status in every line
 """
 
 from __future__ import annotations
@@ -15,6 +16,8 @@ import sys
 import tempfile
 from pathlib import Path
 from types import ModuleType
+
+import blender_lines
 
 ROOT = Path(__file__).resolve().parents[1]
 MODULE = "bl_ext.user_default.volray"
@@ -43,6 +46,20 @@ def start(user: Path | None = None) -> Path:
         bpy.ops.render.render()
         bpy.ops.wm.read_homefile(app_template="")
     return user
+
+
+def end(status: int = 0) -> None:
+    """Where this bpy module would crash at interpreter exit (blender_lines.Line
+    module_crashes_at_exit), ends the process now with ``status`` (os._exit after flushing), so
+    its parent sees the script's or pytest's own status; elsewhere returns, and the process
+    ends normally."""
+    import bpy
+
+    known = blender_lines.of_version(bpy.app.version)
+    if known is not None and known.module_crashes_at_exit:
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(status)
 
 
 def extension_site(user: Path) -> Path:

@@ -39,11 +39,8 @@ def pytest_sessionfinish(session: pytest.Session, exitstatus: int) -> None:
 @pytest.hookimpl(trylast=True)
 def pytest_unconfigure(config: pytest.Config) -> None:
     shutil.rmtree(USER, ignore_errors=True)
-    if _RUNNING_LINE is not None and _RUNNING_LINE.module_crashes_at_exit and _exit_status:
-        # this bpy module's own crash at exit (blender_lines.Line) would replace pytest's status
-        sys.stdout.flush()
-        sys.stderr.flush()
-        os._exit(_exit_status[-1])
+    if _exit_status:  # this bpy module's own crash at exit (blender_lines.Line) would replace it
+        blender_session.end(_exit_status[-1])
 
 
 def engine_id(name: str) -> str:

@@ -79,3 +79,4 @@ for name in ("moderngl", "glcontext", "pydicom", "tifffile", "nibabel"):
     report["modules"][name] = getattr(module, "__file__", None) if module else None
 out_path.write_text(json.dumps(report, indent=1))
 shutil.rmtree(user, ignore_errors=True)
+blender_session.end()  # this bpy's own crash at exit (bpy 4.2) must not replace the script's status

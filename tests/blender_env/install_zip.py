@@ -35,3 +35,4 @@ out_path.write_text(json.dumps({"installed": package.exists(),
                                 "enabled": blender_session.MODULE in bpy.context.preferences.addons,
                                 "importable": importable}))
 shutil.rmtree(user, ignore_errors=True)
+blender_session.end()  # this bpy's own crash at exit (bpy 4.2) must not replace the script's status
