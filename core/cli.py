@@ -87,7 +87,9 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--out", default="volray.png", help=".png, .exr or .npy (default %(default)s)")
 
     if importlib.util.find_spec(f"{__package__}.bench") is not None:  # the extension's zip leaves it out
-        _add_bench_parser(sub)
+        from .bench import add_subcommand
+
+        add_subcommand(sub)
 
     i = sub.add_parser("info", help="print what a volume file holds")
     i.add_argument("path")
@@ -97,20 +99,6 @@ def build_parser() -> argparse.ArgumentParser:
     i.add_argument("--range", action="store_true",
                    help="also read the voxels for their value range and a text histogram")
     return parser
-
-
-def _add_bench_parser(sub) -> None:
-    from .bench import SECTIONS
-
-    b = sub.add_parser("bench", help="run the benchmarks and write docs/BENCHMARKS.md, charts and JSON")
-    b.add_argument("--quick", action="store_true", help="a run of a few minutes (fewer datasets and sizes)")
-    b.add_argument("--out-dir", help="where BENCHMARKS.md and bench/ go (default: the repository's docs/)")
-    b.add_argument("--paper-size", action="store_true",
-                   help="time every frame at the paper's 512x512 with more repeats (for a real GPU)")
-    b.add_argument("--no-peer", action="store_true", help="skip the VTK comparison")
-    b.add_argument("--sections", help="comma-separated subset: " + ",".join(SECTIONS))
-    b.add_argument("--no-progress", action="store_true", help="no progress bars")
-    b.add_argument("--smoke", action="store_true", help=argparse.SUPPRESS)  # the test suite's minimal run
 
 
 def add_setting_arguments(parser: argparse.ArgumentParser) -> None:
@@ -302,21 +290,9 @@ def cmd_info(args: argparse.Namespace) -> int:
 
 
 def cmd_bench(args: argparse.Namespace) -> int:
-    import time
+    from .bench import main as bench_main
 
-    from . import bench
-
-    start = time.perf_counter()
-    command = "python -m core " + " ".join(sys.argv[1:] if sys.argv[1:2] == ["bench"] else ["bench"])
-    results = bench.run(quick=args.quick, out_dir=args.out_dir or bench.DEFAULT_OUT,
-                        level="smoke" if args.smoke else None, paper_size=args.paper_size,
-                        peer=not args.no_peer, progress=not args.no_progress, command=command,
-                        sections=tuple(s for s in args.sections.split(",") if s) if args.sections else None)
-    out = args.out_dir or bench.DEFAULT_OUT
-    print(f"wrote {out}/BENCHMARKS.md, {out}/bench/ in {time.perf_counter() - start:.0f} s")
-    for name in results.errors:
-        print(f"error: section {name} failed (see above and the report's notes)", file=sys.stderr)
-    return 1 if results.errors else 0
+    return bench_main(args)
 
 
 def main(argv: list[str] | None = None) -> int:
