@@ -18,6 +18,7 @@ from core.cli import build_parser, settings_from_arguments
 from core.lighting import Shading
 from core.occupancy import FLAT_TOLERANCE, MAX_MULTIPLIER, step_multipliers
 from core.reference import render_reference
+from core.request import make_request
 from core.transfer import peak
 
 SIZE = (32, 32)
@@ -113,7 +114,7 @@ def on_and_off(gl, tf, s, shading=None):
     """(images, work counts), each {adaptive_steps: result}."""
     volume, cam = smooth_volume(), camera()
     images = {a: gl.render(volume, tf, cam, SIZE, s.replace(adaptive_steps=a), shading=shading) for a in (False, True)}
-    counts = {a: work_counts(gl, volume, tf, cam, SIZE, s.replace(adaptive_steps=a), shading=shading)
+    counts = {a: work_counts(gl, make_request(volume, tf, cam, s.replace(adaptive_steps=a), shading=shading), SIZE)
               for a in (False, True)}
     return images, counts
 

@@ -15,6 +15,7 @@ from core.bench.datasets import BY_KEY, Dataset, transfer_function
 from core.bench.instrumentation import instrumented, read_target
 from core.bench.scenes import blobs
 from core.camera import default_camera
+from core.request import make_request
 
 SIZE = (16, 16)
 
@@ -27,8 +28,8 @@ def stand_in(key: str) -> Dataset:
 
 def frame(gl, dataset, settings, defines=()) -> np.ndarray:
     fbo = gl.target(SIZE)
-    gl.render_to(fbo, dataset.volume, dataset.tf_solid, dataset.camera, settings,
-                 instrumentation=instrumented(*defines) if defines else None)
+    gl.draw_request(fbo, make_request(dataset.volume, dataset.tf_solid, dataset.camera, settings),
+                    instrumentation=instrumented(*defines) if defines else None)
     return read_target(fbo)
 
 

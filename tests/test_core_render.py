@@ -9,6 +9,7 @@ from scenes import SIZE, reference, rmse, scene, settings, sharp_tf
 from core import Camera, ControlPoint, RenderSettings, SettingsError, TransferFunction, Volume
 from core.preintegration import preintegrated_table
 from core.reference import box_intersection, render_reference
+from core.request import make_request
 
 MODES = [("post", "exp"), ("preint", "exp"), ("preint-approx", "exp"),
          ("post", "taylor"), ("preint", "taylor"), ("preint-approx", "taylor")]
@@ -186,8 +187,8 @@ def test_every_pixel_is_written_and_finite(gl, classification, opacity, composit
     poison = -7.0
     for transfer in (tf, opaque):
         fbo.clear(poison, poison, poison, poison)
-        gl.render_to(fbo, volume, transfer, camera, RenderSettings(
-            classification=classification, compositing=compositing, opacity=opacity, rays=3, samples=96))
+        gl.draw_request(fbo, make_request(volume, transfer, camera, RenderSettings(
+            classification=classification, compositing=compositing, opacity=opacity, rays=3, samples=96)))
         img = np.frombuffer(fbo.read(components=4, dtype="f4"), np.float32)
         assert np.isfinite(img).all() and not (img == poison).any()
         assert img.min() >= 0.0

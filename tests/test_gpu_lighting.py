@@ -10,12 +10,13 @@ import numpy as np
 import pytest
 from scenes import ortho_top, rmse, scene, settings, sharp_tf
 
-from core import Camera, ControlPoint, TransferFunction, Volume
+from core import Camera, ControlPoint, RenderSettings, TransferFunction, Volume
 from core.bench.instrumentation import work_counts
 from core.builtin import builtin_volume
 from core.errors import GpuError, SettingsError, VolRayWarning
 from core.lighting import Light, Shading, load_lights
 from core.reference import render_isosurface, render_reference, render_segments
+from core.request import make_request
 
 SIZE = (16, 16)
 LAMBERT = Shading(model="phong", ambient=0.0, diffuse=1.0, specular=0.0)
@@ -147,8 +148,8 @@ def test_lit_trilinear_frames_fetch_no_more_than_unlit_ones(gl, classification, 
     for skipping in (False, True):
         exact = settings(samples=64, classification=classification, compositing=compositing,
                          empty_skipping=skipping)
-        plain = work_counts(gl, volume, tf, camera, SIZE, exact)
-        lit = work_counts(gl, volume, tf, camera, SIZE, exact, shading=Shading(model="phong"))
+        plain = work_counts(gl, make_request(volume, tf, camera, exact), SIZE)
+        lit = work_counts(gl, make_request(volume, tf, camera, exact, shading=Shading(model="phong")), SIZE)
         np.testing.assert_array_equal(lit, plain)  # same fetches, segments and jumps
         assert plain[..., 2].sum() > 0
     # the lit texture, uploaded once (by this case or an earlier one on the same scene)
@@ -205,7 +206,8 @@ def test_tricubic_coefficients_are_charged_to_the_gpu_budget(gl):
 def test_iso_depth_of_a_sphere_is_its_radius_and_the_reference(gl, filter):
     n, size = 48, 40
     volume, camera, radius, rho = sphere_disc(n, size)
-    image, depth = gl.render_isosurface(volume, camera, (size, size), 0.5, settings=settings(), filter=filter)
+    image, depth = gl.render_isosurface(make_request(volume, None, camera, settings(iso=0.5), filter=filter),
+                                        (size, size))
     inside = rho < 0.9 * radius
     expected = 3.0 - (0.5 + np.sqrt(np.maximum(radius ** 2 - rho ** 2, 0.0)))
     assert inside.sum() > 100
@@ -223,13 +225,15 @@ def test_iso_diffuse_follows_lamberts_cosine_and_the_reference(gl):
     n, size = 48, 40
     volume, camera, radius, rho = sphere_disc(n, size)
     colour = (1.0, 0.5, 0.25)
-    image, _ = gl.render_isosurface(volume, camera, (size, size), 0.5, colour, settings(), shading=LAMBERT)
+    image, _ = gl.render_isosurface(make_request(volume, None, camera, settings(), shading=LAMBERT), (size, size),
+                                    colour)
     inside = rho < 0.9 * radius
     cosine = np.sqrt(1.0 - (rho[inside] / radius) ** 2)
     for channel, c in enumerate(colour):
         np.testing.assert_allclose(image[inside, channel], c * cosine, atol=0.01)
     gooch = Shading(model="gooch")
-    image, _ = gl.render_isosurface(volume, camera, (size, size), 0.5, colour, settings(), shading=gooch)
+    image, _ = gl.render_isosurface(make_request(volume, None, camera, settings(), shading=gooch), (size, size),
+                                    colour)
     expected, _ = render_isosurface(volume, camera, (size, size), 0.5, colour, shading=gooch)
     assert np.abs(image - expected).max() < 2e-3
 
@@ -238,13 +242,14 @@ def test_iso_surface_stops_at_opaque_geometry_and_checks_its_arguments(gl):
     n, size = 24, 16
     volume, camera, radius, rho = sphere_disc(n, size)
     near = np.zeros((size, size), dtype=np.float32)  # geometry on the near plane hides everything
-    image, depth = gl.render_isosurface(volume, camera, (size, size), 0.5, depth=near)
+    request = make_request(volume, None, camera)
+    image, depth = gl.render_isosurface(request, (size, size), depth=near)
     assert np.all(image == 0.0) and np.all(np.isinf(depth))
-    for bad in (0.0, 1.0, "half", True):
-        with pytest.raises(SettingsError, match="iso value"):
-            gl.render_isosurface(volume, camera, (size, size), bad)
+    for bad in (0.0, 1.0, "half", True):  # the iso value is the settings': they refuse one outside (0, 1)
+        with pytest.raises(SettingsError, match="iso must be a number"):
+            RenderSettings(iso=bad)
     with pytest.raises(SettingsError, match="color"):
-        gl.render_isosurface(volume, camera, (size, size), 0.5, color=(1, 0))
+        gl.render_isosurface(request, (size, size), color=(1, 0))
 
 
 # -- the settings' shading, filter and iso (issue 10) ---------------------------------------------
@@ -277,7 +282,7 @@ def test_compositing_iso_renders_the_iso_surface_in_the_tfs_colour(gl):
     iso = settings(compositing="iso", iso=0.4, shading="phong")
     image = gl.render(volume, tf, camera, (size, size), iso)
     assert iso_colour(tf, 0.4) == pytest.approx((0.52, 0.48, 0.68))
-    expected, _ = gl.render_isosurface(volume, camera, (size, size), 0.4, iso_colour(tf, 0.4), iso,
-                                       shading=Shading(model="phong"))
+    expected, _ = gl.render_isosurface(make_request(volume, None, camera, iso, shading=Shading(model="phong")),
+                                       (size, size), iso_colour(tf, 0.4))
     np.testing.assert_array_equal(image, expected)
     assert (image[..., 3] == 1.0).sum() > 50 and image[..., 3].min() == 0.0

@@ -10,6 +10,7 @@ import pytest
 
 from core import Camera, ControlPoint, RenderSettings, TransferFunction, Volume
 from core.bench.instrumentation import FETCHES, JUMPS, RAY0_FETCHES, SEGMENTS, work_counts
+from core.request import make_request
 
 SIZE = (24, 24)
 
@@ -33,7 +34,7 @@ def test_empty_space_skipping_removes_fetches(gl, classification, compositing):
     counts, images = {}, {}
     for skip in (False, True):
         s = base.replace(empty_skipping=skip)
-        counts[skip] = work_counts(gl, volume, tf, camera, SIZE, s)
+        counts[skip] = work_counts(gl, make_request(volume, tf, camera, s), SIZE)
         images[skip] = gl.render(volume, tf, camera, SIZE, s)
     off, on = counts[False], counts[True]
     assert images[True][..., 3].max() > 0.3  # the block is in view
@@ -51,8 +52,8 @@ def test_empty_space_skipping_removes_fetches(gl, classification, compositing):
 def test_coherence_removes_fetches_of_rays_after_the_first(gl, jitter, at_most):
     volume, tf, camera = sparse_scene()
     base = RenderSettings(shading="none", rays=4, samples=512, jitter=jitter, empty_skipping=False, termination=1.0)
-    off = work_counts(gl, volume, tf, camera, SIZE, base.replace(coherence=False))
-    on = work_counts(gl, volume, tf, camera, SIZE, base.replace(coherence=True))
+    off = work_counts(gl, make_request(volume, tf, camera, base.replace(coherence=False)), SIZE)
+    on = work_counts(gl, make_request(volume, tf, camera, base.replace(coherence=True)), SIZE)
     np.testing.assert_array_equal(on[..., RAY0_FETCHES], off[..., RAY0_FETCHES])  # ray 0 is untouched
     later_off = off[..., FETCHES] - off[..., RAY0_FETCHES]
     later_on = on[..., FETCHES] - on[..., RAY0_FETCHES]
@@ -69,7 +70,7 @@ def test_counters_count_what_one_ray_does(gl):
     """One unjittered ray of n segments fetches n + 1 times and classifies n segments."""
     volume, tf, camera = sparse_scene()
     s = RenderSettings(shading="none", rays=1, samples=64, jitter=False, coherence=False, empty_skipping=False, termination=1.0)
-    counts = work_counts(gl, volume, tf, camera, SIZE, s)
+    counts = work_counts(gl, make_request(volume, tf, camera, s), SIZE)
     hit = counts[..., SEGMENTS] > 0
     assert hit.any() and not hit.all()  # some pixels miss the box
     np.testing.assert_array_equal(counts[..., FETCHES][hit], counts[..., SEGMENTS][hit] + 1)
@@ -86,8 +87,8 @@ def test_free_bricks_are_jumped_without_a_fetch(gl, compositing):
     volume, tf, camera = Volume(data), sparse_scene()[1], Camera.perspective((2.2, 1.6, -1.2), (0.5, 0.5, 0.5),
                                                                              (0, 0, 1), 40)
     s = RenderSettings(shading="none", compositing=compositing, rays=1, samples=512, jitter=False, coherence=False, termination=1.0)
-    on = work_counts(gl, volume, tf, camera, SIZE, s)
-    off = work_counts(gl, volume, tf, camera, SIZE, s.replace(empty_skipping=False))
+    on = work_counts(gl, make_request(volume, tf, camera, s), SIZE)
+    off = work_counts(gl, make_request(volume, tf, camera, s.replace(empty_skipping=False)), SIZE)
     image = gl.render(volume, tf, camera, SIZE, s)
     np.testing.assert_array_equal(image, gl.render(volume, tf, camera, SIZE, s.replace(empty_skipping=False)))
     assert image[..., 3].max() > 0.3  # the block is in view

@@ -20,6 +20,7 @@ from core.histogram import first_look  # noqa: E402
 from core.io import open_volume  # noqa: E402
 from core.lighting import Shading  # noqa: E402
 from core.output import over, write_image  # noqa: E402
+from core.request import make_request  # noqa: E402
 
 VOLUMES = {  # file name -> (image name, reader hints)
     "HeadMRVolume.mhd": ("head", {}),
@@ -51,8 +52,9 @@ def main() -> None:
                 image = raycaster.render(volume, tf, camera, SIZE, SETTINGS, window=look.window, shading=shading)
                 print(write_image(out / f"{name}-{label}.png", over(image, BACKGROUND)))
             colour = tuple(tf.rgba(np.array([ISO]))[0, :3])
-            image, _ = raycaster.render_isosurface(volume, camera, SIZE, ISO, colour, SETTINGS, window=look.window,
-                                                   shading=LOOKS["phong"])
+            request = make_request(volume, None, camera, SETTINGS.replace(iso=ISO), window=look.window,
+                                   shading=LOOKS["phong"])
+            image, _ = raycaster.render_isosurface(request, SIZE, colour)
             print(write_image(out / f"{name}-iso.png", over(image, BACKGROUND)))
 
 

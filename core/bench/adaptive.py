@@ -10,6 +10,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from ..camera import Camera, default_camera
+from ..request import make_request
 from ..transfer import ControlPoint, TransferFunction, peak
 from ..volume import Volume
 from .context import BenchContext
@@ -83,8 +84,9 @@ def run(ctx: BenchContext) -> AdaptiveSteps:
                                  exact_settings("preint", "exp", samples, adaptive_steps=on)) for on in (False, True)]
                 timings = time_interleaved(rc, cfg.timing_size, jobs, cfg.adaptive_repeats, cfg.warmup, bar.update)
                 for job in jobs:
-                    image = rc.render(sc.volume, sc.tf, sc.camera, cfg.accuracy_size, job.settings)
-                    work = work_counts(rc, sc.volume, sc.tf, sc.camera, cfg.accuracy_size, job.settings)
+                    request = make_request(sc.volume, sc.tf, sc.camera, job.settings)
+                    image = rc.render_request(request, cfg.accuracy_size)
+                    work = work_counts(rc, request, cfg.accuracy_size)
                     points.append(AdaptivePoint(samples=samples, adaptive=job.key, rmse=rmse(image, reference),
                                                 frame_ms=timings[job.key].median_ms,
                                                 segments=float(work[..., SEGMENTS].sum())))

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import statistics
 
+from ..request import make_request
 from ..settings import RenderSettings
 from .ceiling import ceiling_frame
 from .config import PAPER_SAMPLES, side_by_side_settings
@@ -36,13 +37,14 @@ def breakdown_settings(classification: str, empty_skipping: bool = False) -> Ren
 def _median_times(rc, fbo, dataset, jobs: dict, repeats: int, warmup: int) -> dict[str, float]:
     """Median ms of each job, round-robin; a job is (settings, variant) or the ceiling."""
     times: dict[str, list[float]] = {key: [] for key in jobs}
+    requests = {key: make_request(dataset.volume, dataset.tf_solid, dataset.camera, settings)
+                for key, (settings, variant) in jobs.items() if variant is not None}
     for round_ in range(warmup + repeats):
         for key, (settings, variant) in jobs.items():
             if variant is None:
                 ms = ceiling_frame(rc, fbo, dataset.volume, dataset.camera, settings)
             else:
-                ms = rc.render_to(fbo, dataset.volume, dataset.tf_solid, dataset.camera, settings,
-                                  instrumentation=instrumented(*variant))
+                ms = rc.draw_request(fbo, requests[key], instrumentation=instrumented(*variant))
             if round_ >= warmup:
                 times[key].append(ms)
     return {key: statistics.median(t) for key, t in times.items()}

@@ -6,12 +6,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..camera import Camera
-from ..lighting import Shading
-from ..settings import RenderSettings
+from ..request import RenderRequest
 from ..shaders import Instrumentation, shader_folder
-from ..transfer import TransferFunction
-from ..volume import Volume
 
 BENCH_SHADERS = shader_folder("bench")
 PROGRAMS = Instrumentation((), BENCH_SHADERS)  # the bench's own programs, no extra #defines
@@ -30,13 +26,10 @@ def read_target(fbo) -> np.ndarray:
     return np.frombuffer(fbo.read(components=4, dtype="f4"), dtype=np.float32).reshape(height, width, 4).copy()
 
 
-def work_counts(rc, volume: Volume, tf: TransferFunction, camera: Camera, size: tuple[int, int],
-                settings: RenderSettings, depth: np.ndarray | None = None, *,
-                shading: Shading | None = None, filter: str | None = None) -> np.ndarray:
-    """The COUNT_WORK build of ``rc.render``: per pixel (H, W, 4) float32 totals over its rays
-    of volume fetches, fetches of ray 0, segments classified and empty bricks jumped (the
-    channels FETCHES .. JUMPS), row 0 at the top as render's image."""
+def work_counts(rc, request: RenderRequest, size: tuple[int, int], depth: np.ndarray | None = None) -> np.ndarray:
+    """The COUNT_WORK build of ``rc.render_request``: per pixel (H, W, 4) float32 totals over its
+    rays of volume fetches, fetches of ray 0, segments classified and empty bricks jumped (the
+    channels FETCHES .. JUMPS), row 0 at the top as render_request's image."""
     fbo = rc.target(size)
-    rc.render_to(fbo, volume, tf, camera, settings, depth, shading=shading, filter=filter,
-                 instrumentation=COUNT_WORK)
+    rc.draw_request(fbo, request, depth, COUNT_WORK)
     return read_target(fbo)[::-1].copy()

@@ -15,6 +15,7 @@ from dataclasses import dataclass
 
 from ..lighting import Shading
 from ..reference import render_reference
+from ..request import make_request
 from .context import BenchContext
 from .metrics import rmse
 from .modes import exact_settings
@@ -30,7 +31,7 @@ ACCURACY_CLASSIFICATIONS = ("post", "preint")
 
 @dataclass(frozen=True)
 class ShadedJob:
-    """One configuration to time: what render_to draws, with its shading and filter."""
+    """One configuration to time: the parts of its render request, with its shading and filter."""
 
     key: object
     volume: object
@@ -49,11 +50,12 @@ def time_shaded(rc, size: tuple[int, int], jobs: Sequence[ShadedJob], repeats: i
                 tick: Callable[[], None] | None = None) -> dict[object, float]:
     """Median frame time in ms of each job: all warmed up, then timed round-robin."""
     fbo = rc.target(size)
+    requests = [make_request(job.volume, job.tf, job.camera, job.settings, shading=job.shading, filter=job.filter)
+                for job in jobs]
     times: dict[object, list[float]] = {job.key: [] for job in jobs}
     for round_ in range(warmup + repeats):
-        for job in jobs:
-            ms = rc.render_to(fbo, job.volume, job.tf, job.camera, job.settings, shading=job.shading,
-                              filter=job.filter)
+        for job, request in zip(jobs, requests, strict=True):
+            ms = rc.draw_request(fbo, request)
             if round_ >= warmup:
                 times[job.key].append(ms)
             if tick:

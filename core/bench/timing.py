@@ -10,6 +10,7 @@ from collections.abc import Callable, Hashable, Mapping, Sequence
 from dataclasses import asdict, dataclass
 
 from ..camera import Camera
+from ..request import make_request
 from ..settings import RenderSettings
 from ..transfer import TransferFunction
 from ..volume import Volume
@@ -37,7 +38,7 @@ def summarize(times_ms: Sequence[float], warmup: int) -> Timing:
 
 @dataclass(frozen=True)
 class FrameJob:
-    """One configuration to time: what render_to draws."""
+    """One configuration to time: the parts of its render request."""
 
     key: Hashable
     volume: Volume
@@ -68,8 +69,10 @@ def time_rounds(frames: Mapping[Hashable, Callable[[], float]], repeats: int, wa
 
 
 def frame_of(raycaster, fbo, job: FrameJob) -> Callable[[], float]:
-    """One of our frames of ``job`` into ``fbo``, for time_rounds."""
-    return lambda: raycaster.render_to(fbo, job.volume, job.tf, job.camera, job.settings)
+    """One of our frames of ``job`` into ``fbo``, for time_rounds; the request is made once,
+    outside the timed frames."""
+    request = make_request(job.volume, job.tf, job.camera, job.settings)
+    return lambda: raycaster.draw_request(fbo, request)
 
 
 def time_interleaved(raycaster, size: tuple[int, int], jobs: Sequence[FrameJob], repeats: int,

@@ -2,8 +2,8 @@
 
 What to draw comes as one core.request.RenderRequest (:meth:`Raycaster.render_request`,
 :meth:`Raycaster.draw_request`): its window, resolved settings and shading are read, never
-derived again here. :meth:`Raycaster.render` and :meth:`Raycaster.render_to` take the scene's
-parts and make that request (core.request.make_request).
+derived again here. :meth:`Raycaster.render` takes the scene's parts and makes that request
+(core.request.make_request).
 
 Lighting (``shading``), tricubic reconstruction (``filter="cubic"``) and the iso-surface mode
 (:meth:`Raycaster.render_isosurface`) are shader variants (core/gpu/variants.py) of the same
@@ -125,8 +125,7 @@ class Raycaster:
         if request.tf is None:
             raise SettingsError("a request without a transfer function draws only in render_isosurface")
         if request.mode.surface:
-            iso = request.settings.iso
-            return self._draw_iso(fbo, request, iso, iso_colour(request.tf, iso), depth)
+            return self._draw_iso(fbo, request, iso_colour(request.tf, request.settings.iso), depth)
         return self._draw_raycast(fbo, request, depth, instrumentation)
 
     def render(self, volume: Volume, tf: TransferFunction, camera: Camera,
@@ -140,30 +139,20 @@ class Raycaster:
         return self.render_request(make_request(volume, tf, camera, settings, window=window, shading=shading,
                                                 filter=filter), size, depth)
 
-    def render_to(self, fbo, volume: Volume, tf: TransferFunction, camera: Camera,
-                  settings: RenderSettings | None = None, depth: np.ndarray | None = None,
-                  window: tuple[float, float] | None = None, *, shading: Shading | None = None,
-                  filter: str | None = None, instrumentation: Instrumentation | None = None) -> float:
-        """:meth:`draw_request` of the request made of these (as :meth:`render`)."""
-        return self.draw_request(fbo, make_request(volume, tf, camera, settings, window=window, shading=shading,
-                                                   filter=filter), depth, instrumentation)
-
-    def render_isosurface(self, volume: Volume, camera: Camera, size: tuple[int, int], iso: float,
+    def render_isosurface(self, request: RenderRequest, size: tuple[int, int],
                           color: tuple[float, float, float] = (1.0, 1.0, 1.0),
-                          settings: RenderSettings | None = None, *, shading: Shading | None = None,
-                          filter: str | None = None, depth: np.ndarray | None = None,
-                          window: tuple[float, float] | None = None) -> tuple[np.ndarray, np.ndarray]:
-        """(premultiplied RGBA (H, W, 4), distance (H, W)) of the surface s = ``iso`` (windowed
-        s in (0, 1)), as core.reference.render_isosurface: ``color`` lit by ``shading`` (None:
-        the settings' shading, as in render), opacity 1 (settings.rays rays a pixel average
-        their colours: the edge's coverage); distance: ray 0's distance of the hit from the
-        camera's near plane in box units, +inf where it misses (Blender's compositing needs
-        it). From settings only rays, jitter, shading, filter and gradient_opacity apply."""
+                          depth: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """(premultiplied RGBA (H, W, 4), distance (H, W)) of the surface s = ``request.settings.iso``
+        (windowed s), as core.reference.render_isosurface: ``color`` lit by the request's shading,
+        opacity 1 (settings.rays rays a pixel average their colours: the edge's coverage); the
+        request's transfer function, where it has one, is not read (draw_request colours a
+        compositing="iso" request by it). distance: ray 0's distance of the hit from the camera's
+        near plane in box units, +inf where it misses (Blender's compositing needs it). From the
+        settings only iso, rays, jitter, filter and the shading apply; depth as in render_request."""
         self.make_current()
-        request = make_request(volume, None, camera, settings, window=window, shading=shading, filter=filter)
         fbo = self.targets.get(size, with_depth=True)
-        self._draw_iso(fbo, request, iso, color, depth)
-        image = _finite(_read(fbo), volume, f"iso value {iso:g}")
+        self._draw_iso(fbo, request, color, depth)
+        image = _finite(_read(fbo), request.volume, f"iso value {request.settings.iso:g}")
         distance = _read(fbo, attachment=1)[..., 0].astype(np.float64)
         distance[distance >= NO_HIT] = np.inf
         return image, distance
@@ -201,13 +190,13 @@ class Raycaster:
         return (table / 255.0 if self.tables.table_bits == 8 else table).astype(np.float32).reshape(n, n, 4)
 
     # -- binding ----------------------------------------------------------------------------
-    def _draw_iso(self, fbo, request: RenderRequest, iso: float, color, depth) -> float:
-        """Draws the iso-surface s = ``iso`` of ``request`` in ``color`` into ``fbo`` (its second
-        attachment, where it has one, gets ray 0's hit distance); returns the frame's GPU time in ms."""
-        if not (isinstance(iso, (int, float)) and not isinstance(iso, bool) and 0.0 < iso < 1.0):
-            raise SettingsError(f"iso value must lie in (0, 1) (windowed s), got {iso!r}")
+    def _draw_iso(self, fbo, request: RenderRequest, color, depth) -> float:
+        """Draws the iso-surface s = settings.iso of ``request`` in ``color`` into ``fbo`` (its
+        second attachment, where it has one, gets ray 0's hit distance); returns the frame's GPU
+        time in ms. The settings hold the iso value inside (0, 1) (core.settings.ISO_MARGIN)."""
         colour = _colour(color)
         settings, volume = request.settings, request.volume
+        iso = settings.iso
         width, height = fbo.size
         program = self.programs.get("raycast", variant_defines(raycast_defines(settings), request.shading,
                                                                settings.filter, iso=True))
