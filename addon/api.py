@@ -1,7 +1,7 @@
 """The add-on's Python API: what the operators, the overlay, the engine and scripts call.
 
     from bl_ext.user_default.volray.addon import api
-    obj = api.import_volume("/data/head.raw", dims=(256, 256, 113), dtype="uint16")
+    obj = api.import_volume("/data/head.raw", api.Hints(dims=(256, 256, 113), dtype="uint16"))
     api.configure(obj, compositing="mip", samples="auto")
     image = api.render(obj, view_matrix, projection_matrix, (512, 512))
 
@@ -28,6 +28,8 @@ settings_of = object_settings.settings_of
 configure = object_settings.configure
 window = object_settings.window
 set_transfer_function = objects.set_transfer_function
+# how to read a file: dims, dtype, byte_order, header_bytes (raw files) and a spacing override
+Hints = cache.Hints
 DEFAULT_PRESET = "default"
 # real size: Blender units per spacing unit (spacing is usually in millimetres, scenes in metres)
 DEFAULT_SPACING_UNIT = 0.001
@@ -52,23 +54,24 @@ def _stem(path: str) -> str:
     return name[: -len(suffix)] if suffix else os.path.splitext(name)[0]
 
 
-def import_volumes(paths: Sequence[str | os.PathLike], *, dims: Sequence[int] | None = None,
-                   dtype: str | None = None, byte_order: str | None = None, header_bytes: int | None = None,
-                   spacing: Sequence[float] | None = None, real_size: bool = False,
+def import_volumes(paths: Sequence[str | os.PathLike], hints: Hints | None = None, *, real_size: bool = False,
                    spacing_unit: float = DEFAULT_SPACING_UNIT, collection: bpy.types.Collection | None = None,
                    location: Vector | None = None) -> list[bpy.types.Object]:
     """One volume object per volume the paths name; all or nothing: every file is read before
     any object is made. Files of one DICOM series are one volume (core.io.volume_sources), so
     selecting every file of a series makes one object.
 
-    dims (W, H, D), dtype, byte_order and header_bytes (bytes before the voxels) are for raw files;
-    spacing overrides the file's. The
+    hints (:data:`Hints`): dims (W, H, D), dtype, byte_order and header_bytes (bytes before the
+    voxels) are for raw files; spacing overrides the file's; None: none. The
     box's longest side is 1 unit, or with ``real_size`` the volume's size (dims x spacing) times
     ``spacing_unit``. A file's value window and starting ramp are its first look
     (core.histogram.first_look, presets.apply_first_look); a built-in volume's the default
     preset, made for it. Raises VolRayError naming the file and what is wrong.
     """
-    hints = cache.Hints.make(dims, dtype, byte_order, spacing, header_bytes)
+    if hints is not None and not isinstance(hints, Hints):
+        raise SettingsError(f"hints must be an api.Hints (dims=, dtype=, byte_order=, header_bytes=, spacing=), "
+                            f"got {type(hints).__name__}")
+    hints = (hints or Hints()).normalised()
     sources = [os.fspath(p) for p in volume_sources(list(paths))]
     loaded = [(src, cache.load(cache.resolve(src), hints)) for src in sources]
     context = bpy.context
@@ -93,9 +96,9 @@ def import_volumes(paths: Sequence[str | os.PathLike], *, dims: Sequence[int] | 
     return made
 
 
-def import_volume(path: str | os.PathLike, **options) -> bpy.types.Object:
-    """A volume object for ``path``: see :func:`import_volumes` for the options."""
-    return import_volumes([path], **options)[0]
+def import_volume(path: str | os.PathLike, hints: Hints | None = None, **options) -> bpy.types.Object:
+    """A volume object for ``path``: see :func:`import_volumes` for the hints and options."""
+    return import_volumes([path], hints, **options)[0]
 
 
 def add_builtin(name: str, **options) -> bpy.types.Object:

@@ -56,6 +56,11 @@ class Hints:
             allow_external_data = preferences.allow_external_data()
         return cls(dims, dtype, byte_order, spacing, header_bytes, bool(allow_external_data))
 
+    def normalised(self) -> Hints:
+        """These read hints as :meth:`make` makes them (what the cache keys on); whether a header
+        may name files elsewhere is the add-on's preference, whatever this record says."""
+        return Hints.make(self.dims, self.dtype, self.byte_order, self.spacing, self.header_bytes)
+
     def kwargs(self) -> dict:
         return {k: v for k, v in vars(self).items() if v is not None and v is not False}
 

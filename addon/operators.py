@@ -71,10 +71,9 @@ class ImportVolume(bpy.types.Operator, ImportHelper):
             self.report({"ERROR"}, "choose a volume file, or a folder of slices")
             return {"CANCELLED"}
         try:
-            made = api.import_volumes(paths, dims=tuple(self.dims), dtype=self.dtype, byte_order=self.byte_order,
-                                      header_bytes=self.header_bytes,
-                                      spacing=tuple(self.spacing), real_size=self.real_size,
-                                      spacing_unit=self.spacing_unit)
+            hints = api.Hints(dims=tuple(self.dims), dtype=self.dtype, byte_order=self.byte_order,
+                              header_bytes=self.header_bytes, spacing=tuple(self.spacing))
+            made = api.import_volumes(paths, hints, real_size=self.real_size, spacing_unit=self.spacing_unit)
         except VolRayError as e:
             self.report({"ERROR"}, str(e))
             return {"CANCELLED"}

@@ -16,7 +16,7 @@ bpy.ops.wm.read_homefile(use_empty=True)
 scene = bpy.context.scene
 
 # a built-in volume; a file works the same way:
-#   obj = api.import_volume("/data/head.raw", dims=(256, 256, 113), dtype="uint16", spacing=(1, 1, 1.5))
+#   obj = api.import_volume("/data/head.raw", api.Hints(dims=(256, 256, 113), dtype="uint16", spacing=(1, 1, 1.5)))
 obj = api.add_builtin("tori")
 obj.rotation_euler.z = 0.6
 obj.volray.classification = "preint"

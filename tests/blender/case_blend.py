@@ -16,7 +16,7 @@ def _render(volray, obj):
 
 def _volume_scene(volray, raw_volume):
     path, _ = raw_volume
-    obj = volray.addon.api.import_volume(path, dims=(48, 32, 24))
+    obj = volray.addon.api.import_volume(path, volray.addon.api.Hints(dims=(48, 32, 24)))
     obj.location = (0.3, 0.0, 0.1)
     bpy.context.view_layer.objects.active = obj
     bpy.ops.volray.apply_preset(preset="ct_bone")  # its ramp and window, then a window of the scene's own

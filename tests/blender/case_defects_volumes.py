@@ -35,7 +35,8 @@ def _render(volray, obj):
 
 def test_each_preset_sets_the_window_its_description_names(volray, tmp_path):
     presets = volray.addon.presets
-    obj = volray.addon.api.import_volume(_ct_file(tmp_path / "ct"), dims=(20, 16, 12), dtype="float32")
+    obj = volray.addon.api.import_volume(_ct_file(tmp_path / "ct"),
+                                         volray.addon.api.Hints(dims=(20, 16, 12), dtype="float32"))
     first_look = tuple(obj.volray.window)
     assert first_look != pytest.approx(presets.CT_WINDOW)  # the first look is the data's
     bpy.context.view_layer.objects.active = obj
@@ -80,7 +81,7 @@ def _duplicates(obj):
 def test_a_linked_duplicates_box_size_and_source_are_its_own(volray, raw_volume, tmp_path):
     api = volray.addon.api
     path, _ = raw_volume
-    obj = api.import_volume(path, dims=(48, 32, 24))
+    obj = api.import_volume(path, api.Hints(dims=(48, 32, 24)))
     size, mesh, image = _size(obj), obj.data, _render(volray, obj)
     linked, copied = _duplicates(obj)
     linked.volray.box_size = 2.0
@@ -103,7 +104,7 @@ def test_a_linked_duplicates_box_size_and_source_are_its_own(volray, raw_volume,
 
 def test_an_unchanged_linked_duplicate_keeps_sharing(volray, raw_volume):
     path, _ = raw_volume
-    obj = volray.addon.api.import_volume(path, dims=(48, 32, 24))
+    obj = volray.addon.api.import_volume(path, volray.addon.api.Hints(dims=(48, 32, 24)))
     linked, _ = _duplicates(obj)
     volray.addon.api.reload(linked)  # the same box: no copy of the mesh
     linked.volray.box_size = 1.0
@@ -204,7 +205,7 @@ def test_an_ambiguous_folder_is_reported_naming_what_it_holds(volray, tmp_path, 
 def test_every_opacity_unit_the_property_allows_renders(volray, raw_volume):
     api, transfer = volray.addon.api, volray.core.transfer
     path, _ = raw_volume
-    obj = api.import_volume(path, dims=(48, 32, 24))
+    obj = api.import_volume(path, api.Hints(dims=(48, 32, 24)))
     prop = obj.volray.bl_rna.properties["opacity_unit"]
     assert (prop.hard_min, prop.hard_max) == (0.0, np.float32(transfer.MAX_UNIT))
     tiny = float(np.nextafter(np.float32(0), np.float32(1)))
@@ -223,7 +224,7 @@ def test_every_opacity_unit_the_property_allows_renders(volray, raw_volume):
 def test_every_value_window_the_property_allows_renders_lit(volray, raw_volume, shading):
     api, limit = volray.addon.api, volray.core.transfer.MAX_WINDOW
     path, _ = raw_volume
-    obj = api.import_volume(path, dims=(48, 32, 24))
+    obj = api.import_volume(path, api.Hints(dims=(48, 32, 24)))
     obj.volray.shading = shading
     prop = obj.volray.bl_rna.properties["window"]
     assert (prop.hard_min, prop.hard_max) == (np.float32(-limit), np.float32(limit))

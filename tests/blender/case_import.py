@@ -46,8 +46,8 @@ def test_operator_imports_a_raw_file(raw_volume):
 
 def test_api_import_with_spacing_and_real_size(volray, raw_volume):
     path, _ = raw_volume
-    obj = volray.addon.api.import_volume(path, dims=(48, 32, 24), spacing=(1, 1, 2), real_size=True,
-                                         spacing_unit=0.01)
+    obj = volray.addon.api.import_volume(path, volray.addon.api.Hints(dims=(48, 32, 24), spacing=(1, 1, 2)),
+                                         real_size=True, spacing_unit=0.01)
     _check_box(obj, (48, 32, 24), spacing=(1, 1, 2), longest=0.48)
     assert tuple(obj.volray.spacing) == (1, 1, 2)
     assert volray.addon.api.volume_of(obj).spacing == (1, 1, 2)
@@ -57,7 +57,7 @@ def test_the_voxels_stay_in_the_file(volray, raw_volume, tmp_path):
     path, _ = raw_volume
     big = tmp_path / "big.raw"
     np.random.default_rng(1).integers(0, 255, (96, 96, 96), dtype=np.uint8).tofile(big)
-    volray.addon.api.import_volume(big, dims=(96, 96, 96))
+    volray.addon.api.import_volume(big, volray.addon.api.Hints(dims=(96, 96, 96)))
     blend = tmp_path / "scene.blend"
     bpy.ops.wm.save_as_mainfile(filepath=str(blend))
     empty = tmp_path / "empty.blend"
@@ -77,7 +77,7 @@ def test_builtins(volray, name):
 def test_path_is_relative_in_a_saved_file(volray, raw_volume, tmp_path):
     path, _ = raw_volume
     bpy.ops.wm.save_as_mainfile(filepath=str(tmp_path / "saved.blend"))
-    obj = volray.addon.api.import_volume(path, dims=(48, 32, 24))
+    obj = volray.addon.api.import_volume(path, volray.addon.api.Hints(dims=(48, 32, 24)))
     assert obj.volray.source == "//data/blob.raw"
 
 
@@ -105,7 +105,7 @@ def test_a_bad_file_is_an_error_report_and_changes_nothing(volray, tmp_path, mak
         bpy.ops.volray.import_volume(filepath=str(path), dims=(48, 32, 24) if path.suffix == ".raw" else (0, 0, 0))
     assert str(path) in str(info.value) and problem in str(info.value)
     with pytest.raises(volray.core.VolRayError, match=problem):
-        volray.addon.api.import_volume(path, dims=(48, 32, 24) if path.suffix == ".raw" else None)
+        volray.addon.api.import_volume(path, volray.addon.api.Hints(dims=(48, 32, 24) if path.suffix == ".raw" else None))
     assert _scene_state() == before
 
 
@@ -113,9 +113,12 @@ def test_several_files_are_all_or_nothing(volray, raw_volume, tmp_path):
     path, _ = raw_volume
     before = _scene_state()
     with pytest.raises(volray.core.VolRayError, match="nowhere.raw"):
-        volray.addon.api.import_volumes([path, tmp_path / "nowhere.raw"], dims=(48, 32, 24))
+        volray.addon.api.import_volumes([path, tmp_path / "nowhere.raw"], volray.addon.api.Hints(dims=(48, 32, 24)))
     assert _scene_state() == before
-    made = volray.addon.api.import_volumes([path, path], dims=(48, 32, 24))
+    with pytest.raises(volray.core.SettingsError, match="hints must be an api.Hints"):
+        volray.addon.api.import_volumes([path], (48, 32, 24))  # the dims alone, not a Hints
+    assert _scene_state() == before
+    made = volray.addon.api.import_volumes([path, path], volray.addon.api.Hints(dims=(48, 32, 24)))
     assert len(made) == 2
     # one file, one Volume: the ray caster uploads it once for both objects
     assert volray.addon.api.volume_of(made[0]) is volray.addon.api.volume_of(made[1])
@@ -123,7 +126,7 @@ def test_several_files_are_all_or_nothing(volray, raw_volume, tmp_path):
 
 def test_a_new_source_refits_the_box(volray, raw_volume):
     path, _ = raw_volume
-    obj = volray.addon.api.import_volume(path, dims=(48, 32, 24))
+    obj = volray.addon.api.import_volume(path, volray.addon.api.Hints(dims=(48, 32, 24)))
     obj.volray.spacing = (1, 3, 1)  # the hints are settings: the box follows
     _check_box(obj, (48, 32, 24), spacing=(1, 3, 1))
     obj.volray.box_size = 2.0

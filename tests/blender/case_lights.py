@@ -51,7 +51,7 @@ def _final_scene(volray, raw_volume, tmp_path):
     camera.data.clip_start, camera.data.clip_end = 0.01, 100.0
     look = volray.core.camera.look_at((1.7, -2.2, 1.3), (0.0, 0.0, 0.0), (0, 0, 1))
     camera.matrix_world = Matrix(np.linalg.inv(look).tolist())
-    obj = volray.addon.api.import_volume(path, dims=(48, 32, 24))
+    obj = volray.addon.api.import_volume(path, volray.addon.api.Hints(dims=(48, 32, 24)))
     obj.matrix_world = Matrix.LocRotScale(Vector((0.1, 0.0, 0.0)), Euler((0.3, -0.2, 0.5)), Vector((1.1, 1.1, 1.1)))
     obj.volray.rays, obj.volray.samples = 1, 256
     return scene, obj
@@ -160,7 +160,7 @@ def test_the_viewport_is_lit_by_the_lights_it_is_given(volray):
 
 def test_the_histogram_is_drawn_under_the_ramp_and_cached(volray, raw_volume, monkeypatch):
     path, volume = raw_volume
-    obj = volray.addon.api.import_volume(path, dims=(48, 32, 24))
+    obj = volray.addon.api.import_volume(path, volray.addon.api.Hints(dims=(48, 32, 24)))
     calls = []
     context = SimpleNamespace(object=obj, active_object=obj)
     layout = RecordingLayout(calls)
@@ -203,7 +203,7 @@ def small_gpu(volray, monkeypatch, tmp_path):
     field = np.exp(-((x - 0.5) ** 2 + (y - 0.45) ** 2 + (z - 0.55) ** 2) / 0.08)
     path = tmp_path / "big.raw"
     (field * 255).astype(np.uint8).tofile(path)
-    obj = volray.addon.api.import_volume(path, dims=(64, 64, 64))
+    obj = volray.addon.api.import_volume(path, volray.addon.api.Hints(dims=(64, 64, 64)))
     obj.volray.table_size_auto, obj.volray.table_size = False, 64
     obj.volray.rays, obj.volray.samples = 1, 128
     yield obj

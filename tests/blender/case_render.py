@@ -31,7 +31,7 @@ def _scene(volray, raw_volume, tmp_path, transparent=True):
     camera.data.clip_start, camera.data.clip_end = 0.01, 100.0
     look = volray.core.camera.look_at((1.7, -2.2, 1.3), (0.1, 0.0, 0.0), (0, 0, 1))
     camera.matrix_world = Matrix(np.linalg.inv(look).tolist())
-    obj = volray.addon.api.import_volume(path, dims=(48, 32, 24))
+    obj = volray.addon.api.import_volume(path, volray.addon.api.Hints(dims=(48, 32, 24)))
     # moved, turned and scaled: the rendered volume must follow
     obj.matrix_world = Matrix.LocRotScale(Vector((0.2, 0.1, -0.1)), Euler((0.3, -0.2, 0.5)), Vector((1.2, 0.9, 1.4)))
     return scene, obj, look
