@@ -29,6 +29,10 @@ DISPLAY_SECONDS = 1.0      # how often the partial frame is shown
 # uses as they are; their COMPAT_ENGINES get VOLRAY while the add-on is registered.
 _SHARED_CONTEXTS = {"output", "data", "object", "world"}
 _added_to: list[type] = []
+# a Blender 4 world may hold a node tree it does not use (World.use_nodes off); Blender 5
+# deprecates use_nodes (always on there): the one fact _background_node branches on
+_USE_NODES = bpy.types.World.bl_rna.properties.get("use_nodes")
+WORLD_MAY_IGNORE_NODES = _USE_NODES is not None and not getattr(_USE_NODES, "is_deprecated", False)
 
 
 class VolRayRenderEngine(bpy.types.RenderEngine):
@@ -156,8 +160,7 @@ def world_color(world: bpy.types.World | None) -> np.ndarray:
 
 
 def _background_node(world: bpy.types.World) -> bpy.types.ShaderNode | None:
-    # Blender 4.x worlds may have a node tree they do not use
-    if world.node_tree is None or (bpy.app.version < (5, 0, 0) and not world.use_nodes):
+    if world.node_tree is None or (WORLD_MAY_IGNORE_NODES and not world.use_nodes):
         return None
     for node in world.node_tree.nodes:
         if node.bl_idname == "ShaderNodeOutputWorld" and node.is_active_output and node.inputs["Surface"].is_linked:

@@ -2,6 +2,7 @@
 
 import math
 import time
+import warnings
 
 import bpy
 import numpy as np
@@ -78,6 +79,26 @@ def test_without_transparent_film_the_world_is_the_background(volray, core_rende
     world = np.array([0.1, 0.15, 0.2, 1.0], np.float32)
     np.testing.assert_allclose(image, volume + (1 - volume[..., 3:4]) * world, atol=1e-5)
 
+
+
+def test_a_world_that_does_not_use_its_nodes_is_its_colour(volray, core_render, raw_volume, tmp_path):
+    """Blender 4 renders a world with use_nodes off in its colour, whatever its node tree says;
+    Blender 5 deprecates use_nodes and always uses the nodes (the property reads True there)."""
+    scene, obj, look = _scene(volray, raw_volume, tmp_path, transparent=False)
+    world = scene.world
+    world.node_tree.nodes["Background"].inputs["Color"].default_value = (0.2, 0.3, 0.4, 1.0)
+    world.node_tree.nodes["Background"].inputs["Strength"].default_value = 0.5
+    world.color = (0.6, 0.1, 0.05)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", DeprecationWarning)  # Blender 5: use_nodes is deprecated
+        world.use_nodes = False
+        uses_nodes = world.use_nodes  # what Blender itself makes of it
+    scene.render.filepath = str(tmp_path / "world.exr")
+    bpy.ops.render.render(write_still=True)
+    image = read_image(tmp_path / "world.exr")
+    volume = _expected(volray, core_render, obj, *_blender_camera(scene))
+    background = np.array([0.1, 0.15, 0.2, 1.0] if uses_nodes else [0.6, 0.1, 0.05, 1.0], np.float32)
+    np.testing.assert_allclose(image, volume + (1 - volume[..., 3:4]) * background, atol=1e-5)
 
 def _rmse(a, b):
     return float(np.sqrt(np.mean((np.asarray(a) - np.asarray(b)) ** 2)))
