@@ -175,6 +175,26 @@ def test_zlib_tiff_claiming_gigabytes_is_refused_before_decoding(tmp_path):
     assert peak < 4 * MIB and seconds < 2
 
 
+def test_tiff_strip_claiming_more_than_the_file_is_refused_before_decoding(tmp_path):
+    """A damaged StripByteCounts (here: 48 MiB in a file of a few hundred bytes) is refused
+    before the decoder allocates what it claims."""
+    import tifffile
+
+    path = tmp_path / "strip.tif"
+    tifffile.imwrite(path, np.arange(5 * 6 * 7, dtype=np.uint16).reshape(5, 6, 7), photometric="minisblack",
+                     compression="zlib")
+    with tifffile.TiffFile(path) as tif:
+        counts = tif.pages[0].tags["StripByteCounts"]
+        assert counts.count == 1  # the value sits in the tag itself
+        spot = counts.valueoffset
+    blob = bytearray(path.read_bytes())
+    blob[spot:spot + 4] = (48 * MIB).to_bytes(4, "little")
+    path.write_bytes(bytes(blob))
+    with memory_budget_of(16 * MIB):
+        _, peak, _ = _refused(lambda: open_volume(path), "strip.tif", "claims bytes", "damaged or truncated")
+    assert peak < 4 * MIB
+
+
 def _write_png(path: Path, img: np.ndarray) -> None:
     import OpenImageIO as oiio  # noqa: N813 (its documented name)
 

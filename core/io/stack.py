@@ -204,6 +204,18 @@ def _tiff_series(path: Path, tif: Any) -> tuple[tuple[int, ...], str, np.dtype]:
     return tuple(series.shape), series.axes, series.dtype.newbyteorder(tif.byteorder)
 
 
+def _check_segments(path: Path, series: Any, size: int) -> None:
+    """Every strip or tile of the series' pages lies within the file: the decoder allocates
+    what a byte count claims, and one damaged count can claim far more than the file holds."""
+    for page in series.pages:
+        if page is None:
+            continue
+        for start, count in zip(page.dataoffsets, page.databytecounts, strict=False):
+            if start + count > size:
+                raise VolumeFormatError(path, f"a page claims bytes {start}..{start + count} of a "
+                                        f"{size}-byte file (damaged or truncated)")
+
+
 def _tiff_dims(path: Path, shape: tuple[int, ...], axes: str) -> tuple[int, int, int]:
     """(W, H, D) of a TIFF series: colour samples become one value, size-1 axes go."""
     sizes = [n for n, a in zip(shape, axes, strict=True) if a in "YX" or (a != "S" and n > 1)]
@@ -250,7 +262,11 @@ def read_tiff(path: str | os.PathLike, **hints: Any) -> Volume:
         with _TiffLog() as log, tifffile.TiffFile(path) as tif:
             shape, axes, dtype = _tiff_series(path, tif)
             offset = tif.series[0].dataoffset
-            data = None if offset is not None else tif.series[0].asarray()
+            if offset is None:
+                _check_segments(path, tif.series[0], regular_file(path).st_size)
+                data = tif.series[0].asarray()
+            else:
+                data = None
         log.check(path)
     except VolumeFormatError:
         raise
