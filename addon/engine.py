@@ -117,16 +117,17 @@ def _cast_bands(engine: bpy.types.RenderEngine, items: list[frame.VolumeItem], c
     """Casts the volumes into ``image`` (the region, row 0 at the top) band by band from the
     top, each band's size aimed at BAND_SECONDS; False once the user cancels."""
     x, y, w, h = region
+    requests = [item.request(camera.view, camera.projection) for item in items]  # once a frame, not per band
     rows, top, shown = max(1, FIRST_BAND_PIXELS // w), 0, time.monotonic()
-    while top < h and items:
+    while top < h and requests:
         if engine.test_break():
             return False
         rows = min(rows, h - top)
         band = (x, y + h - top - rows, w, rows)  # from the bottom left, as GL counts
         engine.update_stats("", f"VolRay: rows {top + 1}..{top + rows} of {h}")
         start = time.monotonic()
-        for item in items:
-            layer = item.render(camera.view, camera.projection, camera.size, depth, band)
+        for request in requests:
+            layer = worker.render(request, camera.size, depth, band)
             image[top:top + rows] = over(layer, image[top:top + rows])
             if engine.test_break():
                 return False
