@@ -1,0 +1,229 @@
+"""Cuts: what of a volume a frame keeps, in box space (the cameras' space: the volume fills
+[0, extent], its longest side 1).
+
+Three kinds, in any combination:
+- a clip plane (:class:`ClipPlane`) keeps the side its normal points to; two facing planes keep
+  a slab between them;
+- a crop box (:class:`CutBox` in ``Cuts.crops``) keeps its inside;
+- a cutaway box (:class:`CutBox` in ``Cuts.cutaways``) removes its inside.
+
+Every cut is made of half-spaces, so a ray's kept part is found exactly: the planes and crop
+boxes together keep one convex region (one interval of the ray), and each cutaway removes one
+interval from it, so that a ray keeps at most ``MAX_INTERVALS`` separate intervals
+(:meth:`Cuts.intervals`). A box is a parallelepiped, ``center + axes @ u`` for u in [-1, 1]^3,
+so that any affine image of a cube (a Blender Empty under the volume's transform) is one box;
+``CutBox.from_corners`` and ``from_fractions`` make the axis-aligned ones of the CLI.
+
+``cap`` (CAPS) says what a cut's face shows where a ray enters the kept material through it:
+nothing ("none": the cut is hollow), the data on the face through the transfer function, opaque
+("tf"), or the value window as an opaque grey slice ("grey").
+
+The core takes cuts as values (``core.request.make_request(..., cuts=Cuts(...))``); the
+Blender add-on makes them from cutter objects, the CLI from --crop, --clip-plane, --cutaway.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .errors import SettingsError
+
+MAX_CLIP_PLANES = 6
+MAX_CROPS = 2
+MAX_CUTAWAYS = 2
+# one interval the planes and crops keep, split once by each cutaway
+MAX_INTERVALS = MAX_CUTAWAYS + 1
+CAPS = ("none", "tf", "grey")
+# a box whose axes span less volume than this (box units cubed) is flat: no inside to keep
+MIN_BOX_VOLUME = 1e-12
+# coordinates beyond this (box units) are no cut but a mistake (the box is at most 1 long)
+MAX_COORDINATE = 1e6
+
+Vector3 = tuple[float, float, float]
+
+
+def _vector(value: object, what: str) -> Vector3:
+    try:
+        array = np.asarray(value, dtype=np.float64).reshape(-1)
+    except (TypeError, ValueError):
+        raise SettingsError(f"{what} must be 3 numbers, got {value!r}") from None
+    if array.size != 3:
+        raise SettingsError(f"{what} must be 3 numbers, got {array.size}")
+    if not np.all(np.isfinite(array)):
+        raise SettingsError(f"{what} must be finite, got {tuple(array.tolist())}")
+    if np.any(np.abs(array) > MAX_COORDINATE):
+        raise SettingsError(f"{what} lies beyond {MAX_COORDINATE:g} box units: {tuple(array.tolist())}")
+    return (float(array[0]), float(array[1]), float(array[2]))
+
+
+def _cap(cap: object, what: str) -> str:
+    if cap not in CAPS:
+        raise SettingsError(f"{what} cap must be one of {', '.join(CAPS)}; got {cap!r}")
+    return str(cap)
+
+
+@dataclass(frozen=True)
+class ClipPlane:
+    """Keeps the points p with normal . (p - point) >= 0; the normal is made unit length."""
+
+    point: Vector3
+    normal: Vector3
+    cap: str = "none"
+
+    def __post_init__(self) -> None:
+        point = _vector(self.point, "clip plane point")
+        normal = np.array(_vector(self.normal, "clip plane normal"))
+        length = float(np.linalg.norm(normal))
+        if not length > 0.0:
+            raise SettingsError("clip plane normal must not be zero")
+        object.__setattr__(self, "point", point)
+        object.__setattr__(self, "normal", tuple(float(v) for v in normal / length))
+        object.__setattr__(self, "cap", _cap(self.cap, "clip plane"))
+
+    @property
+    def offset(self) -> float:
+        """normal . point: the plane keeps normal . p >= offset."""
+        return float(np.dot(self.normal, self.point))
+
+
+@dataclass(frozen=True)
+class CutBox:
+    """The parallelepiped center + axes @ u, u in [-1, 1]^3; ``axes`` are its three half-edge
+    vectors (the columns of a 3x3 matrix), in box space."""
+
+    center: Vector3
+    axes: tuple[Vector3, Vector3, Vector3]
+    cap: str = "none"
+
+    def __post_init__(self) -> None:
+        center = _vector(self.center, "box centre")
+        try:
+            axes = tuple(_vector(a, f"box axis {i + 1}") for i, a in enumerate(self.axes))
+        except TypeError:
+            raise SettingsError(f"box axes must be three vectors, got {self.axes!r}") from None
+        if len(axes) != 3:
+            raise SettingsError(f"box axes must be three vectors, got {len(axes)}")
+        if not abs(np.linalg.det(np.array(axes).T)) * 8.0 > MIN_BOX_VOLUME:
+            raise SettingsError("box is flat (its axes span no volume)")
+        object.__setattr__(self, "center", center)
+        object.__setattr__(self, "axes", axes)
+        object.__setattr__(self, "cap", _cap(self.cap, "box"))
+
+    @classmethod
+    def from_corners(cls, lo: Sequence[float], hi: Sequence[float], cap: str = "none") -> CutBox:
+        """The axis-aligned box between corners lo and hi (box units); lo < hi on every axis."""
+        lo_v, hi_v = np.array(_vector(lo, "box corner")), np.array(_vector(hi, "box corner"))
+        if not np.all(lo_v < hi_v):
+            raise SettingsError(f"box corners must increase on every axis: {tuple(lo_v.tolist())} "
+                                f"to {tuple(hi_v.tolist())}")
+        half = (hi_v - lo_v) / 2.0
+        return cls(tuple((lo_v + half).tolist()), tuple(tuple(row) for row in np.diag(half).tolist()), cap)
+
+    @classmethod
+    def from_fractions(cls, lo: Sequence[float], hi: Sequence[float], extent: Sequence[float],
+                       cap: str = "none") -> CutBox:
+        """The axis-aligned box between corners given as fractions 0..1 of each axis of a
+        volume whose box is [0, extent] (the CLI's --crop and --cutaway)."""
+        lo_f, hi_f = np.array(_vector(lo, "box corner")), np.array(_vector(hi, "box corner"))
+        if np.any(lo_f < 0.0) or np.any(hi_f > 1.0):
+            raise SettingsError(f"box corners must be fractions 0..1 of each axis: {tuple(lo_f.tolist())} "
+                                f"to {tuple(hi_f.tolist())}")
+        extent_v = np.asarray(extent, dtype=np.float64)
+        return cls.from_corners(lo_f * extent_v, hi_f * extent_v, cap)
+
+    @property
+    def slabs(self) -> tuple[np.ndarray, np.ndarray]:
+        """(normals, centres): the box is |normals[i] . p - centres[i]| <= 1 for i = 0..2 (the
+        rows of the inverse of the axes' matrix, and each row . center)."""
+        normals = np.linalg.inv(np.array(self.axes, dtype=np.float64).T)
+        return normals, normals @ np.array(self.center)
+
+
+@dataclass(frozen=True)
+class Cuts:
+    """The cuts of one volume in one frame; ``Cuts()`` cuts nothing."""
+
+    planes: tuple[ClipPlane, ...] = field(default=())
+    crops: tuple[CutBox, ...] = field(default=())
+    cutaways: tuple[CutBox, ...] = field(default=())
+
+    def __post_init__(self) -> None:
+        for name, kind, limit in (("planes", ClipPlane, MAX_CLIP_PLANES), ("crops", CutBox, MAX_CROPS),
+                                  ("cutaways", CutBox, MAX_CUTAWAYS)):
+            items = tuple(getattr(self, name))
+            if len(items) > limit:
+                raise SettingsError(f"at most {limit} {name.rstrip('s')} cuts per volume, got {len(items)}")
+            for item in items:
+                if not isinstance(item, kind):
+                    raise SettingsError(f"{name} must hold core.cuts.{kind.__name__} values, "
+                                        f"got {type(item).__name__}")
+            object.__setattr__(self, name, items)
+
+    def __bool__(self) -> bool:
+        return bool(self.planes or self.crops or self.cutaways)
+
+    def intervals(self, origin: np.ndarray, direction: np.ndarray, t0: np.ndarray,
+                  t1: np.ndarray) -> np.ndarray:
+        """The kept intervals of rays origin + t direction over [t0, t1] (arrays (..., 3), (..., 3),
+        (...), (...)): shape (..., MAX_INTERVALS, 2), in ray order, an unused or empty interval
+        has its start at or past its end. Exact: each cut's face is where the ray meets it."""
+        origin = np.asarray(origin, dtype=np.float64)
+        direction = np.asarray(direction, dtype=np.float64)
+        start = np.array(t0, dtype=np.float64, copy=True)
+        end = np.array(t1, dtype=np.float64, copy=True)
+        for plane in self.planes:
+            enter, leave = _half_space(origin, direction, np.array(plane.normal), plane.offset)
+            start, end = np.maximum(start, enter), np.minimum(end, leave)
+        for box in self.crops:
+            enter, leave = _box_span(origin, direction, box)
+            start, end = np.maximum(start, enter), np.minimum(end, leave)
+        kept = [(start, end)]
+        for box in self.cutaways:
+            c0, c1 = _box_span(origin, direction, box)
+            hit = c0 < c1
+            split = []
+            for a, b in kept:
+                split.append((a, np.where(hit, np.minimum(b, c0), b)))
+                split.append((np.where(hit, np.maximum(a, c1), b), b))
+            kept = split
+        out = np.stack([np.stack(pair, axis=-1) for pair in kept], axis=-2)
+        return _compact(out)
+
+
+def _half_space(origin: np.ndarray, direction: np.ndarray, normal: np.ndarray, offset: float):
+    """The t range where n . (o + t d) >= offset (the whole line or nothing when n . d = 0)."""
+    height = origin @ normal - offset  # n . o - offset: >= 0 where the origin is kept
+    rate = direction @ normal
+    with np.errstate(divide="ignore", invalid="ignore"):
+        crossing = -height / rate
+    inf = np.full_like(height, math.inf)
+    enter = np.where(rate > 0, crossing, np.where(rate < 0, -inf, np.where(height >= 0, -inf, inf)))
+    leave = np.where(rate < 0, crossing, np.where(rate > 0, inf, np.where(height >= 0, inf, -inf)))
+    return enter, leave
+
+
+def _box_span(origin: np.ndarray, direction: np.ndarray, box: CutBox):
+    """The t range inside ``box`` (empty where enter >= leave)."""
+    normals, centres = box.slabs
+    enter = np.full(origin.shape[:-1], -math.inf)
+    leave = np.full(origin.shape[:-1], math.inf)
+    for normal, centre in zip(normals, centres, strict=True):
+        for offset, sign in ((centre - 1.0, 1.0), (-(centre + 1.0), -1.0)):
+            a, b = _half_space(origin, direction, sign * normal, offset)
+            enter, leave = np.maximum(enter, a), np.minimum(leave, b)
+    return enter, leave
+
+
+def _compact(intervals: np.ndarray) -> np.ndarray:
+    """``intervals`` (..., k, 2) with the empty ones moved last and trimmed to MAX_INTERVALS
+    (k <= 2^MAX_CUTAWAYS; at most MAX_INTERVALS of them are non-empty), in ray order."""
+    empty = intervals[..., 0] >= intervals[..., 1]
+    key = np.where(empty, math.inf, intervals[..., 0])
+    order = np.argsort(key, axis=-1, kind="stable")
+    ordered = np.take_along_axis(intervals, order[..., None], axis=-2)
+    ordered = np.where(np.take_along_axis(empty, order, axis=-1)[..., None], np.array([0.0, 0.0]), ordered)
+    return ordered[..., :MAX_INTERVALS, :]
