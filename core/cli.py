@@ -22,6 +22,7 @@ from .io import open_volume
 from .lighting import Light, load_lights
 from .limits import BUDGET_ENV, parse_bytes, set_memory_budget
 from .request import make_request
+from .series import is_series_source, open_series, time_of, volume_at
 from .settings import AUTO, SETTINGS, RenderSettings
 from .transfer import TransferFunction, default_transfer_function
 from .volume import Volume
@@ -69,6 +70,9 @@ def build_parser() -> argparse.ArgumentParser:
 
     r = sub.add_parser("render", help="ray-cast a volume to an image")
     r.add_argument("--volume", default=DEFAULT_VOLUME, help="PATH or builtin:NAME (default %(default)s)")
+    r.add_argument("--time", type=float, metavar="T",
+                   help="render --volume as a time series (a 4D file, a numbered file, a folder or pattern "
+                        "of volume files) at step T; a fraction blends two steps (2.5: half way from 2 to 3)")
     _add_volume_arguments(r)
     r.add_argument("--tf", help="transfer function JSON (default: a first look at the data's histogram, "
                                 "core.histogram.first_look; the default volume: the built-in one)")
@@ -98,6 +102,9 @@ def build_parser() -> argparse.ArgumentParser:
     i.add_argument("--json", action="store_true", help="machine-readable output")
     i.add_argument("--range", action="store_true",
                    help="also read the voxels for their value range and a text histogram")
+    i.add_argument("--series", action="store_true",
+                   help="list PATH's time steps (a 4D file, a numbered file; a folder or pattern of volume "
+                        "files always is one): each one's file, dims and type (--range: value range)")
     return parser
 
 
@@ -190,9 +197,13 @@ def cmd_render(args: argparse.Namespace) -> int:
 
     if args.repeat < 0:
         raise SettingsError(f"--repeat must be >= 0, got {args.repeat}")
-    volume = load_volume(args.volume, _hints(args))
+    look = None
+    if args.time is not None or is_series_source(args.volume):
+        volume, look = _series_volume(args)
+    else:
+        volume = load_volume(args.volume, _hints(args))
     lights = (Light(),) if args.light == HEADLIGHT else load_lights(args.light)
-    volume, tf, camera = _scene(args, volume)
+    volume, tf, camera = _scene(args, volume, look)
     request = make_request(volume, tf, camera, settings_from_arguments(args), lights=lights)
     settings = request.settings
     if args.samples is None:
@@ -221,22 +232,37 @@ def cmd_render(args: argparse.Namespace) -> int:
     return 0
 
 
-def _scene(args: argparse.Namespace, volume: Volume) -> tuple[Volume, TransferFunction, Camera]:
+def _series_volume(args: argparse.Namespace) -> tuple[Volume, Volume]:
+    """(the volume at --time of the series --volume names, the volume its first look is made of:
+    a few steps, so every --time gets one window, transfer function and camera)."""
+    hints = {k: v for k, v in _hints(args).items() if v is not None}
+    series = open_series(args.volume, **hints)
+    when = time_of(0 if args.time is None else args.time, len(series))
+    volume = volume_at(when, series.read)
+    overrides = {k: hints[k] for k in ("spacing", "window") if k in hints}
+    volume = dataclasses.replace(volume, **overrides) if overrides else volume
+    return volume, series.look_volume()
+
+
+def _scene(args: argparse.Namespace, volume: Volume,
+           look_volume: Volume | None = None) -> tuple[Volume, TransferFunction, Camera]:
     """(volume, transfer function, camera) of a render. Without --tf the data's first look
-    (core.histogram.first_look) gives the TF and, unless --window, the value window, and
-    without --camera the camera frames what that TF shows; the default volume keeps the
-    built-in TF and camera (the README's picture, tools/make_readme_image.py)."""
+    (core.histogram.first_look; of ``look_volume`` where given: a series' few steps) gives the
+    TF and, unless --window, the value window, and without --camera the camera frames what
+    that TF shows; the default volume keeps the built-in TF and camera (the README's picture,
+    tools/make_readme_image.py)."""
     if args.tf:
         tf = TransferFunction.load(args.tf)
     elif args.volume == DEFAULT_VOLUME:
         tf = default_transfer_function()
     else:
-        look = first_look(volume)
+        look = first_look(look_volume or volume)
         tf = look.transfer_function
         if args.window is None:
             volume = dataclasses.replace(volume, window=look.window)
         if not args.camera:
-            return volume, tf, framing_camera(volume, tf)
+            framed = volume if look_volume is None else dataclasses.replace(look_volume, window=volume.window)
+            return volume, tf, framing_camera(framed, tf)
     return volume, tf, Camera.load(args.camera) if args.camera else default_camera(volume.extent)
 
 
@@ -252,6 +278,8 @@ def cmd_info(args: argparse.Namespace) -> int:
     from .limits import describe_bytes
 
     hints = _hints(args)
+    if args.series or is_series_source(args.path):
+        return _series_info(args, hints)
     if args.range:
         volume = load_volume(args.path, hints)
         header, window = header_of(volume), volume.window
@@ -285,6 +313,36 @@ def cmd_info(args: argparse.Namespace) -> int:
     lines += [f"  {printable(k):<8} {printable(v)}" for k, v in info["metadata"].items()]
     if args.range:
         lines += ["  histogram", text_histogram(volume)]
+    print("\n".join(lines))
+    return 0
+
+
+def _series_info(args: argparse.Namespace, hints: dict) -> int:
+    """The steps of a time series: each one's file (and time point), dims and type from its
+    header, and with --range its value range (every step is read)."""
+    from .io import printable, read_header
+
+    series = open_series(args.path, **{k: v for k, v in hints.items() if v is not None})
+    steps, headers = [], {}
+    for index, step in enumerate(series.steps):
+        if args.range:
+            stats = series.statistics(index)
+            dims, dtype, extra = stats.dims, stats.dtype, {"range": list(stats.value_range)}
+        else:  # the time points of one file share its header
+            if step.path not in headers:
+                headers[step.path] = read_header(step.path, **series.hints, **step.hints())
+            header = headers[step.path]
+            dims, dtype, extra = header.dims, header.volume_dtype.name, {}
+        steps.append({"index": index, "path": str(step.path), "time_index": step.time_index,
+                      "dims": list(dims), "dtype": dtype, **extra})
+    if args.json:
+        print(json.dumps({"series": series.name, "count": len(steps), "steps": steps}))
+        return 0
+    lines = [f"{printable(args.path)}: a time series of {len(steps)} step{'s' if len(steps) > 1 else ''}"]
+    for step, entry in zip(series.steps, steps, strict=True):
+        value_range = f"  range {entry['range'][0]:g} .. {entry['range'][1]:g}" if args.range else ""
+        lines.append(f"  {entry['index']:>5}  {printable(step.label)}  {' x '.join(map(str, entry['dims']))} "
+                     f"{entry['dtype']}{value_range}")
     print("\n".join(lines))
     return 0
 

@@ -17,7 +17,7 @@ from typing import Any
 
 from ..errors import VolumeFormatError
 from ..volume import Volume
-from ._common import one_line, printable, regular_file, view_hints
+from ._common import natural_key, one_line, printable, regular_file, view_hints
 from .header import VolumeHeader
 from .raw import read_raw
 from .registry import (
@@ -32,8 +32,8 @@ from .registry import (
     by_suffix,
 )
 
-__all__ = ["SUFFIXES", "VolumeHeader", "header_of", "open_volume", "printable", "read_header",
-           "read_raw", "sniff_format", "volume_sources"]
+__all__ = ["SUFFIXES", "VolumeHeader", "by_suffix", "header_of", "natural_key", "open_volume", "printable", "read_header",
+           "read_raw", "sniff_format", "time_points", "volume_sources"]
 
 def sniff_format(path: Path) -> str | None:
     """The format of a file from its first bytes, or None when they do not tell (or it is
@@ -206,6 +206,29 @@ def read_header(path: str | os.PathLike, **hints: Any) -> VolumeHeader:
         if reader is not RAW:
             _check_hint_dims(path, header.dims, given)
         return header
+
+    return _guarded(path, work)
+
+
+def time_points(path: str | os.PathLike, **hints: Any) -> int:
+    """How many time points the file at ``path`` holds along a time axis (a 4D NIfTI, a NRRD
+    whose last axis is time, an ImageJ or OME-TIFF with T), from its header alone; 1 for a
+    3D volume. Each is opened with the hint ``time_index``."""
+    path = Path(os.fspath(path))
+    given = {k: v for k, v in hints.items() if v is not None and k != "time_index"}
+
+    def work() -> int:
+        if os.fspath(path).startswith("builtin:") or not path.is_file():
+            return 1
+        reader, kwargs = _choose(path, given)
+        if reader.name == "nifti":
+            from .nifti import time_points as nifti_time_points
+
+            return nifti_time_points(path)
+        if reader.name in ("nrrd", "tiff"):
+            header = reader.function(path, reader.header)(path, **kwargs)
+            return int(header.metadata.get("time_points", 1))
+        return 1
 
     return _guarded(path, work)
 

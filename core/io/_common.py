@@ -119,6 +119,19 @@ def make_volume(path: Path, data: np.ndarray, spacing: Any, fmt: str,
                   metadata=meta, value_offset=float(extra.get("value_offset", 0)))
 
 
+def time_point(path: object, time_index: Any, points: int) -> int:
+    """``time_index`` as the index of one of a file's ``points`` time points, or a
+    VolumeFormatError naming the file and the count."""
+    try:
+        t = int(time_index)
+    except (TypeError, ValueError):
+        raise VolumeFormatError(path, f"time_index must be an integer, got {time_index!r}") from None
+    if not 0 <= t < points:
+        raise VolumeFormatError(path, f"time_index {t} is out of range: the file holds {points} "
+                                f"time point{'s' if points > 1 else ''} (0 to {points - 1})")
+    return t
+
+
 def natural_key(text: str) -> tuple:
     """Sort key that orders 'slice2' before 'slice10'."""
     return tuple(int(part) if part.isdigit() else part.lower()

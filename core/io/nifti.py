@@ -25,7 +25,7 @@ import numpy as np
 from ..errors import VolumeFormatError
 from ..limits import check_claim
 from ..volume import Volume
-from ._common import check_dims, make_volume
+from ._common import check_dims, make_volume, time_point
 from ._modules import require
 from .voxels import map_voxels
 
@@ -82,7 +82,7 @@ def read_nifti(path: str | os.PathLike, time_index: int = 0, **hints: Any) -> Vo
     spatial = list(shape[:3]) + [1] * (3 - min(len(shape), 3))
     w, h, d = check_dims(path, spatial)
     frames = shape[3] if len(shape) > 3 else 1
-    t = _time_point(path, time_index, frames)
+    t = time_point(path, time_index, frames)
     if dtype.fields is not None or dtype.kind not in "iuf" or dtype.itemsize > 8:
         raise VolumeFormatError(path, f"NIfTI voxel type {dtype} is not a scalar type VolRay reads")
     scaled = slope is not None and (slope, intercept or 0.0) != (1.0, 0.0)
@@ -136,15 +136,19 @@ def _load_header(nib: Any, path: Path, compressed: bool) -> Any:
     return kind.from_fileobj(io.BytesIO(head[:size]), check=False)
 
 
-def _time_point(path: Path, time_index: Any, frames: int) -> int:
+def time_points(path: str | os.PathLike) -> int:
+    """The time points of a NIfTI file (1 for a 3D one), from its header alone."""
+    path = Path(path)
+    nib = require("nibabel", path, "NIfTI")
+    with open(path, "rb") as fh:
+        compressed = fh.read(2) == GZIP_MAGIC
     try:
-        t = int(time_index)
-    except (TypeError, ValueError):
-        raise VolumeFormatError(path, f"time_index must be an integer, got {time_index!r}") from None
-    if not 0 <= t < frames:
-        raise VolumeFormatError(path, f"time_index {t} is out of range: the file holds {frames} "
-                                f"time point{'s' if frames > 1 else ''} (0 to {frames - 1})")
-    return t
+        shape = tuple(int(v) for v in _load_header(nib, path, compressed).get_data_shape())
+    except VolumeFormatError:
+        raise
+    except Exception as exc:  # nibabel's many ways to refuse a header
+        raise VolumeFormatError(path, f"not a readable NIfTI header ({type(exc).__name__}: {exc})") from None
+    return shape[3] if len(shape) > 3 else 1
 
 
 def _inflate_frame(path: Path, start: int, count: int, dtype: np.dtype) -> np.ndarray:

@@ -18,7 +18,7 @@ import numpy as np
 
 from ..errors import VolumeFormatError
 from ..volume import Volume
-from ._common import check_dims, check_spacing, one_line, regular_file, voxel_dtype
+from ._common import check_dims, check_spacing, one_line, regular_file, time_point, voxel_dtype
 from .header import VolumeHeader, volume_from_header
 from .voxels import VoxelLayout, check_offset, data_file
 
@@ -36,6 +36,8 @@ _FIELDS = {"dimension", "lineskip", "line skip", "byteskip", "byte skip", "space
 _LIST = re.compile(rb"data ?file:\s*LIST\b", re.IGNORECASE)
 _SLICE_NAME = re.compile(r"%0?\d*d")  # the one printf conversion a data file pattern may hold
 _DESCRIPTIVE = ("content", "space", "space origin", "kinds", "units", "space units")
+# the kinds of a 4D file's last axis that make it a time series ("???"/"none": unknown)
+_TIME_KINDS = {"time", "domain", "list", "???", "none"}
 
 
 def parse_header(path: Path) -> tuple[dict[str, Any], int, list[str]]:
@@ -137,14 +139,23 @@ def read_nrrd_header(path: str | os.PathLike, allow_external_data: bool = False,
     sizes = [int(v) for v in np.atleast_1d(_field(path, fields, "sizes"))]
     if not isinstance(ndim, int) or len(sizes) != ndim or not 1 <= ndim <= 4 or min(sizes) < 1:
         raise VolumeFormatError(path, f"bad NRRD sizes {sizes[:8]} for dimension {ndim}")
-    # Keep the spatial axes: a 4D file is accepted when its extra axis has size 1.
+    # Keep the spatial axes: a 4D file is accepted when its extra axis has size 1, or when its
+    # last (slowest) axis is time: one time point is read (hint time_index, default 0).
     axes = list(range(ndim))
+    meta: dict[str, Any] = {}
+    time_index = None
     if ndim == 4:
         extra = [a for a in axes if sizes[a] == 1]
-        if not extra:
-            raise VolumeFormatError(path, f"a 4D NRRD (sizes {sizes}) is not a scalar volume")
-        axes.remove(extra[0])
-    meta: dict[str, Any] = {}
+        kinds = [str(k).lower() for k in fields.get("kinds", ())]
+        if extra:
+            axes.remove(extra[0])
+        elif len(kinds) != 4 or kinds[3] in _TIME_KINDS:
+            time_index = time_point(path, hints.get("time_index", 0), sizes[3])
+            meta.update(time_index=time_index, time_points=sizes[3])
+            axes.remove(3)
+        else:
+            raise VolumeFormatError(path, f"a 4D NRRD (sizes {sizes}, kinds {' '.join(kinds)}) is not a "
+                                    "scalar volume or a time series (its last axis is not time)")
     spacing = _spacing(path, fields, axes, ndim, meta)
     spacing = spacing + [1.0] * (3 - len(spacing))
     dims = check_dims(path, [sizes[a] for a in axes] + [1] * (3 - len(axes)))
@@ -166,6 +177,8 @@ def read_nrrd_header(path: str | os.PathLike, allow_external_data: bool = False,
     byte_skip = check_offset(path, byte_skip, "NRRD 'byte skip'", allow_external_data)
     if byte_skip == -1 and (encoding != "raw" or line_skip):
         raise VolumeFormatError(path, "NRRD 'byte skip: -1' needs raw encoding, no line skip")
+    if byte_skip == -1 and time_index is not None:
+        raise VolumeFormatError(path, "NRRD 'byte skip: -1' with a time axis is not supported")
     name = str(_field(path, fields, "data file", "datafile", default=""))
     names = _data_files(path, name, listed, ndim, dims[2])
     if names:
@@ -177,9 +190,12 @@ def read_nrrd_header(path: str | os.PathLike, allow_external_data: bool = False,
         sources, base = [path], header_len
     w, h, d = dims
     slab = d // len(sources)
+    # a time point's voxels follow those of the time points before it
+    before = 0 if time_index is None else time_index * w * h * d * dtype.itemsize
     layouts = tuple(VoxelLayout(source, (w, h, slab), dtype, encoding, offset=base,
                                 from_end=byte_skip == -1, line_skip=line_skip,
-                                byte_skip=max(byte_skip, 0)) for source in sources)
+                                byte_skip=max(byte_skip, 0) + before, exact=time_index is None)
+                    for source in sources)
     source = sources[0]
     if len(sources) > 1:
         meta["data_files"] = len(sources)

@@ -17,7 +17,7 @@ import numpy as np
 from ..errors import VolumeFormatError
 from ..limits import check_claim
 from ..volume import Volume
-from ._common import check_dims, check_spacing, make_volume, natural_key, one_line, regular_file
+from ._common import check_dims, check_spacing, make_volume, natural_key, one_line, regular_file, time_point
 from .header import VolumeHeader
 
 SLICE_SUFFIXES = (".tif", ".tiff", ".png")
@@ -217,8 +217,9 @@ def _check_segments(path: Path, series: Any, size: int) -> None:
 
 
 def _tiff_dims(path: Path, shape: tuple[int, ...], axes: str) -> tuple[int, int, int]:
-    """(W, H, D) of a TIFF series: colour samples become one value, size-1 axes go."""
-    sizes = [n for n, a in zip(shape, axes, strict=True) if a in "YX" or (a != "S" and n > 1)]
+    """(W, H, D) of a TIFF series: colour samples become one value, size-1 axes and the time
+    axis (one time point is read) go."""
+    sizes = [n for n, a in zip(shape, axes, strict=True) if a in "YX" or (a not in "ST" and n > 1)]
     if len(sizes) == 2:
         sizes = [1, *sizes]
     if len(sizes) != 3:
@@ -246,8 +247,21 @@ def read_tiff_header(path: str | os.PathLike, **hints: Any) -> VolumeHeader:
     dims = _tiff_dims(path, shape, axes)
     spacing = check_spacing(path, hints["spacing"] if hints.get("spacing") is not None
                             else spacing)
-    claimed = int(np.prod(shape)) * dtype.itemsize  # what tifffile decodes, samples and all
-    return VolumeHeader(path, "tiff", dims, dtype, spacing, claimed, {"pages": pages})
+    meta: dict[str, Any] = {"pages": pages}
+    points = shape[axes.index("T")] if "T" in axes else 1
+    if points > 1:
+        meta.update(time_index=time_point(path, hints.get("time_index", 0), points), time_points=points)
+    # what tifffile decodes of one time point, samples and all
+    claimed = int(np.prod(shape)) // points * dtype.itemsize
+    return VolumeHeader(path, "tiff", dims, dtype, spacing, claimed, meta)
+
+
+def _time_pages(shape: tuple[int, ...], axes: str, time_index: int) -> list[int]:
+    """The page numbers of one time point of a series whose pages run over the axes before Y
+    in C order (T among them)."""
+    page_shape = shape[:axes.index("Y")]
+    numbers = np.arange(int(np.prod(page_shape))).reshape(page_shape)
+    return [int(n) for n in np.take(numbers, time_index, axis=axes.index("T")).ravel()]
 
 
 def read_tiff(path: str | os.PathLike, **hints: Any) -> Volume:
@@ -258,13 +272,18 @@ def read_tiff(path: str | os.PathLike, **hints: Any) -> Volume:
     path = Path(path)
     header = read_tiff_header(path, **hints)
     check_claim(path, header.claimed_bytes, "the TIFF's pages")
+    time_index = header.metadata.get("time_index")
     try:
         with _TiffLog() as log, tifffile.TiffFile(path) as tif:
             shape, axes, dtype = _tiff_series(path, tif)
             offset = tif.series[0].dataoffset
             if offset is None:
                 _check_segments(path, tif.series[0], regular_file(path).st_size)
-                data = tif.series[0].asarray()
+                if time_index is None:
+                    data = tif.series[0].asarray()
+                else:  # the pages of one time point only
+                    keep = tuple(n for n, a in zip(shape, axes, strict=True) if a != "T")
+                    data = tif.series[0].asarray(key=_time_pages(shape, axes, time_index)).reshape(keep)
             else:
                 data = None
         log.check(path)
@@ -273,11 +292,15 @@ def read_tiff(path: str | os.PathLike, **hints: Any) -> Volume:
     except Exception as exc:  # tifffile raises many types (TiffFileError, ValueError, ...)
         raise VolumeFormatError(path, f"cannot read the TIFF: {one_line(exc)}") from None
     if data is None:  # uncompressed and contiguous: map it
-        need, size = header.claimed_bytes, regular_file(path).st_size
+        need, size = int(np.prod(shape)) * dtype.itemsize, regular_file(path).st_size
         if offset + need > size:
             raise VolumeFormatError(path, f"truncated: the pages need {need} bytes from byte "
                                     f"{offset}, the file has {max(size - offset, 0)}")
         data = np.memmap(path, dtype=dtype, mode="r", offset=offset, shape=shape)
+        if time_index is not None:  # a view of one time point
+            data = data[(slice(None),) * axes.index("T") + (time_index,)]
+    if time_index is not None:
+        axes = axes.replace("T", "")
     if "S" in axes and data.shape[axes.index("S")] > 1:  # colour samples: luminance
         data = np.moveaxis(data, axes.index("S"), -1)
         axes = axes.replace("S", "")
@@ -285,7 +308,7 @@ def read_tiff(path: str | os.PathLike, **hints: Any) -> Volume:
         data = np.stack([_scalar(path, s) for s in flat]).reshape(data.shape[:-1])
     w, h, d = header.dims
     data = data.reshape(d, h, w)
-    return make_volume(path, data, header.spacing, "tiff", hints, pages=d)
+    return make_volume(path, data, header.spacing, "tiff", hints, **{**header.metadata, "pages": d})
 
 
 def _tiff_spacing(tif: Any) -> tuple[float, float, float]:
