@@ -129,11 +129,18 @@ class VolumeSeries:
     def look_volume(self, count: int = LOOK_STEPS, read: Callable[[int], Volume] | None = None) -> Volume:
         """One volume of the shape of a step whose z slices come in turn from ``count`` steps
         spread over the series (slice z from the (z mod count)-th of them): its histogram pools
-        their values, so the first look's window and ramp fit the series, not one step.
-        ``read``: how to get a step (default :meth:`read`; a StepCache's ``get`` reuses it)."""
+        their values, so the first look's window and ramp fit the series, not one step; steps
+        that cannot be read are left out while one can. ``read``: how to get a step (default :meth:`read`; a StepCache's ``get`` reuses it)."""
         read = read or self.read
-        indices = self.look_indices(count)
-        volumes = [read(i) for i in indices]
+        indices, volumes, failures = [], [], []
+        for index in self.look_indices(count):  # a missing step leaves the look to the others
+            try:
+                volumes.append(read(index))
+                indices.append(index)
+            except VolumeFormatError as e:
+                failures.append(e)
+        if not volumes:
+            raise failures[0]
         first = volumes[0]
         if len(volumes) == 1:
             return first
@@ -158,9 +165,10 @@ def _format_of(path: Path) -> str | None:
     return reader.name if reader is not None else None
 
 
-def _volume_files(where: object, files: list[Path]) -> list[Path]:
-    """The step files among ``files``: volume files of one kind in natural order, the data
-    files of sidecar headers left out; a VolumeFormatError where none are, or several kinds."""
+def _volume_files(where: object, files: list[Path], fill: bool = True) -> list[Path]:
+    """The step files among ``files``: volume files of one kind in natural order (``fill``:
+    gaps in their numbering filled, with_gaps), the data files of sidecar headers left out; a
+    VolumeFormatError where none are, or several kinds."""
     candidates = sorted((p for p in files if p.is_file() and not p.name.startswith(".")),
                         key=lambda p: io.natural_key(p.name))
     headers = {p.with_suffix("").name for p in candidates if p.suffix.lower() in SIDECAR_HEADERS}
@@ -185,7 +193,7 @@ def _volume_files(where: object, files: list[Path]) -> list[Path]:
         held = ", ".join(f"{suffix} ({len(found)} file(s))" for suffix, found in kinds.items())
         raise VolumeFormatError(where, f"the time series mixes kinds of files: {held}; name one kind by a "
                                 f"pattern such as {os.fspath(Path(os.fspath(where)) / ('*' + next(iter(kinds))))!r}")
-    return sorted(steps, key=lambda p: io.natural_key(p.name))
+    return with_gaps(steps) if fill else sorted(steps, key=lambda p: io.natural_key(p.name))
 
 
 def _suffix(path: Path) -> str:
@@ -201,22 +209,56 @@ def _is_volume_tiff(path: Path) -> bool:
         return True  # a damaged file is a step that fails when it is read, naming itself
 
 
-def numbered_siblings(path: Path) -> list[Path]:
-    """``path`` and the files beside it whose names differ from it only in the number it ends
-    with (before its suffix), in numeric order; [path] for a name without a number."""
+def _numbering(path: Path) -> tuple[str, str, str] | None:
+    """(prefix, digits, rest) of a name whose stem ends in a number (``frame_0012`` ``.raw``)."""
     suffix = _suffix(path)
     stem = path.name[: len(path.name) - len(suffix)] if suffix else path.name
     match = _DIGITS.search(stem)
     if match is None:
+        return None
+    return stem[: match.start()], match.group(1), stem[match.end():] + path.name[len(stem):]
+
+
+def numbered_siblings(path: Path) -> list[Path]:
+    """``path`` and the files beside it whose names differ from it only in the number it ends
+    with (before its suffix), gaps in the numbering filled (see with_gaps); [path] for a name
+    without a number."""
+    parts = _numbering(path)
+    if parts is None:
         return [path]
-    prefix, rest = stem[: match.start()], stem[match.end():]
-    pattern = re.compile(re.escape(prefix) + r"(\d+)" + re.escape(rest + path.name[len(stem):]) + "$")
-    found = []
-    for p in path.parent.iterdir():
-        hit = pattern.match(p.name)
-        if hit and p.is_file():
-            found.append((int(hit.group(1)), p))
-    return [p for _, p in sorted(found)] or [path]
+    prefix, _, rest = parts
+    pattern = re.compile(re.escape(prefix) + r"(\d+)" + re.escape(rest) + "$")
+    found = [p for p in path.parent.iterdir() if pattern.match(p.name) and p.is_file()]
+    return with_gaps(found) if found else [path]
+
+
+MAX_GAP_SHARE = 0.5  # numbered files missing more of their numbers than this are not one sequence
+
+
+def with_gaps(paths: list[Path]) -> list[Path]:
+    """Files numbered in one sequence (one prefix and suffix, numbers a common stride apart) in
+    numeric order, with the names of the numbers missing from it put in (steps whose file is
+    gone: reading one fails naming it, and the later steps keep their places); other lists in
+    natural order, as they are."""
+    ordered = sorted(paths, key=lambda p: io.natural_key(p.name))
+    parts = [_numbering(p) for p in ordered]
+    if len(ordered) < 2 or None in parts or len({(a, c) for a, _, c in parts}) != 1 \
+            or len({p.parent for p in ordered}) != 1:
+        return ordered
+    numbers = [int(b) for _, b, _ in parts]
+    if len(set(numbers)) != len(numbers):
+        return ordered
+    order = sorted(range(len(numbers)), key=numbers.__getitem__)
+    numbers, ordered = [numbers[i] for i in order], [ordered[i] for i in order]
+    stride = min(b - a for a, b in zip(numbers, numbers[1:], strict=False))
+    expected = range(numbers[0], numbers[-1] + 1, stride)
+    if any((n - numbers[0]) % stride for n in numbers) or len(numbers) < (1 - MAX_GAP_SHARE) * len(expected):
+        return ordered
+    widths = {len(b) for _, b, _ in parts}
+    width = widths.pop() if len(widths) == 1 else 0
+    prefix, _, rest = parts[0]
+    by_number = dict(zip(numbers, ordered, strict=True))
+    return [by_number.get(n, ordered[0].parent / f"{prefix}{n:0{width}d}{rest}") for n in expected]
 
 
 def series_steps(source: str | os.PathLike | Sequence[str | os.PathLike], **hints: Any) -> list[Step]:
@@ -230,7 +272,7 @@ def series_steps(source: str | os.PathLike | Sequence[str | os.PathLike], **hint
         for p in paths:
             if not p.is_file():
                 raise VolumeFormatError(p, "no such file")
-        return [Step(p) for p in _volume_files(paths[0].parent, paths)]
+        return [Step(p) for p in _volume_files(paths[0].parent, paths, fill=False)]
     path = Path(os.fspath(source))
     if not path.exists() and any(c in os.fspath(path) for c in "*?["):
         matches = [Path(p) for p in glob.glob(os.fspath(path))]
