@@ -96,8 +96,9 @@ class VolumeSeries:
         return int(index)
 
     def read(self, index: int) -> Volume:
-        """Step ``index`` as a Volume, read now; VolumeFormatError naming the step's file where it
-        is missing or unreadable, or where its shape differs from the steps read before."""
+        """Step ``index`` as a Volume, read now, in the series' texture slot; VolumeFormatError
+        naming the step's file where it is missing or unreadable, or where its shape differs from
+        the steps read before."""
         step = self.steps[self.check_index(index)]
         reader = self.reader or io.open_volume
         volume = reader(step.path, **{**self.hints, **step.hints()})
@@ -112,6 +113,7 @@ class VolumeSeries:
         if shape[:3] != first[:3]:
             raise VolumeFormatError(step.path, f"step {index} is {_describe(shape)}, but {first[3]} is "
                                     f"{_describe(first)}: every step of a series must have the same shape")
+        volume.texture_slot = self  # the steps take turns in one GPU texture
         return volume
 
     def statistics(self, index: int, volume: Volume | None = None) -> StepStatistics:
@@ -428,7 +430,7 @@ def blend(first: Volume, second: Volume, weight: float) -> Volume:
     data += np.multiply(second.data, np.float32(weight), dtype=np.float32)
     return Volume(data, spacing=first.spacing, window=first.window,
                   name=f"{first.name} + {second.name} at {weight:g}", value_offset=first.value_offset,
-                  metadata=dict(first.metadata))
+                  metadata=dict(first.metadata), texture_slot=first.texture_slot)
 
 
 def volume_at(time: StepTime, read: Callable[[int], Volume]) -> Volume:

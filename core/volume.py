@@ -57,7 +57,8 @@ class Volume:
     ``value_offset``: stored = data value + offset, for signed files kept unsigned (int16 CT
     stored as uint16 + 32768), so windows stay in the file's own units (Hounsfield).
     The GPU texture is keyed on ``version``: call :meth:`mark_changed` after editing ``data``
-    in place, so the next render re-uploads it.
+    in place, so the next render re-uploads it. ``texture_slot``: volumes sharing one (the steps
+    of a time series) take turns in one GPU texture, rewritten in place, instead of one each.
     """
 
     data: np.ndarray
@@ -66,6 +67,7 @@ class Volume:
     name: str = "volume"
     metadata: dict[str, Any] = field(default_factory=dict)
     value_offset: float = 0.0
+    texture_slot: object = None
     version: int = field(default_factory=lambda: next(_versions), init=False)
 
     def __post_init__(self) -> None:

@@ -433,3 +433,27 @@ def test_render_at_a_time_equals_the_step_loaded_alone(tmp_path, raycaster):
         mixed = _alone(raycaster, series, blend(alone(1), alone(2), 0.5))
         assert _rmse(half, mixed) < 1e-6
         assert _rmse(half, _alone(raycaster, series, alone(1))) > 1e-3
+
+
+def test_steps_sharing_a_texture_slot_rewrite_one_texture(raycaster):
+    """A series' steps take turns in one GPU texture (rewritten in place), and each renders as
+    it does with a texture of its own."""
+    import dataclasses
+
+    from core import Camera, TransferFunction
+    from core.histogram import first_look
+    from core.settings import RenderSettings
+
+    steps = [Volume(blob(t), name=f"s{t}") for t in range(3)]
+    slot = object()
+    shared = [dataclasses.replace(v, texture_slot=slot) for v in steps]
+    tf: TransferFunction = first_look(steps[0]).transfer_function
+    camera = Camera.perspective(eye=(2.0, -1.5, 1.2), target=steps[0].extent / 2, up=(0, 0, 1), fov_y=35)
+    settings = RenderSettings(samples=64, rays=1, shading="none")
+    alone = [raycaster.render(v, tf, camera, (32, 24), settings) for v in steps]
+    rewrites = raycaster.stats["texture_rewrites"]
+    for k in (0, 1, 2, 1):
+        image = raycaster.render(shared[k], tf, camera, (32, 24), settings)
+        np.testing.assert_array_equal(image, alone[k])
+    assert raycaster.stats["texture_rewrites"] - rewrites == 3  # the first upload made it
+    assert _rmse(alone[0], alone[2]) > 1e-3

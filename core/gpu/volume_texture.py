@@ -83,8 +83,10 @@ class GpuVolume:
 
 
 class VolumeTextures:
-    """One GpuVolume per live Volume and form (by identity and version); dead volumes'
-    textures are released on the next upload."""
+    """One GpuVolume per live Volume and form (by identity and version), or per texture slot
+    and form where volumes share one (Volume.texture_slot: a series' steps), whose texture the
+    next volume's upload rewrites in place where dims and type match; dead volumes' textures
+    are released on the next upload."""
 
     def __init__(self, ctx, stats, memory: GpuMemory, allow_downsample: bool = True) -> None:
         self.ctx = ctx
@@ -99,14 +101,17 @@ class VolumeTextures:
         if form not in FORMS:
             raise SettingsError(f"a volume texture's form is one of {', '.join(FORMS)}, got {form!r}")
         self._drop_dead()
-        key = (id(volume), form)
+        key = (id(volume) if volume.texture_slot is None else volume.texture_slot, form)
         entry = self._entries.get(key)
         if entry is not None and entry[0]() is volume and entry[1].version == volume.version:
             return entry[1]
+        reuse = None
         if entry is not None:
-            entry[1].texture.release()
             del self._entries[key]
-        uploaded = self._upload(volume, reserve, form)
+            reuse = entry[1].texture if volume.texture_slot is not None else None
+            if reuse is None:
+                entry[1].texture.release()
+        uploaded = self._upload(volume, reserve, form, reuse)
         self._entries[key] = (weakref.ref(volume), uploaded)
         return uploaded
 
@@ -114,9 +119,8 @@ class VolumeTextures:
         """The warnings of the textures held for ``volume`` (a reduced level of detail), without
         uploading anything: front ends on other threads report them (Python's warning filters
         are process-wide, so they cannot be caught per thread)."""
-        return [uploaded.warning for (ident, _), (ref, uploaded) in self._entries.items()
-                if ident == id(volume) and ref() is volume and uploaded.version == volume.version
-                and uploaded.warning]
+        return [uploaded.warning for ref, uploaded in self._entries.values()
+                if ref() is volume and uploaded.version == volume.version and uploaded.warning]
 
     def choose_level(self, volume: Volume, reserve: int = 0, form: str = "scalar") -> int:
         """The finest level of detail of ``volume``'s texture of ``form`` that fits the budget
@@ -141,7 +145,9 @@ class VolumeTextures:
         return (f"3D textures up to {side_limit} per side, {self.memory.describe()}, of which the tables "
                 f"and render target take {describe_bytes(reserve)}")
 
-    def _upload(self, volume: Volume, reserve: int, form: str) -> GpuVolume:
+    def _upload(self, volume: Volume, reserve: int, form: str, reuse=None) -> GpuVolume:
+        """The texture of ``volume``: ``reuse`` (a texture of the same slot) rewritten where its
+        size, components and type fit, else a new one (``reuse`` released)."""
         import moderngl
 
         dtype = volume.data.dtype.newbyteorder("=")
@@ -174,9 +180,20 @@ class VolumeTextures:
         else:
             texels = data
         what = f"uploading {volume.name} ({_describe(dims, _texel_dtype(volume, form))}{FORM_NAMES[form]})"
+        fits = reuse is not None and (tuple(reuse.size), reuse.components, reuse.dtype) == (tuple(dims), components,
+                                                                                             gl_dtype)
+        if reuse is not None and not fits:
+            reuse.release()
         try:
-            tex = self.ctx.texture3d(dims, components, texels, dtype=gl_dtype, alignment=1)
+            if fits:
+                tex = reuse
+                tex.write(np.ascontiguousarray(texels), alignment=1)
+                self.stats["texture_rewrites"] += 1
+            else:
+                tex = self.ctx.texture3d(dims, components, texels, dtype=gl_dtype, alignment=1)
         except moderngl.Error as e:
+            if fits:
+                tex.release()
             raise GpuError(f"{what}: {e}") from None
         try:
             check_gl(self.ctx, what)
