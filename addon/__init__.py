@@ -23,11 +23,13 @@ from . import (
     presets,
     properties,
     scene_settings,
+    series,
     sidebar,
     worker,
 )
 
-_MODULES = (preferences, properties, scene_settings, presets, operators, panels, sidebar, engine, composite, handlers, overlay)
+_MODULES = (preferences, properties, scene_settings, presets, operators, panels, series, sidebar, engine, composite, handlers,
+            overlay)
 
 
 def _steps() -> list[tuple[Callable[[], None], Callable[[], None]]]:

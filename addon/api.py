@@ -20,6 +20,7 @@ from mathutils import Matrix, Vector
 
 from ..core import Camera, RenderSettings, SettingsError, TransferFunction, VolRayError, Volume
 from ..core.io import SUFFIXES, volume_sources
+from ..core.series import Playback, step_at, volume_at
 from . import cache, frame, object_settings, objects, presets
 
 transfer_function = objects.transfer_function
@@ -56,10 +57,14 @@ def _stem(path: str) -> str:
 
 def import_volumes(paths: Sequence[str | os.PathLike], hints: Hints | None = None, *, real_size: bool = False,
                    spacing_unit: float = DEFAULT_SPACING_UNIT, collection: bpy.types.Collection | None = None,
-                   location: Vector | None = None) -> list[bpy.types.Object]:
+                   location: Vector | None = None, series: bool = False) -> list[bpy.types.Object]:
     """One volume object per volume the paths name; all or nothing: every file is read before
     any object is made. Files of one DICOM series are one volume (core.io.volume_sources), so
     selecting every file of a series makes one object.
+
+    series: the paths are one time series, one object: a 4D file, a numbered file (standing for
+    its siblings; of several chosen, the first), a folder or pattern of volume files. Only the
+    step the current frame shows is read; the series starts at the scene's first frame.
 
     hints (:data:`Hints`): dims (W, H, D), dtype, byte_order and header_bytes (bytes before the
     voxels) are for raw files; spacing overrides the file's; None: none. The
@@ -72,6 +77,9 @@ def import_volumes(paths: Sequence[str | os.PathLike], hints: Hints | None = Non
         raise SettingsError(f"hints must be an api.Hints (dims=, dtype=, byte_order=, header_bytes=, spacing=), "
                             f"got {type(hints).__name__}")
     hints = (hints or Hints()).normalised()
+    if series:
+        return [_import_series(os.fspath(paths[0]) if paths else "", hints, real_size=real_size,
+                               spacing_unit=spacing_unit, collection=collection, location=location)]
     sources = [os.fspath(p) for p in volume_sources(list(paths))]
     loaded = [(src, cache.load(cache.resolve(src), hints)) for src in sources]
     context = bpy.context
@@ -94,6 +102,34 @@ def import_volumes(paths: Sequence[str | os.PathLike], hints: Hints | None = Non
         raise
     _select(made)
     return made
+
+
+def _import_series(source: str, hints: Hints, *, real_size: bool, spacing_unit: float,
+                   collection: bpy.types.Collection | None, location: Vector | None) -> bpy.types.Object:
+    """The volume object of the time series ``source``: its steps listed, the step of the
+    current frame read, the window and ramp from that step's first look."""
+    if not source:
+        raise SettingsError("no time series chosen: choose a 4D file, a numbered file or a folder")
+    context = bpy.context
+    path = cache.resolve(source)
+    entry = cache.load_series(path, hints)
+    start = context.scene.frame_start
+    first = volume_at(step_at(context.scene.frame_current, len(entry.series), Playback(start=start)),
+                      entry.steps.get)
+    longest = _real_longest(first, spacing_unit) if real_size else 1.0
+    name = _stem(source).rstrip("0123456789_-. ") or _stem(source)
+    obj = objects.create(first, _stored_path(path), hints, presets.preset(DEFAULT_PRESET), name=name,
+                         longest=longest, collection=collection or context.collection or context.scene.collection,
+                         location=context.scene.cursor.location.copy() if location is None else location)
+    try:
+        obj.volray.series_start = start
+        obj.volray.is_series = True
+        presets.apply_first_look(obj)
+    except BaseException:
+        objects.remove(obj)
+        raise
+    _select([obj])
+    return obj
 
 
 def import_volume(path: str | os.PathLike, hints: Hints | None = None, **options) -> bpy.types.Object:
@@ -129,7 +165,7 @@ def problem(obj: bpy.types.Object) -> str | None:
     """What keeps ``obj`` from rendering (a missing or unreadable file, an impossible setting),
     or None."""
     try:
-        frame.volume_item(obj)
+        frame.volume_item(obj, wait=False)  # a time series: the step shown, never a read here
     except VolRayError as e:
         return str(e)
     return None
@@ -149,7 +185,12 @@ def reload(obj: bpy.types.Object) -> None:
 
 
 def default_window(obj: bpy.types.Object) -> None:
-    """Sets the value window to the data's own (the full range for uint8, min .. max else)."""
+    """Sets the value window to the data's own (the full range for uint8, min .. max else); a
+    time series' to that of a few of its steps (core.series.VolumeSeries.look_volume)."""
+    if obj.volray.is_series:
+        entry = cache.load_series(*cache.key_of(obj))
+        obj.volray.window = entry.series.look_volume(read=entry.steps.get).default_window()
+        return
     obj.volray.window = volume_of(obj).default_window()
 
 

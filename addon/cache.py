@@ -7,6 +7,13 @@ the ray caster (which keys its GPU texture on the Volume object) uploads it once
 file rewritten or truncated after loading is read again (or reported) before anything reads its
 old map, which past a truncated file's end would be a SIGBUS. Failures are remembered the same
 way: a missing or truncated file is retried only once it, or the file its error names, changes.
+
+A time series (``obj.volray.is_series``) is one entry too: its steps (core.series.open_series,
+listed again once the folder or 4D file changes) and a StepCache of decoded steps within the
+preferences' budget, whose thread reads the next steps ahead of playback. :func:`series_volume`
+gives the volume of a frame: final frames wait for exactly their step; the viewport never
+waits, keeping the step it showed last while the one it wants is read (:func:`series_notes`
+says so).
 """
 
 from __future__ import annotations
@@ -21,6 +28,7 @@ import numpy as np
 
 from ..core import VolRayError, Volume, VolumeFormatError, open_volume
 from ..core.io.raw import DEFAULT_BYTE_ORDER, DEFAULT_DTYPE
+from ..core.series import Playback, StepCache, StepTime, VolumeSeries, open_series, step_at, volume_at
 from . import preferences
 
 BUILTIN_PREFIX = "builtin:"
@@ -138,10 +146,13 @@ def key_of(obj: bpy.types.Object) -> Key:
 
 
 def lookup(obj: bpy.types.Object) -> tuple[Volume | None, str | None]:
-    """(volume, None) or (None, what is wrong): never raises, for drawing and rendering."""
+    """(volume, None) or (None, what is wrong): never raises, for drawing and rendering. A
+    series gives the step of the scene's frame, as the viewport shows it."""
     if not obj.volray.source:
         return None, f"{obj.name}: no volume file set"
     try:
+        if obj.volray.is_series:
+            return series_volume(obj, wait=False), None
         return load(*key_of(obj)), None
     except VolRayError as e:
         return None, str(e)
@@ -150,11 +161,179 @@ def lookup(obj: bpy.types.Object) -> tuple[Volume | None, str | None]:
 def forget(keys: Iterable[Key] | None = None) -> None:
     """Drops the entries of ``keys`` (all by default): their next lookup reads the file again."""
     with _lock:
-        for key in list(_entries) if keys is None else keys:
+        for key in list(_entries) | set(_series) if keys is None else keys:
             _entries.pop(key, None)
+            entry = _series.pop(key, None)
+            if entry is not None and isinstance(entry[1], SeriesEntry):
+                entry[1].steps.close()
+        for name in [n for n, shown in _shown.items() if keys is None or shown.key in set(keys)]:
+            del _shown[name]
 
 
 def prune(keep: Iterable[Key]) -> None:
     """Drops the entries no object uses any more (their Volume, and so their GPU texture)."""
     keep = set(keep)
-    forget([k for k in list(_entries) if k not in keep])
+    forget([k for k in list(_entries) + list(_series) if k not in keep])
+
+
+# -- time series -----------------------------------------------------------------------------
+PREFETCH_STEPS = 8  # steps read ahead of the viewport's frame, in playback direction (budget allowing)
+MODE_ITEMS = [("hold", "Hold", "Before the first step and after the last, hold it"),
+              ("loop", "Loop", "After the last step, start again at the first"),
+              ("pingpong", "Ping-Pong", "Play forwards, then backwards, and so on")]
+
+
+@dataclass
+class SeriesEntry:
+    """A series' steps and the cache of its decoded steps."""
+
+    series: VolumeSeries
+    steps: StepCache
+
+
+@dataclass
+class _Shown:
+    """What the viewport last showed of one object: its entry's key, the frame, the steps and
+    the volume (a blend made once), and the steps it waits for (none: it shows its frame)."""
+
+    key: Key
+    frame: float
+    time: StepTime
+    volume: Volume
+    waiting: StepTime | None = None
+
+
+_series: dict[Key, tuple[Stamp, SeriesEntry | VolRayError]] = {}
+_shown: dict[str, _Shown] = {}  # object name -> what the viewport shows of its series
+
+
+def _series_stamp(path: str) -> Stamp:
+    """The files whose change lists a series' steps again: the source (a 4D file, a folder) or,
+    for a numbered file or a pattern, its folder (files added or removed)."""
+    folder = path if os.path.isdir(path) else os.path.dirname(path)
+    files = dict.fromkeys(p for p in (path, folder) if os.path.exists(p))
+    return tuple((p, _identity(p)) for p in files)
+
+
+def load_series(path: str, hints: Hints) -> SeriesEntry:
+    """The series at the resolved ``path`` (its steps listed, none read); raises VolRayError
+    naming the path."""
+    key = (path, hints)
+    with _lock:
+        entry = _series.get(key)
+        if entry is None or not _current(entry[0]):
+            if entry is not None and isinstance(entry[1], SeriesEntry):
+                entry[1].steps.close()
+            stamp = _series_stamp(path)
+            try:
+                series = open_series(path, **hints.kwargs())
+                result: SeriesEntry | VolRayError = SeriesEntry(series, StepCache(series, preferences.series_cache_bytes()))
+            except VolRayError as e:
+                result = e
+            except Exception as e:  # a listing's surprise must become a report, not a traceback
+                result = VolumeFormatError(path, f"cannot list the series ({type(e).__name__}: {e})")
+            _series[key] = (stamp, result)
+        result = _series[key][1]
+    if isinstance(result, VolRayError):
+        raise result.with_traceback(None)
+    result.steps.budget = preferences.series_cache_bytes()  # the preference may have changed
+    return result
+
+
+def playback_of(obj: bpy.types.Object) -> Playback:
+    """The object's frame -> step settings (core.series.Playback)."""
+    s = obj.volray
+    return Playback(start=s.series_start, offset=s.series_offset, frames_per_step=s.series_frames_per_step,
+                    mode=s.series_mode, blend=s.series_blend)
+
+
+def scene_frame() -> float:
+    """The frame the current scene shows (subframe included)."""
+    return float(bpy.context.scene.frame_current_final)
+
+
+def series_volume(obj: bpy.types.Object, frame: float | None = None, wait: bool = True) -> Volume:
+    """The volume ``obj``'s series shows at scene ``frame`` (None: the scene's). ``wait``: the
+    exact step(s), read now where not held (final frames: no state of the viewport enters).
+    Otherwise the viewport's: the step(s) if held, else the volume it showed last (read now
+    only when it has shown none), with the wanted ones read in the background. Either way the
+    next steps in playback direction are prefetched. Raises VolRayError naming the step's
+    file where a step it needs cannot be read."""
+    key = key_of(obj)
+    entry = load_series(*key)
+    playback = playback_of(obj)
+    frame = scene_frame() if frame is None else float(frame)
+    time = step_at(frame, len(entry.series), playback)
+    shown = _shown.get(obj.name)
+    if wait:
+        volume = volume_at(time, entry.steps.get)
+        _prefetch(entry, playback, frame, shown.frame if shown is not None and shown.key == key else frame - 1, time)
+        return volume
+    if shown is not None and shown.key == key and shown.time == time:
+        shown.frame, shown.waiting = frame, None
+        return shown.volume
+    held = [entry.steps.ready(i) for i in time.steps]
+    if all(v is not None for v in held) or shown is None or shown.key != key:
+        failed = next((entry.steps.error(i) for i in time.steps if entry.steps.error(i) is not None), None)
+        if failed is not None and not all(v is not None for v in held):
+            raise failed.with_traceback(None)
+        volume = volume_at(time, lambda i: held[time.steps.index(i)] if held[time.steps.index(i)] is not None
+                           else entry.steps.get(i))
+        direction_from = shown.frame if shown is not None and shown.key == key else frame - 1
+        _shown[obj.name] = _Shown(key, frame, time, volume)
+        _prefetch(entry, playback, frame, direction_from, time)
+        return volume
+    failed = next((entry.steps.error(i) for i in time.steps if entry.steps.error(i) is not None), None)
+    if failed is not None:
+        raise failed.with_traceback(None)
+    _prefetch(entry, playback, frame, shown.frame, time, wanted=time)
+    shown.waiting = time
+    return shown.volume
+
+
+def _prefetch(entry: SeriesEntry, playback: Playback, frame: float, before: float, time: StepTime,
+              wanted: StepTime | None = None) -> None:
+    """Has ``entry``'s thread read ``wanted``'s steps, then those of the next frames in the
+    direction playback moves (from frame ``before`` to ``frame``), PREFETCH_STEPS at most."""
+    direction = -1.0 if frame < before else 1.0
+    ahead = list(wanted.steps) if wanted is not None else []
+    count = len(entry.series)
+    reach = int(PREFETCH_STEPS * max(playback.frames_per_step, 1.0)) + 2
+    for k in range(1, reach):
+        ahead += [i for i in step_at(frame + direction * k, count, playback).steps if i not in time.steps]
+        if len(dict.fromkeys(ahead)) >= PREFETCH_STEPS:
+            break
+    entry.steps.prefetch(list(dict.fromkeys(ahead))[:PREFETCH_STEPS])
+
+
+def series_notes(objs: Iterable[bpy.types.Object]) -> list[str]:
+    """For the viewport: the objects that show an older step while the one of their frame is
+    read, as ``warning: <object>: ...`` lines."""
+    notes = []
+    for obj in objs:
+        shown = _shown.get(obj.name)
+        if shown is None or shown.waiting is None:
+            continue
+        entry = _series.get(shown.key)
+        series = entry[1].series if entry is not None and isinstance(entry[1], SeriesEntry) else None
+        label = f" ({series.steps[shown.waiting.first].label})" if series is not None else ""
+        notes.append(f"warning: {obj.name}: step {shown.waiting.first}{label} is being read; "
+                     f"showing step {shown.time.first}")
+    return notes
+
+
+def waiting_ready() -> bool:
+    """Whether a step some viewport waits for has been read (or has failed) since: it should
+    draw again."""
+    for shown in _shown.values():
+        entry = _series.get(shown.key)
+        if shown.waiting is None or entry is None or not isinstance(entry[1], SeriesEntry):
+            continue
+        steps = entry[1].steps
+        if all(steps.ready(i) is not None or steps.error(i) is not None for i in shown.waiting.steps):
+            return True
+    return False
+
+
+def any_waiting() -> bool:
+    return any(shown.waiting is not None for shown in _shown.values())

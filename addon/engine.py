@@ -75,7 +75,7 @@ def render_frame(engine: bpy.types.RenderEngine, depsgraph: bpy.types.Depsgraph)
     camera = frame.frame_camera(depsgraph, size, engine.camera_override)
     skip_invalid = (layer_of or scene).volray.skip_invalid
     items, problems = frame.build(frame.depsgraph_volumes(depsgraph), skip=skip_invalid,
-                                  scene_lights=lights.depsgraph_lights(depsgraph))
+                                  scene_lights=lights.depsgraph_lights(depsgraph), frame=scene.frame_current_final)
     for problem in problems:
         engine.report({"WARNING"}, f"VolRay: left out: {problem}")
     items = frame.far_to_near(items, camera.view)

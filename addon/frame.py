@@ -89,12 +89,15 @@ def item_camera(box_world: np.ndarray, view: np.ndarray | Matrix, projection: np
 
 
 def volume_item(obj: bpy.types.Object, matrix_world: Matrix | None = None,
-                scene_lights: tuple[lights.SceneLight, ...] = ()) -> VolumeItem:
+                scene_lights: tuple[lights.SceneLight, ...] = (), *, frame: float | None = None,
+                wait: bool = True) -> VolumeItem:
     """The item of ``obj`` (evaluated or original) placed at ``matrix_world`` (an instance's;
-    default its own), lit by ``scene_lights`` (world space; none: the headlight). Raises
-    VolumeFormatError or SettingsError naming the object (and the file)."""
+    default its own), lit by ``scene_lights`` (world space; none: the headlight). A time
+    series shows the step of scene ``frame`` (None: the scene's; ``wait=False``: the viewport's,
+    cache.series_volume). Raises VolumeFormatError or SettingsError naming the object (and the
+    file)."""
     try:
-        volume = _volume(obj)
+        volume = _volume(obj, frame, wait)
         tf = objects.transfer_function(obj)
         window = object_settings.window(obj)
         settings = resolve(object_settings.settings_of(obj), volume, tf, window)  # once a frame
@@ -108,24 +111,27 @@ def volume_item(obj: bpy.types.Object, matrix_world: Matrix | None = None,
     return VolumeItem(obj.name, volume, window, tf, settings, placement, box_lights)
 
 
-def _volume(obj: bpy.types.Object) -> Volume:
+def _volume(obj: bpy.types.Object, frame: float | None = None, wait: bool = True) -> Volume:
     if not obj.volray.source:
         raise SettingsError(f"{obj.name}: no volume file set")
+    if obj.volray.is_series:
+        return cache.series_volume(obj, frame, wait)
     return cache.load(*cache.key_of(obj))
 
 
 def build(pairs: Iterable[tuple[bpy.types.Object, Matrix]], *, skip: bool = True,
-          scene_lights: tuple[lights.SceneLight, ...] = ()) -> tuple[list[VolumeItem], list[str]]:
+          scene_lights: tuple[lights.SceneLight, ...] = (), frame: float | None = None,
+          wait: bool = True) -> tuple[list[VolumeItem], list[str]]:
     """(items, problems): the items of the (object, world matrix) pairs that can render, lit by
-    ``scene_lights`` (world space; none: the headlight), and for the others what keeps them
-    from it; with ``skip=False`` the first problem raises. An object scaled to nothing has no
-    item and no problem."""
+    ``scene_lights`` (world space; none: the headlight), time series at scene ``frame`` (see
+    volume_item for ``wait``), and for the others what keeps them from it; with ``skip=False``
+    the first problem raises. An object scaled to nothing has no item and no problem."""
     items, problems = [], []
     for obj, matrix_world in pairs:
         if not has_extent(obj.matrix_world if matrix_world is None else matrix_world):
             continue  # scaled to nothing: nothing to see, nothing to fail
         try:
-            items.append(volume_item(obj, matrix_world, scene_lights))
+            items.append(volume_item(obj, matrix_world, scene_lights, frame=frame, wait=wait))
         except VolRayError as e:
             if not skip:
                 raise

@@ -39,6 +39,10 @@ class ImportVolume(bpy.types.Operator, ImportHelper):
         description="Import the folder the browser shows as one volume (a DICOM series or numbered "
                     "TIFF/PNG slices), whatever is selected in it; with nothing selected the folder is "
                     "imported anyway")
+    time_series: BoolProperty(
+        name="Time Series", default=False,
+        description="Import one time series: a 4D file's time points, a numbered file (frame_0001.raw) "
+                    "with its siblings, or the folder of volume files (Whole Folder)")
     dims: dims_property()
     dtype: dtype_property()
     byte_order: byte_order_property()
@@ -73,7 +77,8 @@ class ImportVolume(bpy.types.Operator, ImportHelper):
         try:
             hints = api.Hints(dims=tuple(self.dims), dtype=self.dtype, byte_order=self.byte_order,
                               header_bytes=self.header_bytes, spacing=tuple(self.spacing))
-            made = api.import_volumes(paths, hints, real_size=self.real_size, spacing_unit=self.spacing_unit)
+            made = api.import_volumes(paths, hints, real_size=self.real_size, spacing_unit=self.spacing_unit,
+                                      series=self.time_series)
         except VolRayError as e:
             self.report({"ERROR"}, str(e))
             return {"CANCELLED"}
@@ -84,6 +89,7 @@ class ImportVolume(bpy.types.Operator, ImportHelper):
         layout = self.layout
         layout.use_property_split, layout.use_property_decorate = True, False
         layout.prop(self, "whole_folder")
+        layout.prop(self, "time_series")
         header, body = layout.panel("VOLRAY_import_raw", default_closed=False)
         header.label(text="Raw Files")
         if body:

@@ -23,7 +23,7 @@ from gpu_extras.batch import batch_for_shader
 from mathutils import Matrix
 
 from ..core import RenderSettings, VolRayError
-from . import display, frame, handlers, lights, meshes, objects, worker
+from . import display, frame, handlers, lights, meshes, objects, series, worker
 
 REST_SECONDS = 0.3      # no change for this long: cast the full frame
 COARSE_SCALE = 0.5      # resolution while moving
@@ -186,7 +186,9 @@ def _draw() -> None:
             bpy.app.timers.register(_make_view_transform)
         return
     # once per draw: the key and the casts share them
-    items, problems = frame.build(pairs, scene_lights=lights.view_lights(context))
+    items, problems = frame.build(pairs, scene_lights=lights.view_lights(context),
+                                  frame=context.scene.frame_current_final, wait=False)
+    problems += series.viewport_status(obj for obj, _ in pairs)  # a time series' step being read
     now = time.monotonic()
     state = _regions.setdefault(region.as_pointer(), _Region())
     state.seen_at = now

@@ -24,7 +24,7 @@ from bpy.props import (
 from ..core.io.raw import DTYPES
 from ..core.settings import SETTINGS, SettingSpec
 from ..core.transfer import MAX_UNIT, MAX_WINDOW, MIN_UNIT
-from .cache import RAW_DEFAULTS
+from .cache import MODE_ITEMS, RAW_DEFAULTS
 
 DTYPE_ITEMS = [(name, name, f"{name} voxels") for name in DTYPES]
 BYTE_ORDER_ITEMS = [("little", "Little Endian", ""), ("big", "Big Endian", "")]
@@ -82,6 +82,20 @@ class VolRaySettings(bpy.types.PropertyGroup):
     box_size: FloatProperty(
         name="Box Size", min=1e-6, default=1.0, subtype="DISTANCE", update=_refresh,
         description="Length of the box's longest side in object space")
+    is_series: BoolProperty(
+        name="Time Series", default=False, update=_refresh,
+        description="Read the source as a time series: a 4D file's time points, or a numbered file "
+                    "(frame_0001.raw) with its siblings, or a folder or pattern of volume files")
+    series_start: IntProperty(name="Start Frame", default=1, description="Scene frame that shows the first step")
+    series_offset: IntProperty(name="Offset", default=0, description="Steps skipped: the start frame shows this step")
+    series_frames_per_step: FloatProperty(
+        name="Frames per Step", default=1.0, min=0.01, soft_max=100.0,
+        description="Scene frames each step lasts (with Blend, the frames between two steps mix them)")
+    series_mode: EnumProperty(name="Mode", items=MODE_ITEMS, default="hold",
+                              description="What the frames before the first and after the last step show")
+    series_blend: BoolProperty(
+        name="Blend Steps", default=False,
+        description="Mix the two steps a frame lies between linearly (frames per step above 1)")
     transfer_material: PointerProperty(
         name="Transfer Function", type=bpy.types.Material,
         description="Material whose Color Ramp node is this volume's transfer function")
