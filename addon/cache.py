@@ -160,13 +160,14 @@ def lookup(obj: bpy.types.Object) -> tuple[Volume | None, str | None]:
 
 def forget(keys: Iterable[Key] | None = None) -> None:
     """Drops the entries of ``keys`` (all by default): their next lookup reads the file again."""
+    keys = None if keys is None else list(keys)
     with _lock:
-        for key in list(_entries) | set(_series) if keys is None else keys:
+        for key in set(_entries) | set(_series) if keys is None else keys:
             _entries.pop(key, None)
             entry = _series.pop(key, None)
             if entry is not None and isinstance(entry[1], SeriesEntry):
                 entry[1].steps.close()
-        for name in [n for n, shown in _shown.items() if keys is None or shown.key in set(keys)]:
+        for name in [n for n, shown in _shown.items() if keys is None or shown.key in keys]:
             del _shown[name]
 
 

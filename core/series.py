@@ -238,8 +238,9 @@ MAX_GAP_SHARE = 0.5  # numbered files missing more of their numbers than this ar
 
 
 def with_gaps(paths: list[Path]) -> list[Path]:
-    """Files numbered in one sequence (one prefix and suffix, numbers a common stride apart) in
-    numeric order, with the names of the numbers missing from it put in (steps whose file is
+    """Files numbered in one sequence (one prefix and suffix, numbers one apart, or a common
+    stride apart, most of them there) in numeric order, with the names of the numbers missing
+    from it put in (steps whose file is
     gone: reading one fails naming it, and the later steps keep their places); other lists in
     natural order, as they are."""
     ordered = sorted(paths, key=lambda p: io.natural_key(p.name))
@@ -252,10 +253,13 @@ def with_gaps(paths: list[Path]) -> list[Path]:
         return ordered
     order = sorted(range(len(numbers)), key=numbers.__getitem__)
     numbers, ordered = [numbers[i] for i in order], [ordered[i] for i in order]
-    stride = min(b - a for a, b in zip(numbers, numbers[1:], strict=False))
-    expected = range(numbers[0], numbers[-1] + 1, stride)
-    if any((n - numbers[0]) % stride for n in numbers) or len(numbers) < (1 - MAX_GAP_SHARE) * len(expected):
+    # numbered one by one (Blender's image sequences), else by a common stride (every 10th
+    # output of a simulation)
+    stride = next((k for k in (1, math.gcd(*(n - numbers[0] for n in numbers)))
+                   if len(numbers) >= (1 - MAX_GAP_SHARE) * ((numbers[-1] - numbers[0]) // k + 1)), None)
+    if stride is None:
         return ordered
+    expected = range(numbers[0], numbers[-1] + 1, stride)
     widths = {len(b) for _, b, _ in parts}
     width = widths.pop() if len(widths) == 1 else 0
     prefix, _, rest = parts[0]
@@ -454,12 +458,32 @@ def in_memory(volume: Volume) -> Volume:
     return dataclasses.replace(volume, data=np.array(volume.data))
 
 
+def _identity(path: object) -> object:
+    """What tells one version of a file from another (device, inode, size, modification
+    time), or None where it cannot be stat'ed."""
+    try:
+        st = os.stat(os.fspath(path))
+    except (OSError, TypeError, ValueError):
+        return None
+    return (st.st_dev, st.st_ino, st.st_size, st.st_mtime_ns)
+
+
+def _stamp(step: Step, volume: Volume | None = None) -> tuple:
+    """The identities of the files a step's voxels came from: its file and the data file its
+    header names."""
+    files = [step.path] + ([volume.metadata["data_file"]] if volume is not None and
+                           volume.metadata.get("data_file") else [])
+    return tuple((os.fspath(f), _identity(f)) for f in files)
+
+
 class StepCache:
     """Decoded steps of one series, at most ``budget`` bytes of them plus the step being
     asked for, least recently used first out. :meth:`get` returns a step (reading it in the
     caller's thread when it is not held); :meth:`ready` returns it only if held, never
     waiting; :meth:`prefetch` has a background thread read steps in the order given while
-    they fit the budget beside the step last handed out."""
+    they fit the budget beside the step last handed out. A held step whose file has changed
+    or gone since it was read is dropped when asked for, so it is read again (or fails,
+    naming the file) rather than shown as it was."""
 
     def __init__(self, series: VolumeSeries, budget: int) -> None:
         if not (isinstance(budget, int) and budget > 0):
@@ -469,7 +493,8 @@ class StepCache:
         self.reads = 0            # steps read, by get and prefetch together
         self.peak_bytes = 0       # the most the cache ever held
         self._entries: OrderedDict[int, Volume] = OrderedDict()
-        self._errors: dict[int, VolRayError] = {}
+        self._stamps: dict[int, tuple] = {}
+        self._errors: dict[int, tuple[tuple, VolRayError]] = {}  # with the stamp of the files then
         self._loading: set[int] = set()
         self._wanted: deque[int] = deque()
         self._pinned: int | None = None
@@ -489,19 +514,35 @@ class StepCache:
         with self._changed:
             return list(self._entries)
 
+    def _held(self, index: int) -> Volume | None:
+        """The held step ``index`` if its files are as they were read, else None (dropped)."""
+        volume = self._entries.get(index)
+        if volume is not None and all(_identity(f) == identity for f, identity in self._stamps.get(index, ())):
+            return volume
+        self._entries.pop(index, None)
+        return None
+
     def ready(self, index: int) -> Volume | None:
         """Step ``index`` if it is held now, else None; never reads or waits."""
         with self._changed:
-            volume = self._entries.get(index)
+            volume = self._held(index)
             if volume is not None:
                 self._entries.move_to_end(index)
                 self._pinned = index
             return volume
 
     def error(self, index: int) -> VolRayError | None:
-        """Why the last read of step ``index`` failed, or None."""
+        """Why the last read of step ``index`` failed, or None (also once its file changed since:
+        it is worth reading again)."""
         with self._changed:
-            return self._errors.get(index)
+            return self._failed(index)
+
+    def _failed(self, index: int) -> VolRayError | None:
+        stamp, error = self._errors.get(index, ((), None))
+        if error is not None and any(_identity(f) != identity for f, identity in stamp):
+            del self._errors[index]
+            return None
+        return error
 
     def get(self, index: int) -> Volume:
         """Step ``index``: held, or read now (waiting for the prefetch thread where it is reading
@@ -510,18 +551,19 @@ class StepCache:
         with self._changed:
             while index in self._loading:
                 self._changed.wait()
-            volume = self._entries.get(index)
+            volume = self._held(index)
             if volume is not None:
                 self._entries.move_to_end(index)
                 self._pinned = index
                 return volume
             self._loading.add(index)
+        before = _stamp(self.series.steps[index])  # a file rewritten during the read is read again
         try:
             volume = in_memory(self.series.read(index))
         except VolRayError as e:
             with self._changed:
                 self._loading.discard(index)
-                self._errors[index] = e
+                self._errors[index] = (before, e)
                 self.reads += 1
                 self._changed.notify_all()
             raise
@@ -535,7 +577,7 @@ class StepCache:
             self.reads += 1
             self._errors.pop(index, None)
             self._make_room(volume.data.nbytes, keep=set())
-            self._insert(index, volume)
+            self._insert(index, volume, before)
             self._pinned = index
             self._changed.notify_all()
         return volume
@@ -569,7 +611,8 @@ class StepCache:
         if self._thread is not None and self._thread is not threading.current_thread():
             self._thread.join(timeout=5.0)
 
-    def _insert(self, index: int, volume: Volume) -> None:
+    def _insert(self, index: int, volume: Volume, stamp: tuple) -> None:
+        self._stamps[index] = stamp + _stamp(self.series.steps[index], volume)[1:]
         self._entries[index] = volume
         self._entries.move_to_end(index)
         self.peak_bytes = max(self.peak_bytes, self._resident())
@@ -591,7 +634,7 @@ class StepCache:
                 if self._closed:
                     return
                 index = self._wanted.popleft()
-                if index in self._entries or index in self._loading or index in self._errors:
+                if self._held(index) is not None or index in self._loading or self._failed(index) is not None:
                     self._changed.notify_all()
                     continue
                 keep = {self._pinned, *self._wanted} - {None}
@@ -601,6 +644,7 @@ class StepCache:
                     self._changed.notify_all()
                     continue
                 self._loading.add(index)
+            before = _stamp(self.series.steps[index])
             try:
                 volume: Volume | None = in_memory(self.series.read(index))
                 failure = None
@@ -613,9 +657,9 @@ class StepCache:
                 self._loading.discard(index)
                 self.reads += 1
                 if failure is not None:
-                    self._errors[index] = failure
+                    self._errors[index] = (before, failure)
                 elif not self._closed and self._make_room(volume.data.nbytes, {self._pinned, *self._wanted} - {None}):
-                    self._insert(index, volume)
+                    self._insert(index, volume, before)
                 else:
                     self._wanted.clear()
                 self._changed.notify_all()

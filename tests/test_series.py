@@ -305,8 +305,16 @@ def test_a_missing_step_fails_alone_naming_its_file(tmp_path):
         cache.prefetch([2])
         cache.wait_idle(5.0)
         assert "frame_0003.raw" in str(cache.error(2)) and cache.ready(2) is None
-        blob(2).tofile(paths[2])  # back: the next get reads it
+        blob(2).tofile(paths[2])  # back: it is worth reading again, and the next get reads it
+        assert cache.error(2) is None
         np.testing.assert_array_equal(cache.get(2).data, blob(2))
+        # a held step whose file changes or goes is not handed out as it was
+        blob(5).tofile(paths[3])
+        np.testing.assert_array_equal(cache.get(3).data, blob(5))
+        paths[3].unlink()
+        assert cache.ready(3) is None
+        with pytest.raises(VolumeFormatError, match="frame_0004.raw"):
+            cache.get(3)
     finally:
         cache.close()
 
@@ -367,9 +375,9 @@ def test_info_lists_the_steps(tmp_path, capsys):
 
 
 def test_cli_errors_name_the_option_or_the_step_file(tmp_path, capsys):
-    paths = raw_series(tmp_path / "run", 4)
+    paths = raw_series(tmp_path / "run", 3)
     assert _cli("render", "--volume", paths[0], "--dims", *DIMS, "--time", 7, "--out", tmp_path / "x.npy") == 2
-    assert "--time 7.0 is out of range: the series has 4 steps" in capsys.readouterr().err
+    assert "--time 7.0 is out of range: the series has 3 steps" in capsys.readouterr().err
     paths[1].unlink()
     assert _cli("render", "--volume", paths[0], "--dims", *DIMS, "--time", 1, "--out", tmp_path / "x.npy") == 2
     assert "frame_0002.raw: no such file" in capsys.readouterr().err
