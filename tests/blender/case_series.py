@@ -2,6 +2,7 @@
 exactly its step, the viewport never waits for a read, a missing step fails its frame."""
 
 import math
+import threading
 import time
 
 import bpy
@@ -73,20 +74,17 @@ def _rmse(a, b):
 
 def _sources(volray, tmp_path):
     """(source, hints, step k opened alone) of a file series, a 4D NIfTI and an OME-TIFF with T
-    (the last two where the extension's nibabel and tifffile write them)."""
+    (written by the extension's nibabel and tifffile)."""
     core = volray.core
     paths = _raw_series(tmp_path / "files", 3)
     made = {"files": (paths[0], {"dims": DIMS}, lambda k: core.open_volume(paths[k], dims=DIMS))}
     four = np.stack([_blob(t) for t in range(3)])
-    try:
-        import nibabel
-    except ImportError:
-        nibabel = None
-    if nibabel is not None:
-        nifti = tmp_path / "four.nii.gz"
-        nibabel.save(nibabel.Nifti1Image(four.transpose(3, 2, 1, 0).copy(), np.eye(4)), nifti)
-        made["nifti"] = (nifti, {}, lambda k: core.open_volume(nifti, time_index=k))
+    import nibabel  # the extension's own wheels
     import tifffile
+
+    nifti = tmp_path / "four.nii.gz"
+    nibabel.save(nibabel.Nifti1Image(four.transpose(3, 2, 1, 0).copy(), np.eye(4)), nifti)
+    made["nifti"] = (nifti, {}, lambda k: core.open_volume(nifti, time_index=k))
 
     tiff = tmp_path / "four.ome.tif"
     tifffile.imwrite(tiff, four, metadata={"axes": "TZYX"})
@@ -97,7 +95,6 @@ def _sources(volray, tmp_path):
 def test_each_frame_of_an_animation_is_its_step_alone(volray, core_render, tmp_path):
     scene = _scene(tmp_path)
     sources = _sources(volray, tmp_path)
-    assert {"files", "tiff"} <= set(sources)
     for name, (source, hints, alone) in sources.items():
         obj = _import(volray, source, **hints)
         assert obj.volray.is_series and obj.volray.series_start == 1
@@ -148,14 +145,19 @@ def test_importing_a_100_step_series_reads_one_step(volray, tmp_path, monkeypatc
     real = io.open_volume
 
     def counting(path, **hints):
-        reads.append(path.name)
+        reads.append((path.name, threading.current_thread() is threading.main_thread()))
         return real(path, **hints)
 
     monkeypatch.setattr(io, "open_volume", counting)
     obj = _import(volray, tmp_path / "files", dims=DIMS)
     volray.addon.api.problem(obj)  # what the panel asks when it draws
     assert volray.addon.api.volume_of(obj).dims == DIMS
-    assert reads == ["frame_0001.raw"]
+    assert [name for name, here in reads if here] == ["frame_0001.raw"]  # the import read one step
+    cache = volray.addon.cache
+    cache.load_series(*cache.key_of(obj)).steps.wait_idle(10.0)
+    # and the background read ahead a few steps for playback, not the hundred
+    ahead = [name for name, here in reads if not here]
+    assert ahead == [f"frame_{n:04d}.raw" for n in range(2, 2 + cache.PREFETCH_STEPS)]
 
 
 def test_a_missing_step_fails_its_frame_naming_the_file(volray, tmp_path):
