@@ -280,6 +280,8 @@ def series_steps(source: str | os.PathLike | Sequence[str | os.PathLike], **hint
                 raise VolumeFormatError(p, "no such file")
         return [Step(p) for p in _volume_files(paths[0].parent, paths, fill=False)]
     path = Path(os.fspath(source))
+    if os.fspath(path).startswith("builtin:"):
+        raise VolumeFormatError(path, "a built-in volume is not a time series")
     if not path.exists() and any(c in os.fspath(path) for c in "*?["):
         matches = [Path(p) for p in glob.glob(os.fspath(path))]
         if not matches:

@@ -109,6 +109,12 @@ def test_numbered_raw_files_a_folder_and_a_pattern_are_the_same_series(tmp_path)
         np.testing.assert_array_equal(by_file.read(k).data, open_volume(paths[k], dims=DIMS).data)
 
 
+def test_a_folder_of_volumes_opened_as_one_volume_says_it_is_a_series(tmp_path):
+    raw_series(tmp_path / "run", 2, name="scan_{:03d}.nrrd")
+    with pytest.raises(VolumeFormatError, match=r"2 volume file\(s\) \(e.g. scan_001.nrrd\).*time series"):
+        open_volume(tmp_path / "run")
+
+
 def test_nrrd_headers_beside_their_data_files_are_the_steps(tmp_path):
     folder = tmp_path / "nhdr"
     folder.mkdir()
@@ -208,6 +214,8 @@ def test_no_steps_are_reported_by_path(tmp_path):
         open_series(tmp_path / "gone")
     with pytest.raises(VolumeFormatError, match="no files match"):
         open_series(tmp_path / "x_*.nrrd")
+    with pytest.raises(VolumeFormatError, match="builtin:sphere: a built-in volume is not a time series"):
+        open_series("builtin:sphere")
     (tmp_path / "empty").mkdir()
     with pytest.raises(VolumeFormatError, match="empty.*no volume files"):
         open_series(tmp_path / "empty")

@@ -83,6 +83,11 @@ def _folder_reader(path: Path) -> Reader:
         return BY_NAME["dicom"]
     if kinds:
         return BY_NAME["stack"]
+    volumes = [p for p in files if by_suffix(p) is not None]
+    if volumes:  # a folder of volume files is the steps of a time series (core.series)
+        raise VolumeFormatError(path, f"no TIFF, PNG or DICOM slices in this folder, but {len(volumes)} volume "
+                                f"file(s) (e.g. {volumes[0].name}): open one of them, or the folder as a time "
+                                "series (render --time T, info --series; Time Series in Blender's import)")
     raise VolumeFormatError(path, "no TIFF, PNG or DICOM slices in this folder")
 
 
