@@ -233,3 +233,30 @@ def test_a_missing_series_is_reported_and_leaves_the_scene(volray, tmp_path):
     with pytest.raises(RuntimeError, match=r"x_0001\.nrrd: no such file"):  # the operator's error report
         bpy.ops.volray.import_volume(filepath=str(tmp_path / "files" / "x_0001.nrrd"), time_series=True)
     assert sorted(bpy.data.objects.keys()) == before
+
+
+def test_frames_of_another_engine_composite_their_step(volray, tmp_path):
+    """A Workbench animation with the volume composited in: each frame holds VolRay's frame of
+    its own step over the engine's."""
+    scene = _scene(tmp_path)
+    paths = _raw_series(tmp_path / "files", 3)
+    obj = _import(volray, paths[0], dims=DIMS)
+    scene.view_settings.view_transform = "Standard"
+
+    def render(name, engine):
+        scene.render.engine = engine
+        scene.render.filepath = str(tmp_path / name)
+        assert bpy.ops.render.render(write_still=True) == {"FINISHED"}
+        return read_image(tmp_path / name)
+
+    obj.hide_render = True
+    engine_only = render("engine_only.exr", "BLENDER_WORKBENCH")
+    obj.hide_render = False
+    layers = []
+    for n in (3, 1):
+        scene.frame_set(n)
+        layers.append(render(f"volray_{n}.exr", "VOLRAY"))
+        composited = render(f"workbench_{n}.exr", "BLENDER_WORKBENCH")
+        over = layers[-1] + (1 - layers[-1][..., 3:4]) * engine_only
+        assert _rmse(composited[..., :3], over[..., :3]) < 2e-4, n
+    assert _rmse(layers[0], layers[1]) > 1e-3  # frames 3 and 1 show different steps
