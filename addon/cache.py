@@ -266,30 +266,28 @@ def series_volume(obj: bpy.types.Object, frame: float | None = None, wait: bool 
     frame = scene_frame() if frame is None else float(frame)
     time = step_at(frame, len(entry.series), playback)
     shown = _shown.get(obj.name)
+    mine = shown if shown is not None and shown.key == key else None
+    before = mine.frame if mine is not None else frame - 1  # where playback comes from
     if wait:
         volume = volume_at(time, entry.steps.get)
-        _prefetch(entry, playback, frame, shown.frame if shown is not None and shown.key == key else frame - 1, time)
+        _prefetch(entry, playback, frame, before, time)
         return volume
-    if shown is not None and shown.key == key and shown.time == time:
-        shown.frame, shown.waiting = frame, None
-        return shown.volume
-    held = [entry.steps.ready(i) for i in time.steps]
-    if all(v is not None for v in held) or shown is None or shown.key != key:
-        failed = next((entry.steps.error(i) for i in time.steps if entry.steps.error(i) is not None), None)
-        if failed is not None and not all(v is not None for v in held):
-            raise failed.with_traceback(None)
-        volume = volume_at(time, lambda i: held[time.steps.index(i)] if held[time.steps.index(i)] is not None
-                           else entry.steps.get(i))
-        direction_from = shown.frame if shown is not None and shown.key == key else frame - 1
-        _shown[obj.name] = _Shown(key, frame, time, volume)
-        _prefetch(entry, playback, frame, direction_from, time)
-        return volume
-    failed = next((entry.steps.error(i) for i in time.steps if entry.steps.error(i) is not None), None)
-    if failed is not None:
+    held = [entry.steps.ready(i) for i in time.steps]  # a step whose file changed is not held
+    have = all(volume is not None for volume in held)
+    if mine is not None and mine.time == time and have:
+        mine.frame, mine.waiting = frame, None
+        return mine.volume  # a blend is made once
+    failed = next((e for e in map(entry.steps.error, time.steps) if e is not None), None)
+    if failed is not None and not have:
         raise failed.with_traceback(None)
-    _prefetch(entry, playback, frame, shown.frame, time, wanted=time)
-    shown.waiting = time
-    return shown.volume
+    if have or mine is None:  # nothing shown yet: the first draw reads its step
+        volume = volume_at(time, lambda i: held[time.steps.index(i)] or entry.steps.get(i))
+        _shown[obj.name] = _Shown(key, frame, time, volume)
+        _prefetch(entry, playback, frame, before, time)
+        return volume
+    _prefetch(entry, playback, frame, before, time, wanted=time)
+    mine.waiting = time
+    return mine.volume
 
 
 def _prefetch(entry: SeriesEntry, playback: Playback, frame: float, before: float, time: StepTime,

@@ -182,16 +182,16 @@ def test_a_missing_step_fails_its_frame_naming_the_file(volray, tmp_path):
 
 def test_the_viewport_keeps_the_last_step_while_the_next_is_read(volray, tmp_path, monkeypatch):
     paths = _raw_series(tmp_path / "files", 4)
-    obj = _import(volray, paths[0], dims=DIMS)
     cache, frame = volray.addon.cache, volray.addon.frame
     io = volray.core.io
     real = io.open_volume
 
     def slow(path, **hints):
-        time.sleep(0.4)
+        time.sleep(1.0)
         return real(path, **hints)
 
-    monkeypatch.setattr(io, "open_volume", slow)
+    monkeypatch.setattr(io, "open_volume", slow)  # from the import on: its read-ahead is slow too
+    obj = _import(volray, paths[0], dims=DIMS)
     first = cache.series_volume(obj, 1, wait=False)
     started = time.monotonic()
     items, problems = frame.build([(obj, obj.matrix_world)], frame=2, wait=False)
