@@ -28,7 +28,7 @@ import numpy as np
 
 from ..core import VolRayError, Volume, VolumeFormatError, open_volume
 from ..core.io.raw import DEFAULT_BYTE_ORDER, DEFAULT_DTYPE
-from ..core.series import Playback, StepCache, StepTime, VolumeSeries, open_series, step_at, volume_at
+from ..core.series import MODES, Playback, StepCache, StepTime, VolumeSeries, open_series, step_at, volume_at
 from . import preferences
 
 BUILTIN_PREFIX = "builtin:"
@@ -179,9 +179,8 @@ def prune(keep: Iterable[Key]) -> None:
 
 # -- time series -----------------------------------------------------------------------------
 PREFETCH_STEPS = 8  # steps read ahead of the viewport's frame, in playback direction (budget allowing)
-MODE_ITEMS = [("hold", "Hold", "Before the first step and after the last, hold it"),
-              ("loop", "Loop", "After the last step, start again at the first"),
-              ("pingpong", "Ping-Pong", "Play forwards, then backwards, and so on")]
+MODE_ITEMS = [(mode, {"pingpong": "Ping-Pong"}.get(mode, mode.title()), text[:1].upper() + text[1:])
+              for mode, text in MODES.items()]
 
 
 @dataclass

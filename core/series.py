@@ -35,7 +35,10 @@ from .errors import SettingsError, VolRayError, VolumeFormatError
 from .histogram import FirstLook, first_look
 from .volume import Volume
 
-MODES = ("hold", "loop", "pingpong")
+# what frames beyond a series' ends show, by mode
+MODES = {"hold": "before the first step and after the last, hold it",
+         "loop": "after the last step, start again at the first",
+         "pingpong": "play forwards, then backwards, and so on, without repeating the ends"}
 LOOK_STEPS = 3  # steps the series' first look reads: the first, the middle and the last
 # formats whose files in a folder or pattern are slices of one volume, not steps
 SLICE_FORMATS = ("stack", "dicom")
