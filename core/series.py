@@ -128,14 +128,15 @@ class VolumeSeries:
     def look_indices(self, count: int = LOOK_STEPS) -> list[int]:
         """The steps a first look reads: ``count`` of them spread evenly, the first and the last
         included."""
-        n = len(self.steps)
-        return sorted({round(k * (n - 1) / max(count - 1, 1)) for k in range(min(count, n))})
+        n, taken = len(self.steps), max(1, min(count, len(self.steps)))
+        return sorted({round(k * (n - 1) / max(taken - 1, 1)) for k in range(taken)})
 
     def look_volume(self, count: int = LOOK_STEPS, read: Callable[[int], Volume] | None = None) -> Volume:
         """One volume of the shape of a step whose z slices come in turn from ``count`` steps
         spread over the series (slice z from the (z mod count)-th of them): its histogram pools
         their values, so the first look's window and ramp fit the series, not one step; steps
-        that cannot be read are left out while one can. ``read``: how to get a step (default :meth:`read`; a StepCache's ``get`` reuses it)."""
+        that cannot be read are left out while one can. ``read``: how to get a step (default
+        :meth:`read`; a StepCache's ``get`` reuses what it holds)."""
         read = read or self.read
         indices, volumes, failures = [], [], []
         for index in self.look_indices(count):  # a missing step leaves the look to the others

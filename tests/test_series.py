@@ -227,6 +227,7 @@ def test_the_first_look_pools_a_few_steps():
     steps = [Volume((blob(3).astype(np.float32) * (1 + k)), name=f"s{k}") for k in range(9)]
     series = _memory_series(steps)
     assert series.look_indices() == [0, 4, 8]
+    assert _memory_series(steps[:2]).look_indices() == [0, 1] and _memory_series(steps[:1]).look_indices() == [0]
     look = series.first_look()
     from core.histogram import first_look
 
