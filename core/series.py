@@ -298,6 +298,10 @@ def series_steps(source: str | os.PathLike | Sequence[str | os.PathLike], **hint
             listed = list(path.iterdir())
         except OSError as exc:
             raise VolumeFormatError(path, f"cannot list the folder: {exc.strerror or exc}") from None
+        if any(_format_of(p) == "dicom" for p in listed):  # a DICOM series with temporal positions
+            points = io.time_points(path, **hints)
+            if points > 1:
+                return [Step(path, t) for t in range(points)]
         return [Step(p) for p in _volume_files(path, listed)]
     points = io.time_points(path, **hints)
     if points > 1:

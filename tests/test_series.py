@@ -158,6 +158,44 @@ def test_a_tiff_with_t_is_one_step_per_time_point(tmp_path, options):
         assert series.read(0).spacing[2] == 2.0
 
 
+def test_a_dicom_series_with_temporal_positions_is_one_step_per_position(tmp_path):
+    pytest.importorskip("pydicom")
+    from pydicom.dataset import Dataset, FileMetaDataset
+    from pydicom.uid import CTImageStorage, ExplicitVRLittleEndian, generate_uid
+
+    folder, uid = tmp_path / "4dct", generate_uid()
+    folder.mkdir()
+    steps = [blob(t).astype(np.uint16) * 10 for t in range(3)]
+    for t, data in enumerate(steps):
+        for k in range(len(data)):
+            meta = FileMetaDataset()
+            meta.MediaStorageSOPClassUID, meta.MediaStorageSOPInstanceUID = CTImageStorage, generate_uid()
+            meta.TransferSyntaxUID = ExplicitVRLittleEndian
+            ds = Dataset()
+            ds.file_meta = meta
+            ds.SOPClassUID, ds.SOPInstanceUID = CTImageStorage, meta.MediaStorageSOPInstanceUID
+            ds.SeriesInstanceUID, ds.Modality = uid, "CT"
+            ds.Rows, ds.Columns = data.shape[1:]
+            ds.PixelSpacing, ds.SliceThickness = [1.0, 1.0], 1.0
+            ds.ImageOrientationPatient = [1.0, 0.0, 0.0, 0.0, 1.0, 0.0]
+            ds.ImagePositionPatient = [0.0, 0.0, float(k)]  # every time point at the same places
+            ds.TemporalPositionIdentifier = t + 1
+            ds.InstanceNumber = t * 100 + k + 1
+            ds.SamplesPerPixel, ds.PhotometricInterpretation = 1, "MONOCHROME2"
+            ds.BitsAllocated = ds.BitsStored = 16
+            ds.HighBit, ds.PixelRepresentation = 15, 0
+            ds.PixelData = data[k].astype("<u2").tobytes()
+            ds.save_as(folder / f"IM{t}_{k:03d}.dcm", enforce_file_format=True)
+    series = open_series(folder)
+    assert [(s.path, s.time_index) for s in series.steps] == [(folder, t) for t in range(3)]
+    for t in range(3):
+        np.testing.assert_array_equal(series.read(t).data, steps[t])
+    np.testing.assert_array_equal(open_volume(folder).data, steps[0])  # one volume: the first time point
+    assert open_volume(folder).metadata["time_points"] == 3
+    with pytest.raises(VolumeFormatError, match="time_index 3 is out of range"):
+        open_volume(folder, time_index=3)
+
+
 def test_a_nrrd_whose_last_axis_is_time(tmp_path):
     four = np.stack([blob(t) for t in range(3)])
     header = (f"NRRD0004\ntype: uint8\ndimension: 4\nsizes: {' '.join(map(str, DIMS))} 3\n"

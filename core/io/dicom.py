@@ -6,7 +6,9 @@ and Rescale Slope/Intercept are applied: the result is float32 (e.g. CT in Houns
 unless every slice has slope 1, intercept 0 and unsigned pixels, which stay uint8/uint16.
 Headers are read first without pixels; pixels then go slice by slice into the final array.
 A file opens the series it belongs to (its SeriesInstanceUID in its folder); a folder must
-hold one series: several are named in the error, never guessed.
+hold one series: several are named in the error, never guessed. A series whose slices name
+several TemporalPositionIdentifiers (4D CT, perfusion) is read at one time point (hint
+``time_index``, default 0): a time series of core.series.
 """
 
 from __future__ import annotations
@@ -22,7 +24,7 @@ import numpy as np
 from ..errors import VolumeFormatError
 from ..limits import check_claim
 from ..volume import Volume
-from ._common import check_dims, check_spacing, make_volume, natural_key, one_line
+from ._common import check_dims, check_spacing, make_volume, natural_key, one_line, time_point
 from .header import VolumeHeader
 
 
@@ -127,10 +129,32 @@ def _series(path: Path) -> list[tuple[Path, Any]]:
     return next(iter(series.values()))
 
 
+def _temporal_position(ds: Any) -> int | None:
+    try:
+        return int(ds.get("TemporalPositionIdentifier"))
+    except (TypeError, ValueError):
+        return None
+
+
+def _time_point(path: Path, slices: list[tuple[Path, Any]], hints: dict[str, Any]
+                ) -> tuple[list[tuple[Path, Any]], dict[str, Any]]:
+    """The slices of one time point (hint ``time_index``, default 0) of a series whose slices
+    name several TemporalPositionIdentifiers (4D CT, perfusion), and what the metadata says of
+    it; all slices where they name one or none."""
+    positions = [_temporal_position(ds) for _, ds in slices]
+    found = sorted(set(positions) - {None})
+    if len(found) < 2 or None in positions:
+        return slices, {}
+    t = time_point(path, hints.get("time_index", 0), len(found))
+    return ([item for item, position in zip(slices, positions, strict=True) if position == found[t]],
+            {"time_index": t, "time_points": len(found)})
+
+
 def _geometry(path: Path, slices: list[tuple[Path, Any]], hints: dict[str, Any]
               ) -> tuple[list[tuple[Path, Any]], VolumeHeader]:
     """The slices in order and the series' header (dims, type, spacing, claim); for one
-    multi-frame file, its frames."""
+    multi-frame file, its frames; of a 4D series, one time point's."""
+    slices, time_meta = _time_point(path, slices, hints)
     first_file, first = slices[0]
     frames = int(first.get("NumberOfFrames", 1) or 1) if len(slices) == 1 else 1
     slices, along = _order(slices) if frames == 1 else (slices, None)
@@ -148,7 +172,7 @@ def _geometry(path: Path, slices: list[tuple[Path, Any]], hints: dict[str, Any]
     depth = frames if frames > 1 else len(slices)
     dims = check_dims(path, (cols, rows, depth))
     pixel = _floats(first.get("PixelSpacing"), 2) or [1.0, 1.0]
-    meta: dict[str, Any] = {"slices": depth}
+    meta: dict[str, Any] = {"slices": depth, **time_meta}
     sz = 1.0
     if along is not None and len(along) > 1:
         gaps = np.diff(along)
