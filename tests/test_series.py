@@ -196,6 +196,24 @@ def test_a_dicom_series_with_temporal_positions_is_one_step_per_position(tmp_pat
         open_volume(folder, time_index=3)
 
 
+def test_an_openvdb_sequence_is_numbered_files(tmp_path):
+    from core.io.vdb import find_openvdb
+
+    vdb = find_openvdb()
+    if vdb is None:
+        pytest.skip("the openvdb module is not importable (comes with Blender/bpy)")
+    dense = [(blob(t).astype(np.float32) / 255 + 0.01).transpose(2, 1, 0).copy() for t in range(3)]  # (x, y, z)
+    for t, values in enumerate(dense):
+        grid = vdb.FloatGrid()
+        grid.copyFromArray(values)
+        grid.name = "density"
+        vdb.write(str(tmp_path / f"smoke_{t + 1:04d}.vdb"), grids=[grid])
+    series = open_series(tmp_path / "smoke_0001.vdb")
+    assert [s.path.name for s in series.steps] == [f"smoke_{t:04d}.vdb" for t in (1, 2, 3)]
+    for t in range(3):
+        np.testing.assert_allclose(series.read(t).data, dense[t].transpose(2, 1, 0))
+
+
 def test_a_nrrd_whose_last_axis_is_time(tmp_path):
     four = np.stack([blob(t) for t in range(3)])
     header = (f"NRRD0004\ntype: uint8\ndimension: 4\nsizes: {' '.join(map(str, DIMS))} 3\n"
