@@ -315,11 +315,32 @@ def open_series(source: str | os.PathLike | Sequence[str | os.PathLike], *,
     as for open_volume, given to every step."""
     hints = {k: v for k, v in hints.items() if v is not None and k != "time_index"}
     steps = series_steps(source, **hints)
+    if len(steps) > 1 and _format_of(steps[0].path) == "vdb" and "index_box" not in hints:
+        hints["index_box"] = vdb_box(steps, hints)
     if isinstance(source, (str, os.PathLike)):
         name = Path(os.fspath(source)).name
     else:
         name = Path(os.fspath(source[0])).name
     return VolumeSeries(steps, name, hints, reader)
+
+
+def vdb_box(steps: Sequence[Step], hints: dict[str, Any]) -> tuple[tuple[int, ...], tuple[int, ...]]:
+    """The index box holding every frame's active box of an OpenVDB sequence (from their
+    headers: no tree is read), so that every step is densified over it: a smoke cache whose
+    box grows has steps of one shape, in one place. Frames that cannot be read are left out
+    (reading them fails, naming them)."""
+    lows, highs = [], []
+    for step in steps:
+        try:
+            header = io.read_header(step.path, **hints)
+        except VolumeFormatError:
+            continue
+        low = np.array(header.metadata["index_min"])
+        lows.append(low)
+        highs.append(low + np.array(header.dims) - 1)
+    if not lows:
+        raise VolumeFormatError(steps[0].path, "no frame of the OpenVDB sequence can be read")
+    return tuple(int(v) for v in np.min(lows, axis=0)), tuple(int(v) for v in np.max(highs, axis=0))
 
 
 def is_series_source(source: str | os.PathLike) -> bool:

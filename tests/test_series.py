@@ -212,6 +212,20 @@ def test_an_openvdb_sequence_is_numbered_files(tmp_path):
     assert [s.path.name for s in series.steps] == [f"smoke_{t:04d}.vdb" for t in (1, 2, 3)]
     for t in range(3):
         np.testing.assert_allclose(series.read(t).data, dense[t].transpose(2, 1, 0))
+    # a cache whose smoke grows: every frame is densified over the box that holds them all
+    for t, side in enumerate((4, 6, 9)):
+        values = np.zeros((side, side + 1, side + 2), np.float32)
+        values[...] = t + 1.0
+        grid = vdb.FloatGrid()
+        grid.copyFromArray(values, ijk=(-t, 0, t))
+        grid.name = "density"
+        vdb.write(str(tmp_path / f"grow_{t + 1:04d}.vdb"), grids=[grid])
+    growing = open_series(tmp_path / "grow_0001.vdb")
+    steps = [growing.read(t) for t in range(3)]
+    assert {v.dims for v in steps} == {(9, 10, 13)}  # x -2..6, y 0..9, z 0..12
+    first = steps[0].data  # its own voxels where they lie in the union box, background elsewhere
+    assert first[0:6, 0:5, 2:6].min() == 1.0 and first.sum() == 4 * 5 * 6
+    assert steps[2].data.max() == 3.0 and steps[2].metadata["index_min"] == [-2, 0, 0]
 
 
 def test_a_nrrd_whose_last_axis_is_time(tmp_path):

@@ -207,10 +207,12 @@ def _grid_metadata(path: Path, grid: str | None) -> Any:
     return found
 
 
-def read_vdb_header(path: str | os.PathLike, grid: str | None = None,
+def read_vdb_header(path: str | os.PathLike, grid: str | None = None, index_box: Any = None,
                     **hints: Any) -> VolumeHeader:
     """The header of one scalar grid: its active box and type from the file's grid metadata
-    (file_bbox_min/max, file_mem_bytes); its tree is not read."""
+    (file_bbox_min/max, file_mem_bytes); its tree is not read. ``index_box`` ((x0, y0, z0),
+    (x1, y1, z1), inclusive index coordinates) replaces the active box: the frames of a
+    sequence densified over one box (core.series)."""
     path = Path(path)
     try:
         info = _grid_metadata(path, grid)
@@ -230,6 +232,11 @@ def read_vdb_header(path: str | os.PathLike, grid: str | None = None,
         raise
     except (OSError, LookupError, RuntimeError, ValueError, TypeError) as exc:
         raise VolumeFormatError(path, f"cannot read the OpenVDB file: {one_line(exc)}") from None
+    if index_box is not None:
+        try:
+            lo, hi = (tuple(int(v) for v in corner) for corner in index_box)
+        except (TypeError, ValueError):
+            raise VolumeFormatError(path, f"index_box must be two corners (x, y, z), got {index_box!r}") from None
     if any(h < lo_ for lo_, h in zip(lo, hi, strict=True)):
         raise VolumeFormatError(path, f"grid {info.name!r} has no active voxels")
     dims = check_dims(path, [h - lo_ + 1 for lo_, h in zip(lo, hi, strict=True)])
@@ -241,12 +248,13 @@ def read_vdb_header(path: str | os.PathLike, grid: str | None = None,
                         {"grid": info.name, "index_min": list(lo), "tree_bytes": tree})
 
 
-def read_vdb(path: str | os.PathLike, grid: str | None = None, **hints: Any) -> Volume:
+def read_vdb(path: str | os.PathLike, grid: str | None = None, index_box: Any = None, **hints: Any) -> Volume:
     """Open one scalar grid of a .vdb file ('density' if there is one, else the first),
-    densified over its active box. The box and the tree's size are checked against the
-    memory budget from the grid's metadata before openvdb reads the tree."""
+    densified over its active box (or ``index_box``: see read_vdb_header). The box and the
+    tree's size are checked against the memory budget from the grid's metadata before
+    openvdb reads the tree."""
     path = Path(path)
-    header = read_vdb_header(path, grid, **hints)
+    header = read_vdb_header(path, grid, index_box, **hints)
     check_claim(path, header.claimed_bytes, "the OpenVDB grid, densified")
     grid = header.metadata["grid"]
     vdb = find_openvdb()
@@ -257,7 +265,9 @@ def read_vdb(path: str | os.PathLike, grid: str | None = None, **hints: Any) -> 
             raise VolumeFormatError(path, f"grid {grid!r} has no active voxels")
         lo, hi = (tuple(int(v) for v in c) for c in g.evalActiveVoxelBoundingBox())
         nx, ny, nz = check_dims(path, [h - lo_ + 1 for lo_, h in zip(lo, hi, strict=True)])
-        if nx * ny * nz > header.dims[0] * header.dims[1] * header.dims[2]:
+        if index_box is not None:  # the box asked for, whatever the grid's own
+            lo, (nx, ny, nz) = tuple(header.metadata["index_min"]), header.dims
+        elif nx * ny * nz > header.dims[0] * header.dims[1] * header.dims[2]:
             raise VolumeFormatError(path, f"grid {grid!r} is larger than its metadata says")
         data = np.empty((nz, ny, nx), dtype=header.dtype)
         for z0 in range(0, nz, _SLAB):
