@@ -14,6 +14,7 @@ import bpy
 from . import (
     cache,
     composite,
+    cutters,
     engine,
     handlers,
     operators,
@@ -27,7 +28,8 @@ from . import (
     worker,
 )
 
-_MODULES = (preferences, properties, scene_settings, presets, operators, panels, sidebar, engine, composite, handlers, overlay)
+# cutters before properties: the settings hold a list of its items
+_MODULES = (preferences, cutters, properties, scene_settings, presets, operators, panels, sidebar, engine, composite, handlers, overlay)
 
 
 def _steps() -> list[tuple[Callable[[], None], Callable[[], None]]]:

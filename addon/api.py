@@ -3,6 +3,7 @@
     from bl_ext.user_default.volray.addon import api
     obj = api.import_volume("/data/head.raw", api.Hints(dims=(256, 256, 113), dtype="uint16"))
     api.configure(obj, compositing="mip", samples="auto")
+    api.add_cutter(obj, "box", invert=True)   # an Empty cube that cuts the volume's inside away
     image = api.render(obj, view_matrix, projection_matrix, (512, 512))
 
 The render settings' keywords (configure, render's ``settings``) are the core's schema,
@@ -20,7 +21,7 @@ from mathutils import Matrix, Vector
 
 from ..core import Camera, RenderSettings, SettingsError, TransferFunction, VolRayError, Volume
 from ..core.io import SUFFIXES, volume_sources
-from . import cache, frame, object_settings, objects, presets
+from . import cache, cutters, frame, object_settings, objects, presets
 
 transfer_function = objects.transfer_function
 render_settings = object_settings.render_settings
@@ -28,6 +29,9 @@ settings_of = object_settings.settings_of
 configure = object_settings.configure
 window = object_settings.window
 set_transfer_function = objects.set_transfer_function
+# a cutter: add_cutter(volume, "box" or "plane", obj=None, invert=False, cap="none"); see cutters.add
+add_cutter = cutters.add
+remove_cutter = cutters.remove
 # how to read a file: dims, dtype, byte_order, header_bytes (raw files) and a spacing override
 Hints = cache.Hints
 DEFAULT_PRESET = "default"

@@ -23,10 +23,11 @@ from ..core import (
     Volume,
     VolumeFormatError,
 )
+from ..core.cuts import Cuts
 from ..core.lighting import Light
 from ..core.request import RenderRequest, make_request
 from ..core.sampling import resolve
-from . import cache, lights, object_settings, objects, worker
+from . import cache, cutters, lights, object_settings, objects, worker
 
 
 @dataclass(frozen=True, eq=False)
@@ -41,12 +42,13 @@ class VolumeItem:
     settings: RenderSettings
     box_to_world: np.ndarray
     lights: tuple[Light, ...] = ()  # in box space; none: the headlight
+    cuts: Cuts = Cuts()  # in box space, from the volume's cutters
 
     @property
     def key(self) -> tuple:
         """Everything its image depends on besides the view (for change detection)."""
         return (self.name, self.box_to_world.tobytes(), id(self.volume), self.volume.version, self.window,
-                self.tf.key, self.settings, self.lights)
+                self.tf.key, self.settings, self.lights, self.cuts)
 
     def camera(self, view: np.ndarray | Matrix, projection: np.ndarray | Matrix) -> Camera:
         return item_camera(self.box_to_world, view, projection)
@@ -91,8 +93,9 @@ def item_camera(box_world: np.ndarray, view: np.ndarray | Matrix, projection: np
 def volume_item(obj: bpy.types.Object, matrix_world: Matrix | None = None,
                 scene_lights: tuple[lights.SceneLight, ...] = ()) -> VolumeItem:
     """The item of ``obj`` (evaluated or original) placed at ``matrix_world`` (an instance's;
-    default its own), lit by ``scene_lights`` (world space; none: the headlight). Raises
-    VolumeFormatError or SettingsError naming the object (and the file)."""
+    default its own), lit by ``scene_lights`` (world space; none: the headlight), cut by its
+    cutters as ``obj`` sees them (an evaluated volume: the same depsgraph's evaluated cutters).
+    Raises VolumeFormatError or SettingsError naming the object (and the file)."""
     try:
         volume = _volume(obj)
         tf = objects.transfer_function(obj)
@@ -100,12 +103,13 @@ def volume_item(obj: bpy.types.Object, matrix_world: Matrix | None = None,
         settings = resolve(object_settings.settings_of(obj), volume, tf, window)  # once a frame
         placement = box_to_world(obj, volume, matrix_world)
         box_lights = lights.in_box(scene_lights, placement)
+        cuts = cutters.cuts_in_box(obj, placement)
     except VolumeFormatError as e:
         raise VolumeFormatError(e.path, f"{e.problem} (volume object {obj.name!r})") from None
     except VolRayError as e:
         message = str(e) if str(e).startswith(obj.name) else f"{obj.name}: {e}"
         raise SettingsError(f"volume object {message}") from None
-    return VolumeItem(obj.name, volume, window, tf, settings, placement, box_lights)
+    return VolumeItem(obj.name, volume, window, tf, settings, placement, box_lights, cuts)
 
 
 def _volume(obj: bpy.types.Object) -> Volume:

@@ -1,4 +1,5 @@
-"""Application handlers: file paths on save, missing files on load, redraws on ramp edits."""
+"""Application handlers: file paths on save, missing files on load, redraws on ramp edits and
+cutter moves."""
 
 from __future__ import annotations
 
@@ -7,7 +8,7 @@ import os
 import bpy
 from bpy.app.handlers import persistent
 
-from . import cache, objects
+from . import cache, cutters, objects
 
 _before_save: dict[str, str] = {}  # object name -> source, to undo for "Save Copy"
 
@@ -57,9 +58,15 @@ def _load_post(*_args) -> None:
 
 @persistent
 def _depsgraph_update_post(_scene: bpy.types.Scene, depsgraph: bpy.types.Depsgraph) -> None:
-    """Ramp edits change a material, which 3D views do not always redraw for in solid mode."""
+    """Ramp edits change a material, which 3D views do not always redraw for in solid mode; a
+    moved cutter changes the volumes it cuts in every view, also those that do not show it
+    (local view, a hidden cutter)."""
     changed = {u.id.original for u in depsgraph.updates if isinstance(u.id, bpy.types.Material)}
     if changed and any(obj.volray.transfer_material in changed for obj in objects.volumes()):
+        tag_view3d_redraw()
+        return
+    moved = {u.id.original for u in depsgraph.updates if isinstance(u.id, bpy.types.Object)}
+    if moved and not moved.isdisjoint(cutters.cutter_objects()):
         tag_view3d_redraw()
 
 

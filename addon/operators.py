@@ -9,7 +9,7 @@ from bpy_extras.io_utils import ImportHelper
 from ..core import VolRayError
 from ..core.builtin import BUILTINS
 from ..core.io import SUFFIXES as VOLUME_SUFFIXES
-from . import api, objects
+from . import api, cutters, objects
 from .properties import (
     byte_order_property,
     dims_property,
@@ -156,6 +156,43 @@ class DefaultWindow(_ActiveVolume, bpy.types.Operator):
         return {"FINISHED"}
 
 
+class AddCutter(_ActiveVolume, bpy.types.Operator):
+    """Add an Empty that cuts the active volume: a box spanning it (a crop; Invert: a cutaway) or a
+    plane through its centre"""
+
+    bl_idname = "volray.add_cutter"
+    bl_label = "Add Cutter"
+    bl_options = {"REGISTER", "UNDO"}
+
+    kind: EnumProperty(name="Kind", items=[(cutters.BOX, "Box", "An Empty cube spanning the volume's box"),
+                                           (cutters.PLANE, "Plane", "An Empty arrow through the volume's centre, "
+                                                                    "normal along its Z")])
+
+    def execute(self, context: bpy.types.Context) -> set[str]:
+        try:
+            api.add_cutter(context.object, self.kind)
+        except VolRayError as e:
+            self.report({"ERROR"}, str(e))
+            return {"CANCELLED"}
+        return {"FINISHED"}
+
+
+class RemoveCutter(_ActiveVolume, bpy.types.Operator):
+    """Take the active cutter off the volume's list (its object stays in the scene)"""
+
+    bl_idname = "volray.remove_cutter"
+    bl_label = "Remove Cutter"
+    bl_options = {"REGISTER", "UNDO"}
+
+    def execute(self, context: bpy.types.Context) -> set[str]:
+        try:
+            api.remove_cutter(context.object, context.object.volray.active_cutter)
+        except VolRayError as e:
+            self.report({"ERROR"}, str(e))
+            return {"CANCELLED"}
+        return {"FINISHED"}
+
+
 class AddMenu(bpy.types.Menu):
     bl_idname = "VOLRAY_MT_add"
     bl_label = "VolRay Volume"
@@ -188,7 +225,7 @@ def _menu_add(self: bpy.types.Menu, _context: bpy.types.Context) -> None:
     self.layout.menu(AddMenu.bl_idname, icon="OUTLINER_OB_VOLUME")
 
 
-CLASSES = (ImportVolume, AddBuiltin, Reload, DefaultWindow, AddMenu, VolumeFileHandler)
+CLASSES = (ImportVolume, AddBuiltin, Reload, DefaultWindow, AddCutter, RemoveCutter, AddMenu, VolumeFileHandler)
 _MENUS = ((bpy.types.TOPBAR_MT_file_import, _menu_import), (bpy.types.VIEW3D_MT_add, _menu_add))
 
 

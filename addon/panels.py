@@ -8,7 +8,7 @@ import bpy
 
 from ..core import SettingsError
 from ..core.settings import GROUPS, SETTINGS
-from . import api, cache, histogram, object_settings, objects
+from . import api, cache, cutters, histogram, object_settings, objects
 from .presets import PresetsMenu
 
 
@@ -170,6 +170,15 @@ class AdvancedPanel(_VolumePanel, bpy.types.Panel):
         draw_panel_settings(self.split_layout(), context.object.volray, AdvancedPanel.bl_label)
 
 
+class CuttersPanel(_VolumePanel, bpy.types.Panel):
+    bl_idname = "VOLRAY_PT_cutters"
+    bl_label = "Cutters"
+    bl_parent_id = VolumePanel.bl_idname
+
+    def draw(self, context: bpy.types.Context) -> None:
+        cutters.draw(self.split_layout(), context.object)
+
+
 class ReadingPanel(_VolumePanel, bpy.types.Panel):
     bl_idname = "VOLRAY_PT_file"
     bl_label = "Reading"
@@ -190,4 +199,4 @@ class ReadingPanel(_VolumePanel, bpy.types.Panel):
         layout.prop(s, "box_size")
 
 
-CLASSES = (VolumePanel, TransferPanel, RayCastingPanel, AdvancedPanel, ReadingPanel)
+CLASSES = (VolumePanel, TransferPanel, RayCastingPanel, AdvancedPanel, CuttersPanel, ReadingPanel)

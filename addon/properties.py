@@ -25,6 +25,7 @@ from ..core.io.raw import DTYPES
 from ..core.settings import SETTINGS, SettingSpec
 from ..core.transfer import MAX_UNIT, MAX_WINDOW, MIN_UNIT
 from .cache import RAW_DEFAULTS
+from .cutters import Cutter
 
 DTYPE_ITEMS = [(name, name, f"{name} voxels") for name in DTYPES]
 BYTE_ORDER_ITEMS = [("little", "Little Endian", ""), ("big", "Big Endian", "")]
@@ -93,6 +94,10 @@ class VolRaySettings(bpy.types.PropertyGroup):
         name="Opacity Unit", min=0.0, max=MAX_UNIT, default=0.0, precision=5, step=0.1,
         description="Length over which a ramp alpha is the opacity, in box units (the longest side is 1); "
                     f"0 means one voxel of the longest axis, and it is at least {MIN_UNIT:g}")
+    cutters: CollectionProperty(
+        name="Cutters", type=Cutter,
+        description="Empties and meshes that cut this volume: boxes crop or cut away, planes clip")
+    active_cutter: IntProperty(name="Active Cutter", default=0, min=0, options={"HIDDEN"})
 
     @property
     def transfer_ramp(self) -> bpy.types.ColorRamp | None:
