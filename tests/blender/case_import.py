@@ -153,7 +153,7 @@ class _Layout:
     def __getattr__(self, name):
         if name in ("row", "column", "box", "split"):
             return lambda *a, **k: self
-        if name in ("label", "operator", "menu", "separator"):
+        if name in ("label", "operator", "operator_menu_enum", "menu", "separator", "template_list"):
             return lambda *a, **k: SimpleNamespace()
         raise AttributeError(name)
 
