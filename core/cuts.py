@@ -37,11 +37,31 @@ MAX_CROPS = 2
 MAX_CUTAWAYS = 2
 # one interval the planes and crops keep, split once by each cutaway
 MAX_INTERVALS = MAX_CUTAWAYS + 1
+# the half-spaces of the planes and crop boxes (six faces a box)
+MAX_KEEP_FACES = MAX_CLIP_PLANES + 6 * MAX_CROPS
 CAPS = ("none", "tf", "grey")
 # a box whose axes span less volume than this (box units cubed) is flat: no inside to keep
 MIN_BOX_VOLUME = 1e-12
 # coordinates beyond this (box units) are no cut but a mistake (the box is at most 1 long)
 MAX_COORDINATE = 1e6
+# a kept interval that starts this close (box units) to where the ray enters the volume starts
+# on the volume's own face or the near plane, which no cut made: no cap, no cut-face shading
+FACE_MARGIN = 1e-5
+# the cap index of an interval that starts on no cut face
+NO_FACE = -1
+# lit modes light this many (finest) voxels behind a cut face by the face's normal, not by the
+# data's gradient (settings' cut_shading)
+CUT_SHADING_VOXELS = 1.0
+# the gradient magnitude (s per box unit) a cut face's normal is lit as: far past any shading
+# fade, so the face is lit in full
+FACE_GRADIENT = 1e6
+
+
+def glsl_defines() -> tuple[str, ...]:
+    """The #defines of addon/shaders/cuts.glsl: the CUTS variant and the limits it is sized by."""
+    return ("CUTS", f"MAX_INTERVALS {MAX_INTERVALS}", f"MAX_KEEP_FACES {MAX_KEEP_FACES}",
+            f"MAX_CUTAWAYS {MAX_CUTAWAYS}", f"FACE_MARGIN {FACE_MARGIN:.1e}", f"NO_FACE {NO_FACE}",
+            f"CAP_TF {CAPS.index('tf')}", f"CAP_GREY {CAPS.index('grey')}", f"FACE_GRADIENT {FACE_GRADIENT:.1e}")
 
 Vector3 = tuple[float, float, float]
 
@@ -166,32 +186,81 @@ class Cuts:
     def __bool__(self) -> bool:
         return bool(self.planes or self.crops or self.cutaways)
 
+    @property
+    def keep_faces(self) -> tuple[tuple[Vector3, float, str], ...]:
+        """The half-spaces the planes and crop boxes keep, each (unit normal n, offset w, cap):
+        the points with n . p >= w; a crop box gives its six faces, in slab order."""
+        faces = [(plane.normal, plane.offset, plane.cap) for plane in self.planes]
+        for box in self.crops:
+            normals, centres = box.slabs
+            for normal, centre in zip(normals, centres, strict=True):
+                length = float(np.linalg.norm(normal))
+                for sign, offset in ((1.0, centre - 1.0), (-1.0, -(centre + 1.0))):
+                    faces.append((tuple((sign * normal / length).tolist()), float(offset / length), box.cap))
+        return tuple(faces)
+
     def intervals(self, origin: np.ndarray, direction: np.ndarray, t0: np.ndarray,
                   t1: np.ndarray) -> np.ndarray:
         """The kept intervals of rays origin + t direction over [t0, t1] (arrays (..., 3), (..., 3),
         (...), (...)): shape (..., MAX_INTERVALS, 2), in ray order, an unused or empty interval
         has its start at or past its end. Exact: each cut's face is where the ray meets it."""
+        return self.kept(origin, direction, t0, t1).spans
+
+    def kept(self, origin: np.ndarray, direction: np.ndarray, t0: np.ndarray, t1: np.ndarray) -> KeptIntervals:
+        """:meth:`intervals` with the cut face each interval starts on (addon/shaders/cuts.glsl
+        computes the same in the same order): a start farther than FACE_MARGIN past t0 that a
+        cut made is that cut's face; t0 itself (the volume's own face, the near plane) is none."""
         origin = np.asarray(origin, dtype=np.float64)
         direction = np.asarray(direction, dtype=np.float64)
-        start = np.array(t0, dtype=np.float64, copy=True)
+        t0 = np.asarray(t0, dtype=np.float64)
+        start = np.array(t0, copy=True)
         end = np.array(t1, dtype=np.float64, copy=True)
-        for plane in self.planes:
-            enter, leave = _half_space(origin, direction, np.array(plane.normal), plane.offset)
-            start, end = np.maximum(start, enter), np.minimum(end, leave)
-        for box in self.crops:
-            enter, leave = _box_span(origin, direction, box)
-            start, end = np.maximum(start, enter), np.minimum(end, leave)
-        kept = [(start, end)]
+        normal = np.zeros(start.shape + (3,))
+        cap = np.full(start.shape, NO_FACE, dtype=np.int64)
+        for face_normal, offset, face_cap in self.keep_faces:
+            enter, leave = _half_space(origin, direction, np.array(face_normal), offset)
+            later = enter > start
+            start = np.where(later, enter, start)
+            normal = np.where(later[..., None], -np.array(face_normal), normal)
+            cap = np.where(later, CAPS.index(face_cap), cap)
+            end = np.minimum(end, leave)
+        kept = [(start, end, normal, cap)]
         for box in self.cutaways:
-            c0, c1 = _box_span(origin, direction, box)
+            c0, c1, exit_normal = _box_exit(origin, direction, box)
             hit = c0 < c1
             split = []
-            for a, b in kept:
-                split.append((a, np.where(hit, np.minimum(b, c0), b)))
-                split.append((np.where(hit, np.maximum(a, c1), b), b))
+            for a, b, face, face_cap in kept:
+                split.append((a, np.where(hit, np.minimum(b, c0), b), face, face_cap))
+                behind = hit & (c1 > a)  # the part behind the cutaway starts on its face
+                split.append((np.where(hit, np.maximum(a, c1), b), b,
+                              np.where(behind[..., None], -exit_normal, face),
+                              np.where(behind, CAPS.index(box.cap), face_cap)))
             kept = split
-        out = np.stack([np.stack(pair, axis=-1) for pair in kept], axis=-2)
-        return _compact(out)
+        spans = np.stack([np.stack(piece[:2], axis=-1) for piece in kept], axis=-2)
+        normals = np.stack([piece[2] for piece in kept], axis=-2)
+        caps = np.stack([piece[3] for piece in kept], axis=-1)
+        on_face = spans[..., 0] > t0[..., None] + FACE_MARGIN
+        caps = np.where(on_face, caps, NO_FACE)
+        normals = np.where(on_face[..., None], normals, 0.0)
+        return _compact(KeptIntervals(spans, normals, caps))
+
+
+@dataclass(frozen=True)
+class KeptIntervals:
+    """What :meth:`Cuts.kept` finds for rays (...): spans (..., MAX_INTERVALS, 2) as
+    :meth:`Cuts.intervals`; for each interval the cut face it starts on, face_caps (...,
+    MAX_INTERVALS) the index of its cap in CAPS (NO_FACE: it starts on no cut face) and
+    face_normals (..., MAX_INTERVALS, 3) the face's unit normal, facing the ray's origin (out
+    of the kept material; zero where there is no face)."""
+
+    spans: np.ndarray
+    face_normals: np.ndarray
+    face_caps: np.ndarray
+
+    @property
+    def empty(self) -> np.ndarray:
+        """Where an interval keeps nothing (..., MAX_INTERVALS)."""
+        return self.spans[..., 0] >= self.spans[..., 1]
 
 
 def _half_space(origin: np.ndarray, direction: np.ndarray, normal: np.ndarray, offset: float):
@@ -206,24 +275,31 @@ def _half_space(origin: np.ndarray, direction: np.ndarray, normal: np.ndarray, o
     return enter, leave
 
 
-def _box_span(origin: np.ndarray, direction: np.ndarray, box: CutBox):
-    """The t range inside ``box`` (empty where enter >= leave)."""
+def _box_exit(origin: np.ndarray, direction: np.ndarray, box: CutBox):
+    """The t range inside ``box`` (empty where enter >= leave) and the unit outward normal of
+    the face the ray leaves it by."""
     normals, centres = box.slabs
     enter = np.full(origin.shape[:-1], -math.inf)
     leave = np.full(origin.shape[:-1], math.inf)
+    exit_normal = np.zeros(origin.shape)
     for normal, centre in zip(normals, centres, strict=True):
+        unit = normal / np.linalg.norm(normal)
         for offset, sign in ((centre - 1.0, 1.0), (-(centre + 1.0), -1.0)):
             a, b = _half_space(origin, direction, sign * normal, offset)
+            sooner = b < leave
+            exit_normal = np.where(sooner[..., None], -sign * unit, exit_normal)
             enter, leave = np.maximum(enter, a), np.minimum(leave, b)
-    return enter, leave
+    return enter, leave, exit_normal
 
 
-def _compact(intervals: np.ndarray) -> np.ndarray:
-    """``intervals`` (..., k, 2) with the empty ones moved last and trimmed to MAX_INTERVALS
-    (k <= 2^MAX_CUTAWAYS; at most MAX_INTERVALS of them are non-empty), in ray order."""
-    empty = intervals[..., 0] >= intervals[..., 1]
-    key = np.where(empty, math.inf, intervals[..., 0])
-    order = np.argsort(key, axis=-1, kind="stable")
-    ordered = np.take_along_axis(intervals, order[..., None], axis=-2)
-    ordered = np.where(np.take_along_axis(empty, order, axis=-1)[..., None], np.array([0.0, 0.0]), ordered)
-    return ordered[..., :MAX_INTERVALS, :]
+def _compact(kept: KeptIntervals) -> KeptIntervals:
+    """``kept`` (k intervals a ray, k <= 2^MAX_CUTAWAYS; at most MAX_INTERVALS of them are
+    non-empty) with the empty ones moved last and trimmed to MAX_INTERVALS, in ray order."""
+    empty = kept.empty
+    key = np.where(empty, math.inf, kept.spans[..., 0])
+    order = np.argsort(key, axis=-1, kind="stable")[..., :MAX_INTERVALS]
+    gone = np.take_along_axis(empty, order, axis=-1)
+    spans = np.where(gone[..., None], 0.0, np.take_along_axis(kept.spans, order[..., None], axis=-2))
+    normals = np.where(gone[..., None], 0.0, np.take_along_axis(kept.face_normals, order[..., None], axis=-2))
+    caps = np.where(gone, NO_FACE, np.take_along_axis(kept.face_caps, order, axis=-1))
+    return KeptIntervals(spans, normals, caps)

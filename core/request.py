@@ -13,6 +13,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 from .camera import Camera
+from .cuts import Cuts
 from .errors import SettingsError
 from .lighting import Light, Shading, shading_of
 from .sampling import resolve
@@ -28,8 +29,8 @@ class RenderRequest:
     window: the value window in force, (lo, hi) in data units. tf: the transfer function; None
     only for the bare iso-surface of Raycaster.render_isosurface, which has a colour instead.
     settings: resolved for this volume, window and tf (no auto field left where a tf is given).
-    shading: the lighting of the emission, None where the frame is unlit. cuts: the planes and
-    boxes that cut the volume away (none yet).
+    shading: the lighting of the emission, None where the frame is unlit. cuts: what of the
+    volume the frame keeps (core.cuts.Cuts; Cuts() keeps it whole).
     """
 
     volume: Volume
@@ -38,7 +39,7 @@ class RenderRequest:
     camera: Camera
     settings: RenderSettings
     shading: Shading | None = None
-    cuts: tuple = ()
+    cuts: Cuts = Cuts()
 
     @property
     def mode(self) -> CompositingMode:
@@ -66,15 +67,16 @@ class RenderRequest:
 def make_request(volume: Volume, tf: TransferFunction | None, camera: Camera,
                  settings: RenderSettings | None = None, *, window: tuple[float, float] | None = None,
                  lights: Sequence[Light] | None = None, shading: Shading | None = None,
-                 filter: str | None = None) -> RenderRequest:
+                 filter: str | None = None, cuts: Cuts | None = None) -> RenderRequest:
     """The validated request of one frame: ``settings`` (default RenderSettings()) resolved for
     the window in force (``window``, else the volume's own) and ``tf``, with ``filter`` (None:
     the settings') in them.
 
     The frame's shading: ``shading`` where given (SettingsError if it lights a compositing
     that stays unlit, such as mip), else the settings' shading by ``lights`` (none: the
-    headlight; core.lighting.shading_of). Raises SettingsError for an impossible window or
-    setting."""
+    headlight; core.lighting.shading_of). ``cuts``: what of the volume the frame keeps (None:
+    all of it). Raises SettingsError for an impossible window or setting, or cuts that are no
+    core.cuts.Cuts."""
     settings = settings or RenderSettings()
     if filter is not None:
         settings = settings.replace(filter=filter)
@@ -90,4 +92,8 @@ def make_request(volume: Volume, tf: TransferFunction | None, camera: Camera,
     elif not settings.compositing_mode.lit:
         raise SettingsError(f"shading does not apply to {settings.compositing} compositing "
                             "(it shows the maximum only)")
-    return RenderRequest(volume, window, tf, camera, settings, shading)
+    if cuts is None:
+        cuts = Cuts()
+    elif not isinstance(cuts, Cuts):
+        raise SettingsError(f"cuts must be a core.cuts.Cuts or None, got {type(cuts).__name__}")
+    return RenderRequest(volume, window, tf, camera, settings, shading, cuts)

@@ -237,6 +237,9 @@ SETTINGS: dict[str, SettingSpec] = {
     "gradient_opacity": SettingSpec(
         "float", 0.0, "Gradient Opacity", "how much low gradients lower the opacity (0 off): hides homogeneous regions",
         minimum=0.0, maximum=1.0, metavar="K", group="main", block="shading", applies=(LIT,)),
+    "cut_shading": SettingSpec(
+        "bool", True, "Cut Shading", "light the material behind a cut face by the face's normal, not the data's "
+        "gradient, so the cut reads as a solid face", group="main", block="shading", applies=(LIT,)),
     "filter": SettingSpec(
         "enum", "linear", "Filter", "how the volume is reconstructed between voxels", group="main", choices=(
             Choice("linear", "Linear", "Trilinear interpolation"),

@@ -371,4 +371,4 @@ def test_a_request_derives_the_shading_once_and_mip_stays_unlit():
     with pytest.raises(SettingsError, match="value window"):
         make_request(volume, tf, camera, window=(1.0, 1.0))
     assert make_request(volume, tf, camera, filter="cubic").settings.filter == "cubic"
-    assert make_request(volume, tf, camera).cuts == ()
+    assert not make_request(volume, tf, camera).cuts

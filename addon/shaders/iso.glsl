@@ -10,11 +10,14 @@ uniform int u_iso_bisections;
 uniform vec3 u_iso_color;
 
 // Premultiplied colour (opacity 1 on a hit, 0 else); depth: the ray distance of the hit from
-// the ray's origin on the near plane, NO_HIT where the ray misses.
-vec4 iso_surface(Ray r, float ta, float tb, out float depth) {
+// the ray's origin on the near plane, NO_HIT where the ray misses. face: the cut face ta lies
+// on (cuts.glsl; w < 0: none): where s is past the iso value there, the face is the surface,
+// lit by its normal where cut shading is on.
+vec4 iso_surface(Ray r, float ta, float tb, vec4 face, out float depth) {
     depth = NO_HIT;
     float lo = ta, hi = ta;
     bool found = scalar(r.o + r.d * ta) >= u_iso;
+    bool at_entry = found;
     if (!found) {
         float previous = ta;
         for (int j = 1; j <= u_iso_max_steps; ++j) {
@@ -38,6 +41,9 @@ vec4 iso_surface(Ray r, float ta, float tb, out float depth) {
     vec3 rgb = u_iso_color;
 #ifdef SHADING
     Shade s = shade_at(r, hi);
+#ifdef CUTS
+    if (at_entry && on_cut_face(face) && u_cut_shading) s = face_shade(r, ta, face.xyz);
+#endif
     rgb = rgb * s.scale + s.offset;
 #endif
     return vec4(rgb, 1.0);

@@ -7,6 +7,8 @@
 //   SHADING: gradient lighting (lit.glsl; MIP stays unlit), with GRADIENT_TEXELS (trilinear: the
 //   value and its gradient in one texel, reconstruct.glsl) or FILTER_CUBIC: tricubic B-spline
 //   reconstruction (reconstruct.glsl), for the scalar and its gradient
+//   CUTS: clip planes, crop and cutaway boxes (cuts.glsl): each kept interval of a ray is
+//   marched on the ray's own grid, the results composited in ray order
 // march_hooks.glsl lists the points where a build may watch the march; here they are empty.
 // Everything is in box space: the volume fills [0, u_extent], distances are box units.
 
@@ -76,14 +78,17 @@ float scalar(vec3 p) {
     return clamp(s, 0.0, 1.0);
 }
 
+vec4 transfer(float s) { return texture(u_tf, vec2(table_coord(s, u_tf_size), 0.5)); }
+
 #ifdef SHADING
 #include "lit.glsl"
+#endif
+#ifdef CUTS
+#include "cuts.glsl"
 #endif
 #ifdef COMPOSITING_ISO
 #include "iso.glsl"
 #endif
-
-vec4 transfer(float s) { return texture(u_tf, vec2(table_coord(s, u_tf_size), 0.5)); }
 
 float opacity(float optical_depth) {
 #ifdef OPACITY_TAYLOR
@@ -213,7 +218,9 @@ vec4 classify(float sf, float sb, float t, float tn, inout vec2 hit, bool partia
     ON_SEGMENT(sf, sb);
     vec4 c = segment(sf, sb, tn - t, partial);
     if (steps > 1) c = repeated_step(c, steps);
-#ifdef SHADING
+#if defined(SHADING) && defined(CUTS)
+    c = t < cut_shaded_until ? shade_segment(c, cut_shade) : lit_segment(c, marched_ray, t, tn);
+#elif defined(SHADING)
     c = lit_segment(c, marched_ray, t, tn);
 #endif
     if (c.a > 0.0) hit = vec2(min(hit.x, t), max(hit.y, tn));
@@ -299,46 +306,91 @@ bool march_run(Ray r, Span span, Run run, inout Walk walk, inout vec2 hit) {
 }
 
 #ifdef COMPOSITING_MIP
-// The maximum of s over the boundaries of [ta, tb], classified by the TF's own opacity.
-vec4 march(Ray r, float ta, float tb, float phase, inout vec2 hit) {
+// The maximum of s over the boundaries of [ta, tb].
+float march_max(Ray r, float ta, float tb, float phase) {
     int n = segment_count(ta, tb, phase);
     float m = scalar(r.o + r.d * tb);
     for (int j = 0; j < n; ++j) m = max(m, scalar(r.o + r.d * boundary(ta, tb, phase, j, n)));
+    return m;
+}
+
+// The maximum m classified by the TF's own opacity.
+vec4 mip_colour(float m) {
     vec4 e = transfer(m);
-    float a = 1.0 - exp(-e.a * u_unit);  // the TF's own opacity at the maximum
+    float a = 1.0 - exp(-e.a * u_unit);
     return vec4(e.rgb * a, a);
 }
 #elif defined(COMPOSITING_FTB) || defined(COMPOSITING_BTF)  // (iso.glsl marches its own way)
 // Integrates [ta, tb] over the segments of boundary.glsl in the compositing order (walk.glsl),
 // run by run (plan_run): the first and last segment are peeled off, so that the runs'
-// boundaries need no selects and their segments are full steps.
-vec4 march(Ray r, float ta, float tb, float phase, inout vec2 hit) {
+// boundaries need no selects and their segments are full steps. front: what lies in front of
+// ta on the ray, composited already; returns it with [ta, tb] composited behind.
+vec4 march(Ray r, float ta, float tb, float phase, vec4 front, inout vec2 hit) {
     Span span = Span(ta, tb, phase, segment_count(ta, tb, phase));
     ON_MARCH(span.n);
     bool free_jump = u_skip_empty && free_jumps();
     int longest = u_adaptive ? longest_multiplier() : 1;
     vec2 ends = walk_ends(span);
-    Walk walk = Walk(0, ends.x, scalar(r.o + r.d * ends.x), false, vec4(0.0));
+    Walk walk = Walk(0, ends.x, scalar(r.o + r.d * ends.x), false, walk_start(front));
     // a march that starts in a free brick leaves its first segment to the first jump
     if (span.n > 1 && !starts_free(r, ends.x, free_jump)) {
-        if (walk_to(r, walk_boundary(span, 1), true, 1, walk, hit)) { hit.y = NO_HIT; return walk.acc; }
+        if (walk_to(r, walk_boundary(span, 1), true, 1, walk, hit)) { hit.y = NO_HIT; return walk_result(front, walk.acc); }
         walk.w = 1;
     }
     while (walk.w < span.n - 1) {
         Run run;
         int next = plan_run(r, span, free_jump, longest, walk, run);
-        if (next == RUN_NONE) return walk.acc;
+        if (next == RUN_NONE) return walk_result(front, walk.acc);
         if (next == RUN_LAST) break;
         if (walk.stale) { walk.s = scalar(r.o + r.d * walk.t); walk.stale = false; }
         // base steps only: the loop with m = 1 compiles without the long steps' selects
         if (run.m > 1 ? march_run(r, span, run, walk, hit) : march_run(r, span, Run(run.last, 1, 0, 0), walk, hit)) {
             hit.y = NO_HIT;  // early ray termination
-            return walk.acc;
+            return walk_result(front, walk.acc);
         }
     }
     if (walk.stale) walk.s = scalar(r.o + r.d * walk.t);
     if (walk_to(r, ends.y, true, 1, walk, hit)) hit.y = NO_HIT;
-    return walk.acc;
+    return walk_result(front, walk.acc);
+}
+#endif
+
+#ifdef CUTS
+// The kept intervals of [ta, tb] on ray k (cuts.glsl), each on the ray's own grid (ray_phase),
+// composited in ray order; depth (iso): the hit's distance.
+vec4 march_intervals(Ray r, int k, float u, float ta, float tb, inout vec2 hit, out float depth) {
+    vec2 spans[MAX_INTERVALS];
+    vec4 faces[MAX_INTERVALS];
+    int count = kept_intervals(r, ta, tb, spans, faces);
+    depth = NO_HIT;
+#if defined(COMPOSITING_ISO)
+    for (int i = 0; i < count; ++i) {
+        vec4 c = iso_surface(r, spans[i].x, spans[i].y, faces[i], depth);
+        if (c.a > 0.0) return c;
+    }
+    return vec4(0.0);
+#elif defined(COMPOSITING_MIP)
+    if (count == 0) return vec4(0.0);
+    float m = 0.0;
+    for (int i = 0; i < count; ++i) m = max(m, march_max(r, spans[i].x, spans[i].y, ray_phase(r, k, u, spans[i].x)));
+    return mip_colour(m);
+#else
+    vec4 acc = vec4(0.0);
+    for (int i = 0; i < count; ++i) {
+        float a = spans[i].x, b = spans[i].y;
+        vec4 cap = begin_interval(r, a, faces[i]);
+        if (cap.a > 0.0) {
+            // an opaque cap hides the rest of the ray
+            hit = vec2(min(hit.x, a), NO_HIT);
+            return acc + (1.0 - acc.a) * cap;
+        }
+        acc = march(r, a, b, ray_phase(r, k, u, a), acc, hit);
+#ifdef COMPOSITING_FTB
+        if (acc.a >= u_termination) break;
+#endif
+    }
+    return acc;
+#endif
 }
 #endif
 
@@ -374,15 +426,23 @@ void main() {
 #ifdef SHADING
         prepare_lights(u_lighting, r.d);
 #endif
-#if defined(COMPOSITING_ISO)
-        float depth;
-        sum += iso_surface(r, ta, tb, depth);
-        if (k == 0) frag_depth = vec4(depth, 0.0, 0.0, 0.0);
-#else
-#ifdef SHADING
+#if defined(SHADING) && !defined(COMPOSITING_ISO)
         marched_ray = r;
 #endif
-        sum += march(r, ta, tb, ray_phase(r, k, u, ta), h);
+#if defined(CUTS)
+        float depth;
+        sum += march_intervals(r, k, u, ta, tb, h, depth);
+#if defined(COMPOSITING_ISO)
+        if (k == 0) frag_depth = vec4(depth, 0.0, 0.0, 0.0);
+#endif
+#elif defined(COMPOSITING_ISO)
+        float depth;
+        sum += iso_surface(r, ta, tb, vec4(0.0, 0.0, 0.0, -1.0), depth);
+        if (k == 0) frag_depth = vec4(depth, 0.0, 0.0, 0.0);
+#elif defined(COMPOSITING_MIP)
+        sum += mip_colour(march_max(r, ta, tb, ray_phase(r, k, u, ta)));
+#else
+        sum += march(r, ta, tb, ray_phase(r, k, u, ta), vec4(0.0), h);
 #endif
         if (k == 0) {
             hit = h;

@@ -49,6 +49,11 @@ bool composite_segment(inout vec4 acc, vec4 c) {
     return false;
 }
 
+// a march behind front (what lies before its span on the ray) starts from nothing and ends
+// by going under front
+vec4 walk_start(vec4 front) { return vec4(0.0); }
+vec4 walk_result(vec4 front, vec4 acc) { return front + (1.0 - front.a) * acc; }
+
 #else
 const float WALK = 1.0;
 const bool FRONT_FETCHED_LAST = false;
@@ -77,4 +82,8 @@ bool composite_segment(inout vec4 acc, vec4 c) {
     acc += (1.0 - acc.a) * c;
     return acc.a >= u_termination;
 }
+
+// a march behind front goes on from it (its early termination counts what lies in front)
+vec4 walk_start(vec4 front) { return front; }
+vec4 walk_result(vec4 front, vec4 acc) { return acc; }
 #endif

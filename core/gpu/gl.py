@@ -85,9 +85,10 @@ def set_uniforms(program, values: dict) -> None:
             program.gl[name].value = value
 
 
-def write_uniform(program, name: str, array: np.ndarray) -> None:
+def write_uniform(program, name: str, array: np.ndarray, dtype: str = "f4") -> None:
+    """Writes ``array`` (floats, or ``dtype`` "i4" for int uniforms) into uniform ``name``."""
     if _kept(program, name):
-        program.gl[name].write(np.ascontiguousarray(array, dtype="f4").tobytes())
+        program.gl[name].write(np.ascontiguousarray(array, dtype=dtype).tobytes())
 
 
 def point_samplers(gl_program) -> None:

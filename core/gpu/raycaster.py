@@ -23,6 +23,7 @@ from collections import Counter
 import numpy as np
 
 from ..camera import Camera
+from ..cuts import CAPS, CUT_SHADING_VOXELS, MAX_CUTAWAYS, MAX_KEEP_FACES, Cuts
 from ..errors import SettingsError, VolRayError
 from ..gradient import largest_change
 from ..isosurface import ISO_BISECTIONS, ISO_STEP_VOXELS
@@ -131,13 +132,14 @@ class Raycaster:
     def render(self, volume: Volume, tf: TransferFunction, camera: Camera,
                size: tuple[int, int] = (512, 512), settings: RenderSettings | None = None,
                depth: np.ndarray | None = None, window: tuple[float, float] | None = None, *,
-               shading: Shading | None = None, filter: str | None = None) -> np.ndarray:
+               shading: Shading | None = None, filter: str | None = None, cuts: Cuts | None = None) -> np.ndarray:
         """:meth:`render_request` of the request core.request.make_request makes of these:
         window, a value window other than the volume's own (for objects that share one
         volume's texture); shading, the lighting (None: the settings' shading lit by a
-        headlight; SettingsError with mip, which stays unlit); filter, None: settings.filter."""
+        headlight; SettingsError with mip, which stays unlit); filter, None: settings.filter;
+        cuts, what of the volume to keep (None: all)."""
         return self.render_request(make_request(volume, tf, camera, settings, window=window, shading=shading,
-                                                filter=filter), size, depth)
+                                                filter=filter, cuts=cuts), size, depth)
 
     def render_isosurface(self, request: RenderRequest, size: tuple[int, int],
                           color: tuple[float, float, float] = (1.0, 1.0, 1.0),
@@ -199,7 +201,7 @@ class Raycaster:
         iso = settings.iso
         width, height = fbo.size
         program = self.programs.get("raycast", variant_defines(raycast_defines(settings), request.shading,
-                                                               settings.filter, iso=True))
+                                                               settings.filter, iso=True, cuts=request.cuts))
         reserve = target_bytes(width, height, True) + (0 if depth is None else width * height * DEPTH_TEXEL_BYTES)
         uploaded = self._bind_volume(program, request, reserve)
         if depth is not None:
@@ -209,6 +211,7 @@ class Raycaster:
         set_uniforms(program, {"u_use_depth": depth is not None, "u_iso": float(iso), "u_iso_step": step,
                                "u_iso_max_steps": int(np.ceil(volume.diagonal / step)) + 2,
                                "u_iso_bisections": ISO_BISECTIONS, "u_iso_color": colour})
+        set_cut_uniforms(program, request.cuts, settings.cut_shading, voxel)
         self._set_ray_uniforms(program, fbo.size, volume, request.camera, settings)
         self.last_frame_ms = self._draw(program, fbo, f"iso-surface {width} x {height}")
         self.stats["frames"] += 1
@@ -217,7 +220,7 @@ class Raycaster:
     def _draw_raycast(self, fbo, request: RenderRequest, depth,
                       instrumentation: Instrumentation | None = None) -> float:
         settings, volume = request.settings, request.volume
-        defines = variant_defines(raycast_defines(settings), request.shading, settings.filter)
+        defines = variant_defines(raycast_defines(settings), request.shading, settings.filter, cuts=request.cuts)
         folders = SHIPPED
         if instrumentation is not None:
             defines, folders = (*defines, *instrumentation.defines), instrumentation.folders
@@ -245,6 +248,8 @@ class Raycaster:
             "u_brick_scale": uploaded.brick_scale(volume.extent),
             "u_brick_count": uploaded.brick_count,
         })
+        set_cut_uniforms(program, request.cuts, settings.cut_shading,
+                         float(np.min(volume.extent / np.array(uploaded.dims))))
         self._set_ray_uniforms(program, fbo.size, volume, request.camera, settings)
         self.last_frame_ms = self._draw(program, fbo, f"ray casting {width} x {height} ({settings.classification}, "
                                                       f"{settings.compositing})")
@@ -313,6 +318,32 @@ class Raycaster:
 
     def __exit__(self, *exc) -> None:
         self.release()
+
+
+def set_cut_uniforms(program, cuts: Cuts, cut_shading: bool, voxel: float) -> None:
+    """The uniforms of addon/shaders/cuts.glsl for ``cuts`` (nothing for Cuts(): an uncut
+    program has none); voxel: the finest voxel of the uploaded volume, box units (how deep a
+    cut face's lighting reaches)."""
+    if not cuts:
+        return
+    faces = cuts.keep_faces
+    keep_faces = np.zeros((MAX_KEEP_FACES, 4))
+    keep_caps = np.zeros(MAX_KEEP_FACES, dtype=np.int32)
+    for i, (normal, offset, cap) in enumerate(faces):
+        keep_faces[i] = (*normal, offset)
+        keep_caps[i] = CAPS.index(cap)
+    slabs = np.zeros((3 * MAX_CUTAWAYS, 4))
+    cutaway_caps = np.zeros(MAX_CUTAWAYS, dtype=np.int32)
+    for j, box in enumerate(cuts.cutaways):
+        normals, centres = box.slabs
+        slabs[3 * j:3 * j + 3] = np.column_stack([normals, centres])
+        cutaway_caps[j] = CAPS.index(box.cap)
+    write_uniform(program, "u_keep_faces", keep_faces)
+    write_uniform(program, "u_keep_caps", keep_caps, dtype="i4")
+    write_uniform(program, "u_cutaway_slabs", slabs)
+    write_uniform(program, "u_cutaway_caps", cutaway_caps, dtype="i4")
+    set_uniforms(program, {"u_keep_count": len(faces), "u_cutaway_count": len(cuts.cutaways),
+                           "u_cut_shading": bool(cut_shading), "u_cut_depth": CUT_SHADING_VOXELS * voxel})
 
 
 def iso_colour(tf: TransferFunction, iso: float) -> tuple[float, float, float]:

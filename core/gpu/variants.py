@@ -3,6 +3,7 @@
 
 from __future__ import annotations
 
+from ..cuts import Cuts, glsl_defines
 from ..errors import SettingsError
 from ..lighting import Shading
 from ..tricubic import FILTERS
@@ -27,9 +28,10 @@ def check_filter(filter: str) -> str:
     return filter
 
 
-def variant_defines(base: tuple[str, ...], shading: Shading | None, filter: str, iso: bool = False) -> tuple[str, ...]:
-    """``base`` (raycast_defines) with the shading, filter and iso-surface switches; iso
-    replaces the compositing define."""
+def variant_defines(base: tuple[str, ...], shading: Shading | None, filter: str, iso: bool = False,
+                    cuts: Cuts | None = None) -> tuple[str, ...]:
+    """``base`` (raycast_defines) with the shading, filter, iso-surface and cut switches; iso
+    replaces the compositing define; uncut frames (cuts None or Cuts()) compile no cut code."""
     defines = [d for d in base if not (iso and d.startswith("COMPOSITING_"))]
     if iso:
         defines.append(COMPOSITING_ISO)
@@ -39,6 +41,8 @@ def variant_defines(base: tuple[str, ...], shading: Shading | None, filter: str,
         defines.append(FILTER_CUBIC)
     if texture_form(shading, filter) == "lit":
         defines.append(GRADIENT_TEXELS)
+    if cuts:
+        defines += glsl_defines()
     return tuple(defines)
 
 
