@@ -56,15 +56,15 @@ class VolumeItem:
     def request(self, view: np.ndarray | Matrix, projection: np.ndarray | Matrix, *,
                 settings: RenderSettings | None = None, tf: TransferFunction | None = None) -> RenderRequest:
         """The core's request of the item seen through ``view`` and ``projection``, lit by the
-        item's lights; settings and tf replace the item's own."""
+        item's lights, cut by its cuts; settings and tf replace the item's own."""
         return make_request(self.volume, tf or self.tf, self.camera(view, projection), settings or self.settings,
-                            window=self.window, lights=self.lights)
+                            window=self.window, lights=self.lights, cuts=self.cuts)
 
     def render(self, view: np.ndarray | Matrix, projection: np.ndarray | Matrix, size: tuple[int, int],
                depth: np.ndarray | None = None, region: tuple[int, int, int, int] | None = None, *,
                settings: RenderSettings | None = None, tf: TransferFunction | None = None) -> np.ndarray:
         """Premultiplied RGBA (H, W, 4), row 0 at the top (see worker.render for region and
-        depth); settings and tf replace the item's own. The item's lights light it."""
+        depth); settings and tf replace the item's own. The item's lights light it, its cuts cut it."""
         return worker.render(self.request(view, projection, settings=settings, tf=tf), size, depth, region)
 
     def depth_order(self, view: np.ndarray | Matrix) -> float:

@@ -6,9 +6,12 @@ import math
 from types import SimpleNamespace
 
 import bpy
+import gpu
 import numpy as np
 import pytest
-from bpy_harness import RecordingLayout
+from bpy_harness import RecordingLayout, core_camera, read_color, read_image, view_matrices
+from case_composite import SIZE, TOLERANCE, _over, _render, _scene
+from case_render import _blender_camera
 
 
 def _volume(volray, raw_volume):
@@ -191,3 +194,140 @@ def test_a_moved_cutter_redraws_the_views(volray, raw_volume, monkeypatch):
     cutter.location.z += 0.1
     bpy.context.view_layer.update()
     assert redraws == [1]
+
+
+def _core_cut(volray, obj, view, projection, cuts, size=SIZE):
+    """The core's render of ``obj`` with ``cuts`` (box space), as the CLI makes it: make_request,
+    then the ray caster's render_request (on the add-on's GL thread)."""
+    api = volray.addon.api
+    request = volray.core.request.make_request(api.volume_of(obj), api.transfer_function(obj),
+                                               core_camera(volray, obj, view, projection), api.render_settings(obj),
+                                               window=api.window(obj), cuts=cuts)
+    return volray.addon.worker.call(lambda w: w.raycaster().render_request(request, size))
+
+
+def _animated_cutaway(volray, tmp_path):
+    """The tori (box [0, 1]^3 centred on the origin) in the composite test scene, no cube and no
+    light (the core's render is lit by its headlight), an Empty cube of size 0.25 at (x, 0.1,
+    0.2) for x = -0.25, 0, 0.25 on frames 1, 2, 3 cutting its inside away; and those cuts as
+    the core's: a box centred at (x + 0.5, 0.6, 0.7), half side 0.25."""
+    scene, mesh, volume = _scene(volray, tmp_path, "behind")
+    mesh.hide_render = True
+    bpy.data.objects.remove(bpy.data.objects["Light"])
+    cutter = _empty("Cutaway", "CUBE", size=0.25)
+    volray.addon.api.add_cutter(volume, obj=cutter, invert=True)
+    xs = (-0.25, 0.0, 0.25)
+    for n, x in enumerate(xs, start=1):
+        cutter.location = (x, 0.1, 0.2)
+        cutter.keyframe_insert("location", frame=n)
+    scene.frame_start, scene.frame_end = 1, len(xs)
+    cuts = [volray.core.cuts.Cuts(cutaways=(volray.core.cuts.CutBox((x + 0.5, 0.6, 0.7), np.diag([0.25] * 3)),))
+            for x in xs]
+    return scene, volume, cuts
+
+
+def _animation(scene, tmp_path, name):
+    scene.render.filepath = str(tmp_path / f"{name}_")
+    scene.frame_set(scene.frame_start)
+    assert bpy.ops.render.render(animation=True) == {"FINISHED"}
+    return [read_image(tmp_path / f"{name}_{n:04d}.exr") for n in range(scene.frame_start, scene.frame_end + 1)]
+
+
+def test_an_animated_cutter_renders_as_the_core_renders_its_cuts(volray, tmp_path):
+    scene, volume, cuts = _animated_cutaway(volray, tmp_path)
+    view, projection = _blender_camera(scene)
+    expected = [_core_cut(volray, volume, view, projection, frame_cuts) for frame_cuts in cuts]
+    uncut = _core_cut(volray, volume, view, projection, volray.core.cuts.Cuts())
+    for image in expected:  # each frame's cut shows, and it moves
+        assert np.abs(image - uncut).max() > 0.2
+    assert min(np.abs(a - b).max() for a, b in zip(expected[:-1], expected[1:], strict=True)) > 0.1
+
+    scene.render.engine, scene.render.film_transparent = "VOLRAY", True
+    for n, (frame_image, core) in enumerate(zip(_animation(scene, tmp_path, "volray"), expected, strict=True)):
+        np.testing.assert_allclose(frame_image, core, atol=1e-5, err_msg=f"VOLRAY frame {n + 1}")
+
+    scene.render.engine, scene.render.film_transparent = "CYCLES", False
+    volume.hide_render = True
+    scene.frame_set(1)
+    engine_only = _render(tmp_path, "engine_only.exr")
+    volume.hide_render = False
+    for n, (frame_image, core) in enumerate(zip(_animation(scene, tmp_path, "cycles"), expected, strict=True)):
+        np.testing.assert_allclose(frame_image, _over(core, engine_only), atol=TOLERANCE, err_msg=f"Cycles frame {n + 1}")
+
+
+def _rotation(x, y, z):
+    """Blender's XYZ Euler rotation: Rz Ry Rx."""
+    cx, sx, cy, sy, cz, sz = math.cos(x), math.sin(x), math.cos(y), math.sin(y), math.cos(z), math.sin(z)
+    rx = np.array([[1, 0, 0], [0, cx, -sx], [0, sx, cx]])
+    ry = np.array([[cy, 0, sy], [0, 1, 0], [-sy, 0, cy]])
+    rz = np.array([[cz, -sz, 0], [sz, cz, 0], [0, 0, 1]])
+    return rz @ ry @ rx
+
+
+@pytest.mark.parametrize("invert", [False, True])
+def test_a_tilted_plane_renders_as_the_core_renders_it(volray, tmp_path, invert):
+    scene, mesh, volume = _scene(volray, tmp_path, "behind", engine="VOLRAY")
+    mesh.hide_render, scene.render.film_transparent = True, True
+    bpy.data.objects.remove(bpy.data.objects["Light"])
+    plane = _empty("Clip", "SINGLE_ARROW", location=(0.05, -0.1, 0.0))
+    plane.rotation_euler = (0.4, -0.7, 0.2)
+    volray.addon.api.add_cutter(volume, obj=plane, invert=invert)
+    image = _render(tmp_path, "plane.exr")
+    normal = _rotation(0.4, -0.7, 0.2) @ np.array([0.0, 0.0, 1.0]) * (-1 if invert else 1)
+    cuts = volray.core.cuts.Cuts(planes=(volray.core.cuts.ClipPlane((0.55, 0.4, 0.5), normal),))
+    view, projection = _blender_camera(scene)
+    core = _core_cut(volray, volume, view, projection, cuts)
+    assert np.abs(core - _core_cut(volray, volume, view, projection, volray.core.cuts.Cuts())).max() > 0.2
+    # Blender keeps the Empty's rotation in single precision: a ray grazing the plane may move
+    difference = np.abs(image - core)
+    assert difference.max() < 1e-4 and (difference > 1e-5).sum() <= 3
+
+
+def test_a_degenerate_cutter_fails_the_render_by_name(volray, tmp_path):
+    scene, _, volume = _scene(volray, tmp_path, "behind", engine="VOLRAY")
+    cutter = volray.addon.api.add_cutter(volume, "box")
+    cutter.scale = (0.5, 0.5, 0.0)
+    with pytest.raises(RuntimeError, match="cutter 'tori Crop'.*zero scale"):
+        _render(tmp_path, "flat.exr")
+    scene.render.engine = "CYCLES"  # the composite fails the same way
+    with pytest.raises(RuntimeError, match="cutter 'tori Crop'.*zero scale"):
+        _render(tmp_path, "flat_cycles.exr")
+
+
+def test_the_viewport_follows_the_cutter(volray):
+    volume = volray.addon.api.add_builtin("tori")
+    cutter = volray.addon.api.add_cutter(volume, "plane")
+    cutter.location.z = -0.1
+    bpy.context.view_layer.update()
+    view, projection = view_matrices(volray, aspect=OVERLAY_SIZE[0] / OVERLAY_SIZE[1])
+    textures = {}
+    first = _overlay(volray, volume, view, projection, textures)
+    plane = volray.core.cuts.ClipPlane((0.5, 0.5, 0.4), (0.0, 0.0, 1.0))
+    np.testing.assert_allclose(first, _core_cut(volray, volume, view, projection,
+                                                volray.core.cuts.Cuts(planes=(plane,)), OVERLAY_SIZE), atol=1e-5)
+    cutter.location.z = 0.15  # dragged: the next draw casts again
+    bpy.context.view_layer.update()
+    moved = _overlay(volray, volume, view, projection, textures)
+    plane = volray.core.cuts.ClipPlane((0.5, 0.5, 0.65), (0.0, 0.0, 1.0))
+    np.testing.assert_allclose(moved, _core_cut(volray, volume, view, projection,
+                                                volray.core.cuts.Cuts(planes=(plane,)), OVERLAY_SIZE), atol=1e-5)
+    assert np.abs(moved - first).max() > 0.2
+
+
+OVERLAY_SIZE = (64, 56)
+
+
+def _overlay(volray, volume, view, projection, textures):
+    """The overlay's draw of ``volume`` into an offscreen, reusing ``textures`` as a view does."""
+    w, h = OVERLAY_SIZE
+    offscreen = gpu.types.GPUOffScreen(w, h, format="RGBA32F")
+    try:
+        with offscreen.bind():
+            framebuffer = gpu.state.active_framebuffer_get()
+            framebuffer.clear(color=(0.0, 0.0, 0.0, 0.0), depth=1.0)
+            problems = volray.addon.overlay.draw_volumes([(volume, volume.matrix_world)], view, projection,
+                                                         OVERLAY_SIZE, textures=textures)
+            assert problems == []
+            return read_color(volray, framebuffer, OVERLAY_SIZE)
+    finally:
+        offscreen.free()
