@@ -177,12 +177,16 @@ class AddCutter(_ActiveVolume, bpy.types.Operator):
         return {"FINISHED"}
 
 
-class RemoveCutter(_ActiveVolume, bpy.types.Operator):
+class RemoveCutter(bpy.types.Operator):
     """Take the active cutter off the volume's list (its object stays in the scene)"""
 
     bl_idname = "volray.remove_cutter"
     bl_label = "Remove Cutter"
     bl_options = {"REGISTER", "UNDO"}
+
+    @classmethod
+    def poll(cls, context: bpy.types.Context) -> bool:
+        return objects.is_volume(context.object) and len(context.object.volray.cutters) > 0
 
     def execute(self, context: bpy.types.Context) -> set[str]:
         try:

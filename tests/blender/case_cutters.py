@@ -72,6 +72,16 @@ def test_the_operator_adds_a_plane_through_the_centre(volray, raw_volume):
     np.testing.assert_allclose(_cuts(volray, obj).planes[0].normal, (0.0, 0.0, -1.0), atol=1e-6)
     assert bpy.ops.volray.remove_cutter() == {"FINISHED"}
     assert len(obj.volray.cutters) == 0 and cutter.name in bpy.data.objects  # the object stays
+    assert not bpy.ops.volray.remove_cutter.poll()  # nothing left to remove
+
+
+def test_the_operator_reports_a_volume_it_cannot_size(volray, raw_volume, tmp_path):
+    obj = _volume(volray, raw_volume)
+    obj.volray.source = str(tmp_path / "gone.raw")
+    before = set(bpy.data.objects)
+    with pytest.raises(RuntimeError, match="gone.raw"):
+        bpy.ops.volray.add_cutter(kind="box")
+    assert set(bpy.data.objects) == before and len(obj.volray.cutters) == 0
 
 
 def test_objects_map_into_box_space(volray, raw_volume):
