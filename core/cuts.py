@@ -294,7 +294,13 @@ def _box_exit(origin: np.ndarray, direction: np.ndarray, box: CutBox):
 
 def _compact(kept: KeptIntervals) -> KeptIntervals:
     """``kept`` (k intervals a ray, k <= 2^MAX_CUTAWAYS; at most MAX_INTERVALS of them are
-    non-empty) with the empty ones moved last and trimmed to MAX_INTERVALS, in ray order."""
+    non-empty) with the empty ones moved last, padded or trimmed to MAX_INTERVALS, in ray order."""
+    missing = MAX_INTERVALS - kept.spans.shape[-2]
+    if missing > 0:  # fewer cutaways than the most: pad with empty intervals
+        pad = [(0, 0)] * (kept.spans.ndim - 2)
+        kept = KeptIntervals(np.pad(kept.spans, [*pad, (0, missing), (0, 0)]),
+                             np.pad(kept.face_normals, [*pad, (0, missing), (0, 0)]),
+                             np.pad(kept.face_caps, [*pad, (0, missing)], constant_values=NO_FACE))
     empty = kept.empty
     key = np.where(empty, math.inf, kept.spans[..., 0])
     order = np.argsort(key, axis=-1, kind="stable")[..., :MAX_INTERVALS]

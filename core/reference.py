@@ -27,16 +27,26 @@ advantage shaded: at most half post's error on the sharp shell (the same tests).
 
 :func:`render_isosurface`: the first point where s reaches an iso value along each ray, found
 between two samples and refined by bisection, shaded with the gradient there.
+
+Cuts (core/cuts.py): every renderer takes ``cuts`` and integrates each kept interval of a ray
+(Cuts.kept) exactly from its start, composited in ray order (the maximum over them for mip, the
+first hit for the iso-surface), as the ray caster does. Where an interval starts on a cut face,
+a cap shows there, opaque (cap "tf": the transfer function's colour at the face's value, where
+its extinction is above zero; "grey": the value s as grey), and with ``cut_shading`` the first
+CUT_SHADING_VOXELS of the interval are lit by the face's normal instead of the data's gradient
+(a capped face is lit by it too; unlit where cut shading is off).
 """
 
 from __future__ import annotations
 
 import warnings
+from dataclasses import dataclass
 from functools import cached_property
 
 import numpy as np
 
 from .camera import Camera
+from .cuts import CAPS, CUT_SHADING_VOXELS, FACE_GRADIENT, NO_FACE, Cuts, KeptIntervals
 from .errors import SettingsError
 from .gradient import central_differences
 from .isosurface import ISO_BISECTIONS, ISO_STEP_VOXELS
@@ -149,16 +159,36 @@ def make_field(volume: Volume, filter: str = "linear") -> TrilinearField | Tricu
     return TrilinearField(volume) if filter == "linear" else TricubicField(volume)
 
 
-def _shaded_samples(field, tf, unit, points, direction, shading):
-    """L (shaded, (..., 3)) and tau (..., ) at points seen along direction."""
+@dataclass(frozen=True)
+class FaceLight:
+    """The cut face lighting of one interval per ray: samples at t < until (n,) are lit by the
+    face's normal (n, 3), not the data's gradient (until -inf: not lit by a face)."""
+
+    normal: np.ndarray
+    until: np.ndarray
+
+
+def _gradient(field, points, t, face: FaceLight | None):
+    """grad s at points (n, k, 3) at distances t (n, k), a cut face's where ``face`` lights them."""
+    gradient = field.gradient(points)
+    if face is None:
+        return gradient
+    lit = (t < face.until[:, None])[..., None]
+    return np.where(lit, -face.normal[:, None, :] * FACE_GRADIENT, gradient)
+
+
+def _shaded_samples(field, tf, unit, points, direction, shading, t=None, face: FaceLight | None = None):
+    """L (shaded, (..., 3)) and tau (..., ) at points (at distances t) seen along direction."""
     e = tf.emission_extinction(field(points), unit)
     if shading is None or not shading.active:
         return e[..., :3], e[..., 3]
-    scale, offset, factor = shading.affine(field.gradient(points), direction, points, field.finest_voxel)
+    gradient = field.gradient(points) if face is None else _gradient(field, points, t, face)
+    scale, offset, factor = shading.affine(gradient, direction, points, field.finest_voxel)
     return e[..., :3] * scale + offset, e[..., 3] * factor
 
 
-def _integrate(field, tf, unit, origin, direction, t0, t1, steps, compositing, shading=None, block=64):
+def _integrate(field, tf, unit, origin, direction, t0, t1, steps, compositing, shading=None, block=64,
+               face: FaceLight | None = None):
     n = origin.shape[0]
     length = np.maximum(t1 - t0, 0.0)
     h = length / steps
@@ -176,18 +206,86 @@ def _integrate(field, tf, unit, origin, direction, t0, t1, steps, compositing, s
             e = tf.emission_extinction(field(points), unit)
             emission, tau = e[..., :3], e[..., 3]
         else:
-            emission, tau = _shaded_samples(field, tf, unit, points, direction[:, None, :], shading)
+            emission, tau = _shaded_samples(field, tf, unit, points, direction[:, None, :], shading, t, face)
         a = -np.expm1(-tau * h[:, None])
         before = np.cumprod(np.concatenate([np.ones((n, 1)), 1.0 - a[:, :-1]], axis=1), axis=1)
         w = transmittance[:, None] * before * a
         colour += np.einsum("nk,nkc->nc", w, emission)
         transmittance = transmittance * before[:, -1] * (1.0 - a[:, -1])
     if compositing == "mip":
-        peak = np.maximum(peak, field(origin + direction * t1[:, None]))
-        rgba = tf.rgba(peak)
-        out = np.concatenate([rgba[:, :3] * rgba[:, 3:], rgba[:, 3:]], axis=1)
-        return np.where((length > 0)[:, None], out, 0.0)
+        # the peak of s (n,), -inf where the ray keeps nothing
+        return np.where(length > 0, np.maximum(peak, field(origin + direction * t1[:, None])), -np.inf)
     return np.concatenate([colour, (1.0 - transmittance)[:, None]], axis=1)
+
+
+def _mip_colour(tf: TransferFunction, peak: np.ndarray) -> np.ndarray:
+    """The TF's premultiplied colour at each ray's peak of s, transparent where it has none."""
+    rgba = tf.rgba(np.where(np.isfinite(peak), peak, 0.0))
+    out = np.concatenate([rgba[:, :3] * rgba[:, 3:], rgba[:, 3:]], axis=1)
+    return np.where(np.isfinite(peak)[:, None], out, 0.0)
+
+
+def _kept(cuts: Cuts | None, origin, direction, t0, t1) -> KeptIntervals:
+    """The kept intervals of the rays (Cuts.kept); without cuts the one interval [t0, t1]."""
+    if cuts is not None and not isinstance(cuts, Cuts):
+        raise SettingsError(f"cuts must be a core.cuts.Cuts or None, got {type(cuts).__name__}")
+    return (cuts or Cuts()).kept(origin, direction, t0, t1)
+
+
+def _face_light(field, kept: KeptIntervals, i: int, shading, cut_shading: bool) -> FaceLight | None:
+    """How interval i's cut face lights what lies behind it (None: unlit, or no cut shading)."""
+    if shading is None or not cut_shading:
+        return None
+    on_face = kept.face_caps[:, i] != NO_FACE
+    until = np.where(on_face, kept.spans[:, i, 0] + CUT_SHADING_VOXELS * field.finest_voxel, -np.inf)
+    return FaceLight(kept.face_normals[:, i], until)
+
+
+def _caps(field, tf, kept: KeptIntervals, i: int, origin, direction, shading, cut_shading: bool) -> np.ndarray:
+    """Premultiplied RGBA (n, 4) of interval i's cap where it starts on a capped face: opaque
+    (cap "tf" only where the TF's extinction at the face's value is above zero), else 0."""
+    caps = kept.face_caps[:, i]
+    points = origin + direction * kept.spans[:, i, :1]
+    value = field(points)
+    rgba = tf.rgba(value)
+    grey = caps == CAPS.index("grey")
+    shown = grey | ((caps == CAPS.index("tf")) & (rgba[:, 3] > 0.0))
+    rgb = np.where(grey[:, None], value[:, None], rgba[:, :3])
+    if shading is not None and cut_shading:
+        scale, offset, _ = shading.affine(-kept.face_normals[:, i] * FACE_GRADIENT, direction, points,
+                                          field.finest_voxel)
+        rgb = rgb * scale + offset
+    return np.where(shown[:, None], np.concatenate([rgb, np.ones((rgb.shape[0], 1))], axis=1), 0.0)
+
+
+def _interval_rays(kept: KeptIntervals, i: int, origin, direction):
+    """The rays whose interval i keeps something: (mask, their kept intervals, origins,
+    directions, starts, ends)."""
+    mask = ~kept.empty[:, i]
+    sub = KeptIntervals(kept.spans[mask], kept.face_normals[mask], kept.face_caps[mask])
+    return mask, sub, origin[mask], direction[mask], sub.spans[:, i, 0], sub.spans[:, i, 1]
+
+
+def _integrate_kept(field, tf, unit, origin, direction, kept: KeptIntervals, steps, compositing, shading,
+                    cut_shading: bool) -> np.ndarray:
+    """The kept intervals each integrated with ``steps`` midpoint steps, composited in ray
+    order behind their caps (the maximum of s over them for mip)."""
+    n = origin.shape[0]
+    peak = np.full(n, -np.inf)
+    acc = np.zeros((n, 4))
+    for i in range(kept.spans.shape[1]):
+        mask, sub, o, r, start, end = _interval_rays(kept, i, origin, direction)
+        if not mask.any():
+            continue
+        if compositing == "mip":
+            peak[mask] = np.maximum(peak[mask], _integrate(field, tf, unit, o, r, start, end, steps, "mip"))
+            continue
+        front = acc[mask]
+        front = front + (1.0 - front[:, 3:]) * _caps(field, tf, sub, i, o, r, shading, cut_shading)
+        face = _face_light(field, sub, i, shading, cut_shading)
+        acc[mask] = front + (1.0 - front[:, 3:]) * _integrate(field, tf, unit, o, r, start, end, steps,
+                                                              compositing, shading, face=face)
+    return _mip_colour(tf, peak) if compositing == "mip" else acc
 
 
 def _rays(volume: Volume, camera: Camera, size: tuple[int, int]):
@@ -201,13 +299,14 @@ def _rays(volume: Volume, camera: Camera, size: tuple[int, int]):
 def render_reference(volume: Volume, tf: TransferFunction, camera: Camera, size: tuple[int, int],
                      compositing: str = "ftb", tolerance: float = 2e-4, min_steps: int = 256,
                      max_steps: int = 16384, shading: Shading | None = None,
-                     filter: str = "linear") -> np.ndarray:
+                     filter: str = "linear", cuts: Cuts | None = None, cut_shading: bool = True) -> np.ndarray:
     """Premultiplied RGBA (H, W, 4) float64 through pixel centres, row 0 at the top.
 
     Front-to-back and back-to-front are the same integral here; 'mip' takes the maximum.
-    Steps per ray double from ``min_steps`` until no channel moves by more than ``tolerance``.
-    ``shading`` lights the emission by the gradient (not with 'mip', which shows the TF at the
-    maximum); ``filter`` 'linear' (trilinear) or 'cubic' (prefiltered tricubic B-spline).
+    Steps per ray (per kept interval) double from ``min_steps`` until no channel moves by more
+    than ``tolerance``. ``shading`` lights the emission by the gradient (not with 'mip', which
+    shows the TF at the maximum); ``filter`` 'linear' (trilinear) or 'cubic' (prefiltered
+    tricubic B-spline); ``cuts`` and ``cut_shading`` as the module docstring says.
     """
     if shading is not None and shading.active and not mode_of("compositing", compositing).lit:
         raise SettingsError(f"shading does not apply to {compositing} compositing (it shows the maximum only)")
@@ -218,12 +317,13 @@ def render_reference(volume: Volume, tf: TransferFunction, camera: Camera, size:
     out = np.zeros((width * height, 4))
     if hit.any():
         shade = shading if shading is not None and shading.active else None
-        args = (field, tf, unit, origin[hit], direction[hit], t0[hit], t1[hit])
+        kept = _kept(cuts, origin[hit], direction[hit], t0[hit], t1[hit])
+        args = (field, tf, unit, origin[hit], direction[hit], kept)
         steps = min_steps
-        image = _integrate(*args, steps, compositing, shade)
+        image = _integrate_kept(*args, steps, compositing, shade, cut_shading)
         while steps < max_steps:
             steps *= 2
-            finer = _integrate(*args, steps, compositing, shade)
+            finer = _integrate_kept(*args, steps, compositing, shade, cut_shading)
             change = np.abs(finer - image).max()
             image = finer
             if change < tolerance:
@@ -260,7 +360,8 @@ def _scaled_opacity(c: np.ndarray, factor: np.ndarray) -> np.ndarray:
 
 def render_segments(volume: Volume, tf: TransferFunction, camera: Camera, size: tuple[int, int],
                     samples: int, classification: str = "preint", shading: Shading | None = None,
-                    filter: str = "linear", preint_at: str | None = None) -> np.ndarray:
+                    filter: str = "linear", preint_at: str | None = None, cuts: Cuts | None = None,
+                    cut_shading: bool = True) -> np.ndarray:
     """The shader's discretisation in float64: premultiplied RGBA (H, W, 4), front to back, one
     ray per pixel centre, no jitter or early termination, step d = diagonal / samples.
 
@@ -268,7 +369,9 @@ def render_segments(volume: Volume, tf: TransferFunction, camera: Camera, size: 
     exactly over s linear from s_f to s_b. With ``shading`` post shades at the front sample,
     preint by ``preint_at``: 'ends' (trilinear's default, as the shader) the mean of its two
     ends' shading, 'mid' (tricubic's) the shading at its midpoint; the module docstring
-    measures both.
+    measures both. ``cuts``: each kept interval is marched on the ray's own grid (boundaries
+    t0 + j d inside it, its ends exactly), as the shader's; caps and cut shading as
+    render_reference's, a segment lit by the face where it starts within its reach.
     """
     if preint_at is None:
         preint_at = "ends" if filter == "linear" else "mid"
@@ -285,18 +388,36 @@ def render_segments(volume: Volume, tf: TransferFunction, camera: Camera, size: 
     d = volume.diagonal / samples
     shade = shading if shading is not None and shading.active else None
     out = np.zeros((width * height, 4))
-    o, r, ta, tb = origin[hit], direction[hit], t0[hit], t1[hit]
-    segments = int(np.ceil((tb - ta).max() / d)) if hit.any() else 0
+    o, r, ta = origin[hit], direction[hit], t0[hit]
+    kept = _kept(cuts, o, r, ta, t1[hit])
     acc = np.zeros((o.shape[0], 4))
-    block = 32
+    for i in range(kept.spans.shape[1]):
+        mask, sub, oi, ri, a, b = _interval_rays(kept, i, o, r)
+        if not mask.any():
+            continue
+        front = acc[mask]
+        front = front + (1.0 - front[:, 3:]) * _caps(field, tf, sub, i, oi, ri, shade, cut_shading)
+        face = _face_light(field, sub, i, shade, cut_shading)
+        acc[mask] = _march_segments(field, tf, unit, oi, ri, ta[mask], a, b, d, classification, shade, preint_at,
+                                    face, front)
+    out[hit] = acc
+    return out.reshape(height, width, 4)
+
+
+def _march_segments(field, tf, unit, o, r, anchor, a, b, d, classification, shade, preint_at,
+                    face: FaceLight | None, acc: np.ndarray, block: int = 32) -> np.ndarray:
+    """[a, b] of each ray marched front to back behind ``acc``, on the boundaries anchor + j d
+    clipped to [a, b] (segments outside it have no length and add nothing)."""
+    first = np.floor((a - anchor) / d)
+    segments = int(np.max(np.ceil((b - anchor) / d) - first))
     for start in range(0, segments, block):
         k = np.arange(start, min(start + block, segments) + 1)
-        t = np.minimum(ta[:, None] + d * k[None, :], tb[:, None])  # boundaries, clipped at t1
+        t = np.clip(anchor[:, None] + d * (first[:, None] + k[None, :]), a[:, None], b[:, None])
         points = o[:, None, :] + r[:, None, :] * t[..., None]
         s = field(points)
         length = t[:, 1:] - t[:, :-1]
         if classification == "post":
-            emission, tau = _shaded_samples(field, tf, unit, points[:, :-1], r[:, None, :], shade)
+            emission, tau = _shaded_samples(field, tf, unit, points[:, :-1], r[:, None, :], shade, t[:, :-1], face)
             alpha = -np.expm1(-tau * length)
             c = np.concatenate([emission * alpha[..., None], alpha[..., None]], axis=-1)
         else:
@@ -304,38 +425,81 @@ def render_segments(volume: Volume, tf: TransferFunction, camera: Camera, size: 
             if shade is not None:
                 if preint_at == "ends":
                     ends = shade.affine(field.gradient(points), r[:, None, :], points, field.finest_voxel)
-                    scale, offset, factor = (0.5 * (v[:, :-1] + v[:, 1:]) for v in ends)
+                    terms = [0.5 * (v[:, :-1] + v[:, 1:]) for v in ends]
                 else:
                     mid = 0.5 * (points[:, :-1] + points[:, 1:])
-                    scale, offset, factor = shade.affine(field.gradient(mid), r[:, None, :], mid, field.finest_voxel)
+                    terms = list(shade.affine(field.gradient(mid), r[:, None, :], mid, field.finest_voxel))
+                if face is not None:
+                    fronts = points[:, :-1]
+                    lit = t[:, :-1] < face.until[:, None]
+                    normals = np.broadcast_to(-face.normal[:, None, :] * FACE_GRADIENT, fronts.shape)
+                    faced = shade.affine(normals, r[:, None, :], fronts, field.finest_voxel)
+                    terms = [np.where(lit[..., None] if v.ndim == 3 else lit, f, v) for v, f in zip(terms, faced,
+                                                                                                   strict=True)]
+                scale, offset, factor = terms
                 c = _scaled_opacity(c, factor)
                 c = np.concatenate([c[..., :3] * scale + c[..., 3:] * offset, c[..., 3:]], axis=-1)
         for j in range(c.shape[1]):
-            acc += (1.0 - acc[:, 3:]) * c[:, j]
-    out[hit] = acc
-    return out.reshape(height, width, 4)
+            acc = acc + (1.0 - acc[:, 3:]) * c[:, j]
+    return acc
 
 
 def render_isosurface(volume: Volume, camera: Camera, size: tuple[int, int], iso: float,
                       color: tuple[float, float, float] = (1.0, 1.0, 1.0),
-                      shading: Shading | None = None, filter: str = "linear") -> tuple[np.ndarray, np.ndarray]:
+                      shading: Shading | None = None, filter: str = "linear", cuts: Cuts | None = None,
+                      cut_shading: bool = True) -> tuple[np.ndarray, np.ndarray]:
     """(premultiplied RGBA (H, W, 4), depth (H, W)) of the surface s = ``iso`` (windowed s in
     (0, 1)): the first point along each ray where s >= iso (the entry point itself when s is
     already there), found with steps of half a voxel and refined by bisection to far below a
     voxel. Its colour is ``color`` lit by ``shading`` (unlit when None), opacity 1. depth is
-    the ray distance from the camera's near plane in box units, +inf where a ray misses."""
+    the ray distance from the camera's near plane in box units, +inf where a ray misses.
+    ``cuts``: the first hit over the kept intervals in ray order; where one starts on a cut face
+    with s already past iso, the face is the surface, lit by its normal with ``cut_shading``."""
     if not (isinstance(iso, (int, float)) and 0.0 < iso < 1.0):
         raise SettingsError(f"iso value must lie in (0, 1) (windowed s), got {iso!r}")
     width, height = size
     origin, direction, t0, t1, hit = _rays(volume, camera, size)
     field = make_field(volume, filter)
     step = ISO_STEP_VOXELS * float(np.min(volume.extent / np.array(volume.dims)))
-    o, r, ta, tb = origin[hit], direction[hit], t0[hit], t1[hit]
-    steps = int(np.ceil((tb - ta).max() / step)) + 1 if hit.any() else 0
+    o, r = origin[hit], direction[hit]
+    kept = _kept(cuts, o, r, t0[hit], t1[hit])
     found = np.zeros(o.shape[0], dtype=bool)
+    surface = np.zeros(o.shape[0])  # the hit's distance where found
+    gradient = np.zeros(o.shape)
+    for i in range(kept.spans.shape[1]):
+        mask = ~found & ~kept.empty[:, i]
+        if not mask.any():
+            continue
+        ta, tb = kept.spans[mask, i, 0], kept.spans[mask, i, 1]
+        hits, at, at_entry = _first_hit(field, o[mask], r[mask], ta, tb, iso, step)
+        points = o[mask] + r[mask] * at[:, None]
+        normal = field.gradient(points)
+        if cut_shading:
+            faced = at_entry & (kept.face_caps[mask, i] != NO_FACE)
+            normal = np.where(faced[:, None], -kept.face_normals[mask, i] * FACE_GRADIENT, normal)
+        found[mask] = hits
+        surface[mask] = np.where(hits, at, surface[mask])
+        gradient[mask] = np.where(hits[:, None], normal, gradient[mask])
+    points = o + r * surface[:, None]
+    rgb = np.broadcast_to(np.asarray(color, dtype=np.float64), points.shape)
+    if shading is not None and shading.model != "none":
+        scale, offset, _ = shading.affine(gradient, r, points, field.finest_voxel)
+        rgb = rgb * scale + offset
+    rgba = np.where(found[:, None], np.concatenate([rgb, np.ones((rgb.shape[0], 1))], axis=1), 0.0)
+    image = np.zeros((width * height, 4))
+    depth = np.full(width * height, np.inf)
+    image[hit] = rgba
+    depth[hit] = np.where(found, surface, np.inf)
+    return image.reshape(height, width, 4), depth.reshape(height, width)
+
+
+def _first_hit(field, o, r, ta, tb, iso: float, step: float):
+    """(found, t, at_entry) per ray: the first t in [ta, tb] where s >= iso, by steps of ``step``
+    from ta and bisection (ta itself where s is there already: at_entry)."""
+    steps = int(np.ceil((tb - ta).max() / step)) + 1 if ta.size else 0
     lo, hi = ta.copy(), ta.copy()  # s(lo) < iso <= s(hi) once found
-    inside_at_entry = field(o + r * ta[:, None]) >= iso
-    found |= inside_at_entry
+    at_entry = field(o + r * ta[:, None]) >= iso
+    found = at_entry.copy()
     previous = ta.copy()
     for j in range(1, steps + 1):
         t = np.minimum(ta + j * step, tb)
@@ -346,21 +510,10 @@ def render_isosurface(volume: Volume, camera: Camera, size: tuple[int, int], iso
         previous = t
         if found.all():
             break
-    refine = found & ~inside_at_entry
+    refine = found & ~at_entry
     for _ in range(ISO_BISECTIONS):
         mid = 0.5 * (lo + hi)
         above = field(o + r * mid[:, None]) >= iso
         hi = np.where(refine & above, mid, hi)
         lo = np.where(refine & ~above, mid, lo)
-    depth_hit = np.where(found, hi, np.inf)
-    points = o + r * np.where(found, hi, ta)[:, None]
-    rgb = np.broadcast_to(np.asarray(color, dtype=np.float64), points.shape)
-    if shading is not None and shading.model != "none":
-        scale, offset, _ = shading.affine(field.gradient(points), r, points, field.finest_voxel)
-        rgb = rgb * scale + offset
-    rgba = np.where(found[:, None], np.concatenate([rgb, np.ones((rgb.shape[0], 1))], axis=1), 0.0)
-    image = np.zeros((width * height, 4))
-    depth = np.full(width * height, np.inf)
-    image[hit] = rgba
-    depth[hit] = depth_hit
-    return image.reshape(height, width, 4), depth.reshape(height, width)
+    return found, hi, at_entry
