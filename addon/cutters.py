@@ -3,7 +3,8 @@
 A volume's ``obj.volray.cutters`` lists them. The kind comes from the object: an Empty shown as
 a Cube is a box (its cube spans [-size, size]^3 in its own frame, size its display size), an
 Empty shown as a Single Arrow, Plain Axes, Circle or Image, or a mesh, is a plane through its
-origin whose normal is its local +Z. A box keeps its inside (a crop); inverted it cuts its
+origin whose normal is its local +Z (a Circle's +Y: Blender draws the circle in its local XZ
+plane, and the cut lies in it). A box keeps its inside (a crop); inverted it cuts its
 inside away (a cutaway). A plane keeps the side its normal points to; inverted the other side.
 
 Cutters are read from the object the frame gives: an evaluated volume (a final frame) points at
@@ -24,7 +25,10 @@ from . import cache, objects
 BOX, PLANE = "box", "plane"
 KINDS = (BOX, PLANE)
 BOX_DISPLAYS = ("CUBE",)
-PLANE_DISPLAYS = ("SINGLE_ARROW", "PLAIN_AXES", "CIRCLE", "IMAGE")
+# each plane display's normal in the Empty's frame: the axis its shape points along or lies across
+PLANE_NORMALS = {"SINGLE_ARROW": (0.0, 0.0, 1.0), "PLAIN_AXES": (0.0, 0.0, 1.0), "CIRCLE": (0.0, 1.0, 0.0),
+                 "IMAGE": (0.0, 0.0, 1.0)}
+MESH_NORMAL = (0.0, 0.0, 1.0)
 KIND_ICONS = {BOX: "MESH_CUBE", PLANE: "MESH_PLANE"}
 USABLE = "an Empty shown as a Cube (a box) or as a Single Arrow, Plain Axes, Circle or Image, or a mesh (a plane)"
 _CAP_LABELS = {
@@ -42,7 +46,7 @@ def kind_of(obj: bpy.types.Object | None) -> str | None:
     if obj.type == "EMPTY":
         if obj.empty_display_type in BOX_DISPLAYS:
             return BOX
-        return PLANE if obj.empty_display_type in PLANE_DISPLAYS else None
+        return PLANE if obj.empty_display_type in PLANE_NORMALS else None
     return PLANE if obj.type == "MESH" and not objects.is_volume(obj) else None
 
 
@@ -56,7 +60,7 @@ class Cutter(bpy.types.PropertyGroup):
         name="Object", type=bpy.types.Object, poll=_may_cut,
         description="The Empty or mesh that cuts: an Empty shown as a Cube is a box; one shown as a "
                     "Single Arrow, Plain Axes, Circle or Image, or a mesh, is a plane through its origin, "
-                    "normal along its local Z")
+                    "normal along its local Z (a Circle: across its circle, local Y)")
     invert: BoolProperty(
         name="Invert", default=False,
         description="A box: cut its inside away (a cutaway) instead of keeping only its inside (a crop); "
@@ -106,7 +110,7 @@ def draw(layout: bpy.types.UILayout, volume: bpy.types.Object) -> None:
 def _kind_text(kind: str, invert: bool) -> str:
     if kind == BOX:
         return "Box: cuts its inside away (cutaway)" if invert else "Box: keeps its inside (crop)"
-    return "Plane: keeps the side opposite its Z axis" if invert else "Plane: keeps the side its Z axis points to"
+    return "Plane: keeps the side its normal points away from" if invert else "Plane: keeps the side its normal points to"
 
 
 def cuts_in_box(volume: bpy.types.Object, box_to_world: np.ndarray) -> Cuts:
@@ -148,7 +152,8 @@ def _cut(obj: bpy.types.Object, item: Cutter, world_to_box: np.ndarray) -> ClipP
     if kind == BOX:
         axes = linear * float(obj.empty_display_size)  # the cube is [-size, size]^3
         return CutBox(origin, tuple(tuple(axes[:, i]) for i in range(3)), item.cap)
-    normal = np.linalg.inv(linear).T @ np.array([0.0, 0.0, 1.0])
+    local = PLANE_NORMALS[obj.empty_display_type] if obj.type == "EMPTY" else MESH_NORMAL
+    normal = np.linalg.inv(linear).T @ np.array(local)
     return ClipPlane(origin, tuple(-normal if item.invert else normal), item.cap)
 
 

@@ -113,6 +113,17 @@ def test_objects_map_into_box_space(volray, raw_volume):
     assert clip.cap == "tf"
 
 
+def test_each_plane_display_cuts_across_its_shape(volray, raw_volume):
+    """Arrow, axes and image: the plane across local Z; a circle, drawn in its local XZ plane:
+    the plane of the circle, normal local Y. In the volume's frame (turned 90 degrees about Z)
+    world Z is box Z, world Y is box X."""
+    obj = _volume(volray, raw_volume)
+    for display in ("SINGLE_ARROW", "PLAIN_AXES", "IMAGE", "CIRCLE"):
+        volray.addon.api.add_cutter(obj, obj=_empty(display, display))
+    normals = [plane.normal for plane in _cuts(volray, obj).planes]
+    np.testing.assert_allclose(normals, [(0, 0, 1)] * 3 + [(1, 0, 0)], atol=1e-6)
+
+
 def test_skipped_cutters_cut_nothing(volray, raw_volume):
     obj = _volume(volray, raw_volume)
     api = volray.addon.api
