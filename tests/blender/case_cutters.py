@@ -352,3 +352,19 @@ def _overlay(volray, volume, view, projection, textures):
             return read_color(volray, framebuffer, OVERLAY_SIZE)
     finally:
         offscreen.free()
+
+
+def test_cutters_are_saved_with_the_blend(volray, raw_volume, tmp_path):
+    obj = _volume(volray, raw_volume)
+    volray.addon.api.add_cutter(obj, "box", invert=True, cap="tf")
+    volray.addon.api.add_cutter(obj, "plane")
+    bpy.context.view_layer.update()
+    before = _cuts(volray, obj)
+    path = tmp_path / "cut.blend"
+    bpy.ops.wm.save_as_mainfile(filepath=str(path))
+    bpy.ops.wm.read_homefile(app_template="")
+    bpy.ops.wm.open_mainfile(filepath=str(path))
+    obj = bpy.data.objects["blob"]
+    assert [(item.object.name, item.invert, item.cap) for item in obj.volray.cutters] == [
+        ("blob Crop", True, "tf"), ("blob Clip", False, "none")]
+    assert _cuts(volray, obj) == before and before.cutaways and before.planes
