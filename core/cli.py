@@ -15,6 +15,7 @@ from typing import NoReturn
 import numpy as np
 
 from .camera import Camera, default_camera
+from .cuts import CAPS, MAX_CLIP_PLANES, MAX_CROPS, MAX_CUTAWAYS, ClipPlane, CutBox, Cuts
 from .errors import SettingsError, VolRayError, VolRayWarning
 from .framing import framing_camera
 from .histogram import first_look, text_histogram
@@ -79,6 +80,7 @@ def build_parser() -> argparse.ArgumentParser:
                         "(docs/LIGHTING.md) of at most 4 lights in box space (default %(default)s)")
     r.add_argument("--size", nargs=2, type=int, default=(512, 512), metavar=("W", "H"))
     add_setting_arguments(r)
+    _add_cut_arguments(r)
     r.add_argument("--repeat", type=int, default=0, metavar="N",
                    help="render N more times and print the median frame time as frame_ms=<value>")
     r.add_argument("--no-downsample", dest="downsample", action="store_false", default=None,
@@ -99,6 +101,56 @@ def build_parser() -> argparse.ArgumentParser:
     i.add_argument("--range", action="store_true",
                    help="also read the voxels for their value range and a text histogram")
     return parser
+
+
+# each cut option: its dest, the most times it may be given and what its numbers are
+CUT_OPTIONS = {"--crop": ("crop", MAX_CROPS, "corners"), "--clip-plane": ("clip_plane", MAX_CLIP_PLANES, "plane"),
+               "--cutaway": ("cutaway", MAX_CUTAWAYS, "corners")}
+
+
+def _add_cut_arguments(parser: argparse.ArgumentParser) -> None:
+    """The cuts, in box space (the cameras' space: the box spans [0, extent], longest side 1)."""
+    corners = ("X0", "Y0", "Z0", "X1", "Y1", "Z1")
+    parser.add_argument("--crop", nargs=6, type=float, action="append", metavar=corners,
+                        help="keep only the box between these corners, fractions 0..1 of each axis "
+                             f"(repeatable, at most {MAX_CROPS}: their intersection)")
+    parser.add_argument("--clip-plane", nargs=6, type=float, action="append",
+                        metavar=("PX", "PY", "PZ", "NX", "NY", "NZ"),
+                        help="keep the side of the plane through point P (box units) that normal N points "
+                             f"to (repeatable, at most {MAX_CLIP_PLANES}; two facing planes keep a slab)")
+    parser.add_argument("--cutaway", nargs=6, type=float, action="append", metavar=corners,
+                        help="remove the box between these corners, fractions 0..1 of each axis "
+                             f"(repeatable, at most {MAX_CUTAWAYS})")
+    parser.add_argument("--cap", choices=CAPS, default="none",
+                        help="what every cut face shows: nothing (hollow), the transfer function's colour "
+                             "there (opaque where it is not clear) or the value as an opaque grey slice "
+                             "(default %(default)s)")
+
+
+def cuts_from_arguments(args: argparse.Namespace, extent) -> Cuts:
+    """The cuts of --crop, --clip-plane, --cutaway and --cap for a volume of ``extent``; a
+    malformed or surplus cut is a SettingsError naming its option."""
+    made: dict[str, list] = {}
+    for option, (dest, most, kind) in CUT_OPTIONS.items():
+        given = getattr(args, dest, None) or []
+        if len(given) > most:
+            raise SettingsError(f"{option} given {len(given)} times; at most {most}")
+        made[dest] = []
+        for numbers in given:
+            try:
+                if kind == "plane":
+                    made[dest].append(ClipPlane(tuple(numbers[:3]), tuple(numbers[3:]), args.cap))
+                else:
+                    made[dest].append(CutBox.from_fractions(numbers[:3], numbers[3:], extent, args.cap))
+            except SettingsError as e:
+                raise SettingsError(f"{option} {' '.join(f'{v:g}' for v in numbers)}: {e}") from None
+    return Cuts(tuple(made["clip_plane"]), tuple(made["crop"]), tuple(made["cutaway"]))
+
+
+def describe_cuts(cuts: Cuts) -> str:
+    """The cuts in force in a few words ("" for none)."""
+    counts = [(len(cuts.planes), "clip plane"), (len(cuts.crops), "crop"), (len(cuts.cutaways), "cutaway")]
+    return ", ".join(f"{n} {what}{'s' if n > 1 else ''}" for n, what in counts if n)
 
 
 def add_setting_arguments(parser: argparse.ArgumentParser) -> None:
@@ -192,8 +244,9 @@ def cmd_render(args: argparse.Namespace) -> int:
         raise SettingsError(f"--repeat must be >= 0, got {args.repeat}")
     volume = load_volume(args.volume, _hints(args))
     lights = (Light(),) if args.light == HEADLIGHT else load_lights(args.light)
+    cuts = cuts_from_arguments(args, volume.extent)
     volume, tf, camera = _scene(args, volume)
-    request = make_request(volume, tf, camera, settings_from_arguments(args), lights=lights)
+    request = make_request(volume, tf, camera, settings_from_arguments(args), lights=lights, cuts=cuts)
     settings = request.settings
     if args.samples is None:
         print(f"--samples auto: {settings.samples} samples per pixel (core.sampling.estimate_samples)")
@@ -213,7 +266,8 @@ def cmd_render(args: argparse.Namespace) -> int:
         print(f"wrote {_printable(out)} ({args.size[0]}x{args.size[1]}, {settings.classification}, "
               f"{settings.compositing}{f' s = {settings.iso:g}' if request.mode.surface else ''}, "
               f"shading {settings.shading if request.shading is not None else 'none'}, "
-              f"{settings.rays} rays x {settings.samples} samples) "
+              f"{settings.rays} rays x {settings.samples} samples"
+              f"{f', cuts: {describe_cuts(cuts)} (cap {args.cap})' if cuts else ''}) "
               f"on {raycaster.renderer_name}")
         if times:
             print(f"timing: {raycaster.timing_method}, median of {len(times)} after a warm-up")

@@ -8,8 +8,18 @@ import math
 import numpy as np
 import pytest
 
-from core.cuts import (CAPS, FACE_MARGIN, MAX_CLIP_PLANES, MAX_CROPS, MAX_CUTAWAYS, MAX_INTERVALS, NO_FACE,
-                       ClipPlane, Cuts, CutBox)
+from core.cuts import (
+    CAPS,
+    FACE_MARGIN,
+    MAX_CLIP_PLANES,
+    MAX_CROPS,
+    MAX_CUTAWAYS,
+    MAX_INTERVALS,
+    NO_FACE,
+    ClipPlane,
+    CutBox,
+    Cuts,
+)
 from core.errors import SettingsError
 
 
@@ -181,10 +191,11 @@ def test_malformed_cuts_are_settings_errors(make, words):
 
 
 def test_make_request_carries_cuts_and_refuses_other_values():
+    from scenes import sharp_tf
+
     from core.builtin import builtin_volume
     from core.camera import Camera
     from core.request import make_request
-    from scenes import sharp_tf
 
     volume = builtin_volume("sphere", dims=(8, 8, 8))
     camera = Camera.orthographic((0.5, 0.5, 3.0), (0.5, 0.5, 0.5), (0.0, 1.0, 0.0), 1.2)
