@@ -2,6 +2,7 @@
 added by the operator, drawn in the panel, followed by the viewport, and rendered by VOLRAY and
 in a Cycles composite as the core renders the same cuts."""
 
+import importlib
 import math
 from types import SimpleNamespace
 
@@ -218,8 +219,8 @@ def test_a_moved_cutter_redraws_the_views(volray, raw_volume, monkeypatch):
 
 
 def _core_cut(volray, obj, view, projection, cuts, size=SIZE):
-    """The core's render of ``obj`` with ``cuts`` (box space), as the CLI makes it: make_request,
-    then the ray caster's render_request (on the add-on's GL thread)."""
+    """The core's render of ``obj`` with ``cuts`` (box space), as the CLI's render makes it:
+    make_request, then the ray caster's render_request (on the add-on's GL thread)."""
     api = volray.addon.api
     request = volray.core.request.make_request(api.volume_of(obj), api.transfer_function(obj),
                                                core_camera(volray, obj, view, projection), api.render_settings(obj),
@@ -227,11 +228,18 @@ def _core_cut(volray, obj, view, projection, cuts, size=SIZE):
     return volray.addon.worker.call(lambda w: w.raycaster().render_request(request, size))
 
 
+def _cli_cuts(volray, volume, *options):
+    """The cuts the CLI makes of its cut options (``render --cutaway ...``) for ``volume``."""
+    cli = importlib.import_module(f"{volray.__name__}.core.cli")
+    args = cli.build_parser().parse_args(["render", *(str(option) for option in options)])
+    return cli.cuts_from_arguments(args, volray.addon.api.volume_of(volume).extent)
+
+
 def _animated_cutaway(volray, tmp_path):
     """The tori (box [0, 1]^3 centred on the origin) in the composite test scene, no cube and no
     light (the core's render is lit by its headlight), an Empty cube of size 0.25 at (x, 0.1,
     0.2) for x = -0.25, 0, 0.25 on frames 1, 2, 3 cutting its inside away; and those cuts as
-    the core's: a box centred at (x + 0.5, 0.6, 0.7), half side 0.25."""
+    the CLI's: ``--cutaway`` from (x + 0.25, 0.35, 0.45) to (x + 0.75, 0.85, 0.95)."""
     scene, mesh, volume = _scene(volray, tmp_path, "behind")
     mesh.hide_render = True
     bpy.data.objects.remove(bpy.data.objects["Light"])
@@ -242,8 +250,7 @@ def _animated_cutaway(volray, tmp_path):
         cutter.location = (x, 0.1, 0.2)
         cutter.keyframe_insert("location", frame=n)
     scene.frame_start, scene.frame_end = 1, len(xs)
-    cuts = [volray.core.cuts.Cuts(cutaways=(volray.core.cuts.CutBox((x + 0.5, 0.6, 0.7), np.diag([0.25] * 3)),))
-            for x in xs]
+    cuts = [_cli_cuts(volray, volume, "--cutaway", x + 0.25, 0.35, 0.45, x + 0.75, 0.85, 0.95) for x in xs]
     return scene, volume, cuts
 
 
@@ -295,7 +302,7 @@ def test_a_tilted_plane_renders_as_the_core_renders_it(volray, tmp_path, invert)
     volray.addon.api.add_cutter(volume, obj=plane, invert=invert)
     image = _render(tmp_path, "plane.exr")
     normal = _rotation(0.4, -0.7, 0.2) @ np.array([0.0, 0.0, 1.0]) * (-1 if invert else 1)
-    cuts = volray.core.cuts.Cuts(planes=(volray.core.cuts.ClipPlane((0.55, 0.4, 0.5), normal),))
+    cuts = _cli_cuts(volray, volume, "--clip-plane", 0.55, 0.4, 0.5, *normal)
     view, projection = _blender_camera(scene)
     core = _core_cut(volray, volume, view, projection, cuts)
     assert np.abs(core - _core_cut(volray, volume, view, projection, volray.core.cuts.Cuts())).max() > 0.2
