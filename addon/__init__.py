@@ -18,6 +18,7 @@ from . import (
     handlers,
     operators,
     overlay,
+    packing,
     panels,
     preferences,
     presets,
@@ -27,7 +28,7 @@ from . import (
     worker,
 )
 
-_MODULES = (preferences, properties, scene_settings, presets, operators, panels, sidebar, engine, composite, handlers, overlay)
+_MODULES = (preferences, packing, properties, scene_settings, presets, operators, panels, sidebar, engine, composite, handlers, overlay)
 
 
 def _steps() -> list[tuple[Callable[[], None], Callable[[], None]]]:

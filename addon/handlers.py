@@ -9,38 +9,39 @@ from bpy.app.handlers import persistent
 
 from . import cache, objects
 
-_before_save: dict[str, str] = {}  # object name -> source, to undo for "Save Copy"
+_before_save: dict[str, str] = {}  # image name -> path, to undo for "Save Copy"
 
 
 @persistent
 def _save_pre(filepath: str = "", *_args) -> None:
-    """Re-bases relative sources on the file's new folder (and makes them relative once the
-    .blend has one): Blender remaps its own paths on save, but not an add-on's."""
+    """Makes the volumes' absolute file paths relative where Blender's preferences ask for
+    relative paths. Their paths are images' (packing.py), whose relative paths Blender itself
+    re-bases on the new folder as it saves; so an absolute path is made relative to the
+    file's current folder (re-based with the others), or in an unsaved file to the new one."""
     _before_save.clear()
     if not filepath or not bpy.context.preferences.filepaths.use_relative_paths:
         return
-    start = os.path.dirname(filepath)
+    start = os.path.dirname(bpy.data.filepath or filepath)
     for obj in objects.volumes():
-        s = obj.volray
-        if obj.library is not None or s.source.startswith(cache.BUILTIN_PREFIX) or not s.source:
-            continue
-        path = cache.resolve(s.source)  # against the old location, still bpy.data.filepath
-        try:
-            relative = bpy.path.relpath(path, start=start)
-        except ValueError:  # another drive: stays absolute
-            continue
-        if relative != s.source:
-            _before_save[obj.name] = s.source
-            s["source"] = relative  # the same file: no update callback, no refit
+        for item in obj.volray.source_files if obj.library is None else ():
+            image = item.image
+            if image is None or image.library is not None or not os.path.isabs(image.filepath_raw):
+                continue
+            try:
+                relative = bpy.path.relpath(image.filepath_raw, start=start)
+            except ValueError:  # another drive: stays absolute
+                continue
+            _before_save[image.name] = image.filepath_raw
+            image.filepath_raw = relative
 
 
 @persistent
 def _save_post(filepath: str = "", *_args) -> None:
-    """After "Save Copy" this session's file has not moved: its sources go back as they were."""
-    if os.path.normpath(bpy.data.filepath) != os.path.normpath(filepath):
-        for name, source in _before_save.items():
-            if name in bpy.data.objects:
-                bpy.data.objects[name].volray["source"] = source
+    """After "Save Copy" of an unsaved file the session has no folder: its paths go back as they were."""
+    if not bpy.data.filepath:
+        for name, path in _before_save.items():
+            if name in bpy.data.images:
+                bpy.data.images[name].filepath_raw = path
     _before_save.clear()
 
 

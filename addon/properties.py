@@ -24,6 +24,7 @@ from bpy.props import (
 from ..core.io.raw import DTYPES
 from ..core.settings import SETTINGS, SettingSpec
 from ..core.transfer import MAX_UNIT, MAX_WINDOW, MIN_UNIT
+from . import packing
 from .cache import RAW_DEFAULTS
 
 DTYPE_ITEMS = [(name, name, f"{name} voxels") for name in DTYPES]
@@ -70,10 +71,14 @@ def _refresh(self: "VolRaySettings", _context: bpy.types.Context) -> None:
 
 class VolRaySettings(bpy.types.PropertyGroup):
     is_volume: BoolProperty(name="VolRay Volume", default=False, options={"HIDDEN"})
+    # the paths live in Image data-blocks, where packers and Blender's path tools see them (packing.py)
     source: StringProperty(
         name="Source", subtype="FILE_PATH", options=_PATH_OPTIONS, update=_refresh,
+        get=lambda self: packing.source_of(self), set=lambda self, value: packing.set_source(self, value),
         description="Volume file (relative to the .blend where possible) or builtin:NAME; "
                     "the voxels are read from it, never stored in the .blend")
+    source_files: CollectionProperty(type=packing.VolRayFile, options={"HIDDEN"})
+    source_form: StringProperty(options={"HIDDEN"})
     dims: dims_property(update=_refresh)
     dtype: dtype_property(update=_refresh)
     byte_order: byte_order_property(update=_refresh)
