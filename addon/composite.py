@@ -296,8 +296,33 @@ def _render_end(scene: bpy.types.Scene, *_args) -> None:
         scene.render.engine = engine
 
 
+SAVED_ENGINE = "BLENDER_WORKBENCH"  # what a volume layer renders with in a saved file
+_saving: list[str] = []  # the layers whose engine a save set to SAVED_ENGINE
+
+
+@persistent
+def _save_pre(*_args) -> None:
+    """A saved file opens cleanly without VolRay (a farm's packer opens it with
+    --factory-startup): no scene in it names the VOLRAY engine, which Blender would report
+    missing. The layers get VOLRAY back after the save, and every render start sets it anyway."""
+    _saving.clear()
+    for scene in bpy.data.scenes:
+        if is_layer(scene) and scene.render.engine == ENGINE and scene.library is None:
+            scene.render.engine = SAVED_ENGINE
+            _saving.append(scene.name)
+
+
+@persistent
+def _save_post(*_args) -> None:
+    for name in _saving:
+        if name in bpy.data.scenes:
+            bpy.data.scenes[name].render.engine = ENGINE
+    _saving.clear()
+
+
 _HANDLERS = ((bpy.app.handlers.render_init, _render_init), (bpy.app.handlers.render_complete, _render_end),
-             (bpy.app.handlers.render_cancel, _render_end))
+             (bpy.app.handlers.render_cancel, _render_end), (bpy.app.handlers.save_pre, _save_pre),
+             (bpy.app.handlers.save_post, _save_post), (bpy.app.handlers.save_post_fail, _save_post))
 CLASSES = ()
 
 
