@@ -101,6 +101,23 @@ def install_extension(zip_path: Path, user: Path, line: str | None = None) -> No
 
 
 @dataclass
+class TaskRun:
+    """One task as the farm ran it: its last worker, and when it was seen active and completed
+    (time.monotonic(), to the poll's half second)."""
+
+    name: str
+    job_id: str
+    worker: str | None = None
+    started: float | None = None
+    ended: float | None = None
+    status: str = ""
+
+    @property
+    def seconds(self) -> float | None:
+        return None if self.started is None or self.ended is None else self.ended - self.started
+
+
+@dataclass
 class Worker:
     name: str
     folder: Path
@@ -247,6 +264,30 @@ class Farm:
         """The job once it is completed, failed or canceled; TimeoutError otherwise."""
         return self._wait_for(lambda: (job := self.job(job_id))["status"] in DONE_STATES and job, timeout,
                               f"job {job_id} to end")
+
+    def watch(self, job_ids: list[str], timeout: float, on_poll=None) -> dict[str, TaskRun]:
+        """Polls the jobs until all have ended, noting when each task was first seen active
+        and then completed, and on which worker; ``on_poll(tasks)`` runs at every poll."""
+        runs: dict[str, TaskRun] = {}
+        deadline = time.monotonic() + timeout
+        while True:
+            now = time.monotonic()
+            tasks = [dict(task, job_id=job_id) for job_id in job_ids for task in self.tasks(job_id)]
+            for task in tasks:
+                worker = (task.get("worker") or {}).get("name")
+                run = runs.setdefault(task["id"], TaskRun(task["name"], job_id=task["job_id"]))
+                if task["status"] == "active" and (run.started is None or run.worker != worker):
+                    run.started, run.worker = now, worker
+                if task["status"] == "completed" and run.ended is None:
+                    run.ended, run.worker = now, worker or run.worker
+                run.status = task["status"]
+            if on_poll is not None:
+                on_poll(tasks)
+            if all(self.job(job_id)["status"] in DONE_STATES for job_id in job_ids):
+                return runs
+            if now > deadline:
+                raise TimeoutError(f"waited {timeout:.0f} s for jobs {job_ids} to end")
+            time.sleep(0.5)
 
     @staticmethod
     def _wait_for(check, timeout: float, what: str):
