@@ -52,6 +52,20 @@ class VolRayRenderEngine(bpy.types.RenderEngine):
             scene = depsgraph.scene_eval
             if scene.volray.layer_of is not None:
                 fail_composited_frame(scene, e)
+            elif command_line_render():
+                _end_failed_frame(f"VolRay: frame {scene.frame_current} of scene {scene.name!r} failed: {e}")
+
+
+# Blender's options that render frames from its command line (-f/--render-frame, -a/--render-anim)
+_RENDER_OPTIONS = {"-f", "--render-frame", "-a", "--render-anim"}
+
+
+def command_line_render() -> bool:
+    """Whether this Blender renders frames for its command line (``blender -b file.blend -f 3``,
+    a farm worker's task): there Blender prints a failed frame's error and goes on to exit 0,
+    so the frame would count as done."""
+    own = sys.argv[:sys.argv.index("--")] if "--" in sys.argv else sys.argv
+    return bpy.app.background and not _RENDER_OPTIONS.isdisjoint(own)
 
 
 def fail_composited_frame(layer: bpy.types.Scene, error: VolRayError) -> None:
@@ -60,11 +74,18 @@ def fail_composited_frame(layer: bpy.types.Scene, error: VolRayError) -> None:
     and in background (``blender -b file.blend -a`` on a farm, a bpy script) the process ends
     with exit status 1 before the frame is written, as a failed frame must. (The scene's Skip
     Invalid Volumes renders the frame without the failing volume instead.)"""
-    print(f"VolRay: frame {layer.frame_current} of scene {layer.volray.layer_of.name!r} failed: {error}",
-          file=sys.stderr, flush=True)
+    message = f"VolRay: frame {layer.frame_current} of scene {layer.volray.layer_of.name!r} failed: {error}"
     if bpy.app.background:
-        sys.stdout.flush()
-        os._exit(1)  # Blender offers no way to fail the frame from here; it must not be written
+        _end_failed_frame(message)
+    print(message, file=sys.stderr, flush=True)
+
+
+def _end_failed_frame(message: str) -> None:
+    """Ends the process with exit status 1 before the failed frame is written (Blender offers
+    no way to fail a frame from a render engine), the message on stderr."""
+    print(message, file=sys.stderr, flush=True)
+    sys.stdout.flush()
+    os._exit(1)
 
 
 def render_frame(engine: bpy.types.RenderEngine, depsgraph: bpy.types.Depsgraph) -> bool:

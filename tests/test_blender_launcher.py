@@ -85,11 +85,13 @@ def test_arguments_act_in_order_and_scene_picks_the_scene(scenes, user, tmp_path
     assert sorted(p.name for p in tmp_path.iterdir()) == [f"o_{n}.exr" for n in range(1, 5)]
 
 
-def test_a_failed_render_exits_1_with_blenders_error(scenes, user, tmp_path):
-    result = farm.run_blender("-b", str(scenes), "--scene", "No camera", "-o", str(tmp_path / "#"), "-f", "1",
+def test_a_failed_render_is_printed_and_blender_goes_on_to_exit_0(scenes, user, tmp_path):
+    """As Blender's --render-frame: the error is printed, nothing is written, the next
+    frames and arguments are handled (so an add-on must fail a farm's frame itself)."""
+    result = farm.run_blender("-b", str(scenes), "--scene", "No camera", "-o", str(tmp_path / "#"), "-f", "1,2",
                               "--python-expr", "print('went on')", user=user)
-    assert result.returncode == 1 and "Error: Cannot render, no camera" in result.stdout, result.stdout
-    assert "went on" not in result.stdout and not list(tmp_path.iterdir())
+    assert result.returncode == 0 and "went on" in result.stdout, result.stdout + result.stderr
+    assert result.stderr.count("Error: Cannot render, no camera") == 2 and not list(tmp_path.iterdir())
 
 
 def test_arguments_after_double_dash_are_the_scripts(user, tmp_path):
@@ -116,7 +118,7 @@ def test_python_errors_exit_with_the_python_exit_code_once_given(user):
 ])
 def test_what_blender_stops_at_exits_1_naming_it(user, args, message):
     result = farm.run_blender(*args, user=user)
-    assert result.returncode == 1 and message in result.stdout, result.stdout + result.stderr
+    assert result.returncode == 1 and message in result.stderr, result.stdout + result.stderr
 
 
 def test_the_user_folders_extensions_are_enabled_unless_factory_startup(user, tmp_path):

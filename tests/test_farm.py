@@ -85,8 +85,13 @@ def _report(runs: dict[str, farm.TaskRun], names: dict[str, str]) -> None:
         if run.seconds is not None:
             by_worker.setdefault(run.worker, []).append(run.seconds)
     for worker, seconds in sorted(by_worker.items()):
-        print(f"  {worker}: {len(seconds)} frames, {np.mean(seconds):.1f} s per frame (task wall time, "
-              f"{min(seconds):.1f} to {max(seconds):.1f})")
+        print(f"  {worker}: {len(seconds)} tasks, {np.mean(seconds):.1f} s per task (wall time seen by the "
+              f"manager's API, {min(seconds):.1f} to {max(seconds):.1f})")
+
+
+def survivor_line(runs: dict[str, farm.TaskRun], task_id: str) -> str:
+    run = runs[task_id]
+    return f"it was finished by {run.worker} ({run.seconds:.1f} s after it started again)"
 
 
 @pytest.mark.farm
@@ -141,6 +146,7 @@ def test_a_lost_workers_task_is_requeued_and_finished_by_the_other(project):
         task_id, lost = killed[0] if killed else (None, None)
         final = running.task(task_id) if task_id else {}
         log = running.task_log(task_id) if task_id else ""
+    print(f"killed {lost} in the middle of {runs[task_id].name}; {survivor_line(runs, task_id)}" if killed else "")
     assert killed, "no task was seen active with a frame done"
     assert status == "completed", status
     survivor = final["worker"]["name"]

@@ -9,6 +9,7 @@ Each step is a tools/blender process (the bpy-only environment of one Blender li
 extension zip installed in a temporary Blender user folder.
 """
 
+import os
 import shutil
 import sys
 from pathlib import Path
@@ -92,3 +93,22 @@ def test_a_saved_file_opens_without_volray_and_no_volray_error(packed):
                                   "import bpy; print('SCENES', sorted(s.name for s in bpy.data.scenes))", user=user)
         assert opened.returncode == 0 and "SCENES" in opened.stdout, opened.stdout[-2000:] + opened.stderr[-2000:]
         assert "VOLRAY" not in opened.stdout + opened.stderr and "not available" not in opened.stdout
+
+
+def test_a_missing_data_file_fails_a_command_line_render_naming_the_file(packed):
+    """blender -b copy.blend -f 1,2 (a farm task) where the volume's file is missing: Blender
+    itself would print the error and exit 0, so VolRay ends the process with status 1 before
+    the frame is written; with Skip Invalid Volumes the frames render without that volume."""
+    root, user, blend, _volumes, _pack, _result = packed
+    copy = root / "copy-without-data" / "scene.blend"
+    copy.parent.mkdir()
+    shutil.copy(blend, copy)  # its //data/... files are not beside it
+    out = root / "copy-frames"
+    failed = farm.run_blender("-b", str(copy), "-o", str(out / "#"), "-F", "OPEN_EXR", "-f", "1,2", user=user)
+    assert failed.returncode == 1, failed.stdout[-2000:] + failed.stderr[-2000:]
+    assert f"{copy.parent / 'data'}{os.sep}" in failed.stderr and "frame 1 of scene" in failed.stderr, failed.stderr
+    assert not out.exists() or not list(out.iterdir())
+    skipped = farm.run_blender("-b", str(copy), "--python-expr", "import bpy; bpy.context.scene.volray.skip_invalid = True",
+                               "-o", str(out / "#"), "-F", "OPEN_EXR", "-f", "1,2", user=user)
+    assert skipped.returncode == 0, skipped.stdout[-2000:] + skipped.stderr[-2000:]
+    assert sorted(p.name for p in out.iterdir()) == ["1.exr", "2.exr"]
