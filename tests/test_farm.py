@@ -35,9 +35,20 @@ FRAMES = "1-6"
 FRAME_NUMBERS = range(1, 7)
 TOLERANCE = 1e-3  # RGBA RMSE
 JOB_SECONDS = 1500  # two workers on a shared 2-core machine; each task starts a Blender
+LOST_WORKER_SAMPLES = 2048  # Cycles samples of the lost-worker scene's frames
 
 
 HIDE_VOLUMES = "import bpy\nfor o in bpy.data.objects:\n    o.hide_render = o.hide_render or o.volray.is_volume"
+
+
+def _local_frames(blend: Path, out: Path, user: Path) -> dict:
+    """The frames of ``blend`` rendered here, in one tools/blender process."""
+    started = time.monotonic()
+    local = farm.run_blender("-b", "-y", str(blend), "-o", str(out / "######"), "-F", "OPEN_EXR", "-f", "1..6",
+                             user=user)
+    assert local.returncode == 0, local.stdout[-3000:] + local.stderr[-3000:]
+    print(f"\nlocal render of {blend.name}: {(time.monotonic() - started) / 6:.1f} s per frame (one process)")
+    return {n: farm.read_exr(out / f"{n:06d}.exr") for n in FRAME_NUMBERS}
 
 
 @pytest.fixture(scope="module")
@@ -50,12 +61,7 @@ def project(tmp_path_factory):
     volumes = farm.write_volumes(shared / "project" / "data")
     blend = shared / "project" / "scene.blend"
     farm.make_scene(blend, [volumes["header and data"]], user)
-    started = time.monotonic()
-    local = farm.run_blender("-b", "-y", str(blend), "-o", str(root / "local" / "######"), "-F", "OPEN_EXR",
-                             "-f", "1..6", user=user)
-    assert local.returncode == 0, local.stdout[-3000:] + local.stderr[-3000:]
-    print(f"\nlocal render: {(time.monotonic() - started) / 6:.1f} s per frame (one process, 6 frames)")
-    frames = {n: farm.read_exr(root / "local" / f"{n:06d}.exr") for n in FRAME_NUMBERS}
+    frames = _local_frames(blend, root / "local", user)
     assert all(frame[..., 3].min() > 0.99 for frame in frames.values())  # an opaque film
     assert np.abs(frames[1] - frames[6]).max() > 0.05  # the camera moves
     hidden = farm.run_blender("-b", str(blend), "--python-expr", HIDE_VOLUMES, "-o", str(root / "hidden" / "#"),
@@ -124,18 +130,21 @@ def test_shared_storage_packed_and_missing_file_jobs(project):
 
 @pytest.mark.farm_lost_worker
 def test_a_lost_workers_task_is_requeued_and_finished_by_the_other(project):
-    root, user, blend, data_file, local = project
+    root, user, blend, data_file, _local = project
+    slow = blend.with_name("slow.blend")  # frames of a few seconds: a task is still running when killed
+    farm.make_scene(slow, [data_file], user, samples=LOST_WORKER_SAMPLES)
+    local = _local_frames(slow, root / "local-slow", user)
     killed: list[tuple[str, str]] = []
 
     with farm.Farm(root / "farm-lost", farm.extension_zip()) as running:
-        job = running.submit_render("lost", blend, FRAMES, chunk_size=3)
+        job = running.submit_render("lost", slow, FRAMES, chunk_size=3)
 
         def kill_mid_task(tasks: list[dict]) -> None:
             if killed:
                 return
             for task in tasks:
                 worker = (task.get("worker") or {}).get("name")
-                if task["status"] == "active" and worker and task.get("steps_completed", 0) >= 1:
+                if task["status"] == "active" and worker and 1 <= task["steps_completed"] < task["steps_total"]:
                     running.kill_worker(worker)  # one frame written, two to go
                     killed.append((task["id"], worker))
                     return

@@ -1,7 +1,7 @@
 """Packed jobs: Blender Asset Tracer (``bat pack``, the packer of Flamenco's submission add-on)
 finds every file a .blend's VolRay volumes read (a one-file volume, a MetaImage header and its
 raw data file, a folder of DICOM slices outside the project, which BAT relocates and so must
-rewrite the path of) and the packed .blend renders the same frame from another folder with
+rewrite the path of, numbered TIFF slices named by a pattern) and the packed .blend renders the same frame from another folder with
 the originals gone. And a .blend saved after a composited render opens in a Blender without
 VolRay (as BAT opens every file, with --factory-startup) with no VolRay error.
 
@@ -57,6 +57,7 @@ def test_bat_packs_every_file_the_volumes_read(packed):
     slices = {p.name for p in volumes["DICOM folder"].iterdir()}
     assert len(slices) == 10
     assert {f"_outside_project/ct/{name}" for name in slices} <= files  # relocated, so rewritten
+    assert {f"data/slices/img_{k}.tif" for k in range(1, 11)} <= files
 
 
 def test_the_packed_blend_renders_the_same_frame_from_another_folder(packed):
@@ -78,7 +79,7 @@ def test_the_packed_blend_renders_the_same_frame_from_another_folder(packed):
     assert float(np.sqrt(np.mean((from_pack - local) ** 2))) < 1e-3
     sources = dict(line.split("\t")[1:] for line in listed.stdout.splitlines() if line.startswith("SOURCE\t"))
     assert sources == {"blob_16x12x10_uint8": "//data/blob_16x12x10_uint8.raw", "shell": "//data/shell.mhd",
-                       "ct": "//_outside_project/ct"}, listed.stdout[-2000:]
+                       "ct": "//_outside_project/ct", "img_*": "//data/slices/img_*.tif"}, listed.stdout[-2000:]
 
 
 LIST_SOURCES = ("import bpy\nfor o in bpy.data.objects:\n    if o.volray.is_volume: "

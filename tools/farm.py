@@ -333,9 +333,12 @@ def run_blender(*args: str, user: Path, timeout: float = 600) -> subprocess.Comp
                           timeout=timeout)
 
 
-def make_scene(out: Path, volumes: list[Path], user: Path, engine: str = "CYCLES") -> None:
-    """tools/farm_scene.py: the test scene of ``volumes`` saved as ``out``."""
+def make_scene(out: Path, volumes: list[Path], user: Path, engine: str = "CYCLES", samples: int | None = None) -> None:
+    """tools/farm_scene.py: the test scene of ``volumes`` saved as ``out`` (``samples``: Cycles'
+    samples, else the script's)."""
     environment = dict(blender_environment(user), VOLRAY_FARM_ENGINE=engine)
+    if samples is not None:
+        environment["VOLRAY_FARM_SAMPLES"] = str(samples)
     made = subprocess.run([str(BLENDER), "-b", "--python-exit-code", "1", "-P", str(ROOT / "tools" / "farm_scene.py"),
                            "--", str(out), *map(str, volumes)], env=environment, capture_output=True, text=True,
                           timeout=600)
@@ -372,8 +375,10 @@ def read_exr(path: Path):
 
 def write_volumes(folder: Path) -> dict[str, Path]:
     """Synthetic volumes of every file layout a packer must carry: one file (an Open SciVis
-    raw name), a MetaImage header with its raw data file, a folder of DICOM slices."""
+    raw name), a MetaImage header with its raw data file, a folder of DICOM slices, numbered
+    TIFF slices named by a pattern."""
     import numpy as np
+    import tifffile
     from pydicom.dataset import Dataset, FileMetaDataset
     from pydicom.uid import CTImageStorage, ExplicitVRLittleEndian, generate_uid
 
@@ -406,7 +411,12 @@ def write_volumes(folder: Path) -> dict[str, Path]:
         slice_.HighBit, slice_.PixelRepresentation = 15, 0
         slice_.PixelData = (blob[k].astype("<u2") * 16).tobytes()
         slice_.save_as(series / f"IM{k:04d}.dcm", enforce_file_format=True)
-    return {"one file": one_file, "header and data": header, "DICOM folder": series}
+    slices = folder / "slices"
+    slices.mkdir(exist_ok=True)
+    for k in range(blob.shape[0]):  # numbered img_1 ... img_10: natural order, not the names' order
+        tifffile.imwrite(slices / f"img_{k + 1}.tif", np.ascontiguousarray(blob[k]))
+    return {"one file": one_file, "header and data": header, "DICOM folder": series,
+            "numbered slices": slices / "img_*.tif"}
 
 
 def main(argv: list[str]) -> int:

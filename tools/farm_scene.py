@@ -4,7 +4,7 @@
 
 One VolRay volume per VOLUME path (a file, a header, a folder of slices), side by side, a cube
 in front of the first, a camera that moves over frames 1-6, Cycles at 64 x 48 with 4 samples
-(VOLRAY_FARM_ENGINE picks another engine) and the volumes composited in, EXR output. The
+(VOLRAY_FARM_ENGINE picks another engine, VOLRAY_FARM_SAMPLES other samples) and the volumes composited in, EXR output. The
 scene is rendered once before it is saved, so the file holds what a render leaves behind.
 Volume paths are stored relative to OUT.blend (they are made relative as it is saved).
 """
@@ -14,12 +14,13 @@ import sys
 import bpy
 
 ENGINE_VARIABLE = "VOLRAY_FARM_ENGINE"
+SAMPLES_VARIABLE = "VOLRAY_FARM_SAMPLES"
 SIZE = (64, 48)
 FRAMES = (1, 6)
 SAMPLES = 4
 
 
-def make(out: str, volumes: list[str], engine: str) -> None:
+def make(out: str, volumes: list[str], engine: str, samples: int) -> None:
     from bl_ext.user_default.volray.addon import api
 
     bpy.ops.wm.read_homefile(use_empty=True)
@@ -55,8 +56,9 @@ def make(out: str, volumes: list[str], engine: str) -> None:
     render.image_settings.color_mode = "RGBA"
     render.image_settings.color_depth = "32"
     if engine == "CYCLES":
-        scene.cycles.samples = SAMPLES
+        scene.cycles.samples = samples
         scene.cycles.use_denoising = False
+        scene.cycles.use_adaptive_sampling = False  # every pixel takes all the samples
         scene.cycles.device = "CPU"
     world = bpy.data.worlds.new("world")
     world.color = (0.05, 0.05, 0.06)
@@ -74,7 +76,8 @@ def main() -> None:
     args = sys.argv[sys.argv.index("--") + 1:]
     if len(args) < 2:
         raise SystemExit(__doc__)
-    make(os.path.abspath(args[0]), [os.path.abspath(p) for p in args[1:]], os.environ.get(ENGINE_VARIABLE, "CYCLES"))
+    make(os.path.abspath(args[0]), [os.path.abspath(p) for p in args[1:]], os.environ.get(ENGINE_VARIABLE, "CYCLES"),
+         int(os.environ.get(SAMPLES_VARIABLE, SAMPLES)))
 
 
 main()
