@@ -1,7 +1,7 @@
 """VolRay on a real Flamenco farm (opt-in: slow, it builds Flamenco and runs a farm):
 
-    .venv/bin/python -m pytest -m farm -s tests/test_farm.py               # about 5 minutes here
-    .venv/bin/python -m pytest -m farm_lost_worker -s tests/test_farm.py   # about 8 minutes more
+    .venv/bin/python -m pytest -m farm -s tests/test_farm.py               # about 2 minutes here
+    .venv/bin/python -m pytest -m farm_lost_worker -s tests/test_farm.py   # about 6 minutes more
 
 Flamenco is built once (tools/farm.py, cached in ~/.cache/volray); a manager and two workers
 run on localhost with a temporary shared storage, each worker's ``blender`` is tools/blender
