@@ -19,6 +19,7 @@ from . import (
     handlers,
     operators,
     overlay,
+    packing,
     panels,
     preferences,
     presets,
@@ -30,8 +31,8 @@ from . import (
 )
 
 # cutters before properties: the settings hold a list of its items
-_MODULES = (preferences, cutters, properties, scene_settings, presets, operators, panels, series, sidebar, engine, composite,
-            handlers, overlay)
+_MODULES = (preferences, packing, cutters, properties, scene_settings, presets, operators, panels, series, sidebar, engine,
+            composite, handlers, overlay)
 
 
 def _steps() -> list[tuple[Callable[[], None], Callable[[], None]]]:
