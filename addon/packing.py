@@ -19,11 +19,13 @@ from __future__ import annotations
 
 import glob
 import os
+from pathlib import Path
 
 import bpy
 
 from ..core import VolRayError
 from ..core.io import read_header
+from ..core.series import numbered_siblings
 from . import cache
 
 IMAGE_PREFIX = ".VolRay file "  # a leading dot keeps the images out of Blender's image lists
@@ -61,7 +63,7 @@ def set_source(settings: bpy.types.PropertyGroup, value: str) -> None:
     if not value or value.startswith(cache.BUILTIN_PREFIX):
         form, paths = value, []
     else:
-        form, found = files_of(cache.resolve(value, obj.library))
+        form, found = files_of(cache.resolve(value, obj.library), settings.is_series)
         relative = value.startswith("//")
         paths = [_stored(path, relative, obj.library) for path in found] if found else [value]
     if (form, paths) == (settings.source_form, [f.image.filepath_raw if f.image else None
@@ -96,10 +98,11 @@ def _stored(path: str, relative: bool, library: bpy.types.Library | None) -> str
         return path
 
 
-def files_of(path: str) -> tuple[str, list[str]]:
+def files_of(path: str, series: bool = False) -> tuple[str, list[str]]:
     """(source_form, files) of a resolved source ``path``: the files the volume there reads,
-    the one named first. A missing source gives no files (its image then keeps the path
-    itself, so that it is reported missing)."""
+    the one named first (``series``: a numbered file stands for its siblings, all read). A
+    missing source gives no files (its image then keeps the path itself, so that it is
+    reported missing)."""
     if any(c in os.path.basename(path) for c in _GLOB_CHARACTERS) and not os.path.exists(path):
         matches = sorted(p for p in glob.glob(path) if os.path.isfile(p))
         return (os.path.basename(path), matches) if matches else ("", [])
@@ -109,12 +112,20 @@ def files_of(path: str) -> tuple[str, list[str]]:
         return "", []
     if path.lower().endswith(_DICOM_SUFFIXES):  # one file of a series opens the whole series
         return "", [path] + [p for p in _folder_files(os.path.dirname(path)) if p != path]
-    try:  # the header (a raw file's sidecar) and every data file it names
+    siblings = [str(p) for p in numbered_siblings(Path(path)) if p.is_file()] if series else []
+    steps = [path, *(p for p in siblings if os.path.normpath(p) != os.path.normpath(path))]
+    return "", list(dict.fromkeys(f for step in steps for f in _with_data_files(step)))
+
+
+def _with_data_files(path: str) -> list[str]:
+    """``path`` and the data files its header names (a raw file's sidecar, a detached header's
+    data): the file alone where it has no header or cannot be read."""
+    try:
         header = read_header(path)
         named = [header.path, *(layout.source for layout in header.layouts)]
     except (VolRayError, OSError, ValueError):
-        named = []  # raw files without hints, unreadable files: the file alone
-    return "", list(dict.fromkeys([path, *(os.path.normpath(p) for p in named)]))
+        named = []
+    return [path, *(os.path.normpath(p) for p in named)]
 
 
 def _folder_files(folder: str) -> list[str]:

@@ -70,6 +70,12 @@ def _refresh(self: "VolRaySettings", _context: bpy.types.Context) -> None:
     objects.refresh(self.id_data)
 
 
+def _series_changed(self: "VolRaySettings", context: bpy.types.Context) -> None:
+    # a series reads its numbered file's siblings too: their images are made or dropped
+    packing.set_source(self, self.source)
+    _refresh(self, context)
+
+
 class VolRaySettings(bpy.types.PropertyGroup):
     is_volume: BoolProperty(name="VolRay Volume", default=False, options={"HIDDEN"})
     # the paths live in Image data-blocks, where packers and Blender's path tools see them (packing.py)
@@ -89,7 +95,7 @@ class VolRaySettings(bpy.types.PropertyGroup):
         name="Box Size", min=1e-6, default=1.0, subtype="DISTANCE", update=_refresh,
         description="Length of the box's longest side in object space")
     is_series: BoolProperty(
-        name="Time Series", default=False, update=_refresh,
+        name="Time Series", default=False, update=_series_changed,
         description="Read the source as a time series: a 4D file's time points, or a numbered file "
                     "(frame_0001.raw) with its siblings, or a folder or pattern of volume files")
     series_start: IntProperty(name="Start Frame", default=1, description="Scene frame that shows the first step")

@@ -260,3 +260,16 @@ def test_frames_of_another_engine_composite_their_step(volray, tmp_path):
         over = layers[-1] + (1 - layers[-1][..., 3:4]) * engine_only
         assert _rmse(composited[..., :3], over[..., :3]) < 2e-4, n
     assert _rmse(layers[0], layers[1]) > 1e-3  # frames 3 and 1 show different steps
+
+
+def test_every_step_of_a_numbered_series_is_a_path_packers_see(volray, tmp_path):
+    """A numbered file stands for its siblings: each step's file is an Image data-block's path
+    (what BAT and Blender's path tools walk and rewrite), not the first file's alone."""
+    paths = _raw_series(tmp_path / "files", 4)
+    obj = _import(volray, paths[0], dims=DIMS)
+    seen = sorted(bpy.path.abspath(item.image.filepath_raw) for item in obj.volray.source_files)
+    assert seen == sorted(str(p) for p in paths)
+    assert obj.volray.source == str(paths[0])  # the first file still names the series
+    obj.volray.is_series = False  # one file again: its siblings' images go
+    assert [bpy.path.abspath(item.image.filepath_raw) for item in obj.volray.source_files] == [str(paths[0])]
+    volray.addon.objects.remove(obj)
