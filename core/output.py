@@ -7,6 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .bundled import import_bundled
 from .errors import SettingsError
 
 FORMATS = (".png", ".exr", ".npy")
@@ -47,7 +48,7 @@ def write_image(path: str | os.PathLike, image: np.ndarray) -> Path:
     except UnicodeEncodeError:
         raise SettingsError(f"{os.fsencode(path)!r}: OpenImageIO takes UTF-8 file names only; "
                             "rename it, or write .npy") from None
-    import OpenImageIO as oiio  # noqa: N813 (its documented name)
+    oiio = import_bundled("OpenImageIO")
 
     height, width = image.shape[:2]
     if suffix == ".png":

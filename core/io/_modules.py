@@ -5,6 +5,7 @@ from __future__ import annotations
 import importlib
 from types import ModuleType
 
+from ..bundled import BUNDLED
 from ..errors import VolumeFormatError
 
 # module name -> the package that brings it (pip install NAME); the Blender extension bundles
@@ -15,9 +16,10 @@ PACKAGES = {"nibabel": "nibabel", "nrrd": "pynrrd", "pydicom": "pydicom", "tifff
 def missing_module(path: object, name: str | None, what: str = "this file") -> VolumeFormatError:
     """The error for a reader whose module ``name`` cannot be imported: which one, and how to get it."""
     module = (name or "?").split(".")[0]
-    package = PACKAGES.get(module, module)
+    package = BUNDLED.get(module) or PACKAGES.get(module, module)
+    who = "Blender has it" if module in BUNDLED else "the VolRay extension for Blender bundles it"
     return VolumeFormatError(path, f"reading {what} needs the Python module {module!r}, which is missing: "
-                             f"pip install {package} (the VolRay extension for Blender bundles it)")
+                             f"pip install {package} ({who})")
 
 
 def require(module: str, path: object, what: str) -> ModuleType:

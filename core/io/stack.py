@@ -14,6 +14,7 @@ from typing import Any
 
 import numpy as np
 
+from ..bundled import import_bundled
 from ..errors import VolumeFormatError
 from ..limits import check_claim
 from ..volume import Volume
@@ -60,7 +61,7 @@ def _slice_spec(path: Path) -> tuple[int, int, int, np.dtype]:
             raise VolumeFormatError(path, f"a slice file holds {pages} pages")
         channels = shape[2] if len(shape) == 3 else 1
         return int(shape[0]), int(shape[1]), int(channels), np.dtype(dtype)
-    import OpenImageIO as oiio  # noqa: N813 (its documented name)
+    oiio = import_bundled("OpenImageIO")
 
     inp = oiio.ImageInput.open(str(path))
     if inp is None:
@@ -91,7 +92,7 @@ def _read_slice(path: Path) -> np.ndarray:
         if img.ndim == 3 and img.shape[-1] not in (1, 2, 3, 4):
             raise VolumeFormatError(path, f"a slice file holds {img.shape[0]} pages")
         return _scalar(path, img)
-    import OpenImageIO as oiio  # noqa: N813 (its documented name)
+    oiio = import_bundled("OpenImageIO")
 
     inp = oiio.ImageInput.open(str(path))
     if inp is None:

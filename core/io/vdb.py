@@ -6,8 +6,6 @@ module, then as the copy bundled inside the ``bpy`` wheel (found on disk, bpy no
 
 from __future__ import annotations
 
-import glob
-import importlib.util
 import os
 import struct
 import sys
@@ -19,6 +17,7 @@ from typing import Any, BinaryIO
 
 import numpy as np
 
+from ..bundled import import_bundled
 from ..errors import VolumeFormatError
 from ..limits import check_claim
 from ..volume import Volume
@@ -155,30 +154,12 @@ def _allocation_cap(path: Path, nbytes: int) -> Iterator[None]:
 
 
 def find_openvdb() -> ModuleType | None:
-    """The openvdb module, or None when there is none."""
+    """The openvdb module (core.bundled: Blender's, or a pip/conda one), or None when there is none."""
     for name in ("openvdb", "pyopenvdb"):
         try:
-            return __import__(name)
+            return import_bundled(name)
         except ImportError:
             pass
-    spec = importlib.util.find_spec("bpy")  # locates the wheel; does not import bpy
-    if spec is None or not spec.origin:
-        return None
-    root = os.path.dirname(spec.origin)
-    found = glob.glob(os.path.join(root, "*", "python", "lib", "python3*", "site-packages",
-                                   "openvdb*.so")) + \
-        glob.glob(os.path.join(root, "*", "python", "lib", "site-packages", "openvdb*.pyd"))
-    for so in found:
-        try:
-            mod_spec = importlib.util.spec_from_file_location("openvdb", so)
-            if mod_spec is None or mod_spec.loader is None:
-                continue
-            module = importlib.util.module_from_spec(mod_spec)
-            mod_spec.loader.exec_module(module)
-        except (ImportError, OSError):
-            continue
-        sys.modules["openvdb"] = module
-        return module
     return None
 
 

@@ -207,3 +207,41 @@ def test_a_raw_file_with_a_fixed_header_imports_with_header_bytes(volray, raw_vo
     obj = bpy.context.object
     assert obj.volray.header_bytes == 209
     np.testing.assert_array_equal(volray.addon.api.volume_of(obj).data, volume.data)
+
+
+def _write_grey_png(path, pixels: np.ndarray) -> None:
+    """An 8-bit greyscale PNG of (height, width) uint8 ``pixels``, written byte by byte (the
+    test must not import OpenImageIO itself: the reader has to find it)."""
+    import struct
+    import zlib
+
+    def chunk(kind: bytes, data: bytes) -> bytes:
+        return struct.pack(">I", len(data)) + kind + data + struct.pack(">I", zlib.crc32(kind + data))
+
+    height, width = pixels.shape
+    rows = b"".join(b"\x00" + pixels[y].tobytes() for y in range(height))  # filter type 0 per row
+    header = struct.pack(">IIBBBBB", width, height, 8, 0, 0, 0, 0)
+    path.write_bytes(b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", header) + chunk(b"IDAT", zlib.compress(rows))
+                     + chunk(b"IEND", b""))
+
+
+def test_a_folder_of_png_slices_reads_through_blenders_own_openimageio(volray, tmp_path):
+    """PNG slices are read with OpenImageIO, which Blender brings (inside the bpy package of a
+    bpy-only Python, not on its path): the folder imports with the slices' values."""
+    import glob
+    import os
+
+    from bl_ext.user_default.volray.core.bundled import bundled_folders
+
+    if not any(glob.glob(os.path.join(folder, "OpenImageIO")) for folder in bundled_folders()):
+        pytest.skip("this Blender line's bpy package brings no OpenImageIO module")
+    folder = tmp_path / "slices"
+    folder.mkdir()
+    depth, height, width = 4, 6, 8
+    expected = (np.arange(depth * height * width).reshape(depth, height, width) * 2).astype(np.uint8)
+    for z in range(depth):
+        _write_grey_png(folder / f"slice_{z:03d}.png", expected[z])
+    obj = volray.addon.api.import_volume(str(folder))
+    volume = volray.addon.cache.load(*volray.addon.cache.key_of(obj))
+    assert volume.dims == (width, height, depth)
+    np.testing.assert_array_equal(np.asarray(volume.data), expected)
