@@ -24,6 +24,7 @@ Blender add-on makes them from cutter objects, the CLI from --crop, --clip-plane
 
 from __future__ import annotations
 
+import itertools
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -57,11 +58,18 @@ CUT_SHADING_VOXELS = 1.0
 FACE_GRADIENT = 1e6
 
 
-def glsl_defines() -> tuple[str, ...]:
-    """The #defines of addon/shaders/cuts.glsl: the CUTS variant and the limits it is sized by."""
-    return ("CUTS", f"MAX_INTERVALS {MAX_INTERVALS}", f"MAX_KEEP_FACES {MAX_KEEP_FACES}",
-            f"MAX_CUTAWAYS {MAX_CUTAWAYS}", f"FACE_MARGIN {FACE_MARGIN:.1e}", f"NO_FACE {NO_FACE}",
-            f"CAP_TF {CAPS.index('tf')}", f"CAP_GREY {CAPS.index('grey')}", f"FACE_GRADIENT {FACE_GRADIENT:.1e}")
+def glsl_defines(cuts: Cuts) -> tuple[str, ...]:
+    """The #defines of addon/shaders/cuts.glsl for ``cuts``: the CUTS variant, the limits it is
+    sized by, and CUTAWAYS / CUT_CAPS where they are used (a frame of planes and crops alone
+    marches one interval a ray, as an uncut one)."""
+    defines = ["CUTS", f"MAX_INTERVALS {MAX_INTERVALS}", f"MAX_KEEP_FACES {MAX_KEEP_FACES}",
+               f"MAX_CUTAWAYS {MAX_CUTAWAYS}", f"FACE_MARGIN {FACE_MARGIN:.1e}", f"NO_FACE {NO_FACE}",
+               f"CAP_TF {CAPS.index('tf')}", f"CAP_GREY {CAPS.index('grey')}", f"FACE_GRADIENT {FACE_GRADIENT:.1e}"]
+    if cuts.cutaways:
+        defines.append("CUTAWAYS")
+    if any(cut.cap != "none" for cut in (*cuts.planes, *cuts.crops, *cuts.cutaways)):
+        defines.append("CUT_CAPS")
+    return tuple(defines)
 
 Vector3 = tuple[float, float, float]
 
@@ -186,6 +194,20 @@ class Cuts:
     def __bool__(self) -> bool:
         return bool(self.planes or self.crops or self.cutaways)
 
+    def within(self, extent: Sequence[float]) -> Cuts:
+        """These cuts less those that remove nothing of the volume's box [0, extent]: a plane or
+        crop box that keeps all of it, a cutaway beside it. What the ray caster compiles and
+        binds, so that such cuts (a crop of the whole box) cost nothing."""
+        corners = np.array(list(itertools.product(*[(0.0, float(e)) for e in extent])))
+
+        def keeps_all(faces) -> bool:
+            return all(np.all(corners @ np.array(normal) >= offset) for normal, offset, _ in faces)
+
+        planes = tuple(plane for plane in self.planes if not keeps_all(Cuts(planes=(plane,)).keep_faces))
+        crops = tuple(box for box in self.crops if not keeps_all(Cuts(crops=(box,)).keep_faces))
+        cutaways = tuple(box for box in self.cutaways if _meets_box(box, corners.max(axis=0)))
+        return Cuts(planes, crops, cutaways)
+
     @property
     def keep_faces(self) -> tuple[tuple[Vector3, float, str], ...]:
         """The half-spaces the planes and crop boxes keep, each (unit normal n, offset w, cap):
@@ -273,6 +295,12 @@ def _half_space(origin: np.ndarray, direction: np.ndarray, normal: np.ndarray, o
     enter = np.where(rate > 0, crossing, np.where(rate < 0, -inf, np.where(height >= 0, -inf, inf)))
     leave = np.where(rate < 0, crossing, np.where(rate > 0, inf, np.where(height >= 0, inf, -inf)))
     return enter, leave
+
+
+def _meets_box(box: CutBox, extent: np.ndarray) -> bool:
+    """Whether ``box`` may overlap [0, extent] (its corners' bounds do: conservative)."""
+    corners = np.array(box.center) + np.array(list(itertools.product((-1.0, 1.0), repeat=3))) @ np.array(box.axes)
+    return bool(np.all(corners.min(axis=0) < extent) and np.all(corners.max(axis=0) > 0.0))
 
 
 def _box_exit(origin: np.ndarray, direction: np.ndarray, box: CutBox):

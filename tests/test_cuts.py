@@ -204,3 +204,26 @@ def test_make_request_carries_cuts_and_refuses_other_values():
     assert make_request(volume, sharp_tf(), camera).cuts == Cuts()
     with pytest.raises(SettingsError, match="core.cuts.Cuts"):
         make_request(volume, sharp_tf(), camera, cuts=(ClipPlane((0.5, 0.5, 0.5), (0, 0, 1)),))
+
+
+def test_within_drops_the_cuts_that_remove_nothing_of_the_box():
+    extent = (1.0, 0.5, 0.25)
+    whole = CutBox.from_fractions((0, 0, 0), (1, 1, 1), extent)
+    octant = CutBox.from_fractions((0, 0, 0), (0.5, 0.5, 0.5), extent)
+    beside = CutBox.from_corners((2.0, 0.0, 0.0), (3.0, 1.0, 1.0))
+    outside_plane = ClipPlane((-0.1, 0.0, 0.0), (1.0, 0.0, 0.0))  # keeps all of the box
+    cutting_plane = ClipPlane((0.5, 0.0, 0.0), (1.0, 0.0, 0.0))
+    cuts = Cuts(planes=(outside_plane, cutting_plane), crops=(whole, octant), cutaways=(beside, octant))
+    assert cuts.within(extent) == Cuts(planes=(cutting_plane,), crops=(octant,), cutaways=(octant,))
+    assert not Cuts(crops=(whole,), cutaways=(beside,)).within(extent)
+    # what it drops changes no ray's kept intervals
+    rng = np.random.default_rng(2)
+    origin, direction, t0, t1 = rays(rng, 200)
+    from core.reference import box_intersection
+
+    t0, t1 = box_intersection(origin, direction, np.array(extent))
+    inside_box = t1 > t0
+    full, dropped = (c.kept(origin[inside_box], direction[inside_box], t0[inside_box], t1[inside_box])
+                     for c in (cuts, cuts.within(extent)))
+    np.testing.assert_allclose(full.spans, dropped.spans, atol=1e-12)
+    np.testing.assert_array_equal(full.face_caps, dropped.face_caps)

@@ -12,6 +12,8 @@ import pytest
 from scenes import perspective_oblique, rmse, settings, sharp_tf, smooth_tf, sphere
 
 from core import Camera, ControlPoint, RenderSettings, TransferFunction, Volume
+from core.bench.cuts import PLANE_NORMAL
+from core.bench.cuts import sharp_tf as bucky_sharp_shell
 from core.bench.datasets import BY_KEY, load
 from core.bench.instrumentation import FETCHES, work_counts
 from core.cli import main
@@ -20,15 +22,13 @@ from core.gpu.variants import variant_defines
 from core.lighting import Shading
 from core.reference import box_intersection, render_isosurface, render_reference, render_segments
 from core.request import make_request
-from core.transfer import peak
 
 SIZE = (40, 40)
-TILTED = (-0.35, 0.25, -1.0)  # a clip plane's normal, tilted against every axis, away from the cameras
 CENTRE = (0.5, 0.5, 0.5)
 
 
 def tilted_plane(cap: str = "none") -> Cuts:
-    return Cuts(planes=(ClipPlane(CENTRE, TILTED, cap),))
+    return Cuts(planes=(ClipPlane(CENTRE, PLANE_NORMAL, cap),))
 
 
 def central_cutaway(cap: str = "none") -> Cuts:
@@ -47,16 +47,10 @@ def bucky():
     return dataset
 
 
-def bucky_sharp_tf() -> TransferFunction:
-    """One thin, nearly opaque shell at Bucky's shell value: what shows a cut's rings."""
-    return TransferFunction([ControlPoint(0.0, (0, 0, 0), 0.0), *peak(0.7, 0.02, (1.0, 0.6, 0.2), 0.8),
-                             ControlPoint(1.0, (0, 0, 0), 0.0)], name="bucky-sharp")
-
-
 @cache
 def bucky_reference(cut: bool) -> np.ndarray:
     dataset = bucky()
-    return render_reference(dataset.volume, bucky_sharp_tf(), dataset.camera, (48, 48),
+    return render_reference(dataset.volume, bucky_sharp_shell(), dataset.camera, (48, 48),
                             cuts=tilted_plane() if cut else None)
 
 
@@ -66,7 +60,7 @@ def test_a_tilted_clip_plane_through_bucky_is_as_accurate_as_the_uncut_volume(gl
     error = {}
     for classification in ("post", "preint"):
         for cut in (False, True):
-            request = make_request(dataset.volume, bucky_sharp_tf(), dataset.camera,
+            request = make_request(dataset.volume, bucky_sharp_shell(), dataset.camera,
                                    settings(classification=classification, samples=samples),
                                    cuts=tilted_plane() if cut else None)
             error[classification, cut] = rmse(gl.render_request(request, (48, 48)), bucky_reference(cut))

@@ -1,6 +1,6 @@
 // Cuts (CUTS): the parts of a ray the frame keeps, exactly, as core.cuts.Cuts.kept computes them
-// in float64 (the same half-spaces in the same order), and what a cut face shows where a kept
-// interval starts on it. The includer defines Ray, NO_HIT, scalar(p), transfer(s) and, with
+// in float64 (the same half-spaces, the same intervals in ray order), and what a cut face shows
+// where a kept interval starts on it. The includer defines Ray, NO_HIT, scalar(p), transfer(s) and, with
 // SHADING, lit.glsl. MAX_INTERVALS, MAX_KEEP_FACES, MAX_CUTAWAYS, FACE_MARGIN, NO_FACE, CAP_TF,
 // CAP_GREY and FACE_GRADIENT come as #defines from core.cuts.glsl_defines.
 
@@ -14,40 +14,38 @@ uniform int u_cutaway_count;
 uniform bool u_cut_shading;  // lit modes: light the first u_cut_depth of a cut face by its normal
 uniform float u_cut_depth;   // box units: about a voxel
 
-// The kept intervals of [ta, tb] in ray order (their count, at most MAX_INTERVALS) and the
-// face each starts on: xyz its unit normal facing the ray's origin, w its cap (NO_FACE: none;
-// a start within FACE_MARGIN of ta is the volume's own face or the near plane).
-int kept_intervals(Ray r, float ta, float tb, out vec2 spans[MAX_INTERVALS], out vec4 faces[MAX_INTERVALS]) {
-    const vec4 none = vec4(0.0, 0.0, 0.0, float(NO_FACE));
-    for (int i = 0; i < MAX_INTERVALS; ++i) {
-        spans[i] = vec2(0.0);
-        faces[i] = none;
-    }
-    float start = ta, end = tb;
-    vec4 face = none;
+// What the cuts keep of one ray: the part the planes and crops keep, [start, end], with the face
+// it starts on, and each cutaway's span on the ray (empty where x >= y) with the face the ray
+// leaves it by (xyz its unit normal facing the ray's origin, w its cap; w = NO_FACE: none).
+// Every loop here runs to a constant bound (the compiler unrolls it and the arrays stay in
+// registers: indexed by a variable, llvmpipe keeps them in memory, at 3x the frame).
+struct RayCuts { float start; float end; vec4 face; vec2 cutaway[MAX_CUTAWAYS]; vec4 cutaway_face[MAX_CUTAWAYS]; };
+
+const vec4 NO_CUT_FACE = vec4(0.0, 0.0, 0.0, float(NO_FACE));
+
+RayCuts ray_cuts(Ray r, float ta, float tb) {
+    RayCuts cuts;
+    cuts.start = ta;
+    cuts.end = tb;
+    cuts.face = NO_CUT_FACE;
     for (int i = 0; i < u_keep_count; ++i) {
         vec4 plane = u_keep_faces[i];
         float height = dot(plane.xyz, r.o) - plane.w;  // >= 0 where the origin is kept
         float rate = dot(plane.xyz, r.d);
         if (rate > 0.0) {
             float enter = -height / rate;
-            if (enter > start) {
-                start = enter;
-                face = vec4(-plane.xyz, float(u_keep_caps[i]));
+            if (enter > cuts.start) {
+                cuts.start = enter;
+                cuts.face = vec4(-plane.xyz, float(u_keep_caps[i]));
             }
         } else if (rate < 0.0) {
-            end = min(end, -height / rate);
+            cuts.end = min(cuts.end, -height / rate);
         } else if (height < 0.0) {
-            end = -NO_HIT;  // parallel, outside: the plane keeps none of the ray
+            cuts.end = -NO_HIT;  // parallel, outside: the plane keeps none of the ray
         }
     }
-    int count = 0;
-    if (start < end) {
-        spans[0] = vec2(start, end);
-        faces[0] = face;
-        count = 1;
-    }
-    for (int j = 0; j < u_cutaway_count; ++j) {
+#ifdef CUTAWAYS
+    for (int j = 0; j < MAX_CUTAWAYS; ++j) {
         float c0 = -NO_HIT, c1 = NO_HIT;
         vec3 exit_normal = vec3(0.0);  // outward, of the face the ray leaves the box by
         for (int a = 0; a < 3; ++a) {
@@ -65,29 +63,38 @@ int kept_intervals(Ray r, float ta, float tb, out vec2 spans[MAX_INTERVALS], out
                 exit_normal = rate > 0.0 ? slab.xyz : -slab.xyz;
             }
         }
-        if (c0 >= c1) continue;
-        vec4 behind_face = vec4(-normalize(exit_normal), float(u_cutaway_caps[j]));
-        vec2 before_spans[MAX_INTERVALS] = spans;
-        vec4 before_faces[MAX_INTERVALS] = faces;
-        int before = count;
-        count = 0;
-        for (int i = 0; i < MAX_INTERVALS; ++i) {
-            if (i >= before) break;
-            vec2 span = before_spans[i];
-            vec2 front = vec2(span.x, min(span.y, c0)), back = vec2(max(span.x, c1), span.y);
-            if (front.x < front.y && count < MAX_INTERVALS) {
-                spans[count] = front;
-                faces[count++] = before_faces[i];
-            }
-            if (back.x < back.y && count < MAX_INTERVALS) {
-                spans[count] = back;
-                faces[count++] = c1 > span.x ? behind_face : before_faces[i];
+        bool used = j < u_cutaway_count && c0 < c1;
+        cuts.cutaway[j] = used ? vec2(c0, c1) : vec2(NO_HIT, -NO_HIT);
+        cuts.cutaway_face[j] = used ? vec4(-normalize(exit_normal), float(u_cutaway_caps[j])) : NO_CUT_FACE;
+    }
+#endif
+    return cuts;
+}
+
+// The next kept interval at or after cursor (false: none is left), and the face it starts on
+// (face: the one cursor lies on); cursor moves to its end. A start within FACE_MARGIN of ta is
+// the volume's own face or the near plane: no cut face.
+bool next_interval(RayCuts cuts, float ta, inout float cursor, inout vec4 face, out vec2 span, out vec4 span_face) {
+    float end = cuts.end;
+#ifdef CUTAWAYS
+    // a cursor inside a cutaway moves to where the ray leaves it, onto its face
+    for (int pass = 0; pass < MAX_CUTAWAYS; ++pass) {
+        for (int j = 0; j < MAX_CUTAWAYS; ++j) {
+            vec2 c = cuts.cutaway[j];
+            if (c.x <= cursor && cursor < c.y) {
+                cursor = c.y;
+                face = cuts.cutaway_face[j];
             }
         }
     }
-    for (int i = 0; i < MAX_INTERVALS; ++i)
-        if (!(spans[i].x > ta + FACE_MARGIN)) faces[i] = none;
-    return count;
+    for (int j = 0; j < MAX_CUTAWAYS; ++j)
+        if (cuts.cutaway[j].x > cursor) end = min(end, cuts.cutaway[j].x);
+#endif
+    span = vec2(cursor, end);
+    span_face = cursor > ta + FACE_MARGIN ? face : NO_CUT_FACE;
+    cursor = end;
+    face = NO_CUT_FACE;
+    return span.x < span.y;
 }
 
 bool on_cut_face(vec4 face) { return face.w >= 0.0; }
@@ -114,6 +121,9 @@ vec4 begin_interval(Ray r, float t, vec4 face) {
     cut_shaded_until = lit_face ? t + u_cut_depth : -NO_HIT;
     if (lit_face) cut_shade = face_shade(r, t, face.xyz);
 #endif
+#ifndef CUT_CAPS
+    return vec4(0.0);  // no cut of this frame is capped
+#else
     int cap = int(face.w);
     if (cap != CAP_TF && cap != CAP_GREY) return vec4(0.0);
     float s = scalar(r.o + r.d * t);
@@ -127,4 +137,5 @@ vec4 begin_interval(Ray r, float t, vec4 face) {
     if (lit_face) rgb = rgb * cut_shade.scale + cut_shade.offset;
 #endif
     return vec4(rgb, 1.0);
+#endif
 }

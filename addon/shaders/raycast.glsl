@@ -359,26 +359,41 @@ vec4 march(Ray r, float ta, float tb, float phase, vec4 front, inout vec2 hit) {
 // The kept intervals of [ta, tb] on ray k (cuts.glsl), each on the ray's own grid (ray_phase),
 // composited in ray order; depth (iso): the hit's distance.
 vec4 march_intervals(Ray r, int k, float u, float ta, float tb, inout vec2 hit, out float depth) {
-    vec2 spans[MAX_INTERVALS];
-    vec4 faces[MAX_INTERVALS];
-    int count = kept_intervals(r, ta, tb, spans, faces);
+    RayCuts cuts = ray_cuts(r, ta, tb);
+    float cursor = cuts.start;
+    vec4 face = cuts.face;
+    vec2 span;
+    vec4 span_face;
     depth = NO_HIT;
 #if defined(COMPOSITING_ISO)
-    for (int i = 0; i < count; ++i) {
-        vec4 c = iso_surface(r, spans[i].x, spans[i].y, faces[i], depth);
+    for (int i = 0; i < MAX_INTERVALS; ++i) {
+        if (!next_interval(cuts, ta, cursor, face, span, span_face)) break;
+        vec4 c = iso_surface(r, span.x, span.y, span_face, depth);
         if (c.a > 0.0) return c;
     }
     return vec4(0.0);
 #elif defined(COMPOSITING_MIP)
-    if (count == 0) return vec4(0.0);
-    float m = 0.0;
-    for (int i = 0; i < count; ++i) m = max(m, march_max(r, spans[i].x, spans[i].y, ray_phase(r, k, u, spans[i].x)));
-    return mip_colour(m);
+    float m = -1.0;  // no interval yet
+    for (int i = 0; i < MAX_INTERVALS; ++i) {
+        if (!next_interval(cuts, ta, cursor, face, span, span_face)) break;
+        m = max(m, march_max(r, span.x, span.y, ray_phase(r, k, u, span.x)));
+    }
+    return m < 0.0 ? vec4(0.0) : mip_colour(m);
+#elif !defined(CUTAWAYS)
+    // one interval: marched as an uncut ray's
+    if (!next_interval(cuts, ta, cursor, face, span, span_face)) return vec4(0.0);
+    vec4 cap = begin_interval(r, span.x, span_face);
+    if (cap.a > 0.0) {
+        hit = vec2(min(hit.x, span.x), NO_HIT);  // an opaque cap hides the rest of the ray
+        return cap;
+    }
+    return march(r, span.x, span.y, ray_phase(r, k, u, span.x), vec4(0.0), hit);
 #else
     vec4 acc = vec4(0.0);
-    for (int i = 0; i < count; ++i) {
-        float a = spans[i].x, b = spans[i].y;
-        vec4 cap = begin_interval(r, a, faces[i]);
+    for (int i = 0; i < MAX_INTERVALS; ++i) {
+        if (!next_interval(cuts, ta, cursor, face, span, span_face)) break;
+        float a = span.x, b = span.y;
+        vec4 cap = begin_interval(r, a, span_face);
         if (cap.a > 0.0) {
             // an opaque cap hides the rest of the ray
             hit = vec2(min(hit.x, a), NO_HIT);

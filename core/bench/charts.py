@@ -13,6 +13,7 @@ from .results import (
     AccuracyScene,
     AdaptiveSteps,
     Ceiling,
+    CutsSection,
     Editing,
     EstimatePoint,
     HoldsRange,
@@ -331,6 +332,28 @@ def adaptive_steps(result: AdaptiveSteps, path: Path) -> Path:
     axes[0][0].set_ylabel(f"RMSE vs the float64 reference ({result.size[0]}x{result.size[1]})", fontsize=7)
     axes[0][0].legend(fontsize=7)
     fig.suptitle("Pre-integration with and without adaptive steps: error against time", fontsize=9)
+    return _save(fig, path)
+
+
+def cut_accuracy(result: CutsSection, path: Path) -> Path:
+    """Error against samples, post and preint, uncut (solid) and with the tilted clip plane
+    (dashed), each against the reference with the same cut."""
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(4.6, 3.4))
+    for classification in ("post", "preint"):
+        for cut in (False, True):
+            points = result.curve(classification, cut)
+            ax.plot([p.samples for p in points], [p.rmse for p in points], color=COLORS[classification],
+                    marker=MARKERS[classification], markersize=4, linewidth=1.4, linestyle="--" if cut else "-",
+                    label=f"{classification}, {'clip plane' if cut else 'uncut'}")
+    ax.set_xscale("log")
+    ax.set_yscale("log")
+    _plain_log(ax, "x")
+    ax.grid(True, which="both", alpha=0.2)
+    ax.set_xlabel("samples per pixel along the diagonal", fontsize=7)
+    ax.set_ylabel(f"RMSE vs the float64 reference ({result.size[0]}x{result.size[1]})", fontsize=7)
+    ax.legend(fontsize=7)
+    ax.set_title(f"{result.title} ({result.tf}): a tilted cut against the uncut volume", fontsize=8)
     return _save(fig, path)
 
 

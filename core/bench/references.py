@@ -15,6 +15,7 @@ from multiprocessing import get_context
 import numpy as np
 
 from ..camera import Camera
+from ..cuts import Cuts
 from ..reference import render_reference
 from ..transfer import TransferFunction
 from ..volume import Volume
@@ -28,17 +29,18 @@ class RefJob:
     camera: Camera
     size: tuple[int, int]
     tolerance: float = REFERENCE_TOLERANCE
+    cuts: Cuts = Cuts()
 
     def key(self) -> tuple:
         return (self.volume.name, self.volume.version, self.tf.key,
-                json.dumps(self.camera.to_dict(), sort_keys=True), tuple(self.size), self.tolerance)
+                json.dumps(self.camera.to_dict(), sort_keys=True), tuple(self.size), self.tolerance, self.cuts)
 
 
 def _compute(job: RefJob) -> tuple[np.ndarray, bool]:
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         image = render_reference(job.volume, job.tf, job.camera, job.size, tolerance=job.tolerance,
-                                 max_steps=REFERENCE_MAX_STEPS)
+                                 max_steps=REFERENCE_MAX_STEPS, cuts=job.cuts)
     return image, not any("not converged" in str(w.message) for w in caught)
 
 

@@ -497,6 +497,42 @@ class AdaptiveSteps(Section):
     skipped: list[str] = field(default_factory=list)  # datasets that could not be had
 
 
+# -- 12. cuts --------------------------------------------------------------------------------
+@dataclass(kw_only=True)
+class CutPoint:
+    samples: int
+    classification: str
+    cut: bool  # the tilted clip plane in force
+    rmse: float  # against the converged float64 reference with the same cut
+
+
+@dataclass(kw_only=True)
+class CropTiming:
+    crop: str  # "none", "octant", "whole box"
+    frame_ms: float
+    ratio: float  # frame time / the uncropped frame's
+    fetch_ratio: float  # volume fetches / the uncropped frame's (the COUNT_WORK build)
+
+
+@dataclass(kw_only=True)
+class CutsSection(Section):
+    dataset: str
+    title: str
+    tf: str
+    plane: list[float]  # the clip plane: point (3) and normal (3), box space
+    size: list[int]  # where the error and the fetches are measured
+    timing_size: list[int]
+    repeats: int
+    settings: str  # of the accuracy frames
+    timing_settings: str
+    points: list[CutPoint]
+    crops: list[CropTiming]
+    reference_converged: bool
+
+    def curve(self, classification: str, cut: bool) -> list[CutPoint]:
+        return [p for p in self.points if p.classification == classification and p.cut == cut]
+
+
 # -- 7. --samples auto -----------------------------------------------------------------------
 @dataclass(kw_only=True)
 class EstimatePoint:

@@ -10,6 +10,7 @@ from collections.abc import Callable, Hashable, Mapping, Sequence
 from dataclasses import asdict, dataclass
 
 from ..camera import Camera
+from ..cuts import Cuts
 from ..request import make_request
 from ..settings import RenderSettings
 from ..transfer import TransferFunction
@@ -45,6 +46,7 @@ class FrameJob:
     tf: TransferFunction
     camera: Camera
     settings: RenderSettings
+    cuts: Cuts = Cuts()
 
 
 def target(raycaster, size: tuple[int, int]):
@@ -71,7 +73,7 @@ def time_rounds(frames: Mapping[Hashable, Callable[[], float]], repeats: int, wa
 def frame_of(raycaster, fbo, job: FrameJob) -> Callable[[], float]:
     """One of our frames of ``job`` into ``fbo``, for time_rounds; the request is made once,
     outside the timed frames."""
-    request = make_request(job.volume, job.tf, job.camera, job.settings)
+    request = make_request(job.volume, job.tf, job.camera, job.settings, cuts=job.cuts)
     return lambda: raycaster.draw_request(fbo, request)
 
 

@@ -200,8 +200,9 @@ class Raycaster:
         settings, volume = request.settings, request.volume
         iso = settings.iso
         width, height = fbo.size
+        cuts = request.cuts.within(volume.extent)
         program = self.programs.get("raycast", variant_defines(raycast_defines(settings), request.shading,
-                                                               settings.filter, iso=True, cuts=request.cuts))
+                                                               settings.filter, iso=True, cuts=cuts))
         reserve = target_bytes(width, height, True) + (0 if depth is None else width * height * DEPTH_TEXEL_BYTES)
         uploaded = self._bind_volume(program, request, reserve)
         if depth is not None:
@@ -211,7 +212,7 @@ class Raycaster:
         set_uniforms(program, {"u_use_depth": depth is not None, "u_iso": float(iso), "u_iso_step": step,
                                "u_iso_max_steps": int(np.ceil(volume.diagonal / step)) + 2,
                                "u_iso_bisections": ISO_BISECTIONS, "u_iso_color": colour})
-        set_cut_uniforms(program, request.cuts, settings.cut_shading, voxel)
+        set_cut_uniforms(program, cuts, settings.cut_shading, voxel)
         self._set_ray_uniforms(program, fbo.size, volume, request.camera, settings)
         self.last_frame_ms = self._draw(program, fbo, f"iso-surface {width} x {height}")
         self.stats["frames"] += 1
@@ -220,7 +221,8 @@ class Raycaster:
     def _draw_raycast(self, fbo, request: RenderRequest, depth,
                       instrumentation: Instrumentation | None = None) -> float:
         settings, volume = request.settings, request.volume
-        defines = variant_defines(raycast_defines(settings), request.shading, settings.filter, cuts=request.cuts)
+        cuts = request.cuts.within(volume.extent)
+        defines = variant_defines(raycast_defines(settings), request.shading, settings.filter, cuts=cuts)
         folders = SHIPPED
         if instrumentation is not None:
             defines, folders = (*defines, *instrumentation.defines), instrumentation.folders
@@ -248,7 +250,7 @@ class Raycaster:
             "u_brick_scale": uploaded.brick_scale(volume.extent),
             "u_brick_count": uploaded.brick_count,
         })
-        set_cut_uniforms(program, request.cuts, settings.cut_shading,
+        set_cut_uniforms(program, cuts, settings.cut_shading,
                          float(np.min(volume.extent / np.array(uploaded.dims))))
         self._set_ray_uniforms(program, fbo.size, volume, request.camera, settings)
         self.last_frame_ms = self._draw(program, fbo, f"ray casting {width} x {height} ({settings.classification}, "

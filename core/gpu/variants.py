@@ -42,7 +42,7 @@ def variant_defines(base: tuple[str, ...], shading: Shading | None, filter: str,
     if texture_form(shading, filter) == "lit":
         defines.append(GRADIENT_TEXELS)
     if cuts:
-        defines += glsl_defines()
+        defines += glsl_defines(cuts)
     return tuple(defines)
 
 
