@@ -32,6 +32,19 @@ def _text(result: Section, results: Results, charts_by_name: Mapping[str, str]) 
     out.append(table(["samples"] + [f"{c} {'cut' if cut else 'uncut'}" for c, cut in columns]
                      + [f"{c} cut / uncut" for c in CLASSIFICATIONS], rows))
     out.append(chart_link(charts_by_name, "cuts", "error against samples, cut and uncut"))
+    worst = {c: max(result.curve(c, True)[i].rmse / result.curve(c, False)[i].rmse for i in range(len(samples)))
+             for c in CLASSIFICATIONS}
+    out.append(f"\nThe cut is exact (each kept interval's first segment starts at the cut, partial, classified from "
+               f"the value there): its error is at most {max(worst.values()):.2f}x the uncut error at the same "
+               f"samples (post {worst['post']:.2f}x, preint {worst['preint']:.2f}x; the cut also removes material).")
+    by_crop = {c.crop: c for c in result.crops}
+    octant, whole = by_crop.get("octant"), by_crop.get("whole box")
+    if octant is not None and whole is not None:
+        out.append(f"An octant crop fetches {octant.fetch_ratio:.2f} of the uncropped frame's voxels (cut-away "
+                   f"bricks are never marched) in {octant.ratio:.2f} of its time (a frame also costs per pixel, "
+                   f"whatever it fetches); a crop of the whole box removes nothing and is dropped "
+                   f"(`core.cuts.Cuts.within`: the uncropped frame's program, {whole.ratio:.2f}x: the timing's "
+                   f"noise), while a crop just inside the box runs the cut variant, its per-ray intervals included.")
     out.append(f"\nCrops against the uncropped frame ({result.timing_settings}), timed interleaved at "
                f"{size_text(result.timing_size)}, median of {result.repeats}; fetches counted at "
                f"{size_text(result.size)} (the COUNT_WORK build).\n")
