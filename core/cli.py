@@ -122,9 +122,9 @@ def _add_cut_arguments(parser: argparse.ArgumentParser) -> None:
                         help="remove the box between these corners, fractions 0..1 of each axis "
                              f"(repeatable, at most {MAX_CUTAWAYS})")
     parser.add_argument("--cap", choices=CAPS, default="none",
-                        help="what every cut face shows: nothing (hollow), the transfer function's colour "
-                             "there (opaque where it is not clear) or the value as an opaque grey slice "
-                             "(default %(default)s)")
+                        help="what every cut face shows in ftb and btf: nothing (hollow), the transfer "
+                             "function's colour there (opaque where it is not clear) or the value as an opaque "
+                             "grey slice (default %(default)s)")
 
 
 def cuts_from_arguments(args: argparse.Namespace, extent) -> Cuts:
