@@ -18,10 +18,12 @@ from core.bench.datasets import BY_KEY, load
 from core.bench.instrumentation import FETCHES, work_counts
 from core.cli import main
 from core.cuts import ClipPlane, CutBox, Cuts
+from core.gpu.gl import write_uniform
 from core.gpu.variants import variant_defines
 from core.lighting import Shading
 from core.reference import box_intersection, render_isosurface, render_reference, render_segments
 from core.request import make_request
+from core.shaders import SHIPPED
 
 SIZE = (40, 40)
 CENTRE = (0.5, 0.5, 0.5)
@@ -278,3 +280,16 @@ def test_the_cli_renders_cuts_as_the_api_does(gl, tmp_path, capsys):
     assert main(["render", "--size", "8", "8", "--clip-plane", "0.5", "0.5", "2", "0", "0", "1",
                  "--out", str(empty)]) == 0
     assert np.all(np.load(empty) == 0.0)
+
+
+def test_array_uniforms_whose_tail_the_compiler_dropped_take_the_kept_elements(gl, tmp_path):
+    """A variant that reads only the first elements of a uniform array (cuts.glsl's, sized by the
+    limits) may have the rest dropped: writing the whole array must still work."""
+    (tmp_path / "two_of_eight.glsl").write_text(
+        "#ifdef VERTEX_SHADER\n#include \"fullscreen.glsl\"\n#endif\n#ifdef FRAGMENT_SHADER\n"
+        "uniform vec4 u_items[8];\nout vec4 colour;\nvoid main() { colour = u_items[0] + u_items[1]; }\n#endif\n")
+    program = gl.programs.get("two_of_eight", (), (tmp_path, *SHIPPED))
+    values = np.arange(32, dtype=np.float32).reshape(8, 4)
+    write_uniform(program, "u_items", values)
+    kept = program.gl["u_items"].array_length
+    np.testing.assert_array_equal(np.frombuffer(program.gl["u_items"].read(), np.float32), values[:kept].ravel())

@@ -86,9 +86,15 @@ def set_uniforms(program, values: dict) -> None:
 
 
 def write_uniform(program, name: str, array: np.ndarray, dtype: str = "f4") -> None:
-    """Writes ``array`` (floats, or ``dtype`` "i4" for int uniforms) into uniform ``name``."""
-    if _kept(program, name):
-        program.gl[name].write(np.ascontiguousarray(array, dtype=dtype).tobytes())
+    """Writes ``array`` (floats, or ``dtype`` "i4" for int uniforms) into uniform ``name``; of
+    an array uniform only the elements the compiler kept (a compiler may drop the tail of an
+    array a variant never reads)."""
+    if not _kept(program, name):
+        return
+    uniform = program.gl[name]
+    data = np.ascontiguousarray(array, dtype=dtype).reshape(-1)
+    kept = uniform.array_length * uniform.dimension
+    program.gl[name].write(data[:kept].tobytes() if data.size > kept else data.tobytes())
 
 
 def point_samplers(gl_program) -> None:
