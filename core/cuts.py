@@ -38,8 +38,6 @@ MAX_CROPS = 2
 MAX_CUTAWAYS = 2
 # one interval the planes and crops keep, split once by each cutaway
 MAX_INTERVALS = MAX_CUTAWAYS + 1
-# the half-spaces of the planes and crop boxes (six faces a box)
-MAX_KEEP_FACES = MAX_CLIP_PLANES + 6 * MAX_CROPS
 CAPS = ("none", "tf", "grey")
 # a box whose axes span less volume than this (box units cubed) is flat: no inside to keep
 MIN_BOX_VOLUME = 1e-12
@@ -62,7 +60,8 @@ def glsl_defines(cuts: Cuts) -> tuple[str, ...]:
     """The #defines of addon/shaders/cuts.glsl for ``cuts``: the CUTS variant, the limits it is
     sized by, and CUTAWAYS / CUT_CAPS where they are used (a frame of planes and crops alone
     marches one interval a ray, as an uncut one)."""
-    defines = ["CUTS", f"MAX_INTERVALS {MAX_INTERVALS}", f"MAX_KEEP_FACES {MAX_KEEP_FACES}",
+    defines = ["CUTS", f"MAX_INTERVALS {MAX_INTERVALS}", f"MAX_CLIP_PLANES {MAX_CLIP_PLANES}",
+               f"MAX_CROPS {MAX_CROPS}",
                f"MAX_CUTAWAYS {MAX_CUTAWAYS}", f"FACE_MARGIN {FACE_MARGIN:.1e}", f"NO_FACE {NO_FACE}",
                f"CAP_TF {CAPS.index('tf')}", f"CAP_GREY {CAPS.index('grey')}", f"FACE_GRADIENT {FACE_GRADIENT:.1e}"]
     if cuts.cutaways:

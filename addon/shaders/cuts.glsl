@@ -1,13 +1,16 @@
 // Cuts (CUTS): the parts of a ray the frame keeps, exactly, as core.cuts.Cuts.kept computes them
 // in float64 (the same half-spaces, the same intervals in ray order), and what a cut face shows
 // where a kept interval starts on it. The includer defines Ray, NO_HIT, scalar(p), transfer(s) and, with
-// SHADING, lit.glsl. MAX_INTERVALS, MAX_KEEP_FACES, MAX_CUTAWAYS, FACE_MARGIN, NO_FACE, CAP_TF,
+// SHADING, lit.glsl. MAX_INTERVALS, MAX_CLIP_PLANES, MAX_CROPS, MAX_CUTAWAYS, FACE_MARGIN, NO_FACE, CAP_TF,
 // CAP_GREY and FACE_GRADIENT come as #defines from core.cuts.glsl_defines.
 
-uniform vec4 u_keep_faces[MAX_KEEP_FACES];  // clip planes, then crop boxes' faces: xyz unit normal
-                                            // n, w offset: keeps n . p >= w
-uniform int u_keep_caps[MAX_KEEP_FACES];    // each face's cap (index in core.cuts.CAPS)
-uniform int u_keep_count;
+uniform vec4 u_clip_planes[MAX_CLIP_PLANES];  // xyz unit normal n, w offset: keeps n . p >= w
+uniform int u_clip_caps[MAX_CLIP_PLANES];     // each plane's cap (index in core.cuts.CAPS)
+uniform int u_clip_count;
+uniform vec4 u_crop_slabs[3 * MAX_CROPS];  // per box 3 slabs (as core.cuts.CutBox.slabs): inside
+                                           // where |n . p - w| <= 1
+uniform int u_crop_caps[MAX_CROPS];
+uniform int u_crop_count;
 uniform vec4 u_cutaway_slabs[3 * MAX_CUTAWAYS];  // per box 3 slabs: inside where |n . p - w| <= 1
 uniform int u_cutaway_caps[MAX_CUTAWAYS];
 uniform int u_cutaway_count;
@@ -28,20 +31,41 @@ RayCuts ray_cuts(Ray r, float ta, float tb) {
     cuts.start = ta;
     cuts.end = tb;
     cuts.face = NO_CUT_FACE;
-    for (int i = 0; i < u_keep_count; ++i) {
-        vec4 plane = u_keep_faces[i];
+    for (int i = 0; i < u_clip_count; ++i) {
+        vec4 plane = u_clip_planes[i];
         float height = dot(plane.xyz, r.o) - plane.w;  // >= 0 where the origin is kept
         float rate = dot(plane.xyz, r.d);
         if (rate > 0.0) {
             float enter = -height / rate;
             if (enter > cuts.start) {
                 cuts.start = enter;
-                cuts.face = vec4(-plane.xyz, float(u_keep_caps[i]));
+                cuts.face = vec4(-plane.xyz, float(u_clip_caps[i]));
             }
         } else if (rate < 0.0) {
             cuts.end = min(cuts.end, -height / rate);
         } else if (height < 0.0) {
             cuts.end = -NO_HIT;  // parallel, outside: the plane keeps none of the ray
+        }
+    }
+    // a crop box by its three slabs (a slab's two faces in one test: half the work of six planes)
+    for (int j = 0; j < MAX_CROPS; ++j) {
+        if (j >= u_crop_count) continue;
+        for (int a = 0; a < 3; ++a) {
+            vec4 slab = u_crop_slabs[3 * j + a];
+            float height = dot(slab.xyz, r.o) - slab.w;
+            float rate = dot(slab.xyz, r.d);
+            if (rate == 0.0) {
+                if (abs(height) > 1.0) cuts.end = -NO_HIT;
+                continue;
+            }
+            float lo = (-1.0 - height) / rate, hi = (1.0 - height) / rate;
+            float enter = min(lo, hi);
+            if (enter > cuts.start) {
+                cuts.start = enter;
+                // the face the ray enters by, its normal out of the box
+                cuts.face = vec4(normalize(rate > 0.0 ? -slab.xyz : slab.xyz), float(u_crop_caps[j]));
+            }
+            cuts.end = min(cuts.end, max(lo, hi));
         }
     }
 #ifdef CUTAWAYS

@@ -23,7 +23,7 @@ from collections import Counter
 import numpy as np
 
 from ..camera import Camera
-from ..cuts import CAPS, CUT_SHADING_VOXELS, MAX_CUTAWAYS, MAX_KEEP_FACES, Cuts
+from ..cuts import CAPS, CUT_SHADING_VOXELS, MAX_CLIP_PLANES, MAX_CROPS, MAX_CUTAWAYS, CutBox, Cuts
 from ..errors import SettingsError, VolRayError
 from ..gradient import largest_change
 from ..isosurface import ISO_BISECTIONS, ISO_STEP_VOXELS
@@ -328,24 +328,31 @@ def set_cut_uniforms(program, cuts: Cuts, cut_shading: bool, voxel: float) -> No
     cut face's lighting reaches)."""
     if not cuts:
         return
-    faces = cuts.keep_faces
-    keep_faces = np.zeros((MAX_KEEP_FACES, 4))
-    keep_caps = np.zeros(MAX_KEEP_FACES, dtype=np.int32)
-    for i, (normal, offset, cap) in enumerate(faces):
-        keep_faces[i] = (*normal, offset)
-        keep_caps[i] = CAPS.index(cap)
-    slabs = np.zeros((3 * MAX_CUTAWAYS, 4))
-    cutaway_caps = np.zeros(MAX_CUTAWAYS, dtype=np.int32)
-    for j, box in enumerate(cuts.cutaways):
+    planes = np.zeros((MAX_CLIP_PLANES, 4))
+    plane_caps = np.zeros(MAX_CLIP_PLANES, dtype=np.int32)
+    for i, plane in enumerate(cuts.planes):
+        planes[i] = (*plane.normal, plane.offset)
+        plane_caps[i] = CAPS.index(plane.cap)
+    write_uniform(program, "u_clip_planes", planes)
+    write_uniform(program, "u_clip_caps", plane_caps, dtype="i4")
+    for kind, boxes, most in (("crop", cuts.crops, MAX_CROPS), ("cutaway", cuts.cutaways, MAX_CUTAWAYS)):
+        slabs, caps = _box_slabs(boxes, most)
+        write_uniform(program, f"u_{kind}_slabs", slabs)
+        write_uniform(program, f"u_{kind}_caps", caps, dtype="i4")
+    set_uniforms(program, {"u_clip_count": len(cuts.planes), "u_crop_count": len(cuts.crops),
+                           "u_cutaway_count": len(cuts.cutaways), "u_cut_shading": bool(cut_shading),
+                           "u_cut_depth": CUT_SHADING_VOXELS * voxel})
+
+
+def _box_slabs(boxes: tuple[CutBox, ...], most: int) -> tuple[np.ndarray, np.ndarray]:
+    """(3 * most, 4) slabs (normal, centre: CutBox.slabs) and (most,) cap indices of boxes."""
+    slabs = np.zeros((3 * most, 4))
+    caps = np.zeros(most, dtype=np.int32)
+    for j, box in enumerate(boxes):
         normals, centres = box.slabs
         slabs[3 * j:3 * j + 3] = np.column_stack([normals, centres])
-        cutaway_caps[j] = CAPS.index(box.cap)
-    write_uniform(program, "u_keep_faces", keep_faces)
-    write_uniform(program, "u_keep_caps", keep_caps, dtype="i4")
-    write_uniform(program, "u_cutaway_slabs", slabs)
-    write_uniform(program, "u_cutaway_caps", cutaway_caps, dtype="i4")
-    set_uniforms(program, {"u_keep_count": len(faces), "u_cutaway_count": len(cuts.cutaways),
-                           "u_cut_shading": bool(cut_shading), "u_cut_depth": CUT_SHADING_VOXELS * voxel})
+        caps[j] = CAPS.index(box.cap)
+    return slabs, caps
 
 
 def iso_colour(tf: TransferFunction, iso: float) -> tuple[float, float, float]:
