@@ -47,7 +47,7 @@ RayCuts ray_cuts(Ray r, float ta, float tb) {
             cuts.end = -NO_HIT;  // parallel, outside: the plane keeps none of the ray
         }
     }
-    // a crop box by its three slabs (a slab's two faces in one test: half the work of six planes)
+    // a crop box by its three slabs (a slab's two faces in one test, not two planes each)
     for (int j = 0; j < MAX_CROPS; ++j) {
         if (j >= u_crop_count) continue;
         for (int a = 0; a < 3; ++a) {
