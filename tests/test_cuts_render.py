@@ -177,14 +177,14 @@ def test_cut_faces_are_lit_by_their_normal_switchably(gl):
     assert rmse(images[True, "preint"], reference) < 2e-3
 
 
-@pytest.mark.parametrize("cap", ["tf", "grey"])
-@pytest.mark.parametrize("lit", [False, True])
-def test_caps_match_the_reference(gl, cap, lit):
+@pytest.mark.parametrize("cap, lit, compositing", [("tf", False, "ftb"), ("grey", False, "ftb"), ("tf", True, "ftb"),
+                                                    ("grey", True, "ftb"), ("tf", True, "btf")])
+def test_caps_match_the_reference(gl, cap, lit, compositing):
     volume, tf, camera = sphere(), smooth_tf(), perspective_oblique()
     shading = Shading(model="phong") if lit else None
     cuts = octant_cutaway(cap)
-    request = make_request(volume, tf, camera, settings(samples=256, shading="phong" if lit else "none"),
-                           shading=shading, cuts=cuts)
+    request = make_request(volume, tf, camera, settings(samples=256, shading="phong" if lit else "none",
+                                                        compositing=compositing), shading=shading, cuts=cuts)
     image = gl.render_request(request, SIZE)
     wanted = render_reference(volume, tf, camera, SIZE, shading=shading, cuts=cuts)
     hollow = render_reference(volume, tf, camera, SIZE, shading=shading, cuts=octant_cutaway())
