@@ -12,23 +12,25 @@ import pytest
 from scenes import perspective_oblique, rmse, settings, sharp_tf, smooth_tf, sphere
 
 from core import Camera, ControlPoint, RenderSettings, TransferFunction, Volume
+from core.bench.cuts import PLANE_NORMAL
+from core.bench.cuts import sharp_tf as bucky_sharp_shell
 from core.bench.datasets import BY_KEY, load
 from core.bench.instrumentation import FETCHES, work_counts
 from core.cli import main
 from core.cuts import ClipPlane, CutBox, Cuts
+from core.gpu.gl import write_uniform
 from core.gpu.variants import variant_defines
 from core.lighting import Shading
 from core.reference import box_intersection, render_isosurface, render_reference, render_segments
 from core.request import make_request
-from core.transfer import peak
+from core.shaders import SHIPPED
 
 SIZE = (40, 40)
-TILTED = (-0.35, 0.25, -1.0)  # a clip plane's normal, tilted against every axis, away from the cameras
 CENTRE = (0.5, 0.5, 0.5)
 
 
 def tilted_plane(cap: str = "none") -> Cuts:
-    return Cuts(planes=(ClipPlane(CENTRE, TILTED, cap),))
+    return Cuts(planes=(ClipPlane(CENTRE, PLANE_NORMAL, cap),))
 
 
 def central_cutaway(cap: str = "none") -> Cuts:
@@ -47,16 +49,10 @@ def bucky():
     return dataset
 
 
-def bucky_sharp_tf() -> TransferFunction:
-    """One thin, nearly opaque shell at Bucky's shell value: what shows a cut's rings."""
-    return TransferFunction([ControlPoint(0.0, (0, 0, 0), 0.0), *peak(0.7, 0.02, (1.0, 0.6, 0.2), 0.8),
-                             ControlPoint(1.0, (0, 0, 0), 0.0)], name="bucky-sharp")
-
-
 @cache
 def bucky_reference(cut: bool) -> np.ndarray:
     dataset = bucky()
-    return render_reference(dataset.volume, bucky_sharp_tf(), dataset.camera, (48, 48),
+    return render_reference(dataset.volume, bucky_sharp_shell(), dataset.camera, (48, 48),
                             cuts=tilted_plane() if cut else None)
 
 
@@ -66,7 +62,7 @@ def test_a_tilted_clip_plane_through_bucky_is_as_accurate_as_the_uncut_volume(gl
     error = {}
     for classification in ("post", "preint"):
         for cut in (False, True):
-            request = make_request(dataset.volume, bucky_sharp_tf(), dataset.camera,
+            request = make_request(dataset.volume, bucky_sharp_shell(), dataset.camera,
                                    settings(classification=classification, samples=samples),
                                    cuts=tilted_plane() if cut else None)
             error[classification, cut] = rmse(gl.render_request(request, (48, 48)), bucky_reference(cut))
@@ -181,14 +177,14 @@ def test_cut_faces_are_lit_by_their_normal_switchably(gl):
     assert rmse(images[True, "preint"], reference) < 2e-3
 
 
-@pytest.mark.parametrize("cap", ["tf", "grey"])
-@pytest.mark.parametrize("lit", [False, True])
-def test_caps_match_the_reference(gl, cap, lit):
+@pytest.mark.parametrize("cap, lit, compositing", [("tf", False, "ftb"), ("grey", False, "ftb"), ("tf", True, "ftb"),
+                                                    ("grey", True, "ftb"), ("tf", True, "btf")])
+def test_caps_match_the_reference(gl, cap, lit, compositing):
     volume, tf, camera = sphere(), smooth_tf(), perspective_oblique()
     shading = Shading(model="phong") if lit else None
     cuts = octant_cutaway(cap)
-    request = make_request(volume, tf, camera, settings(samples=256, shading="phong" if lit else "none"),
-                           shading=shading, cuts=cuts)
+    request = make_request(volume, tf, camera, settings(samples=256, shading="phong" if lit else "none",
+                                                        compositing=compositing), shading=shading, cuts=cuts)
     image = gl.render_request(request, SIZE)
     wanted = render_reference(volume, tf, camera, SIZE, shading=shading, cuts=cuts)
     hollow = render_reference(volume, tf, camera, SIZE, shading=shading, cuts=octant_cutaway())
@@ -284,3 +280,16 @@ def test_the_cli_renders_cuts_as_the_api_does(gl, tmp_path, capsys):
     assert main(["render", "--size", "8", "8", "--clip-plane", "0.5", "0.5", "2", "0", "0", "1",
                  "--out", str(empty)]) == 0
     assert np.all(np.load(empty) == 0.0)
+
+
+def test_array_uniforms_whose_tail_the_compiler_dropped_take_the_kept_elements(gl, tmp_path):
+    """A variant that reads only the first elements of a uniform array (cuts.glsl's, sized by the
+    limits) may have the rest dropped: writing the whole array must still work."""
+    (tmp_path / "two_of_eight.glsl").write_text(
+        "#ifdef VERTEX_SHADER\n#include \"fullscreen.glsl\"\n#endif\n#ifdef FRAGMENT_SHADER\n"
+        "uniform vec4 u_items[8];\nout vec4 colour;\nvoid main() { colour = u_items[0] + u_items[1]; }\n#endif\n")
+    program = gl.programs.get("two_of_eight", (), (tmp_path, *SHIPPED))
+    values = np.arange(32, dtype=np.float32).reshape(8, 4)
+    write_uniform(program, "u_items", values)
+    kept = program.gl["u_items"].array_length
+    np.testing.assert_array_equal(np.frombuffer(program.gl["u_items"].read(), np.float32), values[:kept].ravel())

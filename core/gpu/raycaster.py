@@ -23,7 +23,7 @@ from collections import Counter
 import numpy as np
 
 from ..camera import Camera
-from ..cuts import CAPS, CUT_SHADING_VOXELS, MAX_CUTAWAYS, MAX_KEEP_FACES, Cuts
+from ..cuts import CAPS, CUT_SHADING_VOXELS, MAX_CLIP_PLANES, MAX_CROPS, MAX_CUTAWAYS, CutBox, Cuts
 from ..errors import SettingsError, VolRayError
 from ..gradient import largest_change
 from ..isosurface import ISO_BISECTIONS, ISO_STEP_VOXELS
@@ -200,8 +200,9 @@ class Raycaster:
         settings, volume = request.settings, request.volume
         iso = settings.iso
         width, height = fbo.size
+        cuts = request.cuts.within(volume.extent)
         program = self.programs.get("raycast", variant_defines(raycast_defines(settings), request.shading,
-                                                               settings.filter, iso=True, cuts=request.cuts))
+                                                               settings.filter, iso=True, cuts=cuts))
         reserve = target_bytes(width, height, True) + (0 if depth is None else width * height * DEPTH_TEXEL_BYTES)
         uploaded = self._bind_volume(program, request, reserve)
         if depth is not None:
@@ -211,7 +212,7 @@ class Raycaster:
         set_uniforms(program, {"u_use_depth": depth is not None, "u_iso": float(iso), "u_iso_step": step,
                                "u_iso_max_steps": int(np.ceil(volume.diagonal / step)) + 2,
                                "u_iso_bisections": ISO_BISECTIONS, "u_iso_color": colour})
-        set_cut_uniforms(program, request.cuts, settings.cut_shading, voxel)
+        set_cut_uniforms(program, cuts, settings.cut_shading, voxel)
         self._set_ray_uniforms(program, fbo.size, volume, request.camera, settings)
         self.last_frame_ms = self._draw(program, fbo, f"iso-surface {width} x {height}")
         self.stats["frames"] += 1
@@ -220,7 +221,8 @@ class Raycaster:
     def _draw_raycast(self, fbo, request: RenderRequest, depth,
                       instrumentation: Instrumentation | None = None) -> float:
         settings, volume = request.settings, request.volume
-        defines = variant_defines(raycast_defines(settings), request.shading, settings.filter, cuts=request.cuts)
+        cuts = request.cuts.within(volume.extent)
+        defines = variant_defines(raycast_defines(settings), request.shading, settings.filter, cuts=cuts)
         folders = SHIPPED
         if instrumentation is not None:
             defines, folders = (*defines, *instrumentation.defines), instrumentation.folders
@@ -248,7 +250,7 @@ class Raycaster:
             "u_brick_scale": uploaded.brick_scale(volume.extent),
             "u_brick_count": uploaded.brick_count,
         })
-        set_cut_uniforms(program, request.cuts, settings.cut_shading,
+        set_cut_uniforms(program, cuts, settings.cut_shading,
                          float(np.min(volume.extent / np.array(uploaded.dims))))
         self._set_ray_uniforms(program, fbo.size, volume, request.camera, settings)
         self.last_frame_ms = self._draw(program, fbo, f"ray casting {width} x {height} ({settings.classification}, "
@@ -326,24 +328,31 @@ def set_cut_uniforms(program, cuts: Cuts, cut_shading: bool, voxel: float) -> No
     cut face's lighting reaches)."""
     if not cuts:
         return
-    faces = cuts.keep_faces
-    keep_faces = np.zeros((MAX_KEEP_FACES, 4))
-    keep_caps = np.zeros(MAX_KEEP_FACES, dtype=np.int32)
-    for i, (normal, offset, cap) in enumerate(faces):
-        keep_faces[i] = (*normal, offset)
-        keep_caps[i] = CAPS.index(cap)
-    slabs = np.zeros((3 * MAX_CUTAWAYS, 4))
-    cutaway_caps = np.zeros(MAX_CUTAWAYS, dtype=np.int32)
-    for j, box in enumerate(cuts.cutaways):
+    planes = np.zeros((MAX_CLIP_PLANES, 4))
+    plane_caps = np.zeros(MAX_CLIP_PLANES, dtype=np.int32)
+    for i, plane in enumerate(cuts.planes):
+        planes[i] = (*plane.normal, plane.offset)
+        plane_caps[i] = CAPS.index(plane.cap)
+    write_uniform(program, "u_clip_planes", planes)
+    write_uniform(program, "u_clip_caps", plane_caps, dtype="i4")
+    for kind, boxes, most in (("crop", cuts.crops, MAX_CROPS), ("cutaway", cuts.cutaways, MAX_CUTAWAYS)):
+        slabs, caps = _box_slabs(boxes, most)
+        write_uniform(program, f"u_{kind}_slabs", slabs)
+        write_uniform(program, f"u_{kind}_caps", caps, dtype="i4")
+    set_uniforms(program, {"u_clip_count": len(cuts.planes), "u_crop_count": len(cuts.crops),
+                           "u_cutaway_count": len(cuts.cutaways), "u_cut_shading": bool(cut_shading),
+                           "u_cut_depth": CUT_SHADING_VOXELS * voxel})
+
+
+def _box_slabs(boxes: tuple[CutBox, ...], most: int) -> tuple[np.ndarray, np.ndarray]:
+    """(3 * most, 4) slabs (normal, centre: CutBox.slabs) and (most,) cap indices of boxes."""
+    slabs = np.zeros((3 * most, 4))
+    caps = np.zeros(most, dtype=np.int32)
+    for j, box in enumerate(boxes):
         normals, centres = box.slabs
         slabs[3 * j:3 * j + 3] = np.column_stack([normals, centres])
-        cutaway_caps[j] = CAPS.index(box.cap)
-    write_uniform(program, "u_keep_faces", keep_faces)
-    write_uniform(program, "u_keep_caps", keep_caps, dtype="i4")
-    write_uniform(program, "u_cutaway_slabs", slabs)
-    write_uniform(program, "u_cutaway_caps", cutaway_caps, dtype="i4")
-    set_uniforms(program, {"u_keep_count": len(faces), "u_cutaway_count": len(cuts.cutaways),
-                           "u_cut_shading": bool(cut_shading), "u_cut_depth": CUT_SHADING_VOXELS * voxel})
+        caps[j] = CAPS.index(box.cap)
+    return slabs, caps
 
 
 def iso_colour(tf: TransferFunction, iso: float) -> tuple[float, float, float]:
