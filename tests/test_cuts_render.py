@@ -15,9 +15,10 @@ from core import Camera, ControlPoint, RenderSettings, TransferFunction, Volume
 from core.bench.cuts import PLANE_NORMAL
 from core.bench.cuts import sharp_tf as bucky_sharp_shell
 from core.bench.datasets import BY_KEY, load
-from core.bench.instrumentation import FETCHES, work_counts
+from core.bench.instrumentation import FETCHES, fragments_shaded, read_target, work_counts
 from core.cli import main
 from core.cuts import ClipPlane, CutBox, Cuts
+from core.gpu.coverage import screen_rect
 from core.gpu.gl import write_uniform
 from core.gpu.variants import variant_defines
 from core.lighting import Shading
@@ -239,6 +240,103 @@ def test_a_crop_to_one_octant_saves_the_work_of_the_rest(gl):
     whole = bucky_fetches(gl, Cuts(crops=(CutBox.from_corners((0, 0, 0), (1, 1, 1)),)))
     assert octant <= 0.4 * full, octant / full
     assert whole <= 1.05 * full, whole / full
+
+
+def test_only_the_pixels_where_the_kept_region_projects_are_shaded(gl):
+    """The fragments the GPU shades (a samples-passed query): an octant crop's screen
+    rectangle, the uncropped box's, none for a cut that keeps nothing."""
+    dataset = bucky()
+    size = (64, 64)
+
+    def shaded(cuts: Cuts) -> int:
+        return fragments_shaded(gl, make_request(dataset.volume, dataset.tf, dataset.camera,
+                                                 RenderSettings(shading="none", samples=64), cuts=cuts), size)
+
+    frame = size[0] * size[1]
+    uncut = shaded(Cuts())
+    octant = shaded(Cuts(crops=(CutBox.from_corners((0, 0, 0), CENTRE),)))
+    nothing = shaded(Cuts(planes=(ClipPlane(CENTRE, (0, 0, 1)), ClipPlane((0.5, 0.5, 0.4), (0, 0, -1)))))
+    assert 0 < octant <= 0.25 * frame and octant < 0.4 * uncut, (octant, uncut)
+    assert uncut < 0.9 * frame  # the box does not fill Bucky's view
+    assert nothing == 0
+
+
+def random_cuts(rng) -> Cuts:
+    tilt = rng.uniform(-0.2, 0.2, (3, 3))
+    return Cuts(planes=(ClipPlane(tuple(rng.uniform(0.3, 0.7, 3)), tuple(rng.normal(size=3))),),
+                crops=(CutBox(tuple(rng.uniform(0.3, 0.7, 3)), tuple(map(tuple, np.eye(3) * 0.3 + tilt))),))
+
+
+def test_every_pixel_whose_rays_keep_anything_lies_in_the_screen_rectangle():
+    """core.gpu.coverage against Cuts.kept in float64, at the corners of the pixels (where a
+    sub-pixel ray may go), for random planes and tilted crops; a camera inside the box draws
+    the whole frame."""
+    size, extent = (48, 40), (1.0, 0.8, 0.6)
+    rng = np.random.default_rng(5)
+    cameras = [perspective_oblique(), Camera.orthographic((0.5, -2.0, 0.3), (0.5, 0.4, 0.3), (0, 0, 1), 1.3),
+               Camera.perspective((0.2, 0.3, 2.5), (0.5, 0.4, 0.3), (0, 1, 0), 50.0)]
+    tight = 0
+    for camera in cameras:
+        for cuts in [Cuts(), *(random_cuts(rng) for _ in range(3))]:
+            x, y, width, height = screen_rect(camera, extent, cuts, size)
+            inside = np.zeros((size[1], size[0]), bool)
+            inside[size[1] - y - height:size[1] - y, x:x + width] = True  # row 0 at the top
+            for offset in ((-0.5, -0.5), (0.5, 0.5), (-0.5, 0.5), (0.5, -0.5)):
+                origin, direction = camera.pixel_rays(*size, offset)
+                origin, direction = origin.reshape(-1, 3), direction.reshape(-1, 3)
+                t0, t1 = box_intersection(origin, direction, np.asarray(extent))
+                kept = cuts.kept(origin, direction, np.maximum(t0, 0.0), np.maximum(t1, t0))
+                keeps = (~kept.empty).any(axis=-1).reshape(size[1], size[0])
+                assert not np.any(keeps & ~inside), (camera, cuts)
+            tight += width * height < 0.7 * size[0] * size[1]
+    assert tight >= 6  # the rectangles do leave pixels out
+    inside_box = Camera.perspective((0.5, 0.4, 0.3), (1.0, 0.4, 0.3), (0, 0, 1), 40.0)
+    assert screen_rect(inside_box, extent, Cuts(), size) == (0, 0, *size)
+
+
+CUTS_OF_FRAMES = {"uncut": Cuts(), "octant crop": Cuts(crops=(CutBox.from_corners((0, 0, 0), CENTRE),)),
+                  "tilted plane": tilted_plane(), "crop and cutaway": Cuts(
+                      crops=(CutBox.from_corners((0.1, 0.2, 0.1), (0.8, 0.7, 0.9)),), cutaways=central_cutaway().cutaways)}
+
+
+@pytest.mark.parametrize("compositing", ["ftb", "btf", "mip", "iso"])
+def test_shading_only_the_kept_rectangle_changes_no_pixel(gl, monkeypatch, compositing):
+    """Each frame equals the same frame shaded in every pixel, also where the target held
+    another frame's pixels before and within a band the caller scissored (as addon/worker.py)."""
+    volume, tf, camera = sphere(), smooth_tf(), perspective_oblique()
+    shading = Shading(model="phong") if compositing != "mip" else None
+    inside = Camera.perspective((0.4, 0.5, 0.5), (1.0, 0.6, 0.5), (0, 0, 1), 40.0)
+    frames = [(name, cuts, camera) for name, cuts in CUTS_OF_FRAMES.items()] + [("camera inside", Cuts(), inside)]
+
+    def draw(cuts: Cuts, view: Camera, band=None):
+        request = make_request(volume, None if compositing == "iso" else tf, view,
+                               settings(compositing=compositing, samples=64, iso=0.5, rays=2, jitter=True),
+                               shading=shading, cuts=cuts)
+        gl.render(volume, tf, camera, SIZE, settings(samples=16))  # the target holds another frame
+        if compositing == "iso":
+            gl.render_isosurface(request, SIZE)
+            image, depth = gl.render_isosurface(request, SIZE)
+            return np.concatenate([image, np.where(np.isfinite(depth), depth, -1.0)[..., None]], axis=-1)
+        if band is None:
+            return gl.render_request(request, SIZE)
+        target = gl.target(SIZE)
+        target.scissor = band
+        try:
+            gl.draw_request(target, request)
+        finally:
+            target.scissor = None
+        return read_target(target)[::-1]
+
+    band = (0, 10, SIZE[0], 12)
+    shaded = {name: (draw(cuts, view), draw(cuts, view, band)) for name, cuts, view in frames}
+    with monkeypatch.context() as patch:
+        patch.setattr("core.gpu.raycaster.screen_rect", lambda camera, extent, cuts, size: (0, 0, *size))
+        everywhere = {name: (draw(cuts, view), draw(cuts, view, band)) for name, cuts, view in frames}
+    rows = slice(SIZE[1] - band[1] - band[3], SIZE[1] - band[1])
+    for name, _, _ in frames:
+        np.testing.assert_array_equal(shaded[name][0], everywhere[name][0], err_msg=name)
+        np.testing.assert_array_equal(shaded[name][1][rows], everywhere[name][1][rows], err_msg=name)
+        assert shaded[name][0][..., 3].max() > 0.05, name  # the frame shows something
 
 
 def test_uncut_frames_compile_no_cut_code():

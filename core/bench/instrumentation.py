@@ -33,3 +33,15 @@ def work_counts(rc, request: RenderRequest, size: tuple[int, int], depth: np.nda
     fbo = rc.target(size)
     rc.draw_request(fbo, request, depth, COUNT_WORK)
     return read_target(fbo)[::-1].copy()
+
+
+def fragments_shaded(rc, request: RenderRequest, size: tuple[int, int]) -> int:
+    """How many fragments the GPU shades drawing ``request`` at ``size`` (a samples-passed
+    query around rc.draw_request: the pixels whose rays are set up at all). A first draw
+    outside the query makes the frame's tables, whose builds draw fragments too."""
+    fbo = rc.target(size)
+    rc.draw_request(fbo, request)
+    query = rc.ctx.query(samples=True)
+    with query:
+        rc.draw_request(fbo, request)
+    return int(query.samples)

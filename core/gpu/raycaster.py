@@ -34,6 +34,7 @@ from ..shaders import NO_HIT, SHIPPED, Instrumentation, raycast_defines
 from ..transfer import TransferFunction
 from ..volume import Volume
 from .context import create_context
+from .coverage import Rect, intersect, screen_rect
 from .gl import bind_texture, set_uniforms, write_uniform
 from .memory import GpuMemory
 from .programs import ProgramLibrary
@@ -119,8 +120,9 @@ class Raycaster:
 
     def draw_request(self, fbo, request: RenderRequest, depth: np.ndarray | None = None,
                      instrumentation: Instrumentation | None = None) -> float:
-        """Ray-casts ``request`` into every pixel of ``fbo`` (nothing is cleared or blended);
-        returns the GPU time of the frame in milliseconds (see ``timing_method``). instrumentation:
+        """Ray-casts ``request`` into every pixel of ``fbo`` (within its scissor, where the caller
+        set one): the rectangle where the kept part of the volume projects is shaded, the rest
+        cleared to what a ray that keeps nothing writes (nothing is blended); returns the GPU time of the frame in milliseconds (see ``timing_method``). instrumentation:
         the bench's build of the ray caster (core/bench/instrumentation.py), else the shipped one."""
         self.make_current()
         if request.tf is None:
@@ -214,7 +216,8 @@ class Raycaster:
                                "u_iso_bisections": ISO_BISECTIONS, "u_iso_color": colour})
         set_cut_uniforms(program, cuts, settings.cut_shading, voxel)
         self._set_ray_uniforms(program, fbo.size, volume, request.camera, settings)
-        self.last_frame_ms = self._draw(program, fbo, f"iso-surface {width} x {height}")
+        self.last_frame_ms = self._draw(program, fbo, f"iso-surface {width} x {height}",
+                                        screen_rect(request.camera, volume.extent, cuts, fbo.size))
         self.stats["frames"] += 1
         return self.last_frame_ms
 
@@ -254,7 +257,8 @@ class Raycaster:
                          float(np.min(volume.extent / np.array(uploaded.dims))))
         self._set_ray_uniforms(program, fbo.size, volume, request.camera, settings)
         self.last_frame_ms = self._draw(program, fbo, f"ray casting {width} x {height} ({settings.classification}, "
-                                                      f"{settings.compositing})")
+                                                      f"{settings.compositing})",
+                                        screen_rect(request.camera, volume.extent, cuts, fbo.size))
         self.stats["frames"] += 1
         return self.last_frame_ms
 
@@ -290,12 +294,26 @@ class Raycaster:
             write_uniform(program, "u_" + name, value)
         write_uniform(program, "u_subpixel", subpixel_offsets(settings.rays, settings.jitter))
 
-    def _draw(self, program, fbo, what: str) -> float:
+    def _draw(self, program, fbo, what: str, rect: Rect | None = None) -> float:
+        """Draws ``program`` into ``fbo``, only into ``rect`` where given (the pixels whose rays
+        can keep anything: core/gpu/coverage.py); the caller's scissor (a band of the frame)
+        bounds both the draw and the clear of the pixels outside ``rect``."""
         import moderngl
 
         fbo.use()
         self.ctx.disable(moderngl.BLEND | moderngl.DEPTH_TEST)
-        return self.programs.draw(program, what)
+        if rect is None:
+            return self.programs.draw(program, what)
+        region = fbo.scissor  # the caller's, else the whole target
+        drawn = intersect(region, rect)
+        if drawn != region:
+            _clear_misses(fbo)
+        fbo.scissor = drawn
+        try:
+            fbo.use()
+            return self.programs.draw(program, what)
+        finally:
+            fbo.scissor = region
 
     # -- lifetime ---------------------------------------------------------------------------
     def make_current(self) -> None:
@@ -353,6 +371,17 @@ def _box_slabs(boxes: tuple[CutBox, ...], most: int) -> tuple[np.ndarray, np.nda
         slabs[3 * j:3 * j + 3] = np.column_stack([normals, centres])
         caps[j] = CAPS.index(box.cap)
     return slabs, caps
+
+
+def _clear_misses(fbo) -> None:
+    """Clears ``fbo`` (within its scissor) to what raycast.glsl writes for a pixel whose rays
+    keep nothing: transparent black, and NO_HIT as the distance of a second attachment."""
+    fbo.clear(0.0, 0.0, 0.0, 0.0)
+    if len(fbo.color_attachments) > 1:
+        mask = fbo.color_mask
+        fbo.color_mask = ((False,) * 4, (True, False, False, False))
+        fbo.clear(NO_HIT, 0.0, 0.0, 0.0)
+        fbo.color_mask = mask
 
 
 def iso_colour(tf: TransferFunction, iso: float) -> tuple[float, float, float]:
