@@ -2,7 +2,7 @@
 sharp transfer function, cut and uncut, post and preint, each against the converged float64
 reference with the same cut (an exact cut is as accurate as the uncut volume); and what a crop
 costs: an octant crop and a crop of the whole box against the uncropped frame, timed
-interleaved, with their volume fetches (the COUNT_WORK build)."""
+interleaved, with their volume fetches (the COUNT_WORK build) and the fragments they shade."""
 
 from __future__ import annotations
 
@@ -13,7 +13,7 @@ from ..request import make_request
 from ..transfer import ControlPoint, TransferFunction, peak
 from .config import render_settings
 from .context import BenchContext
-from .instrumentation import FETCHES, work_counts
+from .instrumentation import FETCHES, fragments_shaded, work_counts
 from .metrics import rmse
 from .modes import EXACT_TEXT, exact_settings
 from .references import RefJob
@@ -76,11 +76,14 @@ def run(ctx: BenchContext) -> Section:
                   for name, cuts in by_crop.items()]
     with ctx.progress(len(frame_jobs) * (cfg.warmup + cfg.timing_repeats), "cuts") as bar:
         timings = time_interleaved(rc, cfg.timing_size, frame_jobs, cfg.timing_repeats, cfg.warmup, bar.update)
-    fetches = {job.key: float(work_counts(rc, make_request(volume, job.tf, camera, settings, cuts=job.cuts),
-                                          cfg.accuracy_size)[..., FETCHES].sum()) for job in frame_jobs}
+    requests = {job.key: make_request(volume, job.tf, camera, settings, cuts=job.cuts) for job in frame_jobs}
+    fetches = {key: float(work_counts(rc, request, cfg.accuracy_size)[..., FETCHES].sum())
+               for key, request in requests.items()}
+    shaded = {key: fragments_shaded(rc, request, cfg.timing_size) for key, request in requests.items()}
     full_ms = timings["none"].median_ms
     timed = [CropTiming(crop=job.key, frame_ms=timings[job.key].median_ms, ratio=timings[job.key].median_ms / full_ms,
-                        fetch_ratio=fetches[job.key] / fetches["none"]) for job in frame_jobs]
+                        fetch_ratio=fetches[job.key] / fetches["none"], shaded_ratio=shaded[job.key] / shaded["none"])
+             for job in frame_jobs]
     point = plane.planes[0]
     return CutsSection(dataset=DATASET, title=dataset.spec.title, tf=tf.name, plane=[*point.point, *point.normal],
                        size=list(cfg.accuracy_size), timing_size=list(cfg.timing_size), repeats=cfg.timing_repeats,

@@ -512,6 +512,7 @@ class CropTiming:
     frame_ms: float
     ratio: float  # frame time / the uncropped frame's
     fetch_ratio: float  # volume fetches / the uncropped frame's (the COUNT_WORK build)
+    shaded_ratio: float  # fragments shaded / the uncropped frame's (instrumentation.fragments_shaded)
 
 
 @dataclass(kw_only=True)

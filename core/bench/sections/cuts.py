@@ -41,15 +41,19 @@ def _text(result: Section, results: Results, charts_by_name: Mapping[str, str]) 
     octant, whole = by_crop.get("octant"), by_crop.get("whole box")
     if octant is not None and whole is not None:
         out.append(f"An octant crop fetches {octant.fetch_ratio:.2f} of the uncropped frame's voxels (cut-away "
-                   f"bricks are never marched) in {octant.ratio:.2f} of its time (a frame also costs per pixel, "
-                   f"whatever it fetches); a crop of the whole box removes nothing and is dropped "
+                   f"bricks are never marched) and shades {octant.shaded_ratio:.2f} of its fragments (every frame, "
+                   f"cut or not, shades only the screen rectangle where the kept part of the box projects: "
+                   f"`core/gpu/coverage.py`; the rest is cleared) in {octant.ratio:.2f} of its time (the rectangle's "
+                   f"pixels whose rays keep little or nothing still cost their ray set-up and, on SIMD lanes, wait "
+                   f"for their neighbours); a crop of the whole box removes nothing and is dropped "
                    f"(`core.cuts.Cuts.within`: the uncropped frame's program, {whole.ratio:.2f}x: the timing's "
                    f"noise), while a crop just inside the box runs the cut variant, its per-ray intervals included.")
     out.append(f"\nCrops against the uncropped frame ({result.timing_settings}), timed interleaved at "
                f"{size_text(result.timing_size)}, median of {result.repeats}; fetches counted at "
-               f"{size_text(result.size)} (the COUNT_WORK build).\n")
-    out.append(table(["crop", "frame, ms", "time / uncropped", "fetches / uncropped"],
-                     [[c.crop, charts.fmt_ms(c.frame_ms), f"{c.ratio:.2f}", f"{c.fetch_ratio:.2f}"]
+               f"{size_text(result.size)} (the COUNT_WORK build), fragments shaded at {size_text(result.timing_size)} "
+               f"(a samples-passed query).\n")
+    out.append(table(["crop", "frame, ms", "time / uncropped", "fetches / uncropped", "fragments / uncropped"],
+                     [[c.crop, charts.fmt_ms(c.frame_ms), f"{c.ratio:.2f}", f"{c.fetch_ratio:.2f}", f"{c.shaded_ratio:.2f}"]
                       for c in result.crops]))
     out.append(caption(results.machine) + "\n")
     return "\n".join(out)
