@@ -1,5 +1,12 @@
 """The volume model: voxels, spacing, value window, and the world box they span.
 
+A volume holds 1 to MAX_CHANNELS channels: fields on one grid (fluorescence channels, an MRI
+with its tissue maps). The channel count is a property of the volume, not a mode: ``data`` is
+(nz, ny, nx) for one channel and (nz, ny, nx, C) for C >= 2 (channel last, as interleaved files
+and multi-component textures hold them). Each channel has its name, value window and, where
+the file gives one, colour (:class:`Channel`); a one-channel volume's only channel carries the
+volume's own window, so one-channel volumes are what they always were.
+
 The value window's one home: :func:`check_window` is the one rule a window obeys, whether it is
 the volume's own or the one a render request puts in force (core.request), and
 :meth:`Volume.to_stored` the one conversion into what the texture holds.
@@ -17,6 +24,7 @@ from .errors import SettingsError, VolumeFormatError
 from .transfer import MAX_WINDOW
 
 SUPPORTED_DTYPES = (np.dtype(np.uint8), np.dtype(np.uint16), np.dtype(np.float32))
+MAX_CHANNELS = 8
 _versions = itertools.count(1)
 # the box's longest side over its shortest: beyond, its thinnest side is below float32's
 # resolution of the box (and dims * spacing may overflow to a NaN extent)
@@ -48,12 +56,24 @@ def box_extent(dims: tuple[int, int, int], spacing: tuple[float, float, float]) 
     return size / size.max()
 
 
+@dataclass(frozen=True)
+class Channel:
+    """One channel of a volume: its name, value window (data units) and the colour the file
+    gives it (None where it gives none)."""
+
+    name: str
+    window: tuple[float, float] | None = None  # None: the volume's default for the channel
+    color: tuple[float, float, float] | None = None
+
+
 @dataclass(eq=False)
 class Volume:
     """A 3D scalar field on a regular grid.
 
-    ``data`` has shape (nz, ny, nx), x fastest, as raw files store it; dtype uint8, uint16 or
-    float32. ``spacing`` is (sx, sy, sz). ``window`` (lo, hi) in data units maps to s in [0, 1].
+    ``data`` has shape (nz, ny, nx), x fastest, as raw files store it, or (nz, ny, nx, C) for
+    C = 2..MAX_CHANNELS channels; dtype uint8, uint16 or float32. ``channels``: one
+    :class:`Channel` per channel (None: named "channel 1" .., each windowed by its own values,
+    or all by ``window`` where it is given); ``window`` is then the first channel's. ``spacing`` is (sx, sy, sz). ``window`` (lo, hi) in data units maps to s in [0, 1].
     ``value_offset``: stored = data value + offset, for signed files kept unsigned (int16 CT
     stored as uint16 + 32768), so windows stay in the file's own units (Hounsfield).
     The GPU texture is keyed on ``version``: call :meth:`mark_changed` after editing ``data``
@@ -66,14 +86,18 @@ class Volume:
     name: str = "volume"
     metadata: dict[str, Any] = field(default_factory=dict)
     value_offset: float = 0.0
+    channels: tuple[Channel, ...] | None = None
     version: int = field(default_factory=lambda: next(_versions), init=False)
 
     def __post_init__(self) -> None:
         data = self.data
         if not isinstance(data, np.ndarray):
             data = np.asarray(data)
-        if data.ndim != 3:
-            raise VolumeFormatError(self.name, f"expected a 3D array (nz, ny, nx), got shape {data.shape}")
+        if data.ndim == 4 and data.shape[3] == 1:
+            data = data[..., 0]
+        if data.ndim not in (3, 4) or (data.ndim == 4 and data.shape[3] > MAX_CHANNELS):
+            raise VolumeFormatError(self.name, "expected a 3D array (nz, ny, nx) or one of "
+                                    f"1..{MAX_CHANNELS} channels (nz, ny, nx, C), got shape {data.shape}")
         if min(data.shape) < 1:
             raise VolumeFormatError(self.name, f"empty volume of shape {data.shape}")
         if data.dtype.newbyteorder("=") not in SUPPORTED_DTYPES:
@@ -88,22 +112,67 @@ class Volume:
         if len(spacing) != 3 or not all(np.isfinite(spacing)) or min(spacing) <= 0:
             raise VolumeFormatError(self.name, f"spacing must be three positive numbers, got {self.spacing}")
         with np.errstate(over="ignore"):  # an overflow is refused just below
-            size = np.array(data.shape[::-1], dtype=np.float64) * spacing
+            size = np.array(data.shape[2::-1], dtype=np.float64) * spacing
         if not np.all(np.isfinite(size)) or size.max() > MAX_BOX_ASPECT * size.min():
             raise VolumeFormatError(self.name, f"spacing {spacing} gives a box of {size.tolist()}: its sides "
                                     f"must be finite and within a factor {MAX_BOX_ASPECT:g} of each other")
         self.spacing = spacing  # type: ignore[assignment]
-        if self.window is None:
-            self.window = self.default_window()
-        try:
-            self.window = check_window(self.window)
-        except SettingsError as e:
-            raise VolumeFormatError(self.name, str(e)) from None
+        self.channels = self._checked_channels(self.channels, self.window)
+        self.window = self.channels[0].window
+
+    def _checked_channels(self, channels, window) -> tuple[Channel, ...]:
+        """One checked Channel per channel of ``data``, windows defaulting as the class says."""
+        count = self.channel_count
+        if channels is None:
+            channels = [Channel(self.name if count == 1 else f"channel {i + 1}", window) for i in range(count)]
+        channels = list(channels)
+        if len(channels) != count or not all(isinstance(c, Channel) for c in channels):
+            raise VolumeFormatError(self.name, f"{count} channel(s) of data need as many core.volume.Channel, "
+                                    f"got {len(channels)}")
+        out = []
+        for index, channel in enumerate(channels):
+            own = channel.window if channel.window is not None else window
+            if own is None:
+                own = self.default_window(index)
+            try:
+                own = check_window(own)
+            except SettingsError as e:
+                raise VolumeFormatError(self.name, f"{channel.name}: {e}" if count > 1 else str(e)) from None
+            color = channel.color
+            if color is not None:
+                color = tuple(float(c) for c in color)
+                if len(color) != 3 or not all(0.0 <= c <= 1.0 for c in color):
+                    raise VolumeFormatError(self.name, f"{channel.name}: colour must be three numbers in [0, 1], "
+                                            f"got {channel.color!r}")
+            out.append(Channel(str(channel.name), own, color))
+        return tuple(out)
+
+    @property
+    def channel_count(self) -> int:
+        return 1 if self.data.ndim == 3 else int(self.data.shape[3])
+
+    def channel_data(self, index: int) -> np.ndarray:
+        """Channel ``index``'s voxels (nz, ny, nx), a view."""
+        if not 0 <= index < self.channel_count:
+            raise SettingsError(f"{self.name} has {self.channel_count} channel(s); there is no channel {index}")
+        return self.data if self.data.ndim == 3 else self.data[..., index]
+
+    def channel_volume(self, index: int) -> Volume:
+        """Channel ``index`` as a one-channel Volume (its voxels a view, its window its own)."""
+        channel = self.channels[index]
+        return Volume(self.channel_data(index), self.spacing, channel.window,
+                      channel.name if self.channel_count > 1 else self.name, dict(self.metadata), self.value_offset)
+
+    def with_windows(self, windows) -> Volume:
+        """A copy sharing the voxels with channel i windowed by ``windows[i]`` (None: kept)."""
+        channels = tuple(Channel(c.name, c.window if w is None else w, c.color)
+                         for c, w in zip(self.channels, windows, strict=True))
+        return Volume(self.data, self.spacing, None, self.name, dict(self.metadata), self.value_offset, channels)
 
     @property
     def dims(self) -> tuple[int, int, int]:
         """(W, H, D) = (nx, ny, nz)."""
-        nz, ny, nx = self.data.shape
+        nz, ny, nx = self.data.shape[:3]
         return nx, ny, nz
 
     @property
@@ -121,20 +190,24 @@ class Volume:
         size = np.array(self.dims, dtype=np.float64) * np.array(self.spacing)
         return float(1.0 / self.dims[int(np.argmax(size))])
 
-    def default_window(self) -> tuple[float, float]:
-        if self.data.dtype == np.uint8:
+    def default_window(self, channel: int = 0) -> tuple[float, float]:
+        """Channel ``channel``'s full value range (uint8: 0..255)."""
+        data = self.channel_data(channel)
+        if data.dtype == np.uint8:
             return (0.0 - self.value_offset, 255.0 - self.value_offset)
-        if self.data.dtype.kind == "f" and not np.isfinite(self.data).any():
+        if data.dtype.kind == "f" and not np.isfinite(data).any():
             raise VolumeFormatError(self.name, "volume holds no finite value")
-        lo, hi = self.value_range()
+        lo, hi = self.value_range(channel)
         if hi <= lo:  # a constant volume: centre it in a unit window
             return (lo - 0.5, lo + 0.5)
         return (lo, hi)
 
-    def value_range(self) -> tuple[float, float]:
-        """Smallest and largest data value (in the data's own units)."""
-        return (float(np.nanmin(self.data)) - self.value_offset,
-                float(np.nanmax(self.data)) - self.value_offset)
+    def value_range(self, channel: int | None = None) -> tuple[float, float]:
+        """Smallest and largest data value (in the data's own units), of one channel or of all
+        (None)."""
+        data = self.data if channel is None else self.channel_data(channel)
+        return (float(np.nanmin(data)) - self.value_offset,
+                float(np.nanmax(data)) - self.value_offset)
 
     @property
     def stored_window(self) -> tuple[float, float]:
