@@ -28,6 +28,14 @@ advantage shaded: at most half post's error on the sharp shell (the same tests).
 :func:`render_isosurface`: the first point where s reaches an iso value along each ray, found
 between two samples and refined by bisection, shaded with the gradient there.
 
+Channels (core/channels.py): :func:`render_reference` and :func:`render_segments` take the
+styles of a multi-channel volume (``channels``, as core.request.channel_styles makes them) and
+integrate the channels' mixture sample by sample: extinctions add, the media's emission is the
+extinction-weighted sum of their colours, additive channels emit without absorbing, mip
+channels add their projections; the exact integral in render_reference, the shader's
+per-channel pre-integration combined (core.channels.combine_segments) in render_segments.
+Multi-channel frames are trilinear, unlit and uncut.
+
 Cuts (core/cuts.py): every renderer takes ``cuts`` and integrates each kept interval of a ray
 (Cuts.kept) exactly from its start, composited in ray order (the maximum over them for mip, the
 first hit for the iso-surface), as the ray caster does. Where an interval starts on a cut face,
@@ -46,6 +54,7 @@ from functools import cached_property
 import numpy as np
 
 from .camera import Camera
+from .channels import ChannelStyle, add_projections, blend_weights, combine_segments
 from .cuts import CAPS, CUT_SHADING_VOXELS, FACE_GRADIENT, NO_FACE, Cuts, KeptIntervals
 from .errors import SettingsError
 from .gradient import central_differences
@@ -299,15 +308,21 @@ def _rays(volume: Volume, camera: Camera, size: tuple[int, int]):
 def render_reference(volume: Volume, tf: TransferFunction, camera: Camera, size: tuple[int, int],
                      compositing: str = "ftb", tolerance: float = 2e-4, min_steps: int = 256,
                      max_steps: int = 16384, shading: Shading | None = None,
-                     filter: str = "linear", cuts: Cuts | None = None, cut_shading: bool = True) -> np.ndarray:
+                     filter: str = "linear", cuts: Cuts | None = None, cut_shading: bool = True,
+                     channels: tuple[ChannelStyle, ...] | None = None) -> np.ndarray:
     """Premultiplied RGBA (H, W, 4) float64 through pixel centres, row 0 at the top.
 
     Front-to-back and back-to-front are the same integral here; 'mip' takes the maximum.
     Steps per ray (per kept interval) double from ``min_steps`` until no channel moves by more
     than ``tolerance``. ``shading`` lights the emission by the gradient (not with 'mip', which
     shows the TF at the maximum); ``filter`` 'linear' (trilinear) or 'cubic' (prefiltered
-    tricubic B-spline); ``cuts`` and ``cut_shading`` as the module docstring says.
+    tricubic B-spline); ``cuts`` and ``cut_shading`` as the module docstring says. ``channels``:
+    the styles of a multi-channel volume (``tf`` is then not read; trilinear, unlit, uncut).
     """
+    if channels is not None:
+        mixture = Mixture(volume, channels, filter, shading, cuts)
+        return _converged(volume, camera, size, lambda *rays, steps: mixture.integrate(*rays, steps, compositing),
+                          tolerance, min_steps, max_steps)
     if shading is not None and shading.active and not mode_of("compositing", compositing).lit:
         raise SettingsError(f"shading does not apply to {compositing} compositing (it shows the maximum only)")
     width, height = size
@@ -333,6 +348,134 @@ def render_reference(volume: Volume, tf: TransferFunction, camera: Camera, size:
                           stacklevel=2)
         out[hit] = image
     return out.reshape(height, width, 4)
+
+
+def _converged(volume: Volume, camera: Camera, size: tuple[int, int], integrate, tolerance: float,
+               min_steps: int, max_steps: int) -> np.ndarray:
+    """The image of ``integrate(origin, direction, t0, t1, steps=)`` (RGBA per ray) with the
+    steps doubled from min_steps until no value moves by more than ``tolerance``."""
+    width, height = size
+    origin, direction, t0, t1, hit = _rays(volume, camera, size)
+    out = np.zeros((width * height, 4))
+    if hit.any():
+        rays = (origin[hit], direction[hit], t0[hit], t1[hit])
+        steps = min_steps
+        image = integrate(*rays, steps=steps)
+        while steps < max_steps:
+            steps *= 2
+            finer = integrate(*rays, steps=steps)
+            change = np.abs(finer - image).max()
+            image = finer
+            if change < tolerance:
+                break
+        else:
+            warnings.warn(f"reference not converged at {steps} steps per ray (change {change:.2e})", stacklevel=3)
+        out[hit] = image
+    return out.reshape(height, width, 4)
+
+
+class Mixture:
+    """The channels of a multi-channel volume styled by ``channels``, sampled in float64."""
+
+    def __init__(self, volume: Volume, channels: tuple[ChannelStyle, ...], filter: str = "linear",
+                 shading: Shading | None = None, cuts: Cuts | None = None) -> None:
+        if filter != "linear" or (shading is not None and shading.active) or cuts:
+            raise SettingsError("a volume of several channels renders trilinear, unlit and uncut")
+        if len(channels) != volume.channel_count:
+            raise SettingsError(f"{volume.name} has {volume.channel_count} channel(s), got styles for {len(channels)}")
+        self.styles = channels
+        self.fields = [TrilinearField(volume.channel_volume(i).with_windows([style.window]))
+                       for i, style in enumerate(channels)]
+        self.units = [style.tf.resolve_unit(volume.default_unit) for style in channels]
+        self.media, self.additive, self.mip = (blend_weights(channels, blend) for blend in ("media", "additive", "mip"))
+        self.shown = [i for i, style in enumerate(channels) if style.shown]
+
+    def values(self, points: np.ndarray) -> np.ndarray:
+        """s per channel at points: (..., C)."""
+        return np.stack([f(points) for f in self.fields], axis=-1)
+
+    def emission(self, s: np.ndarray):
+        """At values s (..., C): the extinction of the media (...), and their light plus the
+        additive channels' per unit length (..., 3)."""
+        tau = np.zeros(s.shape[:-1])
+        light = np.zeros(s.shape[:-1] + (3,))
+        for c in range(s.shape[-1]):
+            weight = self.media[c] + self.additive[c]
+            if weight == 0.0:
+                continue
+            e = self.styles[c].tf.emission_extinction(s[..., c], self.units[c])
+            tau = tau + self.media[c] * e[..., 3]
+            light = light + (weight * e[..., 3])[..., None] * e[..., :3]
+        return tau, light
+
+    def projections(self, peak: np.ndarray, weights: np.ndarray) -> np.ndarray:
+        """The premultiplied projections (n, C, 4) of the channels at their peaks s (n, C),
+        each times its weight (0: none)."""
+        out = np.zeros(peak.shape + (4,))
+        for c in np.flatnonzero(weights):
+            rgba = self.styles[c].tf.rgba(peak[:, c])
+            out[:, c] = weights[c] * np.concatenate([rgba[:, :3] * rgba[:, 3:], rgba[:, 3:]], axis=1)
+        return out
+
+    def projection_weights(self, compositing: str) -> np.ndarray:
+        """Per channel: the weight of its projection (every shown channel's where the whole
+        frame is a mip, else the mip channels')."""
+        if compositing == "mip":
+            return np.array([style.weight if style.shown else 0.0 for style in self.styles])
+        return self.mip
+
+    def integrate(self, origin, direction, t0, t1, steps: int, compositing: str, block: int = 64) -> np.ndarray:
+        """RGBA (n, 4) of the rays by ``steps`` midpoint steps with exact attenuation per step."""
+        n = origin.shape[0]
+        h = np.maximum(t1 - t0, 0.0) / steps
+        colour = np.zeros((n, 3))
+        transmittance = np.ones(n)
+        weights = self.projection_weights(compositing)
+        peak = np.maximum(self.values(origin + direction * t0[:, None]),
+                          self.values(origin + direction * t1[:, None]))
+        for start in range(0, steps, block):
+            k = np.arange(start, min(start + block, steps)) + 0.5
+            t = t0[:, None] + h[:, None] * k[None, :]
+            s = self.values(origin[:, None, :] + direction[:, None, :] * t[..., None])
+            peak = np.maximum(peak, s.max(axis=1))
+            if compositing == "mip":
+                continue
+            tau, light = self.emission(s)
+            a = -np.expm1(-tau * h[:, None])
+            # the light of a step: its emission per unit times the integral of its own transmittance
+            length = np.where(tau > 0.0, a / np.where(tau > 0.0, tau, 1.0), h[:, None])
+            before = np.cumprod(np.concatenate([np.ones((n, 1)), 1.0 - a[:, :-1]], axis=1), axis=1)
+            colour += np.einsum("nk,nkc->nc", transmittance[:, None] * before * length, light)
+            transmittance = transmittance * before[:, -1] * (1.0 - a[:, -1])
+        image = np.concatenate([colour, (1.0 - transmittance)[:, None]], axis=1)
+        return add_projections(image, self.projections(peak, weights)) if weights.any() else image
+
+    def march(self, o, r, t: np.ndarray, classification: str, compositing: str) -> np.ndarray:
+        """RGBA (n, 4) front to back over the segments between the boundaries t (n, k + 1): the
+        shader's discretisation (the media and additive channels pre-integrated per channel and
+        combined, or classified at each segment's front), the mip channels' peaks over the
+        boundaries."""
+        points = o[:, None, :] + r[:, None, :] * t[..., None]
+        s = self.values(points)
+        weights = self.projection_weights(compositing)
+        acc = np.zeros((o.shape[0], 4))
+        if compositing != "mip":
+            length = t[:, 1:] - t[:, :-1]
+            if classification == "post":
+                tau, light = self.emission(s[:, :-1])
+                alpha = -np.expm1(-tau * length)
+                scale = np.where(tau > 0.0, alpha / np.where(tau > 0.0, tau, 1.0), length)
+                c = np.concatenate([light * scale[..., None], alpha[..., None]], axis=-1)
+            else:
+                own = np.zeros(length.shape + (len(self.styles), 4))
+                for i in self.shown:
+                    if self.media[i] + self.additive[i] > 0.0:
+                        own[..., i, :] = preintegrated_segments(self.styles[i].tf, self.units[i], s[:, :-1, i],
+                                                                s[:, 1:, i], length)
+                c = combine_segments(own, self.media, self.additive)
+            for j in range(c.shape[1]):
+                acc = acc + (1.0 - acc[:, 3:]) * c[:, j]
+        return add_projections(acc, self.projections(s.max(axis=1), weights)) if weights.any() else acc
 
 
 def preintegrated_segments(tf: TransferFunction, unit: float, sf: np.ndarray, sb: np.ndarray,
@@ -361,7 +504,8 @@ def _scaled_opacity(c: np.ndarray, factor: np.ndarray) -> np.ndarray:
 def render_segments(volume: Volume, tf: TransferFunction, camera: Camera, size: tuple[int, int],
                     samples: int, classification: str = "preint", shading: Shading | None = None,
                     filter: str = "linear", preint_at: str | None = None, cuts: Cuts | None = None,
-                    cut_shading: bool = True) -> np.ndarray:
+                    cut_shading: bool = True, channels: tuple[ChannelStyle, ...] | None = None,
+                    compositing: str = "ftb") -> np.ndarray:
     """The shader's discretisation in float64: premultiplied RGBA (H, W, 4), front to back, one
     ray per pixel centre, no jitter or early termination, step d = diagonal / samples.
 
@@ -372,6 +516,8 @@ def render_segments(volume: Volume, tf: TransferFunction, camera: Camera, size: 
     measures both. ``cuts``: each kept interval is marched on the ray's own grid (boundaries
     t0 + j d inside it, its ends exactly), as the shader's; caps and cut shading as
     render_reference's, a segment lit by the face where it starts within its reach.
+    ``channels``: the styles of a multi-channel volume (``tf`` is not read; compositing "ftb" or
+    "mip", the channels' model of core.channels); otherwise only "ftb".
     """
     if preint_at is None:
         preint_at = "ends" if filter == "linear" else "mid"
@@ -381,6 +527,16 @@ def render_segments(volume: Volume, tf: TransferFunction, camera: Camera, size: 
         raise SettingsError(f"classification must be post or preint here; got {classification!r}")
     if not (isinstance(samples, int) and samples >= 1):
         raise SettingsError(f"samples must be a positive integer, got {samples!r}")
+    if channels is not None:
+        mixture = Mixture(volume, channels, filter, shading, cuts)
+        origin, direction, t0, t1, hit = _rays(volume, camera, size)
+        d = volume.diagonal / samples
+        o, r, a, b = origin[hit], direction[hit], t0[hit], t1[hit]
+        segments = int(np.max(np.ceil((b - a) / d))) if o.size else 0
+        t = np.minimum(a[:, None] + d * np.arange(segments + 1)[None, :], b[:, None])
+        out = np.zeros((size[0] * size[1], 4))
+        out[hit] = mixture.march(o, r, t, classification, compositing)
+        return out.reshape(size[1], size[0], 4)
     width, height = size
     origin, direction, t0, t1, hit = _rays(volume, camera, size)
     field = make_field(volume, filter)

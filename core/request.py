@@ -9,12 +9,14 @@ the add-on's worker, the CLI's report) reads the request and decides nothing aga
 
 from __future__ import annotations
 
+import warnings
 from collections.abc import Sequence
 from dataclasses import dataclass
 
 from .camera import Camera
+from .channels import ChannelStyle
 from .cuts import Cuts
-from .errors import SettingsError
+from .errors import SettingsError, VolRayWarning
 from .lighting import Light, Shading, shading_of
 from .sampling import resolve
 from .settings import CompositingMode, RenderSettings
@@ -40,6 +42,7 @@ class RenderRequest:
     settings: RenderSettings
     shading: Shading | None = None
     cuts: Cuts = Cuts()
+    channels: tuple[ChannelStyle, ...] = ()
 
     @property
     def mode(self) -> CompositingMode:
@@ -67,7 +70,8 @@ class RenderRequest:
 def make_request(volume: Volume, tf: TransferFunction | None, camera: Camera,
                  settings: RenderSettings | None = None, *, window: tuple[float, float] | None = None,
                  lights: Sequence[Light] | None = None, shading: Shading | None = None,
-                 filter: str | None = None, cuts: Cuts | None = None) -> RenderRequest:
+                 filter: str | None = None, cuts: Cuts | None = None,
+                 channels: Sequence[ChannelStyle] | None = None) -> RenderRequest:
     """The validated request of one frame: ``settings`` (default RenderSettings()) resolved for
     the window in force (``window``, else the volume's own) and ``tf``, with ``filter`` (None:
     the settings') in them.
@@ -75,13 +79,23 @@ def make_request(volume: Volume, tf: TransferFunction | None, camera: Camera,
     The frame's shading: ``shading`` where given (SettingsError if it lights a compositing
     that stays unlit, such as mip), else the settings' shading by ``lights`` (none: the
     headlight; core.lighting.shading_of). ``cuts``: what of the volume the frame keeps (None:
-    all of it). Raises SettingsError for an impossible window or setting, or cuts that are no
-    core.cuts.Cuts."""
+    all of it). ``channels``: a volume of several channels styles each (core.channels; None:
+    each with ``tf`` and its own window, or ``window`` where given, as media); auto settings
+    are then chosen for the most demanding visible channel. Raises SettingsError for an
+    impossible window or setting, cuts that are no core.cuts.Cuts, or channels that do not
+    match the volume's."""
     settings = settings or RenderSettings()
     if filter is not None:
         settings = settings.replace(filter=filter)
+    styles: tuple[ChannelStyle, ...] = ()
+    if volume.channel_count > 1 or channels is not None:
+        styles = channel_styles(volume, tf, window, channels)
+        tf, window = styles[0].tf, styles[0].window
+        settings = _resolve_channels(settings, volume, styles)
+        shading = _channel_shading(settings, shading)
+        settings = settings.replace(shading="none")
     window = check_window(volume.window if window is None else window)
-    if tf is not None:
+    if tf is not None and not styles:
         settings = resolve(settings, volume, tf, window)
     if shading is None:
         shading = shading_of(settings, lights)
@@ -96,4 +110,59 @@ def make_request(volume: Volume, tf: TransferFunction | None, camera: Camera,
         cuts = Cuts()
     elif not isinstance(cuts, Cuts):
         raise SettingsError(f"cuts must be a core.cuts.Cuts or None, got {type(cuts).__name__}")
-    return RenderRequest(volume, window, tf, camera, settings, shading, cuts)
+    if styles and cuts:
+        raise SettingsError(f"{volume.name}: cuts do not apply to a volume of {volume.channel_count} channels")
+    return RenderRequest(volume, window, tf, camera, settings, shading, cuts, styles)
+
+
+def channel_styles(volume: Volume, tf: TransferFunction | None, window: tuple[float, float] | None,
+                   channels: Sequence[ChannelStyle] | None) -> tuple[ChannelStyle, ...]:
+    """One checked ChannelStyle per channel of ``volume``, windows resolved (the style's, else
+    ``window``, else the channel's own)."""
+    count = volume.channel_count
+    if channels is None:
+        if tf is None:
+            raise SettingsError(f"{volume.name}: a volume of {count} channels needs a transfer function")
+        channels = [ChannelStyle(tf) for _ in range(count)]
+    channels = list(channels)
+    if len(channels) != count:
+        raise SettingsError(f"{volume.name} has {count} channel(s), got styles for {len(channels)}")
+    out = []
+    for style, channel in zip(channels, volume.channels, strict=True):
+        if not isinstance(style, ChannelStyle):
+            raise SettingsError(f"{channel.name}: a channel's style must be a core.channels.ChannelStyle, "
+                                f"got {type(style).__name__}")
+        style = style.checked(channel.name)
+        own = style.window if style.window is not None else window if window is not None else channel.window
+        try:
+            own = check_window(own)
+        except SettingsError as e:
+            raise SettingsError(f"{channel.name}: {e}") from None
+        out.append(ChannelStyle(style.tf, own, style.visible, style.weight, style.blend))
+    if not any(style.shown for style in out):
+        raise SettingsError(f"{volume.name}: no channel is visible (each is hidden or of weight 0)")
+    return tuple(out)
+
+
+def _resolve_channels(settings: RenderSettings, volume: Volume, styles: tuple[ChannelStyle, ...]) -> RenderSettings:
+    """``settings`` with each auto field chosen for the visible channel that needs the most."""
+    if settings.filter != "linear":
+        raise SettingsError(f"{volume.name}: filter {settings.filter} does not apply to a volume of "
+                            f"{len(styles)} channels (trilinear only)")
+    if settings.compositing_mode.surface:
+        raise SettingsError(f"{volume.name}: {settings.compositing} compositing shows one field's surface; "
+                            f"a volume of {len(styles)} channels renders ftb, btf or mip")
+    chosen = [resolve(settings, volume.channel_volume(i), style.tf, style.window)
+              for i, style in enumerate(styles) if style.shown]
+    return settings.replace(samples=max(c.samples for c in chosen), table_size=max(c.table_size for c in chosen))
+
+
+def _channel_shading(settings: RenderSettings, shading: Shading | None) -> None:
+    """A multi-channel frame renders unlit: given shading that lights it is refused; the
+    settings' own lighting is dropped (with a warning)."""
+    if shading is not None and isinstance(shading, Shading) and shading.active:
+        raise SettingsError("shading does not apply to a volume of several channels (it renders unlit)")
+    if shading is None and settings.compositing_mode.lit and settings.shading != "none":
+        warnings.warn(f"shading {settings.shading} does not apply to a volume of several channels: "
+                      "rendering it unlit", VolRayWarning, stacklevel=3)
+    return None

@@ -1,0 +1,103 @@
+"""How the channels of a multi-channel volume are styled and combined along a ray.
+
+Each channel has its own transfer function, value window, visibility, weight and blend
+(:class:`ChannelStyle`). The blends:
+
+- ``media`` (the default): the channels are media sharing space. At a sample their extinctions
+  add, tau = sum_c w_c tau_c(s_c), and the emission is the extinction-weighted mean of their
+  colours, L = sum_c w_c tau_c L_c / tau: the weight scales a channel's extinction (and so its
+  emission with it).
+- ``additive``: the channel emits w_c tau_c L_c per unit length and absorbs nothing; its light is
+  attenuated by the media in front of it (fluorescence channels composed additively).
+- ``mip``: the channel's own maximum intensity projection, its TF's premultiplied colour at the
+  ray's largest s_c times w_c, added over the rest of the ray's colour.
+
+Pre-integration per channel (:func:`combine_segments`): each channel's table gives, for a segment
+over which s_c runs linearly, its premultiplied colour C_c and opacity a_c with the channel
+alone. Since extinctions add, the segment's transmittance is the product of the channels', so
+its optical depth is D = sum_c w_c D_c with D_c = -ln(1 - a_c), and its opacity is
+1 - exp(-D) = 1 - prod_c (1 - a_c)^w_c: exact. Its colour is not separable in general (each
+channel's light is absorbed by the others inside the segment); it is taken as the channels'
+emitted light E_c = C_c D_c / a_c (what C_c is before the channel's own absorption) weighted by
+their share of the optical depth: C = (alpha / D) sum_c w_c E_c, exact where the channels' share
+of the extinction and their colours stay constant within the segment, and within the
+discretisation error elsewhere (tests/test_channels.py measures it against the float64
+reference's exact integral). An additive channel adds its E_c times w_c unattenuated inside its
+own segment. The ray caster (addon/shaders/raycast.glsl, CHANNELS) does the same in float32.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .errors import SettingsError
+from .transfer import MAX_ALPHA, TransferFunction
+
+BLENDS = ("media", "additive", "mip")
+MAX_WEIGHT = 100.0
+# below this opacity a segment's colour has no absorption to undo: it is its own emission
+MIN_SEGMENT_ALPHA = 1e-7
+
+
+@dataclass(frozen=True)
+class ChannelStyle:
+    """How one channel renders: ``tf``, ``window`` (data units; None: the channel's own),
+    ``visible``, ``weight`` (0..MAX_WEIGHT: scales its extinction, or its emission where
+    additive, or its projection where mip) and ``blend`` (BLENDS)."""
+
+    tf: TransferFunction
+    window: tuple[float, float] | None = None
+    visible: bool = True
+    weight: float = 1.0
+    blend: str = "media"
+
+    def checked(self, name: str) -> ChannelStyle:
+        """This style validated (SettingsError naming channel ``name``), the weight a float."""
+        if not isinstance(self.tf, TransferFunction):
+            raise SettingsError(f"{name}: transfer function must be a core.transfer.TransferFunction, "
+                                f"got {type(self.tf).__name__}")
+        if self.blend not in BLENDS:
+            raise SettingsError(f"{name}: blend must be one of {', '.join(BLENDS)}, got {self.blend!r}")
+        try:
+            weight = float(self.weight)
+        except (TypeError, ValueError):
+            weight = float("nan")
+        if not 0.0 <= weight <= MAX_WEIGHT:
+            raise SettingsError(f"{name}: weight must be a number in [0, {MAX_WEIGHT:g}], got {self.weight!r}")
+        return ChannelStyle(self.tf, self.window, bool(self.visible), weight, self.blend)
+
+    @property
+    def shown(self) -> bool:
+        """Whether the channel adds anything to a frame."""
+        return self.visible and self.weight > 0.0
+
+
+def blend_weights(styles, blend: str) -> np.ndarray:
+    """Per channel: its weight where it is shown with ``blend``, else 0."""
+    return np.array([s.weight if s.shown and s.blend == blend else 0.0 for s in styles])
+
+
+def combine_segments(segments: np.ndarray, media: np.ndarray, additive: np.ndarray) -> np.ndarray:
+    """Premultiplied RGBA (..., 4) of segments whose channels' own pre-integrated segments are
+    ``segments`` (..., C, 4), by the module's model; media, additive: (C,) weights."""
+    alpha = np.minimum(segments[..., 3], MAX_ALPHA)
+    depth = -np.log1p(-alpha)
+    faint = alpha <= MIN_SEGMENT_ALPHA
+    emitted = segments[..., :3] * np.where(faint, 1.0, depth / np.where(faint, 1.0, alpha))[..., None]
+    total = np.einsum("...c,c->...", depth, media)
+    opacity = -np.expm1(-total)
+    media_light = np.einsum("...ck,c->...k", emitted, media)
+    ratio = np.where(total > MIN_SEGMENT_ALPHA, opacity / np.where(total > MIN_SEGMENT_ALPHA, total, 1.0), 1.0)
+    colour = media_light * ratio[..., None] + np.einsum("...ck,c->...k", emitted, additive)
+    return np.concatenate([colour, opacity[..., None]], axis=-1)
+
+
+def add_projections(image: np.ndarray, projections: np.ndarray) -> np.ndarray:
+    """``image`` (..., 4) with the mip channels' premultiplied projections (..., C, 4) (weighted
+    already) added: colours add, opacity 1 - (1 - a) prod (1 - a_c)."""
+    alpha = np.clip(projections[..., 3], 0.0, 1.0)
+    rgb = image[..., :3] + projections[..., :3].sum(axis=-2)
+    opacity = 1.0 - (1.0 - image[..., 3]) * np.prod(1.0 - alpha, axis=-1)
+    return np.concatenate([rgb, opacity[..., None]], axis=-1)
