@@ -149,6 +149,9 @@ def _resolve_channels(settings: RenderSettings, volume: Volume, styles: tuple[Ch
     if settings.filter != "linear":
         raise SettingsError(f"{volume.name}: filter {settings.filter} does not apply to a volume of "
                             f"{len(styles)} channels (trilinear only)")
+    if settings.opacity_mode.first_order:
+        raise SettingsError(f"{volume.name}: opacity {settings.opacity} does not apply to a volume of "
+                            f"{len(styles)} channels (their optical depths add: exp only)")
     if settings.compositing_mode.surface:
         raise SettingsError(f"{volume.name}: {settings.compositing} compositing shows one field's surface; "
                             f"a volume of {len(styles)} channels renders ftb, btf or mip")

@@ -9,6 +9,9 @@
 //   reconstruction (reconstruct.glsl), for the scalar and its gradient
 //   CUTS: clip planes, crop and cutaway boxes (cuts.glsl): each kept interval of a ray is
 //   marched on the ray's own grid, the results composited in ray order
+//   CHANNELS N: a volume of N (2..4) channels in one texture (channels.glsl): a sample is a
+//   vec4 of the channels' s, each classified by its own tables and combined (core/channels.py);
+//   trilinear, unlit and uncut. Without it a sample is one float, as it always was.
 // march_hooks.glsl lists the points where a build may watch the march; here they are empty.
 // Everything is in box space: the volume fills [0, u_extent], distances are box units.
 
@@ -21,6 +24,12 @@
 #include "boundary.glsl"
 #include "table_coord.glsl"
 #include "partial_step.glsl"
+
+#ifdef CHANNELS
+#define SAMPLE vec4
+#else
+#define SAMPLE float
+#endif
 
 uniform sampler3D u_volume;
 uniform sampler2D u_tf;        // tf_size x 1: rgb = emission L, a = extinction tau per box unit
@@ -57,7 +66,7 @@ layout(location = 1) out vec4 frag_depth;  // r: ray 0's hit distance, NO_HIT wh
 #include "march_hooks.glsl"
 
 // One segment [t, tn] from s_f to s_b (below); walk.glsl hands it the segments in ray order.
-vec4 classify(float sf, float sb, float t, float tn, inout vec2 hit, bool partial, int steps);
+vec4 classify(SAMPLE sf, SAMPLE sb, float t, float tn, inout vec2 hit, bool partial, int steps);
 #include "walk.glsl"
 
 #ifdef SHADING
@@ -69,6 +78,9 @@ Ray marched_ray;
 void keep_sample(float s, vec3 p);
 #endif
 
+#ifdef CHANNELS
+#include "channels.glsl"
+#else
 float scalar(vec3 p) {
     ON_FETCH(p);
     float s = (stored_value(p) - u_window.x) * u_window.y;
@@ -77,6 +89,7 @@ float scalar(vec3 p) {
 #endif
     return clamp(s, 0.0, 1.0);
 }
+#endif
 
 vec4 transfer(float s) { return texture(u_tf, vec2(table_coord(s, u_tf_size), 0.5)); }
 
@@ -100,6 +113,7 @@ float opacity(float optical_depth) {
 
 // Premultiplied colour and opacity of the segment of length len from s_f to s_b; partial: it
 // may be shorter than a step (the march passes a constant: full steps then cost no pow).
+// (A multi-channel sample's segment is channel_mix() of channels.glsl.)
 vec4 segment(float sf, float sb, float len, bool partial) {
 #if defined(CLASSIFICATION_POST)
     vec4 e = transfer(sf);
@@ -214,9 +228,13 @@ vec4 repeated_step(vec4 c, int steps) {
 
 // One segment [t, tn] from s_f to s_b, of steps full steps where steps > 1 (adaptive steps: the
 // table entry is the same for each); hit collects the extent of the segments that are not empty.
-vec4 classify(float sf, float sb, float t, float tn, inout vec2 hit, bool partial, int steps) {
+vec4 classify(SAMPLE sf, SAMPLE sb, float t, float tn, inout vec2 hit, bool partial, int steps) {
     ON_SEGMENT(sf, sb);
+#ifdef CHANNELS
+    vec4 c = channel_mix(sf, sb, tn - t, partial);
+#else
     vec4 c = segment(sf, sb, tn - t, partial);
+#endif
     if (steps > 1) c = repeated_step(c, steps);
 #if defined(SHADING) && defined(CUTS)
     c = t < cut_shaded_until ? shade_segment(c, cut_shade) : lit_segment(c, marched_ray, t, tn);
@@ -287,8 +305,8 @@ int plan_run(Ray r, Span span, bool free_jump, int longest, inout Walk walk, out
 
 // One segment of the walk, from where it stands to t_next; true once the ray may stop.
 bool walk_to(Ray r, float t_next, bool partial, int steps, inout Walk walk, inout vec2 hit) {
-    float s_next = scalar(r.o + r.d * t_next);
-    vec4 c = walked_segment(vec2(walk.s, s_next), vec2(walk.t, t_next), hit, partial, steps);
+    SAMPLE s_next = scalar(r.o + r.d * t_next);
+    vec4 c = walked_segment(walk.s, s_next, vec2(walk.t, t_next), hit, partial, steps);
     walk.s = s_next;
     walk.t = t_next;
     return composite_segment(walk.acc, c);
@@ -307,19 +325,21 @@ bool march_run(Ray r, Span span, Run run, inout Walk walk, inout vec2 hit) {
 
 #ifdef COMPOSITING_MIP
 // The maximum of s over the boundaries of [ta, tb].
-float march_max(Ray r, float ta, float tb, float phase) {
+SAMPLE march_max(Ray r, float ta, float tb, float phase) {
     int n = segment_count(ta, tb, phase);
-    float m = scalar(r.o + r.d * tb);
+    SAMPLE m = scalar(r.o + r.d * tb);
     for (int j = 0; j < n; ++j) m = max(m, scalar(r.o + r.d * boundary(ta, tb, phase, j, n)));
     return m;
 }
 
+#ifndef CHANNELS
 // The maximum m classified by the TF's own opacity.
 vec4 mip_colour(float m) {
     vec4 e = transfer(m);
     float a = 1.0 - exp(-e.a * u_unit);
     return vec4(e.rgb * a, a);
 }
+#endif
 #elif defined(COMPOSITING_FTB) || defined(COMPOSITING_BTF)  // (iso.glsl marches its own way)
 // Integrates [ta, tb] over the segments of boundary.glsl in the compositing order (walk.glsl),
 // run by run (plan_run): the first and last segment are peeled off, so that the runs'
@@ -423,6 +443,9 @@ void main() {
             }
         }
         vec2 h = vec2(NO_HIT, -NO_HIT);
+#ifdef CHANNELS
+        channel_peak = vec4(0.0);
+#endif
 #ifdef SHADING
         prepare_lights(u_lighting, r.d);
 #endif
@@ -441,6 +464,10 @@ void main() {
         if (k == 0) frag_depth = vec4(depth, 0.0, 0.0, 0.0);
 #elif defined(COMPOSITING_MIP)
         sum += mip_colour(march_max(r, ta, tb, ray_phase(r, k, u, ta)));
+#elif defined(CHANNELS)
+        vec4 ray_colour = march(r, ta, tb, ray_phase(r, k, u, ta), vec4(0.0), h);
+        // the mip channels' projections go over the ray's media (their peaks: channel_peak)
+        sum += u_channel_projections ? add_projections(ray_colour, channel_peak, u_mip) : ray_colour;
 #else
         sum += march(r, ta, tb, ray_phase(r, k, u, ta), vec4(0.0), h);
 #endif

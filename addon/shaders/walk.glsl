@@ -9,8 +9,8 @@
 struct Span { float ta; float tb; float phase; int n; };
 
 // Where a march stands: at walk position w, distance t, value s (stale: still to be fetched
-// there, after a jump), with acc composited so far.
-struct Walk { int w; float t; float s; bool stale; vec4 acc; };
+// there, after a jump), with acc composited so far. (SAMPLE: the includer's sample type.)
+struct Walk { int w; float t; SAMPLE s; bool stale; vec4 acc; };
 
 // the walk's own step along the ray: each walk position's (b_k - ta - phase) / u_step
 float boundary_steps(Span span, float t) { return (t - span.ta - span.phase) / u_step; }
@@ -38,9 +38,10 @@ bool reaches_end(Span span, float t) { return t <= span.ta; }
 // the first walk position from w on whose boundary is a multiple of m
 int aligned_position(Span span, int w, int m) { return span.n - (span.n - w) / m * m; }
 
-// the segment from walk value / distance x (where the walk stands) to y, in the ray's order
-vec4 walked_segment(vec2 s, vec2 t, inout vec2 hit, bool partial, int steps) {
-    return classify(s.y, s.x, t.y, t.x, hit, partial, steps);
+// the segment from walk value / distance x (where the walk stands, s_x) to y (s_y), in the
+// ray's order
+vec4 walked_segment(SAMPLE s_x, SAMPLE s_y, vec2 t, inout vec2 hit, bool partial, int steps) {
+    return classify(s_y, s_x, t.y, t.x, hit, partial, steps);
 }
 
 // back to front: c goes over what the walk has composited (it lies in front); no early end
@@ -71,8 +72,8 @@ bool reaches_end(Span span, float t) { return t >= span.tb; }
 
 int aligned_position(Span span, int w, int m) { return (w + m - 1) / m * m; }
 
-vec4 walked_segment(vec2 s, vec2 t, inout vec2 hit, bool partial, int steps) {
-    return classify(s.x, s.y, t.x, t.y, hit, partial, steps);
+vec4 walked_segment(SAMPLE s_x, SAMPLE s_y, vec2 t, inout vec2 hit, bool partial, int steps) {
+    return classify(s_x, s_y, t.x, t.y, hit, partial, steps);
 }
 
 // front to back: c goes under what the walk has composited; true once the ray may stop (early

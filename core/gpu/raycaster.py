@@ -23,6 +23,7 @@ from collections import Counter
 import numpy as np
 
 from ..camera import Camera
+from ..channels import BLENDS, MIN_SEGMENT_ALPHA, blend_weights
 from ..cuts import CAPS, CUT_SHADING_VOXELS, MAX_CUTAWAYS, MAX_KEEP_FACES, Cuts
 from ..errors import SettingsError, VolRayError
 from ..gradient import largest_change
@@ -31,7 +32,7 @@ from ..lighting import Shading
 from ..request import RenderRequest, make_request
 from ..settings import MAX_RAYS, RenderSettings
 from ..shaders import NO_HIT, SHIPPED, Instrumentation, raycast_defines
-from ..transfer import TransferFunction
+from ..transfer import MAX_ALPHA, TransferFunction
 from ..volume import Volume
 from .context import create_context
 from .gl import bind_texture, set_uniforms, write_uniform
@@ -132,14 +133,16 @@ class Raycaster:
     def render(self, volume: Volume, tf: TransferFunction, camera: Camera,
                size: tuple[int, int] = (512, 512), settings: RenderSettings | None = None,
                depth: np.ndarray | None = None, window: tuple[float, float] | None = None, *,
-               shading: Shading | None = None, filter: str | None = None, cuts: Cuts | None = None) -> np.ndarray:
+               shading: Shading | None = None, filter: str | None = None, cuts: Cuts | None = None,
+               channels=None) -> np.ndarray:
         """:meth:`render_request` of the request core.request.make_request makes of these:
         window, a value window other than the volume's own (for objects that share one
         volume's texture); shading, the lighting (None: the settings' shading lit by a
         headlight; SettingsError with mip, which stays unlit); filter, None: settings.filter;
-        cuts, what of the volume to keep (None: all)."""
+        cuts, what of the volume to keep (None: all); channels, the styles of a multi-channel
+        volume's channels (core.channels.ChannelStyle; None: each with tf)."""
         return self.render_request(make_request(volume, tf, camera, settings, window=window, shading=shading,
-                                                filter=filter, cuts=cuts), size, depth)
+                                                filter=filter, cuts=cuts, channels=channels), size, depth)
 
     def render_isosurface(self, request: RenderRequest, size: tuple[int, int],
                           color: tuple[float, float, float] = (1.0, 1.0, 1.0),
@@ -221,30 +224,50 @@ class Raycaster:
                       instrumentation: Instrumentation | None = None) -> float:
         settings, volume = request.settings, request.volume
         defines = variant_defines(raycast_defines(settings), request.shading, settings.filter, cuts=request.cuts)
+        if request.channels:
+            defines = (*defines, *channel_defines(volume.channel_count))
         folders = SHIPPED
         if instrumentation is not None:
             defines, folders = (*defines, *instrumentation.defines), instrumentation.folders
         width, height = fbo.size
         program = self.programs.get("raycast", defines, folders)
-        classification = Classification(request.tf, request.unit, request.step, settings)
-        reserve = classification.table_bytes(self.tables.table_bits) + target_bytes(width, height) + (
-            0 if depth is None else width * height * DEPTH_TEXEL_BYTES)
+        classifications = tuple(Classification(style.tf, style.tf.resolve_unit(volume.default_unit), request.step,
+                                               settings) for style in request.channels)
+        classification = classifications[0] if classifications else Classification(
+            request.tf, request.unit, request.step, settings)
+        reserve = sum(c.table_bytes(self.tables.table_bits) for c in classifications or (classification,)) + (
+            target_bytes(width, height) + (0 if depth is None else width * height * DEPTH_TEXEL_BYTES))
         self.tables.bind(classification)  # first: a table beyond the budget is named as such
+        if classifications:
+            tfs, tables = self.tables.channel_tables(classifications)
+            bind_texture(tfs, "u_channel_tfs")
+            if tables is not None:
+                bind_texture(tables, "u_channel_tables")
         uploaded = self._bind_volume(program, request, reserve)
         if depth is not None:
             self.targets.bind_depth(depth, width, height)
+        # the mip channels' peaks need every sample of every ray: no skipping, coherence or early end
+        projections = bool(request.channels) and bool(blend_weights(request.channels, "mip").any())
         # the brick ranges bound trilinear values only: the B-spline reaches two voxels out and
         # its coefficients overshoot the data, so tricubic frames march every brick
-        skip = settings.empty_skipping and request.mode.skips_empty and not uploaded.cubic
-        if skip:
+        skip = settings.empty_skipping and request.mode.skips_empty and not uploaded.cubic and not projections
+        if skip and classifications:
+            bind_texture(self.tables.channel_occupancy(
+                classifications, tuple(style.shown for style in request.channels), id(volume), uploaded,
+                tuple(volume.to_stored(style.window) for style in request.channels)), "u_occupancy")
+        elif skip:
             bind_texture(self.tables.occupancy(classification, id(volume), uploaded, request.stored_window),
                          "u_occupancy")
+        if classifications:
+            set_channel_uniforms(program, request, uploaded, classifications)
         set_uniforms(program, {
             "u_use_depth": depth is not None, "u_unit": classification.unit,
-            "u_termination": float(settings.termination), "u_tf_size": float(settings.table_size),
-            "u_table_size": float(settings.preint_table_size), "u_coherence": settings.coherence,
+            "u_termination": NO_TERMINATION if projections else float(settings.termination),
+            "u_tf_size": float(settings.table_size),
+            "u_table_size": float(settings.preint_table_size), "u_coherence": settings.coherence and not projections,
             "u_skip_empty": skip,
-            "u_adaptive": skip and settings.adaptive_steps and settings.classification_mode.adaptive,
+            "u_adaptive": (skip and settings.adaptive_steps and settings.classification_mode.adaptive
+                           and not classifications),
             "u_brick_scale": uploaded.brick_scale(volume.extent),
             "u_brick_count": uploaded.brick_count,
         })
@@ -318,6 +341,31 @@ class Raycaster:
 
     def __exit__(self, *exc) -> None:
         self.release()
+
+
+# u_termination that no opacity reaches: the ray marches to its end
+NO_TERMINATION = 2.0
+
+
+def channel_defines(count: int) -> tuple[str, ...]:
+    """The #defines of addon/shaders/channels.glsl for a volume of ``count`` channels."""
+    return (f"CHANNELS {count}", f"CHANNEL_MAX_ALPHA {MAX_ALPHA!r}", f"CHANNEL_MIN_ALPHA {MIN_SEGMENT_ALPHA:.1e}")
+
+
+def set_channel_uniforms(program, request: RenderRequest, uploaded: GpuVolume,
+                         classifications: tuple[Classification, ...]) -> None:
+    """The uniforms of addon/shaders/channels.glsl: each channel's window in texel units, its
+    blend weights and opacity unit (unused components 0)."""
+    lo, scale = np.zeros(4), np.zeros(4)
+    for index, style in enumerate(request.channels):
+        vlo, vhi = request.volume.to_stored(style.window)
+        lo[index] = (vlo - uploaded.value_offset) / uploaded.value_scale
+        scale[index] = uploaded.value_scale / (vhi - vlo)
+    weights = {f"u_{blend}": tuple(np.pad(blend_weights(request.channels, blend), (0, 4 - len(request.channels))))
+               for blend in BLENDS}
+    set_uniforms(program, {"u_channel_lo": tuple(lo), "u_channel_scale": tuple(scale), **weights,
+                           "u_channel_projections": bool(blend_weights(request.channels, "mip").any())})
+    write_uniform(program, "u_channel_unit", np.array([c.unit for c in classifications]))
 
 
 def set_cut_uniforms(program, cuts: Cuts, cut_shading: bool, voxel: float) -> None:

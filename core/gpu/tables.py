@@ -1,7 +1,9 @@
 """The classified transfer function: what the GPU holds of one TF at one unit, step and table
 size. The 1D TF table, the integral functions (preint-approx), the full pre-integration table
 (preint, built on the GPU) and the per-brick occupancy (empty-space skipping), each made on
-first use and cached by ``tf.key``."""
+first use and cached by ``tf.key``. A multi-channel frame reads each channel's tables as one
+layer of a texture array (:meth:`TransferTables.channel_tables`), and an occupancy where a brick
+is empty where every shown channel is (:meth:`TransferTables.channel_occupancy`)."""
 
 from __future__ import annotations
 
@@ -12,7 +14,7 @@ import numpy as np
 
 from ..errors import GpuError, SettingsError
 from ..limits import describe_bytes
-from ..occupancy import skip_levels, step_multipliers
+from ..occupancy import FREE, skip_levels, step_multipliers
 from ..preintegration import integral_functions
 from ..settings import RenderSettings
 from ..shaders import preintegrate_defines
@@ -77,6 +79,7 @@ class TransferTables:
         self._integrals = GLCache(CACHE_SIZE)
         self._preint = GLCache(CACHE_SIZE)
         self._occupancy = GLCache(CACHE_SIZE)
+        self._channels = GLCache(CACHE_SIZE)
 
     def tf_table(self, c: Classification) -> tuple[object, np.ndarray]:
         """The 1D table as a texture and as the (n, 4) float32 array it was made from."""
@@ -147,16 +150,69 @@ class TransferTables:
             table = self.tf_table(c)[1]
             grid = np.stack([skip_levels(lo, hi, window, table[:, 3]),
                              step_multipliers(lo, hi, window, table, c.settings.preint_table_size)], axis=-1)
-            nz, ny, nx, channels = grid.shape
-            tex = self.ctx.texture3d((nx, ny, nz), channels, np.ascontiguousarray(grid), dtype="f1", alignment=1)
-            import moderngl
-
-            tex.filter = (moderngl.NEAREST, moderngl.NEAREST)
-            check_gl(self.ctx, f"uploading the {nx} x {ny} x {nz} brick occupancy")
-            self.stats["occupancy_builds"] += 1
-            return tex
+            return self._occupancy_texture(grid)
 
         return self._occupancy.get_or_make(key, make)
+
+    def channel_tables(self, classifications: tuple[Classification, ...]) -> tuple[object, object | None]:
+        """(the channels' TF tables, the tables their classification reads: None for post) as
+        texture arrays, layer c channel c's; every classification shares its settings and step."""
+        settings = classifications[0].settings
+        key = (settings.classification, *(c.preint_key for c in classifications))
+
+        def make():
+            size = settings.table_size
+            tfs = self._array((size, 1), [self.tf_table(c)[1].tobytes() for c in classifications], "f4")
+            tables = None
+            if settings.classification_mode.preint_table:
+                n = settings.preint_table_size
+                tables = self._array((n, n), [self.preint(c).read() for c in classifications],
+                                     "f1" if self.table_bits == 8 else "f4")
+            elif settings.classification_mode.integral_functions:
+                tables = self._array((size, 1), [integral_functions(self.tf_table(c)[1]).astype(np.float32).tobytes()
+                                                 for c in classifications], "f4")
+            check_gl(self.ctx, f"uploading the tables of {len(classifications)} channels")
+            self.stats["channel_table_builds"] += 1
+            return tfs if tables is None else (tfs, tables)
+
+        made = self._channels.get_or_make(key, make)
+        return made if isinstance(made, tuple) else (made, None)
+
+    def _array(self, size: tuple[int, int], layers: list[bytes], dtype: str):
+        """A texture array of ``layers`` (RGBA, ``size`` each), linear and clamped."""
+        tex = self.ctx.texture_array((*size, len(layers)), 4, b"".join(layers), dtype=dtype)
+        clamp_linear(tex)
+        return tex
+
+    def channel_occupancy(self, classifications: tuple[Classification, ...], shown: tuple[bool, ...], volume_id: int,
+                          uploaded: GpuVolume, windows: tuple[tuple[float, float], ...]):
+        """The occupancy of a multi-channel volume: per brick the largest skip level of its
+        shown channels (visible where one is, free where all are), step multiplier 1."""
+        key = (volume_id, uploaded.version, uploaded.dims, windows, shown, *(c.tf_key for c in classifications))
+
+        def make():
+            lo, hi = uploaded.brick_ranges
+            levels = np.full(lo.shape[:3], FREE, dtype=np.uint8)
+            for index, c in enumerate(classifications):
+                if shown[index]:
+                    table = self.tf_table(c)[1]
+                    levels = np.maximum(levels, skip_levels(lo[..., index], hi[..., index], windows[index],
+                                                            table[:, 3]))
+            grid = np.stack([levels, np.ones_like(levels)], axis=-1)
+            return self._occupancy_texture(grid)
+
+        return self._occupancy.get_or_make(key, make)
+
+    def _occupancy_texture(self, grid: np.ndarray):
+        """The (z, y, x, 2) uint8 occupancy grid as a nearest-filtered 3D texture."""
+        import moderngl
+
+        nz, ny, nx, channels = grid.shape
+        tex = self.ctx.texture3d((nx, ny, nz), channels, np.ascontiguousarray(grid), dtype="f1", alignment=1)
+        tex.filter = (moderngl.NEAREST, moderngl.NEAREST)
+        check_gl(self.ctx, f"uploading the {nx} x {ny} x {nz} brick occupancy")
+        self.stats["occupancy_builds"] += 1
+        return tex
 
     def build(self, c: Classification) -> float:
         """Makes what c's classification needs (the 1D table, and the integral functions or the
@@ -179,5 +235,5 @@ class TransferTables:
             bind_texture(self.integrals(c), "u_table")
 
     def release(self) -> None:
-        for cache in (self._tf, self._integrals, self._preint, self._occupancy):
+        for cache in (self._tf, self._integrals, self._preint, self._occupancy, self._channels):
             cache.clear()

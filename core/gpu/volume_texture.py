@@ -8,7 +8,11 @@ B-spline coefficients of core.tricubic.bspline_coefficients (4 bytes a voxel, ch
 GPU budget like any texture), in stored units, so its value_scale is 1.
 
 Lit trilinear frames read a third: core.gradient's four 16-bit channels a voxel (the value and
-its central differences, 8 bytes a voxel), so that a lit sample is one fetch."""
+its central differences, 8 bytes a voxel), so that a lit sample is one fetch.
+
+A volume of 2..MAX_GPU_CHANNELS channels is one texture of as many components (RG, RGB, RGBA),
+the plain values only (multi-channel frames are trilinear and unlit); its brick ranges are
+per channel, (z, y, x, C)."""
 
 from __future__ import annotations
 
@@ -33,6 +37,8 @@ TEXTURE_DTYPES = {np.dtype(np.uint8): ("f1", 255.0), np.dtype(np.uint16): ("nu2"
                   np.dtype(np.float32): ("f4", 1.0)}
 # what a texture of a volume holds: its values, tricubic coefficients, or values and gradients
 FORMS = ("scalar", "cubic", "lit")
+# the channels one texture holds (its components); a volume of more is refused on the GPU
+MAX_GPU_CHANNELS = 4
 
 
 @dataclass
@@ -146,6 +152,13 @@ class VolumeTextures:
 
         dtype = volume.data.dtype.newbyteorder("=")
         cubic = form == "cubic"
+        channels = volume.channel_count
+        if channels > 1 and form != "scalar":
+            raise SettingsError(f"{volume.name}: a volume of {channels} channels has plain values only on the GPU "
+                                f"(no {FORM_NAMES[form].strip()})")
+        if channels > MAX_GPU_CHANNELS:
+            raise SettingsError(f"{volume.name}: the GPU renders volumes of up to {MAX_GPU_CHANNELS} channels, "
+                                f"this one has {channels}")
         gl_dtype, scale = TEXTURE_DTYPES[np.dtype(np.float32) if cubic else dtype]
         level = self.choose_level(volume, reserve, form)
         data = np.ascontiguousarray(volume.data, dtype=dtype)
@@ -164,7 +177,7 @@ class VolumeTextures:
                        f"spacing {spacing}")
             warnings.warn(warning, VolRayWarning, stacklevel=6)  # at the caller of Raycaster.render
             self.stats["downsampled_uploads"] += 1
-        components, offset, code = 1, 0.0, None
+        components, offset, code = channels, 0.0, None
         if cubic:
             texels = bspline_coefficients(data, volume.name).astype(np.float32)
         elif form == "lit":
@@ -214,9 +227,14 @@ def _texel_dtype(volume: Volume, form: str) -> np.dtype:
         return np.dtype(np.float32)
     if form == "lit":
         return np.dtype((np.void, TEXEL_BYTES))
-    return volume.data.dtype.newbyteorder("=")
+    base = volume.data.dtype.newbyteorder("=")
+    return base if volume.channel_count == 1 else np.dtype((base, volume.channel_count))
 
 
 def _describe(dims, dtype) -> str:
-    label = f"{CHANNELS} x {TEXEL_DTYPE.name}" if np.dtype(dtype).kind == "V" else np.dtype(dtype).name
+    dtype = np.dtype(dtype)
+    if dtype.subdtype is not None:
+        label = f"{dtype.shape[0]} x {dtype.base.name}"
+    else:
+        label = f"{CHANNELS} x {TEXEL_DTYPE.name}" if dtype.kind == "V" else dtype.name
     return f"{' x '.join(str(n) for n in dims)} {label} ({describe_bytes(texture_bytes(dims, dtype))})"
