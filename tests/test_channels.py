@@ -1,0 +1,217 @@
+"""Multi-channel volumes: the model (core.volume, core.channels), the float64 reference of the
+mixture, the ray caster against it, and the request's refusals."""
+
+from __future__ import annotations
+
+import warnings
+
+import numpy as np
+import pytest
+from scenes import perspective_oblique, rmse, settings, sharp_tf, smooth_tf
+
+from core import SettingsError, Volume
+from core.errors import VolRayWarning, VolumeFormatError
+from core.builtin import builtin_volume
+from core.channels import ChannelStyle, combine_segments
+from core.cuts import ClipPlane, Cuts
+from core.reference import preintegrated_segments, render_reference, render_segments
+from core.request import make_request
+from core.transfer import ControlPoint, TransferFunction
+from core.volume import Channel
+
+SIZE = (28, 28)
+SAMPLES = 96
+
+
+def field() -> Volume:
+    return builtin_volume("marschner-lobb", dims=(24, 24, 24))
+
+
+def two_channels() -> Volume:
+    """The Marschner-Lobb field and its mirror image, on one grid."""
+    data = field().data
+    return Volume(np.stack([data, np.ascontiguousarray(data[::-1])], axis=-1), window=(0.0, 1.0),
+                  channels=(Channel("ml", (0.0, 1.0), (1.0, 0.0, 0.0)), Channel("mirror", (0.0, 1.0))))
+
+
+def styled(volume: Volume, *styles: ChannelStyle) -> tuple[ChannelStyle, ...]:
+    """The styles with their windows resolved, as make_request carries them to the reference."""
+    return make_request(volume, None, perspective_oblique(), settings(), channels=styles).channels
+
+
+# -- the model ---------------------------------------------------------------------------------
+def test_a_volume_holds_its_channels_with_names_windows_and_colours():
+    volume = two_channels()
+    assert volume.channel_count == 2 and volume.dims == (24, 24, 24)
+    assert [c.name for c in volume.channels] == ["ml", "mirror"]
+    assert volume.channels[0].color == (1.0, 0.0, 0.0) and volume.channels[1].color is None
+    assert volume.window == volume.channels[0].window
+    np.testing.assert_array_equal(volume.channel_data(1), volume.data[::-1, :, :, 0])
+    single = field()
+    assert single.channel_count == 1 and single.channels[0].window == single.window
+    assert single.channel_data(0) is single.data
+
+
+def test_each_channel_is_windowed_by_its_own_values():
+    data = np.zeros((4, 4, 4, 3), dtype=np.float32)
+    data[..., 1] = np.linspace(-5, 5, 64).reshape(4, 4, 4)
+    data[..., 2] = 7.0
+    volume = Volume(data)
+    assert volume.channels[1].window == (-5.0, 5.0)
+    assert volume.channels[2].window == (6.5, 7.5)  # constant: a unit window around it
+    assert [c.name for c in volume.channels] == ["channel 1", "channel 2", "channel 3"]
+
+
+def test_a_volume_refuses_more_than_eight_channels_or_mismatched_ones():
+    with pytest.raises(VolumeFormatError, match="1..8 channels"):
+        Volume(np.zeros((2, 2, 2, 9), dtype=np.uint8))
+    with pytest.raises(VolumeFormatError, match="as many"):
+        Volume(np.zeros((2, 2, 2, 2), dtype=np.uint8), channels=(Channel("one"),))
+    with pytest.raises(VolumeFormatError, match="colour"):
+        Volume(np.zeros((2, 2, 2, 2), dtype=np.uint8), channels=(Channel("a", color=(2, 0, 0)), Channel("b")))
+
+
+def test_combined_segments_are_exact_for_media_mixed_in_constant_shares():
+    """Two media of constant colours whose extinctions keep one ratio along the segment: the
+    combination of their own pre-integrated segments is the mixture's segment."""
+    red = TransferFunction([ControlPoint(0, (1, 0, 0), 0.1), ControlPoint(1, (1, 0, 0), 0.9)])
+    blue = TransferFunction([ControlPoint(0, (0, 0, 1), 0.1), ControlPoint(1, (0, 0, 1), 0.9)])
+    sf, sb, length = np.array([0.2]), np.array([0.8]), np.array([0.7])
+    own = np.stack([preintegrated_segments(tf, 0.1, sf, sb, length, 4096) for tf in (red, blue)], axis=-2)
+    mixed = combine_segments(own, np.array([1.0, 1.0]), np.zeros(2))[0]
+    alpha = 1.0 - np.prod(1.0 - own[0, :, 3])
+    assert mixed[3] == pytest.approx(alpha, abs=1e-12)
+    # equal extinctions: each channel carries half the light
+    np.testing.assert_allclose(mixed[:3], [alpha / 2, 0.0, alpha / 2], rtol=1e-9, atol=1e-12)
+
+
+# -- the float64 reference ---------------------------------------------------------------------
+def test_a_mixture_with_one_shown_channel_is_that_channel_alone():
+    volume = two_channels()
+    camera = perspective_oblique()
+    alone = render_reference(volume.channel_volume(0), smooth_tf(), camera, SIZE)
+    styles = styled(volume, ChannelStyle(smooth_tf()), ChannelStyle(sharp_tf(), visible=False))
+    np.testing.assert_allclose(render_reference(volume, None, camera, SIZE, channels=styles), alone, atol=1e-12)
+
+
+def test_two_media_of_half_weight_are_one_at_full_weight():
+    volume = field()
+    double = Volume(np.repeat(volume.data[..., None], 2, axis=-1), window=volume.window)
+    camera = perspective_oblique()
+    styles = styled(double, ChannelStyle(smooth_tf(), weight=0.5), ChannelStyle(smooth_tf(), weight=0.5))
+    np.testing.assert_allclose(render_reference(double, None, camera, SIZE, channels=styles),
+                               render_reference(volume, smooth_tf(), camera, SIZE), atol=1e-12)
+    np.testing.assert_allclose(render_segments(double, None, camera, SIZE, 64, channels=styles),
+                               render_segments(volume, smooth_tf(), camera, SIZE, 64), atol=1e-12)
+
+
+def test_an_additive_channel_adds_light_and_no_opacity():
+    volume = two_channels()
+    camera = perspective_oblique()
+    media = styled(volume, ChannelStyle(smooth_tf()), ChannelStyle(sharp_tf(), visible=False))
+    glowing = styled(volume, ChannelStyle(smooth_tf()), ChannelStyle(sharp_tf(), blend="additive"))
+    plain = render_reference(volume, None, camera, SIZE, channels=media)
+    lit = render_reference(volume, None, camera, SIZE, channels=glowing)
+    np.testing.assert_allclose(lit[..., 3], plain[..., 3], atol=1e-4)  # (each converged on its own)
+    assert (lit[..., :3] >= plain[..., :3] - 1e-4).all() and (lit[..., :3] - plain[..., :3]).max() > 0.05
+
+
+# -- the ray caster ----------------------------------------------------------------------------
+def one_channel_error(gl, volume: Volume, tf: TransferFunction, classification: str) -> float:
+    camera = perspective_oblique()
+    image = gl.render(volume, tf, camera, SIZE, settings(samples=SAMPLES, classification=classification))
+    return rmse(image, render_reference(volume, tf, camera, SIZE))
+
+
+@pytest.mark.parametrize("classification", ["preint", "post", "preint-approx"])
+def test_two_channels_match_the_reference_as_closely_as_one(gl, classification):
+    volume = two_channels()
+    camera = perspective_oblique()
+    styles = styled(volume, ChannelStyle(smooth_tf()), ChannelStyle(sharp_tf(), weight=0.7))
+    image = gl.render(volume, None, camera, SIZE, settings(samples=SAMPLES, classification=classification),
+                      channels=styles)
+    error = rmse(image, render_reference(volume, None, camera, SIZE, channels=styles))
+    alone = max(one_channel_error(gl, volume.channel_volume(0), smooth_tf(), classification),
+                one_channel_error(gl, volume.channel_volume(1), sharp_tf(), classification))
+    assert error <= 1.2 * alone, (error, alone)
+
+
+@pytest.mark.parametrize("blend", ["additive", "mip"])
+def test_the_other_blends_match_the_reference(gl, blend):
+    volume = two_channels()
+    camera = perspective_oblique()
+    # a projection's colour at a sharp TF's peak converges slowly in the reference: mip is smooth
+    second = smooth_tf() if blend == "mip" else sharp_tf()
+    styles = styled(volume, ChannelStyle(smooth_tf()), ChannelStyle(second, blend=blend))
+    image = gl.render(volume, None, camera, SIZE, settings(samples=SAMPLES), channels=styles)
+    reference = render_reference(volume, None, camera, SIZE, channels=styles)
+    without = render_reference(volume, None, camera, SIZE, channels=styled(
+        volume, ChannelStyle(smooth_tf()), ChannelStyle(second, visible=False)))
+    error = rmse(image, reference)
+    # the channel with that blend alone: the one-channel error of the blend
+    alone = styled(volume, ChannelStyle(smooth_tf(), visible=False), ChannelStyle(second, blend=blend))
+    alone_error = rmse(gl.render(volume, None, camera, SIZE, settings(samples=SAMPLES), channels=alone),
+                       render_reference(volume, None, camera, SIZE, channels=alone))
+    assert error <= 1.2 * max(alone_error, one_channel_error(gl, volume.channel_volume(0), smooth_tf(), "preint"))
+    assert error < 0.2 * rmse(without, reference), (error, rmse(without, reference))
+
+
+def test_a_hidden_channel_leaves_the_image_of_the_other(gl):
+    volume = two_channels()
+    camera = perspective_oblique()
+    styles = styled(volume, ChannelStyle(smooth_tf()), ChannelStyle(sharp_tf(), visible=False))
+    image = gl.render(volume, None, camera, SIZE, settings(samples=SAMPLES), channels=styles)
+    alone = gl.render(volume.channel_volume(0), smooth_tf(), camera, SIZE, settings(samples=SAMPLES))
+    np.testing.assert_allclose(image, alone, atol=2e-5)
+
+
+def test_skipping_empty_bricks_leaves_a_multi_channel_image(gl):
+    data = np.zeros((32, 32, 32, 3), dtype=np.float32)
+    data[4:12, 4:12, 4:12, 0] = 1.0
+    data[18:28, 18:28, 18:28, 2] = 1.0
+    volume = Volume(data, window=(0.0, 1.0))
+    tf = TransferFunction([ControlPoint(0.0, (1, 1, 1), 0.0), ControlPoint(0.2, (1, 0.5, 0.2), 0.0),
+                           ControlPoint(0.6, (1, 0.5, 0.2), 0.6), ControlPoint(1.0, (0.2, 0.5, 1), 0.6)])
+    camera = perspective_oblique()
+    skipped = gl.render(volume, tf, camera, SIZE, settings(samples=SAMPLES, empty_skipping=True))
+    marched = gl.render(volume, tf, camera, SIZE, settings(samples=SAMPLES, empty_skipping=False))
+    np.testing.assert_array_equal(skipped, marched)
+    assert skipped[..., 3].max() > 0.5
+
+
+# -- the request -------------------------------------------------------------------------------
+def test_a_multi_channel_request_styles_each_channel_and_renders_unlit():
+    volume = two_channels()
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        request = make_request(volume, smooth_tf(), perspective_oblique())
+    assert any(issubclass(w.category, VolRayWarning) and "unlit" in str(w.message) for w in caught)
+    assert request.shading is None and len(request.channels) == 2
+    assert [s.window for s in request.channels] == [c.window for c in volume.channels]
+    assert make_request(field(), smooth_tf(), perspective_oblique()).channels == ()
+
+
+@pytest.mark.parametrize("change, message", [
+    ({"filter": "cubic"}, "trilinear only"), ({"compositing": "iso"}, "ftb, btf or mip"),
+    ({"opacity": "taylor"}, "exp only")])
+def test_a_multi_channel_request_refuses_what_it_cannot_render(change, message):
+    with pytest.raises(SettingsError, match=message):
+        make_request(two_channels(), smooth_tf(), perspective_oblique(), settings(**change))
+
+
+def test_channel_styles_must_match_the_volume():
+    volume = two_channels()
+    camera = perspective_oblique()
+    with pytest.raises(SettingsError, match="2 channel"):
+        make_request(volume, None, camera, settings(), channels=[ChannelStyle(smooth_tf())])
+    with pytest.raises(SettingsError, match="no channel is visible"):
+        make_request(volume, None, camera, settings(), channels=[ChannelStyle(smooth_tf(), visible=False)] * 2)
+    with pytest.raises(SettingsError, match="mirror: blend"):
+        make_request(volume, None, camera, settings(), channels=[ChannelStyle(smooth_tf()),
+                                                                 ChannelStyle(smooth_tf(), blend="over")])
+    with pytest.raises(SettingsError, match="mirror: weight"):
+        make_request(volume, None, camera, settings(), channels=[ChannelStyle(smooth_tf()),
+                                                                 ChannelStyle(smooth_tf(), weight=-1)])
+    with pytest.raises(SettingsError, match="cuts"):
+        make_request(volume, smooth_tf(), camera, settings(),
+                     cuts=Cuts(planes=(ClipPlane((0.5, 0.5, 0.5), (1.0, 0.0, 0.0)),)))
