@@ -395,18 +395,19 @@ class Mixture:
         return np.stack([f(points) for f in self.fields], axis=-1)
 
     def emission(self, s: np.ndarray):
-        """At values s (..., C): the extinction of the media (...), and their light plus the
-        additive channels' per unit length (..., 3)."""
+        """At values s (..., C): the extinction of the media (...), their light and the additive
+        channels' per unit length (..., 3) each."""
         tau = np.zeros(s.shape[:-1])
-        light = np.zeros(s.shape[:-1] + (3,))
+        media = np.zeros(s.shape[:-1] + (3,))
+        glow = np.zeros(s.shape[:-1] + (3,))
         for c in range(s.shape[-1]):
-            weight = self.media[c] + self.additive[c]
-            if weight == 0.0:
+            if self.media[c] + self.additive[c] == 0.0:
                 continue
             e = self.styles[c].tf.emission_extinction(s[..., c], self.units[c])
             tau = tau + self.media[c] * e[..., 3]
-            light = light + (weight * e[..., 3])[..., None] * e[..., :3]
-        return tau, light
+            media = media + (self.media[c] * e[..., 3])[..., None] * e[..., :3]
+            glow = glow + (self.additive[c] * e[..., 3])[..., None] * e[..., :3]
+        return tau, media, glow
 
     def projections(self, peak: np.ndarray, weights: np.ndarray) -> np.ndarray:
         """The premultiplied projections (n, C, 4) of the channels at their peaks s (n, C),
@@ -440,7 +441,8 @@ class Mixture:
             peak = np.maximum(peak, s.max(axis=1))
             if compositing == "mip":
                 continue
-            tau, light = self.emission(s)
+            tau, media, glow = self.emission(s)
+            light = media + glow
             a = -np.expm1(-tau * h[:, None])
             # the light of a step: its emission per unit times the integral of its own transmittance
             length = np.where(tau > 0.0, a / np.where(tau > 0.0, tau, 1.0), h[:, None])
@@ -462,10 +464,12 @@ class Mixture:
         if compositing != "mip":
             length = t[:, 1:] - t[:, :-1]
             if classification == "post":
-                tau, light = self.emission(s[:, :-1])
+                # the front sample's, the additive light unattenuated within its segment
+                tau, media, glow = self.emission(s[:, :-1])
                 alpha = -np.expm1(-tau * length)
                 scale = np.where(tau > 0.0, alpha / np.where(tau > 0.0, tau, 1.0), length)
-                c = np.concatenate([light * scale[..., None], alpha[..., None]], axis=-1)
+                light = media * scale[..., None] + glow * length[..., None]
+                c = np.concatenate([light, alpha[..., None]], axis=-1)
             else:
                 own = np.zeros(length.shape + (len(self.styles), 4))
                 for i in self.shown:

@@ -10,10 +10,10 @@ import pytest
 from scenes import perspective_oblique, rmse, settings, sharp_tf, smooth_tf
 
 from core import SettingsError, Volume
-from core.errors import VolRayWarning, VolumeFormatError
 from core.builtin import builtin_volume
 from core.channels import ChannelStyle, combine_segments
 from core.cuts import ClipPlane, Cuts
+from core.errors import VolRayWarning, VolumeFormatError
 from core.reference import preintegrated_segments, render_reference, render_segments
 from core.request import make_request
 from core.transfer import ControlPoint, TransferFunction
