@@ -82,10 +82,11 @@ def test_manifest_names_wheels_for_every_platform_and_python():
             for platform, tag in PLATFORMS.items():
                 assert any(w.startswith(package + "-") and f"-{python}-" in w and tag in w for w in wheels), \
                     (package, python, platform)
-    # the readers' pure dependencies: one py3-none-any wheel each, at the pinned version
+    # the readers' pure dependencies: one py3-none-any (or py2.py3) wheel each, at the pinned version
     for package, version in build_extension.PURE_PINS.items():
         found = [w for w in wheels if w.lower().startswith(package.replace("-", "_") + "-")]
-        assert found == [f"{found[0].split('-')[0]}-{version}-py3-none-any.whl"], (package, found)
+        assert len(found) == 1 and found[0].split("-")[1:] == [version, found[0].split("-")[2], "none", "any.whl"] \
+            and "py3" in found[0].split("-")[2].split("."), (package, found)
     for package in ("pydicom", "tifffile", "nibabel", "packaging"):
         assert package in build_extension.PURE_PINS
     for shipped in ("numpy", "openimageio", "openvdb", "requests"):  # Blender's own
@@ -94,7 +95,7 @@ def test_manifest_names_wheels_for_every_platform_and_python():
 
 def test_the_bundled_wheels_are_closed_under_their_requirements():
     pinned = {Path(w).name for w in tomllib.loads((ROOT / "blender_manifest.toml").read_text())["wheels"]
-              if "py3-none-any" in w}
+              if "-none-any" in w}
     wheels = build_extension.ensure_pure_wheels()  # fetched here too: this may run before the build
     assert {w.name for w in wheels} == pinned
     assert build_extension.missing_requirements(wheels) == []
@@ -133,7 +134,7 @@ def test_zip_holds_exactly_the_extension(extension_zips, python):
                    "core/__init__.py", "core/gpu/raycaster.py", "core/io/nifti.py", "core/io/vtk.py"):
         assert needed in names
     # this Python's moderngl and glcontext for each platform, no other Python's, every pure wheel
-    compiled = {w for w in wheels if "-py3-none-any" not in w}
+    compiled = {w for w in wheels if "-none-any" not in w}
     assert len(compiled) == 2 * len(PLATFORMS)
     assert all(f"-{python_tag(python)}-" in w for w in compiled), compiled
     assert len(wheels) == len(compiled) + len(build_extension.PURE_PINS)

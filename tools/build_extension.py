@@ -55,7 +55,7 @@ PINS = {"moderngl": "5.12.0", "glcontext": "3.0.0"}
 # wheels, one each. Each version is the newest that still installs on Python 3.11 with numpy
 # 1.26 (Blender 4.2 - 4.5): tifffile 2026.4 needs Python 3.12, nibabel 5.4 numpy 2.
 PURE_PINS = {"pydicom": "3.0.2", "tifffile": "2026.3.3", "nibabel": "5.3.2", "pynrrd": "1.1.3",
-             "packaging": "26.4", "importlib-resources": "7.1.0", "typing-extensions": "4.16.0"}
+             "packaging": "26.4", "importlib-resources": "7.1.0", "typing-extensions": "4.16.0", "mrcfile": "1.5.4"}
 # What Blender's own Python holds that a bundled wheel may require (never bundled), the oldest
 # version per Python: the numpy the lines on Python 3.11 bundle; bpy 5.1+ requires numpy >= 2.2.
 BLENDER_SHIPS = {"numpy": {known.python: known.numpy or "2.2.0" for known in reversed(LINES)}}
@@ -94,9 +94,11 @@ def _matches(wheel: Path, package: str, python: str, platform: str) -> bool:
 
 
 def _pure_wheel(package: str) -> Path | None:
-    for wheel in sorted(WHEELS.glob("*-py3-none-any.whl")):
-        name, version = wheel.stem.split("-")[:2]
-        if canonicalize_name(name) == canonicalize_name(package) and version == PURE_PINS[package]:
+    # pure: py3-none-any, or py2.py3-none-any (mrcfile's)
+    for wheel in sorted(WHEELS.glob("*-none-any.whl")):
+        name, version, python = wheel.stem.split("-")[:3]
+        if "py3" in python.split(".") and canonicalize_name(name) == canonicalize_name(package) and \
+                version == PURE_PINS[package]:
             return wheel
     return None
 
