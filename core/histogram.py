@@ -126,6 +126,9 @@ def first_look(volume: Volume) -> FirstLook:
         if foreground.size == 0:  # all background: nothing to single out
             background, object_high, foreground = None, True, values
     window = _window(volume, values, foreground, background, object_high)
+    hinted = volume.metadata.get("first_look_window")  # a format's own (an MRC map's sigma levels)
+    if hinted is not None:
+        window, object_high, foreground = hinted, True, values[values >= hinted[0]]
     tf = _ramp(volume, foreground, window, object_high)
     return FirstLook(window, tf, histogram, background, object_high,
                      float(foreground.size / max(values.size, 1)))

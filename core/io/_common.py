@@ -107,8 +107,9 @@ def describe(shape: tuple[int, ...], dtype: np.dtype) -> str:
 
 
 def make_volume(path: Path, data: np.ndarray, spacing: Any, fmt: str,
-                hints: dict[str, Any] | None = None, **metadata: Any) -> Volume:
-    """The Volume for ``data`` (nz, ny, nx); hints ``spacing``/``window`` override the file's."""
+                hints: dict[str, Any] | None = None, channels: Any = None, **metadata: Any) -> Volume:
+    """The Volume for ``data`` (nz, ny, nx), or (nz, ny, nx, C) with ``channels`` (core.volume.Channel
+    each, or None: numbered); hints ``spacing``/``window`` override the file's."""
     hints = hints or {}
     data, extra = to_supported(path, data)
     if hints.get("spacing") is not None:
@@ -116,7 +117,7 @@ def make_volume(path: Path, data: np.ndarray, spacing: Any, fmt: str,
     spacing = check_spacing(path, spacing)
     meta = {"path": str(path), "format": fmt, **extra, **metadata}
     return Volume(data, spacing=spacing, window=hints.get("window"), name=path.name,
-                  metadata=meta, value_offset=float(extra.get("value_offset", 0)))
+                  metadata=meta, value_offset=float(extra.get("value_offset", 0)), channels=channels)
 
 
 def natural_key(text: str) -> tuple:

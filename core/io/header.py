@@ -9,7 +9,7 @@ from typing import Any
 import numpy as np
 
 from ..limits import check_claim
-from ..volume import Volume, box_extent
+from ..volume import Channel, Volume, box_extent
 from ._common import make_volume, signed_shift, supported_dtype
 from .voxels import VoxelLayout, read_voxels
 
@@ -18,7 +18,10 @@ from .voxels import VoxelLayout, read_voxels
 class VolumeHeader:
     """A volume's header: dims (W, H, D), the voxel type in the file, spacing (hints
     applied), the bytes of voxels it claims, and where they are for the shared raw path
-    (``layouts``: one per data file, each holding the next slabs along z)."""
+    (``layouts``: one per data file, each holding the next slabs along z). ``channels``: one
+    core.volume.Channel per channel of a multi-channel file (empty: one channel); its layout
+    holds them interleaved (each voxel's channels together: its x row C * W values long) or,
+    not ``interleaved``, one volume after another (its depth C * D)."""
 
     path: Path
     format: str
@@ -28,6 +31,8 @@ class VolumeHeader:
     claimed_bytes: int
     metadata: dict[str, Any] = field(default_factory=dict)
     layouts: tuple[VoxelLayout, ...] = ()
+    channels: tuple[Channel, ...] = ()
+    interleaved: bool = True
 
     @property
     def volume_dtype(self) -> np.dtype:
@@ -49,6 +54,11 @@ def volume_from_header(header: VolumeHeader, hints: dict[str, Any]) -> Volume:
     assert header.layouts, f"{header.format} headers carry no voxel layout"
     if len(header.layouts) == 1:
         data = read_voxels(header.layouts[0])
+        if header.channels:
+            w, h, d = header.dims
+            count = len(header.channels)
+            data = (data.reshape(d, h, w, count) if header.interleaved
+                    else np.moveaxis(data.reshape(count, d, h, w), 0, -1))
     else:  # several data files: one array, filled file by file
         check_claim(header.path, header.claimed_bytes, "the voxels of all data files")
         w, h, d = header.dims
@@ -59,4 +69,4 @@ def volume_from_header(header: VolumeHeader, hints: dict[str, Any]) -> Volume:
             data[z:z + depth] = read_voxels(layout)
             z += depth
     return make_volume(header.path, data, header.spacing, header.format, hints,
-                       **header.metadata)
+                       channels=header.channels or None, **header.metadata)

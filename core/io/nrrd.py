@@ -17,8 +17,8 @@ from typing import Any, BinaryIO
 import numpy as np
 
 from ..errors import VolumeFormatError
-from ..volume import Volume
-from ._common import check_dims, check_spacing, one_line, regular_file, voxel_dtype
+from ..volume import MAX_CHANNELS, Channel, Volume
+from ._common import check_dims, check_spacing, one_line, printable, regular_file, voxel_dtype
 from .header import VolumeHeader, volume_from_header
 from .voxels import VoxelLayout, check_offset, data_file
 
@@ -137,13 +137,14 @@ def read_nrrd_header(path: str | os.PathLike, allow_external_data: bool = False,
     sizes = [int(v) for v in np.atleast_1d(_field(path, fields, "sizes"))]
     if not isinstance(ndim, int) or len(sizes) != ndim or not 1 <= ndim <= 4 or min(sizes) < 1:
         raise VolumeFormatError(path, f"bad NRRD sizes {sizes[:8]} for dimension {ndim}")
-    # Keep the spatial axes: a 4D file is accepted when its extra axis has size 1.
+    # Keep the spatial axes: a 4D file is accepted when its extra axis has size 1, or is a
+    # channel (vector) axis.
     axes = list(range(ndim))
+    channel_axis = None
     if ndim == 4:
         extra = [a for a in axes if sizes[a] == 1]
-        if not extra:
-            raise VolumeFormatError(path, f"a 4D NRRD (sizes {sizes}) is not a scalar volume")
-        axes.remove(extra[0])
+        channel_axis = None if extra else _channel_axis(path, fields, sizes)
+        axes.remove(extra[0] if extra else channel_axis)
     meta: dict[str, Any] = {}
     spacing = _spacing(path, fields, axes, ndim, meta)
     spacing = spacing + [1.0] * (3 - len(spacing))
@@ -177,6 +178,13 @@ def read_nrrd_header(path: str | os.PathLike, allow_external_data: bool = False,
         sources, base = [path], header_len
     w, h, d = dims
     slab = d // len(sources)
+    channels: tuple[Channel, ...] = ()
+    if channel_axis is not None:
+        if len(sources) > 1:
+            raise VolumeFormatError(path, "a NRRD of channels in several data files is not supported")
+        channels = _channels(fields, channel_axis, sizes[channel_axis])
+        # interleaved: each x row holds C values a voxel; else each channel's volume in turn
+        w, slab = (w * len(channels), slab) if channel_axis == 0 else (w, slab * len(channels))
     layouts = tuple(VoxelLayout(source, (w, h, slab), dtype, encoding, offset=base,
                                 from_end=byte_skip == -1, line_skip=line_skip,
                                 byte_skip=max(byte_skip, 0)) for source in sources)
@@ -193,7 +201,40 @@ def read_nrrd_header(path: str | os.PathLike, allow_external_data: bool = False,
     if pairs:
         meta["key_values"] = pairs
     claimed = sum(layout.nbytes for layout in layouts)
-    return VolumeHeader(path, "nrrd", dims, dtype, spacing, claimed, meta, layouts)
+    return VolumeHeader(path, "nrrd", dims, dtype, spacing, claimed, meta, layouts, channels, channel_axis == 0)
+
+
+# NRRD axis kinds of space and time; any other kind of a 4D file's extra axis is a channel axis
+_NOT_CHANNELS = {"domain", "space", "time"}
+# kinds whose components are colours
+_COLOUR_KINDS = {"rgb-color": "RGB", "rgba-color": "RGBA", "3-color": "RGB", "4-color": "RGBA"}
+_COLOURS = {"R": (1.0, 0.0, 0.0), "G": (0.0, 1.0, 0.0), "B": (0.0, 0.0, 1.0), "A": None}
+
+
+def _channel_axis(path: Path, fields: dict[str, Any], sizes: list[int]) -> int:
+    """The channel axis of a 4D NRRD: the first or last axis, by its kind (or, without kinds,
+    the first axis), of 2..MAX_CHANNELS values."""
+    kinds = [str(k).lower() for k in fields.get("kinds", [])]
+    if kinds and len(kinds) == len(sizes):
+        candidates = [a for a in (0, 3) if kinds[a] not in _NOT_CHANNELS]
+    else:
+        candidates = [0]
+    if not candidates or not 2 <= sizes[candidates[0]] <= MAX_CHANNELS:
+        raise VolumeFormatError(path, f"a 4D NRRD (sizes {sizes}, kinds {kinds or 'none'}) is not a volume of "
+                                f"1..{MAX_CHANNELS} channels on its first or last axis")
+    return candidates[0]
+
+
+def _channels(fields: dict[str, Any], axis: int, count: int) -> tuple[Channel, ...]:
+    """The channels of a NRRD's channel axis: named (and coloured) by a colour kind, else by
+    the axis label and number."""
+    kinds = [str(k).lower() for k in fields.get("kinds", [])]
+    colours = _COLOUR_KINDS.get(kinds[axis]) if axis < len(kinds) else None
+    if colours is not None and len(colours) == count:
+        return tuple(Channel(letter, color=_COLOURS[letter]) for letter in colours)
+    labels = list(fields.get("labels", []))
+    label = printable(str(labels[axis])).strip() if axis < len(labels) else ""
+    return tuple(Channel(f"{label or 'channel'} {i + 1}") for i in range(count))
 
 
 def _data_files(path: Path, name: str, listed: list[str], ndim: int, depth: int) -> list[str]:

@@ -67,6 +67,8 @@ READERS: tuple[Reader, ...] = (
            (b"\x89PNG\r\n\x1a\n",)),
     Reader("dicom", "DICOM", (".dcm", ".ima"), "dicom", "read_dicom", "read_dicom_header",
            (b"DICM",), magic_at=128),
+    Reader("mrc", "MRC/CCP4", (".mrc", ".map", ".ccp4", ".mrcs"), "mrc", "read_mrc",
+           magic=(b"MAP ",), magic_at=208),
     Reader("vdb", "OpenVDB", (".vdb",), "vdb", "read_vdb", "read_vdb_header",
            (b" BDV\0\0\0\0",)),  # the int64 0x56444220, little-endian
     # raw last: it has no magic, and is also the fallback for any file given dims
