@@ -16,8 +16,8 @@ import numpy as np
 
 from ..errors import VolumeFormatError
 from ..limits import check_claim
-from ..volume import Volume
-from ._common import check_dims, check_spacing, make_volume, natural_key, one_line, regular_file
+from ..volume import MAX_CHANNELS, Channel, Volume
+from ._common import check_dims, check_spacing, make_volume, natural_key, one_line, printable, regular_file
 from .header import VolumeHeader
 
 SLICE_SUFFIXES = (".tif", ".tiff", ".png")
@@ -217,8 +217,9 @@ def _check_segments(path: Path, series: Any, size: int) -> None:
 
 
 def _tiff_dims(path: Path, shape: tuple[int, ...], axes: str) -> tuple[int, int, int]:
-    """(W, H, D) of a TIFF series: colour samples become one value, size-1 axes go."""
-    sizes = [n for n, a in zip(shape, axes, strict=True) if a in "YX" or (a != "S" and n > 1)]
+    """(W, H, D) of a TIFF series: colour samples become one value, a channel axis (C: ImageJ
+    hyperstacks, OME-TIFF) is the volume's channels, size-1 axes go."""
+    sizes = [n for n, a in zip(shape, axes, strict=True) if a in "YX" or (a not in "SC" and n > 1)]
     if len(sizes) == 2:
         sizes = [1, *sizes]
     if len(sizes) != 3:
@@ -238,6 +239,8 @@ def read_tiff_header(path: str | os.PathLike, **hints: Any) -> VolumeHeader:
             shape, axes, dtype = _tiff_series(path, tif)
             spacing = _tiff_spacing(tif)
             pages = len(tif.pages)
+            count = shape[axes.index("C")] if "C" in axes else 1
+            channels = _tiff_channels(tif, count) if count > 1 else ()
         log.check(path)
     except VolumeFormatError:
         raise
@@ -246,8 +249,10 @@ def read_tiff_header(path: str | os.PathLike, **hints: Any) -> VolumeHeader:
     dims = _tiff_dims(path, shape, axes)
     spacing = check_spacing(path, hints["spacing"] if hints.get("spacing") is not None
                             else spacing)
+    if len(channels) > MAX_CHANNELS:
+        raise VolumeFormatError(path, f"the TIFF has {len(channels)} channels; a volume holds 1..{MAX_CHANNELS}")
     claimed = int(np.prod(shape)) * dtype.itemsize  # what tifffile decodes, samples and all
-    return VolumeHeader(path, "tiff", dims, dtype, spacing, claimed, {"pages": pages})
+    return VolumeHeader(path, "tiff", dims, dtype, spacing, claimed, {"pages": pages}, channels=channels)
 
 
 def read_tiff(path: str | os.PathLike, **hints: Any) -> Volume:
@@ -284,8 +289,58 @@ def read_tiff(path: str | os.PathLike, **hints: Any) -> Volume:
         flat = data.reshape(-1, *data.shape[-3:])
         data = np.stack([_scalar(path, s) for s in flat]).reshape(data.shape[:-1])
     w, h, d = header.dims
-    data = data.reshape(d, h, w)
-    return make_volume(path, data, header.spacing, "tiff", hints, pages=d)
+    if header.channels:
+        data = np.moveaxis(data, axes.index("C"), -1).reshape(d, h, w, len(header.channels))
+    else:
+        data = data.reshape(d, h, w)
+    return make_volume(path, data, header.spacing, "tiff", hints, channels=header.channels or None, pages=d)
+
+
+def _tiff_channels(tif: Any, count: int) -> tuple[Channel, ...]:
+    """The channels of a TIFF's channel axis, named and coloured as its OME metadata (Channel
+    Name, Color) or its ImageJ metadata (the first planes' Labels, the LUTs' brightest entry)
+    say, else numbered."""
+    names: list[str | None] = [None] * count
+    colours: list[tuple[float, float, float] | None] = [None] * count
+    if tif.is_ome and tif.ome_metadata:
+        for index, (name, colour) in enumerate(_ome_channels(tif.ome_metadata)[:count]):
+            names[index], colours[index] = name, colour
+    meta = tif.imagej_metadata or {}
+    labels = meta.get("Labels")
+    if isinstance(labels, (list, tuple)) and len(labels) >= count:
+        names = [n or (str(labels[i]) if labels[i] else None) for i, n in enumerate(names)]
+    luts = meta.get("LUTs")
+    if isinstance(luts, (list, tuple)) and len(luts) == count:
+        for index, lut in enumerate(luts):
+            lut = np.asarray(lut, dtype=np.float64)
+            if colours[index] is None and lut.ndim == 2 and lut.shape[0] == 3 and lut.max() > 0:
+                colours[index] = tuple(float(v) for v in lut[:, -1] / 255.0)
+    return tuple(Channel(printable(name) if name else f"channel {i + 1}", color=colour)
+                 for i, (name, colour) in enumerate(zip(names, colours, strict=True)))
+
+
+def _ome_channels(xml: str) -> list[tuple[str | None, tuple[float, float, float] | None]]:
+    """(name, colour) of each Channel of an OME-XML document's first image (Color: a signed
+    32-bit RGBA integer)."""
+    import xml.etree.ElementTree as ElementTree
+
+    try:
+        root = ElementTree.fromstring(xml)
+    except ElementTree.ParseError:
+        return []
+    image = next((e for e in root.iter() if e.tag.endswith("}Image") or e.tag == "Image"), None)
+    out = []
+    for element in (image.iter() if image is not None else ()):
+        if not (element.tag.endswith("}Channel") or element.tag == "Channel"):
+            continue
+        colour = None
+        try:
+            rgba = int(element.get("Color", "")) & 0xFFFFFFFF
+            colour = tuple(((rgba >> shift) & 0xFF) / 255.0 for shift in (24, 16, 8))
+        except ValueError:
+            pass
+        out.append((element.get("Name"), colour))
+    return out
 
 
 def _tiff_spacing(tif: Any) -> tuple[float, float, float]:
