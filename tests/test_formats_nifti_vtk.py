@@ -241,8 +241,7 @@ def test_legacy_vtk_named_array_cells_and_refusals(tmp_path):
     write_legacy(tmp_path / "a.vtk", arrays, binary=True)
     np.testing.assert_array_equal(open_volume(tmp_path / "a.vtk").data, RAMP)  # the first scalar one
     np.testing.assert_array_equal(open_volume(tmp_path / "a.vtk", array="second").data, RAMP * 2)
-    with pytest.raises(VolumeFormatError, match="'vector' has 3 components"):
-        open_volume(tmp_path / "a.vtk", array="vector")
+    assert open_volume(tmp_path / "a.vtk", array="vector").channel_count == 3  # components are channels
     with pytest.raises(VolumeFormatError, match="no array named 'x'.*'first'"):
         open_volume(tmp_path / "a.vtk", array="x")
     write_legacy(tmp_path / "c.vtk", {"c": RAMP.astype(np.uint8)}, cells=True)

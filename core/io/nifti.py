@@ -24,7 +24,7 @@ import numpy as np
 
 from ..errors import VolumeFormatError
 from ..limits import check_claim
-from ..volume import Volume
+from ..volume import MAX_CHANNELS, Volume
 from ._common import check_dims, make_volume
 from ._modules import require
 from .voxels import map_voxels
@@ -77,8 +77,10 @@ def read_nifti(path: str | os.PathLike, time_index: int = 0, **hints: Any) -> Vo
         raise
     except Exception as exc:  # nibabel's many ways to refuse a header
         raise VolumeFormatError(path, f"not a readable NIfTI header ({type(exc).__name__}: {exc})") from None
-    if len(shape) > 4 and any(v != 1 for v in shape[4:]):
-        raise VolumeFormatError(path, f"a NIfTI image of shape {shape} is not a scalar volume")
+    # a fifth axis (NIfTI's vector dimension) of 2..MAX_CHANNELS values is the volume's channels
+    vector = shape[4] if len(shape) > 4 else 1
+    if (len(shape) > 5 and any(v != 1 for v in shape[5:])) or vector > MAX_CHANNELS:
+        raise VolumeFormatError(path, f"a NIfTI image of shape {shape} is not a volume of 1..{MAX_CHANNELS} channels")
     spatial = list(shape[:3]) + [1] * (3 - min(len(shape), 3))
     w, h, d = check_dims(path, spatial)
     frames = shape[3] if len(shape) > 3 else 1
@@ -89,13 +91,16 @@ def read_nifti(path: str | os.PathLike, time_index: int = 0, **hints: Any) -> Vo
     if scaled and not (math.isfinite(slope) and math.isfinite(intercept or 0.0)):
         raise VolumeFormatError(path, f"bad NIfTI scl_slope/scl_inter {slope}, {intercept}")
     count = w * h * d
-    check_claim(path, count * max(dtype.itemsize, 4 if scaled else 1), "one NIfTI time point")
+    check_claim(path, vector * count * max(dtype.itemsize, 4 if scaled else 1), "one NIfTI time point")
     if offset < 0:
         raise VolumeFormatError(path, f"bad NIfTI vox_offset {offset}")
     if compressed:
-        data = _inflate_frame(path, offset + t * count * dtype.itemsize, count, dtype).reshape(d, h, w)
+        data = np.stack([_inflate_frame(path, offset + (c * frames + t) * count * dtype.itemsize, count,
+                                        dtype).reshape(d, h, w) for c in range(vector)], axis=-1)
     else:
-        data = map_voxels(path, dtype, (frames, d, h, w), offset, exact=False)[t]
+        data = np.moveaxis(map_voxels(path, dtype, (vector, frames, d, h, w), offset, exact=False)[:, t], 0, -1)
+    if vector == 1:
+        data = data[..., 0]
     if scaled:
         values = np.empty(data.shape, np.float32)
         np.multiply(data, np.float32(slope), out=values, casting="unsafe")
@@ -185,9 +190,10 @@ def _to_box(nib: Any, data: np.ndarray, spacing: list[float],
         ornt = np.full((3, 2), np.nan)
     if not np.isfinite(ornt).all():
         return data, spacing, "storage"
-    storage = data.transpose(2, 1, 0)  # (i, j, k): the file's axes, x first
+    channels = tuple(range(3, data.ndim))  # a channel axis stays last
+    storage = data.transpose(2, 1, 0, *channels)  # (i, j, k): the file's axes, x first
     ras = nib.orientations.apply_orientation(storage, ornt)
     box_spacing = [0.0, 0.0, 0.0]
     for axis, (target, _) in enumerate(ornt):
         box_spacing[int(target)] = spacing[axis]
-    return ras.transpose(2, 1, 0), box_spacing, "RAS"
+    return ras.transpose(2, 1, 0, *channels), box_spacing, "RAS"

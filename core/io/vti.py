@@ -31,7 +31,7 @@ from ..limits import check_claim
 from ..volume import Volume
 from ._common import check_dims, make_volume
 from .voxels import map_voxels
-from .vtk_arrays import VtkArray, grid_dims, map_file, no_array, pick_array
+from .vtk_arrays import VtkArray, channel_array, channels_of, grid_dims, map_file, no_array, pick_array
 
 XML_TYPES = {"Int8": "i1", "UInt8": "u1", "Int16": "i2", "UInt16": "u2", "Int32": "i4", "UInt32": "u4",
              "Int64": "i8", "UInt64": "u8", "Float32": "f4", "Float64": "f8"}
@@ -104,6 +104,8 @@ def _read_xml(path: Path, buf: mmap.mmap, wanted: str | None, hints: dict[str, A
                 raise VolumeFormatError(path, "bad NumberOfComponents") from None
             arrays.append((VtkArray(element.get("Name", ""), components, section.tag == "CellData"), element))
     chosen = pick_array(path, [a for a, _ in arrays], wanted)
+    if chosen is None and wanted is None:
+        chosen = channel_array([a for a, _ in arrays])
     if chosen is None:
         raise no_array(path, [a for a, _ in arrays], wanted)
     element = next(e for a, e in arrays if a is chosen)
@@ -112,7 +114,7 @@ def _read_xml(path: Path, buf: mmap.mmap, wanted: str | None, hints: dict[str, A
     if kind is None:
         raise VolumeFormatError(path, f"unsupported DataArray type {element.get('type')!r}")
     dtype = np.dtype((">" if layout.big_endian else "<") + kind)
-    count = w * h * d
+    count = w * h * d * chosen.components
     encoding = element.get("format", "ascii")
     if encoding == "ascii":
         data = _ascii(path, element.text or "", count, dtype)
@@ -129,7 +131,8 @@ def _read_xml(path: Path, buf: mmap.mmap, wanted: str | None, hints: dict[str, A
                             "encoding": encoding, "compressor": layout.compressor or "none"}
     if image.get("Direction"):
         meta["direction"] = _floats(path, image.get("Direction"), 9, "Direction")
-    return make_volume(path, data.reshape(d, h, w), spacing, "vti", hints, **meta)
+    return make_volume(path, data.reshape(d, h, w, chosen.components), spacing, "vti", hints,
+                       channels=channels_of(chosen), **meta)
 
 
 def _layout(path: Path, root: ElementTree.Element) -> _Layout:

@@ -21,7 +21,7 @@ from ..limits import check_claim
 from ..volume import Volume
 from ._common import check_dims, make_volume
 from .voxels import map_voxels
-from .vtk_arrays import VtkArray, grid_dims, map_file, no_array, pick_array
+from .vtk_arrays import VtkArray, channel_array, channels_of, grid_dims, map_file, no_array, pick_array
 
 LEGACY_MAGIC = b"# vtk DataFile"
 # legacy type names (VTK writes vtkIdType as 32-bit in legacy files)
@@ -183,10 +183,12 @@ def _read_legacy(path: Path, buf: mmap.mmap, wanted: str | None, hints: dict[str
             found = _legacy_attribute(cursor, key, count, cells, arrays, wanted)
             if found is not None:
                 data, name = found
+                array = arrays[-1]  # the one just read
                 w, h, d = grid_dims(path, dims, cells)
                 meta = {"origin": origin, "array": name, "cell_data": cells, "encoding": mode.lower(),
                         "dataset": dataset, "vtk_version": version}
-                return make_volume(path, data.reshape(d, h, w), spacing, "vtk", hints, **meta)
+                return make_volume(path, data.reshape(d, h, w, array.components), spacing, "vtk", hints,
+                                   channels=channels_of(array), **meta)
         elif key == "METADATA":  # VTK 5.1 may follow an array with lines up to a blank one
             cursor.line()
             while cursor.line():
@@ -195,6 +197,9 @@ def _read_legacy(path: Path, buf: mmap.mmap, wanted: str | None, hints: dict[str
             raise VolumeFormatError(path, f"unexpected legacy VTK keyword {keyword[:30]!r}")
     if dims is None:
         raise VolumeFormatError(path, "legacy VTK file without DIMENSIONS")
+    several = channel_array(arrays) if wanted is None else None
+    if several is not None:  # no one-component array: the first of several components
+        return _read_legacy(path, buf, several.name, hints)
     raise no_array(path, arrays, wanted)
 
 

@@ -1,6 +1,8 @@
 """What the two VTK readers share (legacy .vtk in core/io/vtk.py, XML .vti in core/io/vti.py):
 the file mapped read-only, the dims of a point or cell array, and the choice of the array to
-read (the first one-component array, unless the hint ``array`` names one)."""
+read (the first one-component array, unless the hint ``array`` names one; an array of 2..8
+components is a volume of as many channels, read where it is named or where no array has one
+component)."""
 
 from __future__ import annotations
 
@@ -9,6 +11,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from ..errors import VolumeFormatError
+from ..volume import MAX_CHANNELS, Channel
 from ._common import check_dims
 
 
@@ -38,13 +41,25 @@ def pick_array(path: Path, arrays: list[VtkArray], wanted: str | None) -> VtkArr
     """The array to read among those seen so far, or None to keep looking."""
     for array in arrays:
         if wanted is not None and array.name == wanted:
-            if array.components != 1:
+            if not 1 <= array.components <= MAX_CHANNELS:
                 raise VolumeFormatError(path, f"array {wanted!r} has {array.components} components, "
-                                        "not one scalar per voxel")
+                                        f"not 1..{MAX_CHANNELS} channels per voxel")
             return array
         if wanted is None and array.components == 1:
             return array
     return None
+
+
+def channel_array(arrays: list[VtkArray]) -> VtkArray | None:
+    """The first array of 2..MAX_CHANNELS components: read where no array has one."""
+    return next((a for a in arrays if 2 <= a.components <= MAX_CHANNELS), None)
+
+
+def channels_of(array: VtkArray) -> tuple[Channel, ...] | None:
+    """The channels of an array's components (None for one component)."""
+    if array.components == 1:
+        return None
+    return tuple(Channel(f"{array.name} {i + 1}") for i in range(array.components))
 
 
 def no_array(path: Path, arrays: list[VtkArray], wanted: str | None) -> VolumeFormatError:
