@@ -168,7 +168,7 @@ def regular_file(path: Path) -> os.stat_result:
 
 # hints that describe raw voxels only; a file with its own header takes the others (spacing,
 # window) as overrides, and its dims are checked against a ``dims`` hint
-RAW_HINTS = ("dims", "dtype", "byte_order", "header_bytes")
+RAW_HINTS = ("dims", "dtype", "byte_order", "header_bytes", "channels")
 
 
 def view_hints(hints: dict[str, Any]) -> dict[str, Any]:

@@ -13,7 +13,7 @@ from typing import Any
 import numpy as np
 
 from ..errors import VolumeFormatError
-from ..volume import Volume
+from ..volume import MAX_CHANNELS, Channel, Volume
 from ._common import DTYPE_NAMES, check_dims, check_spacing, regular_file, voxel_dtype
 from .header import VolumeHeader, volume_from_header
 from .voxels import VoxelLayout
@@ -41,8 +41,9 @@ def raw_dtype(path: object, dtype: str | np.dtype = DEFAULT_DTYPE,
 def read_raw_header(path: str | os.PathLike, dims: Any, dtype: str | np.dtype = DEFAULT_DTYPE,
                     byte_order: str = DEFAULT_BYTE_ORDER,
                     spacing: Any = (1.0, 1.0, 1.0), offset: int = 0, fmt: str = "raw",
-                    header: Path | None = None, **metadata: Any) -> VolumeHeader:
-    """The header of a raw file of ``dims`` voxels of ``dtype`` after ``offset`` bytes.
+                    header: Path | None = None, channels: int = 1, **metadata: Any) -> VolumeHeader:
+    """The header of a raw file of ``dims`` voxels of ``dtype`` after ``offset`` bytes;
+    ``channels``: values a voxel, interleaved (each voxel's channels together).
 
     ``header``: the file that described the layout (a .dat), named by errors about it and
     the path of the Volume; the raw file is then its data file.
@@ -55,11 +56,14 @@ def read_raw_header(path: str | os.PathLike, dims: Any, dtype: str | np.dtype = 
         raise VolumeFormatError(named, f"offset must not be negative, got {offset}")
     regular_file(path)
     w, h, d = check_dims(named, dims)
-    layout = VoxelLayout(path, (w, h, d), dt, offset=offset)
+    if isinstance(channels, bool) or not isinstance(channels, (int, np.integer)) or not 1 <= channels <= MAX_CHANNELS:
+        raise VolumeFormatError(named, f"channels must be an integer in 1..{MAX_CHANNELS}, got {channels!r}")
+    layout = VoxelLayout(path, (w * channels, h, d), dt, offset=offset)
     meta = {**({"byte_offset": offset} if offset else {}),
             **({"data_file": str(path)} if header else {}), **metadata}
+    named_channels = tuple(Channel(f"channel {i + 1}") for i in range(channels)) if channels > 1 else ()
     return VolumeHeader(named, fmt, (w, h, d), dt, check_spacing(named, spacing),
-                        layout.nbytes, meta, (layout,))
+                        layout.nbytes, meta, (layout,), named_channels)
 
 
 def read_raw(

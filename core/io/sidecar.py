@@ -33,7 +33,7 @@ _SCIVIS = re.compile(r"(\d+)x(\d+)x(\d+)_([a-z]+\d*)$", re.IGNORECASE)
 _DAT_KEYS = ("objectfilename", "rawfile", "resolution", "format")
 _DAT_TYPES = {"ushort_12": "uint16", "uint12": "uint16"}
 _SCAN_LIMIT = 64  # sidecars read when looking for one that names a raw file
-_LAYOUT_HINTS = ("dims", "dtype", "byte_order", "header_bytes", "spacing")
+_LAYOUT_HINTS = ("dims", "dtype", "byte_order", "header_bytes", "spacing", "channels")
 
 
 def parse_dat(path: Path, text: str | None = None) -> dict[str, str] | None:
