@@ -73,7 +73,9 @@ class Volume:
     ``data`` has shape (nz, ny, nx), x fastest, as raw files store it, or (nz, ny, nx, C) for
     C = 2..MAX_CHANNELS channels; dtype uint8, uint16 or float32. ``channels``: one
     :class:`Channel` per channel (None: named "channel 1" .., each windowed by its own values,
-    or all by ``window`` where it is given); ``window`` is then the first channel's. ``spacing`` is (sx, sy, sz). ``window`` (lo, hi) in data units maps to s in [0, 1].
+    or all by ``window`` where it is given). ``window`` is the first channel's: where both are
+    given it replaces that channel's (so dataclasses.replace(volume, window=...) re-windows a
+    one-channel volume, as it always did). ``spacing`` is (sx, sy, sz). ``window`` (lo, hi) in data units maps to s in [0, 1].
     ``value_offset``: stored = data value + offset, for signed files kept unsigned (int16 CT
     stored as uint16 + 32768), so windows stay in the file's own units (Hounsfield).
     The GPU texture is keyed on ``version``: call :meth:`mark_changed` after editing ``data``
@@ -131,7 +133,7 @@ class Volume:
                                     f"got {len(channels)}")
         out = []
         for index, channel in enumerate(channels):
-            own = channel.window if channel.window is not None else window
+            own = window if index == 0 and window is not None else channel.window
             if own is None:
                 own = self.default_window(index)
             try:
