@@ -15,6 +15,7 @@ from typing import NoReturn
 import numpy as np
 
 from .camera import Camera, default_camera
+from .channels import ChannelStyle
 from .errors import SettingsError, VolRayError, VolRayWarning
 from .framing import framing_camera
 from .histogram import first_look, text_histogram
@@ -23,8 +24,8 @@ from .lighting import Light, load_lights
 from .limits import BUDGET_ENV, parse_bytes, set_memory_budget
 from .request import make_request
 from .settings import AUTO, SETTINGS, RenderSettings
-from .transfer import TransferFunction, default_transfer_function
-from .volume import Volume
+from .transfer import ControlPoint, TransferFunction, default_transfer_function
+from .volume import Volume, stack_channels
 
 DEFAULT_VOLUME = "builtin:marschner-lobb"
 HEADLIGHT = "headlight"
@@ -41,6 +42,8 @@ def _add_volume_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--byte-order", choices=BYTE_ORDERS, help="byte order of a raw file")
     p.add_argument("--header-bytes", type=int, metavar="N",
                    help="bytes before the voxels of a raw file (a header VolRay cannot read)")
+    p.add_argument("--channels", type=int, metavar="C",
+                   help="values a voxel of a raw file, interleaved: a volume of C channels (default 1)")
     p.add_argument("--spacing", nargs=3, type=float, metavar=("SX", "SY", "SZ"), help="voxel spacing")
     p.add_argument("--window", nargs=2, type=float, metavar=("LO", "HI"),
                    help="data values mapped to s = 0 and 1")
@@ -70,8 +73,15 @@ def build_parser() -> argparse.ArgumentParser:
     r = sub.add_parser("render", help="ray-cast a volume to an image")
     r.add_argument("--volume", default=DEFAULT_VOLUME, help="PATH or builtin:NAME (default %(default)s)")
     _add_volume_arguments(r)
-    r.add_argument("--tf", help="transfer function JSON (default: a first look at the data's histogram, "
-                                "core.histogram.first_look; the default volume: the built-in one)")
+    r.add_argument("--tf", action="append",
+                   help="transfer function JSON (default: a first look at the data's histogram, "
+                        "core.histogram.first_look; the default volume: the built-in one); repeat it "
+                        "once per channel of a multi-channel volume, in channel order (one: every channel's)")
+    r.add_argument("--add-channel", action="append", metavar="PATH",
+                   help="a volume file on the same grid as --volume, added as its next channel(s); repeatable")
+    r.add_argument("--channel-window", nargs=3, action="append", type=float, metavar=("C", "LO", "HI"),
+                   help="the value window of channel C (1 = the first) of a multi-channel volume; "
+                        "repeat it for each channel (default: --window, else the channel's first look)")
     r.add_argument("--camera", help="camera JSON (default: a three-quarter view of the box, framed on what "
                                     "the first look shows where it chose the transfer function)")
     r.add_argument("--light", default=HEADLIGHT, metavar=f"{HEADLIGHT}|FILE.json",
@@ -173,7 +183,8 @@ def _hints(args: argparse.Namespace) -> dict:
     return {"dims": args.dims, "dtype": args.dtype, "byte_order": args.byte_order,
             "spacing": tuple(args.spacing) if args.spacing else None,
             "window": tuple(args.window) if args.window else None,
-            "allow_external_data": args.allow_external_data, "header_bytes": args.header_bytes}
+            "allow_external_data": args.allow_external_data, "header_bytes": args.header_bytes,
+            "channels": args.channels}
 
 
 def load_volume(path: str, hints: dict) -> Volume:
@@ -191,9 +202,18 @@ def cmd_render(args: argparse.Namespace) -> int:
     if args.repeat < 0:
         raise SettingsError(f"--repeat must be >= 0, got {args.repeat}")
     volume = load_volume(args.volume, _hints(args))
+    if args.add_channel:
+        volume = stack_channels([volume, *(load_volume(path, _hints(args)) for path in args.add_channel)])
     lights = (Light(),) if args.light == HEADLIGHT else load_lights(args.light)
-    volume, tf, camera = _scene(args, volume)
-    request = make_request(volume, tf, camera, settings_from_arguments(args), lights=lights)
+    if volume.channel_count > 1:
+        volume, styles, camera = _channel_scene(args, volume)
+        tf = styles[0].tf
+    else:
+        if args.channel_window:
+            raise SettingsError(f"--channel-window: {volume.name} has one channel (use --window)")
+        styles = None
+        volume, tf, camera = _scene(args, volume)
+    request = make_request(volume, tf, camera, settings_from_arguments(args), lights=lights, channels=styles)
     settings = request.settings
     if args.samples is None:
         print(f"--samples auto: {settings.samples} samples per pixel (core.sampling.estimate_samples)")
@@ -226,8 +246,10 @@ def _scene(args: argparse.Namespace, volume: Volume) -> tuple[Volume, TransferFu
     (core.histogram.first_look) gives the TF and, unless --window, the value window, and
     without --camera the camera frames what that TF shows; the default volume keeps the
     built-in TF and camera (the README's picture, tools/make_readme_image.py)."""
+    if args.tf and len(args.tf) > 1:
+        raise SettingsError(f"--tf: {len(args.tf)} given for {volume.name}, a volume of one channel")
     if args.tf:
-        tf = TransferFunction.load(args.tf)
+        tf = TransferFunction.load(args.tf[0])
     elif args.volume == DEFAULT_VOLUME:
         tf = default_transfer_function()
     else:
@@ -238,6 +260,45 @@ def _scene(args: argparse.Namespace, volume: Volume) -> tuple[Volume, TransferFu
         if not args.camera:
             return volume, tf, framing_camera(volume, tf)
     return volume, tf, Camera.load(args.camera) if args.camera else default_camera(volume.extent)
+
+
+# the first look's colour of channel i of a file that gives none (cycled)
+CHANNEL_COLOURS = ((1.0, 0.25, 0.2), (0.3, 1.0, 0.3), (0.3, 0.5, 1.0), (1.0, 0.85, 0.2),
+                   (1.0, 0.3, 1.0), (0.2, 1.0, 1.0), (1.0, 0.6, 0.2), (0.8, 0.8, 0.8))
+
+
+def _channel_scene(args: argparse.Namespace, volume: Volume) -> tuple[Volume, list[ChannelStyle], Camera]:
+    """(volume, its channels' styles, camera) of a multi-channel render: --tf once per channel
+    (or one for all), else each channel's first look in its own colour; each channel's window
+    from --channel-window, else --window, else its first look (or its own, with --tf); the
+    camera frames the first channel's visible part unless --camera."""
+    count = volume.channel_count
+    if len(args.tf or []) not in (0, 1, count):
+        raise SettingsError(f"--tf: {len(args.tf)} given for {volume.name}, a volume of {count} channels "
+                            "(give one for every channel, or one per channel)")
+    tfs = [TransferFunction.load(path) for path in args.tf or []]
+    windows: list = [tuple(args.window) if args.window else None] * count
+    for index, lo, hi in args.channel_window or []:
+        if not float(index).is_integer() or not 1 <= index <= count:
+            raise SettingsError(f"--channel-window: channel {index:g} of {volume.name}, which has channels 1..{count}")
+        windows[int(index) - 1] = (lo, hi)
+    styles = []
+    for index, channel in enumerate(volume.channels):
+        if tfs:
+            tf = tfs[0] if len(tfs) == 1 else tfs[index]
+        else:
+            look = first_look(volume.channel_volume(index))
+            colour = channel.color or CHANNEL_COLOURS[index % len(CHANNEL_COLOURS)]
+            tf = look.transfer_function.replace(
+                points=[ControlPoint(p.s, colour, p.alpha) for p in look.transfer_function.points],
+                name=f"first look of {channel.name}")
+            if windows[index] is None:
+                windows[index] = look.window
+        styles.append(ChannelStyle(tf, windows[index]))
+    volume = volume.with_windows(windows)
+    if args.camera:
+        return volume, styles, Camera.load(args.camera)
+    return volume, styles, framing_camera(volume.channel_volume(0), styles[0].tf)
 
 
 def _printable(path: object) -> str:

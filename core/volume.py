@@ -222,3 +222,26 @@ class Volume:
 
     def mark_changed(self) -> None:
         self.version = next(_versions)
+
+
+def stack_channels(volumes: list[Volume], name: str | None = None) -> Volume:
+    """One volume whose channels are the channels of ``volumes`` in turn (fields on one grid:
+    an MRI and its tissue maps in separate files). Each keeps its name, window and colour; the
+    spacing is the first's. Voxels of different types or offsets are held as float32 data
+    values. VolumeFormatError where the grids differ or there are more than MAX_CHANNELS."""
+    first = volumes[0]
+    for other in volumes[1:]:
+        if other.dims != first.dims:
+            raise VolumeFormatError(other.name, f"holds {'x'.join(map(str, other.dims))} voxels, {first.name} "
+                                    f"{'x'.join(map(str, first.dims))}: channels share one grid")
+    fields = [(v.channel_data(i), v.value_offset, c) for v in volumes for i, c in enumerate(v.channels)]
+    if len(fields) > MAX_CHANNELS:
+        raise VolumeFormatError(first.name, f"{len(fields)} channels in all; a volume holds 1..{MAX_CHANNELS}")
+    same = len({(data.dtype, offset) for data, offset, _ in fields}) == 1
+    data = np.stack([data if same else data.astype(np.float32) - np.float32(offset)
+                     for data, offset, _ in fields], axis=-1)
+    channels = tuple(Channel(c.name if len(v.channels) > 1 else v.name, c.window, c.color)
+                     for v in volumes for c in v.channels)
+    return Volume(data, first.spacing, None, name or first.name, dict(first.metadata),
+                  first.value_offset if same else 0.0, channels)
+
