@@ -33,12 +33,17 @@ from dataclasses import dataclass
 import numpy as np
 
 from .errors import SettingsError
-from .transfer import MAX_ALPHA, TransferFunction
+from .histogram import first_look
+from .transfer import MAX_ALPHA, ControlPoint, TransferFunction
+from .volume import Volume
 
 BLENDS = ("media", "additive", "mip")
 MAX_WEIGHT = 100.0
 # below this opacity a segment's colour has no absorption to undo: it is its own emission
 MIN_SEGMENT_ALPHA = 1e-7
+# the first look's colour of channel i of a file that gives none (cycled)
+CHANNEL_COLOURS = ((1.0, 0.25, 0.2), (0.3, 1.0, 0.3), (0.3, 0.5, 1.0), (1.0, 0.85, 0.2),
+                   (1.0, 0.3, 1.0), (0.2, 1.0, 1.0), (1.0, 0.6, 0.2), (0.8, 0.8, 0.8))
 
 
 @dataclass(frozen=True)
@@ -101,3 +106,18 @@ def add_projections(image: np.ndarray, projections: np.ndarray) -> np.ndarray:
     rgb = image[..., :3] + projections[..., :3].sum(axis=-2)
     opacity = 1.0 - (1.0 - image[..., 3]) * np.prod(1.0 - alpha, axis=-1)
     return np.concatenate([rgb, opacity[..., None]], axis=-1)
+
+
+def first_look_styles(volume: Volume) -> tuple[ChannelStyle, ...]:
+    """Each channel's first look (core.histogram.first_look of the channel alone: its window
+    and ramp), the ramp in the channel's colour (the file's, else CHANNEL_COLOURS'), as media."""
+    styles = []
+    for index, channel in enumerate(volume.channels):
+        look = first_look(volume.channel_volume(index))
+        colour = channel.color or CHANNEL_COLOURS[index % len(CHANNEL_COLOURS)]
+        tf = look.transfer_function.replace(points=[ControlPoint(p.s, colour, p.alpha)
+                                                    for p in look.transfer_function.points],
+                                            name=f"first look of {channel.name}")
+        styles.append(ChannelStyle(tf, look.window))
+    return tuple(styles)
+

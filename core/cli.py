@@ -15,7 +15,7 @@ from typing import NoReturn
 import numpy as np
 
 from .camera import Camera, default_camera
-from .channels import ChannelStyle
+from .channels import ChannelStyle, first_look_styles
 from .errors import SettingsError, VolRayError, VolRayWarning
 from .framing import framing_camera
 from .histogram import first_look, text_histogram
@@ -24,7 +24,7 @@ from .lighting import Light, load_lights
 from .limits import BUDGET_ENV, parse_bytes, set_memory_budget
 from .request import make_request
 from .settings import AUTO, SETTINGS, RenderSettings
-from .transfer import ControlPoint, TransferFunction, default_transfer_function
+from .transfer import TransferFunction, default_transfer_function
 from .volume import Volume, stack_channels
 
 DEFAULT_VOLUME = "builtin:marschner-lobb"
@@ -262,11 +262,6 @@ def _scene(args: argparse.Namespace, volume: Volume) -> tuple[Volume, TransferFu
     return volume, tf, Camera.load(args.camera) if args.camera else default_camera(volume.extent)
 
 
-# the first look's colour of channel i of a file that gives none (cycled)
-CHANNEL_COLOURS = ((1.0, 0.25, 0.2), (0.3, 1.0, 0.3), (0.3, 0.5, 1.0), (1.0, 0.85, 0.2),
-                   (1.0, 0.3, 1.0), (0.2, 1.0, 1.0), (1.0, 0.6, 0.2), (0.8, 0.8, 0.8))
-
-
 def _channel_scene(args: argparse.Namespace, volume: Volume) -> tuple[Volume, list[ChannelStyle], Camera]:
     """(volume, its channels' styles, camera) of a multi-channel render: --tf once per channel
     (or one for all), else each channel's first look in its own colour; each channel's window
@@ -282,18 +277,12 @@ def _channel_scene(args: argparse.Namespace, volume: Volume) -> tuple[Volume, li
         if not float(index).is_integer() or not 1 <= index <= count:
             raise SettingsError(f"--channel-window: channel {index:g} of {volume.name}, which has channels 1..{count}")
         windows[int(index) - 1] = (lo, hi)
+    looks = None if tfs else first_look_styles(volume)
     styles = []
-    for index, channel in enumerate(volume.channels):
-        if tfs:
-            tf = tfs[0] if len(tfs) == 1 else tfs[index]
-        else:
-            look = first_look(volume.channel_volume(index))
-            colour = channel.color or CHANNEL_COLOURS[index % len(CHANNEL_COLOURS)]
-            tf = look.transfer_function.replace(
-                points=[ControlPoint(p.s, colour, p.alpha) for p in look.transfer_function.points],
-                name=f"first look of {channel.name}")
-            if windows[index] is None:
-                windows[index] = look.window
+    for index in range(count):
+        tf = looks[index].tf if looks else tfs[0] if len(tfs) == 1 else tfs[index]
+        if windows[index] is None and looks:
+            windows[index] = looks[index].window
         styles.append(ChannelStyle(tf, windows[index]))
     volume = volume.with_windows(windows)
     if args.camera:
