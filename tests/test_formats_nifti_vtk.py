@@ -168,9 +168,11 @@ def test_nifti_bad_input(tmp_path):
     nib.save(nib.Nifti1Image(storage.astype(np.complex64), np.eye(4)), complex_path)
     with pytest.raises(VolumeFormatError, match="not a scalar type"):
         open_volume(complex_path)
-    five = save_nifti(tmp_path / "five.nii", np.zeros((3, 3, 3, 2, 2), np.float32))
-    with pytest.raises(VolumeFormatError, match="not a scalar volume"):
+    five = save_nifti(tmp_path / "five.nii", np.zeros((3, 3, 3, 1, 9), np.float32))
+    with pytest.raises(VolumeFormatError, match="not a volume of 1..8 channels"):
         open_volume(five)
+    # a vector axis over time: its channels at the time point
+    assert open_volume(save_nifti(tmp_path / "vt.nii", np.zeros((3, 3, 3, 2, 2), np.float32))).channel_count == 2
     with pytest.raises(VolumeFormatError, match="pixdim"):
         open_volume(save_nifti(tmp_path / "zero.nii", storage, np.diag([1.0, 1.0, 1.0, 1.0]), pixdim=[1, 0, 1, 1, 1, 1, 1, 1]))
 

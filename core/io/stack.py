@@ -216,10 +216,21 @@ def _check_segments(path: Path, series: Any, size: int) -> None:
                                         f"{size}-byte file (damaged or truncated)")
 
 
+def _channel_count(shape: tuple[int, ...], axes: str) -> int:
+    """The channels of a TIFF series: its C axis (ImageJ hyperstacks, OME-TIFF) where the other
+    axes make a volume; a C axis beside Y and X alone is the depth (tifffile writes a z-stack
+    without axes as ImageJ channels)."""
+    if "C" not in axes:
+        return 1
+    others = [n for n, a in zip(shape, axes, strict=True) if a in "YX" or (a not in "SC" and n > 1)]
+    return shape[axes.index("C")] if len(others) == 3 else 1
+
+
 def _tiff_dims(path: Path, shape: tuple[int, ...], axes: str) -> tuple[int, int, int]:
-    """(W, H, D) of a TIFF series: colour samples become one value, a channel axis (C: ImageJ
-    hyperstacks, OME-TIFF) is the volume's channels, size-1 axes go."""
-    sizes = [n for n, a in zip(shape, axes, strict=True) if a in "YX" or (a not in "SC" and n > 1)]
+    """(W, H, D) of a TIFF series: colour samples become one value, a channel axis
+    (:func:`_channel_count`) the volume's channels, size-1 axes go."""
+    channels = "C" if _channel_count(shape, axes) > 1 else ""
+    sizes = [n for n, a in zip(shape, axes, strict=True) if a in "YX" or (a not in "S" + channels and n > 1)]
     if len(sizes) == 2:
         sizes = [1, *sizes]
     if len(sizes) != 3:
@@ -239,7 +250,7 @@ def read_tiff_header(path: str | os.PathLike, **hints: Any) -> VolumeHeader:
             shape, axes, dtype = _tiff_series(path, tif)
             spacing = _tiff_spacing(tif)
             pages = len(tif.pages)
-            count = shape[axes.index("C")] if "C" in axes else 1
+            count = _channel_count(shape, axes)
             channels = _tiff_channels(tif, count) if count > 1 else ()
         log.check(path)
     except VolumeFormatError:
