@@ -13,6 +13,7 @@ import bpy
 
 from . import (
     cache,
+    channels,
     composite,
     engine,
     handlers,
@@ -27,7 +28,8 @@ from . import (
     worker,
 )
 
-_MODULES = (preferences, properties, scene_settings, presets, operators, panels, sidebar, engine, composite, handlers, overlay)
+_MODULES = (preferences, properties, scene_settings, presets, operators, panels, channels, sidebar, engine, composite,
+            handlers, overlay)
 
 
 def _steps() -> list[tuple[Callable[[], None], Callable[[], None]]]:

@@ -23,10 +23,11 @@ from ..core import (
     Volume,
     VolumeFormatError,
 )
+from ..core.channels import ChannelStyle
 from ..core.lighting import Light
 from ..core.request import RenderRequest, make_request
 from ..core.sampling import resolve
-from . import cache, lights, object_settings, objects, worker
+from . import cache, channels, lights, object_settings, objects, worker
 
 
 @dataclass(frozen=True, eq=False)
@@ -41,12 +42,14 @@ class VolumeItem:
     settings: RenderSettings
     box_to_world: np.ndarray
     lights: tuple[Light, ...] = ()  # in box space; none: the headlight
+    channels: tuple[ChannelStyle, ...] = ()  # a multi-channel volume's (addon/channels.py)
 
     @property
     def key(self) -> tuple:
         """Everything its image depends on besides the view (for change detection)."""
         return (self.name, self.box_to_world.tobytes(), id(self.volume), self.volume.version, self.window,
-                self.tf.key, self.settings, self.lights)
+                self.tf.key, self.settings, self.lights,
+                tuple((c.tf.key, c.window, c.visible, c.weight, c.blend) for c in self.channels))
 
     def camera(self, view: np.ndarray | Matrix, projection: np.ndarray | Matrix) -> Camera:
         return item_camera(self.box_to_world, view, projection)
@@ -56,7 +59,7 @@ class VolumeItem:
         """The core's request of the item seen through ``view`` and ``projection``, lit by the
         item's lights; settings and tf replace the item's own."""
         return make_request(self.volume, tf or self.tf, self.camera(view, projection), settings or self.settings,
-                            window=self.window, lights=self.lights)
+                            window=self.window, lights=self.lights, channels=self.channels or None)
 
     def render(self, view: np.ndarray | Matrix, projection: np.ndarray | Matrix, size: tuple[int, int],
                depth: np.ndarray | None = None, region: tuple[int, int, int, int] | None = None, *,
@@ -97,7 +100,10 @@ def volume_item(obj: bpy.types.Object, matrix_world: Matrix | None = None,
         volume = _volume(obj)
         tf = objects.transfer_function(obj)
         window = object_settings.window(obj)
-        settings = resolve(object_settings.settings_of(obj), volume, tf, window)  # once a frame
+        styles = channels.styles(obj, volume) if volume.channel_count > 1 else ()
+        # once a frame (make_request resolves a multi-channel volume's for its channels)
+        settings = object_settings.settings_of(obj) if styles else resolve(object_settings.settings_of(obj), volume,
+                                                                           tf, window)
         placement = box_to_world(obj, volume, matrix_world)
         box_lights = lights.in_box(scene_lights, placement)
     except VolumeFormatError as e:
@@ -105,7 +111,7 @@ def volume_item(obj: bpy.types.Object, matrix_world: Matrix | None = None,
     except VolRayError as e:
         message = str(e) if str(e).startswith(obj.name) else f"{obj.name}: {e}"
         raise SettingsError(f"volume object {message}") from None
-    return VolumeItem(obj.name, volume, window, tf, settings, placement, box_lights)
+    return VolumeItem(obj.name, volume, window, tf, settings, placement, box_lights, styles)
 
 
 def _volume(obj: bpy.types.Object) -> Volume:

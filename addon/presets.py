@@ -12,7 +12,7 @@ import bpy
 
 from ..core import ControlPoint, TransferFunction, VolRayError, default_transfer_function
 from ..core.histogram import first_look
-from . import cache, objects
+from . import cache, channels, objects
 
 
 def _tf(name: str, points: list[tuple[float, tuple[float, float, float], float]]) -> TransferFunction:
@@ -107,6 +107,9 @@ def apply_first_look(obj: bpy.types.Object) -> None:
     volume, error = cache.lookup(obj)
     if volume is None:
         raise VolRayError(error)
+    if volume.channel_count > 1:
+        channels.apply_first_looks(obj, volume)
+        return
     look = first_look(volume)
     objects.set_transfer_function(obj, look.transfer_function)
     obj.volray.window = look.window

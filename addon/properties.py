@@ -25,6 +25,7 @@ from ..core.io.raw import DTYPES
 from ..core.settings import SETTINGS, SettingSpec
 from ..core.transfer import MAX_UNIT, MAX_WINDOW, MIN_UNIT
 from .cache import RAW_DEFAULTS
+from .channels import VolRayChannel
 
 DTYPE_ITEMS = [(name, name, f"{name} voxels") for name in DTYPES]
 BYTE_ORDER_ITEMS = [("little", "Little Endian", ""), ("big", "Big Endian", "")]
@@ -89,6 +90,9 @@ class VolRaySettings(bpy.types.PropertyGroup):
     window: FloatVectorProperty(
         name="Value Window", size=2, default=(0.0, 1.0), min=-MAX_WINDOW, max=MAX_WINDOW, precision=4,
         description="Data values mapped to the ends of the ramp (s = 0 and s = 1)")
+    # a multi-channel volume's channels (addon/channels.py); empty for one channel
+    channels: CollectionProperty(type=VolRayChannel, name="Channels")
+    active_channel: IntProperty(name="Active Channel", default=0, min=0)
     opacity_unit: FloatProperty(
         name="Opacity Unit", min=0.0, max=MAX_UNIT, default=0.0, precision=5, step=0.1,
         description="Length over which a ramp alpha is the opacity, in box units (the longest side is 1); "
@@ -176,7 +180,7 @@ def register() -> None:
     """Registers VolRaySettings with the render settings the schema holds now."""
     item_types = list_item_types()
     VolRaySettings.__annotations__ = {**_OWN_PROPERTIES, **setting_properties(item_types)}
-    for cls in (*item_types.values(), VolRaySettings):
+    for cls in (*item_types.values(), VolRayChannel, VolRaySettings):
         bpy.utils.register_class(cls)
         _registered.append(cls)
     bpy.types.Object.volray = PointerProperty(type=VolRaySettings)

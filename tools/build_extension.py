@@ -197,7 +197,7 @@ def extension_files() -> list[Path]:
 
 def wheels_for(python: str, wheels: list[Path]) -> list[Path]:
     """The pure wheels and the compiled ones built for ``python``."""
-    return [w for w in wheels if w.stem.split("-")[2] in ("py3", python_tag(python))]
+    return [w for w in wheels if "py3" in w.stem.split("-")[2].split(".") or w.stem.split("-")[2] == python_tag(python)]
 
 
 def stage(wheels: list[Path], manifest_text: str) -> Path:

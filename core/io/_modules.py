@@ -9,7 +9,8 @@ from ..errors import VolumeFormatError
 
 # module name -> the package that brings it (pip install NAME); the Blender extension bundles
 # each as a wheel (tools/build_extension.py)
-PACKAGES = {"nibabel": "nibabel", "nrrd": "pynrrd", "pydicom": "pydicom", "tifffile": "tifffile"}
+PACKAGES = {"nibabel": "nibabel", "nrrd": "pynrrd", "pydicom": "pydicom", "tifffile": "tifffile",
+            "mrcfile": "mrcfile"}
 
 
 def missing_module(path: object, name: str | None, what: str = "this file") -> VolumeFormatError:

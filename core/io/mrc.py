@@ -21,6 +21,7 @@ from ..errors import VolumeFormatError
 from ..limits import check_claim
 from ..volume import Volume
 from ._common import make_volume, one_line, printable, regular_file
+from ._modules import require
 
 # the first look's window in sigma (RMS deviations) about the mean
 SIGMA_WINDOW = (0.0, 5.0)
@@ -30,9 +31,8 @@ _AXES = (1, 2, 3)
 
 def read_mrc(path: str | os.PathLike, **hints: Any) -> Volume:
     """Open an MRC/CCP4 map (one volume; a stack of volumes is refused)."""
-    import mrcfile
-
     path = Path(path)
+    mrcfile = require("mrcfile", path, "an MRC map")
     info = regular_file(path)
     check_claim(path, info.st_size, "the MRC map")
     try:

@@ -1,0 +1,130 @@
+"""A multi-channel volume as one object: each channel's Color Ramp (one ramp node per channel
+in the volume's material, named by channel) and its window, visibility, weight and blend in a
+panel list. The first channel's ramp and window are the object's own (the Transfer Function
+panel's), so a one-channel volume is what it always was."""
+
+from __future__ import annotations
+
+import bpy
+from bpy.props import BoolProperty, EnumProperty, FloatProperty, FloatVectorProperty
+
+from ..core import SettingsError
+from ..core.channels import BLENDS, MAX_WEIGHT, ChannelStyle, first_look_styles
+from ..core.transfer import MAX_WINDOW
+from ..core.volume import Volume
+from . import object_settings, objects, ramp
+
+BLEND_ITEMS = [("media", "Media", "Extinctions add; colours mix by their extinction, sample by sample"),
+               ("additive", "Additive", "Emits its colour without absorbing (fluorescence composed additively)"),
+               ("mip", "Maximum", "Its own maximum intensity projection, added over the others")]
+assert tuple(item[0] for item in BLEND_ITEMS) == BLENDS
+
+
+class VolRayChannel(bpy.types.PropertyGroup):
+    """One channel of a multi-channel volume (``name``: the channel's)."""
+
+    visible: BoolProperty(name="Visible", default=True, description="Render this channel")
+    weight: FloatProperty(name="Weight", min=0.0, max=MAX_WEIGHT, soft_max=4.0, default=1.0,
+                          description="Scales the channel's extinction (media), emission (additive) or projection")
+    blend: EnumProperty(name="Blend", items=BLEND_ITEMS, default="media")
+    window: FloatVectorProperty(name="Value Window", size=2, default=(0.0, 1.0), min=-MAX_WINDOW, max=MAX_WINDOW,
+                                precision=4, description="Data values mapped to the ends of this channel's ramp")
+
+
+def ramp_node_name(index: int) -> str:
+    """The ramp node of channel ``index`` in the volume's material: the first is the object's own."""
+    return objects.RAMP_NODE if index == 0 else f"VolRay Channel {index + 1}"
+
+
+def channel_ramp(obj: bpy.types.Object, index: int) -> bpy.types.ShaderNodeValToRGB | None:
+    mat = obj.volray.transfer_material
+    if mat is None or mat.node_tree is None:
+        return None
+    node = mat.node_tree.nodes.get(ramp_node_name(index))
+    return node if node is not None and node.bl_idname == "ShaderNodeValToRGB" else None
+
+
+def apply_first_looks(obj: bpy.types.Object, volume: Volume) -> None:
+    """One list entry and ramp per channel of ``volume``, each from the channel's first look
+    (core.channels.first_look_styles)."""
+    looks = first_look_styles(volume)
+    items = obj.volray.channels
+    items.clear()
+    objects.set_transfer_function(obj, looks[0].tf)  # the first: the object's own ramp and window
+    obj.volray.window = looks[0].window
+    nodes = obj.volray.transfer_material.node_tree.nodes
+    for index, (channel, look) in enumerate(zip(volume.channels, looks, strict=True)):
+        item = items.add()
+        item.name, item.window = channel.name, look.window
+        if index == 0:
+            continue
+        node = channel_ramp(obj, index) or nodes.new("ShaderNodeValToRGB")
+        node.name, node.label = ramp_node_name(index), channel.name
+        node.location = (0.0, -260.0 * index)
+        ramp.set_from_transfer_function(node.color_ramp, look.tf)
+    keep = {ramp_node_name(i) for i in range(len(items))}
+    for node in [n for n in nodes if n.name.startswith("VolRay Channel ") and n.name not in keep]:
+        nodes.remove(node)  # the ramps of channels the volume no longer has
+    obj.volray.active_channel = 0
+
+
+def styles(obj: bpy.types.Object, volume: Volume) -> tuple[ChannelStyle, ...]:
+    """The core's style of each channel of ``obj``'s ``volume`` (SettingsError naming the object
+    where its list or ramps do not match the volume)."""
+    items = obj.volray.channels
+    if len(items) != volume.channel_count:
+        raise SettingsError(f"{obj.name}: the volume has {volume.channel_count} channels, the object's channel list "
+                            f"{len(items)} (apply the first look to make them anew)")
+    out = []
+    for index, item in enumerate(items):
+        node = channel_ramp(obj, index)
+        if node is None:
+            raise SettingsError(f"{obj.name}: the ramp node {ramp_node_name(index)!r} of channel {item.name!r} is "
+                                "missing (apply the first look to make it anew)")
+        tf = ramp.to_transfer_function(node.color_ramp, unit=objects.opacity_unit(obj), name=f"{obj.name} {item.name}")
+        window = object_settings.window(obj) if index == 0 else tuple(item.window)
+        out.append(ChannelStyle(tf, window, item.visible, item.weight, item.blend))
+    return tuple(out)
+
+
+class ChannelList(bpy.types.UIList):
+    bl_idname = "VOLRAY_UL_channels"
+
+    def draw_item(self, _context, layout, _data, item, _icon, _active_data, _active_property, _index=0, _flt=0):
+        row = layout.row(align=True)
+        row.prop(item, "visible", text="", icon="HIDE_OFF" if item.visible else "HIDE_ON", emboss=False)
+        row.label(text=item.name)
+        row.prop(item, "blend", text="")
+
+
+class ChannelsPanel(bpy.types.Panel):
+    bl_idname = "VOLRAY_PT_channels"
+    bl_label = "Channels"
+    bl_space_type = "PROPERTIES"
+    bl_region_type = "WINDOW"
+    bl_context = "object"
+    bl_parent_id = "VOLRAY_PT_volume"
+
+    @classmethod
+    def poll(cls, context: bpy.types.Context) -> bool:
+        return objects.is_volume(context.object) and len(context.object.volray.channels) > 1
+
+    def draw(self, context: bpy.types.Context) -> None:
+        obj = context.object
+        s = obj.volray
+        layout = self.layout
+        layout.template_list(ChannelList.bl_idname, "", s, "channels", s, "active_channel", rows=3)
+        if not 0 <= s.active_channel < len(s.channels):
+            return
+        item = s.channels[s.active_channel]
+        node = channel_ramp(obj, s.active_channel)
+        if node is not None:
+            layout.template_color_ramp(node, "color_ramp", expand=True)
+        col = layout.column()
+        col.use_property_split, col.use_property_decorate = True, False
+        col.prop(s if s.active_channel == 0 else item, "window")
+        col.prop(item, "weight")
+        col.prop(item, "blend")
+
+
+CLASSES = (ChannelList, ChannelsPanel)
