@@ -84,13 +84,22 @@ def blend_weights(styles, blend: str) -> np.ndarray:
     return np.array([s.weight if s.shown and s.blend == blend else 0.0 for s in styles])
 
 
-def combine_segments(segments: np.ndarray, media: np.ndarray, additive: np.ndarray) -> np.ndarray:
-    """Premultiplied RGBA (..., 4) of segments whose channels' own pre-integrated segments are
-    ``segments`` (..., C, 4), by the module's model; media, additive: (C,) weights."""
+def emitted_segments(segments: np.ndarray) -> np.ndarray:
+    """Pre-integrated segments (..., 4: premultiplied colour C, opacity a) as (..., 4: emitted
+    light E = C D / a, optical depth D = -ln(1 - a)): the form the channels combine in, linear
+    in the segment's length (the ray caster's channel tables hold it)."""
     alpha = np.minimum(segments[..., 3], MAX_ALPHA)
     depth = -np.log1p(-alpha)
     faint = alpha <= MIN_SEGMENT_ALPHA
     emitted = segments[..., :3] * np.where(faint, 1.0, depth / np.where(faint, 1.0, alpha))[..., None]
+    return np.concatenate([emitted, depth[..., None]], axis=-1)
+
+
+def combine_segments(segments: np.ndarray, media: np.ndarray, additive: np.ndarray) -> np.ndarray:
+    """Premultiplied RGBA (..., 4) of segments whose channels' own pre-integrated segments are
+    ``segments`` (..., C, 4), by the module's model; media, additive: (C,) weights."""
+    light = emitted_segments(segments)
+    emitted, depth = light[..., :3], light[..., 3]
     total = np.einsum("...c,c->...", depth, media)
     opacity = -np.expm1(-total)
     media_light = np.einsum("...ck,c->...k", emitted, media)

@@ -215,3 +215,20 @@ def test_channel_styles_must_match_the_volume():
     with pytest.raises(SettingsError, match="cuts"):
         make_request(volume, smooth_tf(), camera, settings(),
                      cuts=Cuts(planes=(ClipPlane((0.5, 0.5, 0.5), (1.0, 0.0, 0.0)),)))
+
+
+def test_channels_share_one_fetch_a_sample(gl):
+    """The counted work of a 4-channel frame (core/bench/instrumentation.py): one fetch of the
+    4-component texture per sample and one segment per step, as one channel; only the tables
+    read grow with the channels."""
+    from core.bench.instrumentation import FETCHES, SEGMENTS, work_counts
+
+    single = field()
+    four = Volume(np.repeat(single.data[..., None], 4, axis=-1), window=single.window)
+    camera = perspective_oblique()
+    plain = settings(samples=SAMPLES, empty_skipping=False)
+    one = work_counts(gl, make_request(single, smooth_tf(), camera, plain), SIZE)
+    many = work_counts(gl, make_request(four, smooth_tf(), camera, plain), SIZE)
+    assert one[..., FETCHES].sum() > 0
+    np.testing.assert_array_equal(many[..., FETCHES], one[..., FETCHES])
+    np.testing.assert_array_equal(many[..., SEGMENTS], one[..., SEGMENTS])

@@ -6,8 +6,10 @@
 // at the ray's end. The includer declares u_volume, u_extent, u_step, u_tf_size, u_table_size.
 
 uniform sampler2DArray u_channel_tfs;    // layer c: channel c's TF table (tf_size x 1)
-uniform sampler2DArray u_channel_tables; // layer c: channel c's pre-integration table (preint)
-                                         // or integral functions (preint-approx, tf_size x 1)
+uniform sampler2DArray u_channel_tables; // layer c: channel c's pre-integration table (preint:
+                                         // rgb emitted light E, a optical depth D of a full
+                                         // step, core.channels.emitted_segments) or integral
+                                         // functions (preint-approx, tf_size x 1)
 uniform vec4 u_channel_lo;               // s_c = (texel_c - lo_c) * scale_c, clamped to [0, 1]
 uniform vec4 u_channel_scale;
 uniform vec4 u_media;                    // per channel: its weight where it blends so, else 0
@@ -31,12 +33,13 @@ vec4 channel_transfer(int c, float s) {
     return texture(u_channel_tfs, vec3(table_coord(s, u_tf_size), 0.5, float(c)));
 }
 
-// channel c's own pre-integrated segment from s_f to s_b (premultiplied colour, opacity)
+// channel c's own segment from s_f to s_b as emitted light (rgb) and optical depth (a): both
+// linear in the segment's length, so a partial step scales them
 vec4 channel_segment(int c, float sf, float sb, float len, bool partial) {
 #if defined(CLASSIFICATION_PREINT)
     vec4 e = texture(u_channel_tables, vec3(table_coord(sf, u_table_size), table_coord(sb, u_table_size), float(c)));
-    return partial && len < u_step * FULL_STEP ? partial_step(e, len / u_step) : e;
-#else  // preint-approx: the integral functions' means, as segment() reads them
+    return partial && len < u_step * FULL_STEP ? e * (len / u_step) : e;
+#elif defined(CLASSIFICATION_PREINT_APPROX)  // the integral functions' means, as segment() reads them
     float ds = sb - sf;
     vec4 mean;
     if (abs(ds) * (u_tf_size - 1.0) < 1.0) {
@@ -46,8 +49,10 @@ vec4 channel_segment(int c, float sf, float sb, float len, bool partial) {
         mean = max((texture(u_channel_tables, vec3(table_coord(sb, u_tf_size), 0.5, float(c)))
                   - texture(u_channel_tables, vec3(table_coord(sf, u_tf_size), 0.5, float(c)))) / ds, vec4(0.0));
     }
-    float a = 1.0 - exp(-mean.a * len);
-    return vec4(mean.a > 0.0 ? mean.rgb * (a / mean.a) : vec3(0.0), a);
+    return mean * len;
+#else  // post: the front sample's
+    vec4 e = channel_transfer(c, sf);
+    return vec4(e.rgb * e.a, e.a) * len;
 #endif
 }
 
@@ -56,24 +61,11 @@ vec4 channel_mix(vec4 sf, vec4 sb, float len, bool partial) {
     float depth = 0.0;
     vec3 media = vec3(0.0), glow = vec3(0.0);
     for (int c = 0; c < CHANNELS; ++c) {
-        float weight = u_media[c] + u_additive[c];
-        if (weight <= 0.0) continue;
-#ifdef CLASSIFICATION_POST
-        // the front sample's extinction and light per unit length
-        vec4 e = channel_transfer(c, sf[c]);
-        depth += u_media[c] * e.a * len;
-        media += u_media[c] * e.a * len * e.rgb;
-        glow += u_additive[c] * e.a * len * e.rgb;
-#else
+        if (u_media[c] + u_additive[c] <= 0.0) continue;
         vec4 e = channel_segment(c, sf[c], sb[c], len, partial);
-        float a = min(e.a, CHANNEL_MAX_ALPHA);
-        float d = -log(1.0 - a);
-        // the light the channel emits before its own absorption
-        vec3 emitted = a > CHANNEL_MIN_ALPHA ? e.rgb * (d / a) : e.rgb;
-        depth += u_media[c] * d;
-        media += u_media[c] * emitted;
-        glow += u_additive[c] * emitted;
-#endif
+        depth += u_media[c] * e.a;
+        media += u_media[c] * e.rgb;
+        glow += u_additive[c] * e.rgb;
     }
     float alpha = 1.0 - exp(-depth);
     return vec4(media * (depth > CHANNEL_MIN_ALPHA ? alpha / depth : 1.0) + glow, alpha);

@@ -32,7 +32,7 @@ from ..lighting import Shading
 from ..request import RenderRequest, make_request
 from ..settings import MAX_RAYS, RenderSettings
 from ..shaders import NO_HIT, SHIPPED, Instrumentation, raycast_defines
-from ..transfer import MAX_ALPHA, TransferFunction
+from ..transfer import TransferFunction
 from ..volume import Volume
 from .context import create_context
 from .gl import bind_texture, set_uniforms, write_uniform
@@ -351,7 +351,7 @@ NO_TERMINATION = 2.0
 
 def channel_defines(count: int) -> tuple[str, ...]:
     """The #defines of addon/shaders/channels.glsl for a volume of ``count`` channels."""
-    return (f"CHANNELS {count}", f"CHANNEL_MAX_ALPHA {MAX_ALPHA!r}", f"CHANNEL_MIN_ALPHA {MIN_SEGMENT_ALPHA:.1e}")
+    return (f"CHANNELS {count}", f"CHANNEL_MIN_ALPHA {MIN_SEGMENT_ALPHA:.1e}")
 
 
 def set_channel_uniforms(program, request: RenderRequest, uploaded: GpuVolume,

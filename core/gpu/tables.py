@@ -12,6 +12,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..channels import emitted_segments
 from ..errors import GpuError, SettingsError
 from ..limits import describe_bytes
 from ..occupancy import FREE, skip_levels, step_multipliers
@@ -165,9 +166,12 @@ class TransferTables:
             tfs = self._array((size, 1), [self.tf_table(c)[1].tobytes() for c in classifications], "f4")
             tables = None
             if settings.classification_mode.preint_table:
+                # each channel's table as emitted light and optical depth (core.channels), in
+                # float whatever table_bits says: the channels add them
                 n = settings.preint_table_size
-                tables = self._array((n, n), [self.preint(c).read() for c in classifications],
-                                     "f1" if self.table_bits == 8 else "f4")
+                tables = self._array((n, n), [emitted_segments(np.frombuffer(self.preint(c).read(), np.float32)
+                                                               .reshape(n, n, 4).astype(np.float64))
+                                              .astype(np.float32).tobytes() for c in classifications], "f4")
             elif settings.classification_mode.integral_functions:
                 tables = self._array((size, 1), [integral_functions(self.tf_table(c)[1]).astype(np.float32).tobytes()
                                                  for c in classifications], "f4")
