@@ -371,6 +371,8 @@ def cmd_info(args: argparse.Namespace) -> int:
             "extent": [round(float(v), 6) for v in header.extent], "format": header.format,
             "claimed_bytes": header.claimed_bytes,
             "metadata": {k: v for k, v in header.metadata.items() if isinstance(v, (str, int, float))}}
+    if header.channels:
+        info["channels"] = [c.name for c in header.channels]
     if args.range:
         info["range"] = [lo, hi]
     if args.json:  # JSON escapes every control character itself
@@ -383,6 +385,8 @@ def cmd_info(args: argparse.Namespace) -> int:
              f"  spacing  {' '.join(f'{v:g}' for v in info['spacing'])}",
              f"  format   {header.format}",
              f"  claims   {describe_bytes(header.claimed_bytes)} of voxels"]
+    if header.channels:
+        lines.append(f"  channels {len(header.channels)}: {', '.join(printable(c.name) for c in header.channels)}")
     if args.range:
         lines.append(f"  range    {lo:g} .. {hi:g}")
     lines.append(f"  window   {window[0]:g} .. {window[1]:g}" if window else

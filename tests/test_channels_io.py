@@ -209,3 +209,14 @@ def test_the_mni_template_renders_as_three_fields(tmp_path):
     image = np.load(tmp_path / "mni.npy")
     # grey and white matter in their first-look colours: green and blue both show
     assert image[..., 3].max() > 0.5 and image[..., 1].max() > 0.1 and image[..., 2].max() > 0.1
+
+
+def test_info_names_the_channels(tmp_path):
+    import tifffile
+
+    tifffile.imwrite(tmp_path / "h.tif", np.moveaxis(FIELDS, -1, 1), imagej=True,
+                     metadata={"axes": "ZCYX", "Labels": ["dapi", "gfp", "rfp"] * 5})
+    result = run_cli("info", "h.tif", cwd=tmp_path)
+    assert result.returncode == 0 and "channels 3: dapi, gfp, rfp" in result.stdout, result.stdout
+    described = json.loads(run_cli("info", "h.tif", "--json", cwd=tmp_path).stdout)
+    assert described["channels"] == ["dapi", "gfp", "rfp"]

@@ -215,4 +215,4 @@ def header_of(volume: Volume) -> VolumeHeader:
     meta = dict(volume.metadata)
     return VolumeHeader(Path(meta.pop("path", volume.name)), str(meta.pop("format", "volume")),
                         volume.dims, volume.data.dtype, volume.spacing, int(volume.data.nbytes),
-                        meta)
+                        meta, channels=volume.channels if volume.channel_count > 1 else ())
