@@ -232,3 +232,13 @@ def test_channels_share_one_fetch_a_sample(gl):
     assert one[..., FETCHES].sum() > 0
     np.testing.assert_array_equal(many[..., FETCHES], one[..., FETCHES])
     np.testing.assert_array_equal(many[..., SEGMENTS], one[..., SEGMENTS])
+
+
+def test_the_gpu_refuses_more_than_four_channels_by_name(gl):
+    data = np.zeros((4, 4, 4, 5), dtype=np.uint8)
+    volume = Volume(data, name="five")
+    with pytest.raises(SettingsError, match="five: the GPU renders volumes of up to 4 channels, this one has 5"):
+        gl.render(volume, smooth_tf(), perspective_oblique(), (8, 8), settings(samples=16))
+    # the reference renders them
+    styles = styled(volume, *[ChannelStyle(smooth_tf())] * 5)
+    assert render_reference(volume, None, perspective_oblique(), (4, 4), channels=styles).shape == (4, 4, 4)

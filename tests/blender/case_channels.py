@@ -115,3 +115,24 @@ def test_an_mrc_map_imports_in_its_units_windowed_by_sigma(volray, tmp_path):
     np.testing.assert_array_equal(volume.data, density)
     mean, rms = float(density.mean(dtype=np.float64)), float(density.std(dtype=np.float64))
     assert tuple(obj.volray.window) == pytest.approx((mean, min(mean + 5 * rms, float(density.max()))), rel=1e-6)
+
+
+def test_the_channels_panel_shows_the_active_channel(volray, hyperstack):
+    from types import SimpleNamespace
+
+    from bpy_harness import RecordingLayout
+
+    obj = volray.addon.api.import_volume(hyperstack)
+    panel = volray.addon.channels.ChannelsPanel
+    context = SimpleNamespace(object=obj)
+    assert panel.poll(context)
+    for active, window_owner in ((0, obj.volray), (2, obj.volray.channels[2])):
+        obj.volray.active_channel = active
+        calls = []
+        panel.draw(SimpleNamespace(layout=RecordingLayout(calls)), context)
+        shown = [(args[0], args[1]) for name, args, _ in calls if name in ("prop", "template_color_ramp")]
+        assert all(prop in data.bl_rna.properties for data, prop in shown), shown
+        assert (window_owner, "window") in shown
+        assert (volray.addon.channels.channel_ramp(obj, active), "color_ramp") in shown
+        assert any(name == "template_list" for name, _, _ in calls)
+    assert not panel.poll(SimpleNamespace(object=volray.addon.api.add_builtin("tori")))
