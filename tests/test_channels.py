@@ -234,11 +234,21 @@ def test_channels_share_one_fetch_a_sample(gl):
     np.testing.assert_array_equal(many[..., SEGMENTS], one[..., SEGMENTS])
 
 
-def test_the_gpu_refuses_more_than_four_channels_by_name(gl):
-    data = np.zeros((4, 4, 4, 5), dtype=np.uint8)
-    volume = Volume(data, name="five")
-    with pytest.raises(SettingsError, match="five: the GPU renders volumes of up to 4 channels, this one has 5"):
-        gl.render(volume, smooth_tf(), perspective_oblique(), (8, 8), settings(samples=16))
-    # the reference renders them
-    styles = styled(volume, *[ChannelStyle(smooth_tf())] * 5)
-    assert render_reference(volume, None, perspective_oblique(), (4, 4), channels=styles).shape == (4, 4, 4)
+def test_six_channels_take_two_textures_and_match_the_reference(gl):
+    """Channels 5.. are a second texture's: each still counts (hiding the last changes the
+    image), a mip channel among them included, and the frame converges as four do."""
+    data = field().data
+    fields = [data, data[::-1], data[:, ::-1], data[:, :, ::-1], data[::-1, ::-1], data[::-1, :, ::-1]]
+    volume = Volume(np.ascontiguousarray(np.stack(fields, axis=-1)), window=(0.0, 1.0))
+    camera = perspective_oblique()
+    styles = styled(volume, *[ChannelStyle(smooth_tf(), weight=1.0 / 6) for _ in range(6)])
+    image = gl.render(volume, None, camera, SIZE, settings(samples=SAMPLES), channels=styles)
+    assert gl.volumes.get(volume).upper is not None
+    reference = render_reference(volume, None, camera, SIZE, channels=styles)
+    alone = max(one_channel_error(gl, volume.channel_volume(i), smooth_tf(), "preint") for i in range(6))
+    assert rmse(image, reference) <= 1.2 * alone, (rmse(image, reference), alone)
+    # the last channel counts, as media and as a projection
+    hidden = styles[:5] + (ChannelStyle(smooth_tf(), (0.0, 1.0), visible=False),)
+    projected = styles[:5] + (ChannelStyle(sharp_tf(), (0.0, 1.0), blend="mip"),)
+    for other in (hidden, projected):
+        assert np.abs(gl.render(volume, None, camera, SIZE, settings(samples=SAMPLES), channels=other) - image).max() > 0.02

@@ -1,6 +1,7 @@
 // A multi-channel sample (raycast.glsl's CHANNELS variant, N = CHANNELS channels in the
-// volume texture's components): the channels' windowed values as a vec4 (unused components
-// 0), each classified by its own layer of the table arrays, combined as core/channels.py
+// components of CHANNEL_LANES volume textures, four a texture: u_volume, then u_volume_upper):
+// the channels' windowed values as a vec4, or a mat2x4 of two lanes (unused components 0;
+// channel c is lane c / 4, component c % 4), each classified by its own layer of the table arrays, combined as core/channels.py
 // says: media extinctions add and their colours mix by optical depth, additive channels emit
 // without absorbing, mip channels keep their peaks (channel_peak) for the projections added
 // at the ray's end. The includer declares u_volume, u_extent, u_step, u_tf_size, u_table_size.
@@ -10,21 +11,42 @@ uniform sampler2DArray u_channel_tables; // layer c: channel c's pre-integration
                                          // rgb emitted light E, a optical depth D of a full
                                          // step, core.channels.emitted_segments) or integral
                                          // functions (preint-approx, tf_size x 1)
-uniform vec4 u_channel_lo;               // s_c = (texel_c - lo_c) * scale_c, clamped to [0, 1]
-uniform vec4 u_channel_scale;
-uniform vec4 u_media;                    // per channel: its weight where it blends so, else 0
-uniform vec4 u_additive;
-uniform vec4 u_mip;
-uniform bool u_channel_projections;      // some channel is a mip channel
-uniform float u_channel_unit[CHANNELS];  // each channel's opacity unit (mip colours)
+uniform vec4 u_channel_lo[CHANNEL_LANES];    // s_c = (texel_c - lo_c) * scale_c, clamped to [0, 1]
+uniform vec4 u_channel_scale[CHANNEL_LANES];
+uniform vec4 u_media[CHANNEL_LANES];        // per channel: its weight where it blends so, else 0
+uniform vec4 u_additive[CHANNEL_LANES];
+uniform vec4 u_mip[CHANNEL_LANES];
+uniform bool u_channel_projections;         // some channel is a mip channel
+uniform float u_channel_unit[CHANNELS];     // each channel's opacity unit (mip colours)
+
+// the windowed values of one lane's texels
+vec4 lane_values(vec4 texel, int lane) {
+    return clamp((texel - u_channel_lo[lane]) * u_channel_scale[lane], 0.0, 1.0);
+}
+
+#if CHANNEL_LANES > 1
+uniform sampler3D u_volume_upper;           // channels 4 .. CHANNELS - 1
+float channel_value(SAMPLE s, int c) { return s[c / 4][c % 4]; }
+SAMPLE sample_max(SAMPLE a, SAMPLE b) { return SAMPLE(max(a[0], b[0]), max(a[1], b[1])); }
+SAMPLE fetch_sample(vec3 q) {
+    return SAMPLE(lane_values(texture(u_volume, q), 0), lane_values(texture(u_volume_upper, q), 1));
+}
+#else
+float channel_value(SAMPLE s, int c) { return s[c]; }
+SAMPLE sample_max(SAMPLE a, SAMPLE b) { return max(a, b); }
+SAMPLE fetch_sample(vec3 q) { return lane_values(texture(u_volume, q), 0); }
+#endif
+
+// a channel's entry of a per-lane uniform
+#define CHANNEL_OF(lanes, c) lanes[(c) / 4][(c) % 4]
 
 // the largest s of each channel along the ray marched so far (main resets it per ray)
-vec4 channel_peak;
+SAMPLE channel_peak;
 
-vec4 scalar(vec3 p) {
+SAMPLE scalar(vec3 p) {
     ON_FETCH(p);
-    vec4 s = clamp((texture(u_volume, p / u_extent) - u_channel_lo) * u_channel_scale, 0.0, 1.0);
-    channel_peak = max(channel_peak, s);
+    SAMPLE s = fetch_sample(p / u_extent);
+    channel_peak = sample_max(channel_peak, s);
     return s;
 }
 
@@ -57,36 +79,38 @@ vec4 channel_segment(int c, float sf, float sb, float len, bool partial) {
 }
 
 // The segment of length len from the channels' s_f to s_b, combined (core.channels).
-vec4 channel_mix(vec4 sf, vec4 sb, float len, bool partial) {
+vec4 channel_mix(SAMPLE sf, SAMPLE sb, float len, bool partial) {
     float depth = 0.0;
     vec3 media = vec3(0.0), glow = vec3(0.0);
     for (int c = 0; c < CHANNELS; ++c) {
-        if (u_media[c] + u_additive[c] <= 0.0) continue;
-        vec4 e = channel_segment(c, sf[c], sb[c], len, partial);
-        depth += u_media[c] * e.a;
-        media += u_media[c] * e.rgb;
-        glow += u_additive[c] * e.rgb;
+        float m = CHANNEL_OF(u_media, c), a = CHANNEL_OF(u_additive, c);
+        if (m + a <= 0.0) continue;
+        vec4 e = channel_segment(c, channel_value(sf, c), channel_value(sb, c), len, partial);
+        depth += m * e.a;
+        media += m * e.rgb;
+        glow += a * e.rgb;
     }
     float alpha = 1.0 - exp(-depth);
     return vec4(media * (depth > CHANNEL_MIN_ALPHA ? alpha / depth : 1.0) + glow, alpha);
 }
 
-// the channels' premultiplied projections at their peaks m, each times weights[c]
-// (0: none), added over acc: colours add, opacity 1 - (1 - a) prod (1 - a_c)
-vec4 add_projections(vec4 acc, vec4 m, vec4 weights) {
+// the channels' premultiplied projections at their peaks m, each times its weight (every
+// shown channel's where all_shown, a mip frame; else the mip channels'), added over acc:
+// colours add, opacity 1 - (1 - a) prod (1 - a_c)
+vec4 add_projections(vec4 acc, SAMPLE m, bool all_shown) {
     float transmittance = 1.0 - acc.a;
     vec3 rgb = acc.rgb;
     for (int c = 0; c < CHANNELS; ++c) {
-        if (weights[c] <= 0.0) continue;
-        vec4 e = channel_transfer(c, m[c]);
+        float weight = CHANNEL_OF(u_mip, c) + (all_shown ? CHANNEL_OF(u_media, c) + CHANNEL_OF(u_additive, c) : 0.0);
+        if (weight <= 0.0) continue;
+        vec4 e = channel_transfer(c, channel_value(m, c));
         float a = 1.0 - exp(-e.a * u_channel_unit[c]);  // the TF's own alpha
-        rgb += weights[c] * e.rgb * a;
-        transmittance *= 1.0 - clamp(weights[c] * a, 0.0, 1.0);
+        rgb += weight * e.rgb * a;
+        transmittance *= 1.0 - clamp(weight * a, 0.0, 1.0);
     }
     return vec4(rgb, 1.0 - transmittance);
 }
 
 #ifdef COMPOSITING_MIP
-// a mip frame of channels: every shown channel's projection (u_media + u_additive + u_mip)
-vec4 mip_colour(vec4 m) { return add_projections(vec4(0.0), m, u_media + u_additive + u_mip); }
+vec4 mip_colour(SAMPLE m) { return add_projections(vec4(0.0), m, true); }
 #endif

@@ -9,9 +9,10 @@
 //   reconstruction (reconstruct.glsl), for the scalar and its gradient
 //   CUTS: clip planes, crop and cutaway boxes (cuts.glsl): each kept interval of a ray is
 //   marched on the ray's own grid, the results composited in ray order
-//   CHANNELS N: a volume of N (2..4) channels in one texture (channels.glsl): a sample is a
-//   vec4 of the channels' s, each classified by its own tables and combined (core/channels.py);
-//   trilinear, unlit and uncut. Without it a sample is one float, as it always was.
+//   CHANNELS N: a volume of N (2..8) channels in CHANNEL_LANES textures of up to 4 components
+//   (channels.glsl): a sample is a vec4 (a mat2x4 for 5..8) of the channels' s, each classified
+//   by its own tables and combined (core/channels.py); trilinear, unlit and uncut. Without it a
+//   sample is one float, as it always was.
 // march_hooks.glsl lists the points where a build may watch the march; here they are empty.
 // Everything is in box space: the volume fills [0, u_extent], distances are box units.
 
@@ -26,7 +27,11 @@
 #include "partial_step.glsl"
 
 #ifdef CHANNELS
+#if CHANNEL_LANES > 1
+#define SAMPLE mat2x4
+#else
 #define SAMPLE vec4
+#endif
 #else
 #define SAMPLE float
 #endif
@@ -89,6 +94,8 @@ float scalar(vec3 p) {
 #endif
     return clamp(s, 0.0, 1.0);
 }
+
+float sample_max(float a, float b) { return max(a, b); }
 #endif
 
 vec4 transfer(float s) { return texture(u_tf, vec2(table_coord(s, u_tf_size), 0.5)); }
@@ -328,7 +335,7 @@ bool march_run(Ray r, Span span, Run run, inout Walk walk, inout vec2 hit) {
 SAMPLE march_max(Ray r, float ta, float tb, float phase) {
     int n = segment_count(ta, tb, phase);
     SAMPLE m = scalar(r.o + r.d * tb);
-    for (int j = 0; j < n; ++j) m = max(m, scalar(r.o + r.d * boundary(ta, tb, phase, j, n)));
+    for (int j = 0; j < n; ++j) m = sample_max(m, scalar(r.o + r.d * boundary(ta, tb, phase, j, n)));
     return m;
 }
 
@@ -459,7 +466,7 @@ void main() {
         }
         vec2 h = vec2(NO_HIT, -NO_HIT);
 #ifdef CHANNELS
-        channel_peak = vec4(0.0);
+        channel_peak = SAMPLE(0.0);
 #endif
 #ifdef SHADING
         prepare_lights(u_lighting, r.d);
@@ -482,7 +489,7 @@ void main() {
 #elif defined(CHANNELS)
         vec4 ray_colour = march(r, ta, tb, ray_phase(r, k, u, ta), vec4(0.0), h);
         // the mip channels' projections go over the ray's media (their peaks: channel_peak)
-        sum += u_channel_projections ? add_projections(ray_colour, channel_peak, u_mip) : ray_colour;
+        sum += u_channel_projections ? add_projections(ray_colour, channel_peak, false) : ray_colour;
 #else
         sum += march(r, ta, tb, ray_phase(r, k, u, ta), vec4(0.0), h);
 #endif

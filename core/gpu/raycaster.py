@@ -41,7 +41,7 @@ from .programs import ProgramLibrary
 from .tables import Classification, TransferTables
 from .target import DEPTH_TEXEL_BYTES, RenderTargets, target_bytes
 from .variants import texture_form, variant_defines
-from .volume_texture import GpuVolume, VolumeTextures
+from .volume_texture import LANE_CHANNELS, GpuVolume, VolumeTextures
 
 
 def subpixel_offsets(rays: int, jitter: bool) -> np.ndarray:
@@ -287,6 +287,8 @@ class Raycaster:
         volume, shading = request.volume, request.shading
         uploaded = self.volumes.get(volume, reserve, texture_form(shading, request.settings.filter))
         bind_texture(uploaded.texture, "u_volume")
+        if uploaded.upper is not None:
+            bind_texture(uploaded.upper, "u_volume_upper")
         scale, offset = uploaded.value_scale, uploaded.value_offset
         vlo, vhi = request.stored_window
         set_uniforms(program, {"u_window": ((vlo - offset) / scale, scale / (vhi - vlo))})
@@ -351,22 +353,30 @@ NO_TERMINATION = 2.0
 
 def channel_defines(count: int) -> tuple[str, ...]:
     """The #defines of addon/shaders/channels.glsl for a volume of ``count`` channels."""
-    return (f"CHANNELS {count}", f"CHANNEL_MIN_ALPHA {MIN_SEGMENT_ALPHA:.1e}")
+    return (f"CHANNELS {count}", f"CHANNEL_LANES {_lanes(count)}", f"CHANNEL_MIN_ALPHA {MIN_SEGMENT_ALPHA:.1e}")
+
+
+def _lanes(count: int) -> int:
+    """The volume textures (of up to LANE_CHANNELS components) of ``count`` channels."""
+    return -(-count // LANE_CHANNELS)
 
 
 def set_channel_uniforms(program, request: RenderRequest, uploaded: GpuVolume,
                          classifications: tuple[Classification, ...]) -> None:
     """The uniforms of addon/shaders/channels.glsl: each channel's window in texel units, its
     blend weights and opacity unit (unused components 0)."""
-    lo, scale = np.zeros(4), np.zeros(4)
+    slots = _lanes(len(request.channels)) * LANE_CHANNELS  # unused components stay 0
+    lo, scale = np.zeros(slots), np.zeros(slots)
     for index, style in enumerate(request.channels):
         vlo, vhi = request.volume.to_stored(style.window)
         lo[index] = (vlo - uploaded.value_offset) / uploaded.value_scale
         scale[index] = uploaded.value_scale / (vhi - vlo)
-    weights = {f"u_{blend}": tuple(np.pad(blend_weights(request.channels, blend), (0, 4 - len(request.channels))))
-               for blend in BLENDS}
-    set_uniforms(program, {"u_channel_lo": tuple(lo), "u_channel_scale": tuple(scale), **weights,
-                           "u_channel_projections": bool(blend_weights(request.channels, "mip").any())})
+    write_uniform(program, "u_channel_lo", lo)
+    write_uniform(program, "u_channel_scale", scale)
+    for blend in BLENDS:
+        weights = blend_weights(request.channels, blend)
+        write_uniform(program, f"u_{blend}", np.pad(weights, (0, slots - len(weights))))
+    set_uniforms(program, {"u_channel_projections": bool(blend_weights(request.channels, "mip").any())})
     write_uniform(program, "u_channel_unit", np.array([c.unit for c in classifications]))
 
 

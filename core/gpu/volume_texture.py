@@ -10,9 +10,9 @@ GPU budget like any texture), in stored units, so its value_scale is 1.
 Lit trilinear frames read a third: core.gradient's four 16-bit channels a voxel (the value and
 its central differences, 8 bytes a voxel), so that a lit sample is one fetch.
 
-A volume of 2..MAX_GPU_CHANNELS channels is one texture of as many components (RG, RGB, RGBA),
-the plain values only (multi-channel frames are trilinear and unlit); its brick ranges are
-per channel, (z, y, x, C)."""
+A volume of 2..MAX_GPU_CHANNELS channels is a texture of up to LANE_CHANNELS components (RG,
+RGB, RGBA) and, for more, a second one for the rest (``upper``), the plain values only
+(multi-channel frames are trilinear and unlit); its brick ranges are per channel, (z, y, x, C)."""
 
 from __future__ import annotations
 
@@ -37,8 +37,9 @@ TEXTURE_DTYPES = {np.dtype(np.uint8): ("f1", 255.0), np.dtype(np.uint16): ("nu2"
                   np.dtype(np.float32): ("f4", 1.0)}
 # what a texture of a volume holds: its values, tricubic coefficients, or values and gradients
 FORMS = ("scalar", "cubic", "lit")
-# the channels one texture holds (its components); a volume of more is refused on the GPU
-MAX_GPU_CHANNELS = 4
+# the channels one texture holds (its components), and the most the GPU renders (in two textures)
+LANE_CHANNELS = 4
+MAX_GPU_CHANNELS = 2 * LANE_CHANNELS
 
 
 @dataclass
@@ -59,7 +60,13 @@ class GpuVolume:
     warning: str | None = None  # what was lost: the level-of-detail message of its upload
     value_offset: float = 0.0
     gradient_code: GradientCode | None = None
+    upper: object | None = None  # channels LANE_CHANNELS.. of a volume of more
     _ranges: tuple[np.ndarray, np.ndarray] | None = field(default=None, repr=False)
+
+    def release(self) -> None:
+        for texture in (self.texture, self.upper):
+            if texture is not None:
+                texture.release()
 
     @property
     def brick_ranges(self) -> tuple[np.ndarray, np.ndarray]:
@@ -110,7 +117,7 @@ class VolumeTextures:
         if entry is not None and entry[0]() is volume and entry[1].version == volume.version:
             return entry[1]
         if entry is not None:
-            entry[1].texture.release()
+            entry[1].release()
             del self._entries[key]
         uploaded = self._upload(volume, reserve, form)
         self._entries[key] = (weakref.ref(volume), uploaded)
@@ -187,32 +194,36 @@ class VolumeTextures:
         else:
             texels = data
         what = f"uploading {volume.name} ({_describe(dims, _texel_dtype(volume, form))}{FORM_NAMES[form]})"
+        lanes = [texels] if components <= LANE_CHANNELS else [np.ascontiguousarray(texels[..., :LANE_CHANNELS]),
+                                                              np.ascontiguousarray(texels[..., LANE_CHANNELS:])]
+        made: list = []
         try:
-            tex = self.ctx.texture3d(dims, components, texels, dtype=gl_dtype, alignment=1)
-        except moderngl.Error as e:
-            raise GpuError(f"{what}: {e}") from None
-        try:
+            for lane in lanes:
+                count = 1 if lane.ndim == 3 else lane.shape[-1]
+                made.append(self.ctx.texture3d(dims, count, lane, dtype=gl_dtype, alignment=1))
             check_gl(self.ctx, what)
-        except GpuError:
-            tex.release()
-            raise
-        tex.filter = (moderngl.LINEAR, moderngl.LINEAR)
-        tex.repeat_x = tex.repeat_y = tex.repeat_z = False  # clamp to edge, as the reference
+        except (moderngl.Error, GpuError) as e:
+            for tex in made:
+                tex.release()
+            raise GpuError(f"{what}: {e}") if isinstance(e, moderngl.Error) else e from None
+        for tex in made:
+            tex.filter = (moderngl.LINEAR, moderngl.LINEAR)
+            tex.repeat_x = tex.repeat_y = tex.repeat_z = False  # clamp to edge, as the reference
         self.stats["volume_uploads"] += 1
         if form in FORM_UPLOADS:
             self.stats[FORM_UPLOADS[form]] += 1
-        return GpuVolume(tex, scale, dims, volume.version, level, data, form=form, warning=warning,
-                         value_offset=offset, gradient_code=code)
+        return GpuVolume(made[0], scale, dims, volume.version, level, data, form=form, warning=warning,
+                         value_offset=offset, gradient_code=code, upper=made[1] if len(made) > 1 else None)
 
     def _drop_dead(self) -> None:
         for key, (ref, uploaded) in list(self._entries.items()):
             if ref() is None:
-                uploaded.texture.release()
+                uploaded.release()
                 del self._entries[key]
 
     def release(self) -> None:
         for _, uploaded in self._entries.values():
-            uploaded.texture.release()
+            uploaded.release()
         self._entries.clear()
 
 
