@@ -177,6 +177,13 @@ def test_skipping_empty_bricks_leaves_a_multi_channel_image(gl):
     marched = gl.render(volume, tf, camera, SIZE, settings(samples=SAMPLES, empty_skipping=False))
     np.testing.assert_array_equal(skipped, marched)
     assert skipped[..., 3].max() > 0.5
+    # and it skips: bricks empty in every shown channel are jumped, far fewer fetches
+    from core.bench.instrumentation import FETCHES, JUMPS, work_counts
+
+    counts = {skip: work_counts(gl, make_request(volume, tf, camera, settings(samples=SAMPLES, empty_skipping=skip)),
+                                SIZE) for skip in (False, True)}
+    assert counts[True][..., JUMPS].sum() > 0
+    assert counts[True][..., FETCHES].sum() < 0.5 * counts[False][..., FETCHES].sum()
 
 
 # -- the request -------------------------------------------------------------------------------
