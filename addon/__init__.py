@@ -13,6 +13,7 @@ import bpy
 
 from . import (
     cache,
+    channels,
     composite,
     cutters,
     engine,
@@ -31,8 +32,8 @@ from . import (
 )
 
 # cutters before properties: the settings hold a list of its items
-_MODULES = (preferences, packing, cutters, properties, scene_settings, presets, operators, panels, series, sidebar, engine,
-            composite, handlers, overlay)
+_MODULES = (preferences, packing, cutters, properties, scene_settings, presets, operators, panels, series, channels, sidebar,
+            engine, composite, handlers, overlay)
 
 
 def _steps() -> list[tuple[Callable[[], None], Callable[[], None]]]:

@@ -23,11 +23,12 @@ from ..core import (
     Volume,
     VolumeFormatError,
 )
+from ..core.channels import ChannelStyle
 from ..core.cuts import Cuts
 from ..core.lighting import Light
 from ..core.request import RenderRequest, make_request
 from ..core.sampling import resolve
-from . import cache, cutters, lights, object_settings, objects, worker
+from . import cache, channels, cutters, lights, object_settings, objects, worker
 
 
 @dataclass(frozen=True, eq=False)
@@ -43,12 +44,14 @@ class VolumeItem:
     box_to_world: np.ndarray
     lights: tuple[Light, ...] = ()  # in box space; none: the headlight
     cuts: Cuts = Cuts()  # in box space, from the volume's cutters
+    channels: tuple[ChannelStyle, ...] = ()  # a multi-channel volume's (addon/channels.py)
 
     @property
     def key(self) -> tuple:
         """Everything its image depends on besides the view (for change detection)."""
         return (self.name, self.box_to_world.tobytes(), id(self.volume), self.volume.version, self.window,
-                self.tf.key, self.settings, self.lights, self.cuts)
+                self.tf.key, self.settings, self.lights, self.cuts,
+                tuple((c.tf.key, c.window, c.visible, c.weight, c.blend) for c in self.channels))
 
     def camera(self, view: np.ndarray | Matrix, projection: np.ndarray | Matrix) -> Camera:
         return item_camera(self.box_to_world, view, projection)
@@ -58,7 +61,8 @@ class VolumeItem:
         """The core's request of the item seen through ``view`` and ``projection``, lit by the
         item's lights, cut by its cuts; settings and tf replace the item's own."""
         return make_request(self.volume, tf or self.tf, self.camera(view, projection), settings or self.settings,
-                            window=self.window, lights=self.lights, cuts=self.cuts)
+                            window=self.window, lights=self.lights, cuts=self.cuts,
+                            channels=self.channels or None)
 
     def render(self, view: np.ndarray | Matrix, projection: np.ndarray | Matrix, size: tuple[int, int],
                depth: np.ndarray | None = None, region: tuple[int, int, int, int] | None = None, *,
@@ -103,7 +107,10 @@ def volume_item(obj: bpy.types.Object, matrix_world: Matrix | None = None,
         volume = _volume(obj, frame, wait)
         tf = objects.transfer_function(obj)
         window = object_settings.window(obj)
-        settings = resolve(object_settings.settings_of(obj), volume, tf, window)  # once a frame
+        styles = channels.styles(obj, volume) if volume.channel_count > 1 else ()
+        # once a frame (make_request resolves a multi-channel volume's for its channels)
+        settings = object_settings.settings_of(obj) if styles else resolve(object_settings.settings_of(obj), volume,
+                                                                           tf, window)
         placement = box_to_world(obj, volume, matrix_world)
         box_lights = lights.in_box(scene_lights, placement)
         cuts = cutters.cuts_in_box(obj, placement)
@@ -112,7 +119,7 @@ def volume_item(obj: bpy.types.Object, matrix_world: Matrix | None = None,
     except VolRayError as e:
         message = str(e) if str(e).startswith(obj.name) else f"{obj.name}: {e}"
         raise SettingsError(f"volume object {message}") from None
-    return VolumeItem(obj.name, volume, window, tf, settings, placement, box_lights, cuts)
+    return VolumeItem(obj.name, volume, window, tf, settings, placement, box_lights, cuts, styles)
 
 
 def _volume(obj: bpy.types.Object, frame: float | None = None, wait: bool = True) -> Volume:

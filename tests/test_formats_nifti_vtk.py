@@ -168,9 +168,11 @@ def test_nifti_bad_input(tmp_path):
     nib.save(nib.Nifti1Image(storage.astype(np.complex64), np.eye(4)), complex_path)
     with pytest.raises(VolumeFormatError, match="not a scalar type"):
         open_volume(complex_path)
-    five = save_nifti(tmp_path / "five.nii", np.zeros((3, 3, 3, 2, 2), np.float32))
-    with pytest.raises(VolumeFormatError, match="not a scalar volume"):
+    five = save_nifti(tmp_path / "five.nii", np.zeros((3, 3, 3, 1, 9), np.float32))
+    with pytest.raises(VolumeFormatError, match="not a volume of 1..8 channels"):
         open_volume(five)
+    # a vector axis over time: its channels at the time point
+    assert open_volume(save_nifti(tmp_path / "vt.nii", np.zeros((3, 3, 3, 2, 2), np.float32))).channel_count == 2
     with pytest.raises(VolumeFormatError, match="pixdim"):
         open_volume(save_nifti(tmp_path / "zero.nii", storage, np.diag([1.0, 1.0, 1.0, 1.0]), pixdim=[1, 0, 1, 1, 1, 1, 1, 1]))
 
@@ -241,8 +243,7 @@ def test_legacy_vtk_named_array_cells_and_refusals(tmp_path):
     write_legacy(tmp_path / "a.vtk", arrays, binary=True)
     np.testing.assert_array_equal(open_volume(tmp_path / "a.vtk").data, RAMP)  # the first scalar one
     np.testing.assert_array_equal(open_volume(tmp_path / "a.vtk", array="second").data, RAMP * 2)
-    with pytest.raises(VolumeFormatError, match="'vector' has 3 components"):
-        open_volume(tmp_path / "a.vtk", array="vector")
+    assert open_volume(tmp_path / "a.vtk", array="vector").channel_count == 3  # components are channels
     with pytest.raises(VolumeFormatError, match="no array named 'x'.*'first'"):
         open_volume(tmp_path / "a.vtk", array="x")
     write_legacy(tmp_path / "c.vtk", {"c": RAMP.astype(np.uint8)}, cells=True)

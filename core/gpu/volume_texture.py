@@ -8,7 +8,11 @@ B-spline coefficients of core.tricubic.bspline_coefficients (4 bytes a voxel, ch
 GPU budget like any texture), in stored units, so its value_scale is 1.
 
 Lit trilinear frames read a third: core.gradient's four 16-bit channels a voxel (the value and
-its central differences, 8 bytes a voxel), so that a lit sample is one fetch."""
+its central differences, 8 bytes a voxel), so that a lit sample is one fetch.
+
+A volume of 2..MAX_GPU_CHANNELS channels is a texture of up to LANE_CHANNELS components (RG,
+RGB, RGBA) and, for more, a second one for the rest (``upper``), the plain values only
+(multi-channel frames are trilinear and unlit); its brick ranges are per channel, (z, y, x, C)."""
 
 from __future__ import annotations
 
@@ -33,6 +37,9 @@ TEXTURE_DTYPES = {np.dtype(np.uint8): ("f1", 255.0), np.dtype(np.uint16): ("nu2"
                   np.dtype(np.float32): ("f4", 1.0)}
 # what a texture of a volume holds: its values, tricubic coefficients, or values and gradients
 FORMS = ("scalar", "cubic", "lit")
+# the channels one texture holds (its components), and the most the GPU renders (in two textures)
+LANE_CHANNELS = 4
+MAX_GPU_CHANNELS = 2 * LANE_CHANNELS
 
 
 @dataclass
@@ -53,7 +60,13 @@ class GpuVolume:
     warning: str | None = None  # what was lost: the level-of-detail message of its upload
     value_offset: float = 0.0
     gradient_code: GradientCode | None = None
+    upper: object | None = None  # channels LANE_CHANNELS.. of a volume of more
     _ranges: tuple[np.ndarray, np.ndarray] | None = field(default=None, repr=False)
+
+    def release(self) -> None:
+        for texture in (self.texture, self.upper):
+            if texture is not None:
+                texture.release()
 
     @property
     def brick_ranges(self) -> tuple[np.ndarray, np.ndarray]:
@@ -108,9 +121,10 @@ class VolumeTextures:
         reuse = None
         if entry is not None:
             del self._entries[key]
-            reuse = entry[1].texture if volume.texture_slot is not None else None
+            # a series' steps take turns in one texture (one lane: a volume of up to 4 channels)
+            reuse = entry[1].texture if volume.texture_slot is not None and entry[1].upper is None else None
             if reuse is None:
-                entry[1].texture.release()
+                entry[1].release()
         uploaded = self._upload(volume, reserve, form, reuse)
         self._entries[key] = (weakref.ref(volume), uploaded)
         return uploaded
@@ -152,6 +166,13 @@ class VolumeTextures:
 
         dtype = volume.data.dtype.newbyteorder("=")
         cubic = form == "cubic"
+        channels = volume.channel_count
+        if channels > 1 and form != "scalar":
+            raise SettingsError(f"{volume.name}: a volume of {channels} channels has plain values only on the GPU "
+                                f"(no {FORM_NAMES[form].strip()})")
+        if channels > MAX_GPU_CHANNELS:
+            raise SettingsError(f"{volume.name}: the GPU renders volumes of up to {MAX_GPU_CHANNELS} channels, "
+                                f"this one has {channels}")
         gl_dtype, scale = TEXTURE_DTYPES[np.dtype(np.float32) if cubic else dtype]
         level = self.choose_level(volume, reserve, form)
         data = np.ascontiguousarray(volume.data, dtype=dtype)
@@ -170,7 +191,7 @@ class VolumeTextures:
                        f"spacing {spacing}")
             warnings.warn(warning, VolRayWarning, stacklevel=6)  # at the caller of Raycaster.render
             self.stats["downsampled_uploads"] += 1
-        components, offset, code = 1, 0.0, None
+        components, offset, code = channels, 0.0, None
         if cubic:
             texels = bspline_coefficients(data, volume.name).astype(np.float32)
         elif form == "lit":
@@ -180,43 +201,45 @@ class VolumeTextures:
         else:
             texels = data
         what = f"uploading {volume.name} ({_describe(dims, _texel_dtype(volume, form))}{FORM_NAMES[form]})"
-        fits = reuse is not None and (tuple(reuse.size), reuse.components, reuse.dtype) == (tuple(dims), components,
-                                                                                             gl_dtype)
+        lanes = [texels] if components <= LANE_CHANNELS else [np.ascontiguousarray(texels[..., :LANE_CHANNELS]),
+                                                              np.ascontiguousarray(texels[..., LANE_CHANNELS:])]
+        fits = reuse is not None and len(lanes) == 1 and (tuple(reuse.size), reuse.components, reuse.dtype) == (
+            tuple(dims), components, gl_dtype)
         if reuse is not None and not fits:
             reuse.release()
+        made: list = []
         try:
             if fits:
-                tex = reuse
-                tex.write(np.ascontiguousarray(texels), alignment=1)
+                made.append(reuse)
+                reuse.write(np.ascontiguousarray(texels), alignment=1)
                 self.stats["texture_rewrites"] += 1
             else:
-                tex = self.ctx.texture3d(dims, components, texels, dtype=gl_dtype, alignment=1)
-        except moderngl.Error as e:
-            if fits:
-                tex.release()
-            raise GpuError(f"{what}: {e}") from None
-        try:
+                for lane in lanes:
+                    count = 1 if lane.ndim == 3 else lane.shape[-1]
+                    made.append(self.ctx.texture3d(dims, count, lane, dtype=gl_dtype, alignment=1))
             check_gl(self.ctx, what)
-        except GpuError:
-            tex.release()
-            raise
-        tex.filter = (moderngl.LINEAR, moderngl.LINEAR)
-        tex.repeat_x = tex.repeat_y = tex.repeat_z = False  # clamp to edge, as the reference
+        except (moderngl.Error, GpuError) as e:
+            for tex in made:
+                tex.release()
+            raise GpuError(f"{what}: {e}") if isinstance(e, moderngl.Error) else e from None
+        for tex in made:
+            tex.filter = (moderngl.LINEAR, moderngl.LINEAR)
+            tex.repeat_x = tex.repeat_y = tex.repeat_z = False  # clamp to edge, as the reference
         self.stats["volume_uploads"] += 1
         if form in FORM_UPLOADS:
             self.stats[FORM_UPLOADS[form]] += 1
-        return GpuVolume(tex, scale, dims, volume.version, level, data, form=form, warning=warning,
-                         value_offset=offset, gradient_code=code)
+        return GpuVolume(made[0], scale, dims, volume.version, level, data, form=form, warning=warning,
+                         value_offset=offset, gradient_code=code, upper=made[1] if len(made) > 1 else None)
 
     def _drop_dead(self) -> None:
         for key, (ref, uploaded) in list(self._entries.items()):
             if ref() is None:
-                uploaded.texture.release()
+                uploaded.release()
                 del self._entries[key]
 
     def release(self) -> None:
         for _, uploaded in self._entries.values():
-            uploaded.texture.release()
+            uploaded.release()
         self._entries.clear()
 
 
@@ -231,9 +254,14 @@ def _texel_dtype(volume: Volume, form: str) -> np.dtype:
         return np.dtype(np.float32)
     if form == "lit":
         return np.dtype((np.void, TEXEL_BYTES))
-    return volume.data.dtype.newbyteorder("=")
+    base = volume.data.dtype.newbyteorder("=")
+    return base if volume.channel_count == 1 else np.dtype((base, volume.channel_count))
 
 
 def _describe(dims, dtype) -> str:
-    label = f"{CHANNELS} x {TEXEL_DTYPE.name}" if np.dtype(dtype).kind == "V" else np.dtype(dtype).name
+    dtype = np.dtype(dtype)
+    if dtype.subdtype is not None:
+        label = f"{dtype.shape[0]} x {dtype.base.name}"
+    else:
+        label = f"{CHANNELS} x {TEXEL_DTYPE.name}" if dtype.kind == "V" else dtype.name
     return f"{' x '.join(str(n) for n in dims)} {label} ({describe_bytes(texture_bytes(dims, dtype))})"

@@ -17,8 +17,8 @@ from typing import Any, BinaryIO
 import numpy as np
 
 from ..errors import VolumeFormatError
-from ..volume import Volume
-from ._common import check_dims, check_spacing, one_line, regular_file, time_point, voxel_dtype
+from ..volume import MAX_CHANNELS, Channel, Volume
+from ._common import check_dims, check_spacing, one_line, printable, regular_file, time_point, voxel_dtype
 from .header import VolumeHeader, volume_from_header
 from .voxels import VoxelLayout, check_offset, data_file
 
@@ -139,23 +139,23 @@ def read_nrrd_header(path: str | os.PathLike, allow_external_data: bool = False,
     sizes = [int(v) for v in np.atleast_1d(_field(path, fields, "sizes"))]
     if not isinstance(ndim, int) or len(sizes) != ndim or not 1 <= ndim <= 4 or min(sizes) < 1:
         raise VolumeFormatError(path, f"bad NRRD sizes {sizes[:8]} for dimension {ndim}")
-    # Keep the spatial axes: a 4D file is accepted when its extra axis has size 1, or when its
-    # last (slowest) axis is time: one time point is read (hint time_index, default 0).
+    # Keep the spatial axes: a 4D file is accepted when its extra axis has size 1, is time (its
+    # last axis: one time point is read, hint time_index, default 0) or a channel (vector) axis.
     axes = list(range(ndim))
     meta: dict[str, Any] = {}
     time_index = None
+    channel_axis = None
     if ndim == 4:
         extra = [a for a in axes if sizes[a] == 1]
-        kinds = [str(k).lower() for k in fields.get("kinds", ())]
         if extra:
             axes.remove(extra[0])
-        elif len(kinds) != 4 or kinds[3] in _TIME_KINDS:
+        elif _last_axis_is_time(fields, sizes):
             time_index = time_point(path, hints.get("time_index", 0), sizes[3])
             meta.update(time_index=time_index, time_points=sizes[3])
             axes.remove(3)
         else:
-            raise VolumeFormatError(path, f"a 4D NRRD (sizes {sizes}, kinds {' '.join(kinds)}) is not a "
-                                    "scalar volume or a time series (its last axis is not time)")
+            channel_axis = _channel_axis(path, fields, sizes)
+            axes.remove(channel_axis)
     spacing = _spacing(path, fields, axes, ndim, meta)
     spacing = spacing + [1.0] * (3 - len(spacing))
     dims = check_dims(path, [sizes[a] for a in axes] + [1] * (3 - len(axes)))
@@ -192,6 +192,13 @@ def read_nrrd_header(path: str | os.PathLike, allow_external_data: bool = False,
     slab = d // len(sources)
     # a time point's voxels follow those of the time points before it
     before = 0 if time_index is None else time_index * w * h * d * dtype.itemsize
+    channels: tuple[Channel, ...] = ()
+    if channel_axis is not None:
+        if len(sources) > 1:
+            raise VolumeFormatError(path, "a NRRD of channels in several data files is not supported")
+        channels = _channels(fields, channel_axis, sizes[channel_axis])
+        # interleaved: each x row holds C values a voxel; else each channel's volume in turn
+        w, slab = (w * len(channels), slab) if channel_axis == 0 else (w, slab * len(channels))
     layouts = tuple(VoxelLayout(source, (w, h, slab), dtype, encoding, offset=base,
                                 from_end=byte_skip == -1, line_skip=line_skip,
                                 byte_skip=max(byte_skip, 0) + before, exact=time_index is None)
@@ -209,7 +216,50 @@ def read_nrrd_header(path: str | os.PathLike, allow_external_data: bool = False,
     if pairs:
         meta["key_values"] = pairs
     claimed = sum(layout.nbytes for layout in layouts)
-    return VolumeHeader(path, "nrrd", dims, dtype, spacing, claimed, meta, layouts)
+    return VolumeHeader(path, "nrrd", dims, dtype, spacing, claimed, meta, layouts, channels, channel_axis == 0)
+
+
+# NRRD axis kinds of space and time; any other kind of a 4D file's extra axis is a channel axis
+_NOT_CHANNELS = {"domain", "space", "time"}
+# kinds whose components are colours
+_COLOUR_KINDS = {"rgb-color": "RGB", "rgba-color": "RGBA", "3-color": "RGB", "4-color": "RGBA"}
+_COLOURS = {"R": (1.0, 0.0, 0.0), "G": (0.0, 1.0, 0.0), "B": (0.0, 0.0, 1.0), "A": None}
+
+
+def _last_axis_is_time(fields: dict[str, Any], sizes: list[int]) -> bool:
+    """Whether the extra axis of a 4D NRRD is time: its last axis, of kind time (or of a kind
+    that says nothing, "list", "domain", "???", "none", while the first axis is no channel);
+    without kinds, unless the first axis is short enough to be channels (2..MAX_CHANNELS)."""
+    kinds = [str(k).lower() for k in fields.get("kinds", [])]
+    if len(kinds) == len(sizes):
+        return kinds[3] == "time" or (kinds[3] in _TIME_KINDS and kinds[0] in _NOT_CHANNELS)
+    return not 2 <= sizes[0] <= MAX_CHANNELS
+
+
+def _channel_axis(path: Path, fields: dict[str, Any], sizes: list[int]) -> int:
+    """The channel axis of a 4D NRRD: the first or last axis, by its kind (or, without kinds,
+    the first axis), of 2..MAX_CHANNELS values."""
+    kinds = [str(k).lower() for k in fields.get("kinds", [])]
+    if kinds and len(kinds) == len(sizes):
+        candidates = [a for a in (0, 3) if kinds[a] not in _NOT_CHANNELS]
+    else:
+        candidates = [0]
+    if not candidates or not 2 <= sizes[candidates[0]] <= MAX_CHANNELS:
+        raise VolumeFormatError(path, f"a 4D NRRD (sizes {sizes}, kinds {kinds or 'none'}) is not a volume of "
+                                f"1..{MAX_CHANNELS} channels on its first or last axis")
+    return candidates[0]
+
+
+def _channels(fields: dict[str, Any], axis: int, count: int) -> tuple[Channel, ...]:
+    """The channels of a NRRD's channel axis: named (and coloured) by a colour kind, else by
+    the axis label and number."""
+    kinds = [str(k).lower() for k in fields.get("kinds", [])]
+    colours = _COLOUR_KINDS.get(kinds[axis]) if axis < len(kinds) else None
+    if colours is not None and len(colours) == count:
+        return tuple(Channel(letter, color=_COLOURS[letter]) for letter in colours)
+    labels = list(fields.get("labels", []))
+    label = printable(str(labels[axis])).strip() if axis < len(labels) else ""
+    return tuple(Channel(f"{label or 'channel'} {i + 1}") for i in range(count))
 
 
 def _data_files(path: Path, name: str, listed: list[str], ndim: int, depth: int) -> list[str]:

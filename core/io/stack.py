@@ -17,8 +17,17 @@ import numpy as np
 from ..bundled import import_bundled
 from ..errors import VolumeFormatError
 from ..limits import check_claim
-from ..volume import Volume
-from ._common import check_dims, check_spacing, make_volume, natural_key, one_line, regular_file, time_point
+from ..volume import MAX_CHANNELS, Channel, Volume
+from ._common import (
+    check_dims,
+    check_spacing,
+    make_volume,
+    natural_key,
+    one_line,
+    printable,
+    regular_file,
+    time_point,
+)
 from .header import VolumeHeader
 
 SLICE_SUFFIXES = (".tif", ".tiff", ".png")
@@ -217,10 +226,22 @@ def _check_segments(path: Path, series: Any, size: int) -> None:
                                         f"{size}-byte file (damaged or truncated)")
 
 
+def _channel_count(shape: tuple[int, ...], axes: str) -> int:
+    """The channels of a TIFF series: its C axis (ImageJ hyperstacks, OME-TIFF) where the other
+    axes make a volume (a time axis aside); a C axis beside Y and X alone is the depth (tifffile writes a z-stack
+    without axes as ImageJ channels)."""
+    if "C" not in axes:
+        return 1
+    others = [n for n, a in zip(shape, axes, strict=True) if a in "YX" or (a not in "SCT" and n > 1)]
+    return shape[axes.index("C")] if len(others) == 3 else 1
+
+
 def _tiff_dims(path: Path, shape: tuple[int, ...], axes: str) -> tuple[int, int, int]:
-    """(W, H, D) of a TIFF series: colour samples become one value, size-1 axes and the time
-    axis (one time point is read) go."""
-    sizes = [n for n, a in zip(shape, axes, strict=True) if a in "YX" or (a not in "ST" and n > 1)]
+    """(W, H, D) of a TIFF series: colour samples become one value, a channel axis
+    (:func:`_channel_count`) the volume's channels, size-1 axes and the time axis (one time
+    point is read) go."""
+    channels = "C" if _channel_count(shape, axes) > 1 else ""
+    sizes = [n for n, a in zip(shape, axes, strict=True) if a in "YX" or (a not in "ST" + channels and n > 1)]
     if len(sizes) == 2:
         sizes = [1, *sizes]
     if len(sizes) != 3:
@@ -240,6 +261,8 @@ def read_tiff_header(path: str | os.PathLike, **hints: Any) -> VolumeHeader:
             shape, axes, dtype = _tiff_series(path, tif)
             spacing = _tiff_spacing(tif)
             pages = len(tif.pages)
+            count = _channel_count(shape, axes)
+            channels = _tiff_channels(tif, count) if count > 1 else ()
         log.check(path)
     except VolumeFormatError:
         raise
@@ -248,13 +271,15 @@ def read_tiff_header(path: str | os.PathLike, **hints: Any) -> VolumeHeader:
     dims = _tiff_dims(path, shape, axes)
     spacing = check_spacing(path, hints["spacing"] if hints.get("spacing") is not None
                             else spacing)
+    if len(channels) > MAX_CHANNELS:
+        raise VolumeFormatError(path, f"the TIFF has {len(channels)} channels; a volume holds 1..{MAX_CHANNELS}")
     meta: dict[str, Any] = {"pages": pages}
     points = shape[axes.index("T")] if "T" in axes else 1
     if points > 1:
         meta.update(time_index=time_point(path, hints.get("time_index", 0), points), time_points=points)
     # what tifffile decodes of one time point, samples and all
     claimed = int(np.prod(shape)) // points * dtype.itemsize
-    return VolumeHeader(path, "tiff", dims, dtype, spacing, claimed, meta)
+    return VolumeHeader(path, "tiff", dims, dtype, spacing, claimed, meta, channels=channels)
 
 
 def _time_pages(shape: tuple[int, ...], axes: str, time_index: int) -> list[int]:
@@ -308,8 +333,59 @@ def read_tiff(path: str | os.PathLike, **hints: Any) -> Volume:
         flat = data.reshape(-1, *data.shape[-3:])
         data = np.stack([_scalar(path, s) for s in flat]).reshape(data.shape[:-1])
     w, h, d = header.dims
-    data = data.reshape(d, h, w)
-    return make_volume(path, data, header.spacing, "tiff", hints, **{**header.metadata, "pages": d})
+    if header.channels:
+        data = np.moveaxis(data, axes.index("C"), -1).reshape(d, h, w, len(header.channels))
+    else:
+        data = data.reshape(d, h, w)
+    return make_volume(path, data, header.spacing, "tiff", hints, channels=header.channels or None,
+                       **{**header.metadata, "pages": d})
+
+
+def _tiff_channels(tif: Any, count: int) -> tuple[Channel, ...]:
+    """The channels of a TIFF's channel axis, named and coloured as its OME metadata (Channel
+    Name, Color) or its ImageJ metadata (the first planes' Labels, the LUTs' brightest entry)
+    say, else numbered."""
+    names: list[str | None] = [None] * count
+    colours: list[tuple[float, float, float] | None] = [None] * count
+    if tif.is_ome and tif.ome_metadata:
+        for index, (name, colour) in enumerate(_ome_channels(tif.ome_metadata)[:count]):
+            names[index], colours[index] = name, colour
+    meta = tif.imagej_metadata or {}
+    labels = meta.get("Labels")
+    if isinstance(labels, (list, tuple)) and len(labels) >= count:
+        names = [n or (str(labels[i]) if labels[i] else None) for i, n in enumerate(names)]
+    luts = meta.get("LUTs")
+    if isinstance(luts, (list, tuple)) and len(luts) == count:
+        for index, lut in enumerate(luts):
+            lut = np.asarray(lut, dtype=np.float64)
+            if colours[index] is None and lut.ndim == 2 and lut.shape[0] == 3 and lut.max() > 0:
+                colours[index] = tuple(float(v) for v in lut[:, -1] / 255.0)
+    return tuple(Channel(printable(name) if name else f"channel {i + 1}", color=colour)
+                 for i, (name, colour) in enumerate(zip(names, colours, strict=True)))
+
+
+def _ome_channels(xml: str) -> list[tuple[str | None, tuple[float, float, float] | None]]:
+    """(name, colour) of each Channel of an OME-XML document's first image (Color: a signed
+    32-bit RGBA integer)."""
+    import xml.etree.ElementTree as ElementTree
+
+    try:
+        root = ElementTree.fromstring(xml)
+    except ElementTree.ParseError:
+        return []
+    image = next((e for e in root.iter() if e.tag.endswith("}Image") or e.tag == "Image"), None)
+    out = []
+    for element in (image.iter() if image is not None else ()):
+        if not (element.tag.endswith("}Channel") or element.tag == "Channel"):
+            continue
+        colour = None
+        try:
+            rgba = int(element.get("Color", "")) & 0xFFFFFFFF
+            colour = tuple(((rgba >> shift) & 0xFF) / 255.0 for shift in (24, 16, 8))
+        except ValueError:
+            pass
+        out.append((element.get("Name"), colour))
+    return out
 
 
 def _tiff_spacing(tif: Any) -> tuple[float, float, float]:
