@@ -89,8 +89,8 @@ class Volume:
     name: str = "volume"
     metadata: dict[str, Any] = field(default_factory=dict)
     value_offset: float = 0.0
-    texture_slot: object = None
     channels: tuple[Channel, ...] | None = None
+    texture_slot: object = None
     version: int = field(default_factory=lambda: next(_versions), init=False)
 
     def __post_init__(self) -> None:
@@ -171,7 +171,8 @@ class Volume:
         """A copy sharing the voxels with channel i windowed by ``windows[i]`` (None: kept)."""
         channels = tuple(Channel(c.name, c.window if w is None else w, c.color)
                          for c, w in zip(self.channels, windows, strict=True))
-        return Volume(self.data, self.spacing, None, self.name, dict(self.metadata), self.value_offset, channels)
+        return Volume(self.data, self.spacing, None, self.name, dict(self.metadata), self.value_offset,
+                      channels=channels)
 
     @property
     def dims(self) -> tuple[int, int, int]:

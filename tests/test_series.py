@@ -239,8 +239,9 @@ def test_a_nrrd_whose_last_axis_is_time(tmp_path):
         np.testing.assert_array_equal(series.read(t).data, blob(t))
     vector = header.replace(b"domain domain domain time", b"domain domain domain RGB-color")
     (tmp_path / "vector.nrrd").write_bytes(vector + four.tobytes())
-    with pytest.raises(VolumeFormatError, match="vector.nrrd.*not a scalar volume or a time series"):
-        open_volume(tmp_path / "vector.nrrd")
+    colours = open_volume(tmp_path / "vector.nrrd")  # a colour axis is channels, not time
+    assert colours.channel_count == 3 and "time_points" not in colours.metadata
+    assert len(open_series(tmp_path / "vector.nrrd")) == 1
 
 
 def test_a_step_of_another_shape_names_its_file(tmp_path):
