@@ -12,7 +12,7 @@ import pytest
 
 from core import VolumeFormatError
 from core.errors import SettingsError
-from core.io import open_volume
+from core.io import open_volume, time_points
 from core.series import (
     Playback,
     StepCache,
@@ -226,6 +226,29 @@ def test_an_openvdb_sequence_is_numbered_files(tmp_path):
     first = steps[0].data  # its own voxels where they lie in the union box, background elsewhere
     assert first[0:6, 0:5, 2:6].min() == 1.0 and first.sum() == 4 * 5 * 6
     assert steps[2].data.max() == 3.0 and steps[2].metadata["index_min"] == [-2, 0, 0]
+
+
+def test_an_mrc_stack_of_volumes_is_one_step_per_volume(tmp_path):
+    """An MRC stack of volumes (space group 401, nz / mz volumes) is a series; an uncompressed
+    one is mapped, so a step claims and reads one volume's bytes."""
+    import mrcfile
+
+    four = np.stack([blob(t) for t in range(3)]).astype(np.float32)
+    with mrcfile.new(tmp_path / "stack.mrcs") as mrc:
+        mrc.set_data(four)  # 4D data: a stack of volumes
+        assert mrc.is_volume_stack()
+    assert time_points(tmp_path / "stack.mrcs") == 3
+    series = open_series(tmp_path / "stack.mrcs")
+    assert len(series) == 3
+    for t in range(3):
+        step = series.read(t)
+        assert step.metadata["time_index"] == t and step.dims == DIMS[:3]
+        np.testing.assert_array_equal(step.data, blob(t).astype(np.float32))
+    with pytest.raises(VolumeFormatError, match="stack.mrcs: time_index 3 is out of range"):
+        open_volume(tmp_path / "stack.mrcs", time_index=3)
+    with mrcfile.new(tmp_path / "one.mrc") as mrc:
+        mrc.set_data(four[0])
+    assert time_points(tmp_path / "one.mrc") == 1
 
 
 def test_a_nrrd_whose_last_axis_is_time(tmp_path):

@@ -218,7 +218,7 @@ def read_header(path: str | os.PathLike, **hints: Any) -> VolumeHeader:
 def time_points(path: str | os.PathLike, **hints: Any) -> int:
     """How many time points the file at ``path`` holds along a time axis (a 4D NIfTI, a NRRD
     whose last axis is time, an ImageJ or OME-TIFF with T, a DICOM series whose slices name
-    several temporal positions), from its header alone; 1 for a 3D volume. Each is opened with
+    several temporal positions, an MRC stack of volumes), from its header alone; 1 for a 3D volume. Each is opened with
     the hint ``time_index``."""
     path = Path(os.fspath(path))
     given = {k: v for k, v in hints.items() if v is not None and k != "time_index"}
@@ -231,6 +231,10 @@ def time_points(path: str | os.PathLike, **hints: Any) -> int:
             from .nifti import time_points as nifti_time_points
 
             return nifti_time_points(path)
+        if reader.name == "mrc":
+            from .mrc import time_points as mrc_time_points
+
+            return mrc_time_points(path)
         if reader.name in ("nrrd", "tiff", "dicom"):
             header = reader.function(path, reader.header)(path, **kwargs)
             return int(header.metadata.get("time_points", 1))
