@@ -23,7 +23,9 @@ from .histogram import first_look, text_histogram
 from .io import open_volume
 from .lighting import Light, load_lights
 from .limits import BUDGET_ENV, parse_bytes, set_memory_budget
-from .request import make_request
+from .labels import MODES as LABEL_MODES
+from .labels import load_label_colors, table_of
+from .request import RenderRequest, make_label_request, make_request
 from .series import is_series_source, open_series, time_of, volume_at
 from .settings import AUTO, SETTINGS, RenderSettings
 from .transfer import TransferFunction, default_transfer_function
@@ -73,7 +75,8 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", required=True)
 
     r = sub.add_parser("render", help="ray-cast a volume to an image")
-    r.add_argument("--volume", default=DEFAULT_VOLUME, help="PATH or builtin:NAME (default %(default)s)")
+    r.add_argument("--volume", help=f"PATH or builtin:NAME (default {DEFAULT_VOLUME}; with --labels: none, "
+                                    "the label map alone)")
     r.add_argument("--time", type=float, metavar="T",
                    help="render --volume as a time series (a 4D file, a numbered file, a folder or pattern "
                         "of volume files) at step T; a fraction blends two steps (2.5: half way from 2 to 3)")
@@ -87,6 +90,15 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--channel-window", nargs=3, action="append", type=float, metavar=("C", "LO", "HI"),
                    help="the value window of channel C (1 = the first) of a multi-channel volume; "
                         "repeat it for each channel (default: --window, else the channel's first look)")
+    r.add_argument("--labels", metavar="FILE",
+                   help="an integer label map (on --volume's grid where --volume is given): each label "
+                        "rendered in its colour (core/labels.py)")
+    r.add_argument("--label-colors", metavar="FILE.json",
+                   help='the label table of --labels: {"1": [r, g, b, a], ...} (default: the file\'s '
+                        "segment colours, else one colour a label)")
+    r.add_argument("--label-mode", choices=LABEL_MODES, default="labels",
+                   help="labels: the labels' colours (over --volume where given); mask: --volume only inside "
+                        "the labels; tint: --volume coloured by its label (default %(default)s)")
     r.add_argument("--camera", help="camera JSON (default: a three-quarter view of the box, framed on what "
                                     "the first look shows where it chose the transfer function)")
     r.add_argument("--light", default=HEADLIGHT, metavar=f"{HEADLIGHT}|FILE.json",
@@ -260,25 +272,12 @@ def cmd_render(args: argparse.Namespace) -> int:
 
     if args.repeat < 0:
         raise SettingsError(f"--repeat must be >= 0, got {args.repeat}")
-    look = None
-    if args.time is not None or is_series_source(args.volume):
-        volume, look = _series_volume(args)
-    else:
-        volume = load_volume(args.volume, _hints(args))
-    if args.add_channel:
-        volume = stack_channels([volume, *(load_volume(path, _hints(args)) for path in args.add_channel)])
     lights = (Light(),) if args.light == HEADLIGHT else load_lights(args.light)
-    cuts = cuts_from_arguments(args, volume.extent)
-    if volume.channel_count > 1:
-        volume, styles, camera = _channel_scene(args, volume)
-        tf = styles[0].tf
+    if args.labels:
+        request = _label_request(args, lights)
     else:
-        if args.channel_window:
-            raise SettingsError(f"--channel-window: {volume.name} has one channel (use --window)")
-        styles = None
-        volume, tf, camera = _scene(args, volume, look)
-    request = make_request(volume, tf, camera, settings_from_arguments(args), lights=lights, cuts=cuts,
-                           channels=styles)
+        request = _volume_request(args, lights)
+    volume, tf, cuts = request.volume, request.tf, request.cuts
     settings = request.settings
     if args.samples is None:
         print(f"--samples auto: {settings.samples} samples per pixel (core.sampling.estimate_samples)")
@@ -305,6 +304,52 @@ def cmd_render(args: argparse.Namespace) -> int:
             print(f"timing: {raycaster.timing_method}, median of {len(times)} after a warm-up")
             print(f"frame_ms={statistics.median(times):.3f}")
     return 0
+
+
+def _volume_request(args: argparse.Namespace, lights) -> RenderRequest:
+    """The request of --volume (a series' step at --time, with --add-channel's channels)."""
+    look = None
+    args.volume = args.volume or DEFAULT_VOLUME
+    if args.time is not None or is_series_source(args.volume):
+        volume, look = _series_volume(args)
+    else:
+        volume = load_volume(args.volume, _hints(args))
+    if args.add_channel:
+        volume = stack_channels([volume, *(load_volume(path, _hints(args)) for path in args.add_channel)])
+    cuts = cuts_from_arguments(args, volume.extent)
+    if volume.channel_count > 1:
+        volume, styles, camera = _channel_scene(args, volume)
+        tf = styles[0].tf
+    else:
+        if args.channel_window:
+            raise SettingsError(f"--channel-window: {volume.name} has one channel (use --window)")
+        styles = None
+        volume, tf, camera = _scene(args, volume, look)
+    return make_request(volume, tf, camera, settings_from_arguments(args), lights=lights, cuts=cuts,
+                        channels=styles)
+
+
+def _label_request(args: argparse.Namespace, lights) -> RenderRequest:
+    """The request of the label map --labels styled by --label-colors (else the file's own
+    table) in --label-mode, over or of --volume (its TF and window as a plain render's)."""
+    for given, option in ((args.time is not None, "--time"), (args.add_channel, "--add-channel"),
+                          (args.channel_window, "--channel-window"),
+                          (args.crop or args.clip_plane or args.cutaway, "cuts")):
+        if given:
+            raise SettingsError(f"{option} does not apply with --labels")
+    labels = load_volume(args.labels, {**_hints(args), "window": None})
+    table = load_label_colors(args.label_colors) if args.label_colors else table_of(labels)
+    intensity, tf, camera = None, None, None
+    if args.volume:
+        intensity, tf, camera = _scene(args, load_volume(args.volume, _hints(args)))
+    if args.camera:
+        camera = Camera.load(args.camera)
+    try:
+        return make_label_request(labels, table, camera or default_camera(labels.extent),
+                                  settings_from_arguments(args), mode=args.label_mode, intensity=intensity,
+                                  tf=tf, lights=lights)
+    except VolRayError as e:
+        raise SettingsError(f"--labels {_printable(args.labels)}: {e}") from None
 
 
 def _series_volume(args: argparse.Namespace) -> tuple[Volume, Volume]:

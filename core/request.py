@@ -11,12 +11,13 @@ from __future__ import annotations
 
 import warnings
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 from .camera import Camera
 from .channels import ChannelStyle
 from .cuts import Cuts
 from .errors import SettingsError, VolRayWarning
+from .labels import LabelTable, label_scene
 from .lighting import Light, Shading, shading_of
 from .sampling import resolve
 from .settings import CompositingMode, RenderSettings
@@ -32,7 +33,9 @@ class RenderRequest:
     only for the bare iso-surface of Raycaster.render_isosurface, which has a colour instead.
     settings: resolved for this volume, window and tf (no auto field left where a tf is given).
     shading: the lighting of the emission, None where the frame is unlit. cuts: what of the
-    volume the frame keeps (core.cuts.Cuts; Cuts() keeps it whole).
+    volume the frame keeps (core.cuts.Cuts; Cuts() keeps it whole). labels, label_mode: the
+    table and mode of the label map the volume and channels were made of (core.labels;
+    :func:`make_label_request`), else None.
     """
 
     volume: Volume
@@ -43,6 +46,8 @@ class RenderRequest:
     shading: Shading | None = None
     cuts: Cuts = Cuts()
     channels: tuple[ChannelStyle, ...] = ()
+    labels: LabelTable | None = None
+    label_mode: str | None = None
 
     @property
     def mode(self) -> CompositingMode:
@@ -113,6 +118,18 @@ def make_request(volume: Volume, tf: TransferFunction | None, camera: Camera,
     if styles and cuts:
         raise SettingsError(f"{volume.name}: cuts do not apply to a volume of {volume.channel_count} channels")
     return RenderRequest(volume, window, tf, camera, settings, shading, cuts, styles)
+
+
+def make_label_request(labels: Volume, table: LabelTable, camera: Camera, settings: RenderSettings | None = None,
+                       *, mode: str = "labels", intensity: Volume | None = None, tf: TransferFunction | None = None,
+                       window: tuple[float, float] | None = None, lights: Sequence[Light] | None = None,
+                       shading: Shading | None = None) -> RenderRequest:
+    """The request of a label map ``labels`` styled by ``table`` in ``mode`` (core.labels:
+    its volume and channels are core.labels.label_scene's), carrying the table; ``intensity``,
+    ``tf`` and ``window`` as label_scene takes them."""
+    volume, tf, styles = label_scene(labels, table, mode, intensity, tf, window)
+    request = make_request(volume, tf, camera, settings, lights=lights, shading=shading, channels=styles or None)
+    return replace(request, labels=table.checked(labels.name), label_mode=mode)
 
 
 def channel_styles(volume: Volume, tf: TransferFunction | None, window: tuple[float, float] | None,

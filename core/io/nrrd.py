@@ -157,6 +157,10 @@ def read_nrrd_header(path: str | os.PathLike, allow_external_data: bool = False,
             channel_axis = _channel_axis(path, fields, sizes)
             axes.remove(channel_axis)
     spacing = _spacing(path, fields, axes, ndim, meta)
+    # a Slicer segmentation's Segment<N>_Name/_Color/_LabelValue key/value pairs (core.labels)
+    segments = {k: str(v) for k, v in fields.items() if k.startswith("Segment") and "_" in k}
+    if segments:
+        meta["key_values"] = segments
     spacing = spacing + [1.0] * (3 - len(spacing))
     dims = check_dims(path, [sizes[a] for a in axes] + [1] * (3 - len(axes)))
     if hints.get("spacing") is not None:
