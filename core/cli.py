@@ -21,10 +21,10 @@ from .errors import SettingsError, VolRayError, VolRayWarning
 from .framing import framing_camera
 from .histogram import first_look, text_histogram
 from .io import open_volume
-from .lighting import Light, load_lights
-from .limits import BUDGET_ENV, parse_bytes, set_memory_budget
 from .labels import MODES as LABEL_MODES
 from .labels import load_label_colors, table_of
+from .lighting import Light, load_lights
+from .limits import BUDGET_ENV, parse_bytes, set_memory_budget
 from .request import RenderRequest, make_label_request, make_request
 from .series import is_series_source, open_series, time_of, volume_at
 from .settings import AUTO, SETTINGS, RenderSettings

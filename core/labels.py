@@ -193,9 +193,10 @@ def label_scene(labels: Volume, table: LabelTable, mode: str = "labels", intensi
                 tf: TransferFunction | None = None,
                 window: tuple[float, float] | None = None) -> tuple[Volume, TransferFunction, tuple[ChannelStyle, ...]]:
     """(volume, transfer function, channel styles) that render ``labels`` styled by ``table``
-    in ``mode`` (the module's model); the styles are () for a one-channel result (mask).
+    in ``mode`` (the module's model).
     ``intensity``: the volume on the same grid (needed by mask and tint), rendered with ``tf``
-    in ``window`` (None: its own). SettingsError / VolumeFormatError for a bad table, mode or
+    in ``window`` (None: its own); a one-channel result (mask, or one label alone) has no
+    styles and renders as a plain volume. SettingsError / VolumeFormatError for a bad table, mode or
     grid, naming the volume."""
     if mode not in MODES:
         raise SettingsError(f"label mode must be one of {', '.join(MODES)}, got {mode!r}")
@@ -251,4 +252,5 @@ def label_scene(labels: Volume, table: LabelTable, mode: str = "labels", intensi
     data = np.stack(fields if same else [f.astype(np.float32) for f in fields], axis=-1)
     source = intensity or labels
     volume = Volume(data, source.spacing, None, f"{labels.name} ({mode})", dict(source.metadata), 0.0, tuple(channels))
-    return volume, styles[0].tf, tuple(styles)
+    # one channel of weight 1 as media is that channel alone: a plain one-channel volume
+    return volume, styles[0].tf, tuple(styles) if len(styles) > 1 else ()
