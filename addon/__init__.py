@@ -18,6 +18,7 @@ from . import (
     cutters,
     engine,
     handlers,
+    labels,
     operators,
     overlay,
     packing,
@@ -32,7 +33,8 @@ from . import (
 )
 
 # cutters before properties: the settings hold a list of its items
-_MODULES = (preferences, packing, cutters, properties, scene_settings, presets, operators, panels, series, channels, sidebar,
+_MODULES = (preferences, packing, cutters, properties, scene_settings, presets, operators, panels, series, channels, labels,
+            sidebar,
             engine, composite, handlers, overlay)
 
 

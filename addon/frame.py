@@ -25,10 +25,11 @@ from ..core import (
 )
 from ..core.channels import ChannelStyle
 from ..core.cuts import Cuts
+from ..core.labels import LabelTable
 from ..core.lighting import Light
-from ..core.request import RenderRequest, make_request
+from ..core.request import RenderRequest, make_label_request, make_request
 from ..core.sampling import resolve
-from . import cache, channels, cutters, lights, object_settings, objects, worker
+from . import cache, channels, cutters, labels, lights, object_settings, objects, worker
 
 
 @dataclass(frozen=True, eq=False)
@@ -45,13 +46,16 @@ class VolumeItem:
     lights: tuple[Light, ...] = ()  # in box space; none: the headlight
     cuts: Cuts = Cuts()  # in box space, from the volume's cutters
     channels: tuple[ChannelStyle, ...] = ()  # a multi-channel volume's (addon/channels.py)
+    # a label map's (voxels, table, object's label mode: addon/labels.py), else None
+    labels: tuple[Volume, LabelTable, str] | None = None
 
     @property
     def key(self) -> tuple:
         """Everything its image depends on besides the view (for change detection)."""
         return (self.name, self.box_to_world.tobytes(), id(self.volume), self.volume.version, self.window,
                 self.tf.key, self.settings, self.lights, self.cuts,
-                tuple((c.tf.key, c.window, c.visible, c.weight, c.blend) for c in self.channels))
+                tuple((c.tf.key, c.window, c.visible, c.weight, c.blend) for c in self.channels),
+                None if self.labels is None else (id(self.labels[0]), self.labels[0].version, *self.labels[1:]))
 
     def camera(self, view: np.ndarray | Matrix, projection: np.ndarray | Matrix) -> Camera:
         return item_camera(self.box_to_world, view, projection)
@@ -59,7 +63,16 @@ class VolumeItem:
     def request(self, view: np.ndarray | Matrix, projection: np.ndarray | Matrix, *,
                 settings: RenderSettings | None = None, tf: TransferFunction | None = None) -> RenderRequest:
         """The core's request of the item seen through ``view`` and ``projection``, lit by the
-        item's lights, cut by its cuts; settings and tf replace the item's own."""
+        item's lights, cut by its cuts; settings and tf replace the item's own. A label map's
+        item: core.request.make_label_request of its labels, table and mode (uncut)."""
+        if self.labels is not None:
+            label_volume, table, mode = self.labels
+            core_mode, over_volume = labels.CORE_MODES[mode]
+            if self.cuts:
+                raise SettingsError(f"volume object {self.name}: cutters do not apply to a label map")
+            return make_label_request(label_volume, table, self.camera(view, projection), settings or self.settings,
+                                      mode=core_mode, intensity=self.volume if over_volume else None,
+                                      tf=tf or self.tf, window=self.window, lights=self.lights)
         return make_request(self.volume, tf or self.tf, self.camera(view, projection), settings or self.settings,
                             window=self.window, lights=self.lights, cuts=self.cuts,
                             channels=self.channels or None)
@@ -108,8 +121,11 @@ def volume_item(obj: bpy.types.Object, matrix_world: Matrix | None = None,
         tf = objects.transfer_function(obj)
         window = object_settings.window(obj)
         styles = channels.styles(obj, volume) if volume.channel_count > 1 else ()
+        label_volume = labels.label_volume(obj)
+        label_map = None if label_volume is None else (label_volume, labels.table(obj, label_volume),
+                                                       obj.volray.label_mode)
         # once a frame (make_request resolves a multi-channel volume's for its channels)
-        settings = object_settings.settings_of(obj) if styles else resolve(object_settings.settings_of(obj), volume,
+        settings = object_settings.settings_of(obj) if styles or label_map else resolve(object_settings.settings_of(obj), volume,
                                                                            tf, window)
         placement = box_to_world(obj, volume, matrix_world)
         box_lights = lights.in_box(scene_lights, placement)
@@ -119,7 +135,7 @@ def volume_item(obj: bpy.types.Object, matrix_world: Matrix | None = None,
     except VolRayError as e:
         message = str(e) if str(e).startswith(obj.name) else f"{obj.name}: {e}"
         raise SettingsError(f"volume object {message}") from None
-    return VolumeItem(obj.name, volume, window, tf, settings, placement, box_lights, cuts, styles)
+    return VolumeItem(obj.name, volume, window, tf, settings, placement, box_lights, cuts, styles, label_map)
 
 
 def _volume(obj: bpy.types.Object, frame: float | None = None, wait: bool = True) -> Volume:

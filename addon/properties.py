@@ -28,6 +28,8 @@ from . import packing
 from .cache import MODE_ITEMS, RAW_DEFAULTS
 from .channels import VolRayChannel
 from .cutters import Cutter
+from .labels import MODE_ITEMS as LABEL_MODE_ITEMS
+from .labels import VolRayLabel
 
 DTYPE_ITEMS = [(name, name, f"{name} voxels") for name in DTYPES]
 BYTE_ORDER_ITEMS = [("little", "Little Endian", ""), ("big", "Big Endian", "")]
@@ -119,6 +121,12 @@ class VolRaySettings(bpy.types.PropertyGroup):
     # a multi-channel volume's channels (addon/channels.py); empty for one channel
     channels: CollectionProperty(type=VolRayChannel, name="Channels")
     active_channel: IntProperty(name="Active Channel", default=0, min=0)
+    # a label map on the volume's grid and its table (addon/labels.py); empty: none
+    label_source: StringProperty(name="Label Map", subtype="FILE_PATH",
+                                 description="A file of integer labels on this volume's grid (a segmentation)")
+    label_mode: EnumProperty(name="Show", items=LABEL_MODE_ITEMS, default="labels")
+    labels: CollectionProperty(type=VolRayLabel, name="Labels")
+    active_label: IntProperty(name="Active Label", default=0, min=0)
     opacity_unit: FloatProperty(
         name="Opacity Unit", min=0.0, max=MAX_UNIT, default=0.0, precision=5, step=0.1,
         description="Length over which a ramp alpha is the opacity, in box units (the longest side is 1); "
@@ -210,7 +218,7 @@ def register() -> None:
     """Registers VolRaySettings with the render settings the schema holds now."""
     item_types = list_item_types()
     VolRaySettings.__annotations__ = {**_OWN_PROPERTIES, **setting_properties(item_types)}
-    for cls in (*item_types.values(), VolRayChannel, VolRaySettings):
+    for cls in (*item_types.values(), VolRayChannel, VolRayLabel, VolRaySettings):
         bpy.utils.register_class(cls)
         _registered.append(cls)
     bpy.types.Object.volray = PointerProperty(type=VolRaySettings)

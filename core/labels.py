@@ -220,37 +220,58 @@ def label_scene(labels: Volume, table: LabelTable, mode: str = "labels", intensi
     if len(shown) > room:
         raise SettingsError(f"{labels.name}: {len(shown)} labels are visible; a frame shows at most {room} "
                             f"(hide some)")
-    if not shown and mode != "labels":
+    if not shown and (mode != "labels" or intensity is None):
         raise SettingsError(f"{labels.name}: no label is visible")
+    key = (id(labels), labels.version, id(intensity), None if intensity is None else intensity.version, mode,
+           tuple(label.value for label in shown), tuple(label.value for label in table.labels), window)
+    volume = _derived.get(key, (None, None))[1]
+    if volume is None:
+        volume = _derived_volume(labels, values, table, shown, mode, intensity, window)
+        if len(_derived) >= _DERIVED_KEPT:
+            del _derived[next(iter(_derived))]
+        _derived[key] = ((labels, intensity), volume)  # the sources held: their ids stay theirs
+    if mode == "mask":
+        return volume, tf, ()
+    styles = []
+    if mode == "labels":
+        if intensity is not None:
+            styles.append(ChannelStyle(tf, window))
+        styles += [ChannelStyle(label_tf(label), (0.0, float(INDICATOR))) for label in shown]
+    else:  # tint: the labels', then the voxels of no label
+        styles += [ChannelStyle(tinted(tf, label), window, weight=label.opacity) for label in shown]
+        styles.append(ChannelStyle(tf, window))
+    # one channel of weight 1 as media is that channel alone: a plain one-channel volume
+    return volume, styles[0].tf, tuple(styles) if len(styles) > 1 else ()
+
+
+# label_scene's derived volumes by what their voxels depend on (not the colours or opacities,
+# so editing those re-uploads nothing), the few last ones
+_derived: dict = {}
+_DERIVED_KEPT = 4
+
+
+def _derived_volume(labels: Volume, values: np.ndarray, table: LabelTable, shown: tuple[Label, ...], mode: str,
+                    intensity: Volume | None, window: tuple[float, float] | None) -> Volume:
+    """The voxels label_scene renders (the module's model), as a Volume."""
     if mode == "mask":
         inside = np.isin(values, [label.value for label in shown])
-        masked = Volume(_masked(intensity, inside, window), intensity.spacing, window, intensity.name,
-                        dict(intensity.metadata), intensity.value_offset)
-        return masked, tf, ()
-    fields, channels, styles = [], [], []
+        return Volume(_masked(intensity, inside, window), intensity.spacing, window, intensity.name,
+                      dict(intensity.metadata), intensity.value_offset)
+    fields, channels = [], []
     if mode == "labels":
         if intensity is not None:
             fields.append(intensity.data.astype(np.float32) - np.float32(intensity.value_offset))
             channels.append(Channel(intensity.name, window))
-            styles.append(ChannelStyle(tf, window))
         for label in shown:
             fields.append((values == label.value).astype(np.uint8) * np.uint8(INDICATOR))
             channels.append(Channel(label.name, (0.0, float(INDICATOR)), label.color))
-            styles.append(ChannelStyle(label_tf(label), (0.0, float(INDICATOR))))
-        if not shown and intensity is None:
-            raise SettingsError(f"{labels.name}: no label is visible")
     else:  # tint
         listed = np.isin(values, [label.value for label in table.labels])
-        regions = [(values == label.value, label) for label in shown] + [(~listed, None)]
-        for inside, label in regions:
+        for inside, label in [(values == label.value, label) for label in shown] + [(~listed, None)]:
             fields.append(_masked(intensity, inside, window).astype(np.float32) - np.float32(intensity.value_offset))
             channels.append(Channel(label.name if label else f"{intensity.name} (no label)", window,
                                     label.color if label else None))
-            styles.append(ChannelStyle(tinted(tf, label) if label else tf, window,
-                                       weight=label.opacity if label else 1.0))
     same = len({field.dtype for field in fields}) == 1
     data = np.stack(fields if same else [f.astype(np.float32) for f in fields], axis=-1)
     source = intensity or labels
-    volume = Volume(data, source.spacing, None, f"{labels.name} ({mode})", dict(source.metadata), 0.0, tuple(channels))
-    # one channel of weight 1 as media is that channel alone: a plain one-channel volume
-    return volume, styles[0].tf, tuple(styles) if len(styles) > 1 else ()
+    return Volume(data, source.spacing, None, f"{labels.name} ({mode})", dict(source.metadata), 0.0, tuple(channels))

@@ -305,3 +305,12 @@ def test_a_label_request_is_a_channel_request():
     again = make_request(request.volume, None, perspective_oblique(), settings(samples=SAMPLES),
                          channels=request.channels)
     assert again.channels == request.channels and again.labels is None
+
+
+def test_editing_colours_reuses_the_voxels_and_hiding_a_label_remakes_them():
+    labels = slab_labels()
+    first, _, styles = label_scene(labels, rgb_table())
+    recoloured, _, restyled = label_scene(labels, rgb_table().replace_label(1, color=GREEN, opacity=0.2))
+    assert recoloured is first and restyled[0].tf != styles[0].tf
+    fewer, _, _ = label_scene(labels, rgb_table().replace_label(2, visible=False))
+    assert fewer is not first and fewer.channel_count == 2
