@@ -2,10 +2,10 @@
 colours in the object's label list, renders as the core's label request, a label's visibility
 and the mode reach the frame, and a label map of another grid is a clear report."""
 
-import numpy as np
-import pytest
 from types import SimpleNamespace
 
+import numpy as np
+import pytest
 from bpy_harness import RecordingLayout, core_camera, view_matrices
 
 SIZE = (32, 32)
