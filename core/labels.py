@@ -201,7 +201,6 @@ def label_scene(labels: Volume, table: LabelTable, mode: str = "labels", intensi
     if mode not in MODES:
         raise SettingsError(f"label mode must be one of {', '.join(MODES)}, got {mode!r}")
     table = table.checked(labels.name)
-    values = label_values(labels)
     if intensity is not None:
         if intensity.dims != labels.dims:
             raise VolumeFormatError(labels.name, f"holds {'x'.join(map(str, labels.dims))} voxels, the intensity "
@@ -226,7 +225,7 @@ def label_scene(labels: Volume, table: LabelTable, mode: str = "labels", intensi
            tuple(label.value for label in shown), tuple(label.value for label in table.labels), window)
     volume = _derived.get(key, (None, None))[1]
     if volume is None:
-        volume = _derived_volume(labels, values, table, shown, mode, intensity, window)
+        volume = _derived_volume(labels, table, shown, mode, intensity, window)
         if len(_derived) >= _DERIVED_KEPT:
             del _derived[next(iter(_derived))]
         _derived[key] = ((labels, intensity), volume)  # the sources held: their ids stay theirs
@@ -250,9 +249,10 @@ _derived: dict = {}
 _DERIVED_KEPT = 4
 
 
-def _derived_volume(labels: Volume, values: np.ndarray, table: LabelTable, shown: tuple[Label, ...], mode: str,
+def _derived_volume(labels: Volume, table: LabelTable, shown: tuple[Label, ...], mode: str,
                     intensity: Volume | None, window: tuple[float, float] | None) -> Volume:
     """The voxels label_scene renders (the module's model), as a Volume."""
+    values = label_values(labels)
     if mode == "mask":
         inside = np.isin(values, [label.value for label in shown])
         return Volume(_masked(intensity, inside, window), intensity.spacing, window, intensity.name,
