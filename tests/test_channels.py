@@ -186,6 +186,18 @@ def test_skipping_empty_bricks_leaves_a_multi_channel_image(gl):
     assert counts[True][..., FETCHES].sum() < 0.5 * counts[False][..., FETCHES].sum()
 
 
+def test_one_channel_with_a_channel_style_and_skipping_is_the_plain_volume(gl):
+    """A one-channel volume given as channel styles (a label map of one visible label, a script)
+    renders with empty-space skipping as the plain volume does."""
+    volume = field()
+    camera = perspective_oblique()
+    styled_image = gl.render(volume, None, camera, SIZE, settings(samples=SAMPLES, empty_skipping=True),
+                             channels=(ChannelStyle(smooth_tf()),))
+    plain = gl.render(volume, smooth_tf(), camera, SIZE, settings(samples=SAMPLES, empty_skipping=True))
+    np.testing.assert_allclose(styled_image, plain, atol=2e-5)
+    assert plain[..., 3].max() > 0.1
+
+
 # -- the request -------------------------------------------------------------------------------
 def test_a_multi_channel_request_styles_each_channel_and_renders_unlit():
     volume = two_channels()

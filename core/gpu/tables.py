@@ -196,6 +196,8 @@ class TransferTables:
 
         def make():
             lo, hi = uploaded.brick_ranges
+            if lo.ndim == 3:  # one channel: its ranges have no channel axis
+                lo, hi = lo[..., None], hi[..., None]
             levels = np.full(lo.shape[:3], FREE, dtype=np.uint8)
             for index, c in enumerate(classifications):
                 if shown[index]:
