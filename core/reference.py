@@ -34,7 +34,11 @@ integrate the channels' mixture sample by sample: extinctions add, the media's e
 extinction-weighted sum of their colours, additive channels emit without absorbing, mip
 channels add their projections; the exact integral in render_reference, the shader's
 per-channel pre-integration combined (core.channels.combine_segments) in render_segments.
-Multi-channel frames are trilinear, unlit and uncut.
+Multi-channel frames are trilinear and unlit; cuts keep their intervals as for one channel, a
+"tf" cap shows the mixture's colour at the face (the media and additive channels' colours
+weighted by their extinctions there, where it is above zero), a "grey" one the largest s of the
+shown channels, and the mip channels' peaks are taken over what the rays keep in front of the
+first opaque cap (the shader's march stops there).
 
 Cuts (core/cuts.py): every renderer takes ``cuts`` and integrates each kept interval of a ray
 (Cuts.kept) exactly from its start, composited in ray order (the maximum over them for mip, the
@@ -317,12 +321,14 @@ def render_reference(volume: Volume, tf: TransferFunction, camera: Camera, size:
     than ``tolerance``. ``shading`` lights the emission by the gradient (not with 'mip', which
     shows the TF at the maximum); ``filter`` 'linear' (trilinear) or 'cubic' (prefiltered
     tricubic B-spline); ``cuts`` and ``cut_shading`` as the module docstring says. ``channels``:
-    the styles of a multi-channel volume (``tf`` is then not read; trilinear, unlit, uncut).
+    the styles of a multi-channel volume (``tf`` is then not read; trilinear, unlit).
     """
     if channels is not None:
-        mixture = Mixture(volume, channels, filter, shading, cuts)
-        return _converged(volume, camera, size, lambda *rays, steps: mixture.integrate(*rays, steps, compositing),
-                          tolerance, min_steps, max_steps)
+        mixture = Mixture(volume, channels, filter, shading)
+
+        def integrate(origin, direction, t0, t1, steps):
+            return mixture.integrate_kept(origin, direction, _kept(cuts, origin, direction, t0, t1), steps, compositing)
+        return _converged(volume, camera, size, integrate, tolerance, min_steps, max_steps)
     if shading is not None and shading.active and not mode_of("compositing", compositing).lit:
         raise SettingsError(f"shading does not apply to {compositing} compositing (it shows the maximum only)")
     width, height = size
@@ -378,9 +384,9 @@ class Mixture:
     """The channels of a multi-channel volume styled by ``channels``, sampled in float64."""
 
     def __init__(self, volume: Volume, channels: tuple[ChannelStyle, ...], filter: str = "linear",
-                 shading: Shading | None = None, cuts: Cuts | None = None) -> None:
-        if filter != "linear" or (shading is not None and shading.active) or cuts:
-            raise SettingsError("a volume of several channels renders trilinear, unlit and uncut")
+                 shading: Shading | None = None) -> None:
+        if filter != "linear" or (shading is not None and shading.active):
+            raise SettingsError("a volume of several channels renders trilinear and unlit")
         if len(channels) != volume.channel_count:
             raise SettingsError(f"{volume.name} has {volume.channel_count} channel(s), got styles for {len(channels)}")
         self.styles = channels
@@ -425,13 +431,40 @@ class Mixture:
             return np.array([style.weight if style.shown else 0.0 for style in self.styles])
         return self.mip
 
-    def integrate(self, origin, direction, t0, t1, steps: int, compositing: str, block: int = 64) -> np.ndarray:
-        """RGBA (n, 4) of the rays by ``steps`` midpoint steps with exact attenuation per step."""
+    def cap(self, s: np.ndarray, caps: np.ndarray) -> np.ndarray:
+        """Premultiplied RGBA (n, 4) of the caps ``caps`` (n,) at values s (n, C): opaque, "tf"
+        the media and additive channels' colours weighted by their extinctions (where that is
+        above zero), "grey" the largest s of the shown channels; 0 where uncapped."""
+        emitting = self.media + self.additive
+        tau = np.zeros(s.shape[0])
+        light = np.zeros((s.shape[0], 3))
+        for c in np.flatnonzero(emitting):
+            e = self.styles[c].tf.emission_extinction(s[:, c], self.units[c])
+            tau = tau + emitting[c] * e[:, 3]
+            light = light + (emitting[c] * e[:, 3])[:, None] * e[:, :3]
+        grey = caps == CAPS.index("grey")
+        shown = grey | ((caps == CAPS.index("tf")) & (tau > 0.0))
+        rgb = np.where(grey[:, None], s[:, self.shown].max(axis=1)[:, None],
+                       light / np.where(tau > 0.0, tau, 1.0)[:, None])
+        return np.where(shown[:, None], np.concatenate([rgb, np.ones((s.shape[0], 1))], axis=1), 0.0)
+
+    def _finish(self, acc: np.ndarray, peak: np.ndarray, compositing: str) -> np.ndarray:
+        """``acc`` with the projections at the channels' peaks (n, C; -inf: the ray kept
+        nothing, no projection) added."""
+        weights = self.projection_weights(compositing)
+        if not weights.any():
+            return acc
+        kept = np.isfinite(peak)
+        projections = self.projections(np.where(kept, peak, 0.0), weights) * kept[..., None]
+        return add_projections(acc, projections)
+
+    def _interval(self, origin, direction, t0, t1, steps: int, compositing: str, block: int = 64):
+        """RGBA (n, 4) of [t0, t1] by ``steps`` midpoint steps with exact attenuation per step,
+        and the channels' peaks there (n, C)."""
         n = origin.shape[0]
         h = np.maximum(t1 - t0, 0.0) / steps
         colour = np.zeros((n, 3))
         transmittance = np.ones(n)
-        weights = self.projection_weights(compositing)
         peak = np.maximum(self.values(origin + direction * t0[:, None]),
                           self.values(origin + direction * t1[:, None]))
         for start in range(0, steps, block):
@@ -449,37 +482,84 @@ class Mixture:
             before = np.cumprod(np.concatenate([np.ones((n, 1)), 1.0 - a[:, :-1]], axis=1), axis=1)
             colour += np.einsum("nk,nkc->nc", transmittance[:, None] * before * length, light)
             transmittance = transmittance * before[:, -1] * (1.0 - a[:, -1])
-        image = np.concatenate([colour, (1.0 - transmittance)[:, None]], axis=1)
-        return add_projections(image, self.projections(peak, weights)) if weights.any() else image
+        return np.concatenate([colour, (1.0 - transmittance)[:, None]], axis=1), peak
 
-    def march(self, o, r, t: np.ndarray, classification: str, compositing: str) -> np.ndarray:
-        """RGBA (n, 4) front to back over the segments between the boundaries t (n, k + 1): the
-        shader's discretisation (the media and additive channels pre-integrated per channel and
-        combined, or classified at each segment's front), the mip channels' peaks over the
-        boundaries."""
-        points = o[:, None, :] + r[:, None, :] * t[..., None]
-        s = self.values(points)
-        weights = self.projection_weights(compositing)
-        acc = np.zeros((o.shape[0], 4))
-        if compositing != "mip":
-            length = t[:, 1:] - t[:, :-1]
-            if classification == "post":
-                # the front sample's, the additive light unattenuated within its segment
-                tau, media, glow = self.emission(s[:, :-1])
-                alpha = -np.expm1(-tau * length)
-                scale = np.where(tau > 0.0, alpha / np.where(tau > 0.0, tau, 1.0), length)
-                light = media * scale[..., None] + glow * length[..., None]
-                c = np.concatenate([light, alpha[..., None]], axis=-1)
-            else:
-                own = np.zeros(length.shape + (len(self.styles), 4))
-                for i in self.shown:
-                    if self.media[i] + self.additive[i] > 0.0:
-                        own[..., i, :] = preintegrated_segments(self.styles[i].tf, self.units[i], s[:, :-1, i],
-                                                                s[:, 1:, i], length)
-                c = combine_segments(own, self.media, self.additive)
+    def _kept_rays(self, kept: KeptIntervals, compositing: str, origin, direction, interval):
+        """The kept intervals composited in ray order behind their caps, the projections added:
+        ``interval(mask, i, o, r, a, b)`` gives interval i's RGBA and peaks of the rays in mask.
+        A ray stops at an opaque cap (its value there its last peak), as the shader's."""
+        n = origin.shape[0]
+        acc = np.zeros((n, 4))
+        peak = np.full((n, len(self.styles)), -np.inf)
+        going = np.ones(n, dtype=bool)
+        for i in range(kept.spans.shape[1]):
+            mask = ~kept.empty[:, i] & going
+            if not mask.any():
+                continue
+            o, r = origin[mask], direction[mask]
+            a, b = kept.spans[mask, i, 0], kept.spans[mask, i, 1]
+            front = acc[mask]
+            capped = np.zeros(o.shape[0], dtype=bool)
+            if compositing != "mip":
+                at_face = self.values(o + r * a[:, None])
+                cap = self.cap(at_face, kept.face_caps[mask, i])
+                capped = cap[:, 3] > 0.0
+                front = front + (1.0 - front[:, 3:]) * cap
+            rgba, reached = interval(mask, i, o, r, a, b)
+            if capped.any():
+                reached = np.where(capped[:, None], at_face, reached)
+            acc[mask] = front + (1.0 - front[:, 3:]) * rgba
+            peak[mask] = np.maximum(peak[mask], reached)
+            going[np.flatnonzero(mask)[capped]] = False
+        return self._finish(acc, peak, compositing)
+
+    def integrate_kept(self, origin, direction, kept: KeptIntervals, steps: int, compositing: str) -> np.ndarray:
+        """RGBA (n, 4) of the rays' kept intervals, each by ``steps`` midpoint steps."""
+        return self._kept_rays(kept, compositing, origin, direction,
+                               lambda mask, i, o, r, a, b: self._interval(o, r, a, b, steps, compositing))
+
+    def integrate(self, origin, direction, t0, t1, steps: int, compositing: str) -> np.ndarray:
+        """RGBA (n, 4) of the rays over [t0, t1] by ``steps`` midpoint steps."""
+        return self.integrate_kept(origin, direction, Cuts().kept(origin, direction, t0, t1), steps, compositing)
+
+    def _segments(self, s: np.ndarray, t: np.ndarray, classification: str, compositing: str) -> np.ndarray:
+        """RGBA (n, k) front to back of the segments between boundaries t (n, k + 1) with values
+        s (n, k + 1, C): the media and additive channels pre-integrated per channel and combined,
+        or classified at each segment's front."""
+        length = t[:, 1:] - t[:, :-1]
+        if compositing == "mip":
+            return np.zeros(length.shape + (4,))
+        if classification == "post":
+            # the front sample's, the additive light unattenuated within its segment
+            tau, media, glow = self.emission(s[:, :-1])
+            alpha = -np.expm1(-tau * length)
+            scale = np.where(tau > 0.0, alpha / np.where(tau > 0.0, tau, 1.0), length)
+            light = media * scale[..., None] + glow * length[..., None]
+            return np.concatenate([light, alpha[..., None]], axis=-1)
+        own = np.zeros(length.shape + (len(self.styles), 4))
+        for i in self.shown:
+            if self.media[i] + self.additive[i] > 0.0:
+                own[..., i, :] = preintegrated_segments(self.styles[i].tf, self.units[i], s[:, :-1, i],
+                                                        s[:, 1:, i], length)
+        return combine_segments(own, self.media, self.additive)
+
+    def march(self, o, r, anchor: np.ndarray, kept: KeptIntervals, d: float, classification: str,
+              compositing: str) -> np.ndarray:
+        """RGBA (n, 4) front to back over each kept interval's segments on the ray's grid
+        (boundaries anchor + j d inside it, its ends exactly): the shader's discretisation, the
+        mip channels' peaks over the boundaries."""
+        def interval(mask, i, oi, ri, a, b):
+            first = np.floor((a - anchor[mask]) / d)
+            segments = max(int(np.max(np.ceil((b - anchor[mask]) / d) - first)), 1)
+            t = np.clip(anchor[mask][:, None] + d * (first[:, None] + np.arange(segments + 1)[None, :]),
+                        a[:, None], b[:, None])
+            s = self.values(oi[:, None, :] + ri[:, None, :] * t[..., None])
+            c = self._segments(s, t, classification, compositing)
+            acc = np.zeros((oi.shape[0], 4))
             for j in range(c.shape[1]):
                 acc = acc + (1.0 - acc[:, 3:]) * c[:, j]
-        return add_projections(acc, self.projections(s.max(axis=1), weights)) if weights.any() else acc
+            return acc, s.max(axis=1)
+        return self._kept_rays(kept, compositing, o, r, interval)
 
 
 def preintegrated_segments(tf: TransferFunction, unit: float, sf: np.ndarray, sb: np.ndarray,
@@ -532,14 +612,12 @@ def render_segments(volume: Volume, tf: TransferFunction, camera: Camera, size: 
     if not (isinstance(samples, int) and samples >= 1):
         raise SettingsError(f"samples must be a positive integer, got {samples!r}")
     if channels is not None:
-        mixture = Mixture(volume, channels, filter, shading, cuts)
+        mixture = Mixture(volume, channels, filter, shading)
         origin, direction, t0, t1, hit = _rays(volume, camera, size)
-        d = volume.diagonal / samples
-        o, r, a, b = origin[hit], direction[hit], t0[hit], t1[hit]
-        segments = int(np.max(np.ceil((b - a) / d))) if o.size else 0
-        t = np.minimum(a[:, None] + d * np.arange(segments + 1)[None, :], b[:, None])
+        o, r, a = origin[hit], direction[hit], t0[hit]
         out = np.zeros((size[0] * size[1], 4))
-        out[hit] = mixture.march(o, r, t, classification, compositing)
+        out[hit] = mixture.march(o, r, a, _kept(cuts, o, r, a, t1[hit]), volume.diagonal / samples,
+                                 classification, compositing)
         return out.reshape(size[1], size[0], 4)
     width, height = size
     origin, direction, t0, t1, hit = _rays(volume, camera, size)

@@ -110,8 +110,6 @@ def make_request(volume: Volume, tf: TransferFunction | None, camera: Camera,
         cuts = Cuts()
     elif not isinstance(cuts, Cuts):
         raise SettingsError(f"cuts must be a core.cuts.Cuts or None, got {type(cuts).__name__}")
-    if styles and cuts:
-        raise SettingsError(f"{volume.name}: cuts do not apply to a volume of {volume.channel_count} channels")
     return RenderRequest(volume, window, tf, camera, settings, shading, cuts, styles)
 
 

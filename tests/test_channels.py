@@ -12,7 +12,7 @@ from scenes import perspective_oblique, rmse, settings, sharp_tf, smooth_tf
 from core import SettingsError, Volume
 from core.builtin import builtin_volume
 from core.channels import ChannelStyle, combine_segments
-from core.cuts import ClipPlane, Cuts
+from core.cuts import ClipPlane, CutBox, Cuts
 from core.errors import VolRayWarning, VolumeFormatError
 from core.reference import preintegrated_segments, render_reference, render_segments
 from core.request import make_request
@@ -219,9 +219,6 @@ def test_channel_styles_must_match_the_volume():
     with pytest.raises(SettingsError, match="mirror: weight"):
         make_request(volume, None, camera, settings(), channels=[ChannelStyle(smooth_tf()),
                                                                  ChannelStyle(smooth_tf(), weight=-1)])
-    with pytest.raises(SettingsError, match="cuts"):
-        make_request(volume, smooth_tf(), camera, settings(),
-                     cuts=Cuts(planes=(ClipPlane((0.5, 0.5, 0.5), (1.0, 0.0, 0.0)),)))
 
 
 def test_channels_share_one_fetch_a_sample(gl):
@@ -259,3 +256,94 @@ def test_six_channels_take_two_textures_and_match_the_reference(gl):
     projected = styles[:5] + (ChannelStyle(sharp_tf(), (0.0, 1.0), blend="mip"),)
     for other in (hidden, projected):
         assert np.abs(gl.render(volume, None, camera, SIZE, settings(samples=SAMPLES), channels=other) - image).max() > 0.02
+
+
+# -- channels with cuts ------------------------------------------------------------------------
+def plane_and_cutaway(cap: str = "none") -> Cuts:
+    """A tilted clip plane and a central cutaway: rays keep up to two intervals, starting on
+    either cut."""
+    return Cuts(planes=(ClipPlane((0.45, 0.5, 0.5), (0.8, 0.3, -0.5), cap),),
+                cutaways=(CutBox.from_corners((0.35, 0.35, 0.35), (0.75, 0.75, 0.75), cap),))
+
+
+def octant(cap: str) -> Cuts:
+    return Cuts(cutaways=(CutBox.from_corners((0.5, 0.5, 0.5), (1.0, 1.0, 1.0), cap),))
+
+
+def test_a_cut_mixture_with_one_shown_channel_is_that_channel_alone_cut():
+    """The reference's kept intervals, caps and discretisation of a mixture are the one
+    channel's where only it is shown."""
+    volume = two_channels()
+    camera = perspective_oblique()
+    styles = styled(volume, ChannelStyle(smooth_tf()), ChannelStyle(sharp_tf(), visible=False))
+    for cuts in (plane_and_cutaway(), octant("tf"), octant("grey")):
+        alone = render_reference(volume.channel_volume(0), smooth_tf(), camera, SIZE, cuts=cuts)
+        mixed = render_reference(volume, None, camera, SIZE, channels=styles, cuts=cuts)
+        np.testing.assert_allclose(mixed, alone, atol=1e-12)
+        np.testing.assert_allclose(render_segments(volume, None, camera, SIZE, 64, channels=styles, cuts=cuts),
+                                   render_segments(volume.channel_volume(0), smooth_tf(), camera, SIZE, 64, cuts=cuts),
+                                   atol=1e-12)
+
+
+@pytest.mark.parametrize("classification", ["preint", "post"])
+def test_two_channels_cut_by_a_tilted_plane_and_a_cutaway_match_the_reference_as_uncut(gl, classification):
+    volume = two_channels()
+    camera = perspective_oblique()
+    styles = styled(volume, ChannelStyle(smooth_tf()), ChannelStyle(sharp_tf(), weight=0.7))
+    error = {}
+    for name, cuts in (("cut", plane_and_cutaway()), ("uncut", None)):
+        image = gl.render(volume, None, camera, SIZE, settings(samples=SAMPLES, classification=classification),
+                          channels=styles, cuts=cuts)
+        error[name] = rmse(image, render_reference(volume, None, camera, SIZE, channels=styles, cuts=cuts))
+    cut_reference = render_reference(volume, None, camera, SIZE, channels=styles, cuts=plane_and_cutaway())
+    uncut_reference = render_reference(volume, None, camera, SIZE, channels=styles)
+    assert rmse(cut_reference, uncut_reference) > 5 * error["cut"]  # the cuts show
+    assert error["cut"] <= 1.2 * error["uncut"], error
+    # the shader's own discretisation in float64 agrees closer still
+    segments = render_segments(volume, None, camera, SIZE, SAMPLES, classification, channels=styles,
+                               cuts=plane_and_cutaway())
+    image = gl.render(volume, None, camera, SIZE, settings(samples=SAMPLES, classification=classification),
+                      channels=styles, cuts=plane_and_cutaway())
+    assert rmse(image, segments) < 2e-3
+
+
+@pytest.mark.parametrize("cap", ["tf", "grey"])
+def test_caps_of_a_mixture_match_the_reference(gl, cap):
+    volume = two_channels()
+    camera = perspective_oblique()
+    styles = styled(volume, ChannelStyle(smooth_tf()), ChannelStyle(sharp_tf(), weight=0.7))
+    image = gl.render(volume, None, camera, SIZE, settings(samples=SAMPLES), channels=styles, cuts=octant(cap))
+    wanted = render_reference(volume, None, camera, SIZE, channels=styles, cuts=octant(cap))
+    hollow = render_reference(volume, None, camera, SIZE, channels=styles, cuts=octant("none"))
+    assert rmse(hollow, wanted) > 0.02  # the cap shows
+    hollow_image = gl.render(volume, None, camera, SIZE, settings(samples=SAMPLES), channels=styles,
+                             cuts=octant("none"))
+    assert rmse(image, wanted) <= 1.2 * rmse(hollow_image, hollow), (rmse(image, wanted), rmse(hollow_image, hollow))
+    opaque = wanted[..., 3] > 1.0 - 1e-9
+    assert opaque.sum() > 20 and np.all(image[opaque, 3] > 0.999)
+    # the cap is the mixture's: hiding the second channel changes it
+    first = styled(volume, ChannelStyle(smooth_tf()), ChannelStyle(sharp_tf(), visible=False))
+    assert rmse(render_reference(volume, None, camera, SIZE, channels=first, cuts=octant(cap)), wanted) > 0.01
+
+
+@pytest.mark.parametrize("compositing, blend", [("ftb", "mip"), ("mip", "media"), ("btf", "additive")])
+def test_projections_and_the_other_blends_with_cuts_match_the_reference(gl, compositing, blend):
+    """The mip channels' peaks are taken over what the cuts keep; a ray that keeps nothing has
+    no projection."""
+    volume = two_channels()
+    camera = perspective_oblique()
+    styles = styled(volume, ChannelStyle(smooth_tf()), ChannelStyle(smooth_tf(), blend=blend))
+    cuts = plane_and_cutaway()
+    image = gl.render(volume, None, camera, SIZE, settings(samples=SAMPLES, compositing=compositing),
+                      channels=styles, cuts=cuts)
+    wanted = render_reference(volume, None, camera, SIZE, compositing=compositing, channels=styles, cuts=cuts)
+    uncut = render_reference(volume, None, camera, SIZE, compositing=compositing, channels=styles)
+    error = rmse(image, wanted)
+    assert rmse(uncut, wanted) > 5 * error, (rmse(uncut, wanted), error)
+    assert error < 3e-3
+    nothing = Cuts(planes=(ClipPlane((0.5, 0.5, 0.5), (1.0, 0.0, 0.0)), ClipPlane((0.4, 0.5, 0.5), (-1.0, 0.0, 0.0))))
+    empty = gl.render(volume, None, camera, SIZE, settings(samples=SAMPLES, compositing=compositing),
+                      channels=styles, cuts=nothing)
+    assert np.abs(empty).max() == 0.0
+    assert np.abs(render_reference(volume, None, camera, SIZE, compositing=compositing, channels=styles,
+                                   cuts=nothing)).max() == 0.0

@@ -26,12 +26,14 @@ vec4 lane_values(vec4 texel, int lane) {
 
 #if CHANNEL_LANES > 1
 uniform sampler3D u_volume_upper;           // channels 4 .. CHANNELS - 1
+#define NO_PEAK SAMPLE(vec4(-1.0), vec4(-1.0))
 float channel_value(SAMPLE s, int c) { return s[c / 4][c % 4]; }
 SAMPLE sample_max(SAMPLE a, SAMPLE b) { return SAMPLE(max(a[0], b[0]), max(a[1], b[1])); }
 SAMPLE fetch_sample(vec3 q) {
     return SAMPLE(lane_values(texture(u_volume, q), 0), lane_values(texture(u_volume_upper, q), 1));
 }
 #else
+#define NO_PEAK vec4(-1.0)
 float channel_value(SAMPLE s, int c) { return s[c]; }
 SAMPLE sample_max(SAMPLE a, SAMPLE b) { return max(a, b); }
 SAMPLE fetch_sample(vec3 q) { return lane_values(texture(u_volume, q), 0); }
@@ -40,7 +42,8 @@ SAMPLE fetch_sample(vec3 q) { return lane_values(texture(u_volume, q), 0); }
 // a channel's entry of a per-lane uniform
 #define CHANNEL_OF(lanes, c) lanes[(c) / 4][(c) % 4]
 
-// the largest s of each channel along the ray marched so far (main resets it per ray)
+// the largest s of each channel along the ray marched so far (main resets it per ray to
+// NO_PEAK: below every s, no projection)
 SAMPLE channel_peak;
 
 SAMPLE scalar(vec3 p) {
@@ -102,7 +105,7 @@ vec4 add_projections(vec4 acc, SAMPLE m, bool all_shown) {
     vec3 rgb = acc.rgb;
     for (int c = 0; c < CHANNELS; ++c) {
         float weight = CHANNEL_OF(u_mip, c) + (all_shown ? CHANNEL_OF(u_media, c) + CHANNEL_OF(u_additive, c) : 0.0);
-        if (weight <= 0.0) continue;
+        if (weight <= 0.0 || channel_value(m, c) < 0.0) continue;
         vec4 e = channel_transfer(c, channel_value(m, c));
         float a = 1.0 - exp(-e.a * u_channel_unit[c]);  // the TF's own alpha
         rgb += weight * e.rgb * a;
@@ -113,4 +116,23 @@ vec4 add_projections(vec4 acc, SAMPLE m, bool all_shown) {
 
 #ifdef COMPOSITING_MIP
 vec4 mip_colour(SAMPLE m) { return add_projections(vec4(0.0), m, true); }
+#endif
+
+#ifdef CUT_CAPS
+// cuts.glsl: a cap's colour at s (a > 0: shown), as core.reference.Mixture.cap: "tf" the media
+// and additive channels' colours weighted by their extinctions, "grey" the largest shown s
+vec4 cap_colour(SAMPLE s, int cap) {
+    float depth = 0.0, grey = 0.0;
+    vec3 light = vec3(0.0);
+    for (int c = 0; c < CHANNELS; ++c) {
+        float emitting = CHANNEL_OF(u_media, c) + CHANNEL_OF(u_additive, c);
+        if (emitting + CHANNEL_OF(u_mip, c) > 0.0) grey = max(grey, channel_value(s, c));
+        if (emitting <= 0.0) continue;
+        vec4 e = channel_transfer(c, channel_value(s, c));
+        depth += emitting * e.a;
+        light += emitting * e.a * e.rgb;
+    }
+    if (cap == CAP_GREY) return vec4(vec3(grey), 1.0);
+    return depth > 0.0 ? vec4(light / depth, 1.0) : vec4(0.0);
+}
 #endif

@@ -1,6 +1,6 @@
 // Cuts (CUTS): the parts of a ray the frame keeps, exactly, as core.cuts.Cuts.kept computes them
 // in float64 (the same half-spaces, the same intervals in ray order), and what a cut face shows
-// where a kept interval starts on it. The includer defines Ray, NO_HIT, scalar(p), transfer(s) and, with
+// where a kept interval starts on it. The includer defines Ray, NO_HIT, scalar(p), cap_colour(s, cap) and, with
 // SHADING, lit.glsl. MAX_INTERVALS, MAX_CLIP_PLANES, MAX_CROPS, MAX_CUTAWAYS, FACE_MARGIN, NO_FACE, CAP_TF,
 // CAP_GREY and FACE_GRADIENT come as #defines from core.cuts.glsl_defines.
 
@@ -150,13 +150,9 @@ vec4 begin_interval(Ray r, float t, vec4 face) {
 #else
     int cap = int(face.w);
     if (cap != CAP_TF && cap != CAP_GREY) return vec4(0.0);
-    float s = scalar(r.o + r.d * t);
-    vec3 rgb = vec3(s);
-    if (cap == CAP_TF) {
-        vec4 e = transfer(s);
-        if (e.a <= 0.0) return vec4(0.0);
-        rgb = e.rgb;
-    }
+    vec4 shown = cap_colour(scalar(r.o + r.d * t), cap);
+    if (shown.a <= 0.0) return vec4(0.0);
+    vec3 rgb = shown.rgb;
 #ifdef SHADING
     if (lit_face) rgb = rgb * cut_shade.scale + cut_shade.offset;
 #endif

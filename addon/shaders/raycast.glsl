@@ -11,7 +11,7 @@
 //   marched on the ray's own grid, the results composited in ray order
 //   CHANNELS N: a volume of N (2..8) channels in CHANNEL_LANES textures of up to 4 components
 //   (channels.glsl): a sample is a vec4 (a mat2x4 for 5..8) of the channels' s, each classified
-//   by its own tables and combined (core/channels.py); trilinear, unlit and uncut. Without it a
+//   by its own tables and combined (core/channels.py); trilinear and unlit. Without it a
 //   sample is one float, as it always was.
 // march_hooks.glsl lists the points where a build may watch the march; here they are empty.
 // Everything is in box space: the volume fills [0, u_extent], distances are box units.
@@ -96,9 +96,15 @@ float scalar(vec3 p) {
 }
 
 float sample_max(float a, float b) { return max(a, b); }
+#define NO_PEAK -1.0
 #endif
 
 vec4 transfer(float s) { return texture(u_tf, vec2(table_coord(s, u_tf_size), 0.5)); }
+
+#if defined(CUT_CAPS) && !defined(CHANNELS)
+// cuts.glsl: a cap's colour at s (a > 0: shown; channels.glsl has the mixture's)
+vec4 cap_colour(float s, int cap) { return cap == CAP_GREY ? vec4(vec3(s), 1.0) : transfer(s); }
+#endif
 
 #ifdef SHADING
 #include "lit.glsl"
@@ -340,8 +346,9 @@ SAMPLE march_max(Ray r, float ta, float tb, float phase) {
 }
 
 #ifndef CHANNELS
-// The maximum m classified by the TF's own opacity.
+// The maximum m classified by the TF's own opacity (none where m is NO_PEAK: no interval kept).
 vec4 mip_colour(float m) {
+    if (m < 0.0) return vec4(0.0);
     vec4 e = transfer(m);
     float a = 1.0 - exp(-e.a * u_unit);
     return vec4(e.rgb * a, a);
@@ -400,12 +407,12 @@ vec4 march_intervals(Ray r, int k, float u, float ta, float tb, inout vec2 hit, 
     }
     return vec4(0.0);
 #elif defined(COMPOSITING_MIP)
-    float m = -1.0;  // no interval yet
+    SAMPLE m = NO_PEAK;  // no interval yet
     for (int i = 0; i < MAX_INTERVALS; ++i) {
         if (!next_interval(cuts, ta, cursor, face, span, span_face)) break;
-        m = max(m, march_max(r, span.x, span.y, ray_phase(r, k, u, span.x)));
+        m = sample_max(m, march_max(r, span.x, span.y, ray_phase(r, k, u, span.x)));
     }
-    return m < 0.0 ? vec4(0.0) : mip_colour(m);
+    return mip_colour(m);
 #elif !defined(CUTAWAYS)
     // one interval: marched as an uncut ray's
     if (!next_interval(cuts, ta, cursor, face, span, span_face)) return vec4(0.0);
@@ -466,7 +473,7 @@ void main() {
         }
         vec2 h = vec2(NO_HIT, -NO_HIT);
 #ifdef CHANNELS
-        channel_peak = SAMPLE(0.0);
+        channel_peak = NO_PEAK;
 #endif
 #ifdef SHADING
         prepare_lights(u_lighting, r.d);
@@ -476,7 +483,12 @@ void main() {
 #endif
 #if defined(CUTS)
         float depth;
-        sum += march_intervals(r, k, u, ta, tb, h, depth);
+        vec4 kept_colour = march_intervals(r, k, u, ta, tb, h, depth);
+#if defined(CHANNELS) && !defined(COMPOSITING_MIP)
+        // the mip channels' projections over what the ray keeps (their peaks: channel_peak)
+        if (u_channel_projections) kept_colour = add_projections(kept_colour, channel_peak, false);
+#endif
+        sum += kept_colour;
 #if defined(COMPOSITING_ISO)
         if (k == 0) frag_depth = vec4(depth, 0.0, 0.0, 0.0);
 #endif
