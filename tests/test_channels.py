@@ -347,3 +347,18 @@ def test_projections_and_the_other_blends_with_cuts_match_the_reference(gl, comp
     assert np.abs(empty).max() == 0.0
     assert np.abs(render_reference(volume, None, camera, SIZE, compositing=compositing, channels=styles,
                                    cuts=nothing)).max() == 0.0
+
+
+def test_the_cli_cuts_a_multi_channel_volume(gl, tmp_path, capsys):
+    from core.cli import main
+
+    volume = two_channels()
+    np.ascontiguousarray(volume.data).astype(np.float32).tofile(tmp_path / "two.raw")
+    common = ["render", "--volume", str(tmp_path / "two.raw"), "--dims", "24", "24", "24", "--dtype", "float32",
+              "--channels", "2", "--size", "20", "20", "--samples", "64", "--rays", "1", "--no-jitter",
+              "--shading", "none"]
+    assert main([*common, "--cutaway", "0.5", "0.5", "0.5", "1", "1", "1", "--cap", "tf",
+                 "--out", str(tmp_path / "cut.npy")]) == 0
+    assert "cuts: 1 cutaway (cap tf)" in capsys.readouterr().out
+    assert main([*common, "--out", str(tmp_path / "whole.npy")]) == 0
+    assert np.abs(np.load(tmp_path / "cut.npy") - np.load(tmp_path / "whole.npy")).max() > 0.1
