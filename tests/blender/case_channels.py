@@ -75,6 +75,28 @@ def test_the_frame_renders_the_channels_styles(volray, hyperstack):
     assert not np.allclose(_render(volray, obj), image, atol=1e-3)
 
 
+def test_a_cutter_cuts_the_channels_as_the_core_does(volray, hyperstack):
+    obj = volray.addon.api.import_volume(hyperstack)
+    volume = volray.addon.api.volume_of(obj)
+    view, projection = view_matrices(volray)
+    camera = core_camera(volray, obj, view, projection)
+    obj.volray.shading = "none"
+    uncut = _render(volray, obj)
+    box = bpy.data.objects.new("octant", None)
+    box.empty_display_type, box.empty_display_size = "CUBE", 0.5
+    box.location = obj.location
+    bpy.context.scene.collection.objects.link(box)
+    volray.addon.api.add_cutter(obj, obj=box, invert=True, cap="tf")
+    bpy.context.view_layer.update()
+    image = _render(volray, obj)
+    item = volray.addon.frame.volume_item(obj)
+    assert item.cuts.cutaways
+    expected = volray.addon.worker.call(lambda w: w.raycaster().render(
+        volume, None, camera, SIZE, item.settings, channels=volray.addon.channels.styles(obj, volume), cuts=item.cuts))
+    np.testing.assert_allclose(image, expected, atol=1e-6)
+    assert np.abs(image - uncut).max() > 0.05
+
+
 def test_a_channel_list_that_no_longer_matches_is_reported(volray, hyperstack):
     obj = volray.addon.api.import_volume(hyperstack)
     obj.volray.channels.remove(2)
