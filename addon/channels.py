@@ -13,6 +13,7 @@ from ..core.channels import BLENDS, MAX_WEIGHT, ChannelStyle, first_look_styles
 from ..core.transfer import MAX_WINDOW
 from ..core.volume import Volume
 from . import object_settings, objects, ramp
+from .panel_base import VolumeSubpanel
 
 BLEND_ITEMS = [("media", "Media", "Extinctions add; colours mix by their extinction, sample by sample"),
                ("additive", "Additive", "Emits its colour without absorbing (fluorescence composed additively)"),
@@ -97,17 +98,13 @@ class ChannelList(bpy.types.UIList):
         row.prop(item, "blend", text="")
 
 
-class ChannelsPanel(bpy.types.Panel):
+class ChannelsPanel(VolumeSubpanel, bpy.types.Panel):
     bl_idname = "VOLRAY_PT_channels"
     bl_label = "Channels"
-    bl_space_type = "PROPERTIES"
-    bl_region_type = "WINDOW"
-    bl_context = "object"
-    bl_parent_id = "VOLRAY_PT_volume"
 
     @classmethod
     def poll(cls, context: bpy.types.Context) -> bool:
-        return objects.is_volume(context.object) and len(context.object.volray.channels) > 1
+        return super().poll(context) and len(context.object.volray.channels) > 1
 
     def draw(self, context: bpy.types.Context) -> None:
         obj = context.object

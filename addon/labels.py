@@ -11,7 +11,8 @@ from bpy.props import BoolProperty, FloatProperty, FloatVectorProperty, IntPrope
 from ..core import SettingsError, VolumeFormatError
 from ..core.labels import DEFAULT_OPACITY, Label, LabelTable, table_of
 from ..core.volume import Volume
-from . import cache, objects
+from . import cache
+from .panel_base import VolumeSubpanel
 
 # the object's label_mode -> (core.labels mode, whether the object's volume is the intensity)
 MODE_ITEMS = [("labels", "Labels over Volume", "Each label's colour over the volume's own transfer function"),
@@ -87,18 +88,10 @@ class LabelList(bpy.types.UIList):
         row.prop(item, "opacity", text="")
 
 
-class LabelsPanel(bpy.types.Panel):
+class LabelsPanel(VolumeSubpanel, bpy.types.Panel):
     bl_idname = "VOLRAY_PT_labels"
     bl_label = "Label Map"
-    bl_space_type = "PROPERTIES"
-    bl_region_type = "WINDOW"
-    bl_context = "object"
-    bl_parent_id = "VOLRAY_PT_volume"
     bl_options = {"DEFAULT_CLOSED"}
-
-    @classmethod
-    def poll(cls, context: bpy.types.Context) -> bool:
-        return objects.is_volume(context.object)
 
     def draw(self, context: bpy.types.Context) -> None:
         settings = context.object.volray

@@ -9,22 +9,8 @@ import bpy
 from ..core import SettingsError
 from ..core.settings import GROUPS, SETTINGS
 from . import api, cache, cutters, histogram, object_settings, objects
+from .panel_base import VOLUME_PANEL, VolumePanelBase
 from .presets import PresetsMenu
-
-
-class _VolumePanel:
-    bl_space_type = "PROPERTIES"
-    bl_region_type = "WINDOW"
-    bl_context = "object"
-
-    @classmethod
-    def poll(cls, context: bpy.types.Context) -> bool:
-        return objects.is_volume(context.object)
-
-    def split_layout(self) -> bpy.types.UILayout:
-        layout = self.layout
-        layout.use_property_split, layout.use_property_decorate = True, False
-        return layout
 
 
 def draw_source(layout: bpy.types.UILayout, obj: bpy.types.Object) -> None:
@@ -120,8 +106,8 @@ def draw_scene_settings(layout: bpy.types.UILayout, scene: bpy.types.Scene) -> N
     layout.prop(scene.volray, "skip_invalid")
 
 
-class VolumePanel(_VolumePanel, bpy.types.Panel):
-    bl_idname = "VOLRAY_PT_volume"
+class VolumePanel(VolumePanelBase, bpy.types.Panel):
+    bl_idname = VOLUME_PANEL
     bl_label = "VolRay Volume"
 
     def draw(self, context: bpy.types.Context) -> None:
@@ -137,7 +123,7 @@ class VolumePanel(_VolumePanel, bpy.types.Panel):
         layout.operator("volray.reload", icon="FILE_REFRESH")
 
 
-class TransferPanel(_VolumePanel, bpy.types.Panel):
+class TransferPanel(VolumePanelBase, bpy.types.Panel):
     bl_idname = "VOLRAY_PT_transfer"
     bl_label = "Transfer Function"
     bl_parent_id = VolumePanel.bl_idname
@@ -150,7 +136,7 @@ class TransferPanel(_VolumePanel, bpy.types.Panel):
         draw_window(self.split_layout(), context.object)
 
 
-class RayCastingPanel(_VolumePanel, bpy.types.Panel):
+class RayCastingPanel(VolumePanelBase, bpy.types.Panel):
     bl_idname = "VOLRAY_PT_raycasting"
     bl_label = "Ray Casting"
     bl_parent_id = VolumePanel.bl_idname
@@ -160,7 +146,7 @@ class RayCastingPanel(_VolumePanel, bpy.types.Panel):
         draw_panel_settings(layout, context.object.volray, RayCastingPanel.bl_label)
 
 
-class AdvancedPanel(_VolumePanel, bpy.types.Panel):
+class AdvancedPanel(VolumePanelBase, bpy.types.Panel):
     bl_idname = "VOLRAY_PT_advanced"
     bl_label = "Advanced"
     bl_parent_id = RayCastingPanel.bl_idname
@@ -170,7 +156,7 @@ class AdvancedPanel(_VolumePanel, bpy.types.Panel):
         draw_panel_settings(self.split_layout(), context.object.volray, AdvancedPanel.bl_label)
 
 
-class CuttersPanel(_VolumePanel, bpy.types.Panel):
+class CuttersPanel(VolumePanelBase, bpy.types.Panel):
     bl_idname = "VOLRAY_PT_cutters"
     bl_label = "Cutters"
     bl_parent_id = VolumePanel.bl_idname
@@ -179,7 +165,7 @@ class CuttersPanel(_VolumePanel, bpy.types.Panel):
         cutters.draw(self.split_layout(), context.object)
 
 
-class ReadingPanel(_VolumePanel, bpy.types.Panel):
+class ReadingPanel(VolumePanelBase, bpy.types.Panel):
     bl_idname = "VOLRAY_PT_file"
     bl_label = "Reading"
     bl_parent_id = VolumePanel.bl_idname

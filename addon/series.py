@@ -10,7 +10,8 @@ import bpy
 
 from ..core import VolRayError
 from ..core.series import step_at
-from . import cache, handlers, objects
+from . import cache, handlers
+from .panel_base import VolumeSubpanel
 
 POLL_SECONDS = 0.05  # how often a view waiting for a step looks whether it has been read
 
@@ -43,18 +44,10 @@ def current_step(obj: bpy.types.Object) -> str:
     return f"frame {frame:g}: step {time.first}{mixed} of {len(entry.series)} ({label})"
 
 
-class SeriesPanel(bpy.types.Panel):
+class SeriesPanel(VolumeSubpanel, bpy.types.Panel):
     bl_idname = "VOLRAY_PT_series"
     bl_label = "Time Series"
-    bl_space_type = "PROPERTIES"
-    bl_region_type = "WINDOW"
-    bl_context = "object"
-    bl_parent_id = "VOLRAY_PT_volume"
     bl_options = {"DEFAULT_CLOSED"}
-
-    @classmethod
-    def poll(cls, context: bpy.types.Context) -> bool:
-        return objects.is_volume(context.object)
 
     def draw_header(self, context: bpy.types.Context) -> None:
         self.layout.prop(context.object.volray, "is_series", text="")
