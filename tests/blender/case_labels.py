@@ -2,6 +2,7 @@
 colours in the object's label list, renders as the core's label request, a label's visibility
 and the mode reach the frame, and a label map of another grid is a clear report."""
 
+from pathlib import Path
 from types import SimpleNamespace
 
 import numpy as np
@@ -12,11 +13,11 @@ SIZE = (32, 32)
 SEGMENTS = ((1, "left", (1.0, 0.0, 0.0)), (2, "right", (0.0, 0.0, 1.0)))
 
 
-def _write_seg_nrrd(path, labels):
-    """A raw NRRD of ``labels`` (z, y, x) with Slicer's Segment<N>_* fields."""
+def _write_seg_nrrd(path, labels, segments=SEGMENTS):
+    """A raw NRRD of ``labels`` (z, y, x) with Slicer's Segment<N>_* fields of ``segments``."""
     nz, ny, nx = labels.shape
     fields = ["NRRD0004", "type: uint8", "dimension: 3", f"sizes: {nx} {ny} {nz}", "encoding: raw"]
-    for index, (value, name, colour) in enumerate(SEGMENTS):
+    for index, (value, name, colour) in enumerate(segments):
         fields += [f"Segment{index}_Name:={name}", f"Segment{index}_LabelValue:={value}",
                    f"Segment{index}_Color:={' '.join(map(str, colour))}"]
     path.write_bytes(("\n".join(fields) + "\n\n").encode("ascii") + np.ascontiguousarray(labels).tobytes())
@@ -105,3 +106,44 @@ def test_the_label_panel_lists_the_table(volray, segmentation):
     volray.addon.labels.LabelList.draw_item(None, None, RecordingLayout(row_calls), None, obj.volray.labels[0],
                                             0, None, None)
     assert [args[1] for name, args, _options in row_calls if name == "prop"] == ["visible", "color", "name", "opacity"]
+
+
+# the MNI ICBM152 template and its tissue maps (../shared/volumes, see its README)
+SHARED = Path(__file__).resolve().parents[2].parent / "shared" / "volumes"
+MNI = {name: SHARED / f"mni_icbm152_{name}_tal_nlin_sym_09a_converted.nii.gz" for name in ("t1", "gm", "wm")}
+
+
+def test_the_mni_template_renders_with_its_tissue_segmentation(volray, tmp_path):
+    """The real MRI with a label map made from its grey- and white-matter maps (label 1 where
+    grey matter dominates above one half, 2 for white matter): the T1 object tinted by its
+    labels renders as the core's label request, showing both tissues' colours."""
+    if not all(path.exists() for path in MNI.values()):
+        pytest.skip("the MNI template is not in ../shared/volumes")
+    core = volray.core
+    gm, wm = (np.asarray(core.open_volume(MNI[name]).data, dtype=np.float32) for name in ("gm", "wm"))
+    half = 0.5 * 255
+    labels = np.where((gm > wm) & (gm > half), 1, np.where((wm > gm) & (wm > half), 2, 0)).astype(np.uint8)
+    tissues = ((1, "grey matter", (0.95, 0.55, 0.35)), (2, "white matter", (0.35, 0.65, 1.0)))
+    _write_seg_nrrd(tmp_path / "tissues.seg.nrrd", labels, tissues)
+    obj = volray.addon.api.import_volume(MNI["t1"])
+    volray.addon.labels.attach(obj, str(tmp_path / "tissues.seg.nrrd"), "tint")
+    assert [item.name for item in obj.volray.labels] == ["grey matter", "white matter"]
+    obj.volray.shading = "none"
+    obj.volray.samples_auto = False
+    obj.volray.samples = 128
+    image = _render(volray, obj)
+    view, projection = view_matrices(volray)
+    camera = core_camera(volray, obj, view, projection)
+    label_volume = volray.addon.labels.label_volume(obj)
+    table = volray.addon.labels.table(obj, label_volume)
+    api = volray.addon.api
+    intensity = volray.addon.cache.load(*volray.addon.cache.key_of(obj))
+    request = volray.core.request.make_label_request(label_volume, table, camera, api.render_settings(obj), mode="tint",
+                                                     intensity=intensity, tf=api.transfer_function(obj),
+                                                     window=api.window(obj))
+    expected = volray.addon.worker.call(lambda w: w.raycaster().render_request(request, SIZE))
+    np.testing.assert_allclose(image, expected, atol=1e-6)
+    assert image[..., 3].max() > 0.3
+    # both tissues show: somewhere more red than blue (grey matter), somewhere the opposite
+    rgb = image[..., :3][image[..., 3] > 0.1]
+    assert (rgb[:, 0] > rgb[:, 2]).any() and (rgb[:, 2] > rgb[:, 0]).any()
