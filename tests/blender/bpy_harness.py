@@ -107,6 +107,12 @@ def view_matrices(volray, eye=(1.6, -2.4, 1.2), target=(0.0, 0.0, 0.0), fov_y=35
     return Matrix(view.tolist()), Matrix(projection.tolist())
 
 
+def render_view(volray, obj, size):
+    """``obj`` rendered by api.render from the default view_matrices, at ``size``."""
+    view, projection = view_matrices(volray)
+    return volray.addon.api.render(obj, view, projection, size)
+
+
 def core_camera(volray, obj, view, projection):
     """The core camera of a view of ``obj``, built without the add-on: world <- object <- box,
     where the box [0, e] sits centred on the origin, longest side box_size."""

@@ -6,12 +6,11 @@ import shutil
 import bpy
 import numpy as np
 import pytest
-from bpy_harness import view_matrices
+from bpy_harness import render_view, view_matrices
 
 
 def _render(volray, obj):
-    view, projection = view_matrices(volray)
-    return volray.addon.api.render(obj, view, projection, (40, 40))
+    return render_view(volray, obj, (40, 40))
 
 
 def _volume_scene(volray, raw_volume):

@@ -5,7 +5,7 @@ visibility and blend reach the frame, and a list that no longer matches is a cle
 import bpy
 import numpy as np
 import pytest
-from bpy_harness import core_camera, view_matrices
+from bpy_harness import core_camera, render_view, view_matrices
 
 SIZE = (32, 32)
 RNG = np.random.default_rng(3)
@@ -33,8 +33,7 @@ def hyperstack(tmp_path):
 
 
 def _render(volray, obj):
-    view, projection = view_matrices(volray)
-    return volray.addon.api.render(obj, view, projection, SIZE)
+    return render_view(volray, obj, SIZE)
 
 
 def test_a_hyperstack_imports_as_one_object_with_a_ramp_per_channel(volray, hyperstack):

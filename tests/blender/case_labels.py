@@ -7,7 +7,7 @@ from types import SimpleNamespace
 
 import numpy as np
 import pytest
-from bpy_harness import RecordingLayout, core_camera, view_matrices
+from bpy_harness import RecordingLayout, core_camera, render_view, view_matrices
 
 SIZE = (32, 32)
 SEGMENTS = ((1, "left", (1.0, 0.0, 0.0)), (2, "right", (0.0, 0.0, 1.0)))
@@ -34,8 +34,7 @@ def segmentation(tmp_path):
 
 
 def _render(volray, obj):
-    view, projection = view_matrices(volray)
-    return volray.addon.api.render(obj, view, projection, SIZE)
+    return render_view(volray, obj, SIZE)
 
 
 def test_a_label_map_imports_with_its_table_and_renders_alone(volray, segmentation):
