@@ -25,6 +25,12 @@ from .transfer import MAX_WINDOW
 
 SUPPORTED_DTYPES = (np.dtype(np.uint8), np.dtype(np.uint16), np.dtype(np.float32))
 MAX_CHANNELS = 8
+# what the readers keep of where a grid lies in space (NIfTI's affine, DICOM's orientation and
+# origin, VTK's origin and direction, MetaImage's offset and matrix): two files on one grid
+# agree on each that both give
+PLACEMENT_KEYS = ("affine", "orientation", "origin", "direction", "offset", "transformmatrix")
+# relative difference of spacing or placement below which two grids are one (float32 headers)
+GRID_TOLERANCE = 1e-5
 _versions = itertools.count(1)
 # the box's longest side over its shortest: beyond, its thinnest side is below float32's
 # resolution of the box (and dims * spacing may overflow to a NaN extent)
@@ -227,16 +233,50 @@ class Volume:
         self.version = next(_versions)
 
 
+def grid_mismatch(first: Volume, other: Volume) -> str | None:
+    """How ``other``'s grid differs from ``first``'s (voxel counts, spacing, or where both
+    files place their grid in space, that placement), or None where it is the same grid."""
+    if other.dims != first.dims:
+        return (f"holds {'x'.join(map(str, other.dims))} voxels, {first.name} "
+                f"{'x'.join(map(str, first.dims))}")
+    if not np.allclose(other.spacing, first.spacing, rtol=GRID_TOLERANCE, atol=0.0):
+        return f"has spacing {_numbers(other.spacing)}, {first.name} {_numbers(first.spacing)}"
+    for key in PLACEMENT_KEYS:
+        mine, theirs = _placement(first.metadata.get(key)), _placement(other.metadata.get(key))
+        if mine is None or theirs is None:
+            continue
+        scale = max(float(np.abs(mine).max(initial=0.0)), 1.0)
+        if mine.shape != theirs.shape or not np.allclose(mine, theirs, rtol=0.0, atol=GRID_TOLERANCE * scale):
+            return f"places its grid elsewhere ({key} {_numbers(theirs)}, {first.name} {_numbers(mine)})"
+    return None
+
+
+def _placement(value: object) -> np.ndarray | None:
+    """A placement entry (numbers, nested lists, or a header's text of numbers) as a flat
+    float64 array; None where there is none or it is no list of numbers."""
+    if value is None:
+        return None
+    try:
+        return np.asarray(value.split() if isinstance(value, str) else value, dtype=np.float64).ravel()
+    except (TypeError, ValueError):
+        return None
+
+
+def _numbers(values) -> str:
+    return " ".join(f"{float(v):g}" for v in values)
+
+
 def stack_channels(volumes: list[Volume], name: str | None = None) -> Volume:
     """One volume whose channels are the channels of ``volumes`` in turn (fields on one grid:
     an MRI and its tissue maps in separate files). Each keeps its name, window and colour; the
     spacing is the first's. Voxels of different types or offsets are held as float32 data
-    values. VolumeFormatError where the grids differ or there are more than MAX_CHANNELS."""
+    values. VolumeFormatError naming the file whose grid differs from the first's
+    (:func:`grid_mismatch`), or where there are more than MAX_CHANNELS."""
     first = volumes[0]
     for other in volumes[1:]:
-        if other.dims != first.dims:
-            raise VolumeFormatError(other.name, f"holds {'x'.join(map(str, other.dims))} voxels, {first.name} "
-                                    f"{'x'.join(map(str, first.dims))}: channels share one grid")
+        mismatch = grid_mismatch(first, other)
+        if mismatch:
+            raise VolumeFormatError(other.name, f"{mismatch}: channels share one grid")
     fields = [(v.channel_data(i), v.value_offset, c) for v in volumes for i, c in enumerate(v.channels)]
     if len(fields) > MAX_CHANNELS:
         raise VolumeFormatError(first.name, f"{len(fields)} channels in all; a volume holds 1..{MAX_CHANNELS}")

@@ -160,6 +160,34 @@ def test_stacked_channels_share_a_grid():
     assert [c.name for c in both.channels] == ["a", "b"] and both.data.dtype == np.float32
     with pytest.raises(VolumeFormatError, match="one grid"):
         stack_channels([a, Volume(FIELDS[1:, :, :, 0])])
+    # the same voxel counts at another spacing, or placed elsewhere, are another grid
+    with pytest.raises(VolumeFormatError, match=r"^c: has spacing 1 1 2, a 1 1 1: channels share one grid"):
+        stack_channels([a, Volume(FIELDS[..., 1], spacing=(1.0, 1.0, 2.0), name="c")])
+    placed = Volume(FIELDS[..., 0], name="placed", metadata={"affine": np.eye(4).tolist()})
+    moved = np.eye(4)
+    moved[0, 3] = 5.0
+    with pytest.raises(VolumeFormatError, match="moved: places its grid elsewhere"):
+        stack_channels([placed, Volume(FIELDS[..., 1], name="moved", metadata={"affine": moved.tolist()})])
+    # a file that gives no placement (a raw file) fits any grid of its dims and spacing
+    assert stack_channels([placed, b]).channel_count == 2
+
+
+def write_fields(folder: Path, names=("t1", "gm", "wm"), affine=None) -> list[Path]:
+    """Three NIfTI files of one grid: a brain-like ball (uint8) and two tissue shells (0..1 float)."""
+    import nibabel as nib
+
+    z, y, x = np.meshgrid(*(np.linspace(-1, 1, n) for n in (14, 16, 18)), indexing="ij")
+    radius = np.sqrt(x**2 + y**2 + z**2)
+    fields = [np.clip(255 * (1.2 - radius), 0, 255).astype(np.uint8),
+              np.exp(-((radius - 0.75) / 0.12) ** 2).astype(np.float32),
+              np.exp(-((radius - 0.4) / 0.15) ** 2).astype(np.float32)]
+    paths = []
+    for name, data in zip(names, fields, strict=True):
+        path = folder / f"{name}.nii.gz"
+        nib.save(nib.Nifti1Image(np.ascontiguousarray(data.transpose(2, 1, 0)),
+                                 np.diag([1.5, 1.5, 1.5, 1.0]) if affine is None else affine), path)
+        paths.append(path)
+    return paths
 
 
 # -- the CLI -----------------------------------------------------------------------------------
@@ -169,9 +197,9 @@ def run_cli(*args: str, cwd: Path) -> subprocess.CompletedProcess:
                           capture_output=True, text=True, timeout=300)
 
 
-def write_tf(path: Path, colour) -> str:
+def write_tf(path: Path, colour, alpha: float = 0.5) -> str:
     path.write_text(json.dumps({"points": [{"s": 0.0, "color": colour, "alpha": 0.0},
-                                           {"s": 1.0, "color": colour, "alpha": 0.5}]}))
+                                           {"s": 1.0, "color": colour, "alpha": alpha}]}))
     return str(path)
 
 
@@ -200,6 +228,32 @@ def test_the_cli_refuses_channel_options_for_one_channel(tmp_path):
     assert failed.returncode == 2 and "--channel-window" in failed.stderr
 
 
+def test_the_cli_stacks_three_files_and_refuses_one_of_another_grid(tmp_path):
+    t1, gm, wm = write_fields(tmp_path)
+    tfs = [arg for i, (colour, alpha) in enumerate((([1, 1, 1], 0.02), ([1, 0.5, 0.2], 0.1), ([0.2, 0.4, 1], 0.5)))
+           for arg in ("--tf", write_tf(tmp_path / f"{i}.json", colour, alpha))]
+    base = ["--size", "24", "24", "--samples", "64", "--shading", "none"]
+    common = [*base, *tfs, "--channel-window", "2", "0", "1", "--channel-window", "3", "0", "1"]
+    result = run_cli("render", "--volume", str(t1), "--add-channel", str(gm), "--add-channel", str(wm), *common,
+                     "--out", "three.npy", cwd=tmp_path)
+    assert result.returncode == 0, result.stderr
+    three = np.load(tmp_path / "three.npy")
+    one = run_cli("render", "--volume", str(t1), "--add-channel", str(gm), *base, *tfs[:4],
+                  "--channel-window", "2", "0", "1", "--out", "two.npy", cwd=tmp_path)
+    assert one.returncode == 0, one.stderr
+    # the third field (blue) adds its colour
+    assert three[..., 3].max() > 0.3 and three[..., 2].sum() > 1.2 * np.load(tmp_path / "two.npy")[..., 2].sum()
+    moved = np.diag([1.5, 1.5, 1.5, 1.0])
+    moved[:3, 3] = (10.0, 0.0, 0.0)
+    (tmp_path / "other").mkdir()
+    elsewhere = write_fields(tmp_path / "other", affine=moved)[1]
+    coarser = write_fields(tmp_path / "other", names=("a", "b", "c"), affine=np.diag([1.5, 1.5, 3.0, 1.0]))[1]
+    for path, problem in ((elsewhere, "places its grid elsewhere"), (coarser, "has spacing 1.5 1.5 3")):
+        failed = run_cli("render", "--volume", str(t1), "--add-channel", str(path), "--out", "x.npy", cwd=tmp_path)
+        assert failed.returncode == 2 and path.name in failed.stderr and problem in failed.stderr, failed.stderr
+        assert not (tmp_path / "x.npy").exists()
+
+
 @pytest.mark.skipif(not all(p.exists() for p in MNI), reason="the MNI template is not in ../shared/volumes")
 def test_the_mni_template_renders_as_three_fields(tmp_path):
     result = run_cli("render", "--volume", str(MNI[0]), "--add-channel", str(MNI[1]), "--add-channel", str(MNI[2]),
@@ -209,6 +263,13 @@ def test_the_mni_template_renders_as_three_fields(tmp_path):
     image = np.load(tmp_path / "mni.npy")
     # grey and white matter in their first-look colours: green and blue both show
     assert image[..., 3].max() > 0.5 and image[..., 1].max() > 0.1 and image[..., 2].max() > 0.1
+    # with the README's transfer functions and windows, one per field
+    tfs = [arg for name in ("t1", "gm", "wm") for arg in ("--tf", str(ROOT / "docs" / "tf" / f"mni-{name}.json"))]
+    styled = run_cli("render", "--volume", str(MNI[0]), "--add-channel", str(MNI[1]), "--add-channel", str(MNI[2]),
+                     *tfs, "--channel-window", "2", "0", "1", "--channel-window", "3", "0", "1", "--shading", "none",
+                     "--size", "48", "48", "--samples", "128", "--out", "styled.npy", cwd=tmp_path)
+    assert styled.returncode == 0, styled.stderr
+    assert np.load(tmp_path / "styled.npy")[..., 3].max() > 0.3
 
 
 def test_info_names_the_channels(tmp_path):
