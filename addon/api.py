@@ -4,6 +4,7 @@
     obj = api.import_volume("/data/head.raw", api.Hints(dims=(256, 256, 113), dtype="uint16"))
     api.configure(obj, compositing="mip", samples="auto")
     api.add_cutter(obj, "box", invert=True)   # an Empty cube that cuts the volume's inside away
+    api.add_channel(obj, "/data/head_mask.nii.gz")  # another field on the same grid, as a channel
     image = api.render(obj, view_matrix, projection_matrix, (512, 512))
 
 The render settings' keywords (configure, render's ``settings``) are the core's schema,
@@ -19,10 +20,20 @@ import bpy
 import numpy as np
 from mathutils import Matrix, Vector
 
-from ..core import Camera, RenderSettings, SettingsError, TransferFunction, VolRayError, Volume
+from ..core import (
+    Camera,
+    RenderSettings,
+    SettingsError,
+    TransferFunction,
+    VolRayError,
+    Volume,
+    VolumeFormatError,
+)
+from ..core.channels import first_look_styles
 from ..core.io import SUFFIXES, volume_sources
 from ..core.series import Playback, step_at, volume_at
-from . import cache, cutters, frame, object_settings, objects, presets
+from ..core.volume import stack_channels
+from . import cache, channels, cutters, frame, object_settings, objects, packing, presets
 
 transfer_function = objects.transfer_function
 render_settings = object_settings.render_settings
@@ -141,6 +152,35 @@ def import_volume(path: str | os.PathLike, hints: Hints | None = None, **options
     return import_volumes([path], hints, **options)[0]
 
 
+def add_channel(obj: bpy.types.Object, path: str | os.PathLike) -> list[str]:
+    """Adds the channels of the volume file ``path`` after those of volume object ``obj``, as
+    the CLI's ``--add-channel`` does (core.volume.stack_channels: read with the object's hints,
+    on its grid: the same voxel counts, spacing and placement). Each new channel gets its own
+    ramp and window from its first look and the file's name; the path is kept as the object's
+    own is (in Image data-blocks, so packers carry it). Returns the new channels' names.
+    Raises VolRayError naming the file and what differs, ``obj`` and the scene left as they were."""
+    settings = obj.volray
+    if not objects.is_volume(obj):
+        raise SettingsError(f"{obj.name} is not a VolRay volume")
+    if obj.library is not None:
+        raise SettingsError(f"{obj.name} is linked from a library: add its channels in the file it comes from")
+    if settings.is_series:
+        raise SettingsError(f"{obj.name} is a time series: channels are added to a volume of one file")
+    resolved = cache.resolve(os.fspath(path))
+    volume = cache.object_volume(obj)
+    if volume.channel_count > 1:
+        channels.styles(obj, volume)  # a list that no longer matches its volume is reported, not extended
+    try:
+        stacked = stack_channels([volume, cache.load(resolved, cache.key_of(obj)[1])])
+    except VolumeFormatError as e:
+        raise VolumeFormatError(resolved, f"{e.problem} (adding it to {obj.name!r})") from None
+    looks = first_look_styles(stacked)  # before the object changes: a failure leaves it as it was
+    item = settings.added_channels.add()
+    packing.set_source(item, _stored_path(resolved))
+    channels.add_first_looks(obj, stacked, volume.channel_count, looks)
+    return [channel.name for channel in stacked.channels[volume.channel_count:]]
+
+
 def add_builtin(name: str, **options) -> bpy.types.Object:
     """A volume object of a built-in volume ('marschner-lobb', 'sphere', 'tori')."""
     return import_volume(cache.BUILTIN_PREFIX + name, **options)
@@ -184,7 +224,7 @@ def volume_of(obj: bpy.types.Object) -> Volume:
 
 def reload(obj: bpy.types.Object) -> None:
     """Reads the file again (after it changed in place) and refits the box."""
-    cache.forget([cache.key_of(obj)])
+    cache.forget(cache.keys_of(obj))
     objects.refresh(obj)
 
 

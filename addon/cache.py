@@ -29,6 +29,7 @@ import numpy as np
 from ..core import VolRayError, Volume, VolumeFormatError, open_volume
 from ..core.io.raw import DEFAULT_BYTE_ORDER, DEFAULT_DTYPE
 from ..core.series import MODES, Playback, StepCache, StepTime, VolumeSeries, open_series, step_at, volume_at
+from ..core.volume import stack_channels
 from . import preferences
 
 BUILTIN_PREFIX = "builtin:"
@@ -145,6 +146,36 @@ def key_of(obj: bpy.types.Object) -> Key:
     return resolve(s.source, obj.library), hints
 
 
+def keys_of(obj: bpy.types.Object) -> list[Key]:
+    """The keys of every file ``obj`` reads: its own, then those of the files added to it as
+    channels (read with its hints, as the CLI reads --add-channel's)."""
+    key = key_of(obj)
+    return [key, *((resolve(item.source, obj.library), key[1]) for item in obj.volray.added_channels)]
+
+
+# (the keys of an object's files) -> (the versions of their volumes, the volume they stack to)
+_stacks: dict[tuple[Key, ...], tuple[tuple[int, ...], Volume]] = {}
+
+
+def object_volume(obj: bpy.types.Object) -> Volume:
+    """The volume of ``obj`` (not a series): its file's, followed by the channels of the files
+    added to it (core.volume.stack_channels); the same Volume while none of them changes, so
+    its GPU texture is uploaded once. Raises VolRayError naming the file at fault."""
+    keys = tuple(keys_of(obj))
+    parts = [load(*key) for key in keys]
+    if len(parts) == 1:
+        return parts[0]
+    versions = tuple(part.version for part in parts)
+    with _lock:
+        held = _stacks.get(keys)
+    if held is not None and held[0] == versions:
+        return held[1]
+    stacked = stack_channels(parts)
+    with _lock:
+        _stacks[keys] = (versions, stacked)
+    return stacked
+
+
 def lookup(obj: bpy.types.Object) -> tuple[Volume | None, str | None]:
     """(volume, None) or (None, what is wrong): never raises, for drawing and rendering. A
     series gives the step of the scene's frame, as the viewport shows it."""
@@ -153,7 +184,7 @@ def lookup(obj: bpy.types.Object) -> tuple[Volume | None, str | None]:
     try:
         if obj.volray.is_series:
             return series_volume(obj, wait=False), None
-        return load(*key_of(obj)), None
+        return object_volume(obj), None
     except VolRayError as e:
         return None, str(e)
 
@@ -162,6 +193,8 @@ def forget(keys: Iterable[Key] | None = None) -> None:
     """Drops the entries of ``keys`` (all by default): their next lookup reads the file again."""
     keys = None if keys is None else list(keys)
     with _lock:
+        for stack in [k for k in _stacks if keys is None or set(k) & set(keys)]:
+            del _stacks[stack]
         for key in set(_entries) | set(_series) if keys is None else keys:
             _entries.pop(key, None)
             entry = _series.pop(key, None)

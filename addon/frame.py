@@ -143,7 +143,7 @@ def _volume(obj: bpy.types.Object, frame: float | None = None, wait: bool = True
         raise SettingsError(f"{obj.name}: no volume file set")
     if obj.volray.is_series:
         return cache.series_volume(obj, frame, wait)
-    return cache.load(*cache.key_of(obj))
+    return cache.object_volume(obj)
 
 
 def build(pairs: Iterable[tuple[bpy.types.Object, Matrix]], *, skip: bool = True,

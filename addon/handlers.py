@@ -8,7 +8,7 @@ import os
 import bpy
 from bpy.app.handlers import persistent
 
-from . import cache, cutters, objects
+from . import cache, cutters, objects, packing
 
 _before_save: dict[str, str] = {}  # image name -> path, to undo for "Save Copy"
 
@@ -24,7 +24,7 @@ def _save_pre(filepath: str = "", *_args) -> None:
         return
     start = os.path.dirname(bpy.data.filepath or filepath)
     for obj in objects.volumes():
-        for item in obj.volray.source_files if obj.library is None else ():
+        for item in packing.file_items(obj.volray) if obj.library is None else ():
             image = item.image
             if image is None or image.library is not None or not os.path.isabs(image.filepath_raw):
                 continue
@@ -50,7 +50,7 @@ def _save_post(filepath: str = "", *_args) -> None:
 def _load_post(*_args) -> None:
     """Says which volumes of the opened file cannot be read, and lets go of the others."""
     volumes = objects.volumes()
-    cache.prune(cache.key_of(obj) for obj in volumes)
+    cache.prune(key for obj in volumes for key in cache.keys_of(obj))
     for obj in volumes:
         problem = cache.lookup(obj)[1]
         if problem is not None:

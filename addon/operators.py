@@ -162,6 +162,31 @@ class DefaultWindow(_ActiveVolume, bpy.types.Operator):
         return {"FINISHED"}
 
 
+class AddChannel(bpy.types.Operator, ImportHelper):
+    """Add the channels of a volume file on the same grid (voxel counts, spacing, placement) to the
+    active volume, each with its own ramp and window"""
+
+    bl_idname = "volray.add_channel"
+    bl_label = "Add Channel from File"
+    bl_options = {"REGISTER", "UNDO"}
+
+    filter_glob: StringProperty(default=";".join("*" + s for s in SUFFIXES), options={"HIDDEN"})
+
+    @classmethod
+    def poll(cls, context: bpy.types.Context) -> bool:
+        obj = context.object
+        return objects.is_volume(obj) and obj.library is None and not obj.volray.is_series
+
+    def execute(self, context: bpy.types.Context) -> set[str]:
+        try:
+            names = api.add_channel(context.object, self.filepath)
+        except VolRayError as e:
+            self.report({"ERROR"}, str(e))
+            return {"CANCELLED"}
+        self.report({"INFO"}, f"added {', '.join(names)} to {context.object.name}")
+        return {"FINISHED"}
+
+
 class AddCutter(_ActiveVolume, bpy.types.Operator):
     """Add an Empty that cuts the active volume: a box spanning it (a crop; Invert: a cutaway) or a
     plane through its centre"""
@@ -235,7 +260,7 @@ def _menu_add(self: bpy.types.Menu, _context: bpy.types.Context) -> None:
     self.layout.menu(AddMenu.bl_idname, icon="OUTLINER_OB_VOLUME")
 
 
-CLASSES = (ImportVolume, AddBuiltin, Reload, DefaultWindow, AddCutter, RemoveCutter, AddMenu, VolumeFileHandler)
+CLASSES = (ImportVolume, AddBuiltin, Reload, DefaultWindow, AddChannel, AddCutter, RemoveCutter, AddMenu, VolumeFileHandler)
 _MENUS = ((bpy.types.TOPBAR_MT_file_import, _menu_import), (bpy.types.VIEW3D_MT_add, _menu_add))
 
 

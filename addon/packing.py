@@ -82,6 +82,12 @@ def set_source(settings: bpy.types.PropertyGroup, value: str) -> None:
             bpy.data.images.remove(unused)
 
 
+def file_items(settings: bpy.types.PropertyGroup) -> list:
+    """The file items (VolRayFile) of a volume's ``obj.volray``: its source's, then those of the
+    files added to it as channels."""
+    return [*settings.source_files, *(item for added in settings.added_channels for item in added.source_files)]
+
+
 def _new_image(path: str) -> bpy.types.Image:
     image = bpy.data.images.new(IMAGE_PREFIX + os.path.basename(path), 1, 1)
     image.source = "FILE"

@@ -26,7 +26,7 @@ from ..core.settings import SETTINGS, SettingSpec
 from ..core.transfer import MAX_UNIT, MAX_WINDOW, MIN_UNIT
 from . import packing
 from .cache import MODE_ITEMS, RAW_DEFAULTS
-from .channels import VolRayChannel
+from .channels import VolRayChannel, VolRayChannelFile
 from .cutters import Cutter
 from .labels import MODE_ITEMS as LABEL_MODE_ITEMS
 from .labels import VolRayLabel
@@ -120,6 +120,8 @@ class VolRaySettings(bpy.types.PropertyGroup):
         description="Data values mapped to the ends of the ramp (s = 0 and s = 1)")
     # a multi-channel volume's channels (addon/channels.py); empty for one channel
     channels: CollectionProperty(type=VolRayChannel, name="Channels")
+    # the files whose channels follow the source's (api.add_channel), on its grid
+    added_channels: CollectionProperty(type=VolRayChannelFile, name="Added Channels", options={"HIDDEN"})
     active_channel: IntProperty(name="Active Channel", default=0, min=0)
     # a label map on the volume's grid and its table (addon/labels.py); empty: none
     label_source: StringProperty(name="Label Map", subtype="FILE_PATH",
@@ -218,7 +220,7 @@ def register() -> None:
     """Registers VolRaySettings with the render settings the schema holds now."""
     item_types = list_item_types()
     VolRaySettings.__annotations__ = {**_OWN_PROPERTIES, **setting_properties(item_types)}
-    for cls in (*item_types.values(), VolRayChannel, VolRayLabel, VolRaySettings):
+    for cls in (*item_types.values(), VolRayChannel, VolRayChannelFile, VolRayLabel, VolRaySettings):
         bpy.utils.register_class(cls)
         _registered.append(cls)
     bpy.types.Object.volray = PointerProperty(type=VolRaySettings)
