@@ -156,4 +156,9 @@ def test_the_channels_panel_shows_the_active_channel(volray, hyperstack):
         assert (window_owner, "window") in shown
         assert (volray.addon.channels.channel_ramp(obj, active), "color_ramp") in shown
         assert any(name == "template_list" for name, _, _ in calls)
-    assert not panel.poll(SimpleNamespace(object=volray.addon.api.add_builtin("tori")))
+    # a one-channel volume's panel offers only to add channels from files
+    one = SimpleNamespace(object=volray.addon.api.add_builtin("tori"))
+    assert panel.poll(one)
+    calls = []
+    panel.draw(SimpleNamespace(layout=RecordingLayout(calls)), one)
+    assert [(name, args) for name, args, _ in calls] == [("operator", ("volray.add_channel",))]
