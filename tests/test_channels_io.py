@@ -281,3 +281,21 @@ def test_info_names_the_channels(tmp_path):
     assert result.returncode == 0 and "channels 3: dapi, gfp, rfp" in result.stdout, result.stdout
     described = json.loads(run_cli("info", "h.tif", "--json", cwd=tmp_path).stdout)
     assert described["channels"] == ["dapi", "gfp", "rfp"]
+
+
+def test_the_readme_microscopy_volume_is_a_three_channel_hyperstack(tmp_path):
+    sys.path.insert(0, str(ROOT / "tools"))
+    from make_microscopy_image import CHANNELS, make_cells, write_hyperstack
+
+    path = write_hyperstack(tmp_path / "cells.tif", make_cells(np.random.default_rng(20)))
+    volume = open_volume(path)
+    assert [c.name for c in volume.channels] == [name for name, _ in CHANNELS]
+    np.testing.assert_allclose([c.color for c in volume.channels], [colour for _, colour in CHANNELS], atol=1 / 255)
+    # each field holds something of its own: the channels differ
+    data = np.asarray(volume.data, dtype=np.float32)
+    assert all(np.corrcoef(data[..., i].ravel(), data[..., j].ravel())[0, 1] < 0.5 for i, j in ((0, 1), (0, 2), (1, 2)))
+    result = run_cli("render", "--volume", str(path), "--shading", "none", "--size", "32", "32", "--out", "c.npy",
+                     cwd=tmp_path)
+    assert result.returncode == 0, result.stderr
+    image = np.load(tmp_path / "c.npy")
+    assert image[..., 3].max() > 0.3 and (image[..., :3].max(axis=(0, 1)) > 0.1).all()
