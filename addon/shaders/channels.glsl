@@ -4,7 +4,8 @@
 // channel c is lane c / 4, component c % 4), each classified by its own layer of the table arrays, combined as core/channels.py
 // says: media extinctions add and their colours mix by optical depth, additive channels emit
 // without absorbing, mip channels keep their peaks (channel_peak) for the projections added
-// at the ray's end. The includer declares u_volume, u_extent, u_step, u_tf_size, u_table_size.
+// at the ray's end. EMITTING_CHANNELS: the media and additive channels shown, bit c channel c.
+// The includer declares u_volume, u_extent, u_step, u_tf_size, u_table_size.
 
 uniform sampler2DArray u_channel_tfs;    // layer c: channel c's TF table (tf_size x 1)
 uniform sampler2DArray u_channel_tables; // layer c: channel c's pre-integration table (preint:
@@ -61,6 +62,7 @@ vec4 channel_transfer(int c, float s) {
 // channel c's own segment from s_f to s_b as emitted light (rgb) and optical depth (a): both
 // linear in the segment's length, so a partial step scales them
 vec4 channel_segment(int c, float sf, float sb, float len, bool partial) {
+    ON_TABLE_READ();
 #if defined(CLASSIFICATION_PREINT)
     vec4 e = texture(u_channel_tables, vec3(table_coord(sf, u_table_size), table_coord(sb, u_table_size), float(c)));
     return partial && len < u_step * FULL_STEP ? e * (len / u_step) : e;
@@ -86,8 +88,11 @@ vec4 channel_mix(SAMPLE sf, SAMPLE sb, float len, bool partial) {
     float depth = 0.0;
     vec3 media = vec3(0.0), glow = vec3(0.0);
     for (int c = 0; c < CHANNELS; ++c) {
+        // the emitting channels are compiled in (EMITTING_CHANNELS, a bit a channel), so a hidden
+        // one costs no table read: a SIMD rasteriser (llvmpipe) reads it under a lane mask
+        // where a uniform weight skips it at run time
+        if ((EMITTING_CHANNELS & (1 << c)) == 0) continue;
         float m = CHANNEL_OF(u_media, c), a = CHANNEL_OF(u_additive, c);
-        if (m + a <= 0.0) continue;
         vec4 e = channel_segment(c, channel_value(sf, c), channel_value(sb, c), len, partial);
         depth += m * e.a;
         media += m * e.rgb;

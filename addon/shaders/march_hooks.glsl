@@ -6,5 +6,6 @@
 #define ON_COMPOSITE(acc, c) // front to back: c is about to go under acc
 #define ON_MARCH(n)          // march() starts a ray of n segments
 #define ON_JUMP()            // the march jumps over empty bricks, fetching nothing
+#define ON_TABLE_READ()      // a segment's classification (one channel's, of several) reads its table
 #define ON_FIRST_RAY()       // main() has marched the pixel's ray 0
 #define ON_OUTPUT()          // main() has written frag_color

@@ -128,6 +128,7 @@ float opacity(float optical_depth) {
 // may be shorter than a step (the march passes a constant: full steps then cost no pow).
 // (A multi-channel sample's segment is channel_mix() of channels.glsl.)
 vec4 segment(float sf, float sb, float len, bool partial) {
+    ON_TABLE_READ();
 #if defined(CLASSIFICATION_POST)
     vec4 e = transfer(sf);
     float a = opacity(e.a * len);

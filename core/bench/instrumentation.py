@@ -13,6 +13,9 @@ BENCH_SHADERS = shader_folder("bench")
 PROGRAMS = Instrumentation((), BENCH_SHADERS)  # the bench's own programs, no extra #defines
 COUNT_WORK = Instrumentation(("COUNT_WORK",), BENCH_SHADERS)
 FETCHES, RAY0_FETCHES, SEGMENTS, JUMPS = range(4)  # the channels of work_counts()
+# COUNT_WORK with the classification table reads (a channel's segment each) in RAY0_FETCHES' place
+COUNT_TABLE_READS = Instrumentation(("COUNT_WORK", "COUNT_TABLE_READS"), BENCH_SHADERS)
+TABLE_READS = RAY0_FETCHES
 
 
 def instrumented(*defines: str) -> Instrumentation:
@@ -26,12 +29,14 @@ def read_target(fbo) -> np.ndarray:
     return np.frombuffer(fbo.read(components=4, dtype="f4"), dtype=np.float32).reshape(height, width, 4).copy()
 
 
-def work_counts(rc, request: RenderRequest, size: tuple[int, int], depth: np.ndarray | None = None) -> np.ndarray:
+def work_counts(rc, request: RenderRequest, size: tuple[int, int], depth: np.ndarray | None = None,
+                build: Instrumentation = COUNT_WORK) -> np.ndarray:
     """The COUNT_WORK build of ``rc.render_request``: per pixel (H, W, 4) float32 totals over its
-    rays of volume fetches, fetches of ray 0, segments classified and empty bricks jumped (the
-    channels FETCHES .. JUMPS), row 0 at the top as render_request's image."""
+    rays of volume fetches, fetches of ray 0 (table reads, TABLE_READS, in the build
+    COUNT_TABLE_READS), segments classified and empty bricks jumped (the channels FETCHES ..
+    JUMPS), row 0 at the top as render_request's image."""
     fbo = rc.target(size)
-    rc.draw_request(fbo, request, depth, COUNT_WORK)
+    rc.draw_request(fbo, request, depth, build)
     return read_target(fbo)[::-1].copy()
 
 

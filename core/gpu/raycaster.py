@@ -23,7 +23,7 @@ from collections import Counter
 import numpy as np
 
 from ..camera import Camera
-from ..channels import BLENDS, MIN_SEGMENT_ALPHA, blend_weights
+from ..channels import BLENDS, MIN_SEGMENT_ALPHA, ChannelStyle, blend_weights
 from ..cuts import CAPS, CUT_SHADING_VOXELS, MAX_CLIP_PLANES, MAX_CROPS, MAX_CUTAWAYS, CutBox, Cuts
 from ..errors import SettingsError, VolRayError
 from ..gradient import largest_change
@@ -230,7 +230,7 @@ class Raycaster:
         cuts = request.cuts.within(volume.extent)
         defines = variant_defines(raycast_defines(settings), request.shading, settings.filter, cuts=cuts)
         if request.channels:
-            defines = (*defines, *channel_defines(volume.channel_count))
+            defines = (*defines, *channel_defines(request.channels))
         folders = SHIPPED
         if instrumentation is not None:
             defines, folders = (*defines, *instrumentation.defines), instrumentation.folders
@@ -369,9 +369,15 @@ class Raycaster:
 NO_TERMINATION = 2.0
 
 
-def channel_defines(count: int) -> tuple[str, ...]:
-    """The #defines of addon/shaders/channels.glsl for a volume of ``count`` channels."""
-    return (f"CHANNELS {count}", f"CHANNEL_LANES {_lanes(count)}", f"CHANNEL_MIN_ALPHA {MIN_SEGMENT_ALPHA:.1e}")
+def channel_defines(styles: tuple[ChannelStyle, ...]) -> tuple[str, ...]:
+    """The #defines of addon/shaders/channels.glsl for a volume of channels styled ``styles``:
+    its emitting (shown media or additive) channels are compiled in, one bit a channel, so that
+    a hidden channel costs a frame nothing per sample (one program per set of them)."""
+    count = len(styles)
+    emitting = blend_weights(styles, "media") + blend_weights(styles, "additive") > 0.0
+    mask = sum(1 << index for index in np.flatnonzero(emitting))
+    return (f"CHANNELS {count}", f"CHANNEL_LANES {_lanes(count)}", f"CHANNEL_MIN_ALPHA {MIN_SEGMENT_ALPHA:.1e}",
+            f"EMITTING_CHANNELS {mask}")
 
 
 def _lanes(count: int) -> int:

@@ -1,7 +1,8 @@
 // The benchmark's march hooks, in place of addon/shaders/march_hooks.glsl (which lists them)
 // where core/bench/instrumentation.py compiles the ray caster:
 //   COUNT_WORK: the output is per-pixel work counters instead of a colour: r = volume fetches,
-//   g = fetches of ray 0, b = segments classified, a = empty bricks jumped (totals over the rays)
+//   g = fetches of ray 0, b = segments classified, a = empty bricks jumped (totals over the rays);
+//   with COUNT_TABLE_READS as well, g = classification table reads (a channel's segment each)
 //   ABLATE_FETCH, ABLATE_CLASSIFICATION, ABLATE_COMPOSITING, ABLATE_MARCH (core/bench/breakdown.py):
 //   each replaces one part of the front-to-back march by a trivial stand-in, to time what it costs
 #ifdef COUNT_WORK
@@ -9,12 +10,19 @@ vec4 work = vec4(0.0);
 #define ON_FETCH(p) work.r += 1.0
 #define ON_SEGMENT(sf, sb) work.b += 1.0
 #define ON_JUMP() work.a += 1.0
+#ifdef COUNT_TABLE_READS
+#define ON_TABLE_READ() work.g += 1.0
+#define ON_FIRST_RAY()
+#else
+#define ON_TABLE_READ()
 #define ON_FIRST_RAY() work.g = work.r
+#endif
 #define ON_OUTPUT() frag_color = work
 #define ON_COMPOSITE(acc, c)
 #define ON_MARCH(n)
 #else
 #define ON_JUMP()
+#define ON_TABLE_READ()
 #define ON_FIRST_RAY()
 #define ON_OUTPUT()
 #ifdef ABLATE_FETCH
