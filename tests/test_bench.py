@@ -23,7 +23,7 @@ SECTIONS = ("## Which mode wins on what", "## 1. The paper's Table 1", "## 2. Ac
             "## 8. VolRay against VTK", "## 9. The cost of lighting", "## 10. Where a frame's time goes",
             "## Notes")
 JSON_KEYS = {"meta", "machine", "errors", "table1", "accuracy", "stability", "editing", "ceiling", "peer",
-             "sampling", "versus", "shading", "breakdown", "adaptive", "notes"}
+             "sampling", "versus", "shading", "breakdown", "adaptive", "channels", "notes"}
 
 
 @pytest.fixture(scope="module")
@@ -113,6 +113,9 @@ def test_sections_hold_figures(bench_out):
     assert parts["status"] == "ok" or "absent" in parts["reason"]
     for row in parts.get("rows", []):
         assert row["frame_ms"] > 0 and set(row["part_ms"]) == {"fetch", "classification", "compositing"}
+    for frame in data["channels"]["frames"]:  # the same image and segments; a table read per shown channel
+        assert frame["frame_ms"] > 0 and frame["difference"] < 1e-4 and frame["segments"] > 0
+        assert frame["table_reads"] == frame["segments"] * (frame["channels"] - frame["hidden"])
 
 
 def test_performance_targets_are_judged_from_the_results(bench_out):

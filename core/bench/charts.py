@@ -13,6 +13,7 @@ from .results import (
     AccuracyScene,
     AdaptiveSteps,
     Ceiling,
+    ChannelCost,
     CutsSection,
     Editing,
     EstimatePoint,
@@ -358,6 +359,34 @@ def cut_accuracy(result: CutsSection, path: Path) -> Path:
 
 
 VERSUS_COLORS = {**COLORS, "VTK": "#7f7f7f", "ceiling (every fetch)": "#ff7f0e"}
+
+
+def channel_costs(result: ChannelCost, path: Path, configurations: list[tuple[int, int]]) -> Path:
+    """Each configuration's (channels, hidden) frame time as a ratio to the one-channel frame,
+    per classification with skipping on (solid) and off (hatched), and its table reads per
+    segment (counted) as a line."""
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(7.2, 3.4))
+    modes = [(c, skipping) for c in sorted({f.classification for f in result.frames}) for skipping in (True, False)]
+    width = 0.8 / len(modes)
+    x = np.arange(len(configurations))
+    for index, (classification, skipping) in enumerate(modes):
+        frames = [result.frame(channels, hidden, classification, skipping) for channels, hidden in configurations]
+        ax.bar(x + (index - (len(modes) - 1) / 2) * width, [f.ratio if f else np.nan for f in frames], width,
+               color=COLORS.get(classification, "#555555"), alpha=1.0 if skipping else 0.45,
+               hatch=None if skipping else "//", label=f"{classification}, skipping {'on' if skipping else 'off'}")
+    reads = [result.frame(channels, hidden, modes[0][0], False) for channels, hidden in configurations]
+    ax.plot(x, [f.table_reads / f.segments if f and f.segments else np.nan for f in reads], color="black",
+            marker="o", markersize=4, linewidth=1.0, label="table reads per segment (counted)")
+    ax.set_xticks(x, [f"{channels}" if hidden == 0 else f"{channels}, {hidden} hidden"
+                      for channels, hidden in configurations], fontsize=7)
+    ax.set_xlabel("channels of the volume", fontsize=7)
+    ax.set_ylabel("frame time / one channel's", fontsize=7)
+    ax.grid(True, axis="y", alpha=0.2)
+    ax.legend(fontsize=6, ncol=2)
+    ax.set_title(f"The cost of each visible channel ({result.size[0]}x{result.size[1]}, {result.samples} samples)",
+                 fontsize=9)
+    return _save(fig, path)
 
 
 def versus(result: Versus, path: Path) -> Path:

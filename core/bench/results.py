@@ -534,6 +534,40 @@ class CutsSection(Section):
         return [p for p in self.points if p.classification == classification and p.cut == cut]
 
 
+# -- 14. channels ----------------------------------------------------------------------------
+@dataclass(kw_only=True)
+class ChannelFrame:
+    channels: int  # of the volume; 1: the plain one-channel volume, no channel styles
+    hidden: int
+    classification: str
+    skipping: bool
+    frame_ms: float
+    ratio: float  # frame time / the one-channel frame's (same classification and skipping)
+    fetches: float  # counted over the timed image (the COUNT_WORK builds)
+    segments: float
+    table_reads: float  # a channel's segment each (COUNT_TABLE_READS)
+    difference: float  # largest difference of a pixel's RGBA from the one-channel frame's
+
+    @property
+    def shown(self) -> int:
+        return self.channels - self.hidden
+
+
+@dataclass(kw_only=True)
+class ChannelCost(Section):
+    volume: str
+    tf: str
+    size: list[int]  # where frames are timed and their work counted
+    samples: int
+    repeats: int
+    settings: str
+    frames: list[ChannelFrame]
+
+    def frame(self, channels: int, hidden: int, classification: str, skipping: bool) -> ChannelFrame | None:
+        return next((f for f in self.frames if (f.channels, f.hidden, f.classification, f.skipping)
+                     == (channels, hidden, classification, skipping)), None)
+
+
 # -- 7. --samples auto -----------------------------------------------------------------------
 @dataclass(kw_only=True)
 class EstimatePoint:
