@@ -377,7 +377,7 @@ def channel_costs(result: ChannelCost, path: Path, configurations: list[tuple[in
                hatch=None if skipping else "//", label=f"{classification}, skipping {'on' if skipping else 'off'}")
     reads = [result.frame(channels, hidden, modes[0][0], False) for channels, hidden in configurations]
     ax.plot(x, [f.table_reads / f.segments if f and f.segments else np.nan for f in reads], color="black",
-            marker="o", markersize=4, linewidth=1.0, label="table reads per segment (counted)")
+            marker="o", markersize=4, linestyle="none", label="table reads per segment (counted)")
     ax.set_xticks(x, [f"{channels}" if hidden == 0 else f"{channels}, {hidden} hidden"
                       for channels, hidden in configurations], fontsize=7)
     ax.set_xlabel("channels of the volume", fontsize=7)
