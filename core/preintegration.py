@@ -52,3 +52,45 @@ def preintegrated_table(table: np.ndarray, step: float, size: int, substeps: int
         k = np.where(depth > 1.0, 1.0 / np.maximum(depth, 1e-300), 1.0)
         return np.concatenate([colour * k[..., None], (depth * k)[..., None]], axis=-1)
     return np.concatenate([colour, (1.0 - transmittance)[..., None]], axis=-1)
+
+
+# Adaptive pre-integration: a segment whose value range meets a sharp part of the TF is split at
+# its midpoint into two half steps. Pre-integration assumes s linear along a segment; trilinear
+# data is cubic along a ray, and where the TF is steep that curvature is most of the error.
+# a TF cell is sharp where a step's opacity or premultiplied colour changes with s at least
+# this fraction of the TF's steepest cell's rate
+SHARP_FRACTION = 0.1
+# the value range tested, beyond [min(s_f, s_b), max(s_f, s_b)] on each side: this fraction of
+# |s_b - s_f| (s overshoots its ends between them) plus SHARP_MARGIN_CELLS table cells
+SHARP_MARGIN_FRACTION = 0.5
+SHARP_MARGIN_CELLS = 1.0
+
+
+def sharp_cells(table: np.ndarray, step: float) -> np.ndarray:
+    """Per cell [s_i, s_i+1] of an (n, 4) table of L, tau (per box unit): whether the TF is
+    sharp there for segments of ``step`` (SHARP_FRACTION), as a bool (n - 1,) array."""
+    t = np.asarray(table, dtype=np.float64)
+    alpha = -np.expm1(-t[:, 3] * step)
+    per_step = np.column_stack([t[:, :3] * alpha[:, None], alpha])
+    rate = np.abs(np.diff(per_step, axis=0)).max(axis=1)
+    steepest = rate.max()
+    if steepest <= 0.0:
+        return np.zeros(rate.shape, dtype=bool)
+    return rate >= SHARP_FRACTION * steepest
+
+
+def sharp_prefix(sharp: np.ndarray) -> np.ndarray:
+    """The running count of sharp cells (n,) for n - 1 cells: entry k counts cells 0 .. k - 1,
+    so cells i .. j hold prefix[j + 1] - prefix[i] sharp ones (the GPU's range test)."""
+    return np.concatenate([[0.0], np.cumsum(sharp, dtype=np.float64)])
+
+
+def meets_sharp(prefix: np.ndarray, sf: np.ndarray, sb: np.ndarray) -> np.ndarray:
+    """Whether segments from s_f to s_b split (adaptive.glsl's meets_sharp in float64): their
+    value range with its margin meets a sharp cell of ``prefix`` (sharp_prefix)."""
+    cells = prefix.shape[0] - 1
+    lo, hi = np.minimum(sf, sb), np.maximum(sf, sb)
+    margin = SHARP_MARGIN_FRACTION * (hi - lo) + SHARP_MARGIN_CELLS / cells
+    first = np.clip(np.floor((lo - margin) * cells), 0, cells - 1).astype(np.int64)
+    last = np.clip(np.floor((hi + margin) * cells), 0, cells - 1).astype(np.int64)
+    return prefix[last + 1] - prefix[first] > 0.0

@@ -64,7 +64,8 @@ from .errors import SettingsError
 from .gradient import central_differences
 from .isosurface import ISO_BISECTIONS, ISO_STEP_VOXELS
 from .lighting import Shading
-from .settings import mode_of
+from .preintegration import meets_sharp, sharp_cells, sharp_prefix
+from .settings import mode_of, table_size_for
 from .transfer import MAX_ALPHA, TransferFunction
 from .tricubic import FILTERS, bspline_coefficients, tricubic
 from .volume import Volume
@@ -589,7 +590,8 @@ def render_segments(volume: Volume, tf: TransferFunction, camera: Camera, size: 
                     samples: int, classification: str = "preint", shading: Shading | None = None,
                     filter: str = "linear", preint_at: str | None = None, cuts: Cuts | None = None,
                     cut_shading: bool = True, channels: tuple[ChannelStyle, ...] | None = None,
-                    compositing: str = "ftb") -> np.ndarray:
+                    compositing: str = "ftb", adaptive: bool = False,
+                    table_size: int | None = None) -> np.ndarray:
     """The shader's discretisation in float64: premultiplied RGBA (H, W, 4), front to back, one
     ray per pixel centre, no jitter or early termination, step d = diagonal / samples.
 
@@ -601,7 +603,11 @@ def render_segments(volume: Volume, tf: TransferFunction, camera: Camera, size: 
     t0 + j d inside it, its ends exactly), as the shader's; caps and cut shading as
     render_reference's, a segment lit by the face where it starts within its reach.
     ``channels``: the styles of a multi-channel volume (``tf`` is not read; compositing "ftb" or
-    "mip", the channels' model of core.channels); otherwise only "ftb".
+    "mip", the channels' model of core.channels); otherwise only "ftb". ``adaptive``: preint's
+    adaptive pre-integration (one channel): a segment whose value range meets a sharp cell of
+    the TF's table of ``table_size`` entries (core.preintegration.meets_sharp; None: the
+    settings' auto size, table_size_for(tf)) takes the value at its midpoint and is two half
+    segments, composited.
     """
     if preint_at is None:
         preint_at = "ends" if filter == "linear" else "mid"
@@ -611,6 +617,8 @@ def render_segments(volume: Volume, tf: TransferFunction, camera: Camera, size: 
         raise SettingsError(f"classification must be post or preint here; got {classification!r}")
     if not (isinstance(samples, int) and samples >= 1):
         raise SettingsError(f"samples must be a positive integer, got {samples!r}")
+    if adaptive and (channels is not None or classification != "preint"):
+        raise SettingsError("adaptive pre-integration is a model of one channel's preint")
     if channels is not None:
         mixture = Mixture(volume, channels, filter, shading)
         origin, direction, t0, t1, hit = _rays(volume, camera, size)
@@ -627,6 +635,7 @@ def render_segments(volume: Volume, tf: TransferFunction, camera: Camera, size: 
     shade = shading if shading is not None and shading.active else None
     out = np.zeros((width * height, 4))
     o, r, ta = origin[hit], direction[hit], t0[hit]
+    sharp = sharp_prefix(sharp_cells(tf.table(table_size or table_size_for(tf), unit), d)) if adaptive else None
     kept = _kept(cuts, o, r, ta, t1[hit])
     acc = np.zeros((o.shape[0], 4))
     for i in range(kept.spans.shape[1]):
@@ -637,15 +646,18 @@ def render_segments(volume: Volume, tf: TransferFunction, camera: Camera, size: 
         front = front + (1.0 - front[:, 3:]) * _caps(field, tf, sub, i, oi, ri, shade, cut_shading)
         face = _face_light(field, sub, i, shade, cut_shading)
         acc[mask] = _march_segments(field, tf, unit, oi, ri, ta[mask], a, b, d, classification, shade, preint_at,
-                                    face, front)
+                                    face, front, sharp)
     out[hit] = acc
     return out.reshape(height, width, 4)
 
 
 def _march_segments(field, tf, unit, o, r, anchor, a, b, d, classification, shade, preint_at,
-                    face: FaceLight | None, acc: np.ndarray, block: int = 32) -> np.ndarray:
+                    face: FaceLight | None, acc: np.ndarray, sharp: np.ndarray | None = None,
+                    block: int = 32) -> np.ndarray:
     """[a, b] of each ray marched front to back behind ``acc``, on the boundaries anchor + j d
-    clipped to [a, b] (segments outside it have no length and add nothing)."""
+    clipped to [a, b] (segments outside it have no length and add nothing); ``sharp``: the
+    sharp cells' running count (core.preintegration.sharp_prefix) where preint segments that
+    meet them split at their midpoint."""
     first = np.floor((a - anchor) / d)
     segments = int(np.max(np.ceil((b - anchor) / d) - first))
     for start in range(0, segments, block):
@@ -660,6 +672,8 @@ def _march_segments(field, tf, unit, o, r, anchor, a, b, d, classification, shad
             c = np.concatenate([emission * alpha[..., None], alpha[..., None]], axis=-1)
         else:
             c = preintegrated_segments(tf, unit, s[:, :-1], s[:, 1:], length)
+            if sharp is not None:
+                c = _split_sharp(field, tf, unit, points, s, length, c, sharp)
             if shade is not None:
                 if preint_at == "ends":
                     ends = shade.affine(field.gradient(points), r[:, None, :], points, field.finest_voxel)
@@ -680,6 +694,21 @@ def _march_segments(field, tf, unit, o, r, anchor, a, b, d, classification, shad
         for j in range(c.shape[1]):
             acc = acc + (1.0 - acc[:, 3:]) * c[:, j]
     return acc
+
+
+def _split_sharp(field, tf, unit, points, s, length, c, sharp: np.ndarray) -> np.ndarray:
+    """The segments ``c`` (n, k, 4) between ``points`` (n, k + 1, 3) of values s, those that
+    meet a sharp cell as two half segments through the value at their midpoint (front over
+    back, each pre-integrated over half the length)."""
+    split = meets_sharp(sharp, s[:, :-1], s[:, 1:])
+    if not split.any():
+        return c
+    mid = field(0.5 * (points[:, :-1] + points[:, 1:])[split])
+    front = preintegrated_segments(tf, unit, s[:, :-1][split], mid, 0.5 * length[split])
+    back = preintegrated_segments(tf, unit, mid, s[:, 1:][split], 0.5 * length[split])
+    out = c.copy()
+    out[split] = front + (1.0 - front[:, 3:]) * back
+    return out
 
 
 def render_isosurface(volume: Volume, camera: Camera, size: tuple[int, int], iso: float,

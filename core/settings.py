@@ -61,6 +61,8 @@ class CompositingMode:
     terminates: early ray termination applies (front to back only).
     surface: it shows the iso-surface of the ``iso`` setting, not the classified integral.
     classified: it reads the transfer function's tables (the iso-surface reads one colour).
+    integrates: it composites the classified segments between samples along the ray (the
+    maximum and the surface take no segments), so a segment may be split in two.
     """
 
     lit: bool
@@ -69,6 +71,7 @@ class CompositingMode:
     terminates: bool
     surface: bool
     classified: bool
+    integrates: bool
 
 
 @dataclass(frozen=True)
@@ -215,17 +218,17 @@ SETTINGS: dict[str, SettingSpec] = {
         "enum", "ftb", "Compositing", "the order samples are composited in", group="main", choices=(
             Choice("ftb", "Front to Back", "Front-to-back compositing with early ray termination",
                    CompositingMode(lit=True, skips_empty=True, coherent=True, terminates=True,
-                                   surface=False, classified=True)),
+                                   surface=False, classified=True, integrates=True)),
             Choice("btf", "Back to Front", "Back-to-front compositing",
                    CompositingMode(lit=True, skips_empty=True, coherent=True, terminates=False,
-                                   surface=False, classified=True)),
+                                   surface=False, classified=True, integrates=True)),
             Choice("mip", "Maximum Intensity", "Maximum intensity projection (unlit)",
                    CompositingMode(lit=False, skips_empty=False, coherent=False, terminates=False,
-                                   surface=False, classified=True)),
+                                   surface=False, classified=True, integrates=False)),
             Choice("iso", "Iso-Surface", "The lit surface where the windowed value crosses the iso value, "
                                          "in the transfer function's colour there",
                    CompositingMode(lit=True, skips_empty=False, coherent=False, terminates=False,
-                                   surface=True, classified=False)))),
+                                   surface=True, classified=False, integrates=False)))),
     "iso": SettingSpec("float", 0.5, "Iso Value", "the windowed value s of the iso-surface (compositing iso)",
                        minimum=ISO_MARGIN, maximum=1.0 - ISO_MARGIN, metavar="S", group="main", applies=(SURFACE,)),
     "shading": SettingSpec(
@@ -262,6 +265,11 @@ SETTINGS: dict[str, SettingSpec] = {
                                   "longer pre-integrated steps in bricks on a flat part of the transfer function "
                                   "(with empty skipping)", group="rays",
                                   applies=(When("compositing", "skips_empty"), When("classification", "adaptive"))),
+    "adaptive_preint": SettingSpec(
+        "bool", True, "Adaptive Pre-Integration",
+        "split a pre-integrated segment at its midpoint into two half steps where its values meet a sharp "
+        "part of the transfer function (one channel: each channel would need its own split and tables)",
+        group="rays", applies=(When("compositing", "integrates"), When("classification", "preint_table"))),
     "opacity": SettingSpec(
         "enum", "exp", "Opacity", "1 - exp(-tau d) or its Taylor form tau d", choices=(
             Choice("exp", "Exponential", "Opacity 1 - exp(-tau d)", OpacityMode(first_order=False)),
@@ -295,6 +303,9 @@ class RenderSettings:
     bricks whose values meet only a flat part of the TF are marched in multiples of the step
     (core.occupancy.step_multipliers; within its FLAT_TOLERANCE of the base steps); off by
     default: docs/BENCHMARKS.md section 11 measures it faster only where such bricks dominate.
+    adaptive_preint: preint, front to back or back to front, one channel: a segment whose
+    values meet a sharp cell of the TF (core.preintegration.sharp_cells) is two half steps
+    through its midpoint's value (raycast.glsl's adaptive.glsl; docs/BENCHMARKS.md measures it).
     None for samples or table_size: chosen for the scene by core.sampling.resolve, which
     core.request.make_request calls. iso: the windowed value of the surface
     ``compositing="iso"`` shows. shading, gradient_opacity: the request's core.lighting.Shading

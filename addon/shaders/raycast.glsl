@@ -124,6 +124,12 @@ float opacity(float optical_depth) {
 #endif
 }
 
+#ifdef ADAPTIVE_PREINT
+#include "adaptive.glsl"
+#else
+#define SEGMENT_PENDING false
+#endif
+
 // Premultiplied colour and opacity of the segment of length len from s_f to s_b; partial: it
 // may be shorter than a step (the march passes a constant: full steps then cost no pow).
 // (A multi-channel sample's segment is channel_mix() of channels.glsl.)
@@ -133,6 +139,9 @@ vec4 segment(float sf, float sb, float len, bool partial) {
     float a = opacity(e.a * len);
     return vec4(e.rgb * a, a);
 #elif defined(CLASSIFICATION_PREINT)
+#ifdef ADAPTIVE_PREINT
+    if (segment_mid != NO_MID) return split_segment(sf, segment_mid, sb, len, partial);
+#endif
     vec4 c = texture(u_table, vec2(table_coord(sf, u_table_size), table_coord(sb, u_table_size)));
     return partial && len < u_step * FULL_STEP ? partial_step(c, len / u_step) : c;
 #elif defined(CLASSIFICATION_PREINT_APPROX)
@@ -317,12 +326,25 @@ int plan_run(Ray r, Span span, bool free_jump, int longest, inout Walk walk, out
 }
 
 // One segment of the walk, from where it stands to t_next; true once the ray may stop.
+// (Adaptive pre-integration: a sharp segment's first call only fetches; SEGMENT_PENDING.)
 bool walk_to(Ray r, float t_next, bool partial, int steps, inout Walk walk, inout vec2 hit) {
+#ifdef ADAPTIVE_PREINT
+    SAMPLE s_next;
+    if (!split_fetch(r, walk.t, t_next, walk.s, steps, s_next)) return false;
+#else
     SAMPLE s_next = scalar(r.o + r.d * t_next);
+#endif
     vec4 c = walked_segment(walk.s, s_next, vec2(walk.t, t_next), hit, partial, steps);
     walk.s = s_next;
     walk.t = t_next;
     return composite_segment(walk.acc, c);
+}
+
+// walk_to() until its segment is composited
+bool walk_through(Ray r, float t_next, bool partial, inout Walk walk, inout vec2 hit) {
+    bool stop = walk_to(r, t_next, partial, 1, walk, hit);
+    if (SEGMENT_PENDING) stop = walk_to(r, t_next, partial, 1, walk, hit);
+    return stop;
 }
 
 // The segments of run, full steps (one loop for the base and the long ones: lanes stay in
@@ -331,7 +353,7 @@ bool march_run(Ray r, Span span, Run run, inout Walk walk, inout vec2 hit) {
     while (walk.w <= run.last) {
         int steps = walk.w >= run.aligned && walk.w + run.m <= run.long_stop ? run.m : 1;
         if (walk_to(r, walk_boundary(span, walk.w + steps), false, steps, walk, hit)) return true;
-        walk.w += steps;
+        if (!SEGMENT_PENDING) walk.w += steps;
     }
     return false;
 }
@@ -368,7 +390,7 @@ vec4 march(Ray r, float ta, float tb, float phase, vec4 front, inout vec2 hit) {
     Walk walk = Walk(0, ends.x, scalar(r.o + r.d * ends.x), false, walk_start(front));
     // a march that starts in a free brick leaves its first segment to the first jump
     if (span.n > 1 && !starts_free(r, ends.x, free_jump)) {
-        if (walk_to(r, walk_boundary(span, 1), true, 1, walk, hit)) { hit.y = NO_HIT; return walk_result(front, walk.acc); }
+        if (walk_through(r, walk_boundary(span, 1), true, walk, hit)) { hit.y = NO_HIT; return walk_result(front, walk.acc); }
         walk.w = 1;
     }
     while (walk.w < span.n - 1) {
@@ -384,7 +406,7 @@ vec4 march(Ray r, float ta, float tb, float phase, vec4 front, inout vec2 hit) {
         }
     }
     if (walk.stale) walk.s = scalar(r.o + r.d * walk.t);
-    if (walk_to(r, ends.y, true, 1, walk, hit)) hit.y = NO_HIT;
+    if (walk_through(r, ends.y, true, walk, hit)) hit.y = NO_HIT;
     return walk_result(front, walk.acc);
 }
 #endif

@@ -39,7 +39,7 @@ from .coverage import Rect, intersect, screen_rect
 from .gl import bind_texture, set_uniforms, write_uniform
 from .memory import GpuMemory
 from .programs import ProgramLibrary
-from .tables import Classification, TransferTables
+from .tables import ADAPTIVE_PREINT, Classification, TransferTables, adaptive_preint
 from .target import DEPTH_TEXEL_BYTES, RenderTargets, target_bytes
 from .variants import texture_form, variant_defines
 from .volume_texture import LANE_CHANNELS, GpuVolume, VolumeTextures
@@ -231,6 +231,8 @@ class Raycaster:
         defines = variant_defines(raycast_defines(settings), request.shading, settings.filter, cuts=cuts)
         if request.channels:
             defines = (*defines, *channel_defines(volume.channel_count))
+        elif adaptive_preint(settings):
+            defines = (*defines, ADAPTIVE_PREINT)
         folders = SHIPPED
         if instrumentation is not None:
             defines, folders = (*defines, *instrumentation.defines), instrumentation.folders
@@ -243,6 +245,8 @@ class Raycaster:
         reserve = sum(c.table_bytes(self.tables.table_bits) for c in classifications or (classification,)) + (
             target_bytes(width, height) + (0 if depth is None else width * height * DEPTH_TEXEL_BYTES))
         self.tables.bind(classification)  # first: a table beyond the budget is named as such
+        if ADAPTIVE_PREINT in defines:
+            self.tables.bind_adaptive(program, classification)
         if classifications:
             tfs, tables = self.tables.channel_tables(classifications)
             bind_texture(tfs, "u_channel_tfs")

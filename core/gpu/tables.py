@@ -1,14 +1,15 @@
 """The classified transfer function: what the GPU holds of one TF at one unit, step and table
 size. The 1D TF table, the integral functions (preint-approx), the full pre-integration table
-(preint, built on the GPU) and the per-brick occupancy (empty-space skipping), each made on
-first use and cached by ``tf.key``. A multi-channel frame reads each channel's tables as one
+(preint, built on the GPU), adaptive pre-integration's table for half the step and running
+count of the TF's sharp cells (core.preintegration.sharp_cells), and the per-brick occupancy
+(empty-space skipping), each made on first use and cached by ``tf.key``. A multi-channel frame reads each channel's tables as one
 layer of a texture array (:meth:`TransferTables.channel_tables`), and an occupancy where a brick
 is empty where every shown channel is (:meth:`TransferTables.channel_occupancy`)."""
 
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -16,11 +17,17 @@ from ..channels import emitted_segments
 from ..errors import GpuError, SettingsError
 from ..limits import describe_bytes
 from ..occupancy import FREE, skip_levels, step_multipliers
-from ..preintegration import integral_functions
-from ..settings import RenderSettings
+from ..preintegration import (
+    SHARP_MARGIN_CELLS,
+    SHARP_MARGIN_FRACTION,
+    integral_functions,
+    sharp_cells,
+    sharp_prefix,
+)
+from ..settings import SETTINGS, RenderSettings
 from ..shaders import preintegrate_defines
 from ..transfer import TransferFunction
-from .gl import GLCache, bind_texture, check_gl, clamp_linear, set_uniforms
+from .gl import GLCache, bind_texture, check_gl, clamp_linear, nearest, set_uniforms
 from .memory import GpuMemory
 from .programs import ProgramLibrary
 from .volume_texture import GpuVolume
@@ -29,6 +36,13 @@ CACHE_SIZE = 8  # entries of each kind kept per context
 TABLE_BITS = (32, 8)  # float tables, or 8 bits per channel as on the paper's era's hardware
 RGBA32F_BYTES = 16
 RGBA8_BYTES = 4
+ADAPTIVE_PREINT = "ADAPTIVE_PREINT"  # the ray caster's switch for adaptive pre-integration (adaptive.glsl)
+
+
+def adaptive_preint(settings: RenderSettings) -> bool:
+    """Whether a one-channel frame of ``settings`` splits sharp segments: the setting is on and
+    applies (preint, a compositing that integrates segments)."""
+    return settings.adaptive_preint and SETTINGS["adaptive_preint"].is_active(lambda name: getattr(settings, name))
 
 
 @dataclass(frozen=True)
@@ -49,12 +63,19 @@ class Classification:
         return (*self.tf_key, self.settings.preint_table_size, float(self.step),
                 preintegrate_defines(self.settings))
 
+    @property
+    def half(self) -> Classification:
+        """The classification of half the step: adaptive pre-integration's half segments."""
+        return replace(self, step=0.5 * self.step)
+
     def table_bytes(self, table_bits: int) -> int:
-        """GPU bytes of the tables this classification reads (occupancy aside: two bytes a brick)."""
+        """GPU bytes of the tables this classification reads (occupancy aside: two bytes a brick;
+        with adaptive_preint the half-step table counted wherever the setting is on)."""
         nbytes = self.settings.table_size * RGBA32F_BYTES
         if self.settings.classification_mode.preint_table:
             n = self.settings.preint_table_size
-            nbytes += n * n * (RGBA32F_BYTES + (RGBA8_BYTES if table_bits == 8 else 0))
+            tables = 2 if self.settings.adaptive_preint else 1
+            nbytes += tables * n * n * (RGBA32F_BYTES + (RGBA8_BYTES if table_bits == 8 else 0))
         elif self.settings.classification_mode.integral_functions:
             nbytes += self.settings.table_size * RGBA32F_BYTES
         return nbytes
@@ -81,6 +102,7 @@ class TransferTables:
         self._preint = GLCache(CACHE_SIZE)
         self._occupancy = GLCache(CACHE_SIZE)
         self._channels = GLCache(CACHE_SIZE)
+        self._sharp = GLCache(CACHE_SIZE)
 
     def tf_table(self, c: Classification) -> tuple[object, np.ndarray]:
         """The 1D table as a texture and as the (n, 4) float32 array it was made from."""
@@ -140,6 +162,27 @@ class TransferTables:
             self.stats["table8_builds"] += 1
             return tex8, tex, fbo
         return tex, fbo
+
+    def sharp(self, c: Classification):
+        """The running count of c's sharp cells (core.preintegration.sharp_prefix) as a
+        nearest-filtered (table_size x 1) float texture: adaptive.glsl's range test."""
+        def make():
+            prefix = sharp_prefix(sharp_cells(self.tf_table(c)[1], c.step)).astype(np.float32)
+            tex = self.ctx.texture((prefix.size, 1), 1, prefix.tobytes(), dtype="f4")
+            nearest(tex)
+            check_gl(self.ctx, f"uploading the {prefix.size}-entry sharp-cell count")
+            self.stats["sharp_builds"] += 1
+            return tex
+
+        return self._sharp.get_or_make((*c.tf_key, float(c.step)), make)
+
+    def bind_adaptive(self, program, c: Classification) -> None:
+        """Binds adaptive pre-integration's tables for c (the half-step pre-integration table
+        and the sharp cells) and sets the margin of its range test."""
+        bind_texture(self.preint(c.half), "u_half_table")
+        bind_texture(self.sharp(c), "u_sharp")
+        set_uniforms(program, {"u_sharp_margin": (SHARP_MARGIN_FRACTION,
+                                                  SHARP_MARGIN_CELLS / (c.settings.table_size - 1))})
 
     def occupancy(self, c: Classification, volume_id: int, uploaded: GpuVolume, window: tuple[float, float]):
         """Per brick of ``uploaded``, for c's TF in ``window``: r = core.occupancy.skip_levels,
@@ -241,5 +284,5 @@ class TransferTables:
             bind_texture(self.integrals(c), "u_table")
 
     def release(self) -> None:
-        for cache in (self._tf, self._integrals, self._preint, self._occupancy, self._channels):
+        for cache in (self._tf, self._integrals, self._preint, self._occupancy, self._channels, self._sharp):
             cache.clear()
