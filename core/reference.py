@@ -65,7 +65,7 @@ from .gradient import central_differences
 from .isosurface import ISO_BISECTIONS, ISO_STEP_VOXELS
 from .lighting import Shading
 from .preintegration import meets_sharp, sharp_cells, sharp_prefix
-from .settings import mode_of, table_size_for
+from .settings import SETTINGS, mode_of, table_size_for
 from .transfer import MAX_ALPHA, TransferFunction
 from .tricubic import FILTERS, bspline_coefficients, tricubic
 from .volume import Volume
@@ -73,6 +73,8 @@ from .volume import Volume
 PREINT_SUBSTEPS = 64  # midpoint sub-steps of one pre-integrated segment (s linear inside it)
 # where render_segments takes a pre-integrated segment's gradient: the mean of its ends' or at its midpoint
 PREINT_AT = ("ends", "mid")
+# render_segments models the ray caster's default: adaptive pre-integration as the setting's default
+ADAPTIVE_DEFAULT: bool = SETTINGS["adaptive_preint"].default
 
 
 def box_intersection(origin: np.ndarray, direction: np.ndarray, extent: np.ndarray):
@@ -590,7 +592,7 @@ def render_segments(volume: Volume, tf: TransferFunction, camera: Camera, size: 
                     samples: int, classification: str = "preint", shading: Shading | None = None,
                     filter: str = "linear", preint_at: str | None = None, cuts: Cuts | None = None,
                     cut_shading: bool = True, channels: tuple[ChannelStyle, ...] | None = None,
-                    compositing: str = "ftb", adaptive: bool = False,
+                    compositing: str = "ftb", adaptive: bool = ADAPTIVE_DEFAULT,
                     table_size: int | None = None) -> np.ndarray:
     """The shader's discretisation in float64: premultiplied RGBA (H, W, 4), front to back, one
     ray per pixel centre, no jitter or early termination, step d = diagonal / samples.
@@ -603,8 +605,9 @@ def render_segments(volume: Volume, tf: TransferFunction, camera: Camera, size: 
     t0 + j d inside it, its ends exactly), as the shader's; caps and cut shading as
     render_reference's, a segment lit by the face where it starts within its reach.
     ``channels``: the styles of a multi-channel volume (``tf`` is not read; compositing "ftb" or
-    "mip", the channels' model of core.channels); otherwise only "ftb". ``adaptive``: preint's
-    adaptive pre-integration (one channel): a segment whose value range meets a sharp cell of
+    "mip", the channels' model of core.channels); otherwise only "ftb". ``adaptive``: the
+    adaptive_preint setting (by default its default), which applies to one channel's preint
+    as in the ray caster: a segment whose value range meets a sharp cell of
     the TF's table of ``table_size`` entries (core.preintegration.meets_sharp; None: the
     settings' auto size, table_size_for(tf)) takes the value at its midpoint and is two half
     segments, composited.
@@ -617,8 +620,6 @@ def render_segments(volume: Volume, tf: TransferFunction, camera: Camera, size: 
         raise SettingsError(f"classification must be post or preint here; got {classification!r}")
     if not (isinstance(samples, int) and samples >= 1):
         raise SettingsError(f"samples must be a positive integer, got {samples!r}")
-    if adaptive and (channels is not None or classification != "preint"):
-        raise SettingsError("adaptive pre-integration is a model of one channel's preint")
     if channels is not None:
         mixture = Mixture(volume, channels, filter, shading)
         origin, direction, t0, t1, hit = _rays(volume, camera, size)
@@ -635,7 +636,8 @@ def render_segments(volume: Volume, tf: TransferFunction, camera: Camera, size: 
     shade = shading if shading is not None and shading.active else None
     out = np.zeros((width * height, 4))
     o, r, ta = origin[hit], direction[hit], t0[hit]
-    sharp = sharp_prefix(sharp_cells(tf.table(table_size or table_size_for(tf), unit), d)) if adaptive else None
+    split = adaptive and classification == "preint"
+    sharp = sharp_prefix(sharp_cells(tf.table(table_size or table_size_for(tf), unit), d)) if split else None
     kept = _kept(cuts, o, r, ta, t1[hit])
     acc = np.zeros((o.shape[0], 4))
     for i in range(kept.spans.shape[1]):

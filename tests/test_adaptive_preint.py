@@ -55,15 +55,18 @@ def test_the_range_test_counts_cells_with_their_margin():
 def test_the_model_at_128_samples_has_at_most_half_the_linear_models_error_on_a_sharp_tf():
     volume, tf, camera = scene(SHARP)
     converged = reference(SHARP)
-    linear = rmse(render_segments(volume, tf, camera, SIZE, 128), converged)
+    linear = rmse(render_segments(volume, tf, camera, SIZE, 128, adaptive=False), converged)
     adaptive = rmse(render_segments(volume, tf, camera, SIZE, 128, adaptive=True), converged)
     assert adaptive <= 0.5 * linear, (adaptive, linear)
 
 
-def test_the_model_refuses_what_it_does_not_model():
-    volume, tf, camera = scene(SHARP)
-    with pytest.raises(Exception, match="adaptive"):
-        render_segments(volume, tf, camera, (4, 4), 16, "post", adaptive=True)
+def test_the_model_splits_only_preint():
+    volume, tf, camera = scene(SMOOTH)
+    for on in (False, True):
+        np.testing.assert_array_equal(render_segments(volume, tf, camera, (8, 8), 16, "post", adaptive=on),
+                                      render_segments(volume, tf, camera, (8, 8), 16, "post", adaptive=False))
+    assert not np.array_equal(render_segments(volume, tf, camera, (8, 8), 16, adaptive=True),
+                              render_segments(volume, tf, camera, (8, 8), 16, adaptive=False))
 
 
 # -- the GPU against the model -----------------------------------------------------------------

@@ -102,6 +102,7 @@ class TransferTables:
         self._preint = GLCache(CACHE_SIZE)
         self._occupancy = GLCache(CACHE_SIZE)
         self._channels = GLCache(CACHE_SIZE)
+        self._half = GLCache(CACHE_SIZE)
         self._sharp = GLCache(CACHE_SIZE)
 
     def tf_table(self, c: Classification) -> tuple[object, np.ndarray]:
@@ -136,7 +137,12 @@ class TransferTables:
         """The full pre-integration table for c's step, built on the GPU."""
         return self._preint.get_or_make(c.preint_key, lambda: self._build_preint(c))[0]
 
-    def _build_preint(self, c: Classification) -> tuple:
+    def half_preint(self, c: Classification):
+        """The pre-integration table for half of c's step (adaptive pre-integration's half
+        segments), cached and counted apart from the full tables."""
+        return self._half.get_or_make(c.half.preint_key, lambda: self._build_preint(c.half, "half_preint_builds"))[0]
+
+    def _build_preint(self, c: Classification, counter: str = "preint_builds") -> tuple:
         n = c.settings.preint_table_size
         if not self.memory.fits(c.table_bytes(self.table_bits)):
             raise GpuError(f"the {n} x {n} pre-integration table ({describe_bytes(c.table_bytes(self.table_bits))}) "
@@ -152,7 +158,7 @@ class TransferTables:
         bind_texture(self.tf_table(c)[0], "u_tf")
         fbo.use()
         self.last_table_ms = self.programs.draw(program, f"building the {n} x {n} pre-integration table")
-        self.stats["preint_builds"] += 1
+        self.stats[counter] += 1
         if self.table_bits == 8:
             exact = np.frombuffer(tex.read(), dtype=np.float32)
             quantized = np.rint(np.clip(exact, 0.0, 1.0) * 255.0).astype(np.uint8)
@@ -179,7 +185,7 @@ class TransferTables:
     def bind_adaptive(self, program, c: Classification) -> None:
         """Binds adaptive pre-integration's tables for c (the half-step pre-integration table
         and the sharp cells) and sets the margin of its range test."""
-        bind_texture(self.preint(c.half), "u_half_table")
+        bind_texture(self.half_preint(c), "u_half_table")
         bind_texture(self.sharp(c), "u_sharp")
         set_uniforms(program, {"u_sharp_margin": (SHARP_MARGIN_FRACTION,
                                                   SHARP_MARGIN_CELLS / (c.settings.table_size - 1))})
@@ -284,5 +290,6 @@ class TransferTables:
             bind_texture(self.integrals(c), "u_table")
 
     def release(self) -> None:
-        for cache in (self._tf, self._integrals, self._preint, self._occupancy, self._channels, self._sharp):
+        for cache in (self._tf, self._integrals, self._preint, self._occupancy, self._channels, self._half,
+                      self._sharp):
             cache.clear()
