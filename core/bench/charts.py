@@ -11,6 +11,7 @@ import numpy as np
 from .config import ESTIMATE_CLOSE
 from .results import (
     AccuracyScene,
+    AdaptivePreint,
     AdaptiveSteps,
     Ceiling,
     CutsSection,
@@ -332,6 +333,31 @@ def adaptive_steps(result: AdaptiveSteps, path: Path) -> Path:
     axes[0][0].set_ylabel(f"RMSE vs the float64 reference ({result.size[0]}x{result.size[1]})", fontsize=7)
     axes[0][0].legend(fontsize=7)
     fig.suptitle("Pre-integration with and without adaptive steps: error against time", fontsize=9)
+    return _save(fig, path)
+
+
+def adaptive_preint(result: AdaptivePreint, path: Path) -> Path:
+    """Pre-integration's error against frame time per scene, linear and adaptive, labelled with
+    samples."""
+    plt = _plt()
+    fig, axes = plt.subplots(1, len(result.scenes), figsize=(3.6 * len(result.scenes), 3.4), squeeze=False)
+    for ax, scene in zip(axes[0], result.scenes, strict=True):
+        for on, color in ((False, COLORS["preint"]), (True, COLORS["post"])):
+            points = scene.curve(on)
+            ax.plot([p.frame_ms for p in points], [p.rmse for p in points], color=color, marker="s", markersize=4,
+                    linewidth=1.4, label="adaptive preint" if on else "linear preint")
+            for p in points:
+                ax.annotate(str(p.samples), (p.frame_ms, p.rmse), fontsize=6, xytext=(3, 2),
+                            textcoords="offset points", color=color)
+        ax.set_xscale("log")
+        ax.set_yscale("log")
+        _plain_log(ax, "x")
+        ax.grid(True, which="both", alpha=0.2)
+        ax.set_title(f"{scene.title} ({scene.tf})", fontsize=8)
+        ax.set_xlabel(f"frame time, ms ({result.timing_size[0]}x{result.timing_size[1]})", fontsize=7)
+    axes[0][0].set_ylabel(f"RMSE vs the float64 reference ({result.size[0]}x{result.size[1]})", fontsize=7)
+    axes[0][0].legend(fontsize=7)
+    fig.suptitle("Adaptive against linear pre-integration: error against time", fontsize=9)
     return _save(fig, path)
 
 

@@ -497,6 +497,42 @@ class AdaptiveSteps(Section):
     skipped: list[str] = field(default_factory=list)  # datasets that could not be had
 
 
+# -- 13. adaptive pre-integration -----------------------------------------------------------
+@dataclass(kw_only=True)
+class SplitPoint:
+    samples: int
+    adaptive: bool  # adaptive pre-integration on
+    rmse: float  # against the converged float64 reference
+    model_rmse: float | None  # the float64 model of the same scheme (render_segments) against it, where measured
+    frame_ms: float
+    split_share: float  # segments split / segments classified (COUNT_WORK: a split fetches one midpoint more)
+
+
+@dataclass(kw_only=True)
+class SplitScene:
+    dataset: str
+    title: str
+    tf: str
+    points: list[SplitPoint]
+
+    def curve(self, adaptive: bool) -> list[SplitPoint]:
+        return [p for p in self.points if p.adaptive == adaptive]
+
+    def pairs(self) -> list[tuple[SplitPoint, SplitPoint]]:
+        """(linear, adaptive) at each sample count."""
+        return list(zip(self.curve(False), self.curve(True), strict=True))
+
+
+@dataclass(kw_only=True)
+class AdaptivePreint(Section):
+    size: list[int]  # where the error and the splits are measured
+    timing_size: list[int]
+    repeats: int
+    settings: str
+    scenes: list[SplitScene]
+    skipped: list[str] = field(default_factory=list)  # datasets that could not be had
+
+
 # -- 12. cuts --------------------------------------------------------------------------------
 @dataclass(kw_only=True)
 class CutPoint:
