@@ -10,6 +10,7 @@ import re
 import statistics
 import sys
 import warnings
+from pathlib import Path
 from typing import NoReturn
 
 import numpy as np
@@ -113,6 +114,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="refuse a volume too big for the GPU instead of rendering a reduced level of detail")
     _add_budget_argument(r)
     r.add_argument("--out", default="volray.png", help=".png, .exr or .npy (default %(default)s)")
+    r.add_argument("--error-out", metavar="FILE",
+                   help="also write adaptive pre-integration's per-pixel error indicator (its split segments' "
+                        "change, accumulated along the rays): .npy as (H, W) floats, .exr or .png as grey")
 
     if importlib.util.find_spec(f"{__package__}.bench") is not None:  # the extension's zip leaves it out
         from .bench import add_subcommand
@@ -268,7 +272,7 @@ def load_volume(path: str, hints: dict) -> Volume:
 
 def cmd_render(args: argparse.Namespace) -> int:
     from .gpu import Raycaster
-    from .output import write_image
+    from .output import checked_path, write_image
 
     if args.repeat < 0:
         raise SettingsError(f"--repeat must be >= 0, got {args.repeat}")
@@ -282,8 +286,12 @@ def cmd_render(args: argparse.Namespace) -> int:
     if args.samples is None:
         print(f"--samples auto: {settings.samples} samples per pixel (core.sampling.estimate_samples)")
     options = {} if args.downsample is None else {"downsample": args.downsample}
+    error_out = None if args.error_out is None else checked_path(args.error_out)
     with Raycaster(**options) as raycaster:
-        image = raycaster.render_request(request, tuple(args.size))
+        if error_out is not None:
+            image, indicator = raycaster.render_split_error(request, tuple(args.size))
+        else:
+            image = raycaster.render_request(request, tuple(args.size))
         times = []
         for _ in range(args.repeat):
             image = raycaster.render_request(request, tuple(args.size))
@@ -300,10 +308,27 @@ def cmd_render(args: argparse.Namespace) -> int:
               f"{settings.rays} rays x {settings.samples} samples"
               f"{f', cuts: {describe_cuts(cuts)} (cap {args.cap})' if cuts else ''}) "
               f"on {raycaster.renderer_name}")
+        if error_out is not None:
+            _write_indicator(error_out, indicator)
+            print(f"wrote {_printable(error_out)} (error indicator, largest {float(indicator.max()):.3g})")
         if times:
             print(f"timing: {raycaster.timing_method}, median of {len(times)} after a warm-up")
             print(f"frame_ms={statistics.median(times):.3f}")
     return 0
+
+
+def _write_indicator(path: Path, indicator: np.ndarray) -> None:
+    """The (H, W) indicator as floats (.npy) or as an opaque grey image (.exr, .png)."""
+    from .output import write_image
+
+    if path.suffix.lower() == ".npy":
+        try:
+            np.save(path, indicator)
+        except OSError as e:
+            raise SettingsError(f"{path}: cannot write the error indicator ({e.strerror or e})") from None
+        return
+    write_image(path, np.concatenate([np.repeat(indicator[..., None], 3, axis=-1),
+                                      np.ones(indicator.shape + (1,), np.float32)], axis=-1))
 
 
 def _volume_request(args: argparse.Namespace, lights) -> RenderRequest:

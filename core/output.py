@@ -26,16 +26,23 @@ def straight_alpha_8bit(premultiplied: np.ndarray) -> np.ndarray:
     return np.round(np.clip(out, 0.0, 1.0) * 255.0).astype(np.uint8)
 
 
-def write_image(path: str | os.PathLike, image: np.ndarray) -> Path:
-    """Writes a premultiplied RGBA float image (H, W, 4), row 0 at the top."""
+def checked_path(path: str | os.PathLike) -> Path:
+    """``path`` as a Path an image can be written to (a known format, in a folder that exists),
+    else SettingsError naming it: checked before a render, so that a bad name costs none."""
     path = Path(path)
-    suffix = path.suffix.lower()
-    if suffix not in FORMATS:
+    if path.suffix.lower() not in FORMATS:
         raise SettingsError(f"{path}: output must end in {', '.join(FORMATS)}")
     if path.parent and not path.parent.exists():
         raise SettingsError(f"{path}: folder {path.parent} does not exist")
     if path.is_dir():
         raise SettingsError(f"{path}: is a folder, not an image file name")
+    return path
+
+
+def write_image(path: str | os.PathLike, image: np.ndarray) -> Path:
+    """Writes a premultiplied RGBA float image (H, W, 4), row 0 at the top."""
+    path = checked_path(path)
+    suffix = path.suffix.lower()
     image = np.ascontiguousarray(image, dtype=np.float32)
     if suffix == ".npy":
         try:

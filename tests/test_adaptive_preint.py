@@ -3,7 +3,8 @@ segment whose value range meets a sharp part of the transfer function is split a
 into two half steps. Its float64 model (core.reference.render_segments(adaptive=True)) is
 measured against the converged reference, the GPU against the model; the split is counted
 (COUNT_WORK: each split fetches one midpoint more) and the frames where it does not apply are
-the frames without it."""
+the frames without it. On split segments the change the split makes is a per-pixel error
+indicator (Raycaster.render_split_error, the CLI's --error-out)."""
 
 from __future__ import annotations
 
@@ -11,8 +12,9 @@ import numpy as np
 import pytest
 from scenes import SIZE, perspective_oblique, reference, rmse, scene, settings, sphere
 
-from core import ControlPoint, TransferFunction
+from core import ControlPoint, SettingsError, TransferFunction
 from core.bench.instrumentation import FETCHES, SEGMENTS, work_counts
+from core.cli import main
 from core.cuts import ClipPlane, CutBox, Cuts
 from core.gpu.tables import adaptive_preint
 from core.preintegration import SHARP_MARGIN_CELLS, meets_sharp, sharp_cells, sharp_prefix
@@ -129,3 +131,33 @@ def test_the_split_is_counted_and_happens_on_a_small_share_of_segments(gl):
     splits = counts[True][FETCHES] - counts[False][FETCHES]
     share = splits / counts[True][SEGMENTS]
     assert 0.0 < share < 0.25, share
+
+
+# -- the per-pixel error indicator -------------------------------------------------------------
+def test_the_error_indicator_tracks_the_true_error_and_leaves_the_image_alone(gl):
+    volume, tf, camera = scene(SHARP)
+    request = make_request(volume, tf, camera, settings(samples=32))
+    image, indicator = gl.render_split_error(request, SIZE)
+    np.testing.assert_array_equal(image, gl.render_request(request, SIZE))
+    assert indicator.shape == image.shape[:2] and (indicator >= 0.0).all()
+    assert (indicator[image[..., 3] == 0.0] == 0.0).all()  # nothing split where nothing shows
+    error = np.abs(image - reference(SHARP)).max(axis=-1)
+    assert np.corrcoef(indicator.ravel(), error.ravel())[0, 1] > 0.5
+
+
+def test_the_error_indicator_needs_the_split(gl):
+    volume, tf, camera = scene(SHARP)
+    for kw in ({"adaptive_preint": False}, {"classification": "post"}, {"compositing": "mip"}):
+        with pytest.raises(SettingsError, match="adaptive pre-integration"):
+            gl.render_split_error(make_request(volume, tf, camera, settings(samples=32, **kw)), SIZE)
+
+
+def test_the_cli_writes_the_indicator_and_refuses_a_bad_path(tmp_path):
+    base = ["render", "--size", "12", "12", "--samples", "32", "--out", str(tmp_path / "image.npy")]
+    assert main([*base, "--error-out", str(tmp_path / "error.npy")]) == 0
+    indicator = np.load(tmp_path / "error.npy")
+    assert indicator.shape == (12, 12) and indicator.max() > 0.0
+    assert main([*base, "--error-out", str(tmp_path / "missing" / "error.npy")]) == 2
+    assert main([*base, "--error-out", str(tmp_path / "error.txt")]) == 2
+    assert main([*base, "--classification", "post", "--error-out", str(tmp_path / "post.npy")]) == 2
+    assert not (tmp_path / "post.npy").exists()

@@ -6,7 +6,12 @@
 // step. The march keeps one fetch a loop iteration: a split segment takes two, the second
 // fetching its midpoint (split_fetch), so that lanes that split and lanes that do not fetch
 // together. core/reference.py's render_segments(adaptive=True) is the float64 model.
-// The includer defines Ray, stored_value(), u_window, table_coord(), partial_step(), FULL_STEP.
+// SPLIT_ERROR: a second output, r = the pixel's error indicator: on each split segment the
+// largest component of |split - unsplit| (the unsplit from the full-step table), weighted front
+// to back by the transmittance in front of it, back to front unweighted (an upper bound: the
+// walk meets what lies in front last), the mean over the pixel's rays.
+// The includer defines Ray, stored_value(), u_window, table_coord(), partial_step(), FULL_STEP,
+// u_table and, with SPLIT_ERROR, the compositing order (COMPOSITING_BTF or front to back).
 
 uniform sampler2D u_half_table;  // the pre-integration table for half the step
 uniform sampler2D u_sharp;       // (cells + 1) x 1: entry k counts the sharp cells below cell k
@@ -20,6 +25,11 @@ float segment_mid = NO_MID;
 bool split_pending = false;
 float split_back = 0.0;
 #define SEGMENT_PENDING split_pending
+#ifdef SPLIT_ERROR
+layout(location = 1) out vec4 frag_error;
+float segment_error = 0.0;  // the segment being classified's |split - unsplit| (0: not split)
+float pixel_error = 0.0;    // summed over the pixel's rays
+#endif
 
 // whether a segment from s_f to s_b meets a sharp cell (core.preintegration.meets_sharp)
 bool meets_sharp(float sf, float sb) {
@@ -52,6 +62,9 @@ bool split_fetch(Ray r, float t, float t_next, float s, int steps, out float s_n
     s_next = at_mid ? split_back : fetched;
     if (split_pending) split_back = fetched;
     segment_mid = at_mid ? fetched : NO_MID;
+#ifdef SPLIT_ERROR
+    segment_error = 0.0;
+#endif
     return !split_pending;
 }
 
@@ -64,5 +77,23 @@ vec4 half_segment(float sf, float sb, float len, bool partial) {
 // the segment from s_f through s_m to s_b as its two halves, the front over the back
 vec4 split_segment(float sf, float sm, float sb, float len, bool partial) {
     vec4 front = half_segment(sf, sm, len, partial);
-    return front + (1.0 - front.a) * half_segment(sm, sb, len, partial);
+    vec4 split = front + (1.0 - front.a) * half_segment(sm, sb, len, partial);
+#ifdef SPLIT_ERROR
+    vec4 whole = texture(u_table, vec2(table_coord(sf, u_table_size), table_coord(sb, u_table_size)));
+    vec4 change = abs(split - (partial && len < u_step * FULL_STEP ? partial_step(whole, len / u_step) : whole));
+    segment_error = max(max(change.r, change.g), max(change.b, change.a));
+#endif
+    return split;
 }
+
+#ifdef SPLIT_ERROR
+// adds the segment just classified to the pixel's indicator; acc: what the walk has
+// composited before it
+void add_split_error(vec4 acc) {
+#ifdef COMPOSITING_BTF
+    pixel_error += segment_error;
+#else
+    pixel_error += (1.0 - acc.a) * segment_error;
+#endif
+}
+#endif

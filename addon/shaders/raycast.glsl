@@ -335,6 +335,9 @@ bool walk_to(Ray r, float t_next, bool partial, int steps, inout Walk walk, inou
     SAMPLE s_next = scalar(r.o + r.d * t_next);
 #endif
     vec4 c = walked_segment(walk.s, s_next, vec2(walk.t, t_next), hit, partial, steps);
+#ifdef SPLIT_ERROR
+    add_split_error(walk.acc);
+#endif
     walk.s = s_next;
     walk.t = t_next;
     return composite_segment(walk.acc, c);
@@ -533,6 +536,9 @@ void main() {
         }
     }
     frag_color = sum / float(u_rays);
+#ifdef SPLIT_ERROR
+    frag_error = vec4(pixel_error / float(u_rays), 0.0, 0.0, 0.0);
+#endif
     ON_OUTPUT();
 }
 #endif

@@ -39,7 +39,7 @@ from .coverage import Rect, intersect, screen_rect
 from .gl import bind_texture, set_uniforms, write_uniform
 from .memory import GpuMemory
 from .programs import ProgramLibrary
-from .tables import ADAPTIVE_PREINT, Classification, TransferTables, adaptive_preint
+from .tables import ADAPTIVE_PREINT, SPLIT_ERROR, Classification, TransferTables, adaptive_preint
 from .target import DEPTH_TEXEL_BYTES, RenderTargets, target_bytes
 from .variants import texture_form, variant_defines
 from .volume_texture import LANE_CHANNELS, GpuVolume, VolumeTextures
@@ -164,6 +164,21 @@ class Raycaster:
         distance[distance >= NO_HIT] = np.inf
         return image, distance
 
+    def render_split_error(self, request: RenderRequest, size: tuple[int, int],
+                           depth: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """(the image of render_request, the per-pixel error indicator (H, W) float32) of a request
+        that splits sharp segments (core.gpu.tables.adaptive_preint, one channel): on each split
+        segment |split - unsplit| (adaptive.glsl's SPLIT_ERROR), accumulated along the ray."""
+        if request.channels or not adaptive_preint(request.settings):
+            raise SettingsError("the error estimate needs adaptive pre-integration: adaptive_preint on, "
+                                "classification preint, compositing ftb or btf, one channel")
+        self.make_current()
+        fbo = self.targets.get(size, with_depth=True)
+        self._draw_raycast(fbo, request, depth, split_error=True)
+        image = _finite(_read(fbo), request.volume, f"transfer function {request.tf.name!r}")
+        indicator = _read(fbo, attachment=1)[..., 0]
+        return image, np.where(indicator >= NO_HIT, 0.0, indicator).astype(np.float32)  # NO_HIT: no ray set up
+
     def draw_program(self, fbo, name: str, volume: Volume, camera: Camera, settings: RenderSettings,
                      instrumentation: Instrumentation) -> float:
         """Draws program ``name`` of ``instrumentation`` (e.g. the bench's ceiling) into ``fbo``
@@ -225,14 +240,14 @@ class Raycaster:
         return self.last_frame_ms
 
     def _draw_raycast(self, fbo, request: RenderRequest, depth,
-                      instrumentation: Instrumentation | None = None) -> float:
+                      instrumentation: Instrumentation | None = None, split_error: bool = False) -> float:
         settings, volume = request.settings, request.volume
         cuts = request.cuts.within(volume.extent)
         defines = variant_defines(raycast_defines(settings), request.shading, settings.filter, cuts=cuts)
         if request.channels:
             defines = (*defines, *channel_defines(volume.channel_count))
         elif adaptive_preint(settings):
-            defines = (*defines, ADAPTIVE_PREINT)
+            defines = (*defines, ADAPTIVE_PREINT, *((SPLIT_ERROR,) if split_error else ()))
         folders = SHIPPED
         if instrumentation is not None:
             defines, folders = (*defines, *instrumentation.defines), instrumentation.folders

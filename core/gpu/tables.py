@@ -37,6 +37,7 @@ TABLE_BITS = (32, 8)  # float tables, or 8 bits per channel as on the paper's er
 RGBA32F_BYTES = 16
 RGBA8_BYTES = 4
 ADAPTIVE_PREINT = "ADAPTIVE_PREINT"  # the ray caster's switch for adaptive pre-integration (adaptive.glsl)
+SPLIT_ERROR = "SPLIT_ERROR"  # with it: the per-pixel error indicator as a second output
 
 
 def adaptive_preint(settings: RenderSettings) -> bool:
