@@ -266,7 +266,7 @@ SETTINGS: dict[str, SettingSpec] = {
                                   "(with empty skipping)", group="rays",
                                   applies=(When("compositing", "skips_empty"), When("classification", "adaptive"))),
     "adaptive_preint": SettingSpec(
-        "bool", True, "Adaptive Pre-Integration",
+        "bool", False, "Adaptive Pre-Integration",
         "split a pre-integrated segment at its midpoint into two half steps where its values meet a sharp "
         "part of the transfer function (one channel: each channel would need its own split and tables)",
         group="rays", applies=(When("compositing", "integrates"), When("classification", "preint_table"))),
@@ -305,7 +305,10 @@ class RenderSettings:
     default: docs/BENCHMARKS.md section 11 measures it faster only where such bricks dominate.
     adaptive_preint: preint, front to back or back to front, one channel: a segment whose
     values meet a sharp cell of the TF (core.preintegration.sharp_cells) is two half steps
-    through its midpoint's value (raycast.glsl's adaptive.glsl; docs/BENCHMARKS.md measures it).
+    through its midpoint's value (raycast.glsl's adaptive.glsl). Off by default:
+    docs/BENCHMARKS.md section 13 measures it 1.3 to 3.3 times as accurate at equal samples but
+    slower than linear preint at equal frame time on llvmpipe, which runs a branch's body for
+    every lane whether or not one takes it.
     None for samples or table_size: chosen for the scene by core.sampling.resolve, which
     core.request.make_request calls. iso: the windowed value of the surface
     ``compositing="iso"`` shows. shading, gradient_opacity: the request's core.lighting.Shading

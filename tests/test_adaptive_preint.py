@@ -136,7 +136,7 @@ def test_the_split_is_counted_and_happens_on_a_small_share_of_segments(gl):
 # -- the per-pixel error indicator -------------------------------------------------------------
 def test_the_error_indicator_tracks_the_true_error_and_leaves_the_image_alone(gl):
     volume, tf, camera = scene(SHARP)
-    request = make_request(volume, tf, camera, settings(samples=32))
+    request = make_request(volume, tf, camera, settings(samples=32, adaptive_preint=True))
     image, indicator = gl.render_split_error(request, SIZE)
     np.testing.assert_array_equal(image, gl.render_request(request, SIZE))
     assert indicator.shape == image.shape[:2] and (indicator >= 0.0).all()
@@ -149,15 +149,17 @@ def test_the_error_indicator_needs_the_split(gl):
     volume, tf, camera = scene(SHARP)
     for kw in ({"adaptive_preint": False}, {"classification": "post"}, {"compositing": "mip"}):
         with pytest.raises(SettingsError, match="adaptive pre-integration"):
-            gl.render_split_error(make_request(volume, tf, camera, settings(samples=32, **kw)), SIZE)
+            gl.render_split_error(make_request(volume, tf, camera, settings(samples=32, **{"adaptive_preint": True,
+                                                                                           **kw})), SIZE)
 
 
 def test_the_cli_writes_the_indicator_and_refuses_a_bad_path(tmp_path):
-    base = ["render", "--size", "12", "12", "--samples", "32", "--out", str(tmp_path / "image.npy")]
+    base = ["render", "--size", "12", "12", "--samples", "32", "--adaptive-preint", "--out", str(tmp_path / "image.npy")]
     assert main([*base, "--error-out", str(tmp_path / "error.npy")]) == 0
     indicator = np.load(tmp_path / "error.npy")
     assert indicator.shape == (12, 12) and indicator.max() > 0.0
     assert main([*base, "--error-out", str(tmp_path / "missing" / "error.npy")]) == 2
     assert main([*base, "--error-out", str(tmp_path / "error.txt")]) == 2
     assert main([*base, "--classification", "post", "--error-out", str(tmp_path / "post.npy")]) == 2
+    assert main([*base, "--no-adaptive-preint", "--error-out", str(tmp_path / "off.npy")]) == 2
     assert not (tmp_path / "post.npy").exists()
