@@ -16,7 +16,7 @@ from core import ControlPoint, SettingsError, TransferFunction
 from core.bench.instrumentation import FETCHES, SEGMENTS, work_counts
 from core.cli import main
 from core.cuts import ClipPlane, CutBox, Cuts
-from core.gpu.tables import adaptive_preint
+from core.gpu.tables import SPLIT_ITERATIONS, adaptive_preint
 from core.preintegration import SHARP_MARGIN_CELLS, meets_sharp, sharp_cells, sharp_prefix
 from core.reference import render_segments
 from core.request import make_request
@@ -118,7 +118,7 @@ def test_where_it_does_not_apply_the_frame_is_the_frame_without_it(gl):
 
 def test_the_split_is_counted_and_happens_on_a_small_share_of_segments(gl):
     """A shell of one TF peak over a smooth field: only segments whose values reach the peak
-    split (one midpoint fetch each); the segments classified are the same."""
+    split; each takes SPLIT_ITERATIONS loop iterations more, a fetch and a piece classified each."""
     volume, camera = sphere(), perspective_oblique()
     tf = TransferFunction([ControlPoint(0.0, (0.2, 0.3, 0.8), 0.05), ControlPoint(0.55, (0.2, 0.3, 0.8), 0.05),
                            ControlPoint(0.6, (1.0, 0.6, 0.2), 0.9), ControlPoint(0.65, (0.2, 0.3, 0.8), 0.05),
@@ -127,9 +127,9 @@ def test_the_split_is_counted_and_happens_on_a_small_share_of_segments(gl):
     for on in (False, True):
         request = make_request(volume, tf, camera, settings(samples=128, adaptive_preint=on))
         counts[on] = work_counts(gl, request, SIZE).sum(axis=(0, 1))
-    assert counts[True][SEGMENTS] == counts[False][SEGMENTS]
-    splits = counts[True][FETCHES] - counts[False][FETCHES]
-    share = splits / counts[True][SEGMENTS]
+    splits = (counts[True][FETCHES] - counts[False][FETCHES]) / SPLIT_ITERATIONS
+    assert counts[True][SEGMENTS] - counts[False][SEGMENTS] == SPLIT_ITERATIONS * splits
+    share = splits / counts[False][SEGMENTS]
     assert 0.0 < share < 0.25, share
 
 

@@ -140,7 +140,7 @@ vec4 segment(float sf, float sb, float len, bool partial) {
     return vec4(e.rgb * a, a);
 #elif defined(CLASSIFICATION_PREINT)
 #ifdef ADAPTIVE_PREINT
-    if (segment_mid != NO_MID) return split_segment(sf, segment_mid, sb, len, partial);
+    return piece_segment(sf, sb, len, partial);
 #endif
     vec4 c = texture(u_table, vec2(table_coord(sf, u_table_size), table_coord(sb, u_table_size)));
     return partial && len < u_step * FULL_STEP ? partial_step(c, len / u_step) : c;
@@ -326,27 +326,23 @@ int plan_run(Ray r, Span span, bool free_jump, int longest, inout Walk walk, out
 }
 
 // One segment of the walk, from where it stands to t_next; true once the ray may stop.
-// (Adaptive pre-integration: a sharp segment's first call only fetches; SEGMENT_PENDING.)
+// (Adaptive pre-integration: a sharp segment takes three calls; SEGMENT_PENDING.)
 bool walk_to(Ray r, float t_next, bool partial, int steps, inout Walk walk, inout vec2 hit) {
 #ifdef ADAPTIVE_PREINT
-    SAMPLE s_next;
-    if (!split_fetch(r, walk.t, t_next, walk.s, steps, s_next)) return false;
+    return adaptive_walk_to(r, t_next, partial, steps, walk, hit);
 #else
     SAMPLE s_next = scalar(r.o + r.d * t_next);
-#endif
     vec4 c = walked_segment(walk.s, s_next, vec2(walk.t, t_next), hit, partial, steps);
-#ifdef SPLIT_ERROR
-    add_split_error(walk.acc);
-#endif
     walk.s = s_next;
     walk.t = t_next;
     return composite_segment(walk.acc, c);
+#endif
 }
 
 // walk_to() until its segment is composited
 bool walk_through(Ray r, float t_next, bool partial, inout Walk walk, inout vec2 hit) {
     bool stop = walk_to(r, t_next, partial, 1, walk, hit);
-    if (SEGMENT_PENDING) stop = walk_to(r, t_next, partial, 1, walk, hit);
+    for (int piece = 0; piece < 2 && SEGMENT_PENDING; ++piece) stop = walk_to(r, t_next, partial, 1, walk, hit);
     return stop;
 }
 

@@ -2,7 +2,8 @@
 pre-integration: error against the converged float64 reference and frame time over 64..512
 samples, on Bucky with a sharp and a soft two-peak transfer function and on Daisy with its
 haze and shell. All frames of a scene are timed interleaved in one run; the share of segments
-split is counted (the COUNT_WORK build: a split segment fetches its midpoint, one fetch more);
+split is counted (the COUNT_WORK build: a split segment takes SPLIT_ITERATIONS loop iterations more,
+a fetch each);
 at MODEL_SAMPLES the float64 model of each scheme (core.reference.render_segments) is measured
 too, so that the model's error and the implementation's are told apart."""
 
@@ -11,6 +12,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from ..camera import Camera
+from ..gpu.tables import SPLIT_ITERATIONS
 from ..reference import render_segments
 from ..request import make_request
 from ..transfer import ControlPoint, TransferFunction, peak
@@ -76,19 +78,20 @@ def run(ctx: BenchContext) -> AdaptivePreint:
                              exact_settings("preint", "exp", n, adaptive_preint=on))
                     for n in samples for on in (False, True)]
             timings = time_interleaved(rc, cfg.timing_size, jobs, cfg.timing_repeats, cfg.warmup, bar.update)
-            fetches = {}
+            counts = {}
             points = []
             for job in jobs:
                 n, on = job.key
                 request = make_request(sc.volume, sc.tf, sc.camera, job.settings)
                 image = rc.render_request(request, cfg.accuracy_size)
-                work = work_counts(rc, request, cfg.accuracy_size).sum(axis=(0, 1))
-                fetches[job.key] = float(work[FETCHES])
+                counts[job.key] = work_counts(rc, request, cfg.accuracy_size).sum(axis=(0, 1))
                 model = None
                 if n == MODEL_SAMPLES:
                     model = rmse(render_segments(sc.volume, sc.tf, sc.camera, tuple(cfg.accuracy_size), n,
                                                  adaptive=on), reference)
-                split = (fetches[job.key] - fetches[(n, False)]) / max(float(work[SEGMENTS]), 1.0)
+                linear = counts[(n, False)]
+                split = (float(counts[job.key][FETCHES] - linear[FETCHES]) / SPLIT_ITERATIONS
+                         / max(float(linear[SEGMENTS]), 1.0))
                 points.append(SplitPoint(samples=n, adaptive=on, rmse=rmse(image, reference), model_rmse=model,
                                          frame_ms=timings[job.key].median_ms, split_share=split))
             result.scenes.append(SplitScene(dataset=sc.key, title=sc.title, tf=sc.tf.name, points=points))

@@ -505,7 +505,7 @@ class SplitPoint:
     rmse: float  # against the converged float64 reference
     model_rmse: float | None  # the float64 model of the same scheme (render_segments) against it, where measured
     frame_ms: float
-    split_share: float  # segments split / segments classified (COUNT_WORK: a split fetches one midpoint more)
+    split_share: float  # segments split / segments (COUNT_WORK: a split takes SPLIT_ITERATIONS fetches more)
 
 
 @dataclass(kw_only=True)

@@ -38,6 +38,9 @@ RGBA32F_BYTES = 16
 RGBA8_BYTES = 4
 ADAPTIVE_PREINT = "ADAPTIVE_PREINT"  # the ray caster's switch for adaptive pre-integration (adaptive.glsl)
 SPLIT_ERROR = "SPLIT_ERROR"  # with it: the per-pixel error indicator as a second output
+# adaptive.glsl: a split segment takes this many loop iterations more than a whole one, each
+# with one volume fetch and one piece classified (the bench counts splits by them)
+SPLIT_ITERATIONS = 2
 
 
 def adaptive_preint(settings: RenderSettings) -> bool:
@@ -105,6 +108,7 @@ class TransferTables:
         self._channels = GLCache(CACHE_SIZE)
         self._half = GLCache(CACHE_SIZE)
         self._sharp = GLCache(CACHE_SIZE)
+        self._split = GLCache(CACHE_SIZE)
 
     def tf_table(self, c: Classification) -> tuple[object, np.ndarray]:
         """The 1D table as a texture and as the (n, 4) float32 array it was made from."""
@@ -183,10 +187,26 @@ class TransferTables:
 
         return self._sharp.get_or_make((*c.tf_key, float(c.step)), make)
 
+    def split_tables(self, c: Classification):
+        """c's pre-integration tables for its step and for half of it as the two layers of a
+        texture array (adaptive.glsl reads either with one instruction)."""
+        n = c.settings.preint_table_size
+
+        def values(tex) -> bytes:
+            table = np.frombuffer(tex.read(), dtype=np.uint8 if self.table_bits == 8 else np.float32)
+            return (table / 255.0 if self.table_bits == 8 else table).astype(np.float32).tobytes()
+
+        def make():
+            tex = self._array((n, n), [values(self.preint(c)), values(self.half_preint(c))], "f4")
+            check_gl(self.ctx, f"uploading the {n} x {n} step and half-step tables")
+            return tex
+
+        return self._split.get_or_make(c.preint_key, make)
+
     def bind_adaptive(self, program, c: Classification) -> None:
-        """Binds adaptive pre-integration's tables for c (the half-step pre-integration table
-        and the sharp cells) and sets the margin of its range test."""
-        bind_texture(self.half_preint(c), "u_half_table")
+        """Binds adaptive pre-integration's tables for c (the step and half-step tables and the
+        sharp cells) and sets the margin of its range test."""
+        bind_texture(self.split_tables(c), "u_split_tables")
         bind_texture(self.sharp(c), "u_sharp")
         set_uniforms(program, {"u_sharp_margin": (SHARP_MARGIN_FRACTION,
                                                   SHARP_MARGIN_CELLS / (c.settings.table_size - 1))})
@@ -292,5 +312,5 @@ class TransferTables:
 
     def release(self) -> None:
         for cache in (self._tf, self._integrals, self._preint, self._occupancy, self._channels, self._half,
-                      self._sharp):
+                      self._sharp, self._split):
             cache.clear()

@@ -8,6 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ...gpu.tables import SPLIT_ITERATIONS
 from .. import adaptive_preint, charts
 from ..machine import caption
 from ..page import chart_link, figure, not_measured, size_text, table
@@ -38,7 +39,8 @@ def _text(result: Section, results: Results, charts_by_name: Mapping[str, str]) 
                f"Error against the converged float64 reference at {size_text(result.size)}; frame time at "
                f"{size_text(result.timing_size)}, every frame of a scene interleaved in one run, median of "
                f"{result.repeats}; split: segments split / segments classified over the {size_text(result.size)} "
-               f"image (the COUNT_WORK build: each split fetches its midpoint). Model: the float64 model of "
+               f"image (the COUNT_WORK build: a split segment takes {SPLIT_ITERATIONS} loop iterations more, a "
+               f"fetch each). Model: the float64 model of "
                f"each scheme (core.reference.render_segments) against the same reference, at "
                f"{adaptive_preint.MODEL_SAMPLES} samples. Linear at equal time: linear preint's error at the "
                f"adaptive frame's time (interpolated on its curve).\n")
