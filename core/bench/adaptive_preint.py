@@ -5,11 +5,15 @@ haze and shell. All frames of a scene are timed interleaved in one run; the shar
 split is counted (the COUNT_WORK build: a split segment takes SPLIT_ITERATIONS loop iterations more,
 a fetch each);
 at MODEL_SAMPLES the float64 model of each scheme (core.reference.render_segments) is measured
-too, so that the model's error and the implementation's are told apart."""
+too, so that the model's error and the implementation's are told apart; and how well the
+per-pixel error indicator (Raycaster.render_split_error) tracks the adaptive image's true error
+(their correlation over the pixels)."""
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+
+import numpy as np
 
 from ..camera import Camera
 from ..gpu.tables import SPLIT_ITERATIONS
@@ -84,6 +88,11 @@ def run(ctx: BenchContext) -> AdaptivePreint:
                 n, on = job.key
                 request = make_request(sc.volume, sc.tf, sc.camera, job.settings)
                 image = rc.render_request(request, cfg.accuracy_size)
+                correlation = None
+                if on:
+                    image, indicator = rc.render_split_error(request, cfg.accuracy_size)
+                    error = np.abs(image - reference).max(axis=-1)
+                    correlation = float(np.corrcoef(indicator.ravel(), error.ravel())[0, 1])
                 counts[job.key] = work_counts(rc, request, cfg.accuracy_size).sum(axis=(0, 1))
                 model = None
                 if n == MODEL_SAMPLES:
@@ -93,6 +102,7 @@ def run(ctx: BenchContext) -> AdaptivePreint:
                 split = (float(counts[job.key][FETCHES] - linear[FETCHES]) / SPLIT_ITERATIONS
                          / max(float(linear[SEGMENTS]), 1.0))
                 points.append(SplitPoint(samples=n, adaptive=on, rmse=rmse(image, reference), model_rmse=model,
-                                         frame_ms=timings[job.key].median_ms, split_share=split))
+                                         frame_ms=timings[job.key].median_ms, split_share=split,
+                                         indicator_correlation=correlation))
             result.scenes.append(SplitScene(dataset=sc.key, title=sc.title, tf=sc.tf.name, points=points))
     return result

@@ -506,6 +506,9 @@ class SplitPoint:
     model_rmse: float | None  # the float64 model of the same scheme (render_segments) against it, where measured
     frame_ms: float
     split_share: float  # segments split / segments (COUNT_WORK: a split takes SPLIT_ITERATIONS fetches more)
+    # adaptive only: the correlation over the pixels of its error indicator (render_split_error)
+    # with the image's true error (largest channel of |image - reference|)
+    indicator_correlation: float | None = None
 
 
 @dataclass(kw_only=True)

@@ -43,7 +43,9 @@ def _text(result: Section, results: Results, charts_by_name: Mapping[str, str]) 
                f"fetch each). Model: the float64 model of "
                f"each scheme (core.reference.render_segments) against the same reference, at "
                f"{adaptive_preint.MODEL_SAMPLES} samples. Linear at equal time: linear preint's error at the "
-               f"adaptive frame's time (interpolated on its curve).\n")
+               f"adaptive frame's time (interpolated on its curve). Indicator: the correlation over the pixels "
+               f"of the error indicator (`--error-out`: each split segment's |split - unsplit|, accumulated "
+               f"along the ray) with the adaptive image's true error (largest channel of |image - reference|).\n")
     rows = []
     for scene in result.scenes:
         for linear, adaptive in scene.pairs():
@@ -52,10 +54,10 @@ def _text(result: Section, results: Results, charts_by_name: Mapping[str, str]) 
                          f"{linear.rmse / adaptive.rmse:.2f}",
                          f"{charts.fmt_ms(linear.frame_ms)} / {charts.fmt_ms(adaptive.frame_ms)}",
                          f"{adaptive.frame_ms / linear.frame_ms:.2f}", "" if equal is None else figure(equal),
-                         f"{adaptive.split_share:.1%}",
+                         f"{adaptive.split_share:.1%}", f"{adaptive.indicator_correlation:.2f}",
                          f"{_model(linear)} / {_model(adaptive)}" if linear.model_rmse is not None else ""])
     out.append(table(["dataset", "TF", "samples", "RMSE linear / adaptive", "linear / adaptive error",
-                      "frame linear / adaptive, ms", "time adaptive / linear", "linear at equal time", "split",
+                      "frame linear / adaptive, ms", "time adaptive / linear", "linear at equal time", "split", "indicator",
                       "model RMSE linear / adaptive"], rows))
     for key in result.skipped:
         out.append(f"_{key} skipped: it could not be loaded (see the notes)._\n")
