@@ -9,6 +9,7 @@ from pathlib import Path
 import numpy as np
 
 from ...gpu.tables import SPLIT_ITERATIONS
+from ...settings import SETTINGS
 from .. import adaptive_preint, charts
 from ..machine import caption
 from ..page import chart_link, figure, not_measured, size_text, table
@@ -23,6 +24,28 @@ def linear_at_time(scene: SplitScene, frame_ms: float) -> float | None:
     if not curve or not times[0] <= np.log(frame_ms) <= times[-1]:
         return None
     return float(np.exp(np.interp(np.log(frame_ms), times, np.log([p.rmse for p in curve]))))
+
+
+def _verdict(result: AdaptivePreint) -> str:
+    """What the rows say: where adaptive beats linear at equal frame time, and its accuracy
+    and time against linear at MODEL_SAMPLES."""
+    beaten = total = 0
+    for scene in result.scenes:
+        for point in scene.curve(True):
+            equal = linear_at_time(scene, point.frame_ms)
+            if equal is not None:
+                total += 1
+                beaten += point.rmse < equal
+    at = [(scene, linear, adaptive) for scene in result.scenes for linear, adaptive in scene.pairs()
+          if linear.samples == adaptive_preint.MODEL_SAMPLES]
+    ratios = "; ".join(f"{scene.tf}: {linear.rmse / adaptive.rmse:.2f}x as accurate in {adaptive.frame_ms / linear.frame_ms:.2f}x "
+                       f"the time" for scene, linear, adaptive in at)
+    why = "" if beaten == total else (
+        f" (a split segment costs {SPLIT_ITERATIONS} more march iterations, which every lane of a SIMD group "
+        f"waits for on a software renderer; `adaptive_preint` is "
+        f"{'on' if SETTINGS['adaptive_preint'].default else 'off'} by default)")
+    return (f"At {adaptive_preint.MODEL_SAMPLES} samples adaptive against linear: {ratios}. At equal frame time "
+            f"(where the linear curve reaches) adaptive is the more accurate at {beaten} of {total} points{why}.\n")
 
 
 def _model(point: SplitPoint) -> str:
@@ -56,6 +79,7 @@ def _text(result: Section, results: Results, charts_by_name: Mapping[str, str]) 
                          f"{adaptive.frame_ms / linear.frame_ms:.2f}", "" if equal is None else figure(equal),
                          f"{adaptive.split_share:.1%}", f"{adaptive.indicator_correlation:.2f}",
                          f"{_model(linear)} / {_model(adaptive)}" if linear.model_rmse is not None else ""])
+    out.append(_verdict(result))
     out.append(table(["dataset", "TF", "samples", "RMSE linear / adaptive", "linear / adaptive error",
                       "frame linear / adaptive, ms", "time adaptive / linear", "linear at equal time", "split", "indicator",
                       "model RMSE linear / adaptive"], rows))
