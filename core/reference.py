@@ -659,7 +659,8 @@ def _march_segments(field, tf, unit, o, r, anchor, a, b, d, classification, shad
     """[a, b] of each ray marched front to back behind ``acc``, on the boundaries anchor + j d
     clipped to [a, b] (segments outside it have no length and add nothing); ``sharp``: the
     sharp cells' running count (core.preintegration.sharp_prefix) where preint segments that
-    meet them split at their midpoint."""
+    meet them split at their midpoint into two halves, each lit on its own (as the shader's
+    pieces: by its segment's ends' shading, or at its own midpoint), composited."""
     first = np.floor((a - anchor) / d)
     segments = int(np.max(np.ceil((b - anchor) / d) - first))
     for start in range(0, segments, block):
@@ -674,43 +675,46 @@ def _march_segments(field, tf, unit, o, r, anchor, a, b, d, classification, shad
             c = np.concatenate([emission * alpha[..., None], alpha[..., None]], axis=-1)
         else:
             c = preintegrated_segments(tf, unit, s[:, :-1], s[:, 1:], length)
-            if sharp is not None:
-                c = _split_sharp(field, tf, unit, points, s, length, c, sharp)
+            split = np.zeros(length.shape, dtype=bool) if sharp is None else meets_sharp(sharp, s[:, :-1], s[:, 1:])
+            if split.any():
+                # the split segments' halves through the midpoint, each lit as the shader lights its pieces
+                mid, t_mid = 0.5 * (points[:, :-1] + points[:, 1:]), 0.5 * (t[:, :-1] + t[:, 1:])
+                s_mid = field(mid)
+                front = preintegrated_segments(tf, unit, s[:, :-1], s_mid, 0.5 * length)
+                back = preintegrated_segments(tf, unit, s_mid, s[:, 1:], 0.5 * length)
             if shade is not None:
+                ends = None
                 if preint_at == "ends":
-                    ends = shade.affine(field.gradient(points), r[:, None, :], points, field.finest_voxel)
-                    terms = [0.5 * (v[:, :-1] + v[:, 1:]) for v in ends]
-                else:
-                    mid = 0.5 * (points[:, :-1] + points[:, 1:])
-                    terms = list(shade.affine(field.gradient(mid), r[:, None, :], mid, field.finest_voxel))
-                if face is not None:
-                    fronts = points[:, :-1]
-                    lit = t[:, :-1] < face.until[:, None]
-                    normals = np.broadcast_to(-face.normal[:, None, :] * FACE_GRADIENT, fronts.shape)
-                    faced = shade.affine(normals, r[:, None, :], fronts, field.finest_voxel)
-                    terms = [np.where(lit[..., None] if v.ndim == 3 else lit, f, v) for v, f in zip(terms, faced,
-                                                                                                   strict=True)]
-                scale, offset, factor = terms
-                c = _scaled_opacity(c, factor)
-                c = np.concatenate([c[..., :3] * scale + c[..., 3:] * offset, c[..., 3:]], axis=-1)
+                    terms = shade.affine(field.gradient(points), r[:, None, :], points, field.finest_voxel)
+                    ends = [0.5 * (v[:, :-1] + v[:, 1:]) for v in terms]
+                c = _lit_preint(c, field, shade, r, points[:, :-1], points[:, 1:], t[:, :-1], ends, face)
+                if split.any():
+                    front = _lit_preint(front, field, shade, r, points[:, :-1], mid, t[:, :-1], ends, face)
+                    back = _lit_preint(back, field, shade, r, mid, points[:, 1:], t_mid, ends, face)
+            if split.any():
+                c = np.where(split[..., None], front + (1.0 - front[..., 3:]) * back, c)
         for j in range(c.shape[1]):
             acc = acc + (1.0 - acc[:, 3:]) * c[:, j]
     return acc
 
 
-def _split_sharp(field, tf, unit, points, s, length, c, sharp: np.ndarray) -> np.ndarray:
-    """The segments ``c`` (n, k, 4) between ``points`` (n, k + 1, 3) of values s, those that
-    meet a sharp cell as two half segments through the value at their midpoint (front over
-    back, each pre-integrated over half the length)."""
-    split = meets_sharp(sharp, s[:, :-1], s[:, 1:])
-    if not split.any():
-        return c
-    mid = field(0.5 * (points[:, :-1] + points[:, 1:])[split])
-    front = preintegrated_segments(tf, unit, s[:, :-1][split], mid, 0.5 * length[split])
-    back = preintegrated_segments(tf, unit, mid, s[:, 1:][split], 0.5 * length[split])
-    out = c.copy()
-    out[split] = front + (1.0 - front[:, 3:]) * back
-    return out
+def _lit_preint(c, field, shade, r, p0, p1, t0, ends, face: FaceLight | None) -> np.ndarray:
+    """Pre-integrated pieces ``c`` (n, k, 4) from p0 to p1 (starting at t0) lit: by ``ends``, the
+    mean of their segments' two ends' shading terms where given, else at their midpoints; a
+    piece that starts within a cut face's reach by the face's normal."""
+    if ends is not None:
+        terms = ends
+    else:
+        mid = 0.5 * (p0 + p1)
+        terms = list(shade.affine(field.gradient(mid), r[:, None, :], mid, field.finest_voxel))
+    if face is not None:
+        lit = t0 < face.until[:, None]
+        normals = np.broadcast_to(-face.normal[:, None, :] * FACE_GRADIENT, p0.shape)
+        faced = shade.affine(normals, r[:, None, :], p0, field.finest_voxel)
+        terms = [np.where(lit[..., None] if v.ndim == 3 else lit, f, v) for v, f in zip(terms, faced, strict=True)]
+    scale, offset, factor = terms
+    c = _scaled_opacity(c, factor)
+    return np.concatenate([c[..., :3] * scale + c[..., 3:] * offset, c[..., 3:]], axis=-1)
 
 
 def render_isosurface(volume: Volume, camera: Camera, size: tuple[int, int], iso: float,

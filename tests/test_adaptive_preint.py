@@ -17,6 +17,7 @@ from core.bench.instrumentation import FETCHES, SEGMENTS, work_counts
 from core.cli import main
 from core.cuts import ClipPlane, CutBox, Cuts
 from core.gpu.tables import SPLIT_ITERATIONS, adaptive_preint
+from core.lighting import Shading
 from core.preintegration import SHARP_MARGIN_CELLS, meets_sharp, sharp_cells, sharp_prefix
 from core.reference import render_segments
 from core.request import make_request
@@ -97,6 +98,22 @@ def test_with_cuts_each_interval_start_splits_as_the_model(gl):
         noise = rmse(frame[False], model[False])
         assert rmse(frame[True], model[True]) <= max(1.5 * noise, MODEL_NOISE)
         assert rmse(frame[True], frame[False]) > 20 * max(noise, MODEL_NOISE)
+
+
+@pytest.mark.parametrize("filter", ["linear", "cubic"])
+def test_lit_pieces_match_the_model(gl, filter):
+    """Lit, each half is lit on its own: trilinear by its segment's two ends (the midpoint keeps
+    no gradient), tricubic at its own midpoint; the model lights its halves alike."""
+    volume, tf, camera = scene(SMOOTH)
+    shading = Shading(model="phong")
+    frame = {on: gl.render(volume, tf, camera, SIZE, settings(samples=32, shading="phong", filter=filter,
+                                                               adaptive_preint=on), shading=shading)
+             for on in (False, True)}
+    model = {on: render_segments(volume, tf, camera, SIZE, 32, "preint", shading, filter=filter, adaptive=on)
+             for on in (False, True)}
+    noise = rmse(frame[False], model[False])
+    assert rmse(frame[True], model[True]) <= max(1.5 * noise, MODEL_NOISE), (noise, rmse(frame[True], model[True]))
+    assert rmse(frame[True], frame[False]) > 20 * max(noise, MODEL_NOISE)
 
 
 # -- where it applies, and what it costs -------------------------------------------------------
