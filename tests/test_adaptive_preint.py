@@ -125,6 +125,21 @@ def test_it_applies_to_one_channels_preint_integrated_in_either_order():
         assert not adaptive_preint(on.replace(**other)), other
 
 
+def test_its_tables_are_built_once_per_classification(gl):
+    volume, tf, camera = scene(SMOOTH)
+    on = settings(samples=40, adaptive_preint=True)
+
+    def builds():
+        return gl.stats["half_preint_builds"], gl.stats["sharp_builds"]
+
+    gl.render(volume, tf, camera, (8, 8), on)
+    start = builds()
+    gl.render(volume, tf, camera, (12, 8), on)
+    assert builds() == start
+    gl.render(volume, tf, camera, (8, 8), on.replace(samples=80))  # a new step: new tables
+    assert builds() == (start[0] + 1, start[1] + 1)
+
+
 def test_where_it_does_not_apply_the_frame_is_the_frame_without_it(gl):
     volume, tf, camera = scene(SMOOTH)
     for kw in ({"compositing": "mip"}, {"classification": "post"}, {"classification": "preint-approx"}):

@@ -1,7 +1,7 @@
 """The classified transfer function: what the GPU holds of one TF at one unit, step and table
 size. The 1D TF table, the integral functions (preint-approx), the full pre-integration table
-(preint, built on the GPU), adaptive pre-integration's table for half the step and running
-count of the TF's sharp cells (core.preintegration.sharp_cells), and the per-brick occupancy
+(preint, built on the GPU), adaptive pre-integration's tables (the step's and half the step's
+as one texture array) and running count of the TF's sharp cells (core.preintegration.sharp_cells), and the per-brick occupancy
 (empty-space skipping), each made on first use and cached by ``tf.key``. A multi-channel frame reads each channel's tables as one
 layer of a texture array (:meth:`TransferTables.channel_tables`), and an occupancy where a brick
 is empty where every shown channel is (:meth:`TransferTables.channel_occupancy`)."""
@@ -27,7 +27,7 @@ from ..preintegration import (
 from ..settings import SETTINGS, RenderSettings
 from ..shaders import preintegrate_defines
 from ..transfer import TransferFunction
-from .gl import GLCache, bind_texture, check_gl, clamp_linear, nearest, set_uniforms
+from .gl import GLCache, bind_texture, check_gl, clamp_linear, nearest, release, set_uniforms
 from .memory import GpuMemory
 from .programs import ProgramLibrary
 from .volume_texture import GpuVolume
@@ -74,11 +74,12 @@ class Classification:
 
     def table_bytes(self, table_bits: int) -> int:
         """GPU bytes of the tables this classification reads (occupancy aside: two bytes a brick;
-        with adaptive_preint the half-step table counted wherever the setting is on)."""
+        with adaptive_preint, wherever the setting is on, the step's and half the step's tables
+        again as adaptive.glsl's texture array)."""
         nbytes = self.settings.table_size * RGBA32F_BYTES
         if self.settings.classification_mode.preint_table:
             n = self.settings.preint_table_size
-            tables = 2 if self.settings.adaptive_preint else 1
+            tables = 3 if self.settings.adaptive_preint else 1
             nbytes += tables * n * n * (RGBA32F_BYTES + (RGBA8_BYTES if table_bits == 8 else 0))
         elif self.settings.classification_mode.integral_functions:
             nbytes += self.settings.table_size * RGBA32F_BYTES
@@ -106,7 +107,6 @@ class TransferTables:
         self._preint = GLCache(CACHE_SIZE)
         self._occupancy = GLCache(CACHE_SIZE)
         self._channels = GLCache(CACHE_SIZE)
-        self._half = GLCache(CACHE_SIZE)
         self._sharp = GLCache(CACHE_SIZE)
         self._split = GLCache(CACHE_SIZE)
 
@@ -141,11 +141,6 @@ class TransferTables:
     def preint(self, c: Classification):
         """The full pre-integration table for c's step, built on the GPU."""
         return self._preint.get_or_make(c.preint_key, lambda: self._build_preint(c))[0]
-
-    def half_preint(self, c: Classification):
-        """The pre-integration table for half of c's step (adaptive pre-integration's half
-        segments), cached and counted apart from the full tables."""
-        return self._half.get_or_make(c.half.preint_key, lambda: self._build_preint(c.half, "half_preint_builds"))[0]
 
     def _build_preint(self, c: Classification, counter: str = "preint_builds") -> tuple:
         n = c.settings.preint_table_size
@@ -189,7 +184,8 @@ class TransferTables:
 
     def split_tables(self, c: Classification):
         """c's pre-integration tables for its step and for half of it as the two layers of a
-        texture array (adaptive.glsl reads either with one instruction)."""
+        texture array (adaptive.glsl reads either with one instruction); the half-step table is
+        built for it (counted apart from the full tables) and released once copied."""
         n = c.settings.preint_table_size
 
         def values(tex) -> bytes:
@@ -197,7 +193,11 @@ class TransferTables:
             return (table / 255.0 if self.table_bits == 8 else table).astype(np.float32).tobytes()
 
         def make():
-            tex = self._array((n, n), [values(self.preint(c)), values(self.half_preint(c))], "f4")
+            half = self._build_preint(c.half, "half_preint_builds")
+            try:
+                tex = self._array((n, n), [values(self.preint(c)), values(half[0])], "f4")
+            finally:
+                release(half)
             check_gl(self.ctx, f"uploading the {n} x {n} step and half-step tables")
             return tex
 
@@ -311,6 +311,6 @@ class TransferTables:
             bind_texture(self.integrals(c), "u_table")
 
     def release(self) -> None:
-        for cache in (self._tf, self._integrals, self._preint, self._occupancy, self._channels, self._half,
-                      self._sharp, self._split):
+        for cache in (self._tf, self._integrals, self._preint, self._occupancy, self._channels, self._sharp,
+                      self._split):
             cache.clear()
