@@ -64,7 +64,8 @@ from .errors import SettingsError
 from .gradient import central_differences
 from .isosurface import ISO_BISECTIONS, ISO_STEP_VOXELS
 from .lighting import Shading
-from .settings import mode_of
+from .preintegration import meets_sharp, sharp_cells, sharp_prefix
+from .settings import SETTINGS, mode_of, table_size_for
 from .transfer import MAX_ALPHA, TransferFunction
 from .tricubic import FILTERS, bspline_coefficients, tricubic
 from .volume import Volume
@@ -72,6 +73,8 @@ from .volume import Volume
 PREINT_SUBSTEPS = 64  # midpoint sub-steps of one pre-integrated segment (s linear inside it)
 # where render_segments takes a pre-integrated segment's gradient: the mean of its ends' or at its midpoint
 PREINT_AT = ("ends", "mid")
+# render_segments models the ray caster's default: adaptive pre-integration as the setting's default
+ADAPTIVE_DEFAULT: bool = SETTINGS["adaptive_preint"].default
 
 
 def box_intersection(origin: np.ndarray, direction: np.ndarray, extent: np.ndarray):
@@ -589,7 +592,8 @@ def render_segments(volume: Volume, tf: TransferFunction, camera: Camera, size: 
                     samples: int, classification: str = "preint", shading: Shading | None = None,
                     filter: str = "linear", preint_at: str | None = None, cuts: Cuts | None = None,
                     cut_shading: bool = True, channels: tuple[ChannelStyle, ...] | None = None,
-                    compositing: str = "ftb") -> np.ndarray:
+                    compositing: str = "ftb", adaptive: bool = ADAPTIVE_DEFAULT,
+                    table_size: int | None = None) -> np.ndarray:
     """The shader's discretisation in float64: premultiplied RGBA (H, W, 4), front to back, one
     ray per pixel centre, no jitter or early termination, step d = diagonal / samples.
 
@@ -601,7 +605,12 @@ def render_segments(volume: Volume, tf: TransferFunction, camera: Camera, size: 
     t0 + j d inside it, its ends exactly), as the shader's; caps and cut shading as
     render_reference's, a segment lit by the face where it starts within its reach.
     ``channels``: the styles of a multi-channel volume (``tf`` is not read; compositing "ftb" or
-    "mip", the channels' model of core.channels); otherwise only "ftb".
+    "mip", the channels' model of core.channels); otherwise only "ftb". ``adaptive``: the
+    adaptive_preint setting (by default its default), which applies to one channel's preint
+    as in the ray caster: a segment whose value range meets a sharp cell of
+    the TF's table of ``table_size`` entries (core.preintegration.meets_sharp; None: the
+    settings' auto size, table_size_for(tf)) takes the value at its midpoint and is two half
+    segments, composited.
     """
     if preint_at is None:
         preint_at = "ends" if filter == "linear" else "mid"
@@ -627,6 +636,8 @@ def render_segments(volume: Volume, tf: TransferFunction, camera: Camera, size: 
     shade = shading if shading is not None and shading.active else None
     out = np.zeros((width * height, 4))
     o, r, ta = origin[hit], direction[hit], t0[hit]
+    split = adaptive and classification == "preint"
+    sharp = sharp_prefix(sharp_cells(tf.table(table_size or table_size_for(tf), unit), d)) if split else None
     kept = _kept(cuts, o, r, ta, t1[hit])
     acc = np.zeros((o.shape[0], 4))
     for i in range(kept.spans.shape[1]):
@@ -637,15 +648,19 @@ def render_segments(volume: Volume, tf: TransferFunction, camera: Camera, size: 
         front = front + (1.0 - front[:, 3:]) * _caps(field, tf, sub, i, oi, ri, shade, cut_shading)
         face = _face_light(field, sub, i, shade, cut_shading)
         acc[mask] = _march_segments(field, tf, unit, oi, ri, ta[mask], a, b, d, classification, shade, preint_at,
-                                    face, front)
+                                    face, front, sharp)
     out[hit] = acc
     return out.reshape(height, width, 4)
 
 
 def _march_segments(field, tf, unit, o, r, anchor, a, b, d, classification, shade, preint_at,
-                    face: FaceLight | None, acc: np.ndarray, block: int = 32) -> np.ndarray:
+                    face: FaceLight | None, acc: np.ndarray, sharp: np.ndarray | None = None,
+                    block: int = 32) -> np.ndarray:
     """[a, b] of each ray marched front to back behind ``acc``, on the boundaries anchor + j d
-    clipped to [a, b] (segments outside it have no length and add nothing)."""
+    clipped to [a, b] (segments outside it have no length and add nothing); ``sharp``: the
+    sharp cells' running count (core.preintegration.sharp_prefix) where preint segments that
+    meet them split at their midpoint into two halves, each lit on its own (as the shader's
+    pieces: by its segment's ends' shading, or at its own midpoint), composited."""
     first = np.floor((a - anchor) / d)
     segments = int(np.max(np.ceil((b - anchor) / d) - first))
     for start in range(0, segments, block):
@@ -660,26 +675,46 @@ def _march_segments(field, tf, unit, o, r, anchor, a, b, d, classification, shad
             c = np.concatenate([emission * alpha[..., None], alpha[..., None]], axis=-1)
         else:
             c = preintegrated_segments(tf, unit, s[:, :-1], s[:, 1:], length)
+            split = np.zeros(length.shape, dtype=bool) if sharp is None else meets_sharp(sharp, s[:, :-1], s[:, 1:])
+            if split.any():
+                # the split segments' halves through the midpoint, each lit as the shader lights its pieces
+                mid, t_mid = 0.5 * (points[:, :-1] + points[:, 1:]), 0.5 * (t[:, :-1] + t[:, 1:])
+                s_mid = field(mid)
+                front = preintegrated_segments(tf, unit, s[:, :-1], s_mid, 0.5 * length)
+                back = preintegrated_segments(tf, unit, s_mid, s[:, 1:], 0.5 * length)
             if shade is not None:
+                ends = None
                 if preint_at == "ends":
-                    ends = shade.affine(field.gradient(points), r[:, None, :], points, field.finest_voxel)
-                    terms = [0.5 * (v[:, :-1] + v[:, 1:]) for v in ends]
-                else:
-                    mid = 0.5 * (points[:, :-1] + points[:, 1:])
-                    terms = list(shade.affine(field.gradient(mid), r[:, None, :], mid, field.finest_voxel))
-                if face is not None:
-                    fronts = points[:, :-1]
-                    lit = t[:, :-1] < face.until[:, None]
-                    normals = np.broadcast_to(-face.normal[:, None, :] * FACE_GRADIENT, fronts.shape)
-                    faced = shade.affine(normals, r[:, None, :], fronts, field.finest_voxel)
-                    terms = [np.where(lit[..., None] if v.ndim == 3 else lit, f, v) for v, f in zip(terms, faced,
-                                                                                                   strict=True)]
-                scale, offset, factor = terms
-                c = _scaled_opacity(c, factor)
-                c = np.concatenate([c[..., :3] * scale + c[..., 3:] * offset, c[..., 3:]], axis=-1)
+                    terms = shade.affine(field.gradient(points), r[:, None, :], points, field.finest_voxel)
+                    ends = [0.5 * (v[:, :-1] + v[:, 1:]) for v in terms]
+                c = _lit_preint(c, field, shade, r, points[:, :-1], points[:, 1:], t[:, :-1], ends, face)
+                if split.any():
+                    front = _lit_preint(front, field, shade, r, points[:, :-1], mid, t[:, :-1], ends, face)
+                    back = _lit_preint(back, field, shade, r, mid, points[:, 1:], t_mid, ends, face)
+            if split.any():
+                c = np.where(split[..., None], front + (1.0 - front[..., 3:]) * back, c)
         for j in range(c.shape[1]):
             acc = acc + (1.0 - acc[:, 3:]) * c[:, j]
     return acc
+
+
+def _lit_preint(c, field, shade, r, p0, p1, t0, ends, face: FaceLight | None) -> np.ndarray:
+    """Pre-integrated pieces ``c`` (n, k, 4) from p0 to p1 (starting at t0) lit: by ``ends``, the
+    mean of their segments' two ends' shading terms where given, else at their midpoints; a
+    piece that starts within a cut face's reach by the face's normal."""
+    if ends is not None:
+        terms = ends
+    else:
+        mid = 0.5 * (p0 + p1)
+        terms = list(shade.affine(field.gradient(mid), r[:, None, :], mid, field.finest_voxel))
+    if face is not None:
+        lit = t0 < face.until[:, None]
+        normals = np.broadcast_to(-face.normal[:, None, :] * FACE_GRADIENT, p0.shape)
+        faced = shade.affine(normals, r[:, None, :], p0, field.finest_voxel)
+        terms = [np.where(lit[..., None] if v.ndim == 3 else lit, f, v) for v, f in zip(terms, faced, strict=True)]
+    scale, offset, factor = terms
+    c = _scaled_opacity(c, factor)
+    return np.concatenate([c[..., :3] * scale + c[..., 3:] * offset, c[..., 3:]], axis=-1)
 
 
 def render_isosurface(volume: Volume, camera: Camera, size: tuple[int, int], iso: float,

@@ -1,14 +1,15 @@
 """The classified transfer function: what the GPU holds of one TF at one unit, step and table
 size. The 1D TF table, the integral functions (preint-approx), the full pre-integration table
-(preint, built on the GPU) and the per-brick occupancy (empty-space skipping), each made on
-first use and cached by ``tf.key``. A multi-channel frame reads each channel's tables as one
+(preint, built on the GPU), adaptive pre-integration's tables (the step's and half the step's
+as one texture array) and running count of the TF's sharp cells (core.preintegration.sharp_cells), and the per-brick occupancy
+(empty-space skipping), each made on first use and cached by ``tf.key``. A multi-channel frame reads each channel's tables as one
 layer of a texture array (:meth:`TransferTables.channel_tables`), and an occupancy where a brick
 is empty where every shown channel is (:meth:`TransferTables.channel_occupancy`)."""
 
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -16,11 +17,17 @@ from ..channels import emitted_segments
 from ..errors import GpuError, SettingsError
 from ..limits import describe_bytes
 from ..occupancy import FREE, skip_levels, step_multipliers
-from ..preintegration import integral_functions
-from ..settings import RenderSettings
+from ..preintegration import (
+    SHARP_MARGIN_CELLS,
+    SHARP_MARGIN_FRACTION,
+    integral_functions,
+    sharp_cells,
+    sharp_prefix,
+)
+from ..settings import SETTINGS, RenderSettings
 from ..shaders import preintegrate_defines
 from ..transfer import TransferFunction
-from .gl import GLCache, bind_texture, check_gl, clamp_linear, set_uniforms
+from .gl import GLCache, bind_texture, check_gl, clamp_linear, nearest, release, set_uniforms
 from .memory import GpuMemory
 from .programs import ProgramLibrary
 from .volume_texture import GpuVolume
@@ -29,6 +36,17 @@ CACHE_SIZE = 8  # entries of each kind kept per context
 TABLE_BITS = (32, 8)  # float tables, or 8 bits per channel as on the paper's era's hardware
 RGBA32F_BYTES = 16
 RGBA8_BYTES = 4
+ADAPTIVE_PREINT = "ADAPTIVE_PREINT"  # the ray caster's switch for adaptive pre-integration (adaptive.glsl)
+SPLIT_ERROR = "SPLIT_ERROR"  # with it: the per-pixel error indicator as a second output
+# adaptive.glsl: a split segment takes this many loop iterations more than a whole one, each
+# with one volume fetch and one piece classified (the bench counts splits by them)
+SPLIT_ITERATIONS = 2
+
+
+def adaptive_preint(settings: RenderSettings) -> bool:
+    """Whether a one-channel frame of ``settings`` splits sharp segments: the setting is on and
+    applies (preint, a compositing that integrates segments)."""
+    return settings.adaptive_preint and SETTINGS["adaptive_preint"].is_active(lambda name: getattr(settings, name))
 
 
 @dataclass(frozen=True)
@@ -49,12 +67,20 @@ class Classification:
         return (*self.tf_key, self.settings.preint_table_size, float(self.step),
                 preintegrate_defines(self.settings))
 
+    @property
+    def half(self) -> Classification:
+        """The classification of half the step: adaptive pre-integration's half segments."""
+        return replace(self, step=0.5 * self.step)
+
     def table_bytes(self, table_bits: int) -> int:
-        """GPU bytes of the tables this classification reads (occupancy aside: two bytes a brick)."""
+        """GPU bytes of the tables this classification reads (occupancy aside: two bytes a brick;
+        with adaptive_preint, wherever the setting is on, the step's and half the step's tables
+        again as adaptive.glsl's texture array)."""
         nbytes = self.settings.table_size * RGBA32F_BYTES
         if self.settings.classification_mode.preint_table:
             n = self.settings.preint_table_size
-            nbytes += n * n * (RGBA32F_BYTES + (RGBA8_BYTES if table_bits == 8 else 0))
+            tables = 3 if self.settings.adaptive_preint else 1
+            nbytes += tables * n * n * (RGBA32F_BYTES + (RGBA8_BYTES if table_bits == 8 else 0))
         elif self.settings.classification_mode.integral_functions:
             nbytes += self.settings.table_size * RGBA32F_BYTES
         return nbytes
@@ -81,6 +107,8 @@ class TransferTables:
         self._preint = GLCache(CACHE_SIZE)
         self._occupancy = GLCache(CACHE_SIZE)
         self._channels = GLCache(CACHE_SIZE)
+        self._sharp = GLCache(CACHE_SIZE)
+        self._split = GLCache(CACHE_SIZE)
 
     def tf_table(self, c: Classification) -> tuple[object, np.ndarray]:
         """The 1D table as a texture and as the (n, 4) float32 array it was made from."""
@@ -114,7 +142,7 @@ class TransferTables:
         """The full pre-integration table for c's step, built on the GPU."""
         return self._preint.get_or_make(c.preint_key, lambda: self._build_preint(c))[0]
 
-    def _build_preint(self, c: Classification) -> tuple:
+    def _build_preint(self, c: Classification, counter: str = "preint_builds") -> tuple:
         n = c.settings.preint_table_size
         if not self.memory.fits(c.table_bytes(self.table_bits)):
             raise GpuError(f"the {n} x {n} pre-integration table ({describe_bytes(c.table_bytes(self.table_bits))}) "
@@ -130,7 +158,7 @@ class TransferTables:
         bind_texture(self.tf_table(c)[0], "u_tf")
         fbo.use()
         self.last_table_ms = self.programs.draw(program, f"building the {n} x {n} pre-integration table")
-        self.stats["preint_builds"] += 1
+        self.stats[counter] += 1
         if self.table_bits == 8:
             exact = np.frombuffer(tex.read(), dtype=np.float32)
             quantized = np.rint(np.clip(exact, 0.0, 1.0) * 255.0).astype(np.uint8)
@@ -140,6 +168,48 @@ class TransferTables:
             self.stats["table8_builds"] += 1
             return tex8, tex, fbo
         return tex, fbo
+
+    def sharp(self, c: Classification):
+        """The running count of c's sharp cells (core.preintegration.sharp_prefix) as a
+        nearest-filtered (table_size x 1) float texture: adaptive.glsl's range test."""
+        def make():
+            prefix = sharp_prefix(sharp_cells(self.tf_table(c)[1], c.step)).astype(np.float32)
+            tex = self.ctx.texture((prefix.size, 1), 1, prefix.tobytes(), dtype="f4")
+            nearest(tex)
+            check_gl(self.ctx, f"uploading the {prefix.size}-entry sharp-cell count")
+            self.stats["sharp_builds"] += 1
+            return tex
+
+        return self._sharp.get_or_make((*c.tf_key, float(c.step)), make)
+
+    def split_tables(self, c: Classification):
+        """c's pre-integration tables for its step and for half of it as the two layers of a
+        texture array (adaptive.glsl reads either with one instruction); the half-step table is
+        built for it (counted apart from the full tables) and released once copied."""
+        n = c.settings.preint_table_size
+
+        def values(tex) -> bytes:
+            table = np.frombuffer(tex.read(), dtype=np.uint8 if self.table_bits == 8 else np.float32)
+            return (table / 255.0 if self.table_bits == 8 else table).astype(np.float32).tobytes()
+
+        def make():
+            half = self._build_preint(c.half, "half_preint_builds")
+            try:
+                tex = self._array((n, n), [values(self.preint(c)), values(half[0])], "f4")
+            finally:
+                release(half)
+            check_gl(self.ctx, f"uploading the {n} x {n} step and half-step tables")
+            return tex
+
+        return self._split.get_or_make(c.preint_key, make)
+
+    def bind_adaptive(self, program, c: Classification) -> None:
+        """Binds adaptive pre-integration's tables for c (the step and half-step tables and the
+        sharp cells) and sets the margin of its range test."""
+        bind_texture(self.split_tables(c), "u_split_tables")
+        bind_texture(self.sharp(c), "u_sharp")
+        set_uniforms(program, {"u_sharp_margin": (SHARP_MARGIN_FRACTION,
+                                                  SHARP_MARGIN_CELLS / (c.settings.table_size - 1))})
 
     def occupancy(self, c: Classification, volume_id: int, uploaded: GpuVolume, window: tuple[float, float]):
         """Per brick of ``uploaded``, for c's TF in ``window``: r = core.occupancy.skip_levels,
@@ -241,5 +311,6 @@ class TransferTables:
             bind_texture(self.integrals(c), "u_table")
 
     def release(self) -> None:
-        for cache in (self._tf, self._integrals, self._preint, self._occupancy, self._channels):
+        for cache in (self._tf, self._integrals, self._preint, self._occupancy, self._channels, self._sharp,
+                      self._split):
             cache.clear()
