@@ -1,10 +1,13 @@
 // The stored value at a box-space point: trilinear (GL_LINEAR on the volume texture; with
 // GRADIENT_TEXELS its alpha, beside the gradient) or, with
 // FILTER_CUBIC, the tricubic B-spline of the prefiltered coefficients the same sampler then
-// holds (core/tricubic.py; core/gpu/volume_texture.py uploads them). The includer declares
-// u_volume and u_extent.
+// holds (core/tricubic.py; core/gpu/volume_texture.py uploads them), or, with BRICKED, trilinear
+// through the page table of a brick pool (bricks.glsl). The includer declares u_volume and u_extent.
 #ifdef FILTER_CUBIC
 #include "tricubic.glsl"
+#endif
+#ifdef BRICKED
+#include "bricks.glsl"
 #endif
 
 #ifdef GRADIENT_TEXELS
@@ -16,7 +19,9 @@ vec3 fetched_gradient;           // d(a) per box unit at the latest stored_value
 #endif
 
 float stored_value(vec3 p) {
-#ifdef FILTER_CUBIC
+#ifdef BRICKED
+    return bricked_value(p);
+#elif defined(FILTER_CUBIC)
     return tricubic_value(u_volume, p / u_extent);
 #elif defined(GRADIENT_TEXELS)
     vec4 texel = texture(u_volume, p / u_extent);

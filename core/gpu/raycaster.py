@@ -22,6 +22,7 @@ from collections import Counter
 
 import numpy as np
 
+from ..bricks import BRICK_VOXELS, MAX_LEVELS, attach, pyramid_of
 from ..camera import Camera
 from ..channels import BLENDS, MIN_SEGMENT_ALPHA, blend_weights
 from ..cuts import CAPS, CUT_SHADING_VOXELS, MAX_CLIP_PLANES, MAX_CROPS, MAX_CUTAWAYS, CutBox, Cuts
@@ -29,20 +30,23 @@ from ..errors import SettingsError, VolRayError
 from ..gradient import largest_change
 from ..isosurface import ISO_BISECTIONS, ISO_STEP_VOXELS
 from ..lighting import Shading
+from ..occupancy import occupancy
 from ..request import RenderRequest, make_request
 from ..settings import MAX_RAYS, RenderSettings
 from ..shaders import NO_HIT, SHIPPED, Instrumentation, raycast_defines
 from ..transfer import TransferFunction
 from ..volume import Volume
+from .bricks import BrickPool
 from .context import create_context
 from .coverage import Rect, intersect, screen_rect
 from .gl import bind_texture, set_uniforms, write_uniform
+from .lod import build_pyramid
 from .memory import GpuMemory
 from .programs import ProgramLibrary
 from .tables import Classification, TransferTables
 from .target import DEPTH_TEXEL_BYTES, RenderTargets, target_bytes
 from .variants import texture_form, variant_defines
-from .volume_texture import LANE_CHANNELS, GpuVolume, VolumeTextures
+from .volume_texture import LANE_CHANNELS, TEXTURE_DTYPES, GpuVolume, VolumeTextures
 
 
 def subpixel_offsets(rays: int, jitter: bool) -> np.ndarray:
@@ -72,7 +76,10 @@ class Raycaster:
     gpu_memory_budget: bytes of GPU memory it may use (default: core.gpu.memory's budget).
     downsample: a volume beyond the budget renders at a coarser level of detail (with a
     VolRayWarning) rather than raising GpuError. table_bits: 32 (float) or 8 (RGBA8
-    pre-integration tables, for the bench's study).
+    pre-integration tables, for the bench's study). bricked: a one-channel volume beyond the
+    budget renders unlit trilinear frames through a brick pool (core/gpu/bricks.py) at the detail
+    the view needs instead of downsampled whole; a volume with a pyramid (core.bricks.attach: an
+    OME-Zarr store) always does. full_resolution: bricked frames ask for level 0 everywhere.
 
     GL calls go to the thread's current context, which a newly made context becomes: every
     public call makes the ray caster's own current first (:meth:`make_current`), so several
@@ -80,7 +87,7 @@ class Raycaster:
     """
 
     def __init__(self, ctx=None, *, gpu_memory_budget: int | None = None, downsample: bool = True,
-                 table_bits: int = 32) -> None:
+                 table_bits: int = 32, bricked: bool = False, full_resolution: bool = False) -> None:
         self.ctx = ctx if ctx is not None else create_context()
         self.released = False
         # an own context is released when the ray caster is collected: releasing it frees every
@@ -95,6 +102,10 @@ class Raycaster:
         self.volumes = VolumeTextures(self.ctx, self.stats, self.memory, downsample)
         self.tables = TransferTables(self.ctx, self.programs, self.stats, self.memory, table_bits)
         self.targets = RenderTargets(self.ctx, self.memory)
+        self.bricks = BrickPool(self.ctx, self.stats, self.memory)
+        self.bricked = bricked
+        self.full_resolution = full_resolution
+        self.last_bricks = None  # the latest bricked frame's core.gpu.bricks.BrickFrame
         self.renderer_name = self.programs.renderer_name
         self.software = self.programs.software
         self.timing_method = self.programs.timing_method
@@ -206,10 +217,12 @@ class Raycaster:
         iso = settings.iso
         width, height = fbo.size
         cuts = request.cuts.within(volume.extent)
-        program = self.programs.get("raycast", variant_defines(raycast_defines(settings), request.shading,
-                                                               settings.filter, iso=True, cuts=cuts))
         reserve = target_bytes(width, height, True) + (0 if depth is None else width * height * DEPTH_TEXEL_BYTES)
-        uploaded = self._bind_volume(program, request, reserve)
+        pyramid = self._pyramid(request, reserve)
+        program = self.programs.get("raycast", variant_defines(raycast_defines(settings), request.shading,
+                                                               settings.filter, iso=True, cuts=cuts)
+                                    + brick_defines(pyramid))
+        uploaded = self._bind_volume(program, request, reserve, pyramid, fbo.size)
         if depth is not None:
             self.targets.bind_depth(depth, width, height)
         voxel = float(np.min(volume.extent / np.array(uploaded.dims)))
@@ -235,27 +248,30 @@ class Raycaster:
         if instrumentation is not None:
             defines, folders = (*defines, *instrumentation.defines), instrumentation.folders
         width, height = fbo.size
-        program = self.programs.get("raycast", defines, folders)
         classifications = tuple(Classification(style.tf, style.tf.resolve_unit(volume.default_unit), request.step,
                                                settings) for style in request.channels)
         classification = classifications[0] if classifications else Classification(
             request.tf, request.unit, request.step, settings)
         reserve = sum(c.table_bytes(self.tables.table_bits) for c in classifications or (classification,)) + (
             target_bytes(width, height) + (0 if depth is None else width * height * DEPTH_TEXEL_BYTES))
+        pyramid = self._pyramid(request, reserve)
+        program = self.programs.get("raycast", (*defines, *brick_defines(pyramid)), folders)
         self.tables.bind(classification)  # first: a table beyond the budget is named as such
         if classifications:
             tfs, tables = self.tables.channel_tables(classifications)
             bind_texture(tfs, "u_channel_tfs")
             if tables is not None:
                 bind_texture(tables, "u_channel_tables")
-        uploaded = self._bind_volume(program, request, reserve)
+        uploaded = self._bind_volume(program, request, reserve, pyramid, fbo.size, classification)
         if depth is not None:
             self.targets.bind_depth(depth, width, height)
         # the mip channels' peaks need every sample of every ray: no skipping, coherence or early end
         projections = bool(request.channels) and bool(blend_weights(request.channels, "mip").any())
         # the brick ranges bound trilinear values only: the B-spline reaches two voxels out and
         # its coefficients overshoot the data, so tricubic frames march every brick
-        skip = settings.empty_skipping and request.mode.skips_empty and not uploaded.cubic and not projections
+        # (a bricked frame skips empty bricks when it chooses them, core.bricks.plan_frame)
+        skip = (settings.empty_skipping and request.mode.skips_empty and not uploaded.cubic and not projections
+                and pyramid is None)
         if skip and classifications:
             bind_texture(self.tables.channel_occupancy(
                 classifications, tuple(style.shown for style in request.channels), id(volume), uploaded,
@@ -285,11 +301,30 @@ class Raycaster:
         self.stats["frames"] += 1
         return self.last_frame_ms
 
-    def _bind_volume(self, program, request: RenderRequest, reserve: int) -> GpuVolume:
-        """Uploads (where needed) and binds the request's volume texture for its filter; sets
-        the value window in force and, for a lit variant, the Lighting uniform."""
+    def _pyramid(self, request: RenderRequest, reserve: int):
+        """The pyramid a frame of ``request`` renders through, or None (one texture): unlit
+        trilinear frames of one channel, of a volume with a pyramid or, where ``bricked``, one
+        whose single texture would be coarser than level 0."""
+        volume = request.volume
+        if texture_form(request.shading, request.settings.filter) != "scalar" or volume.channel_count != 1:
+            return None
+        pyramid = pyramid_of(volume)
+        if pyramid is None and self.bricked and (self.full_resolution or
+                                                 self.volumes.choose_level(volume, reserve) > 0):
+            pyramid = build_pyramid(volume.data, volume.name, progress=True)
+            attach(volume, pyramid)
+        return pyramid
+
+    def _bind_volume(self, program, request: RenderRequest, reserve: int, pyramid=None, size=(1, 1),
+                     classification: Classification | None = None) -> GpuVolume:
+        """Uploads (where needed) and binds the request's volume texture for its filter (or,
+        with ``pyramid``, the brick pool and page table for this view); sets the value window in
+        force and, for a lit variant, the Lighting uniform."""
         volume, shading = request.volume, request.shading
-        uploaded = self.volumes.get(volume, reserve, texture_form(shading, request.settings.filter))
+        if pyramid is not None:
+            uploaded = self._bind_bricks(program, request, reserve, pyramid, size, classification)
+        else:
+            uploaded = self.volumes.get(volume, reserve, texture_form(shading, request.settings.filter))
         bind_texture(uploaded.texture, "u_volume")
         if uploaded.upper is not None:
             bind_texture(uploaded.upper, "u_volume_upper")
@@ -306,6 +341,31 @@ class Raycaster:
             change = largest_change(uploaded.gradient_code, span, vhi - vlo)
             set_uniforms(program, shading.uniforms(voxel, largest_change=change))
         return uploaded
+
+    def _bind_bricks(self, program, request: RenderRequest, reserve: int, pyramid, size,
+                     classification: Classification | None) -> GpuVolume:
+        """The brick pool holding this view's bricks of ``pyramid`` (core/gpu/bricks.py), its page
+        table bound, as a GpuVolume of level-0 dims."""
+        volume, settings = request.volume, request.settings
+        self.bricks.prepare(pyramid, reserve)
+        visible = None
+        if classification is not None and settings.empty_skipping and request.mode.skips_empty:
+            extinction = self.tables.tf_table(classification)[1][:, 3]
+            window = request.stored_window
+
+            def visible(lo, hi):
+                return occupancy(lo[None, None], hi[None, None], window, extinction)[0, 0] > 0
+
+        frame = self.bricks.update(request.camera, size, volume.extent, settings.step(volume.diagonal), visible,
+                                   self.full_resolution, strict=not self.volumes.allow_downsample)
+        bind_texture(self.bricks.page_table, "u_page_table")
+        set_uniforms(program, self.bricks.uniforms())
+        for name, value in self.bricks.level_arrays().items():
+            write_uniform(program, name, value)
+        self.last_bricks = frame
+        scale = TEXTURE_DTYPES[pyramid.dtype][1]
+        return GpuVolume(self.bricks.atlas, scale, pyramid.dims, volume.version, 0, volume.data,
+                         warning=frame.warning)
 
     def _set_ray_uniforms(self, program, size, volume: Volume, camera: Camera, settings: RenderSettings) -> None:
         """The uniforms of ray.glsl: the rays of every pixel and their step."""
@@ -352,7 +412,7 @@ class Raycaster:
         if self.released:
             return
         self.make_current()  # the objects are released in the context that made them
-        for part in (self.volumes, self.tables, self.targets, self.programs):
+        for part in (self.volumes, self.bricks, self.tables, self.targets, self.programs):
             part.release()
         if self._finalizer is not None:
             self._finalizer()
@@ -367,6 +427,13 @@ class Raycaster:
 
 # u_termination that no opacity reaches: the ray marches to its end
 NO_TERMINATION = 2.0
+
+
+def brick_defines(pyramid) -> tuple[str, ...]:
+    """The #defines of addon/shaders/bricks.glsl (none for a single texture)."""
+    if pyramid is None:
+        return ()
+    return ("BRICKED", f"BRICK_VOXELS {BRICK_VOXELS:.1f}", f"BRICK_LEVELS {MAX_LEVELS}")
 
 
 def channel_defines(count: int) -> tuple[str, ...]:

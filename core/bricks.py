@@ -1,0 +1,332 @@
+"""Bricked multi-resolution volumes, host side: a pyramid of levels cut into bricks, read lazily,
+and the per-frame choice of which bricks the GPU should hold.
+
+A :class:`Pyramid` holds levels 0 (full resolution) .. N-1, each an array-like (numpy, a
+memory map, a zarr array: anything that slices to numpy) of (z, y, x) voxels. Level L voxel k
+spans level-0 voxel edges [offset_L + factor_L k, offset_L + factor_L (k + 1)] per axis, the
+factors powers of two: for a pyramid built here (2 x 2 x 2 box filter, core/gpu/lod.py) the
+offset is 0; an OME-Zarr store's scale and translation give its own. Each level is cut into
+bricks of BRICK_VOXELS^3 voxels; a brick is read with a one-voxel apron (clamped to the edge),
+so trilinear filtering inside a brick of the GPU pool reads the same values as in one texture.
+
+Per frame :func:`plan_frame` picks, from the coarsest level down, the bricks whose voxels are
+larger on screen than about a pixel (or the sampling step), nearest and largest first, skipping
+bricks outside the view and bricks the transfer function leaves empty (their value ranges, as
+core.occupancy makes them), until the pool is full: then the rest stay coarser and the plan says
+so. Every level-0 cell of the page table points at the finest chosen brick covering it; the
+coarsest level is always chosen whole, so no point is ever without data.
+
+Pyramids of arrays are built by core.gpu.lod.build_pyramid.
+"""
+
+from __future__ import annotations
+
+import heapq
+import os
+import weakref
+from collections import OrderedDict
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .camera import Camera
+from .errors import SettingsError, VolumeFormatError
+from .limits import describe_bytes, memory_budget, parse_bytes
+
+BRICK_VOXELS = 32  # the core of a brick, per axis
+SLOT_VOXELS = BRICK_VOXELS + 2  # with its one-voxel apron on each side
+MAX_LEVELS = 16  # the shader's per-level uniform arrays (32 * 2^15 voxels a side)
+HOST_BUDGET_ENV = "VOLRAY_HOST_BUDGET"
+# of the host memory budget (core/limits.py) the brick cache may hold where nothing says otherwise
+HOST_CACHE_FRACTION = 0.25
+
+_host_budget: int | None = None
+_pyramids: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+
+
+def host_budget() -> int:
+    """Bytes of bricks the host cache of each pyramid may hold."""
+    if _host_budget is not None:
+        return _host_budget
+    if os.environ.get(HOST_BUDGET_ENV):
+        return parse_bytes(os.environ[HOST_BUDGET_ENV], HOST_BUDGET_ENV)
+    return int(memory_budget() * HOST_CACHE_FRACTION)
+
+
+def set_host_budget(nbytes: int | None) -> None:
+    """Overrides host_budget() for this process (None: back to the environment or the default)."""
+    global _host_budget
+    if nbytes is not None and not (isinstance(nbytes, int) and nbytes > 0):
+        raise SettingsError(f"host budget must be a positive number of bytes, got {nbytes!r}")
+    _host_budget = nbytes
+
+
+def attach(volume: object, pyramid: Pyramid) -> None:
+    """Renders ``volume`` through ``pyramid``'s bricks (the ray caster asks :func:`pyramid_of`)."""
+    _pyramids[volume] = pyramid
+
+
+def pyramid_of(volume: object) -> Pyramid | None:
+    return _pyramids.get(volume)
+
+
+@dataclass
+class Level:
+    """One level: its voxels (z, y, x) and where they lie in level-0 voxel edges, per axis x, y, z."""
+
+    data: object
+    factor: tuple[float, float, float]
+    offset: tuple[float, float, float] = (0.0, 0.0, 0.0)
+
+    @property
+    def dims(self) -> tuple[int, int, int]:
+        nz, ny, nx = self.data.shape[:3]
+        return nx, ny, nz
+
+    @property
+    def bricks(self) -> tuple[int, int, int]:
+        """Bricks per axis (x, y, z)."""
+        return tuple(-(-n // BRICK_VOXELS) for n in self.dims)
+
+    def brick_span(self, axis: int, index: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Level-0 voxel edges [start, end) that brick ``index`` covers along ``axis`` (x, y, z)."""
+        start = self.offset[axis] + self.factor[axis] * BRICK_VOXELS * index
+        end = self.offset[axis] + self.factor[axis] * np.minimum(BRICK_VOXELS * (index + 1), self.dims[axis])
+        return start, end
+
+    def cell_bricks(self, axis: int, cells: int) -> np.ndarray:
+        """The brick of this level that holds each level-0 cell's centre along ``axis`` (the
+        shader computes the same: bricks.glsl)."""
+        centre = (np.arange(cells) + 0.5) * BRICK_VOXELS
+        index = np.floor((centre - self.offset[axis]) / (self.factor[axis] * BRICK_VOXELS)).astype(np.int64)
+        return np.clip(index, 0, self.bricks[axis] - 1)
+
+
+class Pyramid:
+    """Levels 0 .. N-1 of one volume, its bricks read lazily through a host cache bounded by
+    host_budget(), with the value ranges of the bricks read so far (or all, where known)."""
+
+    def __init__(self, levels: Sequence[Level], name: str = "volume",
+                 ranges: dict[int, tuple[np.ndarray, np.ndarray]] | None = None) -> None:
+        if not levels or len(levels) > MAX_LEVELS:
+            raise VolumeFormatError(name, f"a pyramid has 1 to {MAX_LEVELS} levels, got {len(levels)}")
+        self.levels = list(levels)
+        self.name = name
+        self.dtype = np.dtype(levels[0].data.dtype).newbyteorder("=")
+        if self.dtype not in (np.dtype(np.uint8), np.dtype(np.uint16), np.dtype(np.float32)):
+            raise VolumeFormatError(name, f"bricked volumes hold uint8, uint16 or float32, not {self.dtype}")
+        for level in self.levels:
+            for f in level.factor:
+                if not (f >= 1 and float(np.log2(f)).is_integer()):
+                    raise VolumeFormatError(name, f"pyramid levels must shrink by powers of two, got factor {f:g}")
+        # (lo, hi) per level, arrays (z, y, x) of bricks, NaN where not yet known
+        self.ranges = ranges if ranges is not None else {}
+        for index, level in enumerate(self.levels):
+            if index not in self.ranges:
+                shape = level.bricks[::-1]
+                self.ranges[index] = (np.full(shape, np.nan), np.full(shape, np.nan))
+        self.cache: OrderedDict[tuple, np.ndarray] = OrderedDict()
+        self.cache_bytes = 0
+        self.bytes_read = 0
+        self.bricks_read = 0
+
+    @property
+    def dims(self) -> tuple[int, int, int]:
+        return self.levels[0].dims
+
+    @property
+    def cells(self) -> tuple[int, int, int]:
+        """The page table's cells per axis (x, y, z): level 0's bricks."""
+        return self.levels[0].bricks
+
+    @property
+    def slot_bytes(self) -> int:
+        return SLOT_VOXELS ** 3 * self.dtype.itemsize
+
+    def brick(self, level: int, index: tuple[int, int, int]) -> np.ndarray:
+        """The (SLOT_VOXELS,)*3 voxels (z, y, x) of brick ``index`` (x, y, z) of ``level`` with its
+        apron, edge-clamped; from the host cache, else read (and its value range noted)."""
+        key = (level, index)
+        cached = self.cache.get(key)
+        if cached is not None:
+            self.cache.move_to_end(key)
+            return cached
+        source = self.levels[level]
+        lows, pads = [], []
+        for axis in (2, 1, 0):  # z, y, x
+            n = source.dims[axis]
+            start = index[axis] * BRICK_VOXELS - 1
+            end = start + SLOT_VOXELS
+            lo, hi = max(start, 0), min(end, n)
+            lows.append(slice(lo, hi))
+            pads.append((lo - start, end - hi))
+        try:
+            block = np.asarray(source.data[tuple(lows)])
+        except (OSError, ValueError, KeyError) as exc:
+            raise VolumeFormatError(self.name, f"reading brick {index} of level {level}: {exc}") from None
+        block = np.pad(block.astype(self.dtype, copy=False), pads, mode="edge")
+        if self.dtype.kind == "f" and not np.isfinite(block).all():
+            block = np.nan_to_num(block, nan=0.0, posinf=np.finfo(np.float32).max, neginf=0.0)
+        lo, hi = self.ranges[level]
+        x, y, z = index
+        lo[z, y, x], hi[z, y, x] = float(block.min()), float(block.max())
+        self.bytes_read += block.nbytes
+        self.bricks_read += 1
+        self.cache[key] = block
+        self.cache_bytes += block.nbytes
+        budget = host_budget()
+        while self.cache_bytes > budget and len(self.cache) > 1:
+            self.cache_bytes -= self.cache.popitem(last=False)[1].nbytes
+        return block
+
+
+# -- the frame's choice ---------------------------------------------------------------------
+@dataclass
+class FramePlan:
+    """The bricks one frame needs: (level, (x, y, z)) each, coarsest first; the page table
+    (z, y, x, 2) of level-0 cells: the index into ``bricks`` of the finest brick covering each
+    cell and its level; whether the pool held less than the view asked for."""
+
+    bricks: list[tuple[int, tuple[int, int, int]]]
+    page: np.ndarray = field(repr=False)
+    coarsened: bool = False
+    wanted: int = 0  # bricks the view asked for (more than ``bricks`` where coarsened)
+
+    def voxels(self, pyramid: Pyramid) -> int:
+        """Voxels (bricks' cores) the frame loaded."""
+        return len(self.bricks) * BRICK_VOXELS ** 3
+
+    def levels(self) -> dict[int, int]:
+        counts: dict[int, int] = {}
+        for level, _ in self.bricks:
+            counts[level] = counts.get(level, 0) + 1
+        return counts
+
+
+def pixel_footprint(camera: Camera, size: tuple[int, int]) -> Callable[[np.ndarray], np.ndarray]:
+    """Box units one pixel spans at distance d from the eye (a function of d)."""
+    width, height = size
+    projection = camera.projection(width / height)
+    scale = 2.0 / (abs(projection[1, 1]) * height)
+    if abs(projection[3, 2]) > 0:  # perspective: grows with the distance
+        return lambda d: scale * d
+    return lambda d: np.full_like(np.asarray(d, dtype=np.float64), scale)
+
+
+def eye_position(camera: Camera) -> np.ndarray:
+    return np.linalg.inv(camera.view)[:3, 3]
+
+
+def plan_frame(pyramid: Pyramid, camera: Camera, size: tuple[int, int], extent: np.ndarray, step: float,
+               slots: int, visible: Callable[[np.ndarray, np.ndarray], np.ndarray] | None = None,
+               full_resolution: bool = False) -> FramePlan:
+    """The bricks of this frame within ``slots`` pool slots (see the module's docstring).
+    visible(lo, hi) -> bool per brick: where the transfer function can show a value range."""
+    extent = np.asarray(extent, dtype=np.float64)
+    per_voxel = extent / np.array(pyramid.dims, dtype=np.float64)  # box units per level-0 voxel edge
+    footprint = pixel_footprint(camera, size)
+    eye = eye_position(camera)
+    clip = camera.projection(size[0] / size[1]) @ camera.view
+    coarsest = len(pyramid.levels) - 1
+
+    def boxes(level: int, index: np.ndarray):
+        """Box-space corners (lo, hi) of bricks ``index`` (n, 3: x, y, z) of ``level``."""
+        lo, hi = np.empty((len(index), 3)), np.empty((len(index), 3))
+        for axis in range(3):
+            start, end = pyramid.levels[level].brick_span(axis, index[:, axis])
+            lo[:, axis] = np.clip(start, 0, pyramid.dims[axis]) * per_voxel[axis]
+            hi[:, axis] = np.clip(end, 0, pyramid.dims[axis]) * per_voxel[axis]
+        return lo, hi
+
+    def keep(level: int, index: np.ndarray) -> np.ndarray:
+        """In view and not empty for the transfer function (unknown ranges count as visible)."""
+        lo, hi = boxes(level, index)
+        corners = np.stack([np.where(np.array([(c >> a) & 1 for a in range(3)], bool), hi, lo)
+                            for c in range(8)], axis=1)  # (n, 8, 3)
+        points = np.concatenate([corners, np.ones((*corners.shape[:2], 1))], axis=-1) @ clip.T
+        w = points[..., 3:4]
+        outside = np.zeros(len(index), bool)
+        for axis in range(3):
+            outside |= np.all(points[..., axis:axis + 1] > w, axis=1)[:, 0]
+            outside |= np.all(points[..., axis:axis + 1] < -w, axis=1)[:, 0]
+        ok = ~outside
+        if visible is not None:
+            rlo, rhi = pyramid.ranges[level]
+            x, y, z = index.T
+            known_lo, known_hi = rlo[z, y, x], rhi[z, y, x]
+            known = ~np.isnan(known_lo)
+            shown = np.ones(len(index), bool)
+            if known.any():
+                shown[known] = visible(known_lo[known], known_hi[known])
+            ok &= shown
+        return ok
+
+    def priority(level: int, index: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(how many pixels a voxel of the brick spans at its nearest point, its size on screen)."""
+        lo, hi = boxes(level, index)
+        distance = np.linalg.norm(np.clip(eye, lo, hi) - eye, axis=1)
+        pixel = np.maximum(footprint(distance), step)
+        voxel = float(np.max(per_voxel * np.array(pyramid.levels[level].factor)))
+        return voxel / np.maximum(pixel, 1e-12), np.max(hi - lo, axis=1) / np.maximum(pixel, 1e-12)
+
+    top = pyramid.levels[coarsest]
+    grid = np.stack(np.meshgrid(*[np.arange(n) for n in top.bricks], indexing="ij"), axis=-1).reshape(-1, 3)
+    chosen: list[tuple[int, tuple[int, int, int]]] = [(coarsest, tuple(int(v) for v in b)) for b in grid]
+    heap: list = []
+
+    def push(level: int, index: np.ndarray) -> None:
+        if level == 0 or not len(index):
+            return
+        ratio, screen = priority(level, index)
+        for b, r, s in zip(index, ratio, screen, strict=True):
+            if full_resolution or r > 1.0:
+                heapq.heappush(heap, (-s, level, tuple(int(v) for v in b)))
+
+    push(coarsest, grid[keep(coarsest, grid)])
+    coarsened = False
+    wanted = len(chosen)
+    while heap:
+        _, level, index = heapq.heappop(heap)
+        children = _children(pyramid, level, index)
+        children = children[keep(level - 1, children)]
+        wanted += len(children)
+        if len(chosen) + len(children) > slots:
+            coarsened = True
+            continue
+        chosen.extend((level - 1, tuple(int(v) for v in c)) for c in children)
+        push(level - 1, children)
+    if len(chosen) > slots:
+        raise SettingsError(f"{pyramid.name}: the GPU brick pool of {slots} bricks cannot hold even the "
+                            f"coarsest level ({len(chosen)} bricks of {describe_bytes(pyramid.slot_bytes)})")
+    return FramePlan(chosen, _page_table(pyramid, chosen), coarsened, wanted)
+
+
+def _children(pyramid: Pyramid, level: int, index: tuple[int, int, int]) -> np.ndarray:
+    """The bricks (n, 3) of level - 1 that overlap brick ``index`` of ``level``."""
+    parent, child = pyramid.levels[level], pyramid.levels[level - 1]
+    ranges = []
+    for axis in range(3):
+        start, end = parent.brick_span(axis, np.array(index[axis]))
+        span = child.factor[axis] * BRICK_VOXELS
+        first = int(np.floor((start - child.offset[axis]) / span))
+        last = int(np.ceil((end - child.offset[axis]) / span)) - 1
+        ranges.append(np.arange(max(first, 0), min(last, child.bricks[axis] - 1) + 1))
+    return np.stack(np.meshgrid(*ranges, indexing="ij"), axis=-1).reshape(-1, 3)
+
+
+def _page_table(pyramid: Pyramid, chosen: list[tuple[int, tuple[int, int, int]]]) -> np.ndarray:
+    """(z, y, x, 2) int32: per level-0 cell, the index into ``chosen`` of the finest brick that
+    holds the cell's centre, and its level; coarse bricks are written first, finer over them."""
+    cx, cy, cz = pyramid.cells
+    page = np.zeros((cz, cy, cx, 2), dtype=np.int32)
+    maps = [[level.cell_bricks(axis, n) for axis, n in enumerate((cx, cy, cz))] for level in pyramid.levels]
+    order = sorted(range(len(chosen)), key=lambda i: -chosen[i][0])
+    for i in order:
+        level, index = chosen[i]
+        sel = []
+        for axis in range(3):
+            hits = np.flatnonzero(maps[level][axis] == index[axis])
+            sel.append(slice(int(hits[0]), int(hits[-1]) + 1) if len(hits) else slice(0, 0))
+        page[sel[2], sel[1], sel[0]] = (i, level)
+    return page

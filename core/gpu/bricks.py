@@ -1,0 +1,201 @@
+"""Bricked volumes on the GPU: a brick pool (one atlas 3D texture of fixed size, SLOT_VOXELS^3
+texels a slot) and a page table (an RGBA8UI texture of level-0 cells: the slot of the finest
+resident brick covering the cell, and its level), which addon/shaders/bricks.glsl walks.
+
+Per frame, core.bricks.plan_frame chooses the bricks; those not resident yet are read from the
+host (core.bricks.Pyramid.brick) and written into free slots, the least recently used slots
+given up first. The pool is as large as the GPU budget leaves beside the frame's other textures
+(never larger than the whole pyramid, never past the 3D texture size); where it holds less than
+the view asks for, the frame renders coarser bricks and warns (VolRayWarning), never blank."""
+
+from __future__ import annotations
+
+import warnings
+from collections import OrderedDict
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..bricks import BRICK_VOXELS, MAX_LEVELS, SLOT_VOXELS, FramePlan, Pyramid, plan_frame
+from ..camera import Camera
+from ..errors import GpuError, VolRayWarning
+from ..limits import describe_bytes
+from .gl import check_gl
+from .memory import GpuMemory
+
+# the slot grid's side: the page table holds slot coordinates as bytes
+MAX_SLOTS_PER_AXIS = 255
+PAGE_TEXEL_BYTES = 4
+
+
+@dataclass
+class BrickFrame:
+    """What one frame of a bricked volume used: for tests, benches and front ends."""
+
+    plan: FramePlan
+    uploaded: int  # bricks written into the pool for this frame
+    uploaded_bytes: int
+    resident: int  # bricks in the pool after it
+    slots: int
+    warning: str | None
+
+    @property
+    def loaded_voxels(self) -> int:
+        """Voxels (bricks' cores) the frame samples from."""
+        return len(self.plan.bricks) * BRICK_VOXELS ** 3
+
+
+class BrickPool:
+    """The pool and page table of one pyramid at a time, in one ray caster's context."""
+
+    def __init__(self, ctx, stats, memory: GpuMemory) -> None:
+        self.ctx = ctx
+        self.stats = stats
+        self.memory = memory
+        self.pyramid: Pyramid | None = None
+        self.atlas = None
+        self.page_table = None
+        self.grid = (0, 0, 0)  # slots per axis
+        self.resident: OrderedDict[tuple, int] = OrderedDict()  # (level, brick) -> slot
+        self.free: list[int] = []
+        self._page_key: bytes | None = None
+        self.last_frame: BrickFrame | None = None
+
+    @property
+    def slots(self) -> int:
+        return int(np.prod(self.grid))
+
+    def prepare(self, pyramid: Pyramid, reserve: int) -> None:
+        """A pool for ``pyramid`` (kept while the pyramid and the budget stay the same)."""
+        budget, _ = self.memory.budget()
+        cells = pyramid.cells
+        page_bytes = int(np.prod(cells)) * PAGE_TEXEL_BYTES
+        room = budget - reserve - page_bytes
+        side_limit = self.ctx.info.get("GL_MAX_3D_TEXTURE_SIZE", 2048)
+        per_axis = min(side_limit // SLOT_VOXELS, MAX_SLOTS_PER_AXIS)
+        total = sum(int(np.prod(level.bricks)) for level in pyramid.levels)
+        grid = _slot_grid(total, min(max(room, 0) // pyramid.slot_bytes, per_axis ** 3), per_axis)
+        if self.pyramid is pyramid and grid == self.grid:
+            return
+        self.release()
+        if not any(grid):
+            raise GpuError(f"{pyramid.name}: not one brick ({describe_bytes(pyramid.slot_bytes)}) fits "
+                           f"{self.memory.describe()} beside {describe_bytes(reserve + page_bytes)} of tables, "
+                           "page table and render target")
+        import moderngl
+
+        gl_dtype = {1: "f1", 2: "nu2", 4: "f4"}[pyramid.dtype.itemsize]
+        what = f"allocating the brick pool of {pyramid.name} ({grid[0] * grid[1] * grid[2]} bricks)"
+        try:
+            self.atlas = self.ctx.texture3d(tuple(n * SLOT_VOXELS for n in grid), 1, dtype=gl_dtype)
+            self.page_table = self.ctx.texture3d(cells, 4, dtype="u1")
+            check_gl(self.ctx, what)
+        except moderngl.Error as e:
+            self.release()
+            raise GpuError(f"{what}: {e}") from None
+        self.atlas.filter = (moderngl.LINEAR, moderngl.LINEAR)
+        self.atlas.repeat_x = self.atlas.repeat_y = self.atlas.repeat_z = False
+        self.page_table.filter = (moderngl.NEAREST, moderngl.NEAREST)
+        self.pyramid, self.grid = pyramid, grid
+        self.free = list(range(self.slots))[::-1]
+        self.stats["brick_pools"] += 1
+
+    def update(self, camera: Camera, size: tuple[int, int], extent, step: float, visible=None,
+               full_resolution: bool = False, strict: bool = False) -> BrickFrame:
+        """Chooses this frame's bricks, uploads those not resident and rewrites the page table;
+        warns where the pool holds less than the view asks for (raises GpuError where ``strict``)."""
+        pyramid = self.pyramid
+        plan = plan_frame(pyramid, camera, size, extent, step, self.slots, visible, full_resolution)
+        needed = set(plan.bricks)
+        uploaded = uploaded_bytes = 0
+        slots = []
+        for key in plan.bricks:
+            slot = self.resident.get(key)
+            if slot is None:
+                slot = self._take_slot(needed)
+                voxels = pyramid.brick(*key)
+                x, y, z = self._slot_origin(slot)
+                self.atlas.write(np.ascontiguousarray(voxels),
+                                 viewport=(x, y, z, SLOT_VOXELS, SLOT_VOXELS, SLOT_VOXELS), alignment=1)
+                self.resident[key] = slot
+                uploaded += 1
+                uploaded_bytes += voxels.nbytes
+            self.resident.move_to_end(key)
+            slots.append(slot)
+        check_gl(self.ctx, f"uploading {uploaded} bricks of {pyramid.name}")
+        coords = np.array([self._slot_index(s) for s in slots], dtype=np.uint8).reshape(-1, 3)
+        page = np.empty((*plan.page.shape[:3], 4), dtype=np.uint8)
+        page[..., :3] = coords[plan.page[..., 0]]
+        page[..., 3] = plan.page[..., 1]
+        data = page.tobytes()
+        if data != self._page_key:
+            self.page_table.write(data, alignment=1)
+            self._page_key = data
+        self.stats["bricks_uploaded"] += uploaded
+        warning = None
+        if plan.coarsened:
+            warning = (f"{pyramid.name}: the view needs {plan.wanted} bricks, the GPU brick pool holds "
+                       f"{self.slots} ({self.memory.describe()}): rendering coarser levels where they do not fit")
+            if strict:
+                raise GpuError(f"{warning} (downsampling is off)")
+            warnings.warn(warning, VolRayWarning, stacklevel=6)  # at the caller of Raycaster.render
+            self.stats["coarsened_frames"] += 1
+        self.last_frame = BrickFrame(plan, uploaded, uploaded_bytes, len(self.resident), self.slots, warning)
+        return self.last_frame
+
+    def uniforms(self) -> dict[str, object]:
+        """bricks.glsl's uniforms (the per-level arrays are written by write_level_uniforms)."""
+        pyramid = self.pyramid
+        return {"u_brick_dims": tuple(float(n) for n in pyramid.dims),
+                "u_atlas_size": tuple(float(n * SLOT_VOXELS) for n in self.grid)}
+
+    def level_arrays(self) -> dict[str, np.ndarray]:
+        levels = self.pyramid.levels
+        factor, offset, dims = (np.zeros((MAX_LEVELS, 3)) for _ in range(3))
+        factor[:] = 1.0
+        for k, level in enumerate(levels):
+            factor[k], offset[k], dims[k] = level.factor, level.offset, level.dims
+        return {"u_level_factor": factor, "u_level_offset": offset, "u_level_dims": dims}
+
+    def _take_slot(self, needed: set) -> int:
+        if self.free:
+            return self.free.pop()
+        for key in self.resident:  # least recently used first
+            if key not in needed:
+                return self.resident.pop(key)
+        raise GpuError("the brick pool is full of this frame's bricks")  # plan_frame keeps within slots
+
+    def _slot_index(self, slot: int) -> tuple[int, int, int]:
+        gx, gy, _ = self.grid
+        return slot % gx, (slot // gx) % gy, slot // (gx * gy)
+
+    def _slot_origin(self, slot: int) -> tuple[int, int, int]:
+        return tuple(n * SLOT_VOXELS for n in self._slot_index(slot))
+
+    def release(self) -> None:
+        for texture in (self.atlas, self.page_table):
+            if texture is not None:
+                texture.release()
+        self.atlas = self.page_table = None
+        self.pyramid = None
+        self.grid = (0, 0, 0)
+        self.resident.clear()
+        self.free = []
+        self._page_key = None
+
+
+def _slot_grid(wanted: int, most: int, per_axis: int) -> tuple[int, int, int]:
+    """Slots per axis (x, y, z), near a cube: at least ``wanted`` where ``most`` allows, never
+    more than ``most``, at most ``per_axis`` a side."""
+    if min(wanted, most) <= 0:
+        return (0, 0, 0)
+    gx = int(round(wanted ** (1 / 3)))
+    gx = min(per_axis, gx + (gx ** 3 < wanted))
+    gy = min(per_axis, int(np.ceil(np.sqrt(wanted / gx))))
+    gz = min(per_axis, -(-wanted // (gx * gy)))
+    for axis in (2, 1, 0):
+        grid = [gx, gy, gz]
+        while int(np.prod(grid)) > most and grid[axis] > 1:
+            grid[axis] -= 1
+        gx, gy, gz = grid
+    return gx, gy, gz
