@@ -42,7 +42,9 @@ HOST_BUDGET_ENV = "VOLRAY_HOST_BUDGET"
 HOST_CACHE_FRACTION = 0.25
 
 _host_budget: int | None = None
-_pyramids: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+# id(voxels) -> (a weak reference to them, their pyramid): volumes sharing voxels share it
+# (dataclasses.replace of a volume, a window override, keeps its pyramid)
+_pyramids: dict[int, tuple[weakref.ref, Pyramid]] = {}
 
 
 def host_budget() -> int:
@@ -62,13 +64,18 @@ def set_host_budget(nbytes: int | None) -> None:
     _host_budget = nbytes
 
 
-def attach(volume: object, pyramid: Pyramid) -> None:
-    """Renders ``volume`` through ``pyramid``'s bricks (the ray caster asks :func:`pyramid_of`)."""
-    _pyramids[volume] = pyramid
+def attach(volume, pyramid: Pyramid) -> None:
+    """Renders ``volume`` (and every volume of the same voxels) through ``pyramid``'s bricks:
+    the ray caster asks :func:`pyramid_of`."""
+    for key, (ref, _) in list(_pyramids.items()):
+        if ref() is None:
+            del _pyramids[key]
+    _pyramids[id(volume.data)] = (weakref.ref(volume.data), pyramid)
 
 
-def pyramid_of(volume: object) -> Pyramid | None:
-    return _pyramids.get(volume)
+def pyramid_of(volume) -> Pyramid | None:
+    entry = _pyramids.get(id(volume.data))
+    return entry[1] if entry is not None and entry[0]() is volume.data else None
 
 
 @dataclass

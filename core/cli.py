@@ -112,6 +112,7 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--no-downsample", dest="downsample", action="store_false", default=None,
                    help="refuse a volume too big for the GPU instead of rendering a reduced level of detail")
     _add_budget_argument(r)
+    _add_brick_arguments(r)
     r.add_argument("--out", default="volray.png", help=".png, .exr or .npy (default %(default)s)")
 
     if importlib.util.find_spec(f"{__package__}.bench") is not None:  # the extension's zip leaves it out
@@ -250,6 +251,35 @@ def _add_budget_argument(parser: argparse.ArgumentParser) -> None:
                              "else half the memory available)")
 
 
+def _add_brick_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--bricked", action="store_true", default=None,
+                        help="a volume beyond the GPU budget renders through a brick pool at the detail the view "
+                             "needs (core/bricks.py) instead of downsampled whole; OME-Zarr always does")
+    parser.add_argument("--gpu-budget", metavar="SIZE",
+                        help="GPU memory for the volume's textures or brick pool, such as 1G or 512M (implies --bricked)")
+    parser.add_argument("--host-budget", metavar="SIZE",
+                        help="host memory for each volume's cached bricks, such as 2G (implies --bricked)")
+    parser.add_argument("--full-resolution", action="store_true", default=None,
+                        help="bricked frames load level 0 wherever the view sees the volume (implies --bricked)")
+
+
+def _brick_options(args: argparse.Namespace) -> dict:
+    """The Raycaster options of the brick arguments (none where none is given); --host-budget
+    is set for the process (core.bricks.set_host_budget)."""
+    from .bricks import set_host_budget
+
+    options: dict = {}
+    if args.gpu_budget is not None:
+        options["gpu_memory_budget"] = parse_bytes(args.gpu_budget, "--gpu-budget")
+    if args.host_budget is not None:
+        set_host_budget(parse_bytes(args.host_budget, "--host-budget"))
+    if args.full_resolution:
+        options["full_resolution"] = True
+    if options or args.bricked or args.host_budget is not None:
+        options["bricked"] = True
+    return options
+
+
 def _hints(args: argparse.Namespace) -> dict:
     return {"dims": args.dims, "dtype": args.dtype, "byte_order": args.byte_order,
             "spacing": tuple(args.spacing) if args.spacing else None,
@@ -272,6 +302,7 @@ def cmd_render(args: argparse.Namespace) -> int:
 
     if args.repeat < 0:
         raise SettingsError(f"--repeat must be >= 0, got {args.repeat}")
+    options = {**({} if args.downsample is None else {"downsample": args.downsample}), **_brick_options(args)}
     lights = (Light(),) if args.light == HEADLIGHT else load_lights(args.light)
     if args.labels:
         request = _label_request(args, lights)
@@ -281,7 +312,6 @@ def cmd_render(args: argparse.Namespace) -> int:
     settings = request.settings
     if args.samples is None:
         print(f"--samples auto: {settings.samples} samples per pixel (core.sampling.estimate_samples)")
-    options = {} if args.downsample is None else {"downsample": args.downsample}
     with Raycaster(**options) as raycaster:
         image = raycaster.render_request(request, tuple(args.size))
         times = []

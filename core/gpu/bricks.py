@@ -114,7 +114,7 @@ class BrickPool:
             if slot is None:
                 slot = self._take_slot(needed)
                 voxels = pyramid.brick(*key)
-                x, y, z = self._slot_origin(slot)
+                x, y, z = self.slot_origin(slot)
                 self.atlas.write(np.ascontiguousarray(voxels),
                                  viewport=(x, y, z, SLOT_VOXELS, SLOT_VOXELS, SLOT_VOXELS), alignment=1)
                 self.resident[key] = slot
@@ -123,7 +123,7 @@ class BrickPool:
             self.resident.move_to_end(key)
             slots.append(slot)
         check_gl(self.ctx, f"uploading {uploaded} bricks of {pyramid.name}")
-        coords = np.array([self._slot_index(s) for s in slots], dtype=np.uint8).reshape(-1, 3)
+        coords = np.array([self.slot_index(s) for s in slots], dtype=np.uint8).reshape(-1, 3)
         page = np.empty((*plan.page.shape[:3], 4), dtype=np.uint8)
         page[..., :3] = coords[plan.page[..., 0]]
         page[..., 3] = plan.page[..., 1]
@@ -134,10 +134,11 @@ class BrickPool:
         self.stats["bricks_uploaded"] += uploaded
         warning = None
         if plan.coarsened:
-            warning = (f"{pyramid.name}: the view needs {plan.wanted} bricks, the GPU brick pool holds "
-                       f"{self.slots} ({self.memory.describe()}): rendering coarser levels where they do not fit")
+            need = (f"{pyramid.name}: the view needs at least {plan.wanted} bricks, the GPU brick pool holds "
+                    f"{self.slots} ({self.memory.describe()})")
             if strict:
-                raise GpuError(f"{warning} (downsampling is off)")
+                raise GpuError(f"{need} and downsampling is off")
+            warning = f"{need}: rendering coarser levels where they do not fit"
             warnings.warn(warning, VolRayWarning, stacklevel=6)  # at the caller of Raycaster.render
             self.stats["coarsened_frames"] += 1
         self.last_frame = BrickFrame(plan, uploaded, uploaded_bytes, len(self.resident), self.slots, warning)
@@ -165,12 +166,12 @@ class BrickPool:
                 return self.resident.pop(key)
         raise GpuError("the brick pool is full of this frame's bricks")  # plan_frame keeps within slots
 
-    def _slot_index(self, slot: int) -> tuple[int, int, int]:
+    def slot_index(self, slot: int) -> tuple[int, int, int]:
         gx, gy, _ = self.grid
         return slot % gx, (slot // gx) % gy, slot // (gx * gy)
 
-    def _slot_origin(self, slot: int) -> tuple[int, int, int]:
-        return tuple(n * SLOT_VOXELS for n in self._slot_index(slot))
+    def slot_origin(self, slot: int) -> tuple[int, int, int]:
+        return tuple(n * SLOT_VOXELS for n in self.slot_index(slot))
 
     def release(self) -> None:
         for texture in (self.atlas, self.page_table):

@@ -181,6 +181,10 @@ def open_volume(path: str | os.PathLike, **hints: Any) -> Volume:
         from ..builtin import builtin_volume
 
         return builtin_volume(text[len("builtin:"):], dims=hints.get("dims"))
+    from .zarr_store import is_ome_zarr, read_ome_zarr
+
+    if is_ome_zarr(text):  # a folder or URL of a multiscale image: bricked, read as frames need it
+        return read_ome_zarr(text)
     path = Path(text)
     given = {k: v for k, v in hints.items() if v is not None}
 
