@@ -32,12 +32,15 @@ import numpy as np
 
 from .camera import Camera
 from .errors import SettingsError, VolumeFormatError
-from .limits import describe_bytes, memory_budget, parse_bytes
+from .limits import check_claim, describe_bytes, memory_budget, parse_bytes
+from .volume import Volume
 
 BRICK_VOXELS = 32  # the core of a brick, per axis
 SLOT_VOXELS = BRICK_VOXELS + 2  # with its one-voxel apron on each side
 MAX_LEVELS = 16  # the shader's per-level uniform arrays (32 * 2^15 voxels a side)
 HOST_BUDGET_ENV = "VOLRAY_HOST_BUDGET"
+# a pyramid's Volume holds its finest level of at most this many bytes (volume_of)
+OVERVIEW_BYTES = 16 << 20
 # of the host memory budget (core/limits.py) the brick cache may hold where nothing says otherwise
 HOST_CACHE_FRACTION = 0.25
 
@@ -209,6 +212,29 @@ class FramePlan:
         for level, _ in self.bricks:
             counts[level] = counts.get(level, 0) + 1
         return counts
+
+
+def volume_of(pyramid: Pyramid, spacing: tuple[float, float, float] = (1.0, 1.0, 1.0),
+              metadata: dict | None = None) -> Volume:
+    """A Volume for ``pyramid`` (level-0 ``spacing``), attached to it: its voxels are the finest
+    level of at most OVERVIEW_BYTES (its window, single-texture and CPU renders read those),
+    its box level 0's; the ray caster renders its bricks."""
+    itemsize = pyramid.dtype.itemsize
+    index = next((k for k, level in enumerate(pyramid.levels) if int(np.prod(level.dims)) * itemsize <= OVERVIEW_BYTES),
+                 len(pyramid.levels) - 1)
+    overview = pyramid.levels[index]
+    check_claim(pyramid.name, int(np.prod(overview.dims)) * itemsize, "the overview level")
+    try:
+        data = np.ascontiguousarray(overview.data[(slice(None),) * 3], dtype=pyramid.dtype)
+    except (OSError, ValueError, KeyError) as exc:
+        raise VolumeFormatError(pyramid.name, f"reading level {index}: {exc}") from None
+    box = np.array(pyramid.dims, dtype=np.float64) * np.array(spacing, dtype=np.float64)
+    volume = Volume(data, tuple(float(v) for v in box / np.array(overview.dims)), name=pyramid.name,
+                    metadata={**(metadata or {}), "levels": [list(level.dims) for level in pyramid.levels],
+                              "full size": describe_bytes(int(np.prod(pyramid.dims)) * itemsize),
+                              "overview level": index})
+    attach(volume, pyramid)
+    return volume
 
 
 def pixel_footprint(camera: Camera, size: tuple[int, int]) -> Callable[[np.ndarray], np.ndarray]:

@@ -6,8 +6,7 @@ scale and translation (the dataset's, then the multiscale's own, as NGFF compose
 where its voxels lie: level L's factor is its scale over level 0's, its offset the shift of its
 first voxel's edge, in level-0 voxels. Axes other than z, y, x (time, channel) are read at
 index 0 (a VolRayWarning says so where they hold more). Nothing is read but metadata and the
-overview: the finest level of at most OVERVIEW_BYTES, the Volume's own voxels (its window, the
-single-texture and CPU renders); the ray caster reads bricks as frames need them.
+overview (core.bricks.volume_of); the ray caster reads bricks as frames need them.
 """
 
 from __future__ import annotations
@@ -18,12 +17,10 @@ from pathlib import Path
 
 import numpy as np
 
-from ..bricks import Level, Pyramid, attach
+from ..bricks import Level, Pyramid, volume_of
 from ..errors import VolRayWarning, VolumeFormatError
-from ..limits import check_claim, describe_bytes
 from ..volume import Volume
 
-OVERVIEW_BYTES = 16 << 20
 SPATIAL = ("z", "y", "x")
 KEPT_DTYPES = (np.dtype(np.uint8), np.dtype(np.uint16), np.dtype(np.float32))
 URL_SCHEMES = ("http://", "https://")
@@ -41,15 +38,19 @@ def is_ome_zarr(location: str) -> bool:
 class SpatialArray:
     """A level's array seen as (z, y, x): other axes at index 0, values cast to a kept dtype."""
 
-    def __init__(self, array, axes: list[str], dtype: np.dtype) -> None:
+    def __init__(self, array, axes: list[str], dtype: np.dtype, source: str) -> None:
         self.array = array
+        self.source = source
         self.axes = axes
         self.dtype = dtype
         self.shape = tuple(int(array.shape[axes.index(a)]) for a in SPATIAL)
 
     def __getitem__(self, key: tuple[slice, slice, slice]) -> np.ndarray:
         selection = tuple(key[SPATIAL.index(a)] if a in SPATIAL else 0 for a in self.axes)
-        block = np.asarray(self.array[selection])
+        try:
+            block = np.asarray(self.array[selection])
+        except Exception as exc:  # a store's, a codec's or the network's: this source's failure
+            raise VolumeFormatError(self.source, f"reading {selection}: {_one_line(exc)}") from None
         order = [a for a in self.axes if a in SPATIAL]
         block = np.transpose(block, [order.index(a) for a in SPATIAL])
         return block.astype(self.dtype, copy=False)
@@ -107,28 +108,17 @@ def read_ome_zarr(location: str | os.PathLike, name: str | None = None) -> Volum
         if np.any(np.abs(offset) > factor):
             raise VolumeFormatError(text, f"level {len(levels)} is shifted by {offset.tolist()} level-0 voxels: "
                                     "more than one of its own voxels from level 0")
-        levels.append(Level(SpatialArray(array, axes, kept), tuple(float(f) for f in factor),
+        levels.append(Level(SpatialArray(array, axes, kept, text), tuple(float(f) for f in factor),
                             tuple(float(o) for o in offset)))
     label = name or Path(text.rstrip("/")).name or text
     try:
         pyramid = Pyramid(levels, label)
     except VolumeFormatError as exc:
         raise VolumeFormatError(text, str(exc)) from None
-    overview_level = next((k for k, level in enumerate(levels)
-                           if int(np.prod(level.dims)) * kept.itemsize <= OVERVIEW_BYTES), len(levels) - 1)
-    overview = levels[overview_level]
-    check_claim(text, int(np.prod(overview.dims)) * kept.itemsize, "the overview level")
     try:
-        data = np.ascontiguousarray(overview.data[(slice(None),) * 3])
-    except Exception as exc:
-        raise VolumeFormatError(text, f"reading level {overview_level}: {_one_line(exc)}") from None
-    box = np.array(pyramid.dims, dtype=np.float64) * scales[0]  # level 0's box, x y z
-    spacing = tuple(float(v) for v in box / np.array(overview.dims))
-    volume = Volume(data, spacing, name=label, metadata={
-        "format": "OME-Zarr", "levels": [list(level.dims) for level in levels],
-        "full size": describe_bytes(int(np.prod(pyramid.dims)) * kept.itemsize), "overview level": overview_level})
-    attach(volume, pyramid)
-    return volume
+        return volume_of(pyramid, tuple(float(v) for v in scales[0]), {"format": "OME-Zarr"})
+    except VolumeFormatError as exc:
+        raise VolumeFormatError(text, str(exc)) from None
 
 
 def _transforms(source: str, transforms, count: int) -> tuple[np.ndarray, np.ndarray]:
