@@ -21,7 +21,6 @@ Pyramids of arrays are built by core.gpu.lod.build_pyramid.
 
 from __future__ import annotations
 
-import heapq
 import os
 import weakref
 from collections import OrderedDict
@@ -306,46 +305,56 @@ def plan_frame(pyramid: Pyramid, camera: Camera, size: tuple[int, int], extent: 
     top = pyramid.levels[coarsest]
     grid = np.stack(np.meshgrid(*[np.arange(n) for n in top.bricks], indexing="ij"), axis=-1).reshape(-1, 3)
     chosen: list[tuple[int, tuple[int, int, int]]] = [(coarsest, tuple(int(v) for v in b)) for b in grid]
-    heap: list = []
-
-    def push(level: int, index: np.ndarray) -> None:
-        if level == 0 or not len(index):
-            return
-        ratio, screen = priority(level, index)
-        for b, r, s in zip(index, ratio, screen, strict=True):
-            if full_resolution or r > 1.0:
-                heapq.heappush(heap, (-s, level, tuple(int(v) for v in b)))
-
-    push(coarsest, grid[keep(coarsest, grid)])
+    # level by level, the bricks to refine (in view, not empty, voxels above a pixel), largest on
+    # screen first, while their children fit the pool; the rest stay at their level
+    refine = grid[keep(coarsest, grid)]
     coarsened = False
     wanted = len(chosen)
-    while heap:
-        _, level, index = heapq.heappop(heap)
-        children = _children(pyramid, level, index)
-        children = children[keep(level - 1, children)]
+    for level in range(coarsest, 0, -1):
+        if not len(refine):
+            break
+        ratio, screen = priority(level, refine)
+        coarse = (ratio > 1.0) | full_resolution
+        refine = refine[coarse][np.argsort(-screen[coarse], kind="stable")]
+        children, parent = _children(pyramid, level, refine)
+        kept = keep(level - 1, children)
+        children, parent = children[kept], parent[kept]
         wanted += len(children)
-        if len(chosen) + len(children) > slots:
+        counts = np.bincount(parent, minlength=len(refine))
+        fits = np.cumsum(counts) <= slots - len(chosen)
+        if not fits.all():
             coarsened = True
-            continue
+            fits[np.argmin(fits):] = False  # the rest, smaller on screen, stay coarser
+        children = children[fits[parent]]
         chosen.extend((level - 1, tuple(int(v) for v in c)) for c in children)
-        push(level - 1, children)
+        refine = children
     if len(chosen) > slots:
         raise SettingsError(f"{pyramid.name}: the GPU brick pool of {slots} bricks cannot hold even the "
                             f"coarsest level ({len(chosen)} bricks of {describe_bytes(pyramid.slot_bytes)})")
     return FramePlan(chosen, _page_table(pyramid, chosen), coarsened, wanted)
 
 
-def _children(pyramid: Pyramid, level: int, index: tuple[int, int, int]) -> np.ndarray:
-    """The bricks (n, 3) of level - 1 that overlap brick ``index`` of ``level``."""
+def _children(pyramid: Pyramid, level: int, parents: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The bricks (n, 3) of level - 1 that overlap bricks ``parents`` (m, 3) of ``level``, and the
+    row of ``parents`` each belongs to."""
     parent, child = pyramid.levels[level], pyramid.levels[level - 1]
-    ranges = []
+    firsts, counts = [], []
     for axis in range(3):
-        start, end = parent.brick_span(axis, np.array(index[axis]))
+        start, end = parent.brick_span(axis, parents[:, axis])
         span = child.factor[axis] * BRICK_VOXELS
-        first = int(np.floor((start - child.offset[axis]) / span))
-        last = int(np.ceil((end - child.offset[axis]) / span)) - 1
-        ranges.append(np.arange(max(first, 0), min(last, child.bricks[axis] - 1) + 1))
-    return np.stack(np.meshgrid(*ranges, indexing="ij"), axis=-1).reshape(-1, 3)
+        first = np.maximum(np.floor((start - child.offset[axis]) / span).astype(np.int64), 0)
+        last = np.minimum(np.ceil((end - child.offset[axis]) / span).astype(np.int64) - 1, child.bricks[axis] - 1)
+        firsts.append(first)
+        counts.append(np.maximum(last - first + 1, 0))
+    most = [int(c.max()) if len(c) else 0 for c in counts]
+    out, rows = [], []
+    for steps in np.ndindex(*most):
+        inside = np.all([steps[a] < counts[a] for a in range(3)], axis=0)
+        out.append(np.stack([firsts[a] + steps[a] for a in range(3)], axis=1)[inside])
+        rows.append(np.flatnonzero(inside))
+    if not out:
+        return np.zeros((0, 3), np.int64), np.zeros(0, np.int64)
+    return np.concatenate(out), np.concatenate(rows)
 
 
 def _page_table(pyramid: Pyramid, chosen: list[tuple[int, tuple[int, int, int]]]) -> np.ndarray:
@@ -358,8 +367,9 @@ def _page_table(pyramid: Pyramid, chosen: list[tuple[int, tuple[int, int, int]]]
     for i in order:
         level, index = chosen[i]
         sel = []
-        for axis in range(3):
-            hits = np.flatnonzero(maps[level][axis] == index[axis])
-            sel.append(slice(int(hits[0]), int(hits[-1]) + 1) if len(hits) else slice(0, 0))
+        for axis in range(3):  # the cells of a brick are a run: the maps do not decrease
+            cells = maps[level][axis]
+            sel.append(slice(int(np.searchsorted(cells, index[axis], "left")),
+                             int(np.searchsorted(cells, index[axis], "right"))))
         page[sel[2], sel[1], sel[0]] = (i, level)
     return page

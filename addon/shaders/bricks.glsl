@@ -5,25 +5,38 @@
 // u_level_offset[L] + u_level_factor[L] * [k, k + 1]; the cell's brick is the one holding the
 // cell's centre (core.bricks.Level.cell_bricks computes the same).
 uniform usampler3D u_page_table;
-uniform vec3 u_brick_dims;                    // level-0 voxels (x, y, z)
+uniform vec3 u_brick_edges;                   // box units -> level-0 voxel edges: dims / extent
+uniform vec3 u_brick_cells;                   // the page table's cells, minus one
 uniform vec3 u_atlas_size;                    // the pool's texels
 uniform vec3 u_level_factor[BRICK_LEVELS];
 uniform vec3 u_level_offset[BRICK_LEVELS];
 uniform vec3 u_level_dims[BRICK_LEVELS];
 
-float bricked_value(vec3 p) {
-    vec3 edge = p / u_extent * u_brick_dims;  // level-0 voxel edges
-    ivec3 cells = textureSize(u_page_table, 0);
-    ivec3 cell = clamp(ivec3(floor(edge / BRICK_VOXELS)), ivec3(0), cells - 1);
-    uvec4 entry = texelFetch(u_page_table, cell, 0);
+// the latest cell's mapping from level-0 edges to atlas coordinates, and its bounds: a ray's
+// samples stay in one cell for many steps, so the page table is read once a cell
+vec3 brick_cell = vec3(-1.0);
+vec3 brick_scale, brick_bias, brick_lo, brick_hi;
+
+void enter_cell(vec3 cell) {
+    brick_cell = cell;
+    uvec4 entry = texelFetch(u_page_table, ivec3(cell), 0);
     int level = int(entry.w);
-    vec3 factor = u_level_factor[level], offset = u_level_offset[level];
-    vec3 brick = floor(((vec3(cell) + 0.5) * BRICK_VOXELS - offset) / (factor * BRICK_VOXELS));
-    brick = clamp(brick, vec3(0.0), ceil(u_level_dims[level] / BRICK_VOXELS) - 1.0);
-    // the level's voxel edges, clamped to its grid (as a single texture clamps to its edge)
-    vec3 k = clamp((edge - offset) / factor, vec3(0.0), u_level_dims[level]);
-    // slot texel j holds voxel brick * BRICK_VOXELS - 1 + j: edge k lies at k - brick * B + 1
+    vec3 factor = u_level_factor[level], offset = u_level_offset[level], dims = u_level_dims[level];
+    vec3 brick = floor(((cell + 0.5) * BRICK_VOXELS - offset) / (factor * BRICK_VOXELS));
+    brick = clamp(brick, vec3(0.0), ceil(dims / BRICK_VOXELS) - 1.0);
+    // slot texel j holds voxel brick * B - 1 + j: the level's edge k lies at slot + k - brick * B + 1
+    vec3 origin = vec3(entry.xyz) * (BRICK_VOXELS + 2.0) - brick * BRICK_VOXELS + 1.0;
+    brick_scale = 1.0 / (factor * u_atlas_size);
+    brick_bias = (origin - offset / factor) / u_atlas_size;
+    // within the level's grid (a single texture clamps to its edge) and the slot
     vec3 slot = vec3(entry.xyz) * (BRICK_VOXELS + 2.0);
-    vec3 texel = slot + clamp(k - brick * BRICK_VOXELS + 1.0, vec3(0.5), vec3(BRICK_VOXELS + 1.5));
-    return texture(u_volume, texel / u_atlas_size).r;
+    brick_lo = max(origin, slot + 0.5) / u_atlas_size;
+    brick_hi = min(origin + dims, slot + BRICK_VOXELS + 1.5) / u_atlas_size;
+}
+
+float bricked_value(vec3 p) {
+    vec3 edge = p * u_brick_edges;  // level-0 voxel edges
+    vec3 cell = clamp(floor(edge * (1.0 / BRICK_VOXELS)), vec3(0.0), u_brick_cells);
+    if (any(notEqual(cell, brick_cell))) enter_cell(cell);
+    return texture(u_volume, clamp(edge * brick_scale + brick_bias, brick_lo, brick_hi)).r;
 }

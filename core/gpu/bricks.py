@@ -144,10 +144,11 @@ class BrickPool:
         self.last_frame = BrickFrame(plan, uploaded, uploaded_bytes, len(self.resident), self.slots, warning)
         return self.last_frame
 
-    def uniforms(self) -> dict[str, object]:
-        """bricks.glsl's uniforms (the per-level arrays are written by write_level_uniforms)."""
+    def uniforms(self, extent) -> dict[str, object]:
+        """bricks.glsl's uniforms for a box of ``extent`` (the per-level arrays: level_arrays)."""
         pyramid = self.pyramid
-        return {"u_brick_dims": tuple(float(n) for n in pyramid.dims),
+        return {"u_brick_edges": tuple(float(n / e) for n, e in zip(pyramid.dims, extent, strict=True)),
+                "u_brick_cells": tuple(float(n - 1) for n in pyramid.cells),
                 "u_atlas_size": tuple(float(n * SLOT_VOXELS) for n in self.grid)}
 
     def level_arrays(self) -> dict[str, np.ndarray]:

@@ -269,9 +269,7 @@ class Raycaster:
         projections = bool(request.channels) and bool(blend_weights(request.channels, "mip").any())
         # the brick ranges bound trilinear values only: the B-spline reaches two voxels out and
         # its coefficients overshoot the data, so tricubic frames march every brick
-        # (a bricked frame skips empty bricks when it chooses them, core.bricks.plan_frame)
-        skip = (settings.empty_skipping and request.mode.skips_empty and not uploaded.cubic and not projections
-                and pyramid is None)
+        skip = settings.empty_skipping and request.mode.skips_empty and not uploaded.cubic and not projections
         if skip and classifications:
             bind_texture(self.tables.channel_occupancy(
                 classifications, tuple(style.shown for style in request.channels), id(volume), uploaded,
@@ -359,13 +357,16 @@ class Raycaster:
         frame = self.bricks.update(request.camera, size, volume.extent, settings.step(volume.diagonal), visible,
                                    self.full_resolution, strict=not self.volumes.allow_downsample)
         bind_texture(self.bricks.page_table, "u_page_table")
-        set_uniforms(program, self.bricks.uniforms())
+        set_uniforms(program, self.bricks.uniforms(volume.extent))
         for name, value in self.bricks.level_arrays().items():
             write_uniform(program, name, value)
         self.last_bricks = frame
         scale = TEXTURE_DTYPES[pyramid.dtype][1]
+        # empty-space skipping reads level 0's brick ranges (unknown ones, not yet read, span everything)
+        lo, hi = pyramid.ranges[0]
+        ranges = (np.where(np.isnan(lo), -np.inf, lo), np.where(np.isnan(hi), np.inf, hi))
         return GpuVolume(self.bricks.atlas, scale, pyramid.dims, volume.version, 0, volume.data,
-                         warning=frame.warning)
+                         warning=frame.warning, brick=BRICK_VOXELS, _ranges=ranges)
 
     def _set_ray_uniforms(self, program, size, volume: Volume, camera: Camera, settings: RenderSettings) -> None:
         """The uniforms of ray.glsl: the rays of every pixel and their step."""

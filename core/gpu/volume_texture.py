@@ -61,6 +61,7 @@ class GpuVolume:
     value_offset: float = 0.0
     gradient_code: GradientCode | None = None
     upper: object | None = None  # channels LANE_CHANNELS.. of a volume of more
+    brick: int = BRICK  # voxels a side of the bricks of brick_ranges (a brick pool's: core.bricks)
     _ranges: tuple[np.ndarray, np.ndarray] | None = field(default=None, repr=False)
 
     def release(self) -> None:
@@ -71,7 +72,7 @@ class GpuVolume:
     @property
     def brick_ranges(self) -> tuple[np.ndarray, np.ndarray]:
         if self._ranges is None:
-            self._ranges = brick_ranges(self.data, BRICK)
+            self._ranges = brick_ranges(self.data, self.brick)
         return self._ranges
 
     @property
@@ -88,11 +89,11 @@ class GpuVolume:
 
     @property
     def brick_count(self) -> tuple[float, float, float]:
-        return tuple(float(-(-n // BRICK)) for n in self.dims)
+        return tuple(float(-(-n // self.brick)) for n in self.dims)
 
     def brick_scale(self, extent) -> tuple[float, float, float]:
         """Box space -> brick index."""
-        return tuple(np.array(self.dims) / BRICK / extent)
+        return tuple(np.array(self.dims) / self.brick / extent)
 
 
 class VolumeTextures:

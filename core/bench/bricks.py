@@ -1,0 +1,280 @@
+"""Section 13: bricked out-of-core volumes (core/bricks.py, core/gpu/bricks.py).
+
+1. A volume that fits, bricked against the single texture, the camera at several distances:
+   frame time (wall, each path's readback included, bricks resident: the per-frame plan and page
+   table included), the bytes each frame samples from (the bricks it uses; the whole texture),
+   and the bricked image's RMSE against the single texture's.
+2. A large memory-mapped uint16 raw (made with numpy in a temporary folder, deleted after):
+   the pyramid's build (once, into a cache folder there), the first image's time (cold: the
+   build included; warm: from the cache), the host memory the process holds (RSS, and of it
+   the anonymous part: what the memory maps' pages do not account for), and a close-up's levels.
+3. A simulated 1 TiB uint16 multiscale store whose chunks are computed when read (never
+   written): first image time and the voxels loaded per covered pixel, far and close, against
+   the raw's at the same framing (the cost follows the screen, not the data).
+"""
+
+from __future__ import annotations
+
+import resource
+import shutil
+import tempfile
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from ..bricks import BRICK_VOXELS, Level, Pyramid, attach, volume_of
+from ..camera import Camera
+from ..gpu import Raycaster
+from ..gpu.lod import build_pyramid, level_dims
+from ..limits import describe_bytes
+from ..transfer import ControlPoint, TransferFunction
+from ..volume import Volume
+from .config import render_settings
+from .metrics import rmse
+from .results import Section
+
+# per bench level: the fitting volume's side, the raw's dims (x, y, z), the frame size, the
+# repeats, whether the 1 TiB store runs
+SIZES = {
+    "full": {"fits": 256, "raw": (1024, 1024, 1024), "size": (256, 256), "repeats": 5, "tera": True},
+    "quick": {"fits": 192, "raw": (1024, 1024, 512), "size": (192, 192), "repeats": 3, "tera": True},
+    "smoke": {"fits": 64, "raw": (128, 128, 96), "size": (48, 48), "repeats": 1, "tera": False},
+}
+DISTANCES = (0.55, 0.8, 1.2, 2.0, 3.5, 6.0)  # camera distance over the default framing's
+GPU_POOL = 1 << 30  # the budget of the large volumes' frames
+TERA_DIMS = (8192, 8192, 8192)  # uint16: 1 TiB
+SAMPLES = 256
+
+
+@dataclass(kw_only=True)
+class DistancePoint:
+    distance: float  # over the default camera's
+    single_ms: float
+    bricked_ms: float
+    single_bytes: int
+    bricked_bytes: int
+    rmse: float
+    levels: dict[int, int]
+
+
+@dataclass(kw_only=True)
+class LargeVolume:
+    label: str
+    dims: list[int]
+    nbytes: int
+    build_s: float | None  # the pyramid's build (None: none, computed levels)
+    first_cold_s: float  # the first image, the build included
+    first_warm_s: float | None  # the first image of a new ray caster, the pyramid from the cache
+    rss_bytes: int
+    anon_bytes: int
+    peak_rss_bytes: int
+    far_voxels_per_pixel: float
+    close_voxels_per_pixel: float
+    close_levels: dict[int, int]
+    close_coarsened: bool
+
+
+@dataclass(kw_only=True)
+class BricksSection(Section):
+    fits_dims: list[int]
+    size: list[int]
+    repeats: int
+    settings: str
+    points: list[DistancePoint]
+    large: list[LargeVolume] = field(default_factory=list)
+
+
+def smooth_field(z: np.ndarray, y: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """The bench's volume at box coordinates in [0, 1]: ripples in a soft ball (uint16)."""
+    ball = np.clip(1.2 - 2.4 * np.sqrt((x - 0.5) ** 2 + (y - 0.5) ** 2 + (z - 0.5) ** 2), 0.0, 1.0)
+    ripples = 0.55 + 0.45 * np.sin(23.0 * x + 7.0 * y) * np.cos(19.0 * z - 5.0 * x)
+    return (ball * ripples * 65535.0).astype(np.uint16)
+
+
+def _grid(shape, start=(0, 0, 0), spacing=(1.0, 1.0, 1.0), dims=None):
+    """Box coordinates (z, y, x broadcastable) of voxel centres start.. of a grid of ``dims``."""
+    dims = dims or shape
+    return [((np.arange(n) + s + 0.5) * f / d).reshape([-1 if i == a else 1 for i in range(3)])
+            for a, (n, s, f, d) in enumerate(zip(shape, start, spacing, dims, strict=True))]
+
+
+class ComputedLevel:
+    """A level of the simulated store: (z, y, x) slices computed from smooth_field when read."""
+
+    def __init__(self, dims: tuple[int, int, int], factor: int, full: tuple[int, int, int]) -> None:
+        self.shape = dims[::-1]
+        self.dtype = np.dtype(np.uint16)
+        self.factor = factor
+        self.full = full[::-1]
+
+    def __getitem__(self, key: tuple[slice, slice, slice]) -> np.ndarray:
+        starts = [k.start or 0 for k in key]
+        counts = [min(k.stop if k.stop is not None else n, n) - s for k, s, n in zip(key, starts, self.shape, strict=True)]
+        z, y, x = _grid(counts, starts, (self.factor,) * 3, self.full)
+        return smooth_field(z, y, x)
+
+
+def tera_pyramid() -> Pyramid:
+    levels, k = [], 0
+    while True:
+        dims = level_dims(TERA_DIMS, k)
+        levels.append(Level(ComputedLevel(dims, 1 << k, TERA_DIMS), (float(1 << k),) * 3))
+        if max(dims) <= BRICK_VOXELS:
+            break
+        k += 1
+    return Pyramid(levels, "simulated 1 TiB store")
+
+
+def bench_tf() -> TransferFunction:
+    return TransferFunction([ControlPoint(0.0, (0.1, 0.2, 0.6), 0.0), ControlPoint(0.35, (0.2, 0.5, 1.0), 0.0),
+                             ControlPoint(0.7, (1.0, 0.7, 0.3), 0.35), ControlPoint(1.0, (1.0, 0.95, 0.8), 0.9)],
+                            name="bench ripples")
+
+
+def camera_at(extent: np.ndarray, distance: float) -> Camera:
+    centre = np.asarray(extent) / 2.0
+    direction = np.array((0.62, -0.7, 0.36))
+    direction /= np.linalg.norm(direction)
+    return Camera.perspective(centre + direction * 2.4 * distance, centre, (0, 0, 1), 30)
+
+
+def close_camera(extent: np.ndarray) -> Camera:
+    """Inside the box near a face, looking across it: level 0 is needed near the eye."""
+    centre = np.asarray(extent) / 2.0
+    return Camera.perspective(centre + np.array((0.2, -0.62, 0.1)), centre + np.array((0.1, 0.0, 0.0)), (0, 0, 1), 40)
+
+
+def _timed(rc: Raycaster, volume: Volume, tf, camera, settings, size, repeats: int) -> tuple[float, np.ndarray]:
+    image = rc.render(volume, tf, camera, size, settings)  # warm: programs, tables, bricks
+    times = []
+    for _ in range(repeats):
+        start = time.perf_counter()
+        image = rc.render(volume, tf, camera, size, settings)
+        times.append((time.perf_counter() - start) * 1e3)
+    return float(np.median(times)), image
+
+
+def _memory() -> tuple[int, int, int]:
+    """(RSS, its anonymous part, peak RSS) of this process, bytes (Linux; 0 elsewhere)."""
+    rss = anon = 0
+    try:
+        with open("/proc/self/status") as fh:
+            for line in fh:
+                if line.startswith("VmRSS:"):
+                    rss = int(line.split()[1]) * 1024
+                elif line.startswith("RssAnon:"):
+                    anon = int(line.split()[1]) * 1024
+    except OSError:
+        pass
+    return rss, anon, resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
+
+
+def _per_pixel(rc: Raycaster, image: np.ndarray) -> float:
+    covered = max(int(np.count_nonzero(image[..., 3] > 1e-3)), 1)
+    return rc.last_bricks.loaded_voxels / covered
+
+
+def measure_fits(ctx, sizes: dict) -> tuple[list[DistancePoint], list[int]]:
+    side = sizes["fits"]
+    z, y, x = _grid((side, side, side))
+    volume = Volume(smooth_field(z, y, x), name="ripples")
+    bricked = Volume(volume.data.copy(), name="ripples bricked")  # a pyramid is attached to its voxels
+    attach(bricked, build_pyramid(bricked.data, bricked.name))
+    tf, size = bench_tf(), tuple(sizes["size"])
+    settings = render_settings(samples=SAMPLES, rays=1, jitter=False, empty_skipping=True)
+    rc = ctx.raycaster
+    points = []
+    with ctx.progress(len(DISTANCES), "bricks: distances") as bar:
+        for distance in DISTANCES:
+            camera = camera_at(volume.extent, distance)
+            single_ms, single = _timed(rc, volume, tf, camera, settings, size, sizes["repeats"])
+            bricked_ms, image = _timed(rc, bricked, tf, camera, settings, size, sizes["repeats"])
+            frame = rc.last_bricks
+            points.append(DistancePoint(distance=distance, single_ms=single_ms, bricked_ms=bricked_ms,
+                                        single_bytes=int(volume.data.nbytes),
+                                        bricked_bytes=frame.loaded_voxels * volume.data.itemsize,
+                                        rmse=rmse(image, single), levels=frame.plan.levels()))
+            bar.update()
+    return points, [side] * 3
+
+
+def measure_raw(sizes: dict, tf, settings, size) -> LargeVolume:
+    dims = sizes["raw"]
+    folder = Path(tempfile.mkdtemp(prefix="volray-bricks-"))
+    try:
+        path = folder / "big.raw"
+        shape = dims[::-1]
+        out = np.memmap(path, dtype=np.uint16, mode="w+", shape=shape)
+        planes = max(1, (64 << 20) // (dims[0] * dims[1] * 2))
+        for start in range(0, shape[0], planes):
+            count = min(planes, shape[0] - start)
+            z, y, x = _grid((count, shape[1], shape[2]), (start, 0, 0), dims=shape)
+            out[start:start + count] = smooth_field(z, y, x)
+        out.flush()
+        del out
+        cache = folder / "cache"
+        mapped = np.memmap(path, dtype=np.uint16, mode="r", shape=shape)
+        volume = Volume(mapped, name="big.raw", window=(0.0, 65535.0))
+        start = time.perf_counter()
+        pyramid = build_pyramid(mapped, volume.name, cache=cache, progress=True)
+        build_s = time.perf_counter() - start
+        attach(volume, pyramid)
+        with Raycaster(gpu_memory_budget=GPU_POOL, bricked=True) as rc:
+            far = camera_at(volume.extent, 1.2)
+            image = rc.render(volume, tf, far, size, settings)
+            first_cold = time.perf_counter() - start
+            far_per_pixel = _per_pixel(rc, image)
+            close = rc.render(volume, tf, close_camera(volume.extent), size, settings)
+            close_frame = rc.last_bricks
+            close_per_pixel = _per_pixel(rc, close)
+        warm_volume = Volume(np.memmap(path, dtype=np.uint16, mode="r", shape=shape), name="big.raw",
+                             window=(0.0, 65535.0))
+        start = time.perf_counter()
+        attach(warm_volume, build_pyramid(warm_volume.data, warm_volume.name, cache=cache))
+        with Raycaster(gpu_memory_budget=GPU_POOL, bricked=True) as rc:
+            rc.render(warm_volume, tf, camera_at(volume.extent, 1.2), size, settings)
+            first_warm = time.perf_counter() - start
+        rss, anon, peak = _memory()
+        return LargeVolume(label=f"memory-mapped raw, {describe_bytes(mapped.nbytes)}", dims=list(dims),
+                           nbytes=int(mapped.nbytes), build_s=build_s, first_cold_s=first_cold,
+                           first_warm_s=first_warm, rss_bytes=rss, anon_bytes=anon, peak_rss_bytes=peak,
+                           far_voxels_per_pixel=far_per_pixel, close_voxels_per_pixel=close_per_pixel,
+                           close_levels=close_frame.plan.levels(), close_coarsened=close_frame.plan.coarsened)
+    finally:
+        shutil.rmtree(folder, ignore_errors=True)
+
+
+def measure_tera(tf, settings, size) -> LargeVolume:
+    start = time.perf_counter()
+    pyramid = tera_pyramid()
+    volume = volume_of(pyramid)
+    with Raycaster(gpu_memory_budget=GPU_POOL) as rc:
+        image = rc.render(volume, tf, camera_at(volume.extent, 1.2), size, settings)
+        first = time.perf_counter() - start
+        far_per_pixel = _per_pixel(rc, image)
+        close = rc.render(volume, tf, close_camera(volume.extent), size, settings)
+        close_frame = rc.last_bricks
+        close_per_pixel = _per_pixel(rc, close)
+    rss, anon, peak = _memory()
+    nbytes = int(np.prod(TERA_DIMS)) * 2
+    return LargeVolume(label=f"simulated multiscale store, {describe_bytes(nbytes)}", dims=list(TERA_DIMS),
+                       nbytes=nbytes, build_s=None, first_cold_s=first, first_warm_s=None, rss_bytes=rss,
+                       anon_bytes=anon, peak_rss_bytes=peak, far_voxels_per_pixel=far_per_pixel,
+                       close_voxels_per_pixel=close_per_pixel, close_levels=close_frame.plan.levels(),
+                       close_coarsened=close_frame.plan.coarsened)
+
+
+def run(ctx) -> Section:
+    sizes = SIZES[ctx.config.level]
+    points, dims = measure_fits(ctx, sizes)
+    tf = bench_tf()
+    settings = render_settings(samples=SAMPLES, rays=1, jitter=False, empty_skipping=True)
+    size = tuple(sizes["size"])
+    large = [measure_raw(sizes, tf, settings, size)]
+    if sizes["tera"]:
+        large.append(measure_tera(tf, settings, size))
+    return BricksSection(fits_dims=dims, size=list(size), repeats=sizes["repeats"],
+                         settings=f"{settings.classification}, {SAMPLES} samples, {settings.rays} rays, unlit",
+                         points=points, large=large)
