@@ -25,7 +25,7 @@ import os
 import weakref
 from collections import OrderedDict
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -193,12 +193,10 @@ class Pyramid:
 # -- the frame's choice ---------------------------------------------------------------------
 @dataclass
 class FramePlan:
-    """The bricks one frame needs: (level, (x, y, z)) each, coarsest first; the page table
-    (z, y, x, 2) of level-0 cells: the index into ``bricks`` of the finest brick covering each
-    cell and its level; whether the pool held less than the view asked for."""
+    """The bricks one frame needs: (level, (x, y, z)) each, coarsest first; whether the pool held
+    less than the view asked for."""
 
     bricks: list[tuple[int, tuple[int, int, int]]]
-    page: np.ndarray = field(repr=False)
     coarsened: bool = False
     wanted: int = 0  # bricks the view asked for (more than ``bricks`` where coarsened)
 
@@ -331,7 +329,7 @@ def plan_frame(pyramid: Pyramid, camera: Camera, size: tuple[int, int], extent: 
     if len(chosen) > slots:
         raise SettingsError(f"{pyramid.name}: the GPU brick pool of {slots} bricks cannot hold even the "
                             f"coarsest level ({len(chosen)} bricks of {describe_bytes(pyramid.slot_bytes)})")
-    return FramePlan(chosen, _page_table(pyramid, chosen), coarsened, wanted)
+    return FramePlan(chosen, coarsened, wanted)
 
 
 def _children(pyramid: Pyramid, level: int, parents: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -357,11 +355,11 @@ def _children(pyramid: Pyramid, level: int, parents: np.ndarray) -> tuple[np.nda
     return np.concatenate(out), np.concatenate(rows)
 
 
-def _page_table(pyramid: Pyramid, chosen: list[tuple[int, tuple[int, int, int]]]) -> np.ndarray:
-    """(z, y, x, 2) int32: per level-0 cell, the index into ``chosen`` of the finest brick that
-    holds the cell's centre, and its level; coarse bricks are written first, finer over them."""
+def page_table(pyramid: Pyramid, chosen: list[tuple[int, tuple[int, int, int]]], entries: np.ndarray) -> np.ndarray:
+    """(z, y, x, C) of entries[i] (C values each) at every level-0 cell whose centre brick
+    ``chosen[i]`` holds, the finest such brick winning: coarse bricks are written first."""
     cx, cy, cz = pyramid.cells
-    page = np.zeros((cz, cy, cx, 2), dtype=np.int32)
+    page = np.zeros((cz, cy, cx, entries.shape[1]), dtype=entries.dtype)
     maps = [[level.cell_bricks(axis, n) for axis, n in enumerate((cx, cy, cz))] for level in pyramid.levels]
     order = sorted(range(len(chosen)), key=lambda i: -chosen[i][0])
     for i in order:
@@ -371,5 +369,5 @@ def _page_table(pyramid: Pyramid, chosen: list[tuple[int, tuple[int, int, int]]]
             cells = maps[level][axis]
             sel.append(slice(int(np.searchsorted(cells, index[axis], "left")),
                              int(np.searchsorted(cells, index[axis], "right"))))
-        page[sel[2], sel[1], sel[0]] = (i, level)
+        page[sel[2], sel[1], sel[0]] = entries[i]
     return page

@@ -16,7 +16,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..bricks import BRICK_VOXELS, MAX_LEVELS, SLOT_VOXELS, FramePlan, Pyramid, plan_frame
+from ..bricks import BRICK_VOXELS, MAX_LEVELS, SLOT_VOXELS, FramePlan, Pyramid, page_table, plan_frame
 from ..camera import Camera
 from ..errors import GpuError, VolRayWarning
 from ..limits import describe_bytes
@@ -123,11 +123,9 @@ class BrickPool:
             self.resident.move_to_end(key)
             slots.append(slot)
         check_gl(self.ctx, f"uploading {uploaded} bricks of {pyramid.name}")
-        coords = np.array([self.slot_index(s) for s in slots], dtype=np.uint8).reshape(-1, 3)
-        page = np.empty((*plan.page.shape[:3], 4), dtype=np.uint8)
-        page[..., :3] = coords[plan.page[..., 0]]
-        page[..., 3] = plan.page[..., 1]
-        data = page.tobytes()
+        entries = np.array([(*self.slot_index(slot), level) for slot, (level, _) in zip(slots, plan.bricks, strict=True)],
+                           dtype=np.uint8)
+        data = page_table(pyramid, plan.bricks, entries).tobytes()
         if data != self._page_key:
             self.page_table.write(data, alignment=1)
             self._page_key = data

@@ -269,7 +269,8 @@ class Raycaster:
         projections = bool(request.channels) and bool(blend_weights(request.channels, "mip").any())
         # the brick ranges bound trilinear values only: the B-spline reaches two voxels out and
         # its coefficients overshoot the data, so tricubic frames march every brick
-        skip = settings.empty_skipping and request.mode.skips_empty and not uploaded.cubic and not projections
+        skip = (settings.empty_skipping and request.mode.skips_empty and not uploaded.cubic and not projections
+                and uploaded.brick_ranges[0].shape == tuple(int(n) for n in uploaded.brick_count[::-1]))
         if skip and classifications:
             bind_texture(self.tables.channel_occupancy(
                 classifications, tuple(style.shown for style in request.channels), id(volume), uploaded,
@@ -362,11 +363,13 @@ class Raycaster:
             write_uniform(program, name, value)
         self.last_bricks = frame
         scale = TEXTURE_DTYPES[pyramid.dtype][1]
-        # empty-space skipping reads level 0's brick ranges (unknown ones, not yet read, span everything)
+        # empty-space skipping reads level 0's brick ranges where all are known (a pyramid built
+        # here); a store read lazily (OME-Zarr) skips only the empty bricks the plan leaves out
         lo, hi = pyramid.ranges[0]
-        ranges = (np.where(np.isnan(lo), -np.inf, lo), np.where(np.isnan(hi), np.inf, hi))
+        known = not np.isnan(lo).any()
         return GpuVolume(self.bricks.atlas, scale, pyramid.dims, volume.version, 0, volume.data,
-                         warning=frame.warning, brick=BRICK_VOXELS, _ranges=ranges)
+                         warning=frame.warning, brick=BRICK_VOXELS,
+                         _ranges=(lo, hi) if known else (np.full((1, 1, 1), -np.inf), np.full((1, 1, 1), np.inf)))
 
     def _set_ray_uniforms(self, program, size, volume: Volume, camera: Camera, settings: RenderSettings) -> None:
         """The uniforms of ray.glsl: the rays of every pixel and their step."""
