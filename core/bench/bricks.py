@@ -24,7 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..bricks import BRICK_VOXELS, Level, Pyramid, attach, volume_of
+from ..bricks import BRICK_VOXELS, Level, Pyramid, attach, plan_frame, pyramid_of, volume_of
 from ..camera import Camera
 from ..gpu import Raycaster
 from ..gpu.lod import build_pyramid, level_dims
@@ -53,6 +53,7 @@ class DistancePoint:
     distance: float  # over the default camera's
     single_ms: float
     bricked_ms: float
+    plan_ms: float  # of bricked_ms: choosing the bricks and making the page table (CPU)
     single_bytes: int
     bricked_bytes: int
     rmse: float
@@ -176,6 +177,16 @@ def _per_pixel(rc: Raycaster, image: np.ndarray) -> float:
     return rc.last_bricks.loaded_voxels / covered
 
 
+def _plan_ms(rc: Raycaster, volume: Volume, camera, size, settings, repeats: int) -> float:
+    """The median wall time of plan_frame alone for this view (no transfer-function culling)."""
+    times = []
+    for _ in range(repeats):
+        start = time.perf_counter()
+        plan_frame(pyramid_of(volume), camera, size, volume.extent, settings.step(volume.diagonal), rc.bricks.slots)
+        times.append((time.perf_counter() - start) * 1e3)
+    return float(np.median(times))
+
+
 def measure_fits(ctx, sizes: dict) -> tuple[list[DistancePoint], list[int]]:
     side = sizes["fits"]
     z, y, x = _grid((side, side, side))
@@ -192,7 +203,8 @@ def measure_fits(ctx, sizes: dict) -> tuple[list[DistancePoint], list[int]]:
             single_ms, single = _timed(rc, volume, tf, camera, settings, size, sizes["repeats"])
             bricked_ms, image = _timed(rc, bricked, tf, camera, settings, size, sizes["repeats"])
             frame = rc.last_bricks
-            points.append(DistancePoint(distance=distance, single_ms=single_ms, bricked_ms=bricked_ms,
+            plan_ms = _plan_ms(rc, bricked, camera, size, settings, sizes["repeats"])
+            points.append(DistancePoint(distance=distance, single_ms=single_ms, bricked_ms=bricked_ms, plan_ms=plan_ms,
                                         single_bytes=int(volume.data.nbytes),
                                         bricked_bytes=frame.loaded_voxels * volume.data.itemsize,
                                         rmse=rmse(image, single), levels=frame.plan.levels()))

@@ -29,10 +29,11 @@ def _text(result: Section, results: Results, charts_by_name: Mapping[str, str]) 
            f"median of {result.repeats} after a warm-up frame; bricked frames choose their bricks and write the "
            f"page table every frame). Bytes: what the frame samples from (the bricks it uses; the whole "
            f"texture).\n"]
-    rows = [[f"{p.distance:g}", f"{p.single_ms:.1f}", f"{p.bricked_ms:.1f}", f"{p.bricked_ms / p.single_ms:.2f}",
+    rows = [[f"{p.distance:g}", f"{p.single_ms:.1f}", f"{p.bricked_ms:.1f}", f"{p.plan_ms:.1f}",
+             f"{p.bricked_ms / p.single_ms:.2f}",
              describe_bytes(p.single_bytes), describe_bytes(p.bricked_bytes), figure(p.rmse), _levels(p.levels)]
             for p in result.points]
-    out.append(table(["distance", "single, ms", "bricked, ms", "bricked / single", "single bytes",
+    out.append(table(["distance", "single, ms", "bricked, ms", "of it the plan, ms", "bricked / single", "single bytes",
                       "bricked bytes", "RMSE vs single", "bricks by level"], rows))
     worst = max(p.bricked_ms / p.single_ms for p in result.points)
     verdict = "meets" if worst <= TARGET_RATIO else "misses"
