@@ -194,7 +194,7 @@ def test_declared_uniforms_name_struct_members_arrays_and_lists():
 def test_every_sampler_has_its_own_unit():
     samplers = set()
     for path in [*SHADER_DIR.glob("*.glsl"), *BENCH_SHADERS.glob("*.glsl")]:
-        samplers.update(re.findall(r"^uniform sampler\w+ (\w+);", path.read_text(), re.MULTILINE))
+        samplers.update(re.findall(r"^uniform [iu]?sampler\w+ (\w+);", path.read_text(), re.MULTILINE))
     assert samplers == set(TEXTURE_UNITS)
     assert len(set(TEXTURE_UNITS.values())) == len(TEXTURE_UNITS)
 

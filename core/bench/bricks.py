@@ -46,6 +46,7 @@ DISTANCES = (0.55, 0.8, 1.2, 2.0, 3.5, 6.0)  # camera distance over the default 
 GPU_POOL = 1 << 30  # the budget of the large volumes' frames
 TERA_DIMS = (8192, 8192, 8192)  # uint16: 1 TiB
 SAMPLES = 256
+CLOSE_SIZE = (128, 128)  # the close-up's frame: as many samples as level 0 has voxels across
 
 
 @dataclass(kw_only=True)
@@ -172,6 +173,12 @@ def _memory() -> tuple[int, int, int]:
     return rss, anon, resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
 
 
+def close_settings(volume: Volume, settings):
+    """A step of one level-0 voxel: the close-up needs level 0 where a voxel is a pixel or more."""
+    samples = int(min(16384, np.ceil(volume.diagonal / float(np.min(volume.extent / np.array(pyramid_of(volume).dims))))))
+    return settings.replace(samples=samples)
+
+
 def _per_pixel(rc: Raycaster, image: np.ndarray) -> float:
     covered = max(int(np.count_nonzero(image[..., 3] > 1e-3)), 1)
     return rc.last_bricks.loaded_voxels / covered
@@ -238,7 +245,7 @@ def measure_raw(sizes: dict, tf, settings, size) -> LargeVolume:
             image = rc.render(volume, tf, far, size, settings)
             first_cold = time.perf_counter() - start
             far_per_pixel = _per_pixel(rc, image)
-            close = rc.render(volume, tf, close_camera(volume.extent), size, settings)
+            close = rc.render(volume, tf, close_camera(volume.extent), CLOSE_SIZE, close_settings(volume, settings))
             close_frame = rc.last_bricks
             close_per_pixel = _per_pixel(rc, close)
         warm_volume = Volume(np.memmap(path, dtype=np.uint16, mode="r", shape=shape), name="big.raw",
@@ -266,7 +273,7 @@ def measure_tera(tf, settings, size) -> LargeVolume:
         image = rc.render(volume, tf, camera_at(volume.extent, 1.2), size, settings)
         first = time.perf_counter() - start
         far_per_pixel = _per_pixel(rc, image)
-        close = rc.render(volume, tf, close_camera(volume.extent), size, settings)
+        close = rc.render(volume, tf, close_camera(volume.extent), CLOSE_SIZE, close_settings(volume, settings))
         close_frame = rc.last_bricks
         close_per_pixel = _per_pixel(rc, close)
     rss, anon, peak = _memory()

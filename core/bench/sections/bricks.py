@@ -7,7 +7,7 @@ from collections.abc import Mapping
 from pathlib import Path
 
 from ...limits import describe_bytes
-from ..bricks import GPU_POOL, BricksSection, run
+from ..bricks import CLOSE_SIZE, GPU_POOL, BricksSection, run
 from ..machine import caption
 from ..page import chart_link, figure, not_measured, size_text, table
 from ..results import Results, Section
@@ -46,7 +46,9 @@ def _text(result: Section, results: Results, charts_by_name: Mapping[str, str]) 
                    "(cold: the pyramid's one-time build included; warm: a new ray caster, the pyramid from its "
                    "cache folder), the process's resident memory after the run (RSS; anonymous: what the memory "
                    "maps' pages, which the kernel may drop, do not account for) and the voxels loaded per "
-                   "covered pixel, far (the whole volume in view) and close (inside the box near a face).\n")
+                   "covered pixel, far (the whole volume in view) and close (inside the box near a face, "
+                   f"{size_text(CLOSE_SIZE)}, a step of one level-0 voxel: level 0 wherever a voxel is a pixel "
+                   "or more on screen).\n")
         rows = [[v.label, " x ".join(map(str, v.dims)), "n/a" if v.build_s is None else f"{v.build_s:.1f}",
                  f"{v.first_cold_s:.1f}", "n/a" if v.first_warm_s is None else f"{v.first_warm_s:.1f}",
                  describe_bytes(v.rss_bytes), describe_bytes(v.anon_bytes), f"{v.far_voxels_per_pixel:.0f}",
