@@ -143,9 +143,11 @@ def camera_at(extent: np.ndarray, distance: float) -> Camera:
 
 
 def close_camera(extent: np.ndarray) -> Camera:
-    """Inside the box near a face, looking across it: level 0 is needed near the eye."""
-    centre = np.asarray(extent) / 2.0
-    return Camera.perspective(centre + np.array((0.2, -0.62, 0.1)), centre + np.array((0.1, 0.0, 0.0)), (0, 0, 1), 40)
+    """Inside the ball's material, looking in: the nearest visible bricks are at the eye, so any
+    level 0 is fine enough for (a voxel of a 8192^3 volume spans a pixel 0.02 box units from the
+    eye here)."""
+    extent = np.asarray(extent)
+    return Camera.perspective(extent * np.array((0.52, 0.22, 0.5)), extent * np.array((0.45, 0.8, 0.5)), (0, 0, 1), 40)
 
 
 def _timed(rc: Raycaster, volume: Volume, tf, camera, settings, size, repeats: int) -> tuple[float, np.ndarray]:
@@ -295,5 +297,5 @@ def run(ctx) -> Section:
     if sizes["tera"]:
         large.append(measure_tera(tf, settings, size))
     return BricksSection(fits_dims=dims, size=list(size), repeats=sizes["repeats"],
-                         settings=f"{settings.classification}, {SAMPLES} samples, {settings.rays} rays, unlit",
+                         settings=f"{settings.classification}, {SAMPLES} samples, rays={settings.rays}, unlit",
                          points=points, large=large)

@@ -46,7 +46,7 @@ def _text(result: Section, results: Results, charts_by_name: Mapping[str, str]) 
                    "(cold: the pyramid's one-time build included; warm: a new ray caster, the pyramid from its "
                    "cache folder), the process's resident memory after the run (RSS; anonymous: what the memory "
                    "maps' pages, which the kernel may drop, do not account for) and the voxels loaded per "
-                   "covered pixel, far (the whole volume in view) and close (inside the box near a face, "
+                   "covered pixel, far (the whole volume in view) and close (inside the material, looking in, "
                    f"{size_text(CLOSE_SIZE)}, a step of one level-0 voxel: level 0 wherever a voxel is a pixel "
                    "or more on screen).\n")
         rows = [[v.label, " x ".join(map(str, v.dims)), "n/a" if v.build_s is None else f"{v.build_s:.1f}",
@@ -58,6 +58,18 @@ def _text(result: Section, results: Results, charts_by_name: Mapping[str, str]) 
         out.append(table(["volume", "dims", "pyramid build, s", "first image cold, s", "first image warm, s",
                           "RSS", "anonymous", "voxels / pixel far", "voxels / pixel close", "close-up bricks"],
                          rows))
+        slowest = max(v.first_cold_s for v in result.large)
+        out.append(f"Every first image took at most {slowest:.1f} s here (cold). On a software renderer the GPU "
+                   f"pool is host memory too: the anonymous figure includes it (up to {describe_bytes(GPU_POOL)}). "
+                   "A store read lazily (OME-Zarr, the simulated one) knows a brick's value range only once it is "
+                   "read, so its frames also load bricks the transfer function leaves empty, which a pyramid built "
+                   "here skips from its first frame on.")
+        if len(result.large) > 1:
+            first, last = result.large[0], result.large[-1]
+            out.append(f"Voxels per pixel, {last.label} over {first.label}: far "
+                       f"{last.far_voxels_per_pixel / first.far_voxels_per_pixel:.1f}x, close "
+                       f"{last.close_voxels_per_pixel / first.close_voxels_per_pixel:.1f}x, for "
+                       f"{last.nbytes / first.nbytes:.0f}x the data.\n")
     out.append(caption(results.machine) + "\n")
     return "\n".join(out)
 
@@ -66,6 +78,7 @@ def _charts(result: Section, folder: Path) -> dict[str, Path]:
     if not (isinstance(result, BricksSection) and result.ok and result.points):
         return {}
     import matplotlib
+    import matplotlib.ticker
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -80,6 +93,8 @@ def _charts(result: Section, folder: Path) -> dict[str, Path]:
     right.set(xlabel="camera distance (x default framing)", ylabel="bytes sampled from, MiB", xscale="log",
               yscale="log")
     for ax in (left, right):
+        ax.set_xticks(distance, [f"{d:g}" for d in distance])
+        ax.xaxis.set_minor_locator(matplotlib.ticker.NullLocator())
         ax.legend()
         ax.grid(alpha=0.3)
     fig.tight_layout()
