@@ -327,3 +327,35 @@ def test_a_pyramid_refuses_levels_not_halved_by_powers_of_two():
 def test_bad_budgets_exit_2_naming_the_option(option, tmp_path, capsys):
     assert main(["render", "--volume", "builtin:sphere", option, "lots", "--out", str(tmp_path / "x.png")]) == 2
     assert option in capsys.readouterr().err
+
+
+def test_bricked_a_volume_beyond_one_texture_renders_at_full_resolution(gl_context):
+    """Where one texture would be downsampled (wider than the 3D texture size, or beyond the
+    budget), Raycaster(bricked=True) renders it through bricks, level 0 where the view needs it."""
+    limit = gl_context.info["GL_MAX_3D_TEXTURE_SIZE"]
+    x = np.linspace(0.0, 1.0, limit + 40)
+    wide = Volume(np.broadcast_to((127 + 120 * np.sin(40 * x)).astype(np.uint8), (4, 6, limit + 40)).copy(),
+                  spacing=(1.0, 40.0, 40.0), name="wide")
+    tf, _ = scene()
+    camera = Camera.perspective((0.02, -0.2, 0.1), (0.2, 0.05, 0.06), (0, 0, 1), 30)
+    caster = Raycaster(gl_context, bricked=True)
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("error", VolRayWarning)  # no level-of-detail warning
+            image = caster.render(wide, tf, camera, SIZE, SETTINGS)
+        assert pyramid_of(wide) is not None and caster.stats["downsampled_uploads"] == 0
+        assert 0 in caster.last_bricks.plan.levels() and image[..., 3].max() > 0.2
+    finally:
+        caster.release()
+    volume = Volume(field(), name="blob")  # 960 KiB of voxels: beyond the budget as one texture
+    tight = Raycaster(gl_context, gpu_memory_budget=900 * KIB, bricked=True, full_resolution=True)
+    try:
+        assert tight.volumes.choose_level(volume) > 0
+        corner = Camera.perspective((0.15, -0.4, 0.12), (0.12, 0.1, 0.1), (0, 0, 1), 12)
+        with warnings.catch_warnings():
+            warnings.simplefilter("error", VolRayWarning)
+            image = tight.render(volume, tf, corner, SIZE, SETTINGS)
+        levels = tight.last_bricks.plan.levels()
+        assert 0 < levels[0] < 18 and image[..., 3].max() > 0.2  # the bricks in view, at full resolution
+    finally:
+        tight.release()
