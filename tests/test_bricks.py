@@ -77,6 +77,22 @@ def test_a_volume_that_fits_renders_bricked_as_the_single_texture(rc):
     assert np.sqrt(np.mean((chosen - single) ** 2)) < own_error
 
 
+def test_a_lit_volume_renders_bricked_as_its_lit_texture(rc):
+    """Lit bricked frames take the central differences of one voxel through the page table: the
+    lit texture's interpolated differences of the same field (16-bit there)."""
+    volume = Volume(field(), name="blob")
+    tf, camera = scene()
+    lit = SETTINGS.replace(shading="phong")
+    single = rc.render(volume, tf, camera, SIZE, lit)
+    own_error = np.abs(single - rc.render(volume, tf, camera, SIZE, lit.replace(samples=256))).max()
+    bricked = bricked_copy(volume)
+    rc.full_resolution = True
+    image = rc.render(bricked, tf, camera, SIZE, lit)
+    assert rc.last_bricks is not None and rc.last_bricks.plan.levels()[0] == 18
+    assert not np.array_equal(image, rc.render(bricked, tf, camera, SIZE, SETTINGS))  # lit indeed
+    assert np.sqrt(np.mean((image - single) ** 2)) < own_error / 4 and np.abs(image - single).max() < 0.02
+
+
 def test_a_close_view_loads_level_0_and_a_far_one_coarser(rc):
     volume = bricked_copy(Volume(field(), name="blob"))
     tf, _ = scene()

@@ -16,6 +16,7 @@ uniform vec3 u_level_dims[BRICK_LEVELS];
 // samples stay in one cell for many steps, so the page table is read once a cell
 vec3 brick_cell = vec3(-1.0);
 vec3 brick_scale, brick_bias, brick_lo, brick_hi;
+vec3 brick_voxel;  // the latest cell's level's voxel, box units
 
 void enter_cell(vec3 cell) {
     brick_cell = cell;
@@ -27,6 +28,7 @@ void enter_cell(vec3 cell) {
     // slot texel j holds voxel brick * B - 1 + j: the level's edge k lies at slot + k - brick * B + 1
     vec3 origin = vec3(entry.xyz) * (BRICK_VOXELS + 2.0) - brick * BRICK_VOXELS + 1.0;
     brick_scale = 1.0 / (factor * u_atlas_size);
+    brick_voxel = factor / u_brick_edges;
     brick_bias = (origin - offset / factor) / u_atlas_size;
     // within the level's grid (a single texture clamps to its edge) and the slot
     vec3 slot = vec3(entry.xyz) * (BRICK_VOXELS + 2.0);
@@ -40,3 +42,17 @@ float bricked_value(vec3 p) {
     if (any(notEqual(cell, brick_cell))) enter_cell(cell);
     return texture(u_volume, clamp(edge * brick_scale + brick_bias, brick_lo, brick_hi)).r;
 }
+
+#ifdef GRADIENT_TEXELS
+// Lit frames: the value at p and, as the lit texels of a single texture hold (core/gradient.py),
+// the central differences of one voxel (of the level sampled at p) of the trilinear field, in
+// stored units per box unit: six more fetches through the page table.
+float bricked_value_and_gradient(vec3 p, out vec3 gradient) {
+    float value = bricked_value(p);
+    vec3 h = brick_voxel;
+    gradient = vec3(bricked_value(p + vec3(h.x, 0.0, 0.0)) - bricked_value(p - vec3(h.x, 0.0, 0.0)),
+                    bricked_value(p + vec3(0.0, h.y, 0.0)) - bricked_value(p - vec3(0.0, h.y, 0.0)),
+                    bricked_value(p + vec3(0.0, 0.0, h.z)) - bricked_value(p - vec3(0.0, 0.0, h.z))) / (2.0 * h);
+    return value;
+}
+#endif

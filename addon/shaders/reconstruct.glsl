@@ -19,7 +19,9 @@ vec3 fetched_gradient;           // d(a) per box unit at the latest stored_value
 #endif
 
 float stored_value(vec3 p) {
-#ifdef BRICKED
+#if defined(BRICKED) && defined(GRADIENT_TEXELS)
+    return bricked_value_and_gradient(p, fetched_gradient);
+#elif defined(BRICKED)
     return bricked_value(p);
 #elif defined(FILTER_CUBIC)
     return tricubic_value(u_volume, p / u_extent);

@@ -77,7 +77,7 @@ class Raycaster:
     downsample: a volume beyond the budget renders at a coarser level of detail (with a
     VolRayWarning) rather than raising GpuError. table_bits: 32 (float) or 8 (RGBA8
     pre-integration tables, for the bench's study). bricked: a one-channel volume beyond the
-    budget renders unlit trilinear frames through a brick pool (core/gpu/bricks.py) at the detail
+    budget renders trilinear frames through a brick pool (core/gpu/bricks.py) at the detail
     the view needs instead of downsampled whole; a volume with a pyramid (core.bricks.attach: an
     OME-Zarr store) always does. full_resolution: bricked frames ask for level 0 everywhere.
 
@@ -286,7 +286,9 @@ class Raycaster:
             "u_tf_size": float(settings.table_size),
             "u_table_size": float(settings.preint_table_size), "u_coherence": settings.coherence and not projections,
             "u_skip_empty": skip,
+            # (lit bricked frames: the atlas's size is not the voxels' that bound lit long segments)
             "u_adaptive": (skip and settings.adaptive_steps and settings.classification_mode.adaptive
+                           and not (pyramid is not None and request.shading is not None)
                            and not classifications),
             "u_brick_scale": uploaded.brick_scale(volume.extent),
             "u_brick_count": uploaded.brick_count,
@@ -301,15 +303,16 @@ class Raycaster:
         return self.last_frame_ms
 
     def _pyramid(self, request: RenderRequest, reserve: int):
-        """The pyramid a frame of ``request`` renders through, or None (one texture): unlit
-        trilinear frames of one channel, of a volume with a pyramid or, where ``bricked``, one
+        """The pyramid a frame of ``request`` renders through, or None (one texture): trilinear
+        frames of one channel (lit or not), of a volume with a pyramid or, where ``bricked``, one
         whose single texture would be coarser than level 0."""
         volume = request.volume
-        if texture_form(request.shading, request.settings.filter) != "scalar" or volume.channel_count != 1:
+        if texture_form(request.shading, request.settings.filter) == "cubic" or volume.channel_count != 1:
             return None
         pyramid = pyramid_of(volume)
+        form = texture_form(request.shading, request.settings.filter)
         if pyramid is None and self.bricked and (self.full_resolution or
-                                                 self.volumes.choose_level(volume, reserve) > 0):
+                                                 self.volumes.choose_level(volume, reserve, form) > 0):
             pyramid = build_pyramid(volume.data, volume.name, progress=True)
             attach(volume, pyramid)
         return pyramid
@@ -365,11 +368,12 @@ class Raycaster:
         scale = TEXTURE_DTYPES[pyramid.dtype][1]
         # empty-space skipping reads level 0's brick ranges where all are known (a pyramid built
         # here); a store read lazily (OME-Zarr) skips only the empty bricks the plan leaves out
+        # (the overview's range stands in for the lighting's largest change where they are not)
         lo, hi = pyramid.ranges[0]
-        known = not np.isnan(lo).any()
+        if np.isnan(lo).any():
+            lo, hi = np.full((1, 1, 1), float(np.min(volume.data))), np.full((1, 1, 1), float(np.max(volume.data)))
         return GpuVolume(self.bricks.atlas, scale, pyramid.dims, volume.version, 0, volume.data,
-                         warning=frame.warning, brick=BRICK_VOXELS,
-                         _ranges=(lo, hi) if known else (np.full((1, 1, 1), -np.inf), np.full((1, 1, 1), np.inf)))
+                         warning=frame.warning, brick=BRICK_VOXELS, _ranges=(lo, hi))
 
     def _set_ray_uniforms(self, program, size, volume: Volume, camera: Camera, settings: RenderSettings) -> None:
         """The uniforms of ray.glsl: the rays of every pixel and their step."""

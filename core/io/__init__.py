@@ -202,12 +202,15 @@ def read_header(path: str | os.PathLike, **hints: Any) -> VolumeHeader:
     """What ``open_volume(path, **hints)`` would read, from the header alone: dims, the voxel
     type, spacing, format and the bytes of voxels claimed; no voxels are read (a format
     without a header reader is opened and described)."""
-    path = Path(os.fspath(path))
+    from .zarr_store import is_ome_zarr
+
+    text = os.fspath(path)
+    path = Path(text)
     given = {k: v for k, v in hints.items() if v is not None}
 
     def work() -> VolumeHeader:
-        if os.fspath(path).startswith("builtin:"):
-            return header_of(open_volume(path, **given))
+        if text.startswith("builtin:") or is_ome_zarr(text):  # a store: its overview, levels in the metadata
+            return header_of(open_volume(text, **given))
         reader, kwargs = _choose(path, given)
         if reader.header is None:
             return header_of(reader.function(path, reader.read)(path, **kwargs))
