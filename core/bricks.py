@@ -117,7 +117,8 @@ class Pyramid:
     host_budget(), with the value ranges of the bricks read so far (or all, where known)."""
 
     def __init__(self, levels: Sequence[Level], name: str = "volume",
-                 ranges: dict[int, tuple[np.ndarray, np.ndarray]] | None = None) -> None:
+                 ranges: dict[int, tuple[np.ndarray, np.ndarray]] | None = None,
+                 fine_ranges: tuple[np.ndarray, np.ndarray] | None = None) -> None:
         if not levels or len(levels) > MAX_LEVELS:
             raise VolumeFormatError(name, f"a pyramid has 1 to {MAX_LEVELS} levels, got {len(levels)}")
         self.levels = list(levels)
@@ -135,6 +136,9 @@ class Pyramid:
             if index not in self.ranges:
                 shape = level.bricks[::-1]
                 self.ranges[index] = (np.full(shape, np.nan), np.full(shape, np.nan))
+        # level 0's ranges per core.occupancy.BRICK^3, where known (a pyramid built here): the
+        # ray caster's empty-space skipping at the single texture's grain
+        self.fine_ranges = fine_ranges
         self.cache: OrderedDict[tuple, np.ndarray] = OrderedDict()
         self.cache_bytes = 0
         self.bytes_read = 0

@@ -375,3 +375,20 @@ def test_bricked_a_volume_beyond_one_texture_renders_at_full_resolution(gl_conte
         assert 0 < levels[0] < 18 and image[..., 3].max() > 0.2  # the bricks in view, at full resolution
     finally:
         tight.release()
+
+
+def test_a_built_pyramid_keeps_the_ranges_skipping_reads(monkeypatch):
+    """The slab by slab ranges equal core.occupancy.brick_ranges over the whole level: per brick
+    of the pool for each level, per 8^3 for level 0 (the ray caster's empty-space skipping)."""
+    import core.gpu.lod as lod
+    from core.occupancy import BRICK, brick_ranges
+
+    monkeypatch.setattr(lod, "_SLAB_BYTES", 50 * 40 * 2 * 8)  # slabs of a few bricks, to cross them
+    data = np.random.default_rng(3).integers(0, 60000, (70, 40, 50)).astype(np.uint16)
+    pyramid = build_pyramid(data, "noise")
+    for got, want in zip(pyramid.fine_ranges, brick_ranges(data, BRICK), strict=True):
+        np.testing.assert_array_equal(got, want)
+    for level in (0, 1):
+        for got, want in zip(pyramid.ranges[level], brick_ranges(np.asarray(pyramid.levels[level].data),
+                                                                 BRICK_VOXELS), strict=True):
+            np.testing.assert_array_equal(got, want)

@@ -19,7 +19,7 @@ import numpy as np
 
 from ..bricks import BRICK_VOXELS, MAX_LEVELS, Level, Pyramid
 from ..limits import check_claim
-from ..occupancy import brick_ranges
+from ..occupancy import BRICK, brick_ranges
 
 CACHE_ENV = "VOLRAY_CACHE"
 # planes built or scanned per step when a pyramid is made from a memory map: the memory beside it
@@ -78,7 +78,8 @@ def build_pyramid(data: np.ndarray, name: str = "volume", cache: Path | None = N
                   progress: bool = False) -> Pyramid:
     """A pyramid of ``data`` (z, y, x): level 0 is ``data`` itself, each further level its 2 x 2 x 2
     box filter, built once: into ``cache`` (default cache_folder()) for a memory-mapped file,
-    kept there for the next run, else in memory; brick value ranges for every level."""
+    kept there for the next run, else in memory; brick value ranges for every level, and for
+    level 0 also per core.occupancy.BRICK^3 (the ray caster's empty-space skipping reads those)."""
     mapped = isinstance(data, np.memmap) and getattr(data, "filename", None)
     folder = None
     if mapped:
@@ -107,19 +108,21 @@ def build_pyramid(data: np.ndarray, name: str = "volume", cache: Path | None = N
     if done:
         with np.load(folder / "ranges.npz") as saved:
             ranges = {level: (saved[f"lo{level}"], saved[f"hi{level}"]) for level in range(count)}
+            fine = (saved["fine_lo"], saved["fine_hi"])
     else:
         for level, array in enumerate(arrays):
-            ranges[level] = _slab_ranges(array)
+            ranges[level] = _slab_ranges(array, BRICK_VOXELS)
             steps.update()
+        fine = _slab_ranges(data, BRICK)
         if folder is not None:
             for array in arrays[1:]:
                 array.flush()
             np.savez(folder / "ranges.npz", **{f"lo{k}": lo for k, (lo, _) in ranges.items()},
-                     **{f"hi{k}": hi for k, (_, hi) in ranges.items()})
+                     **{f"hi{k}": hi for k, (_, hi) in ranges.items()}, fine_lo=fine[0], fine_hi=fine[1])
             (folder / "done.json").write_text(json.dumps({"levels": count, "name": str(name)}))
     steps.close()
     levels = [Level(array, (float(1 << k),) * 3) for k, array in enumerate(arrays)]
-    return Pyramid(levels, str(name), ranges)
+    return Pyramid(levels, str(name), ranges, fine)
 
 
 def _halve_into(source: np.ndarray, target: np.ndarray, name: object) -> None:
@@ -131,15 +134,20 @@ def _halve_into(source: np.ndarray, target: np.ndarray, name: object) -> None:
         target[start // 2:start // 2 + -(-piece.shape[0] // 2)] = downsample(piece, 1, name)
 
 
-def _slab_ranges(array: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Each brick's value range with its apron (core.occupancy.brick_ranges), a slab of
-    BRICK_VOXELS planes (and the apron planes) at a time."""
+def _slab_ranges(array: np.ndarray, brick: int) -> tuple[np.ndarray, np.ndarray]:
+    """Each brick^3's value range with its apron (core.occupancy.brick_ranges), a slab of
+    whole bricks (and the apron planes) of about _SLAB_BYTES at a time."""
     nz = array.shape[0]
+    per_slab = max(1, _SLAB_BYTES // max(int(np.prod(array.shape[1:])) * array.itemsize * brick, 1)) * brick
     los, his = [], []
-    for start in range(0, nz, BRICK_VOXELS):
-        slab = np.asarray(array[max(start - 1, 0):min(start + BRICK_VOXELS + 1, nz)])
-        los.append(brick_ranges(slab.min(axis=0)[None], BRICK_VOXELS)[0][0])
-        his.append(brick_ranges(slab.max(axis=0)[None], BRICK_VOXELS)[1][0])
+    for start in range(0, nz, per_slab):
+        end = min(start + per_slab, nz)
+        slab = np.asarray(array[max(start - 1, 0):min(end + 1, nz)])
+        first = 1 if start else 0  # the slab's own planes begin after the apron plane
+        for z in range(start, end, brick):
+            planes = slab[max(z - 1, 0) - start + first:min(z + brick + 1, nz) - start + first]
+            los.append(brick_ranges(planes.min(axis=0)[None], brick)[0][0])
+            his.append(brick_ranges(planes.max(axis=0)[None], brick)[1][0])
     return np.stack(los), np.stack(his)
 
 

@@ -30,7 +30,7 @@ from ..errors import SettingsError, VolRayError
 from ..gradient import largest_change
 from ..isosurface import ISO_BISECTIONS, ISO_STEP_VOXELS
 from ..lighting import Shading
-from ..occupancy import occupancy
+from ..occupancy import BRICK, occupancy
 from ..request import RenderRequest, make_request
 from ..settings import MAX_RAYS, RenderSettings
 from ..shaders import NO_HIT, SHIPPED, Instrumentation, raycast_defines
@@ -366,14 +366,17 @@ class Raycaster:
             write_uniform(program, name, value)
         self.last_bricks = frame
         scale = TEXTURE_DTYPES[pyramid.dtype][1]
-        # empty-space skipping reads level 0's brick ranges where all are known (a pyramid built
-        # here); a store read lazily (OME-Zarr) skips only the empty bricks the plan leaves out
-        # (the overview's range stands in for the lighting's largest change where they are not)
-        lo, hi = pyramid.ranges[0]
-        if np.isnan(lo).any():
+        # empty-space skipping reads level 0's ranges where all are known (a pyramid built here:
+        # per 8^3 as the single texture's); a store read lazily (OME-Zarr) skips only the empty
+        # bricks the plan leaves out (the overview's range stands in for the lighting's largest
+        # change there)
+        brick, (lo, hi) = BRICK_VOXELS, pyramid.ranges[0]
+        if pyramid.fine_ranges is not None:
+            brick, (lo, hi) = BRICK, pyramid.fine_ranges
+        elif np.isnan(lo).any():
             lo, hi = np.full((1, 1, 1), float(np.min(volume.data))), np.full((1, 1, 1), float(np.max(volume.data)))
         return GpuVolume(self.bricks.atlas, scale, pyramid.dims, volume.version, 0, volume.data,
-                         warning=frame.warning, brick=BRICK_VOXELS, _ranges=(lo, hi))
+                         warning=frame.warning, brick=brick, _ranges=(lo, hi))
 
     def _set_ray_uniforms(self, program, size, volume: Volume, camera: Camera, settings: RenderSettings) -> None:
         """The uniforms of ray.glsl: the rays of every pixel and their step."""
