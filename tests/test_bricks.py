@@ -392,3 +392,38 @@ def test_a_built_pyramid_keeps_the_ranges_skipping_reads(monkeypatch):
         for got, want in zip(pyramid.ranges[level], brick_ranges(np.asarray(pyramid.levels[level].data),
                                                                  BRICK_VOXELS), strict=True):
             np.testing.assert_array_equal(got, want)
+
+
+class _OptionsRaycaster:
+    """Stands in for core.gpu.Raycaster in the command line's test: keeps its options."""
+
+    options: dict = {}
+    last_frame_ms = 1.0
+    renderer_name = "a stand-in"
+
+    def __init__(self, **options) -> None:
+        _OptionsRaycaster.options = options
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc) -> None:
+        pass
+
+    def render_request(self, request, size, depth=None):
+        return np.zeros((size[1], size[0], 4), np.float32)
+
+
+def test_the_brick_options_reach_the_ray_caster(monkeypatch, tmp_path):
+    import core.bricks
+    import core.gpu
+
+    monkeypatch.setattr(core.gpu, "Raycaster", _OptionsRaycaster)
+    monkeypatch.setattr(core.bricks, "_host_budget", None)
+    out = str(tmp_path / "x.npy")
+    base = ["render", "--volume", "builtin:sphere", "--dims", "8", "8", "8", "--size", "4", "4", "--out", out]
+    assert main(base) == 0 and _OptionsRaycaster.options == {}
+    assert main([*base, "--gpu-budget", "1.5G", "--full-resolution"]) == 0
+    assert _OptionsRaycaster.options == {"gpu_memory_budget": 3 << 29, "full_resolution": True, "bricked": True}
+    assert main([*base, "--host-budget", "512M"]) == 0
+    assert _OptionsRaycaster.options == {"bricked": True} and core.bricks.host_budget() == 512 << 20
