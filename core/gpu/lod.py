@@ -110,10 +110,12 @@ def build_pyramid(data: np.ndarray, name: str = "volume", cache: Path | None = N
             ranges = {level: (saved[f"lo{level}"], saved[f"hi{level}"]) for level in range(count)}
             fine = (saved["fine_lo"], saved["fine_hi"])
     else:
-        for level, array in enumerate(arrays):
+        fine = _slab_ranges(data, BRICK)
+        ranges[0] = _coarser_ranges(fine, BRICK_VOXELS // BRICK)  # one pass over level 0 for both
+        steps.update()
+        for level, array in enumerate(arrays[1:], start=1):
             ranges[level] = _slab_ranges(array, BRICK_VOXELS)
             steps.update()
-        fine = _slab_ranges(data, BRICK)
         if folder is not None:
             for array in arrays[1:]:
                 array.flush()
@@ -132,6 +134,16 @@ def _halve_into(source: np.ndarray, target: np.ndarray, name: object) -> None:
     for start in range(0, source.shape[0], slab):
         piece = np.asarray(source[start:start + slab])
         target[start // 2:start // 2 + -(-piece.shape[0] // 2)] = downsample(piece, 1, name)
+
+
+def _coarser_ranges(ranges: tuple[np.ndarray, np.ndarray], group: int) -> tuple[np.ndarray, np.ndarray]:
+    """The ranges of bricks ``group`` times as large per axis: the aprons of the small bricks a
+    large one holds cover its own apron exactly."""
+    lo, hi = ranges
+    for axis in range(3):
+        starts = np.arange(0, lo.shape[axis], group)
+        lo, hi = np.minimum.reduceat(lo, starts, axis=axis), np.maximum.reduceat(hi, starts, axis=axis)
+    return lo, hi
 
 
 def _slab_ranges(array: np.ndarray, brick: int) -> tuple[np.ndarray, np.ndarray]:
