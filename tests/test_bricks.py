@@ -427,3 +427,17 @@ def test_the_brick_options_reach_the_ray_caster(monkeypatch, tmp_path):
     assert _OptionsRaycaster.options == {"gpu_memory_budget": 3 << 29, "full_resolution": True, "bricked": True}
     assert main([*base, "--host-budget", "512M"]) == 0
     assert _OptionsRaycaster.options == {"bricked": True} and core.bricks.host_budget() == 512 << 20
+
+
+@pytest.mark.parametrize("compositing", ["mip", "iso", "btf"])
+def test_every_compositing_reads_the_bricks(rc, compositing):
+    volume = Volume(field(), name="blob")
+    tf, camera = scene()
+    settings = SETTINGS.replace(compositing=compositing)
+    single = rc.render(volume, tf, camera, SIZE, settings)
+    bricked = bricked_copy(volume)
+    rc.full_resolution = True
+    before = rc.stats["bricks_uploaded"]
+    image = rc.render(bricked, tf, camera, SIZE, settings)
+    assert rc.stats["bricks_uploaded"] - before == 23 and single[..., 3].max() > 0.5
+    assert np.abs(image - single).max() < 1e-5
