@@ -9,12 +9,13 @@ offset is 0; an OME-Zarr store's scale and translation give its own. Each level 
 bricks of BRICK_VOXELS^3 voxels; a brick is read with a one-voxel apron (clamped to the edge),
 so trilinear filtering inside a brick of the GPU pool reads the same values as in one texture.
 
-Per frame :func:`plan_frame` picks, from the coarsest level down, the bricks whose voxels are
-larger on screen than about a pixel (or the sampling step), nearest and largest first, skipping
-bricks outside the view and bricks the transfer function leaves empty (their value ranges, as
-core.occupancy makes them), until the pool is full: then the rest stay coarser and the plan says
-so. Every level-0 cell of the page table points at the finest chosen brick covering it; the
-coarsest level is always chosen whole, so no point is ever without data.
+Per frame :func:`plan_frame` refines, level by level from the coarsest down, the bricks whose
+voxels are larger on screen than a pixel (or the sampling step) at their nearest point, those
+largest on screen first, skipping bricks outside the view and bricks the transfer function
+leaves empty (their value ranges, as core.occupancy makes them, where known), until the pool is
+full: then the rest stay coarser and the plan says so. Every level-0 cell of the page table
+points at the finest chosen brick covering it (core/gpu/bricks.py); the coarsest level is always
+chosen whole, so no point is ever without data.
 
 Pyramids of arrays are built by core.gpu.lod.build_pyramid.
 """
