@@ -35,12 +35,13 @@ from .config import render_settings
 from .metrics import rmse
 from .results import Section
 
-# per bench level: the fitting volume's side, the raw's dims (x, y, z), the frame size, the
+# per bench level: the fitting volume's side, the raws' dims (x, y, z), the frame size, the
 # repeats, whether the 1 TiB store runs
 SIZES = {
-    "full": {"fits": 256, "raw": (1024, 1024, 1024), "size": (256, 256), "repeats": 5, "tera": True},
-    "quick": {"fits": 192, "raw": (1024, 1024, 512), "size": (192, 192), "repeats": 3, "tera": True},
-    "smoke": {"fits": 64, "raw": (128, 128, 96), "size": (48, 48), "repeats": 1, "tera": False},
+    "full": {"fits": 256, "raw": ((1024, 1024, 1024), (2048, 2048, 1024)), "size": (256, 256), "repeats": 5,
+             "tera": True},
+    "quick": {"fits": 192, "raw": ((1024, 1024, 512),), "size": (192, 192), "repeats": 3, "tera": True},
+    "smoke": {"fits": 64, "raw": ((128, 128, 96),), "size": (48, 48), "repeats": 1, "tera": False},
 }
 DISTANCES = (0.55, 0.8, 1.2, 2.0, 3.5, 6.0)  # camera distance over the default framing's
 GPU_POOL = 1 << 30  # the budget of the large volumes' frames
@@ -221,8 +222,7 @@ def measure_fits(ctx, sizes: dict) -> tuple[list[DistancePoint], list[int]]:
     return points, [side] * 3
 
 
-def measure_raw(sizes: dict, tf, settings, size) -> LargeVolume:
-    dims = sizes["raw"]
+def measure_raw(dims: tuple[int, int, int], tf, settings, size) -> LargeVolume:
     folder = Path(tempfile.mkdtemp(prefix="volray-bricks-"))
     try:
         path = folder / "big.raw"
@@ -293,7 +293,7 @@ def run(ctx) -> Section:
     tf = bench_tf()
     settings = render_settings(samples=SAMPLES, rays=1, jitter=False, empty_skipping=True)
     size = tuple(sizes["size"])
-    large = [measure_raw(sizes, tf, settings, size)]
+    large = [measure_raw(dims, tf, settings, size) for dims in sizes["raw"]]
     if sizes["tera"]:
         large.append(measure_tera(tf, settings, size))
     return BricksSection(fits_dims=dims, size=list(size), repeats=sizes["repeats"],
