@@ -15,14 +15,14 @@ uniform vec3 u_level_dims[BRICK_LEVELS];
 // the latest cell's mapping from level-0 edges to atlas coordinates, and its bounds: a ray's
 // samples stay in one cell for many steps, so the page table is read once a cell
 vec3 brick_enter = vec3(1.0), brick_leave = vec3(0.0);  // the latest cell's edges (none yet)
+const float BEYOND_EDGES = 1e30;  // the first and last cells' outer edges: they hold points a hair outside the box
 vec3 brick_scale, brick_bias, brick_lo, brick_hi;
 vec3 brick_voxel;  // the latest cell's level's voxel, box units
 
 void enter_cell(vec3 edge) {
     vec3 cell = clamp(floor(edge * (1.0 / BRICK_VOXELS)), vec3(0.0), u_brick_cells);
-    // the cell's edges; the first and last cells reach out past the box (points a hair outside it)
-    brick_enter = mix(cell * BRICK_VOXELS, vec3(-1e30), equal(cell, vec3(0.0)));
-    brick_leave = mix((cell + 1.0) * BRICK_VOXELS, vec3(1e30), equal(cell, u_brick_cells));
+    brick_enter = mix(cell * BRICK_VOXELS, vec3(-BEYOND_EDGES), equal(cell, vec3(0.0)));
+    brick_leave = mix((cell + 1.0) * BRICK_VOXELS, vec3(BEYOND_EDGES), equal(cell, u_brick_cells));
     uvec4 entry = texelFetch(u_page_table, ivec3(cell), 0);
     int level = int(entry.w);
     vec3 factor = u_level_factor[level], offset = u_level_offset[level], dims = u_level_dims[level];
