@@ -58,14 +58,21 @@ def _text(result: Section, results: Results, charts_by_name: Mapping[str, str]) 
         out.append(table(["volume", "dims", "pyramid build, s", "first image cold, s", "first image warm, s",
                           "RSS", "anonymous", "voxels / pixel far", "voxels / pixel close", "close-up bricks"],
                          rows))
-        slowest = max(v.first_cold_s for v in result.large)
-        out.append(f"Every first image took at most {slowest:.1f} s here (cold). On a software renderer the GPU "
+        built = [v for v in result.large if v.build_s is not None]
+        computed = [v for v in result.large if v.build_s is None]
+        firsts = []
+        if built:
+            firsts.append(f"at most {max(v.first_cold_s for v in built):.1f} s for a raw whose pyramid is built first, "
+                          f"{max(v.first_warm_s for v in built):.1f} s once it is cached")
+        if computed:
+            firsts.append(f"{max(v.first_cold_s for v in computed):.1f} s for the store, which needs no build")
+        out.append(f"First images took {'; '.join(firsts)}. On a software renderer the GPU "
                    f"pool is host memory too: the anonymous figure includes it (up to {describe_bytes(GPU_POOL)}). "
                    "A store read lazily (OME-Zarr, the simulated one) knows a brick's value range only once it is "
                    "read, so its frames also load bricks the transfer function leaves empty, which a pyramid built "
                    "here skips from its first frame on.")
         if len(result.large) > 1:
-            first, last = result.large[0], result.large[-1]
+            first, last = max(result.large[:-1], key=lambda v: v.nbytes), result.large[-1]
             out.append(f"Voxels per pixel, {last.label} over {first.label}: far "
                        f"{last.far_voxels_per_pixel / first.far_voxels_per_pixel:.1f}x, close "
                        f"{last.close_voxels_per_pixel / first.close_voxels_per_pixel:.1f}x, for "
