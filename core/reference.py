@@ -40,6 +40,11 @@ weighted by their extinctions there, where it is above zero), a "grey" one the l
 shown channels, and the mip channels' peaks are taken over what the rays keep in front of the
 first opaque cap (the shader's march stops there).
 
+Several placed volumes (core/scene.py): :func:`render_scene_reference` integrates a frame of
+them, each ray split exactly where each volume enters and leaves (its box and cuts), the present
+volumes' channels mixed per sample as a volume's channels are, each volume's extinction in its
+own box units.
+
 Cuts (core/cuts.py): every renderer takes ``cuts`` and integrates each kept interval of a ray
 (Cuts.kept) exactly from its start, composited in ray order (the maximum over them for mip, the
 first hit for the iso-surface), as the ray caster does. Where an interval starts on a cut face,
@@ -64,6 +69,7 @@ from .errors import SettingsError
 from .gradient import central_differences
 from .isosurface import ISO_BISECTIONS, ISO_STEP_VOXELS
 from .lighting import Shading
+from .scene import SceneRequest
 from .settings import mode_of
 from .transfer import MAX_ALPHA, TransferFunction
 from .tricubic import FILTERS, bspline_coefficients, tricubic
@@ -301,11 +307,11 @@ def _integrate_kept(field, tf, unit, origin, direction, kept: KeptIntervals, ste
     return _mip_colour(tf, peak) if compositing == "mip" else acc
 
 
-def _rays(volume: Volume, camera: Camera, size: tuple[int, int]):
+def _rays(extent: np.ndarray, camera: Camera, size: tuple[int, int]):
     width, height = size
     origin, direction = camera.pixel_rays(width, height)
     origin, direction = origin.reshape(-1, 3), direction.reshape(-1, 3)
-    t0, t1 = box_intersection(origin, direction, volume.extent)
+    t0, t1 = box_intersection(origin, direction, extent)
     return origin, direction, t0, t1, t1 > t0
 
 
@@ -328,11 +334,11 @@ def render_reference(volume: Volume, tf: TransferFunction, camera: Camera, size:
 
         def integrate(origin, direction, t0, t1, steps):
             return mixture.integrate_kept(origin, direction, _kept(cuts, origin, direction, t0, t1), steps, compositing)
-        return _converged(volume, camera, size, integrate, tolerance, min_steps, max_steps)
+        return _converged(volume.extent, camera, size, integrate, tolerance, min_steps, max_steps)
     if shading is not None and shading.active and not mode_of("compositing", compositing).lit:
         raise SettingsError(f"shading does not apply to {compositing} compositing (it shows the maximum only)")
     width, height = size
-    origin, direction, t0, t1, hit = _rays(volume, camera, size)
+    origin, direction, t0, t1, hit = _rays(volume.extent, camera, size)
     field = make_field(volume, filter)
     unit = tf.resolve_unit(volume.default_unit)
     out = np.zeros((width * height, 4))
@@ -356,12 +362,12 @@ def render_reference(volume: Volume, tf: TransferFunction, camera: Camera, size:
     return out.reshape(height, width, 4)
 
 
-def _converged(volume: Volume, camera: Camera, size: tuple[int, int], integrate, tolerance: float,
+def _converged(extent: np.ndarray, camera: Camera, size: tuple[int, int], integrate, tolerance: float,
                min_steps: int, max_steps: int) -> np.ndarray:
     """The image of ``integrate(origin, direction, t0, t1, steps=)`` (RGBA per ray) with the
     steps doubled from min_steps until no value moves by more than ``tolerance``."""
     width, height = size
-    origin, direction, t0, t1, hit = _rays(volume, camera, size)
+    origin, direction, t0, t1, hit = _rays(extent, camera, size)
     out = np.zeros((width * height, 4))
     if hit.any():
         rays = (origin[hit], direction[hit], t0[hit], t1[hit])
@@ -562,6 +568,60 @@ class Mixture:
         return self._kept_rays(kept, compositing, o, r, interval)
 
 
+def render_scene_reference(request: SceneRequest, size: tuple[int, int], tolerance: float = 2e-4,
+                           min_steps: int = 64, max_steps: int = 4096) -> np.ndarray:
+    """Premultiplied RGBA (H, W, 4) float64 of a frame of several volumes (core.scene), through
+    pixel centres, row 0 at the top: each ray split exactly where each volume enters and
+    leaves (SceneRequest.spans), each piece integrated by midpoint steps with exact attenuation,
+    the present volumes' channels mixed at every sample (their extinctions, in each one's box
+    units per frame unit, add; core.channels); steps per piece doubled from ``min_steps`` until
+    no value moves by more than ``tolerance``."""
+    mixtures = [Mixture(part.volume, part.channels) for part in request.parts]
+    to_box = request.to_box
+
+    def piece(origin, direction, t0, t1, weights, steps: int, block: int = 64) -> np.ndarray:
+        n = origin.shape[0]
+        h = np.maximum(t1 - t0, 0.0) / steps
+        colour = np.zeros((n, 3))
+        transmittance = np.ones(n)
+        for start in range(0, steps, block):
+            k = np.arange(start, min(start + block, steps)) + 0.5
+            t = t0[:, None] + h[:, None] * k[None, :]
+            points = origin[:, None, :] + direction[:, None, :] * t[..., None]
+            tau, light = np.zeros(t.shape), np.zeros(t.shape + (3,))
+            for v, (mixture, box) in enumerate(zip(mixtures, to_box, strict=True)):
+                if not weights[:, v].any():
+                    continue
+                v_tau, media, glow = mixture.emission(mixture.values(points @ box[:3, :3].T + box[:3, 3]))
+                weight = weights[:, v][:, None]
+                tau = tau + weight * v_tau
+                light = light + weight[..., None] * (media + glow)
+            a = -np.expm1(-tau * h[:, None])
+            length = np.where(tau > 0.0, a / np.where(tau > 0.0, tau, 1.0), h[:, None])
+            before = np.cumprod(np.concatenate([np.ones((n, 1)), 1.0 - a[:, :-1]], axis=1), axis=1)
+            colour += np.einsum("nk,nkc->nc", transmittance[:, None] * before * length, light)
+            transmittance = transmittance * before[:, -1] * (1.0 - a[:, -1])
+        return np.concatenate([colour, (1.0 - transmittance)[:, None]], axis=1)
+
+    def integrate(origin, direction, t0, t1, steps):
+        n = origin.shape[0]
+        spans = request.spans(origin, direction, t0, t1)
+        lengths = request.lengths(direction)
+        ends = np.sort(np.concatenate([t0[:, None], t1[:, None],
+                                       np.clip(spans.reshape(n, -1), t0[:, None], t1[:, None])], axis=1), axis=1)
+        acc = np.zeros((n, 4))
+        for j in range(ends.shape[1] - 1):
+            a, b = ends[:, j], ends[:, j + 1]
+            mid = 0.5 * (a + b)[:, None]
+            present = (spans[..., 0] <= mid) & (mid < spans[..., 1]) & (b > a)[:, None]
+            live = present.any(axis=1)
+            if live.any():
+                rgba = piece(origin[live], direction[live], a[live], b[live], present[live] * lengths[live], steps)
+                acc[live] = acc[live] + (1.0 - acc[live, 3:]) * rgba
+        return acc
+
+    return _converged(request.extent, request.camera, size, integrate, tolerance, min_steps, max_steps)
+
 def preintegrated_segments(tf: TransferFunction, unit: float, sf: np.ndarray, sb: np.ndarray,
                            length: np.ndarray, substeps: int = PREINT_SUBSTEPS) -> np.ndarray:
     """Premultiplied RGBA (..., 4) of segments of ``length`` over which s runs linearly from
@@ -613,14 +673,14 @@ def render_segments(volume: Volume, tf: TransferFunction, camera: Camera, size: 
         raise SettingsError(f"samples must be a positive integer, got {samples!r}")
     if channels is not None:
         mixture = Mixture(volume, channels, filter, shading)
-        origin, direction, t0, t1, hit = _rays(volume, camera, size)
+        origin, direction, t0, t1, hit = _rays(volume.extent, camera, size)
         o, r, a = origin[hit], direction[hit], t0[hit]
         out = np.zeros((size[0] * size[1], 4))
         out[hit] = mixture.march(o, r, a, _kept(cuts, o, r, a, t1[hit]), volume.diagonal / samples,
                                  classification, compositing)
         return out.reshape(size[1], size[0], 4)
     width, height = size
-    origin, direction, t0, t1, hit = _rays(volume, camera, size)
+    origin, direction, t0, t1, hit = _rays(volume.extent, camera, size)
     field = make_field(volume, filter)
     unit = tf.resolve_unit(volume.default_unit)
     d = volume.diagonal / samples
@@ -696,7 +756,7 @@ def render_isosurface(volume: Volume, camera: Camera, size: tuple[int, int], iso
     if not (isinstance(iso, (int, float)) and 0.0 < iso < 1.0):
         raise SettingsError(f"iso value must lie in (0, 1) (windowed s), got {iso!r}")
     width, height = size
-    origin, direction, t0, t1, hit = _rays(volume, camera, size)
+    origin, direction, t0, t1, hit = _rays(volume.extent, camera, size)
     field = make_field(volume, filter)
     step = ISO_STEP_VOXELS * float(np.min(volume.extent / np.array(volume.dims)))
     o, r = origin[hit], direction[hit]

@@ -5,6 +5,7 @@
 // says: media extinctions add and their colours mix by optical depth, additive channels emit
 // without absorbing, mip channels keep their peaks (channel_peak) for the projections added
 // at the ray's end. The includer declares u_volume, u_extent, u_step, u_tf_size, u_table_size.
+// SCENE V: a frame of V volumes, one lane each (scene.glsl), each read through its own affine.
 
 uniform sampler2DArray u_channel_tfs;    // layer c: channel c's TF table (tf_size x 1)
 uniform sampler2DArray u_channel_tables; // layer c: channel c's pre-integration table (preint:
@@ -24,14 +25,56 @@ vec4 lane_values(vec4 texel, int lane) {
     return clamp((texel - u_channel_lo[lane]) * u_channel_scale[lane], 0.0, 1.0);
 }
 
-#if CHANNEL_LANES > 1
+#ifdef SCENE
+// a frame of several volumes (scene.glsl): volume v is lane v, read through its own affine
+uniform mat4 u_scene_texture[SCENE];  // frame -> volume v's texture coordinates
+uniform vec3 u_scene_extent[SCENE];   // volume v's box extent: its box units per texture unit
+// box units of volume v per frame unit along the ray, 0 where it is absent (scene.glsl sets it)
+vec4 scene_lane_length = vec4(0.0);
+vec4 lane_fetch(sampler3D volume, int v, vec3 p) {
+    return lane_values(texture(volume, (u_scene_texture[v] * vec4(p, 1.0)).xyz), v);
+}
+#if SCENE > 2
+uniform sampler3D u_volume_lane2;
+#endif
+#if SCENE > 3
+uniform sampler3D u_volume_lane3;
+#endif
+#endif
+
+#if CHANNEL_LANES > 2  // a frame of 3 or 4 volumes
+#if CHANNEL_LANES == 3
+#define NO_PEAK SAMPLE(vec4(-1.0), vec4(-1.0), vec4(-1.0))
+#else
+#define NO_PEAK SAMPLE(vec4(-1.0), vec4(-1.0), vec4(-1.0), vec4(-1.0))
+#endif
+uniform sampler3D u_volume_upper;
+float channel_value(SAMPLE s, int c) { return s[c / 4][c % 4]; }
+SAMPLE sample_max(SAMPLE a, SAMPLE b) {
+    SAMPLE m = a;
+    for (int lane = 0; lane < CHANNEL_LANES; ++lane) m[lane] = max(a[lane], b[lane]);
+    return m;
+}
+SAMPLE fetch_sample(vec3 p) {
+#if SCENE > 3
+    return SAMPLE(lane_fetch(u_volume, 0, p), lane_fetch(u_volume_upper, 1, p), lane_fetch(u_volume_lane2, 2, p),
+                  lane_fetch(u_volume_lane3, 3, p));
+#else
+    return SAMPLE(lane_fetch(u_volume, 0, p), lane_fetch(u_volume_upper, 1, p), lane_fetch(u_volume_lane2, 2, p));
+#endif
+}
+#elif CHANNEL_LANES > 1
 uniform sampler3D u_volume_upper;           // channels 4 .. CHANNELS - 1
 #define NO_PEAK SAMPLE(vec4(-1.0), vec4(-1.0))
 float channel_value(SAMPLE s, int c) { return s[c / 4][c % 4]; }
 SAMPLE sample_max(SAMPLE a, SAMPLE b) { return SAMPLE(max(a[0], b[0]), max(a[1], b[1])); }
+#ifdef SCENE
+SAMPLE fetch_sample(vec3 p) { return SAMPLE(lane_fetch(u_volume, 0, p), lane_fetch(u_volume_upper, 1, p)); }
+#else
 SAMPLE fetch_sample(vec3 q) {
     return SAMPLE(lane_values(texture(u_volume, q), 0), lane_values(texture(u_volume_upper, q), 1));
 }
+#endif
 #else
 #define NO_PEAK vec4(-1.0)
 float channel_value(SAMPLE s, int c) { return s[c]; }
@@ -48,7 +91,11 @@ SAMPLE channel_peak;
 
 SAMPLE scalar(vec3 p) {
     ON_FETCH(p);
+#ifdef SCENE
+    SAMPLE s = fetch_sample(p);  // each volume through its own affine
+#else
     SAMPLE s = fetch_sample(p / u_extent);
+#endif
     channel_peak = sample_max(channel_peak, s);
     return s;
 }
@@ -88,7 +135,14 @@ vec4 channel_mix(SAMPLE sf, SAMPLE sb, float len, bool partial) {
     for (int c = 0; c < CHANNELS; ++c) {
         float m = CHANNEL_OF(u_media, c), a = CHANNEL_OF(u_additive, c);
         if (m + a <= 0.0) continue;
+#ifdef SCENE
+        // its volume's box units in this piece: E and D are linear in the length
+        float lane_length = scene_lane_length[c / 4];
+        if (lane_length <= 0.0) continue;
+        vec4 e = channel_segment(c, channel_value(sf, c), channel_value(sb, c), len, partial) * lane_length;
+#else
         vec4 e = channel_segment(c, channel_value(sf, c), channel_value(sb, c), len, partial);
+#endif
         depth += m * e.a;
         media += m * e.rgb;
         glow += a * e.rgb;

@@ -13,6 +13,8 @@
 //   (channels.glsl): a sample is a vec4 (a mat2x4 for 5..8) of the channels' s, each classified
 //   by its own tables and combined (core/channels.py); trilinear and unlit. Without it a
 //   sample is one float, as it always was.
+//   SCENE V: a frame of V (2..4) placed volumes, lane v of the channels' sample volume v's
+//   (scene.glsl): the ray is split where volumes enter and leave, pieces marched in ray order.
 // march_hooks.glsl lists the points where a build may watch the march; here they are empty.
 // Everything is in box space: the volume fills [0, u_extent], distances are box units.
 
@@ -27,7 +29,11 @@
 #include "partial_step.glsl"
 
 #ifdef CHANNELS
-#if CHANNEL_LANES > 1
+#if CHANNEL_LANES == 4
+#define SAMPLE mat4
+#elif CHANNEL_LANES == 3
+#define SAMPLE mat3x4
+#elif CHANNEL_LANES > 1
 #define SAMPLE mat2x4
 #else
 #define SAMPLE vec4
@@ -389,6 +395,10 @@ vec4 march(Ray r, float ta, float tb, float phase, vec4 front, inout vec2 hit) {
 }
 #endif
 
+#ifdef SCENE
+#include "scene.glsl"
+#endif
+
 #ifdef CUTS
 // The kept intervals of [ta, tb] on ray k (cuts.glsl), each on the ray's own grid (ray_phase),
 // composited in ray order; depth (iso): the hit's distance.
@@ -498,6 +508,8 @@ void main() {
         if (k == 0) frag_depth = vec4(depth, 0.0, 0.0, 0.0);
 #elif defined(COMPOSITING_MIP)
         sum += mip_colour(march_max(r, ta, tb, ray_phase(r, k, u, ta)));
+#elif defined(SCENE)
+        sum += march_scene(r, k, u, ta, tb, h);
 #elif defined(CHANNELS)
         vec4 ray_colour = march(r, ta, tb, ray_phase(r, k, u, ta), vec4(0.0), h);
         // the mip channels' projections go over the ray's media (their peaks: channel_peak)

@@ -30,6 +30,7 @@ from ..gradient import largest_change
 from ..isosurface import ISO_BISECTIONS, ISO_STEP_VOXELS
 from ..lighting import Shading
 from ..request import RenderRequest, make_request
+from ..scene import MAX_SCENE_FACES, SceneRequest
 from ..settings import MAX_RAYS, RenderSettings
 from ..shaders import NO_HIT, SHIPPED, Instrumentation, raycast_defines
 from ..transfer import TransferFunction
@@ -105,27 +106,33 @@ class Raycaster:
         return self.tables.last_table_ms
 
     # -- rendering --------------------------------------------------------------------------
-    def render_request(self, request: RenderRequest, size: tuple[int, int] = (512, 512),
+    def render_request(self, request: RenderRequest | SceneRequest, size: tuple[int, int] = (512, 512),
                        depth: np.ndarray | None = None) -> np.ndarray:
         """Premultiplied RGBA over transparent black, float32 (H, W, 4), row 0 at the top.
 
         depth: optional (H, W) window-space depth in [0, 1] of opaque geometry (row 0 at the
         top, as OpenGL's depth buffer read top-down); rays stop there. A request whose
         compositing shows a surface (iso) renders the iso-surface settings.iso in the colour
-        its transfer function gives it (render_isosurface's image).
+        its transfer function gives it (render_isosurface's image). A core.scene.SceneRequest
+        renders its volumes in one integral (addon/shaders/scene.glsl).
         """
         fbo = self.target(size)
         self.draw_request(fbo, request, depth)
+        if isinstance(request, SceneRequest):
+            return _finite(_read(fbo), request.parts[0].volume,
+                           f"a frame of {len(request.parts)} volumes, settings {request.settings.to_dict()}")
         return _finite(_read(fbo), request.volume,
                        f"transfer function {request.tf.name!r}, settings {request.settings.to_dict()}")
 
-    def draw_request(self, fbo, request: RenderRequest, depth: np.ndarray | None = None,
+    def draw_request(self, fbo, request: RenderRequest | SceneRequest, depth: np.ndarray | None = None,
                      instrumentation: Instrumentation | None = None) -> float:
         """Ray-casts ``request`` into every pixel of ``fbo`` (within its scissor, where the caller
         set one): the rectangle where the kept part of the volume projects is shaded, the rest
         cleared to what a ray that keeps nothing writes (nothing is blended); returns the GPU time of the frame in milliseconds (see ``timing_method``). instrumentation:
         the bench's build of the ray caster (core/bench/instrumentation.py), else the shipped one."""
         self.make_current()
+        if isinstance(request, SceneRequest):
+            return self._draw_scene(fbo, request, depth, instrumentation)
         if request.tf is None:
             raise SettingsError("a request without a transfer function draws only in render_isosurface")
         if request.mode.surface:
@@ -285,6 +292,71 @@ class Raycaster:
         self.stats["frames"] += 1
         return self.last_frame_ms
 
+    def _draw_scene(self, fbo, request: SceneRequest, depth, instrumentation: Instrumentation | None = None) -> float:
+        """Draws a frame of several volumes (core/scene.py): volume v is lane v of the channels'
+        sample, its LANE_CHANNELS slots classified by its channels' tables (unused slots by its
+        first channel's, at weight 0); no empty-space skipping (each volume has its own bricks)."""
+        settings, parts = request.settings, request.parts
+        defines = (*variant_defines(raycast_defines(settings), None, "linear"),
+                   *channel_defines(len(parts) * LANE_CHANNELS), f"SCENE {len(parts)}", f"SCENE_FACES {MAX_SCENE_FACES}")
+        folders = SHIPPED
+        if instrumentation is not None:
+            defines, folders = (*defines, *instrumentation.defines), instrumentation.folders
+        width, height = fbo.size
+        program = self.programs.get("raycast", defines, folders)
+        slots = [(part, part.channels[min(c, len(part.channels) - 1)], c < len(part.channels))
+                 for part in parts for c in range(LANE_CHANNELS)]
+        classifications = tuple(Classification(style.tf, style.tf.resolve_unit(part.volume.default_unit),
+                                               request.step, settings) for part, style, _ in slots)
+        unique = {c.preint_key: c for c in classifications}.values()
+        reserve = sum(c.table_bytes(self.tables.table_bits) for c in unique) + (
+            target_bytes(width, height) + (0 if depth is None else width * height * DEPTH_TEXEL_BYTES))
+        self.tables.bind(classifications[0])  # first: a table beyond the budget is named as such
+        tfs, tables = self.tables.channel_tables(classifications)
+        bind_texture(tfs, "u_channel_tfs")
+        if tables is not None:
+            bind_texture(tables, "u_channel_tables")
+        lo, scale = np.zeros(len(slots)), np.zeros(len(slots))
+        weights = {blend: np.zeros(len(slots)) for blend in BLENDS}
+        for lane, part in enumerate(parts):
+            uploaded = self.volumes.get(part.volume, reserve, "scalar")
+            bind_texture(uploaded.texture, SCENE_LANES[lane])
+            for c, style in enumerate(part.channels):
+                slot = lane * LANE_CHANNELS + c
+                vlo, vhi = part.volume.to_stored(style.window)
+                lo[slot] = (vlo - uploaded.value_offset) / uploaded.value_scale
+                scale[slot] = uploaded.value_scale / (vhi - vlo)
+                for blend in BLENDS:
+                    weights[blend][slot] = style.weight if style.shown and style.blend == blend else 0.0
+        if depth is not None:
+            self.targets.bind_depth(depth, width, height)
+        write_uniform(program, "u_channel_lo", lo)
+        write_uniform(program, "u_channel_scale", scale)
+        for blend in BLENDS:
+            write_uniform(program, f"u_{blend}", weights[blend])
+        write_uniform(program, "u_channel_unit", np.array([c.unit for c in classifications]))
+        # mat4 uniforms are column-major: each matrix written transposed
+        write_uniform(program, "u_scene_texture", np.stack([m.T for m in request.to_texture]))
+        write_uniform(program, "u_scene_extent", np.stack([part.volume.extent for part in parts]))
+        faces = np.zeros((len(parts), MAX_SCENE_FACES, 4))
+        for lane, own in enumerate(request.faces):
+            faces[lane, :len(own)] = own
+        write_uniform(program, "u_scene_faces", faces)
+        write_uniform(program, "u_scene_face_count", np.array([len(own) for own in request.faces]), dtype="i4")
+        set_uniforms(program, {
+            "u_use_depth": depth is not None, "u_unit": classifications[0].unit,
+            "u_termination": float(settings.termination), "u_tf_size": float(settings.table_size),
+            "u_table_size": float(settings.preint_table_size), "u_coherence": settings.coherence,
+            "u_skip_empty": False, "u_adaptive": False, "u_channel_projections": False,
+            "u_brick_scale": (1.0, 1.0, 1.0), "u_brick_count": (1.0, 1.0, 1.0),
+        })
+        self._set_rays(program, fbo.size, request.extent, request.step, request.camera, settings)
+        self.last_frame_ms = self._draw(program, fbo, f"ray casting {len(parts)} volumes {width} x {height} "
+                                                      f"({settings.classification}, {settings.compositing})",
+                                        screen_rect(request.camera, request.extent, Cuts(), fbo.size))
+        self.stats["frames"] += 1
+        return self.last_frame_ms
+
     def _bind_volume(self, program, request: RenderRequest, reserve: int) -> GpuVolume:
         """Uploads (where needed) and binds the request's volume texture for its filter; sets
         the value window in force and, for a lit variant, the Lighting uniform."""
@@ -309,10 +381,14 @@ class Raycaster:
 
     def _set_ray_uniforms(self, program, size, volume: Volume, camera: Camera, settings: RenderSettings) -> None:
         """The uniforms of ray.glsl: the rays of every pixel and their step."""
+        self._set_rays(program, size, volume.extent, settings.step(volume.diagonal), camera, settings)
+
+    def _set_rays(self, program, size, extent: np.ndarray, step: float, camera: Camera,
+                  settings: RenderSettings) -> None:
+        """The uniforms of ray.glsl for a box [0, extent] and rays of ``step``."""
         width, height = size
-        diagonal = volume.diagonal
-        step = settings.step(diagonal)
-        set_uniforms(program, {"u_extent": tuple(volume.extent), "u_viewport": (float(width), float(height)),
+        diagonal = float(np.linalg.norm(extent))
+        set_uniforms(program, {"u_extent": tuple(extent), "u_viewport": (float(width), float(height)),
                                "u_step": step, "u_rays": settings.rays, "u_jitter": settings.jitter,
                                "u_max_segments": int(np.ceil(diagonal / step)) + 2})
         for name, value in camera.ray_coefficients(width, height).items():
@@ -367,6 +443,8 @@ class Raycaster:
 
 # u_termination that no opacity reaches: the ray marches to its end
 NO_TERMINATION = 2.0
+# the sampler of each lane (volume) of a frame of several volumes (core/scene.py)
+SCENE_LANES = ("u_volume", "u_volume_upper", "u_volume_lane2", "u_volume_lane3")
 
 
 def channel_defines(count: int) -> tuple[str, ...]:
