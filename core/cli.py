@@ -26,6 +26,8 @@ from .labels import load_label_colors, table_of
 from .lighting import Light, load_lights
 from .limits import BUDGET_ENV, parse_bytes, set_memory_budget
 from .request import RenderRequest, make_label_request, make_request
+from .scene import MAX_SCENE_VOLUMES, PlacedVolume, SceneRequest, make_scene_request, placement, scene_frame
+from .scene import camera_in as camera_seen_from
 from .series import is_series_source, open_series, time_of, volume_at
 from .settings import AUTO, SETTINGS, RenderSettings
 from .transfer import TransferFunction, default_transfer_function
@@ -76,7 +78,10 @@ def build_parser() -> argparse.ArgumentParser:
 
     r = sub.add_parser("render", help="ray-cast a volume to an image")
     r.add_argument("--volume", help=f"PATH or builtin:NAME (default {DEFAULT_VOLUME}; with --labels: none, "
-                                    "the label map alone)")
+                                    "the label map alone); repeat it for several volumes in one frame, the "
+                                    f"options after each one ({', '.join(PLACED_OPTIONS)}) applying to it "
+                                    f"(at most {MAX_SCENE_VOLUMES})")
+    _add_place_argument(r)
     r.add_argument("--time", type=float, metavar="T",
                    help="render --volume as a time series (a 4D file, a numbered file, a folder or pattern "
                         "of volume files) at step T; a fraction blends two steps (2.5: half way from 2 to 3)")
@@ -130,6 +135,46 @@ def build_parser() -> argparse.ArgumentParser:
                    help="list PATH's time steps (a 4D file, a numbered file; a folder or pattern of volume "
                         "files always is one): each one's file, dims and type (--range: value range)")
     return parser
+
+
+# the options that a second and later --volume takes for itself (the first takes them among the rest)
+PLACED_OPTIONS = ("--place", "--tf", "--window", "--channel-window", "--crop", "--clip-plane", "--dims",
+                  "--dtype", "--byte-order", "--header-bytes", "--channels", "--spacing", "--allow-external-data")
+
+
+def _add_place_argument(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--place", nargs=6, type=float, metavar=("X", "Y", "Z", "SX", "SY", "SZ"),
+                        help="where the --volume before it lies in a frame of several: its box's corner and size, "
+                             "scene units (default: corner 0 0 0, the box's own size, longest side 1)")
+
+
+def placed_parser() -> argparse.ArgumentParser:
+    """The options of a second or later --volume (PLACED_OPTIONS): what applies to that volume."""
+    parser = ArgumentParser(prog="python -m core render --volume", add_help=False)
+    parser.add_argument("--volume", required=True)
+    _add_volume_arguments(parser)
+    _add_place_argument(parser)
+    parser.add_argument("--tf", action="append")
+    parser.add_argument("--channel-window", nargs=3, action="append", type=float, metavar=("C", "LO", "HI"))
+    _add_cut_arguments(parser)
+    return parser
+
+
+def split_volumes(argv: list[str]) -> tuple[list[str], list[argparse.Namespace]]:
+    """(the command line less the second and later --volume groups, each group's own options):
+    a group runs from its --volume to the next; what the group's parser does not know (--size,
+    --samples ...) goes back to the command line, so frame options may stand anywhere."""
+    if not argv or argv[0] != "render":
+        return argv, []
+    starts = [i for i, token in enumerate(argv) if token == "--volume" or token.startswith("--volume=")]
+    if len(starts) < 2:
+        return argv, []
+    rest, groups = argv[:starts[1]], []
+    for start, end in zip(starts[1:], [*starts[2:], len(argv)], strict=True):
+        own, others = placed_parser().parse_known_args(argv[start:end])
+        groups.append(own)
+        rest += others
+    return rest, groups
 
 
 # each cut option: its dest, the most times it may be given and what its numbers are
@@ -273,11 +318,19 @@ def cmd_render(args: argparse.Namespace) -> int:
     if args.repeat < 0:
         raise SettingsError(f"--repeat must be >= 0, got {args.repeat}")
     lights = (Light(),) if args.light == HEADLIGHT else load_lights(args.light)
-    if args.labels:
+    placed = getattr(args, "placed", [])
+    if placed or args.place:
+        request = _scene_request(args, placed)
+    elif args.labels:
         request = _label_request(args, lights)
     else:
         request = _volume_request(args, lights)
-    volume, tf, cuts = request.volume, request.tf, request.cuts
+    if isinstance(request, SceneRequest):
+        volume, tf, cuts = request.parts[0].volume, request.parts[0].tf, Cuts()
+        what = f"{len(request.parts)} volumes in one frame"
+    else:
+        volume, tf, cuts = request.volume, request.tf, request.cuts
+        what = f"shading {request.settings.shading if request.shading is not None else 'none'}"
     settings = request.settings
     if args.samples is None:
         print(f"--samples auto: {settings.samples} samples per pixel (core.sampling.estimate_samples)")
@@ -295,8 +348,8 @@ def cmd_render(args: argparse.Namespace) -> int:
                 f"{', '.join(f'{k}={v}' for k, v in settings.to_dict().items())} (please report this)")
         out = write_image(args.out, image)
         print(f"wrote {_printable(out)} ({args.size[0]}x{args.size[1]}, {settings.classification}, "
-              f"{settings.compositing}{f' s = {settings.iso:g}' if request.mode.surface else ''}, "
-              f"shading {settings.shading if request.shading is not None else 'none'}, "
+              f"{settings.compositing}{f' s = {settings.iso:g}' if settings.compositing_mode.surface else ''}, "
+              f"{what}, "
               f"{settings.rays} rays x {settings.samples} samples"
               f"{f', cuts: {describe_cuts(cuts)} (cap {args.cap})' if cuts else ''}) "
               f"on {raycaster.renderer_name}")
@@ -327,6 +380,61 @@ def _volume_request(args: argparse.Namespace, lights) -> RenderRequest:
         volume, tf, camera = _scene(args, volume, look)
     return make_request(volume, tf, camera, settings_from_arguments(args), lights=lights, cuts=cuts,
                         channels=styles)
+
+
+def _scene_request(args: argparse.Namespace, placed: list[argparse.Namespace]) -> RenderRequest | SceneRequest:
+    """The request of a frame of several volumes (core.scene): the first --volume with the
+    command line's volume options, each later one with its own; each placed by its --place
+    (else at the origin, its own size) and styled as a render of it alone would be (--tf, else
+    its first look). The camera: --camera in scene space, else the three-quarter view of the
+    frame's box."""
+    for given, option in ((args.labels, "--labels"), (args.time is not None, "--time"),
+                          (args.cutaway, "--cutaway"), (args.cap != "none", "--cap")):
+        if given:
+            raise SettingsError(f"{option} does not apply to a frame of several volumes (--volume ... --place)")
+    if len(placed) + 1 > MAX_SCENE_VOLUMES:
+        raise SettingsError(f"--volume given {len(placed) + 1} times; a frame holds at most {MAX_SCENE_VOLUMES}")
+    args.volume = args.volume or DEFAULT_VOLUME
+    first = load_volume(args.volume, _hints(args))
+    if args.add_channel:
+        first = stack_channels([first, *(load_volume(path, _hints(args)) for path in args.add_channel)])
+    volumes = [_placed(args, first)]
+    for own in placed:
+        for given, option in ((own.cutaway, "--cutaway"), (own.cap != "none", "--cap")):
+            if given:
+                raise SettingsError(f"--volume {_printable(own.volume)}: {option} does not apply to a frame "
+                                    "of several volumes")
+        try:
+            volumes.append(_placed(own, load_volume(own.volume, _hints(own))))
+        except VolRayError as e:
+            raise SettingsError(f"--volume {_printable(own.volume)}: {e}") from None
+    if args.camera:
+        camera = Camera.load(args.camera)
+    else:
+        scene_to_frame, extent = scene_frame(volumes)
+        camera = camera_seen_from(default_camera(extent), scene_to_frame)
+    settings = settings_from_arguments(args)
+    if len(volumes) > 1 and settings.shading != "none":
+        settings = settings.replace(shading="none")  # a frame of several renders unlit (as channels do)
+    return make_scene_request(volumes, camera, settings)
+
+
+def _placed(args: argparse.Namespace, volume: Volume) -> PlacedVolume:
+    """One volume of a frame: its --place, cuts, and --tf / --window / --channel-window or first look."""
+    matrix = None
+    if args.place:
+        try:
+            matrix = placement(args.place[:3], args.place[3:], volume)
+        except SettingsError as e:
+            raise SettingsError(f"--place {' '.join(f'{v:g}' for v in args.place)}: {e}") from None
+    cuts = cuts_from_arguments(args, volume.extent)
+    if volume.channel_count > 1:
+        volume, styles, _ = _channel_scene(args, volume, frame=False)
+        return PlacedVolume(volume, styles[0].tf, matrix, channels=tuple(styles), cuts=cuts)
+    if args.channel_window:
+        raise SettingsError(f"--channel-window: {volume.name} has one channel (use --window)")
+    volume, tf, _ = _scene(args, volume, frame=False)
+    return PlacedVolume(volume, tf, matrix, cuts=cuts)
 
 
 def _label_request(args: argparse.Namespace, lights) -> RenderRequest:
@@ -364,13 +472,13 @@ def _series_volume(args: argparse.Namespace) -> tuple[Volume, Volume]:
     return volume, series.look_volume()
 
 
-def _scene(args: argparse.Namespace, volume: Volume,
-           look_volume: Volume | None = None) -> tuple[Volume, TransferFunction, Camera]:
+def _scene(args: argparse.Namespace, volume: Volume, look_volume: Volume | None = None,
+           frame: bool = True) -> tuple[Volume, TransferFunction, Camera | None]:
     """(volume, transfer function, camera) of a render. Without --tf the data's first look
     (core.histogram.first_look; of ``look_volume`` where given: a series' few steps) gives the
     TF and, unless --window, the value window, and without --camera the camera frames what
     that TF shows; the default volume keeps the built-in TF and camera (the README's picture,
-    tools/make_readme_image.py)."""
+    tools/make_readme_image.py). frame=False: no camera (None), for a volume of a frame of several."""
     if args.tf and len(args.tf) > 1:
         raise SettingsError(f"--tf: {len(args.tf)} given for {volume.name}, a volume of one channel")
     if args.tf:
@@ -382,13 +490,18 @@ def _scene(args: argparse.Namespace, volume: Volume,
         tf = look.transfer_function
         if args.window is None:
             volume = dataclasses.replace(volume, window=look.window)
+        if not frame:
+            return volume, tf, None
         if not args.camera:
             framed = volume if look_volume is None else dataclasses.replace(look_volume, window=volume.window)
             return volume, tf, framing_camera(framed, tf)
+    if not frame:
+        return volume, tf, None
     return volume, tf, Camera.load(args.camera) if args.camera else default_camera(volume.extent)
 
 
-def _channel_scene(args: argparse.Namespace, volume: Volume) -> tuple[Volume, list[ChannelStyle], Camera]:
+def _channel_scene(args: argparse.Namespace, volume: Volume,
+                   frame: bool = True) -> tuple[Volume, list[ChannelStyle], Camera | None]:
     """(volume, its channels' styles, camera) of a multi-channel render: --tf once per channel
     (or one for all), else each channel's first look in its own colour; each channel's window
     from --channel-window, else --window, else its first look (or its own, with --tf); the
@@ -411,6 +524,8 @@ def _channel_scene(args: argparse.Namespace, volume: Volume) -> tuple[Volume, li
             windows[index] = looks[index].window
         styles.append(ChannelStyle(tf, windows[index]))
     volume = volume.with_windows(windows)
+    if not frame:
+        return volume, styles, None
     if args.camera:
         return volume, styles, Camera.load(args.camera)
     return volume, styles, framing_camera(volume.channel_volume(0), styles[0].tf)
@@ -508,7 +623,10 @@ def cmd_bench(args: argparse.Namespace) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
+    argv, placed = split_volumes(sys.argv[1:] if argv is None else list(argv))
     args = build_parser().parse_args(argv)
+    if placed:
+        args.placed = placed
     with warnings.catch_warnings():
         warnings.showwarning = _show_warning
         try:

@@ -238,7 +238,7 @@ def make_scene_request(volumes: Sequence[PlacedVolume], camera: Camera,
         warnings.warn(f"shading {settings.shading} does not apply to a frame of several volumes: rendering it "
                       "unlit", VolRayWarning, stacklevel=2)
         settings = settings.replace(shading="none")
-    scene_to_frame, extent = _frame_of(volumes, matrices)
+    scene_to_frame, extent = scene_frame(volumes)
     frame_camera = camera_in(camera, np.linalg.inv(scene_to_frame))
     parts, to_frame = [], []
     for placed, matrix in zip(volumes, matrices, strict=True):
@@ -276,11 +276,12 @@ def _part(placed: PlacedVolume, camera: Camera, settings: RenderSettings) -> Ren
         raise SettingsError(f"{name}: {e}") from None
 
 
-def _frame_of(volumes: list[PlacedVolume], matrices: list[Matrix]) -> tuple[Matrix, np.ndarray]:
-    """(scene -> frame affine, frame extent): the placed boxes' bounding box at the origin,
-    its longest side 1."""
+def scene_frame(volumes: Sequence[PlacedVolume]) -> tuple[Matrix, np.ndarray]:
+    """(scene -> frame affine, frame extent) of ``volumes``: their placed boxes' bounding box
+    moved to the origin, its longest side 1 (a default camera there frames them all)."""
     corners = []
-    for placed, matrix in zip(volumes, matrices, strict=True):
+    for placed in volumes:
+        matrix = placed.matrix()
         extent = placed.volume.extent
         box = np.array([[x, y, z, 1.0] for x in (0.0, extent[0]) for y in (0.0, extent[1]) for z in (0.0, extent[2])])
         corners.append((box @ matrix.T)[:, :3])
