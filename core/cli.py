@@ -26,8 +26,15 @@ from .labels import load_label_colors, table_of
 from .lighting import Light, load_lights
 from .limits import BUDGET_ENV, parse_bytes, set_memory_budget
 from .request import RenderRequest, make_label_request, make_request
-from .scene import MAX_SCENE_VOLUMES, PlacedVolume, SceneRequest, make_scene_request, placement, scene_frame
-from .scene import camera_in as camera_seen_from
+from .scene import (
+    MAX_SCENE_VOLUMES,
+    PlacedVolume,
+    SceneRequest,
+    camera_in,
+    make_scene_request,
+    placement,
+    scene_frame,
+)
 from .series import is_series_source, open_series, time_of, volume_at
 from .settings import AUTO, SETTINGS, RenderSettings
 from .transfer import TransferFunction, default_transfer_function
@@ -412,7 +419,7 @@ def _scene_request(args: argparse.Namespace, placed: list[argparse.Namespace]) -
         camera = Camera.load(args.camera)
     else:
         scene_to_frame, extent = scene_frame(volumes)
-        camera = camera_seen_from(default_camera(extent), scene_to_frame)
+        camera = camera_in(default_camera(extent), scene_to_frame)
     settings = settings_from_arguments(args)
     if len(volumes) > 1 and settings.shading != "none":
         settings = settings.replace(shading="none")  # a frame of several renders unlit (as channels do)

@@ -20,8 +20,15 @@ from core.cuts import ClipPlane, CutBox, Cuts
 from core.gpu.volume_texture import LANE_CHANNELS
 from core.reference import render_reference, render_scene_reference
 from core.request import RenderRequest, make_request
-from core.scene import (MAX_PLACED_CHANNELS, MAX_SCENE_VOLUMES, PlacedVolume, SceneRequest, camera_in,
-                        make_scene_request, placement)
+from core.scene import (
+    MAX_PLACED_CHANNELS,
+    MAX_SCENE_VOLUMES,
+    PlacedVolume,
+    SceneRequest,
+    camera_in,
+    make_scene_request,
+    placement,
+)
 from core.volume import Volume
 
 ROOT = Path(__file__).resolve().parents[1]
