@@ -8,6 +8,7 @@ It also renders the hidden volume layer scene that composites volumes into other
 frames (composite.py): volumes only, over transparency, cut by the meshes' depth.
 The scene's lights light the volumes (lights.py; none: the headlight); the warnings of a
 frame's casts (a reduced level of detail) are reported once each with the render's reports.
+Volumes whose boxes overlap render in one integral (frame.groups), as in the viewport.
 """
 
 import os
@@ -99,7 +100,12 @@ def render_frame(engine: bpy.types.RenderEngine, depsgraph: bpy.types.Depsgraph)
                                   scene_lights=lights.depsgraph_lights(depsgraph), frame=scene.frame_current_final)
     for problem in problems:
         engine.report({"WARNING"}, f"VolRay: left out: {problem}")
-    items = frame.far_to_near(items, camera.view)
+    groups, fallbacks = frame.groups(items, camera.view, camera.projection)
+    for warning in fallbacks:
+        engine.report({"WARNING"}, f"VolRay: {warning}")
+        if layer_of is not None:  # a volume layer's reports never reach the render it is part of
+            print(f"VolRay: {warning}", flush=True)
+    groups = frame.far_to_near(groups, camera.view)
     transparent = layer_of is not None or scene.render.film_transparent
     world = world_color(scene.world)  # lights the meshes even where the film is transparent
     background = np.zeros(4, np.float32) if transparent else world
@@ -118,7 +124,7 @@ def render_frame(engine: bpy.types.RenderEngine, depsgraph: bpy.types.Depsgraph)
     # row 0 at the top, as the core's images
     image = np.ascontiguousarray(base[height - (y + h):height - y, x:x + w], np.float32)
     try:
-        done = _cast_bands(engine, items, camera, depth, (x, y, w, h), image, result)
+        done = _cast_bands(engine, groups, camera, depth, (x, y, w, h), image, result)
     except BaseException:
         engine.end_result(result, cancel=True)  # no half frame goes out as if it were one
         raise
@@ -132,13 +138,13 @@ def render_frame(engine: bpy.types.RenderEngine, depsgraph: bpy.types.Depsgraph)
     return True
 
 
-def _cast_bands(engine: bpy.types.RenderEngine, items: list[frame.VolumeItem], camera: frame.FrameCamera,
+def _cast_bands(engine: bpy.types.RenderEngine, groups: list[frame.VolumeGroup], camera: frame.FrameCamera,
                 depth: np.ndarray | None, region: tuple[int, int, int, int], image: np.ndarray,
                 result: bpy.types.RenderResult) -> bool:
-    """Casts the volumes into ``image`` (the region, row 0 at the top) band by band from the
-    top, each band's size aimed at BAND_SECONDS; False once the user cancels."""
+    """Casts the groups of volumes (far to near) into ``image`` (the region, row 0 at the top)
+    band by band from the top, each band's size aimed at BAND_SECONDS; False once the user cancels."""
     x, y, w, h = region
-    requests = [item.request(camera.view, camera.projection) for item in items]  # once a frame, not per band
+    requests = [group.request(camera.view, camera.projection) for group in groups]  # once a frame, not per band
     rows, top, shown = max(1, FIRST_BAND_PIXELS // w), 0, time.monotonic()
     while top < h and requests:
         if engine.test_break():

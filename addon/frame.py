@@ -3,12 +3,19 @@ function, settings, placement), built once and handed down, and the camera that 
 
 Final frames read everything from the depsgraph being rendered (evaluated objects, cameras
 and materials), so animation of any of it shows; the viewport passes its own objects.
+
+Volumes whose world-space boxes overlap (transitively) are one :class:`VolumeGroup`, rendered
+in one integral (core.scene.make_scene_request); the others are groups of one, rendered as
+alone. :func:`groups` is the one rule for the viewport, final frames and composites: a cluster
+the core (or this module) cannot render as one falls back to its volumes drawn whole, far to
+near, with a warning naming them and why.
 """
 
 from __future__ import annotations
 
-from collections.abc import Iterable
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
+from typing import Protocol, TypeVar
 
 import bpy
 import numpy as np
@@ -29,6 +36,7 @@ from ..core.labels import LabelTable
 from ..core.lighting import Light
 from ..core.request import RenderRequest, make_label_request, make_request
 from ..core.sampling import resolve
+from ..core.scene import PlacedVolume, SceneRequest, make_scene_request
 from . import cache, channels, cutters, labels, lights, object_settings, objects, worker
 
 
@@ -88,6 +96,145 @@ class VolumeItem:
         """Eye-space z of the box centre: smaller is farther (the eye looks down -z)."""
         centre = self.box_to_world @ np.array([*(self.volume.extent / 2), 1.0])
         return float((_f64(view) @ centre)[2])
+
+    def corners(self) -> np.ndarray:
+        """The box's 8 corners in the world, (8, 3)."""
+        extent = self.volume.extent
+        box = np.array([[x, y, z, 1.0] for x in (0.0, extent[0]) for y in (0.0, extent[1]) for z in (0.0, extent[2])])
+        return (box @ self.box_to_world.T)[:, :3]
+
+    def placed(self) -> PlacedVolume:
+        """The item as one volume of a frame of several (core.scene): unlit, its label map aside."""
+        return PlacedVolume(self.volume, self.tf, to_scene=self.box_to_world, window=self.window,
+                            channels=self.channels or None, cuts=self.cuts, name=self.name)
+
+
+@dataclass(frozen=True, eq=False)
+class VolumeGroup:
+    """What renders as one request: one item as alone, or items whose boxes overlap in one
+    integral (core.scene.SceneRequest) with the frame's ``settings``."""
+
+    items: tuple[VolumeItem, ...]
+    settings: RenderSettings
+
+    @property
+    def name(self) -> str:
+        return " + ".join(item.name for item in self.items)
+
+    @property
+    def key(self) -> tuple:
+        """Everything its image depends on besides the view (for change detection)."""
+        return (self.settings, *(item.key for item in self.items))
+
+    def request(self, view: np.ndarray | Matrix, projection: np.ndarray | Matrix, *,
+                settings: RenderSettings | None = None) -> RenderRequest | SceneRequest:
+        """The core's request of the group seen through ``view`` and ``projection``; settings
+        replace the group's own."""
+        if len(self.items) == 1:
+            return self.items[0].request(view, projection, settings=settings)
+        return make_scene_request([item.placed() for item in self.items],
+                                  Camera.from_matrices(_f64(view), _f64(projection)), settings or self.settings)
+
+    def render(self, view: np.ndarray | Matrix, projection: np.ndarray | Matrix, size: tuple[int, int],
+               depth: np.ndarray | None = None, region: tuple[int, int, int, int] | None = None, *,
+               settings: RenderSettings | None = None) -> np.ndarray:
+        """Premultiplied RGBA (H, W, 4), row 0 at the top (see worker.render)."""
+        return worker.render(self.request(view, projection, settings=settings), size, depth, region)
+
+    def depth_order(self, view: np.ndarray | Matrix) -> float:
+        """Eye-space z of the centre of the group's world bounding box: smaller is farther."""
+        if len(self.items) == 1:
+            return self.items[0].depth_order(view)
+        corners = np.concatenate([item.corners() for item in self.items])
+        centre = np.append((corners.min(axis=0) + corners.max(axis=0)) / 2, 1.0)
+        return float((_f64(view) @ centre)[2])
+
+
+# boxes nearer than this (a fraction of the larger box's size) touch: a shared face is no overlap
+TOUCH_TOLERANCE = 1e-9
+
+
+def overlap(first: VolumeItem, second: VolumeItem) -> bool:
+    """Whether two items' world-space boxes share volume (boxes that only touch do not): no
+    separating axis among their faces' normals and their edges' cross products (an affinely
+    placed box is a parallelepiped, convex, so these axes decide)."""
+    corners = first.corners(), second.corners()
+    edges = [m[:3, :3].T / np.linalg.norm(m[:3, :3].T, axis=1, keepdims=True)
+             for m in (first.box_to_world, second.box_to_world)]
+    axes = [np.cross(e[i], e[j]) for e in edges for i, j in ((1, 2), (2, 0), (0, 1))]
+    axes += [np.cross(u, v) for u in edges[0] for v in edges[1]]
+    gap = TOUCH_TOLERANCE * max(float(np.ptp(c, axis=0).max()) for c in corners)
+    for axis in axes:
+        length = float(np.linalg.norm(axis))
+        if length < 1e-9:  # parallel edges: no axis of its own
+            continue
+        a, b = (c @ (axis / length) for c in corners)
+        if a.max() <= b.min() + gap or b.max() <= a.min() + gap:
+            return False
+    return True
+
+
+def clusters(items: Sequence[VolumeItem]) -> list[list[VolumeItem]]:
+    """The items in clusters of overlapping boxes (transitively), each in the items' order."""
+    root = list(range(len(items)))
+
+    def find(i: int) -> int:
+        while root[i] != i:
+            root[i] = root[root[i]]
+            i = root[i]
+        return i
+
+    for i in range(len(items)):
+        for j in range(i + 1, len(items)):
+            if find(i) != find(j) and overlap(items[i], items[j]):
+                root[find(j)] = find(i)
+    out: dict[int, list[VolumeItem]] = {}
+    for i, item in enumerate(items):
+        out.setdefault(find(i), []).append(item)
+    return list(out.values())
+
+
+def _cluster_settings(cluster: Sequence[VolumeItem], view: np.ndarray | Matrix,
+                      projection: np.ndarray | Matrix) -> RenderSettings:
+    """The settings of a frame of the overlapping ``cluster``: the settings they share, the
+    most samples and the largest table of any. SettingsError for what keeps them from one
+    integral here (the core checks the rest)."""
+    for item in cluster:
+        if item.labels is not None:
+            raise SettingsError(f"{item.name!r} is a label map")
+        if item.request(view, projection).shading is not None:
+            raise SettingsError(f"{item.name!r} is lit (shading {item.settings.shading}) and volumes in one "
+                                "integral render unlit: set its Shading to None")
+    own = [item.settings.replace(shading="none") for item in cluster]
+    compared = [settings.replace(samples=None, table_size=None).to_dict() for settings in own]
+    differ = [name for name in compared[0] if any(other[name] != compared[0][name] for other in compared)]
+    if differ:
+        raise SettingsError(f"their render settings differ ({', '.join(differ)})")
+    samples = [settings.samples for settings in own if settings.samples is not None]
+    tables = [settings.table_size for settings in own if settings.table_size is not None]
+    return own[0].replace(samples=max(samples, default=None), table_size=max(tables, default=None))
+
+
+def groups(items: Sequence[VolumeItem], view: np.ndarray | Matrix,
+           projection: np.ndarray | Matrix) -> tuple[list[VolumeGroup], list[str]]:
+    """(groups, warnings): each cluster of overlapping items one group, rendered in one
+    integral; an item that overlaps nothing a group of its own. A cluster that cannot be one
+    integral falls back to groups of one (its volumes drawn whole, far to near), with a
+    warning naming them and why."""
+    out, warnings = [], []
+    for cluster in clusters(items):
+        if len(cluster) > 1:
+            try:
+                group = VolumeGroup(tuple(cluster), _cluster_settings(cluster, view, projection))
+                group.request(view, projection)  # what the core refuses, it refuses here
+            except VolRayError as e:  # an item's own error comes back when it renders alone
+                names = ", ".join(repr(item.name) for item in cluster)
+                warnings.append(f"volume objects {names} overlap but are drawn whole, far to near: {e}")
+            else:
+                out.append(group)
+                continue
+        out += [VolumeGroup((item,), item.settings) for item in cluster]
+    return out, warnings
 
 
 def _f64(matrix: Matrix | np.ndarray) -> np.ndarray:
@@ -178,9 +325,16 @@ def depsgraph_volumes(depsgraph: bpy.types.Depsgraph) -> list[tuple[bpy.types.Ob
             if objects.is_volume(inst.object)]
 
 
-def far_to_near(items: list[VolumeItem], view: np.ndarray | Matrix) -> list[VolumeItem]:
-    """Far volumes first, so nearer ones go over them."""
-    return sorted(items, key=lambda item: item.depth_order(view))
+class _Ordered(Protocol):
+    def depth_order(self, view: np.ndarray | Matrix) -> float: ...
+
+
+Drawn = TypeVar("Drawn", bound=_Ordered)
+
+
+def far_to_near(drawn: Iterable[Drawn], view: np.ndarray | Matrix) -> list[Drawn]:
+    """Far items or groups first, so nearer ones go over them."""
+    return sorted(drawn, key=lambda one: one.depth_order(view))
 
 
 @dataclass(frozen=True)

@@ -1,4 +1,5 @@
-"""The viewport: a SpaceView3D draw handler ray-casts each visible volume and draws the image.
+"""The viewport: a SpaceView3D draw handler ray-casts each visible volume and draws the image
+(volumes whose boxes overlap in one integral: frame.groups).
 
 Rays stop at the scene's opaque surfaces (the viewport's depth buffer goes to the core), the
 image goes through the scene's view transform as final frames do (display.py) and over the
@@ -43,7 +44,7 @@ class _Region:
     changed_at: float = 0.0
     seen_at: float = 0.0
     coarse: bool = False
-    textures: dict = field(default_factory=dict)  # object name -> (content key, GPUTexture)
+    textures: dict = field(default_factory=dict)  # group name -> (content key, GPUTexture, warnings)
     problems: list[str] = field(default_factory=list)  # of the last draw, shown in the view
 
 
@@ -116,10 +117,11 @@ def draw_items(items: list[frame.VolumeItem], view: Matrix, projection: Matrix, 
                depth: np.ndarray | None = None, *, coarse: bool = False, textures: dict | None = None,
                depth_digest: int | None = None, transform: display.ViewTransform | None = None) -> list[str]:
     """Ray-casts ``items`` (built once per draw, frame.build) and draws them into the bound
-    framebuffer, through the view ``transform`` (scene-linear to display) when given.
+    framebuffer, through the view ``transform`` (scene-linear to display) when given; items
+    whose boxes overlap in one integral (frame.groups, whose fallback warnings it returns).
 
     depth: the framebuffer's (H, W) window depth, row 0 at the top. coarse: the cheaper
-    interactive frame. textures: a cache of last frames (reused when nothing changed).
+    interactive frame. textures: a cache of last frames by group (reused when nothing changed).
     depth_digest: the depth's digest if the caller has it already. Returns what kept volumes
     from being drawn, and the VolRayWarnings of their renders as ``warning: <object>: ...``
     (kept with the cached frame, so a warning stays shown while its frame is).
@@ -129,28 +131,29 @@ def draw_items(items: list[frame.VolumeItem], view: Matrix, projection: Matrix, 
                 _digest(depth) if depth_digest is None else depth_digest, None if transform is None else transform.key)
     cast_size = tuple(max(1, round(v * COARSE_SCALE)) for v in size) if coarse else tuple(size)
     cast_depth = None if depth is None else (_resample(depth, cast_size) if coarse else depth)
-    problems, drawn = [], set()
+    groups, fallbacks = frame.groups(items, view, projection)
+    problems, drawn = [f"{WARNING_PREFIX}{warning}" for warning in fallbacks], set()
     blend, depth_test, depth_mask = gpu.state.blend_get(), gpu.state.depth_test_get(), gpu.state.depth_mask_get()
     gpu.state.blend_set("ALPHA_PREMULT")
     gpu.state.depth_test_set("NONE")  # occlusion already happened in the rays
     gpu.state.depth_mask_set(False)
     try:
-        for item in frame.far_to_near(items, view):
+        for group in frame.far_to_near(groups, view):
             try:
-                key = (view_key, item.key)
-                cached = textures.get(item.name)
+                key = (view_key, group.key)
+                cached = textures.get(group.name)
                 if cached is None or cached[0] != key:
-                    settings = interactive(item.settings) if coarse else item.settings
-                    image = item.render(view, projection, cast_size, cast_depth, settings=settings)
+                    settings = interactive(group.settings) if coarse else group.settings
+                    image = group.render(view, projection, cast_size, cast_depth, settings=settings)
                     found = [f"{WARNING_PREFIX}{item.name}: {_one_line(message)}"
-                             for message in worker.volume_warnings(item.volume)]
+                             for item in group.items for message in worker.volume_warnings(item.volume)]
                     if transform is not None:
                         image = transform.apply(image)
-                    cached = textures[item.name] = (key, _texture(image), found)
+                    cached = textures[group.name] = (key, _texture(image), found)
             except VolRayError as e:
                 problems.append(str(e))
                 continue
-            drawn.add(item.name)
+            drawn.add(group.name)
             problems += cached[2]
             _draw_texture(cached[1])
     finally:
