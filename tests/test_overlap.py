@@ -183,6 +183,29 @@ def test_volumes_that_do_not_overlap_render_as_each_alone_composited(raycaster):
     assert rmse(uncut, image) > 10 * rmse(image, reference)
 
 
+
+def test_four_volumes_one_of_two_channels_one_cropped_match_the_reference(raycaster):
+    sphere, ml = builtin_volume("sphere", dims=(12, 12, 12)), builtin_volume("marschner-lobb", dims=(14, 14, 14))
+    pair = Volume(np.stack([ml.data, np.ascontiguousarray(ml.data[::-1])], axis=-1), window=(0.0, 1.0))
+    crop = Cuts(crops=(CutBox.from_corners((0, 0, 0), (0.6, 1, 1)),))
+    parts = [PlacedVolume(ml, smooth_tf()),
+             PlacedVolume(sphere, sharp_tf(), placement((0.3, 0.3, 0.3), (0.5, 0.5, 0.5), sphere)),
+             PlacedVolume(pair, channels=(ChannelStyle(smooth_tf()), ChannelStyle(sharp_tf(), blend="additive")),
+                          to_scene=placement((0.5, 0.1, 0.2), (0.6, 0.6, 0.6), pair)),
+             PlacedVolume(sphere, smooth_tf(), rotated_inside(), cuts=crop)]
+    camera, size = perspective_oblique(), (24, 24)
+    frame = make_scene_request(parts, camera, settings(samples=SAMPLES))
+    image, reference = raycaster.render_request(frame, size), render_scene_reference(frame, size)
+    # each volume alone at the frame's samples: the error of one field
+    worst = 0.0
+    for placed in parts:
+        alone = make_scene_request([placed], camera, settings(samples=frame.settings.samples))
+        worst = max(worst, rmse(raycaster.render_request(alone, size),
+                                render_reference(alone.volume, None if alone.channels else alone.tf, alone.camera,
+                                                 size, cuts=alone.cuts, channels=alone.channels or None)))
+    assert reference[..., 3].max() > 0.9
+    assert rmse(image, reference) < 1.5 * worst + 1e-4
+
 # -- the CLI ---------------------------------------------------------------------------------------
 def run_cli(*args: str, cwd: Path) -> subprocess.CompletedProcess:
     env = {**os.environ, "PYTHONPATH": str(ROOT)}

@@ -534,6 +534,26 @@ class CutsSection(Section):
         return [p for p in self.points if p.classification == classification and p.cut == cut]
 
 
+
+# -- 13. overlapping volumes -------------------------------------------------------------------
+@dataclass(kw_only=True)
+class OverlapTiming:
+    frame: str
+    frame_ms: float
+
+
+@dataclass(kw_only=True)
+class OverlapSection(Section):
+    big: str
+    small: str
+    settings: str
+    frame_samples: int  # the frame's samples over its diagonal (its step: the small volume's)
+    size: list[int]
+    repeats: int
+    timings: list[OverlapTiming]
+    over_separate: float  # the frame / (big alone + small alone), each at its own samples
+    over_separate_at_frame_samples: float  # the frame / (big alone at the frame's samples + small alone)
+
 # -- 7. --samples auto -----------------------------------------------------------------------
 @dataclass(kw_only=True)
 class EstimatePoint:
