@@ -5,7 +5,8 @@
 // says: media extinctions add and their colours mix by optical depth, additive channels emit
 // without absorbing, mip channels keep their peaks (channel_peak) for the projections added
 // at the ray's end. The includer declares u_volume, u_extent, u_step, u_tf_size, u_table_size.
-// SCENE V: a frame of V volumes, one lane each (scene.glsl), each read through its own affine.
+// SCENE V: a frame of V placed volumes (scene.glsl), their channels the sample's, in volume order;
+// each volume's texture read through its own affine and scattered into its channels' slots.
 
 uniform sampler2DArray u_channel_tfs;    // layer c: channel c's TF table (tf_size x 1)
 uniform sampler2DArray u_channel_tables; // layer c: channel c's pre-integration table (preint:
@@ -25,52 +26,12 @@ vec4 lane_values(vec4 texel, int lane) {
     return clamp((texel - u_channel_lo[lane]) * u_channel_scale[lane], 0.0, 1.0);
 }
 
-#ifdef SCENE
-// a frame of several volumes (scene.glsl): volume v is lane v, read through its own affine
-uniform mat4 u_scene_texture[SCENE];  // frame -> volume v's texture coordinates
-uniform vec3 u_scene_extent[SCENE];   // volume v's box extent: its box units per texture unit
-// box units of volume v per frame unit along the ray, 0 where it is absent (scene.glsl sets it)
-vec4 scene_lane_length = vec4(0.0);
-vec4 lane_fetch(sampler3D volume, int v, vec3 p) {
-    return lane_values(texture(volume, (u_scene_texture[v] * vec4(p, 1.0)).xyz), v);
-}
-#if SCENE > 2
-uniform sampler3D u_volume_lane2;
-#endif
-#if SCENE > 3
-uniform sampler3D u_volume_lane3;
-#endif
-#endif
-
-#if CHANNEL_LANES > 2  // a frame of 3 or 4 volumes
-#if CHANNEL_LANES == 3
-#define NO_PEAK SAMPLE(vec4(-1.0), vec4(-1.0), vec4(-1.0))
-#else
-#define NO_PEAK SAMPLE(vec4(-1.0), vec4(-1.0), vec4(-1.0), vec4(-1.0))
-#endif
-uniform sampler3D u_volume_upper;
-float channel_value(SAMPLE s, int c) { return s[c / 4][c % 4]; }
-SAMPLE sample_max(SAMPLE a, SAMPLE b) {
-    SAMPLE m = a;
-    for (int lane = 0; lane < CHANNEL_LANES; ++lane) m[lane] = max(a[lane], b[lane]);
-    return m;
-}
-SAMPLE fetch_sample(vec3 p) {
-#if SCENE > 3
-    return SAMPLE(lane_fetch(u_volume, 0, p), lane_fetch(u_volume_upper, 1, p), lane_fetch(u_volume_lane2, 2, p),
-                  lane_fetch(u_volume_lane3, 3, p));
-#else
-    return SAMPLE(lane_fetch(u_volume, 0, p), lane_fetch(u_volume_upper, 1, p), lane_fetch(u_volume_lane2, 2, p));
-#endif
-}
-#elif CHANNEL_LANES > 1
+#if CHANNEL_LANES > 1
 uniform sampler3D u_volume_upper;           // channels 4 .. CHANNELS - 1
 #define NO_PEAK SAMPLE(vec4(-1.0), vec4(-1.0))
 float channel_value(SAMPLE s, int c) { return s[c / 4][c % 4]; }
 SAMPLE sample_max(SAMPLE a, SAMPLE b) { return SAMPLE(max(a[0], b[0]), max(a[1], b[1])); }
-#ifdef SCENE
-SAMPLE fetch_sample(vec3 p) { return SAMPLE(lane_fetch(u_volume, 0, p), lane_fetch(u_volume_upper, 1, p)); }
-#else
+#ifndef SCENE
 SAMPLE fetch_sample(vec3 q) {
     return SAMPLE(lane_values(texture(u_volume, q), 0), lane_values(texture(u_volume_upper, q), 1));
 }
@@ -79,7 +40,55 @@ SAMPLE fetch_sample(vec3 q) {
 #define NO_PEAK vec4(-1.0)
 float channel_value(SAMPLE s, int c) { return s[c]; }
 SAMPLE sample_max(SAMPLE a, SAMPLE b) { return max(a, b); }
+#ifndef SCENE
 SAMPLE fetch_sample(vec3 q) { return lane_values(texture(u_volume, q), 0); }
+#endif
+#endif
+
+#ifdef SCENE
+uniform mat4 u_scene_texture[SCENE];  // frame -> volume v's texture coordinates
+uniform vec3 u_scene_extent[SCENE];   // volume v's box extent: its box units per texture unit
+uniform mat4 u_scene_scatter[SCENE * CHANNEL_LANES];  // volume v's texel -> its channels in lane l
+uniform vec4 u_scene_slots[SCENE * CHANNEL_LANES];    // 1 at volume v's channels in lane l
+uniform sampler3D u_scene_volume1;  // volume 0 is u_volume
+#if SCENE > 2
+uniform sampler3D u_scene_volume2;
+#endif
+#if SCENE > 3
+uniform sampler3D u_scene_volume3;
+#endif
+// box units of each volume per frame unit along the ray where it is present, else 0: per
+// volume and per channel (scene.glsl sets both for each piece of the ray)
+vec4 scene_volume_length = vec4(0.0);
+SAMPLE scene_channel_length = SAMPLE(0.0);
+
+// volume v's texel at frame point p added to its channels' slots of raw (none where it is absent)
+void scatter_volume(inout SAMPLE raw, sampler3D volume, int v, vec3 p) {
+    if (scene_volume_length[v] <= 0.0) return;
+    vec4 texel = texture(volume, (u_scene_texture[v] * vec4(p, 1.0)).xyz);
+#if CHANNEL_LANES > 1
+    for (int lane = 0; lane < CHANNEL_LANES; ++lane) raw[lane] += u_scene_scatter[v * CHANNEL_LANES + lane] * texel;
+#else
+    raw += u_scene_scatter[v] * texel;
+#endif
+}
+
+SAMPLE fetch_sample(vec3 p) {
+    SAMPLE raw = SAMPLE(0.0);
+    scatter_volume(raw, u_volume, 0, p);
+    scatter_volume(raw, u_scene_volume1, 1, p);
+#if SCENE > 2
+    scatter_volume(raw, u_scene_volume2, 2, p);
+#endif
+#if SCENE > 3
+    scatter_volume(raw, u_scene_volume3, 3, p);
+#endif
+#if CHANNEL_LANES > 1
+    return SAMPLE(lane_values(raw[0], 0), lane_values(raw[1], 1));
+#else
+    return lane_values(raw, 0);
+#endif
+}
 #endif
 
 // a channel's entry of a per-lane uniform
@@ -137,9 +146,9 @@ vec4 channel_mix(SAMPLE sf, SAMPLE sb, float len, bool partial) {
         if (m + a <= 0.0) continue;
 #ifdef SCENE
         // its volume's box units in this piece: E and D are linear in the length
-        float lane_length = scene_lane_length[c / 4];
-        if (lane_length <= 0.0) continue;
-        vec4 e = channel_segment(c, channel_value(sf, c), channel_value(sb, c), len, partial) * lane_length;
+        float own_length = channel_value(scene_channel_length, c);
+        if (own_length <= 0.0) continue;
+        vec4 e = channel_segment(c, channel_value(sf, c), channel_value(sb, c), len, partial) * own_length;
 #else
         vec4 e = channel_segment(c, channel_value(sf, c), channel_value(sb, c), len, partial);
 #endif

@@ -13,8 +13,8 @@
 //   (channels.glsl): a sample is a vec4 (a mat2x4 for 5..8) of the channels' s, each classified
 //   by its own tables and combined (core/channels.py); trilinear and unlit. Without it a
 //   sample is one float, as it always was.
-//   SCENE V: a frame of V (2..4) placed volumes, lane v of the channels' sample volume v's
-//   (scene.glsl): the ray is split where volumes enter and leave, pieces marched in ray order.
+//   SCENE V: a frame of V (2..4) placed volumes, their channels the sample's (channels.glsl,
+//   scene.glsl): the ray is split where volumes enter and leave, pieces marched in ray order.
 // march_hooks.glsl lists the points where a build may watch the march; here they are empty.
 // Everything is in box space: the volume fills [0, u_extent], distances are box units.
 
@@ -29,11 +29,7 @@
 #include "partial_step.glsl"
 
 #ifdef CHANNELS
-#if CHANNEL_LANES == 4
-#define SAMPLE mat4
-#elif CHANNEL_LANES == 3
-#define SAMPLE mat3x4
-#elif CHANNEL_LANES > 1
+#if CHANNEL_LANES > 1
 #define SAMPLE mat2x4
 #else
 #define SAMPLE vec4

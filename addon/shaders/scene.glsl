@@ -1,10 +1,10 @@
-// A frame of several placed volumes (SCENE V, core/scene.py): volume v is lane v of the
-// channels' sample (channels.glsl), its texture read through its own frame -> texture affine.
+// A frame of several placed volumes (SCENE V, core/scene.py): their channels are the channels'
+// sample (channels.glsl), each volume's texture read through its own frame -> texture affine.
 // Each volume is present on a ray over one interval (its box and cuts: half-spaces, as
 // core.scene.SceneRequest.spans finds them); the ray is split at every entry and exit into
 // pieces of one set of present volumes, each marched on the ray's own grid, composited in ray
-// order. In a piece, lane v's segments count scene_lane_length[v] box units of volume v per
-// frame unit (0 where it is absent). The includer defines march(), ray_phase() and
+// order. In a piece, volume v's segments count scene_volume_length[v] box units of it per
+// frame unit (0 where it is absent: its texture is not read, its channels add nothing). The includer defines march(), ray_phase() and
 // u_termination; SCENE_FACES comes as a #define (core.scene.MAX_SCENE_FACES).
 
 uniform vec4 u_scene_faces[SCENE * SCENE_FACES];  // per volume: n . p >= w (xyz n, w w), frame space
@@ -42,10 +42,17 @@ vec4 march_scene(Ray r, int k, float u, float ta, float tb, inout vec2 hit) {
         }
         if (next <= cursor) break;
         bool any_present = false;
+        scene_channel_length = SAMPLE(0.0);
         for (int v = 0; v < SCENE; ++v) {
             bool present = spans[v].x <= cursor && next <= spans[v].y;
-            scene_lane_length[v] = present ? lengths[v] : 0.0;
+            scene_volume_length[v] = present ? lengths[v] : 0.0;
             any_present = any_present || present;
+#if CHANNEL_LANES > 1
+            for (int lane = 0; lane < CHANNEL_LANES; ++lane)
+                scene_channel_length[lane] += u_scene_slots[v * CHANNEL_LANES + lane] * scene_volume_length[v];
+#else
+            scene_channel_length += u_scene_slots[v] * scene_volume_length[v];
+#endif
         }
         if (any_present) acc = march(r, cursor, next, ray_phase(r, k, u, cursor), acc, hit);
         cursor = next;

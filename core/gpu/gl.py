@@ -15,8 +15,8 @@ NO_ERROR = "GL_NO_ERROR"
 # The texture unit of each sampler uniform, for every program: bind_texture() binds by name.
 TEXTURE_UNITS = {"u_volume": 0, "u_tf": 1, "u_table": 2, "u_depth": 3, "u_occupancy": 4,
                  "u_channel_tfs": 5, "u_channel_tables": 6, "u_volume_upper": 7,
-                 # lanes 2 and 3 of a frame of several volumes (core/scene.py)
-                 "u_volume_lane2": 8, "u_volume_lane3": 9}
+                 # volumes 1 to 3 of a frame of several (core/scene.py; volume 0 is u_volume)
+                 "u_scene_volume1": 8, "u_scene_volume2": 9, "u_scene_volume3": 10}
 
 
 class GLCache(OrderedDict):

@@ -293,41 +293,48 @@ class Raycaster:
         return self.last_frame_ms
 
     def _draw_scene(self, fbo, request: SceneRequest, depth, instrumentation: Instrumentation | None = None) -> float:
-        """Draws a frame of several volumes (core/scene.py): volume v is lane v of the channels'
-        sample, its LANE_CHANNELS slots classified by its channels' tables (unused slots by its
-        first channel's, at weight 0); no empty-space skipping (each volume has its own bricks)."""
+        """Draws a frame of several volumes (core/scene.py): their channels, in volume order, are
+        the channels' sample, each volume's texels scattered into its channels' slots; no
+        empty-space skipping (each volume has its own bricks)."""
         settings, parts = request.settings, request.parts
-        defines = (*variant_defines(raycast_defines(settings), None, "linear"),
-                   *channel_defines(len(parts) * LANE_CHANNELS), f"SCENE {len(parts)}", f"SCENE_FACES {MAX_SCENE_FACES}")
+        styles = [(part, style) for part in parts for style in part.channels]
+        lanes = _lanes(len(styles))
+        defines = (*variant_defines(raycast_defines(settings), None, "linear"), *channel_defines(len(styles)),
+                   f"SCENE {len(parts)}", f"SCENE_FACES {MAX_SCENE_FACES}")
         folders = SHIPPED
         if instrumentation is not None:
             defines, folders = (*defines, *instrumentation.defines), instrumentation.folders
         width, height = fbo.size
         program = self.programs.get("raycast", defines, folders)
-        slots = [(part, part.channels[min(c, len(part.channels) - 1)], c < len(part.channels))
-                 for part in parts for c in range(LANE_CHANNELS)]
         classifications = tuple(Classification(style.tf, style.tf.resolve_unit(part.volume.default_unit),
-                                               request.step, settings) for part, style, _ in slots)
-        unique = {c.preint_key: c for c in classifications}.values()
-        reserve = sum(c.table_bytes(self.tables.table_bits) for c in unique) + (
+                                               request.step, settings) for part, style in styles)
+        reserve = sum(c.table_bytes(self.tables.table_bits) for c in classifications) + (
             target_bytes(width, height) + (0 if depth is None else width * height * DEPTH_TEXEL_BYTES))
         self.tables.bind(classifications[0])  # first: a table beyond the budget is named as such
         tfs, tables = self.tables.channel_tables(classifications)
         bind_texture(tfs, "u_channel_tfs")
         if tables is not None:
             bind_texture(tables, "u_channel_tables")
-        lo, scale = np.zeros(len(slots)), np.zeros(len(slots))
-        weights = {blend: np.zeros(len(slots)) for blend in BLENDS}
-        for lane, part in enumerate(parts):
+        slots = lanes * LANE_CHANNELS
+        lo, scale = np.zeros(slots), np.zeros(slots)
+        weights = {blend: np.zeros(slots) for blend in BLENDS}
+        scatter = np.zeros((len(parts), lanes, 4, 4))  # volume, lane, slot in the lane, texel component
+        first = 0
+        for index, part in enumerate(parts):
             uploaded = self.volumes.get(part.volume, reserve, "scalar")
-            bind_texture(uploaded.texture, SCENE_LANES[lane])
-            for c, style in enumerate(part.channels):
-                slot = lane * LANE_CHANNELS + c
+            bind_texture(uploaded.texture, SCENE_VOLUMES[index])
+            for component, style in enumerate(part.channels):
+                slot = first + component
+                scatter[index, slot // LANE_CHANNELS, slot % LANE_CHANNELS, component] = 1.0
                 vlo, vhi = part.volume.to_stored(style.window)
                 lo[slot] = (vlo - uploaded.value_offset) / uploaded.value_scale
                 scale[slot] = uploaded.value_scale / (vhi - vlo)
                 for blend in BLENDS:
                     weights[blend][slot] = style.weight if style.shown and style.blend == blend else 0.0
+            first += len(part.channels)
+        # mat4 uniforms are column-major: each matrix written transposed
+        write_uniform(program, "u_scene_scatter", np.swapaxes(scatter, -1, -2))
+        write_uniform(program, "u_scene_slots", scatter.max(axis=-1))
         if depth is not None:
             self.targets.bind_depth(depth, width, height)
         write_uniform(program, "u_channel_lo", lo)
@@ -335,12 +342,11 @@ class Raycaster:
         for blend in BLENDS:
             write_uniform(program, f"u_{blend}", weights[blend])
         write_uniform(program, "u_channel_unit", np.array([c.unit for c in classifications]))
-        # mat4 uniforms are column-major: each matrix written transposed
         write_uniform(program, "u_scene_texture", np.stack([m.T for m in request.to_texture]))
         write_uniform(program, "u_scene_extent", np.stack([part.volume.extent for part in parts]))
         faces = np.zeros((len(parts), MAX_SCENE_FACES, 4))
-        for lane, own in enumerate(request.faces):
-            faces[lane, :len(own)] = own
+        for index, own in enumerate(request.faces):
+            faces[index, :len(own)] = own
         write_uniform(program, "u_scene_faces", faces)
         write_uniform(program, "u_scene_face_count", np.array([len(own) for own in request.faces]), dtype="i4")
         set_uniforms(program, {
@@ -443,8 +449,8 @@ class Raycaster:
 
 # u_termination that no opacity reaches: the ray marches to its end
 NO_TERMINATION = 2.0
-# the sampler of each lane (volume) of a frame of several volumes (core/scene.py)
-SCENE_LANES = ("u_volume", "u_volume_upper", "u_volume_lane2", "u_volume_lane3")
+# the sampler of each volume of a frame of several (core/scene.py)
+SCENE_VOLUMES = ("u_volume", "u_scene_volume1", "u_scene_volume2", "u_scene_volume3")
 
 
 def channel_defines(count: int) -> tuple[str, ...]:
