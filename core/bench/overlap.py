@@ -10,6 +10,7 @@ import numpy as np
 
 from ..builtin import builtin_volume
 from ..camera import default_camera
+from ..channels import ChannelStyle
 from ..request import make_request
 from ..scene import PlacedVolume, make_scene_request
 from ..transfer import ControlPoint, TransferFunction, peak
@@ -24,6 +25,8 @@ SMALL_SIDE = 0.4  # of the big box's side, turned SMALL_TURN radians about z, at
 SMALL_TURN = 0.5
 SAMPLES = 256
 CLASSIFICATION = "preint"
+BIG_FINE = "big alone at the frame's samples"
+MIXTURE = "big alone at the frame's samples, as one channel, no skipping"
 
 
 def small_inside() -> np.ndarray:
@@ -52,8 +55,12 @@ def run(ctx: BenchContext) -> Section:
     placed_big, placed_small = PlacedVolume(big, haze()), PlacedVolume(small, shell(), small_inside())
     scene = make_scene_request([placed_big, placed_small], camera, settings)
     requests = {"big alone": make_scene_request([placed_big], camera, settings),
-                "big alone at the frame's samples": make_request(big, haze(), camera,
+                BIG_FINE: make_request(big, haze(), camera,
                                                                   settings.replace(samples=scene.settings.samples)),
+                # what a frame of several marches the big one as: a channel, no empty-space skipping
+                MIXTURE: make_request(big, None, camera, settings.replace(samples=scene.settings.samples,
+                                                                          empty_skipping=False),
+                                      channels=(ChannelStyle(haze()),)),
                 "small alone": make_scene_request([placed_small], camera, settings),
                 "both in one frame": scene}
     fbo = target(rc, cfg.timing_size)
@@ -67,5 +74,5 @@ def run(ctx: BenchContext) -> Section:
         frame_samples=scene.settings.samples, size=list(cfg.timing_size), repeats=cfg.timing_repeats,
         timings=[OverlapTiming(frame=key, frame_ms=value) for key, value in ms.items()],
         over_separate=ms["both in one frame"] / (ms["big alone"] + ms["small alone"]),
-        over_separate_at_frame_samples=ms["both in one frame"] / (ms["big alone at the frame's samples"]
+        over_separate_at_frame_samples=ms["both in one frame"] / (ms[BIG_FINE]
                                                                   + ms["small alone"]))
