@@ -103,6 +103,24 @@ def test_two_copies_with_half_the_extinction_are_one_copy(volray, tmp_path, engi
     assert np.abs(_over(half, half) - full).max() > 20 * TOLERANCE
 
 
+def test_an_instance_over_its_object_is_one_integral_with_it(volray, tmp_path):
+    scene = _scene(volray)
+    one = _volume(volray)
+    copy = _volume(volray, unit=2 * UNIT)
+    copies = bpy.data.collections.new("Copies")
+    scene.collection.children.link(copies)
+    for collection in list(copy.users_collection):
+        collection.objects.unlink(copy)
+    copies.objects.link(copy)
+    instancer = bpy.data.objects.new("Instancer", None)  # the collection once more, at the same place
+    instancer.instance_type, instancer.instance_collection = "COLLECTION", copies
+    scene.collection.objects.link(instancer)
+    full = _alone(tmp_path, [one], [copy, instancer], "one.exr")
+    both = _alone(tmp_path, [copy, instancer], [one], "instanced.exr")
+    assert full[..., 3].max() > 0.5
+    np.testing.assert_allclose(both, full, atol=TOLERANCE)
+
+
 def test_the_viewport_draws_two_copies_as_one(volray):
     one = _volume(volray)
     copies = [_volume(volray, unit=2 * UNIT) for _ in range(2)]
@@ -206,3 +224,14 @@ def test_a_cluster_the_core_cannot_render_as_one_falls_back_with_a_warning(volra
     many = [_volume(volray, "sphere") for _ in range(limit + 1)]
     groups, warnings = volray.addon.frame.groups(_items(volray, many), view, projection)
     assert len(groups) == len(many) and len(warnings) == 1 and f"1 to {limit} volumes" in warnings[0]
+
+
+def test_a_composite_says_why_it_falls_back(volray, tmp_path, capsys):
+    _scene(volray, "CYCLES")
+    lit = _volume(volray, shading="phong")
+    _volume(volray, unit=2 * UNIT)
+    capsys.readouterr()
+    image = _render(tmp_path, "composite_fallback.exr")
+    out = capsys.readouterr().out
+    assert image[..., 3].max() > 0.5  # the volumes are in the frame
+    assert "overlap but are drawn whole" in out and f"{lit.name!r} is lit" in out
