@@ -44,7 +44,7 @@ class _Region:
     changed_at: float = 0.0
     seen_at: float = 0.0
     coarse: bool = False
-    textures: dict = field(default_factory=dict)  # group name -> (content key, GPUTexture, warnings)
+    textures: dict = field(default_factory=dict)  # (group name, n) -> (content key, GPUTexture, warnings)
     problems: list[str] = field(default_factory=list)  # of the last draw, shown in the view
 
 
@@ -133,6 +133,7 @@ def draw_items(items: list[frame.VolumeItem], view: Matrix, projection: Matrix, 
     cast_depth = None if depth is None else (_resample(depth, cast_size) if coarse else depth)
     groups, fallbacks = frame.groups(items, view, projection)
     problems, drawn = [f"{WARNING_PREFIX}{warning}" for warning in fallbacks], set()
+    slots: dict[str, int] = {}  # instances of one object are groups of one name: each its own texture
     blend, depth_test, depth_mask = gpu.state.blend_get(), gpu.state.depth_test_get(), gpu.state.depth_mask_get()
     gpu.state.blend_set("ALPHA_PREMULT")
     gpu.state.depth_test_set("NONE")  # occlusion already happened in the rays
@@ -140,8 +141,10 @@ def draw_items(items: list[frame.VolumeItem], view: Matrix, projection: Matrix, 
     try:
         for group in frame.far_to_near(groups, view):
             try:
+                slot = (group.name, slots.setdefault(group.name, 0))
+                slots[group.name] += 1
                 key = (view_key, group.key)
-                cached = textures.get(group.name)
+                cached = textures.get(slot)
                 if cached is None or cached[0] != key:
                     settings = interactive(group.settings) if coarse else group.settings
                     image = group.render(view, projection, cast_size, cast_depth, settings=settings)
@@ -149,11 +152,11 @@ def draw_items(items: list[frame.VolumeItem], view: Matrix, projection: Matrix, 
                              for item in group.items for message in worker.volume_warnings(item.volume)]
                     if transform is not None:
                         image = transform.apply(image)
-                    cached = textures[group.name] = (key, _texture(image), found)
+                    cached = textures[slot] = (key, _texture(image), found)
             except VolRayError as e:
                 problems.append(str(e))
                 continue
-            drawn.add(group.name)
+            drawn.add(slot)
             problems += cached[2]
             _draw_texture(cached[1])
     finally:
@@ -166,10 +169,17 @@ def draw_items(items: list[frame.VolumeItem], view: Matrix, projection: Matrix, 
 
 
 def _visible_volumes(context: bpy.types.Context) -> list[tuple[bpy.types.Object, Matrix]]:
+    """The volumes the view shows: the view layer's own and the instances of its visible
+    instancers (collection instances, as the view layer's evaluated depsgraph holds them)."""
     view_layer, space = context.view_layer, context.space_data
     # visible_get(viewport=...) honours hidden objects, collections and local view
-    return [(o, o.matrix_world) for o in objects.volumes(view_layer.objects)
-            if o.visible_get(view_layer=view_layer, viewport=space)]
+    pairs = [(o, o.matrix_world) for o in objects.volumes(view_layer.objects)
+             if o.visible_get(view_layer=view_layer, viewport=space)]
+    for instance in view_layer.depsgraph.object_instances:
+        if (instance.is_instance and objects.is_volume(instance.object)
+                and instance.parent.original.visible_get(view_layer=view_layer, viewport=space)):
+            pairs.append((instance.object, instance.matrix_world.copy()))
+    return pairs
 
 
 def _draw() -> None:

@@ -3,6 +3,7 @@ VOLRAY engine, the viewport overlay and a Cycles composite; objects apart render
 cluster the core cannot render as one falls back to whole objects far to near, with a warning."""
 
 import math
+from types import SimpleNamespace
 
 import bpy
 import gpu
@@ -75,15 +76,16 @@ def _items(volray, objects):
 
 
 def _draw(volray, objects, view, projection):
-    """The overlay's image of ``objects`` in a GPUOffScreen, and its problems."""
+    """The overlay's image of ``objects`` (or (object, world matrix) pairs) in a GPUOffScreen,
+    and its problems."""
+    pairs = [obj if isinstance(obj, tuple) else (obj, obj.matrix_world) for obj in objects]
     w, h = SIZE
     offscreen = gpu.types.GPUOffScreen(w, h, format="RGBA32F")
     try:
         with offscreen.bind():
             framebuffer = gpu.state.active_framebuffer_get()
             framebuffer.clear(color=(0.0, 0.0, 0.0, 0.0), depth=1.0)
-            problems = volray.addon.overlay.draw_volumes([(obj, obj.matrix_world) for obj in objects], view,
-                                                         projection, SIZE)
+            problems = volray.addon.overlay.draw_volumes(pairs, view, projection, SIZE)
             return read_color(volray, framebuffer, SIZE), problems
     finally:
         offscreen.free()
@@ -103,22 +105,50 @@ def test_two_copies_with_half_the_extinction_are_one_copy(volray, tmp_path, engi
     assert np.abs(_over(half, half) - full).max() > 20 * TOLERANCE
 
 
+def _instanced(volray, scene, obj):
+    """An Empty instancing a collection that holds ``obj`` (moved there), at the same place."""
+    copies = bpy.data.collections.new("Copies")
+    scene.collection.children.link(copies)
+    for collection in list(obj.users_collection):
+        collection.objects.unlink(obj)
+    copies.objects.link(obj)
+    instancer = bpy.data.objects.new("Instancer", None)
+    instancer.instance_type, instancer.instance_collection = "COLLECTION", copies
+    scene.collection.objects.link(instancer)
+    bpy.context.view_layer.update()
+    return instancer
+
+
 def test_an_instance_over_its_object_is_one_integral_with_it(volray, tmp_path):
     scene = _scene(volray)
     one = _volume(volray)
     copy = _volume(volray, unit=2 * UNIT)
-    copies = bpy.data.collections.new("Copies")
-    scene.collection.children.link(copies)
-    for collection in list(copy.users_collection):
-        collection.objects.unlink(copy)
-    copies.objects.link(copy)
-    instancer = bpy.data.objects.new("Instancer", None)  # the collection once more, at the same place
-    instancer.instance_type, instancer.instance_collection = "COLLECTION", copies
-    scene.collection.objects.link(instancer)
+    instancer = _instanced(volray, scene, copy)
     full = _alone(tmp_path, [one], [copy, instancer], "one.exr")
     both = _alone(tmp_path, [copy, instancer], [one], "instanced.exr")
     assert full[..., 3].max() > 0.5
     np.testing.assert_allclose(both, full, atol=TOLERANCE)
+
+
+def test_the_viewport_draws_an_instance_over_its_object_as_one(volray):
+    overlay = volray.addon.overlay
+    scene = bpy.context.scene
+    one = _volume(volray)
+    copy = _volume(volray, unit=2 * UNIT)
+    instancer = _instanced(volray, scene, copy)  # the copy where its collection is, and its instance
+    one.hide_set(True)
+    view, projection = view_matrices(volray, aspect=SIZE[0] / SIZE[1])
+    full, _ = _draw(volray, [one], view, projection)
+    context = SimpleNamespace(view_layer=bpy.context.view_layer, space_data=None)
+    pairs = overlay._visible_volumes(context)
+    assert [obj.name for obj, _ in pairs] == [copy.name, copy.name]
+    items = _items(volray, [obj for obj, _ in pairs])
+    assert [len(group.items) for group in volray.addon.frame.groups(items, view, projection)[0]] == [2]
+    both, problems = _draw(volray, pairs, view, projection)
+    assert problems == []
+    np.testing.assert_allclose(both, full, atol=TOLERANCE)
+    instancer.hide_set(True)  # a hidden instancer shows no instances
+    assert [obj.name for obj, _ in overlay._visible_volumes(context)] == [copy.name]
 
 
 def test_the_viewport_draws_two_copies_as_one(volray):
