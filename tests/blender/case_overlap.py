@@ -249,6 +249,13 @@ def test_a_cluster_the_core_cannot_render_as_one_falls_back_with_a_warning(volra
     assert both[..., 3].max() > 0.5
     candidates = [_over(lit_alone, unlit_alone), _over(unlit_alone, lit_alone)]
     assert min(np.abs(both - c).max() for c in candidates) < 1e-5
+    # settings that differ beyond samples and table size: the same fallback, naming them
+    volray.addon.api.configure(lit, shading="none", rays=2)
+    groups, warnings = volray.addon.frame.groups(_items(volray, [lit, unlit]), view, projection)
+    assert len(groups) == 2 and len(warnings) == 1 and "differ (rays)" in warnings[0]
+    volray.addon.api.configure(lit, rays=1, samples=2 * SAMPLES)  # the most samples of the two
+    groups, warnings = volray.addon.frame.groups(_items(volray, [lit, unlit]), view, projection)
+    assert warnings == [] and [group.settings.samples for group in groups] == [2 * SAMPLES]
     # too many volumes for one frame: the same fallback, naming the reason
     limit = volray.core.scene.MAX_SCENE_VOLUMES
     many = [_volume(volray, "sphere") for _ in range(limit + 1)]
