@@ -62,9 +62,10 @@ uniform sampler3D u_scene_volume3;
 vec4 scene_volume_length = vec4(0.0);
 SAMPLE scene_channel_length = SAMPLE(0.0);
 
-// volume v's texel at frame point p added to its channels' slots of raw (none where it is absent)
+// volume v's texel at frame point p added to its channels' slots of raw: read even where v is
+// absent (its channels then count for nothing), since a branch around the fetch costs more
+// than the fetch (llvmpipe: a frame with the branches, and one in channel_mix, took 1.5x)
 void scatter_volume(inout SAMPLE raw, sampler3D volume, int v, vec3 p) {
-    if (scene_volume_length[v] <= 0.0) return;
     vec4 texel = texture(volume, (u_scene_texture[v] * vec4(p, 1.0)).xyz);
 #if CHANNEL_LANES > 1
     for (int lane = 0; lane < CHANNEL_LANES; ++lane) raw[lane] += u_scene_scatter[v * CHANNEL_LANES + lane] * texel;
@@ -145,10 +146,9 @@ vec4 channel_mix(SAMPLE sf, SAMPLE sb, float len, bool partial) {
         float m = CHANNEL_OF(u_media, c), a = CHANNEL_OF(u_additive, c);
         if (m + a <= 0.0) continue;
 #ifdef SCENE
-        // its volume's box units in this piece: E and D are linear in the length
-        float own_length = channel_value(scene_channel_length, c);
-        if (own_length <= 0.0) continue;
-        vec4 e = channel_segment(c, channel_value(sf, c), channel_value(sb, c), len, partial) * own_length;
+        // its volume's box units in this piece (0: absent): E and D are linear in the length
+        vec4 e = channel_segment(c, channel_value(sf, c), channel_value(sb, c), len, partial)
+                 * channel_value(scene_channel_length, c);
 #else
         vec4 e = channel_segment(c, channel_value(sf, c), channel_value(sb, c), len, partial);
 #endif

@@ -4,7 +4,7 @@
 // core.scene.SceneRequest.spans finds them); the ray is split at every entry and exit into
 // pieces of one set of present volumes, each marched on the ray's own grid, composited in ray
 // order. In a piece, volume v's segments count scene_volume_length[v] box units of it per
-// frame unit (0 where it is absent: its texture is not read, its channels add nothing). The includer defines march(), ray_phase() and
+// frame unit (0 where it is absent: its channels add nothing). The includer defines march(), ray_phase() and
 // u_termination; SCENE_FACES comes as a #define (core.scene.MAX_SCENE_FACES).
 
 uniform vec4 u_scene_faces[SCENE * SCENE_FACES];  // per volume: n . p >= w (xyz n, w w), frame space
