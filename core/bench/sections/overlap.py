@@ -30,11 +30,10 @@ def _text(result: Section, results: Results, charts_by_name: Mapping[str, str]) 
            f"and marching it at that step as a channel without empty-space skipping (as a frame of several does) "
            f"{ms[MIXTURE] / ms[BIG_FINE]:.2f}x the big one's frame at that step. The frame is "
            f"{ms['both in one frame'] / (ms[MIXTURE] + ms['small alone']):.2f}x that channel frame and the small "
-           f"one's together: the rest is the frame of several itself, its rays split into pieces marched one "
-           f"after another (on SIMD lanes, neighbouring rays that enter and leave the small box at different "
-           f"depths march their pieces in turn), the small one's fetches inside it and each piece's set-up. A step "
-           f"per piece (each volume's own outside the others) would remove the first factor; one march across "
-           f"the pieces, the split's."]
+           f"one's together: every sample of the frame reads both volumes' textures and classifies both channels "
+           f"(the absent one's count for nothing; branching around them cost more on llvmpipe), and each ray is "
+           f"split into pieces where the small one enters and leaves. A step per piece (each volume's own outside "
+           f"the others) would remove the first factor."]
     return "\n".join(out)
 
 
