@@ -6,6 +6,8 @@
 // without absorbing, mip channels keep their peaks (channel_peak) for the projections added
 // at the ray's end. EMITTING_CHANNELS: the media and additive channels shown, bit c channel c.
 // The includer declares u_volume, u_extent, u_step, u_tf_size, u_table_size.
+// SCENE V: a frame of V placed volumes (scene.glsl), their channels the sample's, in volume order;
+// each volume's texture read through its own affine and scattered into its channels' slots.
 
 uniform sampler2DArray u_channel_tfs;    // layer c: channel c's TF table (tf_size x 1)
 uniform sampler2DArray u_channel_tables; // layer c: channel c's pre-integration table (preint:
@@ -30,14 +32,65 @@ uniform sampler3D u_volume_upper;           // channels 4 .. CHANNELS - 1
 #define NO_PEAK SAMPLE(vec4(-1.0), vec4(-1.0))
 float channel_value(SAMPLE s, int c) { return s[c / 4][c % 4]; }
 SAMPLE sample_max(SAMPLE a, SAMPLE b) { return SAMPLE(max(a[0], b[0]), max(a[1], b[1])); }
+#ifndef SCENE
 SAMPLE fetch_sample(vec3 q) {
     return SAMPLE(lane_values(texture(u_volume, q), 0), lane_values(texture(u_volume_upper, q), 1));
 }
+#endif
 #else
 #define NO_PEAK vec4(-1.0)
 float channel_value(SAMPLE s, int c) { return s[c]; }
 SAMPLE sample_max(SAMPLE a, SAMPLE b) { return max(a, b); }
+#ifndef SCENE
 SAMPLE fetch_sample(vec3 q) { return lane_values(texture(u_volume, q), 0); }
+#endif
+#endif
+
+#ifdef SCENE
+uniform mat4 u_scene_texture[SCENE];  // frame -> volume v's texture coordinates
+uniform vec3 u_scene_extent[SCENE];   // volume v's box extent: its box units per texture unit
+uniform mat4 u_scene_scatter[SCENE * CHANNEL_LANES];  // volume v's texel -> its channels in lane l
+uniform vec4 u_scene_slots[SCENE * CHANNEL_LANES];    // 1 at volume v's channels in lane l
+uniform sampler3D u_scene_volume1;  // volume 0 is u_volume
+#if SCENE > 2
+uniform sampler3D u_scene_volume2;
+#endif
+#if SCENE > 3
+uniform sampler3D u_scene_volume3;
+#endif
+// box units of each volume per frame unit along the ray where it is present, else 0: per
+// volume and per channel (scene.glsl sets both for each piece of the ray)
+vec4 scene_volume_length = vec4(0.0);
+SAMPLE scene_channel_length = SAMPLE(0.0);
+
+// volume v's texel at frame point p added to its channels' slots of raw: read even where v is
+// absent (its channels then count for nothing), since a branch around the fetch costs more
+// than the fetch (llvmpipe: a frame with the branches, and one in channel_mix, took 1.5x)
+void scatter_volume(inout SAMPLE raw, sampler3D volume, int v, vec3 p) {
+    vec4 texel = texture(volume, (u_scene_texture[v] * vec4(p, 1.0)).xyz);
+#if CHANNEL_LANES > 1
+    for (int lane = 0; lane < CHANNEL_LANES; ++lane) raw[lane] += u_scene_scatter[v * CHANNEL_LANES + lane] * texel;
+#else
+    raw += u_scene_scatter[v] * texel;
+#endif
+}
+
+SAMPLE fetch_sample(vec3 p) {
+    SAMPLE raw = SAMPLE(0.0);
+    scatter_volume(raw, u_volume, 0, p);
+    scatter_volume(raw, u_scene_volume1, 1, p);
+#if SCENE > 2
+    scatter_volume(raw, u_scene_volume2, 2, p);
+#endif
+#if SCENE > 3
+    scatter_volume(raw, u_scene_volume3, 3, p);
+#endif
+#if CHANNEL_LANES > 1
+    return SAMPLE(lane_values(raw[0], 0), lane_values(raw[1], 1));
+#else
+    return lane_values(raw, 0);
+#endif
+}
 #endif
 
 // a channel's entry of a per-lane uniform
@@ -49,7 +102,11 @@ SAMPLE channel_peak;
 
 SAMPLE scalar(vec3 p) {
     ON_FETCH(p);
+#ifdef SCENE
+    SAMPLE s = fetch_sample(p);  // each volume through its own affine
+#else
     SAMPLE s = fetch_sample(p / u_extent);
+#endif
     channel_peak = sample_max(channel_peak, s);
     return s;
 }
@@ -93,7 +150,13 @@ vec4 channel_mix(SAMPLE sf, SAMPLE sb, float len, bool partial) {
         // where a uniform weight skips it at run time
         if ((EMITTING_CHANNELS & (1 << c)) == 0) continue;
         float m = CHANNEL_OF(u_media, c), a = CHANNEL_OF(u_additive, c);
+#ifdef SCENE
+        // its volume's box units in this piece (0: absent): E and D are linear in the length
+        vec4 e = channel_segment(c, channel_value(sf, c), channel_value(sb, c), len, partial)
+                 * channel_value(scene_channel_length, c);
+#else
         vec4 e = channel_segment(c, channel_value(sf, c), channel_value(sb, c), len, partial);
+#endif
         depth += m * e.a;
         media += m * e.rgb;
         glow += a * e.rgb;
