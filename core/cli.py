@@ -327,7 +327,7 @@ def cmd_render(args: argparse.Namespace) -> int:
     lights = (Light(),) if args.light == HEADLIGHT else load_lights(args.light)
     placed = getattr(args, "placed", [])
     if placed or args.place:
-        request = _scene_request(args, placed)
+        request = _scene_request(args, placed, lights)
     elif args.labels:
         request = _label_request(args, lights)
     else:
@@ -389,7 +389,7 @@ def _volume_request(args: argparse.Namespace, lights) -> RenderRequest:
                         channels=styles)
 
 
-def _scene_request(args: argparse.Namespace, placed: list[argparse.Namespace]) -> RenderRequest | SceneRequest:
+def _scene_request(args: argparse.Namespace, placed: list[argparse.Namespace], lights) -> RenderRequest | SceneRequest:
     """The request of a frame of several volumes (core.scene): the first --volume with the
     command line's volume options, each later one with its own; each placed by its --place
     (else at the origin, its own size) and styled as a render of it alone would be (--tf, else
@@ -423,7 +423,7 @@ def _scene_request(args: argparse.Namespace, placed: list[argparse.Namespace]) -
     settings = settings_from_arguments(args)
     if len(volumes) > 1 and settings.shading != "none":
         settings = settings.replace(shading="none")  # a frame of several renders unlit (as channels do)
-    return make_scene_request(volumes, camera, settings)
+    return make_scene_request(volumes, camera, settings, lights=lights)
 
 
 def _placed(args: argparse.Namespace, volume: Volume) -> PlacedVolume:

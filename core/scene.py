@@ -42,6 +42,7 @@ from .camera import Camera
 from .channels import ChannelStyle
 from .cuts import Cuts
 from .errors import SettingsError, VolRayWarning
+from .lighting import Light
 from .request import RenderRequest, channel_styles, make_request
 from .settings import RenderSettings
 from .transfer import TransferFunction
@@ -211,11 +212,12 @@ class SceneRequest:
         return np.stack([np.linalg.norm(np.asarray(direction) @ box[:3, :3].T, axis=-1) for box in self.to_box], axis=-1)
 
 
-def make_scene_request(volumes: Sequence[PlacedVolume], camera: Camera,
-                       settings: RenderSettings | None = None) -> RenderRequest | SceneRequest:
+def make_scene_request(volumes: Sequence[PlacedVolume], camera: Camera, settings: RenderSettings | None = None,
+                       *, lights: Sequence[Light] | None = None) -> RenderRequest | SceneRequest:
     """The validated request of a frame of ``volumes`` seen by ``camera`` (scene space):
-    one volume alone is make_request's (the camera moved into its box), several a SceneRequest.
-    Raises SettingsError naming the volume for what a frame of several cannot render."""
+    one volume alone is make_request's (the camera moved into its box, lit by ``lights``, in
+    its box space), several a SceneRequest (unlit). Raises SettingsError naming the volume
+    for what a frame of several cannot render."""
     volumes = list(volumes)
     if not 1 <= len(volumes) <= MAX_SCENE_VOLUMES:
         raise SettingsError(f"a frame holds 1 to {MAX_SCENE_VOLUMES} volumes, got {len(volumes)}")
@@ -227,7 +229,7 @@ def make_scene_request(volumes: Sequence[PlacedVolume], camera: Camera,
     if len(volumes) == 1:
         placed = volumes[0]
         return make_request(placed.volume, placed.tf, camera_in(camera, matrices[0]), settings,
-                            window=placed.window, cuts=placed.cuts, channels=placed.channels)
+                            window=placed.window, lights=lights, cuts=placed.cuts, channels=placed.channels)
     total = sum(placed.volume.channel_count for placed in volumes)
     if total > MAX_CHANNELS:
         raise SettingsError(f"a frame of several volumes holds at most {MAX_CHANNELS} channels in all, got {total}")

@@ -18,6 +18,7 @@ from core.builtin import builtin_volume
 from core.channels import ChannelStyle
 from core.cuts import ClipPlane, CutBox, Cuts
 from core.gpu.volume_texture import LANE_CHANNELS
+from core.lighting import Light
 from core.reference import render_reference, render_scene_reference
 from core.request import RenderRequest, make_request
 from core.scene import (
@@ -79,6 +80,13 @@ def test_one_volume_alone_is_todays_request_with_the_camera_in_its_box():
                                 settings(samples=SAMPLES))
     np.testing.assert_allclose(placed.camera.inverse_view_projection(8, 8), today.camera.inverse_view_projection(8, 8),
                                atol=1e-9)
+    # its lights (box space) light it as make_request's would
+    lights = (Light("directional", (0.3, -1.0, -0.2), (1.0, 0.5, 0.2)),)
+    lit = make_scene_request([PlacedVolume(volume, smooth_tf())], camera, settings(samples=SAMPLES, shading="phong"),
+                             lights=lights)
+    assert lit.shading == make_request(volume, smooth_tf(), camera, settings(samples=SAMPLES, shading="phong"),
+                                       lights=lights).shading
+    assert lit.shading != make_request(volume, smooth_tf(), camera, settings(samples=SAMPLES, shading="phong")).shading
 
 
 def test_a_frame_is_validated_once_naming_the_volume():
