@@ -256,6 +256,58 @@ def make_scene_request(volumes: Sequence[PlacedVolume], camera: Camera, settings
     return SceneRequest(tuple(parts), tuple(to_frame), extent, frame_camera, frame_settings, step, scene_to_frame)
 
 
+
+def overlap_groups(volumes: Sequence[PlacedVolume]) -> list[list[int]]:
+    """The indices of ``volumes`` in groups whose placed boxes overlap (transitively), each in
+    index order, the groups by their first index: each group is one frame's integral (a group
+    of one renders as today); volumes in different groups composite as separate frames. Boxes
+    that only touch do not overlap. Exact for any affine placement (the separating-axis test
+    of two parallelepipeds)."""
+    boxes = [_box_corners(placed) for placed in volumes]
+    group = list(range(len(volumes)))
+
+    def root(i: int) -> int:
+        while group[i] != i:
+            i = group[i]
+        return i
+
+    for i in range(len(volumes)):
+        for j in range(i + 1, len(volumes)):
+            if _boxes_overlap(boxes[i], boxes[j]):
+                group[max(root(i), root(j))] = min(root(i), root(j))
+    out: dict[int, list[int]] = {}
+    for i in range(len(volumes)):
+        out.setdefault(root(i), []).append(i)
+    return list(out.values())
+
+
+def _box_corners(placed: PlacedVolume) -> np.ndarray:
+    """The 8 scene-space corners (8, 3) of a placed volume's box."""
+    extent = placed.volume.extent
+    box = np.array([[x, y, z, 1.0] for x in (0.0, extent[0]) for y in (0.0, extent[1]) for z in (0.0, extent[2])])
+    return (box @ placed.matrix().T)[:, :3]
+
+
+def _boxes_overlap(a: np.ndarray, b: np.ndarray) -> bool:
+    """Whether two parallelepipeds (their corners, in _box_corners' order) share an inside: no
+    separating axis among their face normals and the cross products of their edges."""
+    def edges(corners: np.ndarray) -> np.ndarray:  # corner 0 to corners 4 (x), 2 (y), 1 (z)
+        return corners[[4, 2, 1]] - corners[0]
+
+    ea, eb = edges(a), edges(b)
+    axes = [np.cross(ea[1], ea[2]), np.cross(ea[2], ea[0]), np.cross(ea[0], ea[1]),
+            np.cross(eb[1], eb[2]), np.cross(eb[2], eb[0]), np.cross(eb[0], eb[1])]
+    axes += [np.cross(u, v) for u in ea for v in eb]
+    scale = max(float(np.abs(a).max()), float(np.abs(b).max()), 1.0)
+    for axis in axes:
+        length = float(np.linalg.norm(axis))
+        if length <= 1e-12 * scale * scale:
+            continue  # parallel edges: no axis
+        pa, pb = a @ (axis / length), b @ (axis / length)
+        if pa.max() <= pb.min() + 1e-12 * scale or pb.max() <= pa.min() + 1e-12 * scale:
+            return False
+    return True
+
 def _part(placed: PlacedVolume, camera: Camera, settings: RenderSettings) -> RenderRequest:
     """The request of one volume of a frame of several, checked for what such a frame renders."""
     volume, name = placed.volume, placed.label
@@ -281,13 +333,7 @@ def _part(placed: PlacedVolume, camera: Camera, settings: RenderSettings) -> Ren
 def scene_frame(volumes: Sequence[PlacedVolume]) -> tuple[Matrix, np.ndarray]:
     """(scene -> frame affine, frame extent) of ``volumes``: their placed boxes' bounding box
     moved to the origin, its longest side 1 (a default camera there frames them all)."""
-    corners = []
-    for placed in volumes:
-        matrix = placed.matrix()
-        extent = placed.volume.extent
-        box = np.array([[x, y, z, 1.0] for x in (0.0, extent[0]) for y in (0.0, extent[1]) for z in (0.0, extent[2])])
-        corners.append((box @ matrix.T)[:, :3])
-    points = np.concatenate(corners)
+    points = np.concatenate([_box_corners(placed) for placed in volumes])
     lo, hi = points.min(axis=0), points.max(axis=0)
     longest = float((hi - lo).max())
     scene_to_frame = np.diag([1.0 / longest] * 3 + [1.0])

@@ -28,6 +28,7 @@ from core.scene import (
     SceneRequest,
     camera_in,
     make_scene_request,
+    overlap_groups,
     placement,
 )
 from core.volume import Volume
@@ -133,6 +134,22 @@ def test_the_frame_box_bounds_every_placed_box_and_its_spans_are_exact():
     spans = frame.spans(np.array([[-1.0, 0.2, 0.2]]), np.array([[1.0, 0.0, 0.0]]), np.array([0.0]), np.array([9.0]))
     np.testing.assert_allclose(spans[0], [[1.0, 1.5], [1.75, 2.0]], atol=1e-12)
 
+
+
+def test_overlap_groups_are_the_clusters_of_boxes_that_share_an_inside():
+    volume = small()
+    at = [placement(corner, (1, 1, 1), volume) for corner in ((0, 0, 0), (0.5, 0.5, 0.5), (3, 0, 0), (1, 0, 0))]
+    # a box turned 45 degrees about z, its left corner at (3.8, 1.5) beside the top right corner of the
+    # one at x = 3: their bounding boxes overlap, they do not
+    turn = np.eye(4)
+    turn[:2, :2] = np.sqrt(0.5) * np.array([[1.0, -1.0], [1.0, 1.0]])
+    shift = np.eye(4)
+    shift[:3, 3] = (3.8 + np.sqrt(0.5), 1.5 - np.sqrt(0.5), 0.0)
+    turned = shift @ turn @ placement((0, 0, 0), (1, 1, 1), volume)
+    placed = [PlacedVolume(volume, smooth_tf(), m) for m in (*at, turned)]
+    # 0 and 1 overlap; 3 only touches 0 (x = 1) but overlaps 1; 2 and the turned one stand apart
+    assert overlap_groups(placed) == [[0, 1, 3], [2], [4]]
+    assert overlap_groups(placed[:1]) == [[0]]
 
 # -- the GPU against itself and the reference ------------------------------------------------------
 def test_two_copies_at_one_place_with_half_the_extinction_are_one_copy(raycaster):
