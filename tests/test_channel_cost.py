@@ -1,7 +1,7 @@
 """What a multi-channel frame costs per sample: only its shown channels are classified. Counted
-work (the bench's COUNT_WORK builds) and interleaved frame times against the frame of all
-channels shown; the images of the frames whose shown channels are compiled in; the occupancy of
-a volume whose hidden channel has data where its shown one is empty."""
+work (the bench's COUNT_WORK builds) and the program of each set of shown channels; the images
+of the frames whose shown channels are compiled in; the occupancy of a volume whose hidden
+channel has data where its shown one is empty."""
 
 from __future__ import annotations
 
@@ -10,8 +10,8 @@ import pytest
 from scenes import perspective_oblique, settings
 
 from core.bench.instrumentation import COUNT_TABLE_READS, FETCHES, SEGMENTS, TABLE_READS, work_counts
-from core.bench.timing import time_rounds
 from core.channels import ChannelStyle
+from core.gpu.raycaster import channel_defines
 from core.gpu.tables import Classification
 from core.occupancy import BRICK, FREE, VISIBLE
 from core.request import make_request
@@ -20,15 +20,9 @@ from core.volume import Volume
 
 DIMS = 48
 SIZE = (24, 24)
-TIMED_SIZE = (96, 96)
 SAMPLES = 96
 # (x, y, z) centres of the channels' blobs, in box units
 CENTRES = ((0.3, 0.3, 0.5), (0.7, 0.3, 0.5), (0.3, 0.7, 0.5), (0.7, 0.7, 0.5))
-# a frame of one shown channel of four is at most this fraction of the all-shown frame's time
-# (classification is most of a sample's cost: with the hidden channels compiled out it is about
-# 0.56 on llvmpipe, with their tables read and discarded under a lane mask 0.88 to 1.0)
-HIDDEN_TIME_RATIO = 0.75
-TIMED_ROUNDS = 5
 
 
 def blob(centre: tuple[float, float, float]) -> np.ndarray:
@@ -86,18 +80,14 @@ def test_skipping_counts_the_one_channel_work_when_the_others_are_hidden(gl):
     assert alone[0] < counts(gl, one_blob(), None)[0] / 2  # skipping does skip here
 
 
-def test_hidden_channels_cost_a_frame_no_classification_time(gl):
-    """Skipping and early termination off, so that both frames fetch and classify the same
-    segments: only the per-sample cost of the channels differs."""
-    volume, camera = four_blobs(), perspective_oblique()
-    frame_settings = settings(classification="preint", samples=2 * SAMPLES, empty_skipping=False)
-    requests = {visible: make_request(volume, None, camera, frame_settings, channels=shown(*visible))
-                for visible in [(True, True, True, True), (True, False, False, False)]}
-    fbo = gl.target(TIMED_SIZE)
-    timings = time_rounds({key: (lambda r=request: gl.draw_request(fbo, r)) for key, request in requests.items()},
-                          TIMED_ROUNDS, warmup=1)
-    ratio = timings[(True, False, False, False)].min_ms / timings[(True, True, True, True)].min_ms
-    assert ratio < HIDDEN_TIME_RATIO, f"one shown channel of four takes {ratio:.2f}x the time of all four"
+def test_hidden_channels_are_compiled_out_of_the_program():
+    """A channel that emits nothing is not in the program (its bit is clear in EMITTING_CHANNELS),
+    so a SIMD rasteriser reads no table for it under a lane mask either: the counted reads above
+    cannot see masked work; the bench's channels section times it (a benchmark, not a test)."""
+    styles = [ChannelStyle(glow(), visible=True), ChannelStyle(glow(), visible=False),
+              ChannelStyle(glow(), weight=0.0), ChannelStyle(glow(), blend="additive"), ChannelStyle(glow(), blend="mip")]
+    assert f"EMITTING_CHANNELS {0b01001}" in channel_defines(tuple(styles))
+    assert f"EMITTING_CHANNELS {0b1111}" in channel_defines(tuple(shown(True, True, True, True)))
 
 
 def test_frames_of_each_set_of_shown_channels_stay_themselves_as_channels_toggle(gl):

@@ -296,7 +296,7 @@ class Raycaster:
         # the brick ranges bound trilinear values only: the B-spline reaches two voxels out and
         # its coefficients overshoot the data, so tricubic frames march every brick
         skip = (settings.empty_skipping and request.mode.skips_empty and not uploaded.cubic and not projections
-                and uploaded.brick_ranges[0].shape == tuple(int(n) for n in uploaded.brick_count[::-1]))
+                and uploaded.brick_ranges[0].shape[:3] == tuple(int(n) for n in uploaded.brick_count[::-1]))
         if skip and classifications:
             bind_texture(self.tables.channel_occupancy(
                 classifications, tuple(style.shown for style in request.channels), id(volume), uploaded,
