@@ -16,7 +16,7 @@ from typing import NoReturn
 import numpy as np
 
 from .camera import Camera, default_camera
-from .channels import ChannelStyle, first_look_styles
+from .channels import BLENDS, MAX_WEIGHT, ChannelStyle, first_look_styles
 from .cuts import CAPS, MAX_CLIP_PLANES, MAX_CROPS, MAX_CUTAWAYS, ClipPlane, CutBox, Cuts
 from .errors import SettingsError, VolRayError, VolRayWarning
 from .framing import framing_camera
@@ -103,6 +103,7 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--channel-window", nargs=3, action="append", type=float, metavar=("C", "LO", "HI"),
                    help="the value window of channel C (1 = the first) of a multi-channel volume; "
                         "repeat it for each channel (default: --window, else the channel's first look)")
+    _add_channel_style_arguments(r)
     r.add_argument("--labels", metavar="FILE",
                    help="an integer label map (on --volume's grid where --volume is given): each label "
                         "rendered in its colour (core/labels.py)")
@@ -149,8 +150,24 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+# how a channel of a multi-channel volume is styled beyond its --tf and --channel-window
+CHANNEL_STYLE_OPTIONS = ("--channel-blend", "--channel-weight", "--hide-channel")
+
+
+def _add_channel_style_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--channel-blend", nargs=2, action="append", metavar=("C", "BLEND"),
+                        help=f"how channel C mixes with the others: {', '.join(BLENDS)} (default media: "
+                             "extinctions add; additive: it emits without absorbing, as fluorescence "
+                             "channels compose; mip: its own maximum projection added over the rest)")
+    parser.add_argument("--channel-weight", nargs=2, action="append", type=float, metavar=("C", "W"),
+                        help=f"channel C's weight, 0..{MAX_WEIGHT:g}: it scales its extinction (its emission "
+                             "where additive, its projection where mip); default 1")
+    parser.add_argument("--hide-channel", action="append", type=float, metavar="C",
+                        help="leave channel C out of the frame (it costs nothing per sample); repeatable")
+
+
 # the options that a second and later --volume takes for itself (the first takes them among the rest)
-PLACED_OPTIONS = ("--place", "--tf", "--window", "--channel-window", "--crop", "--clip-plane", "--dims",
+PLACED_OPTIONS = ("--place", "--tf", "--window", "--channel-window", *CHANNEL_STYLE_OPTIONS, "--crop", "--clip-plane", "--dims",
                   "--dtype", "--byte-order", "--header-bytes", "--channels", "--spacing", "--allow-external-data")
 
 
@@ -168,6 +185,7 @@ def placed_parser() -> argparse.ArgumentParser:
     _add_place_argument(parser)
     parser.add_argument("--tf", action="append")
     parser.add_argument("--channel-window", nargs=3, action="append", type=float, metavar=("C", "LO", "HI"))
+    _add_channel_style_arguments(parser)
     _add_cut_arguments(parser)
     return parser
 
@@ -436,8 +454,7 @@ def _volume_request(args: argparse.Namespace, lights) -> RenderRequest:
         volume, styles, camera = _channel_scene(args, volume)
         tf = styles[0].tf
     else:
-        if args.channel_window:
-            raise SettingsError(f"--channel-window: {volume.name} has one channel (use --window)")
+        _refuse_channel_options(args, volume)
         styles = None
         volume, tf, camera = _scene(args, volume, look)
     return make_request(volume, tf, camera, settings_from_arguments(args), lights=lights, cuts=cuts,
@@ -493,8 +510,7 @@ def _placed(args: argparse.Namespace, volume: Volume) -> PlacedVolume:
     if volume.channel_count > 1:
         volume, styles, _ = _channel_scene(args, volume, frame=False)
         return PlacedVolume(volume, styles[0].tf, matrix, channels=tuple(styles), cuts=cuts)
-    if args.channel_window:
-        raise SettingsError(f"--channel-window: {volume.name} has one channel (use --window)")
+    _refuse_channel_options(args, volume)
     volume, tf, _ = _scene(args, volume, frame=False)
     return PlacedVolume(volume, tf, matrix, cuts=cuts)
 
@@ -575,22 +591,53 @@ def _channel_scene(args: argparse.Namespace, volume: Volume,
     tfs = [TransferFunction.load(path) for path in args.tf or []]
     windows: list = [tuple(args.window) if args.window else None] * count
     for index, lo, hi in args.channel_window or []:
-        if not float(index).is_integer() or not 1 <= index <= count:
-            raise SettingsError(f"--channel-window: channel {index:g} of {volume.name}, which has channels 1..{count}")
-        windows[int(index) - 1] = (lo, hi)
+        windows[_channel_number(f"{index:g}", "--channel-window", volume) - 1] = (lo, hi)
     looks = None if tfs else first_look_styles(volume)
+    blends: dict[int, str] = {}
+    for index, blend in args.channel_blend or []:
+        blends[_channel_number(index, "--channel-blend", volume) - 1] = blend
+    weights = {_channel_number(index, "--channel-weight", volume) - 1: weight
+               for index, weight in args.channel_weight or []}
+    hidden = {_channel_number(index, "--hide-channel", volume) - 1 for index in args.hide_channel or []}
     styles = []
     for index in range(count):
         tf = looks[index].tf if looks else tfs[0] if len(tfs) == 1 else tfs[index]
         if windows[index] is None and looks:
             windows[index] = looks[index].window
-        styles.append(ChannelStyle(tf, windows[index]))
+        style = ChannelStyle(tf, windows[index], visible=index not in hidden, weight=weights.get(index, 1.0),
+                             blend=blends.get(index, "media"))
+        for option, given in (("--channel-blend", index in blends), ("--channel-weight", index in weights)):
+            if given:
+                style.checked(f"{option} {index + 1}")
+        styles.append(style)
     volume = volume.with_windows(windows)
     if not frame:
         return volume, styles, None
     if args.camera:
         return volume, styles, Camera.load(args.camera)
     return volume, styles, framing_camera(volume.channel_volume(0), styles[0].tf)
+
+
+def _refuse_channel_options(args: argparse.Namespace, volume: Volume) -> None:
+    """SettingsError where a channel option is given for a one-channel volume."""
+    for option in ("--channel-window", *CHANNEL_STYLE_OPTIONS):
+        if getattr(args, option[2:].replace("-", "_")):
+            raise SettingsError(f"{option}: {volume.name} has one channel"
+                                f"{' (use --window)' if option == '--channel-window' else ''}")
+
+
+def _channel_number(index: float | str, option: str, volume: Volume) -> int:
+    """Channel ``index`` (1 = the first) of ``volume`` as an int; SettingsError naming ``option``
+    where it is no channel of the volume."""
+    count = volume.channel_count
+    try:
+        number = float(index)
+    except ValueError:
+        number = float("nan")
+    if not number.is_integer() or not 1 <= number <= count:
+        shown = f"{index:g}" if isinstance(index, float) else index
+        raise SettingsError(f"{option}: channel {shown} of {volume.name}, which has channels 1..{count}")
+    return int(number)
 
 
 def _printable(path: object) -> str:

@@ -220,12 +220,40 @@ def test_the_cli_renders_raw_channels_with_a_tf_and_window_each(tmp_path):
         assert failed.returncode == 2 and option in failed.stderr, failed.stderr
 
 
+def test_the_cli_styles_each_channel_with_a_blend_a_weight_and_visibility(tmp_path):
+    FIELDS.tofile(tmp_path / "a.raw")
+    volume = ["--volume", "a.raw", "--dims", "7", "6", "5", "--dtype", "uint16", "--channels", "3",
+              "--size", "16", "16", "--samples", "64", "--shading", "none", "--out", "a.npy"]
+
+    def frame(*extra: str) -> np.ndarray:
+        result = run_cli("render", *volume, *extra, cwd=tmp_path)
+        assert result.returncode == 0, result.stderr
+        return np.load(tmp_path / "a.npy")
+
+    media = frame()
+    hidden = frame("--hide-channel", "2")
+    np.testing.assert_array_equal(hidden, frame("--channel-weight", "2", "0"))  # a weightless channel is not seen
+    assert np.abs(hidden - media).max() > 0.01
+    additive = frame("--channel-blend", "2", "additive")
+    assert np.abs(additive - media).max() > 0.01
+    np.testing.assert_array_equal(frame("--channel-blend", "2", "additive", "--channel-weight", "2", "0"), hidden)
+    assert np.abs(frame("--channel-blend", "3", "mip") - media).max() > 0.01
+    for extra, message in ((["--channel-blend", "2", "glow"], "--channel-blend 2: blend must be one of"),
+                           (["--channel-weight", "1", "-1"], "--channel-weight 1: weight must be"),
+                           (["--hide-channel", "4"], "--hide-channel: channel 4 of"),
+                           (["--channel-blend", "one", "mip"], "--channel-blend: channel one of")):
+        failed = run_cli("render", *volume, *extra, cwd=tmp_path)
+        assert failed.returncode == 2 and message in failed.stderr, failed.stderr
+
+
 def test_the_cli_refuses_channel_options_for_one_channel(tmp_path):
     tf = write_tf(tmp_path / "t.json", [1, 1, 1])
     failed = run_cli("render", "--size", "8", "8", "--tf", tf, "--tf", tf, cwd=tmp_path)
     assert failed.returncode == 2 and "--tf: 2 given" in failed.stderr
-    failed = run_cli("render", "--size", "8", "8", "--channel-window", "1", "0", "1", cwd=tmp_path)
-    assert failed.returncode == 2 and "--channel-window" in failed.stderr
+    for extra in (["--channel-window", "1", "0", "1"], ["--channel-blend", "1", "additive"],
+                  ["--channel-weight", "1", "2"], ["--hide-channel", "1"]):
+        failed = run_cli("render", "--size", "8", "8", *extra, cwd=tmp_path)
+        assert failed.returncode == 2 and f"{extra[0]}: " in failed.stderr and "has one channel" in failed.stderr
 
 
 def test_the_cli_stacks_three_files_and_refuses_one_of_another_grid(tmp_path):

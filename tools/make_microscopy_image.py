@@ -30,7 +30,13 @@ CHANNELS = (("nuclei", (0.2, 0.45, 1.0)), ("membranes", (1.0, 0.2, 0.75)), ("fil
 IMAGE = ROOT / "docs" / "images" / "microscopy-channels.png"
 SIZE = (520, 400)
 # the README's command, less the file names this script chooses
-RENDER_OPTIONS = ("--shading", "none", "--samples", "512", "--rays", "2", "--size", *map(str, SIZE))
+# fluorescence composes additively: each channel emits its light and absorbs none (weighted
+# down, as nothing absorbs it: the dense middle would saturate at full emission)
+ADDITIVE_WEIGHT = "0.2"
+RENDER_OPTIONS = ("--shading", "none",
+                  *(arg for channel in ("1", "2", "3")
+                    for arg in ("--channel-blend", channel, "additive", "--channel-weight", channel, ADDITIVE_WEIGHT)),
+                  "--samples", "512", "--rays", "2", "--size", *map(str, SIZE))
 
 
 def _blurred(grid: np.ndarray, sigma: float) -> np.ndarray:
