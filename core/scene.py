@@ -19,10 +19,10 @@ units, as a frame of it alone integrates it: a frame length l inside volume v co
 l |A_v d| of its box (A_v the linear part of frame -> box v, d the ray's unit direction), so a
 volume renders as it would alone wherever nothing overlaps it.
 
-The frame's step is the finest of the volumes' own (each one's resolved samples over its own
-diagonal, in frame units by the smallest stretch of its placement), so that the finest volume
-is sampled as it would be alone; the others are sampled more finely than alone where they
-share the frame with it.
+Each volume has its own step in frame units (its resolved samples over its own diagonal, by the
+smallest stretch of its placement); each piece is marched at the finest step of the volumes
+present in it, so that a volume alone in a piece is sampled as it would be in its own frame and
+only where volumes share a piece is the coarser one sampled more finely.
 
 Limits, checked here once: at most MAX_SCENE_VOLUMES volumes, each of at most
 MAX_PLACED_CHANNELS channels (one texture lane of the GPU), MAX_CHANNELS channels in all; frames
@@ -142,8 +142,9 @@ class SceneRequest:
     parts: each volume's own request (its channel styles, windows and settings, its cuts in its
     box space; its camera the frame's seen from its box). to_frame: each volume's box -> frame
     affine (4x4). extent: the frame box [0, extent], longest side 1. camera: in frame space.
-    settings: the frame's (samples of the frame's diagonal at ``step``). step: the frame's step,
-    frame units. scene_to_frame: the affine from scene into frame space.
+    settings: the frame's (samples of the frame's diagonal at ``step``). steps: each volume's
+    own step, frame units (a piece is marched at the least of its present volumes'). step: the
+    least of them. scene_to_frame: the affine from scene into frame space.
     """
 
     parts: tuple[RenderRequest, ...]
@@ -151,8 +152,12 @@ class SceneRequest:
     extent: np.ndarray
     camera: Camera
     settings: RenderSettings
-    step: float
+    steps: tuple[float, ...]
     scene_to_frame: Matrix
+
+    @property
+    def step(self) -> float:
+        return min(self.steps)
 
     @property
     def diagonal(self) -> float:
@@ -247,13 +252,13 @@ def make_scene_request(volumes: Sequence[PlacedVolume], camera: Camera, settings
         parts.append(_part(placed, camera_in(camera, matrix), settings))
         to_frame.append(scene_to_frame @ matrix)
     # each volume's step in frame units: its own, by the least its placement stretches a length
-    steps = [part.step * float(np.linalg.svd(m[:3, :3], compute_uv=False).min())
-             for part, m in zip(parts, to_frame, strict=True)]
+    steps = tuple(part.step * float(np.linalg.svd(m[:3, :3], compute_uv=False).min())
+                  for part, m in zip(parts, to_frame, strict=True))
     step = min(steps)
     diagonal = float(np.linalg.norm(extent))
     frame_settings = settings.replace(samples=max(1, int(np.ceil(settings.rays * diagonal / step))),
                                       table_size=max(part.settings.table_size for part in parts))
-    return SceneRequest(tuple(parts), tuple(to_frame), extent, frame_camera, frame_settings, step, scene_to_frame)
+    return SceneRequest(tuple(parts), tuple(to_frame), extent, frame_camera, frame_settings, steps, scene_to_frame)
 
 
 

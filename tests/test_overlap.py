@@ -14,6 +14,7 @@ import pytest
 from scenes import perspective_oblique, rmse, settings, sharp_tf, smooth_tf
 
 from core import Camera, SettingsError
+from core.bench.instrumentation import FETCHES, work_counts
 from core.builtin import builtin_volume
 from core.channels import ChannelStyle
 from core.cuts import ClipPlane, CutBox, Cuts
@@ -175,12 +176,33 @@ def test_a_small_rotated_volume_inside_a_big_one_matches_the_reference_of_the_tw
                                camera, settings(samples=SAMPLES))
     reference = render_scene_reference(frame, SIZE)
     image = raycaster.render_request(frame, SIZE)
-    # the big volume alone at the frame's samples: the error of one field at equal samples
-    alone = make_request(big, smooth_tf(), camera, settings(samples=frame.settings.samples))
+    # the big volume alone at its own samples: the error of one field at the step the frame
+    # marches it at wherever the small one is absent
+    alone = make_request(big, smooth_tf(), camera, settings(samples=SAMPLES))
     alone_error = rmse(raycaster.render_request(alone, SIZE), render_reference(big, smooth_tf(), camera, SIZE))
     big_reference = render_reference(big, smooth_tf(), camera, SIZE)
     assert rmse(reference, big_reference) > 20 * alone_error  # the small volume shows
     assert rmse(image, reference) < 1.5 * alone_error + 1e-4
+
+
+def test_a_piece_is_marched_at_the_step_of_its_finest_volume(raycaster):
+    """Outside the small volume's box the big one is fetched as often as in its own frame (at its
+    own step, not the small one's finer step)."""
+    big, inner, camera = field(), small(), perspective_oblique()
+    plain = settings(samples=SAMPLES, empty_skipping=False)  # a frame of several skips nothing
+    placed_big, placed_small = PlacedVolume(big, smooth_tf()), PlacedVolume(inner, sharp_tf(), rotated_inside())
+    frame = make_scene_request([placed_big, placed_small], camera, plain)
+    assert frame.steps[1] < 0.5 * frame.steps[0]  # the small volume's step is the finer
+    fetches = {name: work_counts(raycaster, request, SIZE)[..., FETCHES] for name, request in (
+        ("frame", frame), ("small", make_scene_request([placed_small], camera, plain)),
+        ("big", make_request(big, None, camera, plain, channels=(ChannelStyle(smooth_tf()),))))}
+    outside = fetches["small"] == 0.0  # rays that miss the small volume's box
+    assert 0.2 < outside.mean() < 0.9
+    np.testing.assert_allclose(fetches["frame"][outside].sum(), fetches["big"][outside].sum(), rtol=0.01)
+    # rays through the small box: the big one at its step outside that box, one sample of both
+    # at the small one's step inside it
+    total = {name: float(counts[~outside].sum()) for name, counts in fetches.items()}
+    assert max(total["big"], total["small"]) < total["frame"] < total["big"] + total["small"]
 
 
 def test_volumes_that_do_not_overlap_render_as_each_alone_composited(raycaster):
@@ -221,10 +243,10 @@ def test_four_volumes_one_of_two_channels_one_cropped_match_the_reference(raycas
     camera, size = perspective_oblique(), (24, 24)
     frame = make_scene_request(parts, camera, settings(samples=SAMPLES))
     image, reference = raycaster.render_request(frame, size), render_scene_reference(frame, size)
-    # each volume alone at the frame's samples: the error of one field
+    # each volume alone at its own samples (its step wherever it is alone): the error of one field
     worst = 0.0
     for placed in parts:
-        alone = make_scene_request([placed], camera, settings(samples=frame.settings.samples))
+        alone = make_scene_request([placed], camera, settings(samples=SAMPLES))
         worst = max(worst, rmse(raycaster.render_request(alone, size),
                                 render_reference(alone.volume, None if alone.channels else alone.tf, alone.camera,
                                                  size, cuts=alone.cuts, channels=alone.channels or None)))

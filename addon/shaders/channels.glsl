@@ -50,6 +50,7 @@ uniform mat4 u_scene_texture[SCENE];  // frame -> volume v's texture coordinates
 uniform vec3 u_scene_extent[SCENE];   // volume v's box extent: its box units per texture unit
 uniform mat4 u_scene_scatter[SCENE * CHANNEL_LANES];  // volume v's texel -> its channels in lane l
 uniform vec4 u_scene_slots[SCENE * CHANNEL_LANES];    // 1 at volume v's channels in lane l
+uniform float u_channel_step[CHANNELS];  // the step channel c's table is for: its volume's
 uniform sampler3D u_scene_volume1;  // volume 0 is u_volume
 #if SCENE > 2
 uniform sampler3D u_scene_volume2;
@@ -120,7 +121,11 @@ vec4 channel_transfer(int c, float s) {
 vec4 channel_segment(int c, float sf, float sb, float len, bool partial) {
 #if defined(CLASSIFICATION_PREINT)
     vec4 e = texture(u_channel_tables, vec3(table_coord(sf, u_table_size), table_coord(sb, u_table_size), float(c)));
+#ifdef SCENE  // its table is for its volume's own step, a piece's may be finer
+    return len < u_channel_step[c] * FULL_STEP ? e * (len / u_channel_step[c]) : e;
+#else
     return partial && len < u_step * FULL_STEP ? e * (len / u_step) : e;
+#endif
 #elif defined(CLASSIFICATION_PREINT_APPROX)  // the integral functions' means, as segment() reads them
     float ds = sb - sf;
     vec4 mean;

@@ -10,7 +10,12 @@ uniform vec4 u_near_x, u_near_y, u_near_0, u_delta;
 uniform vec3 u_dir_x, u_dir_y, u_dir_0;
 uniform vec3 u_extent;
 uniform vec2 u_viewport;
+#ifdef SCENE
+uniform float u_scene_step[SCENE];  // each volume's own step
+float u_step;                  // d, the step of the piece being marched (scene.glsl sets it)
+#else
 uniform float u_step;          // d, the step of one ray
+#endif
 uniform int u_rays;
 uniform int u_max_segments;
 uniform bool u_jitter;

@@ -2,8 +2,8 @@
 // sample (channels.glsl), each volume's texture read through its own frame -> texture affine.
 // Each volume is present on a ray over one interval (its box and cuts: half-spaces, as
 // core.scene.SceneRequest.spans finds them); the ray is split at every entry and exit into
-// pieces of one set of present volumes, each marched on the ray's own grid, composited in ray
-// order. In a piece, volume v's segments count scene_volume_length[v] box units of it per
+// pieces of one set of present volumes, each marched at the finest step of its volumes
+// (u_scene_step) on the ray's grid of that step, composited in ray order. In a piece, volume v's segments count scene_volume_length[v] box units of it per
 // frame unit (0 where it is absent: its channels add nothing). The includer defines march(), ray_phase() and
 // u_termination; SCENE_FACES comes as a #define (core.scene.MAX_SCENE_FACES).
 
@@ -30,6 +30,7 @@ vec4 march_scene(Ray r, int k, float u, float ta, float tb, inout vec2 hit) {
     vec4 lengths = vec4(0.0);
     for (int v = 0; v < SCENE; ++v) {
         spans[v] = scene_span(r, v, ta, tb);
+        if (spans[v].x >= spans[v].y) spans[v] = vec2(tb);  // absent: no entry or exit to split at
         lengths[v] = length(u_scene_extent[v] * (mat3(u_scene_texture[v]) * r.d));
     }
     vec4 acc = vec4(0.0);
@@ -43,10 +44,12 @@ vec4 march_scene(Ray r, int k, float u, float ta, float tb, inout vec2 hit) {
         if (next <= cursor) break;
         bool any_present = false;
         scene_channel_length = SAMPLE(0.0);
+        u_step = NO_HIT;
         for (int v = 0; v < SCENE; ++v) {
             bool present = spans[v].x <= cursor && next <= spans[v].y;
             scene_volume_length[v] = present ? lengths[v] : 0.0;
             any_present = any_present || present;
+            if (present) u_step = min(u_step, u_scene_step[v]);
 #if CHANNEL_LANES > 1
             for (int lane = 0; lane < CHANNEL_LANES; ++lane)
                 scene_channel_length[lane] += u_scene_slots[v * CHANNEL_LANES + lane] * scene_volume_length[v];

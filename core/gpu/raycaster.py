@@ -306,8 +306,10 @@ class Raycaster:
             defines, folders = (*defines, *instrumentation.defines), instrumentation.folders
         width, height = fbo.size
         program = self.programs.get("raycast", defines, folders)
+        # each channel's table for its volume's own step (a piece marched finer scales it)
+        steps = [step for part, step in zip(parts, request.steps, strict=True) for _ in part.channels]
         classifications = tuple(Classification(style.tf, style.tf.resolve_unit(part.volume.default_unit),
-                                               request.step, settings) for part, style in styles)
+                                               step, settings) for (part, style), step in zip(styles, steps, strict=True))
         reserve = sum(c.table_bytes(self.tables.table_bits) for c in classifications) + (
             target_bytes(width, height) + (0 if depth is None else width * height * DEPTH_TEXEL_BYTES))
         self.tables.bind(classifications[0])  # first: a table beyond the budget is named as such
@@ -344,6 +346,8 @@ class Raycaster:
         write_uniform(program, "u_channel_unit", np.array([c.unit for c in classifications]))
         write_uniform(program, "u_scene_texture", np.stack([m.T for m in request.to_texture]))
         write_uniform(program, "u_scene_extent", np.stack([part.volume.extent for part in parts]))
+        write_uniform(program, "u_scene_step", np.array(request.steps))
+        write_uniform(program, "u_channel_step", np.array(steps))
         faces = np.zeros((len(parts), MAX_SCENE_FACES, 4))
         for index, own in enumerate(request.faces):
             faces[index, :len(own)] = own

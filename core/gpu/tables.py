@@ -157,7 +157,7 @@ class TransferTables:
 
     def channel_tables(self, classifications: tuple[Classification, ...]) -> tuple[object, object | None]:
         """(the channels' TF tables, the tables their classification reads: None for post) as
-        texture arrays, layer c channel c's; every classification shares its settings and step."""
+        texture arrays, layer c channel c's; every classification shares its settings (each its own step)."""
         settings = classifications[0].settings
         key = (settings.classification, *(c.preint_key for c in classifications))
 
