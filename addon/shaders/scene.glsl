@@ -44,12 +44,12 @@ vec4 march_scene(Ray r, int k, float u, float ta, float tb, inout vec2 hit) {
         if (next <= cursor) break;
         bool any_present = false;
         scene_channel_length = SAMPLE(0.0);
-        u_step = NO_HIT;
+        float piece_step = NO_HIT;
         for (int v = 0; v < SCENE; ++v) {
             bool present = spans[v].x <= cursor && next <= spans[v].y;
             scene_volume_length[v] = present ? lengths[v] : 0.0;
             any_present = any_present || present;
-            if (present) u_step = min(u_step, u_scene_step[v]);
+            if (present) piece_step = min(piece_step, u_scene_step[v]);
 #if CHANNEL_LANES > 1
             for (int lane = 0; lane < CHANNEL_LANES; ++lane)
                 scene_channel_length[lane] += u_scene_slots[v * CHANNEL_LANES + lane] * scene_volume_length[v];
@@ -57,7 +57,10 @@ vec4 march_scene(Ray r, int k, float u, float ta, float tb, inout vec2 hit) {
             scene_channel_length += u_scene_slots[v] * scene_volume_length[v];
 #endif
         }
-        if (any_present) acc = march(r, cursor, next, ray_phase(r, k, u, cursor), acc, hit);
+        if (any_present) {
+            u_step = piece_step;  // also the coherent rays' margin in main: the last marched piece's
+            acc = march(r, cursor, next, ray_phase(r, k, u, cursor), acc, hit);
+        }
         cursor = next;
 #ifdef COMPOSITING_FTB
         if (acc.a >= u_termination) break;

@@ -1,8 +1,9 @@
 """Section 13: overlapping volumes (core/scene.py). What the frame of a small volume inside a big
-one costs against the sum of their separate frames: the big one alone at its own samples and at
-the frame's (the frame's step is the finer volume's, so the big one is marched more finely
-inside the frame than alone), the small one alone, and the two in one integral; timed
-interleaved, built-in volumes (always measurable)."""
+one costs against the sum of their separate frames: the big one alone at its own samples, as the
+frame marches it (one channel, no empty-space skipping) and at the frame's finest samples, the
+small one alone, and the two in one integral (each piece of a ray at the step of the finest
+volume in it: the big one's own outside the small one's box); timed interleaved, built-in
+volumes (always measurable)."""
 
 from __future__ import annotations
 
@@ -26,7 +27,7 @@ SMALL_TURN = 0.5
 SAMPLES = 256
 CLASSIFICATION = "preint"
 BIG_FINE = "big alone at the frame's samples"
-MIXTURE = "big alone at the frame's samples, as one channel, no skipping"
+MIXTURE = "big alone as one channel, no skipping"
 
 
 def small_inside() -> np.ndarray:
@@ -57,9 +58,9 @@ def run(ctx: BenchContext) -> Section:
     requests = {"big alone": make_scene_request([placed_big], camera, settings),
                 BIG_FINE: make_request(big, haze(), camera,
                                                                   settings.replace(samples=scene.settings.samples)),
-                # what a frame of several marches the big one as: a channel, no empty-space skipping
-                MIXTURE: make_request(big, None, camera, settings.replace(samples=scene.settings.samples,
-                                                                          empty_skipping=False),
+                # what a frame of several marches the big one as outside the small one's box: a
+                # channel at its own step, no empty-space skipping
+                MIXTURE: make_request(big, None, camera, settings.replace(empty_skipping=False),
                                       channels=(ChannelStyle(haze()),)),
                 "small alone": make_scene_request([placed_small], camera, settings),
                 "both in one frame": scene}
