@@ -33,8 +33,9 @@ def _text(result: Section, results: Results, charts_by_name: Mapping[str, str]) 
            f"empty-space skipping, as a frame of several does, costs {ms[MIXTURE] / ms['big alone']:.2f}x its own "
            f"frame; the frame is {ms['both in one frame'] / (ms[MIXTURE] + ms['small alone']):.2f}x that channel "
            f"frame and the small one's together: every sample reads every volume's texture and classifies every "
-           f"channel (an absent volume's count for nothing), and each ray through the small box is split into "
-           f"three pieces."]
+           f"channel (an absent volume's count for nothing; a branch around an absent volume's fetch, though "
+           f"uniform over a piece, made the frame slower on llvmpipe, which runs a branch's body under a lane "
+           f"mask), and each ray through the small box is split into three pieces."]
     return "\n".join(out)
 
 
