@@ -7,14 +7,18 @@ full frame's time less the time without it (parts overlap: the rest is in ``inte
 from __future__ import annotations
 
 import statistics
+import time
+from collections.abc import Callable
 
 from ..request import make_request
 from ..settings import RenderSettings
+from . import peer_vtk
 from .ceiling import ceiling_frame
 from .config import PAPER_SAMPLES, side_by_side_settings
 from .context import BenchContext
-from .instrumentation import instrumented
-from .results import Breakdown, PartRow, SkippedSection
+from .instrumentation import instrumented, read_target
+from .results import Breakdown, FixedCost, PartRow, SkippedSection
+from .timing import time_rounds
 
 DATASETS = ("bucky", "daisy")  # dense (and small) and mostly empty (and larger)
 CLASSIFICATIONS = ("post", "preint")
@@ -75,7 +79,59 @@ def run(ctx: BenchContext) -> Breakdown | SkippedSection:
     if not rows:
         return SkippedSection(reason="no dataset: " + "; ".join(f"{k}: {why}" for k, why in skipped.items()))
     return Breakdown(size=list(size), samples=SAMPLES, repeats=cfg.timing_repeats, settings=SETTINGS_TEXT, rows=rows,
-                     skipped=skipped)
+                     skipped=skipped, fixed=fixed_cost(ctx, rows[0].dataset))
+
+
+FIXED_SAMPLES = 2  # the fewest samples a frame takes: what is left is its fixed cost
+
+
+def _wall_ms(draw: Callable[[], object], finish: Callable[[], object]) -> float:
+    start = time.perf_counter()
+    draw()
+    finish()
+    return (time.perf_counter() - start) * 1e3
+
+
+def fixed_cost(ctx: BenchContext, key: str) -> FixedCost:
+    """The fixed per-frame cost at the breakdown's size on ``key``: the GL's empty frame (clear,
+    glFinish, readback), our frame of FIXED_SAMPLES along the diagonal (what draw_request reports
+    and the wall clock around it, with and without readback) and VTK's frame of the same
+    samples, interleaved round-robin."""
+    cfg, rc = ctx.config, ctx.raycaster
+    size = cfg.timing_size
+    dataset = ctx.dataset(key)
+    fbo = rc.target(size)
+    settings = breakdown_settings("preint").replace(samples=FIXED_SAMPLES)
+    request = make_request(dataset.volume, dataset.tf_solid, dataset.camera, settings)
+
+    def clear() -> None:
+        rc.make_current()
+        fbo.use()
+        fbo.clear(0.0, 0.0, 0.0, 0.0)
+
+    def read() -> None:
+        read_target(fbo)
+
+    frames: dict[str, Callable[[], float]] = {
+        "gl_clear_ms": lambda: _wall_ms(clear, rc.ctx.finish),
+        "gl_clear_read_ms": lambda: _wall_ms(clear, read),
+        "ours_draw_ms": lambda: rc.draw_request(fbo, request),
+        "ours_frame_ms": lambda: _wall_ms(lambda: rc.draw_request(fbo, request), rc.ctx.finish),
+        "ours_frame_read_ms": lambda: _wall_ms(lambda: rc.draw_request(fbo, request), read),
+    }
+    why_no_vtk = peer_vtk.vtk_missing(ctx)
+    with peer_vtk.VTKProcess() as vtk:
+        if why_no_vtk is None:
+            try:
+                vtk.open("fixed", dataset.volume, dataset.tf_solid, dataset.camera, tuple(size),
+                         dataset.volume.diagonal / FIXED_SAMPLES)
+                frames["vtk_ms"] = lambda: vtk.frame("fixed")
+                frames["vtk_read_ms"] = lambda: vtk.frame_read("fixed")
+            except peer_vtk.VTKError as e:
+                why_no_vtk = f"VTK could not render here: {e}"
+        timings = time_rounds(frames, cfg.timing_repeats, cfg.warmup)
+    return FixedCost(dataset=key, samples=FIXED_SAMPLES, vtk=why_no_vtk,
+                     **{name: timing.median_ms for name, timing in timings.items()})
 
 
 def format_rows(result: Breakdown) -> str:

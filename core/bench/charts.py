@@ -18,6 +18,7 @@ from .results import (
     CutsSection,
     Editing,
     EstimatePoint,
+    Headline,
     HoldsRange,
     Peer,
     ShadingSection,
@@ -443,3 +444,37 @@ def _null():
 
 def fmt_ms(ms: float) -> str:
     return f"{ms:.0f}" if ms >= 100 else f"{ms:.1f}" if ms >= 10 else f"{ms:.2f}"
+
+
+HEADLINE_COLORS = {"VTK": "#7f7f7f", "post": COLORS["post"], "preint": COLORS["preint"],
+                   "adaptive preint": "#9467bd"}
+
+
+def headline(result: Headline, path: Path) -> Path:
+    """Error against frame time per scene: VTK and our three modes, each point labelled with its
+    samples, and VTK's error at its headline sample count as a dotted line."""
+    plt = _plt()
+    fig, axes = plt.subplots(1, len(result.scenes), figsize=(3.8 * len(result.scenes), 3.6), squeeze=False)
+    for ax, scene in zip(axes[0], result.scenes, strict=True):
+        for renderer, color in HEADLINE_COLORS.items():
+            points = scene.curve(renderer)
+            if not points:
+                continue
+            ax.plot([p.frame_ms for p in points], [p.rmse for p in points], color=color, marker="o", markersize=4,
+                    linewidth=1.4, label=renderer)
+            for p in points:
+                ax.annotate(str(p.samples), (p.frame_ms, p.rmse), fontsize=6, xytext=(3, 2),
+                            textcoords="offset points", color=color)
+        if scene.vtk_quality is not None:
+            ax.axhline(scene.vtk_quality, color=HEADLINE_COLORS["VTK"], linestyle=":", linewidth=1.0)
+        ax.set_xscale("log")
+        ax.set_yscale("log")
+        _plain_log(ax, "x")
+        ax.grid(True, which="both", alpha=0.2)
+        ax.set_title(f"{scene.title} ({scene.tf})", fontsize=8)
+        ax.set_xlabel(f"frame time, ms ({result.timing_size[0]}x{result.timing_size[1]})", fontsize=7)
+    axes[0][0].set_ylabel(f"RMSE, premultiplied RGB ({result.size[0]}x{result.size[1]})", fontsize=7)
+    axes[0][0].legend(fontsize=7)
+    fig.suptitle(f"Error against frame time, VTK and VolRay (dotted: VTK's error at {result.vtk_samples} samples)",
+                 fontsize=9)
+    return _save(fig, path)

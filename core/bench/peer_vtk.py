@@ -25,10 +25,12 @@ from multiprocessing import get_context
 
 import numpy as np
 
+from ..request import make_request
 from ..settings import RenderSettings
 from .ceiling import ceiling_frame, fetch_count
 from .config import PAPER_SAMPLES, VERSUS_TERMINATION, side_by_side_settings
 from .context import BenchContext
+from .instrumentation import FETCHES, work_counts
 from .metrics import psnr, rmse
 from .modes import exact_settings
 from .references import RefJob
@@ -57,7 +59,8 @@ def import_vtk():
 class VTKScene:
     """One VTK render window showing ``volume`` as our renderer does."""
 
-    def __init__(self, volume, tf, camera, size: tuple[int, int], sample_distance: float) -> None:
+    def __init__(self, volume, tf, camera, size: tuple[int, int], sample_distance: float,
+                 count_samples: bool = False) -> None:
         core, data_model, rendering, rendering_volume, ns = import_vtk()
         import vtkmodules.vtkRenderingOpenGL2  # noqa: F401  (the OpenGL render window)
 
@@ -111,6 +114,8 @@ class VTKScene:
         actor = rendering.vtkVolume()
         actor.SetMapper(mapper)
         actor.SetProperty(prop)
+        if count_samples:
+            count_shader(actor.GetShaderProperty())
 
         renderer = rendering.vtkRenderer()
         renderer.AddVolume(actor)
@@ -138,6 +143,14 @@ class VTKScene:
         self.window.WaitForCompletion()  # glFinish: llvmpipe renders asynchronously
         return (time.perf_counter() - start) * 1e3
 
+    def frame_read_ms(self) -> float:
+        """A frame and its RGBA float readback, timed together."""
+        start = time.perf_counter()
+        self.window.Render()
+        self.window.WaitForCompletion()
+        self.read()
+        return (time.perf_counter() - start) * 1e3
+
     def read(self) -> np.ndarray:
         """Premultiplied RGBA (the colour composited over black), row 0 at the top."""
         from vtkmodules.vtkCommonCore import vtkFloatArray
@@ -148,6 +161,18 @@ class VTKScene:
         pixels = self._ns.vtk_to_numpy(out).reshape(height, width, 4)
         return pixels[::-1].astype(np.float64)
 
+    def read_counts(self) -> np.ndarray:
+        """Per pixel (H, W) the samples its ray took, from a scene built with ``count_samples``;
+        row 0 at the top."""
+        from vtkmodules.vtkCommonCore import vtkUnsignedCharArray
+
+        width, height = self.size
+        self.window.Render()
+        out = vtkUnsignedCharArray()
+        self.window.GetRGBACharPixelData(0, 0, width - 1, height - 1, 0, out)
+        pixels = self._ns.vtk_to_numpy(out).reshape(height, width, 4).astype(np.int64)
+        return (pixels[..., 0] + COUNT_BASE * pixels[..., 1])[::-1]
+
     def renderer_string(self) -> str:
         caps = self.window.ReportCapabilities() or ""
         for line in caps.splitlines():
@@ -157,6 +182,27 @@ class VTKScene:
 
     def release(self) -> None:
         self.window.Finalize()
+
+
+COUNT_BASE = 256  # the count's low byte in red, its high byte in green: up to 65535 samples a ray
+# VTK's ray-cast loop (raycasterfs.glsl) runs //VTK::Base::Impl once per sample it takes, after
+# the ray's entry and exit are clipped to the box and before its early-termination test; the
+# count replaces the colour at the end (after VTK's own output), alpha 1 so blending keeps it.
+COUNT_REPLACEMENTS = (
+    ("//VTK::Base::Dec", "//VTK::Base::Dec\nint g_countedSamples = 0;"),
+    ("//VTK::Base::Impl", "//VTK::Base::Impl\n    g_countedSamples++;"),
+    ("//VTK::RenderToImage::Exit",
+     "//VTK::RenderToImage::Exit\n  gl_FragData[0] = vec4(mod(float(g_countedSamples), 256.0) / 255.0, "
+     "floor(float(g_countedSamples) / 256.0) / 255.0, 0.0, 1.0);"),
+)
+
+
+def count_shader(shader_property) -> None:
+    """Makes a volume's GPU ray caster write, instead of its colour, how many samples each ray
+    took (decoded by VTKScene.read_counts). Each replacement keeps its tag and runs before
+    the mapper's own, which then still fill the tag in."""
+    for tag, code in COUNT_REPLACEMENTS:
+        shader_property.AddFragmentShaderReplacement(tag, True, code, False)
 
 
 class VTKError(RuntimeError):
@@ -174,8 +220,16 @@ def _serve(conn) -> None:
                 scene.frame_ms()  # its first frame compiles the shaders
                 answer = {"vtk_version": scene.version, "vtk_window": scene.window_class,
                           "vtk_renderer": scene.renderer_string()}
+            elif command == "count":
+                scene = VTKScene(*args, count_samples=True)
+                answer = scene.read_counts()
+                scene.release()
+            elif command == "close":
+                answer = scenes.pop(name).release()
             elif command == "frame":
                 answer = scenes[name].frame_ms()
+            elif command == "frame_read":
+                answer = scenes[name].frame_read_ms()
             else:  # "read"
                 answer = scenes[name].read()
             conn.send(("ok", answer))
@@ -225,6 +279,17 @@ class VTKProcess:
 
     def frame(self, name: str) -> float:
         return self._call("frame", name)
+
+    def close(self, name: str) -> None:
+        """Releases scene ``name`` and its window."""
+        self._call("close", name)
+
+    def frame_read(self, name: str) -> float:
+        return self._call("frame_read", name)
+
+    def counts(self, volume, tf, camera, size: tuple[int, int], sample_distance: float) -> np.ndarray:
+        """Per pixel (H, W) the samples VTK's ray took, drawn by a counting scene of its own."""
+        return self._call("count", "", volume, tf, camera, tuple(size), float(sample_distance))
 
     def read(self, name: str) -> np.ndarray:
         return self._call("read", name)
@@ -301,6 +366,12 @@ VERSUS_TEXT = (f"1 ray per pixel (no jitter), {SAMPLES} samples along the diagon
                f"{VERSUS_TERMINATION}, no coherence, perspective")
 
 
+def counted_samples(rc, dataset, settings: RenderSettings, size: tuple[int, int]) -> int:
+    """The volume fetches of our frame over the image (the COUNT_WORK build)."""
+    request = make_request(dataset.volume, dataset.tf, dataset.camera, settings)
+    return int(work_counts(rc, request, tuple(size))[..., FETCHES].sum())
+
+
 def run_versus(ctx: BenchContext) -> Versus:
     cfg, rc = ctx.config, ctx.raycaster
     size = cfg.versus_size
@@ -333,6 +404,12 @@ def run_versus(ctx: BenchContext) -> Versus:
                 frames = {k: f for k, f in frames.items() if k[-1] != "vtk"}
         with ctx.progress(len(frames) * (cfg.warmup + cfg.table1_repeats), "versus") as bar:
             timings = time_rounds(frames, cfg.table1_repeats, cfg.warmup, bar.update)
+        vtk_samples = {}
+        if why_no_vtk is None:  # counted by a scene of its own, after the timed frames
+            for key, ds in datasets.items():
+                if ds is not None:
+                    step = versus_settings("post", False).step(ds.volume.diagonal)
+                    vtk_samples[key] = int(vtk.counts(ds.volume, ds.tf, ds.camera, tuple(size), step).sum())
     ms = {k: t.median_ms for k, t in timings.items()}
     fetches = {}
     for key, ds in datasets.items():
@@ -348,7 +425,10 @@ def run_versus(ctx: BenchContext) -> Versus:
         rows.append(VersusRow(dataset=key, title=ds.spec.title, skipping=skipping, vtk_ms=ms.get((key, "vtk")),
                               frame_ms={c: ms[(key, skipping, c)] for c in VERSUS_CLASSIFICATIONS},
                               all_fetches_ms={c: ms[(key, "every fetch", c)] for c in VERSUS_CLASSIFICATIONS},
-                              ceiling_ms=ms[(key, "ceiling")], fetches=fetches[key]))
+                              ceiling_ms=ms[(key, "ceiling")], fetches=fetches[key],
+                              vtk_samples=vtk_samples.get(key),
+                              samples={c: counted_samples(rc, ds, versus_settings(c, skipping), size)
+                                       for c in VERSUS_CLASSIFICATIONS}))
     out = Versus(size=list(size), samples=SAMPLES, termination=VERSUS_TERMINATION, repeats=cfg.table1_repeats,
                  settings=VERSUS_TEXT, vtk=why_no_vtk, rows=rows)
     if not any(isinstance(r, VersusRow) for r in rows):

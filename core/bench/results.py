@@ -371,6 +371,16 @@ class VersusRow(Outcome):
     all_fetches_ms: dict[str, float]  # classification -> ms with every sample fetched
     ceiling_ms: float
     fetches: int  # per frame, read back from the ceiling program
+    # samples counted at the side-by-side's settings over the frame: VTK's by its counting
+    # shader replacement (peer_vtk.count_shader), ours by the COUNT_WORK build's fetches
+    vtk_samples: int | None = None
+    samples: dict[str, int] = field(default_factory=dict)  # classification -> counted samples
+
+    def per_counted_sample_over_vtk(self, classification: str) -> float | None:
+        """Our frame time per counted sample / VTK's."""
+        if self.vtk_ms is None or not self.vtk_samples or not self.samples.get(classification):
+            return None
+        return (self.frame_ms[classification] / self.samples[classification]) / (self.vtk_ms / self.vtk_samples)
 
     def over_vtk(self, classification: str) -> float | None:
         return None if self.vtk_ms is None else self.frame_ms[classification] / self.vtk_ms
@@ -460,6 +470,7 @@ class Breakdown(Section):
     settings: str
     rows: list[PartRow]
     skipped: dict[str, str] = field(default_factory=dict)  # dataset -> why
+    fixed: FixedCost | None = None  # the fixed per-frame cost, ours beside the GL's and VTK's
 
 
 # -- 11. adaptive steps ---------------------------------------------------------------------
@@ -694,3 +705,58 @@ def to_json(value):
     if isinstance(value, float) and not math.isfinite(value):
         return None
     return value
+
+
+# -- fixed per-frame cost (the breakdown's) ---------------------------------------------------
+@dataclass(kw_only=True)
+class FixedCost:
+    """What a frame costs with (almost) no marching, at the breakdown's size, all timed by wall
+    clock and interleaved: the GL's own empty frame, our frame of ``samples`` samples and VTK's."""
+
+    dataset: str
+    samples: int  # along the diagonal, ours and VTK's
+    gl_clear_ms: float  # clear + glFinish of a float framebuffer of the size
+    gl_clear_read_ms: float  # the same and its readback
+    ours_draw_ms: float  # what draw_request reports: the draw call + glFinish
+    ours_frame_ms: float  # wall clock around draw_request: uploads, state, draw, glFinish
+    ours_frame_read_ms: float  # the same and its readback
+    vtk_ms: float | None = None  # Render() + WaitForCompletion(); None: VTK absent (``vtk`` says why)
+    vtk_read_ms: float | None = None  # the same and its RGBA float readback
+    vtk: str | None = None
+
+
+# -- the headline: error against frame time, VTK and ours -------------------------------------
+@dataclass(kw_only=True)
+class HeadlinePoint:
+    renderer: str  # "VTK", "post", "preint", "adaptive preint"
+    samples: int  # along the diagonal
+    rmse: float  # premultiplied RGB against the converged float64 reference
+    frame_ms: float
+
+
+@dataclass(kw_only=True)
+class HeadlineScene:
+    dataset: str
+    title: str
+    tf: str
+    points: list[HeadlinePoint]
+    vtk_quality: float | None = None  # VTK's error at the headline's VTK sample count
+    vtk_quality_ms: float | None = None  # VTK's frame time there
+    # renderer -> frame time (ms) where its curve reaches vtk_quality (log-log interpolation);
+    # None where it does not within the samples measured
+    time_at_vtk_quality: dict[str, float | None] = field(default_factory=dict)
+    reached_at_first: dict[str, bool] = field(default_factory=dict)  # already below at its fewest samples
+
+    def curve(self, renderer: str) -> list[HeadlinePoint]:
+        return sorted((p for p in self.points if p.renderer == renderer), key=lambda p: p.samples)
+
+
+@dataclass(kw_only=True)
+class Headline(Section):
+    size: list[int]  # where the error is measured
+    timing_size: list[int]
+    repeats: int
+    settings: str
+    vtk_samples: int  # VTK's quality is its error at this many samples
+    vtk: str | None  # why VTK is missing, or None
+    scenes: list[HeadlineScene]

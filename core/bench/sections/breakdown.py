@@ -38,7 +38,35 @@ def _text(result: Section, results: Results, charts_by_name: Mapping[str, str]) 
                                                           "interaction, ms (%)", "skipping on, ms"], rows))
     for key, why in result.skipped.items():
         out.append(f"_{key} skipped: {why}._\n")
+    if result.fixed is not None:
+        out.append(_fixed_text(result))
     out.append(caption(machine) + "\n")
+    return "\n".join(out)
+
+
+def _fixed_text(result: Breakdown) -> str:
+    """The fixed per-frame cost beside the marching cost, and what of ours is above the GL's own."""
+    fixed = result.fixed
+    above = fixed.ours_frame_ms - fixed.gl_clear_ms
+    out = [f"Fixed per-frame cost on {fixed.dataset} at {size_text(result.size)}, interleaved round-robin, median "
+           f"of {result.repeats}, every figure wall clock: the GL's own empty frame (clear + glFinish of the "
+           f"same float target, then with its readback), our frame of {fixed.samples} samples along the "
+           f"diagonal (the draw as `draw_request` reports it, the whole call with its uploads and state, then "
+           f"with the readback) and VTK's frame of {fixed.samples} samples (`Render()` + "
+           f"`WaitForCompletion()`, then with its RGBA float readback).\n"]
+    vtk_cells = ([charts.fmt_ms(fixed.vtk_ms), charts.fmt_ms(fixed.vtk_read_ms)] if fixed.vtk_ms is not None
+                 else [f"n/a ({fixed.vtk})", "n/a"])
+    out.append(table(["GL clear + finish, ms", "+ readback, ms", f"ours, {fixed.samples} samples: draw, ms",
+                      "whole call, ms", "+ readback, ms", f"VTK, {fixed.samples} samples, ms", "+ readback, ms"],
+                     [[charts.fmt_ms(fixed.gl_clear_ms), charts.fmt_ms(fixed.gl_clear_read_ms),
+                       charts.fmt_ms(fixed.ours_draw_ms), charts.fmt_ms(fixed.ours_frame_ms),
+                       charts.fmt_ms(fixed.ours_frame_read_ms)] + vtk_cells]))
+    marching = "; ".join(f"{r.dataset} {r.classification} {charts.fmt_ms(r.frame_ms - fixed.ours_frame_ms)} ms"
+                         for r in result.rows)
+    out.append(f"Of our {fixed.samples}-sample frame, {charts.fmt_ms(above)} ms is above the GL's empty frame "
+               f"({charts.fmt_ms(fixed.ours_frame_ms - fixed.ours_draw_ms)} ms of it outside the draw: uploads "
+               f"and state); the marching cost beside it (the full {result.samples}-sample frame less our "
+               f"{fixed.samples}-sample frame): {marching}.\n")
     return "\n".join(out)
 
 

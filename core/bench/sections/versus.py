@@ -49,8 +49,36 @@ def _text(vs: Section, results: Results, charts_by_name: Mapping[str, str]) -> s
     out.append(table(["dataset", "our skipping", "VTK, ms"] + [f"{c}, ms" for c in modes] +
                       ["preint / VTK", "preint / post", "fetches", "ceiling, ms"] +
                       [f"{c} of ceiling" for c in modes], rows))
+    out.append(_counted_text(vs))
     out.append(caption(machine) + "\n")
     out.append(chart_link(charts_by_name, "versus", "frame times against VTK and the ceiling"))
+    return "\n".join(out)
+
+
+PER_SAMPLE_TARGET = 0.65  # our frame time per counted sample, at most this share of VTK's
+
+
+def _counted_text(vs: Versus) -> str:
+    """The samples each renderer took, counted, and the frame time per counted sample."""
+    rows = [r for r in vs.measured if r.vtk_samples and r.samples]
+    if not rows:
+        return ("_Samples not counted: VTK is absent from this run._\n" if vs.vtk else
+                "_Samples not counted in this run._\n")
+    modes = list(rows[0].samples)
+    out = [f"Samples counted over the frame at the same settings: VTK's by a fragment-shader replacement on its "
+           f"ray caster (`//VTK::Base::Impl`, once per iteration of its ray loop, written out as the colour of a "
+           f"counting render of its own, `core.bench.peer_vtk.count_shader`), ours by the COUNT_WORK build's "
+           f"volume fetches. Per counted sample: (frame time / counted samples), ours over VTK's (target: at "
+           f"most {PER_SAMPLE_TARGET}).\n"]
+    body = []
+    for r in rows:
+        body.append([r.title, "on" if r.skipping else "off", f"{r.vtk_samples / 1e6:.2f} M"] +
+                    [f"{r.samples[c] / 1e6:.2f} M" for c in modes] +
+                    [f"{r.samples[c] / r.vtk_samples:.2f}" for c in modes] +
+                    [f"**{r.per_counted_sample_over_vtk(c):.2f}**" for c in modes])
+    out.append(table(["dataset", "our skipping", "VTK samples"] + [f"{c} samples" for c in modes] +
+                     [f"{c} / VTK samples" for c in modes] + [f"{c} per counted sample / VTK's" for c in modes],
+                     body))
     return "\n".join(out)
 
 
