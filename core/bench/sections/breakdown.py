@@ -61,12 +61,16 @@ def _fixed_text(result: Breakdown) -> str:
                      [[charts.fmt_ms(fixed.gl_clear_ms), charts.fmt_ms(fixed.gl_clear_read_ms),
                        charts.fmt_ms(fixed.ours_draw_ms), charts.fmt_ms(fixed.ours_frame_ms),
                        charts.fmt_ms(fixed.ours_frame_read_ms)] + vtk_cells]))
-    marching = "; ".join(f"{r.dataset} {r.classification} {charts.fmt_ms(r.frame_ms - fixed.ours_frame_ms)} ms"
-                         for r in result.rows)
+    marching = "; ".join(f"{r.classification}: frame {charts.fmt_ms(r.frame_ms)} ms, marching (less our "
+                         f"{fixed.samples}-sample frame) {charts.fmt_ms(r.frame_ms - fixed.ours_frame_ms)} ms, the "
+                         f"build without a march (\"fixed\" above) {charts.fmt_ms(r.fixed_ms)} ms"
+                         for r in result.rows if r.dataset == fixed.dataset)
+    vtk_above = ("" if fixed.vtk_ms is None else
+                 f"; VTK's {fixed.samples}-sample frame is {charts.fmt_ms(fixed.vtk_ms - fixed.gl_clear_ms)} ms above it")
     out.append(f"Of our {fixed.samples}-sample frame, {charts.fmt_ms(above)} ms is above the GL's empty frame "
-               f"({charts.fmt_ms(fixed.ours_frame_ms - fixed.ours_draw_ms)} ms of it outside the draw: uploads "
-               f"and state); the marching cost beside it (the full {result.samples}-sample frame less our "
-               f"{fixed.samples}-sample frame): {marching}.\n")
+               f"(the whole call less the draw, uploads and state: "
+               f"{charts.fmt_ms(fixed.ours_frame_ms - fixed.ours_draw_ms)} ms){vtk_above}. Beside it on "
+               f"{fixed.dataset} at {result.samples} samples: {marching}.\n")
     return "\n".join(out)
 
 
