@@ -34,7 +34,10 @@ integrate the channels' mixture sample by sample: extinctions add, the media's e
 extinction-weighted sum of their colours, additive channels emit without absorbing, mip
 channels add their projections; the exact integral in render_reference, the shader's
 per-channel pre-integration combined (core.channels.combine_segments) in render_segments.
-Multi-channel frames are trilinear and unlit; cuts keep their intervals as for one channel, a
+Multi-channel frames are trilinear; with ``shading`` each media or additive channel's emission
+and extinction are lit by the gradient of its own field before they mix (a segment of
+render_segments as one channel's: post by its front's shading, pre-integration by the mean of
+its ends'; the cut faces' lighting is not modelled for them), mip channels stay unlit; cuts keep their intervals as for one channel, a
 "tf" cap shows the mixture's colour at the face (the media and additive channels' colours
 weighted by their extinctions there, where it is above zero), a "grey" one the largest s of the
 shown channels, and the mip channels' peaks are taken over what the rays keep in front of the
@@ -327,7 +330,7 @@ def render_reference(volume: Volume, tf: TransferFunction, camera: Camera, size:
     than ``tolerance``. ``shading`` lights the emission by the gradient (not with 'mip', which
     shows the TF at the maximum); ``filter`` 'linear' (trilinear) or 'cubic' (prefiltered
     tricubic B-spline); ``cuts`` and ``cut_shading`` as the module docstring says. ``channels``:
-    the styles of a multi-channel volume (``tf`` is then not read; trilinear, unlit).
+    the styles of a multi-channel volume (``tf`` is then not read; trilinear, each channel lit by its own gradient).
     """
     if channels is not None:
         mixture = Mixture(volume, channels, filter, shading)
@@ -391,8 +394,9 @@ class Mixture:
 
     def __init__(self, volume: Volume, channels: tuple[ChannelStyle, ...], filter: str = "linear",
                  shading: Shading | None = None) -> None:
-        if filter != "linear" or (shading is not None and shading.active):
-            raise SettingsError("a volume of several channels renders trilinear and unlit")
+        if filter != "linear":
+            raise SettingsError("a volume of several channels renders trilinear")
+        self.shading = shading if shading is not None and shading.active else None
         if len(channels) != volume.channel_count:
             raise SettingsError(f"{volume.name} has {volume.channel_count} channel(s), got styles for {len(channels)}")
         self.styles = channels
@@ -406,9 +410,30 @@ class Mixture:
         """s per channel at points: (..., C)."""
         return np.stack([f(points) for f in self.fields], axis=-1)
 
-    def emission(self, s: np.ndarray):
-        """At values s (..., C): the extinction of the media (...), their light and the additive
-        channels' per unit length (..., 3) each."""
+    def shades(self, points: np.ndarray, direction: np.ndarray, to_box: np.ndarray | None = None,
+               voxel: float | None = None) -> list | None:
+        """Per channel the lighting (scale, offset, factor) at points (..., 3) seen along unit
+        directions (..., 3), by the gradient of the channel's own field (None for channels that
+        emit nothing; None in all where the mixture is unlit). ``to_box``: the linear part of
+        the map from the points' space into the volume's box (its gradients move by its
+        transpose) and ``voxel`` the finest voxel in that space (default: the box itself)."""
+        if self.shading is None:
+            return None
+        out = []
+        for c, field in enumerate(self.fields):
+            if self.media[c] + self.additive[c] == 0.0:
+                out.append(None)
+                continue
+            box = points if to_box is None else points @ to_box[:3, :3].T + to_box[:3, 3]
+            gradient = field.gradient(box)
+            if to_box is not None:
+                gradient = gradient @ to_box[:3, :3]
+            out.append(self.shading.affine(gradient, direction, points, field.finest_voxel if voxel is None else voxel))
+        return out
+
+    def emission(self, s: np.ndarray, shades: list | None = None):
+        """At values s (..., C), lit by ``shades`` (:meth:`shades`; None: unlit): the extinction
+        of the media (...), their light and the additive channels' per unit length (..., 3) each."""
         tau = np.zeros(s.shape[:-1])
         media = np.zeros(s.shape[:-1] + (3,))
         glow = np.zeros(s.shape[:-1] + (3,))
@@ -416,6 +441,9 @@ class Mixture:
             if self.media[c] + self.additive[c] == 0.0:
                 continue
             e = self.styles[c].tf.emission_extinction(s[..., c], self.units[c])
+            if shades is not None:
+                scale, offset, factor = shades[c]
+                e = np.concatenate([e[..., :3] * scale + offset, (e[..., 3] * factor)[..., None]], axis=-1)
             tau = tau + self.media[c] * e[..., 3]
             media = media + (self.media[c] * e[..., 3])[..., None] * e[..., :3]
             glow = glow + (self.additive[c] * e[..., 3])[..., None] * e[..., :3]
@@ -476,11 +504,12 @@ class Mixture:
         for start in range(0, steps, block):
             k = np.arange(start, min(start + block, steps)) + 0.5
             t = t0[:, None] + h[:, None] * k[None, :]
-            s = self.values(origin[:, None, :] + direction[:, None, :] * t[..., None])
+            points = origin[:, None, :] + direction[:, None, :] * t[..., None]
+            s = self.values(points)
             peak = np.maximum(peak, s.max(axis=1))
             if compositing == "mip":
                 continue
-            tau, media, glow = self.emission(s)
+            tau, media, glow = self.emission(s, self.shades(points, direction[:, None, :]))
             light = media + glow
             a = -np.expm1(-tau * h[:, None])
             # the light of a step: its emission per unit times the integral of its own transmittance
@@ -528,16 +557,20 @@ class Mixture:
         """RGBA (n, 4) of the rays over [t0, t1] by ``steps`` midpoint steps."""
         return self.integrate_kept(origin, direction, Cuts().kept(origin, direction, t0, t1), steps, compositing)
 
-    def _segments(self, s: np.ndarray, t: np.ndarray, classification: str, compositing: str) -> np.ndarray:
+    def _segments(self, s: np.ndarray, t: np.ndarray, classification: str, compositing: str,
+                  shades: list | None = None) -> np.ndarray:
         """RGBA (n, k) front to back of the segments between boundaries t (n, k + 1) with values
         s (n, k + 1, C): the media and additive channels pre-integrated per channel and combined,
-        or classified at each segment's front."""
+        or classified at each segment's front; ``shades`` (:meth:`shades` at the boundaries)
+        light each channel: post by its front's, pre-integration by the mean of its two ends'
+        (as core/lighting.py's affine model lights one channel's segment)."""
         length = t[:, 1:] - t[:, :-1]
         if compositing == "mip":
             return np.zeros(length.shape + (4,))
         if classification == "post":
             # the front sample's, the additive light unattenuated within its segment
-            tau, media, glow = self.emission(s[:, :-1])
+            fronts = None if shades is None else [None if v is None else tuple(x[:, :-1] for x in v) for v in shades]
+            tau, media, glow = self.emission(s[:, :-1], fronts)
             alpha = -np.expm1(-tau * length)
             scale = np.where(tau > 0.0, alpha / np.where(tau > 0.0, tau, 1.0), length)
             light = media * scale[..., None] + glow * length[..., None]
@@ -547,6 +580,10 @@ class Mixture:
             if self.media[i] + self.additive[i] > 0.0:
                 own[..., i, :] = preintegrated_segments(self.styles[i].tf, self.units[i], s[:, :-1, i],
                                                         s[:, 1:, i], length)
+                if shades is not None:
+                    scale, offset, factor = (0.5 * (v[:, :-1] + v[:, 1:]) for v in shades[i])
+                    c = _scaled_opacity(own[..., i, :], factor)
+                    own[..., i, :] = np.concatenate([c[..., :3] * scale + c[..., 3:] * offset, c[..., 3:]], axis=-1)
         return combine_segments(own, self.media, self.additive)
 
     def march(self, o, r, anchor: np.ndarray, kept: KeptIntervals, d: float, classification: str,
@@ -559,8 +596,10 @@ class Mixture:
             segments = max(int(np.max(np.ceil((b - anchor[mask]) / d) - first)), 1)
             t = np.clip(anchor[mask][:, None] + d * (first[:, None] + np.arange(segments + 1)[None, :]),
                         a[:, None], b[:, None])
-            s = self.values(oi[:, None, :] + ri[:, None, :] * t[..., None])
-            c = self._segments(s, t, classification, compositing)
+            points = oi[:, None, :] + ri[:, None, :] * t[..., None]
+            s = self.values(points)
+            c = self._segments(s, t, classification, compositing,
+                               None if compositing == "mip" else self.shades(points, ri[:, None, :]))
             acc = np.zeros((oi.shape[0], 4))
             for j in range(c.shape[1]):
                 acc = acc + (1.0 - acc[:, 3:]) * c[:, j]

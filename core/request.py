@@ -9,14 +9,13 @@ the add-on's worker, the CLI's report) reads the request and decides nothing aga
 
 from __future__ import annotations
 
-import warnings
 from collections.abc import Sequence
 from dataclasses import dataclass, replace
 
 from .camera import Camera
 from .channels import ChannelStyle
 from .cuts import Cuts
-from .errors import SettingsError, VolRayWarning
+from .errors import SettingsError
 from .labels import LabelTable, label_scene
 from .lighting import Light, Shading, shading_of
 from .sampling import resolve
@@ -97,8 +96,6 @@ def make_request(volume: Volume, tf: TransferFunction | None, camera: Camera,
         styles = channel_styles(volume, tf, window, channels)
         tf, window = styles[0].tf, styles[0].window
         settings = _resolve_channels(settings, volume, styles)
-        shading = _channel_shading(settings, shading)
-        settings = settings.replace(shading="none")
     window = check_window(volume.window if window is None else window)
     if tf is not None and not styles:
         settings = resolve(settings, volume, tf, window)
@@ -173,14 +170,3 @@ def _resolve_channels(settings: RenderSettings, volume: Volume, styles: tuple[Ch
     chosen = [resolve(settings, volume.channel_volume(i), style.tf, style.window)
               for i, style in enumerate(styles) if style.shown]
     return settings.replace(samples=max(c.samples for c in chosen), table_size=max(c.table_size for c in chosen))
-
-
-def _channel_shading(settings: RenderSettings, shading: Shading | None) -> None:
-    """A multi-channel frame renders unlit: given shading that lights it is refused; the
-    settings' own lighting is dropped (with a warning)."""
-    if shading is not None and isinstance(shading, Shading) and shading.active:
-        raise SettingsError("shading does not apply to a volume of several channels (it renders unlit)")
-    if shading is None and settings.compositing_mode.lit and settings.shading != "none":
-        warnings.warn(f"shading {settings.shading} does not apply to a volume of several channels: "
-                      "rendering it unlit", VolRayWarning, stacklevel=3)
-    return None

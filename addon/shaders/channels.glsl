@@ -26,6 +26,15 @@ vec4 lane_values(vec4 texel, int lane) {
     return clamp((texel - u_channel_lo[lane]) * u_channel_scale[lane], 0.0, 1.0);
 }
 
+#ifdef SHADING
+// lit channels (channel_lit.glsl): each fetch shades its lanes' channels, each segment of a
+// channel is lit by its ends' shading unless a cut face lights it (raycast.glsl's classify)
+mat3x4 texel_gradient(sampler3D volume, vec3 q);
+void shade_lane(vec4 texel, mat3x4 gradient, int lane, vec3 p);
+vec4 lit_channel(int c, vec4 e);
+bool channels_by_gradient = true;
+#endif
+
 #if CHANNEL_LANES > 1
 uniform sampler3D u_volume_upper;           // channels 4 .. CHANNELS - 1
 #define NO_PEAK SAMPLE(vec4(-1.0), vec4(-1.0))
@@ -33,7 +42,14 @@ float channel_value(SAMPLE s, int c) { return s[c / 4][c % 4]; }
 SAMPLE sample_max(SAMPLE a, SAMPLE b) { return SAMPLE(max(a[0], b[0]), max(a[1], b[1])); }
 #ifndef SCENE
 SAMPLE fetch_sample(vec3 q) {
-    return SAMPLE(lane_values(texture(u_volume, q), 0), lane_values(texture(u_volume_upper, q), 1));
+    vec4 lower = texture(u_volume, q), upper = texture(u_volume_upper, q);
+#ifdef SHADING
+    // d(texel)/dp = d(texel)/dq / extent (q = p / extent)
+    mat3 per_box = mat3(1.0 / u_extent.x, 0.0, 0.0, 0.0, 1.0 / u_extent.y, 0.0, 0.0, 0.0, 1.0 / u_extent.z);
+    shade_lane(lower, texel_gradient(u_volume, q) * per_box, 0, q * u_extent);
+    shade_lane(upper, texel_gradient(u_volume_upper, q) * per_box, 1, q * u_extent);
+#endif
+    return SAMPLE(lane_values(lower, 0), lane_values(upper, 1));
 }
 #endif
 #else
@@ -41,7 +57,14 @@ SAMPLE fetch_sample(vec3 q) {
 float channel_value(SAMPLE s, int c) { return s[c]; }
 SAMPLE sample_max(SAMPLE a, SAMPLE b) { return max(a, b); }
 #ifndef SCENE
-SAMPLE fetch_sample(vec3 q) { return lane_values(texture(u_volume, q), 0); }
+SAMPLE fetch_sample(vec3 q) {
+    vec4 texel = texture(u_volume, q);
+#ifdef SHADING
+    mat3 per_box = mat3(1.0 / u_extent.x, 0.0, 0.0, 0.0, 1.0 / u_extent.y, 0.0, 0.0, 0.0, 1.0 / u_extent.z);
+    shade_lane(texel, texel_gradient(u_volume, q) * per_box, 0, q * u_extent);
+#endif
+    return lane_values(texel, 0);
+}
 #endif
 #endif
 
@@ -151,6 +174,9 @@ vec4 channel_mix(SAMPLE sf, SAMPLE sb, float len, bool partial) {
                  * channel_value(scene_channel_length, c);
 #else
         vec4 e = channel_segment(c, channel_value(sf, c), channel_value(sb, c), len, partial);
+#endif
+#ifdef SHADING
+        if (channels_by_gradient) e = lit_channel(c, e);
 #endif
         depth += m * e.a;
         media += m * e.rgb;

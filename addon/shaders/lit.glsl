@@ -24,6 +24,7 @@ void keep_sample(float s, vec3 p) {
 }
 #endif
 
+#ifndef CHANNELS  // (a multi-channel sample lights its channels itself: channels.glsl)
 // grad s per box unit at p.
 vec3 field_gradient(vec3 p) {
 #ifdef FILTER_CUBIC
@@ -64,3 +65,4 @@ vec4 lit_segment(vec4 c, Ray r, float t, float tn) {
                                   0.5 * (latest_shade.factor + previous_shade.factor)));
 #endif
 }
+#endif

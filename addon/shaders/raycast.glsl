@@ -11,7 +11,7 @@
 //   marched on the ray's own grid, the results composited in ray order
 //   CHANNELS N: a volume of N (2..8) channels in CHANNEL_LANES textures of up to 4 components
 //   (channels.glsl): a sample is a vec4 (a mat2x4 for 5..8) of the channels' s, each classified
-//   by its own tables and combined (core/channels.py); trilinear and unlit. Without it a
+//   by its own tables and combined (core/channels.py); trilinear, lit per channel. Without it a
 //   sample is one float, as it always was.
 //   SCENE V: a frame of V (2..4) placed volumes, their channels the sample's (channels.glsl,
 //   scene.glsl): the ray is split where volumes enter and leave, pieces marched in ray order.
@@ -110,6 +110,9 @@ vec4 cap_colour(float s, int cap) { return cap == CAP_GREY ? vec4(vec3(s), 1.0) 
 
 #ifdef SHADING
 #include "lit.glsl"
+#endif
+#if defined(SHADING) && defined(CHANNELS)
+#include "channel_lit.glsl"
 #endif
 #ifdef CUTS
 #include "cuts.glsl"
@@ -245,15 +248,20 @@ vec4 repeated_step(vec4 c, int steps) {
 // table entry is the same for each); hit collects the extent of the segments that are not empty.
 vec4 classify(SAMPLE sf, SAMPLE sb, float t, float tn, inout vec2 hit, bool partial, int steps) {
     ON_SEGMENT(sf, sb);
-#ifdef CHANNELS
+#if defined(CHANNELS) && defined(SHADING) && defined(CUTS)
+    // each channel lit by its own gradient (channels.glsl), or the mixture by a cut face
+    channels_by_gradient = t >= cut_shaded_until;
     vec4 c = channel_mix(sf, sb, tn - t, partial);
+    if (!channels_by_gradient) c = shade_segment(c, cut_shade);
+#elif defined(CHANNELS)
+    vec4 c = channel_mix(sf, sb, tn - t, partial);  // lit per channel where SHADING (channels.glsl)
 #else
     vec4 c = segment(sf, sb, tn - t, partial);
 #endif
     if (steps > 1) c = repeated_step(c, steps);
-#if defined(SHADING) && defined(CUTS)
+#if defined(SHADING) && defined(CUTS) && !defined(CHANNELS)
     c = t < cut_shaded_until ? shade_segment(c, cut_shade) : lit_segment(c, marched_ray, t, tn);
-#elif defined(SHADING)
+#elif defined(SHADING) && !defined(CHANNELS)
     c = lit_segment(c, marched_ray, t, tn);
 #endif
     if (c.a > 0.0) hit = vec2(min(hit.x, t), max(hit.y, tn));

@@ -235,7 +235,8 @@ class Raycaster:
                       instrumentation: Instrumentation | None = None) -> float:
         settings, volume = request.settings, request.volume
         cuts = request.cuts.within(volume.extent)
-        defines = variant_defines(raycast_defines(settings), request.shading, settings.filter, cuts=cuts)
+        defines = variant_defines(raycast_defines(settings), request.shading, settings.filter, cuts=cuts,
+                                  channels=volume.channel_count)
         if request.channels:
             defines = (*defines, *channel_defines(volume.channel_count))
         folders = SHIPPED
@@ -367,7 +368,8 @@ class Raycaster:
         """Uploads (where needed) and binds the request's volume texture for its filter; sets
         the value window in force and, for a lit variant, the Lighting uniform."""
         volume, shading = request.volume, request.shading
-        uploaded = self.volumes.get(volume, reserve, texture_form(shading, request.settings.filter))
+        uploaded = self.volumes.get(volume, reserve, texture_form(shading, request.settings.filter,
+                                                                  volume.channel_count))
         bind_texture(uploaded.texture, "u_volume")
         if uploaded.upper is not None:
             bind_texture(uploaded.upper, "u_volume_upper")
@@ -380,8 +382,14 @@ class Raycaster:
             # the fade's unit: the finest voxel of what the GPU holds (a coarser level of detail
             # has coarser voxels)
             voxel = float(np.min(volume.extent / np.array(uploaded.dims)))
-            span = 0.0 if uploaded.gradient_code is not None else float(np.ptp(np.concatenate(uploaded.brick_ranges)))
-            change = largest_change(uploaded.gradient_code, span, vhi - vlo)
+            if request.channels:  # each channel in its own window: the largest of theirs
+                lo, hi = uploaded.brick_ranges
+                change = max(largest_change(None, float(hi[..., c].max() - lo[..., c].min()), wide - narrow)
+                             for c, (narrow, wide) in enumerate(volume.to_stored(style.window)
+                                                                for style in request.channels))
+            else:
+                span = 0.0 if uploaded.gradient_code is not None else float(np.ptp(np.concatenate(uploaded.brick_ranges)))
+                change = largest_change(uploaded.gradient_code, span, vhi - vlo)
             set_uniforms(program, shading.uniforms(voxel, largest_change=change))
         return uploaded
 

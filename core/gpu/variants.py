@@ -29,9 +29,10 @@ def check_filter(filter: str) -> str:
 
 
 def variant_defines(base: tuple[str, ...], shading: Shading | None, filter: str, iso: bool = False,
-                    cuts: Cuts | None = None) -> tuple[str, ...]:
+                    cuts: Cuts | None = None, channels: int = 1) -> tuple[str, ...]:
     """``base`` (raycast_defines) with the shading, filter, iso-surface and cut switches; iso
-    replaces the compositing define; uncut frames (cuts None or Cuts()) compile no cut code."""
+    replaces the compositing define; uncut frames (cuts None or Cuts()) compile no cut code;
+    ``channels``: the volume's (several light their channels from plain texels)."""
     defines = [d for d in base if not (iso and d.startswith("COMPOSITING_"))]
     if iso:
         defines.append(COMPOSITING_ISO)
@@ -39,16 +40,17 @@ def variant_defines(base: tuple[str, ...], shading: Shading | None, filter: str,
         defines += [SHADING, *shading.defines()]
     if check_filter(filter) == "cubic":
         defines.append(FILTER_CUBIC)
-    if texture_form(shading, filter) == "lit":
+    if texture_form(shading, filter, channels) == "lit":
         defines.append(GRADIENT_TEXELS)
     if cuts:
         defines += glsl_defines(cuts)
     return tuple(defines)
 
 
-def texture_form(shading: Shading | None, filter: str) -> str:
+def texture_form(shading: Shading | None, filter: str, channels: int = 1) -> str:
     """What the volume texture of a frame holds (core.gpu.volume_texture.FORMS): lit trilinear
-    frames read values and gradients in one fetch (core/gradient.py)."""
+    frames of one channel read values and gradients in one fetch (core/gradient.py); a volume
+    of ``channels`` > 1 holds its plain values, lit or not (its gradients by central differences)."""
     if check_filter(filter) == "cubic":
         return "cubic"
-    return "lit" if lit(shading) is not None else "scalar"
+    return "lit" if lit(shading) is not None and channels == 1 else "scalar"
