@@ -613,10 +613,12 @@ def render_scene_reference(request: SceneRequest, size: tuple[int, int], toleran
     pixel centres, row 0 at the top: each ray split exactly where each volume enters and
     leaves (SceneRequest.spans), each piece integrated by midpoint steps with exact attenuation,
     the present volumes' channels mixed at every sample (their extinctions, in each one's box
-    units per frame unit, add; core.channels); steps per piece doubled from ``min_steps`` until
-    no value moves by more than ``tolerance``."""
-    mixtures = [Mixture(part.volume, part.channels) for part in request.parts]
-    to_box = request.to_box
+    units per frame unit, add; core.channels), each channel lit by the request's shading (its
+    gradient moved from its box into frame space, the fade in its volume's voxel there:
+    core/scene.py); steps per piece doubled from ``min_steps`` until no value moves by more
+    than ``tolerance``."""
+    mixtures = [Mixture(part.volume, part.channels, shading=request.shading) for part in request.parts]
+    to_box, voxels = request.to_box, request.voxels
 
     def piece(origin, direction, t0, t1, weights, steps: int, block: int = 64) -> np.ndarray:
         n = origin.shape[0]
@@ -631,7 +633,8 @@ def render_scene_reference(request: SceneRequest, size: tuple[int, int], toleran
             for v, (mixture, box) in enumerate(zip(mixtures, to_box, strict=True)):
                 if not weights[:, v].any():
                     continue
-                v_tau, media, glow = mixture.emission(mixture.values(points @ box[:3, :3].T + box[:3, 3]))
+                shades = mixture.shades(points, direction[:, None, :], box, voxels[v])
+                v_tau, media, glow = mixture.emission(mixture.values(points @ box[:3, :3].T + box[:3, 3]), shades)
                 weight = weights[:, v][:, None]
                 tau = tau + weight * v_tau
                 light = light + weight[..., None] * (media + glow)

@@ -26,13 +26,18 @@ share the frame with it.
 
 Limits, checked here once: at most MAX_SCENE_VOLUMES volumes, each of at most
 MAX_PLACED_CHANNELS channels (one texture lane of the GPU), MAX_CHANNELS channels in all; frames
-of several volumes are trilinear, unlit, ftb or btf (no mip, no iso-surface), with no cutaways,
+of several volumes are trilinear, ftb or btf (no mip, no iso-surface), with no cutaways,
 caps or mip channels.
+
+Lighting (docs/LIGHTING.md): the lights are given in scene space and lit in frame space; each
+volume's channels are lit by the gradients of their own fields in the volume's own box, moved
+into frame space (by the transpose of the frame -> box map, so a non-uniform scale bends the
+normals as it bends the surfaces); the shading's fade is measured in each volume's finest voxel
+in frame units (:attr:`SceneRequest.voxels`), as a volume's anisotropic spacing is.
 """
 
 from __future__ import annotations
 
-import warnings
 from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
 
@@ -41,7 +46,8 @@ import numpy as np
 from .camera import Camera
 from .channels import ChannelStyle
 from .cuts import Cuts
-from .errors import SettingsError, VolRayWarning
+from .errors import SettingsError
+from .lighting import Light, Shading, shading_of
 from .request import RenderRequest, channel_styles, make_request
 from .settings import RenderSettings
 from .transfer import TransferFunction
@@ -142,7 +148,8 @@ class SceneRequest:
     box space; its camera the frame's seen from its box). to_frame: each volume's box -> frame
     affine (4x4). extent: the frame box [0, extent], longest side 1. camera: in frame space.
     settings: the frame's (samples of the frame's diagonal at ``step``). step: the frame's step,
-    frame units. scene_to_frame: the affine from scene into frame space.
+    frame units. scene_to_frame: the affine from scene into frame space. shading: the frame's
+    lighting, its lights in frame space (None: unlit).
     """
 
     parts: tuple[RenderRequest, ...]
@@ -152,6 +159,7 @@ class SceneRequest:
     settings: RenderSettings
     step: float
     scene_to_frame: Matrix
+    shading: Shading | None = None
 
     @property
     def diagonal(self) -> float:
@@ -206,15 +214,37 @@ class SceneRequest:
             out.append(np.stack([start, end], axis=-1))
         return np.stack(out, axis=-2)
 
+    @property
+    def voxels(self) -> tuple[float, ...]:
+        """Each volume's finest voxel in frame units: the unit of its shading's fade."""
+        return tuple(float(np.min(np.linalg.norm(m[:3, :3], axis=0) * part.volume.extent / np.array(part.volume.dims)))
+                     for part, m in zip(self.parts, self.to_frame, strict=True))
+
     def lengths(self, direction: np.ndarray) -> np.ndarray:
         """Box units of each volume per frame unit along unit ``direction`` (..., 3): (..., V)."""
         return np.stack([np.linalg.norm(np.asarray(direction) @ box[:3, :3].T, axis=-1) for box in self.to_box], axis=-1)
 
 
+def lights_in(lights: Sequence[Light], matrix: Matrix) -> tuple[Light, ...]:
+    """``lights`` moved by the affine ``matrix``: positions as points, directions as vectors."""
+    out = []
+    for light in lights:
+        if not isinstance(light, Light):
+            raise SettingsError(f"lights must be core.lighting.Light, got {type(light).__name__}")
+        if light.kind == "directional":
+            vector = matrix[:3, :3] @ np.array(light.vector)
+        else:
+            vector = (matrix @ np.array([*light.vector, 1.0]))[:3]
+        out.append(Light(light.kind, tuple(float(v) for v in vector), light.color, light.strength))
+    return tuple(out)
+
+
 def make_scene_request(volumes: Sequence[PlacedVolume], camera: Camera,
-                       settings: RenderSettings | None = None) -> RenderRequest | SceneRequest:
-    """The validated request of a frame of ``volumes`` seen by ``camera`` (scene space):
-    one volume alone is make_request's (the camera moved into its box), several a SceneRequest.
+                       settings: RenderSettings | None = None,
+                       lights: Sequence[Light] | None = None) -> RenderRequest | SceneRequest:
+    """The validated request of a frame of ``volumes`` seen by ``camera`` and lit by ``lights``
+    (scene space; None: the headlight) as the settings' shading says: one volume alone is
+    make_request's (the camera and lights moved into its box), several a SceneRequest.
     Raises SettingsError naming the volume for what a frame of several cannot render."""
     volumes = list(volumes)
     if not 1 <= len(volumes) <= MAX_SCENE_VOLUMES:
@@ -227,18 +257,16 @@ def make_scene_request(volumes: Sequence[PlacedVolume], camera: Camera,
     if len(volumes) == 1:
         placed = volumes[0]
         return make_request(placed.volume, placed.tf, camera_in(camera, matrices[0]), settings,
-                            window=placed.window, cuts=placed.cuts, channels=placed.channels)
+                            window=placed.window, cuts=placed.cuts, channels=placed.channels,
+                            lights=lights_in(lights, np.linalg.inv(matrices[0])) if lights else None)
     total = sum(placed.volume.channel_count for placed in volumes)
     if total > MAX_CHANNELS:
         raise SettingsError(f"a frame of several volumes holds at most {MAX_CHANNELS} channels in all, got {total}")
     if settings.compositing not in SCENE_COMPOSITING:
         raise SettingsError(f"a frame of several volumes composites {' or '.join(SCENE_COMPOSITING)}, "
                             f"not {settings.compositing}")
-    if settings.shading != "none":
-        warnings.warn(f"shading {settings.shading} does not apply to a frame of several volumes: rendering it "
-                      "unlit", VolRayWarning, stacklevel=2)
-        settings = settings.replace(shading="none")
     scene_to_frame, extent = scene_frame(volumes)
+    shading = shading_of(settings, lights_in(lights, scene_to_frame) if lights else None)
     frame_camera = camera_in(camera, np.linalg.inv(scene_to_frame))
     parts, to_frame = [], []
     for placed, matrix in zip(volumes, matrices, strict=True):
@@ -251,7 +279,8 @@ def make_scene_request(volumes: Sequence[PlacedVolume], camera: Camera,
     diagonal = float(np.linalg.norm(extent))
     frame_settings = settings.replace(samples=max(1, int(np.ceil(settings.rays * diagonal / step))),
                                       table_size=max(part.settings.table_size for part in parts))
-    return SceneRequest(tuple(parts), tuple(to_frame), extent, frame_camera, frame_settings, step, scene_to_frame)
+    return SceneRequest(tuple(parts), tuple(to_frame), extent, frame_camera, frame_settings, step, scene_to_frame,
+                        shading)
 
 
 def _part(placed: PlacedVolume, camera: Camera, settings: RenderSettings) -> RenderRequest:

@@ -1,16 +1,19 @@
 // Lit channels (CHANNELS with SHADING, docs/LIGHTING.md): functions channels.glsl declares. The
 // includer defines before this file: channels.glsl's uniforms, lit.glsl (Shade, shade(),
 // u_lighting), marched_ray and walk.glsl's FRONT_FETCHED_LAST.
-// Each media or additive channel is lit by the gradient of its
-// own windowed field, central differences of one voxel per axis: six more fetches of a texture
+// Each media or additive channel is lit by the gradient of its own windowed field, central
+// differences of one voxel per axis: six more fetches of a texture
 // give every channel of its lane its gradient at once; zero where the window clamps s (as
 // core/reference.py). Each fetch is shaded once per channel, for both segments it ends:
 // walk.glsl's FRONT_FETCHED_LAST says which of the last two fetches is a segment's front.
 Shade latest_shades[CHANNELS], previous_shades[CHANNELS];
 
-// d(texel)/dq of texture volume at its coordinates q: one column of components per axis
+// d(texel)/dq of texture volume at its coordinates q: one column of components per axis. The
+// centre is held a half voxel inside the edge: the voxels' central differences (edge voxels
+// repeated) interpolated there, as core/gradient.py's lit texels and core/reference.py hold them.
 mat3x4 texel_gradient(sampler3D volume, vec3 q) {
     vec3 h = 1.0 / vec3(textureSize(volume, 0));
+    q = clamp(q, 0.5 * h, 1.0 - 0.5 * h);
     return mat3x4((texture(volume, q + vec3(h.x, 0.0, 0.0)) - texture(volume, q - vec3(h.x, 0.0, 0.0))) / (2.0 * h.x),
                   (texture(volume, q + vec3(0.0, h.y, 0.0)) - texture(volume, q - vec3(0.0, h.y, 0.0))) / (2.0 * h.y),
                   (texture(volume, q + vec3(0.0, 0.0, h.z)) - texture(volume, q - vec3(0.0, 0.0, h.z))) / (2.0 * h.z));

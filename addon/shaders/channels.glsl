@@ -88,8 +88,21 @@ SAMPLE scene_channel_length = SAMPLE(0.0);
 // volume v's texel at frame point p added to its channels' slots of raw: read even where v is
 // absent (its channels then count for nothing), since a branch around the fetch costs more
 // than the fetch (llvmpipe: a frame with the branches, and one in channel_mix, took 1.5x)
+#ifdef SHADING
+uniform float u_scene_voxel[SCENE];  // volume v's finest voxel in frame units: its fade's unit
+// each lane's texels' gradient in frame units times their volume's voxel (columns: frame axes)
+mat3x4 scene_gradients[CHANNEL_LANES];
+#endif
+
 void scatter_volume(inout SAMPLE raw, sampler3D volume, int v, vec3 p) {
-    vec4 texel = texture(volume, (u_scene_texture[v] * vec4(p, 1.0)).xyz);
+    vec3 q = (u_scene_texture[v] * vec4(p, 1.0)).xyz;
+    vec4 texel = texture(volume, q);
+#ifdef SHADING
+    // its own box's central differences, moved into frame space: d/dp = d/dq dq/dp
+    mat3x4 gradient = texel_gradient(volume, q) * mat3(u_scene_texture[v]) * u_scene_voxel[v];
+    for (int lane = 0; lane < CHANNEL_LANES; ++lane)
+        scene_gradients[lane] += u_scene_scatter[v * CHANNEL_LANES + lane] * gradient;
+#endif
 #if CHANNEL_LANES > 1
     for (int lane = 0; lane < CHANNEL_LANES; ++lane) raw[lane] += u_scene_scatter[v * CHANNEL_LANES + lane] * texel;
 #else
@@ -99,6 +112,9 @@ void scatter_volume(inout SAMPLE raw, sampler3D volume, int v, vec3 p) {
 
 SAMPLE fetch_sample(vec3 p) {
     SAMPLE raw = SAMPLE(0.0);
+#ifdef SHADING
+    for (int lane = 0; lane < CHANNEL_LANES; ++lane) scene_gradients[lane] = mat3x4(0.0);
+#endif
     scatter_volume(raw, u_volume, 0, p);
     scatter_volume(raw, u_scene_volume1, 1, p);
 #if SCENE > 2
@@ -106,6 +122,11 @@ SAMPLE fetch_sample(vec3 p) {
 #endif
 #if SCENE > 3
     scatter_volume(raw, u_scene_volume3, 3, p);
+#endif
+#if defined(SHADING) && CHANNEL_LANES > 1
+    for (int lane = 0; lane < CHANNEL_LANES; ++lane) shade_lane(raw[lane], scene_gradients[lane], lane, p);
+#elif defined(SHADING)
+    shade_lane(raw, scene_gradients[0], 0, p);
 #endif
 #if CHANNEL_LANES > 1
     return SAMPLE(lane_values(raw[0], 0), lane_values(raw[1], 1));

@@ -300,7 +300,8 @@ class Raycaster:
         settings, parts = request.settings, request.parts
         styles = [(part, style) for part in parts for style in part.channels]
         lanes = _lanes(len(styles))
-        defines = (*variant_defines(raycast_defines(settings), None, "linear"), *channel_defines(len(styles)),
+        defines = (*variant_defines(raycast_defines(settings), request.shading, "linear", channels=len(styles)),
+                   *channel_defines(len(styles)),
                    f"SCENE {len(parts)}", f"SCENE_FACES {MAX_SCENE_FACES}")
         folders = SHIPPED
         if instrumentation is not None:
@@ -320,10 +321,11 @@ class Raycaster:
         lo, scale = np.zeros(slots), np.zeros(slots)
         weights = {blend: np.zeros(slots) for blend in BLENDS}
         scatter = np.zeros((len(parts), lanes, 4, 4))  # volume, lane, slot in the lane, texel component
-        first = 0
+        first, change = 0, 0.0
         for index, part in enumerate(parts):
             uploaded = self.volumes.get(part.volume, reserve, "scalar")
             bind_texture(uploaded.texture, SCENE_VOLUMES[index])
+            change = max(change, channels_change(uploaded, part))
             for component, style in enumerate(part.channels):
                 slot = first + component
                 scatter[index, slot // LANE_CHANNELS, slot % LANE_CHANNELS, component] = 1.0
@@ -350,6 +352,10 @@ class Raycaster:
             faces[index, :len(own)] = own
         write_uniform(program, "u_scene_faces", faces)
         write_uniform(program, "u_scene_face_count", np.array([len(own) for own in request.faces]), dtype="i4")
+        if request.shading is not None:
+            # the fade's unit is each volume's voxel, folded into its gradients (u_scene_voxel)
+            write_uniform(program, "u_scene_voxel", np.array(request.voxels))
+            set_uniforms(program, request.shading.uniforms(1.0, largest_change=change))
         set_uniforms(program, {
             "u_use_depth": depth is not None, "u_unit": classifications[0].unit,
             "u_termination": float(settings.termination), "u_tf_size": float(settings.table_size),
@@ -382,11 +388,8 @@ class Raycaster:
             # the fade's unit: the finest voxel of what the GPU holds (a coarser level of detail
             # has coarser voxels)
             voxel = float(np.min(volume.extent / np.array(uploaded.dims)))
-            if request.channels:  # each channel in its own window: the largest of theirs
-                lo, hi = uploaded.brick_ranges
-                change = max(largest_change(None, float(hi[..., c].max() - lo[..., c].min()), wide - narrow)
-                             for c, (narrow, wide) in enumerate(volume.to_stored(style.window)
-                                                                for style in request.channels))
+            if request.channels:
+                change = channels_change(uploaded, request)
             else:
                 span = 0.0 if uploaded.gradient_code is not None else float(np.ptp(np.concatenate(uploaded.brick_ranges)))
                 change = largest_change(uploaded.gradient_code, span, vhi - vlo)
@@ -469,6 +472,16 @@ def channel_defines(count: int) -> tuple[str, ...]:
 def _lanes(count: int) -> int:
     """The volume textures (of up to LANE_CHANNELS components) of ``count`` channels."""
     return -(-count // LANE_CHANNELS)
+
+
+def channels_change(uploaded: GpuVolume, request: RenderRequest) -> float:
+    """A bound of |grad s| h (core.gradient.largest_change) over the channels of ``request``'s
+    volume, each in its own window: the largest of theirs."""
+    lo, hi = uploaded.brick_ranges
+    lo, hi = lo.reshape(*lo.shape[:3], -1), hi.reshape(*hi.shape[:3], -1)
+    return max(largest_change(None, float(hi[..., c].max() - lo[..., c].min()), wide - narrow)
+               for c, (narrow, wide) in enumerate(request.volume.to_stored(style.window)
+                                                  for style in request.channels))
 
 
 def set_channel_uniforms(program, request: RenderRequest, uploaded: GpuVolume,
