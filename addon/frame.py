@@ -36,7 +36,7 @@ from ..core.labels import LabelTable
 from ..core.lighting import Light
 from ..core.request import RenderRequest, make_label_request, make_request
 from ..core.sampling import resolve
-from ..core.scene import PlacedVolume, SceneRequest, make_scene_request
+from ..core.scene import PlacedVolume, SceneRequest, lights_in, make_scene_request
 from . import cache, channels, cutters, labels, lights, object_settings, objects, worker
 
 
@@ -104,7 +104,7 @@ class VolumeItem:
         return (box @ self.box_to_world.T)[:, :3]
 
     def placed(self) -> PlacedVolume:
-        """The item as one volume of a frame of several (core.scene): unlit, its label map aside."""
+        """The item as one volume of a frame of several (core.scene), its label map aside."""
         return PlacedVolume(self.volume, self.tf, to_scene=self.box_to_world, window=self.window,
                             channels=self.channels or None, cuts=self.cuts, name=self.name)
 
@@ -132,8 +132,11 @@ class VolumeGroup:
         replace the group's own."""
         if len(self.items) == 1:
             return self.items[0].request(view, projection, settings=settings)
+        # the items share the scene's lights: the first one's back from its box into the world
+        first = self.items[0]
         return make_scene_request([item.placed() for item in self.items],
-                                  Camera.from_matrices(_f64(view), _f64(projection)), settings or self.settings)
+                                  Camera.from_matrices(_f64(view), _f64(projection)), settings or self.settings,
+                                  lights=lights_in(first.lights, first.box_to_world) or None)
 
     def render(self, view: np.ndarray | Matrix, projection: np.ndarray | Matrix, size: tuple[int, int],
                depth: np.ndarray | None = None, region: tuple[int, int, int, int] | None = None, *,
@@ -202,10 +205,7 @@ def _cluster_settings(cluster: Sequence[VolumeItem], view: np.ndarray | Matrix,
     for item in cluster:
         if item.labels is not None:
             raise SettingsError(f"{item.name!r} is a label map")
-        if item.request(view, projection).shading is not None:
-            raise SettingsError(f"{item.name!r} is lit (shading {item.settings.shading}) and volumes in one "
-                                "integral render unlit: set its Shading to None")
-    own = [item.settings.replace(shading="none") for item in cluster]
+    own = [item.settings for item in cluster]
     compared = [settings.replace(samples=None, table_size=None).to_dict() for settings in own]
     differ = [name for name in compared[0] if any(other[name] != compared[0][name] for other in compared)]
     if differ:

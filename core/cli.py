@@ -115,7 +115,8 @@ def build_parser() -> argparse.ArgumentParser:
                                     "the first look shows where it chose the transfer function)")
     r.add_argument("--light", default=HEADLIGHT, metavar=f"{HEADLIGHT}|FILE.json",
                    help="the lights of --shading phong|gooch: a light at the eye, or a JSON file "
-                        "(docs/LIGHTING.md) of at most 4 lights in box space (default %(default)s)")
+                        "(docs/LIGHTING.md) of at most 4 lights in box space, scene space with --place "
+                        "(default %(default)s)")
     r.add_argument("--size", nargs=2, type=int, default=(512, 512), metavar=("W", "H"))
     add_setting_arguments(r)
     _add_cut_arguments(r)
@@ -327,7 +328,7 @@ def cmd_render(args: argparse.Namespace) -> int:
     lights = (Light(),) if args.light == HEADLIGHT else load_lights(args.light)
     placed = getattr(args, "placed", [])
     if placed or args.place:
-        request = _scene_request(args, placed)
+        request = _scene_request(args, placed, lights)
     elif args.labels:
         request = _label_request(args, lights)
     else:
@@ -389,8 +390,9 @@ def _volume_request(args: argparse.Namespace, lights) -> RenderRequest:
                         channels=styles)
 
 
-def _scene_request(args: argparse.Namespace, placed: list[argparse.Namespace]) -> RenderRequest | SceneRequest:
-    """The request of a frame of several volumes (core.scene): the first --volume with the
+def _scene_request(args: argparse.Namespace, placed: list[argparse.Namespace],
+                   lights: tuple[Light, ...]) -> RenderRequest | SceneRequest:
+    """The request of a frame of several volumes (core.scene), lit by ``lights`` (scene space): the first --volume with the
     command line's volume options, each later one with its own; each placed by its --place
     (else at the origin, its own size) and styled as a render of it alone would be (--tf, else
     its first look). The camera: --camera in scene space, else the three-quarter view of the
@@ -420,10 +422,7 @@ def _scene_request(args: argparse.Namespace, placed: list[argparse.Namespace]) -
     else:
         scene_to_frame, extent = scene_frame(volumes)
         camera = camera_in(default_camera(extent), scene_to_frame)
-    settings = settings_from_arguments(args)
-    if len(volumes) > 1 and settings.shading != "none":
-        settings = settings.replace(shading="none")  # a frame of several renders unlit (as channels do)
-    return make_scene_request(volumes, camera, settings)
+    return make_scene_request(volumes, camera, settings_from_arguments(args), lights=lights)
 
 
 def _placed(args: argparse.Namespace, volume: Volume) -> PlacedVolume:

@@ -14,6 +14,7 @@ from core.builtin import builtin_volume
 from core.channels import ChannelStyle, combine_segments
 from core.cuts import ClipPlane, CutBox, Cuts
 from core.errors import VolRayWarning, VolumeFormatError
+from core.lighting import Shading
 from core.reference import preintegrated_segments, render_reference, render_segments
 from core.request import make_request
 from core.transfer import ControlPoint, TransferFunction
@@ -198,14 +199,68 @@ def test_one_channel_with_a_channel_style_and_skipping_is_the_plain_volume(gl):
     assert plain[..., 3].max() > 0.1
 
 
+# -- lit channels ------------------------------------------------------------------------------
+PHONG = Shading(model="phong")
+
+
+def one_channel_lit_error(gl, volume: Volume, tf: TransferFunction, classification: str) -> float:
+    camera = perspective_oblique()
+    image = gl.render(volume, tf, camera, SIZE, settings(samples=SAMPLES, classification=classification),
+                      shading=PHONG)
+    return rmse(image, render_reference(volume, tf, camera, SIZE, shading=PHONG))
+
+
+@pytest.mark.parametrize("classification", ["preint", "post"])
+def test_two_lit_channels_match_the_reference_as_closely_as_one(gl, classification):
+    volume = two_channels()
+    camera = perspective_oblique()
+    styles = styled(volume, ChannelStyle(smooth_tf()), ChannelStyle(sharp_tf(), weight=0.7))
+    image = gl.render(volume, None, camera, SIZE, settings(samples=SAMPLES, classification=classification),
+                      channels=styles, shading=PHONG)
+    reference = render_reference(volume, None, camera, SIZE, channels=styles, shading=PHONG)
+    error = rmse(image, reference)
+    alone = max(one_channel_lit_error(gl, volume.channel_volume(0), smooth_tf(), classification),
+                one_channel_lit_error(gl, volume.channel_volume(1), sharp_tf(), classification))
+    assert error <= 1.2 * alone, (error, alone)
+    # the lighting shows: the unlit reference is far from the lit one
+    assert rmse(render_reference(volume, None, camera, SIZE, channels=styles), reference) > 10 * error
+
+
+def test_a_lit_channel_of_constant_zero_leaves_the_lit_image_of_the_other(gl):
+    data = field().data
+    volume = Volume(np.stack([data, np.zeros_like(data)], axis=-1), window=(0.0, 1.0),
+                    channels=(Channel("ml", (0.0, 1.0)), Channel("zero", (0.0, 1.0))))
+    camera = perspective_oblique()
+    # the zero channel's TF is clear at s = 0: it adds neither light nor extinction
+    styles = styled(volume, ChannelStyle(smooth_tf()), ChannelStyle(sharp_tf()))
+    lit = settings(samples=SAMPLES, shading="phong")
+    image = gl.render(volume, None, camera, SIZE, lit, channels=styles)
+    alone = gl.render(volume.channel_volume(0), smooth_tf(), camera, SIZE, lit)
+    assert alone[..., 3].max() > 0.5
+    np.testing.assert_allclose(image, alone, atol=2e-4)
+
+
+def test_a_lit_additive_channel_matches_the_reference(gl):
+    volume = two_channels()
+    camera = perspective_oblique()
+    styles = styled(volume, ChannelStyle(smooth_tf()), ChannelStyle(sharp_tf(), blend="additive"))
+    image = gl.render(volume, None, camera, SIZE, settings(samples=SAMPLES), channels=styles, shading=PHONG)
+    error = rmse(image, render_reference(volume, None, camera, SIZE, channels=styles, shading=PHONG))
+    alone = max(one_channel_lit_error(gl, volume.channel_volume(0), smooth_tf(), "preint"),
+                one_channel_lit_error(gl, volume.channel_volume(1), sharp_tf(), "preint"))
+    assert error <= 1.2 * alone, (error, alone)
+
+
 # -- the request -------------------------------------------------------------------------------
-def test_a_multi_channel_request_styles_each_channel_and_renders_unlit():
+def test_a_multi_channel_request_styles_each_channel_and_is_lit_by_the_settings():
     volume = two_channels()
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         request = make_request(volume, smooth_tf(), perspective_oblique())
-    assert any(issubclass(w.category, VolRayWarning) and "unlit" in str(w.message) for w in caught)
-    assert request.shading is None and len(request.channels) == 2
+    assert not any(issubclass(w.category, VolRayWarning) for w in caught)
+    assert request.shading is not None and request.shading.model == "phong" and len(request.channels) == 2
+    assert make_request(volume, smooth_tf(), perspective_oblique(), settings()).shading is None
+    assert make_request(volume, smooth_tf(), perspective_oblique(), shading=PHONG).shading == PHONG
     assert [s.window for s in request.channels] == [c.window for c in volume.channels]
     assert make_request(field(), smooth_tf(), perspective_oblique()).channels == ()
 

@@ -205,7 +205,7 @@ def test_the_mni_template_renders_as_three_fields(tmp_path):
     result = run_cli("render", "--volume", str(MNI[0]), "--add-channel", str(MNI[1]), "--add-channel", str(MNI[2]),
                      "--size", "48", "48", "--samples", "128", "--rays", "1", "--out", "mni.npy", cwd=tmp_path)
     assert result.returncode == 0, result.stderr
-    assert "rendering it unlit" in result.stderr
+    assert "unlit" not in result.stderr  # lit, each channel by its own gradient
     image = np.load(tmp_path / "mni.npy")
     # grey and white matter in their first-look colours: green and blue both show
     assert image[..., 3].max() > 0.5 and image[..., 1].max() > 0.1 and image[..., 2].max() > 0.1

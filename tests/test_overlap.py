@@ -18,6 +18,7 @@ from core.builtin import builtin_volume
 from core.channels import ChannelStyle
 from core.cuts import ClipPlane, CutBox, Cuts
 from core.gpu.volume_texture import LANE_CHANNELS
+from core.lighting import Light
 from core.reference import render_reference, render_scene_reference
 from core.request import RenderRequest, make_request
 from core.scene import (
@@ -156,6 +157,50 @@ def test_a_small_rotated_volume_inside_a_big_one_matches_the_reference_of_the_tw
     big_reference = render_reference(big, smooth_tf(), camera, SIZE)
     assert rmse(reference, big_reference) > 20 * alone_error  # the small volume shows
     assert rmse(image, reference) < 1.5 * alone_error + 1e-4
+
+
+def test_two_lit_copies_at_one_place_with_half_the_extinction_are_one_lit_copy(raycaster):
+    volume, camera = field(), perspective_oblique()
+    half = halved(smooth_tf(), volume)
+    lit = settings(samples=SAMPLES, shading="phong")
+    one = raycaster.render_request(make_scene_request([PlacedVolume(volume, smooth_tf())], camera, lit), SIZE)
+    frame = make_scene_request([PlacedVolume(volume, half), PlacedVolume(volume, half)], camera, lit)
+    assert isinstance(frame, SceneRequest) and frame.shading is not None
+    two = raycaster.render_request(frame, SIZE)
+    unlit = raycaster.render_request(make_scene_request([PlacedVolume(volume, smooth_tf())], camera,
+                                                        settings(samples=SAMPLES)), SIZE)
+    assert np.abs(one - unlit).max() > 0.1  # the lighting shows
+    np.testing.assert_allclose(two, one, atol=1e-3)
+
+
+def test_a_lit_small_rotated_volume_inside_a_big_one_matches_the_reference(raycaster):
+    big, inner, camera = field(), small(), perspective_oblique()
+    lit = settings(samples=SAMPLES, shading="phong")
+    parts = [PlacedVolume(big, smooth_tf()), PlacedVolume(inner, sharp_tf(), rotated_inside())]
+    frame = make_scene_request(parts, camera, lit)
+    reference = render_scene_reference(frame, SIZE)
+    image = raycaster.render_request(frame, SIZE)
+    alone = make_request(big, smooth_tf(), camera, lit.replace(samples=frame.settings.samples))
+    alone_error = rmse(raycaster.render_request(alone, SIZE),
+                       render_reference(big, smooth_tf(), camera, SIZE, shading=alone.shading))
+    unlit_reference = render_scene_reference(make_scene_request(parts, camera, settings(samples=SAMPLES)), SIZE)
+    assert rmse(reference, unlit_reference) > 20 * alone_error  # the lighting shows
+    assert rmse(image, reference) < 1.5 * alone_error + 1e-4
+
+
+def test_scene_lights_are_moved_into_the_frame():
+    big, inner, camera = field(), small(), perspective_oblique()
+    lit = settings(samples=32, shading="phong")
+    parts = [PlacedVolume(big, smooth_tf(), placement((2.0, 0.0, 0.0), (2.0, 2.0, 2.0), big)),
+             PlacedVolume(inner, sharp_tf(), placement((2.5, 0.5, 0.5), (1.0, 1.0, 1.0), inner))]
+    lights = (Light("point", (3.0, 1.0, 5.0)), Light("directional", (0.0, 0.0, -1.0)))
+    frame = make_scene_request(parts, camera, lit, lights=lights)
+    moved = frame.shading.lights
+    np.testing.assert_allclose(moved[0].vector, (frame.scene_to_frame @ (3.0, 1.0, 5.0, 1.0))[:3], atol=1e-12)
+    np.testing.assert_allclose(np.array(moved[1].vector) / np.linalg.norm(moved[1].vector), (0.0, 0.0, -1.0))
+    # one volume alone: the lights in its box, as the add-on's
+    alone = make_scene_request(parts[:1], camera, lit, lights=lights)
+    np.testing.assert_allclose(alone.shading.lights[0].vector, (0.5, 0.5, 2.5), atol=1e-12)
 
 
 def test_volumes_that_do_not_overlap_render_as_each_alone_composited(raycaster):

@@ -1,6 +1,7 @@
 """Volume objects whose boxes overlap render in one integral (addon/frame.py groups): in the
 VOLRAY engine, the viewport overlay and a Cycles composite; objects apart render as before; a
-cluster the core cannot render as one falls back to whole objects far to near, with a warning."""
+cluster the core cannot render as one falls back to whole objects far to near, with a warning.
+Lit objects merge as unlit ones do (each volume lit by its own gradient)."""
 
 import math
 from types import SimpleNamespace
@@ -103,6 +104,22 @@ def test_two_copies_with_half_the_extinction_are_one_copy(volray, tmp_path, engi
     np.testing.assert_allclose(both, full, atol=TOLERANCE)
     # whole objects one over the other (the sort by box centre) are not the one copy
     assert np.abs(_over(half, half) - full).max() > 20 * TOLERANCE
+
+
+def test_two_lit_copies_with_half_the_extinction_are_one_lit_copy(volray, tmp_path):
+    scene = _scene(volray)
+    assert any(obj.type == "LIGHT" for obj in scene.objects)  # the scene's light lights them all
+    one = _volume(volray, shading="phong")
+    copies = [_volume(volray, unit=2 * UNIT, shading="phong") for _ in range(2)]
+    view, projection = view_matrices(volray, aspect=SIZE[0] / SIZE[1])
+    groups, warnings = volray.addon.frame.groups(_items(volray, copies), view, projection)
+    assert warnings == [] and [len(group.items) for group in groups] == [2]
+    full = _alone(tmp_path, [one], copies, "one_lit.exr")
+    both = _alone(tmp_path, copies, [one], "two_lit.exr")
+    unlit = _volume(volray)
+    plain = _alone(tmp_path, [unlit], [one, *copies], "one_unlit.exr")
+    assert full[..., 3].max() > 0.5 and np.abs(full - plain).max() > 20 * TOLERANCE  # the lighting shows
+    np.testing.assert_allclose(both, full, atol=TOLERANCE)
 
 
 def _instanced(volray, scene, obj):
@@ -239,7 +256,7 @@ def test_a_cluster_the_core_cannot_render_as_one_falls_back_with_a_warning(volra
     groups, warnings = volray.addon.frame.groups(_items(volray, [lit, unlit]), view, projection)
     assert [len(group.items) for group in groups] == [1, 1]
     assert len(warnings) == 1 and "'tori'" in warnings[0] and "'tori.001'" in warnings[0]
-    assert "lit" in warnings[0] and "far to near" in warnings[0]
+    assert "differ (shading)" in warnings[0] and "far to near" in warnings[0]
     _, problems = _draw(volray, [lit, unlit], view, projection)
     assert problems == [volray.addon.overlay.WARNING_PREFIX + warnings[0]]
     # the frame renders, whole objects far to near as before
@@ -271,4 +288,4 @@ def test_a_composite_says_why_it_falls_back(volray, tmp_path, capsys):
     image = _render(tmp_path, "composite_fallback.exr")
     out = capsys.readouterr().out
     assert image[..., 3].max() > 0.5  # the volumes are in the frame
-    assert "overlap but are drawn whole" in out and f"{lit.name!r} is lit" in out
+    assert "overlap but are drawn whole" in out and f"{lit.name!r}" in out and "differ (shading)" in out
