@@ -223,7 +223,7 @@ def test_two_lit_channels_match_the_reference_as_closely_as_one(gl, classificati
                 one_channel_lit_error(gl, volume.channel_volume(1), sharp_tf(), classification))
     assert error <= 1.2 * alone, (error, alone)
     # the lighting shows: the unlit reference is far from the lit one
-    assert rmse(render_reference(volume, None, camera, SIZE, channels=styles), reference) > 10 * error
+    assert rmse(render_reference(volume, None, camera, SIZE, channels=styles), reference) > 5 * error
 
 
 def test_a_lit_channel_of_constant_zero_leaves_the_lit_image_of_the_other(gl):

@@ -173,10 +173,15 @@ def test_two_lit_copies_at_one_place_with_half_the_extinction_are_one_lit_copy(r
     np.testing.assert_allclose(two, one, atol=1e-3)
 
 
-def test_a_lit_small_rotated_volume_inside_a_big_one_matches_the_reference(raycaster):
+@pytest.mark.parametrize("stretch", [(1.0, 1.0, 1.0), (1.4, 0.6, 1.0)])
+def test_a_lit_small_rotated_volume_inside_a_big_one_matches_the_reference(raycaster, stretch):
     big, inner, camera = field(), small(), perspective_oblique()
     lit = settings(samples=SAMPLES, shading="phong")
-    parts = [PlacedVolume(big, smooth_tf()), PlacedVolume(inner, sharp_tf(), rotated_inside())]
+    # a non-uniform stretch about the small box's centre: its normals bend in frame space
+    centre, back = np.eye(4), np.eye(4)
+    centre[:3, 3], back[:3, 3] = 0.5, -0.5
+    placed = rotated_inside() @ centre @ np.diag([*stretch, 1.0]) @ back
+    parts = [PlacedVolume(big, smooth_tf()), PlacedVolume(inner, sharp_tf(), placed)]
     frame = make_scene_request(parts, camera, lit)
     reference = render_scene_reference(frame, SIZE)
     image = raycaster.render_request(frame, SIZE)
