@@ -14,7 +14,7 @@ from core.builtin import builtin_volume
 from core.channels import ChannelStyle, combine_segments
 from core.cuts import ClipPlane, CutBox, Cuts
 from core.errors import VolRayWarning, VolumeFormatError
-from core.lighting import Shading
+from core.lighting import Light, Shading
 from core.reference import preintegrated_segments, render_reference, render_segments
 from core.request import make_request
 from core.transfer import ControlPoint, TransferFunction
@@ -224,6 +224,22 @@ def test_two_lit_channels_match_the_reference_as_closely_as_one(gl, classificati
     assert error <= 1.2 * alone, (error, alone)
     # the lighting shows: the unlit reference is far from the lit one
     assert rmse(render_reference(volume, None, camera, SIZE, channels=styles), reference) > 5 * error
+
+
+@pytest.mark.parametrize("classification, shading", [
+    ("preint", Shading(model="gooch", gradient_opacity=0.5, lights=(Light("point", (2.0, 2.0, 2.0)), Light()))),
+    ("post", PHONG)])
+def test_lit_channels_are_the_shaders_scheme(gl, classification, shading):
+    volume = two_channels()
+    camera = perspective_oblique()
+    # smooth TFs: a sharp one's table steps alone are 2e-3 from the float64 scheme, lit or not
+    styles = styled(volume, ChannelStyle(smooth_tf()), ChannelStyle(smooth_tf(), blend="additive"))
+    image = gl.render(volume, None, camera, (20, 20), settings(samples=64, classification=classification),
+                      channels=styles, shading=shading)
+    expected = render_segments(volume, None, camera, (20, 20), 64, classification, shading, channels=styles)
+    assert rmse(image, expected) < 5e-4
+    assert rmse(render_segments(volume, None, camera, (20, 20), 64, classification, channels=styles),
+                expected) > 0.05  # the lighting shows
 
 
 def test_a_lit_channel_of_constant_zero_leaves_the_lit_image_of_the_other(gl):
