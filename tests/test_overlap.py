@@ -287,12 +287,16 @@ def run_cli(*args: str, cwd: Path) -> subprocess.CompletedProcess:
                           timeout=300)
 
 
-def test_the_cli_renders_two_copies_with_half_the_extinction_as_one(tmp_path):
+@pytest.mark.parametrize("shading", ["none", "phong"])
+def test_the_cli_renders_two_copies_with_half_the_extinction_as_one(tmp_path, shading):
     volume = builtin_volume("sphere", dims=(20, 20, 20))
     full = smooth_tf()
     (tmp_path / "full.json").write_text(json.dumps(full.to_dict()))
     (tmp_path / "half.json").write_text(json.dumps(halved(full, volume).to_dict()))
-    common = ("--size", "24", "24", "--samples", "96", "--shading", "none")
+    # lit: a point light in scene units, beside the boxes (one volume's box space is not the frame's)
+    (tmp_path / "lights.json").write_text(json.dumps({"lights": [{"type": "point", "position": [3.0, -1.0, 4.0]}]}))
+    common = ("--size", "24", "24", "--samples", "96", "--shading", shading,
+              *(("--light", "lights.json") if shading != "none" else ()))
     one = run_cli("render", "--volume", "builtin:sphere", "--dims", "20", "20", "20", "--tf", "full.json",
                   "--place", "0", "0", "0", "2", "2", "2", *common, "--out", "one.npy", cwd=tmp_path)
     assert one.returncode == 0, one.stderr
