@@ -205,6 +205,55 @@ def test_a_piece_is_marched_at_the_step_of_its_finest_volume(raycaster):
     assert max(total["big"], total["small"]) < total["frame"] < total["big"] + total["small"]
 
 
+def test_two_lit_copies_at_one_place_with_half_the_extinction_are_one_lit_copy(raycaster):
+    volume, camera = field(), perspective_oblique()
+    half = halved(smooth_tf(), volume)
+    lit = settings(samples=SAMPLES, shading="phong")
+    one = raycaster.render_request(make_scene_request([PlacedVolume(volume, smooth_tf())], camera, lit), SIZE)
+    frame = make_scene_request([PlacedVolume(volume, half), PlacedVolume(volume, half)], camera, lit)
+    assert isinstance(frame, SceneRequest) and frame.shading is not None
+    two = raycaster.render_request(frame, SIZE)
+    unlit = raycaster.render_request(make_scene_request([PlacedVolume(volume, smooth_tf())], camera,
+                                                        settings(samples=SAMPLES)), SIZE)
+    assert np.abs(one - unlit).max() > 0.1  # the lighting shows
+    np.testing.assert_allclose(two, one, atol=1e-3)
+
+
+@pytest.mark.parametrize("stretch", [(1.0, 1.0, 1.0), (1.4, 0.6, 1.0)])
+def test_a_lit_small_rotated_volume_inside_a_big_one_matches_the_reference(raycaster, stretch):
+    big, inner, camera = field(), small(), perspective_oblique()
+    lit = settings(samples=SAMPLES, shading="phong")
+    # a non-uniform stretch about the small box's centre: its normals bend in frame space
+    centre, back = np.eye(4), np.eye(4)
+    centre[:3, 3], back[:3, 3] = 0.5, -0.5
+    placed = rotated_inside() @ centre @ np.diag([*stretch, 1.0]) @ back
+    parts = [PlacedVolume(big, smooth_tf()), PlacedVolume(inner, sharp_tf(), placed)]
+    frame = make_scene_request(parts, camera, lit)
+    reference = render_scene_reference(frame, SIZE)
+    image = raycaster.render_request(frame, SIZE)
+    alone = make_request(big, smooth_tf(), camera, lit.replace(samples=frame.settings.samples))
+    alone_error = rmse(raycaster.render_request(alone, SIZE),
+                       render_reference(big, smooth_tf(), camera, SIZE, shading=alone.shading))
+    unlit_reference = render_scene_reference(make_scene_request(parts, camera, settings(samples=SAMPLES)), SIZE)
+    assert rmse(reference, unlit_reference) > 20 * alone_error  # the lighting shows
+    assert rmse(image, reference) < 1.5 * alone_error + 1e-4
+
+
+def test_scene_lights_are_moved_into_the_frame():
+    big, inner, camera = field(), small(), perspective_oblique()
+    lit = settings(samples=32, shading="phong")
+    parts = [PlacedVolume(big, smooth_tf(), placement((2.0, 0.0, 0.0), (2.0, 2.0, 2.0), big)),
+             PlacedVolume(inner, sharp_tf(), placement((2.5, 0.5, 0.5), (1.0, 1.0, 1.0), inner))]
+    lights = (Light("point", (3.0, 1.0, 5.0)), Light("directional", (0.0, 0.0, -1.0)))
+    frame = make_scene_request(parts, camera, lit, lights=lights)
+    moved = frame.shading.lights
+    np.testing.assert_allclose(moved[0].vector, (frame.scene_to_frame @ (3.0, 1.0, 5.0, 1.0))[:3], atol=1e-12)
+    np.testing.assert_allclose(np.array(moved[1].vector) / np.linalg.norm(moved[1].vector), (0.0, 0.0, -1.0))
+    # one volume alone: the lights in its box, as the add-on's
+    alone = make_scene_request(parts[:1], camera, lit, lights=lights)
+    np.testing.assert_allclose(alone.shading.lights[0].vector, (0.5, 0.5, 2.5), atol=1e-12)
+
+
 def test_volumes_that_do_not_overlap_render_as_each_alone_composited(raycaster):
     volume = field()
     left = PlacedVolume(volume, smooth_tf(), placement((0, 0, 0), (1, 1, 1), volume))
@@ -260,12 +309,16 @@ def run_cli(*args: str, cwd: Path) -> subprocess.CompletedProcess:
                           timeout=300)
 
 
-def test_the_cli_renders_two_copies_with_half_the_extinction_as_one(tmp_path):
+@pytest.mark.parametrize("shading", ["none", "phong"])
+def test_the_cli_renders_two_copies_with_half_the_extinction_as_one(tmp_path, shading):
     volume = builtin_volume("sphere", dims=(20, 20, 20))
     full = smooth_tf()
     (tmp_path / "full.json").write_text(json.dumps(full.to_dict()))
     (tmp_path / "half.json").write_text(json.dumps(halved(full, volume).to_dict()))
-    common = ("--size", "24", "24", "--samples", "96", "--shading", "none")
+    # lit: a point light in scene units, beside the boxes (one volume's box space is not the frame's)
+    (tmp_path / "lights.json").write_text(json.dumps({"lights": [{"type": "point", "position": [3.0, -1.0, 4.0]}]}))
+    common = ("--size", "24", "24", "--samples", "96", "--shading", shading,
+              *(("--light", "lights.json") if shading != "none" else ()))
     one = run_cli("render", "--volume", "builtin:sphere", "--dims", "20", "20", "20", "--tf", "full.json",
                   "--place", "0", "0", "0", "2", "2", "2", *common, "--out", "one.npy", cwd=tmp_path)
     assert one.returncode == 0, one.stderr

@@ -27,6 +27,15 @@ vec4 lane_values(vec4 texel, int lane) {
     return clamp((texel - u_channel_lo[lane]) * u_channel_scale[lane], 0.0, 1.0);
 }
 
+#ifdef SHADING
+// lit channels (channel_lit.glsl): each fetch shades its lanes' channels, each segment of a
+// channel is lit by its ends' shading unless a cut face lights it (raycast.glsl's classify)
+mat3x4 texel_gradient(sampler3D volume, vec3 q);
+void shade_lane(vec4 texel, mat3x4 gradient, int lane, vec3 p);
+vec4 lit_channel(int c, vec4 e);
+bool channels_by_gradient = true;
+#endif
+
 #if CHANNEL_LANES > 1
 uniform sampler3D u_volume_upper;           // channels 4 .. CHANNELS - 1
 #define NO_PEAK SAMPLE(vec4(-1.0), vec4(-1.0))
@@ -34,7 +43,14 @@ float channel_value(SAMPLE s, int c) { return s[c / 4][c % 4]; }
 SAMPLE sample_max(SAMPLE a, SAMPLE b) { return SAMPLE(max(a[0], b[0]), max(a[1], b[1])); }
 #ifndef SCENE
 SAMPLE fetch_sample(vec3 q) {
-    return SAMPLE(lane_values(texture(u_volume, q), 0), lane_values(texture(u_volume_upper, q), 1));
+    vec4 lower = texture(u_volume, q), upper = texture(u_volume_upper, q);
+#ifdef SHADING
+    // d(texel)/dp = d(texel)/dq / extent (q = p / extent)
+    mat3 per_box = mat3(1.0 / u_extent.x, 0.0, 0.0, 0.0, 1.0 / u_extent.y, 0.0, 0.0, 0.0, 1.0 / u_extent.z);
+    shade_lane(lower, texel_gradient(u_volume, q) * per_box, 0, q * u_extent);
+    shade_lane(upper, texel_gradient(u_volume_upper, q) * per_box, 1, q * u_extent);
+#endif
+    return SAMPLE(lane_values(lower, 0), lane_values(upper, 1));
 }
 #endif
 #else
@@ -42,7 +58,14 @@ SAMPLE fetch_sample(vec3 q) {
 float channel_value(SAMPLE s, int c) { return s[c]; }
 SAMPLE sample_max(SAMPLE a, SAMPLE b) { return max(a, b); }
 #ifndef SCENE
-SAMPLE fetch_sample(vec3 q) { return lane_values(texture(u_volume, q), 0); }
+SAMPLE fetch_sample(vec3 q) {
+    vec4 texel = texture(u_volume, q);
+#ifdef SHADING
+    mat3 per_box = mat3(1.0 / u_extent.x, 0.0, 0.0, 0.0, 1.0 / u_extent.y, 0.0, 0.0, 0.0, 1.0 / u_extent.z);
+    shade_lane(texel, texel_gradient(u_volume, q) * per_box, 0, q * u_extent);
+#endif
+    return lane_values(texel, 0);
+}
 #endif
 #endif
 
@@ -67,8 +90,21 @@ SAMPLE scene_channel_length = SAMPLE(0.0);
 // volume v's texel at frame point p added to its channels' slots of raw: read even where v is
 // absent (its channels then count for nothing), since a branch around the fetch costs more
 // than the fetch (llvmpipe: a frame with the branches, and one in channel_mix, took 1.5x)
+#ifdef SHADING
+uniform float u_scene_voxel[SCENE];  // volume v's finest voxel in frame units: its fade's unit
+// each lane's texels' gradient in frame units times their volume's voxel (columns: frame axes)
+mat3x4 scene_gradients[CHANNEL_LANES];
+#endif
+
 void scatter_volume(inout SAMPLE raw, sampler3D volume, int v, vec3 p) {
-    vec4 texel = texture(volume, (u_scene_texture[v] * vec4(p, 1.0)).xyz);
+    vec3 q = (u_scene_texture[v] * vec4(p, 1.0)).xyz;
+    vec4 texel = texture(volume, q);
+#ifdef SHADING
+    // its own box's central differences, moved into frame space: d/dp = d/dq dq/dp
+    mat3x4 gradient = texel_gradient(volume, q) * mat3(u_scene_texture[v]) * u_scene_voxel[v];
+    for (int lane = 0; lane < CHANNEL_LANES; ++lane)
+        scene_gradients[lane] += u_scene_scatter[v * CHANNEL_LANES + lane] * gradient;
+#endif
 #if CHANNEL_LANES > 1
     for (int lane = 0; lane < CHANNEL_LANES; ++lane) raw[lane] += u_scene_scatter[v * CHANNEL_LANES + lane] * texel;
 #else
@@ -78,6 +114,9 @@ void scatter_volume(inout SAMPLE raw, sampler3D volume, int v, vec3 p) {
 
 SAMPLE fetch_sample(vec3 p) {
     SAMPLE raw = SAMPLE(0.0);
+#ifdef SHADING
+    for (int lane = 0; lane < CHANNEL_LANES; ++lane) scene_gradients[lane] = mat3x4(0.0);
+#endif
     scatter_volume(raw, u_volume, 0, p);
     scatter_volume(raw, u_scene_volume1, 1, p);
 #if SCENE > 2
@@ -85,6 +124,11 @@ SAMPLE fetch_sample(vec3 p) {
 #endif
 #if SCENE > 3
     scatter_volume(raw, u_scene_volume3, 3, p);
+#endif
+#if defined(SHADING) && CHANNEL_LANES > 1
+    for (int lane = 0; lane < CHANNEL_LANES; ++lane) shade_lane(raw[lane], scene_gradients[lane], lane, p);
+#elif defined(SHADING)
+    shade_lane(raw, scene_gradients[0], 0, p);
 #endif
 #if CHANNEL_LANES > 1
     return SAMPLE(lane_values(raw[0], 0), lane_values(raw[1], 1));
@@ -161,6 +205,9 @@ vec4 channel_mix(SAMPLE sf, SAMPLE sb, float len, bool partial) {
                  * channel_value(scene_channel_length, c);
 #else
         vec4 e = channel_segment(c, channel_value(sf, c), channel_value(sb, c), len, partial);
+#endif
+#ifdef SHADING
+        if (channels_by_gradient) e = lit_channel(c, e);
 #endif
         depth += m * e.a;
         media += m * e.rgb;

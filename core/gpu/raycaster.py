@@ -263,7 +263,8 @@ class Raycaster:
                       instrumentation: Instrumentation | None = None, split_error: bool = False) -> float:
         settings, volume = request.settings, request.volume
         cuts = request.cuts.within(volume.extent)
-        defines = variant_defines(raycast_defines(settings), request.shading, settings.filter, cuts=cuts)
+        defines = variant_defines(raycast_defines(settings), request.shading, settings.filter, cuts=cuts,
+                                  channels=volume.channel_count)
         if request.channels:
             defines = (*defines, *channel_defines(request.channels))
         elif adaptive_preint(settings):
@@ -350,7 +351,8 @@ class Raycaster:
         settings, parts = request.settings, request.parts
         styles = [(part, style) for part in parts for style in part.channels]
         lanes = _lanes(len(styles))
-        defines = (*variant_defines(raycast_defines(settings), None, "linear"), *channel_defines(tuple(style for _, style in styles)),
+        defines = (*variant_defines(raycast_defines(settings), request.shading, "linear", channels=len(styles)),
+                   *channel_defines(tuple(style for _, style in styles)),
                    f"SCENE {len(parts)}", f"SCENE_FACES {MAX_SCENE_FACES}")
         folders = SHIPPED
         if instrumentation is not None:
@@ -372,10 +374,11 @@ class Raycaster:
         lo, scale = np.zeros(slots), np.zeros(slots)
         weights = {blend: np.zeros(slots) for blend in BLENDS}
         scatter = np.zeros((len(parts), lanes, 4, 4))  # volume, lane, slot in the lane, texel component
-        first = 0
+        first, change = 0, 0.0
         for index, part in enumerate(parts):
             uploaded = self.volumes.get(part.volume, reserve, "scalar")
             bind_texture(uploaded.texture, SCENE_VOLUMES[index])
+            change = max(change, channels_change(uploaded, part))
             for component, style in enumerate(part.channels):
                 slot = first + component
                 scatter[index, slot // LANE_CHANNELS, slot % LANE_CHANNELS, component] = 1.0
@@ -404,6 +407,10 @@ class Raycaster:
             faces[index, :len(own)] = own
         write_uniform(program, "u_scene_faces", faces)
         write_uniform(program, "u_scene_face_count", np.array([len(own) for own in request.faces]), dtype="i4")
+        if request.shading is not None:
+            # the fade's unit is each volume's voxel, folded into its gradients (u_scene_voxel)
+            write_uniform(program, "u_scene_voxel", np.array(request.voxels))
+            set_uniforms(program, request.shading.uniforms(1.0, largest_change=change))
         set_uniforms(program, {
             "u_use_depth": depth is not None, "u_unit": classifications[0].unit,
             "u_termination": float(settings.termination), "u_tf_size": float(settings.table_size),
@@ -427,7 +434,8 @@ class Raycaster:
         if pyramid is not None:
             uploaded = self._bind_bricks(program, request, reserve, pyramid, size, classification)
         else:
-            uploaded = self.volumes.get(volume, reserve, texture_form(shading, request.settings.filter))
+            uploaded = self.volumes.get(volume, reserve, texture_form(shading, request.settings.filter,
+                                                                      volume.channel_count))
         bind_texture(uploaded.texture, "u_volume")
         if uploaded.upper is not None:
             bind_texture(uploaded.upper, "u_volume_upper")
@@ -440,8 +448,11 @@ class Raycaster:
             # the fade's unit: the finest voxel of what the GPU holds (a coarser level of detail
             # has coarser voxels)
             voxel = float(np.min(volume.extent / np.array(uploaded.dims)))
-            span = 0.0 if uploaded.gradient_code is not None else float(np.ptp(np.concatenate(uploaded.brick_ranges)))
-            change = largest_change(uploaded.gradient_code, span, vhi - vlo)
+            if request.channels:
+                change = channels_change(uploaded, request)
+            else:
+                span = 0.0 if uploaded.gradient_code is not None else float(np.ptp(np.concatenate(uploaded.brick_ranges)))
+                change = largest_change(uploaded.gradient_code, span, vhi - vlo)
             set_uniforms(program, shading.uniforms(voxel, largest_change=change))
         return uploaded
 
@@ -568,6 +579,16 @@ def channel_defines(styles: tuple[ChannelStyle, ...]) -> tuple[str, ...]:
 def _lanes(count: int) -> int:
     """The volume textures (of up to LANE_CHANNELS components) of ``count`` channels."""
     return -(-count // LANE_CHANNELS)
+
+
+def channels_change(uploaded: GpuVolume, request: RenderRequest) -> float:
+    """A bound of |grad s| h (core.gradient.largest_change) over the channels of ``request``'s
+    volume, each in its own window: the largest of theirs."""
+    lo, hi = uploaded.brick_ranges
+    lo, hi = lo.reshape(*lo.shape[:3], -1), hi.reshape(*hi.shape[:3], -1)
+    return max(largest_change(None, float(hi[..., c].max() - lo[..., c].min()), wide - narrow)
+               for c, (narrow, wide) in enumerate(request.volume.to_stored(style.window)
+                                                  for style in request.channels))
 
 
 def set_channel_uniforms(program, request: RenderRequest, uploaded: GpuVolume,
