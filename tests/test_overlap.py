@@ -231,7 +231,8 @@ def test_a_lit_small_rotated_volume_inside_a_big_one_matches_the_reference(rayca
     frame = make_scene_request(parts, camera, lit)
     reference = render_scene_reference(frame, SIZE)
     image = raycaster.render_request(frame, SIZE)
-    alone = make_request(big, smooth_tf(), camera, lit.replace(samples=frame.settings.samples))
+    # the big volume alone at its own samples: the step the frame marches it at where it is alone
+    alone = make_request(big, smooth_tf(), camera, lit)
     alone_error = rmse(raycaster.render_request(alone, SIZE),
                        render_reference(big, smooth_tf(), camera, SIZE, shading=alone.shading))
     unlit_reference = render_scene_reference(make_scene_request(parts, camera, settings(samples=SAMPLES)), SIZE)
