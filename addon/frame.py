@@ -36,7 +36,7 @@ from ..core.labels import LabelTable
 from ..core.lighting import Light
 from ..core.request import RenderRequest, make_label_request, make_request
 from ..core.sampling import resolve
-from ..core.scene import PlacedVolume, SceneRequest, lights_in, make_scene_request
+from ..core.scene import PlacedVolume, SceneRequest, lights_in, make_scene_request, overlap_groups
 from . import cache, channels, cutters, labels, lights, object_settings, objects, worker
 
 
@@ -153,48 +153,16 @@ class VolumeGroup:
         return float((_f64(view) @ centre)[2])
 
 
-# boxes nearer than this (a fraction of the larger box's size) touch: a shared face is no overlap
-TOUCH_TOLERANCE = 1e-9
-
-
 def overlap(first: VolumeItem, second: VolumeItem) -> bool:
-    """Whether two items' world-space boxes share volume (boxes that only touch do not): no
-    separating axis among their faces' normals and their edges' cross products (an affinely
-    placed box is a parallelepiped, convex, so these axes decide)."""
-    corners = first.corners(), second.corners()
-    edges = [m[:3, :3].T / np.linalg.norm(m[:3, :3].T, axis=1, keepdims=True)
-             for m in (first.box_to_world, second.box_to_world)]
-    axes = [np.cross(e[i], e[j]) for e in edges for i, j in ((1, 2), (2, 0), (0, 1))]
-    axes += [np.cross(u, v) for u in edges[0] for v in edges[1]]
-    gap = TOUCH_TOLERANCE * max(float(np.ptp(c, axis=0).max()) for c in corners)
-    for axis in axes:
-        length = float(np.linalg.norm(axis))
-        if length < 1e-9:  # parallel edges: no axis of its own
-            continue
-        a, b = (c @ (axis / length) for c in corners)
-        if a.max() <= b.min() + gap or b.max() <= a.min() + gap:
-            return False
-    return True
+    """Whether two items' world-space boxes share volume (boxes that only touch do not):
+    core.scene.overlap_groups' test."""
+    return len(overlap_groups([first.placed(), second.placed()])) == 1
 
 
 def clusters(items: Sequence[VolumeItem]) -> list[list[VolumeItem]]:
-    """The items in clusters of overlapping boxes (transitively), each in the items' order."""
-    root = list(range(len(items)))
-
-    def find(i: int) -> int:
-        while root[i] != i:
-            root[i] = root[root[i]]
-            i = root[i]
-        return i
-
-    for i in range(len(items)):
-        for j in range(i + 1, len(items)):
-            if find(i) != find(j) and overlap(items[i], items[j]):
-                root[find(j)] = find(i)
-    out: dict[int, list[VolumeItem]] = {}
-    for i, item in enumerate(items):
-        out.setdefault(find(i), []).append(item)
-    return list(out.values())
+    """The items in clusters of overlapping boxes (transitively, core.scene.overlap_groups),
+    each in the items' order."""
+    return [[items[i] for i in group] for group in overlap_groups([item.placed() for item in items])]
 
 
 def _cluster_settings(cluster: Sequence[VolumeItem], view: np.ndarray | Matrix,
