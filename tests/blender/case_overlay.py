@@ -88,12 +88,18 @@ def test_opaque_geometry_occludes(volray, core_render, tori):
 
 def test_several_volumes_far_ones_first(volray, core_render, tori):
     sphere = volray.addon.api.add_builtin("sphere")
-    tori.location, sphere.location = (-0.35, 0.4, 0.0), (0.3, -0.4, 0.1)
+    # apart along the view (their boxes do not overlap: overlapping ones are one integral,
+    # case_overlap), one over the other on screen
+    tori.location, sphere.location = (-0.35, 0.6, 0.0), (0.3, -0.6, 0.1)
     bpy.context.view_layer.update()
     view, projection = view_matrices(volray, aspect=SIZE[0] / SIZE[1])
     image, _, _, _ = _offscreen(volray, [(sphere, sphere.matrix_world), (tori, tori.matrix_world)], view, projection)
     near, far = (_core(volray, core_render, o, view, projection) for o in (sphere, tori))
-    np.testing.assert_allclose(image, _over(near, far), atol=1e-5)
+    both = (near[..., 3] > 0.05) & (far[..., 3] > 0.05)
+    assert both.any()  # the near one covers part of the far one
+    # the other order is far off where both show; a ray grazing a box edge may differ by 1e-3
+    assert np.abs(_over(far, near) - _over(near, far))[both].max() > 0.05
+    np.testing.assert_allclose(image, _over(near, far), atol=1e-3)
 
 
 def test_coarse_frames_and_reuse(volray, tori):
