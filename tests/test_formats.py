@@ -15,7 +15,7 @@ from core.errors import VolumeFormatError
 from core.io import dds, open_volume, read_header, volume_sources
 from core.io.pvm import read_pvm
 from core.io.vdb import find_openvdb
-from tests.writers import benchmark_decode, dds_encode, interleave, write_metaimage, write_pvm
+from tests.writers import dds_encode, decode_speedup, interleave, write_metaimage, write_pvm
 
 SHARED = Path(__file__).resolve().parents[1].parent / "shared" / "volumes"
 needs_shared = pytest.mark.skipif(not SHARED.is_dir(),
@@ -207,9 +207,13 @@ def test_dds_v3e_deinterleaves_in_chunks():
 
 
 @pytest.mark.skipif(os.environ.get("VOLRAY_SKIP_TIMING") == "1", reason="VOLRAY_SKIP_TIMING=1")
-def test_dds_decodes_16_mib_well_under_a_second():
-    seconds = benchmark_decode(1 << 24, repeat=2)
-    assert seconds < 1.0, f"decoding a 2^24-byte payload took {seconds:.2f} s"
+def test_dds_decodes_16_mib_at_least_20_times_faster_than_bit_by_bit():
+    """The decoder walks runs, not bits: per byte it is measured against the bit-by-bit reader
+    in the same process, in turn, so the bound holds on a loaded machine (an absolute second
+    did not: CI's shared cores took 1.39 s). About 50x on an idle machine; a per-byte Python
+    loop would be a few times at most."""
+    seconds, speedup = decode_speedup(1 << 24)
+    assert speedup > 20, f"decoding a 2^24-byte payload took {seconds:.2f} s, {speedup:.0f}x"
 
 
 # ------------------------------------------------------------------------------------ PVM

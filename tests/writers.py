@@ -12,7 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
-from core.io.dds import INTERLEAVE, MAGIC_V3D, MAGIC_V3E, decode
+from core.io.dds import INTERLEAVE, MAGIC_V3D, MAGIC_V3E, decode, decode_head
 
 
 def interleave(data: np.ndarray, skip: int, block: int = 0) -> np.ndarray:
@@ -92,13 +92,16 @@ def dds_encode(payload: bytes | np.ndarray, skip: int = 1, strip: int = 1,
     return (MAGIC_V3E if v3e else MAGIC_V3D) + body.tobytes()
 
 
-def benchmark_decode(nbytes: int = 1 << 24, repeat: int = 3, run_length: int | None = 12,
-                     seed: int = 0) -> float:
-    """Seconds (best of ``repeat``) to decode a DDS stream of an ``nbytes`` payload.
+def decode_speedup(nbytes: int = 1 << 24, head_bytes: int = 1 << 15, rounds: int = 3,
+                   run_length: int | None = 12, seed: int = 0) -> tuple[float, float]:
+    """(seconds to decode a DDS stream of an ``nbytes`` payload, how many times faster per
+    byte that is than reading the stream bit by bit as PVM.md section 2 does).
 
     The payload is a smooth 8-bit ramp plus noise (3 to 5-bit deltas), rows of 256 bytes,
     coded in runs of 12 deltas: about what The Volume Library writes for noisy data (Bucky.pvm
-    averages 12 a run), so the decoder has many run headers to find (1.4 million here).
+    averages 12 a run), so the decoder has many run headers to find (1.4 million here). The
+    bit-by-bit reader (core.io.dds.decode_head) decodes the first ``head_bytes``; the two are
+    timed in turn, ``rounds`` times, best of each, so a loaded machine slows both alike.
     """
     rng = np.random.default_rng(seed)
     rows = -(-nbytes // 256)
@@ -106,14 +109,17 @@ def benchmark_decode(nbytes: int = 1 << 24, repeat: int = 3, run_length: int | N
     noise = rng.integers(-3, 4, size=(rows, 256), dtype=np.int32)
     payload = ((ramp + noise + 64) % 256).astype(np.uint8).reshape(-1)[:nbytes]
     blob = dds_encode(payload, skip=1, strip=256, run_length=run_length)
-    best = float("inf")
-    for _ in range(repeat):
+    fast = slow = float("inf")
+    for _ in range(rounds):
         t0 = time.perf_counter()
         out = decode(blob)
-        best = min(best, time.perf_counter() - t0)
-    if not np.array_equal(out, payload):
+        fast = min(fast, time.perf_counter() - t0)
+        t0 = time.perf_counter()
+        head = decode_head(blob, head_bytes)
+        slow = min(slow, time.perf_counter() - t0)
+    if not np.array_equal(out, payload) or head != payload[:head_bytes].tobytes():
         raise AssertionError("DDS round trip failed")
-    return best
+    return fast, (slow / head_bytes) / (fast / nbytes)
 
 
 def write_pvm(path: str | os.PathLike, data: np.ndarray,
