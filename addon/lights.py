@@ -10,7 +10,6 @@ core.lighting.MAX_LIGHTS lights: the strongest. No light in the scene: the core'
 from __future__ import annotations
 
 from collections.abc import Iterable
-from dataclasses import dataclass
 
 import bpy
 import numpy as np
@@ -18,19 +17,14 @@ from mathutils import Matrix
 
 from ..core import SettingsError
 from ..core.lighting import MAX_LIGHTS, Light
+from ..core.scene import lights_in
 
 REFERENCE_WATTS = 1000.0  # a point or spot light of this power lights as strength 1
 POINT_TYPES = ("POINT", "SPOT")
 
 
-@dataclass(frozen=True)
-class SceneLight:
-    """One light in world space: ``vector`` is a sun's direction of travel or a light's position."""
-
-    kind: str  # "directional" or "point", as core.lighting.Light
-    vector: tuple[float, float, float]
-    color: tuple[float, float, float]
-    strength: float
+# A light in world space (``vector``: a sun's direction of travel or a light's position).
+SceneLight = Light
 
 
 def scene_light(light: bpy.types.Light, matrix_world: Matrix) -> SceneLight | None:
@@ -69,17 +63,9 @@ def view_lights(context: bpy.types.Context) -> tuple[SceneLight, ...]:
 
 
 def in_box(lights: Iterable[SceneLight], box_to_world: np.ndarray) -> tuple[Light, ...]:
-    """``lights`` in the box space of a volume placed by ``box_to_world`` (box -> world): the
-    inverse maps positions as points and directions as vectors."""
+    """``lights`` in the box space of a volume placed by ``box_to_world`` (box -> world)."""
     try:
         world_to_box = np.linalg.inv(np.asarray(box_to_world, dtype=np.float64))
     except np.linalg.LinAlgError:
         raise SettingsError("a volume scaled to nothing (a zero scale) cannot be lit") from None
-    out = []
-    for light in lights:
-        if light.kind == "directional":
-            vector = world_to_box[:3, :3] @ np.array(light.vector)
-        else:
-            vector = (world_to_box @ np.array([*light.vector, 1.0]))[:3]
-        out.append(Light(light.kind, tuple(float(v) for v in vector), light.color, light.strength))
-    return tuple(out)
+    return lights_in(tuple(lights), world_to_box)
