@@ -11,16 +11,13 @@ per-pixel error indicator (Raycaster.render_split_error) tracks the adaptive ima
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
 
-from ..camera import Camera
 from ..gpu.tables import SPLIT_ITERATIONS
 from ..reference import render_segments
 from ..request import make_request
 from ..transfer import ControlPoint, TransferFunction, peak
-from ..volume import Volume
+from .adaptive import Scene
 from .context import BenchContext
 from .instrumentation import FETCHES, SEGMENTS, work_counts
 from .metrics import rmse
@@ -35,15 +32,6 @@ MODEL_SAMPLES = 128  # where the float64 models are measured too (the headline c
 # Bucky's two peaks (s, colour, alpha), each of half-width SHARP_WIDTH or SOFT_WIDTH
 PEAKS = ((0.45, (0.3, 0.55, 1.0), 0.6), (0.70, (1.0, 0.7, 0.3), 0.85))
 SHARP_WIDTH, SOFT_WIDTH = 0.03, 0.15
-
-
-@dataclass(frozen=True)
-class Scene:
-    key: str
-    title: str
-    volume: Volume
-    tf: TransferFunction
-    camera: Camera
 
 
 def two_peaks(width: float, name: str) -> TransferFunction:

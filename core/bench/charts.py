@@ -313,16 +313,17 @@ def shaded_accuracy(result: ShadingSection, path: Path) -> Path:
     return _save(fig, path)
 
 
-def adaptive_steps(result: AdaptiveSteps, path: Path) -> Path:
-    """Pre-integration's error against frame time per scene, adaptive steps off and on,
-    labelled with samples."""
+def _error_against_time(result: AdaptiveSteps | AdaptivePreint, labels: tuple[str, str], colors: tuple[str, str],
+                        title: str, path: Path) -> Path:
+    """Error against frame time per scene, the scene's curve off and on (``labels``, ``colors``),
+    each point labelled with its samples."""
     plt = _plt()
     fig, axes = plt.subplots(1, len(result.scenes), figsize=(3.6 * len(result.scenes), 3.4), squeeze=False)
     for ax, scene in zip(axes[0], result.scenes, strict=True):
-        for on, color in ((False, COLORS["preint"]), (True, COLORS["preint-approx"])):
+        for on, label, color in zip((False, True), labels, colors, strict=True):
             points = scene.curve(on)
             ax.plot([p.frame_ms for p in points], [p.rmse for p in points], color=color, marker="s", markersize=4,
-                    linewidth=1.4, label=f"adaptive steps {'on' if on else 'off'}")
+                    linewidth=1.4, label=label)
             for p in points:
                 ax.annotate(str(p.samples), (p.frame_ms, p.rmse), fontsize=6, xytext=(3, 2),
                             textcoords="offset points", color=color)
@@ -334,33 +335,21 @@ def adaptive_steps(result: AdaptiveSteps, path: Path) -> Path:
         ax.set_xlabel(f"frame time, ms ({result.timing_size[0]}x{result.timing_size[1]})", fontsize=7)
     axes[0][0].set_ylabel(f"RMSE vs the float64 reference ({result.size[0]}x{result.size[1]})", fontsize=7)
     axes[0][0].legend(fontsize=7)
-    fig.suptitle("Pre-integration with and without adaptive steps: error against time", fontsize=9)
+    fig.suptitle(title, fontsize=9)
     return _save(fig, path)
+
+
+def adaptive_steps(result: AdaptiveSteps, path: Path) -> Path:
+    """Pre-integration's error against frame time per scene, adaptive steps off and on."""
+    return _error_against_time(result, ("adaptive steps off", "adaptive steps on"),
+                               (COLORS["preint"], COLORS["preint-approx"]),
+                               "Pre-integration with and without adaptive steps: error against time", path)
 
 
 def adaptive_preint(result: AdaptivePreint, path: Path) -> Path:
-    """Pre-integration's error against frame time per scene, linear and adaptive, labelled with
-    samples."""
-    plt = _plt()
-    fig, axes = plt.subplots(1, len(result.scenes), figsize=(3.6 * len(result.scenes), 3.4), squeeze=False)
-    for ax, scene in zip(axes[0], result.scenes, strict=True):
-        for on, color in ((False, COLORS["preint"]), (True, COLORS["post"])):
-            points = scene.curve(on)
-            ax.plot([p.frame_ms for p in points], [p.rmse for p in points], color=color, marker="s", markersize=4,
-                    linewidth=1.4, label="adaptive preint" if on else "linear preint")
-            for p in points:
-                ax.annotate(str(p.samples), (p.frame_ms, p.rmse), fontsize=6, xytext=(3, 2),
-                            textcoords="offset points", color=color)
-        ax.set_xscale("log")
-        ax.set_yscale("log")
-        _plain_log(ax, "x")
-        ax.grid(True, which="both", alpha=0.2)
-        ax.set_title(f"{scene.title} ({scene.tf})", fontsize=8)
-        ax.set_xlabel(f"frame time, ms ({result.timing_size[0]}x{result.timing_size[1]})", fontsize=7)
-    axes[0][0].set_ylabel(f"RMSE vs the float64 reference ({result.size[0]}x{result.size[1]})", fontsize=7)
-    axes[0][0].legend(fontsize=7)
-    fig.suptitle("Adaptive against linear pre-integration: error against time", fontsize=9)
-    return _save(fig, path)
+    """Pre-integration's error against frame time per scene, linear and adaptive."""
+    return _error_against_time(result, ("linear preint", "adaptive preint"), (COLORS["preint"], COLORS["post"]),
+                               "Adaptive against linear pre-integration: error against time", path)
 
 
 def cut_accuracy(result: CutsSection, path: Path) -> Path:
