@@ -76,6 +76,11 @@ def attach(volume, pyramid: Pyramid) -> None:
     _pyramids[id(volume.data)] = (weakref.ref(volume.data), pyramid)
 
 
+def detach(volume) -> None:
+    """Renders ``volume`` (and every volume of the same voxels) through one texture again."""
+    _pyramids.pop(id(volume.data), None)
+
+
 def pyramid_of(volume) -> Pyramid | None:
     entry = _pyramids.get(id(volume.data))
     return entry[1] if entry is not None and entry[0]() is volume.data else None

@@ -441,3 +441,23 @@ def test_every_compositing_reads_the_bricks(rc, compositing):
     image = rc.render(bricked, tf, camera, SIZE, settings)
     assert rc.stats["bricks_uploaded"] - before == 23 and single[..., 3].max() > 0.5
     assert np.abs(image - single).max() < 1e-5
+
+
+def test_a_time_slice_draws_what_is_resident_and_refines_to_the_full_plan(rc):
+    """With upload_seconds, a frame uploads the coarsest level and finer bricks for that long
+    (one at least), the rest standing in coarser; frame by frame it reaches the whole plan,
+    and then the image a frame without a slice renders."""
+    volume = bricked_copy(Volume(field(), name="blob"))
+    tf, camera = scene()
+    rc.full_resolution = True
+    rc.bricks.upload_seconds = 0.0
+    drawn = []
+    for _ in range(40):
+        image = rc.render(volume, tf, camera, SIZE, SETTINGS)
+        drawn.append(rc.last_bricks.drawn)
+        if rc.last_bricks.complete:
+            break
+    assert rc.last_bricks.complete and drawn == sorted(set(drawn)) and drawn[0] < drawn[-1]
+    assert drawn[-1] == len(rc.last_bricks.plan.bricks) and image[..., 3].max() > 0.5
+    rc.bricks.upload_seconds = None
+    np.testing.assert_array_equal(image, rc.render(volume, tf, camera, SIZE, SETTINGS))

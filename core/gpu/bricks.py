@@ -10,6 +10,7 @@ the view asks for, the frame renders coarser bricks and warns (VolRayWarning), n
 
 from __future__ import annotations
 
+import time
 import warnings
 from collections import OrderedDict
 from dataclasses import dataclass
@@ -38,11 +39,21 @@ class BrickFrame:
     resident: int  # bricks in the pool after it
     slots: int
     warning: str | None
+    pending: int = 0  # bricks of the plan left for a later frame (BrickPool.upload_seconds)
+
+    @property
+    def drawn(self) -> int:
+        """Bricks of the plan the frame samples from (resident)."""
+        return len(self.plan.bricks) - self.pending
+
+    @property
+    def complete(self) -> bool:
+        return self.pending == 0
 
     @property
     def loaded_voxels(self) -> int:
         """Voxels (bricks' cores) the frame samples from."""
-        return len(self.plan.bricks) * BRICK_VOXELS ** 3
+        return self.drawn * BRICK_VOXELS ** 3
 
 
 class BrickPool:
@@ -60,6 +71,9 @@ class BrickPool:
         self.free: list[int] = []
         self._page_key: bytes | None = None
         self.last_frame: BrickFrame | None = None
+        # seconds of uploads per frame past the coarsest level (None: every brick of the plan):
+        # a viewport draws at once with what is resident and refines over its next draws
+        self.upload_seconds: float | None = None
 
     @property
     def slots(self) -> int:
@@ -107,11 +121,19 @@ class BrickPool:
         pyramid = self.pyramid
         plan = plan_frame(pyramid, camera, size, extent, step, self.slots, visible, full_resolution)
         needed = set(plan.bricks)
-        uploaded = uploaded_bytes = 0
-        slots = []
-        for key in plan.bricks:
+        coarsest = len(pyramid.levels) - 1
+        deadline = None if self.upload_seconds is None else time.perf_counter() + self.upload_seconds
+        uploaded = uploaded_bytes = pending = finer = 0
+        shown, slots = [], []
+        for key in plan.bricks:  # coarsest first, then the largest on screen
             slot = self.resident.get(key)
             if slot is None:
+                # past the slice (one finer brick at least, so every frame gets further), the
+                # coarser brick it lies in stands in for it this frame
+                if deadline is not None and key[0] < coarsest and finer and time.perf_counter() > deadline:
+                    pending += 1
+                    continue
+                finer += key[0] < coarsest
                 slot = self._take_slot(needed)
                 voxels = pyramid.brick(*key)
                 x, y, z = self.slot_origin(slot)
@@ -121,11 +143,12 @@ class BrickPool:
                 uploaded += 1
                 uploaded_bytes += voxels.nbytes
             self.resident.move_to_end(key)
+            shown.append(key)
             slots.append(slot)
         check_gl(self.ctx, f"uploading {uploaded} bricks of {pyramid.name}")
-        entries = np.array([(*self.slot_index(slot), level) for slot, (level, _) in zip(slots, plan.bricks, strict=True)],
+        entries = np.array([(*self.slot_index(slot), level) for slot, (level, _) in zip(slots, shown, strict=True)],
                            dtype=np.uint8)
-        data = page_table(pyramid, plan.bricks, entries).tobytes()
+        data = page_table(pyramid, shown, entries).tobytes()
         if data != self._page_key:
             self.page_table.write(data, alignment=1)
             self._page_key = data
@@ -139,7 +162,7 @@ class BrickPool:
             warning = f"{need}: rendering coarser levels where they do not fit"
             warnings.warn(warning, VolRayWarning, stacklevel=6)  # at the caller of Raycaster.render
             self.stats["coarsened_frames"] += 1
-        self.last_frame = BrickFrame(plan, uploaded, uploaded_bytes, len(self.resident), self.slots, warning)
+        self.last_frame = BrickFrame(plan, uploaded, uploaded_bytes, len(self.resident), self.slots, warning, pending)
         return self.last_frame
 
     def uniforms(self, extent) -> dict[str, object]:
