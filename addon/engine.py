@@ -7,7 +7,9 @@ from the depsgraph being rendered, so every frame shows its own camera, objects 
 It also renders the hidden volume layer scene that composites volumes into other engines'
 frames (composite.py): volumes only, over transparency, cut by the meshes' depth.
 The scene's lights light the volumes (lights.py; none: the headlight); the warnings of a
-frame's casts (a reduced level of detail) are reported once each with the render's reports.
+frame's casts (a reduced level of detail, a bricked volume's pool too small for the detail its
+view asks for) are reported once each with the render's reports. A bricked volume's frame
+waits for every brick of its plan (worker.BrickOptions), exact at the levels chosen.
 Volumes whose boxes overlap render in one integral (frame.groups), as in the viewport.
 """
 
@@ -144,7 +146,8 @@ def _cast_bands(engine: bpy.types.RenderEngine, groups: list[frame.VolumeGroup],
     """Casts the groups of volumes (far to near) into ``image`` (the region, row 0 at the top)
     band by band from the top, each band's size aimed at BAND_SECONDS; False once the user cancels."""
     x, y, w, h = region
-    requests = [group.request(camera.view, camera.projection) for group in groups]  # once a frame, not per band
+    # once a frame, not per band; a bricked volume's bands wait for every brick of its plan
+    requests = [(group.request(camera.view, camera.projection), group.brick_options()) for group in groups]
     rows, top, shown = max(1, FIRST_BAND_PIXELS // w), 0, time.monotonic()
     while top < h and requests:
         if engine.test_break():
@@ -153,8 +156,8 @@ def _cast_bands(engine: bpy.types.RenderEngine, groups: list[frame.VolumeGroup],
         band = (x, y + h - top - rows, w, rows)  # from the bottom left, as GL counts
         engine.update_stats("", f"VolRay: rows {top + 1}..{top + rows} of {h}")
         start = time.monotonic()
-        for request in requests:
-            layer = worker.render(request, camera.size, depth, band)
+        for request, bricks in requests:
+            layer = worker.render(request, camera.size, depth, band, bricks)
             image[top:top + rows] = over(layer, image[top:top + rows])
             if engine.test_break():
                 return False

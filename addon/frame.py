@@ -37,7 +37,7 @@ from ..core.lighting import Light
 from ..core.request import RenderRequest, make_label_request, make_request
 from ..core.sampling import resolve
 from ..core.scene import PlacedVolume, SceneRequest, lights_in, make_scene_request, overlap_groups
-from . import cache, channels, cutters, labels, lights, object_settings, objects, worker
+from . import cache, channels, cutters, labels, lights, object_settings, objects, preferences, worker
 
 
 @dataclass(frozen=True, eq=False)
@@ -56,6 +56,8 @@ class VolumeItem:
     channels: tuple[ChannelStyle, ...] = ()  # a multi-channel volume's (addon/channels.py)
     # a label map's (voxels, table, object's label mode: addon/labels.py), else None
     labels: tuple[Volume, LabelTable, str] | None = None
+    bricked: bool = False  # the object's Bricked and Full Resolution options (worker.BrickOptions)
+    full_resolution: bool = False
 
     @property
     def key(self) -> tuple:
@@ -63,7 +65,14 @@ class VolumeItem:
         return (self.name, self.box_to_world.tobytes(), id(self.volume), self.volume.version, self.window,
                 self.tf.key, self.settings, self.lights, self.cuts,
                 tuple((c.tf.key, c.window, c.visible, c.weight, c.blend) for c in self.channels),
-                None if self.labels is None else (id(self.labels[0]), self.labels[0].version, *self.labels[1:]))
+                None if self.labels is None else (id(self.labels[0]), self.labels[0].version, *self.labels[1:]),
+                self.bricked, self.full_resolution)
+
+    def brick_options(self, upload_seconds: float | None = None) -> worker.BrickOptions:
+        """How its calls treat bricks: its options, the preferences' budgets, and
+        ``upload_seconds`` (None: every brick the frame needs, as final frames wait for)."""
+        return preferences.brick_options(bricked=self.bricked, full_resolution=self.full_resolution,
+                                         upload_seconds=upload_seconds)
 
     def camera(self, view: np.ndarray | Matrix, projection: np.ndarray | Matrix) -> Camera:
         return item_camera(self.box_to_world, view, projection)
@@ -87,10 +96,13 @@ class VolumeItem:
 
     def render(self, view: np.ndarray | Matrix, projection: np.ndarray | Matrix, size: tuple[int, int],
                depth: np.ndarray | None = None, region: tuple[int, int, int, int] | None = None, *,
-               settings: RenderSettings | None = None, tf: TransferFunction | None = None) -> np.ndarray:
+               settings: RenderSettings | None = None, tf: TransferFunction | None = None,
+               upload_seconds: float | None = None) -> np.ndarray:
         """Premultiplied RGBA (H, W, 4), row 0 at the top (see worker.render for region and
-        depth); settings and tf replace the item's own. The item's lights light it, its cuts cut it."""
-        return worker.render(self.request(view, projection, settings=settings, tf=tf), size, depth, region)
+        depth); settings and tf replace the item's own. The item's lights light it, its cuts cut it;
+        a final frame's bricks all (upload_seconds: worker.BrickOptions)."""
+        return worker.render(self.request(view, projection, settings=settings, tf=tf), size, depth, region,
+                             self.brick_options(upload_seconds))
 
     def depth_order(self, view: np.ndarray | Matrix) -> float:
         """Eye-space z of the box centre: smaller is farther (the eye looks down -z)."""
@@ -138,11 +150,20 @@ class VolumeGroup:
                                   Camera.from_matrices(_f64(view), _f64(projection)), settings or self.settings,
                                   lights=lights_in(first.lights, first.box_to_world) or None)
 
+    def brick_options(self, upload_seconds: float | None = None) -> worker.BrickOptions:
+        """How its calls treat bricks (VolumeItem.brick_options; a frame of several volumes
+        renders none bricked, only the budgets apply)."""
+        if len(self.items) == 1:
+            return self.items[0].brick_options(upload_seconds)
+        return preferences.brick_options(upload_seconds=upload_seconds)
+
     def render(self, view: np.ndarray | Matrix, projection: np.ndarray | Matrix, size: tuple[int, int],
                depth: np.ndarray | None = None, region: tuple[int, int, int, int] | None = None, *,
-               settings: RenderSettings | None = None) -> np.ndarray:
-        """Premultiplied RGBA (H, W, 4), row 0 at the top (see worker.render)."""
-        return worker.render(self.request(view, projection, settings=settings), size, depth, region)
+               settings: RenderSettings | None = None, upload_seconds: float | None = None) -> np.ndarray:
+        """Premultiplied RGBA (H, W, 4), row 0 at the top (see worker.render; upload_seconds:
+        worker.BrickOptions)."""
+        return worker.render(self.request(view, projection, settings=settings), size, depth, region,
+                             self.brick_options(upload_seconds))
 
     def depth_order(self, view: np.ndarray | Matrix) -> float:
         """Eye-space z of the centre of the group's world bounding box: smaller is farther."""
@@ -250,7 +271,8 @@ def volume_item(obj: bpy.types.Object, matrix_world: Matrix | None = None,
     except VolRayError as e:
         message = str(e) if str(e).startswith(obj.name) else f"{obj.name}: {e}"
         raise SettingsError(f"volume object {message}") from None
-    return VolumeItem(obj.name, volume, window, tf, settings, placement, box_lights, cuts, styles, label_map)
+    return VolumeItem(obj.name, volume, window, tf, settings, placement, box_lights, cuts, styles, label_map,
+                      obj.volray.bricked, obj.volray.full_resolution)
 
 
 def _volume(obj: bpy.types.Object, frame: float | None = None, wait: bool = True) -> Volume:

@@ -7,6 +7,11 @@ scene with premultiplied alpha. While the view or a volume changes, frames
 are cast at a lower resolution and sample count; a timer asks for a full frame once it rests.
 The lights visible in the view light the volumes (lights.py; none: the headlight).
 
+A bricked volume (core/bricks.py) is drawn at once with the bricks resident, coarse first: each
+draw uploads its plan's missing bricks for at most UPLOAD_SECONDS (on the GL thread, worker.py)
+and, while some are still missing and the last draw loaded more, a timer redraws the view,
+until the frame is the one a final frame would show.
+
 What keeps a volume from being drawn (a GPU error, an unreadable file) and the warnings of its
 render (a reduced level of detail) are the region's problems: drawn as text lines in the view's
 corner (a POST_PIXEL handler, with blf) and printed to the console once each.
@@ -36,6 +41,7 @@ TEXT_MARGIN = 10        # pixels from the view's lower left corner
 MAX_TEXT_LINES = 4
 ERROR_COLOR = (1.0, 0.35, 0.3, 1.0)
 WARNING_COLOR = (1.0, 0.8, 0.3, 1.0)
+UPLOAD_SECONDS = 0.05   # of brick uploads per draw past the coarsest level (progressive refinement)
 
 
 @dataclass
@@ -44,7 +50,8 @@ class _Region:
     changed_at: float = 0.0
     seen_at: float = 0.0
     coarse: bool = False
-    textures: dict = field(default_factory=dict)  # (group name, n) -> (content key, GPUTexture, warnings)
+    # (group name, n) -> (content key, GPUTexture, warnings, bricks drawn while some are missing, else None)
+    textures: dict = field(default_factory=dict)
     problems: list[str] = field(default_factory=list)  # of the last draw, shown in the view
 
 
@@ -124,7 +131,8 @@ def draw_items(items: list[frame.VolumeItem], view: Matrix, projection: Matrix, 
     interactive frame. textures: a cache of last frames by group (reused when nothing changed).
     depth_digest: the depth's digest if the caller has it already. Returns what kept volumes
     from being drawn, and the VolRayWarnings of their renders as ``warning: <object>: ...``
-    (kept with the cached frame, so a warning stays shown while its frame is).
+    (kept with the cached frame, so a warning stays shown while its frame is). A bricked
+    volume's frame still missing bricks is cast again at the next draw (refining()).
     """
     textures = {} if textures is None else textures
     view_key = (_matrix_key(view), _matrix_key(projection), tuple(size), coarse,
@@ -145,14 +153,15 @@ def draw_items(items: list[frame.VolumeItem], view: Matrix, projection: Matrix, 
                 slots[group.name] += 1
                 key = (view_key, group.key)
                 cached = textures.get(slot)
-                if cached is None or cached[0] != key:
+                if cached is None or cached[0] != key or cached[3] is not None:
                     settings = interactive(group.settings) if coarse else group.settings
-                    image = group.render(view, projection, cast_size, cast_depth, settings=settings)
+                    image = group.render(view, projection, cast_size, cast_depth, settings=settings,
+                                         upload_seconds=UPLOAD_SECONDS)
                     found = [f"{WARNING_PREFIX}{item.name}: {_one_line(message)}"
                              for item in group.items for message in worker.volume_warnings(item.volume)]
                     if transform is not None:
                         image = transform.apply(image)
-                    cached = textures[slot] = (key, _texture(image), found)
+                    cached = textures[slot] = (key, _texture(image), found, _missing(group, cached, key))
             except VolRayError as e:
                 problems.append(str(e))
                 continue
@@ -166,6 +175,23 @@ def draw_items(items: list[frame.VolumeItem], view: Matrix, projection: Matrix, 
     for name in set(textures) - drawn:
         del textures[name]
     return problems
+
+
+def _missing(group: frame.VolumeGroup, before: tuple | None, key: tuple) -> int | None:
+    """The bricks a bricked group's frame drew while some of its plan are still to load, or
+    None: complete, or no further along than the last cast of the same view (bricks that keep
+    pushing each other out of one pool), so the view stops asking for redraws."""
+    bricks = worker.brick_frame(group.items[0].volume) if len(group.items) == 1 else None
+    if bricks is None or bricks.complete:
+        return None
+    if before is not None and before[0] == key and before[3] is not None and bricks.drawn <= before[3]:
+        return None
+    return bricks.drawn
+
+
+def refining(textures: dict) -> bool:
+    """Whether a frame of ``textures`` (draw_items' cache) is still missing bricks it is loading."""
+    return any(cached[3] is not None for cached in textures.values())
 
 
 def _visible_volumes(context: bpy.types.Context) -> list[tuple[bpy.types.Object, Matrix]]:
@@ -220,6 +246,8 @@ def _draw() -> None:
     problems += draw_items(items, rv3d.view_matrix, rv3d.window_matrix, size, depth,
                             coarse=state.coarse, textures=state.textures, depth_digest=digest, transform=transform)
     state.problems = problems
+    if refining(state.textures) and not bpy.app.timers.is_registered(_load_bricks):
+        bpy.app.timers.register(_load_bricks, first_interval=0.0)
     for problem in set(problems) - _reported:  # once each, not every frame
         print(f"VolRay: {problem}")
         _reported.add(problem)
@@ -273,6 +301,23 @@ def _make_view_transform() -> None:
     handlers.tag_view3d_redraw()
 
 
+def _load_bricks() -> None:
+    """Timer: redraws the views whose bricked volumes are still loading bricks (a draw handler
+    cannot tag its own region)."""
+    _tag_regions(lambda state: refining(state.textures))
+
+
+def _tag_regions(wanted) -> None:
+    wm = bpy.context.window_manager
+    for window in wm.windows if wm is not None else ():
+        for area in window.screen.areas:
+            if area.type == "VIEW_3D":
+                for region in area.regions:
+                    state = _regions.get(region.as_pointer()) if region.type == "WINDOW" else None
+                    if state is not None and wanted(state):
+                        region.tag_redraw()
+
+
 def _refine() -> float | None:
     """Timer: redraws views whose last frame was coarse once they have rested."""
     now = time.monotonic()
@@ -281,13 +326,7 @@ def _refine() -> float | None:
         return None
     if any(now - r.changed_at < REST_SECONDS for r in waiting):
         return REST_SECONDS  # still moving somewhere: look again later
-    wm = bpy.context.window_manager
-    for window in wm.windows if wm is not None else ():
-        for area in window.screen.areas:
-            if area.type == "VIEW_3D":
-                for region in area.regions:
-                    if region.type == "WINDOW" and region.as_pointer() in _regions:
-                        region.tag_redraw()
+    _tag_regions(lambda state: True)
     return None
 
 
@@ -308,7 +347,7 @@ def unregister() -> None:
     if _text_handle is not None:
         bpy.types.SpaceView3D.draw_handler_remove(_text_handle, "WINDOW")
         _text_handle = None
-    for timer in (_refine, _make_view_transform):
+    for timer in (_refine, _make_view_transform, _load_bricks):
         if bpy.app.timers.is_registered(timer):
             bpy.app.timers.unregister(timer)
     _regions.clear()

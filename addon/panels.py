@@ -8,7 +8,7 @@ import bpy
 
 from ..core import SettingsError
 from ..core.settings import GROUPS, SETTINGS
-from . import api, cache, cutters, histogram, object_settings, objects
+from . import api, cache, cutters, histogram, object_settings, objects, worker
 from .panel_base import VOLUME_PANEL, VolumePanelBase
 from .presets import PresetsMenu
 
@@ -120,7 +120,20 @@ class VolumePanel(VolumePanelBase, bpy.types.Panel):
             col = layout.column(align=True)
             col.label(text=f"{w} x {h} x {d} {volume.data.dtype.newbyteorder('=').name}", icon="INFO")
             col.label(text="Spacing " + " ".join(f"{v:g}" for v in volume.spacing))
+        draw_bricks(layout, obj, volume)
         layout.operator("volray.reload", icon="FILE_REFRESH")
+
+
+def draw_bricks(layout: bpy.types.UILayout, obj: bpy.types.Object, volume) -> None:
+    """The Bricked and Full Resolution options, and what the volume's latest bricked frame drew."""
+    col = layout.column(heading="Bricks", align=True)
+    col.prop(obj.volray, "bricked")
+    col.prop(obj.volray, "full_resolution")
+    bricks = None if volume is None else worker.brick_frame(volume)
+    if bricks is not None:
+        levels = ", ".join(f"{count} at level {level}" for level, count in sorted(bricks.plan.levels().items()))
+        col.label(text=f"Last frame: {levels}" + (f", {bricks.pending} loading" if bricks.pending else ""),
+                  icon="ERROR" if bricks.plan.coarsened else "INFO")
 
 
 class TransferPanel(VolumePanelBase, bpy.types.Panel):

@@ -137,6 +137,14 @@ class VolRaySettings(bpy.types.PropertyGroup):
         name="Cutters", type=Cutter,
         description="Empties and meshes that cut this volume: boxes crop or cut away, planes clip")
     active_cutter: IntProperty(name="Active Cutter", default=0, min=0, options={"HIDDEN"})
+    bricked: BoolProperty(
+        name="Bricked", default=False,
+        description="Render through a brick pool at the detail the view needs even where the volume fits "
+                    "the GPU budget as one texture (beyond the budget it always does)")
+    full_resolution: BoolProperty(
+        name="Full Resolution", default=False,
+        description="Bricked frames load level 0 wherever the view sees the volume (the CLI's "
+                    "--full-resolution); the viewport refines to it over its next draws")
 
     @property
     def transfer_ramp(self) -> bpy.types.ColorRamp | None:

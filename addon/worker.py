@@ -19,15 +19,20 @@ freezes daemon threads, so shutdown lets a running job finish and the context go
 
 from __future__ import annotations
 
+import os
 import queue
 import threading
+import weakref
 from collections.abc import Callable
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
 from ..core import VolRayError, Volume
+from ..core.bricks import attach, detach, pyramid_of, set_host_budget
 from ..core.errors import GpuError
+from ..core.gpu.lod import CACHE_ENV, build_pyramid, cache_folder
 from ..core.request import RenderRequest
 
 # Longer than any one call should take (a band of a final frame, a viewport frame, the first
@@ -36,6 +41,35 @@ WAIT_SECONDS = 120.0
 # How long shutdown waits for the thread to finish its job and release the context; past it
 # (a hung driver) the thread is left to the process's end rather than holding up Blender's exit.
 STOP_SECONDS = 5.0
+
+
+# the cache folder the environment names (VOLRAY_CACHE), where the preferences name none
+_ENVIRONMENT_CACHE = os.environ.get(CACHE_ENV)
+
+
+@dataclass(frozen=True)
+class BrickOptions:
+    """How a call treats bricked volumes (core/bricks.py). ``bricked``: through the brick pool
+    even where one texture would fit; ``full_resolution``: level 0 wherever the view sees the
+    volume (bricked, as the CLI's --full-resolution); ``upload_seconds``: bricks uploaded past
+    the coarsest level for at most this long a call, the rest left to the next calls (the
+    viewport's progressive refinement); None: every brick the frame needs (final frames).
+    The budgets (None: the core's defaults) and the pyramid cache (folder, None: the core's;
+    ``disk_cache``: bytes it may hold, None: no limit) are the preferences'."""
+
+    bricked: bool = False
+    full_resolution: bool = False
+    upload_seconds: float | None = None
+    gpu_budget: int | None = None
+    host_budget: int | None = None
+    cache_folder: str | None = None
+    disk_cache: int | None = None
+
+
+# the volumes (by their voxels) given a pyramid for their Bricked option, so turning it off
+# detaches it again; and the latest bricked frame of each volume
+_forced: dict[int, weakref.ref] = {}
+_brick_frames: dict[int, tuple[weakref.ref, Any]] = {}
 
 
 class HungDriverError(GpuError):
@@ -131,7 +165,7 @@ def call(job: Callable[[_Worker], Any], timeout: float | None = None) -> Any:
 
 
 def render(request: RenderRequest, size: tuple[int, int], depth: np.ndarray | None = None,
-           region: tuple[int, int, int, int] | None = None) -> np.ndarray:
+           region: tuple[int, int, int, int] | None = None, bricks: BrickOptions | None = None) -> np.ndarray:
     """Raycaster.render_request on the worker: premultiplied RGBA (H, W, 4), row 0 at the top.
 
     region (x, y, w, h), from the bottom left of the ``size`` frame: only those pixels are
@@ -140,24 +174,110 @@ def render(request: RenderRequest, size: tuple[int, int], depth: np.ndarray | No
     request's window is a uniform, not part of the texture: objects that share a file (and
     its upload) may each have their own.
 
+    A volume that does not fit the GPU budget as one texture renders through a brick pool as
+    ``bricks`` says (default: BrickOptions()); its frame is brick_frame(volume).
     What was lost on the way (a reduced level of detail) comes from volume_warnings().
     """
+    options = bricks or BrickOptions()
 
     def job(worker: _Worker) -> np.ndarray:
         raycaster = worker.raycaster()
-        if region is None:
-            return raycaster.render_request(request, size, depth)
-        x, y, w, h = region
-        target = raycaster.target(size)
-        target.scissor = region
+        volume = _configure(raycaster, request, options)
+        raycaster.last_bricks = None
         try:
-            raycaster.draw_request(target, request, depth)
+            if region is None:
+                return raycaster.render_request(request, size, depth)
+            x, y, w, h = region
+            target = raycaster.target(size)
+            target.scissor = region
+            try:
+                raycaster.draw_request(target, request, depth)
+            finally:
+                target.scissor = None
+            pixels = np.frombuffer(target.read(viewport=region, components=4, dtype="f4"), dtype=np.float32)
+            return pixels.reshape(h, w, 4)[::-1].copy()
         finally:
-            target.scissor = None
-        pixels = np.frombuffer(target.read(viewport=region, components=4, dtype="f4"), dtype=np.float32)
-        return pixels.reshape(h, w, 4)[::-1].copy()
+            if volume is not None:
+                _note_bricks(volume, raycaster.last_bricks)
 
     return call(job)
+
+
+def _configure(raycaster, request, options: BrickOptions) -> Volume | None:
+    """Sets the ray caster's budgets and brick options for one call (on the GL thread) and
+    attaches or detaches the pyramid of a volume's Bricked option; returns the request's one
+    volume (None for a frame of several)."""
+    raycaster.bricked = True  # beyond the budget: the detail the view needs, not all of it coarser
+    raycaster.full_resolution = options.full_resolution
+    raycaster.memory.override = options.gpu_budget
+    raycaster.bricks.upload_seconds = options.upload_seconds
+    set_host_budget(options.host_budget)
+    folder = options.cache_folder or _ENVIRONMENT_CACHE
+    if folder:
+        os.environ[CACHE_ENV] = folder  # the core's one knob for the folder its pyramids go to
+    else:
+        os.environ.pop(CACHE_ENV, None)
+    volume = getattr(request, "volume", None)
+    if volume is None:
+        return None
+    key = id(volume.data)
+    forced = _forced.get(key)
+    if forced is not None and forced() is not volume.data:
+        del _forced[key]
+        forced = None
+    if options.bricked and volume.channel_count == 1 and pyramid_of(volume) is None:
+        attach(volume, build_pyramid(volume.data, volume.name, progress=True))
+        _forced[key] = weakref.ref(volume.data)
+        _prune_pyramids(options.disk_cache)
+    elif forced is not None and not (options.bricked or options.full_resolution):
+        detach(volume)
+        del _forced[key]
+    return volume
+
+
+def _note_bricks(volume: Volume, frame) -> None:
+    """Keeps ``frame`` as the volume's latest bricked frame (None: it rendered through one texture)."""
+    for key, (ref, _) in list(_brick_frames.items()):
+        if ref() is None:
+            del _brick_frames[key]
+    if frame is None:
+        _brick_frames.pop(id(volume), None)
+    else:
+        _brick_frames[id(volume)] = (weakref.ref(volume), frame)
+
+
+def _prune_pyramids(limit: int | None) -> None:
+    """Removes the least recently built pyramids of the cache folder (core.gpu.lod.cache_folder)
+    until it holds at most ``limit`` bytes; the newest always stays (it is in use)."""
+    root = cache_folder()
+    if limit is None or not root.is_dir():
+        return
+    entries = []
+    for folder in root.iterdir():
+        done = folder / "done.json"
+        if folder.is_dir() and done.exists():
+            entries.append((done.stat().st_mtime, sum(f.stat().st_size for f in folder.iterdir()), folder))
+    entries.sort()
+    total = sum(size for _, size, _ in entries)
+    for _, size, folder in entries[:-1]:
+        if total <= limit:
+            break
+        try:
+            for file in folder.iterdir():
+                file.unlink()
+            folder.rmdir()
+        except OSError:  # in use elsewhere (a memory map on Windows): left for later
+            continue
+        total -= size
+
+
+def brick_frame(volume: Volume):
+    """The latest bricked frame of ``volume`` (core.gpu.bricks.BrickFrame: its plan, the bricks
+    it drew and those still to load), or None where it rendered through one texture."""
+    entry = _brick_frames.get(id(volume))
+    if entry is None or entry[0]() is not volume:
+        return None
+    return entry[1]
 
 
 def volume_warnings(volume: Volume) -> list[str]:
@@ -167,7 +287,9 @@ def volume_warnings(volume: Volume) -> list[str]:
     the GL thread run at once."""
     if _worker is None:
         return []
-    return call(lambda w: w._raycaster.volumes.warnings_of(volume) if w._raycaster is not None else [])
+    found = call(lambda w: w._raycaster.volumes.warnings_of(volume) if w._raycaster is not None else [])
+    bricked = brick_frame(volume)
+    return found + ([bricked.warning] if bricked is not None and bricked.warning else [])
 
 
 def stats() -> dict[str, int]:

@@ -195,8 +195,8 @@ def test_the_histogram_is_drawn_under_the_ramp_and_cached(volray, raw_volume, mo
 @pytest.fixture
 def small_gpu(volray, monkeypatch, tmp_path):
     """A fresh GL worker with a 600 KiB GPU budget (VOLRAY_GPU_MEMORY_BUDGET) and a 64^3 volume
-    whose lit texture (value and gradient, 8 bytes a voxel: 2 MiB) only fits at level of detail 1
-    (256 KiB, beside ~80 KiB of tables and target)."""
+    whose tricubic texture (float32: 1 MiB) only fits at level of detail 1 (128 KiB, beside
+    ~80 KiB of tables and target)."""
     volray.addon.worker.shutdown()  # nothing another test uploaded counts against the budget
     monkeypatch.setenv("VOLRAY_GPU_MEMORY_BUDGET", "600K")
     z, y, x = np.mgrid[0:64, 0:64, 0:64] / 63.0
@@ -206,6 +206,9 @@ def small_gpu(volray, monkeypatch, tmp_path):
     obj = volray.addon.api.import_volume(path, volray.addon.api.Hints(dims=(64, 64, 64)))
     obj.volray.table_size_auto, obj.volray.table_size = False, 64
     obj.volray.rays, obj.volray.samples = 1, 128
+    # tricubic: a frame the brick pool does not take, so the whole volume is downsampled (its
+    # float32 texture of 1 MiB fits at level 1 too); trilinear frames would render bricked
+    obj.volray.filter = "cubic"
     yield obj
     volray.addon.worker.shutdown()
 
