@@ -182,6 +182,7 @@ def render(request: RenderRequest, size: tuple[int, int], depth: np.ndarray | No
 
     def job(worker: _Worker) -> np.ndarray:
         raycaster = worker.raycaster()
+        built = getattr(request, "volume", None) is not None and pyramid_of(request.volume) is not None
         volume = _configure(raycaster, request, options)
         raycaster.last_bricks = None
         try:
@@ -199,6 +200,8 @@ def render(request: RenderRequest, size: tuple[int, int], depth: np.ndarray | No
         finally:
             if volume is not None:
                 _note_bricks(volume, raycaster.last_bricks)
+                if not built and pyramid_of(volume) is not None:  # built for this call
+                    _prune_pyramids(options.disk_cache)
 
     return call(job)
 
@@ -228,7 +231,6 @@ def _configure(raycaster, request, options: BrickOptions) -> Volume | None:
     if options.bricked and volume.channel_count == 1 and pyramid_of(volume) is None:
         attach(volume, build_pyramid(volume.data, volume.name, progress=True))
         _forced[key] = weakref.ref(volume.data)
-        _prune_pyramids(options.disk_cache)
     elif forced is not None and not (options.bricked or options.full_resolution):
         detach(volume)
         del _forced[key]
