@@ -33,6 +33,7 @@ from ..core import VolRayError, Volume
 from ..core.bricks import attach, detach, pyramid_of, set_host_budget
 from ..core.errors import GpuError
 from ..core.gpu.lod import CACHE_ENV, build_pyramid, cache_folder
+from ..core.gpu.variants import texture_form
 from ..core.request import RenderRequest
 
 # Longer than any one call should take (a band of a final frame, a viewport frame, the first
@@ -70,6 +71,7 @@ class BrickOptions:
 # detaches it again; and the latest bricked frame of each volume
 _forced: dict[int, weakref.ref] = {}
 _brick_frames: dict[int, tuple[weakref.ref, Any]] = {}
+_build_lock = threading.Lock()
 
 
 class HungDriverError(GpuError):
@@ -179,11 +181,11 @@ def render(request: RenderRequest, size: tuple[int, int], depth: np.ndarray | No
     What was lost on the way (a reduced level of detail) comes from volume_warnings().
     """
     options = bricks or BrickOptions()
+    volume = _prepare_bricks(request, options)
 
     def job(worker: _Worker) -> np.ndarray:
         raycaster = worker.raycaster()
-        built = getattr(request, "volume", None) is not None and pyramid_of(request.volume) is not None
-        volume = _configure(raycaster, request, options)
+        _configure(raycaster, options)
         raycaster.last_bricks = None
         try:
             if region is None:
@@ -200,41 +202,66 @@ def render(request: RenderRequest, size: tuple[int, int], depth: np.ndarray | No
         finally:
             if volume is not None:
                 _note_bricks(volume, raycaster.last_bricks)
-                if not built and pyramid_of(volume) is not None:  # built for this call
-                    _prune_pyramids(options.disk_cache)
 
     return call(job)
 
 
-def _configure(raycaster, request, options: BrickOptions) -> Volume | None:
-    """Sets the ray caster's budgets and brick options for one call (on the GL thread) and
-    attaches or detaches the pyramid of a volume's Bricked option; returns the request's one
-    volume (None for a frame of several)."""
+def _configure(raycaster, options: BrickOptions) -> None:
+    """Sets the ray caster's budgets and brick options for one call (on the GL thread)."""
     raycaster.bricked = True  # beyond the budget: the detail the view needs, not all of it coarser
     raycaster.full_resolution = options.full_resolution
     raycaster.memory.override = options.gpu_budget
     raycaster.bricks.upload_seconds = options.upload_seconds
     set_host_budget(options.host_budget)
+
+
+def _prepare_bricks(request, options: BrickOptions) -> Volume | None:
+    """The request's one volume (None for a frame of several), its pyramid attached where it
+    renders bricked: beyond the GPU budget as one texture, or by its Bricked or Full
+    Resolution option (detached again once both are off, where it fits). Built here, on the
+    calling thread, not the GL thread, whose wait is for a driver: a large file's pyramid
+    takes minutes the first time (a progress bar on the console), then comes from the cache
+    folder, which is pruned to its size after each build."""
     folder = options.cache_folder or _ENVIRONMENT_CACHE
     if folder:
         os.environ[CACHE_ENV] = folder  # the core's one knob for the folder its pyramids go to
     else:
         os.environ.pop(CACHE_ENV, None)
     volume = getattr(request, "volume", None)
-    if volume is None:
+    if not isinstance(request, RenderRequest) or volume is None:
         return None
+    form = texture_form(request.shading, request.settings.filter, volume.channel_count)
+    if request.channels or volume.channel_count != 1 or form == "cubic":
+        return volume  # frames the brick pool does not take
     key = id(volume.data)
     forced = _forced.get(key)
     if forced is not None and forced() is not volume.data:
         del _forced[key]
         forced = None
-    if options.bricked and volume.channel_count == 1 and pyramid_of(volume) is None:
-        attach(volume, build_pyramid(volume.data, volume.name, progress=True))
-        _forced[key] = weakref.ref(volume.data)
-    elif forced is not None and not (options.bricked or options.full_resolution):
+    wanted = options.bricked or options.full_resolution
+    if pyramid_of(volume) is None:
+        beyond = call(lambda worker: _beyond_one_texture(worker.raycaster(), volume, form, options.gpu_budget))
+        if not (wanted or beyond):
+            return volume
+        with _build_lock:  # the viewport and a render job may ask at once
+            if pyramid_of(volume) is None:
+                attach(volume, build_pyramid(volume.data, volume.name, progress=True))
+                if not beyond:
+                    _forced[key] = weakref.ref(volume.data)
+                _prune_pyramids(options.disk_cache)
+    elif forced is not None and not wanted:
         detach(volume)
         del _forced[key]
     return volume
+
+
+def _beyond_one_texture(raycaster, volume: Volume, form: str, gpu_budget: int | None) -> bool:
+    """Whether ``volume``'s texture of ``form`` would be coarser than level 0 within the budget."""
+    raycaster.memory.override = gpu_budget
+    try:
+        return raycaster.volumes.choose_level(volume, 0, form) > 0
+    except GpuError:  # not even its coarsest level fits: the brick pool says how it stands
+        return True
 
 
 def _note_bricks(volume: Volume, frame) -> None:

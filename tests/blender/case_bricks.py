@@ -157,11 +157,16 @@ def test_the_pyramid_cache_keeps_within_its_size(volray, bricks, tmp_path):
     (_field()[::2, ::2, ::2] // 2).tofile(other_path)
     other = api.import_volume(other_path, api.Hints(dims=(48, 48, 48), dtype="uint16"))
     view, projection = view_matrices(volray)
-    for obj in (bricks, other):
-        obj.volray.bricked = True
-        assert api.render(obj, view, projection, (16, 16))[..., 3].max() > 0
+    # one bricked beyond the GPU budget, the other by its option: each build prunes the cache
+    _preferences(volray).gpu_budget = "600K"
+    assert api.render(bricks, view, projection, (16, 16))[..., 3].max() > 0
+    assert volray.addon.worker.brick_frame(api.volume_of(bricks)) is not None
+    first = list((tmp_path / "pyramids").glob("*/done.json"))
+    _preferences(volray).property_unset("gpu_budget")
+    other.volray.bricked = True
+    assert api.render(other, view, projection, (16, 16))[..., 3].max() > 0
     kept = list((tmp_path / "pyramids").glob("*/done.json"))
-    assert len(kept) == 1  # the newest; the older one went beyond the size
+    assert len(first) == 1 and len(kept) == 1 and kept != first  # the newest; the older went beyond the size
 
 
 def test_the_viewport_refines_draw_by_draw_to_the_final_frames_plan(volray, bricks, monkeypatch):
