@@ -132,6 +132,8 @@ def render_frame(engine: bpy.types.RenderEngine, depsgraph: bpy.types.Depsgraph)
         raise
     for message in dict.fromkeys(" ".join(m.split()) for item in items for m in worker.volume_warnings(item.volume)):
         engine.report({"WARNING"}, f"VolRay: {message}")  # once each, not per band
+        if layer_of is not None:  # a volume layer's reports never reach the render it is part of
+            print(f"VolRay: {message}", flush=True)
     if not done:
         engine.end_result(result, cancel=True)
         return False

@@ -202,3 +202,18 @@ def test_the_viewport_refines_draw_by_draw_to_the_final_frames_plan(volray, bric
     assert set(worker.brick_frame(volume).plan.bricks) == last_plan and worker.brick_frame(volume).complete
     np.testing.assert_allclose(image, final, atol=1e-5)
     assert not np.allclose(first, final, atol=1e-3)  # the first draw was coarser
+
+
+def test_a_cycles_composite_waits_for_the_bricks_and_says_when_coarser(volray, bricks, tmp_path, capfd):
+    scene = bpy.context.scene
+    _preferences(volray).gpu_budget = "600K"
+    volray_frame, _, _ = _render(volray, bricks, tmp_path, "volray")
+    scene.render.engine = "CYCLES"
+    scene.cycles.samples, scene.cycles.use_denoising = 1, False
+    capfd.readouterr()
+    image, _, frame = _render(volray, bricks, tmp_path, "cycles")
+    printed = capfd.readouterr().out
+    assert frame is not None and frame.complete and frame.plan.coarsened
+    assert "VolRay: blob.raw: the view needs at least " in printed and "rendering coarser levels" in printed
+    assert image[..., 3].max() > 0.3  # the volume is in the frame, coarser, never blank
+    np.testing.assert_allclose(image, volray_frame, atol=2e-4)  # the same bricks as VolRay's own frame
