@@ -76,7 +76,8 @@ def test_manifest_names_wheels_for_every_platform_and_python():
     assert manifest["blender_version_min"] == "4.2.0"
     assert set(manifest["platforms"]) == set(PLATFORMS)
     wheels = [Path(w).name for w in manifest["wheels"]]
-    for package in ("moderngl", "glcontext"):
+    assert {"moderngl", "glcontext", "numcodecs"} <= set(build_extension.PINS)
+    for package in build_extension.PINS:
         assert len({w.split("-")[1] for w in wheels if w.startswith(package + "-")}) == 1  # one pinned version
         for python in ("cp311", "cp313"):
             for platform, tag in PLATFORMS.items():
@@ -87,18 +88,21 @@ def test_manifest_names_wheels_for_every_platform_and_python():
         found = [w for w in wheels if w.lower().startswith(package.replace("-", "_") + "-")]
         assert len(found) == 1 and found[0].split("-")[1:] == [version, found[0].split("-")[2], "none", "any.whl"] \
             and "py3" in found[0].split("-")[2].split("."), (package, found)
-    for package in ("pydicom", "tifffile", "nibabel", "packaging"):
+    for package in ("pydicom", "tifffile", "nibabel", "packaging", "zarr"):
         assert package in build_extension.PURE_PINS
     for shipped in ("numpy", "openimageio", "openvdb", "requests"):  # Blender's own
         assert not any(w.lower().startswith(shipped) for w in wheels), shipped
 
 
-def test_the_bundled_wheels_are_closed_under_their_requirements():
-    pinned = {Path(w).name for w in tomllib.loads((ROOT / "blender_manifest.toml").read_text())["wheels"]
-              if "-none-any" in w}
-    wheels = build_extension.ensure_pure_wheels()  # fetched here too: this may run before the build
+def test_the_bundled_wheels_are_closed_under_their_requirements(monkeypatch):
+    pinned = {Path(w).name for w in tomllib.loads((ROOT / "blender_manifest.toml").read_text())["wheels"]}
+    wheels = build_extension.ensure_wheels()  # fetched here too: this may run before the build
     assert {w.name for w in wheels} == pinned
     assert build_extension.missing_requirements(wheels) == []
+    # zarr asks numcodecs for its crc32c extra, which numcodecs itself does not need: unpinned, it is missing
+    monkeypatch.delitem(build_extension.PINS, "crc32c")
+    problems = build_extension.missing_requirements([w for w in wheels if not w.name.startswith("crc32c-")])
+    assert problems and all(p.startswith("numcodecs-") and "crc32c>=2.7" in p for p in problems), problems
 
 
 def _fake_wheel(folder: Path, name: str, *metadata: str) -> Path:
@@ -133,9 +137,9 @@ def test_zip_holds_exactly_the_extension(extension_zips, python):
     for needed in ("blender_manifest.toml", "__init__.py", "addon/__init__.py", "addon/shaders/raycast.glsl",
                    "core/__init__.py", "core/gpu/raycaster.py", "core/io/nifti.py", "core/io/vtk.py"):
         assert needed in names
-    # this Python's moderngl and glcontext for each platform, no other Python's, every pure wheel
+    # this Python's compiled wheels for each platform, no other Python's, every pure wheel
     compiled = {w for w in wheels if "-none-any" not in w}
-    assert len(compiled) == 2 * len(PLATFORMS)
+    assert len(compiled) == len(build_extension.PINS) * len(PLATFORMS)
     assert all(f"-{python_tag(python)}-" in w for w in compiled), compiled
     assert len(wheels) == len(compiled) + len(build_extension.PURE_PINS)
     # the rest of the manifest is the repository's

@@ -1,8 +1,9 @@
 """Build and validate the VolRay extension zips: ``python tools/build_extension.py``.
 
-1. makes sure wheels/ holds the pinned wheels: moderngl and glcontext for every platform and
-   Python the manifest targets, and one pure (py3-none-any) wheel of each reader dependency
-   and of their own dependencies, checked to be closed under Requires-Dist for Blender's
+1. makes sure wheels/ holds the pinned wheels: the compiled ones (moderngl, glcontext, and
+   zarr's numcodecs, pyyaml and crc32c) for every platform and Python the manifest targets,
+   and one pure (py3-none-any) wheel of each reader dependency and of their own dependencies,
+   all checked to be closed under Requires-Dist (extras asked for included) for Blender's
    Pythons (pip download; the pip cache makes re-runs cheap),
 2. writes that list into blender_manifest.toml (``--check`` fails instead when it differs),
 3. for each of Blender's Pythons (tools/blender_lines.py), stages exactly what the extension
@@ -49,13 +50,18 @@ STAGE = DIST / "stage"
 INCLUDE = ("blender_manifest.toml", "__init__.py", "addon/**/*.py", "addon/shaders/*.glsl", "core/**/*.py")
 EXCLUDE = ("core/bench",)  # benchmarks: a developer's tool, never run inside Blender
 
-# One version for every platform: moderngl 5.13 has no macos-x64 wheels, 5.12 has them all.
-PINS = {"moderngl": "5.12.0", "glcontext": "3.0.0"}
-# What the readers import on use (core/io/_modules.py), and what those need in turn: pure
-# wheels, one each. Each version is the newest that still installs on Python 3.11 with numpy
-# 1.26 (Blender 4.2 - 4.5): tifffile 2026.4 needs Python 3.12, nibabel 5.4 numpy 2.
+# Compiled wheels: one version for every platform and Python. moderngl 5.13 has no macos-x64
+# wheels, 5.12 has them all. numcodecs, pyyaml (for donfig) and crc32c are zarr's: numcodecs
+# 0.17 needs numpy 2, pyyaml 6.0.4+ has no macos-x64 wheels.
+PINS = {"moderngl": "5.12.0", "glcontext": "3.0.0", "numcodecs": "0.16.6", "pyyaml": "6.0.3", "crc32c": "2.9.post0"}
+# What the readers import on use (core/io/_modules.py, core/io/zarr_store.py), and what those
+# need in turn: pure wheels, one each. Each version is the newest that still installs on Python
+# 3.11 with numpy 1.26 (Blender 4.2 - 5.0) and on every platform: tifffile 2026.4 needs Python
+# 3.12, nibabel 5.4 numpy 2; zarr 3.1.4+ needs google-crc32c, which has no cp313 wheel for the
+# macOS 11 that Blender supports (zarr 3.1.3 checksums with crc32c through numcodecs[crc32c]).
 PURE_PINS = {"pydicom": "3.0.2", "tifffile": "2026.3.3", "nibabel": "5.3.2", "pynrrd": "1.1.3",
-             "packaging": "26.4", "importlib-resources": "7.1.0", "typing-extensions": "4.16.0", "mrcfile": "1.5.4"}
+             "packaging": "26.4", "importlib-resources": "7.1.0", "typing-extensions": "4.16.0", "mrcfile": "1.5.4",
+             "zarr": "3.1.3", "donfig": "0.8.1.post1"}
 # What Blender's own Python holds that a bundled wheel may require (never bundled), the oldest
 # version per Python: the numpy the lines on Python 3.11 bundle; bpy 5.1+ requires numpy >= 2.2.
 BLENDER_SHIPS = {"numpy": {known.python: known.numpy or "2.2.0" for known in reversed(LINES)}}
@@ -89,7 +95,8 @@ def _blender_platforms(wheel: Path) -> set[str]:
 
 def _matches(wheel: Path, package: str, python: str, platform: str) -> bool:
     name, version, tag = wheel.stem.split("-")[:3]
-    return (name == package and version == PINS[package] and tag == python_tag(python)
+    return (canonicalize_name(name) == canonicalize_name(package) and version == PINS[package]
+            and tag == python_tag(python)
             and platform in _blender_platforms(wheel))
 
 
@@ -128,27 +135,43 @@ def wheel_metadata(wheel: Path) -> tuple[str | None, list[str]]:
     return metadata.get("Requires-Python"), metadata.get_all("Requires-Dist") or []
 
 
+def _wheel_pythons(wheel: Path) -> tuple[str, ...]:
+    """Blender's Pythons that load ``wheel``: all for a pure one, else the one its tag names."""
+    tag = wheel.stem.split("-")[2]
+    return PYTHONS if "py3" in tag.split(".") else tuple(p for p in PYTHONS if python_tag(p) == tag)
+
+
 def missing_requirements(wheels: list[Path]) -> list[str]:
-    """What the pure wheels require, for each of Blender's Pythons, that neither another pinned
-    wheel nor Blender itself provides (at a version that satisfies it)."""
+    """What the wheels require, on each of Blender's Pythons that loads them, that neither another
+    pinned wheel nor Blender itself provides (at a version that satisfies it). A requirement with
+    extras (zarr's numcodecs[crc32c]) holds the required wheel to what those extras add."""
+    requirements_of = {wheel: wheel_metadata(wheel) for wheel in wheels}
+    asked: dict[str, set[str]] = {}  # package -> the extras another wheel asks of it
+    for _, lines in requirements_of.values():
+        for line in lines:
+            requirement = Requirement(line)
+            if requirement.marker is None or requirement.marker.evaluate({"extra": ""}):
+                asked.setdefault(canonicalize_name(requirement.name), set()).update(requirement.extras)
+    pins = {canonicalize_name(k): v for k, v in (PINS | PURE_PINS).items()}
     problems = []
-    for wheel in wheels:
-        requires_python, requirements = wheel_metadata(wheel)
-        for python in PYTHONS:
+    for wheel, (requires_python, lines) in requirements_of.items():
+        extras = {""} | asked.get(canonicalize_name(wheel.stem.split("-")[0]), set())
+        for python in _wheel_pythons(wheel):
             if requires_python and python + ".0" not in SpecifierSet(requires_python):
                 problems.append(f"{wheel.name} needs Python {requires_python}, Blender has {python}")
-            environment = {"python_version": python, "python_full_version": python + ".0", "extra": ""}
-            for line in requirements:
+            for line in lines:
                 requirement = Requirement(line)
-                if requirement.marker is not None and not requirement.marker.evaluate(environment):
+                if requirement.marker is not None and not any(
+                        requirement.marker.evaluate({"python_version": python, "python_full_version": python + ".0",
+                                                     "extra": extra}) for extra in extras):
                     continue
                 name = canonicalize_name(requirement.name)
-                pinned = {canonicalize_name(k): v for k, v in PURE_PINS.items()}.get(name)
+                pinned = pins.get(name)
                 shipped = BLENDER_SHIPS.get(name, {}).get(python)
                 have = pinned or shipped
                 if have is None:
                     problems.append(f"{wheel.name} requires {requirement} on Python {python}: "
-                                    "add it to PURE_PINS")
+                                    "add it to PURE_PINS (or PINS, compiled)")
                 elif have not in requirement.specifier:
                     problems.append(f"{wheel.name} requires {requirement} on Python {python}, "
                                     f"{'the pin' if pinned else 'Blender'} has {have}")
@@ -157,10 +180,9 @@ def missing_requirements(wheels: list[Path]) -> list[str]:
 
 def ensure_wheels() -> list[Path]:
     """The pinned wheels: one per (package, Python, platform) for the compiled ones, one each
-    for the pure ones, downloading what is missing."""
+    for the pure ones, downloading what is missing; SystemExit where they are not closed under
+    their requirements."""
     pure = ensure_pure_wheels()
-    if problems := missing_requirements(pure):
-        raise SystemExit("the bundled wheels are not self-contained:\n  " + "\n  ".join(problems))
     chosen = []
     for package in PINS:
         for python in PYTHONS:
@@ -176,7 +198,10 @@ def ensure_wheels() -> list[Path]:
                 if not have:
                     raise SystemExit(f"pip found no {package} {PINS[package]} wheel for Python {python} on {platform}")
                 chosen.append(have[0])
-    return sorted(set(chosen) | set(pure))
+    wheels = sorted(set(chosen) | set(pure))
+    if problems := missing_requirements(wheels):
+        raise SystemExit("the bundled wheels are not self-contained:\n  " + "\n  ".join(problems))
+    return wheels
 
 
 def _excluded(relative: Path) -> bool:
