@@ -1,7 +1,7 @@
 """Build and validate the VolRay extension zips: ``python tools/build_extension.py``.
 
-1. makes sure wheels/ holds the pinned wheels: the compiled ones (moderngl, glcontext, and
-   zarr's numcodecs, pyyaml and crc32c) for every platform and Python the manifest targets,
+1. makes sure wheels/ holds the pinned wheels: the compiled ones (moderngl, glcontext, zarr's
+   numcodecs, pyyaml and crc32c, aiohttp and its own) for every platform and Python the manifest targets,
    and one pure (py3-none-any) wheel of each reader dependency and of their own dependencies,
    all checked to be closed under Requires-Dist (extras asked for included) for Blender's
    Pythons (pip download; the pip cache makes re-runs cheap),
@@ -52,8 +52,10 @@ EXCLUDE = ("core/bench",)  # benchmarks: a developer's tool, never run inside Bl
 
 # Compiled wheels: one version for every platform and Python. moderngl 5.13 has no macos-x64
 # wheels, 5.12 has them all. numcodecs, pyyaml (for donfig) and crc32c are zarr's: numcodecs
-# 0.17 needs numpy 2, pyyaml 6.0.4+ has no macos-x64 wheels.
-PINS = {"moderngl": "5.12.0", "glcontext": "3.0.0", "numcodecs": "0.16.6", "pyyaml": "6.0.3", "crc32c": "2.9.post0"}
+# 0.17 needs numpy 2, pyyaml 6.0.4+ has no macos-x64 wheels. aiohttp and the rest of that line
+# are what fsspec reads OME-Zarr over HTTP(S) with.
+PINS = {"moderngl": "5.12.0", "glcontext": "3.0.0", "numcodecs": "0.16.6", "pyyaml": "6.0.3", "crc32c": "2.9.post0",
+        "aiohttp": "3.14.5", "frozenlist": "1.8.0", "multidict": "7.2.1", "propcache": "0.5.4", "yarl": "1.25.1"}
 # What the readers import on use (core/io/_modules.py, core/io/zarr_store.py), and what those
 # need in turn: pure wheels, one each. Each version is the newest that still installs on Python
 # 3.11 with numpy 1.26 (Blender 4.2 - 5.0) and on every platform: tifffile 2026.4 needs Python
@@ -61,7 +63,8 @@ PINS = {"moderngl": "5.12.0", "glcontext": "3.0.0", "numcodecs": "0.16.6", "pyya
 # macOS 11 that Blender supports (zarr 3.1.3 checksums with crc32c through numcodecs[crc32c]).
 PURE_PINS = {"pydicom": "3.0.2", "tifffile": "2026.3.3", "nibabel": "5.3.2", "pynrrd": "1.1.3",
              "packaging": "26.4", "importlib-resources": "7.1.0", "typing-extensions": "4.16.0", "mrcfile": "1.5.4",
-             "zarr": "3.1.3", "donfig": "0.8.1.post1"}
+             "zarr": "3.1.3", "donfig": "0.8.1.post1", "fsspec": "2026.9.0", "aiohappyeyeballs": "2.7.1",
+             "aiosignal": "1.4.0", "attrs": "26.1.0", "idna": "3.22"}
 # What Blender's own Python holds that a bundled wheel may require (never bundled), the oldest
 # version per Python: the numpy the lines on Python 3.11 bundle; bpy 5.1+ requires numpy >= 2.2.
 BLENDER_SHIPS = {"numpy": {known.python: known.numpy or "2.2.0" for known in reversed(LINES)}}

@@ -1,10 +1,15 @@
 """The core's optional modules inside a Blender that holds only what Blender ships: tqdm (progress
 bars), which the extension does not carry, so a pyramid builds without a bar; zarr, which the
-extension brings as wheels with its compiled codecs, so an OME-Zarr store opens and renders."""
+extension brings as wheels with its compiled codecs and fsspec's HTTP client, so an OME-Zarr
+store opens and renders from a folder and over HTTP."""
 
+import functools
 import gzip
+import http.server
 import importlib.util
 import json
+import threading
+from pathlib import Path
 
 import bpy
 import numpy as np
@@ -28,7 +33,7 @@ def test_a_pyramid_builds_without_tqdm(volray):
     assert len(pyramid.levels) > 1
 
 
-@pytest.mark.parametrize("module", ["zarr", "numcodecs", "crc32c", "donfig", "yaml"])
+@pytest.mark.parametrize("module", ["zarr", "numcodecs", "crc32c", "donfig", "yaml", "fsspec", "aiohttp"])
 def test_zarr_and_its_codecs_come_from_the_extensions_wheels(volray, module):
     imported = importlib.import_module(module)  # numcodecs and crc32c: compiled for this Python
     assert imported.__file__.startswith(str(EXTENSION_SITE)), imported.__file__
@@ -133,3 +138,56 @@ def test_a_broken_shard_is_a_clear_report(volray, tmp_path):
         volray.addon.api.import_volume(str(store))
     assert str(store) in str(caught.value)
     assert set(bpy.data.objects) == before
+
+
+class _RangeHandler(http.server.SimpleHTTPRequestHandler):
+    """The standard library's file server, quiet, answering byte ranges ("bytes=a-b", "bytes=-n"),
+    as web servers do: zarr reads a shard's index as the last bytes of the shard."""
+
+    def log_message(self, *args) -> None:
+        pass
+
+    def do_GET(self) -> None:
+        asked = self.headers.get("Range", "")
+        path = Path(self.translate_path(self.path))
+        if not asked.startswith("bytes=") or not path.is_file():
+            return super().do_GET()
+        body = path.read_bytes()
+        first, _, last = asked.removeprefix("bytes=").partition("-")
+        start = len(body) - int(last) if not first else int(first)
+        end = len(body) if not first or not last else int(last) + 1
+        part = body[max(start, 0):end]
+        self.send_response(206)
+        self.send_header("Content-Range", f"bytes {max(start, 0)}-{max(start, 0) + len(part) - 1}/{len(body)}")
+        self.send_header("Content-Length", str(len(part)))
+        self.end_headers()
+        self.wfile.write(part)
+
+
+@pytest.fixture
+def http_folder(tmp_path):
+    """(tmp_path, the URL of a local HTTP server serving it)."""
+    server = http.server.ThreadingHTTPServer(("127.0.0.1", 0),
+                                             functools.partial(_RangeHandler, directory=str(tmp_path)))
+    thread = threading.Thread(target=server.serve_forever, daemon=True)
+    thread.start()
+    yield tmp_path, f"http://127.0.0.1:{server.server_address[1]}"
+    server.shutdown()
+    server.server_close()
+
+
+def test_an_ome_zarr_store_opens_over_http(volray, http_folder, core_render):
+    """Through the extension's core (the add-on's import takes paths, not URLs): fsspec and
+    aiohttp from the wheels read the store, the core renders it in Blender."""
+    folder, url = http_folder
+    level0 = np.random.default_rng(2).integers(0, 60000, (40, 36, 34), dtype=np.uint16)
+    _write_store(folder / "cells.ome.zarr", level0, level0[::2, ::2, ::2].copy())
+    core = volray.core
+    volume = core.open_volume(f"{url}/cells.ome.zarr")
+    pyramid = core.bricks.pyramid_of(volume)
+    assert pyramid is not None and pyramid.dims == (34, 36, 40)
+    np.testing.assert_array_equal(pyramid.levels[0].data[:, :, :], level0)
+    image = core_render(volume, core.default_transfer_function(), core.default_camera(volume.extent), (32, 32))
+    assert np.isfinite(image).all() and image[..., 3].max() > 0.05
+    with pytest.raises(core.errors.VolumeFormatError, match="nothing.zarr"):
+        core.open_volume(f"{url}/nothing.zarr")
