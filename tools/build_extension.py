@@ -1,10 +1,10 @@
 """Build and validate the VolRay extension zips: ``python tools/build_extension.py``.
 
 1. makes sure wheels/ holds the pinned wheels: the compiled ones (moderngl, glcontext, zarr's
-   numcodecs, pyyaml and crc32c, aiohttp and its own) for every platform and Python the manifest targets,
-   and one pure (py3-none-any) wheel of each reader dependency and of their own dependencies,
-   all checked to be closed under Requires-Dist (extras asked for included) for Blender's
-   Pythons (pip download; the pip cache makes re-runs cheap),
+   numcodecs, pyyaml and crc32c, aiohttp and its own) for every platform and Python the
+   manifest targets, and one pure (py3-none-any) wheel of each reader dependency and of their
+   own dependencies, all checked to be closed under Requires-Dist (extras asked for included)
+   for Blender's Pythons (pip download; the pip cache makes re-runs cheap),
 2. writes that list into blender_manifest.toml (``--check`` fails instead when it differs),
 3. for each of Blender's Pythons (tools/blender_lines.py), stages exactly what the extension
    is (INCLUDE, less EXCLUDE, the pure wheels and that Python's compiled ones) in dist/stage,
