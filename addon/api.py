@@ -31,6 +31,7 @@ from ..core import (
 )
 from ..core.channels import first_look_styles
 from ..core.io import SUFFIXES, volume_sources
+from ..core.io.zarr_store import STORE_SUFFIXES, is_url
 from ..core.series import Playback, step_at, volume_at
 from ..core.volume import stack_channels
 from . import cache, channels, cutters, frame, object_settings, objects, packing, presets
@@ -53,7 +54,7 @@ DEFAULT_SPACING_UNIT = 0.001
 
 def _stored_path(path: str) -> str:
     """What the object keeps: relative to the .blend where Blender's preferences want that."""
-    if path.startswith(cache.BUILTIN_PREFIX) or not bpy.data.is_saved:
+    if path.startswith(cache.BUILTIN_PREFIX) or is_url(path) or not bpy.data.is_saved:
         return path  # an unsaved file is made relative when it is saved (handlers.py)
     if bpy.context.preferences.filepaths.use_relative_paths:
         try:
@@ -64,9 +65,10 @@ def _stored_path(path: str) -> str:
 
 
 def _stem(path: str) -> str:
-    """A file's name less its volume suffix, two-part ones (.nii.gz) included."""
-    name = os.path.basename(os.path.normpath(path))
-    suffix = max((s for s in SUFFIXES if name.lower().endswith(s)), key=len, default=None)
+    """A file's (or store's, or URL's) name less its volume suffix, two-part ones (.nii.gz,
+    .ome.zarr) included."""
+    name = os.path.basename(path.rstrip("/\\") if is_url(path) else os.path.normpath(path))
+    suffix = max((s for s in (*SUFFIXES, *STORE_SUFFIXES) if name.lower().endswith(s)), key=len, default=None)
     return name[: -len(suffix)] if suffix else os.path.splitext(name)[0]
 
 

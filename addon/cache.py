@@ -28,6 +28,7 @@ import numpy as np
 
 from ..core import VolRayError, Volume, VolumeFormatError, open_volume
 from ..core.io.raw import DEFAULT_BYTE_ORDER, DEFAULT_DTYPE
+from ..core.io.zarr_store import is_url
 from ..core.series import MODES, Playback, StepCache, StepTime, VolumeSeries, open_series, step_at, volume_at
 from ..core.volume import stack_channels
 from . import preferences
@@ -81,8 +82,9 @@ _lock = threading.Lock()  # the render engine may run on another thread than the
 
 
 def resolve(source: str, library: bpy.types.Library | None = None) -> str:
-    """An absolute, normalised path for a stored source ('//' is relative to the .blend)."""
-    if source.startswith(BUILTIN_PREFIX):
+    """An absolute, normalised path for a stored source ('//' is relative to the .blend); a
+    built-in's name and a URL as they are."""
+    if source.startswith(BUILTIN_PREFIX) or is_url(source):
         return source
     return os.path.normpath(bpy.path.abspath(source, library=library))
 

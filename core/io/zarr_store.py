@@ -24,14 +24,20 @@ from ..volume import Volume
 SPATIAL = ("z", "y", "x")
 KEPT_DTYPES = (np.dtype(np.uint8), np.dtype(np.uint16), np.dtype(np.float32))
 URL_SCHEMES = ("http://", "https://")
+STORE_SUFFIXES = (".ome.zarr", ".zarr")  # how a store's folder is named (a name's suffix, not a format's)
+
+
+def is_url(location: str) -> bool:
+    """A location read over HTTP(S), never a path on this machine."""
+    return location.startswith(URL_SCHEMES)
 
 
 def is_ome_zarr(location: str) -> bool:
     """A URL, a folder named *.zarr, or a folder holding Zarr metadata (no zarr import)."""
-    if location.startswith(URL_SCHEMES):
+    if is_url(location):
         return True
     path = Path(location)
-    return path.is_dir() and (path.suffix.lower() == ".zarr" or (path / "zarr.json").is_file()
+    return path.is_dir() and (path.suffix.lower() == STORE_SUFFIXES[-1] or (path / "zarr.json").is_file()
                               or (path / ".zattrs").is_file())
 
 

@@ -110,6 +110,7 @@ def test_an_ome_zarr_store_opens_and_renders(volray, tmp_path):
     before = set(bpy.data.objects)
     obj = api.import_volume(str(store))
     assert set(bpy.data.objects) - before == {obj}
+    assert obj.name == "cells"  # less the store's two-part suffix
     volume = api.volume_of(obj)
     pyramid = volray.core.bricks.pyramid_of(volume)
     assert pyramid is not None and pyramid.dims == (34, 36, 40) and len(pyramid.levels) == 2
@@ -176,18 +177,23 @@ def http_folder(tmp_path):
     server.server_close()
 
 
-def test_an_ome_zarr_store_opens_over_http(volray, http_folder, core_render):
-    """Through the extension's core (the add-on's import takes paths, not URLs): fsspec and
-    aiohttp from the wheels read the store, the core renders it in Blender."""
+def test_an_ome_zarr_store_opens_over_http(volray, http_folder):
+    """fsspec and aiohttp from the wheels read the store: the add-on imports its URL (kept as
+    it is, never made a path) and renders it."""
     folder, url = http_folder
     level0 = np.random.default_rng(2).integers(0, 60000, (40, 36, 34), dtype=np.uint16)
     _write_store(folder / "cells.ome.zarr", level0, level0[::2, ::2, ::2].copy())
-    core = volray.core
-    volume = core.open_volume(f"{url}/cells.ome.zarr")
+    core, api = volray.core, volray.addon.api
+    obj = api.import_volume(f"{url}/cells.ome.zarr/")
+    assert obj.name == "cells" and volray.addon.packing.source_of(obj.volray) == f"{url}/cells.ome.zarr/"
+    volume = api.volume_of(obj)
     pyramid = core.bricks.pyramid_of(volume)
     assert pyramid is not None and pyramid.dims == (34, 36, 40)
     np.testing.assert_array_equal(pyramid.levels[0].data[:, :, :], level0)
-    image = core_render(volume, core.default_transfer_function(), core.default_camera(volume.extent), (32, 32))
+    camera = core.default_camera(volume.extent)
+    image = api.render(obj, Matrix(camera.view.tolist()), Matrix(camera.projection(1.0).tolist()), (32, 32))
     assert np.isfinite(image).all() and image[..., 3].max() > 0.05
+    before = set(bpy.data.objects)
     with pytest.raises(core.errors.VolumeFormatError, match="nothing.zarr"):
-        core.open_volume(f"{url}/nothing.zarr")
+        api.import_volume(f"{url}/nothing.zarr")
+    assert set(bpy.data.objects) == before
