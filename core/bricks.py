@@ -144,6 +144,7 @@ class Pyramid:
         self.cache_bytes = 0
         self.bytes_read = 0
         self.bricks_read = 0
+        self.previews_read = 0  # bricks given as previews (see preview)
 
     @property
     def dims(self) -> tuple[int, int, int]:
@@ -158,14 +159,9 @@ class Pyramid:
     def slot_bytes(self) -> int:
         return SLOT_VOXELS ** 3 * self.dtype.itemsize
 
-    def brick(self, level: int, index: tuple[int, int, int]) -> np.ndarray:
-        """The (SLOT_VOXELS,)*3 voxels (z, y, x) of brick ``index`` (x, y, z) of ``level`` with its
-        apron, edge-clamped; from the host cache, else read (and its value range noted)."""
-        key = (level, index)
-        cached = self.cache.get(key)
-        if cached is not None:
-            self.cache.move_to_end(key)
-            return cached
+    def _region(self, level: int, index: tuple[int, int, int]) -> tuple[tuple[slice, ...], list]:
+        """The slices (z, y, x) of brick ``index`` with its apron inside the level, and the
+        edge padding that completes it to SLOT_VOXELS a side."""
         source = self.levels[level]
         lows, pads = [], []
         for axis in (2, 1, 0):  # z, y, x
@@ -175,13 +171,56 @@ class Pyramid:
             lo, hi = max(start, 0), min(end, n)
             lows.append(slice(lo, hi))
             pads.append((lo - start, end - hi))
-        try:
-            block = np.asarray(source.data[tuple(lows)])
-        except (OSError, ValueError, KeyError) as exc:
-            raise VolumeFormatError(self.name, f"reading brick {index} of level {level}: {exc}") from None
+        return tuple(lows), pads
+
+    def is_built(self, level: int, index: tuple[int, int, int]) -> bool:
+        """Whether reading the brick costs no more than its own voxels (a lazily built level,
+        core.gpu.lod.LazyLevel, builds the rest from the finer levels first)."""
+        check = getattr(self.levels[level].data, "is_built", None)
+        return check is None or (level, index) in self.cache or bool(check(self._region(level, index)[0]))
+
+    def _padded(self, block: np.ndarray, pads: list) -> np.ndarray:
         block = np.pad(block.astype(self.dtype, copy=False), pads, mode="edge")
         if self.dtype.kind == "f" and not np.isfinite(block).all():
             block = np.nan_to_num(block, nan=0.0, posinf=np.finfo(np.float32).max, neginf=0.0)
+        return block
+
+    def preview(self, level: int, index: tuple[int, int, int]) -> np.ndarray:
+        """The brick as :meth:`brick` gives it where it is built; else, without building it, the
+        finest level's voxel nearest each voxel's centre (LazyLevel.preview): for a first image
+        that does not wait for the pyramid. Neither cached nor counted in the value ranges."""
+        source = self.levels[level].data
+        if self.is_built(level, index) or not hasattr(source, "preview"):
+            return self.brick(level, index)
+        lows, pads = self._region(level, index)
+        try:
+            block = np.asarray(source.preview(lows))
+        except (OSError, ValueError, KeyError) as exc:
+            raise VolumeFormatError(self.name, f"reading brick {index} of level {level}: {exc}") from None
+        self.previews_read += 1
+        return self._padded(block, pads)
+
+    def save(self) -> None:
+        """Keeps what lazily built levels have built so far for the next run (their cache)."""
+        for level in self.levels:
+            save = getattr(level.data, "save", None)
+            if save is not None:
+                save()
+
+    def brick(self, level: int, index: tuple[int, int, int]) -> np.ndarray:
+        """The (SLOT_VOXELS,)*3 voxels (z, y, x) of brick ``index`` (x, y, z) of ``level`` with its
+        apron, edge-clamped; from the host cache, else read (and its value range noted)."""
+        key = (level, index)
+        cached = self.cache.get(key)
+        if cached is not None:
+            self.cache.move_to_end(key)
+            return cached
+        lows, pads = self._region(level, index)
+        try:
+            block = np.asarray(self.levels[level].data[lows])
+        except (OSError, ValueError, KeyError) as exc:
+            raise VolumeFormatError(self.name, f"reading brick {index} of level {level}: {exc}") from None
+        block = self._padded(block, pads)
         lo, hi = self.ranges[level]
         x, y, z = index
         lo[z, y, x], hi[z, y, x] = float(block.min()), float(block.max())

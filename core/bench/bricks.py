@@ -182,6 +182,36 @@ def close_settings(volume: Volume, settings):
     return settings.replace(samples=samples)
 
 
+def crop_check(rc: Raycaster, volume: Volume, tf, settings, size: tuple[int, int], centre: tuple[int, int],
+               half: int) -> tuple[float, np.ndarray, np.ndarray, dict[int, int]]:
+    """The close-up crop check: a camera just in front of the y = 0 face, looking along +y down
+    a column of level-0 voxels x, z in centre +- ``half``, its view inside that column all the
+    way through; the bricked final frame (the levels the plan chooses) against the single
+    texture of the column's voxels, cut from level 0 (the same box units where y is the longest
+    axis: the column keeps it whole). (RMSE, bricked image, reference, bricks by level)."""
+    pyramid = pyramid_of(volume)
+    nx, ny, nz = pyramid.dims
+    cx, cz = centre
+    x0, x1, z0, z1 = cx - half, cx + half, cz - half, cz + half
+    if not (0 <= x0 < x1 <= nx and 0 <= z0 < z1 <= nz) or ny < max(nx, nz):
+        raise ValueError(f"crop {x0}..{x1} x {z0}..{z1} does not fit {pyramid.dims} with y longest")
+    voxel = volume.extent / np.array(pyramid.dims, dtype=np.float64)
+    gap = 8 * voxel[1]
+    eye = np.array((cx * voxel[0], -gap, cz * voxel[2]))
+    # the frustum's half width at the far face: 0.8 of the column's
+    fov = float(np.degrees(2 * np.arctan(0.8 * half * voxel[0] / (gap + volume.extent[1]))))
+    camera = Camera.perspective(eye, eye + np.array((0.0, 1.0, 0.0)), (0, 0, 1), fov)
+    column = Volume(np.ascontiguousarray(pyramid.levels[0].data[z0:z1, :, x0:x1]), volume.spacing, volume.window,
+                    name=f"{volume.name} column")
+    bricked = rc.render(volume, tf, camera, size, settings)
+    levels = rc.last_bricks.plan.levels()
+    offset = np.array((x0 * voxel[0], 0.0, z0 * voxel[2]))
+    samples = max(1, round(settings.samples * column.diagonal / volume.diagonal))  # the same step
+    column_camera = Camera.perspective(eye - offset, eye - offset + np.array((0.0, 1.0, 0.0)), (0, 0, 1), fov)
+    reference = rc.render(column, tf, column_camera, size, settings.replace(samples=samples))
+    return rmse(bricked, reference), bricked, reference, levels
+
+
 def _per_pixel(rc: Raycaster, image: np.ndarray) -> float:
     covered = max(int(np.count_nonzero(image[..., 3] > 1e-3)), 1)
     return rc.last_bricks.loaded_voxels / covered

@@ -6,10 +6,17 @@ Per frame, core.bricks.plan_frame chooses the bricks; those not resident yet are
 host (core.bricks.Pyramid.brick) and written into free slots, the least recently used slots
 given up first. The pool is as large as the GPU budget leaves beside the frame's other textures
 (never larger than the whole pyramid, never past the 3D texture size); where it holds less than
-the view asks for, the frame renders coarser bricks and warns (VolRayWarning), never blank."""
+the view asks for, the frame renders coarser bricks and warns (VolRayWarning), never blank.
+
+A lazily built pyramid (core.gpu.lod.LazyLevel) builds a coarse brick from the finer levels the
+first time a frame needs it. A pool with ``progressive`` seconds (a viewport) builds bricks, the
+finest first, for at most that long a frame and shows the rest as previews (Pyramid.preview),
+replaced by the built bricks in later frames (BrickFrame.previews says how many are left); a
+pool without (final frames, the default) waits for every brick the frame needs."""
 
 from __future__ import annotations
 
+import time
 import warnings
 from collections import OrderedDict
 from dataclasses import dataclass
@@ -38,6 +45,7 @@ class BrickFrame:
     resident: int  # bricks in the pool after it
     slots: int
     warning: str | None
+    previews: int = 0  # bricks shown as previews, not built yet (progressive pools)
 
     @property
     def loaded_voxels(self) -> int:
@@ -60,6 +68,9 @@ class BrickPool:
         self.free: list[int] = []
         self._page_key: bytes | None = None
         self.last_frame: BrickFrame | None = None
+        # seconds a frame may spend building bricks before it previews the rest (None: all built)
+        self.progressive: float | None = None
+        self.previews: set[tuple] = set()  # resident keys whose slot holds a preview
 
     @property
     def slots(self) -> int:
@@ -108,20 +119,34 @@ class BrickPool:
         plan = plan_frame(pyramid, camera, size, extent, step, self.slots, visible, full_resolution)
         needed = set(plan.bricks)
         uploaded = uploaded_bytes = 0
-        slots = []
-        for key in plan.bricks:
+        deadline = None if self.progressive is None else time.perf_counter() + self.progressive
+        slot_of: dict[tuple, int] = {}
+        # the finest first: cheap to build, and building them builds what coarser ones read
+        for key in sorted(plan.bricks, key=lambda key: key[0]):
             slot = self.resident.get(key)
-            if slot is None:
-                slot = self._take_slot(needed)
-                voxels = pyramid.brick(*key)
+            stale = slot is not None and key in self.previews
+            if slot is None or (stale and (deadline is None or time.perf_counter() < deadline
+                                           or pyramid.is_built(*key))):
+                if slot is None:
+                    slot = self._take_slot(needed)
+                if deadline is not None and time.perf_counter() >= deadline:
+                    voxels = pyramid.preview(*key)
+                    exact = pyramid.is_built(*key)
+                else:
+                    voxels, exact = pyramid.brick(*key), True
                 x, y, z = self.slot_origin(slot)
                 self.atlas.write(np.ascontiguousarray(voxels),
                                  viewport=(x, y, z, SLOT_VOXELS, SLOT_VOXELS, SLOT_VOXELS), alignment=1)
                 self.resident[key] = slot
+                (self.previews.discard if exact else self.previews.add)(key)
                 uploaded += 1
                 uploaded_bytes += voxels.nbytes
+            slot_of[key] = slot
+        for key in plan.bricks:
             self.resident.move_to_end(key)
-            slots.append(slot)
+        slots = [slot_of[key] for key in plan.bricks]
+        if uploaded:
+            pyramid.save()
         check_gl(self.ctx, f"uploading {uploaded} bricks of {pyramid.name}")
         entries = np.array([(*self.slot_index(slot), level) for slot, (level, _) in zip(slots, plan.bricks, strict=True)],
                            dtype=np.uint8)
@@ -139,7 +164,8 @@ class BrickPool:
             warning = f"{need}: rendering coarser levels where they do not fit"
             warnings.warn(warning, VolRayWarning, stacklevel=6)  # at the caller of Raycaster.render
             self.stats["coarsened_frames"] += 1
-        self.last_frame = BrickFrame(plan, uploaded, uploaded_bytes, len(self.resident), self.slots, warning)
+        previews = len(needed & self.previews)
+        self.last_frame = BrickFrame(plan, uploaded, uploaded_bytes, len(self.resident), self.slots, warning, previews)
         return self.last_frame
 
     def uniforms(self, extent) -> dict[str, object]:
@@ -162,6 +188,7 @@ class BrickPool:
             return self.free.pop()
         for key in self.resident:  # least recently used first
             if key not in needed:
+                self.previews.discard(key)
                 return self.resident.pop(key)
         raise GpuError("the brick pool is full of this frame's bricks")  # plan_frame keeps within slots
 
@@ -180,6 +207,7 @@ class BrickPool:
         self.pyramid = None
         self.grid = (0, 0, 0)
         self.resident.clear()
+        self.previews.clear()
         self.free = []
         self._page_key = None
 

@@ -5,8 +5,10 @@ n / ceil(n / 2^L) per axis.
 
 A bricked volume (core/bricks.py) uses the same filter for its pyramid, whose level L spans
 2^L level-0 voxels a voxel instead (the pyramid's box grows by up to 2^L - 1 voxels at the far
-edge): :func:`build_pyramid` makes it once, into a cache folder for a memory-mapped file
-(VOLRAY_CACHE, else ~/.cache/volray/pyramids), in memory otherwise, with progress (tqdm)."""
+edge): :func:`build_pyramid` makes it in memory for an array, with progress (tqdm); for a
+memory-mapped file its levels (:class:`LazyLevel`) lie in a cache folder (VOLRAY_CACHE, else
+~/.cache/volray/pyramids), each region built from the finer level the first time a brick reads
+it and kept there for the next run, so no frame waits for the whole pyramid."""
 
 from __future__ import annotations
 
@@ -89,6 +91,8 @@ def build_pyramid(data: np.ndarray, name: str = "volume", cache: Path | None = N
         folder = (cache or cache_folder()) / hashlib.sha1(key.encode()).hexdigest()[:20]
     dims = (data.shape[2], data.shape[1], data.shape[0])
     count = pyramid_levels(dims)
+    if folder is not None and not (folder / "done.json").exists():
+        return _lazy_pyramid(data, name, folder, count)
     arrays = [data]
     done = folder is not None and (folder / "done.json").exists()
     steps = _progress(count - 1 + count, f"pyramid of {name}", progress and not done)
@@ -125,6 +129,108 @@ def build_pyramid(data: np.ndarray, name: str = "volume", cache: Path | None = N
     steps.close()
     levels = [Level(array, (float(1 << k),) * 3) for k, array in enumerate(arrays)]
     return Pyramid(levels, str(name), ranges, fine)
+
+
+# a LazyLevel tracks what is built in blocks of this many voxels a side (of its own level)
+LAZY_BLOCK = 8
+
+
+class LazyLevel:
+    """Level L >= 1 of a memory-mapped file's pyramid, (z, y, x), in a file of the cache folder
+    (sparse until written): a read builds the blocks it touches that are not built yet from the
+    finer level (itself lazy, down to the data), by core.gpu.lod.downsample, so the values are
+    the eager build's; which blocks are built is saved beside the file (built<L>.npy)."""
+
+    def __init__(self, finer, root: np.ndarray, level: int, folder: Path, name: object) -> None:
+        self.finer, self.root, self.level, self.name = finer, root, level, name
+        self.shape = level_dims(root.shape, level)
+        self.dtype = root.dtype
+        self.path = folder / f"level{level}.raw"
+        self.built_path = folder / f"built{level}.npy"
+        blocks = tuple(-(-n // LAZY_BLOCK) for n in self.shape)
+        self.built = np.zeros(blocks, bool)
+        if self.path.exists() and self.built_path.exists():
+            saved = np.load(self.built_path)
+            if saved.shape == blocks:
+                self.built = saved
+        if not self.path.exists() or self.path.stat().st_size != texture_bytes(self.shape, self.dtype):
+            self.built[...] = False
+            with open(self.path, "wb") as fh:  # sparse: only what is built takes disk
+                fh.truncate(texture_bytes(self.shape, self.dtype))
+        self.store = np.memmap(self.path, dtype=self.dtype, mode="r+", shape=self.shape)
+        self.changed = False  # blocks built since the latest save()
+
+    def _blocks(self, key) -> tuple[slice, ...]:
+        """The blocks (z, y, x) that the basic slices ``key`` of this level touch."""
+        out = []
+        for part, n in zip(key, self.shape, strict=True):
+            start, stop, _ = part.indices(n)
+            out.append(slice(start // LAZY_BLOCK, max(-(-stop // LAZY_BLOCK), start // LAZY_BLOCK + 1)))
+        return tuple(out)
+
+    def is_built(self, key) -> bool:
+        return bool(self.built[self._blocks(key)].all())
+
+    def ensure(self, key) -> None:
+        """Builds the blocks under ``key`` (all of them once one is missing: the same values)."""
+        blocks = self._blocks(key)
+        if self.built[blocks].all():
+            return
+        region = tuple(slice(b.start * LAZY_BLOCK, min(b.stop * LAZY_BLOCK, n))
+                       for b, n in zip(blocks, self.shape, strict=True))
+        # the finer level's voxels 2k and 2k + 1 make voxel k (an odd last one pairs itself)
+        finer = tuple(slice(2 * r.start, min(2 * r.stop, n)) for r, n in zip(region, self.finer.shape, strict=True))
+        self.store[region] = downsample(np.asarray(self.finer[finer]), 1, self.name)
+        self.built[blocks] = True
+        self.changed = True
+
+    def __getitem__(self, key) -> np.ndarray:
+        key = tuple(key) + (slice(None),) * (3 - len(tuple(key)))
+        self.ensure(key)
+        return np.asarray(self.store[key])
+
+    def __array__(self, dtype=None, copy=None) -> np.ndarray:
+        data = self[(slice(None),) * 3]
+        return data if dtype is None else data.astype(dtype)
+
+    def preview(self, key) -> np.ndarray:
+        """The voxels of basic slices ``key`` without building: built ones as they are, else the
+        data's voxel nearest each voxel's centre (a strided read: a level-L read touches about
+        1/4^L of the data's pages)."""
+        if self.is_built(key):
+            return np.asarray(self.store[key])
+        span = 1 << self.level
+        picks = []
+        for part, n, n0 in zip(key, self.shape, self.root.shape, strict=True):
+            start, stop, _ = part.indices(n)
+            picks.append(np.minimum(np.arange(start, stop) * span + span // 2, n0 - 1))
+        return np.asarray(self.root[np.ix_(*picks)])
+
+    def save(self) -> None:
+        """Writes the built voxels and the map of built blocks (the next run reads them)."""
+        if self.changed:
+            self.store.flush()
+            np.save(self.built_path, self.built)
+            self.changed = False
+
+
+def _lazy_pyramid(data: np.memmap, name: object, folder: Path, count: int) -> Pyramid:
+    """A pyramid of lazily built levels (LazyLevel) in ``folder``; level 0's fine ranges are
+    not known without a pass over the data: every 8^3 counts as holding the whole value range
+    (no empty-space skipping inside the bricks; the plan still skips bricks once read)."""
+    folder.mkdir(parents=True, exist_ok=True)
+    arrays: list = [data]
+    for level in range(1, count):
+        arrays.append(LazyLevel(arrays[-1], data, level, folder, name))
+    cells = tuple(-(-n // BRICK) for n in data.shape)
+    if data.dtype.kind == "f":
+        top = float(np.finfo(np.float32).max)
+        fine = (np.full(cells, -top), np.full(cells, top))
+    else:
+        info = np.iinfo(data.dtype)
+        fine = (np.full(cells, float(info.min)), np.full(cells, float(info.max)))
+    levels = [Level(array, (float(1 << k),) * 3) for k, array in enumerate(arrays)]
+    return Pyramid(levels, str(name), fine_ranges=fine)
 
 
 def _halve_into(source: np.ndarray, target: np.ndarray, name: object) -> None:
