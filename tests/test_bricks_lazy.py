@@ -35,7 +35,10 @@ def tf() -> TransferFunction:
                              ControlPoint(1.0, (1.0, 0.6, 0.2), 0.9)])
 
 
-def test_a_brick_builds_only_the_coarse_voxels_it_reads(tmp_path):
+def test_a_brick_builds_only_the_coarse_voxels_it_reads(tmp_path, monkeypatch):
+    import core.gpu.lod as lod
+
+    monkeypatch.setattr(lod, "_SLAB_BYTES", 150 * 130 * 4 * 8)  # the whole level 2 in several slabs
     data = ripples((70, 150, 130))
     source = mapped(tmp_path, data)
     pyramid = build_pyramid(source, "vol", cache=tmp_path / "cache")

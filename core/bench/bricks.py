@@ -5,9 +5,11 @@
    table included), the bytes each frame samples from (the bricks it uses; the whole texture),
    and the bricked image's RMSE against the single texture's.
 2. A large memory-mapped uint16 raw (made with numpy in a temporary folder, deleted after):
-   the pyramid's build (once, into a cache folder there), the first image's time (cold: the
-   build included; warm: from the cache), the host memory the process holds (RSS, and of it
-   the anonymous part: what the memory maps' pages do not account for), and a close-up's levels.
+   the first image's time (cold: nothing of the pyramid built, a progressive pool that previews
+   what it could not build in PROGRESSIVE_S; warm: a new ray caster, the pyramid's built part
+   from the cache), the far view's final frame (its coarse bricks built), the host memory the
+   process holds (RSS, and of it the anonymous part: what the memory maps' pages do not account
+   for), a close-up's levels and the close-up crop check (crop_check).
 3. A simulated 1 TiB uint16 multiscale store whose chunks are computed when read (never
    written): first image time and the voxels loaded per covered pixel, far and close, against
    the raw's at the same framing (the cost follows the screen, not the data).
@@ -48,6 +50,9 @@ GPU_POOL = 1 << 30  # the budget of the large volumes' frames
 TERA_DIMS = (8192, 8192, 8192)  # uint16: 1 TiB
 SAMPLES = 256
 CLOSE_SIZE = (128, 128)  # the close-up's frame: as many samples as level 0 has voxels across
+# seconds a first image (a viewport's, progressive) spends building bricks before it previews the rest
+PROGRESSIVE_S = 2.0
+CROP_HALF = 48  # the crop check's column: level-0 voxels either side of its axis
 
 
 @dataclass(kw_only=True)
@@ -67,8 +72,9 @@ class LargeVolume:
     label: str
     dims: list[int]
     nbytes: int
-    build_s: float | None  # the pyramid's build (None: none, computed levels)
-    first_cold_s: float  # the first image, the build included
+    # the far view's final frame after the first image: its coarse bricks built (None: computed levels)
+    build_s: float | None
+    first_cold_s: float  # the first image, nothing built before (a progressive pool: previews)
     first_warm_s: float | None  # the first image of a new ray caster, the pyramid from the cache
     rss_bytes: int
     anon_bytes: int
@@ -77,6 +83,11 @@ class LargeVolume:
     close_voxels_per_pixel: float
     close_levels: dict[int, int]
     close_coarsened: bool
+    first_previews: int = 0  # bricks of the first image shown as previews
+    warm_previews: int = 0
+    close_s: float | None = None  # the close-up's final frame
+    crop_rmse: float | None = None  # crop_check: the close-up column against its single texture
+    crop_levels: dict[int, int] = field(default_factory=dict)
 
 
 @dataclass(kw_only=True)
@@ -268,31 +279,43 @@ def measure_raw(dims: tuple[int, int, int], tf, settings, size) -> LargeVolume:
         cache = folder / "cache"
         mapped = np.memmap(path, dtype=np.uint16, mode="r", shape=shape)
         volume = Volume(mapped, name="big.raw", window=(0.0, 65535.0))
+        far = camera_at(volume.extent, 1.2)
         start = time.perf_counter()
-        pyramid = build_pyramid(mapped, volume.name, cache=cache, progress=True)
-        build_s = time.perf_counter() - start
-        attach(volume, pyramid)
+        attach(volume, build_pyramid(mapped, volume.name, cache=cache, progress=True))  # lazy: nothing built
         with Raycaster(gpu_memory_budget=GPU_POOL, bricked=True) as rc:
-            far = camera_at(volume.extent, 1.2)
+            rc.bricks.progressive = PROGRESSIVE_S
             image = rc.render(volume, tf, far, size, settings)
             first_cold = time.perf_counter() - start
+            previews = rc.last_bricks.previews
             far_per_pixel = _per_pixel(rc, image)
+            rc.bricks.progressive = None  # final frames: every brick built
+            start = time.perf_counter()
+            rc.render(volume, tf, far, size, settings)
+            final_far = time.perf_counter() - start
+            start = time.perf_counter()
             close = rc.render(volume, tf, close_camera(volume.extent), CLOSE_SIZE, close_settings(volume, settings))
+            close_s = time.perf_counter() - start
             close_frame = rc.last_bricks
             close_per_pixel = _per_pixel(rc, close)
+            crop = crop_check(rc, volume, tf, close_settings(volume, settings), CLOSE_SIZE,
+                              (dims[0] // 2, dims[2] // 2), CROP_HALF)
         warm_volume = Volume(np.memmap(path, dtype=np.uint16, mode="r", shape=shape), name="big.raw",
                              window=(0.0, 65535.0))
         start = time.perf_counter()
         attach(warm_volume, build_pyramid(warm_volume.data, warm_volume.name, cache=cache))
         with Raycaster(gpu_memory_budget=GPU_POOL, bricked=True) as rc:
-            rc.render(warm_volume, tf, camera_at(volume.extent, 1.2), size, settings)
+            rc.bricks.progressive = PROGRESSIVE_S
+            rc.render(warm_volume, tf, far, size, settings)
             first_warm = time.perf_counter() - start
+            warm_previews = rc.last_bricks.previews
         rss, anon, peak = _memory()
         return LargeVolume(label=f"memory-mapped raw, {describe_bytes(mapped.nbytes)}", dims=list(dims),
-                           nbytes=int(mapped.nbytes), build_s=build_s, first_cold_s=first_cold,
+                           nbytes=int(mapped.nbytes), build_s=final_far, first_cold_s=first_cold,
                            first_warm_s=first_warm, rss_bytes=rss, anon_bytes=anon, peak_rss_bytes=peak,
                            far_voxels_per_pixel=far_per_pixel, close_voxels_per_pixel=close_per_pixel,
-                           close_levels=close_frame.plan.levels(), close_coarsened=close_frame.plan.coarsened)
+                           close_levels=close_frame.plan.levels(), close_coarsened=close_frame.plan.coarsened,
+                           first_previews=previews, warm_previews=warm_previews, close_s=close_s,
+                           crop_rmse=crop[0], crop_levels=crop[3])
     finally:
         shutil.rmtree(folder, ignore_errors=True)
 

@@ -92,7 +92,7 @@ def build_pyramid(data: np.ndarray, name: str = "volume", cache: Path | None = N
     dims = (data.shape[2], data.shape[1], data.shape[0])
     count = pyramid_levels(dims)
     if folder is not None and not (folder / "done.json").exists():
-        return _lazy_pyramid(data, name, folder, count)
+        return _lazy_pyramid(data, name, folder, count, progress)
     arrays = [data]
     done = folder is not None and (folder / "done.json").exists()
     steps = _progress(count - 1 + count, f"pyramid of {name}", progress and not done)
@@ -141,8 +141,10 @@ class LazyLevel:
     finer level (itself lazy, down to the data), by core.gpu.lod.downsample, so the values are
     the eager build's; which blocks are built is saved beside the file (built<L>.npy)."""
 
-    def __init__(self, finer, root: np.ndarray, level: int, folder: Path, name: object) -> None:
+    def __init__(self, finer, root: np.ndarray, level: int, folder: Path, name: object,
+                 progress: bool = False) -> None:
         self.finer, self.root, self.level, self.name = finer, root, level, name
+        self.progress = progress  # a bar (tqdm) for a build of more than one slab
         self.shape = level_dims(root.shape, level)
         self.dtype = root.dtype
         self.path = folder / f"level{level}.raw"
@@ -176,13 +178,22 @@ class LazyLevel:
         blocks = self._blocks(key)
         if self.built[blocks].all():
             return
-        region = tuple(slice(b.start * LAZY_BLOCK, min(b.stop * LAZY_BLOCK, n))
-                       for b, n in zip(blocks, self.shape, strict=True))
-        # the finer level's voxels 2k and 2k + 1 make voxel k (an odd last one pairs itself)
-        finer = tuple(slice(2 * r.start, min(2 * r.stop, n)) for r, n in zip(region, self.finer.shape, strict=True))
-        self.store[region] = downsample(np.asarray(self.finer[finer]), 1, self.name)
-        self.built[blocks] = True
-        self.changed = True
+        zs, ys, xs = (slice(b.start * LAZY_BLOCK, min(b.stop * LAZY_BLOCK, n))
+                      for b, n in zip(blocks, self.shape, strict=True))
+        # slabs of whole blocks whose finer voxels take about _SLAB_BYTES: never a whole level at once
+        plane = 4 * (ys.stop - ys.start) * (xs.stop - xs.start) * 4  # float32, two finer planes a plane
+        step = max(1, _SLAB_BYTES // max(plane * LAZY_BLOCK, 1)) * LAZY_BLOCK
+        starts = range(zs.start, zs.stop, step)
+        bar = _progress(len(starts), f"level {self.level} of {self.name}", self.progress and len(starts) > 1)
+        for start in starts:
+            region = (slice(start, min(start + step, zs.stop)), ys, xs)
+            # the finer level's voxels 2k and 2k + 1 make voxel k (an odd last one pairs itself)
+            finer = tuple(slice(2 * r.start, min(2 * r.stop, n)) for r, n in zip(region, self.finer.shape, strict=True))
+            self.store[region] = downsample(np.asarray(self.finer[finer]), 1, self.name)
+            self.built[region[0].start // LAZY_BLOCK:-(-region[0].stop // LAZY_BLOCK), blocks[1], blocks[2]] = True
+            self.changed = True
+            bar.update()
+        bar.close()
 
     def __getitem__(self, key) -> np.ndarray:
         key = tuple(key) + (slice(None),) * (3 - len(tuple(key)))
@@ -214,14 +225,14 @@ class LazyLevel:
             self.changed = False
 
 
-def _lazy_pyramid(data: np.memmap, name: object, folder: Path, count: int) -> Pyramid:
+def _lazy_pyramid(data: np.memmap, name: object, folder: Path, count: int, progress: bool) -> Pyramid:
     """A pyramid of lazily built levels (LazyLevel) in ``folder``; level 0's fine ranges are
     not known without a pass over the data: every 8^3 counts as holding the whole value range
     (no empty-space skipping inside the bricks; the plan still skips bricks once read)."""
     folder.mkdir(parents=True, exist_ok=True)
     arrays: list = [data]
     for level in range(1, count):
-        arrays.append(LazyLevel(arrays[-1], data, level, folder, name))
+        arrays.append(LazyLevel(arrays[-1], data, level, folder, name, progress))
     cells = tuple(-(-n // BRICK) for n in data.shape)
     if data.dtype.kind == "f":
         top = float(np.finfo(np.float32).max)
