@@ -43,9 +43,15 @@ def texture_bytes(dims: tuple[int, ...], dtype: np.dtype) -> int:
 
 def _halve(data: np.ndarray, axis: int) -> np.ndarray:
     n = data.shape[axis]
-    even = np.take(data, np.arange(0, n, 2), axis=axis).astype(np.float32)
-    odd = np.take(data, np.minimum(np.arange(1, n + 1, 2), n - 1), axis=axis)  # the last pairs itself
-    even += odd
+
+    def part(start: int | None, stop: int | None = None, step: int | None = None) -> tuple[slice, ...]:
+        return (slice(None),) * axis + (slice(start, stop, step),)
+
+    # strided views, not index arrays (a gather): the same sums, several times faster
+    even = np.array(data[part(0, None, 2)], dtype=np.float32)
+    even[part(0, n // 2)] += data[part(1, None, 2)]
+    if n % 2:
+        even[part(n // 2, None)] += data[part(n - 1, None)]  # the last pairs itself
     even *= 0.5
     return even
 
@@ -211,11 +217,16 @@ class LazyLevel:
         if self.is_built(key):
             return np.asarray(self.store[key])
         span = 1 << self.level
-        picks = []
+        picks, strided = [], []
         for part, n, n0 in zip(key, self.shape, self.root.shape, strict=True):
             start, stop, _ = part.indices(n)
-            picks.append(np.minimum(np.arange(start, stop) * span + span // 2, n0 - 1))
-        return np.asarray(self.root[np.ix_(*picks)])
+            pick = np.minimum(np.arange(start, stop) * span + span // 2, n0 - 1)
+            picks.append(pick)
+            strided.append(slice(int(pick[0]), int(pick[-1]) + 1, span))
+        if all(len(range(*cut.indices(n0))) == len(pick)
+               for cut, pick, n0 in zip(strided, picks, self.root.shape, strict=True)):
+            return np.array(self.root[tuple(strided)])  # a strided view: rows, not a gather
+        return np.asarray(self.root[np.ix_(*picks)])  # the far edge's last voxel repeats
 
     def save(self) -> None:
         """Writes the built voxels and the map of built blocks (the next run reads them)."""
@@ -226,22 +237,21 @@ class LazyLevel:
 
 
 def _lazy_pyramid(data: np.memmap, name: object, folder: Path, count: int, progress: bool) -> Pyramid:
-    """A pyramid of lazily built levels (LazyLevel) in ``folder``; level 0's fine ranges are
-    not known without a pass over the data: every 8^3 counts as holding the whole value range
-    (no empty-space skipping inside the bricks; the plan still skips bricks once read)."""
+    """A pyramid of lazily built levels (LazyLevel) in ``folder``. Value ranges are not known
+    without a pass over the data: level 0's bricks start as holding the whole value range (the
+    ray caster's empty-space skipping then reads them per brick), and each brick read notes its
+    own (Pyramid.brick)."""
     folder.mkdir(parents=True, exist_ok=True)
     arrays: list = [data]
     for level in range(1, count):
         arrays.append(LazyLevel(arrays[-1], data, level, folder, name, progress))
-    cells = tuple(-(-n // BRICK) for n in data.shape)
+    cells = tuple(-(-n // BRICK_VOXELS) for n in data.shape)
     if data.dtype.kind == "f":
-        top = float(np.finfo(np.float32).max)
-        fine = (np.full(cells, -top), np.full(cells, top))
+        low, high = -float(np.finfo(np.float32).max), float(np.finfo(np.float32).max)
     else:
-        info = np.iinfo(data.dtype)
-        fine = (np.full(cells, float(info.min)), np.full(cells, float(info.max)))
+        low, high = float(np.iinfo(data.dtype).min), float(np.iinfo(data.dtype).max)
     levels = [Level(array, (float(1 << k),) * 3) for k, array in enumerate(arrays)]
-    return Pyramid(levels, str(name), fine_ranges=fine)
+    return Pyramid(levels, str(name), {0: (np.full(cells, low), np.full(cells, high))})
 
 
 def _halve_into(source: np.ndarray, target: np.ndarray, name: object) -> None:
