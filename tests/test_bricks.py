@@ -153,14 +153,17 @@ def test_the_page_table_points_only_at_resident_bricks(rc):
     for view in (camera, near, camera):
         rc.render(volume, tf, view, SIZE, SETTINGS)
         pool = rc.bricks
-        page = np.frombuffer(pool.page_table.read(), np.uint8).reshape(*pyramid.cells[::-1], 4)
+        page = np.frombuffer(pool.page_table.read(), np.float32).reshape(*pyramid.cells[::-1], 4)
         by_slot = {pool.slot_index(slot): key for key, slot in pool.resident.items()}
         for z, y, x in np.ndindex(page.shape[:3]):
-            slot = tuple(int(v) for v in page[z, y, x, :3])
-            level, brick = by_slot[slot]  # a resident brick's slot (KeyError otherwise)
-            assert level == page[z, y, x, 3]
-            assert brick == tuple(int(pyramid.levels[level].cell_bricks(a, n)[c])
-                                  for a, (n, c) in enumerate(zip(pyramid.cells, (x, y, z), strict=True)))
+            level = int(page[z, y, x, 3])
+            brick = tuple(int(pyramid.levels[level].cell_bricks(a, n)[c])
+                          for a, (n, c) in enumerate(zip(pyramid.cells, (x, y, z), strict=True)))
+            # the bias maps the brick's first core voxel (edge brick * B) to its slot's texel 1
+            texel = page[z, y, x, :3] * pool.atlas_size + np.array(brick) * BRICK_VOXELS - 1
+            slot = tuple(int(v) for v in np.round(texel / SLOT_VOXELS))
+            np.testing.assert_allclose(texel, np.array(slot) * SLOT_VOXELS, atol=1e-3)
+            assert by_slot[slot] == (level, brick)  # a resident brick's slot (KeyError otherwise)
         # and the slot holds that brick's voxels
         level, brick = next(iter(pool.resident))
         x0, y0, z0 = pool.slot_origin(pool.resident[(level, brick)])

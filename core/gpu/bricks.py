@@ -1,6 +1,7 @@
 """Bricked volumes on the GPU: a brick pool (one atlas 3D texture of fixed size, SLOT_VOXELS^3
-texels a slot) and a page table (an RGBA8UI texture of level-0 cells: the slot of the finest
-resident brick covering the cell, and its level), which addon/shaders/bricks.glsl walks.
+texels a slot) and a page table (an RGBA32F texture of level-0 cells: for the finest resident
+brick covering the cell, the bias of its map from level-0 voxel edges to atlas coordinates, and
+its level, whose scale is a uniform), which addon/shaders/bricks.glsl walks.
 
 Per frame, core.bricks.plan_frame chooses the bricks; those not resident yet are read from the
 host (core.bricks.Pyramid.brick) and written into free slots, the least recently used slots
@@ -30,9 +31,8 @@ from ..limits import describe_bytes
 from .gl import check_gl
 from .memory import GpuMemory
 
-# the slot grid's side: the page table holds slot coordinates as bytes
 MAX_SLOTS_PER_AXIS = 255
-PAGE_TEXEL_BYTES = 4
+PAGE_TEXEL_BYTES = 16  # RGBA32F
 
 
 @dataclass
@@ -99,7 +99,7 @@ class BrickPool:
         what = f"allocating the brick pool of {pyramid.name} ({grid[0] * grid[1] * grid[2]} bricks)"
         try:
             self.atlas = self.ctx.texture3d(tuple(n * SLOT_VOXELS for n in grid), 1, dtype=gl_dtype)
-            self.page_table = self.ctx.texture3d(cells, 4, dtype="u1")
+            self.page_table = self.ctx.texture3d(cells, 4, dtype="f4")
             check_gl(self.ctx, what)
         except moderngl.Error as e:
             self.release()
@@ -148,8 +148,7 @@ class BrickPool:
         if uploaded:
             pyramid.save()
         check_gl(self.ctx, f"uploading {uploaded} bricks of {pyramid.name}")
-        entries = np.array([(*self.slot_index(slot), level) for slot, (level, _) in zip(slots, plan.bricks, strict=True)],
-                           dtype=np.uint8)
+        entries = self.page_entries(slots, plan.bricks)
         data = page_table(pyramid, plan.bricks, entries).tobytes()
         if data != self._page_key:
             self.page_table.write(data, alignment=1)
@@ -168,20 +167,39 @@ class BrickPool:
         self.last_frame = BrickFrame(plan, uploaded, uploaded_bytes, len(self.resident), self.slots, warning, previews)
         return self.last_frame
 
+    @property
+    def atlas_size(self) -> np.ndarray:
+        """The pool's texels per axis (x, y, z)."""
+        return np.array(self.grid, dtype=np.float64) * SLOT_VOXELS
+
+    def page_entries(self, slots: list[int], bricks: list[tuple[int, tuple[int, int, int]]]) -> np.ndarray:
+        """(n, 4) float32 page-table texels of ``bricks`` in ``slots``: the atlas coordinate of
+        level-0 edge 0 through each (its map is edge * level scale + bias), and its level. Slot
+        texel j holds the level's voxel brick * B - 1 + j, and the level's edge k lies at
+        level-0 edge offset + factor * k."""
+        entries = np.empty((len(bricks), 4), np.float64)
+        atlas = self.atlas_size
+        for row, (slot, (level, index)) in enumerate(zip(slots, bricks, strict=True)):
+            source = self.pyramid.levels[level]
+            origin = (np.array(self.slot_index(slot), np.float64) * SLOT_VOXELS
+                      - np.array(index, np.float64) * BRICK_VOXELS + 1.0)
+            entries[row, :3] = (origin - np.array(source.offset) / np.array(source.factor)) / atlas
+            entries[row, 3] = level
+        return entries.astype(np.float32)
+
     def uniforms(self, extent) -> dict[str, object]:
         """bricks.glsl's uniforms for a box of ``extent`` (the per-level arrays: level_arrays)."""
         pyramid = self.pyramid
         return {"u_brick_edges": tuple(float(n / e) for n, e in zip(pyramid.dims, extent, strict=True)),
                 "u_brick_cells": tuple(float(n - 1) for n in pyramid.cells),
-                "u_atlas_size": tuple(float(n * SLOT_VOXELS) for n in self.grid)}
+                "u_atlas_size": tuple(float(n) for n in self.atlas_size)}
 
     def level_arrays(self) -> dict[str, np.ndarray]:
-        levels = self.pyramid.levels
-        factor, offset, dims = (np.zeros((MAX_LEVELS, 3)) for _ in range(3))
-        factor[:] = 1.0
-        for k, level in enumerate(levels):
-            factor[k], offset[k], dims[k] = level.factor, level.offset, level.dims
-        return {"u_level_factor": factor, "u_level_offset": offset, "u_level_dims": dims}
+        """u_level_scale: atlas coordinates per level-0 voxel edge, 1 / (factor * atlas size)."""
+        scale = np.zeros((MAX_LEVELS, 3))
+        for k, level in enumerate(self.pyramid.levels):
+            scale[k] = 1.0 / (np.array(level.factor) * self.atlas_size)
+        return {"u_level_scale": scale}
 
     def _take_slot(self, needed: set) -> int:
         if self.free:
