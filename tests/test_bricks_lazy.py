@@ -10,7 +10,7 @@ import pytest
 
 from core import Camera, ControlPoint, RenderSettings, TransferFunction, Volume
 from core.bench.bricks import crop_check
-from core.bricks import attach
+from core.bricks import attach, pyramid_of
 from core.gpu import Raycaster
 from core.gpu.lod import LazyLevel, build_pyramid, downsample
 
@@ -77,6 +77,7 @@ def test_a_progressive_pool_shows_previews_first_then_the_built_bricks(tmp_path,
         rc.bricks.progressive = 0.0  # everything not built is a preview
         first = rc.render(volume, tf(), camera, (64, 64), SETTINGS)
         assert rc.last_bricks.previews > 0 and first[..., 3].max() > 0.3
+        assert not any(level.data.built.any() for level in pyramid_of(volume).levels[1:])  # nothing built
         rc.bricks.progressive = 60.0
         refined = rc.render(volume, tf(), camera, (64, 64), SETTINGS)
         assert rc.last_bricks.previews == 0 and rc.last_bricks.uploaded > 0

@@ -7,7 +7,7 @@ from collections.abc import Mapping
 from pathlib import Path
 
 from ...limits import describe_bytes
-from ..bricks import CLOSE_SIZE, GPU_POOL, BricksSection, run
+from ..bricks import CLOSE_SIZE, CROP_HALF, GPU_POOL, PROGRESSIVE_S, BricksSection, run
 from ..machine import caption
 from ..page import chart_link, figure, not_measured, size_text, table
 from ..results import Results, Section
@@ -43,34 +43,46 @@ def _text(result: Section, results: Results, charts_by_name: Mapping[str, str]) 
     out.append(chart_link(charts_by_name, "bricks", "frame time and bytes against camera distance"))
     if result.large:
         out.append(f"\nLarge volumes, GPU budget {describe_bytes(GPU_POOL)}, {size_text(result.size)}: first image "
-                   "(cold: the pyramid's one-time build included; warm: a new ray caster, the pyramid from its "
-                   "cache folder), the process's resident memory after the run (RSS; anonymous: what the memory "
-                   "maps' pages, which the kernel may drop, do not account for) and the voxels loaded per "
-                   "covered pixel, far (the whole volume in view) and close (inside the material, looking in, "
-                   f"{size_text(CLOSE_SIZE)}, a step of one level-0 voxel: level 0 wherever a voxel is a pixel "
-                   "or more on screen).\n")
-        rows = [[v.label, " x ".join(map(str, v.dims)), "n/a" if v.build_s is None else f"{v.build_s:.1f}",
-                 f"{v.first_cold_s:.1f}", "n/a" if v.first_warm_s is None else f"{v.first_warm_s:.1f}",
+                   f"(cold: nothing of the pyramid built, a progressive pool that builds bricks, the finest first, "
+                   f"for {PROGRESSIVE_S:g} s and previews the rest by strided reads of the data; warm: a new ray "
+                   "caster, the pyramid's built part from its cache folder), the far view's final frame right after "
+                   "the cold one (every brick it needs built, the coarse ones from the data), the process's resident "
+                   "memory after the run (RSS; anonymous: what the memory maps' pages, which the kernel may drop, do "
+                   "not account for), the voxels loaded per covered pixel, far (the whole volume in view) and close "
+                   f"(inside the material, looking in, {size_text(CLOSE_SIZE)}, a step of one level-0 voxel: level 0 "
+                   "wherever a voxel is a pixel or more on screen), and the close-up crop check: a camera just "
+                   f"before a face looking down a column of {2 * CROP_HALF} x {2 * CROP_HALF} level-0 voxels, the "
+                   "bricked final frame against the single texture of the column's voxels.\n")
+        rows = [[v.label, " x ".join(map(str, v.dims)),
+                 f"{v.first_cold_s:.1f}" + (f" ({v.first_previews} previews)" if v.first_previews else ""),
+                 "n/a" if v.first_warm_s is None else f"{v.first_warm_s:.1f}"
+                 + (f" ({v.warm_previews} previews)" if v.warm_previews else ""),
+                 "n/a" if v.build_s is None else f"{v.build_s:.1f}",
                  describe_bytes(v.rss_bytes), describe_bytes(v.anon_bytes), f"{v.far_voxels_per_pixel:.0f}",
                  f"{v.close_voxels_per_pixel:.0f}",
-                 _levels(v.close_levels) + (" (pool full: coarser)" if v.close_coarsened else "")]
+                 _levels(v.close_levels) + (" (pool full: coarser)" if v.close_coarsened else ""),
+                 "n/a" if v.crop_rmse is None else f"{figure(v.crop_rmse)} ({_levels(v.crop_levels)})"]
                 for v in result.large]
-        out.append(table(["volume", "dims", "pyramid build, s", "first image cold, s", "first image warm, s",
-                          "RSS", "anonymous", "voxels / pixel far", "voxels / pixel close", "close-up bricks"],
-                         rows))
+        out.append(table(["volume", "dims", "first image cold, s", "first image warm, s", "far final frame, s",
+                          "RSS", "anonymous", "voxels / pixel far", "voxels / pixel close", "close-up bricks",
+                          "crop RMSE (its bricks)"], rows))
         built = [v for v in result.large if v.build_s is not None]
         computed = [v for v in result.large if v.build_s is None]
         firsts = []
         if built:
-            firsts.append(f"at most {max(v.first_cold_s for v in built):.1f} s for a raw whose pyramid is built first, "
-                          f"{max(v.first_warm_s for v in built):.1f} s once it is cached")
+            firsts.append(f"at most {max(v.first_cold_s for v in built):.1f} s for a raw with nothing built, "
+                          f"{max(v.first_warm_s for v in built):.1f} s from its cache (the far view's final frame: "
+                          f"at most {max(v.build_s for v in built):.1f} s, once)")
         if computed:
             firsts.append(f"{max(v.first_cold_s for v in computed):.1f} s for the store, which needs no build")
-        out.append(f"First images took {'; '.join(firsts)}. On a software renderer the GPU "
-                   f"pool is host memory too: the anonymous figure includes it (up to {describe_bytes(GPU_POOL)}). "
-                   "A store read lazily (OME-Zarr, the simulated one) knows a brick's value range only once it is "
-                   "read, so its frames also load bricks the transfer function leaves empty, which a pyramid built "
-                   "here skips from its first frame on.")
+        crops = [v.crop_rmse for v in result.large if v.crop_rmse is not None]
+        out.append(f"First images took {'; '.join(firsts)}."
+                   + (f" The close-up crops match the single texture of their voxels within RMSE {max(crops):.2g} "
+                      "(the done-when: 0.01)." if crops else "")
+                   + f" On a software renderer the GPU pool is host memory too: the anonymous figure includes it (up "
+                   f"to {describe_bytes(GPU_POOL)}). A store read lazily (OME-Zarr, the simulated one, a raw's lazy "
+                   "pyramid) knows a brick's value range only once it is read, so its first frames also load bricks "
+                   "the transfer function leaves empty.")
         if len(result.large) > 1:
             first, last = max(result.large[:-1], key=lambda v: v.nbytes), result.large[-1]
             out.append(f"Voxels per pixel, {last.label} over {first.label}: far "
