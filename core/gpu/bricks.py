@@ -177,14 +177,16 @@ class BrickPool:
         level-0 edge 0 through each (its map is edge * level scale + bias), and its level. Slot
         texel j holds the level's voxel brick * B - 1 + j, and the level's edge k lies at
         level-0 edge offset + factor * k."""
+        levels = np.array([level for level, _ in bricks], np.int64)
+        index = np.array([brick for _, brick in bricks], np.float64).reshape(-1, 3)
+        slot = np.array(slots, np.int64)
+        gx, gy, _ = self.grid
+        slot_xyz = np.stack([slot % gx, (slot // gx) % gy, slot // (gx * gy)], axis=1).astype(np.float64)
+        factor = np.array([level.factor for level in self.pyramid.levels], np.float64)[levels]
+        offset = np.array([level.offset for level in self.pyramid.levels], np.float64)[levels]
         entries = np.empty((len(bricks), 4), np.float64)
-        atlas = self.atlas_size
-        for row, (slot, (level, index)) in enumerate(zip(slots, bricks, strict=True)):
-            source = self.pyramid.levels[level]
-            origin = (np.array(self.slot_index(slot), np.float64) * SLOT_VOXELS
-                      - np.array(index, np.float64) * BRICK_VOXELS + 1.0)
-            entries[row, :3] = (origin - np.array(source.offset) / np.array(source.factor)) / atlas
-            entries[row, 3] = level
+        entries[:, :3] = (slot_xyz * SLOT_VOXELS - index * BRICK_VOXELS + 1.0 - offset / factor) / self.atlas_size
+        entries[:, 3] = levels
         return entries.astype(np.float32)
 
     def uniforms(self, extent) -> dict[str, object]:
