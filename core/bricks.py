@@ -179,6 +179,14 @@ class Pyramid:
         check = getattr(self.levels[level].data, "is_built", None)
         return check is None or (level, index) in self.cache or bool(check(self._region(level, index)[0]))
 
+    def is_cheap(self, level: int, index: tuple[int, int, int]) -> bool:
+        """Whether the brick is built or reads only voxels that are there (its finer level's
+        region built, or the data): at most eight bricks' worth of reading."""
+        if self.is_built(level, index):
+            return True
+        check = getattr(self.levels[level].data, "finer_built", None)
+        return check is None or bool(check(self._region(level, index)[0]))
+
     def _padded(self, block: np.ndarray, pads: list) -> np.ndarray:
         block = np.pad(block.astype(self.dtype, copy=False), pads, mode="edge")
         if self.dtype.kind == "f" and not np.isfinite(block).all():

@@ -57,6 +57,21 @@ def test_a_brick_builds_only_the_coarse_voxels_it_reads(tmp_path, monkeypatch):
     np.testing.assert_array_equal(again.levels[2].data.store, exact)
 
 
+def test_a_brick_is_cheap_once_the_voxels_beneath_it_are_there(tmp_path):
+    """A progressive frame builds only such bricks: never a coarse one over unbuilt levels,
+    which would read all the data beneath it."""
+    data = ripples((70, 150, 130))
+    pyramid = build_pyramid(mapped(tmp_path, data), "vol", cache=tmp_path / "cache")
+    assert pyramid.is_cheap(0, (0, 0, 0)) and pyramid.is_cheap(1, (1, 1, 0))  # the data is there
+    assert not pyramid.is_cheap(2, (0, 0, 0)) and not pyramid.is_cheap(3, (0, 0, 0))
+    for y in range(3):
+        for x in range(3):
+            pyramid.brick(1, (x, y, 0))  # level 1 under level 2's brick (0, 0, 0) and its apron
+    pyramid.brick(1, (0, 0, 1))
+    assert pyramid.is_cheap(2, (0, 0, 0)) and not pyramid.is_built(2, (0, 0, 0))
+    assert not pyramid.is_cheap(3, (0, 0, 0))
+
+
 def test_a_preview_reads_the_nearest_voxels_without_building(tmp_path):
     data = ripples((70, 150, 130))
     pyramid = build_pyramid(mapped(tmp_path, data), "vol", cache=tmp_path / "cache")
@@ -79,8 +94,12 @@ def test_a_progressive_pool_shows_previews_first_then_the_built_bricks(tmp_path,
         assert rc.last_bricks.previews > 0 and first[..., 3].max() > 0.3
         assert not any(level.data.built.any() for level in pyramid_of(volume).levels[1:])  # nothing built
         rc.bricks.progressive = 60.0
-        refined = rc.render(volume, tf(), camera, (64, 64), SETTINGS)
-        assert rc.last_bricks.previews == 0 and rc.last_bricks.uploaded > 0
+        frames, left = 0, []
+        while frames < 8 and (not left or left[-1]):
+            refined = rc.render(volume, tf(), camera, (64, 64), SETTINGS)
+            left.append(rc.last_bricks.previews)
+            frames += 1
+        assert left[-1] == 0 and left == sorted(left, reverse=True)
         exact = exact_rc.render(volume, tf(), camera, (64, 64), SETTINGS)
         assert exact_rc.last_bricks.previews == 0
         np.testing.assert_array_equal(refined, exact)

@@ -11,9 +11,10 @@ the view asks for, the frame renders coarser bricks and warns (VolRayWarning), n
 
 A lazily built pyramid (core.gpu.lod.LazyLevel) builds a coarse brick from the finer levels the
 first time a frame needs it. A pool with ``progressive`` seconds (a viewport) builds bricks, the
-finest first, for at most that long a frame and shows the rest as previews (Pyramid.preview),
-replaced by the built bricks in later frames (BrickFrame.previews says how many are left); a
-pool without (final frames, the default) waits for every brick the frame needs."""
+finest first, for at most that long a frame, each from voxels already there (Pyramid.is_cheap:
+a level a frame), and shows the rest as previews (Pyramid.preview), replaced by the built bricks
+in later frames (BrickFrame.previews says how many are left); a pool without (final frames, the
+default) waits for every brick the frame needs."""
 
 from __future__ import annotations
 
@@ -129,7 +130,9 @@ class BrickPool:
                                            or pyramid.is_built(*key))):
                 if slot is None:
                     slot = self._take_slot(needed)
-                if deadline is not None and time.perf_counter() >= deadline:
+                # a progressive frame builds only what one halving of voxels already there
+                # makes (a coarse brick over unbuilt levels would read the data beneath it all)
+                if deadline is not None and (time.perf_counter() >= deadline or not pyramid.is_cheap(*key)):
                     voxels = pyramid.preview(*key)
                     exact = pyramid.is_built(*key)
                 else:

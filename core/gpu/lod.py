@@ -179,6 +179,14 @@ class LazyLevel:
     def is_built(self, key) -> bool:
         return bool(self.built[self._blocks(key)].all())
 
+    def finer_built(self, key) -> bool:
+        """Whether the finer voxels under ``key`` are there (built, or the data): building it
+        then reads only those, not the levels below."""
+        finer = tuple(slice(2 * s.start, 2 * s.stop) for s in (slice(*part.indices(n)[:2]) for part, n in
+                                                                   zip(key, self.shape, strict=True)))
+        check = getattr(self.finer, "is_built", None)
+        return check is None or bool(check(finer))
+
     def ensure(self, key) -> None:
         """Builds the blocks under ``key`` (all of them once one is missing: the same values)."""
         blocks = self._blocks(key)
