@@ -11,8 +11,8 @@ the view asks for, the frame renders coarser bricks and warns (VolRayWarning), n
 
 A lazily built pyramid (core.gpu.lod.LazyLevel) builds a coarse brick from the finer levels the
 first time a frame needs it. A pool with ``progressive`` seconds (a viewport) builds bricks, the
-finest first, for at most that long a frame, each from voxels already there (Pyramid.is_cheap:
-a level a frame), and shows the rest as previews (Pyramid.preview), replaced by the built bricks
+finest first, for at most that long a frame, each from voxels already there (Pyramid.is_cheap),
+and shows the rest as previews (Pyramid.preview), replaced by the built bricks
 in later frames (BrickFrame.previews says how many are left); a pool without (final frames, the
 default) waits for every brick the frame needs."""
 
@@ -32,7 +32,7 @@ from ..limits import describe_bytes
 from .gl import check_gl
 from .memory import GpuMemory
 
-MAX_SLOTS_PER_AXIS = 255
+MAX_SLOTS_PER_AXIS = 255  # the slot grid's side at most (the 3D texture size bounds it first)
 PAGE_TEXEL_BYTES = 16  # RGBA32F
 
 
@@ -125,18 +125,17 @@ class BrickPool:
         # the finest first: cheap to build, and building them builds what coarser ones read
         for key in sorted(plan.bricks, key=lambda key: key[0]):
             slot = self.resident.get(key)
-            stale = slot is not None and key in self.previews
-            if slot is None or (stale and (deadline is None or time.perf_counter() < deadline
-                                           or pyramid.is_built(*key))):
+            # a progressive frame builds, while its time lasts, only what one halving of voxels
+            # already there makes (a coarse brick over unbuilt levels would read all the data
+            # beneath it)
+            build = deadline is None or (time.perf_counter() < deadline and pyramid.is_cheap(*key))
+            if slot is None or (key in self.previews and (build or pyramid.is_built(*key))):
                 if slot is None:
                     slot = self._take_slot(needed)
-                # a progressive frame builds only what one halving of voxels already there
-                # makes (a coarse brick over unbuilt levels would read the data beneath it all)
-                if deadline is not None and (time.perf_counter() >= deadline or not pyramid.is_cheap(*key)):
-                    voxels = pyramid.preview(*key)
-                    exact = pyramid.is_built(*key)
-                else:
+                if build:
                     voxels, exact = pyramid.brick(*key), True
+                else:
+                    voxels, exact = pyramid.preview(*key), pyramid.is_built(*key)
                 x, y, z = self.slot_origin(slot)
                 self.atlas.write(np.ascontiguousarray(voxels),
                                  viewport=(x, y, z, SLOT_VOXELS, SLOT_VOXELS, SLOT_VOXELS), alignment=1)

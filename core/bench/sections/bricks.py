@@ -43,8 +43,8 @@ def _text(result: Section, results: Results, charts_by_name: Mapping[str, str]) 
     out.append(chart_link(charts_by_name, "bricks", "frame time and bytes against camera distance"))
     if result.large:
         out.append(f"\nLarge volumes, GPU budget {describe_bytes(GPU_POOL)}, {size_text(result.size)}: first image "
-                   f"(cold: nothing of the pyramid built, a progressive pool that builds bricks, the finest first, "
-                   f"for {PROGRESSIVE_S:g} s and previews the rest by strided reads of the data; warm: a new ray "
+                   f"(cold: nothing of the pyramid built, a progressive pool that builds bricks from voxels already there, "
+                   f"the finest first, for {PROGRESSIVE_S:g} s and previews the rest by strided reads of the data; warm: a new ray "
                    "caster, the pyramid's built part from its cache folder), the far view's final frame right after "
                    "the cold one (every brick it needs built, the coarse ones from the data), the process's resident "
                    "memory after the run (RSS; anonymous: what the memory maps' pages, which the kernel may drop, do "
