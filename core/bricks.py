@@ -17,7 +17,10 @@ full: then the rest stay coarser and the plan says so. Every level-0 cell of the
 points at the finest chosen brick covering it (core/gpu/bricks.py); the coarsest level is always
 chosen whole, so no point is ever without data.
 
-Pyramids of arrays are built by core.gpu.lod.build_pyramid.
+Pyramids of arrays are built by core.gpu.lod.build_pyramid: lazily for a memory-mapped file (a
+coarse brick is built from the finer levels when first read), where :meth:`Pyramid.preview` gives
+an unbuilt brick at once from the data's voxels and :meth:`Pyramid.is_cheap` says which bricks a
+progressive frame may build.
 """
 
 from __future__ import annotations
