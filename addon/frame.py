@@ -68,11 +68,11 @@ class VolumeItem:
                 None if self.labels is None else (id(self.labels[0]), self.labels[0].version, *self.labels[1:]),
                 self.bricked, self.full_resolution)
 
-    def brick_options(self, upload_seconds: float | None = None) -> worker.BrickOptions:
+    def brick_options(self, progressive: float | None = None) -> worker.BrickOptions:
         """How its calls treat bricks: its options, the preferences' budgets, and
-        ``upload_seconds`` (None: every brick the frame needs, as final frames wait for)."""
+        ``progressive`` (None: every brick the frame needs, as final frames wait for)."""
         return preferences.brick_options(bricked=self.bricked, full_resolution=self.full_resolution,
-                                         upload_seconds=upload_seconds)
+                                         progressive=progressive)
 
     def camera(self, view: np.ndarray | Matrix, projection: np.ndarray | Matrix) -> Camera:
         return item_camera(self.box_to_world, view, projection)
@@ -97,12 +97,12 @@ class VolumeItem:
     def render(self, view: np.ndarray | Matrix, projection: np.ndarray | Matrix, size: tuple[int, int],
                depth: np.ndarray | None = None, region: tuple[int, int, int, int] | None = None, *,
                settings: RenderSettings | None = None, tf: TransferFunction | None = None,
-               upload_seconds: float | None = None) -> np.ndarray:
+               progressive: float | None = None) -> np.ndarray:
         """Premultiplied RGBA (H, W, 4), row 0 at the top (see worker.render for region and
         depth); settings and tf replace the item's own. The item's lights light it, its cuts cut it;
-        a final frame's bricks all (upload_seconds: worker.BrickOptions)."""
+        a final frame's bricks all (progressive: worker.BrickOptions)."""
         return worker.render(self.request(view, projection, settings=settings, tf=tf), size, depth, region,
-                             self.brick_options(upload_seconds))
+                             self.brick_options(progressive))
 
     def depth_order(self, view: np.ndarray | Matrix) -> float:
         """Eye-space z of the box centre: smaller is farther (the eye looks down -z)."""
@@ -150,20 +150,20 @@ class VolumeGroup:
                                   Camera.from_matrices(_f64(view), _f64(projection)), settings or self.settings,
                                   lights=lights_in(first.lights, first.box_to_world) or None)
 
-    def brick_options(self, upload_seconds: float | None = None) -> worker.BrickOptions:
+    def brick_options(self, progressive: float | None = None) -> worker.BrickOptions:
         """How its calls treat bricks (VolumeItem.brick_options; a frame of several volumes
         renders none bricked, only the budgets apply)."""
         if len(self.items) == 1:
-            return self.items[0].brick_options(upload_seconds)
-        return preferences.brick_options(upload_seconds=upload_seconds)
+            return self.items[0].brick_options(progressive)
+        return preferences.brick_options(progressive=progressive)
 
     def render(self, view: np.ndarray | Matrix, projection: np.ndarray | Matrix, size: tuple[int, int],
                depth: np.ndarray | None = None, region: tuple[int, int, int, int] | None = None, *,
-               settings: RenderSettings | None = None, upload_seconds: float | None = None) -> np.ndarray:
-        """Premultiplied RGBA (H, W, 4), row 0 at the top (see worker.render; upload_seconds:
+               settings: RenderSettings | None = None, progressive: float | None = None) -> np.ndarray:
+        """Premultiplied RGBA (H, W, 4), row 0 at the top (see worker.render; progressive:
         worker.BrickOptions)."""
         return worker.render(self.request(view, projection, settings=settings), size, depth, region,
-                             self.brick_options(upload_seconds))
+                             self.brick_options(progressive))
 
     def depth_order(self, view: np.ndarray | Matrix) -> float:
         """Eye-space z of the centre of the group's world bounding box: smaller is farther."""

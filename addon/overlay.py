@@ -8,7 +8,7 @@ are cast at a lower resolution and sample count; a timer asks for a full frame o
 The lights visible in the view light the volumes (lights.py; none: the headlight).
 
 A bricked volume (core/bricks.py) is drawn at once with the bricks resident, coarse first: each
-draw uploads its plan's missing bricks for at most UPLOAD_SECONDS (on the GL thread, worker.py)
+draw uploads its plan's missing bricks for at most PROGRESSIVE_SECONDS (on the GL thread, worker.py)
 and, while some are still missing and the last draw loaded more, a timer redraws the view,
 until the frame is the one a final frame would show.
 
@@ -41,7 +41,7 @@ TEXT_MARGIN = 10        # pixels from the view's lower left corner
 MAX_TEXT_LINES = 4
 ERROR_COLOR = (1.0, 0.35, 0.3, 1.0)
 WARNING_COLOR = (1.0, 0.8, 0.3, 1.0)
-UPLOAD_SECONDS = 0.05   # of brick uploads per draw past the coarsest level (progressive refinement)
+PROGRESSIVE_SECONDS = 0.05   # of brick uploads per draw past the coarsest level (progressive refinement)
 
 
 @dataclass
@@ -156,7 +156,7 @@ def draw_items(items: list[frame.VolumeItem], view: Matrix, projection: Matrix, 
                 if cached is None or cached[0] != key or cached[3] is not None:
                     settings = interactive(group.settings) if coarse else group.settings
                     image = group.render(view, projection, cast_size, cast_depth, settings=settings,
-                                         upload_seconds=UPLOAD_SECONDS)
+                                         progressive=PROGRESSIVE_SECONDS)
                     found = [f"{WARNING_PREFIX}{item.name}: {_one_line(message)}"
                              for item in group.items for message in worker.volume_warnings(item.volume)]
                     if transform is not None:

@@ -89,13 +89,13 @@ def _bytes(preferences, name: str) -> int | None:
 
 
 def brick_options(*, bricked: bool = False, full_resolution: bool = False,
-                  upload_seconds: float | None = None) -> BrickOptions:
+                  progressive: float | None = None) -> BrickOptions:
     """The worker's BrickOptions of a call with the preferences' budgets and pyramid cache;
     SettingsError naming a preference that is not a byte count."""
     preferences = _preferences()
     folder = str(getattr(preferences, "pyramid_folder", "") or "").strip()
     cache = _bytes(preferences, "pyramid_cache") if preferences is not None else parse_bytes(PYRAMID_CACHE)
-    return BrickOptions(bricked, full_resolution, upload_seconds, _bytes(preferences, "gpu_budget"),
+    return BrickOptions(bricked, full_resolution, progressive, _bytes(preferences, "gpu_budget"),
                         _bytes(preferences, "host_budget"), bpy.path.abspath(folder) if folder else None, cache)
 
 

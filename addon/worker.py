@@ -52,7 +52,7 @@ _ENVIRONMENT_CACHE = os.environ.get(CACHE_ENV)
 class BrickOptions:
     """How a call treats bricked volumes (core/bricks.py). ``bricked``: through the brick pool
     even where one texture would fit; ``full_resolution``: level 0 wherever the view sees the
-    volume (bricked, as the CLI's --full-resolution); ``upload_seconds``: bricks uploaded past
+    volume (bricked, as the CLI's --full-resolution); ``progressive``: seconds of bricks built and uploaded past
     the coarsest level for at most this long a call, the rest left to the next calls (the
     viewport's progressive refinement); None: every brick the frame needs (final frames).
     The budgets (None: the core's defaults) and the pyramid cache (folder, None: the core's;
@@ -60,7 +60,7 @@ class BrickOptions:
 
     bricked: bool = False
     full_resolution: bool = False
-    upload_seconds: float | None = None
+    progressive: float | None = None
     gpu_budget: int | None = None
     host_budget: int | None = None
     cache_folder: str | None = None
@@ -211,7 +211,7 @@ def _configure(raycaster, options: BrickOptions) -> None:
     raycaster.bricked = True  # beyond the budget: the detail the view needs, not all of it coarser
     raycaster.full_resolution = options.full_resolution
     raycaster.memory.override = options.gpu_budget
-    raycaster.bricks.upload_seconds = options.upload_seconds
+    raycaster.bricks.progressive = options.progressive
     set_host_budget(options.host_budget)
 
 

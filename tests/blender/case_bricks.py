@@ -171,7 +171,7 @@ def test_the_pyramid_cache_keeps_within_its_size(volray, bricks, tmp_path):
 
 def test_the_viewport_refines_draw_by_draw_to_the_final_frames_plan(volray, bricks, monkeypatch):
     overlay, worker = volray.addon.overlay, volray.addon.worker
-    monkeypatch.setattr(overlay, "UPLOAD_SECONDS", 0.0)  # one brick past the coarsest level a draw
+    monkeypatch.setattr(overlay, "PROGRESSIVE_SECONDS", 0.0)  # one brick past the coarsest level a draw
     bricks.volray.full_resolution = True  # a plan of many bricks
     view, projection = view_matrices(volray, eye=(1.2, -1.5, 0.9), aspect=SIZE[0] / SIZE[1])
     volume = volray.addon.api.volume_of(bricks)
