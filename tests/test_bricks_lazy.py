@@ -123,3 +123,21 @@ def test_the_close_up_crop_matches_the_single_texture_of_its_voxels(tmp_path, gl
         rc.release()
     assert reference[..., 3].mean() > 0.3 and 0 in levels
     assert error < 0.01
+
+
+def test_a_ray_caster_that_drew_the_volume_whole_draws_its_lazy_pyramid_as_a_fresh_one(tmp_path, gl_context):
+    """The single texture's skipping grid (per 8^3) and a lazy pyramid's (per brick: its level-0
+    ranges start whole per 32^3) are told apart, not one reused for the other (which skipped
+    nearly all of the volume)."""
+    volume = Volume(mapped(tmp_path, ripples((96, 96, 96))), name="vol")
+    camera = Camera.perspective((1.7, -1.0, 1.4), (0.5, 0.5, 0.5), (0, 0, 1), 32)
+    used, fresh = Raycaster(gl_context), Raycaster(gl_context)
+    try:
+        whole = used.render(volume, tf(), camera, (48, 48), SETTINGS)
+        attach(volume, build_pyramid(volume.data, "vol", cache=tmp_path / "cache"))
+        again = used.render(volume, tf(), camera, (48, 48), SETTINGS)
+        assert used.last_bricks is not None and whole[..., 3].max() > 0.5
+        np.testing.assert_array_equal(again, fresh.render(volume, tf(), camera, (48, 48), SETTINGS))
+    finally:
+        used.release()
+        fresh.release()

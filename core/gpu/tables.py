@@ -214,7 +214,7 @@ class TransferTables:
     def occupancy(self, c: Classification, volume_id: int, uploaded: GpuVolume, window: tuple[float, float]):
         """Per brick of ``uploaded``, for c's TF in ``window``: r = core.occupancy.skip_levels,
         g = step_multipliers (the byte is the multiplier: raycast.glsl reads g * 255)."""
-        key = (volume_id, uploaded.version, uploaded.dims, window, *c.tf_key)
+        key = (volume_id, uploaded.version, uploaded.dims, uploaded.brick, window, *c.tf_key)  # its grain too
 
         def make():
             lo, hi = uploaded.brick_ranges
