@@ -178,15 +178,15 @@ def draw_items(items: list[frame.VolumeItem], view: Matrix, projection: Matrix, 
 
 
 def _missing(group: frame.VolumeGroup, before: tuple | None, key: tuple) -> int | None:
-    """The bricks a bricked group's frame drew while some of its plan are still to load, or
+    """The bricks a bricked group's frame drew from their own voxels (not previews) while some of its plan are still to load, or
     None: complete, or no further along than the last cast of the same view (bricks that keep
     pushing each other out of one pool), so the view stops asking for redraws."""
     bricks = worker.brick_frame(group.items[0].volume) if len(group.items) == 1 else None
     if bricks is None or bricks.complete:
         return None
-    if before is not None and before[0] == key and before[3] is not None and bricks.drawn <= before[3]:
+    if before is not None and before[0] == key and before[3] is not None and bricks.exact <= before[3]:
         return None
-    return bricks.drawn
+    return bricks.exact
 
 
 def refining(textures: dict) -> bool:

@@ -276,16 +276,17 @@ def _note_bricks(volume: Volume, frame) -> None:
 
 
 def _prune_pyramids(limit: int | None) -> None:
-    """Removes the least recently built pyramids of the cache folder (core.gpu.lod.cache_folder)
-    until it holds at most ``limit`` bytes; the newest always stays (it is in use)."""
+    """Removes the least recently written pyramids of the cache folder (core.gpu.lod.cache_folder)
+    until it holds at most ``limit`` bytes on disk (a lazily built level is a sparse file: what
+    is built); the newest always stays (it is in use)."""
     root = cache_folder()
     if limit is None or not root.is_dir():
         return
     entries = []
     for folder in root.iterdir():
-        done = folder / "done.json"
-        if folder.is_dir() and done.exists():
-            entries.append((done.stat().st_mtime, sum(f.stat().st_size for f in folder.iterdir()), folder))
+        files = [file.stat() for file in folder.iterdir()] if folder.is_dir() else []
+        if files:
+            entries.append((max(stat.st_mtime for stat in files), sum(_disk_bytes(stat) for stat in files), folder))
     entries.sort()
     total = sum(size for _, size, _ in entries)
     for _, size, folder in entries[:-1]:
@@ -336,3 +337,9 @@ def shutdown() -> None:
         worker, _worker = _worker, None
     if worker is not None:
         worker.stop()
+
+
+def _disk_bytes(stat: os.stat_result) -> int:
+    """The bytes a file takes on disk: its blocks where the system counts them (sparse files)."""
+    blocks = getattr(stat, "st_blocks", None)
+    return stat.st_size if blocks is None else min(stat.st_size, blocks * 512)

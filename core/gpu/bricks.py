@@ -55,6 +55,11 @@ class BrickFrame:
         return len(self.plan.bricks) - self.pending
 
     @property
+    def exact(self) -> int:
+        """Bricks of the plan drawn from their own voxels (resident and built, not previews)."""
+        return self.drawn - self.previews
+
+    @property
     def complete(self) -> bool:
         """Every brick of the plan resident and built: the frame a final render would give."""
         return self.pending == 0 and self.previews == 0
@@ -133,7 +138,7 @@ class BrickPool:
         needed = set(plan.bricks)
         coarsest = len(pyramid.levels) - 1
         deadline = None if self.progressive is None else time.perf_counter() + self.progressive
-        uploaded = uploaded_bytes = pending = finer = 0
+        uploaded = uploaded_bytes = pending = finer = built = 0
         slot_of: dict[tuple, int] = {}
         # a final frame builds the finest first (building them builds what coarser ones read); a
         # progressive one goes coarsest first, so that a frame cut short still covers the view
@@ -145,16 +150,17 @@ class BrickPool:
             if slot is None and not in_time and key[0] < coarsest and finer:
                 pending += 1
                 continue
-            # a progressive frame builds, while its time lasts, only what one halving of voxels
-            # already there makes (a coarse brick over unbuilt levels would read all the data
-            # beneath it)
-            build = deadline is None or (in_time and pyramid.is_cheap(*key))
+            # a progressive frame builds, while its time lasts (one brick at least), only what
+            # one halving of voxels already there makes (a coarse brick over unbuilt levels
+            # would read all the data beneath it)
+            build = deadline is None or ((in_time or not built) and pyramid.is_cheap(*key))
             if slot is None or (key in self.previews and (build or pyramid.is_built(*key))):
                 if slot is None:
                     finer += key[0] < coarsest
                     slot = self._take_slot(needed)
                 if build:
                     voxels, exact = pyramid.brick(*key), True
+                    built += 1
                 else:
                     voxels, exact = pyramid.preview(*key), pyramid.is_built(*key)
                 x, y, z = self.slot_origin(slot)

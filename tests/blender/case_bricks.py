@@ -101,7 +101,7 @@ def test_a_bricked_final_frame_matches_the_single_texture(volray, bricks, tmp_pa
     assert np.abs(image - single).max() < 2 * own_error
     assert np.sqrt(np.mean((image - single) ** 2)) < own_error
     # the pyramid of the memory-mapped file went to the preferences' cache folder
-    assert list((tmp_path / "pyramids").glob("*/done.json"))
+    assert list((tmp_path / "pyramids").glob("*/level1.raw"))
     # full resolution: level 0 wherever the view sees the volume, the single texture exactly
     bricks.volray.full_resolution = True
     full, _, frame_full = _render(volray, bricks, tmp_path, "full")
@@ -161,11 +161,11 @@ def test_the_pyramid_cache_keeps_within_its_size(volray, bricks, tmp_path):
     _preferences(volray).gpu_budget = "600K"
     assert api.render(bricks, view, projection, (16, 16))[..., 3].max() > 0
     assert volray.addon.worker.brick_frame(api.volume_of(bricks)) is not None
-    first = list((tmp_path / "pyramids").glob("*/done.json"))
+    first = list((tmp_path / "pyramids").glob("*/level1.raw"))
     _preferences(volray).property_unset("gpu_budget")
     other.volray.bricked = True
     assert api.render(other, view, projection, (16, 16))[..., 3].max() > 0
-    kept = list((tmp_path / "pyramids").glob("*/done.json"))
+    kept = list((tmp_path / "pyramids").glob("*/level1.raw"))
     assert len(first) == 1 and len(kept) == 1 and kept != first  # the newest; the older went beyond the size
 
 
@@ -188,7 +188,7 @@ def test_the_viewport_refines_draw_by_draw_to_the_final_frames_plan(volray, bric
                 image = read_color(volray, fb, SIZE)
                 first = image if first is None else first
                 frame = worker.brick_frame(volume)
-                drawn.append(frame.drawn)
+                drawn.append(frame.exact)
                 if not overlay.refining(textures):
                     break
     finally:
