@@ -28,6 +28,8 @@ from .settings import MAX_RAYS, RenderSettings
 # the distance of a ray that hits nothing (ray.glsl's empty extent is (NO_HIT, -NO_HIT); an
 # iso-surface's distance output); GLSL gets it as a #define, as MAX_RAYS and MAX_LIGHTS
 NO_HIT = 1e30
+# the ray caster's switch for the rays of a pixel that march only where ray 0 met something
+COHERENCE = "COHERENCE"
 
 # The folders of GLSL sources, relative to the folder that holds the core package: the
 # repository root in a checkout, the extension's root in its zip (addon/ and core/ side by
@@ -177,6 +179,8 @@ def raycast_defines(settings: RenderSettings) -> tuple[str, ...]:
                "COMPOSITING_" + settings.compositing.upper()]
     if settings.opacity_mode.first_order:
         defines.append("OPACITY_TAYLOR")
+    if settings.coherence and settings.rays > 1:  # ray 0's extent is kept only for rays after it
+        defines.append(COHERENCE)
     return tuple(defines)
 
 

@@ -28,10 +28,20 @@ const float MIN_PHASE = 1e-6;
 
 struct Ray { vec3 o; vec3 d; float t0; float t1; };
 
+// box space -> texture coordinates: 1 / u_extent, set by make_ray(), so that a sample
+// multiplies (a division by a uniform stays a true division per sample on llvmpipe)
+vec3 box_to_texture = vec3(1.0);
+#ifdef PER_SAMPLE_DIVISIONS  // the bench's ablation: the division back in every sample
+#define TEXTURE_POINT(p) ((p) / u_extent)
+#else
+#define TEXTURE_POINT(p) ((p) * box_to_texture)
+#endif
+
 bool make_ray(vec2 frag, vec2 offset, out Ray r) {
     vec2 ndc = (frag + offset) / u_viewport * 2.0 - 1.0;
     vec4 n = u_near_x * ndc.x + u_near_y * ndc.y + u_near_0;
     r.o = n.xyz / n.w;
+    box_to_texture = 1.0 / u_extent;
     r.d = normalize(u_dir_x * ndc.x + u_dir_y * ndc.y + u_dir_0);
     float t_in;
     slab(r.o, r.d, vec3(0.0), u_extent, t_in, r.t1);

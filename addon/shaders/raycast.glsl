@@ -15,7 +15,12 @@
 //   sample is one float, as it always was.
 //   SCENE V: a frame of V (2..4) placed volumes, their channels the sample's (channels.glsl,
 //   scene.glsl): the ray is split where volumes enter and leave, pieces marched in ray order.
+//   COHERENCE: ray 0's non-empty extent is kept for the rays after it (u_coherence switches
+//   its use); without it no segment keeps it.
 // march_hooks.glsl lists the points where a build may watch the march; here they are empty.
+// The bench prices what makes a sample cheap (core/bench/breakdown.py) by builds with another
+// form: PER_SAMPLE_DIVISIONS (texture and table coordinates divided per sample, as ray.glsl
+// and table_coord.glsl avoid), INCREMENTAL_POSITIONS (march_base_run below).
 // Everything is in box space: the volume fills [0, u_extent], distances are box units.
 
 #ifdef VERTEX_SHADER
@@ -65,6 +70,17 @@ const float MAX_FREE_STEP = 0.99;
 // a segment this close to a full step reads the table as it is
 const float FULL_STEP = 0.99999;
 
+// the transfer function's and the pre-integration table's axes (table_coord.glsl), set once
+// a fragment in main()
+vec2 tf_axis, preint_axis;
+#ifdef PER_SAMPLE_DIVISIONS
+#define TF_AXIS u_tf_size
+#define PREINT_AXIS u_table_size
+#else
+#define TF_AXIS tf_axis
+#define PREINT_AXIS preint_axis
+#endif
+
 layout(location = 0) out vec4 frag_color;
 #ifdef COMPOSITING_ISO
 layout(location = 1) out vec4 frag_depth;  // r: ray 0's hit distance, NO_HIT where it misses
@@ -101,7 +117,7 @@ float sample_max(float a, float b) { return max(a, b); }
 #define NO_PEAK -1.0
 #endif
 
-vec4 transfer(float s) { return texture(u_tf, vec2(table_coord(s, u_tf_size), 0.5)); }
+vec4 transfer(float s) { return texture(u_tf, vec2(table_coord(s, TF_AXIS), 0.5)); }
 
 #if defined(CUT_CAPS) && !defined(CHANNELS)
 // cuts.glsl: a cap's colour at s (a > 0: shown; channels.glsl has the mixture's)
@@ -148,7 +164,7 @@ vec4 segment(float sf, float sb, float len, bool partial) {
 #ifdef ADAPTIVE_PREINT
     return piece_segment(sf, sb, len, partial);
 #endif
-    vec4 c = texture(u_table, vec2(table_coord(sf, u_table_size), table_coord(sb, u_table_size)));
+    vec4 c = texture(u_table, vec2(table_coord(sf, PREINT_AXIS), table_coord(sb, PREINT_AXIS)));
     return partial && len < u_step * FULL_STEP ? partial_step(c, len / u_step) : c;
 #elif defined(CLASSIFICATION_PREINT_APPROX)
     float ds = sb - sf;
@@ -159,8 +175,8 @@ vec4 segment(float sf, float sb, float len, bool partial) {
         vec4 e = transfer(0.5 * (sf + sb));
         mean = vec4(e.rgb * e.a, e.a);
     } else {
-        mean = max((texture(u_table, vec2(table_coord(sb, u_tf_size), 0.5))
-                  - texture(u_table, vec2(table_coord(sf, u_tf_size), 0.5))) / ds, vec4(0.0));
+        mean = max((texture(u_table, vec2(table_coord(sb, TF_AXIS), 0.5))
+                  - texture(u_table, vec2(table_coord(sf, TF_AXIS), 0.5))) / ds, vec4(0.0));
     }
 #ifdef OPACITY_TAYLOR
     float depth = mean.a * len;
@@ -274,7 +290,9 @@ vec4 classify(SAMPLE sf, SAMPLE sb, float t, float tn, inout vec2 hit, bool part
 #elif defined(SHADING) && !defined(CHANNELS)
     c = lit_segment(c, marched_ray, t, tn);
 #endif
+#ifdef COHERENCE
     if (c.a > 0.0) hit = vec2(min(hit.x, t), max(hit.y, tn));
+#endif
     return c;
 }
 
@@ -336,18 +354,23 @@ int plan_run(Ray r, Span span, bool free_jump, int longest, inout Walk walk, out
     return RUN_ON;
 }
 
-// One segment of the walk, from where it stands to t_next; true once the ray may stop.
-// (Adaptive pre-integration: a sharp segment takes three calls; SEGMENT_PENDING.)
-bool walk_to(Ray r, float t_next, bool partial, int steps, inout Walk walk, inout vec2 hit) {
+// One segment of the walk, from where it stands to t_next, at the point p_next of the ray;
+// true once the ray may stop. (Adaptive pre-integration: a sharp segment takes three calls,
+// SEGMENT_PENDING, each fetching at its own point.)
+bool walk_to_point(Ray r, float t_next, vec3 p_next, bool partial, int steps, inout Walk walk, inout vec2 hit) {
 #ifdef ADAPTIVE_PREINT
     return adaptive_walk_to(r, t_next, partial, steps, walk, hit);
 #else
-    SAMPLE s_next = scalar(r.o + r.d * t_next);
+    SAMPLE s_next = scalar(p_next);
     vec4 c = walked_segment(walk.s, s_next, vec2(walk.t, t_next), hit, partial, steps);
     walk.s = s_next;
     walk.t = t_next;
     return composite_segment(walk.acc, c);
 #endif
+}
+
+bool walk_to(Ray r, float t_next, bool partial, int steps, inout Walk walk, inout vec2 hit) {
+    return walk_to_point(r, t_next, r.o + r.d * t_next, partial, steps, walk, hit);
 }
 
 // walk_to() until its segment is composited
@@ -366,6 +389,31 @@ bool march_run(Ray r, Span span, Run run, inout Walk walk, inout vec2 hit) {
         if (!SEGMENT_PENDING) walk.w += steps;
     }
     return false;
+}
+
+// The base steps of a run, to walk position last; true once the ray may stop. Each sample's
+// point is the ray's at its distance: INCREMENTAL_POSITIONS (a bench build) instead adds one
+// step vector a sample, re-anchored on the ray every ANCHOR_STEPS, which llvmpipe runs slower
+// (the extra loop) and which moves a point by rounding where trilinear weights are quantised.
+bool march_base_run(Ray r, Span span, int last, inout Walk walk, inout vec2 hit) {
+#ifdef INCREMENTAL_POSITIONS
+    // float rounding of the step vector added this many times drifts less than 1e-6 of the box
+    const int ANCHOR_STEPS = 8;
+    vec3 step_vector = r.d * (WALK * u_step);
+    while (walk.w <= last) {
+        vec3 p = r.o + r.d * walk_boundary(span, walk.w + 1);
+        for (int i = 0; i < ANCHOR_STEPS && walk.w <= last; ++i) {
+            if (walk_to_point(r, walk_boundary(span, walk.w + 1), p, false, 1, walk, hit)) return true;
+            if (!SEGMENT_PENDING) {
+                walk.w += 1;
+                p += step_vector;
+            }
+        }
+    }
+    return false;
+#else
+    return march_run(r, span, Run(last, 1, 0, 0), walk, hit);
+#endif
 }
 
 #ifdef COMPOSITING_MIP
@@ -409,8 +457,8 @@ vec4 march(Ray r, float ta, float tb, float phase, vec4 front, inout vec2 hit) {
         if (next == RUN_NONE) return walk_result(front, walk.acc);
         if (next == RUN_LAST) break;
         if (walk.stale) { walk.s = scalar(r.o + r.d * walk.t); walk.stale = false; }
-        // base steps only: the loop with m = 1 compiles without the long steps' selects
-        if (run.m > 1 ? march_run(r, span, run, walk, hit) : march_run(r, span, Run(run.last, 1, 0, 0), walk, hit)) {
+        // base steps only: their own loop, without the long steps' selects
+        if (run.m > 1 ? march_run(r, span, run, walk, hit) : march_base_run(r, span, run.last, walk, hit)) {
             hit.y = NO_HIT;  // early ray termination
             return walk_result(front, walk.acc);
         }
@@ -480,14 +528,16 @@ vec4 march_intervals(Ray r, int k, float u, float ta, float tb, inout vec2 hit, 
 #endif
 
 void main() {
+    tf_axis = table_axis(u_tf_size);
+    preint_axis = table_axis(u_table_size);
     vec2 frag = gl_FragCoord.xy;
     float u = u_jitter ? pixel_noise(frag) : 0.0;
     vec4 sum = vec4(0.0);
     vec2 hit = vec2(NO_HIT, -NO_HIT);  // ray 0's non-empty extent (PAPER.md section 7)
-#if defined(COMPOSITING_MIP) || defined(COMPOSITING_ISO)
-    bool coherent = false;
-#else
+#if defined(COHERENCE) && !defined(COMPOSITING_MIP) && !defined(COMPOSITING_ISO)
     bool coherent = u_coherence;
+#else
+    bool coherent = false;
 #endif
 #if defined(COMPOSITING_ISO)
     frag_depth = vec4(NO_HIT, 0.0, 0.0, 0.0);

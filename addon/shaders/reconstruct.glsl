@@ -2,7 +2,8 @@
 // GRADIENT_TEXELS its alpha, beside the gradient) or, with
 // FILTER_CUBIC, the tricubic B-spline of the prefiltered coefficients the same sampler then
 // holds (core/tricubic.py; core/gpu/volume_texture.py uploads them), or, with BRICKED, trilinear
-// through the page table of a brick pool (bricks.glsl). The includer declares u_volume and u_extent.
+// through the page table of a brick pool (bricks.glsl). The includer declares u_volume and u_extent
+// and TEXTURE_POINT(p) (ray.glsl).
 #ifdef FILTER_CUBIC
 #include "tricubic.glsl"
 #endif
@@ -24,12 +25,12 @@ float stored_value(vec3 p) {
 #elif defined(BRICKED)
     return bricked_value(p);
 #elif defined(FILTER_CUBIC)
-    return tricubic_value(u_volume, p / u_extent);
+    return tricubic_value(u_volume, TEXTURE_POINT(p));
 #elif defined(GRADIENT_TEXELS)
-    vec4 texel = texture(u_volume, p / u_extent);
+    vec4 texel = texture(u_volume, TEXTURE_POINT(p));
     fetched_gradient = (texel.rgb - u_gradient_zero) * u_gradient_scale;
     return texel.a;
 #else
-    return texture(u_volume, p / u_extent).r;
+    return texture(u_volume, TEXTURE_POINT(p)).r;
 #endif
 }
