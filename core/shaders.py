@@ -30,6 +30,8 @@ from .settings import MAX_RAYS, RenderSettings
 NO_HIT = 1e30
 # the ray caster's switch for the rays of a pixel that march only where ray 0 met something
 COHERENCE = "COHERENCE"
+# the ray caster's switch for the code of empty-space skipping (compiled out where it is off)
+EMPTY_SKIPPING = "EMPTY_SKIPPING"
 
 # The folders of GLSL sources, relative to the folder that holds the core package: the
 # repository root in a checkout, the extension's root in its zip (addon/ and core/ side by
@@ -181,6 +183,8 @@ def raycast_defines(settings: RenderSettings) -> tuple[str, ...]:
         defines.append("OPACITY_TAYLOR")
     if settings.coherence and settings.rays > 1:  # ray 0's extent is kept only for rays after it
         defines.append(COHERENCE)
+    if settings.empty_skipping:
+        defines.append(EMPTY_SKIPPING)
     return tuple(defines)
 
 

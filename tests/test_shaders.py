@@ -79,7 +79,7 @@ def test_pieces_are_pasted_once_and_numbered_in_order():
     composed = compose("raycast", "fragment", raycast_defines(RenderSettings()))
     assert composed.files[0] == "raycast.glsl"
     assert {"ray.glsl", "slab.glsl", "boundary.glsl", "table_coord.glsl", "partial_step.glsl"} <= set(composed.files)
-    assert composed.text.count("float table_coord(") == 1 and composed.text.count("void slab(") == 1
+    assert composed.text.count("vec2 table_axis(") == 1 and composed.text.count("void slab(") == 1
     # preintegrate.glsl reads its TF through the same table_coord
     assert "table_coord.glsl" in compose("preintegrate", "fragment").files
 

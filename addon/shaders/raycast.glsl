@@ -15,6 +15,7 @@
 //   sample is one float, as it always was.
 //   SCENE V: a frame of V (2..4) placed volumes, their channels the sample's (channels.glsl,
 //   scene.glsl): the ray is split where volumes enter and leave, pieces marched in ray order.
+//   EMPTY_SKIPPING: the code of empty-space skipping (u_skip_empty switches it per frame)
 //   COHERENCE: ray 0's non-empty extent is kept for the rays after it (u_coherence switches
 //   its use); without it no segment keeps it.
 // march_hooks.glsl lists the points where a build may watch the march; here they are empty.
@@ -57,6 +58,14 @@ uniform sampler3D u_occupancy; // per brick: r = 1 visible, 0.5 empty, 0 free; g
                                // / 255 (core/occupancy.py)
 uniform bool u_skip_empty;
 uniform bool u_adaptive;       // preint with skipping: bricks of multiplier k > 1 take k-step segments
+// Without EMPTY_SKIPPING (the settings' empty skipping off) the skipping's set-up compiles out:
+// llvmpipe runs a branch a uniform switches off in every lane all the same (about half of a
+// 2-sample frame).
+#ifdef EMPTY_SKIPPING
+#define SKIP_EMPTY u_skip_empty
+#else
+#define SKIP_EMPTY false
+#endif
 uniform vec3 u_brick_scale;    // box space -> brick index: floor(p * u_brick_scale)
 uniform vec3 u_brick_count;
 
@@ -323,7 +332,7 @@ void jump(inout Walk walk, Span span, int w) {
 // do not shift at brick faces.
 int plan_run(Ray r, Span span, bool free_jump, int longest, inout Walk walk, out Run run) {
     run = Run(span.n - 2, 1, 0, 0);
-    if (!u_skip_empty) return RUN_ON;
+    if (!SKIP_EMPTY) return RUN_ON;
     int bricks = int(u_brick_count.x + u_brick_count.y + u_brick_count.z);  // along any ray, at most
     float t_in, t_out;
     vec2 texel = brick_texel(r, walk.t, t_in, t_out);
@@ -442,8 +451,8 @@ vec4 mip_colour(float m) {
 vec4 march(Ray r, float ta, float tb, float phase, vec4 front, inout vec2 hit) {
     Span span = Span(ta, tb, phase, segment_count(ta, tb, phase));
     ON_MARCH(span.n);
-    bool free_jump = u_skip_empty && free_jumps();
-    int longest = u_adaptive ? longest_multiplier() : 1;
+    bool free_jump = SKIP_EMPTY && free_jumps();
+    int longest = SKIP_EMPTY && u_adaptive ? longest_multiplier() : 1;  // (u_adaptive: only with skipping)
     vec2 ends = walk_ends(span);
     Walk walk = Walk(0, ends.x, scalar(r.o + r.d * ends.x), false, walk_start(front));
     // a march that starts in a free brick leaves its first segment to the first jump

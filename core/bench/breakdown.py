@@ -32,6 +32,18 @@ ABLATIONS: dict[str, tuple[str, ...]] = {
     "loop": ("ABLATE_FETCH", "ABLATE_CLASSIFICATION", "ABLATE_COMPOSITING"),
     "fixed": ("ABLATE_MARCH",),
 }
+# what makes a sample cheap, priced: each a build of the ray caster (addon/shaders/raycast.glsl)
+# with another form of one thing, against the shipped build; name -> (#defines, what it is)
+OTHER_FORMS: dict[str, tuple[tuple[str, ...], str]] = {
+    "divisions": (("PER_SAMPLE_DIVISIONS",), "texture and table coordinates divided per sample "
+                                             "(shipped: reciprocals once a ray or fragment)"),
+    "incremental positions": (("INCREMENTAL_POSITIONS",), "each sample's point one step vector past the last, "
+                                                          "re-anchored every 8 steps (shipped: the ray's at its distance)"),
+    "coherence bookkeeping": (("COHERENCE",), "ray 0's extent kept by every segment with coherence off "
+                                              "(shipped: compiled in only with coherence and several rays)"),
+    "skipping code": (("EMPTY_SKIPPING",), "empty skipping's set-up compiled in and switched off "
+                                           "(shipped: compiled in only with empty skipping on)"),
+}
 
 
 def breakdown_settings(classification: str, empty_skipping: bool = False) -> RenderSettings:
@@ -68,14 +80,16 @@ def run(ctx: BenchContext) -> Breakdown | SkippedSection:
             settings = breakdown_settings(classification)
             jobs = {"full": (settings, ()), "ceiling": (settings, None),
                     "skip": (breakdown_settings(classification, empty_skipping=True), ()),
-                    **{part: (settings, defines) for part, defines in ABLATIONS.items()}}
+                    **{part: (settings, defines) for part, defines in ABLATIONS.items()},
+                    **{form: (settings, defines) for form, (defines, _) in OTHER_FORMS.items()}}
             ms = _median_times(rc, fbo, dataset, jobs, cfg.timing_repeats, cfg.warmup)
             full = ms["full"]
             parts = {part: full - ms[part] for part in ("fetch", "classification", "compositing")}
             loop = ms["loop"] - ms["fixed"]
             rows.append(PartRow(dataset=key, classification=classification, frame_ms=full, ceiling_ms=ms["ceiling"],
                                 skipping_ms=ms["skip"] - full, part_ms=parts, loop_ms=loop, fixed_ms=ms["fixed"],
-                                interaction_ms=full - sum(parts.values()) - loop - ms["fixed"]))
+                                interaction_ms=full - sum(parts.values()) - loop - ms["fixed"],
+                                other_form_ms={form: ms[form] for form in OTHER_FORMS}))
     if not rows:
         return SkippedSection(reason="no dataset: " + "; ".join(f"{k}: {why}" for k, why in skipped.items()))
     return Breakdown(size=list(size), samples=SAMPLES, repeats=cfg.timing_repeats, settings=SETTINGS_TEXT, rows=rows,
@@ -118,6 +132,7 @@ def fixed_cost(ctx: BenchContext, key: str) -> FixedCost:
         "ours_draw_ms": lambda: rc.draw_request(fbo, request),
         "ours_frame_ms": lambda: _wall_ms(lambda: rc.draw_request(fbo, request), rc.ctx.finish),
         "ours_frame_read_ms": lambda: _wall_ms(lambda: rc.draw_request(fbo, request), read),
+        **{form: _draw_form(rc, fbo, request, defines) for form, (defines, _) in OTHER_FORMS.items()},
     }
     why_no_vtk = peer_vtk.vtk_missing(ctx)
     with peer_vtk.VTKProcess() as vtk:
@@ -130,8 +145,13 @@ def fixed_cost(ctx: BenchContext, key: str) -> FixedCost:
             except peer_vtk.VTKError as e:
                 why_no_vtk = f"VTK could not render here: {e}"
         timings = time_rounds(frames, cfg.timing_repeats, cfg.warmup)
+    medians = {name: timing.median_ms for name, timing in timings.items()}
     return FixedCost(dataset=key, samples=FIXED_SAMPLES, vtk=why_no_vtk,
-                     **{name: timing.median_ms for name, timing in timings.items()})
+                     ours_other_form_draw_ms={form: medians.pop(form) for form in OTHER_FORMS}, **medians)
+
+
+def _draw_form(rc, fbo, request, defines: tuple[str, ...]) -> Callable[[], float]:
+    return lambda: rc.draw_request(fbo, request, instrumentation=instrumented(*defines))
 
 
 def format_rows(result: Breakdown) -> str:

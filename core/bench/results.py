@@ -457,6 +457,8 @@ class PartRow:
     loop_ms: float  # loop control alone: the loop with no fetch, classification or compositing, less fixed
     fixed_ms: float  # per frame, not per sample: ray set-up and the draw, no march
     interaction_ms: float  # frame_ms less the sum of the parts, loop and fixed
+    # the frame of each other form of a sample (core.bench.breakdown.OTHER_FORMS), ms
+    other_form_ms: dict[str, float] = field(default_factory=dict)
 
     def percent(self, ms: float) -> float:
         return 100.0 * ms / self.frame_ms
@@ -720,6 +722,8 @@ class FixedCost:
     ours_draw_ms: float  # what draw_request reports: the draw call + glFinish
     ours_frame_ms: float  # wall clock around draw_request: uploads, state, draw, glFinish
     ours_frame_read_ms: float  # the same and its readback
+    # our draw in each other form of a sample (core.bench.breakdown.OTHER_FORMS), ms
+    ours_other_form_draw_ms: dict[str, float] = field(default_factory=dict)
     vtk_ms: float | None = None  # Render() + WaitForCompletion(); None: VTK absent (``vtk`` says why)
     vtk_read_ms: float | None = None  # the same and its RGBA float readback
     vtk: str | None = None

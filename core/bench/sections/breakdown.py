@@ -38,9 +38,25 @@ def _text(result: Section, results: Results, charts_by_name: Mapping[str, str]) 
                                                           "interaction, ms (%)", "skipping on, ms"], rows))
     for key, why in result.skipped.items():
         out.append(f"_{key} skipped: {why}._\n")
+    out.append(_forms_text(result))
     if result.fixed is not None:
         out.append(_fixed_text(result))
     out.append(caption(machine) + "\n")
+    return "\n".join(out)
+
+
+def _forms_text(result: Breakdown) -> str:
+    """What makes a sample cheap, priced: the frame of each other form over the shipped one."""
+    forms = breakdown.OTHER_FORMS
+    described = "; ".join(f"{name}: {what}" for name, (_, what) in forms.items())
+    out = [f"What makes a sample cheap, each priced by a build with another form of it, interleaved in the same "
+           f"rounds as the table above (its frame / the shipped frame; above 1: the shipped form is cheaper): "
+           f"{described}.\n"]
+    rows = [[r.dataset, r.classification, charts.fmt_ms(r.frame_ms)] +
+            [f"{charts.fmt_ms(r.other_form_ms[name])} ({r.other_form_ms[name] / r.frame_ms:.2f}x)"
+             if name in r.other_form_ms else "n/a" for name in forms] for r in result.rows]
+    out.append(table(["dataset", "classification", "shipped frame, ms"] + [f"{name}, ms (/ shipped)" for name in forms],
+                     rows))
     return "\n".join(out)
 
 
@@ -65,6 +81,11 @@ def _fixed_text(result: Breakdown) -> str:
                          f"{fixed.samples}-sample frame) {charts.fmt_ms(r.frame_ms - fixed.ours_frame_ms)} ms, the "
                          f"build without a march (\"fixed\" above) {charts.fmt_ms(r.fixed_ms)} ms"
                          for r in result.rows if r.dataset == fixed.dataset)
+    forms = "".join(f"; {name} {charts.fmt_ms(ms)} ms ({ms / fixed.ours_draw_ms:.2f}x)"
+                    for name, ms in fixed.ours_other_form_draw_ms.items())
+    if forms:
+        out.append(f"Our {fixed.samples}-sample draw in the other forms above: shipped "
+                   f"{charts.fmt_ms(fixed.ours_draw_ms)} ms{forms}.\n")
     vtk_above = ("" if fixed.vtk_ms is None else
                  f"; VTK's {fixed.samples}-sample frame is {charts.fmt_ms(fixed.vtk_ms - fixed.gl_clear_ms)} ms above it")
     out.append(f"Of our {fixed.samples}-sample frame, {charts.fmt_ms(above)} ms is above the GL's empty frame "

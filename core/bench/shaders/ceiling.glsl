@@ -19,9 +19,10 @@ out vec4 frag_color;
 vec2 fetch_all(Ray r, float ta, float tb, float phase) {
     int n = segment_count(ta, tb, phase);
     // as the ray caster's loops: the inner boundaries, then the end, peeled off
-    float sum = texture(u_volume, (r.o + r.d * ta) / u_extent).r;
-    for (int j = 1; j < n; ++j) sum += texture(u_volume, (r.o + r.d * inner_boundary(ta, phase, j)) / u_extent).r;
-    sum += texture(u_volume, (r.o + r.d * tb) / u_extent).r;
+    // the same texture coordinates too (ray.glsl's TEXTURE_POINT: no division per sample)
+    float sum = texture(u_volume, TEXTURE_POINT(r.o + r.d * ta)).r;
+    for (int j = 1; j < n; ++j) sum += texture(u_volume, TEXTURE_POINT(r.o + r.d * inner_boundary(ta, phase, j))).r;
+    sum += texture(u_volume, TEXTURE_POINT(r.o + r.d * tb)).r;
     return vec2(sum, float(n + 1));
 }
 
