@@ -406,7 +406,7 @@ bool march_run(Ray r, Span span, Run run, inout Walk walk, inout vec2 hit) {
 // (the extra loop) and which moves a point by rounding where trilinear weights are quantised.
 bool march_base_run(Ray r, Span span, int last, inout Walk walk, inout vec2 hit) {
 #ifdef INCREMENTAL_POSITIONS
-    // float rounding of the step vector added this many times drifts less than 1e-6 of the box
+    // float rounding of the step vector added this many times drifts less than a millionth of the box
     const int ANCHOR_STEPS = 8;
     vec3 step_vector = r.d * (WALK * u_step);
     while (walk.w <= last) {
