@@ -23,6 +23,8 @@ _COMMENT = re.compile(r"//[^\n]*")
 # table read; the peeled first and last segment may divide: partial_step's fraction)
 PER_SAMPLE = ("march_run", "march_base_run", "walk_to", "walk_to_point", "walked_segment", "composite_segment",
               "classify", "scalar", "stored_value", "transfer", "segment")
+# what empty skipping computes at every brick face a ray meets
+PER_BRICK = ("brick_texel", "slab_inverse", "slab_range")
 
 
 def _condition(text: str, defined: set[str]) -> bool:
@@ -102,6 +104,8 @@ def test_no_division_per_sample(classification):
         code = expanded(body(text, name), macros)
         code = re.sub(r"partial_step\([^;]*\)", "", code)  # a partial segment's fraction
         assert "/" not in code, f"{classification}: {name}() divides: {code}"
+    for name in PER_BRICK:
+        assert "/" not in expanded(body(text, name), macros), f"{name}() divides"
 
 
 def test_the_previous_forms_divide():
@@ -110,6 +114,7 @@ def test_the_previous_forms_divide():
     defines = (*variant_defines(raycast_defines(settings()), None, "linear"), "PER_SAMPLE_DIVISIONS")
     text, macros = preprocessed(compose("raycast", "fragment", defines).text)
     assert "/" in expanded(body(text, "stored_value"), macros)
+    assert "/" in expanded(body(text, "brick_texel"), macros)
     assert "table_coord(s, u_tf_size)" in expanded(body(text, "transfer"), macros).replace(" u_tf_size ", "u_tf_size")
 
 

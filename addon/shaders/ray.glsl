@@ -26,7 +26,7 @@ uniform vec2 u_subpixel[MAX_RAYS];  // pixel offset of each ray; ray 0 goes thro
 // a phase below this fraction of a step is a whole step (no zero-length first segment)
 const float MIN_PHASE = 1e-6;
 
-struct Ray { vec3 o; vec3 d; float t0; float t1; };
+struct Ray { vec3 o; vec3 d; float t0; float t1; vec3 inverse_d; };  // inverse_d: 1 / nonzero(d)
 
 // box space -> texture coordinates: 1 / u_extent, set by make_ray(), so that a sample
 // multiplies (a division by a uniform stays a true division per sample on llvmpipe)
@@ -43,6 +43,7 @@ bool make_ray(vec2 frag, vec2 offset, out Ray r) {
     r.o = n.xyz / n.w;
     box_to_texture = 1.0 / u_extent;
     r.d = normalize(u_dir_x * ndc.x + u_dir_y * ndc.y + u_dir_0);
+    r.inverse_d = 1.0 / nonzero(r.d);
     float t_in;
     slab(r.o, r.d, vec3(0.0), u_extent, t_in, r.t1);
     r.t0 = max(t_in, 0.0);  // a camera inside starts at its near plane

@@ -20,8 +20,8 @@
 //   its use); without it no segment keeps it.
 // march_hooks.glsl lists the points where a build may watch the march; here they are empty.
 // The bench prices what makes a sample cheap (core/bench/breakdown.py) by builds with another
-// form: PER_SAMPLE_DIVISIONS (texture and table coordinates divided per sample, as ray.glsl
-// and table_coord.glsl avoid), INCREMENTAL_POSITIONS (march_base_run below).
+// form: PER_SAMPLE_DIVISIONS (texture, table and brick coordinates divided per sample or brick,
+// as ray.glsl, table_coord.glsl and brick_texel() avoid), INCREMENTAL_POSITIONS (march_base_run below).
 // Everything is in box space: the volume fills [0, u_extent], distances are box units.
 
 #ifdef VERTEX_SHADER
@@ -82,6 +82,7 @@ const float FULL_STEP = 0.99999;
 // the transfer function's and the pre-integration table's axes (table_coord.glsl), set once
 // a fragment in main()
 vec2 tf_axis, preint_axis;
+vec3 brick_size;  // 1 / u_brick_scale, set in main() alike
 #ifdef PER_SAMPLE_DIVISIONS
 #define TF_AXIS u_tf_size
 #define PREINT_AXIS u_table_size
@@ -203,7 +204,11 @@ vec4 segment(float sf, float sb, float len, bool partial) {
 // enters and leaves that brick.
 vec2 brick_texel(Ray r, float t, out float t_in, out float t_out) {
     vec3 q = clamp(floor((r.o + r.d * t) * u_brick_scale), vec3(0.0), u_brick_count - 1.0);
+#ifdef PER_SAMPLE_DIVISIONS
     slab(r.o, r.d, q / u_brick_scale, (q + 1.0) / u_brick_scale, t_in, t_out);
+#else
+    slab_inverse(r.o, r.inverse_d, q * brick_size, (q + 1.0) * brick_size, t_in, t_out);
+#endif
     return texelFetch(u_occupancy, ivec3(q), 0).rg;
 }
 
@@ -539,6 +544,7 @@ vec4 march_intervals(Ray r, int k, float u, float ta, float tb, inout vec2 hit, 
 void main() {
     tf_axis = table_axis(u_tf_size);
     preint_axis = table_axis(u_table_size);
+    brick_size = 1.0 / u_brick_scale;
     vec2 frag = gl_FragCoord.xy;
     float u = u_jitter ? pixel_noise(frag) : 0.0;
     vec4 sum = vec4(0.0);

@@ -35,8 +35,8 @@ ABLATIONS: dict[str, tuple[str, ...]] = {
 # what makes a sample cheap, priced: each a build of the ray caster (addon/shaders/raycast.glsl)
 # with another form of one thing, against the shipped build; name -> (#defines, what it is)
 OTHER_FORMS: dict[str, tuple[tuple[str, ...], str]] = {
-    "divisions": (("PER_SAMPLE_DIVISIONS",), "texture and table coordinates divided per sample "
-                                             "(shipped: reciprocals once a ray or fragment)"),
+    "divisions": (("PER_SAMPLE_DIVISIONS",), "texture and table coordinates divided per sample, brick faces "
+                                             "per brick (shipped: reciprocals once a ray or fragment)"),
     "incremental positions": (("INCREMENTAL_POSITIONS",), "each sample's point one step vector past the last, "
                                                           "re-anchored every 8 steps (shipped: the ray's at its distance)"),
     "coherence bookkeeping": (("COHERENCE",), "ray 0's extent kept by every segment with coherence off "
