@@ -55,4 +55,6 @@ def test_run_reports_every_part(gl, monkeypatch):
         # smoke-sized frames are too short for bounds on the parts: what each ablation removes
         # is tested on the images and the fetch counts above)
         assert all(np.isfinite([*row.part_ms.values(), row.loop_ms, row.fixed_ms, row.interaction_ms]))
+        assert set(row.other_form_ms) == set(breakdown.OTHER_FORMS) and min(row.other_form_ms.values()) > 0
+    assert set(result.fixed.ours_other_form_draw_ms) == set(breakdown.OTHER_FORMS)
     assert "fetch" in breakdown.format_rows(result)

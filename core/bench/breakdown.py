@@ -43,6 +43,8 @@ OTHER_FORMS: dict[str, tuple[tuple[str, ...], str]] = {
                                               "(shipped: compiled in only with coherence and several rays)"),
     "skipping code": (("EMPTY_SKIPPING",), "empty skipping's set-up compiled in and switched off "
                                            "(shipped: compiled in only with empty skipping on)"),
+    "all three": (("PER_SAMPLE_DIVISIONS", "COHERENCE", "EMPTY_SKIPPING"),
+                  "the divisions, the bookkeeping and the skipping code back at once: the program before them"),
 }
 
 
