@@ -59,8 +59,7 @@ uniform sampler3D u_occupancy; // per brick: r = 1 visible, 0.5 empty, 0 free; g
 uniform bool u_skip_empty;
 uniform bool u_adaptive;       // preint with skipping: bricks of multiplier k > 1 take k-step segments
 // Without EMPTY_SKIPPING (the settings' empty skipping off) the skipping's set-up compiles out:
-// llvmpipe runs a branch a uniform switches off in every lane all the same (about half of a
-// 2-sample frame).
+// llvmpipe runs the body of a branch that a uniform switches off in every lane all the same.
 #ifdef EMPTY_SKIPPING
 #define SKIP_EMPTY u_skip_empty
 #else
@@ -407,8 +406,8 @@ bool march_run(Ray r, Span span, Run run, inout Walk walk, inout vec2 hit) {
 
 // The base steps of a run, to walk position last; true once the ray may stop. Each sample's
 // point is the ray's at its distance: INCREMENTAL_POSITIONS (a bench build) instead adds one
-// step vector a sample, re-anchored on the ray every ANCHOR_STEPS, which llvmpipe runs slower
-// (the extra loop) and which moves a point by rounding where trilinear weights are quantised.
+// step vector a sample, re-anchored on the ray every ANCHOR_STEPS: llvmpipe runs it no faster
+// (the extra loop), and its points' rounding moves images where trilinear weights are quantised.
 bool march_base_run(Ray r, Span span, int last, inout Walk walk, inout vec2 hit) {
 #ifdef INCREMENTAL_POSITIONS
     // float rounding of the step vector added this many times drifts less than a millionth of the box
