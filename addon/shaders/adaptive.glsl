@@ -13,8 +13,8 @@
 // largest component of |split - unsplit| (the unsplit: the whole segment's read), weighted front
 // to back by the transmittance in front of it, back to front unweighted (an upper bound: the
 // walk meets what lies in front last), the mean over the pixel's rays.
-// The includer defines Ray, stored_value(), u_window, table_coord(), partial_step(), FULL_STEP,
-// the walk (walk.glsl) and classify().
+// The includer defines Ray, stored_value(), u_window, table_coord(), PREINT_AXIS (the tables'
+// axis), partial_step(), FULL_STEP, the walk (walk.glsl) and classify().
 
 uniform sampler2DArray u_split_tables;  // layer FULL_LAYER: the step's table, HALF_LAYER: half the step's
 uniform sampler2D u_sharp;       // (cells + 1) x 1: entry k counts the sharp cells below cell k
@@ -57,7 +57,7 @@ float walk_fetch(vec3 p, bool mid) {
 
 // segment() of a piece: the table of segment_layer, a partial piece scaled to its full length
 vec4 piece_segment(float sf, float sb, float len, bool partial) {
-    vec4 c = texture(u_split_tables, vec3(table_coord(sf, u_table_size), table_coord(sb, u_table_size), segment_layer));
+    vec4 c = texture(u_split_tables, vec3(table_coord(sf, PREINT_AXIS), table_coord(sb, PREINT_AXIS), segment_layer));
     float full = segment_layer == HALF_LAYER ? 0.5 * u_step : u_step;
     return partial && len < full * FULL_STEP ? partial_step(c, len / full) : c;
 }

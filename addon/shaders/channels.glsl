@@ -150,7 +150,7 @@ SAMPLE scalar(vec3 p) {
 #ifdef SCENE
     SAMPLE s = fetch_sample(p);  // each volume through its own affine
 #else
-    SAMPLE s = fetch_sample(p / u_extent);
+    SAMPLE s = fetch_sample(TEXTURE_POINT(p));
 #endif
     channel_peak = sample_max(channel_peak, s);
     return s;
@@ -158,7 +158,7 @@ SAMPLE scalar(vec3 p) {
 
 // channel c's L (rgb) and tau (a) at s
 vec4 channel_transfer(int c, float s) {
-    return texture(u_channel_tfs, vec3(table_coord(s, u_tf_size), 0.5, float(c)));
+    return texture(u_channel_tfs, vec3(table_coord(s, TF_AXIS), 0.5, float(c)));
 }
 
 // channel c's own segment from s_f to s_b as emitted light (rgb) and optical depth (a): both
@@ -166,7 +166,7 @@ vec4 channel_transfer(int c, float s) {
 vec4 channel_segment(int c, float sf, float sb, float len, bool partial) {
     ON_TABLE_READ();
 #if defined(CLASSIFICATION_PREINT)
-    vec4 e = texture(u_channel_tables, vec3(table_coord(sf, u_table_size), table_coord(sb, u_table_size), float(c)));
+    vec4 e = texture(u_channel_tables, vec3(table_coord(sf, PREINT_AXIS), table_coord(sb, PREINT_AXIS), float(c)));
 #ifdef SCENE  // its table is for its volume's own step, a piece's may be finer
     return len < u_channel_step[c] * FULL_STEP ? e * (len / u_channel_step[c]) : e;
 #else
@@ -179,8 +179,8 @@ vec4 channel_segment(int c, float sf, float sb, float len, bool partial) {
         vec4 e = channel_transfer(c, 0.5 * (sf + sb));
         mean = vec4(e.rgb * e.a, e.a);
     } else {
-        mean = max((texture(u_channel_tables, vec3(table_coord(sb, u_tf_size), 0.5, float(c)))
-                  - texture(u_channel_tables, vec3(table_coord(sf, u_tf_size), 0.5, float(c)))) / ds, vec4(0.0));
+        mean = max((texture(u_channel_tables, vec3(table_coord(sb, TF_AXIS), 0.5, float(c)))
+                  - texture(u_channel_tables, vec3(table_coord(sf, TF_AXIS), 0.5, float(c)))) / ds, vec4(0.0));
     }
     return mean * len;
 #else  // post: the front sample's
