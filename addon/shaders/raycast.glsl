@@ -15,7 +15,13 @@
 //   sample is one float, as it always was.
 //   SCENE V: a frame of V (2..4) placed volumes, their channels the sample's (channels.glsl,
 //   scene.glsl): the ray is split where volumes enter and leave, pieces marched in ray order.
+//   EMPTY_SKIPPING: the code of empty-space skipping (u_skip_empty switches it per frame)
+//   COHERENCE: ray 0's non-empty extent is kept for the rays after it (u_coherence switches
+//   its use); without it no segment keeps it.
 // march_hooks.glsl lists the points where a build may watch the march; here they are empty.
+// The bench prices what makes a sample cheap (core/bench/breakdown.py) by builds with another
+// form: PER_SAMPLE_DIVISIONS (texture, table and brick coordinates divided per sample or brick,
+// as ray.glsl, table_coord.glsl and brick_texel() avoid), INCREMENTAL_POSITIONS (march_base_run below).
 // Everything is in box space: the volume fills [0, u_extent], distances are box units.
 
 #ifdef VERTEX_SHADER
@@ -52,6 +58,13 @@ uniform sampler3D u_occupancy; // per brick: r = 1 visible, 0.5 empty, 0 free; g
                                // / 255 (core/occupancy.py)
 uniform bool u_skip_empty;
 uniform bool u_adaptive;       // preint with skipping: bricks of multiplier k > 1 take k-step segments
+// Without EMPTY_SKIPPING (the settings' empty skipping off) the skipping's set-up compiles out:
+// llvmpipe runs the body of a branch that a uniform switches off in every lane all the same.
+#ifdef EMPTY_SKIPPING
+#define SKIP_EMPTY u_skip_empty
+#else
+#define SKIP_EMPTY false
+#endif
 uniform vec3 u_brick_scale;    // box space -> brick index: floor(p * u_brick_scale)
 uniform vec3 u_brick_count;
 
@@ -64,6 +77,18 @@ const float MAX_FREE_STEP = 0.99;
 
 // a segment this close to a full step reads the table as it is
 const float FULL_STEP = 0.99999;
+
+// the transfer function's and the pre-integration table's axes (table_coord.glsl), set once
+// a fragment in main()
+vec2 tf_axis, preint_axis;
+vec3 brick_size;  // 1 / u_brick_scale, set in main() alike
+#ifdef PER_SAMPLE_DIVISIONS
+#define TF_AXIS u_tf_size
+#define PREINT_AXIS u_table_size
+#else
+#define TF_AXIS tf_axis
+#define PREINT_AXIS preint_axis
+#endif
 
 layout(location = 0) out vec4 frag_color;
 #ifdef COMPOSITING_ISO
@@ -101,7 +126,7 @@ float sample_max(float a, float b) { return max(a, b); }
 #define NO_PEAK -1.0
 #endif
 
-vec4 transfer(float s) { return texture(u_tf, vec2(table_coord(s, u_tf_size), 0.5)); }
+vec4 transfer(float s) { return texture(u_tf, vec2(table_coord(s, TF_AXIS), 0.5)); }
 
 #if defined(CUT_CAPS) && !defined(CHANNELS)
 // cuts.glsl: a cap's colour at s (a > 0: shown; channels.glsl has the mixture's)
@@ -148,7 +173,7 @@ vec4 segment(float sf, float sb, float len, bool partial) {
 #ifdef ADAPTIVE_PREINT
     return piece_segment(sf, sb, len, partial);
 #endif
-    vec4 c = texture(u_table, vec2(table_coord(sf, u_table_size), table_coord(sb, u_table_size)));
+    vec4 c = texture(u_table, vec2(table_coord(sf, PREINT_AXIS), table_coord(sb, PREINT_AXIS)));
     return partial && len < u_step * FULL_STEP ? partial_step(c, len / u_step) : c;
 #elif defined(CLASSIFICATION_PREINT_APPROX)
     float ds = sb - sf;
@@ -159,8 +184,8 @@ vec4 segment(float sf, float sb, float len, bool partial) {
         vec4 e = transfer(0.5 * (sf + sb));
         mean = vec4(e.rgb * e.a, e.a);
     } else {
-        mean = max((texture(u_table, vec2(table_coord(sb, u_tf_size), 0.5))
-                  - texture(u_table, vec2(table_coord(sf, u_tf_size), 0.5))) / ds, vec4(0.0));
+        mean = max((texture(u_table, vec2(table_coord(sb, TF_AXIS), 0.5))
+                  - texture(u_table, vec2(table_coord(sf, TF_AXIS), 0.5))) / ds, vec4(0.0));
     }
 #ifdef OPACITY_TAYLOR
     float depth = mean.a * len;
@@ -178,7 +203,11 @@ vec4 segment(float sf, float sb, float len, bool partial) {
 // enters and leaves that brick.
 vec2 brick_texel(Ray r, float t, out float t_in, out float t_out) {
     vec3 q = clamp(floor((r.o + r.d * t) * u_brick_scale), vec3(0.0), u_brick_count - 1.0);
+#ifdef PER_SAMPLE_DIVISIONS
     slab(r.o, r.d, q / u_brick_scale, (q + 1.0) / u_brick_scale, t_in, t_out);
+#else
+    slab_inverse(r.o, r.inverse_d, q * brick_size, (q + 1.0) * brick_size, t_in, t_out);
+#endif
     return texelFetch(u_occupancy, ivec3(q), 0).rg;
 }
 
@@ -274,7 +303,9 @@ vec4 classify(SAMPLE sf, SAMPLE sb, float t, float tn, inout vec2 hit, bool part
 #elif defined(SHADING) && !defined(CHANNELS)
     c = lit_segment(c, marched_ray, t, tn);
 #endif
+#ifdef COHERENCE
     if (c.a > 0.0) hit = vec2(min(hit.x, t), max(hit.y, tn));
+#endif
     return c;
 }
 
@@ -305,7 +336,7 @@ void jump(inout Walk walk, Span span, int w) {
 // do not shift at brick faces.
 int plan_run(Ray r, Span span, bool free_jump, int longest, inout Walk walk, out Run run) {
     run = Run(span.n - 2, 1, 0, 0);
-    if (!u_skip_empty) return RUN_ON;
+    if (!SKIP_EMPTY) return RUN_ON;
     int bricks = int(u_brick_count.x + u_brick_count.y + u_brick_count.z);  // along any ray, at most
     float t_in, t_out;
     vec2 texel = brick_texel(r, walk.t, t_in, t_out);
@@ -336,18 +367,23 @@ int plan_run(Ray r, Span span, bool free_jump, int longest, inout Walk walk, out
     return RUN_ON;
 }
 
-// One segment of the walk, from where it stands to t_next; true once the ray may stop.
-// (Adaptive pre-integration: a sharp segment takes three calls; SEGMENT_PENDING.)
-bool walk_to(Ray r, float t_next, bool partial, int steps, inout Walk walk, inout vec2 hit) {
+// One segment of the walk, from where it stands to t_next, at the point p_next of the ray;
+// true once the ray may stop. (Adaptive pre-integration: a sharp segment takes three calls,
+// SEGMENT_PENDING, each fetching at its own point.)
+bool walk_to_point(Ray r, float t_next, vec3 p_next, bool partial, int steps, inout Walk walk, inout vec2 hit) {
 #ifdef ADAPTIVE_PREINT
     return adaptive_walk_to(r, t_next, partial, steps, walk, hit);
 #else
-    SAMPLE s_next = scalar(r.o + r.d * t_next);
+    SAMPLE s_next = scalar(p_next);
     vec4 c = walked_segment(walk.s, s_next, vec2(walk.t, t_next), hit, partial, steps);
     walk.s = s_next;
     walk.t = t_next;
     return composite_segment(walk.acc, c);
 #endif
+}
+
+bool walk_to(Ray r, float t_next, bool partial, int steps, inout Walk walk, inout vec2 hit) {
+    return walk_to_point(r, t_next, r.o + r.d * t_next, partial, steps, walk, hit);
 }
 
 // walk_to() until its segment is composited
@@ -366,6 +402,31 @@ bool march_run(Ray r, Span span, Run run, inout Walk walk, inout vec2 hit) {
         if (!SEGMENT_PENDING) walk.w += steps;
     }
     return false;
+}
+
+// The base steps of a run, to walk position last; true once the ray may stop. Each sample's
+// point is the ray's at its distance: INCREMENTAL_POSITIONS (a bench build) instead adds one
+// step vector a sample, re-anchored on the ray every ANCHOR_STEPS: llvmpipe runs it no faster
+// (the extra loop), and its points' rounding moves images where trilinear weights are quantised.
+bool march_base_run(Ray r, Span span, int last, inout Walk walk, inout vec2 hit) {
+#ifdef INCREMENTAL_POSITIONS
+    // float rounding of the step vector added this many times drifts less than a millionth of the box
+    const int ANCHOR_STEPS = 8;
+    vec3 step_vector = r.d * (WALK * u_step);
+    while (walk.w <= last) {
+        vec3 p = r.o + r.d * walk_boundary(span, walk.w + 1);
+        for (int i = 0; i < ANCHOR_STEPS && walk.w <= last; ++i) {
+            if (walk_to_point(r, walk_boundary(span, walk.w + 1), p, false, 1, walk, hit)) return true;
+            if (!SEGMENT_PENDING) {
+                walk.w += 1;
+                p += step_vector;
+            }
+        }
+    }
+    return false;
+#else
+    return march_run(r, span, Run(last, 1, 0, 0), walk, hit);
+#endif
 }
 
 #ifdef COMPOSITING_MIP
@@ -394,8 +455,8 @@ vec4 mip_colour(float m) {
 vec4 march(Ray r, float ta, float tb, float phase, vec4 front, inout vec2 hit) {
     Span span = Span(ta, tb, phase, segment_count(ta, tb, phase));
     ON_MARCH(span.n);
-    bool free_jump = u_skip_empty && free_jumps();
-    int longest = u_adaptive ? longest_multiplier() : 1;
+    bool free_jump = SKIP_EMPTY && free_jumps();
+    int longest = SKIP_EMPTY && u_adaptive ? longest_multiplier() : 1;  // (u_adaptive: only with skipping)
     vec2 ends = walk_ends(span);
     Walk walk = Walk(0, ends.x, scalar(r.o + r.d * ends.x), false, walk_start(front));
     // a march that starts in a free brick leaves its first segment to the first jump
@@ -409,8 +470,8 @@ vec4 march(Ray r, float ta, float tb, float phase, vec4 front, inout vec2 hit) {
         if (next == RUN_NONE) return walk_result(front, walk.acc);
         if (next == RUN_LAST) break;
         if (walk.stale) { walk.s = scalar(r.o + r.d * walk.t); walk.stale = false; }
-        // base steps only: the loop with m = 1 compiles without the long steps' selects
-        if (run.m > 1 ? march_run(r, span, run, walk, hit) : march_run(r, span, Run(run.last, 1, 0, 0), walk, hit)) {
+        // base steps only: their own loop, without the long steps' selects
+        if (run.m > 1 ? march_run(r, span, run, walk, hit) : march_base_run(r, span, run.last, walk, hit)) {
             hit.y = NO_HIT;  // early ray termination
             return walk_result(front, walk.acc);
         }
@@ -480,14 +541,17 @@ vec4 march_intervals(Ray r, int k, float u, float ta, float tb, inout vec2 hit, 
 #endif
 
 void main() {
+    tf_axis = table_axis(u_tf_size);
+    preint_axis = table_axis(u_table_size);
+    brick_size = 1.0 / u_brick_scale;
     vec2 frag = gl_FragCoord.xy;
     float u = u_jitter ? pixel_noise(frag) : 0.0;
     vec4 sum = vec4(0.0);
     vec2 hit = vec2(NO_HIT, -NO_HIT);  // ray 0's non-empty extent (PAPER.md section 7)
-#if defined(COMPOSITING_MIP) || defined(COMPOSITING_ISO)
-    bool coherent = false;
-#else
+#if defined(COHERENCE) && !defined(COMPOSITING_MIP) && !defined(COMPOSITING_ISO)
     bool coherent = u_coherence;
+#else
+    bool coherent = false;
 #endif
 #if defined(COMPOSITING_ISO)
     frag_depth = vec4(NO_HIT, 0.0, 0.0, 0.0);
