@@ -278,7 +278,12 @@ def test_samples_limits_do_not_depend_on_rays():
 
 def test_shader_variants_are_selected_by_defines():
     defines = raycast_defines(RenderSettings(classification="preint-approx", compositing="btf", opacity="taylor"))
-    assert defines == ("CLASSIFICATION_PREINT_APPROX", "COMPOSITING_BTF", "OPACITY_TAYLOR")
+    # coherence (several rays) and empty skipping are on by default: their code is compiled in
+    assert defines == ("CLASSIFICATION_PREINT_APPROX", "COMPOSITING_BTF", "OPACITY_TAYLOR", "COHERENCE",
+                       "EMPTY_SKIPPING")
+    assert raycast_defines(RenderSettings(classification="preint-approx", compositing="btf", opacity="taylor",
+                                          coherence=False, empty_skipping=False)) == defines[:3]
+    assert "COHERENCE" not in raycast_defines(RenderSettings(rays=1))
     source = shader_source("raycast", "fragment", defines)
     assert source.startswith("#version 330 core\n#define FRAGMENT_SHADER\n#define CLASSIFICATION_PREINT_APPROX")
     assert "#line 1\n" in source
